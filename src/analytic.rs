@@ -1,0 +1,176 @@
+//! Closed-form Euler-Bernoulli results to test the finite elements against.
+//!
+//! Every case is a uniform beam of length `L`, rigidity `EI`, mass per
+//! length `m`, with `omega_k = (beta_k L)^2 sqrt(EI / (m L^4))`. Each
+//! frequency equation is written for `lambda = beta L` and solved by
+//! bisection on sign changes of a determinant scaled by `exp(-lambda)` (so
+//! no hyperbolic overflow).
+//!
+//! Hub inertia (pinned root on a free hub of inertia `J`, free tip):
+//! `Y = a (cosh - cos) + b sinh + c sin`, `Y(0) = 0`; the hub obeys
+//! `J theta'' = EI y''(0)`, i.e. `-omega^2 J Y'(0) = EI Y''(0)`, which with
+//! `mu = J / (m L^3)` reads `a + mu lambda^3 (b + c) / 2 = 0`; the free tip
+//! gives `Y''(L) = Y'''(L) = 0`:
+//!
+//! ```text
+//! | 1              mu l^3 / 2   mu l^3 / 2 |
+//! | ch + co        sh           -sn        | = 0     (ch = cosh l, sn = sin l, ...)
+//! | sh - sn        ch           -co        |
+//! ```
+//!
+//! `mu -> inf` gives `1 + cos cosh = 0` (clamped-free), `mu -> 0` gives
+//! `tan = tanh` (hinged-free).
+//!
+//! Tip mass (clamped root, tip mass `M` and rotary inertia `I` at the free
+//! end): `Y = a (cosh - cos) + b (sinh - sin)`, with
+//! `EI Y''(L) = omega^2 I Y'(L)` and `EI Y'''(L) = -omega^2 M Y(L)`; with
+//! `alpha = M / (m L)`, `j = I / (m L^3)`:
+//!
+//! ```text
+//! | ch + co - j l^3 (sh + sn)        sh + sn - j l^3 (ch - co)  |
+//! | sh - sn + alpha l (ch - co)      ch + co + alpha l (sh - sn) | = 0
+//! ```
+
+/// Angular frequency (rad/s) of root `lambda = beta L`.
+pub fn omega(lambda: f64, flexural_rigidity: f64, mass_per_length: f64, length: f64) -> f64 {
+    lambda * lambda * (flexural_rigidity / (mass_per_length * length.powi(4))).sqrt()
+}
+
+/// The first `count` roots of `f` above `start`, by scanning in steps of
+/// `step` and bisecting each sign change to machine precision.
+pub fn roots(f: impl Fn(f64) -> f64, start: f64, step: f64, count: usize) -> Vec<f64> {
+    let mut out = Vec::with_capacity(count);
+    let mut a = start;
+    let mut fa = f(a);
+    while out.len() < count {
+        let b = a + step;
+        let fb = f(b);
+        if fa == 0.0 {
+            out.push(a);
+        } else if fa.signum() != fb.signum() {
+            let (mut lo, mut hi, mut flo) = (a, b, fa);
+            for _ in 0..200 {
+                let mid = 0.5 * (lo + hi);
+                let fm = f(mid);
+                if fm.signum() == flo.signum() {
+                    lo = mid;
+                    flo = fm;
+                } else {
+                    hi = mid;
+                }
+                if hi - lo <= 4.0 * f64::EPSILON * hi {
+                    break;
+                }
+            }
+            out.push(0.5 * (lo + hi));
+        }
+        a = b;
+        fa = fb;
+    }
+    out
+}
+
+/// Roots of `1 + cos(l) cosh(l) = 0` (clamped-free).
+pub fn clamped_free_roots(count: usize) -> Vec<f64> {
+    roots(|l| (-l).exp() + l.cos() * 0.5 * (1.0 + (-2.0 * l).exp()), 0.5, 0.05, count)
+}
+
+/// Flexible roots of `tan(l) = tanh(l)` (hinged-free, no hub inertia).
+pub fn hinged_free_roots(count: usize) -> Vec<f64> {
+    // sin cosh - cos sinh = 0, scaled by exp(-l).
+    roots(
+        |l| {
+            let e = (-2.0 * l).exp();
+            l.sin() * 0.5 * (1.0 + e) - l.cos() * 0.5 * (1.0 - e)
+        },
+        1.0,
+        0.05,
+        count,
+    )
+}
+
+/// Flexible roots of a pinned beam on a free hub with `mu = J / (m L^3)`.
+pub fn hub_inertia_roots(mu: f64, count: usize) -> Vec<f64> {
+    roots(
+        |l| {
+            let e = (-l).exp();
+            let (ch, sh) = (0.5 * (1.0 + e * e), 0.5 * (1.0 - e * e)); // cosh, sinh times e
+            let (co, sn) = (l.cos() * e, l.sin() * e);
+            let g = mu * l.powi(3) / 2.0;
+            // 3x3 determinant, rows scaled by e (rows 2, 3).
+            let r2 = [ch + co, sh, -sn];
+            let r3 = [sh - sn, ch, -co];
+            let minor = |i: usize, j: usize| r2[i] * r3[j] - r2[j] * r3[i];
+            minor(1, 2) - g * minor(0, 2) + g * minor(0, 1)
+        },
+        1.0,
+        0.02,
+        count,
+    )
+}
+
+/// Roots of a cantilever with tip mass ratio `alpha = M/(mL)` and tip
+/// inertia ratio `j = I/(m L^3)`.
+pub fn tip_mass_roots(alpha: f64, j: f64, count: usize) -> Vec<f64> {
+    roots(
+        |l| {
+            let e = (-l).exp();
+            let (ch, sh) = (0.5 * (1.0 + e * e), 0.5 * (1.0 - e * e));
+            let (co, sn) = (l.cos() * e, l.sin() * e);
+            let jl = j * l.powi(3);
+            let al = alpha * l;
+            let a11 = ch + co - jl * (sh + sn);
+            let a12 = sh + sn - jl * (ch - co);
+            let a21 = sh - sn + al * (ch - co);
+            let a22 = ch + co + al * (sh - sn);
+            a11 * a22 - a12 * a21
+        },
+        0.3,
+        0.02,
+        count,
+    )
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// physics.md §6 table.
+    #[test]
+    fn tabulated_roots() {
+        let c = clamped_free_roots(4);
+        for (r, t) in c.iter().zip([1.875104, 4.694091, 7.854757, 10.995541]) {
+            assert!((r - t).abs() < 1e-6, "{r} vs {t}");
+        }
+        let h = hinged_free_roots(4);
+        for (r, t) in h.iter().zip([3.926602, 7.068583, 10.210176, 13.351769]) {
+            assert!((r - t).abs() < 1e-6, "{r} vs {t}");
+        }
+    }
+
+    #[test]
+    fn hub_inertia_spans_hinged_to_clamped() {
+        let small = hub_inertia_roots(1e-9, 2);
+        let large = hub_inertia_roots(1e9, 2);
+        let h = hinged_free_roots(2);
+        let c = clamped_free_roots(2);
+        for i in 0..2 {
+            assert!((small[i] - h[i]).abs() < 1e-5, "{small:?} {h:?}");
+            assert!((large[i] - c[i]).abs() < 1e-5, "{large:?} {c:?}");
+        }
+        let mid = hub_inertia_roots(0.5, 1)[0];
+        assert!(mid > c[0] && mid < h[0]);
+    }
+
+    #[test]
+    fn tip_mass_zero_is_clamped_free() {
+        let r = tip_mass_roots(0.0, 0.0, 3);
+        let c = clamped_free_roots(3);
+        for i in 0..3 {
+            assert!((r[i] - c[i]).abs() < 1e-9);
+        }
+        // A heavy tip mass lowers the first root (alpha = 1: 1.2479, Blevins).
+        let heavy = tip_mass_roots(1.0, 0.0, 1)[0];
+        assert!((heavy - 1.24792).abs() < 1e-4, "{heavy}");
+    }
+}

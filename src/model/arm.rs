@@ -1,0 +1,270 @@
+//! Validated description of a flexible arm: links, geared joints, payload,
+//! damping. These are the core's input types; the config layer builds them.
+
+use crate::error::ModelError;
+
+/// Bending section of a link.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Section {
+    /// `EI`, N m^2.
+    pub flexural_rigidity: f64,
+    /// `m`, kg/m.
+    pub mass_per_length: f64,
+}
+
+impl Section {
+    /// Rectangular section from material and dimensions (SI units).
+    pub fn rectangular(youngs_modulus: f64, density: f64, width: f64, thickness: f64) -> Self {
+        Section {
+            flexural_rigidity: youngs_modulus * width * thickness.powi(3) / 12.0,
+            mass_per_length: density * width * thickness,
+        }
+    }
+}
+
+/// One flexible link.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Link {
+    /// m.
+    pub length: f64,
+    /// Hermite elements along the link, 1..=200.
+    pub elements: usize,
+    pub section: Section,
+}
+
+/// A geared motor at the root of a link.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Joint {
+    /// `N`, motor turns per link turn.
+    pub gear_ratio: f64,
+    /// `J_m`, kg m^2, motor side.
+    pub motor_inertia: f64,
+    /// `J_g2`, kg m^2, link side.
+    pub gear_inertia: f64,
+    /// Extra hub inertia, kg m^2, link side.
+    pub hub_inertia: f64,
+    /// `b_m`, N m s/rad, motor side.
+    pub motor_damping: f64,
+    /// `b_s`, N m s/rad, link side.
+    pub shaft_damping: f64,
+    /// Motor mass at the joint, kg.
+    pub mass: f64,
+}
+
+impl Default for Joint {
+    fn default() -> Self {
+        Joint {
+            gear_ratio: 70.0,
+            motor_inertia: 3.9e-7,
+            gear_inertia: 0.0,
+            hub_inertia: 0.0,
+            motor_damping: 0.0,
+            shaft_damping: 0.0,
+            mass: 0.0,
+        }
+    }
+}
+
+impl Joint {
+    /// Hub inertia reflected to the link side, `J_h = N^2 J_m + J_g2 + J_hub` (kg m^2).
+    pub fn reflected_inertia(&self) -> f64 {
+        self.gear_ratio * self.gear_ratio * self.motor_inertia + self.gear_inertia + self.hub_inertia
+    }
+
+    /// Hub friction reflected to the link side, `b_h = N^2 b_m + b_s` (N m s/rad).
+    pub fn reflected_friction(&self) -> f64 {
+        self.gear_ratio * self.gear_ratio * self.motor_damping + self.shaft_damping
+    }
+}
+
+/// Tip payload at the end of the last link.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct Payload {
+    pub enabled: bool,
+    /// kg.
+    pub mass: f64,
+    /// kg m^2 about the tip.
+    pub inertia: f64,
+}
+
+impl Payload {
+    /// `(mass, inertia)` as seen by the model: zero when disabled.
+    pub fn effective(&self) -> (f64, f64) {
+        if self.enabled {
+            (self.mass, self.inertia)
+        } else {
+            (0.0, 0.0)
+        }
+    }
+}
+
+/// Structural (material) damping of the flexible modes.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Structural {
+    /// The same damping ratio `zeta` on every flexible mode of the model.
+    ModalRatio(f64),
+    /// `C = alpha M + beta K` (alpha in 1/s, beta in s).
+    Rayleigh { alpha: f64, beta: f64 },
+}
+
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Damping {
+    /// Off: no structural damping and no hub friction (energy is conserved).
+    pub enabled: bool,
+    pub structural: Structural,
+}
+
+impl Default for Damping {
+    fn default() -> Self {
+        Damping {
+            enabled: true,
+            structural: Structural::ModalRatio(0.01),
+        }
+    }
+}
+
+/// A planar arm of 1 to 3 flexible links in series, joint `i` at the root
+/// of link `i`, payload at the tip of the last link.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Arm {
+    links: Vec<Link>,
+    joints: Vec<Joint>,
+    pub payload: Payload,
+    pub damping: Damping,
+}
+
+pub const MAX_LINKS: usize = 3;
+pub const MAX_ELEMENTS: usize = 200;
+
+fn positive(what: &'static str, index: usize, value: f64) -> Result<(), ModelError> {
+    if value.is_finite() && value > 0.0 {
+        Ok(())
+    } else {
+        Err(ModelError::OutOfRange {
+            what,
+            index,
+            value,
+            allowed: "a finite number > 0",
+        })
+    }
+}
+
+fn non_negative(what: &'static str, index: usize, value: f64) -> Result<(), ModelError> {
+    if value.is_finite() && value >= 0.0 {
+        Ok(())
+    } else {
+        Err(ModelError::OutOfRange {
+            what,
+            index,
+            value,
+            allowed: "a finite number >= 0",
+        })
+    }
+}
+
+impl Arm {
+    pub fn new(
+        links: Vec<Link>,
+        joints: Vec<Joint>,
+        payload: Payload,
+        damping: Damping,
+    ) -> Result<Self, ModelError> {
+        if links.is_empty() || links.len() > MAX_LINKS {
+            return Err(ModelError::LinkCount(links.len()));
+        }
+        if joints.len() != links.len() {
+            return Err(ModelError::JointCount {
+                links: links.len(),
+                joints: joints.len(),
+            });
+        }
+        for (i, l) in links.iter().enumerate() {
+            let i = i + 1;
+            positive("link length", i, l.length)?;
+            positive("link flexural rigidity", i, l.section.flexural_rigidity)?;
+            positive("link mass per length", i, l.section.mass_per_length)?;
+            if l.elements == 0 || l.elements > MAX_ELEMENTS {
+                return Err(ModelError::Elements {
+                    link: i,
+                    value: l.elements,
+                });
+            }
+        }
+        for (i, j) in joints.iter().enumerate() {
+            let i = i + 1;
+            positive("joint gear ratio", i, j.gear_ratio)?;
+            non_negative("joint motor inertia", i, j.motor_inertia)?;
+            non_negative("joint gear inertia", i, j.gear_inertia)?;
+            non_negative("joint hub inertia", i, j.hub_inertia)?;
+            non_negative("joint motor damping", i, j.motor_damping)?;
+            non_negative("joint shaft damping", i, j.shaft_damping)?;
+            non_negative("joint mass", i, j.mass)?;
+        }
+        non_negative("payload mass", 0, payload.mass)?;
+        non_negative("payload inertia", 0, payload.inertia)?;
+        match damping.structural {
+            Structural::ModalRatio(z) => {
+                if !(z.is_finite() && (0.0..1.0).contains(&z)) {
+                    return Err(ModelError::OutOfRange {
+                        what: "damping ratio",
+                        index: 0,
+                        value: z,
+                        allowed: "0 <= ratio < 1",
+                    });
+                }
+            }
+            Structural::Rayleigh { alpha, beta } => {
+                non_negative("rayleigh alpha", 0, alpha)?;
+                non_negative("rayleigh beta", 0, beta)?;
+            }
+        }
+        Ok(Arm {
+            links,
+            joints,
+            payload,
+            damping,
+        })
+    }
+
+    pub fn links(&self) -> &[Link] {
+        &self.links
+    }
+
+    pub fn joints(&self) -> &[Joint] {
+        &self.joints
+    }
+
+    pub fn joint_count(&self) -> usize {
+        self.links.len()
+    }
+
+    /// Total length of the straight arm, m.
+    pub fn length(&self) -> f64 {
+        self.links.iter().map(|l| l.length).sum()
+    }
+
+    /// Distance from joint 1 to joint `i` (0-based), m.
+    pub fn joint_position(&self, i: usize) -> f64 {
+        self.links[..i].iter().map(|l| l.length).sum()
+    }
+
+    /// Total moving mass: links, motors at joints 2.., payload (kg).
+    pub fn total_mass(&self) -> f64 {
+        let links: f64 = self
+            .links
+            .iter()
+            .map(|l| l.length * l.section.mass_per_length)
+            .sum();
+        let motors: f64 = self.joints.iter().skip(1).map(|j| j.mass).sum();
+        links + motors + self.payload.effective().0
+    }
+
+    /// Hub friction of joint `i` as the model sees it (zero with damping off).
+    pub fn hub_friction(&self, i: usize) -> f64 {
+        if self.damping.enabled {
+            self.joints[i].reflected_friction()
+        } else {
+            0.0
+        }
+    }
+}

@@ -1,0 +1,498 @@
+//! The two boundary-condition models of the same arm, as second-order
+//! systems `M q'' + C q' + K q = B u` (physics.md §2-4).
+//!
+//! ```text
+//!   pinned-free   q = [theta_1, y_1, y'_1, ..., y'_in(joint 2), y'_out(joint 2), ...]
+//!                 absolute nodal displacements and slopes; y(0) = 0 and the
+//!                 root slope is the hub angle (physics.md §2.1). At joints 2
+//!                 and 3 the slope has an inboard and an outboard DOF (a hinge).
+//!   clamped-free  q = [theta_1 .. theta_k, w_1, w'_1, ...]
+//!                 joint angles (held by the servos) and the elastic deflection
+//!                 w in the frame of joint 1, clamped at the root and C1 at the
+//!                 joints: y(x) = sum_{x_j <= x} (x - x_j) theta_j + w(x).
+//! ```
+//!
+//! Both are built from one [`Discretisation`] (which node carries which DOF,
+//! and the kinematic map from coordinates to the absolute displacement field).
+//! The pinned-free mass matrix is assembled from the closed-form element
+//! matrices; the clamped-free mass matrix is integrated from the kinematic
+//! map by Gauss quadrature. Freeing the joint angles of the second gives the
+//! "clamped beam on a free motor hub" (physics.md §2.2, consistent form),
+//! [`consistent_free_hub`], which must have the frequencies of the first: two
+//! independent constructions of one physical system, compared in the tests.
+//!
+//! Choices where physics.md is silent (also in docs/physics-choices.md):
+//! - the rotor inertia `J_h` of joint `i` acts on the absolute slope just
+//!   outboard of the joint; its motor mass is a point mass at the joint;
+//! - in clamped-free, a joint torque command `u_i` moves the servo along the
+//!   rigid-arm response `J_i theta_i'' + b_i theta_i' = u_i`, where `J_i` is
+//!   the inertia outboard of joint `i` with the other joints held; the servo
+//!   torque that takes is an output.
+
+pub mod arm;
+
+use nalgebra::{DMatrix, DVector};
+
+use crate::error::ModelError;
+use crate::fem;
+pub use arm::{Arm, Damping, Joint, Link, Payload, Section, Structural};
+
+/// How the joints hold the links.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "kebab-case")]
+pub enum BoundaryCondition {
+    /// Every joint free to rotate under its motor torque.
+    PinnedFree,
+    /// Every joint held by its position servo.
+    ClampedFree,
+}
+
+impl BoundaryCondition {
+    pub const BOTH: [BoundaryCondition; 2] =
+        [BoundaryCondition::PinnedFree, BoundaryCondition::ClampedFree];
+
+    pub fn name(self) -> &'static str {
+        match self {
+            BoundaryCondition::PinnedFree => "pinned-free",
+            BoundaryCondition::ClampedFree => "clamped-free",
+        }
+    }
+}
+
+impl std::fmt::Display for BoundaryCondition {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(self.name())
+    }
+}
+
+/// A sparse row: `(coordinate index, coefficient)`.
+type Row = Vec<(usize, f64)>;
+
+fn dense(row: &Row, n: usize) -> DVector<f64> {
+    let mut v = DVector::zeros(n);
+    for &(i, c) in row {
+        v[i] += c;
+    }
+    v
+}
+
+fn add_outer(m: &mut DMatrix<f64>, row: &Row, scale: f64) {
+    for &(i, a) in row {
+        for &(j, b) in row {
+            m[(i, j)] += scale * a * b;
+        }
+    }
+}
+
+/// Which DOFs each node carries, and the kinematic map.
+#[derive(Debug, Clone)]
+pub struct Discretisation {
+    /// Leading coordinates that are joint angles (clamped form), 0 for pinned.
+    joint_coords: usize,
+    /// Per link, per node `a = 0..=n`: (y DOF, outboard slope DOF).
+    nodes: Vec<Vec<(Option<usize>, Option<usize>)>>,
+    /// Per link, the inboard slope DOF at its tip (equals the outboard slope
+    /// of the next root in the clamped form; differs across a hinge).
+    x0: Vec<f64>,
+    h: Vec<f64>,
+    size: usize,
+    names: Vec<String>,
+}
+
+impl Discretisation {
+    fn new(arm: &Arm, bc: BoundaryCondition) -> Self {
+        let k = arm.joint_count();
+        let mut names = Vec::new();
+        let joint_coords = match bc {
+            BoundaryCondition::PinnedFree => 0,
+            BoundaryCondition::ClampedFree => {
+                for j in 0..k {
+                    names.push(format!("theta{}", j + 1));
+                }
+                k
+            }
+        };
+        let mut next = joint_coords;
+        let mut new_dof = |names: &mut Vec<String>, name: String| {
+            names.push(name);
+            next += 1;
+            next - 1
+        };
+        let mut nodes: Vec<Vec<(Option<usize>, Option<usize>)>> = Vec::new();
+        for (l, link) in arm.links().iter().enumerate() {
+            let mut row = Vec::with_capacity(link.elements + 1);
+            for a in 0..=link.elements {
+                let entry = if a == 0 {
+                    if l == 0 {
+                        match bc {
+                            BoundaryCondition::PinnedFree => {
+                                (None, Some(new_dof(&mut names, "theta1".into())))
+                            }
+                            BoundaryCondition::ClampedFree => (None, None),
+                        }
+                    } else {
+                        let prev: &(Option<usize>, Option<usize>) =
+                            nodes[l - 1].last().expect("link has nodes");
+                        match bc {
+                            BoundaryCondition::PinnedFree => (
+                                prev.0,
+                                Some(new_dof(&mut names, format!("link{}_root_slope", l + 1))),
+                            ),
+                            BoundaryCondition::ClampedFree => *prev,
+                        }
+                    }
+                } else {
+                    let prefix = match bc {
+                        BoundaryCondition::PinnedFree => "y",
+                        BoundaryCondition::ClampedFree => "w",
+                    };
+                    (
+                        Some(new_dof(&mut names, format!("{prefix}_link{}_node{a}", l + 1))),
+                        Some(new_dof(
+                            &mut names,
+                            format!("{prefix}_slope_link{}_node{a}", l + 1),
+                        )),
+                    )
+                };
+                row.push(entry);
+            }
+            nodes.push(row);
+        }
+        let x0 = (0..k).map(|i| arm.joint_position(i)).collect();
+        let h = arm
+            .links()
+            .iter()
+            .map(|l| l.length / l.elements as f64)
+            .collect();
+        Discretisation {
+            joint_coords,
+            nodes,
+            x0,
+            h,
+            size: next,
+            names,
+        }
+    }
+
+    fn element_dofs(&self, link: usize, e: usize) -> [Option<usize>; 4] {
+        let a = self.nodes[link][e];
+        let b = self.nodes[link][e + 1];
+        [a.0, a.1, b.0, b.1]
+    }
+
+    /// Rows giving `y` and `y'` (outboard side) at local coordinate `s` of
+    /// element `e` of link `link`.
+    fn field_rows(&self, link: usize, e: usize, s: f64) -> (Row, Row) {
+        let h = self.h[link];
+        let x = self.x0[link] + (e as f64 + s) * h;
+        let mut y = Row::new();
+        let mut dy = Row::new();
+        for j in 0..self.joint_coords.min(link + 1) {
+            y.push((j, x - self.x0[j]));
+            dy.push((j, 1.0));
+        }
+        let n = fem::shape(s, h);
+        let dn = fem::shape_dx(s, h);
+        for (a, dof) in self.element_dofs(link, e).iter().enumerate() {
+            if let Some(d) = dof {
+                y.push((*d, n[a]));
+                dy.push((*d, dn[a]));
+            }
+        }
+        (y, dy)
+    }
+
+    fn root_rows(&self, link: usize) -> (Row, Row) {
+        self.field_rows(link, 0, 0.0)
+    }
+
+    fn tip_rows(&self, link: usize) -> (Row, Row) {
+        let n = self.nodes[link].len() - 2;
+        self.field_rows(link, n, 1.0)
+    }
+
+    /// Rotation of joint `j` relative to the link before it (or to ground).
+    fn relative_rotation_row(&self, j: usize) -> Row {
+        let mut row = self.root_rows(j).1;
+        if j > 0 {
+            row.extend(self.tip_rows(j - 1).1.into_iter().map(|(i, c)| (i, -c)));
+        }
+        row
+    }
+
+    /// Elastic tip deflection of link `l` in its root frame:
+    /// `w_l = y(tip) - y(root) - L_l y'(root+)`.
+    fn elastic_tip_row(&self, arm: &Arm, l: usize) -> Row {
+        let (y_tip, _) = self.tip_rows(l);
+        let (y_root, dy_root) = self.root_rows(l);
+        let length = arm.links()[l].length;
+        let mut row = y_tip;
+        row.extend(y_root.into_iter().map(|(i, c)| (i, -c)));
+        row.extend(dy_root.into_iter().map(|(i, c)| (i, -length * c)));
+        row
+    }
+
+    fn stiffness(&self, arm: &Arm) -> DMatrix<f64> {
+        let mut k = DMatrix::zeros(self.size, self.size);
+        for (l, link) in arm.links().iter().enumerate() {
+            let ke = fem::element_stiffness(link.section.flexural_rigidity, self.h[l]);
+            for e in 0..link.elements {
+                let dofs = self.element_dofs(l, e);
+                for (a, da) in dofs.iter().enumerate() {
+                    for (b, db) in dofs.iter().enumerate() {
+                        if let (Some(i), Some(j)) = (da, db) {
+                            k[(*i, *j)] += ke[(a, b)];
+                        }
+                    }
+                }
+            }
+        }
+        k
+    }
+
+    /// Beam mass from the closed-form element matrices (valid when the
+    /// coordinates are nodal values, i.e. without joint-angle coordinates).
+    fn beam_mass_closed_form(&self, arm: &Arm) -> DMatrix<f64> {
+        assert_eq!(self.joint_coords, 0, "closed-form mass needs nodal coordinates");
+        let mut m = DMatrix::zeros(self.size, self.size);
+        for (l, link) in arm.links().iter().enumerate() {
+            let me = fem::element_mass(link.section.mass_per_length, self.h[l]);
+            for e in 0..link.elements {
+                let dofs = self.element_dofs(l, e);
+                for (a, da) in dofs.iter().enumerate() {
+                    for (b, db) in dofs.iter().enumerate() {
+                        if let (Some(i), Some(j)) = (da, db) {
+                            m[(*i, *j)] += me[(a, b)];
+                        }
+                    }
+                }
+            }
+        }
+        m
+    }
+
+    /// Beam mass `∫ m y_row y_row^T dx` by 4-point Gauss quadrature of the
+    /// kinematic map (exact: the integrand is a degree-6 polynomial).
+    fn beam_mass_quadrature(&self, arm: &Arm) -> DMatrix<f64> {
+        let mut m = DMatrix::zeros(self.size, self.size);
+        for (l, link) in arm.links().iter().enumerate() {
+            let h = self.h[l];
+            for e in 0..link.elements {
+                for (s, w) in fem::gauss4() {
+                    let (y, _) = self.field_rows(l, e, s);
+                    add_outer(&mut m, &y, link.section.mass_per_length * w * h);
+                }
+            }
+        }
+        m
+    }
+
+    /// Motor masses and rotor inertias at the joints, payload at the tip.
+    fn add_lumped(&self, arm: &Arm, m: &mut DMatrix<f64>) {
+        for (j, joint) in arm.joints().iter().enumerate() {
+            let (y, dy) = self.root_rows(j);
+            if j > 0 {
+                add_outer(m, &y, joint.mass);
+            }
+            add_outer(m, &dy, joint.reflected_inertia());
+        }
+        let (mp, ip) = arm.payload.effective();
+        let (y, dy) = self.tip_rows(arm.joint_count() - 1);
+        add_outer(m, &y, mp);
+        add_outer(m, &dy, ip);
+    }
+
+    /// Absolute displacement rows at every node (for drawing the arm).
+    fn node_field(&self, arm: &Arm) -> (Vec<f64>, DMatrix<f64>) {
+        let mut xs = Vec::new();
+        let mut rows = Vec::new();
+        for (l, link) in arm.links().iter().enumerate() {
+            for e in 0..link.elements {
+                let start = if l == 0 && e == 0 { 0 } else { 1 };
+                for s in start..=1 {
+                    // s = 0 only for the very first node.
+                    let s = s as f64;
+                    xs.push(self.x0[l] + (e as f64 + s) * self.h[l]);
+                    rows.push(dense(&self.field_rows(l, e, s).0, self.size));
+                }
+            }
+        }
+        let mut field = DMatrix::zeros(rows.len(), self.size);
+        for (r, v) in rows.iter().enumerate() {
+            field.set_row(r, &v.transpose());
+        }
+        (xs, field)
+    }
+
+    /// Coordinates of a nodal field `(y, y')` with every joint angle zero.
+    fn coordinates_from_nodal(&self, nodal: &[Vec<(f64, f64)>]) -> DVector<f64> {
+        let mut q = DVector::zeros(self.size);
+        for (l, row) in self.nodes.iter().enumerate() {
+            for (a, (yd, sd)) in row.iter().enumerate() {
+                let (y, s) = nodal[l][a];
+                if let Some(i) = yd {
+                    q[*i] = y;
+                }
+                if let Some(i) = sd {
+                    q[*i] = s;
+                }
+            }
+        }
+        // Inboard slopes across hinges (pinned form): the tip slope DOF of the
+        // previous link was set by its own node entry already.
+        q
+    }
+}
+
+/// A linear second-order model of one boundary condition, with its outputs.
+#[derive(Debug, Clone)]
+pub struct SecondOrder {
+    pub bc: BoundaryCondition,
+    pub dof_names: Vec<String>,
+    /// The first `prescribed` coordinates are held by the joint servos
+    /// (clamped-free: the joint angles); the rest are free.
+    pub prescribed: usize,
+    /// kg, kg m, kg m^2 (mixed translational/rotational coordinates).
+    pub mass: DMatrix<f64>,
+    pub stiffness: DMatrix<f64>,
+    /// Hub friction only (structural damping is applied in modal form).
+    pub hub_damping: DMatrix<f64>,
+    /// Generalized force of each joint torque on the free coordinates, `n x k`.
+    pub input: DMatrix<f64>,
+    /// Servo reference model of each prescribed coordinate:
+    /// `inertia_i theta_i'' + friction_i theta_i' = u_i`.
+    pub reference_inertia: Vec<f64>,
+    pub reference_friction: Vec<f64>,
+    /// Rows mapping `q` to joint angles, elastic tip deflections, absolute
+    /// tip displacements (`k x n` each).
+    pub joint_angle: DMatrix<f64>,
+    pub elastic_tip: DMatrix<f64>,
+    pub absolute_tip: DMatrix<f64>,
+    /// Node positions along the straight arm (m) and rows mapping `q` to the
+    /// absolute displacement there.
+    pub node_x: Vec<f64>,
+    pub node_field: DMatrix<f64>,
+    /// Number of zero-frequency (rigid) modes of the free partition.
+    pub rigid_modes: usize,
+    /// Structural damping to apply to the flexible modes (None: damping off).
+    pub structural: Option<Structural>,
+    discretisation: Discretisation,
+}
+
+impl SecondOrder {
+    pub fn size(&self) -> usize {
+        self.mass.nrows()
+    }
+
+    pub fn free(&self) -> usize {
+        self.size() - self.prescribed
+    }
+
+    pub fn joints(&self) -> usize {
+        self.joint_angle.nrows()
+    }
+
+    /// Coordinates of a nodal field `(y, y')` per link node, joints at zero.
+    pub fn coordinates_from_nodal(&self, nodal: &[Vec<(f64, f64)>]) -> DVector<f64> {
+        self.discretisation.coordinates_from_nodal(nodal)
+    }
+}
+
+fn build(arm: &Arm, bc: BoundaryCondition, free_hub: bool) -> SecondOrder {
+    let d = Discretisation::new(arm, bc);
+    let n = d.size;
+    let k = arm.joint_count();
+    let mut mass = match bc {
+        BoundaryCondition::PinnedFree => d.beam_mass_closed_form(arm),
+        BoundaryCondition::ClampedFree => d.beam_mass_quadrature(arm),
+    };
+    d.add_lumped(arm, &mut mass);
+    let stiffness = d.stiffness(arm);
+
+    let rel: Vec<Row> = (0..k).map(|j| d.relative_rotation_row(j)).collect();
+    let mut joint_angle = DMatrix::zeros(k, n);
+    let mut elastic_tip = DMatrix::zeros(k, n);
+    let mut absolute_tip = DMatrix::zeros(k, n);
+    for j in 0..k {
+        joint_angle.set_row(j, &dense(&rel[j], n).transpose());
+        elastic_tip.set_row(j, &dense(&d.elastic_tip_row(arm, j), n).transpose());
+        absolute_tip.set_row(j, &dense(&d.tip_rows(j).0, n).transpose());
+    }
+
+    let held = bc == BoundaryCondition::ClampedFree && !free_hub;
+    let mut hub_damping = DMatrix::zeros(n, n);
+    let mut input = DMatrix::zeros(n, k);
+    let (mut reference_inertia, mut reference_friction) = (Vec::new(), Vec::new());
+    for j in 0..k {
+        let b = arm.hub_friction(j);
+        if held {
+            reference_inertia.push(mass[(j, j)]);
+            reference_friction.push(b);
+        } else {
+            add_outer(&mut hub_damping, &rel[j], b);
+            input.set_column(j, &dense(&rel[j], n));
+        }
+    }
+    let (node_x, node_field) = d.node_field(arm);
+    SecondOrder {
+        bc,
+        dof_names: d.names.clone(),
+        prescribed: if held { k } else { 0 },
+        mass,
+        stiffness,
+        hub_damping,
+        input,
+        reference_inertia,
+        reference_friction,
+        joint_angle,
+        elastic_tip,
+        absolute_tip,
+        node_x,
+        node_field,
+        rigid_modes: if held { 0 } else { k },
+        structural: arm.damping.enabled.then_some(arm.damping.structural),
+        discretisation: d,
+    }
+}
+
+/// The model of `arm` under boundary condition `bc`.
+pub fn second_order(arm: &Arm, bc: BoundaryCondition) -> SecondOrder {
+    build(arm, bc, false)
+}
+
+/// The clamped-free coordinates with every joint angle released: the
+/// clamped beam on a free motor hub, consistent (symmetric) form of
+/// physics.md §2.2. Physically the pinned-free arm.
+pub fn consistent_free_hub(arm: &Arm) -> SecondOrder {
+    let mut s = build(arm, BoundaryCondition::ClampedFree, true);
+    s.bc = BoundaryCondition::PinnedFree;
+    s
+}
+
+/// The arm's static shape under a tip force with every joint held, scaled
+/// so the tip deflects by `amplitude` (m). Nodal `(y, y')` per link node.
+pub fn tip_deflection_shape(arm: &Arm, amplitude: f64) -> Result<Vec<Vec<(f64, f64)>>, ModelError> {
+    let d = Discretisation::new(arm, BoundaryCondition::ClampedFree);
+    let k = arm.joint_count();
+    let kw = d.stiffness(arm).view((k, k), (d.size - k, d.size - k)).into_owned();
+    let tip = dense(&d.tip_rows(k - 1).0, d.size);
+    let f = tip.rows(k, d.size - k).into_owned();
+    let w = kw
+        .cholesky()
+        .ok_or(ModelError::Singular("cantilever stiffness"))?
+        .solve(&f);
+    let tip_value = f.dot(&w);
+    let scale = amplitude / tip_value;
+    let mut out = Vec::new();
+    for row in &d.nodes {
+        out.push(
+            row.iter()
+                .map(|(y, s)| {
+                    let g = |i: &Option<usize>| i.map_or(0.0, |i| w[i - k] * scale);
+                    (g(y), g(s))
+                })
+                .collect(),
+        );
+    }
+    Ok(out)
+}

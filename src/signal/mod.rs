@@ -1,0 +1,250 @@
+//! Signal analysis: amplitude spectrum, spectral peaks, decay rate, settling time.
+//!
+//! Spectrum conventions (documented for users in the README):
+//! - the mean is removed, then a periodic Hann window `w_n = 0.5 (1 - cos(2 pi n / N))`
+//!   is applied over the whole record (no zero padding, bin width `1/(N dt)`);
+//! - one-sided amplitude scaling `A_k = 2 |X_k| / sum(w)` (DC and Nyquist not
+//!   doubled), so a sinusoid of amplitude `a` centred on a bin reads `a`;
+//! - peak frequencies are refined by a parabola through the log amplitudes
+//!   of the three bins around the maximum (exact for a Gaussian lobe, within
+//!   a few percent of a bin for the Hann lobe).
+
+use rustfft::{num_complex::Complex, FftPlanner};
+
+use crate::error::ModelError;
+
+#[derive(Debug, Clone, PartialEq)]
+pub struct Spectrum {
+    /// Bin frequencies, Hz.
+    pub frequency_hz: Vec<f64>,
+    /// One-sided amplitude, in the signal's unit.
+    pub amplitude: Vec<f64>,
+    /// Bin width, Hz.
+    pub resolution_hz: f64,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
+pub struct Peak {
+    pub frequency_hz: f64,
+    pub amplitude: f64,
+}
+
+/// One-sided amplitude spectrum of `x` sampled every `dt` seconds.
+pub fn amplitude_spectrum(x: &[f64], dt: f64) -> Result<Spectrum, ModelError> {
+    let n = x.len();
+    if n < 4 {
+        return Err(ModelError::SignalTooShort(n));
+    }
+    let mean = x.iter().sum::<f64>() / n as f64;
+    let mut wsum = 0.0;
+    let mut buf: Vec<Complex<f64>> = x
+        .iter()
+        .enumerate()
+        .map(|(i, v)| {
+            let w = 0.5 * (1.0 - (std::f64::consts::TAU * i as f64 / n as f64).cos());
+            wsum += w;
+            Complex::new((v - mean) * w, 0.0)
+        })
+        .collect();
+    FftPlanner::new().plan_fft_forward(n).process(&mut buf);
+    let half = n / 2;
+    let df = 1.0 / (n as f64 * dt);
+    let amplitude = (0..=half)
+        .map(|k| {
+            let doubled = k != 0 && !(n % 2 == 0 && k == half);
+            buf[k].norm() / wsum * if doubled { 2.0 } else { 1.0 }
+        })
+        .collect();
+    Ok(Spectrum {
+        frequency_hz: (0..=half).map(|k| k as f64 * df).collect(),
+        amplitude,
+        resolution_hz: df,
+    })
+}
+
+impl Spectrum {
+    /// Local maxima at least `min_relative` of the largest, strongest first,
+    /// at most `count`, with interpolated frequencies.
+    pub fn peaks(&self, count: usize, min_relative: f64) -> Vec<Peak> {
+        let a = &self.amplitude;
+        let top = a.iter().cloned().fold(0.0, f64::max);
+        if top <= 0.0 || a.len() < 3 {
+            return Vec::new();
+        }
+        let mut peaks: Vec<Peak> = (1..a.len() - 1)
+            .filter(|&k| a[k] > a[k - 1] && a[k] >= a[k + 1] && a[k] >= min_relative * top)
+            .map(|k| {
+                let (l, c, r) = (a[k - 1].ln(), a[k].ln(), a[k + 1].ln());
+                let denom = l - 2.0 * c + r;
+                let delta = if denom.abs() > 0.0 && denom.is_finite() {
+                    (0.5 * (l - r) / denom).clamp(-0.5, 0.5)
+                } else {
+                    0.0
+                };
+                Peak {
+                    frequency_hz: (k as f64 + delta) * self.resolution_hz,
+                    amplitude: (c - 0.25 * (l - r) * delta).exp(),
+                }
+            })
+            .collect();
+        peaks.sort_by(|p, q| q.amplitude.total_cmp(&p.amplitude));
+        peaks.truncate(count);
+        peaks
+    }
+}
+
+/// Exponential decay of a free vibration.
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
+pub struct Decay {
+    /// `sigma` in `exp(-sigma t)`, 1/s.
+    pub rate_per_s: f64,
+    /// Logarithmic decrement per period of the dominant frequency.
+    pub log_decrement: f64,
+    /// `delta / sqrt(4 pi^2 + delta^2)`.
+    pub damping_ratio: f64,
+    /// Dominant frequency used for the periods, Hz.
+    pub frequency_hz: f64,
+}
+
+/// Offset the signal settles to: the mean of its last tenth, or, given the
+/// dominant period in samples, of the whole periods within that tenth (a
+/// partial period biases the mean by up to the oscillation amplitude / n).
+fn final_value(x: &[f64], period: Option<usize>) -> f64 {
+    let mut len = (x.len() / 10).max(1);
+    if let Some(p) = period.filter(|p| *p > 0 && *p <= x.len()) {
+        len = (len / p).max(1) * p;
+    }
+    let tail = &x[x.len() - len..];
+    tail.iter().sum::<f64>() / tail.len() as f64
+}
+
+/// Decay rate from the envelope: the largest extremum of `|x - x_final|` in
+/// each period of the dominant frequency, fitted as `ln(envelope) = c - sigma t` by least
+/// squares (the log decrement generalised to many periods). Envelope points
+/// below `1e-6` of the first are left out (round-off floor). `None` if fewer
+/// than three periods are usable.
+pub fn decay(x: &[f64], dt: f64) -> Option<Decay> {
+    let spectrum = amplitude_spectrum(x, dt).ok()?;
+    let f0 = spectrum.peaks(1, 0.0).first()?.frequency_hz;
+    if f0 <= 0.0 {
+        return None;
+    }
+    let period = ((1.0 / f0) / dt).round().max(2.0) as usize;
+    let offset = final_value(x, Some(period));
+    // True extrema of x (the difference changes sign), then the largest of
+    // them in each period window: the envelope, free of high-mode ripple.
+    let mut best: Vec<Option<(usize, f64)>> = vec![None; x.len() / period + 1];
+    for k in 1..x.len() - 1 {
+        let (a, b) = (x[k] - x[k - 1], x[k + 1] - x[k]);
+        if a * b < 0.0 || (a != 0.0 && b == 0.0) {
+            let v = (x[k] - offset).abs();
+            let slot = &mut best[k / period];
+            if slot.is_none_or(|(_, w)| v > w) {
+                *slot = Some((k, v));
+            }
+        }
+    }
+    let points: Vec<(f64, f64)> = best
+        .into_iter()
+        .flatten()
+        .map(|(k, v)| (k as f64 * dt, v))
+        .collect();
+    let first = points.first()?.1;
+    let points: Vec<(f64, f64)> = points
+        .into_iter()
+        .filter(|p| p.1 > 1e-6 * first && p.1 > 0.0)
+        .map(|(t, v)| (t, v.ln()))
+        .collect();
+    if points.len() < 3 {
+        return None;
+    }
+    let n = points.len() as f64;
+    let (st, sv) = points.iter().fold((0.0, 0.0), |a, p| (a.0 + p.0, a.1 + p.1));
+    let (mt, mv) = (st / n, sv / n);
+    let (mut num, mut den) = (0.0, 0.0);
+    for (t, v) in &points {
+        num += (t - mt) * (v - mv);
+        den += (t - mt) * (t - mt);
+    }
+    let rate = -num / den;
+    let delta = rate / f0;
+    Some(Decay {
+        rate_per_s: rate,
+        log_decrement: delta,
+        damping_ratio: delta / (4.0 * std::f64::consts::PI.powi(2) + delta * delta).sqrt(),
+        frequency_hz: f0,
+    })
+}
+
+/// Time after which `|x - x_final|` stays within `band` (e.g. 0.02) of its
+/// largest value. `None` if the signal is still outside the band in the
+/// last tenth of the record (it has not settled).
+pub fn settling_time(x: &[f64], dt: f64, band: f64) -> Option<f64> {
+    if x.len() < 10 {
+        return None;
+    }
+    let offset = final_value(x, None);
+    let peak = x.iter().map(|v| (v - offset).abs()).fold(0.0, f64::max);
+    if peak == 0.0 {
+        return Some(0.0);
+    }
+    let last = x.iter().rposition(|v| (v - offset).abs() > band * peak)?;
+    if last >= x.len() - x.len() / 10 {
+        return None;
+    }
+    Some((last + 1) as f64 * dt)
+}
+
+/// Largest absolute value.
+pub fn peak_abs(x: &[f64]) -> f64 {
+    x.iter().map(|v| v.abs()).fold(0.0, f64::max)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn sinusoid_on_a_bin_reads_its_amplitude_and_frequency() {
+        let dt = 1e-3;
+        let n = 4000;
+        let f = 12.5; // 50 bins of 0.25 Hz
+        let x: Vec<f64> = (0..n)
+            .map(|i| 0.3 * (std::f64::consts::TAU * f * i as f64 * dt).cos())
+            .collect();
+        let s = amplitude_spectrum(&x, dt).unwrap();
+        let p = s.peaks(1, 0.0)[0];
+        assert!((p.frequency_hz - f).abs() < 1e-9, "{p:?}");
+        assert!((p.amplitude - 0.3).abs() < 1e-9, "{p:?}");
+    }
+
+    #[test]
+    fn off_bin_sinusoid_is_located_within_a_tenth_of_a_bin() {
+        let dt = 1e-3;
+        let n = 4000;
+        let f = 12.6; // 50.4 bins
+        let x: Vec<f64> = (0..n)
+            .map(|i| (std::f64::consts::TAU * f * i as f64 * dt).sin())
+            .collect();
+        let s = amplitude_spectrum(&x, dt).unwrap();
+        let p = s.peaks(1, 0.0)[0];
+        assert!((p.frequency_hz - f).abs() < 0.1 * s.resolution_hz, "{p:?}");
+    }
+
+    #[test]
+    fn decay_of_a_damped_sinusoid() {
+        let dt = 1e-3;
+        let (sigma, f) = (0.4, 3.0);
+        let x: Vec<f64> = (0..20000)
+            .map(|i| {
+                let t = i as f64 * dt;
+                (-sigma * t).exp() * (std::f64::consts::TAU * f * t).cos()
+            })
+            .collect();
+        let d = decay(&x, dt).unwrap();
+        assert!((d.rate_per_s - sigma).abs() < 2e-3 * sigma, "{d:?}");
+        let ts = settling_time(&x, dt, 0.02).unwrap();
+        // exp(-sigma t) = 0.02  ->  t = 9.78 s; within one period.
+        assert!((ts - (50f64).ln() / sigma).abs() < 1.0 / f, "{ts}");
+    }
+}

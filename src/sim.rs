@@ -1,0 +1,741 @@
+//! Time response of one boundary-condition model.
+//!
+//! The model is realised in scaled modal coordinates of its free partition,
+//!
+//! ```text
+//! x = [q_p, q_p', p, eta'],   p_k = omega_k eta_k (flexible), p_k = eta_k (rigid)
+//! q_p''  = R^-1 (u - b q_p')                         servo reference (clamped-free)
+//! eta_k'' = -omega_k p_k - (D eta')_k + (Phi^T B u)_k - (Phi^T M_fp q_p'')_k
+//! ```
+//!
+//! so that each undamped flexible mode is a pure rotation of `(p_k, eta_k')`
+//! and the total energy `1/2 q'^T M q' + 1/2 q^T K q` is a sparse quadratic
+//! form of the state. The realisation is discretised exactly
+//! ([`crate::integrate`]) at the sample interval. Every output (joint angle,
+//! elastic and absolute tip displacement, their velocities and their
+//! accelerations from the equations of motion, joint torque) is a linear
+//! function of `[x; u]`.
+
+use nalgebra::{DMatrix, DVector, RowDVector};
+
+use crate::error::ModelError;
+use crate::integrate::Propagator;
+use crate::modal::{modal_basis, ModalBasis, Mode};
+use crate::model::{self, Arm, BoundaryCondition, SecondOrder};
+use crate::statespace::StateSpace;
+
+/// How the arm is set in motion at `t = 0`.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Excitation {
+    /// Static shape under a tip force with every joint held, tip deflected by
+    /// `amplitude` (m), released at rest.
+    TipDeflection { amplitude: f64 },
+    /// Joint torque `torque` (N m, link side) at `joint` (0-based) during
+    /// `duration` seconds (rounded to whole samples).
+    TorquePulse {
+        joint: usize,
+        torque: f64,
+        duration: f64,
+    },
+    /// Joint torque from `t = 0` on.
+    TorqueStep { joint: usize, torque: f64 },
+    None,
+}
+
+impl Excitation {
+    fn joint(&self) -> Option<usize> {
+        match *self {
+            Excitation::TorquePulse { joint, .. } | Excitation::TorqueStep { joint, .. } => {
+                Some(joint)
+            }
+            _ => None,
+        }
+    }
+}
+
+/// Outputs per joint, in this order (the CSV and state-space column order).
+pub const JOINT_OUTPUTS: [&str; 10] = [
+    "theta", "theta_vel", "theta_acc", "w", "w_vel", "w_acc", "y", "y_vel", "y_acc", "torque",
+];
+
+/// Output names for `joints` joints: `theta1, theta1_vel, ..., torque1, theta2, ...`.
+pub fn output_names(joints: usize) -> Vec<String> {
+    (1..=joints)
+        .flat_map(|j| JOINT_OUTPUTS.iter().map(move |o| insert_index(o, j)))
+        .collect()
+}
+
+fn insert_index(output: &str, joint: usize) -> String {
+    match output.split_once('_') {
+        Some((base, suffix)) => format!("{base}{joint}_{suffix}"),
+        None => format!("{output}{joint}"),
+    }
+}
+
+/// Linear maps from `[x; u]` to coordinates, velocities, accelerations.
+struct Kinematics {
+    q: DMatrix<f64>,
+    qd: DMatrix<f64>,
+    qdd: DMatrix<f64>,
+}
+
+/// Sparse quadratic form `1/2 v^T Q v` (upper triangle, doubled off-diagonal).
+#[derive(Debug, Clone)]
+struct Quadratic(Vec<(usize, usize, f64)>);
+
+impl Quadratic {
+    fn from_dense(q: &DMatrix<f64>) -> Self {
+        let scale = q.abs().max();
+        let mut terms = Vec::new();
+        for i in 0..q.nrows() {
+            for j in i..q.ncols() {
+                let v = if i == j { q[(i, j)] } else { q[(i, j)] + q[(j, i)] };
+                if v.abs() > 1e-13 * scale {
+                    terms.push((i, j, 0.5 * v));
+                }
+            }
+        }
+        Quadratic(terms)
+    }
+
+    fn eval(&self, v: &[f64]) -> f64 {
+        self.0.iter().map(|&(i, j, c)| c * v[i] * v[j]).sum()
+    }
+}
+
+/// One boundary-condition model, analysed and discretised.
+#[derive(Debug, Clone)]
+pub struct Simulator {
+    pub system: SecondOrder,
+    pub basis: ModalBasis,
+    /// Modal realisation `x' = A x + B u`, `y = C x + D u`.
+    pub realisation: StateSpace,
+    kin_q: DMatrix<f64>,
+    kin_qd: DMatrix<f64>,
+    output: DMatrix<f64>,
+    energy: Quadratic,
+    propagator: Propagator,
+    arm: Arm,
+}
+
+impl Simulator {
+    /// Builds, analyses and discretises `arm` under `bc` at `dt` seconds.
+    pub fn new(arm: &Arm, bc: BoundaryCondition, dt: f64) -> Result<Self, ModelError> {
+        if !(dt.is_finite() && dt > 0.0) {
+            return Err(ModelError::OutOfRange {
+                what: "sample interval",
+                index: 0,
+                value: dt,
+                allowed: "a finite number > 0",
+            });
+        }
+        let system = model::second_order(arm, bc);
+        let basis = modal_basis(&system)?;
+        let (realisation, kin) = modal_realisation(&system, &basis);
+        let n_x = realisation.a.nrows();
+        let energy_form = kin.qd.transpose() * &system.mass * &kin.qd
+            + kin.q.transpose() * &system.stiffness * &kin.q;
+        let energy = Quadratic::from_dense(&energy_form);
+        let mut output = DMatrix::zeros(realisation.c.nrows(), n_x + realisation.b.ncols());
+        output.view_mut((0, 0), realisation.c.shape()).copy_from(&realisation.c);
+        output
+            .view_mut((0, n_x), realisation.d.shape())
+            .copy_from(&realisation.d);
+        let propagator = Propagator::new(&realisation.a, &realisation.b, dt);
+        Ok(Simulator {
+            system,
+            basis,
+            realisation,
+            kin_q: kin.q,
+            kin_qd: kin.qd,
+            output,
+            energy,
+            propagator,
+            arm: arm.clone(),
+        })
+    }
+
+    pub fn bc(&self) -> BoundaryCondition {
+        self.system.bc
+    }
+
+    pub fn arm(&self) -> &Arm {
+        &self.arm
+    }
+
+    pub fn dt(&self) -> f64 {
+        self.propagator.dt
+    }
+
+    pub fn joints(&self) -> usize {
+        self.system.joints()
+    }
+
+    pub fn modes(&self) -> Vec<Mode> {
+        self.basis.modes()
+    }
+
+    /// Size of the augmented state `[x; u]`.
+    pub fn state_size(&self) -> usize {
+        self.propagator.size()
+    }
+
+    fn plant_states(&self) -> usize {
+        self.propagator.states()
+    }
+
+    /// Augmented state from physical coordinates, velocities and inputs.
+    pub fn state_from_physical(
+        &self,
+        q: &DVector<f64>,
+        qd: &DVector<f64>,
+        u: &DVector<f64>,
+    ) -> DVector<f64> {
+        let p = self.system.prescribed;
+        let nf = self.system.free();
+        let mf = self
+            .system
+            .mass
+            .view((p, p), (nf, nf))
+            .into_owned();
+        let eta = self.basis.project(&mf, &q.rows(p, nf).into_owned());
+        let eta_d = self.basis.project(&mf, &qd.rows(p, nf).into_owned());
+        let mut z = DVector::zeros(self.state_size());
+        for i in 0..p {
+            z[i] = q[i];
+            z[p + i] = qd[i];
+        }
+        for k in 0..nf {
+            z[2 * p + k] = eta[k] * scale(self.basis.omega[k]);
+            z[2 * p + nf + k] = eta_d[k];
+        }
+        z.rows_mut(self.plant_states(), u.len()).copy_from(u);
+        z
+    }
+
+    /// Physical coordinates and velocities of an augmented state.
+    pub fn physical(&self, z: &DVector<f64>) -> (DVector<f64>, DVector<f64>) {
+        (&self.kin_q * z, &self.kin_qd * z)
+    }
+
+    /// Absolute displacement at every node (m), at positions `system.node_x`.
+    pub fn node_displacement(&self, z: &DVector<f64>) -> DVector<f64> {
+        &self.system.node_field * (&self.kin_q * z)
+    }
+
+    /// Total mechanical energy of an augmented state, J.
+    pub fn energy(&self, z: &[f64]) -> f64 {
+        self.energy.eval(z)
+    }
+
+    /// The state at rest released from the excitation (inputs zero).
+    pub fn initial_state(&self, excitation: &Excitation) -> Result<DVector<f64>, ModelError> {
+        let n = self.system.size();
+        let k = self.joints();
+        if let Some(j) = excitation.joint() {
+            if j >= k {
+                return Err(ModelError::ExcitationJoint {
+                    joint: j + 1,
+                    joints: k,
+                });
+            }
+        }
+        let q = match *excitation {
+            Excitation::TipDeflection { amplitude } => {
+                let shape = model::tip_deflection_shape(&self.arm, amplitude)?;
+                self.system.coordinates_from_nodal(&shape)
+            }
+            _ => DVector::zeros(n),
+        };
+        Ok(self.state_from_physical(&q, &DVector::zeros(n), &DVector::zeros(k)))
+    }
+
+    /// Input schedule: `(first sample, joint torques)` segments.
+    pub fn schedule(&self, excitation: &Excitation) -> Vec<(u64, DVector<f64>)> {
+        let k = self.joints();
+        let torque = |j: usize, t: f64| {
+            let mut u = DVector::zeros(k);
+            u[j] = t;
+            u
+        };
+        match *excitation {
+            Excitation::TorquePulse {
+                joint,
+                torque: t,
+                duration,
+            } => {
+                let end = (duration / self.dt()).round().max(0.0) as u64;
+                vec![(0, torque(joint, t)), (end, DVector::zeros(k))]
+            }
+            Excitation::TorqueStep { joint, torque: t } => vec![(0, torque(joint, t))],
+            _ => vec![(0, DVector::zeros(k))],
+        }
+    }
+
+    /// A stepper at the start of the response to `excitation`.
+    pub fn start(&self, excitation: &Excitation) -> Result<Stepper, ModelError> {
+        let z0 = self.initial_state(excitation)?;
+        Ok(Stepper::new(self, z0, self.schedule(excitation)))
+    }
+
+    /// The response to `excitation` over `samples` samples.
+    pub fn run(&self, excitation: &Excitation, samples: usize) -> Result<Response, ModelError> {
+        let mut stepper = self.start(excitation)?;
+        let mut response = Response::new(self.bc(), self.joints(), samples);
+        stepper.advance(self, samples, &mut response)?;
+        Ok(response)
+    }
+
+    /// The physical state-space model `x = [q; q']` (see [`physical_state_space`]).
+    pub fn physical_state_space(&self) -> StateSpace {
+        physical_state_space(&self.system, &self.basis)
+    }
+}
+
+fn scale(omega: f64) -> f64 {
+    if omega > 0.0 {
+        omega
+    } else {
+        1.0
+    }
+}
+
+/// Outputs of a set of samples, one column per output.
+#[derive(Debug, Clone)]
+pub struct Response {
+    pub bc: BoundaryCondition,
+    /// Sample times, s.
+    pub time: Vec<f64>,
+    /// Output names, [`output_names`].
+    pub names: Vec<String>,
+    /// `columns[i][k]`: output `i` at sample `k`.
+    pub columns: Vec<Vec<f64>>,
+    /// Total mechanical energy, J.
+    pub energy: Vec<f64>,
+}
+
+/// The kinds of joint signal.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Quantity {
+    /// `theta_i`, rad.
+    JointAngle,
+    /// `w_i`, m.
+    ElasticDeflection,
+    /// `y_i`, m.
+    AbsoluteDisplacement,
+}
+
+/// `0` position, `1` velocity, `2` acceleration.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Derivative {
+    Position = 0,
+    Velocity = 1,
+    Acceleration = 2,
+}
+
+impl Response {
+    pub fn new(bc: BoundaryCondition, joints: usize, capacity: usize) -> Self {
+        let names = output_names(joints);
+        Response {
+            bc,
+            time: Vec::with_capacity(capacity),
+            columns: names.iter().map(|_| Vec::with_capacity(capacity)).collect(),
+            names,
+            energy: Vec::with_capacity(capacity),
+        }
+    }
+
+    pub fn len(&self) -> usize {
+        self.time.len()
+    }
+
+    pub fn is_empty(&self) -> bool {
+        self.time.is_empty()
+    }
+
+    pub fn joints(&self) -> usize {
+        self.columns.len() / JOINT_OUTPUTS.len()
+    }
+
+    /// Joint `joint` (0-based) signal.
+    pub fn signal(&self, joint: usize, quantity: Quantity, derivative: Derivative) -> &[f64] {
+        let base = match quantity {
+            Quantity::JointAngle => 0,
+            Quantity::ElasticDeflection => 3,
+            Quantity::AbsoluteDisplacement => 6,
+        };
+        &self.columns[joint * JOINT_OUTPUTS.len() + base + derivative as usize]
+    }
+
+    /// Joint torque (link side), N m.
+    pub fn torque(&self, joint: usize) -> &[f64] {
+        &self.columns[joint * JOINT_OUTPUTS.len() + 9]
+    }
+
+    /// Drops every sample before `keep_from`.
+    pub fn drain_front(&mut self, keep_from: usize) {
+        let n = keep_from.min(self.len());
+        self.time.drain(..n);
+        self.energy.drain(..n);
+        for c in &mut self.columns {
+            c.drain(..n);
+        }
+    }
+}
+
+/// Columns computed per chunk.
+const CHUNK: usize = 1024;
+
+/// Streams the response sample by sample, in blocks.
+#[derive(Debug, Clone)]
+pub struct Stepper {
+    buf: DMatrix<f64>,
+    /// Valid consecutive columns at the front of `buf` (the last one is the
+    /// most recent emitted sample).
+    keep: usize,
+    /// State of the next sample when it is not `P` times the last one (at
+    /// the start, after an input switch, after the state was set).
+    pending: Option<DVector<f64>>,
+    next_sample: u64,
+    schedule: Vec<(u64, DVector<f64>)>,
+    outputs: DMatrix<f64>,
+}
+
+impl Stepper {
+    fn new(sim: &Simulator, z0: DVector<f64>, schedule: Vec<(u64, DVector<f64>)>) -> Self {
+        let n = sim.state_size();
+        let mut stepper = Stepper {
+            buf: DMatrix::zeros(n, sim.propagator.block() + CHUNK),
+            keep: 0,
+            pending: None,
+            next_sample: 0,
+            schedule,
+            outputs: DMatrix::zeros(sim.output.nrows(), CHUNK + sim.propagator.block()),
+        };
+        stepper.set_state(sim, z0);
+        stepper
+    }
+
+    /// Index of the next sample to be produced.
+    pub fn next_sample(&self) -> u64 {
+        self.next_sample
+    }
+
+    fn input_at(&self, sample: u64) -> Option<&DVector<f64>> {
+        self.schedule
+            .iter()
+            .rev()
+            .find(|(s, _)| *s <= sample)
+            .map(|(_, u)| u)
+    }
+
+    fn next_switch(&self) -> u64 {
+        self.schedule
+            .iter()
+            .map(|(s, _)| *s)
+            .find(|s| *s > self.next_sample)
+            .unwrap_or(u64::MAX)
+    }
+
+    /// Replaces the state of the next sample (inputs taken from the schedule).
+    pub fn set_state(&mut self, sim: &Simulator, mut z: DVector<f64>) {
+        let nx = sim.plant_states();
+        if let Some(u) = self.input_at(self.next_sample) {
+            z.rows_mut(nx, u.len()).copy_from(u);
+        }
+        self.pending = Some(z);
+        self.keep = 0;
+    }
+
+    /// The state of the next sample to be produced.
+    pub fn state(&self, sim: &Simulator) -> DVector<f64> {
+        match &self.pending {
+            Some(z) => z.clone(),
+            None => sim.propagator.step(&self.buf.column(self.keep - 1).into_owned()),
+        }
+    }
+
+    /// Continues with a new simulator (rebuilt model) from the same physical
+    /// state: coordinates and velocities are carried over.
+    pub fn rebase(&mut self, old: &Simulator, new: &Simulator) {
+        let z = self.state(old);
+        let (q, qd) = old.physical(&z);
+        let u = DVector::zeros(new.joints());
+        let z_new = new.state_from_physical(&q, &qd, &u);
+        self.buf = DMatrix::zeros(new.state_size(), new.propagator.block() + CHUNK);
+        self.outputs = DMatrix::zeros(new.output.nrows(), self.buf.ncols());
+        self.set_state(new, z_new);
+    }
+
+    /// Adds `dz` (plant part) to the state of the next sample.
+    pub fn perturb(&mut self, sim: &Simulator, dz: &DVector<f64>) {
+        let mut z = self.state(sim);
+        let nx = sim.plant_states();
+        for i in 0..nx {
+            z[i] += dz[i];
+        }
+        self.set_state(sim, z);
+    }
+
+    /// Produces the next `count` samples into `out`. Stops with an error at
+    /// the first non-finite value.
+    pub fn advance(
+        &mut self,
+        sim: &Simulator,
+        mut count: usize,
+        out: &mut Response,
+    ) -> Result<(), ModelError> {
+        let nx = sim.plant_states();
+        let block = sim.propagator.block();
+        while count > 0 {
+            let until_switch = self.next_switch() - self.next_sample;
+            let n = (count as u64).min(until_switch) as usize;
+            let (known, offset) = match self.pending.take() {
+                Some(z) => {
+                    self.buf.set_column(0, &z);
+                    (1, 0)
+                }
+                None => (self.keep, self.keep),
+            };
+            let width = self.buf.ncols().min(offset + n);
+            sim.propagator.fill(&mut self.buf, known, width);
+            let emitted = width - offset;
+            let zs = self.buf.columns(offset, emitted);
+            let mut ys = self.outputs.columns_mut(0, emitted);
+            ys.gemm(1.0, &sim.output, &zs, 0.0);
+            for c in 0..emitted {
+                let sample = self.next_sample + c as u64;
+                let t = sample as f64 * sim.dt();
+                let col = self.buf.column(offset + c);
+                let energy = sim.energy(col.as_slice());
+                let ys = self.outputs.column(c);
+                if !energy.is_finite() || ys.iter().any(|v| !v.is_finite()) {
+                    let what = ys
+                        .iter()
+                        .position(|v| !v.is_finite())
+                        .map_or("energy".to_string(), |i| out.names[i].clone());
+                    return Err(ModelError::NonFinite { what, time: t });
+                }
+                out.time.push(t);
+                out.energy.push(energy);
+                for (i, v) in ys.iter().enumerate() {
+                    out.columns[i].push(*v);
+                }
+            }
+            self.next_sample += emitted as u64;
+            count -= emitted;
+            let keep = width.min(block);
+            let tail = self.buf.columns(width - keep, keep).into_owned();
+            self.buf.columns_mut(0, keep).copy_from(&tail);
+            self.keep = keep;
+            if self.next_sample == self.next_switch_from(self.next_sample - 1) {
+                // The input changes at this sample: the next state is P z_last
+                // with the new input held from here on.
+                let mut z = sim
+                    .propagator
+                    .step(&self.buf.column(keep - 1).into_owned());
+                if let Some(u) = self.input_at(self.next_sample) {
+                    z.rows_mut(nx, u.len()).copy_from(u);
+                }
+                self.pending = Some(z);
+                self.keep = 0;
+            }
+        }
+        Ok(())
+    }
+
+    fn next_switch_from(&self, sample: u64) -> u64 {
+        self.schedule
+            .iter()
+            .map(|(s, _)| *s)
+            .find(|s| *s > sample)
+            .unwrap_or(u64::MAX)
+    }
+}
+
+/// Builds the kinematic maps and the modal realisation.
+fn modal_realisation(sys: &SecondOrder, basis: &ModalBasis) -> (StateSpace, Kinematics) {
+    let n = sys.size();
+    let p = sys.prescribed;
+    let nf = sys.free();
+    let k = sys.joints();
+    let nx = 2 * p + 2 * nf;
+    let nxu = nx + k;
+    let (ip, ipv, ie, iev, iu) = (0, p, 2 * p, 2 * p + nf, nx);
+    let phi = &basis.shapes;
+
+    // q_p'' over [x; u]
+    let mut qp_dd = DMatrix::zeros(p, nxu);
+    for i in 0..p {
+        let r = sys.reference_inertia[i];
+        qp_dd[(i, ipv + i)] = -sys.reference_friction[i] / r;
+        qp_dd[(i, iu + i)] = 1.0 / r;
+    }
+    // eta'' over [x; u]
+    let mut eta_dd = DMatrix::zeros(nf, nxu);
+    for kk in basis.rigid..nf {
+        eta_dd[(kk, ie + kk)] = -basis.omega[kk];
+    }
+    eta_dd
+        .view_mut((0, iev), (nf, nf))
+        .copy_from(&(-&basis.damping));
+    let bf = sys.input.rows(p, nf);
+    eta_dd
+        .view_mut((0, iu), (nf, k))
+        .copy_from(&(phi.transpose() * bf));
+    if p > 0 {
+        let mfp = sys.mass.view((p, 0), (nf, p));
+        eta_dd -= phi.transpose() * mfp * &qp_dd;
+    }
+
+    let mut q = DMatrix::zeros(n, nxu);
+    let mut qd = DMatrix::zeros(n, nxu);
+    let mut qdd = DMatrix::zeros(n, nxu);
+    for i in 0..p {
+        q[(i, ip + i)] = 1.0;
+        qd[(i, ipv + i)] = 1.0;
+    }
+    qdd.rows_mut(0, p).copy_from(&qp_dd);
+    for kk in 0..nf {
+        let s = scale(basis.omega[kk]);
+        for r in 0..nf {
+            q[(p + r, ie + kk)] = phi[(r, kk)] / s;
+            qd[(p + r, iev + kk)] = phi[(r, kk)];
+        }
+    }
+    qdd.rows_mut(p, nf).copy_from(&(phi * &eta_dd));
+
+    // d/dt x
+    let mut ab = DMatrix::zeros(nx, nxu);
+    for i in 0..p {
+        ab[(ip + i, ipv + i)] = 1.0;
+    }
+    ab.rows_mut(ipv, p).copy_from(&qp_dd);
+    for kk in 0..nf {
+        ab[(ie + kk, iev + kk)] = scale(basis.omega[kk]);
+    }
+    ab.rows_mut(iev, nf).copy_from(&eta_dd);
+
+    let kin = Kinematics { q, qd, qdd };
+    let (c, d) = outputs(sys, &kin, nx);
+    let mut states = Vec::new();
+    for i in 0..p {
+        states.push(sys.dof_names[i].clone());
+    }
+    for i in 0..p {
+        states.push(format!("{}_vel", sys.dof_names[i]));
+    }
+    for kk in 0..nf {
+        states.push(format!("mode{}_p", kk + 1));
+    }
+    for kk in 0..nf {
+        states.push(format!("mode{}_vel", kk + 1));
+    }
+    let ss = StateSpace {
+        a: ab.columns(0, nx).into_owned(),
+        b: ab.columns(nx, k).into_owned(),
+        c,
+        d,
+        states,
+        inputs: (1..=k).map(|j| format!("tau{j}")).collect(),
+        outputs: output_names(k),
+    };
+    (ss, kin)
+}
+
+/// Output matrices `(C, D)` from the kinematic maps over `[x; u]`.
+fn outputs(sys: &SecondOrder, kin: &Kinematics, nx: usize) -> (DMatrix<f64>, DMatrix<f64>) {
+    let k = sys.joints();
+    let p = sys.prescribed;
+    let nxu = kin.q.ncols();
+    let mut rows = DMatrix::zeros(k * JOINT_OUTPUTS.len(), nxu);
+    for j in 0..k {
+        let base = j * JOINT_OUTPUTS.len();
+        let maps = [&sys.joint_angle, &sys.elastic_tip, &sys.absolute_tip];
+        for (m, map) in maps.iter().enumerate() {
+            let row = map.row(j);
+            rows.set_row(base + 3 * m, &(row * &kin.q));
+            rows.set_row(base + 3 * m + 1, &(row * &kin.qd));
+            rows.set_row(base + 3 * m + 2, &(row * &kin.qdd));
+        }
+        let torque = if j < p {
+            // Servo torque: the prescribed coordinate's row of the equations
+            // of motion, M_j. q'' + b_j q_j'.
+            sys.mass.row(j) * &kin.qdd + kin.qd.row(j) * sys.reference_friction[j]
+        } else {
+            let mut t = RowDVector::zeros(nxu);
+            t[nx + j] = 1.0;
+            t
+        };
+        rows.set_row(base + 9, &torque);
+    }
+    (
+        rows.columns(0, nx).into_owned(),
+        rows.columns(nx, k).into_owned(),
+    )
+}
+
+/// The state-space model in physical coordinates, `x = [q; q']`.
+///
+/// ```text
+/// q_p'' = R^-1 (u - b q_p')
+/// q_f'' = M_ff^-1 (B_f u - C_ff q_f' - K_ff q_f - M_fp q_p''),
+/// C_ff = M_ff Phi D Phi^T M_ff   (hub friction plus structural damping)
+/// ```
+pub fn physical_state_space(sys: &SecondOrder, basis: &ModalBasis) -> StateSpace {
+    let n = sys.size();
+    let p = sys.prescribed;
+    let nf = sys.free();
+    let k = sys.joints();
+    let nx = 2 * n;
+    let nxu = nx + k;
+    let mff = sys.mass.view((p, p), (nf, nf)).into_owned();
+    let kff = sys.stiffness.view((p, p), (nf, nf)).into_owned();
+    let mphi = &mff * &basis.shapes;
+    let cff = &mphi * &basis.damping * mphi.transpose();
+    // M_ff^-1 = Phi Phi^T (mass-normalised modes).
+    let minv = &basis.shapes * basis.shapes.transpose();
+
+    let mut qp_dd = DMatrix::zeros(p, nxu);
+    for i in 0..p {
+        let r = sys.reference_inertia[i];
+        qp_dd[(i, n + i)] = -sys.reference_friction[i] / r;
+        qp_dd[(i, nx + i)] = 1.0 / r;
+    }
+    let mut force = DMatrix::zeros(nf, nxu);
+    force.view_mut((0, p), (nf, nf)).copy_from(&(-&kff));
+    force.view_mut((0, n + p), (nf, nf)).copy_from(&(-&cff));
+    force
+        .view_mut((0, nx), (nf, k))
+        .copy_from(&sys.input.rows(p, nf));
+    if p > 0 {
+        force -= sys.mass.view((p, 0), (nf, p)) * &qp_dd;
+    }
+    let qf_dd = minv * force;
+
+    let mut q = DMatrix::zeros(n, nxu);
+    let mut qd = DMatrix::zeros(n, nxu);
+    let mut qdd = DMatrix::zeros(n, nxu);
+    for i in 0..n {
+        q[(i, i)] = 1.0;
+        qd[(i, n + i)] = 1.0;
+    }
+    qdd.rows_mut(0, p).copy_from(&qp_dd);
+    qdd.rows_mut(p, nf).copy_from(&qf_dd);
+    let mut ab = DMatrix::zeros(nx, nxu);
+    ab.rows_mut(0, n).copy_from(&qd.rows(0, n));
+    ab.rows_mut(n, n).copy_from(&qdd);
+    let kin = Kinematics { q, qd, qdd };
+    let (c, d) = outputs(sys, &kin, nx);
+    let mut states = sys.dof_names.clone();
+    states.extend(sys.dof_names.iter().map(|s| format!("{s}_vel")));
+    StateSpace {
+        a: ab.columns(0, nx).into_owned(),
+        b: ab.columns(nx, k).into_owned(),
+        c,
+        d,
+        states,
+        inputs: (1..=k).map(|j| format!("tau{j}")).collect(),
+        outputs: output_names(k),
+    }
+}

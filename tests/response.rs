@@ -1,0 +1,177 @@
+//! Time response: energy, damping, spectrum, and the two realisations.
+
+mod common;
+use common::*;
+use flexarm::model::{BoundaryCondition, Damping, Payload, Structural};
+use flexarm::signal;
+use flexarm::sim::{Derivative, Excitation, Quantity, Simulator};
+use nalgebra::DVector;
+
+/// Damping off: the exact discretisation conserves total energy (the only
+/// error is round-off, ~1e-16 per step) to 1e-9 over 10^5 samples, for both
+/// boundary conditions of a 3-link arm with payload and motor masses.
+#[test]
+fn energy_is_conserved_without_damping() {
+    let arm = three_link(6, undamped());
+    for bc in BoundaryCondition::BOTH {
+        let sim = Simulator::new(&arm, bc, 1e-3).unwrap();
+        let r = sim.run(&Excitation::TipDeflection { amplitude: 0.02 }, 100_000).unwrap();
+        let e0 = r.energy[0];
+        assert!(e0 > 0.0);
+        let drift = r.energy.iter().map(|e| (e - e0).abs()).fold(0.0, f64::max) / e0;
+        assert!(drift < 1e-9, "{bc}: energy drift {drift:e}");
+        // Not a frozen system: the last link's tip deflection swings through
+        // most of its initial value (pinned-free oscillates about the offset
+        // that the released shape leaves in the rigid modes).
+        let w = r.signal(2, Quantity::ElasticDeflection, Derivative::Position);
+        let range = w.iter().cloned().fold(f64::MIN, f64::max) - w.iter().cloned().fold(f64::MAX, f64::min);
+        assert!(range > 0.5 * w[0].abs(), "{bc}: tip deflection range {range}");
+    }
+}
+
+/// Released from the static tip-deflection shape, the initial energy is the
+/// strain energy of that shape, F * delta / 2, for both conditions alike.
+#[test]
+fn initial_energy_is_the_static_strain_energy() {
+    let arm = three_link(6, undamped());
+    let p = Simulator::new(&arm, BoundaryCondition::PinnedFree, 1e-3).unwrap();
+    let c = Simulator::new(&arm, BoundaryCondition::ClampedFree, 1e-3).unwrap();
+    let ex = Excitation::TipDeflection { amplitude: 0.01 };
+    let ep = p.run(&ex, 2).unwrap().energy[0];
+    let ec = c.run(&ex, 2).unwrap().energy[0];
+    assert!(rel(ep, ec) < 1e-10, "{ep} vs {ec}");
+}
+
+/// A mode-k initial shape in the clamped-free model decays at
+/// zeta * omega_k: measured by the envelope log decrement to 1 %.
+#[test]
+fn decay_rate_of_each_mode_matches_its_damping_ratio() {
+    let zeta = 0.02;
+    let damping = Damping { enabled: true, structural: Structural::ModalRatio(zeta) };
+    let arm = single_link(0.5, 12, 0.0, Payload::default(), damping);
+    let sim = Simulator::new(&arm, BoundaryCondition::ClampedFree, 2e-4).unwrap();
+    let n = sim.system.size();
+    for mode in 0..3 {
+        let omega = sim.basis.omega[mode];
+        let shape = sim.basis.shapes.column(mode).into_owned();
+        let mut q = DVector::zeros(n);
+        q.rows_mut(1, n - 1).copy_from(&shape);
+        let z = sim.state_from_physical(&q, &DVector::zeros(n), &DVector::zeros(1));
+        let mut stepper = sim.start(&Excitation::None).unwrap();
+        stepper.set_state(&sim, z);
+        let periods = 40.0;
+        let samples = (periods * std::f64::consts::TAU / omega / 2e-4) as usize;
+        let mut r = flexarm::sim::Response::new(sim.bc(), 1, samples);
+        stepper.advance(&sim, samples, &mut r).unwrap();
+        let w = r.signal(0, Quantity::ElasticDeflection, Derivative::Position);
+        let d = signal::decay(w, 2e-4).unwrap();
+        assert!(rel(d.rate_per_s, zeta * omega) < 0.01, "mode {}: {} vs {}", mode + 1, d.rate_per_s, zeta * omega);
+        // The modal report agrees exactly.
+        assert!(rel(sim.modes()[mode].damping_ratio, zeta) < 1e-12);
+    }
+}
+
+/// Free response: the dominant spectral peak of w_1 is the first flexible
+/// natural frequency, within one bin.
+#[test]
+fn dominant_peak_of_w1_is_the_first_flexible_frequency() {
+    let arm = single_link(0.5, 10, 2e-3, Payload::default(), Damping::default());
+    for bc in BoundaryCondition::BOTH {
+        let sim = Simulator::new(&arm, bc, 1e-3).unwrap();
+        let r = sim.run(&Excitation::TipDeflection { amplitude: 0.01 }, 20_000).unwrap();
+        let w = r.signal(0, Quantity::ElasticDeflection, Derivative::Position);
+        let s = signal::amplitude_spectrum(w, 1e-3).unwrap();
+        let peak = s.peaks(1, 0.0)[0];
+        let f1 = sim.modes().iter().find(|m| !m.rigid).unwrap().frequency_hz;
+        assert!((peak.frequency_hz - f1).abs() < s.resolution_hz, "{bc}: {peak:?} vs {f1}");
+    }
+}
+
+/// The modal realisation used for stepping and the physical state space
+/// (x = [q; q']) are the same system: same eigenvalues, and the same
+/// outputs when the physical model is stepped independently with the
+/// matrix exponential of its own A.
+#[test]
+fn modal_and_physical_realisations_agree() {
+    let arm = three_link(3, Damping::default());
+    for bc in BoundaryCondition::BOTH {
+        let sim = Simulator::new(&arm, bc, 1e-3).unwrap();
+        let phys = sim.physical_state_space();
+        let mut ev_m: Vec<f64> = sim.realisation.a.complex_eigenvalues().iter().map(|l| l.norm()).collect();
+        let mut ev_p: Vec<f64> = phys.a.complex_eigenvalues().iter().map(|l| l.norm()).collect();
+        ev_m.sort_by(f64::total_cmp);
+        ev_p.sort_by(f64::total_cmp);
+        // Backward-stable bound: eigenvalues of the physical A (norm ~1e10
+        // from the stiffest element modes, and non-normal) carry an absolute
+        // error ~eps ||A|| and a relative one amplified by the eigenvector
+        // condition; 1e-6 covers both. The time-domain check below is tighter.
+        let floor = 100.0 * f64::EPSILON * phys.a.norm();
+        for (a, b) in ev_m.iter().zip(&ev_p) {
+            assert!((a - b).abs() < 1e-6 * a.abs() + floor, "{bc}: {a} vs {b}");
+        }
+        // Step the physical model with a torque step at joint 2.
+        let ex = Excitation::TorquePulse { joint: 1, torque: 0.05, duration: 0.02 };
+        let r = sim.run(&ex, 200).unwrap();
+        let dt = 1e-3;
+        let n = phys.a.nrows();
+        let prop = flexarm::integrate::Propagator::new(&phys.a, &phys.b, dt);
+        let mut z = DVector::zeros(n + 3);
+        for k in 0..200 {
+            let u = if k < 20 { 0.05 } else { 0.0 };
+            z[n + 1] = u;
+            let y = &phys.c * z.rows(0, n) + &phys.d * z.rows(n, 3);
+            for (i, name) in phys.outputs.iter().enumerate() {
+                let a = r.columns[i][k];
+                let scale = r.columns[i].iter().map(|v| v.abs()).fold(1e-12, f64::max);
+                assert!((a - y[i]).abs() < 1e-6 * scale, "{bc} {name} sample {k}: {a} vs {}", y[i]);
+            }
+            z = prop.step(&z);
+        }
+    }
+}
+
+/// Accelerations come from the equations of motion; they must agree with
+/// the derivative of the velocity (central differences, O(dt^2)).
+#[test]
+fn accelerations_are_consistent_with_velocities() {
+    let arm = three_link(4, Damping::default());
+    for bc in BoundaryCondition::BOTH {
+        let dt = 1e-5;
+        let sim = Simulator::new(&arm, bc, dt).unwrap();
+        let r = sim.run(&Excitation::TipDeflection { amplitude: 0.01 }, 2000).unwrap();
+        for j in 0..3 {
+            for q in [Quantity::JointAngle, Quantity::ElasticDeflection, Quantity::AbsoluteDisplacement] {
+                let v = r.signal(j, q, Derivative::Velocity);
+                let a = r.signal(j, q, Derivative::Acceleration);
+                let scale = a.iter().map(|x| x.abs()).fold(0.0, f64::max);
+                if scale == 0.0 {
+                    continue;
+                }
+                for k in [500, 1000, 1500] {
+                    let fd = (v[k + 1] - v[k - 1]) / (2.0 * dt);
+                    assert!((fd - a[k]).abs() < 2e-3 * scale, "{bc} joint {} {q:?} sample {k}: {fd} vs {}", j + 1, a[k]);
+                }
+            }
+        }
+    }
+}
+
+/// Clamped-free: the servos hold the joints during a free response, and
+/// the servo torque balances the root bending moment.
+#[test]
+fn clamped_free_joints_stay_held_and_report_servo_torque() {
+    let arm = three_link(6, Damping::default());
+    let sim = Simulator::new(&arm, BoundaryCondition::ClampedFree, 1e-3).unwrap();
+    let r = sim.run(&Excitation::TipDeflection { amplitude: 0.01 }, 2000).unwrap();
+    for j in 0..3 {
+        assert!(signal::peak_abs(r.signal(j, Quantity::JointAngle, Derivative::Position)) == 0.0);
+        assert!(signal::peak_abs(r.torque(j)) > 0.0, "joint {} servo torque", j + 1);
+    }
+    // At release, the static root moment of a tip force F on the cantilever
+    // is F * L_total; the servo at joint 1 must supply it: torque1(0) = -F L.
+    // F = k_tip * delta, k_tip from the static solution: energy = F delta / 2.
+    let e0 = r.energy[0];
+    let f = 2.0 * e0 / 0.01;
+    let t0 = r.torque(0)[0];
+    assert!(rel(t0.abs(), f * arm.length()) < 1e-6, "{t0} vs {}", f * arm.length());
+}
