@@ -1,1 +1,51 @@
-fn main() {}
+//! Engine benchmarks on the built-in default scenario (configs/default.toml:
+//! 3 links x 8 elements, 1 ms samples).
+//!
+//! - `modes`: both boundary-condition models built and analysed (natural
+//!   frequencies, mode shapes, damped eigenvalues). Target < 2 ms.
+//! - `run_10s_both`: both models built, discretised and run for 10 s at
+//!   1 ms (10 001 samples of every output and the energy), in parallel, no
+//!   file writing. Target < 20 ms.
+
+use criterion::{criterion_group, criterion_main, Criterion};
+use flexarm::config::Scenario;
+use flexarm::modal::modal_basis;
+use flexarm::model::{second_order, BoundaryCondition};
+use std::hint::black_box;
+
+fn modes(c: &mut Criterion) {
+    let s = Scenario::builtin();
+    c.bench_function("modes", |b| {
+        b.iter(|| {
+            for bc in BoundaryCondition::BOTH {
+                let basis = modal_basis(&second_order(&s.arm, bc)).unwrap();
+                black_box(basis.modes());
+            }
+        })
+    });
+}
+
+fn run(c: &mut Criterion) {
+    let s = Scenario::builtin();
+    assert_eq!(s.samples(), 10_001);
+    c.bench_function("run_10s_both", |b| {
+        b.iter(|| black_box(flexarm::cli::responses(&s, &BoundaryCondition::BOTH).unwrap()))
+    });
+    let mut g = c.benchmark_group("run_10s_single_thread");
+    for bc in BoundaryCondition::BOTH {
+        g.bench_function(bc.name(), |b| {
+            b.iter(|| {
+                let sim = flexarm::sim::Simulator::new(&s.arm, bc, s.sample_interval).unwrap();
+                black_box(sim.run(&s.excitation, s.samples()).unwrap())
+            })
+        });
+    }
+    g.finish();
+}
+
+criterion_group! {
+    name = benches;
+    config = Criterion::default().sample_size(30).measurement_time(std::time::Duration::from_secs(4));
+    targets = modes, run
+}
+criterion_main!(benches);

@@ -72,7 +72,12 @@ pub fn roots(f: impl Fn(f64) -> f64, start: f64, step: f64, count: usize) -> Vec
 
 /// Roots of `1 + cos(l) cosh(l) = 0` (clamped-free).
 pub fn clamped_free_roots(count: usize) -> Vec<f64> {
-    roots(|l| (-l).exp() + l.cos() * 0.5 * (1.0 + (-2.0 * l).exp()), 0.5, 0.05, count)
+    roots(
+        |l| (-l).exp() + l.cos() * 0.5 * (1.0 + (-2.0 * l).exp()),
+        0.5,
+        0.05,
+        count,
+    )
 }
 
 /// Flexible roots of `tan(l) = tanh(l)` (hinged-free, no hub inertia).

@@ -6,8 +6,12 @@
 //! ([`error::ModelError`]). The app layer ([`config`], [`export`], [`cli`])
 //! turns files and flags into core types and core results into files.
 
+pub mod analysis;
 pub mod analytic;
+pub mod cli;
+pub mod config;
 pub mod error;
+pub mod export;
 pub mod fem;
 pub mod integrate;
 pub mod modal;

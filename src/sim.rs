@@ -19,7 +19,7 @@
 use nalgebra::{DMatrix, DVector, RowDVector};
 
 use crate::error::ModelError;
-use crate::integrate::Propagator;
+use crate::integrate::{ModalLayout, Propagator};
 use crate::modal::{modal_basis, ModalBasis, Mode};
 use crate::model::{self, Arm, BoundaryCondition, SecondOrder};
 use crate::statespace::StateSpace;
@@ -29,7 +29,9 @@ use crate::statespace::StateSpace;
 pub enum Excitation {
     /// Static shape under a tip force with every joint held, tip deflected by
     /// `amplitude` (m), released at rest.
-    TipDeflection { amplitude: f64 },
+    TipDeflection {
+        amplitude: f64,
+    },
     /// Joint torque `torque` (N m, link side) at `joint` (0-based) during
     /// `duration` seconds (rounded to whole samples).
     TorquePulse {
@@ -38,16 +40,17 @@ pub enum Excitation {
         duration: f64,
     },
     /// Joint torque from `t = 0` on.
-    TorqueStep { joint: usize, torque: f64 },
+    TorqueStep {
+        joint: usize,
+        torque: f64,
+    },
     None,
 }
 
 impl Excitation {
     fn joint(&self) -> Option<usize> {
         match *self {
-            Excitation::TorquePulse { joint, .. } | Excitation::TorqueStep { joint, .. } => {
-                Some(joint)
-            }
+            Excitation::TorquePulse { joint, .. } | Excitation::TorqueStep { joint, .. } => Some(joint),
             _ => None,
         }
     }
@@ -55,7 +58,16 @@ impl Excitation {
 
 /// Outputs per joint, in this order (the CSV and state-space column order).
 pub const JOINT_OUTPUTS: [&str; 10] = [
-    "theta", "theta_vel", "theta_acc", "w", "w_vel", "w_acc", "y", "y_vel", "y_acc", "torque",
+    "theta",
+    "theta_vel",
+    "theta_acc",
+    "w",
+    "w_vel",
+    "w_acc",
+    "y",
+    "y_vel",
+    "y_acc",
+    "torque",
 ];
 
 /// Output names for `joints` joints: `theta1, theta1_vel, ..., torque1, theta2, ...`.
@@ -79,27 +91,78 @@ struct Kinematics {
     qdd: DMatrix<f64>,
 }
 
-/// Sparse quadratic form `1/2 v^T Q v` (upper triangle, doubled off-diagonal).
+/// Quadratic form `1/2 v^T Q v = sum_i d_i v_i^2 + sum_{r in R} v_r (O v)_r`:
+/// a dense diagonal plus the strictly-upper off-diagonal part `O`, kept as
+/// dense rows `R` (in modal coordinates only a dozen rows have off-diagonal
+/// terms: the joint-angle rates and a few low modes). Off-diagonal terms
+/// below `1e-13` of the largest coefficient are round-off of
+/// `Phi^T M Phi = I`, `Phi^T K Phi = Omega^2` and are dropped (less than
+/// 1e-12 relative in energy).
 #[derive(Debug, Clone)]
-struct Quadratic(Vec<(usize, usize, f64)>);
+struct Quadratic {
+    diag: DVector<f64>,
+    rows: Vec<usize>,
+    off: DMatrix<f64>,
+}
 
 impl Quadratic {
     fn from_dense(q: &DMatrix<f64>) -> Self {
-        let scale = q.abs().max();
-        let mut terms = Vec::new();
-        for i in 0..q.nrows() {
-            for j in i..q.ncols() {
-                let v = if i == j { q[(i, j)] } else { q[(i, j)] + q[(j, i)] };
-                if v.abs() > 1e-13 * scale {
-                    terms.push((i, j, 0.5 * v));
-                }
+        let n = q.nrows();
+        let floor = 1e-13 * q.abs().max();
+        let diag = DVector::from_fn(n, |i, _| 0.5 * q[(i, i)]);
+        let mut rows = Vec::new();
+        let mut entries = Vec::new();
+        for i in 0..n {
+            let row: Vec<f64> = (0..n)
+                .map(|j| {
+                    let v = 0.5 * (q[(i, j)] + q[(j, i)]);
+                    if j > i && v.abs() > 0.5 * floor {
+                        v
+                    } else {
+                        0.0
+                    }
+                })
+                .collect();
+            if row.iter().any(|v| *v != 0.0) {
+                rows.push(i);
+                entries.extend(row);
             }
         }
-        Quadratic(terms)
+        let off = DMatrix::from_row_slice(rows.len(), n, &entries);
+        Quadratic { diag, rows, off }
     }
 
     fn eval(&self, v: &[f64]) -> f64 {
-        self.0.iter().map(|&(i, j, c)| c * v[i] * v[j]).sum()
+        let z = DVector::from_column_slice(v);
+        let w = &self.off * &z;
+        let diag: f64 = self.diag.iter().zip(v).map(|(d, x)| d * x * x).sum();
+        diag + self
+            .rows
+            .iter()
+            .zip(w.iter())
+            .map(|(r, w)| v[*r] * w)
+            .sum::<f64>()
+    }
+
+    /// Energies of the `m` consecutive columns of the column-major block
+    /// `z` (`n x m`, as a slice), appended to `out`; `scratch` holds `O z`.
+    fn eval_columns(&self, z: &[f64], m: usize, scratch: &mut DMatrix<f64>, out: &mut Vec<f64>) {
+        let n = self.diag.len();
+        let r = self.rows.len();
+        if scratch.shape() != (r, m) {
+            *scratch = DMatrix::zeros(r, m);
+        }
+        let zv = nalgebra::DMatrixView::from_slice(z, n, m);
+        scratch.gemm(1.0, &self.off, &zv, 0.0);
+        let diag = self.diag.as_slice();
+        let w = scratch.as_slice();
+        for c in 0..m {
+            let col = &z[c * n..(c + 1) * n];
+            let d: f64 = diag.iter().zip(col).map(|(d, x)| d * x * x).sum();
+            let wc = &w[c * r..(c + 1) * r];
+            let cross: f64 = self.rows.iter().zip(wc).map(|(i, w)| col[*i] * w).sum();
+            out.push(d + cross);
+        }
     }
 }
 
@@ -133,15 +196,24 @@ impl Simulator {
         let basis = modal_basis(&system)?;
         let (realisation, kin) = modal_realisation(&system, &basis);
         let n_x = realisation.a.nrows();
-        let energy_form = kin.qd.transpose() * &system.mass * &kin.qd
-            + kin.q.transpose() * &system.stiffness * &kin.q;
+        let energy_form =
+            kin.qd.transpose() * &system.mass * &kin.qd + kin.q.transpose() * &system.stiffness * &kin.q;
         let energy = Quadratic::from_dense(&energy_form);
         let mut output = DMatrix::zeros(realisation.c.nrows(), n_x + realisation.b.ncols());
-        output.view_mut((0, 0), realisation.c.shape()).copy_from(&realisation.c);
+        output
+            .view_mut((0, 0), realisation.c.shape())
+            .copy_from(&realisation.c);
         output
             .view_mut((0, n_x), realisation.d.shape())
             .copy_from(&realisation.d);
-        let propagator = Propagator::new(&realisation.a, &realisation.b, dt);
+        let p = system.prescribed;
+        let nf = system.free();
+        let layout = ModalLayout {
+            first: 2 * p,
+            second: 2 * p + nf,
+            modes: nf,
+        };
+        let propagator = Propagator::with_layout(&realisation.a, &realisation.b, dt, Some(layout));
         Ok(Simulator {
             system,
             basis,
@@ -175,6 +247,11 @@ impl Simulator {
         self.basis.modes()
     }
 
+    /// Whether the discretised modes are decoupled (proportional damping).
+    pub fn decoupled(&self) -> bool {
+        self.propagator.is_decoupled()
+    }
+
     /// Size of the augmented state `[x; u]`.
     pub fn state_size(&self) -> usize {
         self.propagator.size()
@@ -185,19 +262,10 @@ impl Simulator {
     }
 
     /// Augmented state from physical coordinates, velocities and inputs.
-    pub fn state_from_physical(
-        &self,
-        q: &DVector<f64>,
-        qd: &DVector<f64>,
-        u: &DVector<f64>,
-    ) -> DVector<f64> {
+    pub fn state_from_physical(&self, q: &DVector<f64>, qd: &DVector<f64>, u: &DVector<f64>) -> DVector<f64> {
         let p = self.system.prescribed;
         let nf = self.system.free();
-        let mf = self
-            .system
-            .mass
-            .view((p, p), (nf, nf))
-            .into_owned();
+        let mf = self.system.mass.view((p, p), (nf, nf)).into_owned();
         let eta = self.basis.project(&mf, &q.rows(p, nf).into_owned());
         let eta_d = self.basis.project(&mf, &qd.rows(p, nf).into_owned());
         let mut z = DVector::zeros(self.state_size());
@@ -399,6 +467,7 @@ pub struct Stepper {
     next_sample: u64,
     schedule: Vec<(u64, DVector<f64>)>,
     outputs: DMatrix<f64>,
+    scratch: DMatrix<f64>,
 }
 
 impl Stepper {
@@ -411,6 +480,7 @@ impl Stepper {
             next_sample: 0,
             schedule,
             outputs: DMatrix::zeros(sim.output.nrows(), CHUNK + sim.propagator.block()),
+            scratch: DMatrix::zeros(0, 0),
         };
         stepper.set_state(sim, z0);
         stepper
@@ -500,27 +570,29 @@ impl Stepper {
             let width = self.buf.ncols().min(offset + n);
             sim.propagator.fill(&mut self.buf, known, width);
             let emitted = width - offset;
-            let zs = self.buf.columns(offset, emitted);
-            let mut ys = self.outputs.columns_mut(0, emitted);
-            ys.gemm(1.0, &sim.output, &zs, 0.0);
-            for c in 0..emitted {
-                let sample = self.next_sample + c as u64;
-                let t = sample as f64 * sim.dt();
-                let col = self.buf.column(offset + c);
-                let energy = sim.energy(col.as_slice());
-                let ys = self.outputs.column(c);
-                if !energy.is_finite() || ys.iter().any(|v| !v.is_finite()) {
-                    let what = ys
-                        .iter()
-                        .position(|v| !v.is_finite())
-                        .map_or("energy".to_string(), |i| out.names[i].clone());
-                    return Err(ModelError::NonFinite { what, time: t });
-                }
-                out.time.push(t);
-                out.energy.push(energy);
-                for (i, v) in ys.iter().enumerate() {
-                    out.columns[i].push(*v);
-                }
+            let nz = self.buf.nrows();
+            let nout = sim.output.nrows();
+            let zs = &self.buf.as_slice()[offset * nz..(offset + emitted) * nz];
+            {
+                let zv = nalgebra::DMatrixView::from_slice(zs, nz, emitted);
+                let mut ys = self.outputs.columns_mut(0, emitted);
+                ys.gemm(1.0, &sim.output, &zv, 0.0);
+            }
+            let ys = &self.outputs.as_slice()[..emitted * nout];
+            let first_energy = out.energy.len();
+            sim.energy
+                .eval_columns(zs, emitted, &mut self.scratch, &mut out.energy);
+            // NaN and infinity propagate through a sum: one check per chunk,
+            // and a search only when it fails.
+            let total: f64 = ys.iter().sum::<f64>() + out.energy[first_energy..].iter().sum::<f64>();
+            if !total.is_finite() {
+                out.energy.truncate(first_energy);
+                return Err(self.diverged(sim, offset, emitted, out));
+            }
+            out.time
+                .extend((0..emitted).map(|c| (self.next_sample + c as u64) as f64 * sim.dt()));
+            for (i, column) in out.columns.iter_mut().enumerate() {
+                column.extend(ys.iter().skip(i).step_by(nout));
             }
             self.next_sample += emitted as u64;
             count -= emitted;
@@ -531,9 +603,7 @@ impl Stepper {
             if self.next_sample == self.next_switch_from(self.next_sample - 1) {
                 // The input changes at this sample: the next state is P z_last
                 // with the new input held from here on.
-                let mut z = sim
-                    .propagator
-                    .step(&self.buf.column(keep - 1).into_owned());
+                let mut z = sim.propagator.step(&self.buf.column(keep - 1).into_owned());
                 if let Some(u) = self.input_at(self.next_sample) {
                     z.rows_mut(nx, u.len()).copy_from(u);
                 }
@@ -542,6 +612,31 @@ impl Stepper {
             }
         }
         Ok(())
+    }
+
+    /// The first non-finite output (or energy) among the `emitted` samples
+    /// just computed.
+    fn diverged(&self, sim: &Simulator, offset: usize, emitted: usize, out: &Response) -> ModelError {
+        for c in 0..emitted {
+            let time = (self.next_sample + c as u64) as f64 * sim.dt();
+            let ys = self.outputs.column(c);
+            if let Some(i) = ys.iter().position(|v| !v.is_finite()) {
+                return ModelError::NonFinite {
+                    what: out.names[i].clone(),
+                    time,
+                };
+            }
+            if !sim.energy(self.buf.column(offset + c).as_slice()).is_finite() {
+                return ModelError::NonFinite {
+                    what: "energy".into(),
+                    time,
+                };
+            }
+        }
+        ModelError::NonFinite {
+            what: "a sum of outputs (overflow)".into(),
+            time: self.next_sample as f64 * sim.dt(),
+        }
     }
 
     fn next_switch_from(&self, sample: u64) -> u64 {
@@ -576,9 +671,7 @@ fn modal_realisation(sys: &SecondOrder, basis: &ModalBasis) -> (StateSpace, Kine
     for kk in basis.rigid..nf {
         eta_dd[(kk, ie + kk)] = -basis.omega[kk];
     }
-    eta_dd
-        .view_mut((0, iev), (nf, nf))
-        .copy_from(&(-&basis.damping));
+    eta_dd.view_mut((0, iev), (nf, nf)).copy_from(&(-&basis.damping));
     let bf = sys.input.rows(p, nf);
     eta_dd
         .view_mut((0, iu), (nf, k))
@@ -669,10 +762,7 @@ fn outputs(sys: &SecondOrder, kin: &Kinematics, nx: usize) -> (DMatrix<f64>, DMa
         };
         rows.set_row(base + 9, &torque);
     }
-    (
-        rows.columns(0, nx).into_owned(),
-        rows.columns(nx, k).into_owned(),
-    )
+    (rows.columns(0, nx).into_owned(), rows.columns(nx, k).into_owned())
 }
 
 /// The state-space model in physical coordinates, `x = [q; q']`.
@@ -705,9 +795,7 @@ pub fn physical_state_space(sys: &SecondOrder, basis: &ModalBasis) -> StateSpace
     let mut force = DMatrix::zeros(nf, nxu);
     force.view_mut((0, p), (nf, nf)).copy_from(&(-&kff));
     force.view_mut((0, n + p), (nf, nf)).copy_from(&(-&cff));
-    force
-        .view_mut((0, nx), (nf, k))
-        .copy_from(&sys.input.rows(p, nf));
+    force.view_mut((0, nx), (nf, k)).copy_from(&sys.input.rows(p, nf));
     if p > 0 {
         force -= sys.mass.view((p, 0), (nf, p)) * &qp_dd;
     }

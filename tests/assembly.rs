@@ -1,3 +1,4 @@
+#![allow(clippy::needless_range_loop)] // mode and joint numbers index several arrays at once
 //! Element and assembly properties of both boundary-condition models.
 
 mod common;
@@ -18,7 +19,10 @@ fn mass_and_stiffness_are_symmetric_and_mass_is_positive_definite() {
             assert!(symmetric(&s.mass) < 1e-14, "{bc} M");
             assert!(symmetric(&s.stiffness) < 1e-14, "{bc} K");
             assert!(symmetric(&s.hub_damping) <= 1e-14, "{bc} C");
-            assert!(s.mass.clone().cholesky().is_some(), "{bc} M not positive definite");
+            assert!(
+                s.mass.clone().cholesky().is_some(),
+                "{bc} M not positive definite"
+            );
         }
     }
 }
@@ -51,7 +55,11 @@ fn rigid_rotation_inertia_matches_hand_calculation() {
     assert!(rel(ke, inertia) < 1e-12, "{ke} vs {inertia}");
     // Clamped-free coordinates: theta_1 = 1, everything else 0.
     let c = second_order(&arm, BoundaryCondition::ClampedFree);
-    assert!(rel(c.mass[(0, 0)], inertia) < 1e-12, "{} vs {inertia}", c.mass[(0, 0)]);
+    assert!(
+        rel(c.mass[(0, 0)], inertia) < 1e-12,
+        "{} vs {inertia}",
+        c.mass[(0, 0)]
+    );
 }
 
 /// The rigid rotation q = [1, h, 1, 2h, 1, ...] of physics.md §2.1.
@@ -108,7 +116,17 @@ fn total_mass_is_the_translational_mass() {
     // A unit transverse translation is not admissible, but sum of the
     // consistent element masses is: check the arm's total mass against the
     // element matrices directly.
-    let arm = single_link(0.7, 9, 0.0, Payload { enabled: true, mass: 0.2, inertia: 0.0 }, undamped());
+    let arm = single_link(
+        0.7,
+        9,
+        0.0,
+        Payload {
+            enabled: true,
+            mass: 0.2,
+            inertia: 0.0,
+        },
+        undamped(),
+    );
     let l = arm.links()[0];
     let mut total = 0.0;
     let h = l.length / l.elements as f64;
@@ -124,7 +142,17 @@ fn consistent_free_hub_has_the_paper_form_for_one_element() {
     // physics.md §2.2: M = [[J_h + m L^3/3 + m_p L^2 + I_p, r^T], [r, M_w]],
     // r = [7 m L^2/20, -m L^3/20] + [m_p L, I_p] for n = 1.
     let (l, j, mp, ip) = (0.8, 0.01, 0.1, 0.002);
-    let arm = single_link(l, 1, j, Payload { enabled: true, mass: mp, inertia: ip }, undamped());
+    let arm = single_link(
+        l,
+        1,
+        j,
+        Payload {
+            enabled: true,
+            mass: mp,
+            inertia: ip,
+        },
+        undamped(),
+    );
     let m = strip().mass_per_length;
     let s = consistent_free_hub(&arm);
     let expect_00 = j + m * l.powi(3) / 3.0 + mp * l * l + ip;

@@ -1,3 +1,4 @@
+#![allow(clippy::needless_range_loop)] // mode and joint numbers index several arrays at once
 //! Natural frequencies against closed-form Euler-Bernoulli theory
 //! (physics.md §6 and the frequency equations derived in `flexarm::analytic`).
 //!
@@ -61,7 +62,11 @@ fn frequency_error_falls_as_h_to_the_fourth() {
         let (e2, e4, e8) = (err(4), err(8), err(16));
         for (a, b) in [(e2, e4), (e4, e8)] {
             let order = (a / b).log2();
-            assert!((3.7..4.3).contains(&order), "mode {}: order {order} ({a:e} -> {b:e})", mode + 1);
+            assert!(
+                (3.7..4.3).contains(&order),
+                "mode {}: order {order} ({a:e} -> {b:e})",
+                mode + 1
+            );
         }
     }
 }
@@ -79,7 +84,12 @@ fn pinned_free_with_hub_inertia_matches_frequency_equation() {
         let w = frequencies(&arm, BoundaryCondition::PinnedFree);
         for (k, root) in analytic::hub_inertia_roots(mu, 3).iter().enumerate() {
             let exact = analytic::omega(*root, s.flexural_rigidity, s.mass_per_length, l);
-            assert!(rel(w[k], exact) < 1e-5, "mu {mu} mode {}: {} vs {exact}", k + 1, w[k]);
+            assert!(
+                rel(w[k], exact) < 1e-5,
+                "mu {mu} mode {}: {} vs {exact}",
+                k + 1,
+                w[k]
+            );
         }
     }
 }
@@ -112,10 +122,24 @@ fn tip_payload_matches_cantilever_with_tip_mass() {
         let w = frequencies(&arm, BoundaryCondition::ClampedFree);
         for (k, root) in analytic::tip_mass_roots(alpha, jr, 3).iter().enumerate() {
             let exact = analytic::omega(*root, s.flexural_rigidity, s.mass_per_length, l);
-            assert!(rel(w[k], exact) < 1e-5, "alpha {alpha} j {jr} mode {}: {} vs {exact}", k + 1, w[k]);
+            assert!(
+                rel(w[k], exact) < 1e-5,
+                "alpha {alpha} j {jr} mode {}: {} vs {exact}",
+                k + 1,
+                w[k]
+            );
         }
         // And the payload switch really removes it.
-        let off = single_link(l, 32, 0.0, Payload { enabled: false, ..payload }, undamped());
+        let off = single_link(
+            l,
+            32,
+            0.0,
+            Payload {
+                enabled: false,
+                ..payload
+            },
+            undamped(),
+        );
         assert!(frequencies(&off, BoundaryCondition::ClampedFree)[0] > w[0] * 1.05);
     }
 }
@@ -128,7 +152,17 @@ fn tip_payload_matches_cantilever_with_tip_mass() {
 fn consistent_free_hub_equals_pinned_free() {
     for n in [1, 3, 8] {
         let arms = [
-            single_link(0.7, n, 2e-3, Payload { enabled: true, mass: 0.03, inertia: 1e-5 }, undamped()),
+            single_link(
+                0.7,
+                n,
+                2e-3,
+                Payload {
+                    enabled: true,
+                    mass: 0.03,
+                    inertia: 1e-5,
+                },
+                undamped(),
+            ),
             three_link(n, undamped()),
         ];
         for arm in arms {
@@ -136,7 +170,12 @@ fn consistent_free_hub_equals_pinned_free() {
             let b = modal_basis(&consistent_free_hub(&arm)).unwrap();
             assert_eq!(a.omega.len(), b.omega.len());
             for k in a.rigid..a.omega.len().min(12) {
-                assert!(rel(a.omega[k], b.omega[k]) < 1e-9, "n {n} mode {k}: {} vs {}", a.omega[k], b.omega[k]);
+                assert!(
+                    rel(a.omega[k], b.omega[k]) < 1e-9,
+                    "n {n} mode {k}: {} vs {}",
+                    a.omega[k],
+                    b.omega[k]
+                );
             }
         }
     }

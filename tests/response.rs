@@ -1,3 +1,4 @@
+#![allow(clippy::needless_range_loop)] // mode and joint numbers index several arrays at once
 //! Time response: energy, damping, spectrum, and the two realisations.
 
 mod common;
@@ -15,7 +16,9 @@ fn energy_is_conserved_without_damping() {
     let arm = three_link(6, undamped());
     for bc in BoundaryCondition::BOTH {
         let sim = Simulator::new(&arm, bc, 1e-3).unwrap();
-        let r = sim.run(&Excitation::TipDeflection { amplitude: 0.02 }, 100_000).unwrap();
+        let r = sim
+            .run(&Excitation::TipDeflection { amplitude: 0.02 }, 100_000)
+            .unwrap();
         let e0 = r.energy[0];
         assert!(e0 > 0.0);
         let drift = r.energy.iter().map(|e| (e - e0).abs()).fold(0.0, f64::max) / e0;
@@ -47,7 +50,10 @@ fn initial_energy_is_the_static_strain_energy() {
 #[test]
 fn decay_rate_of_each_mode_matches_its_damping_ratio() {
     let zeta = 0.02;
-    let damping = Damping { enabled: true, structural: Structural::ModalRatio(zeta) };
+    let damping = Damping {
+        enabled: true,
+        structural: Structural::ModalRatio(zeta),
+    };
     let arm = single_link(0.5, 12, 0.0, Payload::default(), damping);
     let sim = Simulator::new(&arm, BoundaryCondition::ClampedFree, 2e-4).unwrap();
     let n = sim.system.size();
@@ -65,7 +71,13 @@ fn decay_rate_of_each_mode_matches_its_damping_ratio() {
         stepper.advance(&sim, samples, &mut r).unwrap();
         let w = r.signal(0, Quantity::ElasticDeflection, Derivative::Position);
         let d = signal::decay(w, 2e-4).unwrap();
-        assert!(rel(d.rate_per_s, zeta * omega) < 0.01, "mode {}: {} vs {}", mode + 1, d.rate_per_s, zeta * omega);
+        assert!(
+            rel(d.rate_per_s, zeta * omega) < 0.01,
+            "mode {}: {} vs {}",
+            mode + 1,
+            d.rate_per_s,
+            zeta * omega
+        );
         // The modal report agrees exactly.
         assert!(rel(sim.modes()[mode].damping_ratio, zeta) < 1e-12);
     }
@@ -78,12 +90,17 @@ fn dominant_peak_of_w1_is_the_first_flexible_frequency() {
     let arm = single_link(0.5, 10, 2e-3, Payload::default(), Damping::default());
     for bc in BoundaryCondition::BOTH {
         let sim = Simulator::new(&arm, bc, 1e-3).unwrap();
-        let r = sim.run(&Excitation::TipDeflection { amplitude: 0.01 }, 20_000).unwrap();
+        let r = sim
+            .run(&Excitation::TipDeflection { amplitude: 0.01 }, 20_000)
+            .unwrap();
         let w = r.signal(0, Quantity::ElasticDeflection, Derivative::Position);
         let s = signal::amplitude_spectrum(w, 1e-3).unwrap();
         let peak = s.peaks(1, 0.0)[0];
         let f1 = sim.modes().iter().find(|m| !m.rigid).unwrap().frequency_hz;
-        assert!((peak.frequency_hz - f1).abs() < s.resolution_hz, "{bc}: {peak:?} vs {f1}");
+        assert!(
+            (peak.frequency_hz - f1).abs() < s.resolution_hz,
+            "{bc}: {peak:?} vs {f1}"
+        );
     }
 }
 
@@ -97,7 +114,13 @@ fn modal_and_physical_realisations_agree() {
     for bc in BoundaryCondition::BOTH {
         let sim = Simulator::new(&arm, bc, 1e-3).unwrap();
         let phys = sim.physical_state_space();
-        let mut ev_m: Vec<f64> = sim.realisation.a.complex_eigenvalues().iter().map(|l| l.norm()).collect();
+        let mut ev_m: Vec<f64> = sim
+            .realisation
+            .a
+            .complex_eigenvalues()
+            .iter()
+            .map(|l| l.norm())
+            .collect();
         let mut ev_p: Vec<f64> = phys.a.complex_eigenvalues().iter().map(|l| l.norm()).collect();
         ev_m.sort_by(f64::total_cmp);
         ev_p.sort_by(f64::total_cmp);
@@ -110,7 +133,11 @@ fn modal_and_physical_realisations_agree() {
             assert!((a - b).abs() < 1e-6 * a.abs() + floor, "{bc}: {a} vs {b}");
         }
         // Step the physical model with a torque step at joint 2.
-        let ex = Excitation::TorquePulse { joint: 1, torque: 0.05, duration: 0.02 };
+        let ex = Excitation::TorquePulse {
+            joint: 1,
+            torque: 0.05,
+            duration: 0.02,
+        };
         let r = sim.run(&ex, 200).unwrap();
         let dt = 1e-3;
         let n = phys.a.nrows();
@@ -123,7 +150,11 @@ fn modal_and_physical_realisations_agree() {
             for (i, name) in phys.outputs.iter().enumerate() {
                 let a = r.columns[i][k];
                 let scale = r.columns[i].iter().map(|v| v.abs()).fold(1e-12, f64::max);
-                assert!((a - y[i]).abs() < 1e-6 * scale, "{bc} {name} sample {k}: {a} vs {}", y[i]);
+                assert!(
+                    (a - y[i]).abs() < 1e-6 * scale,
+                    "{bc} {name} sample {k}: {a} vs {}",
+                    y[i]
+                );
             }
             z = prop.step(&z);
         }
@@ -138,9 +169,15 @@ fn accelerations_are_consistent_with_velocities() {
     for bc in BoundaryCondition::BOTH {
         let dt = 1e-5;
         let sim = Simulator::new(&arm, bc, dt).unwrap();
-        let r = sim.run(&Excitation::TipDeflection { amplitude: 0.01 }, 2000).unwrap();
+        let r = sim
+            .run(&Excitation::TipDeflection { amplitude: 0.01 }, 2000)
+            .unwrap();
         for j in 0..3 {
-            for q in [Quantity::JointAngle, Quantity::ElasticDeflection, Quantity::AbsoluteDisplacement] {
+            for q in [
+                Quantity::JointAngle,
+                Quantity::ElasticDeflection,
+                Quantity::AbsoluteDisplacement,
+            ] {
                 let v = r.signal(j, q, Derivative::Velocity);
                 let a = r.signal(j, q, Derivative::Acceleration);
                 let scale = a.iter().map(|x| x.abs()).fold(0.0, f64::max);
@@ -149,7 +186,12 @@ fn accelerations_are_consistent_with_velocities() {
                 }
                 for k in [500, 1000, 1500] {
                     let fd = (v[k + 1] - v[k - 1]) / (2.0 * dt);
-                    assert!((fd - a[k]).abs() < 2e-3 * scale, "{bc} joint {} {q:?} sample {k}: {fd} vs {}", j + 1, a[k]);
+                    assert!(
+                        (fd - a[k]).abs() < 2e-3 * scale,
+                        "{bc} joint {} {q:?} sample {k}: {fd} vs {}",
+                        j + 1,
+                        a[k]
+                    );
                 }
             }
         }
@@ -162,10 +204,16 @@ fn accelerations_are_consistent_with_velocities() {
 fn clamped_free_joints_stay_held_and_report_servo_torque() {
     let arm = three_link(6, Damping::default());
     let sim = Simulator::new(&arm, BoundaryCondition::ClampedFree, 1e-3).unwrap();
-    let r = sim.run(&Excitation::TipDeflection { amplitude: 0.01 }, 2000).unwrap();
+    let r = sim
+        .run(&Excitation::TipDeflection { amplitude: 0.01 }, 2000)
+        .unwrap();
     for j in 0..3 {
         assert!(signal::peak_abs(r.signal(j, Quantity::JointAngle, Derivative::Position)) == 0.0);
-        assert!(signal::peak_abs(r.torque(j)) > 0.0, "joint {} servo torque", j + 1);
+        assert!(
+            signal::peak_abs(r.torque(j)) > 0.0,
+            "joint {} servo torque",
+            j + 1
+        );
     }
     // At release, the static root moment of a tip force F on the cantilever
     // is F * L_total; the servo at joint 1 must supply it: torque1(0) = -F L.
@@ -173,5 +221,92 @@ fn clamped_free_joints_stay_held_and_report_servo_torque() {
     let e0 = r.energy[0];
     let f = 2.0 * e0 / 0.01;
     let t0 = r.torque(0)[0];
-    assert!(rel(t0.abs(), f * arm.length()) < 1e-6, "{t0} vs {}", f * arm.length());
+    assert!(
+        rel(t0.abs(), f * arm.length()) < 1e-6,
+        "{t0} vs {}",
+        f * arm.length()
+    );
+}
+
+/// The damped eigenvalues from the secular equation (used by `modes`) equal
+/// those of the dense state-matrix eigensolver. Tolerance 1e-6 relative: the
+/// dense solver is backward stable (~1e-12 here), the secular roots carry
+/// the cancellation of p_i(s) against the coupling term (~1e-8 seen).
+#[test]
+fn secular_damped_eigenvalues_match_the_dense_eigensolver() {
+    let arms = [
+        three_link(8, Damping::default()),
+        three_link(
+            4,
+            Damping {
+                enabled: true,
+                structural: Structural::Rayleigh {
+                    alpha: 0.1,
+                    beta: 1e-5,
+                },
+            },
+        ),
+        single_link(0.5, 10, 2e-3, Payload::default(), Damping::default()),
+    ];
+    for (a, arm) in arms.iter().enumerate() {
+        let mut arm = arm.clone();
+        // Real hub friction on every joint.
+        let joints: Vec<_> = arm
+            .joints()
+            .iter()
+            .map(|j| flexarm::model::Joint {
+                shaft_damping: 5e-3,
+                ..*j
+            })
+            .collect();
+        arm = flexarm::model::Arm::new(arm.links().to_vec(), joints, arm.payload, arm.damping).unwrap();
+        let b =
+            flexarm::modal::modal_basis(&flexarm::model::second_order(&arm, BoundaryCondition::PinnedFree))
+                .unwrap();
+        assert!(!b.is_diagonal());
+        let dense = b.dense_eigenvalues().unwrap();
+        let mut secular = b.secular_eigenvalues().expect("secular solve");
+        secular.sort_by(|x, y| x.norm().total_cmp(&y.norm()));
+        for (d, s) in dense.iter().zip(&secular) {
+            assert!((d - s).norm() < 1e-6 * d.norm(), "arm {a}: {d} vs {s}");
+        }
+    }
+}
+
+/// The decoupled-mode kernel (clamped-free, proportional damping) and the
+/// dense propagator give the same samples: it is the same matrix with its
+/// exact zeros skipped.
+#[test]
+fn decoupled_kernel_equals_dense_propagation() {
+    let arm = three_link(5, Damping::default());
+    let sim = Simulator::new(&arm, BoundaryCondition::ClampedFree, 1e-3).unwrap();
+    assert!(sim.decoupled());
+    let a = &sim.realisation.a;
+    let b = &sim.realisation.b;
+    let dense = flexarm::integrate::Propagator::new(a, b, 1e-3);
+    let ex = Excitation::TorquePulse {
+        joint: 0,
+        torque: 0.2,
+        duration: 0.05,
+    };
+    let r = sim.run(&ex, 300).unwrap();
+    let mut z = sim.initial_state(&ex).unwrap();
+    let nx = a.nrows();
+    for k in 0..300 {
+        z[nx] = if k < 50 { 0.2 } else { 0.0 };
+        let y = &sim.realisation.c * z.rows(0, nx) + &sim.realisation.d * z.rows(nx, 3);
+        for i in 0..y.len() {
+            let scale = r.columns[i].iter().map(|v| v.abs()).fold(1e-300, f64::max);
+            assert!(
+                (r.columns[i][k] - y[i]).abs() <= 1e-12 * scale,
+                "{} at {k}",
+                r.names[i]
+            );
+        }
+        z = dense.step(&z);
+    }
+    // Pinned-free with hub friction couples the modes: dense kernel.
+    assert!(!Simulator::new(&arm, BoundaryCondition::PinnedFree, 1e-3)
+        .unwrap()
+        .decoupled());
 }

@@ -11,6 +11,13 @@
 //! (the end of a torque pulse) happen at sample boundaries by overwriting
 //! the `u` part of `z`.
 //!
+//! Subnormal numbers: a damped high mode decays through the subnormal range,
+//! and every product with a subnormal takes a slow microcode path (it made
+//! damped runs 1.5x slower). States below [`FLUSH`] (physical states are
+//! metres, radians and their rates, far above it) are flushed to zero after
+//! each block, and propagator entries below `1e-100` of the largest are
+//! zeroed, so no product ever leaves the normal range.
+//!
 //! Propagation is blocked: once `m` consecutive states are known,
 //! `z_{k+m} = P^m z_k` gives the next `m` states as one matrix-matrix
 //! product, which runs several times faster than `m` matrix-vector products
@@ -18,11 +25,115 @@
 
 use nalgebra::{DMatrix, DVector};
 
+/// Where the modal states of a realisation are: mode `k` is the pair
+/// `(first + k, second + k)`; every other state is a "driver".
+#[derive(Debug, Clone, Copy)]
+pub struct ModalLayout {
+    pub first: usize,
+    pub second: usize,
+    pub modes: usize,
+}
+
+/// `P` with decoupled modes: the 2x2 block of each mode, the driver block,
+/// and the driver-to-mode coupling. Same matrix, exact zeros skipped.
+#[derive(Debug, Clone)]
+struct Decoupled {
+    layout: ModalLayout,
+    drivers: Vec<usize>,
+    dd: DMatrix<f64>,
+    /// 2x2 mode blocks `[[pp, pv], [vp, vv]]`, one entry per mode.
+    pp: Vec<f64>,
+    pv: Vec<f64>,
+    vp: Vec<f64>,
+    vv: Vec<f64>,
+    /// Coupling of each driver into the first and second mode ranges
+    /// (column `d` = driver `d`).
+    first_from: DMatrix<f64>,
+    second_from: DMatrix<f64>,
+}
+
+impl Decoupled {
+    /// `Some` when the modes of `p` are decoupled from each other and do
+    /// not feed the drivers.
+    fn detect(p: &DMatrix<f64>, layout: ModalLayout) -> Option<Self> {
+        let n = p.nrows();
+        let ModalLayout { first, second, modes } = layout;
+        let mode_of = |i: usize| {
+            if (first..first + modes).contains(&i) {
+                Some(i - first)
+            } else if (second..second + modes).contains(&i) {
+                Some(i - second)
+            } else {
+                None
+            }
+        };
+        let drivers: Vec<usize> = (0..n).filter(|i| mode_of(*i).is_none()).collect();
+        for r in 0..n {
+            for c in 0..n {
+                let coupled = match (mode_of(r), mode_of(c)) {
+                    (Some(a), Some(b)) => a != b,
+                    (None, Some(_)) => true,
+                    _ => false,
+                };
+                if coupled && p[(r, c)] != 0.0 {
+                    return None;
+                }
+            }
+        }
+        let nd = drivers.len();
+        Some(Decoupled {
+            layout,
+            dd: DMatrix::from_fn(nd, nd, |a, b| p[(drivers[a], drivers[b])]),
+            pp: (0..modes).map(|k| p[(first + k, first + k)]).collect(),
+            pv: (0..modes).map(|k| p[(first + k, second + k)]).collect(),
+            vp: (0..modes).map(|k| p[(second + k, first + k)]).collect(),
+            vv: (0..modes).map(|k| p[(second + k, second + k)]).collect(),
+            first_from: DMatrix::from_fn(modes, nd, |k, d| p[(first + k, drivers[d])]),
+            second_from: DMatrix::from_fn(modes, nd, |k, d| p[(second + k, drivers[d])]),
+            drivers,
+        })
+    }
+
+    /// `y = P x` for one state.
+    fn step(&self, x: &[f64], y: &mut [f64]) {
+        let ModalLayout { first, second, modes } = self.layout;
+        for (a, &da) in self.drivers.iter().enumerate() {
+            y[da] = self
+                .drivers
+                .iter()
+                .enumerate()
+                .map(|(b, &db)| self.dd[(a, b)] * x[db])
+                .sum();
+        }
+        let (xp, xv) = (&x[first..first + modes], &x[second..second + modes]);
+        for k in 0..modes {
+            y[first + k] = self.pp[k] * xp[k] + self.pv[k] * xv[k];
+        }
+        for k in 0..modes {
+            y[second + k] = self.vp[k] * xp[k] + self.vv[k] * xv[k];
+        }
+        for (d, &dr) in self.drivers.iter().enumerate() {
+            let v = x[dr];
+            if v != 0.0 {
+                let f = self.first_from.column(d);
+                let g = self.second_from.column(d);
+                for k in 0..modes {
+                    y[first + k] += f[k] * v;
+                }
+                for k in 0..modes {
+                    y[second + k] += g[k] * v;
+                }
+            }
+        }
+    }
+}
+
 /// Zero-order-hold propagator of an augmented state `z = [x; u]`.
 #[derive(Debug, Clone)]
 pub struct Propagator {
     p: DMatrix<f64>,
     p_block: DMatrix<f64>,
+    decoupled: Option<Decoupled>,
     block: usize,
     states: usize,
     /// Sample interval, s.
@@ -32,9 +143,27 @@ pub struct Propagator {
 /// Columns per matrix-matrix block.
 pub const BLOCK: usize = 32;
 
+/// States smaller than this are set to zero after each block.
+pub const FLUSH: f64 = 1e-200;
+
+fn flush(values: &mut [f64], below: f64) {
+    for v in values {
+        if v.abs() < below {
+            *v = 0.0;
+        }
+    }
+}
+
 impl Propagator {
     /// Discretise `x' = A x + B u` at step `dt`.
     pub fn new(a: &DMatrix<f64>, b: &DMatrix<f64>, dt: f64) -> Self {
+        Self::with_layout(a, b, dt, None)
+    }
+
+    /// As [`new`](Self::new); when `layout` says where the modal states
+    /// are and the discretised modes turn out decoupled, steps skip the
+    /// exact zeros of `P` (O(n) per step instead of O(n^2)).
+    pub fn with_layout(a: &DMatrix<f64>, b: &DMatrix<f64>, dt: f64, layout: Option<ModalLayout>) -> Self {
         let n = a.nrows();
         let m = b.ncols();
         let mut aug = DMatrix::zeros(n + m, n + m);
@@ -46,15 +175,20 @@ impl Propagator {
         for i in 0..m {
             p[(n + i, n + i)] = 1.0;
         }
+        let tiny = 1e-100 * p.abs().max();
+        flush(p.as_mut_slice(), tiny);
+        let decoupled = layout.and_then(|l| Decoupled::detect(&p, l));
         let mut p_block = p.clone();
         let mut block = 1;
-        while block < BLOCK {
+        while decoupled.is_none() && block < BLOCK {
             p_block = &p_block * &p_block;
             block *= 2;
         }
+        flush(p_block.as_mut_slice(), tiny);
         Propagator {
             p,
             p_block,
+            decoupled,
             block,
             states: n,
             dt,
@@ -76,25 +210,47 @@ impl Propagator {
         &self.p * z
     }
 
+    /// Whether steps use the decoupled-mode kernel.
+    pub fn is_decoupled(&self) -> bool {
+        self.decoupled.is_some()
+    }
+
     /// Fills columns `known..end` of `z` so that consecutive columns are
     /// consecutive samples; columns `0..known` must already be consecutive
     /// samples (`1 <= known <= end <= z.ncols()`).
     pub fn fill(&self, z: &mut DMatrix<f64>, known: usize, end: usize) {
         let total = end;
-        assert!(known >= 1 && known <= total && total <= z.ncols(), "fill needs a seed column");
+        assert!(
+            known >= 1 && known <= total && total <= z.ncols(),
+            "fill needs a seed column"
+        );
         let mut filled = known;
+        if let Some(d) = &self.decoupled {
+            let n = z.nrows();
+            let data = z.as_mut_slice();
+            while filled < total {
+                let (done, rest) = data.split_at_mut(filled * n);
+                let y = &mut rest[..n];
+                d.step(&done[(filled - 1) * n..], y);
+                flush(y, FLUSH);
+                filled += 1;
+            }
+            return;
+        }
         while filled < total && filled < self.block {
-            let next = &self.p * z.column(filled - 1);
+            let mut next = &self.p * z.column(filled - 1);
+            flush(next.as_mut_slice(), FLUSH);
             z.set_column(filled, &next);
             filled += 1;
         }
         while filled < total {
             let count = self.block.min(total - filled);
             let src = filled - self.block;
-            let (source, mut target) =
-                z.columns_range_pair_mut(src..src + count, filled..filled + count);
+            let (source, mut target) = z.columns_range_pair_mut(src..src + count, filled..filled + count);
             target.gemm(1.0, &self.p_block, &source, 0.0);
             filled += count;
+            let n = z.nrows();
+            flush(&mut z.as_mut_slice()[(filled - count) * n..filled * n], FLUSH);
         }
     }
 

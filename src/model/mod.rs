@@ -48,8 +48,7 @@ pub enum BoundaryCondition {
 }
 
 impl BoundaryCondition {
-    pub const BOTH: [BoundaryCondition; 2] =
-        [BoundaryCondition::PinnedFree, BoundaryCondition::ClampedFree];
+    pub const BOTH: [BoundaryCondition; 2] = [BoundaryCondition::PinnedFree, BoundaryCondition::ClampedFree];
 
     pub fn name(self) -> &'static str {
         match self {
@@ -159,11 +158,7 @@ impl Discretisation {
             nodes.push(row);
         }
         let x0 = (0..k).map(|i| arm.joint_position(i)).collect();
-        let h = arm
-            .links()
-            .iter()
-            .map(|l| l.length / l.elements as f64)
-            .collect();
+        let h = arm.links().iter().map(|l| l.length / l.elements as f64).collect();
         Discretisation {
             joint_coords,
             nodes,
@@ -355,8 +350,11 @@ pub struct SecondOrder {
     /// kg, kg m, kg m^2 (mixed translational/rotational coordinates).
     pub mass: DMatrix<f64>,
     pub stiffness: DMatrix<f64>,
-    /// Hub friction only (structural damping is applied in modal form).
+    /// Hub friction only (structural damping is applied in modal form):
+    /// `sum_j b_j r_j r_j^T` over the free joints, `r_j` = `joint_angle` row j.
     pub hub_damping: DMatrix<f64>,
+    /// `b_j` of each joint in `hub_damping` (0 for a held joint), N m s/rad.
+    pub joint_friction: Vec<f64>,
     /// Generalized force of each joint torque on the free coordinates, `n x k`.
     pub input: DMatrix<f64>,
     /// Servo reference model of each prescribed coordinate:
@@ -413,8 +411,8 @@ fn build(arm: &Arm, bc: BoundaryCondition, free_hub: bool) -> SecondOrder {
     let mut joint_angle = DMatrix::zeros(k, n);
     let mut elastic_tip = DMatrix::zeros(k, n);
     let mut absolute_tip = DMatrix::zeros(k, n);
-    for j in 0..k {
-        joint_angle.set_row(j, &dense(&rel[j], n).transpose());
+    for (j, r) in rel.iter().enumerate() {
+        joint_angle.set_row(j, &dense(r, n).transpose());
         elastic_tip.set_row(j, &dense(&d.elastic_tip_row(arm, j), n).transpose());
         absolute_tip.set_row(j, &dense(&d.tip_rows(j).0, n).transpose());
     }
@@ -423,12 +421,14 @@ fn build(arm: &Arm, bc: BoundaryCondition, free_hub: bool) -> SecondOrder {
     let mut hub_damping = DMatrix::zeros(n, n);
     let mut input = DMatrix::zeros(n, k);
     let (mut reference_inertia, mut reference_friction) = (Vec::new(), Vec::new());
+    let mut joint_friction = vec![0.0; k];
     for j in 0..k {
         let b = arm.hub_friction(j);
         if held {
             reference_inertia.push(mass[(j, j)]);
             reference_friction.push(b);
         } else {
+            joint_friction[j] = b;
             add_outer(&mut hub_damping, &rel[j], b);
             input.set_column(j, &dense(&rel[j], n));
         }
@@ -441,6 +441,7 @@ fn build(arm: &Arm, bc: BoundaryCondition, free_hub: bool) -> SecondOrder {
         mass,
         stiffness,
         hub_damping,
+        joint_friction,
         input,
         reference_inertia,
         reference_friction,
@@ -474,7 +475,10 @@ pub fn consistent_free_hub(arm: &Arm) -> SecondOrder {
 pub fn tip_deflection_shape(arm: &Arm, amplitude: f64) -> Result<Vec<Vec<(f64, f64)>>, ModelError> {
     let d = Discretisation::new(arm, BoundaryCondition::ClampedFree);
     let k = arm.joint_count();
-    let kw = d.stiffness(arm).view((k, k), (d.size - k, d.size - k)).into_owned();
+    let kw = d
+        .stiffness(arm)
+        .view((k, k), (d.size - k, d.size - k))
+        .into_owned();
     let tip = dense(&d.tip_rows(k - 1).0, d.size);
     let f = tip.rows(k, d.size - k).into_owned();
     let w = kw

@@ -1,0 +1,510 @@
+//! Command line: `main() -> cli::main() -> Result<ExitCode>`.
+//!
+//! Exit status: 0 ok, 1 runtime error (simulation or file output failed),
+//! 2 usage or configuration error. Data goes to stdout only when asked;
+//! diagnostics go to stderr.
+
+use std::io::Write;
+use std::path::{Path, PathBuf};
+use std::process::ExitCode;
+
+use clap::{Args, Parser, Subcommand, ValueEnum};
+use serde::Serialize;
+
+use crate::analysis::{summarize, JointSummary};
+use crate::config::{ConfigError, Scenario};
+use crate::error::ModelError;
+use crate::export::{self, Batch, ExportError};
+use crate::modal::Mode;
+use crate::model::BoundaryCondition;
+use crate::sim::{Response, Simulator};
+
+const OVERRIDE_HELP: &str = "Override one scenario key, KEY=VALUE (repeatable). KEY is a dotted path, \
+array tables take a 1-based index: --set payload.mass=0.1 --set link.2.elements=16 \
+--set damping.enabled=false --set excitation.kind=torque-pulse";
+
+#[derive(Debug, Parser)]
+#[command(
+    name = "flexarm",
+    version,
+    about = "Flexible robot arm simulator: pinned-free and clamped-free finite element models",
+    long_about = "Flexible robot arm simulator: Euler-Bernoulli finite element models of a 1-3 link \
+arm under pinned-free and clamped-free joint conditions, with modal analysis, exact time response \
+and signal analysis.\n\nWith no command, runs the built-in default scenario headless: prints its \
+natural frequencies and writes its results to ./flexarm-out.",
+    after_help = "Examples:\n  flexarm modes\n  flexarm modes --config configs/single-link.toml --json\n  \
+flexarm run --out results --bc both --set damping.enabled=false\n  \
+flexarm statespace --bc clamped-free --json > ss.json\n  flexarm check configs/default.toml"
+)]
+pub struct Cli {
+    #[command(subcommand)]
+    command: Option<Command>,
+}
+
+#[derive(Debug, Subcommand)]
+enum Command {
+    /// Natural frequencies and damping ratios of both boundary conditions.
+    #[command(
+        after_help = "Examples:\n  flexarm modes\n  flexarm modes --config configs/single-link.toml --json"
+    )]
+    Modes {
+        #[command(flatten)]
+        scenario: ScenarioArgs,
+        /// Print JSON: {"pinned_free": {"modes": [...]}, "clamped_free": {...}}.
+        #[arg(long)]
+        json: bool,
+    },
+    /// Time response: CSV per boundary condition and summary.json.
+    #[command(after_help = "Examples:\n  flexarm run --out results\n  \
+flexarm run --config configs/single-link.toml --out r --bc clamped-free --set excitation.kind=torque-pulse --set excitation.torque=0.05")]
+    Run {
+        #[command(flatten)]
+        scenario: ScenarioArgs,
+        /// Output directory (created if missing).
+        #[arg(long, value_name = "DIR")]
+        out: PathBuf,
+        /// Which boundary condition(s) to simulate.
+        #[arg(long, value_enum, default_value_t = BcChoice::Both)]
+        bc: BcChoice,
+    },
+    /// State-space matrices x' = A x + B u, y = C x + D u in physical coordinates.
+    #[command(after_help = "Examples:\n  flexarm statespace --bc pinned-free --json > pinned.json")]
+    Statespace {
+        #[command(flatten)]
+        scenario: ScenarioArgs,
+        #[arg(long, value_enum)]
+        bc: SingleBc,
+        /// Print JSON {"a","b","c","d","states","inputs","outputs"} (row-major).
+        #[arg(long)]
+        json: bool,
+    },
+    /// Validate a scenario file and print what it describes.
+    #[command(
+        after_help = "Examples:\n  flexarm check configs/default.toml\n  flexarm check my.toml --set payload.mass=0.2"
+    )]
+    Check {
+        /// Scenario file (TOML).
+        file: PathBuf,
+        #[arg(long = "set", value_name = "KEY=VALUE", help = OVERRIDE_HELP)]
+        set: Vec<String>,
+    },
+}
+
+#[derive(Debug, Args)]
+struct ScenarioArgs {
+    /// Scenario file (TOML); the built-in default scenario if omitted.
+    #[arg(long, short, value_name = "FILE")]
+    config: Option<PathBuf>,
+    #[arg(long = "set", value_name = "KEY=VALUE", help = OVERRIDE_HELP)]
+    set: Vec<String>,
+}
+
+impl ScenarioArgs {
+    fn load(&self) -> Result<Scenario, AppError> {
+        Ok(Scenario::load(self.config.as_deref(), &self.set)?)
+    }
+}
+
+#[derive(Debug, Clone, Copy, ValueEnum)]
+enum BcChoice {
+    PinnedFree,
+    ClampedFree,
+    Both,
+}
+
+impl BcChoice {
+    fn list(self) -> Vec<BoundaryCondition> {
+        match self {
+            BcChoice::PinnedFree => vec![BoundaryCondition::PinnedFree],
+            BcChoice::ClampedFree => vec![BoundaryCondition::ClampedFree],
+            BcChoice::Both => BoundaryCondition::BOTH.to_vec(),
+        }
+    }
+}
+
+#[derive(Debug, Clone, Copy, ValueEnum)]
+enum SingleBc {
+    PinnedFree,
+    ClampedFree,
+}
+
+impl From<SingleBc> for BoundaryCondition {
+    fn from(b: SingleBc) -> Self {
+        match b {
+            SingleBc::PinnedFree => BoundaryCondition::PinnedFree,
+            SingleBc::ClampedFree => BoundaryCondition::ClampedFree,
+        }
+    }
+}
+
+/// Everything that ends a command early.
+#[derive(Debug)]
+pub enum AppError {
+    Config(ConfigError),
+    Usage(String),
+    Model(ModelError),
+    Export(ExportError),
+    Io(String),
+}
+
+impl AppError {
+    pub fn exit_code(&self) -> u8 {
+        match self {
+            AppError::Config(_) | AppError::Usage(_) => 2,
+            AppError::Model(_) | AppError::Export(_) | AppError::Io(_) => 1,
+        }
+    }
+}
+
+impl std::fmt::Display for AppError {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            AppError::Config(e) => write!(f, "{e}"),
+            AppError::Usage(e) | AppError::Io(e) => write!(f, "{e}"),
+            AppError::Model(e) => write!(f, "{e}"),
+            AppError::Export(e) => write!(f, "{e}"),
+        }
+    }
+}
+
+impl From<ConfigError> for AppError {
+    fn from(e: ConfigError) -> Self {
+        AppError::Config(e)
+    }
+}
+impl From<ModelError> for AppError {
+    fn from(e: ModelError) -> Self {
+        AppError::Model(e)
+    }
+}
+impl From<ExportError> for AppError {
+    fn from(e: ExportError) -> Self {
+        AppError::Export(e)
+    }
+}
+
+/// Entry point of the binary.
+pub fn main() -> ExitCode {
+    let cli = Cli::parse();
+    match run(cli) {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("flexarm: error: {e}");
+            ExitCode::from(e.exit_code())
+        }
+    }
+}
+
+fn stdout_write(f: impl FnOnce(&mut dyn Write) -> std::io::Result<()>) -> Result<(), AppError> {
+    let stdout = std::io::stdout();
+    let mut lock = std::io::BufWriter::new(stdout.lock());
+    match f(&mut lock).and_then(|_| lock.flush()) {
+        Ok(()) => Ok(()),
+        // A closed pipe (`| head`) is not an error of ours.
+        Err(e) if e.kind() == std::io::ErrorKind::BrokenPipe => Ok(()),
+        Err(e) => Err(AppError::Io(format!("stdout: {e}"))),
+    }
+}
+
+pub fn run(cli: Cli) -> Result<(), AppError> {
+    match cli.command {
+        None => {
+            let scenario = Scenario::builtin();
+            print_modes(&scenario, &both_modes(&scenario)?)?;
+            let dir = Path::new("flexarm-out");
+            let files = run_to_dir(&scenario, &BoundaryCondition::BOTH, dir)?;
+            for f in files {
+                eprintln!("wrote {}", f.display());
+            }
+            Ok(())
+        }
+        Some(Command::Modes { scenario, json }) => {
+            let s = scenario.load()?;
+            let modes = both_modes(&s)?;
+            if json {
+                stdout_write(|w| export::write_json(&modes, w))
+            } else {
+                print_modes(&s, &modes)
+            }
+        }
+        Some(Command::Run { scenario, out, bc }) => {
+            let s = scenario.load()?;
+            let files = run_to_dir(&s, &bc.list(), &out)?;
+            for f in files {
+                eprintln!("wrote {}", f.display());
+            }
+            Ok(())
+        }
+        Some(Command::Statespace { scenario, bc, json }) => {
+            let s = scenario.load()?;
+            let sim = Simulator::new(&s.arm, bc.into(), s.sample_interval)?;
+            let ss = StateSpaceJson::from(sim.physical_state_space());
+            if json {
+                stdout_write(|w| export::write_json(&ss, w))
+            } else {
+                stdout_write(|w| {
+                    writeln!(
+                        w,
+                        "{} state space of {}: {} states, {} inputs, {} outputs",
+                        sim.bc(),
+                        s.name,
+                        ss.states.len(),
+                        ss.inputs.len(),
+                        ss.outputs.len()
+                    )?;
+                    writeln!(w, "states:  {}", ss.states.join(" "))?;
+                    writeln!(w, "inputs:  {}", ss.inputs.join(" "))?;
+                    writeln!(w, "outputs: {}", ss.outputs.join(" "))?;
+                    writeln!(w, "(add --json for the matrices)")
+                })
+            }
+        }
+        Some(Command::Check { file, set }) => {
+            let s = Scenario::load(Some(&file), &set)?;
+            stdout_write(|w| describe(&s, w))
+        }
+    }
+}
+
+#[derive(Debug, Serialize)]
+pub struct ModeList {
+    pub modes: Vec<Mode>,
+}
+
+#[derive(Debug, Serialize)]
+pub struct BothModes {
+    pub pinned_free: ModeList,
+    pub clamped_free: ModeList,
+}
+
+fn both_modes(s: &Scenario) -> Result<BothModes, AppError> {
+    let [p, c] = simulators(s, &BoundaryCondition::BOTH)?
+        .try_into()
+        .expect("two simulators");
+    Ok(BothModes {
+        pinned_free: ModeList { modes: p.modes() },
+        clamped_free: ModeList { modes: c.modes() },
+    })
+}
+
+/// Builds the simulators of `bcs`, in parallel.
+pub fn simulators(s: &Scenario, bcs: &[BoundaryCondition]) -> Result<Vec<Simulator>, ModelError> {
+    std::thread::scope(|scope| {
+        let handles: Vec<_> = bcs
+            .iter()
+            .map(|&bc| scope.spawn(move || Simulator::new(&s.arm, bc, s.sample_interval)))
+            .collect();
+        handles
+            .into_iter()
+            .map(|h| h.join().expect("model thread"))
+            .collect()
+    })
+}
+
+/// Runs `bcs` of a scenario (in parallel) and returns their responses.
+pub fn responses(s: &Scenario, bcs: &[BoundaryCondition]) -> Result<Vec<Response>, ModelError> {
+    let samples = s.samples();
+    std::thread::scope(|scope| {
+        let handles: Vec<_> = bcs
+            .iter()
+            .map(|&bc| {
+                scope.spawn(move || {
+                    let sim = Simulator::new(&s.arm, bc, s.sample_interval)?;
+                    let r = sim.run(&s.excitation, samples)?;
+                    Ok((sim.modes(), r))
+                })
+            })
+            .collect();
+        handles
+            .into_iter()
+            .map(|h| {
+                h.join()
+                    .expect("run thread")
+                    .map(|(_, r): (Vec<Mode>, Response)| r)
+            })
+            .collect()
+    })
+}
+
+#[derive(Debug, Serialize)]
+struct RunSummary {
+    scenario: String,
+    duration_s: f64,
+    sample_interval_s: f64,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pinned_free: Option<BcSummary>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    clamped_free: Option<BcSummary>,
+}
+
+#[derive(Debug, Serialize)]
+struct BcSummary {
+    modes: Vec<Mode>,
+    joints: Vec<JointSummary>,
+}
+
+fn run_to_dir(s: &Scenario, bcs: &[BoundaryCondition], dir: &Path) -> Result<Vec<PathBuf>, AppError> {
+    export::prepare_dir(dir).map_err(|e| AppError::Usage(format!("--out {e}")))?;
+    let sims = simulators(s, bcs)?;
+    let samples = s.samples();
+    let results: Vec<Result<Response, ModelError>> = std::thread::scope(|scope| {
+        let handles: Vec<_> = sims
+            .iter()
+            .map(|sim| scope.spawn(move || sim.run(&s.excitation, samples)))
+            .collect();
+        handles
+            .into_iter()
+            .map(|h| h.join().expect("run thread"))
+            .collect()
+    });
+    let mut summary = RunSummary {
+        scenario: s.name.clone(),
+        duration_s: s.duration,
+        sample_interval_s: s.sample_interval,
+        pinned_free: None,
+        clamped_free: None,
+    };
+    let mut batch = Batch::new();
+    for (sim, r) in sims.iter().zip(results) {
+        let r = r?;
+        batch.stage(&dir.join(format!("{}.csv", sim.bc())), |w| {
+            export::write_csv(&r, w)
+        })?;
+        let bs = BcSummary {
+            modes: sim.modes(),
+            joints: summarize(&r, s.sample_interval),
+        };
+        match sim.bc() {
+            BoundaryCondition::PinnedFree => summary.pinned_free = Some(bs),
+            BoundaryCondition::ClampedFree => summary.clamped_free = Some(bs),
+        }
+    }
+    batch.stage(&dir.join("summary.json"), |w| export::write_json(&summary, w))?;
+    Ok(batch.commit()?)
+}
+
+fn print_modes(s: &Scenario, m: &BothModes) -> Result<(), AppError> {
+    stdout_write(|w| {
+        writeln!(w, "{} ({})", s.name, s.source)?;
+        writeln!(w, "{:>5}  {:>24}  {:>24}", "", "pinned-free", "clamped-free")?;
+        writeln!(
+            w,
+            "{:>5}  {:>12} {:>11}  {:>12} {:>11}",
+            "mode", "f [Hz]", "zeta", "f [Hz]", "zeta"
+        )?;
+        let cell = |mode: Option<&Mode>| match mode {
+            None => format!("{:>24}", ""),
+            Some(m) if m.rigid => format!("{:>12} {:>11}", "rigid", "-"),
+            Some(m) => format!("{:>12.4} {:>11.5}", m.frequency_hz, m.damping_ratio),
+        };
+        let rows = 10.min(m.pinned_free.modes.len().max(m.clamped_free.modes.len()));
+        for i in 0..rows {
+            writeln!(
+                w,
+                "{:>5}  {}  {}",
+                i + 1,
+                cell(m.pinned_free.modes.get(i)),
+                cell(m.clamped_free.modes.get(i))
+            )?;
+        }
+        writeln!(
+            w,
+            "(first {rows} of {} / {} modes; --json for all)",
+            m.pinned_free.modes.len(),
+            m.clamped_free.modes.len()
+        )
+    })
+}
+
+fn describe(s: &Scenario, w: &mut dyn Write) -> std::io::Result<()> {
+    writeln!(w, "{}: valid scenario \"{}\"", s.source, s.name)?;
+    let arm = &s.arm;
+    writeln!(
+        w,
+        "arm: {} link(s), {:.4} m long, moving mass {:.4} kg",
+        arm.joint_count(),
+        arm.length(),
+        arm.total_mass()
+    )?;
+    for (i, l) in arm.links().iter().enumerate() {
+        writeln!(
+            w,
+            "  link {}: L = {} m, {} elements, EI = {:.5e} N m^2, m = {:.5e} kg/m",
+            i + 1,
+            l.length,
+            l.elements,
+            l.section.flexural_rigidity,
+            l.section.mass_per_length
+        )?;
+    }
+    for (i, j) in arm.joints().iter().enumerate() {
+        writeln!(
+            w,
+            "  joint {}: gear {}:1, J_h = {:.4e} kg m^2, b_h = {:.4e} N m s/rad, motor mass {} kg",
+            i + 1,
+            j.gear_ratio,
+            j.reflected_inertia(),
+            j.reflected_friction(),
+            j.mass
+        )?;
+    }
+    let p = arm.payload;
+    writeln!(
+        w,
+        "payload: {} (mass {} kg, inertia {} kg m^2)",
+        if p.enabled { "on" } else { "off" },
+        p.mass,
+        p.inertia
+    )?;
+    let d = arm.damping;
+    let st = match d.structural {
+        crate::model::Structural::ModalRatio(z) => format!("modal ratio {z}"),
+        crate::model::Structural::Rayleigh { alpha, beta } => {
+            format!("Rayleigh alpha {alpha} 1/s, beta {beta} s")
+        }
+    };
+    writeln!(
+        w,
+        "damping: {} ({st}, plus hub friction)",
+        if d.enabled { "on" } else { "off" }
+    )?;
+    writeln!(w, "excitation: {:?}", s.excitation)?;
+    writeln!(
+        w,
+        "simulation: {} s at {} s ({} samples)",
+        s.duration,
+        s.sample_interval,
+        s.samples()
+    )
+}
+
+#[derive(Debug, Serialize)]
+struct StateSpaceJson {
+    a: Vec<Vec<f64>>,
+    b: Vec<Vec<f64>>,
+    c: Vec<Vec<f64>>,
+    d: Vec<Vec<f64>>,
+    states: Vec<String>,
+    inputs: Vec<String>,
+    outputs: Vec<String>,
+}
+
+fn rows(m: &nalgebra::DMatrix<f64>) -> Vec<Vec<f64>> {
+    (0..m.nrows())
+        .map(|i| m.row(i).iter().copied().collect())
+        .collect()
+}
+
+impl From<crate::statespace::StateSpace> for StateSpaceJson {
+    fn from(s: crate::statespace::StateSpace) -> Self {
+        StateSpaceJson {
+            a: rows(&s.a),
+            b: rows(&s.b),
+            c: rows(&s.c),
+            d: rows(&s.d),
+            states: s.states,
+            inputs: s.inputs,
+            outputs: s.outputs,
+        }
+    }
+}

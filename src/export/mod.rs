@@ -1,0 +1,133 @@
+//! Files out: CSV of responses, JSON documents, all written atomically
+//! (to a temporary file in the target directory, renamed into place only
+//! when every file of the batch is complete).
+
+use std::io::{BufWriter, Write};
+use std::path::{Path, PathBuf};
+
+use serde::Serialize;
+use tempfile::NamedTempFile;
+
+use crate::sim::Response;
+
+#[derive(Debug)]
+pub struct ExportError {
+    pub path: PathBuf,
+    pub message: String,
+}
+
+impl std::fmt::Display for ExportError {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(f, "{}: {}", self.path.display(), self.message)
+    }
+}
+
+impl std::error::Error for ExportError {}
+
+fn err(path: &Path, e: impl std::fmt::Display) -> ExportError {
+    ExportError {
+        path: path.to_path_buf(),
+        message: e.to_string(),
+    }
+}
+
+/// A batch of files that appear together or not at all.
+#[derive(Default)]
+pub struct Batch {
+    staged: Vec<(NamedTempFile, PathBuf)>,
+}
+
+impl Batch {
+    pub fn new() -> Self {
+        Batch::default()
+    }
+
+    /// Writes `path`'s future content into a temporary file beside it.
+    pub fn stage(
+        &mut self,
+        path: &Path,
+        write: impl FnOnce(&mut dyn Write) -> std::io::Result<()>,
+    ) -> Result<(), ExportError> {
+        let dir = path
+            .parent()
+            .filter(|p| !p.as_os_str().is_empty())
+            .unwrap_or(Path::new("."));
+        let mut builder = tempfile::Builder::new();
+        builder.prefix(".flexarm-").suffix(".tmp");
+        // Exported data is ordinary user data: 0666 less the umask, not the
+        // private 0600 of a temporary file.
+        #[cfg(unix)]
+        {
+            use std::os::unix::fs::PermissionsExt;
+            builder.permissions(std::fs::Permissions::from_mode(0o666));
+        }
+        let tmp = builder.tempfile_in(dir).map_err(|e| err(path, e))?;
+        {
+            let mut w = BufWriter::new(tmp.as_file());
+            write(&mut w).map_err(|e| err(path, e))?;
+            w.flush().map_err(|e| err(path, e))?;
+        }
+        tmp.as_file().sync_all().map_err(|e| err(path, e))?;
+        self.staged.push((tmp, path.to_path_buf()));
+        Ok(())
+    }
+
+    /// Renames every staged file into place. Unstaged (dropped) batches
+    /// leave nothing behind.
+    pub fn commit(self) -> Result<Vec<PathBuf>, ExportError> {
+        let mut done = Vec::new();
+        for (tmp, path) in self.staged {
+            tmp.persist(&path).map_err(|e| err(&path, e.error))?;
+            done.push(path);
+        }
+        Ok(done)
+    }
+}
+
+/// CSV header of a response: `t`, the outputs, `energy`.
+pub fn csv_header(r: &Response) -> Vec<String> {
+    let mut h = vec!["t".to_string()];
+    h.extend(r.names.iter().cloned());
+    h.push("energy".into());
+    h
+}
+
+/// Writes a response as CSV (shortest round-trip decimal floats).
+pub fn write_csv(r: &Response, out: &mut dyn Write) -> std::io::Result<()> {
+    write_csv_range(r, 0..r.len(), out)
+}
+
+/// Writes samples `range` of a response as CSV.
+pub fn write_csv_range(
+    r: &Response,
+    range: std::ops::Range<usize>,
+    out: &mut dyn Write,
+) -> std::io::Result<()> {
+    let mut w = csv::Writer::from_writer(out);
+    w.write_record(csv_header(r)).map_err(std::io::Error::other)?;
+    let mut row = Vec::with_capacity(r.columns.len() + 2);
+    for k in range {
+        row.clear();
+        row.push(r.time[k]);
+        row.extend(r.columns.iter().map(|c| c[k]));
+        row.push(r.energy[k]);
+        w.serialize(&row).map_err(std::io::Error::other)?;
+    }
+    w.flush()
+}
+
+/// Pretty JSON with a trailing newline.
+pub fn write_json(value: &impl Serialize, out: &mut dyn Write) -> std::io::Result<()> {
+    serde_json::to_writer_pretty(&mut *out, value).map_err(std::io::Error::other)?;
+    out.write_all(b"\n")
+}
+
+/// Checks that `dir` exists (creating it) and that files can be created in it.
+pub fn prepare_dir(dir: &Path) -> Result<(), ExportError> {
+    std::fs::create_dir_all(dir).map_err(|e| err(dir, e))?;
+    tempfile::Builder::new()
+        .prefix(".flexarm-probe-")
+        .tempfile_in(dir)
+        .map(drop)
+        .map_err(|e| err(dir, format!("not writable: {e}")))
+}

@@ -1,0 +1,272 @@
+//! The `flexarm` binary: interfaces other tools rely on, and bad input.
+
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output};
+
+fn flexarm(args: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_flexarm"))
+        .args(args)
+        .output()
+        .expect("run flexarm")
+}
+
+fn stderr(o: &Output) -> String {
+    String::from_utf8_lossy(&o.stderr).into_owned()
+}
+
+fn tempdir() -> tempfile::TempDir {
+    tempfile::tempdir().unwrap()
+}
+
+fn write(dir: &Path, name: &str, text: &str) -> PathBuf {
+    let p = dir.join(name);
+    std::fs::write(&p, text).unwrap();
+    p
+}
+
+/// Runs `check` on a scenario text and expects a config error (exit 2)
+/// whose message contains every one of `needles`.
+fn rejects(text: &str, needles: &[&str]) {
+    let d = tempdir();
+    let f = write(d.path(), "bad.toml", text);
+    let o = flexarm(&["check", f.to_str().unwrap()]);
+    let e = stderr(&o);
+    assert_eq!(o.status.code(), Some(2), "{text}\n{e}");
+    assert!(e.contains("bad.toml"), "message must name the file: {e}");
+    for n in needles {
+        assert!(e.contains(n), "message must contain `{n}`: {e}");
+    }
+    assert!(!e.contains("panicked"), "{e}");
+}
+
+#[test]
+fn missing_file() {
+    let o = flexarm(&["check", "/nonexistent/arm.toml"]);
+    assert_eq!(o.status.code(), Some(2));
+    assert!(stderr(&o).contains("/nonexistent/arm.toml"), "{}", stderr(&o));
+}
+
+#[test]
+fn toml_syntax_error_names_line() {
+    rejects("[[link]]\nlength = = 3\n", &["line 2"]);
+}
+
+#[test]
+fn unknown_key() {
+    rejects("[[link]]\nlenght = 0.5\n", &["lenght"]);
+    rejects("[payload]\nweight = 1\n", &["weight"]);
+    rejects("colour = \"red\"\n", &["colour"]);
+}
+
+#[test]
+fn non_positive_geometry_and_material() {
+    rejects("[[link]]\nlength = -0.5\n", &["link[1].length", "-0.5", "> 0"]);
+    rejects("[[link]]\nlength = 0\n", &["link[1].length", "> 0"]);
+    rejects("[[link]]\ndensity = 0\n", &["link[1].density", "> 0"]);
+    rejects(
+        "[[link]]\nyoungs_modulus = -2e11\n",
+        &["link[1].youngs_modulus", "> 0"],
+    );
+    rejects(
+        "[[link]]\nflexural_rigidity = 0.0\n",
+        &["link[1].flexural_rigidity", "> 0"],
+    );
+    rejects(
+        "[[link]]\n[[link]]\nmass_per_length = -1\n[[joint]]\n[[joint]]\n",
+        &["link[2].mass_per_length"],
+    );
+}
+
+#[test]
+fn element_count_out_of_range() {
+    rejects("[[link]]\nelements = 0\n", &["link[1].elements", "0", "1 to 200"]);
+    rejects(
+        "[[link]]\nelements = 201\n",
+        &["link[1].elements", "201", "1 to 200"],
+    );
+}
+
+#[test]
+fn too_many_links_and_joint_mismatch() {
+    rejects(
+        "[[link]]\n[[link]]\n[[link]]\n[[link]]\n",
+        &["link", "4 links", "1 to 3"],
+    );
+    rejects(
+        "[[link]]\n[[link]]\n[[joint]]\n",
+        &["joint", "1 [[joint]]", "one [[joint]] per [[link]]"],
+    );
+}
+
+#[test]
+fn nan_and_infinity() {
+    rejects("[[link]]\nlength = nan\n", &["link[1].length", "NaN", "finite"]);
+    rejects("[payload]\nmass = inf\n", &["payload.mass", "inf", "finite"]);
+    rejects(
+        "[excitation]\namplitude = -inf\n",
+        &["excitation.amplitude", "finite"],
+    );
+}
+
+#[test]
+fn other_ranges() {
+    rejects(
+        "[damping]\nratio = 1.5\n",
+        &["damping.ratio", "1.5", "0 <= ratio < 1"],
+    );
+    rejects("[excitation]\njoint = 2\n", &["excitation.joint", "2", "1 to 1"]);
+    rejects(
+        "[excitation]\nkind = \"hammer\"\n",
+        &["excitation.kind", "hammer", "tip-deflection"],
+    );
+    rejects(
+        "[simulation]\nsample_interval = 0\n",
+        &["simulation.sample_interval", "> 0"],
+    );
+    rejects("[joint]\n", &["joint"]);
+}
+
+#[test]
+fn set_override_changes_and_validates() {
+    let o = flexarm(&["modes", "--json", "--set", "payload.enabled=false"]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let off: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    let o = flexarm(&["modes", "--json"]);
+    let on: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    let f = |v: &serde_json::Value| v["clamped_free"]["modes"][0]["frequency_hz"].as_f64().unwrap();
+    assert!(
+        f(&off) > f(&on),
+        "removing the payload raises the first frequency"
+    );
+    let o = flexarm(&["modes", "--set", "link.2.elements=0"]);
+    assert_eq!(o.status.code(), Some(2));
+    assert!(stderr(&o).contains("link[2].elements"), "{}", stderr(&o));
+    let o = flexarm(&["modes", "--set", "link.9.elements=4"]);
+    assert_eq!(o.status.code(), Some(2));
+    assert!(stderr(&o).contains("--set link.9.elements=4"), "{}", stderr(&o));
+    let o = flexarm(&["modes", "--set", "nonsense"]);
+    assert_eq!(o.status.code(), Some(2));
+    assert!(stderr(&o).contains("KEY=VALUE"), "{}", stderr(&o));
+}
+
+#[test]
+fn modes_json_has_the_documented_shape() {
+    let o = flexarm(&["modes", "--json"]);
+    assert!(o.status.success());
+    let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    for bc in ["pinned_free", "clamped_free"] {
+        let modes = v[bc]["modes"].as_array().unwrap();
+        assert!(!modes.is_empty());
+        let f: Vec<f64> = modes
+            .iter()
+            .map(|m| m["frequency_hz"].as_f64().unwrap())
+            .collect();
+        assert!(f.windows(2).all(|w| w[0] <= w[1]), "{bc} modes sorted");
+        for m in modes {
+            assert!(m["damping_ratio"].is_number() && m["rigid"].is_boolean());
+        }
+        let rigid = modes.iter().filter(|m| m["rigid"].as_bool().unwrap()).count();
+        assert_eq!(rigid, if bc == "pinned_free" { 3 } else { 0 });
+    }
+}
+
+#[test]
+fn run_writes_csv_and_summary_and_nothing_else() {
+    let d = tempdir();
+    let out = d.path().join("results");
+    let o = flexarm(&[
+        "run",
+        "--out",
+        out.to_str().unwrap(),
+        "--set",
+        "simulation.duration=2",
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let mut names: Vec<String> = std::fs::read_dir(&out)
+        .unwrap()
+        .map(|e| e.unwrap().file_name().into_string().unwrap())
+        .collect();
+    names.sort();
+    assert_eq!(names, ["clamped-free.csv", "pinned-free.csv", "summary.json"]);
+    let csv = std::fs::read_to_string(out.join("pinned-free.csv")).unwrap();
+    let mut lines = csv.lines();
+    let header = lines.next().unwrap();
+    assert!(header
+        .starts_with("t,theta1,theta1_vel,theta1_acc,w1,w1_vel,w1_acc,y1,y1_vel,y1_acc,torque1,theta2,"));
+    assert!(header.ends_with(",torque3,energy"));
+    assert_eq!(lines.count(), 2001);
+    let summary: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).unwrap()).unwrap();
+    let j1 = &summary["clamped_free"]["joints"][0];
+    assert!(j1["peak_y_m"].as_f64().unwrap() > 0.0);
+    assert!(j1["y_peaks"][0]["frequency_hz"].as_f64().unwrap() > 0.0);
+    assert!(summary["pinned_free"]["modes"].is_array());
+    // One boundary condition only.
+    let out2 = d.path().join("one");
+    let o = flexarm(&[
+        "run",
+        "--out",
+        out2.to_str().unwrap(),
+        "--bc",
+        "clamped-free",
+        "--set",
+        "simulation.duration=1",
+    ]);
+    assert!(o.status.success());
+    assert!(out2.join("clamped-free.csv").exists() && !out2.join("pinned-free.csv").exists());
+}
+
+#[test]
+fn unwritable_out_fails_cleanly() {
+    let d = tempdir();
+    let file = write(d.path(), "not-a-dir", "x");
+    let target = file.join("sub");
+    let o = flexarm(&["run", "--out", target.to_str().unwrap()]);
+    assert_eq!(o.status.code(), Some(2), "{}", stderr(&o));
+    assert!(stderr(&o).contains("--out"), "{}", stderr(&o));
+    // A config error leaves an existing output directory untouched.
+    let out = d.path().join("out");
+    std::fs::create_dir(&out).unwrap();
+    let o = flexarm(&["run", "--out", out.to_str().unwrap(), "--set", "link.1.length=-1"]);
+    assert_eq!(o.status.code(), Some(2));
+    assert_eq!(std::fs::read_dir(&out).unwrap().count(), 0);
+}
+
+#[test]
+fn statespace_json_dimensions() {
+    for bc in ["pinned-free", "clamped-free"] {
+        let o = flexarm(&[
+            "statespace",
+            "--bc",
+            bc,
+            "--json",
+            "--set",
+            "link.1.elements=2",
+            "--set",
+            "link.2.elements=2",
+            "--set",
+            "link.3.elements=2",
+        ]);
+        assert!(o.status.success(), "{}", stderr(&o));
+        let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+        let n = v["states"].as_array().unwrap().len();
+        let a = v["a"].as_array().unwrap();
+        assert_eq!(a.len(), n);
+        assert_eq!(a[0].as_array().unwrap().len(), n);
+        assert_eq!(v["b"].as_array().unwrap().len(), n);
+        assert_eq!(v["inputs"].as_array().unwrap().len(), 3);
+        let outs = v["outputs"].as_array().unwrap().len();
+        assert_eq!(outs, 30);
+        assert_eq!(v["c"].as_array().unwrap().len(), outs);
+        assert_eq!(v["d"].as_array().unwrap()[0].as_array().unwrap().len(), 3);
+    }
+}
+
+#[test]
+fn check_describes_the_shipped_configs() {
+    for f in ["configs/default.toml", "configs/single-link.toml"] {
+        let o = flexarm(&["check", f]);
+        assert!(o.status.success(), "{f}: {}", stderr(&o));
+        assert!(String::from_utf8_lossy(&o.stdout).contains("valid scenario"));
+    }
+}
