@@ -19,3 +19,4 @@ pub mod model;
 pub mod signal;
 pub mod sim;
 pub mod statespace;
+pub mod tui;

@@ -537,6 +537,16 @@ impl Stepper {
         self.set_state(new, z_new);
     }
 
+    /// Replaces the input schedule from the next sample on with a pulse of
+    /// joint torques `u` lasting `samples` samples, then zero.
+    pub fn schedule_pulse(&mut self, sim: &Simulator, u: DVector<f64>, samples: u64) {
+        let z = self.state(sim);
+        let s = self.next_sample;
+        let zero = DVector::zeros(u.len());
+        self.schedule = vec![(s, u), (s + samples.max(1), zero)];
+        self.set_state(sim, z);
+    }
+
     /// Adds `dz` (plant part) to the state of the next sample.
     pub fn perturb(&mut self, sim: &Simulator, dz: &DVector<f64>) {
         let mut z = self.state(sim);

@@ -30,19 +30,38 @@ array tables take a 1-based index: --set payload.mass=0.1 --set link.2.elements=
     about = "Flexible robot arm simulator: pinned-free and clamped-free finite element models",
     long_about = "Flexible robot arm simulator: Euler-Bernoulli finite element models of a 1-3 link \
 arm under pinned-free and clamped-free joint conditions, with modal analysis, exact time response \
-and signal analysis.\n\nWith no command, runs the built-in default scenario headless: prints its \
-natural frequencies and writes its results to ./flexarm-out.",
-    after_help = "Examples:\n  flexarm modes\n  flexarm modes --config configs/single-link.toml --json\n  \
+and signal analysis.\n\nWith no command, opens the live dashboard on the built-in default scenario \
+(same as `flexarm tui`). The other commands need no terminal.",
+    after_help = "Examples:\n  flexarm\n  flexarm tui --config configs/single-link.toml --theme light\n  flexarm modes\n  flexarm modes --config configs/single-link.toml --json\n  \
 flexarm run --out results --bc both --set damping.enabled=false\n  \
 flexarm statespace --bc clamped-free --json > ss.json\n  flexarm check configs/default.toml"
 )]
+#[command(args_conflicts_with_subcommands = true)]
 pub struct Cli {
     #[command(subcommand)]
     command: Option<Command>,
+    /// Without a command: the dashboard's scenario options.
+    #[command(flatten)]
+    scenario: ScenarioArgs,
+    /// Without a command: the dashboard's display options.
+    #[command(flatten)]
+    tui: TuiArgs,
 }
 
 #[derive(Debug, Subcommand)]
 enum Command {
+    /// Live dashboard: pinned-free and clamped-free side by side (needs a terminal).
+    #[command(
+        after_help = "Examples:\n  flexarm tui\n  flexarm tui --config configs/single-link.toml --theme light --fps 20\n  \
+flexarm tui --marker dot          (fonts without braille)\n  flexarm tui --print-settings > ~/.config/flexarm/settings.toml\n\n\
+Keys: press ? in the dashboard. NO_COLOR=1 selects the monochrome theme."
+    )]
+    Tui {
+        #[command(flatten)]
+        scenario: ScenarioArgs,
+        #[command(flatten)]
+        tui: TuiArgs,
+    },
     /// Natural frequencies and damping ratios of both boundary conditions.
     #[command(
         after_help = "Examples:\n  flexarm modes\n  flexarm modes --config configs/single-link.toml --json"
@@ -90,7 +109,26 @@ flexarm run --config configs/single-link.toml --out r --bc clamped-free --set ex
     },
 }
 
-#[derive(Debug, Args)]
+#[derive(Debug, Args, Default)]
+struct TuiArgs {
+    /// Theme: dark, light, high-contrast, mono, or a theme file.
+    #[arg(long, value_name = "NAME|FILE")]
+    theme: Option<String>,
+    /// Frame rate cap (1-120, default 30).
+    #[arg(long, value_name = "N")]
+    fps: Option<u32>,
+    /// Chart marker: braille (default), dot or halfblock.
+    #[arg(long, value_name = "MARKER")]
+    marker: Option<String>,
+    /// Seconds of history in the displacement charts (default 10).
+    #[arg(long, value_name = "SECONDS")]
+    window: Option<f64>,
+    /// Print a commented settings-file template and exit.
+    #[arg(long)]
+    print_settings: bool,
+}
+
+#[derive(Debug, Args, Default)]
 struct ScenarioArgs {
     /// Scenario file (TOML); the built-in default scenario if omitted.
     #[arg(long, short, value_name = "FILE")]
@@ -208,16 +246,8 @@ fn stdout_write(f: impl FnOnce(&mut dyn Write) -> std::io::Result<()>) -> Result
 
 pub fn run(cli: Cli) -> Result<(), AppError> {
     match cli.command {
-        None => {
-            let scenario = Scenario::builtin();
-            print_modes(&scenario, &both_modes(&scenario)?)?;
-            let dir = Path::new("flexarm-out");
-            let files = run_to_dir(&scenario, &BoundaryCondition::BOTH, dir)?;
-            for f in files {
-                eprintln!("wrote {}", f.display());
-            }
-            Ok(())
-        }
+        None => tui(&cli.scenario, &cli.tui),
+        Some(Command::Tui { scenario, tui: args }) => tui(&scenario, &args),
         Some(Command::Modes { scenario, json }) => {
             let s = scenario.load()?;
             let modes = both_modes(&s)?;
@@ -264,6 +294,30 @@ pub fn run(cli: Cli) -> Result<(), AppError> {
             stdout_write(|w| describe(&s, w))
         }
     }
+}
+
+fn tui(scenario: &ScenarioArgs, args: &TuiArgs) -> Result<(), AppError> {
+    use std::io::IsTerminal;
+    if args.print_settings {
+        return stdout_write(|w| w.write_all(crate::tui::settings::TEMPLATE.as_bytes()));
+    }
+    if !std::io::stdout().is_terminal() || !std::io::stdin().is_terminal() {
+        return Err(AppError::Usage(
+            "the dashboard needs a terminal (stdin and stdout are not both a TTY). Without one, use the \
+headless commands: `flexarm modes`, `flexarm run --out DIR`, `flexarm statespace --bc ... --json` \
+(see `flexarm --help`)"
+                .into(),
+        ));
+    }
+    let s = scenario.load()?;
+    let opts = crate::tui::Options {
+        theme: args.theme.clone(),
+        fps: args.fps,
+        marker: args.marker.clone(),
+        window: args.window,
+    };
+    let (app, fps) = crate::tui::build_app(s, &opts).map_err(AppError::Usage)?;
+    crate::tui::run(app, fps).map_err(AppError::Io)
 }
 
 #[derive(Debug, Serialize)]

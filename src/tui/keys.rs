@@ -1,0 +1,367 @@
+//! One key table: it maps keys to actions, and the footer and the help
+//! overlay are generated from it, so they never disagree with the keys.
+
+use crossterm::event::{KeyCode, KeyEvent, KeyModifiers};
+
+/// Everything the user can ask for.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Action {
+    ToggleJoint(usize),
+    NextJoint,
+    PrevJoint,
+    TogglePayload,
+    PayloadMore,
+    PayloadLess,
+    ToggleDamping,
+    DampingMore,
+    DampingLess,
+    CycleQuantity,
+    TogglePause,
+    Restart,
+    Kick,
+    Slower,
+    Faster,
+    CycleTheme,
+    Export,
+    ToggleModes,
+    ToggleHelp,
+    /// Esc: closes the help overlay first, then quits.
+    Back,
+    Quit,
+}
+
+/// A key as written in the settings file: `q`, `space`, `tab`, `esc`,
+/// `ctrl-c`, `+`, `[`, `shift-tab`, `f1` ...
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct Key {
+    pub code: KeyCode,
+    pub ctrl: bool,
+}
+
+impl Key {
+    pub fn parse(text: &str) -> Result<Key, String> {
+        let t = text.trim();
+        let (ctrl, rest) = match t.strip_prefix("ctrl-") {
+            Some(r) => (true, r),
+            None => (false, t),
+        };
+        let code = match rest.to_ascii_lowercase().as_str() {
+            "space" => KeyCode::Char(' '),
+            "tab" => KeyCode::Tab,
+            "shift-tab" | "backtab" => KeyCode::BackTab,
+            "esc" | "escape" => KeyCode::Esc,
+            "enter" => KeyCode::Enter,
+            "left" => KeyCode::Left,
+            "right" => KeyCode::Right,
+            "up" => KeyCode::Up,
+            "down" => KeyCode::Down,
+            f if f.starts_with('f') && f.len() > 1 && f[1..].parse::<u8>().is_ok() => {
+                KeyCode::F(f[1..].parse().expect("checked"))
+            }
+            _ => {
+                let mut chars = rest.chars();
+                match (chars.next(), chars.next()) {
+                    (Some(c), None) => KeyCode::Char(c),
+                    _ => {
+                        return Err(format!(
+                            "\"{text}\" is not a key (e.g. \"q\", \"space\", \"tab\", \"ctrl-c\", \"+\")"
+                        ))
+                    }
+                }
+            }
+        };
+        Ok(Key { code, ctrl })
+    }
+
+    pub fn matches(&self, ev: &KeyEvent) -> bool {
+        let ctrl = ev.modifiers.contains(KeyModifiers::CONTROL);
+        match (&self.code, &ev.code) {
+            (KeyCode::Char(a), KeyCode::Char(b)) => a == b && self.ctrl == ctrl,
+            (a, b) => a == b && self.ctrl == ctrl,
+        }
+    }
+
+    pub fn label(&self) -> String {
+        let base = match self.code {
+            KeyCode::Char(' ') => "space".to_string(),
+            KeyCode::Char(c) => c.to_string(),
+            KeyCode::Tab => "Tab".into(),
+            KeyCode::BackTab => "S-Tab".into(),
+            KeyCode::Esc => "Esc".into(),
+            KeyCode::Enter => "Enter".into(),
+            KeyCode::F(n) => format!("F{n}"),
+            ref other => format!("{other:?}"),
+        };
+        if self.ctrl {
+            format!("Ctrl-{base}")
+        } else {
+            base
+        }
+    }
+}
+
+/// One row of the key table.
+#[derive(Debug, Clone)]
+pub struct Binding {
+    /// Name in the settings file's `[keys]` table.
+    pub name: &'static str,
+    pub action: Action,
+    pub keys: Vec<Key>,
+    /// Help overlay text.
+    pub help: &'static str,
+    /// Short footer text, if the binding is shown in the footer.
+    pub footer: Option<&'static str>,
+}
+
+fn k(s: &str) -> Key {
+    Key::parse(s).expect("default key")
+}
+
+/// The default key table, in help order.
+pub fn default_table() -> Vec<Binding> {
+    let b = |name, action, keys: &[&str], help, footer| Binding {
+        name,
+        action,
+        keys: keys.iter().map(|s| k(s)).collect(),
+        help,
+        footer,
+    };
+    vec![
+        b(
+            "joint1",
+            Action::ToggleJoint(0),
+            &["1"],
+            "show/hide joint 1",
+            None,
+        ),
+        b(
+            "joint2",
+            Action::ToggleJoint(1),
+            &["2"],
+            "show/hide joint 2",
+            None,
+        ),
+        b(
+            "joint3",
+            Action::ToggleJoint(2),
+            &["3"],
+            "show/hide joint 3",
+            None,
+        ),
+        b(
+            "next_joint",
+            Action::NextJoint,
+            &["tab", "j"],
+            "select next joint (phase, spectrum)",
+            Some("joint"),
+        ),
+        b(
+            "prev_joint",
+            Action::PrevJoint,
+            &["shift-tab", "k"],
+            "select previous joint",
+            None,
+        ),
+        b(
+            "payload",
+            Action::TogglePayload,
+            &["p"],
+            "payload on/off",
+            Some("payload"),
+        ),
+        b(
+            "payload_more",
+            Action::PayloadMore,
+            &["+", "="],
+            "payload mass x1.25",
+            None,
+        ),
+        b(
+            "payload_less",
+            Action::PayloadLess,
+            &["-"],
+            "payload mass /1.25",
+            None,
+        ),
+        b(
+            "damping",
+            Action::ToggleDamping,
+            &["d"],
+            "damping on/off (structural and hub)",
+            Some("damping"),
+        ),
+        b(
+            "damping_more",
+            Action::DampingMore,
+            &["]"],
+            "damping ratio x1.5",
+            None,
+        ),
+        b(
+            "damping_less",
+            Action::DampingLess,
+            &["["],
+            "damping ratio /1.5",
+            None,
+        ),
+        b(
+            "quantity",
+            Action::CycleQuantity,
+            &["v"],
+            "cycle quantity: y absolute, w elastic, theta joint",
+            Some("quantity"),
+        ),
+        b(
+            "pause",
+            Action::TogglePause,
+            &["space"],
+            "pause/resume",
+            Some("pause"),
+        ),
+        b(
+            "restart",
+            Action::Restart,
+            &["r"],
+            "restart from the initial disturbance",
+            None,
+        ),
+        b(
+            "kick",
+            Action::Kick,
+            &["x"],
+            "kick: re-apply the initial disturbance now",
+            None,
+        ),
+        b("slower", Action::Slower, &["<", ","], "slower simulation", None),
+        b(
+            "faster",
+            Action::Faster,
+            &[">", "."],
+            "faster simulation",
+            Some("speed"),
+        ),
+        b("theme", Action::CycleTheme, &["t"], "cycle theme", None),
+        b(
+            "export",
+            Action::Export,
+            &["e"],
+            "export window: CSV per condition + screen text",
+            Some("export"),
+        ),
+        b(
+            "modes",
+            Action::ToggleModes,
+            &["m"],
+            "mode shapes / live charts",
+            Some("modes"),
+        ),
+        b("help", Action::ToggleHelp, &["?"], "this help", Some("help")),
+        b("back", Action::Back, &["esc"], "close help, else quit", None),
+        b("quit", Action::Quit, &["q", "ctrl-c"], "quit", Some("quit")),
+    ]
+}
+
+/// The key table with `[keys]` overrides from the settings file applied.
+pub fn table_with(overrides: &[(String, String)]) -> Result<Vec<Binding>, String> {
+    let mut table = default_table();
+    for (name, keys) in overrides {
+        let row = table.iter_mut().find(|b| b.name == name).ok_or_else(|| {
+            let names: Vec<&str> = default_table().iter().map(|b| b.name).collect();
+            format!("[keys] {name}: no such action (one of {})", names.join(", "))
+        })?;
+        row.keys = keys
+            .split_whitespace()
+            .map(Key::parse)
+            .collect::<Result<_, _>>()
+            .map_err(|e| format!("[keys] {name}: {e}"))?;
+    }
+    // Ctrl-C always quits, whatever the bindings.
+    if let Some(q) = table.iter_mut().find(|b| b.action == Action::Quit) {
+        if !q.keys.iter().any(|k| k.ctrl && k.code == KeyCode::Char('c')) {
+            q.keys.push(k("ctrl-c"));
+        }
+    }
+    Ok(table)
+}
+
+/// The action bound to a key event.
+pub fn action_for(table: &[Binding], ev: &KeyEvent) -> Option<Action> {
+    table
+        .iter()
+        .find(|b| b.keys.iter().any(|k| k.matches(ev)))
+        .map(|b| b.action)
+}
+
+/// `"1/2/3"`-style key label of a binding.
+pub fn keys_label(b: &Binding) -> String {
+    b.keys.iter().map(Key::label).collect::<Vec<_>>().join("/")
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn ev(c: char) -> KeyEvent {
+        KeyEvent::new(KeyCode::Char(c), KeyModifiers::NONE)
+    }
+
+    #[test]
+    fn every_documented_key_maps() {
+        let t = default_table();
+        for (c, a) in [
+            ('1', Action::ToggleJoint(0)),
+            ('2', Action::ToggleJoint(1)),
+            ('3', Action::ToggleJoint(2)),
+            ('j', Action::NextJoint),
+            ('k', Action::PrevJoint),
+            ('p', Action::TogglePayload),
+            ('+', Action::PayloadMore),
+            ('-', Action::PayloadLess),
+            ('d', Action::ToggleDamping),
+            ('[', Action::DampingLess),
+            (']', Action::DampingMore),
+            ('v', Action::CycleQuantity),
+            (' ', Action::TogglePause),
+            ('r', Action::Restart),
+            ('x', Action::Kick),
+            ('<', Action::Slower),
+            ('>', Action::Faster),
+            ('t', Action::CycleTheme),
+            ('e', Action::Export),
+            ('m', Action::ToggleModes),
+            ('?', Action::ToggleHelp),
+            ('q', Action::Quit),
+        ] {
+            assert_eq!(action_for(&t, &ev(c)), Some(a), "{c}");
+        }
+        assert_eq!(
+            action_for(&t, &KeyEvent::new(KeyCode::Tab, KeyModifiers::NONE)),
+            Some(Action::NextJoint)
+        );
+        assert_eq!(
+            action_for(&t, &KeyEvent::new(KeyCode::Esc, KeyModifiers::NONE)),
+            Some(Action::Back)
+        );
+        assert_eq!(
+            action_for(&t, &KeyEvent::new(KeyCode::Char('c'), KeyModifiers::CONTROL)),
+            Some(Action::Quit)
+        );
+        assert_eq!(action_for(&t, &ev('c')), None, "plain c is not ctrl-c");
+    }
+
+    #[test]
+    fn overrides_rebind_and_keep_ctrl_c() {
+        let t = table_with(&[("quit".into(), "Q".into()), ("pause".into(), "s space".into())]).unwrap();
+        assert_eq!(action_for(&t, &ev('Q')), Some(Action::Quit));
+        assert_eq!(action_for(&t, &ev('q')), None);
+        assert_eq!(action_for(&t, &ev('s')), Some(Action::TogglePause));
+        assert_eq!(
+            action_for(&t, &KeyEvent::new(KeyCode::Char('c'), KeyModifiers::CONTROL)),
+            Some(Action::Quit)
+        );
+        let e = table_with(&[("fly".into(), "f".into())]).unwrap_err();
+        assert!(e.contains("fly") && e.contains("quit"), "{e}");
+        let e = table_with(&[("quit".into(), "qq".into())]).unwrap_err();
+        assert!(e.contains("qq"), "{e}");
+    }
+}

@@ -1,0 +1,264 @@
+//! The live dashboard: pinned-free and clamped-free side by side.
+//!
+//! Simulation clock and frame clock are separate: the models step at the
+//! scenario's sample interval, as many samples as wall time times speed
+//! asks for; the screen redraws at most `fps` times a second, only when
+//! something changed (never while paused and idle). Frames go through a
+//! buffered writer, bracketed in synchronized-update escapes, and ratatui
+//! sends only the cells that changed.
+//!
+//! The terminal is restored on quit, on error (the guard's `Drop`), on panic
+//! (a panic hook) and on SIGTERM/SIGHUP (signal flags checked every loop).
+
+pub mod app;
+pub mod keys;
+pub mod settings;
+pub mod theme;
+pub mod ui;
+
+use std::io::{BufWriter, IsTerminal, Stdout, Write};
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::Arc;
+use std::time::{Duration, Instant};
+
+use crossterm::event::{self, Event, KeyEventKind};
+use crossterm::terminal::{BeginSynchronizedUpdate, EndSynchronizedUpdate};
+use crossterm::{cursor, execute, queue, terminal};
+use ratatui::backend::CrosstermBackend;
+use ratatui::buffer::Buffer;
+use ratatui::layout::Rect;
+use ratatui::symbols::Marker;
+use ratatui::Terminal;
+
+use crate::config::Scenario;
+use crate::export::{self, Batch};
+use app::App;
+use theme::{ColorDepth, Theme};
+
+/// Options from the command line (each beats the settings file).
+#[derive(Debug, Default, Clone)]
+pub struct Options {
+    pub theme: Option<String>,
+    pub fps: Option<u32>,
+    pub marker: Option<String>,
+    pub window: Option<f64>,
+}
+
+pub fn parse_marker(s: &str) -> Result<Marker, String> {
+    match s {
+        "braille" => Ok(Marker::Braille),
+        "dot" => Ok(Marker::Dot),
+        "halfblock" => Ok(Marker::HalfBlock),
+        other => Err(format!(
+            "marker \"{other}\" is not one of braille, dot, halfblock"
+        )),
+    }
+}
+
+/// Everything the dashboard needs, resolved from flags, settings and the
+/// environment; errors are usage errors.
+pub fn build_app(scenario: Scenario, opts: &Options) -> Result<(App, u32), String> {
+    let settings = settings::load()?;
+    let depth = ColorDepth::detect();
+    let no_color = std::env::var_os("NO_COLOR").is_some_and(|v| !v.is_empty());
+    let mut themes: Vec<Theme> = theme::BUILTIN
+        .iter()
+        .map(|(n, _)| Theme::builtin(n, depth).expect("built-in theme"))
+        .collect();
+    let wanted = if no_color {
+        "mono".to_string()
+    } else {
+        opts.theme
+            .clone()
+            .or(settings.theme.clone())
+            .unwrap_or_else(|| "dark".into())
+    };
+    let theme_index = match themes.iter().position(|t| t.name == wanted) {
+        Some(i) => i,
+        None => {
+            themes.push(Theme::load(&wanted, depth)?);
+            themes.len() - 1
+        }
+    };
+    let fps = opts.fps.or(settings.fps).unwrap_or(30);
+    if !(1..=120).contains(&fps) {
+        return Err(format!("--fps {fps}: allowed 1 to 120"));
+    }
+    let marker = parse_marker(
+        opts.marker
+            .as_deref()
+            .or(settings.marker.as_deref())
+            .unwrap_or("braille"),
+    )?;
+    let window = opts.window.or(settings.window).unwrap_or(10.0);
+    if !(window.is_finite() && (0.5..=120.0).contains(&window)) {
+        return Err(format!("--window {window}: allowed 0.5 to 120 s"));
+    }
+    let overrides: Vec<(String, String)> = settings.keys.into_iter().collect();
+    let keys = keys::table_with(&overrides)?;
+    let app = App::new(scenario, themes, theme_index, keys, marker, window)?;
+    Ok((app, fps))
+}
+
+/// Restores the terminal when dropped.
+struct Guard;
+
+fn restore() {
+    let mut out = std::io::stdout();
+    let _ = execute!(
+        out,
+        EndSynchronizedUpdate,
+        terminal::LeaveAlternateScreen,
+        cursor::Show
+    );
+    let _ = terminal::disable_raw_mode();
+}
+
+impl Guard {
+    fn enter() -> std::io::Result<Guard> {
+        terminal::enable_raw_mode()?;
+        let guard = Guard;
+        execute!(std::io::stdout(), terminal::EnterAlternateScreen, cursor::Hide)?;
+        Ok(guard)
+    }
+}
+
+impl Drop for Guard {
+    fn drop(&mut self) {
+        restore();
+    }
+}
+
+/// Runs the dashboard until the user quits. `Err` is a message for stderr.
+pub fn run(app: App, fps: u32) -> Result<(), String> {
+    if !std::io::stdout().is_terminal() || !std::io::stdin().is_terminal() {
+        return Err("not a terminal".into());
+    }
+    let stop = Arc::new(AtomicBool::new(false));
+    for sig in [signal_hook::consts::SIGTERM, signal_hook::consts::SIGHUP] {
+        signal_hook::flag::register(sig, Arc::clone(&stop)).map_err(|e| format!("signal handler: {e}"))?;
+    }
+    let default_hook = std::panic::take_hook();
+    std::panic::set_hook(Box::new(move |info| {
+        restore();
+        default_hook(info);
+    }));
+    let guard = Guard::enter().map_err(|e| format!("cannot set up the terminal: {e}"))?;
+    let backend = CrosstermBackend::new(BufWriter::with_capacity(1 << 16, std::io::stdout()));
+    let mut term = Terminal::new(backend).map_err(|e| e.to_string())?;
+    let result = event_loop(&mut term, app, fps, &stop);
+    drop(term);
+    drop(guard);
+    result
+}
+
+fn draw(term: &mut Terminal<CrosstermBackend<BufWriter<Stdout>>>, app: &App) -> std::io::Result<()> {
+    queue!(term.backend_mut(), BeginSynchronizedUpdate)?;
+    term.draw(|f| f.render_widget(app, f.area()))?;
+    queue!(term.backend_mut(), EndSynchronizedUpdate)?;
+    term.backend_mut().flush()
+}
+
+fn event_loop(
+    term: &mut Terminal<CrosstermBackend<BufWriter<Stdout>>>,
+    mut app: App,
+    fps: u32,
+    stop: &AtomicBool,
+) -> Result<(), String> {
+    let frame = Duration::from_secs_f64(1.0 / fps as f64);
+    let mut last_tick = Instant::now();
+    let mut last_draw = Instant::now() - frame;
+    let mut owed = 0.0;
+    let mut dirty = true;
+    let io = |e: std::io::Error| format!("terminal: {e}");
+    while !stop.load(Ordering::Relaxed) {
+        if dirty && last_draw.elapsed() >= frame {
+            draw(term, &app).map_err(io)?;
+            last_draw = Instant::now();
+            dirty = false;
+        }
+        let running = !app.paused;
+        let timeout = if running || dirty {
+            frame.saturating_sub(last_draw.elapsed())
+        } else {
+            Duration::from_millis(250)
+        };
+        if event::poll(timeout).map_err(io)? {
+            match event::read().map_err(io)? {
+                Event::Key(k) if k.kind != KeyEventKind::Release => {
+                    if let Some(a) = keys::action_for(&app.keys, &k) {
+                        app.status.clear();
+                        app.apply(a);
+                    }
+                    dirty = true;
+                }
+                Event::Resize(..) => {
+                    term.autoresize().map_err(io)?;
+                    dirty = true;
+                }
+                _ => {}
+            }
+        }
+        if app.quit {
+            break;
+        }
+        if app.export_requested {
+            app.export_requested = false;
+            let size = term.size().map_err(io)?;
+            app.status = match export_window(&app, Rect::new(0, 0, size.width, size.height)) {
+                Ok(names) => format!("exported {}", names.join(", ")),
+                Err(e) => format!("export failed: {e}"),
+            };
+            dirty = true;
+        }
+        let now = Instant::now();
+        let real = now - last_tick;
+        last_tick = now;
+        if app.paused {
+            owed = 0.0;
+        } else {
+            owed += app.samples_for(real.as_secs_f64());
+            let n = owed.floor();
+            if n >= 1.0 {
+                owed -= n;
+                app.step_samples(n as usize);
+                dirty = true;
+            }
+        }
+    }
+    Ok(())
+}
+
+/// Writes the current window (CSV per boundary condition) and a text
+/// snapshot of the screen into the working directory; returns the names.
+pub fn export_window(app: &App, area: Rect) -> Result<Vec<String>, String> {
+    let stamp = std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map(|d| d.as_secs())
+        .unwrap_or(0);
+    let mut base = format!("flexarm-{stamp}");
+    let mut n = 1;
+    while std::path::Path::new(&format!("{base}-screen.txt")).exists() {
+        n += 1;
+        base = format!("flexarm-{stamp}-{n}");
+    }
+    let mut batch = Batch::new();
+    let mut names = Vec::new();
+    for p in &app.panels {
+        let name = format!("{base}-{}.csv", p.bc());
+        batch
+            .stage(std::path::Path::new(&name), |w| export::write_csv(&p.history, w))
+            .map_err(|e| e.to_string())?;
+        names.push(name);
+    }
+    let mut buf = Buffer::empty(area);
+    ui::render_app(app, area, &mut buf);
+    let text = ui::buffer_text(&buf);
+    let name = format!("{base}-screen.txt");
+    batch
+        .stage(std::path::Path::new(&name), |w| w.write_all(text.as_bytes()))
+        .map_err(|e| e.to_string())?;
+    names.push(name);
+    batch.commit().map_err(|e| e.to_string())?;
+    Ok(names)
+}

@@ -1,0 +1,608 @@
+//! Rendering: `impl Widget for &App`. Reads state, never changes it.
+
+use ratatui::buffer::Buffer;
+use ratatui::layout::{Constraint, Layout, Rect};
+use ratatui::style::{Modifier, Style};
+use ratatui::text::{Line, Span};
+use ratatui::widgets::canvas::{Canvas, Line as CLine, Points, Rectangle};
+use ratatui::widgets::{
+    Axis, Block, Borders, Chart, Clear, Dataset, GraphType, LegendPosition, Paragraph, Widget, Wrap,
+};
+
+use super::app::{App, Panel, View, PHASE_TRAIL_S};
+use super::keys::{keys_label, Action};
+use super::theme::Theme;
+use crate::model::BoundaryCondition;
+use crate::sim::{Derivative, Quantity};
+
+/// Smallest terminal the dashboard draws into.
+pub const MIN_WIDTH: u16 = 80;
+pub const MIN_HEIGHT: u16 = 24;
+
+impl Widget for &App {
+    fn render(self, area: Rect, buf: &mut Buffer) {
+        render_app(self, area, buf);
+    }
+}
+
+pub fn render_app(app: &App, area: Rect, buf: &mut Buffer) {
+    let theme = app.theme();
+    buf.set_style(area, theme.base());
+    if area.width < MIN_WIDTH || area.height < MIN_HEIGHT {
+        too_small(area, buf, theme);
+        return;
+    }
+    let [header, body, footer] =
+        Layout::vertical([Constraint::Length(1), Constraint::Min(0), Constraint::Length(1)]).areas(area);
+    render_header(app, header, buf);
+    let [left, right] = Layout::horizontal([Constraint::Ratio(1, 2), Constraint::Ratio(1, 2)]).areas(body);
+    for (panel, col) in app.panels.iter().zip([left, right]) {
+        render_panel(app, panel, col, buf);
+    }
+    render_footer(app, footer, buf);
+    if app.help {
+        render_help(app, area, buf);
+    }
+}
+
+fn too_small(area: Rect, buf: &mut Buffer, theme: &Theme) {
+    let text = vec![
+        Line::from("flexarm: terminal too small"),
+        Line::from(format!(
+            "need at least {MIN_WIDTH}x{MIN_HEIGHT}, have {}x{}",
+            area.width, area.height
+        )),
+        Line::from("enlarge the window, or press q to quit"),
+    ];
+    Paragraph::new(text)
+        .style(theme.fg(theme.warning))
+        .wrap(Wrap { trim: true })
+        .render(area, buf);
+}
+
+fn quantity_label(q: Quantity) -> (&'static str, &'static str, f64) {
+    // (name, unit, scale from SI)
+    match q {
+        Quantity::AbsoluteDisplacement => ("y absolute", "mm", 1e3),
+        Quantity::ElasticDeflection => ("w elastic", "mm", 1e3),
+        Quantity::JointAngle => ("theta joint", "mrad", 1e3),
+    }
+}
+
+fn render_header(app: &App, area: Rect, buf: &mut Buffer) {
+    let t = app.theme();
+    let p = app.arm.payload;
+    let d = app.arm.damping;
+    let damping = match (d.enabled, d.structural) {
+        (false, _) => "damping off".to_string(),
+        (true, crate::model::Structural::ModalRatio(z)) => format!("damping on (ζ {z:.3})"),
+        (true, crate::model::Structural::Rayleigh { .. }) => "damping on (Rayleigh)".to_string(),
+    };
+    let payload = if p.enabled {
+        format!("payload on {:.3} kg", p.mass)
+    } else {
+        "payload off".to_string()
+    };
+    let state = if app.paused { "paused" } else { "running" };
+    let (q, _, _) = quantity_label(app.quantity);
+    let line = Line::from(vec![
+        Span::styled(" flexarm ", t.fg(t.title).add_modifier(Modifier::BOLD)),
+        Span::raw(format!(
+            "{} │ t {:.2} s │ {}x │ ",
+            app.scenario.name,
+            app.time(),
+            app.speed()
+        )),
+        Span::styled(state, t.fg(t.highlight)),
+        Span::raw(format!(" │ {payload} │ {damping} │ {q}")),
+    ]);
+    Paragraph::new(line).render(area, buf);
+}
+
+fn render_footer(app: &App, area: Rect, buf: &mut Buffer) {
+    let t = app.theme();
+    if !app.status.is_empty() {
+        Paragraph::new(Line::styled(format!(" {}", app.status), t.fg(t.highlight))).render(area, buf);
+        return;
+    }
+    // Help and quit first: a narrow terminal cuts the end of the line.
+    let mut shown: Vec<(&super::keys::Binding, &str)> =
+        app.keys.iter().filter_map(|b| b.footer.map(|f| (b, f))).collect();
+    shown.sort_by_key(|(b, _)| !matches!(b.action, Action::ToggleHelp | Action::Quit));
+    let mut spans = vec![Span::raw(" ")];
+    for (i, (b, label)) in shown.iter().enumerate() {
+        if i == 2 {
+            spans.push(Span::styled("1/2/3", t.fg(t.highlight)));
+            spans.push(Span::raw(" joints "));
+        }
+        let key = b.keys.first().map(|k| k.label()).unwrap_or_default();
+        spans.push(Span::styled(key, t.fg(t.highlight)));
+        spans.push(Span::raw(format!(" {label} ")));
+    }
+    Paragraph::new(Line::from(spans))
+        .style(t.fg(t.dim))
+        .render(area, buf);
+}
+
+fn render_help(app: &App, area: Rect, buf: &mut Buffer) {
+    let t = app.theme();
+    let rows = app.keys.len() as u16 + 4;
+    let w = 78.min(area.width);
+    let h = rows.min(area.height);
+    let popup = Rect {
+        x: area.x + (area.width - w) / 2,
+        y: area.y + (area.height - h) / 2,
+        width: w,
+        height: h,
+    };
+    Clear.render(popup, buf);
+    let mut lines: Vec<Line> = app
+        .keys
+        .iter()
+        .map(|b| {
+            Line::from(vec![
+                Span::styled(format!(" {:>14} ", keys_label(b)), t.fg(t.highlight)),
+                Span::raw(b.help),
+            ])
+        })
+        .collect();
+    lines.push(Line::from(""));
+    lines.push(Line::styled(" Esc or ? closes this help", t.fg(t.dim)));
+    Paragraph::new(lines)
+        .block(
+            Block::bordered()
+                .title(" keys ")
+                .border_style(t.fg(t.border))
+                .style(t.base()),
+        )
+        .render(popup, buf);
+}
+
+fn bc_color(t: &Theme, bc: BoundaryCondition) -> ratatui::style::Color {
+    match bc {
+        BoundaryCondition::PinnedFree => t.pinned,
+        BoundaryCondition::ClampedFree => t.clamped,
+    }
+}
+
+fn render_panel(app: &App, panel: &Panel, area: Rect, buf: &mut Buffer) {
+    let t = app.theme();
+    let title = Line::from(vec![Span::styled(
+        format!(" {} ", panel.bc()),
+        t.fg(bc_color(t, panel.bc())).add_modifier(Modifier::BOLD),
+    )]);
+    let block = Block::default()
+        .borders(Borders::ALL)
+        .border_style(t.fg(t.border))
+        .title(title);
+    let inner = block.inner(area);
+    block.render(area, buf);
+    if inner.height < 4 || inner.width < 10 {
+        return;
+    }
+    let readout_h = 3;
+    let [arm, charts, readout] = Layout::vertical([
+        Constraint::Percentage(22),
+        Constraint::Min(0),
+        Constraint::Length(readout_h),
+    ])
+    .areas(inner);
+    render_arm(app, panel, arm, buf);
+    match app.view {
+        View::Live => {
+            let [disp, lower] =
+                Layout::vertical([Constraint::Percentage(50), Constraint::Percentage(50)]).areas(charts);
+            render_displacement(app, panel, disp, buf);
+            let [phase, spec] =
+                Layout::horizontal([Constraint::Percentage(45), Constraint::Percentage(55)]).areas(lower);
+            render_phase(app, panel, phase, buf);
+            render_spectrum(app, panel, spec, buf);
+        }
+        View::ModeShapes => render_mode_shapes(app, panel, charts, buf),
+    }
+    render_readout(app, panel, readout, buf);
+    if let Some(msg) = &panel.diverged {
+        let w = inner.width.min(60);
+        let r = Rect {
+            x: inner.x + (inner.width - w) / 2,
+            y: inner.y + inner.height / 2,
+            width: w,
+            height: 3.min(inner.height),
+        };
+        Clear.render(r, buf);
+        Paragraph::new(format!("stopped: {msg}"))
+            .wrap(Wrap { trim: true })
+            .style(t.fg(t.warning).add_modifier(Modifier::BOLD))
+            .block(Block::bordered().border_style(t.fg(t.warning)))
+            .render(r, buf);
+    }
+}
+
+/// Min/max decimation: at most two points per bucket, in time order, so
+/// peaks survive. Non-finite points are dropped.
+pub fn decimate(t: &[f64], x: &[f64], scale: f64, buckets: usize) -> Vec<(f64, f64)> {
+    let n = t.len().min(x.len());
+    if n == 0 || buckets == 0 {
+        return Vec::new();
+    }
+    let per = n.div_ceil(buckets).max(1);
+    let mut out = Vec::with_capacity(2 * buckets + 2);
+    for start in (0..n).step_by(per) {
+        let end = (start + per).min(n);
+        let (mut lo, mut hi) = (start, start);
+        for i in start..end {
+            if x[i] < x[lo] {
+                lo = i;
+            }
+            if x[i] > x[hi] {
+                hi = i;
+            }
+        }
+        let (a, b) = if lo <= hi { (lo, hi) } else { (hi, lo) };
+        for i in [a, b] {
+            let p = (t[i], x[i] * scale);
+            if p.0.is_finite() && p.1.is_finite() && out.last() != Some(&p) {
+                out.push(p);
+            }
+        }
+    }
+    out
+}
+
+fn symmetric_bound(max: f64) -> f64 {
+    if max.is_finite() && max > 0.0 {
+        max * 1.1
+    } else {
+        1.0
+    }
+}
+
+fn fmt_tick(v: f64) -> String {
+    let a = v.abs();
+    if a == 0.0 {
+        "0".into()
+    } else if a >= 100.0 {
+        format!("{v:.0}")
+    } else if a >= 1.0 {
+        format!("{v:.1}")
+    } else if a >= 0.01 {
+        format!("{v:.3}")
+    } else {
+        format!("{v:.1e}")
+    }
+}
+
+fn render_displacement(app: &App, panel: &Panel, area: Rect, buf: &mut Buffer) {
+    let t = app.theme();
+    let (name, unit, scale) = quantity_label(app.quantity);
+    let h = &panel.history;
+    let t1 = app.time();
+    let t0 = (t1 - app.window_s).max(0.0).min(t1);
+    let buckets = (area.width as usize).saturating_mul(2).max(1);
+    let series: Vec<(usize, Vec<(f64, f64)>)> = (0..h.joints())
+        .filter(|j| app.visible[*j])
+        .map(|j| {
+            (
+                j,
+                decimate(
+                    &h.time,
+                    h.signal(j, app.quantity, Derivative::Position),
+                    scale,
+                    buckets,
+                ),
+            )
+        })
+        .collect();
+    let max = series
+        .iter()
+        .flat_map(|(_, s)| s.iter().map(|p| p.1.abs()))
+        .fold(0.0, f64::max);
+    let yb = symmetric_bound(max);
+    let datasets: Vec<Dataset> = series
+        .iter()
+        .map(|(j, s)| {
+            Dataset::default()
+                .name(format!("joint {}", j + 1))
+                .marker(app.marker)
+                .graph_type(GraphType::Line)
+                .style(t.joint(*j))
+                .data(s)
+        })
+        .collect();
+    let x1 = if t1 > t0 { t1 } else { t0 + 1.0 };
+    Chart::new(datasets)
+        .block(Block::default().title(Line::styled(format!("{name} [{unit}] vs t [s]"), t.fg(t.title))))
+        .x_axis(
+            Axis::default()
+                .bounds([t0, x1])
+                .labels([fmt_tick(t0), fmt_tick(x1)])
+                .style(t.fg(t.axis)),
+        )
+        .y_axis(
+            Axis::default()
+                .bounds([-yb, yb])
+                .labels([fmt_tick(-yb), "0".to_string(), fmt_tick(yb)])
+                .style(t.fg(t.axis)),
+        )
+        .legend_position(Some(LegendPosition::TopRight))
+        .hidden_legend_constraints((Constraint::Ratio(1, 1), Constraint::Ratio(1, 1)))
+        .render(area, buf);
+}
+
+fn render_phase(app: &App, panel: &Panel, area: Rect, buf: &mut Buffer) {
+    let t = app.theme();
+    let (_, unit, scale) = quantity_label(app.quantity);
+    let j = app.selected.min(panel.history.joints().saturating_sub(1));
+    let h = &panel.history;
+    let n = h.len();
+    let trail = ((PHASE_TRAIL_S / app.dt()) as usize).min(n);
+    let x = h.signal(j, app.quantity, Derivative::Position);
+    let v = h.signal(j, app.quantity, Derivative::Velocity);
+    let start = n - trail;
+    let stride = (trail / (area.width as usize * 4).max(1)).max(1);
+    let pts: Vec<(f64, f64)> = (start..n)
+        .step_by(stride)
+        .map(|i| (x[i] * scale, v[i] * scale))
+        .filter(|p| p.0.is_finite() && p.1.is_finite())
+        .collect();
+    let xb = symmetric_bound(pts.iter().map(|p| p.0.abs()).fold(0.0, f64::max));
+    let vb = symmetric_bound(pts.iter().map(|p| p.1.abs()).fold(0.0, f64::max));
+    // Fading trail: oldest third dim, newest third bold.
+    let third = pts.len().div_ceil(3).max(1);
+    let styles = [t.fg(t.dim), t.joint(j), t.joint(j).add_modifier(Modifier::BOLD)];
+    let datasets: Vec<Dataset> = pts
+        .chunks(third)
+        .zip(styles)
+        .map(|(c, s)| {
+            Dataset::default()
+                .marker(app.marker)
+                .graph_type(GraphType::Line)
+                .style(s)
+                .data(c)
+        })
+        .collect();
+    Chart::new(datasets)
+        .block(Block::default().title(Line::styled(format!("phase j{} (x, v)", j + 1), t.fg(t.title))))
+        .x_axis(
+            Axis::default()
+                .bounds([-xb, xb])
+                .labels([fmt_tick(-xb), fmt_tick(xb)])
+                .title(unit)
+                .style(t.fg(t.axis)),
+        )
+        .y_axis(
+            Axis::default()
+                .bounds([-vb, vb])
+                .labels([fmt_tick(-vb), fmt_tick(vb)])
+                .title(format!("{unit}/s"))
+                .style(t.fg(t.axis)),
+        )
+        .render(area, buf);
+}
+
+fn render_spectrum(app: &App, panel: &Panel, area: Rect, buf: &mut Buffer) {
+    let t = app.theme();
+    let (_, unit, scale) = quantity_label(app.quantity);
+    let j = app.selected.min(panel.history.joints().saturating_sub(1));
+    let f_max = app.f_max;
+    let a_max = panel
+        .spectrum
+        .iter()
+        .map(|p| p.1 * scale)
+        .filter(|v| v.is_finite())
+        .fold(0.0, f64::max);
+    let a_top = if a_max > 0.0 { a_max * 1.25 } else { 1.0 };
+    let joint_style = t.joint(j);
+    let modal_color = t.modal;
+    let modal: Vec<f64> = panel
+        .modes
+        .iter()
+        .filter(|m| !m.rigid && m.frequency_hz <= f_max)
+        .map(|m| m.frequency_hz)
+        .collect();
+    let marker = app.marker;
+    let spectrum = &panel.spectrum;
+    let peaks = &panel.peaks;
+    let peak_style = t.fg(t.peak);
+    Canvas::default()
+        .block(Block::default().title(Line::styled(
+            format!("spectrum j{} [{unit}] 0-{f_max:.0} Hz", j + 1),
+            t.fg(t.title),
+        )))
+        .marker(marker)
+        .x_bounds([0.0, f_max])
+        .y_bounds([0.0, a_top])
+        .paint(move |ctx| {
+            for f in &modal {
+                ctx.draw(&CLine {
+                    x1: *f,
+                    y1: 0.0,
+                    x2: *f,
+                    y2: a_top,
+                    color: modal_color,
+                });
+            }
+            ctx.layer();
+            let color = joint_style.fg.unwrap_or_default();
+            for w in spectrum.windows(2) {
+                let (a, b) = (w[0], w[1]);
+                let (ya, yb) = (a.1 * scale, b.1 * scale);
+                if ya.is_finite() && yb.is_finite() {
+                    ctx.draw(&CLine {
+                        x1: a.0,
+                        y1: ya,
+                        x2: b.0,
+                        y2: yb,
+                        color,
+                    });
+                }
+            }
+            for p in peaks {
+                let y = (p.amplitude * scale).min(a_top);
+                if y.is_finite() {
+                    ctx.print(
+                        p.frequency_hz,
+                        y,
+                        Span::styled(format!("{:.2}", p.frequency_hz), peak_style),
+                    );
+                }
+            }
+        })
+        .render(area, buf);
+}
+
+fn render_arm(app: &App, panel: &Panel, area: Rect, buf: &mut Buffer) {
+    let t = app.theme();
+    let length = app.arm.length();
+    let mag = app.magnification;
+    let pts: Vec<(f64, f64)> = panel
+        .shape
+        .iter()
+        .map(|(x, y)| (*x, y * mag))
+        .filter(|p| p.1.is_finite())
+        .collect();
+    let joints: Vec<(f64, f64)> = (0..app.joints())
+        .map(|i| {
+            let x = app.arm.joint_position(i);
+            let y = pts.iter().find(|p| (p.0 - x).abs() < 1e-12).map_or(0.0, |p| p.1);
+            (x, y)
+        })
+        .collect();
+    let tip = pts.last().copied().unwrap_or((length, 0.0));
+    let payload = app.arm.payload.enabled;
+    let line_color = bc_color(t, panel.bc());
+    let joint_color = t.highlight;
+    let dim = t.dim;
+    let text = t.text;
+    let half = 0.25 * length;
+    Canvas::default()
+        .block(Block::default().title(Line::styled(format!("arm, deflection x{mag:.0}"), t.fg(t.title))))
+        .marker(app.marker)
+        .x_bounds([-0.04 * length, 1.08 * length])
+        .y_bounds([-half, half])
+        .paint(move |ctx| {
+            ctx.draw(&CLine {
+                x1: 0.0,
+                y1: 0.0,
+                x2: length,
+                y2: 0.0,
+                color: dim,
+            });
+            for w in pts.windows(2) {
+                ctx.draw(&CLine {
+                    x1: w[0].0,
+                    y1: w[0].1,
+                    x2: w[1].0,
+                    y2: w[1].1,
+                    color: line_color,
+                });
+            }
+            ctx.draw(&Points {
+                coords: &joints,
+                color: joint_color,
+            });
+            if payload {
+                let s = 0.02 * length;
+                ctx.draw(&Rectangle {
+                    x: tip.0 - s,
+                    y: tip.1 - s,
+                    width: 2.0 * s,
+                    height: 2.0 * s,
+                    color: joint_color,
+                });
+            }
+            ctx.layer();
+            for (i, (x, _)) in joints.iter().enumerate() {
+                ctx.print(
+                    *x,
+                    -0.9 * half,
+                    Span::styled(format!("J{}", i + 1), Style::default().fg(text)),
+                );
+            }
+        })
+        .render(area, buf);
+}
+
+fn render_mode_shapes(app: &App, panel: &Panel, area: Rect, buf: &mut Buffer) {
+    let t = app.theme();
+    let length = app.arm.length();
+    let datasets: Vec<Dataset> = panel
+        .mode_shapes
+        .iter()
+        .enumerate()
+        .map(|(k, (f, pts))| {
+            Dataset::default()
+                .name(format!("mode {} {:.2} Hz", k + 1, f))
+                .marker(app.marker)
+                .graph_type(GraphType::Line)
+                .style(t.joint(k))
+                .data(pts)
+        })
+        .collect();
+    Chart::new(datasets)
+        .block(Block::default().title(Line::styled(
+            "first flexible mode shapes (normalised)",
+            t.fg(t.title),
+        )))
+        .x_axis(
+            Axis::default()
+                .bounds([0.0, length])
+                .labels(["0".to_string(), format!("{length:.2} m")])
+                .style(t.fg(t.axis)),
+        )
+        .y_axis(
+            Axis::default()
+                .bounds([-1.1, 1.1])
+                .labels(["-1", "0", "1"])
+                .style(t.fg(t.axis)),
+        )
+        .legend_position(Some(LegendPosition::BottomLeft))
+        .hidden_legend_constraints((Constraint::Ratio(1, 1), Constraint::Ratio(1, 1)))
+        .render(area, buf);
+}
+
+fn render_readout(app: &App, panel: &Panel, area: Rect, buf: &mut Buffer) {
+    let t = app.theme();
+    let flex: Vec<String> = panel
+        .modes
+        .iter()
+        .filter(|m| !m.rigid)
+        .take(3)
+        .map(|m| format!("{:.2} Hz ζ{:.3}", m.frequency_hz, m.damping_ratio))
+        .collect();
+    let rigid = panel.modes.iter().filter(|m| m.rigid).count();
+    let (name, unit, scale) = quantity_label(app.quantity);
+    let j = app.selected.min(panel.history.joints().saturating_sub(1));
+    let peak = crate::signal::peak_abs(panel.history.signal(j, app.quantity, Derivative::Position)) * scale;
+    let energy = panel.history.energy.last().copied().unwrap_or(0.0);
+    let lines = vec![
+        Line::from(vec![
+            Span::styled("modes ", t.fg(t.dim)),
+            Span::raw(flex.join(" | ")),
+        ]),
+        Line::from(vec![
+            Span::styled("rigid ", t.fg(t.dim)),
+            Span::raw(format!("{rigid}  ")),
+            Span::styled(format!("peak {name} j{} ", j + 1), t.fg(t.dim)),
+            Span::raw(format!("{peak:.3} {unit}  ")),
+            Span::styled("energy ", t.fg(t.dim)),
+            Span::raw(format!("{energy:.3e} J")),
+        ]),
+    ];
+    Paragraph::new(lines).render(area, buf);
+}
+
+/// The buffer as plain text, one line per row (the screen snapshot).
+pub fn buffer_text(buf: &Buffer) -> String {
+    let area = buf.area;
+    let mut out = String::new();
+    for y in area.top()..area.bottom() {
+        let mut line = String::new();
+        for x in area.left()..area.right() {
+            line.push_str(buf[(x, y)].symbol());
+        }
+        out.push_str(line.trim_end());
+        out.push('\n');
+    }
+    out
+}

@@ -1,0 +1,175 @@
+//! Dashboard rendering through ratatui's TestBackend: snapshots at 120x40
+//! and 80x24, degenerate areas, and the screen facts users rely on.
+
+use flexarm::config::Scenario;
+use flexarm::tui::app::App;
+use flexarm::tui::keys::{default_table, Action};
+use flexarm::tui::theme::{ColorDepth, Theme, BUILTIN};
+use flexarm::tui::ui::{buffer_text, render_app};
+use ratatui::backend::TestBackend;
+use ratatui::buffer::Buffer;
+use ratatui::layout::Rect;
+use ratatui::Terminal;
+
+fn app() -> App {
+    let themes = BUILTIN
+        .iter()
+        .map(|(n, _)| Theme::builtin(n, ColorDepth::Indexed256).unwrap())
+        .collect();
+    let mut a = App::new(
+        Scenario::builtin(),
+        themes,
+        0,
+        default_table(),
+        ratatui::symbols::Marker::Braille,
+        10.0,
+    )
+    .unwrap();
+    a.step_samples(1500);
+    a
+}
+
+fn screen(app: &App, w: u16, h: u16) -> String {
+    let mut t = Terminal::new(TestBackend::new(w, h)).unwrap();
+    t.draw(|f| f.render_widget(app, f.area())).unwrap();
+    buffer_text(t.backend().buffer())
+}
+
+#[test]
+fn snapshot_120x40() {
+    insta::assert_snapshot!(screen(&app(), 120, 40));
+}
+
+#[test]
+fn snapshot_80x24() {
+    insta::assert_snapshot!(screen(&app(), 80, 24));
+}
+
+#[test]
+fn snapshot_help_overlay() {
+    let mut a = app();
+    a.apply(Action::ToggleHelp);
+    insta::assert_snapshot!(screen(&a, 120, 40));
+}
+
+#[test]
+fn snapshot_mode_shapes() {
+    let mut a = app();
+    a.apply(Action::ToggleModes);
+    insta::assert_snapshot!(screen(&a, 120, 40));
+}
+
+#[test]
+fn both_columns_legend_and_braille() {
+    let s = screen(&app(), 120, 40);
+    assert!(s.contains("pinned-free") && s.contains("clamped-free"));
+    for j in ["│joint 1│", "│joint 2│", "│joint 3│"] {
+        assert_eq!(s.matches(j).count(), 2, "{j} in both legends");
+    }
+    assert!(
+        s.chars().any(|c| ('\u{2801}'..='\u{28ff}').contains(&c)),
+        "braille"
+    );
+    assert!(s.contains("[mm]") && s.contains("Hz"), "units");
+}
+
+#[test]
+fn hiding_a_joint_removes_it_from_the_legend() {
+    let mut a = app();
+    a.apply(Action::ToggleJoint(1));
+    let s = screen(&a, 120, 40);
+    assert_eq!(s.matches("joint 2").count(), 0);
+    assert_eq!(s.matches("│joint 1│").count(), 2);
+}
+
+#[test]
+fn header_shows_payload_and_pause_state() {
+    let mut a = app();
+    assert!(screen(&a, 120, 40).lines().next().unwrap().contains("payload on"));
+    a.apply(Action::TogglePayload);
+    a.apply(Action::TogglePause);
+    let top = screen(&a, 120, 40).lines().next().unwrap().to_string();
+    assert!(top.contains("payload off") && top.contains("paused"), "{top}");
+}
+
+#[test]
+fn footer_and_help_come_from_the_key_table() {
+    let mut a = app();
+    a.apply(Action::ToggleHelp);
+    let s = screen(&a, 120, 40);
+    for b in default_table() {
+        assert!(s.contains(b.help), "help lists `{}`", b.help);
+    }
+    let footer = screen(&app(), 120, 40).lines().last().unwrap().to_string();
+    for b in default_table().iter().filter(|b| b.footer.is_some()) {
+        let shown = format!("{} {}", b.keys[0].label(), b.footer.unwrap());
+        assert!(footer.contains(&shown), "footer shows `{shown}`: {footer}");
+    }
+    let narrow = screen(&app(), 80, 24).lines().last().unwrap().to_string();
+    assert!(narrow.contains("? help") && narrow.contains("q quit"), "{narrow}");
+}
+
+#[test]
+fn too_small_says_how_large() {
+    let s = screen(&app(), 60, 20);
+    assert!(s.contains("need at least 80x24, have 60x20"), "{s}");
+}
+
+#[test]
+fn renders_into_degenerate_areas() {
+    let mut a = app();
+    for view in [false, true] {
+        if view {
+            a.apply(Action::ToggleModes);
+            a.apply(Action::ToggleHelp);
+        }
+        for (w, h) in [
+            (0, 0),
+            (1, 1),
+            (0, 10),
+            (10, 0),
+            (2, 3),
+            (80, 1),
+            (1, 24),
+            (80, 24),
+            (81, 25),
+        ] {
+            let area = Rect::new(0, 0, w, h);
+            let mut buf = Buffer::empty(area);
+            render_app(&a, area, &mut buf);
+        }
+    }
+}
+
+#[test]
+fn every_theme_renders() {
+    let mut a = app();
+    for _ in 0..BUILTIN.len() {
+        a.apply(Action::CycleTheme);
+        let s = screen(&a, 100, 30);
+        assert!(s.contains("pinned-free"));
+    }
+}
+
+#[test]
+fn non_finite_never_reaches_a_chart() {
+    let pts = flexarm::tui::ui::decimate(
+        &[0.0, 1.0, 2.0, 3.0],
+        &[1.0, f64::NAN, f64::INFINITY, 2.0],
+        1.0,
+        4,
+    );
+    assert!(pts.iter().all(|p| p.0.is_finite() && p.1.is_finite()));
+    assert_eq!(pts.len(), 2);
+}
+
+#[test]
+fn decimation_keeps_peaks() {
+    let t: Vec<f64> = (0..10_000).map(|i| i as f64).collect();
+    let mut x = vec![0.0; 10_000];
+    x[1234] = 5.0;
+    x[8765] = -7.0;
+    let pts = flexarm::tui::ui::decimate(&t, &x, 1.0, 100);
+    assert!(pts.len() <= 200);
+    assert!(pts.contains(&(1234.0, 5.0)) && pts.contains(&(8765.0, -7.0)));
+}

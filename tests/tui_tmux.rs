@@ -1,0 +1,180 @@
+//! End to end: the real `flexarm` binary in a tmux pane, driven with
+//! send-keys and read with capture-pane, as a person would use it.
+//! `.ci/run` installs tmux; without tmux this test fails, it does not skip.
+
+use std::process::Command;
+use std::time::{Duration, Instant};
+
+struct Tmux {
+    socket: String,
+}
+
+impl Tmux {
+    fn start(name: &str, dir: &std::path::Path) -> Tmux {
+        let socket = format!("flexarm-test-{name}-{}", std::process::id());
+        let t = Tmux { socket };
+        let ok = t
+            .cmd(&[
+                "new-session",
+                "-d",
+                "-x",
+                "120",
+                "-y",
+                "40",
+                "-s",
+                "main",
+                "-c",
+                dir.to_str().unwrap(),
+                "env PS1='READY$ ' bash --norc --noprofile",
+            ])
+            .status
+            .success();
+        assert!(ok, "tmux must be installed (.ci/run installs it)");
+        t.wait_for("shell prompt", |s| s.contains("READY$"));
+        t
+    }
+
+    fn cmd(&self, args: &[&str]) -> std::process::Output {
+        Command::new("tmux")
+            .arg("-L")
+            .arg(&self.socket)
+            .args(args)
+            .output()
+            .expect("tmux")
+    }
+
+    fn keys(&self, keys: &[&str]) {
+        let mut args = vec!["send-keys", "-t", "main"];
+        args.extend_from_slice(keys);
+        assert!(self.cmd(&args).status.success());
+    }
+
+    fn screen(&self) -> String {
+        String::from_utf8_lossy(&self.cmd(&["capture-pane", "-p", "-t", "main"]).stdout).into_owned()
+    }
+
+    fn format(&self, f: &str) -> String {
+        String::from_utf8_lossy(&self.cmd(&["display-message", "-p", "-t", "main", f]).stdout)
+            .trim()
+            .to_string()
+    }
+
+    fn wait_for(&self, what: &str, pred: impl Fn(&str) -> bool) -> String {
+        let start = Instant::now();
+        loop {
+            let s = self.screen();
+            if pred(&s) {
+                return s;
+            }
+            assert!(
+                start.elapsed() < Duration::from_secs(20),
+                "timed out waiting for {what}; screen:\n{s}"
+            );
+            std::thread::sleep(Duration::from_millis(100));
+        }
+    }
+
+    /// The terminal is back in normal mode: main screen, cursor shown,
+    /// canonical input with echo.
+    fn assert_restored(&self) {
+        self.wait_for("prompt after exit", |s| s.contains("EXIT="));
+        assert_eq!(self.format("#{alternate_on}"), "0", "left the alternate screen");
+        assert_eq!(self.format("#{cursor_flag}"), "1", "cursor visible");
+        self.keys(&["clear; stty -a | tr ' ;' '\\n\\n' | grep -x -e icanon -e -icanon -e echo -e -echo | sort | tr '\\n' ,; echo", "Enter"]);
+        let is_modes = |l: &str| l.ends_with(',') && !l.contains("stty");
+        let s = self.wait_for("stty output", |s| s.lines().any(is_modes));
+        let modes = s.lines().find(|l| is_modes(l)).unwrap();
+        assert_eq!(modes, "echo,icanon,", "terminal modes after exit:\n{s}");
+    }
+}
+
+impl Drop for Tmux {
+    fn drop(&mut self) {
+        let _ = self.cmd(&["kill-server"]);
+    }
+}
+
+fn legend(screen: &str, joint: usize) -> usize {
+    screen.matches(&format!("│joint {joint}│")).count()
+}
+
+#[test]
+fn dashboard_keys_and_quit() {
+    let dir = tempfile::tempdir().unwrap();
+    let t = Tmux::start("keys", dir.path());
+    let bin = env!("CARGO_BIN_EXE_flexarm");
+    t.keys(&[&format!("{bin}; echo EXIT=$?"), "Enter"]);
+    let s = t.wait_for("both columns", |s| {
+        s.contains("pinned-free") && s.contains("clamped-free") && legend(s, 2) == 2
+    });
+    assert!(
+        s.chars().any(|c| ('\u{2801}'..='\u{28ff}').contains(&c)),
+        "braille charts:\n{s}"
+    );
+    assert!(s.contains("payload on"));
+    assert_eq!(t.format("#{alternate_on}"), "1");
+
+    t.keys(&["2"]);
+    t.wait_for("joint 2 to leave the legend", |s| {
+        legend(s, 2) == 0 && legend(s, 1) == 2
+    });
+    t.keys(&["p"]);
+    t.wait_for("payload off", |s| {
+        s.lines().next().is_some_and(|l| l.contains("payload off"))
+    });
+    t.keys(&["e"]);
+    let s = t.wait_for("export message", |s| s.contains("exported flexarm-"));
+    let files: Vec<String> = std::fs::read_dir(dir.path())
+        .unwrap()
+        .map(|e| e.unwrap().file_name().into_string().unwrap())
+        .collect();
+    assert_eq!(files.len(), 3, "{files:?}\n{s}");
+    assert!(
+        files.iter().any(|f| f.ends_with("-pinned-free.csv"))
+            && files.iter().any(|f| f.ends_with("-screen.txt"))
+    );
+    let snap = files.iter().find(|f| f.ends_with("-screen.txt")).unwrap();
+    assert!(std::fs::read_to_string(dir.path().join(snap))
+        .unwrap()
+        .contains("clamped-free"));
+
+    t.keys(&["q"]);
+    let s = t.wait_for("shell prompt", |s| s.contains("EXIT=0"));
+    assert!(s.contains("READY$"));
+    t.assert_restored();
+}
+
+fn signal_restores(sig: &str) {
+    let dir = tempfile::tempdir().unwrap();
+    let t = Tmux::start(sig, dir.path());
+    let bin = env!("CARGO_BIN_EXE_flexarm");
+    t.keys(&[&format!("{bin} --fps 10; echo EXIT=$?"), "Enter"]);
+    t.wait_for("dashboard", |s| s.contains("clamped-free"));
+    let shell = t.format("#{pane_pid}");
+    let child = String::from_utf8_lossy(
+        &Command::new("pgrep")
+            .args(["-P", &shell])
+            .output()
+            .unwrap()
+            .stdout,
+    )
+    .trim()
+    .to_string();
+    assert!(!child.is_empty(), "flexarm process");
+    assert!(Command::new("kill")
+        .args([&format!("-{sig}"), &child])
+        .status()
+        .unwrap()
+        .success());
+    t.assert_restored();
+}
+
+#[test]
+fn sigterm_restores_the_terminal() {
+    signal_restores("TERM");
+}
+
+#[test]
+fn sighup_restores_the_terminal() {
+    signal_restores("HUP");
+}
