@@ -173,3 +173,11 @@ fn decimation_keeps_peaks() {
     assert!(pts.len() <= 200);
     assert!(pts.contains(&(1234.0, 5.0)) && pts.contains(&(8765.0, -7.0)));
 }
+
+#[test]
+fn readme_lists_every_action_of_the_key_table() {
+    let readme = std::fs::read_to_string("README.md").unwrap();
+    for b in default_table() {
+        assert!(readme.contains(b.help), "README key table lacks `{}`", b.help);
+    }
+}
