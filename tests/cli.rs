@@ -270,3 +270,19 @@ fn check_describes_the_shipped_configs() {
         assert!(String::from_utf8_lossy(&o.stdout).contains("valid scenario"));
     }
 }
+
+#[test]
+fn dashboard_without_a_terminal_points_to_the_headless_commands() {
+    for args in [&[][..], &["tui"][..]] {
+        let o = flexarm(args);
+        assert_eq!(o.status.code(), Some(2));
+        let e = stderr(&o);
+        assert!(
+            e.contains("needs a terminal") && e.contains("flexarm modes") && e.contains("flexarm run"),
+            "{e}"
+        );
+    }
+    let o = flexarm(&["tui", "--print-settings"]);
+    assert!(o.status.success());
+    assert!(String::from_utf8_lossy(&o.stdout).contains("[keys]"));
+}

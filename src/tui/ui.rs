@@ -606,3 +606,44 @@ pub fn buffer_text(buf: &Buffer) -> String {
     }
     out
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::config::Scenario;
+    use crate::tui::keys::default_table;
+    use crate::tui::theme::{ColorDepth, Theme};
+
+    /// Every widget of the dashboard, called directly (not through the
+    /// minimum-size guard of `render_app`), into degenerate areas.
+    #[test]
+    fn every_widget_renders_into_0x0_and_1x1() {
+        let themes = vec![Theme::builtin("dark", ColorDepth::Indexed256).unwrap()];
+        let mut app = App::new(
+            Scenario::builtin(),
+            themes,
+            0,
+            default_table(),
+            ratatui::symbols::Marker::Braille,
+            10.0,
+        )
+        .unwrap();
+        app.step_samples(200);
+        let p = &app.panels[0];
+        for (w, h) in [(0, 0), (1, 1), (1, 0), (0, 1), (3, 2)] {
+            let area = Rect::new(0, 0, w, h);
+            let mut buf = Buffer::empty(area);
+            render_header(&app, area, &mut buf);
+            render_footer(&app, area, &mut buf);
+            render_help(&app, area, &mut buf);
+            render_panel(&app, p, area, &mut buf);
+            render_arm(&app, p, area, &mut buf);
+            render_displacement(&app, p, area, &mut buf);
+            render_phase(&app, p, area, &mut buf);
+            render_spectrum(&app, p, area, &mut buf);
+            render_mode_shapes(&app, p, area, &mut buf);
+            render_readout(&app, p, area, &mut buf);
+            too_small(area, &mut buf, app.theme());
+        }
+    }
+}
