@@ -43,9 +43,18 @@ fn run(c: &mut Criterion) {
     g.finish();
 }
 
+/// One case of a sweep: both models built and analysed and run for 5 s,
+/// sequentially (a sweep runs cases in parallel, one per core).
+fn sweep_case(c: &mut Criterion) {
+    let s = Scenario::load(None, &["simulation.duration=5".to_string()]).unwrap();
+    c.bench_function("sweep_case_5s", |b| {
+        b.iter(|| black_box(flexarm::cli::study::solve_with(&s, &BoundaryCondition::BOTH, false).unwrap()))
+    });
+}
+
 criterion_group! {
     name = benches;
     config = Criterion::default().sample_size(30).measurement_time(std::time::Duration::from_secs(4));
-    targets = modes, run
+    targets = modes, run, sweep_case
 }
 criterion_main!(benches);

@@ -19,6 +19,10 @@ use crate::modal::Mode;
 use crate::model::BoundaryCondition;
 use crate::sim::{Response, Simulator};
 
+pub mod report;
+pub mod study;
+pub mod sweep;
+
 const OVERRIDE_HELP: &str = "Override one scenario key, KEY=VALUE (repeatable). KEY is a dotted path, \
 array tables take a 1-based index: --set payload.mass=0.1 --set link.2.elements=16 \
 --set damping.enabled=false --set excitation.kind=torque-pulse";
@@ -79,12 +83,22 @@ flexarm run --config configs/single-link.toml --out r --bc clamped-free --set ex
     Run {
         #[command(flatten)]
         scenario: ScenarioArgs,
-        /// Output directory (created if missing).
-        #[arg(long, value_name = "DIR")]
+        /// Output directory (created if missing), or `-` for one CSV on stdout.
+        #[arg(long, value_name = "DIR|-")]
         out: PathBuf,
         /// Which boundary condition(s) to simulate.
         #[arg(long, value_enum, default_value_t = BcChoice::Both)]
         bc: BcChoice,
+        /// Data formats, any of csv, json, npy (comma separated).
+        #[arg(long, value_enum, value_delimiter = ',', default_value = "csv")]
+        format: Vec<DataFormat>,
+        /// Figures to write, any of png, svg (comma separated): the paper's Figs. 4-8,
+        /// mode shapes and convergence.
+        #[arg(long, value_enum, value_delimiter = ',')]
+        plots: Vec<PlotFormat>,
+        /// Overwrite existing output files.
+        #[arg(long)]
+        force: bool,
     },
     /// State-space matrices x' = A x + B u, y = C x + D u in physical coordinates.
     #[command(after_help = "Examples:\n  flexarm statespace --bc pinned-free --json > pinned.json")]
@@ -97,6 +111,55 @@ flexarm run --config configs/single-link.toml --out r --bc clamped-free --set ex
         #[arg(long)]
         json: bool,
     },
+    /// Parameter sweep: the cartesian product of --vary values, in parallel, one CSV row per case.
+    #[command(
+        after_help = "Examples:\n  flexarm sweep --vary payload.mass=0:0.2:11 --out payload.csv\n  \
+flexarm sweep --vary link.3.thickness=0.0008:0.002:10 --vary damping.ratio=0.005:0.05:10 --out grid.csv\n\n\
+Each case: modes of both conditions and a run of simulation.duration (use --set simulation.duration=5).\n\
+Columns: the varied keys, f1..f3 of each condition (Hz, flexible modes), and per joint the peak |y| (m)\n\
+and the decay rate of y (1/s) for each condition, then `error` (empty when the case ran)."
+    )]
+    Sweep {
+        #[command(flatten)]
+        scenario: ScenarioArgs,
+        /// KEY=START:STOP:COUNT, COUNT values evenly spaced from START to STOP (repeatable).
+        #[arg(long, value_name = "KEY=START:STOP:COUNT", required = true)]
+        vary: Vec<String>,
+        /// Output CSV file.
+        #[arg(long, value_name = "FILE.csv")]
+        out: PathBuf,
+        /// Overwrite an existing output file.
+        #[arg(long)]
+        force: bool,
+        /// No progress output.
+        #[arg(long, short)]
+        quiet: bool,
+    },
+    /// Comparison report: the paper's claims against the finite element model.
+    #[command(
+        after_help = "Examples:\n  flexarm report --out report\n  flexarm report --config configs/single-link.toml --out r1"
+    )]
+    Report {
+        #[command(flatten)]
+        scenario: ScenarioArgs,
+        /// Output directory for report.md and its figures.
+        #[arg(long, value_name = "DIR")]
+        out: PathBuf,
+        /// Overwrite existing files.
+        #[arg(long)]
+        force: bool,
+    },
+    /// Shell completions on stdout.
+    #[command(
+        after_help = "Examples:\n  flexarm completions bash > /etc/bash_completion.d/flexarm\n  flexarm completions zsh > ~/.zfunc/_flexarm\n  flexarm completions fish > ~/.config/fish/completions/flexarm.fish"
+    )]
+    Completions {
+        #[arg(value_enum)]
+        shell: clap_complete::Shell,
+    },
+    /// The man page (roff) on stdout.
+    #[command(after_help = "Examples:\n  flexarm man > flexarm.1 && man ./flexarm.1")]
+    Man,
     /// Validate a scenario file and print what it describes.
     #[command(
         after_help = "Examples:\n  flexarm check configs/default.toml\n  flexarm check my.toml --set payload.mass=0.2"
@@ -160,6 +223,28 @@ impl BcChoice {
     }
 }
 
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+pub enum DataFormat {
+    Csv,
+    Json,
+    Npy,
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
+pub enum PlotFormat {
+    Png,
+    Svg,
+}
+
+impl From<PlotFormat> for crate::export::plots::Format {
+    fn from(p: PlotFormat) -> Self {
+        match p {
+            PlotFormat::Png => crate::export::plots::Format::Png,
+            PlotFormat::Svg => crate::export::plots::Format::Svg,
+        }
+    }
+}
+
 #[derive(Debug, Clone, Copy, ValueEnum)]
 enum SingleBc {
     PinnedFree,
@@ -183,6 +268,8 @@ pub enum AppError {
     Model(ModelError),
     Export(ExportError),
     Io(String),
+    /// Stopped by SIGINT before finishing (exit status 130).
+    Interrupted,
 }
 
 impl AppError {
@@ -190,6 +277,7 @@ impl AppError {
         match self {
             AppError::Config(_) | AppError::Usage(_) => 2,
             AppError::Model(_) | AppError::Export(_) | AppError::Io(_) => 1,
+            AppError::Interrupted => 130,
         }
     }
 }
@@ -201,6 +289,7 @@ impl std::fmt::Display for AppError {
             AppError::Usage(e) | AppError::Io(e) => write!(f, "{e}"),
             AppError::Model(e) => write!(f, "{e}"),
             AppError::Export(e) => write!(f, "{e}"),
+            AppError::Interrupted => write!(f, "interrupted; no output file written"),
         }
     }
 }
@@ -257,9 +346,28 @@ pub fn run(cli: Cli) -> Result<(), AppError> {
                 print_modes(&s, &modes)
             }
         }
-        Some(Command::Run { scenario, out, bc }) => {
+        Some(Command::Run {
+            scenario,
+            out,
+            bc,
+            format,
+            plots,
+            force,
+        }) => {
             let s = scenario.load()?;
-            let files = run_to_dir(&s, &bc.list(), &out)?;
+            if out.as_os_str() == "-" {
+                let bcs = bc.list();
+                if bcs.len() != 1 || format != [DataFormat::Csv] || !plots.is_empty() {
+                    return Err(AppError::Usage(
+                        "--out - writes one CSV to stdout: give --bc pinned-free or --bc clamped-free, \
+and no --plots or other --format"
+                            .into(),
+                    ));
+                }
+                let solved = study::solve(&s, &bcs)?;
+                return stdout_write(|w| export::write_csv(&solved[0].response, w));
+            }
+            let files = run_to_dir(&s, &bc.list(), &out, &format, &plots, force)?;
             for f in files {
                 eprintln!("wrote {}", f.display());
             }
@@ -267,6 +375,7 @@ pub fn run(cli: Cli) -> Result<(), AppError> {
         }
         Some(Command::Statespace { scenario, bc, json }) => {
             let s = scenario.load()?;
+            linear_only(&s, "statespace")?;
             let sim = Simulator::new(&s.arm, bc.into(), s.sample_interval)?;
             let ss = StateSpaceJson::from(sim.physical_state_space());
             if json {
@@ -289,6 +398,31 @@ pub fn run(cli: Cli) -> Result<(), AppError> {
                 })
             }
         }
+        Some(Command::Completions { shell }) => stdout_write(|w| {
+            let mut cmd = <Cli as clap::CommandFactory>::command();
+            clap_complete::generate(shell, &mut cmd, "flexarm", w);
+            Ok(())
+        }),
+        Some(Command::Man) => stdout_write(|w| {
+            let cmd = <Cli as clap::CommandFactory>::command();
+            clap_mangen::Man::new(cmd).render(w)
+        }),
+        Some(Command::Sweep {
+            scenario,
+            vary,
+            out,
+            force,
+            quiet,
+        }) => sweep::run(&scenario.config, &scenario.set, &vary, &out, force, quiet),
+        Some(Command::Report { scenario, out, force }) => {
+            let s = scenario.load()?;
+            linear_only(&s, "report")?;
+            let files = report::write(&s, &out, force)?;
+            for f in files {
+                eprintln!("wrote {}", f.display());
+            }
+            Ok(())
+        }
         Some(Command::Check { file, set }) => {
             let s = Scenario::load(Some(&file), &set)?;
             stdout_write(|w| describe(&s, w))
@@ -310,6 +444,7 @@ headless commands: `flexarm modes`, `flexarm run --out DIR`, `flexarm statespace
         ));
     }
     let s = scenario.load()?;
+    linear_only(&s, "the dashboard")?;
     let opts = crate::tui::Options {
         theme: args.theme.clone(),
         fps: args.fps,
@@ -332,6 +467,19 @@ pub struct BothModes {
 }
 
 fn both_modes(s: &Scenario) -> Result<BothModes, AppError> {
+    if let crate::config::ModelKind::Modal {
+        pinned_free,
+        clamped_free,
+    } = &s.model
+    {
+        let list = |t: &[crate::paper_modal::ModalTerm]| ModeList {
+            modes: t.iter().map(|m| m.mode()).collect(),
+        };
+        return Ok(BothModes {
+            pinned_free: list(pinned_free),
+            clamped_free: list(clamped_free),
+        });
+    }
     let [p, c] = simulators(s, &BoundaryCondition::BOTH)?
         .try_into()
         .expect("two simulators");
@@ -339,6 +487,17 @@ fn both_modes(s: &Scenario) -> Result<BothModes, AppError> {
         pinned_free: ModeList { modes: p.modes() },
         clamped_free: ModeList { modes: c.modes() },
     })
+}
+
+fn linear_only(s: &Scenario, what: &str) -> Result<(), AppError> {
+    match s.model {
+        crate::config::ModelKind::Linear => Ok(()),
+        crate::config::ModelKind::Modal { .. } => Err(AppError::Usage(format!(
+            "{}: {what} needs the finite element model (model = \"linear\"); the modal model \
+(the paper's tables) supports modes and run",
+            s.source
+        ))),
+    }
 }
 
 /// Builds the simulators of `bcs`, in parallel.
@@ -397,20 +556,36 @@ struct BcSummary {
     joints: Vec<JointSummary>,
 }
 
-fn run_to_dir(s: &Scenario, bcs: &[BoundaryCondition], dir: &Path) -> Result<Vec<PathBuf>, AppError> {
+fn run_to_dir(
+    s: &Scenario,
+    bcs: &[BoundaryCondition],
+    dir: &Path,
+    formats: &[DataFormat],
+    plots: &[PlotFormat],
+    force: bool,
+) -> Result<Vec<PathBuf>, AppError> {
     export::prepare_dir(dir).map_err(|e| AppError::Usage(format!("--out {e}")))?;
-    let sims = simulators(s, bcs)?;
-    let samples = s.samples();
-    let results: Vec<Result<Response, ModelError>> = std::thread::scope(|scope| {
-        let handles: Vec<_> = sims
-            .iter()
-            .map(|sim| scope.spawn(move || sim.run(&s.excitation, samples)))
-            .collect();
-        handles
-            .into_iter()
-            .map(|h| h.join().expect("run thread"))
-            .collect()
-    });
+    let mut targets: Vec<PathBuf> = Vec::new();
+    for bc in bcs {
+        for f in formats {
+            let ext = match f {
+                DataFormat::Csv => "csv",
+                DataFormat::Json => "json",
+                DataFormat::Npy => "npy",
+            };
+            targets.push(dir.join(format!("{bc}.{ext}")));
+        }
+    }
+    targets.push(dir.join("summary.json"));
+    if !force {
+        if let Some(t) = targets.iter().find(|t| t.exists()) {
+            return Err(AppError::Usage(format!(
+                "{} exists; use --force to overwrite",
+                t.display()
+            )));
+        }
+    }
+    let solved = study::solve(s, bcs)?;
     let mut summary = RunSummary {
         scenario: s.name.clone(),
         duration_s: s.duration,
@@ -419,21 +594,47 @@ fn run_to_dir(s: &Scenario, bcs: &[BoundaryCondition], dir: &Path) -> Result<Vec
         clamped_free: None,
     };
     let mut batch = Batch::new();
-    for (sim, r) in sims.iter().zip(results) {
-        let r = r?;
-        batch.stage(&dir.join(format!("{}.csv", sim.bc())), |w| {
-            export::write_csv(&r, w)
-        })?;
+    for sv in &solved {
+        let r = &sv.response;
+        for f in formats {
+            match f {
+                DataFormat::Csv => {
+                    batch.stage(&dir.join(format!("{}.csv", sv.bc)), |w| export::write_csv(r, w))?
+                }
+                DataFormat::Json => batch.stage(&dir.join(format!("{}.json", sv.bc)), |w| {
+                    export::write_response_json(r, w)
+                })?,
+                DataFormat::Npy => {
+                    batch.stage(&dir.join(format!("{}.npy", sv.bc)), |w| export::write_npy(r, w))?
+                }
+            }
+        }
         let bs = BcSummary {
-            modes: sim.modes(),
-            joints: summarize(&r, s.sample_interval),
+            modes: sv.modes.clone(),
+            joints: summarize(r, s.sample_interval),
         };
-        match sim.bc() {
+        match sv.bc {
             BoundaryCondition::PinnedFree => summary.pinned_free = Some(bs),
             BoundaryCondition::ClampedFree => summary.clamped_free = Some(bs),
         }
     }
     batch.stage(&dir.join("summary.json"), |w| export::write_json(&summary, w))?;
+    if !plots.is_empty() {
+        for (stem, fig) in study::figures(s, &solved) {
+            for p in plots {
+                let format = crate::export::plots::Format::from(*p);
+                let target = dir.join(format!("{stem}.{}", format.ext()));
+                if !force && target.exists() {
+                    return Err(AppError::Usage(format!(
+                        "{} exists; use --force to overwrite",
+                        target.display()
+                    )));
+                }
+                let tmp = crate::export::plots::render_staged(&fig, &target, format).map_err(AppError::Io)?;
+                batch.stage_written(tmp, &target);
+            }
+        }
+    }
     Ok(batch.commit()?)
 }
 

@@ -70,6 +70,8 @@ impl std::error::Error for ConfigError {}
 #[serde(deny_unknown_fields)]
 struct RawScenario {
     name: Option<String>,
+    model: Option<String>,
+    modal: Option<RawModal>,
     link: Option<Vec<RawLink>>,
     joint: Option<Vec<RawJoint>>,
     payload: Option<RawPayload>,
@@ -77,6 +79,36 @@ struct RawScenario {
     excitation: Option<RawExcitation>,
     simulation: Option<RawSimulation>,
 }
+
+#[derive(Debug, Default, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawModal {
+    pinned_free: Option<Vec<RawTerm>>,
+    clamped_free: Option<Vec<RawTerm>>,
+}
+
+#[derive(Debug, Default, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawTerm {
+    amplitude: f64,
+    omega: f64,
+    eta: f64,
+}
+
+/// Which model a scenario runs.
+#[derive(Debug, Clone, PartialEq)]
+pub enum ModelKind {
+    /// The finite element arm (default).
+    Linear,
+    /// The paper's Tables 1-2 as `A exp(-eta t) cos(omega t)` per mode.
+    Modal {
+        pinned_free: Vec<crate::paper_modal::ModalTerm>,
+        clamped_free: Vec<crate::paper_modal::ModalTerm>,
+    },
+}
+
+/// Accepted values of `model`.
+pub const MODEL_KINDS: [&str; 2] = ["linear", "modal"];
 
 #[derive(Debug, Default, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -159,6 +191,7 @@ pub const EXCITATION_KINDS: [&str; 4] = ["tip-deflection", "torque-pulse", "torq
 #[derive(Debug, Clone, PartialEq)]
 pub struct Scenario {
     pub name: String,
+    pub model: ModelKind,
     pub arm: Arm,
     pub excitation: Excitation,
     /// s.
@@ -380,7 +413,39 @@ impl Scenario {
         }
         let arm = Arm::new(links, joints, payload, damping)
             .map_err(|e| v.invalid("arm", String::new(), &e.to_string()))?;
+        let model = match raw.model.as_deref().unwrap_or("linear") {
+            "linear" => {
+                if raw.modal.is_some() {
+                    return Err(v.invalid("modal", "a [modal] table".into(), "only with model = \"modal\""));
+                }
+                ModelKind::Linear
+            }
+            "modal" => {
+                let m = raw.modal.unwrap_or_default();
+                let pinned_free = modal_table(&v, "pinned_free", m.pinned_free)?;
+                let clamped_free = modal_table(&v, "clamped_free", m.clamped_free)?;
+                if pinned_free.len() != clamped_free.len() {
+                    return Err(v.invalid(
+                        "modal.clamped_free",
+                        format!("{} rows", clamped_free.len()),
+                        "as many rows as modal.pinned_free",
+                    ));
+                }
+                ModelKind::Modal {
+                    pinned_free,
+                    clamped_free,
+                }
+            }
+            other => {
+                return Err(v.invalid(
+                    "model",
+                    format!("\"{other}\""),
+                    &format!("one of {}", MODEL_KINDS.join(", ")),
+                ))
+            }
+        };
         Ok(Scenario {
+            model,
             name: raw.name.unwrap_or_else(|| "unnamed scenario".into()),
             arm,
             excitation,
@@ -389,6 +454,38 @@ impl Scenario {
             source: file.to_string(),
         })
     }
+}
+
+fn modal_table(
+    v: &Validator,
+    key: &str,
+    rows: Option<Vec<RawTerm>>,
+) -> Result<Vec<crate::paper_modal::ModalTerm>, ConfigError> {
+    let rows = rows.ok_or_else(|| {
+        v.invalid(
+            &format!("modal.{key}"),
+            "missing".into(),
+            "1 to 3 {amplitude, omega, eta} rows",
+        )
+    })?;
+    if rows.is_empty() || rows.len() > 3 {
+        return Err(v.invalid(
+            &format!("modal.{key}"),
+            format!("{} rows", rows.len()),
+            "1 to 3 rows",
+        ));
+    }
+    rows.iter()
+        .enumerate()
+        .map(|(i, r)| {
+            let k = |f: &str| format!("modal.{key}[{}].{f}", i + 1);
+            Ok(crate::paper_modal::ModalTerm {
+                amplitude: v.finite(&k("amplitude"), r.amplitude)?,
+                omega: v.positive(&k("omega"), r.omega)?,
+                eta: v.non_negative(&k("eta"), r.eta)?,
+            })
+        })
+        .collect()
 }
 
 fn fmt_f(x: f64) -> String {

@@ -31,10 +31,26 @@ fn err(path: &Path, e: impl std::fmt::Display) -> ExportError {
     }
 }
 
+pub mod plots;
+
 /// A batch of files that appear together or not at all.
 #[derive(Default)]
 pub struct Batch {
-    staged: Vec<(NamedTempFile, PathBuf)>,
+    staged: Vec<(tempfile::TempPath, PathBuf)>,
+}
+
+/// A temporary file in `dir` with ordinary (umask) permissions.
+fn temp_in(dir: &Path, suffix: &str) -> std::io::Result<NamedTempFile> {
+    let mut builder = tempfile::Builder::new();
+    builder.prefix(".flexarm-").suffix(suffix);
+    // Exported data is ordinary user data: 0666 less the umask, not the
+    // private 0600 of a temporary file.
+    #[cfg(unix)]
+    {
+        use std::os::unix::fs::PermissionsExt;
+        builder.permissions(std::fs::Permissions::from_mode(0o666));
+    }
+    builder.tempfile_in(dir)
 }
 
 impl Batch {
@@ -68,8 +84,28 @@ impl Batch {
             w.flush().map_err(|e| err(path, e))?;
         }
         tmp.as_file().sync_all().map_err(|e| err(path, e))?;
-        self.staged.push((tmp, path.to_path_buf()));
+        self.staged.push((tmp.into_temp_path(), path.to_path_buf()));
         Ok(())
+    }
+
+    /// Adds an already written temporary file (see [`Batch::temp_path`]).
+    pub fn stage_written(&mut self, tmp: tempfile::TempPath, path: &Path) {
+        self.staged.push((tmp, path.to_path_buf()));
+    }
+
+    /// A fresh temporary path beside `path`, ending in `suffix` (for
+    /// writers that open files by name).
+    pub fn temp_path(path: &Path, suffix: &str) -> Result<tempfile::TempPath, ExportError> {
+        let dir = path
+            .parent()
+            .filter(|p| !p.as_os_str().is_empty())
+            .unwrap_or(Path::new("."));
+        Ok(temp_in(dir, suffix).map_err(|e| err(path, e))?.into_temp_path())
+    }
+
+    /// The target paths of the staged files.
+    pub fn targets(&self) -> impl Iterator<Item = &Path> {
+        self.staged.iter().map(|(_, p)| p.as_path())
     }
 
     /// Renames every staged file into place. Unstaged (dropped) batches
@@ -120,6 +156,38 @@ pub fn write_csv_range(
 pub fn write_json(value: &impl Serialize, out: &mut dyn Write) -> std::io::Result<()> {
     serde_json::to_writer_pretty(&mut *out, value).map_err(std::io::Error::other)?;
     out.write_all(b"\n")
+}
+
+/// Writes a response as JSON: `{"t": [...], "theta1": [...], ..., "energy": [...]}`.
+pub fn write_response_json(r: &Response, out: &mut dyn Write) -> std::io::Result<()> {
+    let mut map = serde_json::Map::new();
+    map.insert("t".into(), serde_json::json!(r.time));
+    for (n, c) in r.names.iter().zip(&r.columns) {
+        map.insert(n.clone(), serde_json::json!(c));
+    }
+    map.insert("energy".into(), serde_json::json!(r.energy));
+    serde_json::to_writer(&mut *out, &serde_json::Value::Object(map)).map_err(std::io::Error::other)?;
+    out.write_all(b"\n")
+}
+
+/// Writes a response as NPY: one `float64` array of shape
+/// `(samples, columns)`, columns in the CSV header order.
+pub fn write_npy(r: &Response, out: &mut dyn Write) -> std::io::Result<()> {
+    use npyz::WriterBuilder;
+    let cols = r.columns.len() + 2;
+    let mut w = npyz::WriteOptions::new()
+        .default_dtype()
+        .shape(&[r.len() as u64, cols as u64])
+        .writer(out)
+        .begin_nd()?;
+    for k in 0..r.len() {
+        w.push(&r.time[k])?;
+        for c in &r.columns {
+            w.push(&c[k])?;
+        }
+        w.push(&r.energy[k])?;
+    }
+    w.finish()
 }
 
 /// Checks that `dir` exists (creating it) and that files can be created in it.

@@ -1,0 +1,306 @@
+//! `flexarm sweep`: the cartesian product of `--vary` values, run in
+//! parallel (rayon, all cores), one CSV row per case.
+//!
+//! Progress: a bar (indicatif) when stderr is a terminal, a plain line per
+//! tenth of the cases otherwise, nothing with `--quiet`. A case that fails
+//! (bad value, diverged run) is reported in its row's `error` column and the
+//! sweep goes on. The file is written to a temporary name and renamed when
+//! every case is done; SIGINT stops the sweep and leaves no file.
+
+use std::io::IsTerminal;
+use std::path::{Path, PathBuf};
+use std::sync::atomic::{AtomicBool, AtomicUsize, Ordering};
+use std::sync::Arc;
+
+use rayon::prelude::*;
+
+use super::study;
+use super::AppError;
+use crate::config::{Scenario, DEFAULT_SCENARIO, DEFAULT_SOURCE};
+use crate::export::{self, Batch};
+use crate::model::BoundaryCondition;
+use crate::signal;
+use crate::sim::{Derivative, Quantity};
+
+/// Most cases one sweep may have.
+pub const MAX_CASES: usize = 1_000_000;
+
+/// One `--vary KEY=START:STOP:COUNT`.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Vary {
+    pub key: String,
+    pub values: Vec<f64>,
+    /// Written as integers (element counts, joint numbers).
+    pub integer: bool,
+}
+
+pub fn parse_vary(arg: &str) -> Result<Vary, String> {
+    let bad = |why: &str| {
+        format!("--vary {arg}: {why} (expected KEY=START:STOP:COUNT, e.g. payload.mass=0:0.2:11)")
+    };
+    let (key, range) = arg.split_once('=').ok_or_else(|| bad("no `=`"))?;
+    let parts: Vec<&str> = range.split(':').collect();
+    if parts.len() != 3 {
+        return Err(bad("the range needs three fields"));
+    }
+    let num = |s: &str| s.trim().parse::<f64>().ok().filter(|v| v.is_finite());
+    let (start, stop) = (
+        num(parts[0]).ok_or_else(|| bad("START is not a finite number"))?,
+        num(parts[1]).ok_or_else(|| bad("STOP is not a finite number"))?,
+    );
+    let count: usize = parts[2]
+        .trim()
+        .parse()
+        .ok()
+        .filter(|c| *c >= 1)
+        .ok_or_else(|| bad("COUNT must be an integer >= 1"))?;
+    let key = key.trim().to_string();
+    let integer = key.ends_with("elements") || key.ends_with("joint");
+    let values = (0..count)
+        .map(|i| {
+            let v = if count == 1 {
+                start
+            } else {
+                start + (stop - start) * i as f64 / (count - 1) as f64
+            };
+            if integer {
+                v.round()
+            } else {
+                v
+            }
+        })
+        .collect();
+    Ok(Vary { key, values, integer })
+}
+
+fn value_text(v: f64, integer: bool) -> String {
+    if integer {
+        format!("{}", v as i64)
+    } else {
+        format!("{v:?}")
+    }
+}
+
+/// The CSV header of a sweep over `vary` for `joints` joints.
+pub fn header(vary: &[Vary], joints: usize) -> Vec<String> {
+    let mut h: Vec<String> = vary.iter().map(|v| v.key.clone()).collect();
+    for bc in ["pinned_free", "clamped_free"] {
+        for k in 1..=3 {
+            h.push(format!("{bc}_f{k}_hz"));
+        }
+    }
+    for j in 1..=joints {
+        for bc in ["pinned_free", "clamped_free"] {
+            h.push(format!("{bc}_peak_y{j}_m"));
+            h.push(format!("{bc}_decay_y{j}_per_s"));
+        }
+    }
+    h.push("error".into());
+    h
+}
+
+/// One case: the varied values' overrides applied to the base scenario.
+fn case_row(
+    text: &str,
+    source: &str,
+    base_set: &[String],
+    vary: &[Vary],
+    index: usize,
+    joints: usize,
+) -> Vec<String> {
+    let mut rest = index;
+    let mut set = base_set.to_vec();
+    let mut row = Vec::new();
+    for v in vary.iter().rev() {
+        let i = rest % v.values.len();
+        rest /= v.values.len();
+        set.push(format!("{}={}", v.key, value_text(v.values[i], v.integer)));
+    }
+    for v in vary {
+        let assigned = set
+            .iter()
+            .rev()
+            .find(|s| s.starts_with(&format!("{}=", v.key)))
+            .expect("set above");
+        row.push(assigned.split_once('=').expect("key=value").1.to_string());
+    }
+    let width = header(vary, joints).len();
+    let fail = |mut row: Vec<String>, e: String| {
+        row.resize(width - 1, String::new());
+        row.push(e.replace(['\n', '\r'], " "));
+        row
+    };
+    let s = match Scenario::parse(text, source, &set) {
+        Ok(s) => s,
+        Err(e) => return fail(row, e.to_string()),
+    };
+    let solved = match study::solve_with(&s, &BoundaryCondition::BOTH, false) {
+        Ok(x) => x,
+        Err(e) => return fail(row, e.to_string()),
+    };
+    for sv in &solved {
+        let flex: Vec<f64> = sv
+            .modes
+            .iter()
+            .filter(|m| !m.rigid)
+            .map(|m| m.frequency_hz)
+            .take(3)
+            .collect();
+        for k in 0..3 {
+            row.push(flex.get(k).map_or(String::new(), |f| format!("{f:?}")));
+        }
+    }
+    for j in 0..joints {
+        for sv in &solved {
+            if j < sv.response.joints() {
+                let y = sv
+                    .response
+                    .signal(j, Quantity::AbsoluteDisplacement, Derivative::Position);
+                row.push(format!("{:?}", signal::peak_abs(y)));
+                row.push(
+                    signal::decay(y, s.sample_interval)
+                        .map_or(String::new(), |d| format!("{:?}", d.rate_per_s)),
+                );
+            } else {
+                row.push(String::new());
+                row.push(String::new());
+            }
+        }
+    }
+    row.push(String::new());
+    row
+}
+
+pub fn run(
+    config: &Option<PathBuf>,
+    base_set: &[String],
+    vary_args: &[String],
+    out: &Path,
+    force: bool,
+    quiet: bool,
+) -> Result<(), AppError> {
+    let vary: Vec<Vary> = vary_args
+        .iter()
+        .map(|a| parse_vary(a))
+        .collect::<Result<_, _>>()
+        .map_err(AppError::Usage)?;
+    let (text, source) = match config {
+        None => (DEFAULT_SCENARIO.to_string(), DEFAULT_SOURCE.to_string()),
+        Some(p) => (
+            std::fs::read_to_string(p).map_err(|e| {
+                AppError::Config(crate::config::ConfigError::Read {
+                    file: p.display().to_string(),
+                    message: e.to_string(),
+                })
+            })?,
+            p.display().to_string(),
+        ),
+    };
+    // The base scenario, and every varied key on its first value, must be
+    // valid: a typo in a key is a usage error, not a thousand failed rows.
+    let base = Scenario::parse(&text, &source, base_set)?;
+    let mut probe = base_set.to_vec();
+    probe.extend(
+        vary.iter()
+            .map(|v| format!("{}={}", v.key, value_text(v.values[0], v.integer))),
+    );
+    if let Err(e @ crate::config::ConfigError::Override { .. })
+    | Err(e @ crate::config::ConfigError::Syntax { .. }) = Scenario::parse(&text, &source, &probe)
+    {
+        return Err(AppError::Config(e));
+    }
+    let joints = base.arm.joint_count();
+    let total = vary
+        .iter()
+        .try_fold(1usize, |acc, v| acc.checked_mul(v.values.len()))
+        .filter(|n| *n <= MAX_CASES);
+    let total = total.ok_or_else(|| AppError::Usage(format!("the sweep has more than {MAX_CASES} cases")))?;
+    if out.exists() && !force {
+        return Err(AppError::Usage(format!(
+            "{} exists; use --force to overwrite",
+            out.display()
+        )));
+    }
+    if let Some(dir) = out.parent().filter(|p| !p.as_os_str().is_empty()) {
+        export::prepare_dir(dir).map_err(|e| AppError::Usage(format!("--out {e}")))?;
+    }
+
+    let stop = Arc::new(AtomicBool::new(false));
+    signal_hook::flag::register(signal_hook::consts::SIGINT, Arc::clone(&stop))
+        .map_err(|e| AppError::Io(format!("signal handler: {e}")))?;
+    let done = AtomicUsize::new(0);
+    let bar = (!quiet && std::io::stderr().is_terminal()).then(|| {
+        let b = indicatif::ProgressBar::new(total as u64);
+        b.set_style(
+            indicatif::ProgressStyle::with_template(
+                "sweep {bar:40} {pos}/{len} cases, {elapsed} elapsed, eta {eta}",
+            )
+            .expect("progress template"),
+        );
+        b
+    });
+    let plain = !quiet && bar.is_none();
+    let step = (total / 10).max(1);
+    let rows: Vec<Option<Vec<String>>> = (0..total)
+        .into_par_iter()
+        .map(|i| {
+            if stop.load(Ordering::Relaxed) {
+                return None;
+            }
+            let row = case_row(&text, &source, base_set, &vary, i, joints);
+            let n = done.fetch_add(1, Ordering::Relaxed) + 1;
+            if let Some(b) = &bar {
+                b.inc(1);
+            } else if plain && (n % step == 0 || n == total) {
+                eprintln!("sweep: {n}/{total} cases");
+            }
+            Some(row)
+        })
+        .collect();
+    if let Some(b) = bar {
+        b.finish_and_clear();
+    }
+    if stop.load(Ordering::Relaxed) || rows.iter().any(|r| r.is_none()) {
+        return Err(AppError::Interrupted);
+    }
+    let failed = rows
+        .iter()
+        .flatten()
+        .filter(|r| r.last().is_some_and(|e| !e.is_empty()))
+        .count();
+    let mut batch = Batch::new();
+    batch.stage(out, |w| {
+        let mut csv = csv::Writer::from_writer(w);
+        csv.write_record(header(&vary, joints))
+            .map_err(std::io::Error::other)?;
+        for r in rows.iter().flatten() {
+            csv.write_record(r).map_err(std::io::Error::other)?;
+        }
+        csv.flush()
+    })?;
+    batch.commit()?;
+    if !quiet {
+        eprintln!("wrote {} ({total} cases, {failed} failed)", out.display());
+    }
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn vary_parsing() {
+        let v = parse_vary("payload.mass=0:0.2:5").unwrap();
+        assert_eq!(v.values, vec![0.0, 0.05, 0.1, 0.15000000000000002, 0.2]);
+        assert!(!v.integer);
+        let e = parse_vary("link.1.elements=2:8:4").unwrap();
+        assert_eq!(e.values, vec![2.0, 4.0, 6.0, 8.0]);
+        assert!(e.integer);
+        assert_eq!(parse_vary("x=1:2:1").unwrap().values, vec![1.0]);
+        for bad in ["payload.mass", "a=1:2", "a=1:x:3", "a=1:2:0", "a=nan:1:2"] {
+            let m = parse_vary(bad).unwrap_err();
+            assert!(m.contains(bad) && m.contains("KEY=START:STOP:COUNT"), "{m}");
+        }
+    }
+}

@@ -1,0 +1,286 @@
+//! Figures (plotters): PNG and SVG, 1000 x 600 px, text in the embedded
+//! DejaVu Sans (assets/fonts, registered with plotters' ab_glyph backend), so
+//! a PNG renders the same on a machine with no fonts installed.
+
+use std::path::{Path, PathBuf};
+use std::sync::Once;
+
+use plotters::coord::Shift;
+use plotters::prelude::*;
+
+/// Figure size in pixels.
+pub const SIZE: (u32, u32) = (1000, 600);
+
+static FONT: &[u8] = include_bytes!("../../assets/fonts/DejaVuSans.ttf");
+static REGISTER: Once = Once::new();
+
+fn register_font() {
+    REGISTER.call_once(|| {
+        for style in [FontStyle::Normal, FontStyle::Bold] {
+            // The embedded font is a valid TrueType file (checked by the
+            // figure tests); a failure here would only leave text out.
+            let _ = plotters::style::register_font("sans-serif", style, FONT);
+        }
+    });
+}
+
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Format {
+    Png,
+    Svg,
+}
+
+impl Format {
+    pub fn ext(self) -> &'static str {
+        match self {
+            Format::Png => "png",
+            Format::Svg => "svg",
+        }
+    }
+}
+
+/// One curve.
+#[derive(Debug, Clone)]
+pub struct Series {
+    pub label: String,
+    pub points: Vec<(f64, f64)>,
+    /// Index into [`PALETTE`].
+    pub color: usize,
+    pub dashed: bool,
+}
+
+/// Colour-blind-safe palette (Okabe-Ito).
+pub const PALETTE: [RGBColor; 6] = [
+    RGBColor(0, 114, 178),
+    RGBColor(213, 94, 0),
+    RGBColor(0, 158, 115),
+    RGBColor(204, 121, 167),
+    RGBColor(230, 159, 0),
+    RGBColor(86, 180, 233),
+];
+
+#[derive(Debug, Clone)]
+pub struct Figure {
+    pub title: String,
+    pub x_label: String,
+    pub y_label: String,
+    pub series: Vec<Series>,
+    /// Text labels at data coordinates.
+    pub labels: Vec<(f64, f64, String)>,
+    /// Vertical reference lines at these x values.
+    pub verticals: Vec<f64>,
+    pub log_log: bool,
+}
+
+impl Figure {
+    pub fn new(title: &str, x_label: &str, y_label: &str) -> Self {
+        Figure {
+            title: title.into(),
+            x_label: x_label.into(),
+            y_label: y_label.into(),
+            series: Vec::new(),
+            labels: Vec::new(),
+            verticals: Vec::new(),
+            log_log: false,
+        }
+    }
+
+    fn bounds(&self) -> ((f64, f64), (f64, f64)) {
+        let pts =
+            self.series.iter().flat_map(|s| s.points.iter()).filter(|p| {
+                p.0.is_finite() && p.1.is_finite() && (!self.log_log || (p.0 > 0.0 && p.1 > 0.0))
+            });
+        let (mut x0, mut x1, mut y0, mut y1) = (f64::MAX, f64::MIN, f64::MAX, f64::MIN);
+        for p in pts {
+            x0 = x0.min(p.0);
+            x1 = x1.max(p.0);
+            y0 = y0.min(p.1);
+            y1 = y1.max(p.1);
+        }
+        if x0 > x1 {
+            return ((0.0, 1.0), (0.0, 1.0));
+        }
+        if self.log_log {
+            return ((x0 / 1.2, x1 * 1.2), (y0 / 2.0, y1 * 2.0));
+        }
+        let pad = |a: f64, b: f64| {
+            let d = if b > a {
+                0.05 * (b - a)
+            } else {
+                1.0f64.max(a.abs() * 0.1)
+            };
+            (a - d, b + d)
+        };
+        (pad(x0, x1), pad(y0, y1))
+    }
+}
+
+type DrawResult<T> = Result<T, String>;
+
+fn err<E: std::fmt::Debug>(e: E) -> String {
+    format!("{e:?}")
+}
+
+fn style(s: &Series) -> ShapeStyle {
+    PALETTE[s.color % PALETTE.len()].stroke_width(2)
+}
+
+fn draw_linear<DB: DrawingBackend>(root: DrawingArea<DB, Shift>, fig: &Figure) -> DrawResult<()> {
+    root.fill(&WHITE).map_err(err)?;
+    let ((x0, x1), (y0, y1)) = fig.bounds();
+    let mut chart = ChartBuilder::on(&root)
+        .caption(&fig.title, ("sans-serif", 26))
+        .margin(20)
+        .x_label_area_size(50)
+        .y_label_area_size(80)
+        .build_cartesian_2d(x0..x1, y0..y1)
+        .map_err(err)?;
+    chart
+        .configure_mesh()
+        .x_desc(&fig.x_label)
+        .y_desc(&fig.y_label)
+        .label_style(("sans-serif", 16))
+        .axis_desc_style(("sans-serif", 18))
+        .light_line_style(RGBColor(235, 235, 235))
+        .draw()
+        .map_err(err)?;
+    for x in &fig.verticals {
+        chart
+            .draw_series(LineSeries::new(
+                vec![(*x, y0), (*x, y1)],
+                RGBColor(170, 170, 170).stroke_width(1),
+            ))
+            .map_err(err)?;
+    }
+    for s in &fig.series {
+        let st = style(s);
+        let pts: Vec<(f64, f64)> = s
+            .points
+            .iter()
+            .copied()
+            .filter(|p| p.0.is_finite() && p.1.is_finite())
+            .collect();
+        let anno = if s.dashed {
+            chart
+                .draw_series(DashedLineSeries::new(pts, 10, 6, st))
+                .map_err(err)?
+        } else {
+            chart.draw_series(LineSeries::new(pts, st)).map_err(err)?
+        };
+        let dashed = s.dashed;
+        anno.label(&s.label).legend(move |(x, y)| {
+            let pts = if dashed {
+                vec![(x, y), (x + 8, y)]
+            } else {
+                vec![(x, y), (x + 22, y)]
+            };
+            PathElement::new(pts, st)
+        });
+    }
+    for (x, y, text) in &fig.labels {
+        chart
+            .draw_series(std::iter::once(Text::new(
+                text.clone(),
+                (*x, *y),
+                ("sans-serif", 16).into_font(),
+            )))
+            .map_err(err)?;
+    }
+    chart
+        .configure_series_labels()
+        .label_font(("sans-serif", 16))
+        .background_style(WHITE.mix(0.85))
+        .border_style(BLACK)
+        .position(SeriesLabelPosition::UpperRight)
+        .draw()
+        .map_err(err)?;
+    root.present().map_err(err)
+}
+
+fn draw_log_log<DB: DrawingBackend>(root: DrawingArea<DB, Shift>, fig: &Figure) -> DrawResult<()> {
+    root.fill(&WHITE).map_err(err)?;
+    let ((x0, x1), (y0, y1)) = fig.bounds();
+    let mut chart = ChartBuilder::on(&root)
+        .caption(&fig.title, ("sans-serif", 26))
+        .margin(20)
+        .x_label_area_size(50)
+        .y_label_area_size(90)
+        .build_cartesian_2d((x0..x1).log_scale(), (y0..y1).log_scale())
+        .map_err(err)?;
+    chart
+        .configure_mesh()
+        .x_desc(&fig.x_label)
+        .y_desc(&fig.y_label)
+        .label_style(("sans-serif", 16))
+        .axis_desc_style(("sans-serif", 18))
+        .x_label_formatter(&|v| format!("{v:.0}"))
+        .y_label_formatter(&|v| format!("{v:.0e}"))
+        .draw()
+        .map_err(err)?;
+    for s in &fig.series {
+        let st = style(s);
+        let pts: Vec<(f64, f64)> = s
+            .points
+            .iter()
+            .copied()
+            .filter(|p| p.0 > 0.0 && p.1 > 0.0)
+            .collect();
+        let anno = if s.dashed {
+            chart
+                .draw_series(DashedLineSeries::new(pts.clone(), 10, 6, st))
+                .map_err(err)?
+        } else {
+            chart.draw_series(LineSeries::new(pts.clone(), st)).map_err(err)?
+        };
+        anno.label(&s.label)
+            .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 22, y)], st));
+        chart
+            .draw_series(pts.iter().map(|p| Circle::new(*p, 3, st.filled())))
+            .map_err(err)?;
+    }
+    chart
+        .configure_series_labels()
+        .label_font(("sans-serif", 16))
+        .background_style(WHITE.mix(0.85))
+        .border_style(BLACK)
+        .position(SeriesLabelPosition::UpperRight)
+        .draw()
+        .map_err(err)?;
+    root.present().map_err(err)
+}
+
+/// Renders `fig` into `path` (format from `format`).
+pub fn render(fig: &Figure, path: &Path, format: Format) -> DrawResult<()> {
+    register_font();
+    match format {
+        Format::Png => {
+            let root = BitMapBackend::new(path, SIZE).into_drawing_area();
+            if fig.log_log {
+                draw_log_log(root, fig)
+            } else {
+                draw_linear(root, fig)
+            }
+        }
+        Format::Svg => {
+            let root = SVGBackend::new(path, SIZE).into_drawing_area();
+            if fig.log_log {
+                draw_log_log(root, fig)
+            } else {
+                draw_linear(root, fig)
+            }
+        }
+    }
+}
+
+/// Renders `fig` to a temporary file beside `target` and returns it; the
+/// caller renames it into place with the rest of its batch.
+pub fn render_staged(fig: &Figure, target: &Path, format: Format) -> DrawResult<tempfile::TempPath> {
+    let tmp = super::Batch::temp_path(target, &format!(".{}", format.ext())).map_err(|e| e.to_string())?;
+    render(fig, &tmp, format).map_err(|e| format!("{}: {e}", target.display()))?;
+    Ok(tmp)
+}
+
+/// `target` with the extension of `format`.
+pub fn with_ext(target: &Path, format: Format) -> PathBuf {
+    target.with_extension(format.ext())
+}

@@ -1,0 +1,101 @@
+//! The paper's "simulation" (physics.md §5): no finite elements, only its
+//! Tables 1 and 2, mode `i` drawn as joint `i`:
+//!
+//! ```text
+//! x_i(t)   = A_i exp(-eta_i t) cos(omega_i t)
+//! x_i'(t)  = A_i exp(-eta_i t) (-eta_i cos - omega_i sin)
+//! x_i''(t) = A_i exp(-eta_i t) ((eta_i^2 - omega_i^2) cos + 2 eta_i omega_i sin)
+//! ```
+//!
+//! It is the free response of `x'' + 2 eta x' + (omega^2 + eta^2) x = 0`, so
+//! each term is reported as a mode of natural frequency
+//! `sqrt(omega^2 + eta^2)`, damping ratio `eta / sqrt(omega^2 + eta^2)`,
+//! damped frequency `omega`. In the response, `y_i = w_i = x_i` (the
+//! paper's "displacement"), `theta_i = 0`, `torque_i = 0`, and `energy` is
+//! `sum_i (x_i'^2 + (omega_i^2 + eta_i^2) x_i^2) / 2` per unit modal mass.
+
+use crate::modal::Mode;
+use crate::model::BoundaryCondition;
+use crate::sim::{Response, JOINT_OUTPUTS};
+
+/// One row of the paper's tables.
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct ModalTerm {
+    /// `A`, in the paper's (unstated) displacement unit.
+    pub amplitude: f64,
+    /// `omega`, rad/s.
+    pub omega: f64,
+    /// `eta`, 1/s.
+    pub eta: f64,
+}
+
+impl ModalTerm {
+    pub fn mode(&self) -> Mode {
+        let wn = (self.omega * self.omega + self.eta * self.eta).sqrt();
+        Mode {
+            frequency_hz: wn / std::f64::consts::TAU,
+            damping_ratio: self.eta / wn,
+            damped_frequency_hz: self.omega / std::f64::consts::TAU,
+            rigid: false,
+        }
+    }
+
+    /// `(x, x', x'')` at `t`.
+    pub fn at(&self, t: f64) -> (f64, f64, f64) {
+        let (a, w, e) = (self.amplitude, self.omega, self.eta);
+        let env = a * (-e * t).exp();
+        let (c, s) = ((w * t).cos(), (w * t).sin());
+        (
+            env * c,
+            env * (-e * c - w * s),
+            env * ((e * e - w * w) * c + 2.0 * e * w * s),
+        )
+    }
+}
+
+/// The response of one table sampled every `dt` seconds.
+pub fn response(bc: BoundaryCondition, terms: &[ModalTerm], dt: f64, samples: usize) -> Response {
+    let k = terms.len();
+    let mut r = Response::new(bc, k, samples);
+    for n in 0..samples {
+        let t = n as f64 * dt;
+        r.time.push(t);
+        let mut energy = 0.0;
+        for (j, term) in terms.iter().enumerate() {
+            let (x, v, a) = term.at(t);
+            let base = j * JOINT_OUTPUTS.len();
+            let values = [0.0, 0.0, 0.0, x, v, a, x, v, a, 0.0];
+            for (i, val) in values.iter().enumerate() {
+                r.columns[base + i].push(*val);
+            }
+            energy += 0.5 * (v * v + (term.omega * term.omega + term.eta * term.eta) * x * x);
+        }
+        r.energy.push(energy);
+    }
+    r
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn derivatives_are_consistent() {
+        let m = ModalTerm {
+            amplitude: 0.85,
+            omega: 1.4,
+            eta: 0.08,
+        };
+        let h = 1e-5;
+        for t in [0.0, 1.3, 7.7] {
+            let (x0, v0, a0) = m.at(t);
+            let (x1, v1, _) = m.at(t + h);
+            let (xm, vm, _) = m.at(t - h);
+            assert!(((x1 - xm) / (2.0 * h) - v0).abs() < 1e-8);
+            assert!(((v1 - vm) / (2.0 * h) - a0).abs() < 1e-8);
+            // The ODE it solves.
+            assert!((a0 + 2.0 * 0.08 * v0 + (1.4f64.powi(2) + 0.0064) * x0).abs() < 1e-12);
+        }
+        assert_eq!(m.at(0.0).0, 0.85);
+    }
+}
