@@ -55,11 +55,24 @@ impl ModalTerm {
 
 /// The response of one table sampled every `dt` seconds.
 pub fn response(bc: BoundaryCondition, terms: &[ModalTerm], dt: f64, samples: usize) -> Response {
+    response_from(bc, terms, dt, 0, 0, samples)
+}
+
+/// Samples `first..first + count`, the curves starting (`t = 0` of the
+/// tables) at sample `origin`; before it they are at rest at `x = A`.
+pub fn response_from(
+    bc: BoundaryCondition,
+    terms: &[ModalTerm],
+    dt: f64,
+    origin: u64,
+    first: u64,
+    count: usize,
+) -> Response {
     let k = terms.len();
-    let mut r = Response::new(bc, k, samples);
-    for n in 0..samples {
-        let t = n as f64 * dt;
-        r.time.push(t);
+    let mut r = Response::new(bc, k, count);
+    for n in first..first + count as u64 {
+        r.time.push(n as f64 * dt);
+        let t = n.saturating_sub(origin) as f64 * dt;
         let mut energy = 0.0;
         for (j, term) in terms.iter().enumerate() {
             let (x, v, a) = term.at(t);

@@ -440,6 +440,15 @@ impl Response {
         &self.columns[joint * JOINT_OUTPUTS.len() + 9]
     }
 
+    /// Appends the samples of `other` (same outputs).
+    pub fn append(&mut self, other: Response) {
+        self.time.extend(other.time);
+        self.energy.extend(other.energy);
+        for (c, o) in self.columns.iter_mut().zip(other.columns) {
+            c.extend(o);
+        }
+    }
+
     /// Drops every sample before `keep_from`.
     pub fn drain_front(&mut self, keep_from: usize) {
         let n = keep_from.min(self.len());

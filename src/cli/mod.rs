@@ -444,7 +444,6 @@ headless commands: `flexarm modes`, `flexarm run --out DIR`, `flexarm statespace
         ));
     }
     let s = scenario.load()?;
-    linear_only(&s, "the dashboard")?;
     let opts = crate::tui::Options {
         theme: args.theme.clone(),
         fps: args.fps,
@@ -494,7 +493,7 @@ fn linear_only(s: &Scenario, what: &str) -> Result<(), AppError> {
         crate::config::ModelKind::Linear => Ok(()),
         crate::config::ModelKind::Modal { .. } => Err(AppError::Usage(format!(
             "{}: {what} needs the finite element model (model = \"linear\"); the modal model \
-(the paper's tables) supports modes and run",
+(the paper's tables) supports modes, run and the dashboard",
             s.source
         ))),
     }

@@ -4,9 +4,10 @@
 
 use nalgebra::DVector;
 
-use crate::config::Scenario;
+use crate::config::{ModelKind, Scenario};
 use crate::modal::Mode;
 use crate::model::{Arm, BoundaryCondition, Damping, Payload, Structural};
+use crate::paper_modal::ModalTerm;
 use crate::signal::{self, Peak};
 use crate::sim::{Derivative, Excitation, Quantity, Response, Simulator, Stepper};
 
@@ -31,10 +32,24 @@ pub enum View {
     ModeShapes,
 }
 
+/// Where a panel's samples come from.
+pub enum Source {
+    /// The finite element model, stepped exactly.
+    Fem { sim: Box<Simulator>, stepper: Stepper },
+    /// The paper's tables (physics.md §5): closed-form curves that restart
+    /// at sample `origin` (a kick restarts them).
+    Modal {
+        bc: BoundaryCondition,
+        terms: Vec<ModalTerm>,
+        dt: f64,
+        origin: u64,
+        next: u64,
+    },
+}
+
 /// One boundary condition's live simulation.
 pub struct Panel {
-    pub sim: Simulator,
-    pub stepper: Stepper,
+    pub source: Source,
     /// The last `window` seconds of every output.
     pub history: Response,
     pub modes: Vec<Mode>,
@@ -51,14 +66,50 @@ pub struct Panel {
 
 impl Panel {
     fn new(arm: &Arm, bc: BoundaryCondition, s: &Scenario, window: usize) -> Result<Panel, String> {
-        let sim = Simulator::new(arm, bc, s.sample_interval).map_err(|e| e.to_string())?;
-        let stepper = sim.start(&s.excitation).map_err(|e| e.to_string())?;
+        let (source, joints, modes, shapes) = match &s.model {
+            ModelKind::Modal {
+                pinned_free,
+                clamped_free,
+            } => {
+                let terms = match bc {
+                    BoundaryCondition::PinnedFree => pinned_free.clone(),
+                    BoundaryCondition::ClampedFree => clamped_free.clone(),
+                };
+                let modes = terms.iter().map(|t| t.mode()).collect();
+                let k = terms.len();
+                (
+                    Source::Modal {
+                        bc,
+                        terms,
+                        dt: s.sample_interval,
+                        origin: 0,
+                        next: 0,
+                    },
+                    k,
+                    modes,
+                    Vec::new(),
+                )
+            }
+            ModelKind::Linear => {
+                let sim = Simulator::new(arm, bc, s.sample_interval).map_err(|e| e.to_string())?;
+                let stepper = sim.start(&s.excitation).map_err(|e| e.to_string())?;
+                let (k, modes, shapes) = (sim.joints(), sim.modes(), mode_shapes(&sim, 3));
+                (
+                    Source::Fem {
+                        sim: Box::new(sim),
+                        stepper,
+                    },
+                    k,
+                    modes,
+                    shapes,
+                )
+            }
+        };
         let mut p = Panel {
-            history: Response::new(bc, sim.joints(), window + window / 8),
-            modes: sim.modes(),
-            mode_shapes: mode_shapes(&sim, 3),
-            sim,
-            stepper,
+            history: Response::new(bc, joints, window + window / 8),
+            modes,
+            mode_shapes: shapes,
+            source,
             diverged: None,
             shape: Vec::new(),
             spectrum: Vec::new(),
@@ -69,20 +120,40 @@ impl Panel {
     }
 
     pub fn bc(&self) -> BoundaryCondition {
-        self.sim.bc()
+        match &self.source {
+            Source::Fem { sim, .. } => sim.bc(),
+            Source::Modal { bc, .. } => *bc,
+        }
+    }
+
+    /// Index of the next sample to be produced.
+    pub fn next_sample(&self) -> u64 {
+        match &self.source {
+            Source::Fem { stepper, .. } => stepper.next_sample(),
+            Source::Modal { next, .. } => *next,
+        }
+    }
+
+    /// Whether this panel shows the paper's modal model.
+    pub fn is_modal(&self) -> bool {
+        matches!(self.source, Source::Modal { .. })
     }
 
     fn update_shape(&mut self) {
-        let z = self.stepper.state(&self.sim);
-        let y = self.sim.node_displacement(&z);
-        self.shape = self
-            .sim
-            .system
-            .node_x
-            .iter()
-            .zip(y.iter())
-            .map(|(x, y)| (*x, *y))
-            .collect();
+        self.shape = match &self.source {
+            Source::Fem { sim, stepper } => {
+                let z = stepper.state(sim);
+                let y = sim.node_displacement(&z);
+                sim.system
+                    .node_x
+                    .iter()
+                    .zip(y.iter())
+                    .map(|(x, y)| (*x, *y))
+                    .collect()
+            }
+            // The tables describe no arm.
+            Source::Modal { .. } => Vec::new(),
+        };
     }
 
     /// Simulates `count` more samples, keeping at most `window` of them.
@@ -90,9 +161,24 @@ impl Panel {
         if self.diverged.is_some() || count == 0 {
             return;
         }
-        if let Err(e) = self.stepper.advance(&self.sim, count, &mut self.history) {
-            self.diverged = Some(e.to_string());
-            return;
+        match &mut self.source {
+            Source::Fem { sim, stepper } => {
+                if let Err(e) = stepper.advance(sim, count, &mut self.history) {
+                    self.diverged = Some(e.to_string());
+                    return;
+                }
+            }
+            Source::Modal {
+                bc,
+                terms,
+                dt,
+                origin,
+                next,
+            } => {
+                let chunk = crate::paper_modal::response_from(*bc, terms, *dt, *origin, *next, count);
+                *next += count as u64;
+                self.history.append(chunk);
+            }
         }
         if self.history.len() > window + window / 8 {
             let excess = self.history.len() - window;
@@ -276,8 +362,18 @@ impl App {
         self.f_max = (1.5 * top).clamp(5.0, nyquist);
     }
 
+    /// Whether the scenario is the paper's modal model.
+    pub fn is_modal(&self) -> bool {
+        matches!(self.scenario.model, ModelKind::Modal { .. })
+    }
+
     /// Rebuilds both models for `arm`, continuing from the current state.
     fn rebuild_continuing(&mut self, arm: Arm) {
+        if self.is_modal() {
+            self.status =
+                "the paper's modal model has no payload or damping to change (its tables are fixed)".into();
+            return;
+        }
         let mut panels = Vec::new();
         for p in &self.panels {
             match Simulator::new(&arm, p.bc(), self.dt()) {
@@ -288,11 +384,13 @@ impl App {
                 }
             }
         }
-        for (p, sim) in self.panels.iter_mut().zip(panels) {
-            p.stepper.rebase(&p.sim, &sim);
-            p.modes = sim.modes();
-            p.mode_shapes = mode_shapes(&sim, 3);
-            p.sim = sim;
+        for (p, new) in self.panels.iter_mut().zip(panels) {
+            if let Source::Fem { sim, stepper } = &mut p.source {
+                stepper.rebase(sim, &new);
+                p.modes = new.modes();
+                p.mode_shapes = mode_shapes(&new, 3);
+                **sim = new;
+            }
             p.update_shape();
         }
         self.arm = arm;
@@ -429,28 +527,31 @@ impl App {
     fn kick(&mut self) {
         let ex = self.scenario.excitation;
         for p in &mut self.panels {
-            match ex {
-                Excitation::TorquePulse {
-                    joint,
-                    torque,
-                    duration,
-                } => {
-                    let mut u = DVector::zeros(p.sim.joints());
-                    u[joint] = torque;
-                    let samples = (duration / p.sim.dt()).round() as u64;
-                    p.stepper.schedule_pulse(&p.sim, u, samples);
-                }
-                _ => {
-                    let amplitude = match ex {
-                        Excitation::TipDeflection { amplitude } => amplitude,
-                        _ => crate::config::defaults::AMPLITUDE,
-                    };
-                    if let Ok(dz) = p.sim.initial_state(&Excitation::TipDeflection { amplitude }) {
-                        p.stepper.perturb(&p.sim, &dz);
-                        p.update_shape();
+            match &mut p.source {
+                Source::Modal { origin, next, .. } => *origin = *next,
+                Source::Fem { sim, stepper } => match ex {
+                    Excitation::TorquePulse {
+                        joint,
+                        torque,
+                        duration,
+                    } => {
+                        let mut u = DVector::zeros(sim.joints());
+                        u[joint] = torque;
+                        let samples = (duration / sim.dt()).round() as u64;
+                        stepper.schedule_pulse(sim, u, samples);
                     }
-                }
+                    _ => {
+                        let amplitude = match ex {
+                            Excitation::TipDeflection { amplitude } => amplitude,
+                            _ => crate::config::defaults::AMPLITUDE,
+                        };
+                        if let Ok(dz) = sim.initial_state(&Excitation::TipDeflection { amplitude }) {
+                            stepper.perturb(sim, &dz);
+                        }
+                    }
+                },
             }
+            p.update_shape();
             p.diverged = None;
         }
     }
@@ -462,8 +563,8 @@ impl App {
             return false;
         }
         let window = self.window_samples();
-        let target = self.panels[0].stepper.next_sample() as f64 + real_dt * self.speed() / self.dt();
-        let count = (target.floor() as u64).saturating_sub(self.panels[0].stepper.next_sample()) as usize;
+        let target = self.panels[0].next_sample() as f64 + real_dt * self.speed() / self.dt();
+        let count = (target.floor() as u64).saturating_sub(self.panels[0].next_sample()) as usize;
         let count = count.min(MAX_SAMPLES_PER_FRAME);
         if count == 0 {
             return false;
@@ -666,6 +767,41 @@ mod tests {
         }
         assert!(a.panels[0].history.len() <= 10_000 + 10_000 / 8);
         assert!((a.time() - 30.0).abs() < 1e-9);
+    }
+
+    #[test]
+    fn the_paper_modal_model_runs_in_the_dashboard() {
+        let s = Scenario::load(Some(std::path::Path::new("configs/paper-tables.toml")), &[]).unwrap();
+        let themes = vec![Theme::builtin("dark", ColorDepth::Indexed256).unwrap()];
+        let mut a = App::new(
+            s,
+            themes,
+            0,
+            default_table(),
+            ratatui::symbols::Marker::Braille,
+            10.0,
+        )
+        .unwrap();
+        a.step_samples(250);
+        let p = &a.panels[0];
+        assert!(p.is_modal());
+        // y1 = 0.85 exp(-0.08 t) cos(1.4 t) at t = 2.5 s (sample 250 at 10 ms).
+        let y = p
+            .history
+            .signal(0, Quantity::AbsoluteDisplacement, Derivative::Position);
+        let t: f64 = 2.5;
+        assert!((y.last().unwrap() - 0.85 * (-0.08 * t).exp() * (1.4 * t).cos()).abs() < 1e-12);
+        assert!((a.panels[1].modes[0].damped_frequency_hz - 3.2 / std::f64::consts::TAU).abs() < 1e-12);
+        // Payload and damping keys explain instead of changing anything.
+        a.apply(Action::TogglePayload);
+        assert!(a.status.contains("modal model"));
+        // A kick restarts the curves from their amplitude.
+        a.apply(Action::Kick);
+        a.step_samples(1);
+        let y = a.panels[0]
+            .history
+            .signal(0, Quantity::AbsoluteDisplacement, Derivative::Position);
+        assert_eq!(*y.last().unwrap(), 0.85);
     }
 
     #[test]

@@ -60,9 +60,21 @@ fn too_small(area: Rect, buf: &mut Buffer, theme: &Theme) {
         .render(area, buf);
 }
 
-fn quantity_label(q: Quantity) -> (&'static str, &'static str, f64) {
-    // (name, unit, scale from SI)
-    match q {
+/// `(name, unit, scale from the model's unit)` of the displayed quantity.
+fn quantity_label(app: &App) -> (&'static str, &'static str, f64) {
+    if app.is_modal() {
+        // The paper's tables give no unit.
+        return (
+            match app.quantity {
+                Quantity::AbsoluteDisplacement => "y absolute",
+                Quantity::ElasticDeflection => "w elastic",
+                Quantity::JointAngle => "theta joint",
+            },
+            "paper units",
+            1.0,
+        );
+    }
+    match app.quantity {
         Quantity::AbsoluteDisplacement => ("y absolute", "mm", 1e3),
         Quantity::ElasticDeflection => ("w elastic", "mm", 1e3),
         Quantity::JointAngle => ("theta joint", "mrad", 1e3),
@@ -83,8 +95,16 @@ fn render_header(app: &App, area: Rect, buf: &mut Buffer) {
     } else {
         "payload off".to_string()
     };
+    let (payload, damping) = if app.is_modal() {
+        (
+            "paper's modal model (Tables 1-2)".to_string(),
+            "fixed damping".to_string(),
+        )
+    } else {
+        (payload, damping)
+    };
     let state = if app.paused { "paused" } else { "running" };
-    let (q, _, _) = quantity_label(app.quantity);
+    let (q, _, _) = quantity_label(app);
     let line = Line::from(vec![
         Span::styled(" flexarm ", t.fg(t.title).add_modifier(Modifier::BOLD)),
         Span::raw(format!(
@@ -274,7 +294,7 @@ fn fmt_tick(v: f64) -> String {
 
 fn render_displacement(app: &App, panel: &Panel, area: Rect, buf: &mut Buffer) {
     let t = app.theme();
-    let (name, unit, scale) = quantity_label(app.quantity);
+    let (name, unit, scale) = quantity_label(app);
     let h = &panel.history;
     let t1 = app.time();
     let t0 = (t1 - app.window_s).max(0.0).min(t1);
@@ -331,7 +351,7 @@ fn render_displacement(app: &App, panel: &Panel, area: Rect, buf: &mut Buffer) {
 
 fn render_phase(app: &App, panel: &Panel, area: Rect, buf: &mut Buffer) {
     let t = app.theme();
-    let (_, unit, scale) = quantity_label(app.quantity);
+    let (_, unit, scale) = quantity_label(app);
     let j = app.selected.min(panel.history.joints().saturating_sub(1));
     let h = &panel.history;
     let n = h.len();
@@ -382,7 +402,7 @@ fn render_phase(app: &App, panel: &Panel, area: Rect, buf: &mut Buffer) {
 
 fn render_spectrum(app: &App, panel: &Panel, area: Rect, buf: &mut Buffer) {
     let t = app.theme();
-    let (_, unit, scale) = quantity_label(app.quantity);
+    let (_, unit, scale) = quantity_label(app);
     let j = app.selected.min(panel.history.joints().saturating_sub(1));
     let f_max = app.f_max;
     let a_max = panel
@@ -453,6 +473,18 @@ fn render_spectrum(app: &App, panel: &Panel, area: Rect, buf: &mut Buffer) {
 
 fn render_arm(app: &App, panel: &Panel, area: Rect, buf: &mut Buffer) {
     let t = app.theme();
+    if panel.is_modal() {
+        Paragraph::new(vec![
+            Line::styled("arm", t.fg(t.title)),
+            Line::styled(
+                "the paper's tables describe no arm: mode i is drawn as joint i",
+                t.fg(t.dim),
+            ),
+        ])
+        .wrap(Wrap { trim: true })
+        .render(area, buf);
+        return;
+    }
     let length = app.arm.length();
     let mag = app.magnification;
     let pts: Vec<(f64, f64)> = panel
@@ -525,6 +557,15 @@ fn render_arm(app: &App, panel: &Panel, area: Rect, buf: &mut Buffer) {
 
 fn render_mode_shapes(app: &App, panel: &Panel, area: Rect, buf: &mut Buffer) {
     let t = app.theme();
+    if panel.mode_shapes.is_empty() {
+        Paragraph::new(Line::styled(
+            "no mode shapes: the paper's modal model has only its tables",
+            t.fg(t.dim),
+        ))
+        .wrap(Wrap { trim: true })
+        .render(area, buf);
+        return;
+    }
     let length = app.arm.length();
     let datasets: Vec<Dataset> = panel
         .mode_shapes
@@ -571,7 +612,7 @@ fn render_readout(app: &App, panel: &Panel, area: Rect, buf: &mut Buffer) {
         .map(|m| format!("{:.2} Hz ζ{:.3}", m.frequency_hz, m.damping_ratio))
         .collect();
     let rigid = panel.modes.iter().filter(|m| m.rigid).count();
-    let (name, unit, scale) = quantity_label(app.quantity);
+    let (name, unit, scale) = quantity_label(app);
     let j = app.selected.min(panel.history.joints().saturating_sub(1));
     let peak = crate::signal::peak_abs(panel.history.signal(j, app.quantity, Derivative::Position)) * scale;
     let energy = panel.history.energy.last().copied().unwrap_or(0.0);
