@@ -13,8 +13,6 @@
 use criterion::{criterion_group, criterion_main, Criterion};
 use flexarm::config::Scenario;
 use flexarm::tui::app::App;
-use flexarm::tui::keys::default_table;
-use flexarm::tui::theme::{ColorDepth, Theme};
 use ratatui::backend::{CrosstermBackend, TestBackend};
 use ratatui::layout::Rect;
 use ratatui::{Terminal, TerminalOptions, Viewport};
@@ -22,16 +20,7 @@ use std::hint::black_box;
 use std::io::Write;
 
 fn app() -> App {
-    let themes = vec![Theme::builtin("dark", ColorDepth::Indexed256).unwrap()];
-    let mut a = App::new(
-        Scenario::builtin(),
-        themes,
-        0,
-        default_table(),
-        ratatui::symbols::Marker::Braille,
-        10.0,
-    )
-    .unwrap();
+    let mut a = App::with_defaults(Scenario::builtin()).unwrap();
     a.step_samples(12_000);
     a
 }

@@ -50,7 +50,7 @@ fn rigid_rotation_inertia_matches_hand_calculation() {
 
     // Pinned-free: the rigid rotation is theta = 1, y = x, slopes 1.
     let s = second_order(&arm, BoundaryCondition::PinnedFree);
-    let q = rigid_rotation(&s);
+    let q = rigid_rotation(&arm, &s);
     let ke = (q.transpose() * &s.mass * &q)[0];
     assert!(rel(ke, inertia) < 1e-12, "{ke} vs {inertia}");
     // Clamped-free coordinates: theta_1 = 1, everything else 0.
@@ -62,32 +62,18 @@ fn rigid_rotation_inertia_matches_hand_calculation() {
     );
 }
 
-/// The rigid rotation q = [1, h, 1, 2h, 1, ...] of physics.md §2.1.
-fn rigid_rotation(s: &flexarm::model::SecondOrder) -> DVector<f64> {
-    let nodal: Vec<Vec<(f64, f64)>> = {
-        let mut out = Vec::new();
-        let mut x = 0.0;
-        let mut xs = s.node_x.iter();
-        let _ = &mut x;
-        // node_x lists every distinct node; rebuild per-link lists from the names.
-        let mut per_link: Vec<Vec<(f64, f64)>> = Vec::new();
-        let first = *xs.next().unwrap();
-        assert_eq!(first, 0.0);
-        let mut current = vec![(0.0, 1.0)];
-        for name in s.dof_names.iter().filter(|n| n.starts_with("y_link")) {
-            let link: usize = name["y_link".len()..name.find("_node").unwrap()].parse().unwrap();
-            if link > per_link.len() + 1 {
-                let tip = *current.last().unwrap();
-                per_link.push(std::mem::take(&mut current));
-                current.push(tip);
-            }
-            x = *xs.next().unwrap();
-            current.push((x, 1.0));
-        }
-        per_link.push(current);
-        out.extend(per_link);
-        out
-    };
+/// The rigid rotation q = [1, h, 1, 2h, 1, ...] of physics.md §2.1: every
+/// node at `y = x`, every slope 1.
+fn rigid_rotation(arm: &flexarm::model::Arm, s: &flexarm::model::SecondOrder) -> DVector<f64> {
+    let nodal: Vec<Vec<(f64, f64)>> = arm
+        .links()
+        .iter()
+        .enumerate()
+        .map(|(l, link)| {
+            let (x0, h) = (arm.joint_position(l), link.length / link.elements as f64);
+            (0..=link.elements).map(|a| (x0 + a as f64 * h, 1.0)).collect()
+        })
+        .collect();
     s.coordinates_from_nodal(&nodal)
 }
 
@@ -95,7 +81,7 @@ fn rigid_rotation(s: &flexarm::model::SecondOrder) -> DVector<f64> {
 fn rigid_rotation_is_in_the_null_space_of_pinned_free_stiffness() {
     let arm = three_link(6, undamped());
     let s = second_order(&arm, BoundaryCondition::PinnedFree);
-    let q = rigid_rotation(&s);
+    let q = rigid_rotation(&arm, &s);
     assert_eq!(q[0], 1.0);
     let residual = (&s.stiffness * &q).norm() / (s.stiffness.norm() * q.norm());
     assert!(residual < 1e-13, "{residual}");

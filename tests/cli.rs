@@ -1,18 +1,8 @@
 //! The `flexarm` binary: interfaces other tools rely on, and bad input.
 
 use std::path::{Path, PathBuf};
-use std::process::{Command, Output};
-
-fn flexarm(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_flexarm"))
-        .args(args)
-        .output()
-        .expect("run flexarm")
-}
-
-fn stderr(o: &Output) -> String {
-    String::from_utf8_lossy(&o.stderr).into_owned()
-}
+mod common;
+use common::{flexarm, stderr};
 
 fn tempdir() -> tempfile::TempDir {
     tempfile::tempdir().unwrap()

@@ -2,18 +2,9 @@
 //! the report, and the command-line conventions.
 
 use std::path::Path;
-use std::process::{Command, Output, Stdio};
-
-fn flexarm(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_flexarm"))
-        .args(args)
-        .output()
-        .expect("run flexarm")
-}
-
-fn stderr(o: &Output) -> String {
-    String::from_utf8_lossy(&o.stderr).into_owned()
-}
+mod common;
+use common::{flexarm, stderr};
+use std::process::{Command, Stdio};
 
 fn names(dir: &Path) -> Vec<String> {
     let mut v: Vec<String> = std::fs::read_dir(dir)

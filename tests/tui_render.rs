@@ -4,7 +4,7 @@
 use flexarm::config::Scenario;
 use flexarm::tui::app::App;
 use flexarm::tui::keys::{default_table, Action};
-use flexarm::tui::theme::{ColorDepth, Theme, BUILTIN};
+use flexarm::tui::theme::BUILTIN;
 use flexarm::tui::ui::{buffer_text, render_app};
 use ratatui::backend::TestBackend;
 use ratatui::buffer::Buffer;
@@ -12,19 +12,7 @@ use ratatui::layout::Rect;
 use ratatui::Terminal;
 
 fn app() -> App {
-    let themes = BUILTIN
-        .iter()
-        .map(|(n, _)| Theme::builtin(n, ColorDepth::Indexed256).unwrap())
-        .collect();
-    let mut a = App::new(
-        Scenario::builtin(),
-        themes,
-        0,
-        default_table(),
-        ratatui::symbols::Marker::Braille,
-        10.0,
-    )
-    .unwrap();
+    let mut a = App::with_defaults(Scenario::builtin()).unwrap();
     a.step_samples(1500);
     a
 }

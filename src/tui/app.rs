@@ -306,6 +306,25 @@ impl App {
         Ok(app)
     }
 
+    /// The dashboard on `scenario` with the defaults of a fresh install:
+    /// every built-in theme (dark first, 256 colours), the default keys,
+    /// braille markers, a 10 s window. For tests, benchmarks and examples.
+    pub fn with_defaults(scenario: Scenario) -> Result<App, String> {
+        use super::theme::{ColorDepth, BUILTIN};
+        let themes = BUILTIN
+            .iter()
+            .map(|(n, _)| Theme::builtin(n, ColorDepth::Indexed256).expect("built-in theme"))
+            .collect();
+        App::new(
+            scenario,
+            themes,
+            0,
+            super::keys::default_table(),
+            ratatui::symbols::Marker::Braille,
+            10.0,
+        )
+    }
+
     pub fn theme(&self) -> &Theme {
         &self.themes[self.theme_index % self.themes.len()]
     }
@@ -653,23 +672,9 @@ pub fn nice_magnification(m: f64) -> f64 {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::tui::keys::default_table;
-    use crate::tui::theme::{ColorDepth, Theme};
 
     pub(crate) fn app() -> App {
-        let themes = vec![
-            Theme::builtin("dark", ColorDepth::Indexed256).unwrap(),
-            Theme::builtin("mono", ColorDepth::Indexed256).unwrap(),
-        ];
-        App::new(
-            Scenario::builtin(),
-            themes,
-            0,
-            default_table(),
-            ratatui::symbols::Marker::Braille,
-            10.0,
-        )
-        .unwrap()
+        App::with_defaults(Scenario::builtin()).unwrap()
     }
 
     #[test]
@@ -772,16 +777,7 @@ mod tests {
     #[test]
     fn the_paper_modal_model_runs_in_the_dashboard() {
         let s = Scenario::load(Some(std::path::Path::new("configs/paper-tables.toml")), &[]).unwrap();
-        let themes = vec![Theme::builtin("dark", ColorDepth::Indexed256).unwrap()];
-        let mut a = App::new(
-            s,
-            themes,
-            0,
-            default_table(),
-            ratatui::symbols::Marker::Braille,
-            10.0,
-        )
-        .unwrap();
+        let mut a = App::with_defaults(s).unwrap();
         a.step_samples(250);
         let p = &a.panels[0];
         assert!(p.is_modal());

@@ -652,23 +652,12 @@ pub fn buffer_text(buf: &Buffer) -> String {
 mod tests {
     use super::*;
     use crate::config::Scenario;
-    use crate::tui::keys::default_table;
-    use crate::tui::theme::{ColorDepth, Theme};
 
     /// Every widget of the dashboard, called directly (not through the
     /// minimum-size guard of `render_app`), into degenerate areas.
     #[test]
     fn every_widget_renders_into_0x0_and_1x1() {
-        let themes = vec![Theme::builtin("dark", ColorDepth::Indexed256).unwrap()];
-        let mut app = App::new(
-            Scenario::builtin(),
-            themes,
-            0,
-            default_table(),
-            ratatui::symbols::Marker::Braille,
-            10.0,
-        )
-        .unwrap();
+        let mut app = App::with_defaults(Scenario::builtin()).unwrap();
         app.step_samples(200);
         let p = &app.panels[0];
         for (w, h) in [(0, 0), (1, 1), (1, 0), (0, 1), (3, 2)] {

@@ -93,3 +93,15 @@ pub fn three_link(elements: usize, damping: Damping) -> Arm {
 pub fn rel(a: f64, b: f64) -> f64 {
     ((a - b) / b).abs()
 }
+
+/// Runs the `flexarm` binary.
+pub fn flexarm(args: &[&str]) -> std::process::Output {
+    std::process::Command::new(env!("CARGO_BIN_EXE_flexarm"))
+        .args(args)
+        .output()
+        .expect("run flexarm")
+}
+
+pub fn stderr(o: &std::process::Output) -> String {
+    String::from_utf8_lossy(&o.stderr).into_owned()
+}
