@@ -77,7 +77,7 @@ impl Tmux {
     /// The terminal is back in normal mode: main screen, cursor shown,
     /// canonical input with echo.
     fn assert_restored(&self) {
-        self.wait_for("prompt after exit", |s| s.contains("EXIT="));
+        self.wait_for("prompt after exit", exited);
         assert_eq!(self.format("#{alternate_on}"), "0", "left the alternate screen");
         assert_eq!(self.format("#{cursor_flag}"), "1", "cursor visible");
         self.keys(&["clear; stty -a | tr ' ;' '\\n\\n' | grep -x -e icanon -e -icanon -e echo -e -echo | sort | tr '\\n' ,; echo", "Enter"]);
@@ -92,6 +92,12 @@ impl Drop for Tmux {
     fn drop(&mut self) {
         let _ = self.cmd(&["kill-server"]);
     }
+}
+
+/// The shell printed the dashboard's exit status (not just the typed
+/// command line, which contains `EXIT=$?`).
+fn exited(screen: &str) -> bool {
+    screen.lines().any(|l| l.starts_with("EXIT="))
 }
 
 fn legend(screen: &str, joint: usize) -> usize {
@@ -144,7 +150,7 @@ fn dashboard_keys_and_quit() {
     t.assert_restored();
 }
 
-fn signal_restores(sig: &str) {
+fn signal_restores(sig: &str, status: i32) {
     let dir = tempfile::tempdir().unwrap();
     let t = Tmux::start(sig, dir.path());
     let bin = env!("CARGO_BIN_EXE_flexarm");
@@ -166,15 +172,47 @@ fn signal_restores(sig: &str) {
         .status()
         .unwrap()
         .success());
+    let s = t.wait_for("exit status", exited);
+    assert!(
+        s.contains(&format!("EXIT={status}")),
+        "exit status 128 + SIG{sig}:\n{s}"
+    );
     t.assert_restored();
+}
+
+/// A real hangup: the tmux server (the terminal) goes away under the
+/// dashboard, whose stdin then returns end-of-file. The process must exit,
+/// not spin.
+#[test]
+fn hangup_of_the_terminal_ends_the_process() {
+    let dir = tempfile::tempdir().unwrap();
+    let t = Tmux::start("hangup", dir.path());
+    let bin = env!("CARGO_BIN_EXE_flexarm");
+    t.keys(&[&format!("exec {bin}"), "Enter"]);
+    t.wait_for("dashboard", |s| s.contains("clamped-free"));
+    let pid = t.format("#{pane_pid}");
+    assert!(std::path::Path::new(&format!("/proc/{pid}")).exists());
+    let _ = t.cmd(&["kill-server"]);
+    let start = std::time::Instant::now();
+    while std::path::Path::new(&format!("/proc/{pid}")).exists() {
+        let stat = std::fs::read_to_string(format!("/proc/{pid}/stat")).unwrap_or_default();
+        if stat.split_whitespace().nth(2) == Some("Z") {
+            break; // exited, waiting to be reaped
+        }
+        assert!(
+            start.elapsed() < Duration::from_secs(5),
+            "flexarm {pid} still running after the terminal hung up"
+        );
+        std::thread::sleep(Duration::from_millis(50));
+    }
 }
 
 #[test]
 fn sigterm_restores_the_terminal() {
-    signal_restores("TERM");
+    signal_restores("TERM", 143);
 }
 
 #[test]
 fn sighup_restores_the_terminal() {
-    signal_restores("HUP");
+    signal_restores("HUP", 129);
 }

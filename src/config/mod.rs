@@ -1,7 +1,7 @@
 //! Scenario files: TOML in, validated core types out.
 //!
 //! Parsing happens in two steps (raw serde structs with every key optional,
-//! then [`Scenario::from_raw`] checks every value and builds the core
+//! then `Scenario::from_raw` checks every value and builds the core
 //! [`Arm`]). Every error names the source (file, built-in default, or a
 //! `--set` argument), the key, the value and the allowed range.
 

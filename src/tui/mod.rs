@@ -8,7 +8,12 @@
 //! sends only the cells that changed.
 //!
 //! The terminal is restored on quit, on error (the guard's `Drop`), on panic
-//! (a panic hook) and on SIGTERM/SIGHUP (signal flags checked every loop).
+//! (a panic hook) and on SIGTERM/SIGHUP: a watchdog thread receives the
+//! signal and asks the loop to stop; if the loop has not finished within
+//! [`SIGNAL_GRACE`] (after a hangup, crossterm can spin on a terminal that
+//! returns end-of-file and never give control back), the watchdog restores
+//! what it can and exits the process itself. Either way the exit status is
+//! 128 + the signal number.
 
 pub mod app;
 pub mod keys;
@@ -17,7 +22,7 @@ pub mod theme;
 pub mod ui;
 
 use std::io::{BufWriter, IsTerminal, Stdout, Write};
-use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::atomic::{AtomicBool, AtomicI32, Ordering};
 use std::sync::Arc;
 use std::time::{Duration, Instant};
 
@@ -129,15 +134,36 @@ impl Drop for Guard {
     }
 }
 
+/// How long the loop may take to stop after SIGTERM/SIGHUP before the
+/// watchdog exits the process.
+pub const SIGNAL_GRACE: Duration = Duration::from_millis(500);
+
 /// Runs the dashboard until the user quits. `Err` is a message for stderr.
+/// After SIGTERM or SIGHUP the process exits with 128 + the signal number.
 pub fn run(app: App, fps: u32) -> Result<(), String> {
     if !std::io::stdout().is_terminal() || !std::io::stdin().is_terminal() {
         return Err("not a terminal".into());
     }
-    let stop = Arc::new(AtomicBool::new(false));
-    for sig in [signal_hook::consts::SIGTERM, signal_hook::consts::SIGHUP] {
-        signal_hook::flag::register(sig, Arc::clone(&stop)).map_err(|e| format!("signal handler: {e}"))?;
-    }
+    // The signal received (0: none), and whether the loop has finished.
+    let signal = Arc::new(AtomicI32::new(0));
+    let finished = Arc::new(AtomicBool::new(false));
+    let mut signals =
+        signal_hook::iterator::Signals::new([signal_hook::consts::SIGTERM, signal_hook::consts::SIGHUP])
+            .map_err(|e| format!("signal handler: {e}"))?;
+    let signals_handle = signals.handle();
+    let watchdog = {
+        let (signal, finished) = (Arc::clone(&signal), Arc::clone(&finished));
+        std::thread::spawn(move || {
+            if let Some(sig) = signals.forever().next() {
+                signal.store(sig, Ordering::SeqCst);
+                std::thread::sleep(SIGNAL_GRACE);
+                if !finished.load(Ordering::SeqCst) {
+                    restore();
+                    std::process::exit(128 + sig);
+                }
+            }
+        })
+    };
     let default_hook = std::panic::take_hook();
     std::panic::set_hook(Box::new(move |info| {
         restore();
@@ -146,9 +172,16 @@ pub fn run(app: App, fps: u32) -> Result<(), String> {
     let guard = Guard::enter().map_err(|e| format!("cannot set up the terminal: {e}"))?;
     let backend = CrosstermBackend::new(BufWriter::with_capacity(1 << 16, std::io::stdout()));
     let mut term = Terminal::new(backend).map_err(|e| e.to_string())?;
-    let result = event_loop(&mut term, app, fps, &stop);
+    let result = event_loop(&mut term, app, fps, &signal);
     drop(term);
     drop(guard);
+    finished.store(true, Ordering::SeqCst);
+    let sig = signal.load(Ordering::SeqCst);
+    if sig != 0 {
+        std::process::exit(128 + sig);
+    }
+    signals_handle.close();
+    let _ = watchdog.join();
     result
 }
 
@@ -163,7 +196,7 @@ fn event_loop(
     term: &mut Terminal<CrosstermBackend<BufWriter<Stdout>>>,
     mut app: App,
     fps: u32,
-    stop: &AtomicBool,
+    signal: &AtomicI32,
 ) -> Result<(), String> {
     let frame = Duration::from_secs_f64(1.0 / fps as f64);
     let mut last_tick = Instant::now();
@@ -171,7 +204,7 @@ fn event_loop(
     let mut owed = 0.0;
     let mut dirty = true;
     let io = |e: std::io::Error| format!("terminal: {e}");
-    while !stop.load(Ordering::Relaxed) {
+    while signal.load(Ordering::Relaxed) == 0 {
         if dirty && last_draw.elapsed() >= frame {
             draw(term, &app).map_err(io)?;
             last_draw = Instant::now();
