@@ -29,7 +29,7 @@ fn run(c: &mut Criterion) {
     let s = Scenario::builtin();
     assert_eq!(s.samples(), 10_001);
     c.bench_function("run_10s_both", |b| {
-        b.iter(|| black_box(flexarm::cli::responses(&s, &BoundaryCondition::BOTH).unwrap()))
+        b.iter(|| black_box(flexarm::cli::study::solve(&s, &BoundaryCondition::BOTH).unwrap()))
     });
     let mut g = c.benchmark_group("run_10s_single_thread");
     for bc in BoundaryCondition::BOTH {

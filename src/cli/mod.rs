@@ -17,7 +17,7 @@ use crate::error::ModelError;
 use crate::export::{self, Batch, ExportError};
 use crate::modal::Mode;
 use crate::model::BoundaryCondition;
-use crate::sim::{Response, Simulator};
+use crate::sim::Simulator;
 
 pub mod report;
 pub mod study;
@@ -509,31 +509,6 @@ pub fn simulators(s: &Scenario, bcs: &[BoundaryCondition]) -> Result<Vec<Simulat
         handles
             .into_iter()
             .map(|h| h.join().expect("model thread"))
-            .collect()
-    })
-}
-
-/// Runs `bcs` of a scenario (in parallel) and returns their responses.
-pub fn responses(s: &Scenario, bcs: &[BoundaryCondition]) -> Result<Vec<Response>, ModelError> {
-    let samples = s.samples();
-    std::thread::scope(|scope| {
-        let handles: Vec<_> = bcs
-            .iter()
-            .map(|&bc| {
-                scope.spawn(move || {
-                    let sim = Simulator::new(&s.arm, bc, s.sample_interval)?;
-                    let r = sim.run(&s.excitation, samples)?;
-                    Ok((sim.modes(), r))
-                })
-            })
-            .collect();
-        handles
-            .into_iter()
-            .map(|h| {
-                h.join()
-                    .expect("run thread")
-                    .map(|(_, r): (Vec<Mode>, Response)| r)
-            })
             .collect()
     })
 }
