@@ -232,8 +232,15 @@ fn draw_log_log<DB: DrawingBackend>(root: DrawingArea<DB, Shift>, fig: &Figure) 
         } else {
             chart.draw_series(LineSeries::new(pts.clone(), st)).map_err(err)?
         };
-        anno.label(&s.label)
-            .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 22, y)], st));
+        let dashed = s.dashed;
+        anno.label(&s.label).legend(move |(x, y)| {
+            let pts = if dashed {
+                vec![(x, y), (x + 8, y)]
+            } else {
+                vec![(x, y), (x + 22, y)]
+            };
+            PathElement::new(pts, st)
+        });
         chart
             .draw_series(pts.iter().map(|p| Circle::new(*p, 3, st.filled())))
             .map_err(err)?;
