@@ -2,7 +2,7 @@
 //! DejaVu Sans (assets/fonts, registered with plotters' ab_glyph backend), so
 //! a PNG renders the same on a machine with no fonts installed.
 
-use std::path::{Path, PathBuf};
+use std::path::Path;
 use std::sync::Once;
 
 use plotters::coord::Shift;
@@ -125,6 +125,76 @@ fn style(s: &Series) -> ShapeStyle {
     PALETTE[s.color % PALETTE.len()].stroke_width(2)
 }
 
+/// The curves of `fig` (points failing `keep` left out), each with its
+/// legend entry: a short sample for dashed series, a long one for solid.
+fn draw_curves<'a, DB, X, Y>(
+    chart: &mut ChartContext<'a, DB, Cartesian2d<X, Y>>,
+    fig: &Figure,
+    keep: impl Fn(&(f64, f64)) -> bool,
+    markers: bool,
+) -> DrawResult<()>
+where
+    DB: DrawingBackend + 'a,
+    X: Ranged<ValueType = f64>,
+    Y: Ranged<ValueType = f64>,
+{
+    for s in &fig.series {
+        let st = style(s);
+        let pts: Vec<(f64, f64)> = s.points.iter().copied().filter(&keep).collect();
+        let anno = if s.dashed {
+            chart
+                .draw_series(DashedLineSeries::new(pts.clone(), 10, 6, st))
+                .map_err(err)?
+        } else {
+            chart.draw_series(LineSeries::new(pts.clone(), st)).map_err(err)?
+        };
+        let dashed = s.dashed;
+        anno.label(&s.label).legend(move |(x, y)| {
+            let pts = if dashed {
+                vec![(x, y), (x + 8, y)]
+            } else {
+                vec![(x, y), (x + 22, y)]
+            };
+            PathElement::new(pts, st)
+        });
+        if markers {
+            chart
+                .draw_series(pts.iter().map(|p| Circle::new(*p, 3, st.filled())))
+                .map_err(err)?;
+        }
+    }
+    Ok(())
+}
+
+/// The legend box, then the finished image.
+fn finish<'a, DB, X, Y>(
+    mut chart: ChartContext<'a, DB, Cartesian2d<X, Y>>,
+    root: &DrawingArea<DB, Shift>,
+) -> DrawResult<()>
+where
+    DB: DrawingBackend + 'a,
+    X: Ranged<ValueType = f64>,
+    Y: Ranged<ValueType = f64>,
+{
+    chart
+        .configure_series_labels()
+        .label_font(("sans-serif", 16))
+        .background_style(WHITE.mix(0.85))
+        .border_style(BLACK)
+        .position(SeriesLabelPosition::UpperRight)
+        .draw()
+        .map_err(err)?;
+    root.present().map_err(err)
+}
+
+fn draw<DB: DrawingBackend>(root: DrawingArea<DB, Shift>, fig: &Figure) -> DrawResult<()> {
+    if fig.log_log {
+        draw_log_log(root, fig)
+    } else {
+        draw_linear(root, fig)
+    }
+}
+
 fn draw_linear<DB: DrawingBackend>(root: DrawingArea<DB, Shift>, fig: &Figure) -> DrawResult<()> {
     root.fill(&WHITE).map_err(err)?;
     let ((x0, x1), (y0, y1)) = fig.bounds();
@@ -152,31 +222,7 @@ fn draw_linear<DB: DrawingBackend>(root: DrawingArea<DB, Shift>, fig: &Figure) -
             ))
             .map_err(err)?;
     }
-    for s in &fig.series {
-        let st = style(s);
-        let pts: Vec<(f64, f64)> = s
-            .points
-            .iter()
-            .copied()
-            .filter(|p| p.0.is_finite() && p.1.is_finite())
-            .collect();
-        let anno = if s.dashed {
-            chart
-                .draw_series(DashedLineSeries::new(pts, 10, 6, st))
-                .map_err(err)?
-        } else {
-            chart.draw_series(LineSeries::new(pts, st)).map_err(err)?
-        };
-        let dashed = s.dashed;
-        anno.label(&s.label).legend(move |(x, y)| {
-            let pts = if dashed {
-                vec![(x, y), (x + 8, y)]
-            } else {
-                vec![(x, y), (x + 22, y)]
-            };
-            PathElement::new(pts, st)
-        });
-    }
+    draw_curves(&mut chart, fig, |p| p.0.is_finite() && p.1.is_finite(), false)?;
     for (x, y, text) in &fig.labels {
         chart
             .draw_series(std::iter::once(Text::new(
@@ -186,15 +232,7 @@ fn draw_linear<DB: DrawingBackend>(root: DrawingArea<DB, Shift>, fig: &Figure) -
             )))
             .map_err(err)?;
     }
-    chart
-        .configure_series_labels()
-        .label_font(("sans-serif", 16))
-        .background_style(WHITE.mix(0.85))
-        .border_style(BLACK)
-        .position(SeriesLabelPosition::UpperRight)
-        .draw()
-        .map_err(err)?;
-    root.present().map_err(err)
+    finish(chart, &root)
 }
 
 fn draw_log_log<DB: DrawingBackend>(root: DrawingArea<DB, Shift>, fig: &Figure) -> DrawResult<()> {
@@ -217,65 +255,16 @@ fn draw_log_log<DB: DrawingBackend>(root: DrawingArea<DB, Shift>, fig: &Figure) 
         .y_label_formatter(&|v| format!("{v:.0e}"))
         .draw()
         .map_err(err)?;
-    for s in &fig.series {
-        let st = style(s);
-        let pts: Vec<(f64, f64)> = s
-            .points
-            .iter()
-            .copied()
-            .filter(|p| p.0 > 0.0 && p.1 > 0.0)
-            .collect();
-        let anno = if s.dashed {
-            chart
-                .draw_series(DashedLineSeries::new(pts.clone(), 10, 6, st))
-                .map_err(err)?
-        } else {
-            chart.draw_series(LineSeries::new(pts.clone(), st)).map_err(err)?
-        };
-        let dashed = s.dashed;
-        anno.label(&s.label).legend(move |(x, y)| {
-            let pts = if dashed {
-                vec![(x, y), (x + 8, y)]
-            } else {
-                vec![(x, y), (x + 22, y)]
-            };
-            PathElement::new(pts, st)
-        });
-        chart
-            .draw_series(pts.iter().map(|p| Circle::new(*p, 3, st.filled())))
-            .map_err(err)?;
-    }
-    chart
-        .configure_series_labels()
-        .label_font(("sans-serif", 16))
-        .background_style(WHITE.mix(0.85))
-        .border_style(BLACK)
-        .position(SeriesLabelPosition::UpperRight)
-        .draw()
-        .map_err(err)?;
-    root.present().map_err(err)
+    draw_curves(&mut chart, fig, |p| p.0 > 0.0 && p.1 > 0.0, true)?;
+    finish(chart, &root)
 }
 
 /// Renders `fig` into `path` (format from `format`).
 pub fn render(fig: &Figure, path: &Path, format: Format) -> DrawResult<()> {
     register_font();
     match format {
-        Format::Png => {
-            let root = BitMapBackend::new(path, SIZE).into_drawing_area();
-            if fig.log_log {
-                draw_log_log(root, fig)
-            } else {
-                draw_linear(root, fig)
-            }
-        }
-        Format::Svg => {
-            let root = SVGBackend::new(path, SIZE).into_drawing_area();
-            if fig.log_log {
-                draw_log_log(root, fig)
-            } else {
-                draw_linear(root, fig)
-            }
-        }
+        Format::Png => draw(BitMapBackend::new(path, SIZE).into_drawing_area(), fig),
+        Format::Svg => draw(SVGBackend::new(path, SIZE).into_drawing_area(), fig),
     }
 }
 
@@ -285,9 +274,4 @@ pub fn render_staged(fig: &Figure, target: &Path, format: Format) -> DrawResult<
     let tmp = super::Batch::temp_path(target, &format!(".{}", format.ext())).map_err(|e| e.to_string())?;
     render(fig, &tmp, format).map_err(|e| format!("{}: {e}", target.display()))?;
     Ok(tmp)
-}
-
-/// `target` with the extension of `format`.
-pub fn with_ext(target: &Path, format: Format) -> PathBuf {
-    target.with_extension(format.ext())
 }
