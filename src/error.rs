@@ -26,6 +26,19 @@ pub enum ModelError {
     Singular(&'static str),
     #[error("simulation diverged: {what} is not finite at t = {time} s")]
     NonFinite { what: String, time: f64 },
+    #[error("move {index}: joint {joint} does not exist (the arm has {joints} joints)")]
+    MoveJoint { index: usize, joint: usize, joints: usize },
+    #[error("move {index}: {key} = {value} is out of range, allowed {allowed}")]
+    Move {
+        index: usize,
+        key: &'static str,
+        value: f64,
+        allowed: &'static str,
+    },
+    #[error("the implicit step did not converge at t = {time} s")]
+    NoConvergence { time: f64 },
+    #[error("{0}")]
+    Unsupported(&'static str),
     #[error("signal too short for analysis: {0} samples")]
     SignalTooShort(usize),
 }

@@ -16,6 +16,7 @@ pub mod fem;
 pub mod integrate;
 pub mod modal;
 pub mod model;
+pub mod nonlinear;
 pub mod paper_modal;
 pub mod signal;
 pub mod sim;

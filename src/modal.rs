@@ -69,18 +69,19 @@ fn free_block(m: &DMatrix<f64>, p: usize) -> DMatrix<f64> {
     m.view((p, p), (n, n)).into_owned()
 }
 
-/// Modes of the free partition of `sys`.
-pub fn modal_basis(sys: &SecondOrder) -> Result<ModalBasis, ModelError> {
-    let p = sys.prescribed;
-    let m = free_block(&sys.mass, p);
-    let k = free_block(&sys.stiffness, p);
+/// Eigenvalues (ascending) and mass-normalised eigenvectors of the
+/// symmetric pencil `(k, m)`, `m` positive definite: `k phi = lambda m phi`.
+pub fn generalized_symmetric(
+    m: &DMatrix<f64>,
+    k: &DMatrix<f64>,
+) -> Result<(Vec<f64>, DMatrix<f64>), ModelError> {
     let l = m
         .clone()
         .cholesky()
         .ok_or(ModelError::MassNotPositiveDefinite("free partition"))?
         .l();
     let y = l
-        .solve_lower_triangular(&k)
+        .solve_lower_triangular(k)
         .ok_or(ModelError::Singular("mass factor"))?;
     let mut a = l
         .solve_lower_triangular(&y.transpose())
@@ -91,20 +92,28 @@ pub fn modal_basis(sys: &SecondOrder) -> Result<ModalBasis, ModelError> {
     order.sort_by(|&i, &j| eig.eigenvalues[i].total_cmp(&eig.eigenvalues[j]));
     let n = order.len();
     let mut u = DMatrix::zeros(n, n);
-    let mut omega = Vec::with_capacity(n);
     for (c, &i) in order.iter().enumerate() {
         u.set_column(c, &eig.eigenvectors.column(i));
-        let lambda = eig.eigenvalues[i];
-        omega.push(if c < sys.rigid_modes {
-            0.0
-        } else {
-            lambda.max(0.0).sqrt()
-        });
     }
     let shapes = l
         .transpose()
         .solve_upper_triangular(&u)
         .ok_or(ModelError::Singular("mass factor"))?;
+    Ok((order.iter().map(|&i| eig.eigenvalues[i]).collect(), shapes))
+}
+
+/// Modes of the free partition of `sys`.
+pub fn modal_basis(sys: &SecondOrder) -> Result<ModalBasis, ModelError> {
+    let p = sys.prescribed;
+    let m = free_block(&sys.mass, p);
+    let k = free_block(&sys.stiffness, p);
+    let (lambda, shapes) = generalized_symmetric(&m, &k)?;
+    let n = lambda.len();
+    let omega: Vec<f64> = lambda
+        .iter()
+        .enumerate()
+        .map(|(c, l)| if c < sys.rigid_modes { 0.0 } else { l.max(0.0).sqrt() })
+        .collect();
     // C_hub = sum_j b_j r_j r_j^T over the joints the model leaves free, so
     // Phi^T C_hub Phi = F F^T with F_j = sqrt(b_j) Phi^T r_j.
     let k = sys.joints();

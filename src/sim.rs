@@ -44,6 +44,12 @@ pub enum Excitation {
         joint: usize,
         torque: f64,
     },
+    /// Joint angles (rad) and rates (rad/s) at `t = 0`, links undeformed
+    /// (nonlinear model only; `MAX_LINKS` entries, the unused ones zero).
+    InitialState {
+        angles: [f64; crate::model::arm::MAX_LINKS],
+        velocities: [f64; crate::model::arm::MAX_LINKS],
+    },
     None,
 }
 
@@ -313,6 +319,11 @@ impl Simulator {
                 let shape = model::tip_deflection_shape(&self.arm, amplitude)?;
                 self.system.coordinates_from_nodal(&shape)
             }
+            Excitation::InitialState { .. } => {
+                return Err(ModelError::Unsupported(
+                    "an initial-state excitation needs the nonlinear model (model = \"nonlinear\")",
+                ))
+            }
             _ => DVector::zeros(n),
         };
         Ok(self.state_from_physical(&q, &DVector::zeros(n), &DVector::zeros(k)))
@@ -380,6 +391,7 @@ pub struct Response {
     pub columns: Vec<Vec<f64>>,
     /// Total mechanical energy, J.
     pub energy: Vec<f64>,
+    joints: usize,
 }
 
 /// The kinds of joint signal.
@@ -403,14 +415,39 @@ pub enum Derivative {
 
 impl Response {
     pub fn new(bc: BoundaryCondition, joints: usize, capacity: usize) -> Self {
-        let names = output_names(joints);
+        Response::with_names(bc, joints, output_names(joints), capacity)
+    }
+
+    /// The joint outputs followed by the tip position of each link in the
+    /// plane, `x1, z1, x2, z2, ...` (nonlinear model).
+    pub fn with_positions(bc: BoundaryCondition, joints: usize, capacity: usize) -> Self {
+        let mut names = output_names(joints);
+        for j in 1..=joints {
+            names.extend([format!("x{j}"), format!("z{j}")]);
+        }
+        Response::with_names(bc, joints, names, capacity)
+    }
+
+    fn with_names(bc: BoundaryCondition, joints: usize, names: Vec<String>, capacity: usize) -> Self {
         Response {
             bc,
             time: Vec::with_capacity(capacity),
             columns: names.iter().map(|_| Vec::with_capacity(capacity)).collect(),
             names,
             energy: Vec::with_capacity(capacity),
+            joints,
         }
+    }
+
+    /// An empty response with the same outputs.
+    pub fn empty_like(&self, capacity: usize) -> Self {
+        Response::with_names(self.bc, self.joints, self.names.clone(), capacity)
+    }
+
+    /// Tip position `(x, z)` columns of link `joint`, when the model has them.
+    pub fn tip_position(&self, joint: usize) -> Option<(&[f64], &[f64])> {
+        let base = self.joints * JOINT_OUTPUTS.len() + 2 * joint;
+        (self.columns.len() >= base + 2).then(|| (&self.columns[base][..], &self.columns[base + 1][..]))
     }
 
     pub fn len(&self) -> usize {
@@ -422,7 +459,7 @@ impl Response {
     }
 
     pub fn joints(&self) -> usize {
-        self.columns.len() / JOINT_OUTPUTS.len()
+        self.joints
     }
 
     /// Joint `joint` (0-based) signal.

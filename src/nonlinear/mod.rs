@@ -1,0 +1,693 @@
+//! Large-motion arm: a floating-frame finite element multibody model.
+//!
+//! Each link's elastic deflection `w_i(x)` is measured in a frame attached
+//! to its root (clamped there: `w_i(0) = w_i'(0) = 0`), discretised with the
+//! same Hermite elements as the linear model. Coordinates:
+//!
+//! ```text
+//!   q = [theta_1 .. theta_k, w_1 (2 n_1 nodal values), .., w_k]
+//!   phi_i = phi_{i-1} + s_{i-1} + theta_i          frame angle of link i
+//!   R_i   = R_{i-1} + A(phi_{i-1}) (L_{i-1}, d_{i-1})   its root
+//! ```
+//!
+//! with `d`, `s` the tip deflection and tip slope of a link in its own frame.
+//! Joint rotations are exact; the kinetic energy of the deformed links is
+//! integrated exactly over the shape functions (the per-link invariants
+//! `∫ m N`, `∫ m x N`, `∫ m N N^T`), so the mass matrix depends on the
+//! configuration and the velocity terms (Coriolis, centrifugal) follow.
+//!
+//! Centrifugal stiffening: the axial foreshortening `u_f = 1/2 ∫ w'^2` of a
+//! link rotating at `omega` adds `-1/2 omega^2 w^T G w` to the kinetic
+//! energy, `G = ∫ N' N'^T P(x) dx`, `P(x) = ∫_x^L m xi dxi + m_out L` the
+//! centrifugal tension per `omega^2` (`m_out`: everything outboard of the
+//! link, carried at its tip). Kept as a term of the Lagrangian, so the model
+//! still conserves `T + V` exactly with damping off. Its rotor inertia acts
+//! on the frame angle of the link (physics.md §3: the outboard slope).
+//!
+//! Generalized forces come from a recursive pass: frame velocities and
+//! accelerations outward, link loads inward ([`Nonlinear::forces`]). The
+//! mass matrix is never needed densely in a step: it is constant on the
+//! interior elastic coordinates, and the configuration enters only through
+//! the joint angles and the tip coordinates of inboard links, so the
+//! iteration matrix is solved by a Schur complement on those few
+//! coordinates ([`solver`]).
+
+pub mod motion;
+pub mod run;
+pub mod solver;
+
+use nalgebra::{DMatrix, DVector};
+
+use crate::error::ModelError;
+use crate::fem;
+use crate::modal::generalized_symmetric;
+use crate::model::{Arm, BoundaryCondition, Structural};
+pub use motion::{Command, Move, Profile};
+pub use run::{NonlinearSim, State};
+
+/// PD servo of a pinned-free joint toward its commanded angle.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct Servo {
+    /// N m/rad.
+    pub kp: f64,
+    /// N m s/rad.
+    pub kd: f64,
+}
+
+/// Links up to this many elastic coordinates keep their scratch on the stack.
+pub(crate) const SMALL: usize = 64;
+
+/// `len` scratch values: from `stack` when it is long enough, else `heap`.
+pub(crate) fn scratch<'a>(stack: &'a mut [f64], heap: &'a mut Vec<f64>, len: usize) -> &'a mut [f64] {
+    if len <= stack.len() {
+        &mut stack[..len]
+    } else {
+        heap.resize(len, 0.0);
+        &mut heap[..]
+    }
+}
+
+/// A link's finite element matrix by diagonals: nodes couple only to
+/// their neighbours, so `m_ij = 0` for `|i - j| > 3`. `diag[o][i] =
+/// m[i][i + o - 3]`; a product is seven contiguous passes.
+#[derive(Debug, Clone, Default)]
+pub(crate) struct Band {
+    diag: [Vec<f64>; 7],
+}
+
+impl Band {
+    fn from_dense(m: &DMatrix<f64>) -> Self {
+        let n = m.nrows();
+        let mut b = Band::default();
+        for (o, d) in b.diag.iter_mut().enumerate() {
+            *d = (0..n)
+                .map(|i| {
+                    let j = i as isize + o as isize - 3;
+                    if j >= 0 && (j as usize) < n {
+                        m[(i, j as usize)]
+                    } else {
+                        0.0
+                    }
+                })
+                .collect();
+        }
+        b
+    }
+
+    /// `y = B x` (`beta = 0`) or `y += B x` (`beta = 1`).
+    #[inline(always)]
+    pub(crate) fn apply(&self, x: &[f64], y: &mut [f64], beta: f64) {
+        let n = x.len();
+        if beta == 0.0 {
+            y.iter_mut().for_each(|v| *v = 0.0);
+        }
+        for (o, d) in self.diag.iter().enumerate() {
+            if o >= 3 {
+                let off = o - 3;
+                if off >= n {
+                    continue;
+                }
+                for ((yi, di), xi) in y[..n - off].iter_mut().zip(&d[..n - off]).zip(&x[off..]) {
+                    *yi += di * xi;
+                }
+            } else {
+                let off = 3 - o;
+                if off >= n {
+                    continue;
+                }
+                for ((yi, di), xi) in y[off..].iter_mut().zip(&d[off..]).zip(&x[..n - off]) {
+                    *yi += di * xi;
+                }
+            }
+        }
+    }
+}
+
+/// `(E w, K w)` in one pass, `E = M_t - G` (softening less stiffening).
+#[inline(always)]
+pub(crate) fn on_deflection(b: &Body, w: &[f64], ew: &mut [f64], kw: &mut [f64]) {
+    let n = w.len();
+    ew.iter_mut().for_each(|v| *v = 0.0);
+    kw.iter_mut().for_each(|v| *v = 0.0);
+    for (o, (de, dk)) in b.softening_band.diag.iter().zip(&b.stiffness_band.diag).enumerate() {
+        let (lo, off_x, len) = if o >= 3 {
+            let off = o - 3;
+            (0, off, n.saturating_sub(off))
+        } else {
+            let off = 3 - o;
+            (off, 0, n.saturating_sub(off))
+        };
+        let x = &w[off_x..off_x + len];
+        for ((((e, k), a), c), xi) in ew[lo..lo + len]
+            .iter_mut()
+            .zip(&mut kw[lo..lo + len])
+            .zip(&de[lo..lo + len])
+            .zip(&dk[lo..lo + len])
+            .zip(x)
+        {
+            *e += a * xi;
+            *k += c * xi;
+        }
+    }
+}
+
+/// `M w'' + C w'` into `out`.
+#[inline(always)]
+fn on_rates(b: &Body, wd: &[f64], wdd: &[f64], out: &mut [f64]) {
+    b.mass_band.apply(wdd, out, 0.0);
+    if b.damped {
+        gemv(&b.damping, wd, out, 1.0);
+    }
+}
+
+/// One link in its floating frame: the constants of its kinetic and
+/// strain energy. Local coordinates: nodes 1..=n, `(w, w')` each.
+#[derive(Debug, Clone)]
+pub(crate) struct Body {
+    /// Index of the first elastic coordinate in `q`.
+    pub offset: usize,
+    pub dofs: usize,
+    pub length: f64,
+    /// `∫ m` (+ tip mass), `∫ m x`, `∫ m x^2` (+ rotary inertias).
+    pub mass_total: f64,
+    pub first_moment: f64,
+    pub second_moment: f64,
+    /// `∫ m N` (translational), `∫ m x N` (+ rotary payload on the tip slope).
+    pub a: DVector<f64>,
+    pub b: DVector<f64>,
+    /// `∫ m N N^T` with every tip mass and rotary inertia.
+    pub mass: DMatrix<f64>,
+    /// Translational part only (the centrifugal and Coriolis terms).
+    pub mass_t: DMatrix<f64>,
+    pub stiffness: DMatrix<f64>,
+    pub damping: DMatrix<f64>,
+    /// Geometric stiffness per `omega^2` (zero when stiffening is off).
+    pub geometric: DMatrix<f64>,
+    pub mass_band: Band,
+    /// `E = M_t - G`: every deflection-dependent inertia term is `E w`.
+    pub softening_band: Band,
+    pub stiffness_band: Band,
+    /// Structural damping is present (it is dense in modal form).
+    pub damped: bool,
+}
+
+impl Body {
+    pub fn tip(&self) -> (usize, usize) {
+        (self.offset + self.dofs - 2, self.offset + self.dofs - 1)
+    }
+}
+
+/// Frame of one link: relative rotation `beta` to its parent's tip frame,
+/// twist `(v_x, v_y, omega)` and acceleration in its own axes.
+#[derive(Debug, Clone, Copy, Default)]
+pub(crate) struct Frame {
+    pub cos: f64,
+    pub sin: f64,
+    pub vel: [f64; 3],
+    pub acc: [f64; 3],
+}
+
+/// The floating-frame model of an arm under one boundary condition.
+#[derive(Debug, Clone)]
+pub struct Nonlinear {
+    pub bc: BoundaryCondition,
+    pub(crate) bodies: Vec<Body>,
+    /// Hub friction `b_j` (zero with damping off), N m s/rad.
+    pub friction: Vec<f64>,
+    pub servo: Vec<Servo>,
+    pub stiffening: bool,
+    size: usize,
+}
+
+/// Model options beyond the arm.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Options {
+    /// Per joint; pinned-free only (a clamped-free joint follows its command).
+    pub servo: Vec<Servo>,
+    /// Centrifugal (geometric) stiffening; off only to show what it does.
+    pub stiffening: bool,
+}
+
+impl Options {
+    pub fn open_loop(joints: usize) -> Self {
+        Options {
+            servo: vec![Servo::default(); joints],
+            stiffening: true,
+        }
+    }
+}
+
+fn element_dofs(e: usize) -> [Option<usize>; 4] {
+    if e == 0 {
+        [None, None, Some(0), Some(1)]
+    } else {
+        [Some(2 * e - 2), Some(2 * e - 1), Some(2 * e), Some(2 * e + 1)]
+    }
+}
+
+fn assemble(target: &mut DMatrix<f64>, e: usize, m: &nalgebra::Matrix4<f64>) {
+    let dofs = element_dofs(e);
+    for (r, dr) in dofs.iter().enumerate() {
+        for (c, dc) in dofs.iter().enumerate() {
+            if let (Some(i), Some(j)) = (dr, dc) {
+                target[(*i, *j)] += m[(r, c)];
+            }
+        }
+    }
+}
+
+impl Nonlinear {
+    pub fn new(arm: &Arm, bc: BoundaryCondition, options: &Options) -> Result<Self, ModelError> {
+        let k = arm.joint_count();
+        if options.servo.len() != k {
+            return Err(ModelError::JointCount {
+                links: k,
+                joints: options.servo.len(),
+            });
+        }
+        for (j, s) in options.servo.iter().enumerate() {
+            for (what, v) in [("servo kp", s.kp), ("servo kd", s.kd)] {
+                if !(v.is_finite() && v >= 0.0) {
+                    return Err(ModelError::OutOfRange {
+                        what,
+                        index: j + 1,
+                        value: v,
+                        allowed: "a finite number >= 0",
+                    });
+                }
+            }
+        }
+        let (mp, ip) = arm.payload.effective();
+        let links = arm.links();
+        let joints = arm.joints();
+        // Mass outboard of each link's tip (for the centrifugal tension).
+        let outboard: Vec<f64> = (0..k)
+            .map(|i| {
+                let beyond: f64 = (i + 1..k)
+                    .map(|j| links[j].length * links[j].section.mass_per_length + joints[j].mass)
+                    .sum();
+                beyond + mp
+            })
+            .collect();
+        let mut bodies = Vec::with_capacity(k);
+        let mut offset = k;
+        for (i, link) in links.iter().enumerate() {
+            let n = 2 * link.elements;
+            let h = link.length / link.elements as f64;
+            let m = link.section.mass_per_length;
+            let l = link.length;
+            let mut body = Body {
+                offset,
+                dofs: n,
+                length: l,
+                mass_total: m * l,
+                first_moment: m * l * l / 2.0,
+                second_moment: m * l * l * l / 3.0 + joints[i].reflected_inertia(),
+                a: DVector::zeros(n),
+                b: DVector::zeros(n),
+                mass: DMatrix::zeros(n, n),
+                mass_t: DMatrix::zeros(n, n),
+                stiffness: DMatrix::zeros(n, n),
+                damping: DMatrix::zeros(n, n),
+                geometric: DMatrix::zeros(n, n),
+                mass_band: Band::default(),
+                softening_band: Band::default(),
+                stiffness_band: Band::default(),
+                damped: false,
+            };
+            let ke = fem::element_stiffness(link.section.flexural_rigidity, h);
+            let me = fem::element_mass(m, h);
+            for e in 0..link.elements {
+                assemble(&mut body.stiffness, e, &ke);
+                assemble(&mut body.mass_t, e, &me);
+                let mut ge = nalgebra::Matrix4::zeros();
+                for (s, wq) in fem::gauss4() {
+                    let x = (e as f64 + s) * h;
+                    let nv = fem::shape(s, h);
+                    let dn = fem::shape_dx(s, h);
+                    let tension = m * (l * l - x * x) / 2.0 + outboard[i] * l;
+                    ge += dn * dn.transpose() * (tension * wq * h);
+                    for (r, d) in element_dofs(e).iter().enumerate() {
+                        if let Some(d) = d {
+                            body.a[*d] += m * wq * h * nv[r];
+                            body.b[*d] += m * wq * h * x * nv[r];
+                        }
+                    }
+                }
+                if options.stiffening {
+                    assemble(&mut body.geometric, e, &ge);
+                }
+            }
+            // Point mass at the tip: the next joint's motor, or the payload.
+            let tip_mass = if i + 1 < k { joints[i + 1].mass } else { mp };
+            let (d, s) = (n - 2, n - 1);
+            body.mass_total += tip_mass;
+            body.first_moment += tip_mass * l;
+            body.second_moment += tip_mass * l * l;
+            body.a[d] += tip_mass;
+            body.b[d] += tip_mass * l;
+            body.mass_t[(d, d)] += tip_mass;
+            body.mass = body.mass_t.clone();
+            if i + 1 == k {
+                body.second_moment += ip;
+                body.b[s] += ip;
+                body.mass[(s, s)] += ip;
+            }
+            body.damping = structural_damping(arm, &body.mass, &body.stiffness)?;
+            body.damped = body.damping.iter().any(|x| *x != 0.0);
+            body.mass_band = Band::from_dense(&body.mass);
+            body.softening_band = Band::from_dense(&(&body.mass_t - &body.geometric));
+            body.stiffness_band = Band::from_dense(&body.stiffness);
+            offset += n;
+            bodies.push(body);
+        }
+        Ok(Nonlinear {
+            bc,
+            bodies,
+            friction: (0..k).map(|j| arm.hub_friction(j)).collect(),
+            servo: options.servo.clone(),
+            stiffening: options.stiffening,
+            size: offset,
+        })
+    }
+
+    pub fn size(&self) -> usize {
+        self.size
+    }
+
+    pub fn joints(&self) -> usize {
+        self.bodies.len()
+    }
+
+    /// Joint angles are prescribed (clamped-free) or free (pinned-free).
+    pub fn prescribed(&self) -> usize {
+        match self.bc {
+            BoundaryCondition::ClampedFree => self.joints(),
+            BoundaryCondition::PinnedFree => 0,
+        }
+    }
+
+    /// Index of the elastic tip deflection of link `i` in `q`.
+    pub fn tip_deflection_index(&self, i: usize) -> usize {
+        self.bodies[i].tip().0
+    }
+
+    /// Frames of every link: outward pass over `(q, v, a)`.
+    #[inline(always)]
+    pub(crate) fn frames(&self, q: &[f64], v: &[f64], a: &[f64], frames: &mut [Frame]) {
+        for i in 0..self.joints() {
+            frames[i] = if i == 0 {
+                Frame {
+                    cos: 1.0,
+                    sin: 0.0,
+                    vel: [0.0, 0.0, v[0]],
+                    acc: [0.0, 0.0, a[0]],
+                }
+            } else {
+                let p = &self.bodies[i - 1];
+                let f = frames[i - 1];
+                let (id, is) = p.tip();
+                let (d, dd, ddd, l) = (q[id], v[id], a[id], p.length);
+                let w = f.vel[2];
+                let vt = [f.vel[0] - w * d, f.vel[1] + w * l + dd];
+                let at = [
+                    f.acc[0] - f.acc[2] * d - w * w * l - 2.0 * w * dd,
+                    f.acc[1] + f.acc[2] * l - w * w * d + ddd,
+                ];
+                let (sin, cos) = (q[is] + q[i]).sin_cos();
+                Frame {
+                    cos,
+                    sin,
+                    vel: [cos * vt[0] + sin * vt[1], -sin * vt[0] + cos * vt[1], w + v[is] + v[i]],
+                    acc: [
+                        cos * at[0] + sin * at[1],
+                        -sin * at[0] + cos * at[1],
+                        f.acc[2] + a[is] + a[i],
+                    ],
+                }
+            };
+        }
+    }
+
+    /// Relative rotations `(cos, sin)` of every link to its parent's tip.
+    pub(crate) fn rotations(&self, q: &[f64]) -> [(f64, f64); crate::model::arm::MAX_LINKS] {
+        let mut r = [(1.0, 0.0); crate::model::arm::MAX_LINKS];
+        for i in 1..self.joints() {
+            let (s, c) = (q[self.bodies[i - 1].tip().1] + q[i]).sin_cos();
+            r[i] = (c, s);
+        }
+        r
+    }
+
+    /// Frame twists only (the velocity half of [`Nonlinear::frames`]).
+    #[inline(always)]
+    pub(crate) fn frames_velocity(
+        &self,
+        q: &[f64],
+        v: &[f64],
+        rot: &[(f64, f64)],
+        frames: &mut [Frame],
+    ) {
+        for i in 0..self.joints() {
+            frames[i].vel = if i == 0 {
+                [0.0, 0.0, v[0]]
+            } else {
+                let p = &self.bodies[i - 1];
+                let f = frames[i - 1];
+                let (id, is) = p.tip();
+                let (d, dd, l) = (q[id], v[id], p.length);
+                let w = f.vel[2];
+                let vt = [f.vel[0] - w * d, f.vel[1] + w * l + dd];
+                let (cos, sin) = rot[i];
+                [cos * vt[0] + sin * vt[1], -sin * vt[0] + cos * vt[1], w + v[is] + v[i]]
+            };
+        }
+    }
+
+    /// Generalized forces `Q = M(q) a + h(q, v) + K q + C v` (inertia with
+    /// the velocity terms and centrifugal stiffening, elastic and structural
+    /// forces; no joint torque or hub friction) into `out`.
+    #[inline(always)]
+    pub fn forces(&self, q: &[f64], v: &[f64], a: &[f64], out: &mut [f64]) {
+        let mut frames = [Frame::default(); crate::model::arm::MAX_LINKS];
+        self.frames(q, v, a, &mut frames);
+        out.iter_mut().for_each(|x| *x = 0.0);
+        let mut child: Option<(f64, f64, f64)> = None; // (F_x, F_y, N) of link i+1, its axes
+        for i in (0..self.joints()).rev() {
+            let body = &self.bodies[i];
+            let f = frames[i];
+            let r = body.offset..body.offset + body.dofs;
+            let (w, wd, wdd) = (&q[r.clone()], &v[r.clone()], &a[r.clone()]);
+            let [ax, ay, alpha] = f.acc;
+            let omega = f.vel[2];
+            let aw = dot(body.a.as_slice(), w);
+            let awd = dot(body.a.as_slice(), wd);
+            let awdd = dot(body.a.as_slice(), wdd);
+            let bwdd = dot(body.b.as_slice(), wdd);
+            let out_w = &mut out[r.clone()];
+            // M w'' + K w + C w' - omega^2 (M_t - G) w + a a_y + b alpha
+            let nd = body.dofs;
+            let mut stack = [0.0; 3 * SMALL];
+            let mut heap = Vec::new();
+            let buf = scratch(&mut stack, &mut heap, 2 * nd);
+            let (ew, kw) = buf.split_at_mut(nd);
+            on_deflection(body, w, ew, kw);
+            on_rates(body, wd, wdd, out_w);
+            let wew = dot(ew, w);
+            let wewd = dot(ew, wd);
+            let w2 = omega * omega;
+            for j in 0..nd {
+                out_w[j] += kw[j] - w2 * ew[j];
+            }
+            for j in 0..nd {
+                out_w[j] += body.a[j] * ay + body.b[j] * alpha;
+            }
+            let mut fx = body.mass_total * ax - alpha * aw - omega * omega * body.first_moment - 2.0 * omega * awd;
+            let mut fy = body.mass_total * ay + alpha * body.first_moment - omega * omega * aw + awdd;
+            let mut n = -ax * aw
+                + ay * body.first_moment
+                + alpha * (body.second_moment + wew)
+                + 2.0 * omega * wewd
+                + bwdd;
+            if let Some((cx, cy, cn)) = child {
+                let g = frames[i + 1];
+                let (px, py) = (g.cos * cx - g.sin * cy, g.sin * cx + g.cos * cy);
+                let (id, is) = body.tip();
+                let d = q[id];
+                fx += px;
+                fy += py;
+                n += cn + body.length * py - d * px;
+                out[id] += py;
+                out[is] += cn;
+            }
+            out[i] = n;
+            child = Some((fx, fy, n));
+        }
+    }
+
+    /// Kinetic energy (with the foreshortening term) and strain energy, J.
+    pub fn energy(&self, q: &[f64], v: &[f64]) -> (f64, f64) {
+        let mut frames = [Frame::default(); crate::model::arm::MAX_LINKS];
+        self.frames(q, v, v, &mut frames);
+        let (mut t, mut u) = (0.0, 0.0);
+        for (i, body) in self.bodies.iter().enumerate() {
+            let r = body.offset..body.offset + body.dofs;
+            let (w, wd) = (&q[r.clone()], &v[r]);
+            let [vx, vy, omega] = frames[i].vel;
+            let nd = body.dofs;
+            let mut stack = [0.0; 4 * SMALL];
+            let mut heap = Vec::new();
+            let buf = scratch(&mut stack, &mut heap, 3 * nd);
+            let (ew, rest) = buf.split_at_mut(nd);
+            let (kw, mwd) = rest.split_at_mut(nd);
+            on_deflection(body, w, ew, kw);
+            body.mass_band.apply(wd, mwd, 0.0);
+            let wdmwd = dot(mwd, wd);
+            u += 0.5 * dot(kw, w);
+            t += 0.5
+                * (body.mass_total * (vx * vx + vy * vy) - 2.0 * vx * omega * dot(body.a.as_slice(), w)
+                    + 2.0 * vy * omega * body.first_moment
+                    + omega * omega * (body.second_moment + dot(ew, w))
+                    + 2.0 * vy * dot(body.a.as_slice(), wd)
+                    + 2.0 * omega * dot(body.b.as_slice(), wd)
+                    + wdmwd);
+        }
+        (t, u)
+    }
+
+    /// Mass matrix `M(q)`, column by column from [`Nonlinear::forces`]
+    /// (exact: the forces are linear in the accelerations).
+    pub fn mass_matrix(&self, q: &[f64]) -> DMatrix<f64> {
+        let n = self.size;
+        let zero = vec![0.0; n];
+        let mut base = vec![0.0; n];
+        self.forces(q, &zero, &zero, &mut base);
+        let mut m = DMatrix::zeros(n, n);
+        let mut e = vec![0.0; n];
+        let mut col = vec![0.0; n];
+        for j in 0..n {
+            e[j] = 1.0;
+            self.forces(q, &zero, &e, &mut col);
+            e[j] = 0.0;
+            for i in 0..n {
+                m[(i, j)] = col[i] - base[i];
+            }
+        }
+        (&m + m.transpose()) * 0.5
+    }
+
+    /// Elastic stiffness (block diagonal over the links).
+    pub fn stiffness_matrix(&self) -> DMatrix<f64> {
+        let n = self.size;
+        let mut k = DMatrix::zeros(n, n);
+        for b in &self.bodies {
+            k.view_mut((b.offset, b.offset), (b.dofs, b.dofs))
+                .copy_from(&b.stiffness);
+        }
+        k
+    }
+
+    /// Linearisation about the pose `q` at rest, free partition: natural
+    /// frequencies (rad/s, ascending) and the mass-normalised shapes. A
+    /// pinned-free joint's servo adds its `kp` to the stiffness.
+    pub fn linearised(&self, q: &[f64]) -> Result<(Vec<f64>, DMatrix<f64>), ModelError> {
+        let p = self.prescribed();
+        let n = self.size - p;
+        let m = self.mass_matrix(q).view((p, p), (n, n)).into_owned();
+        let mut k = self.stiffness_matrix().view((p, p), (n, n)).into_owned();
+        if p == 0 {
+            for (j, s) in self.servo.iter().enumerate() {
+                k[(j, j)] += s.kp;
+            }
+        }
+        let (lambda, shapes) = generalized_symmetric(&m, &k)?;
+        Ok((lambda.iter().map(|l| l.max(0.0).sqrt()).collect(), shapes))
+    }
+
+    /// Tip positions `(x_i, z_i)` of every link in the plane, with their
+    /// velocities and accelerations (`x` along the straight arm at zero
+    /// joint angles).
+    pub fn tip_motion(&self, q: &[f64], v: &[f64], a: &[f64]) -> Vec<[[f64; 2]; 3]> {
+        let mut frames = [Frame::default(); crate::model::arm::MAX_LINKS];
+        self.frames(q, v, a, &mut frames);
+        let mut out = Vec::with_capacity(self.joints());
+        let (mut root, mut phi) = ([0.0, 0.0], 0.0);
+        for (i, body) in self.bodies.iter().enumerate() {
+            let f = frames[i];
+            phi += q[i] + if i > 0 { q[self.bodies[i - 1].tip().1] } else { 0.0 };
+            let (id, _) = body.tip();
+            let (d, dd, ddd, l) = (q[id], v[id], a[id], body.length);
+            let w = f.vel[2];
+            let vt = [f.vel[0] - w * d, f.vel[1] + w * l + dd];
+            let at = [
+                f.acc[0] - f.acc[2] * d - w * w * l - 2.0 * w * dd,
+                f.acc[1] + f.acc[2] * l - w * w * d + ddd,
+            ];
+            let (s, c) = phi.sin_cos();
+            let rot = |p: [f64; 2]| [c * p[0] - s * p[1], s * p[0] + c * p[1]];
+            let local = rot([l, d]);
+            let tip = [root[0] + local[0], root[1] + local[1]];
+            out.push([tip, rot(vt), rot(at)]);
+            root = tip;
+        }
+        out
+    }
+}
+
+fn structural_damping(arm: &Arm, m: &DMatrix<f64>, k: &DMatrix<f64>) -> Result<DMatrix<f64>, ModelError> {
+    let n = m.nrows();
+    if !arm.damping.enabled {
+        return Ok(DMatrix::zeros(n, n));
+    }
+    Ok(match arm.damping.structural {
+        Structural::ModalRatio(zeta) => {
+            let (lambda, phi) = generalized_symmetric(m, k)?;
+            let mut d = DMatrix::zeros(n, n);
+            for (i, l) in lambda.iter().enumerate() {
+                d[(i, i)] = 2.0 * zeta * l.max(0.0).sqrt();
+            }
+            let mp = m * &phi;
+            &mp * d * mp.transpose()
+        }
+        Structural::Rayleigh { alpha, beta } => m * alpha + k * beta,
+    })
+}
+
+/// Dot product with four running sums (the additions pipeline; the order
+/// is fixed, so results do not depend on the CPU).
+#[inline(always)]
+pub(crate) fn dot(a: &[f64], b: &[f64]) -> f64 {
+    let n = a.len().min(b.len());
+    let (a4, b4) = (a[..n].chunks_exact(4), b[..n].chunks_exact(4));
+    let (ra, rb) = (a4.remainder(), b4.remainder());
+    let mut s = [0.0; 4];
+    for (x, y) in a4.zip(b4) {
+        for k in 0..4 {
+            s[k] += x[k] * y[k];
+        }
+    }
+    let tail: f64 = ra.iter().zip(rb).map(|(x, y)| x * y).sum();
+    (s[0] + s[1]) + (s[2] + s[3]) + tail
+}
+
+/// `y = m x + beta y` for a small dense column-major matrix.
+#[inline(always)]
+pub(crate) fn gemv(m: &DMatrix<f64>, x: &[f64], y: &mut [f64], beta: f64) {
+    gemv_slice(m.as_slice(), m.nrows(), x, y, beta);
+}
+
+/// `y = m x + beta y`, `m` column-major with `n` rows in `data` (`beta` 0 or 1).
+#[inline(always)]
+pub(crate) fn gemv_slice(data: &[f64], n: usize, x: &[f64], y: &mut [f64], beta: f64) {
+    if beta == 0.0 {
+        y.iter_mut().for_each(|v| *v = 0.0);
+    }
+    for (j, xj) in x.iter().enumerate() {
+        if *xj != 0.0 {
+            let col = &data[j * n..(j + 1) * n];
+            for (yi, mij) in y.iter_mut().zip(col) {
+                *yi += mij * xj;
+            }
+        }
+    }
+}

@@ -1,0 +1,561 @@
+//! Time integration of the floating-frame model.
+//!
+//! Newmark's average-acceleration rule (trapezoidal, `beta = 1/4`,
+//! `gamma = 1/2`): implicit, unconditionally stable and without numerical
+//! dissipation for the linear elastic part, so stiff links (32 elements at
+//! 1 ms) need no small step, and the equations of motion hold at every
+//! sample (the reported accelerations are theirs). Each step solves
+//! `Q(q_{n+1}, v_{n+1}, a_{n+1}) = f(t_{n+1})` for `a_{n+1}` by Newton's
+//! method with the iteration matrix `M(q) + h^2/4 K + h/2 C` (factored once
+//! per step by [`super::solver`]); the neglected velocity and position
+//! derivatives are `O(h omega)` of it, so two or three corrections reach
+//! round-off. Steps are at most 1 ms; a longer sample interval is split.
+
+use nalgebra::DVector;
+
+use super::motion::{Command, Move};
+use super::solver::Solver;
+use super::{Nonlinear, Options};
+use crate::error::ModelError;
+use crate::modal::Mode;
+use crate::model::arm::MAX_LINKS;
+use crate::model::{self, Arm, BoundaryCondition};
+use crate::sim::{Excitation, Response};
+
+/// Longest integration step, s.
+pub const MAX_STEP: f64 = 1e-3;
+/// Newton stops when the estimated error left in the accelerations is
+/// below this fraction of them (infinity norms).
+const TOLERANCE: f64 = 1e-8;
+const MAX_ITERATIONS: usize = 30;
+
+/// Commanded `(angle, rate, acceleration)` of every joint at one time.
+type Refs = [(f64, f64, f64); MAX_LINKS];
+
+/// A nonlinear simulation: model, command, excitation, sampling.
+#[derive(Debug, Clone)]
+pub struct NonlinearSim {
+    pub model: Nonlinear,
+    arm: Arm,
+    command: Command,
+    excitation: Excitation,
+    dt: f64,
+    substeps: usize,
+    solver: Solver,
+    /// Clamped-free torque excitation: the rigid-arm inertia of each joint.
+    reference_inertia: Vec<f64>,
+    pulse_end: f64,
+}
+
+/// State at a sample: time index, coordinates, rates, accelerations, and
+/// the generalized forces of the last residual (joint rows: torques).
+#[derive(Debug, Clone)]
+pub struct State {
+    pub sample: u64,
+    pub q: Vec<f64>,
+    pub v: Vec<f64>,
+    pub a: Vec<f64>,
+    torque: Vec<f64>,
+    /// Newton corrections so far (all steps).
+    pub iterations: u64,
+    /// Largest acceleration seen (sets the round-off floor of convergence).
+    scale: f64,
+    /// Last measured contraction of the Newton corrections, and the steps
+    /// since it was measured.
+    contraction: f64,
+    since: u32,
+}
+
+impl NonlinearSim {
+    pub fn new(
+        arm: &Arm,
+        bc: BoundaryCondition,
+        options: &Options,
+        moves: &[Move],
+        excitation: Excitation,
+        dt: f64,
+    ) -> Result<Self, ModelError> {
+        if !(dt.is_finite() && dt > 0.0) {
+            return Err(ModelError::OutOfRange {
+                what: "sample interval",
+                index: 0,
+                value: dt,
+                allowed: "a finite number > 0",
+            });
+        }
+        let k = arm.joint_count();
+        let command = Command::for_excitation(k, &excitation, moves)?;
+        if let Excitation::TorquePulse { joint, .. } | Excitation::TorqueStep { joint, .. } = excitation {
+            if joint >= k {
+                return Err(ModelError::ExcitationJoint { joint: joint + 1, joints: k });
+            }
+        }
+        let model = Nonlinear::new(arm, bc, options)?;
+        let substeps = ((dt / MAX_STEP) - 1e-9).ceil().max(1.0) as usize;
+        let h = dt / substeps as f64;
+        let solver = Solver::new(&model, h * h / 4.0, h / 2.0)?;
+        let q0 = command.initial();
+        let mut q = vec![0.0; model.size()];
+        q[..k].copy_from_slice(q0);
+        let mass = model.mass_matrix(&q);
+        let pulse_end = match excitation {
+            Excitation::TorquePulse { duration, .. } => (duration / dt).round() * dt,
+            _ => f64::INFINITY,
+        };
+        Ok(NonlinearSim {
+            reference_inertia: (0..k).map(|j| mass[(j, j)]).collect(),
+            model,
+            arm: arm.clone(),
+            command,
+            excitation,
+            dt,
+            substeps,
+            solver,
+            pulse_end,
+        })
+    }
+
+    pub fn bc(&self) -> BoundaryCondition {
+        self.model.bc
+    }
+
+    pub fn arm(&self) -> &Arm {
+        &self.arm
+    }
+
+    pub fn dt(&self) -> f64 {
+        self.dt
+    }
+
+    pub fn joints(&self) -> usize {
+        self.model.joints()
+    }
+
+    pub fn command(&self) -> &Command {
+        &self.command
+    }
+
+    /// Modes of the linearisation about the initial pose at rest.
+    pub fn modes(&self) -> Result<Vec<Mode>, ModelError> {
+        let mut q = vec![0.0; self.model.size()];
+        q[..self.joints()].copy_from_slice(self.command.initial());
+        let (omega, _) = self.model.linearised(&q)?;
+        let rigid = if self.model.prescribed() == 0 {
+            self.model.servo.iter().filter(|s| s.kp == 0.0).count()
+        } else {
+            0
+        };
+        Ok(omega
+            .iter()
+            .enumerate()
+            .map(|(i, w)| {
+                let is_rigid = i < rigid;
+                let f = if is_rigid { 0.0 } else { w / (2.0 * std::f64::consts::PI) };
+                Mode {
+                    frequency_hz: f,
+                    damping_ratio: 0.0,
+                    damped_frequency_hz: f,
+                    rigid: is_rigid,
+                }
+            })
+            .collect())
+    }
+
+    /// Excitation torque of joint `j` at `t` (pinned-free), N m.
+    fn excitation_torque(&self, j: usize, t: f64) -> f64 {
+        match self.excitation {
+            Excitation::TorquePulse { joint, torque, .. } if joint == j && t < self.pulse_end - 1e-9 => torque,
+            Excitation::TorqueStep { joint, torque } if joint == j => torque,
+            _ => 0.0,
+        }
+    }
+
+    /// Commanded `(angle, rate, acceleration)` of joint `j` at `t`. In
+    /// clamped-free a torque excitation moves the servo along the rigid-arm
+    /// response `J_j theta'' + b_j theta' = u` (as in the linear model).
+    #[inline(always)]
+    fn reference(&self, j: usize, t: f64) -> (f64, f64, f64) {
+        let (mut th, mut rate, mut acc) = self.command.eval(j, t);
+        if self.model.bc == BoundaryCondition::ClampedFree {
+            if let Excitation::TorquePulse { joint, torque, .. } | Excitation::TorqueStep { joint, torque } =
+                self.excitation
+            {
+                if joint == j {
+                    let (x, v, a) = rigid_response(
+                        self.reference_inertia[j],
+                        self.model.friction[j],
+                        torque,
+                        self.pulse_end,
+                        t,
+                    );
+                    th += x;
+                    rate += v;
+                    acc += a;
+                }
+            }
+        }
+        (th, rate, acc)
+    }
+
+    /// Joint torques applied by the motors of a pinned-free arm at `t`:
+    /// servo and excitation (and `d torque / d q`, `d torque / d v` are the
+    /// servo gains, in the solver).
+    #[inline(always)]
+    fn applied(&self, j: usize, t: f64, refs: &Refs, q: &[f64], v: &[f64]) -> f64 {
+        let s = self.model.servo[j];
+        let (th, rate, _) = refs[j];
+        s.kp * (th - q[j]) + s.kd * (rate - v[j]) + self.excitation_torque(j, t)
+    }
+
+    /// Commanded motion of every joint at `t`.
+    #[inline(always)]
+    fn references(&self, t: f64) -> Refs {
+        let mut r = [(0.0, 0.0, 0.0); MAX_LINKS];
+        for (j, x) in r.iter_mut().enumerate().take(self.joints()) {
+            *x = self.reference(j, t);
+        }
+        r
+    }
+
+    /// Residual of the equations of motion at `t` into `r`; `forces` keeps
+    /// the generalized forces (for the joint torques).
+    #[inline(always)]
+    #[allow(clippy::too_many_arguments)]
+    fn residual(
+        &self,
+        t: f64,
+        refs: &Refs,
+        q: &[f64],
+        v: &[f64],
+        a: &[f64],
+        forces: &mut [f64],
+        r: &mut [f64],
+    ) {
+        self.model.forces(q, v, a, forces);
+        r.copy_from_slice(forces);
+        let p = self.model.prescribed();
+        for x in r[..p].iter_mut() {
+            *x = 0.0;
+        }
+        if p == 0 {
+            for j in 0..self.joints() {
+                r[j] += self.model.friction[j] * v[j] - self.applied(j, t, refs, q, v);
+            }
+        }
+    }
+
+    /// The state at `t = 0`.
+    pub fn initial_state(&self) -> Result<State, ModelError> {
+        let n = self.model.size();
+        let k = self.joints();
+        let (mut q, mut v, mut a) = (vec![0.0; n], vec![0.0; n], vec![0.0; n]);
+        for j in 0..k {
+            let (th, rate, acc) = self.reference(j, 0.0);
+            q[j] = th;
+            v[j] = rate;
+            if self.model.prescribed() > 0 {
+                a[j] = acc;
+            }
+        }
+        if let Excitation::TipDeflection { amplitude } = self.excitation {
+            let shape = model::tip_deflection_shape(&self.arm, amplitude)?;
+            for (i, body) in self.model.bodies.iter().enumerate() {
+                let (y0, s0) = shape[i][0];
+                let h = body.length / (body.dofs / 2) as f64;
+                for (node, (y, s)) in shape[i].iter().enumerate().skip(1) {
+                    let x = node as f64 * h;
+                    q[body.offset + 2 * node - 2] = y - y0 - x * s0;
+                    q[body.offset + 2 * node - 1] = s - s0;
+                }
+            }
+        }
+        // Accelerations from the equations of motion at t = 0.
+        let p = self.model.prescribed();
+        let mut forces = vec![0.0; n];
+        let mut r = vec![0.0; n];
+        let refs = self.references(0.0);
+        self.residual(0.0, &refs, &q, &v, &a, &mut forces, &mut r);
+        let m = self.model.mass_matrix(&q);
+        let nf = n - p;
+        let mff = m.view((p, p), (nf, nf)).into_owned();
+        let rhs = -DVector::from_column_slice(&r[p..]);
+        let af = mff
+            .cholesky()
+            .ok_or(ModelError::MassNotPositiveDefinite("nonlinear mass matrix"))?
+            .solve(&rhs);
+        a[p..].copy_from_slice(af.as_slice());
+        self.residual(0.0, &refs, &q, &v, &a, &mut forces, &mut r);
+        let mut torque = vec![0.0; k];
+        self.torques(0.0, &refs, &q, &v, &forces, &mut torque);
+        Ok(State {
+            sample: 0,
+            q,
+            v,
+            a,
+            torque,
+            iterations: 0,
+            scale: 0.0,
+            contraction: 1.0,
+            since: 0,
+        })
+    }
+
+    #[inline(always)]
+    fn torques(&self, t: f64, refs: &Refs, q: &[f64], v: &[f64], forces: &[f64], out: &mut [f64]) {
+        for (j, x) in out.iter_mut().enumerate() {
+            *x = if self.model.prescribed() > 0 {
+                forces[j] + self.model.friction[j] * v[j]
+            } else {
+                self.applied(j, t, refs, q, v)
+            };
+        }
+    }
+
+    /// One Newmark step of length `h` from time `t`.
+    #[inline(always)]
+    fn step(&mut self, state: &mut State, t: f64, h: f64, work: &mut Work) -> Result<(), ModelError> {
+        let n = self.model.size();
+        let p = self.model.prescribed();
+        let t1 = t + h;
+        let (q0, v0, a0) = (&state.q, &state.v, &state.a);
+        let a = &mut work.a;
+        a.copy_from_slice(a0);
+        let (q, v) = (&mut work.q, &mut work.v);
+        let refs = self.references(t1);
+        for j in 0..p {
+            let (th, rate, acc) = refs[j];
+            q[j] = th;
+            v[j] = rate;
+            a[j] = acc;
+        }
+        // Accept when the error left after a correction, estimated as the
+        // contraction rate times the correction, is below the tolerance
+        // (the rate is measured from the second correction on; otherwise
+        // the last measured one is used, re-measured every 32 steps).
+        let mut converged = false;
+        let mut previous = f64::INFINITY;
+        let floor = 1e-13 * state.scale;
+        for iteration in 0..MAX_ITERATIONS {
+            for i in p..n {
+                q[i] = q0[i] + h * v0[i] + 0.25 * h * h * (a0[i] + a[i]);
+                v[i] = v0[i] + 0.5 * h * (a0[i] + a[i]);
+            }
+            self.residual(t1, &refs, q, v, a, &mut work.forces, &mut work.r);
+            if iteration == 0 {
+                self.solver.factor(&self.model, q, &mut work.dx)?;
+            }
+            self.solver.solve(&work.r, &mut work.dx);
+            state.iterations += 1;
+            let (mut big, mut step) = (0.0f64, 0.0f64);
+            for i in p..n {
+                a[i] -= work.dx[i];
+                big = big.max(a[i].abs());
+                step = step.max(work.dx[i].abs());
+            }
+            if !step.is_finite() {
+                return Err(ModelError::NonFinite {
+                    what: "acceleration".into(),
+                    time: t1,
+                });
+            }
+            state.scale = state.scale.max(big);
+            let rate = if iteration >= 1 {
+                let r = (step / previous).min(1.0);
+                state.contraction = r;
+                state.since = 0;
+                r
+            } else if state.since < 32 {
+                state.contraction
+            } else {
+                1.0
+            };
+            if step <= floor || rate * step <= TOLERANCE * big + floor {
+                converged = true;
+                break;
+            }
+            previous = step;
+        }
+        state.since += 1;
+        if !converged {
+            return Err(ModelError::NoConvergence { time: t1 });
+        }
+        for i in p..n {
+            q[i] = q0[i] + h * v0[i] + 0.25 * h * h * (a0[i] + a[i]);
+            v[i] = v0[i] + 0.5 * h * (a0[i] + a[i]);
+        }
+        self.torques(t1, &refs, q, v, &work.forces, &mut state.torque);
+        std::mem::swap(&mut state.q, &mut work.q);
+        std::mem::swap(&mut state.v, &mut work.v);
+        std::mem::swap(&mut state.a, &mut work.a);
+        Ok(())
+    }
+
+    /// An empty response with this model's outputs.
+    pub fn response(&self, capacity: usize) -> Response {
+        Response::with_positions(self.bc(), self.joints(), capacity)
+    }
+
+    /// Appends the sample `state` to `out`.
+    #[inline(always)]
+    pub fn record(&self, state: &State, out: &mut Response) {
+        let k = self.joints();
+        let tips = self.model.tip_motion(&state.q, &state.v, &state.a);
+        let mut col = 0;
+        let mut push = |out: &mut Response, x: f64| {
+            out.columns[col].push(x);
+            col += 1;
+        };
+        for (j, tip) in tips.iter().enumerate() {
+            let d = self.model.tip_deflection_index(j);
+            for x in [
+                state.q[j],
+                state.v[j],
+                state.a[j],
+                state.q[d],
+                state.v[d],
+                state.a[d],
+                tip[0][1],
+                tip[1][1],
+                tip[2][1],
+                state.torque[j],
+            ] {
+                push(out, x);
+            }
+        }
+        for tip in tips.iter().take(k) {
+            push(out, tip[0][0]);
+            push(out, tip[0][1]);
+        }
+        out.time.push(state.sample as f64 * self.dt);
+        out.energy.push(self.energy(state));
+    }
+
+    /// Kinetic plus strain energy, plus the servo springs, J.
+    #[inline(always)]
+    pub fn energy(&self, state: &State) -> f64 {
+        let (t, u) = self.model.energy(&state.q, &state.v);
+        let time = state.sample as f64 * self.dt;
+        let servo: f64 = if self.model.prescribed() == 0 {
+            (0..self.joints())
+                .map(|j| {
+                    let kp = self.model.servo[j].kp;
+                    let e = self.reference(j, time).0 - state.q[j];
+                    0.5 * kp * e * e
+                })
+                .sum()
+        } else {
+            0.0
+        };
+        t + u + servo
+    }
+
+    /// Advances `state` by `samples` samples, appending each to `out`.
+    pub fn advance(&mut self, state: &mut State, samples: usize, out: &mut Response) -> Result<(), ModelError> {
+        #[cfg(target_arch = "x86_64")]
+        if std::is_x86_feature_detected!("avx2") {
+            // SAFETY: the CPU has the feature `advance_avx2` is compiled for.
+            return unsafe { self.advance_avx2(state, samples, out) };
+        }
+        self.advance_portable(state, samples, out)
+    }
+
+    /// [`NonlinearSim::advance`] compiled for 256-bit vectors. No FMA: Rust
+    /// does not contract `a * b + c`, so the results are the same bits as
+    /// the portable build's.
+    #[cfg(target_arch = "x86_64")]
+    #[target_feature(enable = "avx2")]
+    unsafe fn advance_avx2(
+        &mut self,
+        state: &mut State,
+        samples: usize,
+        out: &mut Response,
+    ) -> Result<(), ModelError> {
+        self.advance_portable(state, samples, out)
+    }
+
+    #[inline(always)]
+    fn advance_portable(
+        &mut self,
+        state: &mut State,
+        samples: usize,
+        out: &mut Response,
+    ) -> Result<(), ModelError> {
+        let n = self.model.size();
+        let mut work = Work::new(n);
+        let h = self.dt / self.substeps as f64;
+        for _ in 0..samples {
+            let t0 = state.sample as f64 * self.dt;
+            for s in 0..self.substeps {
+                self.step(state, t0 + s as f64 * h, h, &mut work)?;
+            }
+            state.sample += 1;
+            if let Some(bad) = state.q.iter().position(|x| !x.is_finite()) {
+                return Err(ModelError::NonFinite {
+                    what: format!("coordinate {bad}"),
+                    time: state.sample as f64 * self.dt,
+                });
+            }
+            self.record(state, out);
+        }
+        Ok(())
+    }
+
+    /// `samples` samples from `t = 0` (the first is the initial state).
+    pub fn run(&self, samples: usize) -> Result<Response, ModelError> {
+        let mut sim = self.clone();
+        let mut state = sim.initial_state()?;
+        let mut out = sim.response(samples);
+        if samples == 0 {
+            return Ok(out);
+        }
+        sim.record(&state, &mut out);
+        sim.advance(&mut state, samples - 1, &mut out)?;
+        Ok(out)
+    }
+}
+
+/// Scratch vectors of a step.
+struct Work {
+    q: Vec<f64>,
+    v: Vec<f64>,
+    a: Vec<f64>,
+    r: Vec<f64>,
+    dx: Vec<f64>,
+    forces: Vec<f64>,
+}
+
+impl Work {
+    fn new(n: usize) -> Self {
+        Work {
+            q: vec![0.0; n],
+            v: vec![0.0; n],
+            a: vec![0.0; n],
+            r: vec![0.0; n],
+            dx: vec![0.0; n],
+            forces: vec![0.0; n],
+        }
+    }
+}
+
+/// Response of `J x'' + b x' = u` from rest, `u` on for `t < t_off`:
+/// `(x, x', x'')` at `t`.
+fn rigid_response(inertia: f64, friction: f64, u: f64, t_off: f64, t: f64) -> (f64, f64, f64) {
+    let constant = |x0: f64, v0: f64, u: f64, tau: f64| {
+        if friction > 0.0 {
+            let r = friction / inertia;
+            let vinf = u / friction;
+            let e = (-r * tau).exp();
+            let v = vinf + (v0 - vinf) * e;
+            (x0 + vinf * tau + (v0 - vinf) * (1.0 - e) / r, v, (u - friction * v) / inertia)
+        } else {
+            (x0 + v0 * tau + 0.5 * u * tau * tau / inertia, v0 + u * tau / inertia, u / inertia)
+        }
+    };
+    if t < t_off {
+        constant(0.0, 0.0, u, t)
+    } else {
+        let (x, v, _) = constant(0.0, 0.0, u, t_off);
+        constant(x, v, 0.0, t - t_off)
+    }
+}
+

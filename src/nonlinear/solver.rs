@@ -1,0 +1,315 @@
+//! The iteration matrix `S = M(q) + c_K K + c_C C` of an implicit step,
+//! solved by a Schur complement on the few coordinates where the
+//! configuration enters.
+//!
+//! With `T_i = [G_i(q); E_i]` mapping `q'` to link `i`'s frame twist and its
+//! elastic rates, `M(q) = sum_i T_i^T M_i(w_i) T_i`, where the twist map
+//! `G_i` has nonzeros only in the joint angles and the tip coordinates of
+//! inboard links (the boundary set `B`, at most 7 coordinates), and the
+//! elastic block of each link is constant. So, with `I` the other
+//! (interior) coordinates:
+//!
+//! ```text
+//!   S_II          constant, block diagonal per link: inverted once
+//!   S_IB(q)     = F0 + sum_i a_i,I g_i(q)^T     (g_i: transverse row of G_i)
+//!   S_BB - S_BI S_II^-1 S_IB
+//!               = S_BB(q) - P0 - sum_i (p_i g_i^T + g_i p_i^T + c_i g_i g_i^T)
+//! ```
+//!
+//! with `X0 = S_II^-1 F0`, `y_i = S_II^-1 a_i,I`, `P0 = F0^T X0`,
+//! `p_i = F0^T y_i`, `c_i = a_i,I^T y_i` all precomputed. A step then costs
+//! a few small dense products and a Cholesky factor of order `|B|`.
+
+use nalgebra::{DMatrix, DVector};
+
+use super::{dot, gemv, scratch as scratch_buf, Frame, Nonlinear, SMALL};
+use crate::error::ModelError;
+use crate::model::arm::MAX_LINKS;
+
+#[derive(Debug, Clone)]
+struct Part {
+    /// Global coordinate of each interior row of this link.
+    rows: Vec<usize>,
+    /// `S_II^-1` block of this link.
+    inverse: DMatrix<f64>,
+    /// Rows of `F0` and `X0` for this link (`interior x |B|`).
+    f0: DMatrix<f64>,
+    x0: DMatrix<f64>,
+    /// `a_i` on the interior, `y_i`, `c_i`, `p_i`.
+    a: DVector<f64>,
+    y: DVector<f64>,
+    c: f64,
+    p: DVector<f64>,
+    /// Rotation row of the twist map on `B` (constant).
+    g_omega: DVector<f64>,
+    /// `a_i`, `b_i` on this link's own tip coordinates in `B`, as `|B|` vectors.
+    a_tip: DVector<f64>,
+    b_tip: DVector<f64>,
+}
+
+/// Largest boundary set: 3 joint angles and the tips of links 1 and 2.
+const MAX_B: usize = MAX_LINKS + 2 * (MAX_LINKS - 1);
+
+/// Factorisable iteration matrix for fixed `(c_K, c_C)`.
+#[derive(Debug, Clone)]
+pub(crate) struct Solver {
+    boundary: Vec<usize>,
+    parts: Vec<Part>,
+    /// `S_BB` constant part minus `P0`.
+    base: DMatrix<f64>,
+    /// Per step: the transverse twist rows `g_i` on `B` and the Cholesky
+    /// factor (lower triangle) of the Schur complement.
+    g: Vec<DVector<f64>>,
+    chol: [[f64; MAX_B]; MAX_B],
+    /// Scratch: interior solutions per link.
+    z: Vec<DVector<f64>>,
+    ri: Vec<DVector<f64>>,
+}
+
+/// In-place Cholesky of the leading `n x n` block (lower triangle).
+#[inline(always)]
+fn cholesky(a: &mut [[f64; MAX_B]; MAX_B], n: usize) -> bool {
+    for j in 0..n {
+        let mut d = a[j][j];
+        for k in 0..j {
+            d -= a[j][k] * a[j][k];
+        }
+        if !(d > 0.0) {
+            return false;
+        }
+        let d = d.sqrt();
+        a[j][j] = d;
+        for i in j + 1..n {
+            let mut x = a[i][j];
+            for k in 0..j {
+                x -= a[i][k] * a[j][k];
+            }
+            a[i][j] = x / d;
+        }
+    }
+    true
+}
+
+#[inline(always)]
+fn cholesky_solve(l: &[[f64; MAX_B]; MAX_B], n: usize, x: &mut [f64; MAX_B]) {
+    for i in 0..n {
+        let mut v = x[i];
+        for k in 0..i {
+            v -= l[i][k] * x[k];
+        }
+        x[i] = v / l[i][i];
+    }
+    for i in (0..n).rev() {
+        let mut v = x[i];
+        for k in i + 1..n {
+            v -= l[k][i] * x[k];
+        }
+        x[i] = v / l[i][i];
+    }
+}
+
+impl Solver {
+    pub fn new(model: &Nonlinear, c_k: f64, c_c: f64) -> Result<Self, ModelError> {
+        let k = model.joints();
+        let pinned = model.prescribed() == 0;
+        let mut boundary = Vec::new();
+        if pinned {
+            boundary.extend(0..k);
+        }
+        for body in &model.bodies[..k - 1] {
+            let (d, s) = body.tip();
+            boundary.extend([d, s]);
+        }
+        let nb = boundary.len();
+        let pos = |c: usize| boundary.iter().position(|&b| b == c);
+        let mut sbb_const = DMatrix::zeros(nb, nb);
+        if pinned {
+            for j in 0..k {
+                let s = model.servo[j];
+                sbb_const[(j, j)] += c_c * (model.friction[j] + s.kd) + c_k * s.kp;
+            }
+        }
+        let mut parts = Vec::with_capacity(k);
+        let mut p0 = DMatrix::zeros(nb, nb);
+        for (i, body) in model.bodies.iter().enumerate() {
+            let a_mat = &body.mass + &body.stiffness * c_k + &body.damping * c_c;
+            let inboard = i + 1 < k;
+            let own_b: Vec<usize> = if inboard {
+                vec![body.dofs - 2, body.dofs - 1]
+            } else {
+                Vec::new()
+            };
+            let interior: Vec<usize> = (0..body.dofs).filter(|l| !own_b.contains(l)).collect();
+            let ni = interior.len();
+            let sub = DMatrix::from_fn(ni, ni, |r, c| a_mat[(interior[r], interior[c])]);
+            let inverse = sub
+                .cholesky()
+                .ok_or(ModelError::MassNotPositiveDefinite("link iteration matrix"))?
+                .inverse();
+            let mut g_omega = DVector::zeros(nb);
+            for (j, coord) in boundary.iter().enumerate() {
+                let is_angle = pinned && *coord <= i;
+                let is_slope = model.bodies[..i].iter().any(|b| b.tip().1 == *coord);
+                if is_angle || is_slope {
+                    g_omega[j] = 1.0;
+                }
+            }
+            let mut f0 = DMatrix::zeros(ni, nb);
+            let (mut a_tip, mut b_tip) = (DVector::zeros(nb), DVector::zeros(nb));
+            for &l in &own_b {
+                let bp = pos(body.offset + l).expect("tip coordinate in B");
+                for (r, &lr) in interior.iter().enumerate() {
+                    f0[(r, bp)] += a_mat[(lr, l)];
+                }
+                for &l2 in &own_b {
+                    let bp2 = pos(body.offset + l2).expect("tip coordinate in B");
+                    sbb_const[(bp, bp2)] += a_mat[(l, l2)];
+                }
+                a_tip[bp] = body.a[l];
+                b_tip[bp] = body.b[l];
+            }
+            let a_int = DVector::from_fn(ni, |r, _| body.a[interior[r]]);
+            let b_int = DVector::from_fn(ni, |r, _| body.b[interior[r]]);
+            f0 += &b_int * g_omega.transpose();
+            let x0 = &inverse * &f0;
+            let y = &inverse * &a_int;
+            p0 += f0.transpose() * &x0;
+            parts.push(Part {
+                rows: interior.iter().map(|l| body.offset + l).collect(),
+                c: a_int.dot(&y),
+                p: f0.transpose() * &y,
+                inverse,
+                f0,
+                x0,
+                a: a_int,
+                y,
+                g_omega,
+                a_tip,
+                b_tip,
+            });
+        }
+        Ok(Solver {
+            g: vec![DVector::zeros(nb); k],
+            boundary,
+            z: parts.iter().map(|p| DVector::zeros(p.rows.len())).collect(),
+            ri: parts.iter().map(|p| DVector::zeros(p.rows.len())).collect(),
+            parts,
+            base: sbb_const - p0,
+            chol: [[0.0; MAX_B]; MAX_B],
+        })
+    }
+
+    /// Factors the Schur complement at configuration `q`.
+    #[inline(always)]
+    pub fn factor(&mut self, model: &Nonlinear, q: &[f64], scratch: &mut [f64]) -> Result<(), ModelError> {
+        let k = model.joints();
+        let nb = self.boundary.len();
+        // Twist map columns on B: unit rates through the outward pass.
+        let mut twist = [[[0.0; 3]; MAX_LINKS]; MAX_B];
+        let mut frames = [Frame::default(); MAX_LINKS];
+        let rot = model.rotations(q);
+        scratch.iter_mut().for_each(|x| *x = 0.0);
+        for (j, &c) in self.boundary.iter().enumerate() {
+            scratch[c] = 1.0;
+            model.frames_velocity(q, scratch, &rot, &mut frames);
+            scratch[c] = 0.0;
+            for i in 0..k {
+                twist[j][i] = frames[i].vel;
+            }
+        }
+        let mut schur = [[0.0; MAX_B]; MAX_B];
+        for (r, row) in schur.iter_mut().enumerate().take(nb) {
+            for (c, x) in row.iter_mut().enumerate().take(nb) {
+                *x = self.base[(r, c)];
+            }
+        }
+        for (i, body) in model.bodies.iter().enumerate() {
+            let w = &q[body.offset..body.offset + body.dofs];
+            let nd = body.dofs;
+            let mut stack = [0.0; SMALL];
+            let mut heap = Vec::new();
+            let ew = scratch_buf(&mut stack, &mut heap, nd);
+            body.softening_band.apply(w, ew, 0.0);
+            let aw = dot(body.a.as_slice(), w);
+            let rot = body.second_moment + dot(ew, w);
+            let mm = [
+                [body.mass_total, 0.0, -aw],
+                [0.0, body.mass_total, body.first_moment],
+                [-aw, body.first_moment, rot],
+            ];
+            let part = &self.parts[i];
+            let g = &mut self.g[i];
+            for j in 0..nb {
+                g[j] = twist[j][i][1];
+            }
+            for r in 0..nb {
+                let gr = twist[r][i];
+                let mg = [
+                    mm[0][0] * gr[0] + mm[0][1] * gr[1] + mm[0][2] * gr[2],
+                    mm[1][0] * gr[0] + mm[1][1] * gr[1] + mm[1][2] * gr[2],
+                    mm[2][0] * gr[0] + mm[2][1] * gr[1] + mm[2][2] * gr[2],
+                ];
+                for c in 0..=r {
+                    let gc = twist[c][i];
+                    schur[r][c] += mg[0] * gc[0] + mg[1] * gc[1] + mg[2] * gc[2]
+                        + g[r] * part.a_tip[c]
+                        + part.a_tip[r] * g[c]
+                        + part.g_omega[r] * part.b_tip[c]
+                        + part.b_tip[r] * part.g_omega[c]
+                        - part.p[r] * g[c]
+                        - g[r] * part.p[c]
+                        - part.c * g[r] * g[c];
+                }
+            }
+        }
+        if !cholesky(&mut schur, nb) {
+            return Err(ModelError::MassNotPositiveDefinite("iteration matrix"));
+        }
+        self.chol = schur;
+        Ok(())
+    }
+
+    /// `x = S^-1 r` on the unknown coordinates (prescribed ones left at 0).
+    #[inline(always)]
+    pub fn solve(&mut self, r: &[f64], x: &mut [f64]) {
+        let nb = self.boundary.len();
+        let mut xb = [0.0; MAX_B];
+        for j in 0..nb {
+            xb[j] = r[self.boundary[j]];
+        }
+        for (((part, g), z), ri) in self.parts.iter().zip(&self.g).zip(&mut self.z).zip(&mut self.ri) {
+            for (j, &c) in part.rows.iter().enumerate() {
+                ri[j] = r[c];
+            }
+            gemv(&part.inverse, ri.as_slice(), z.as_mut_slice(), 0.0);
+            let z = z.as_slice();
+            let az = dot(part.a.as_slice(), z);
+            let ni = z.len();
+            for (j, col) in part.f0.as_slice().chunks_exact(ni.max(1)).enumerate().take(nb) {
+                xb[j] -= dot(col, z) + g[j] * az;
+            }
+        }
+        cholesky_solve(&self.chol, nb, &mut xb);
+        x.iter_mut().for_each(|v| *v = 0.0);
+        for (j, &c) in self.boundary.iter().enumerate() {
+            x[c] = xb[j];
+        }
+        for ((part, g), z) in self.parts.iter().zip(&self.g).zip(&mut self.z) {
+            let gx: f64 = (0..nb).map(|j| g[j] * xb[j]).sum();
+            let z = z.as_mut_slice();
+            let ni = z.len();
+            for (j, col) in part.x0.as_slice().chunks_exact(ni.max(1)).enumerate().take(nb) {
+                let xj = xb[j];
+                for (zi, ci) in z.iter_mut().zip(col) {
+                    *zi -= xj * ci;
+                }
+            }
+            for (zi, yi) in z.iter_mut().zip(part.y.as_slice()) {
+                *zi -= gx * yi;
+            }
+            for (j, &c) in part.rows.iter().enumerate() {
+                x[c] = z[j];
+            }
+        }
+    }
+}
