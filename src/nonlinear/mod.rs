@@ -42,7 +42,7 @@ use crate::error::ModelError;
 use crate::fem;
 use crate::modal::generalized_symmetric;
 use crate::model::{Arm, BoundaryCondition, Structural};
-pub use motion::{Command, Move, Profile};
+pub use motion::{Command, Move, Profile, Spin};
 pub use run::{NonlinearSim, State};
 
 /// PD servo of a pinned-free joint toward its commanded angle.
@@ -604,6 +604,36 @@ impl Nonlinear {
         Ok((lambda.iter().map(|l| l.max(0.0).sqrt()).collect(), shapes))
     }
 
+    /// Damped linearisation about the pose `q` at rest: the eigenvalues
+    /// `lambda` of `[[0, I], [-M^-1 K, -M^-1 C]]` on the free partition with
+    /// `Im >= 0`, ascending in `|lambda|` (C: structural damping, hub
+    /// friction and the servos' `kd`; K with the servos' `kp`).
+    pub fn linearised_eigenvalues(&self, q: &[f64]) -> Result<Vec<nalgebra::Complex<f64>>, ModelError> {
+        let p = self.prescribed();
+        let n = self.size - p;
+        let m = self.mass_matrix(q).view((p, p), (n, n)).into_owned();
+        let mut k = self.stiffness_matrix().view((p, p), (n, n)).into_owned();
+        let mut c = DMatrix::zeros(self.size, self.size);
+        for b in &self.bodies {
+            c.view_mut((b.offset, b.offset), (b.dofs, b.dofs)).copy_from(&b.damping);
+        }
+        let mut c = c.view((p, p), (n, n)).into_owned();
+        if p == 0 {
+            for (j, s) in self.servo.iter().enumerate() {
+                k[(j, j)] += s.kp;
+                c[(j, j)] += s.kd + self.friction[j];
+            }
+        }
+        let chol = m.cholesky().ok_or(ModelError::MassNotPositiveDefinite("nonlinear mass matrix"))?;
+        let mut a = DMatrix::zeros(2 * n, 2 * n);
+        a.view_mut((0, n), (n, n)).fill_with_identity();
+        a.view_mut((n, 0), (n, n)).copy_from(&(-chol.solve(&k)));
+        a.view_mut((n, n), (n, n)).copy_from(&(-chol.solve(&c)));
+        let mut lambda: Vec<_> = a.complex_eigenvalues().iter().copied().filter(|l| l.im >= 0.0).collect();
+        lambda.sort_by(|x, y| x.norm().total_cmp(&y.norm()));
+        Ok(lambda)
+    }
+
     /// Tip positions `(x_i, z_i)` of every link in the plane, with their
     /// velocities and accelerations (`x` along the straight arm at zero
     /// joint angles).
@@ -691,3 +721,4 @@ pub(crate) fn gemv_slice(data: &[f64], n: usize, x: &[f64], y: &mut [f64], beta:
         }
     }
 }
+

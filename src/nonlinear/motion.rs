@@ -47,13 +47,24 @@ pub struct Move {
     pub profile: Profile,
 }
 
+/// A smooth change of a joint's rate by `delta` (rad/s) over `duration`
+/// from `start` (cycloidal in the rate): the spin-up of a rotating beam.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Spin {
+    pub joint: usize,
+    pub delta: f64,
+    pub start: f64,
+    pub duration: f64,
+}
+
 /// The commanded angle of every joint over time: the initial angle, a
-/// constant initial rate, and the moves, in order.
+/// constant initial rate, the moves in order, and any spins.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Command {
     initial: Vec<f64>,
     rate: Vec<f64>,
     moves: Vec<Vec<Move>>,
+    spins: Vec<Spin>,
 }
 
 impl Command {
@@ -116,7 +127,29 @@ impl Command {
             initial,
             rate,
             moves: per.into_iter().map(|l| l.into_iter().map(|(_, m)| m).collect()).collect(),
+            spins: Vec::new(),
         })
+    }
+
+    /// Adds a rate change (see [`Spin`]).
+    pub fn with_spin(mut self, spin: Spin) -> Result<Self, ModelError> {
+        if spin.joint >= self.initial.len() {
+            return Err(ModelError::MoveJoint {
+                index: 1,
+                joint: spin.joint + 1,
+                joints: self.initial.len(),
+            });
+        }
+        if !(spin.duration.is_finite() && spin.duration > 0.0 && spin.start >= 0.0 && spin.delta.is_finite()) {
+            return Err(ModelError::Move {
+                index: 1,
+                key: "duration",
+                value: spin.duration,
+                allowed: "a spin with start >= 0 s and duration > 0 s",
+            });
+        }
+        self.spins.push(spin);
+        Ok(self)
     }
 
     /// The command of a scenario: the initial pose and rates of an
@@ -154,7 +187,7 @@ impl Command {
     /// Joint angles held where they are, no moves.
     pub fn hold(initial: Vec<f64>) -> Self {
         let k = initial.len();
-        Command { initial, rate: vec![0.0; k], moves: vec![Vec::new(); k] }
+        Command { initial, rate: vec![0.0; k], moves: vec![Vec::new(); k], spins: Vec::new() }
     }
 
     pub fn initial(&self) -> &[f64] {
@@ -191,6 +224,19 @@ impl Command {
             theta += delta * p;
             rate += delta * dp / m.duration;
             acc += delta * ddp / (m.duration * m.duration);
+        }
+        for s in self.spins.iter().filter(|s| s.joint == j && t > s.start) {
+            // Rate delta * p(tau), p cycloidal; angle its integral.
+            let tau = ((t - s.start) / s.duration).min(1.0);
+            let (p, dp, _) = Profile::Cycloidal.eval(tau);
+            let two_pi = 2.0 * std::f64::consts::PI;
+            let integral = tau * tau / 2.0 + ((two_pi * tau).cos() - 1.0) / (two_pi * two_pi);
+            let after = (t - s.start - s.duration).max(0.0);
+            theta += s.delta * (s.duration * integral + after);
+            rate += s.delta * p;
+            if tau < 1.0 {
+                acc += s.delta * dp / s.duration;
+            }
         }
         (theta, rate, acc)
     }

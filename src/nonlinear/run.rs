@@ -75,6 +75,19 @@ impl NonlinearSim {
         excitation: Excitation,
         dt: f64,
     ) -> Result<Self, ModelError> {
+        let command = Command::for_excitation(arm.joint_count(), &excitation, moves)?;
+        NonlinearSim::with_command(arm, bc, options, command, excitation, dt)
+    }
+
+    /// As [`NonlinearSim::new`] with a prepared command (for spins).
+    pub fn with_command(
+        arm: &Arm,
+        bc: BoundaryCondition,
+        options: &Options,
+        command: Command,
+        excitation: Excitation,
+        dt: f64,
+    ) -> Result<Self, ModelError> {
         if !(dt.is_finite() && dt > 0.0) {
             return Err(ModelError::OutOfRange {
                 what: "sample interval",
@@ -84,7 +97,9 @@ impl NonlinearSim {
             });
         }
         let k = arm.joint_count();
-        let command = Command::for_excitation(k, &excitation, moves)?;
+        if command.initial().len() != k {
+            return Err(ModelError::JointCount { links: k, joints: command.initial().len() });
+        }
         if let Excitation::TorquePulse { joint, .. } | Excitation::TorqueStep { joint, .. } = excitation {
             if joint >= k {
                 return Err(ModelError::ExcitationJoint { joint: joint + 1, joints: k });
@@ -329,9 +344,7 @@ impl NonlinearSim {
             a[j] = acc;
         }
         // Accept when the error left after a correction, estimated as the
-        // contraction rate times the correction, is below the tolerance
-        // (the rate is measured from the second correction on; otherwise
-        // the last measured one is used, re-measured every 32 steps).
+        // contraction rate times the correction, is below the tolerance.
         let mut converged = false;
         let mut previous = f64::INFINITY;
         let floor = 1e-13 * state.scale;
@@ -359,15 +372,21 @@ impl NonlinearSim {
                 });
             }
             state.scale = state.scale.max(big);
-            let rate = if iteration >= 1 {
-                let r = (step / previous).min(1.0);
-                state.contraction = r;
-                state.since = 0;
-                r
-            } else if state.since < 32 {
-                state.contraction
-            } else {
-                1.0
+            // The first correction removes the predictor's error, which the
+            // iteration matrix handles almost exactly (the linear elastic
+            // part), so c1/c0 understates the asymptotic contraction: that is
+            // measured from c2/c1 on, and reused (for at most 32 steps) to
+            // judge the second correction.
+            let rate = match iteration {
+                0 => f64::INFINITY,
+                1 if state.since < 32 => state.contraction,
+                1 => f64::INFINITY,
+                _ => {
+                    let r = (step / previous).min(1.0);
+                    state.contraction = r;
+                    state.since = 0;
+                    r
+                }
             };
             if step <= floor || rate * step <= TOLERANCE * big + floor {
                 converged = true;

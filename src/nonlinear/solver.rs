@@ -313,3 +313,48 @@ impl Solver {
         }
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::model::BoundaryCondition;
+    use crate::nonlinear::{Options, Servo};
+
+    /// The Schur-complement solve equals a dense solve of
+    /// `M(q) + c_K (K + servo kp) + c_C (C + hub friction + servo kd)` at a
+    /// bent, deflected configuration (to round-off, 1e-9 relative).
+    #[test]
+    fn structured_solve_matches_dense() {
+        let arm = crate::config::Scenario::builtin().arm;
+        let servo = vec![Servo { kp: 3.0, kd: 0.4 }, Servo { kp: 2.0, kd: 0.1 }, Servo { kp: 1.0, kd: 0.2 }];
+        for bc in BoundaryCondition::BOTH {
+            let model = Nonlinear::new(&arm, bc, &Options { servo: servo.clone(), stiffening: true }).unwrap();
+            let n = model.size();
+            let q: Vec<f64> = (0..n).map(|i| 0.3 * ((i as f64) * 1.7).sin() * if i < 3 { 3.0 } else { 0.01 }).collect();
+            let (c_k, c_c) = (0.25e-6, 0.5e-3);
+            let mut solver = Solver::new(&model, c_k, c_c).unwrap();
+            let mut scratch = vec![0.0; n];
+            solver.factor(&model, &q, &mut scratch).unwrap();
+            let mut s = model.mass_matrix(&q) + model.stiffness_matrix() * c_k;
+            for b in &model.bodies {
+                let mut view = s.view_mut((b.offset, b.offset), (b.dofs, b.dofs));
+                view += &b.damping * c_c;
+            }
+            let p = model.prescribed();
+            if p == 0 {
+                for j in 0..3 {
+                    s[(j, j)] += c_k * servo[j].kp + c_c * (servo[j].kd + model.friction[j]);
+                }
+            }
+            let r: Vec<f64> = (0..n).map(|i| ((i as f64) * 0.37).cos()).collect();
+            let mut x = vec![0.0; n];
+            solver.solve(&r, &mut x);
+            let nf = n - p;
+            let sf = s.view((p, p), (nf, nf)).into_owned();
+            let rf = DVector::from_column_slice(&r[p..]);
+            let dense = sf.lu().solve(&rf).unwrap();
+            let err = (0..nf).map(|i| (x[p + i] - dense[i]).abs()).fold(0.0, f64::max);
+            assert!(err <= 1e-9 * dense.amax(), "{bc}: {err:e} vs {:e}", dense.amax());
+        }
+    }
+}
