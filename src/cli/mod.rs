@@ -479,6 +479,16 @@ fn both_modes(s: &Scenario) -> Result<BothModes, AppError> {
             clamped_free: list(clamped_free),
         });
     }
+    if matches!(s.model, crate::config::ModelKind::Nonlinear { .. }) {
+        let modes = |bc| -> Result<ModeList, ModelError> {
+            let sim = study::nonlinear_sim(s, bc).expect("nonlinear scenario")?;
+            Ok(ModeList { modes: sim.modes()? })
+        };
+        return Ok(BothModes {
+            pinned_free: modes(BoundaryCondition::PinnedFree)?,
+            clamped_free: modes(BoundaryCondition::ClampedFree)?,
+        });
+    }
     let [p, c] = simulators(s, &BoundaryCondition::BOTH)?
         .try_into()
         .expect("two simulators");
@@ -494,6 +504,11 @@ fn linear_only(s: &Scenario, what: &str) -> Result<(), AppError> {
         crate::config::ModelKind::Modal { .. } => Err(AppError::Usage(format!(
             "{}: {what} needs the finite element model (model = \"linear\"); the modal model \
 (the paper's tables) supports modes, run and the dashboard",
+            s.source
+        ))),
+        crate::config::ModelKind::Nonlinear { .. } => Err(AppError::Usage(format!(
+            "{}: {what} needs the linear finite element model (model = \"linear\"); the nonlinear \
+model supports modes (linearised about the initial pose), run and the dashboard",
             s.source
         ))),
     }

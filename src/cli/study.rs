@@ -7,6 +7,7 @@ use crate::export::plots::{Figure, Series};
 use crate::modal::{modal_basis, Mode};
 use crate::model::{second_order, Arm, BoundaryCondition, Link};
 use crate::sim::{Derivative, Quantity, Response, Simulator};
+use crate::nonlinear::NonlinearSim;
 use crate::{paper_modal, signal};
 
 /// One boundary condition solved.
@@ -23,7 +24,31 @@ pub fn solve(s: &Scenario, bcs: &[BoundaryCondition]) -> Result<Vec<Solved>, Mod
     solve_with(s, bcs, true)
 }
 
+/// The nonlinear simulation of `bc` for a `model = "nonlinear"` scenario.
+pub fn nonlinear_sim(s: &Scenario, bc: BoundaryCondition) -> Option<Result<NonlinearSim, ModelError>> {
+    match &s.model {
+        ModelKind::Nonlinear { options, moves } => Some(NonlinearSim::new(
+            &s.arm,
+            bc,
+            options,
+            moves,
+            s.excitation,
+            s.sample_interval,
+        )),
+        _ => None,
+    }
+}
+
 fn solve_one(s: &Scenario, bc: BoundaryCondition) -> Result<Solved, ModelError> {
+    if let Some(sim) = nonlinear_sim(s, bc) {
+        let sim = sim?;
+        return Ok(Solved {
+            bc,
+            modes: sim.modes()?,
+            response: sim.run(s.samples())?,
+            shapes: Vec::new(),
+        });
+    }
     let sim = Simulator::new(&s.arm, bc, s.sample_interval)?;
     let response = sim.run(&s.excitation, s.samples())?;
     Ok(Solved {
@@ -42,7 +67,7 @@ pub fn solve_with(
     parallel: bool,
 ) -> Result<Vec<Solved>, ModelError> {
     let samples = s.samples();
-    if !parallel && matches!(s.model, ModelKind::Linear) {
+    if !parallel && matches!(s.model, ModelKind::Linear | ModelKind::Nonlinear { .. }) {
         return bcs.iter().map(|&bc| solve_one(s, bc)).collect();
     }
     match &s.model {
@@ -64,7 +89,7 @@ pub fn solve_with(
                 }
             })
             .collect()),
-        ModelKind::Linear => std::thread::scope(|scope| {
+        ModelKind::Linear | ModelKind::Nonlinear { .. } => std::thread::scope(|scope| {
             let handles: Vec<_> = bcs
                 .iter()
                 .map(|&bc| scope.spawn(move || solve_one(s, bc)))
@@ -80,7 +105,7 @@ pub fn solve_with(
 /// Display unit of a displacement: (label, scale from the model's unit).
 fn unit(s: &Scenario) -> (&'static str, f64) {
     match s.model {
-        ModelKind::Linear => ("mm", 1e3),
+        ModelKind::Linear | ModelKind::Nonlinear { .. } => ("mm", 1e3),
         ModelKind::Modal { .. } => ("paper units", 1.0),
     }
 }

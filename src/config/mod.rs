@@ -11,6 +11,7 @@ use std::path::Path;
 use serde::Deserialize;
 
 use crate::model::{Arm, Damping, Joint, Link, Payload, Section, Structural};
+use crate::error::ModelError;
 use crate::sim::Excitation;
 
 /// The built-in default scenario (`configs/default.toml`).
@@ -78,6 +79,19 @@ struct RawScenario {
     damping: Option<RawDamping>,
     excitation: Option<RawExcitation>,
     simulation: Option<RawSimulation>,
+    #[serde(rename = "move")]
+    moves: Option<Vec<RawMove>>,
+}
+
+#[derive(Debug, Default, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawMove {
+    joint: Option<i64>,
+    from: Option<f64>,
+    to: Option<f64>,
+    start: Option<f64>,
+    duration: Option<f64>,
+    profile: Option<String>,
 }
 
 #[derive(Debug, Default, Deserialize)]
@@ -105,10 +119,15 @@ pub enum ModelKind {
         pinned_free: Vec<crate::paper_modal::ModalTerm>,
         clamped_free: Vec<crate::paper_modal::ModalTerm>,
     },
+    /// The large-motion floating-frame model: joint servos and commanded moves.
+    Nonlinear {
+        options: crate::nonlinear::Options,
+        moves: Vec<crate::nonlinear::Move>,
+    },
 }
 
 /// Accepted values of `model`.
-pub const MODEL_KINDS: [&str; 2] = ["linear", "modal"];
+pub const MODEL_KINDS: [&str; 3] = ["linear", "nonlinear", "modal"];
 
 #[derive(Debug, Default, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -133,6 +152,8 @@ struct RawJoint {
     motor_damping: Option<f64>,
     shaft_damping: Option<f64>,
     mass: Option<f64>,
+    servo_kp: Option<f64>,
+    servo_kd: Option<f64>,
 }
 
 #[derive(Debug, Default, Deserialize)]
@@ -160,6 +181,8 @@ struct RawExcitation {
     joint: Option<i64>,
     torque: Option<f64>,
     duration: Option<f64>,
+    joint_angles: Option<Vec<f64>>,
+    joint_velocities: Option<Vec<f64>>,
 }
 
 #[derive(Debug, Default, Deserialize)]
@@ -185,7 +208,7 @@ pub mod defaults {
 }
 
 /// The excitation kinds accepted in `[excitation] kind`.
-pub const EXCITATION_KINDS: [&str; 4] = ["tip-deflection", "torque-pulse", "torque-step", "none"];
+pub const EXCITATION_KINDS: [&str; 5] = ["tip-deflection", "torque-pulse", "torque-step", "initial-state", "none"];
 
 /// A validated scenario.
 #[derive(Debug, Clone, PartialEq)]
@@ -382,6 +405,28 @@ impl Scenario {
                 )?,
             },
             "torque-step" => Excitation::TorqueStep { joint, torque },
+            "initial-state" => {
+                let k = links.len();
+                let pick = |key: &str, values: Option<Vec<f64>>| -> Result<[f64; 3], ConfigError> {
+                    let values = values.unwrap_or_else(|| vec![0.0; k]);
+                    if values.len() != k {
+                        return Err(v.invalid(
+                            &format!("excitation.{key}"),
+                            format!("{} values", values.len()),
+                            &format!("one value per joint ({k} here)"),
+                        ));
+                    }
+                    let mut out = [0.0; 3];
+                    for (i, x) in values.iter().enumerate() {
+                        out[i] = v.finite(&format!("excitation.{key}[{}]", i + 1), *x)?;
+                    }
+                    Ok(out)
+                };
+                Excitation::InitialState {
+                    angles: pick("joint_angles", ex.joint_angles)?,
+                    velocities: pick("joint_velocities", ex.joint_velocities)?,
+                }
+            }
             "none" => Excitation::None,
             other => {
                 return Err(v.invalid(
@@ -413,7 +458,49 @@ impl Scenario {
         }
         let arm = Arm::new(links, joints, payload, damping)
             .map_err(|e| v.invalid("arm", String::new(), &e.to_string()))?;
-        let model = match raw.model.as_deref().unwrap_or("linear") {
+        let kind = raw.model.as_deref().unwrap_or("linear");
+        let servo_keys = raw_joints.iter().any(|j| j.servo_kp.is_some() || j.servo_kd.is_some());
+        if kind != "nonlinear" {
+            if raw.moves.is_some() {
+                return Err(v.invalid("move", "[[move]] tables".into(), "only with model = \"nonlinear\""));
+            }
+            if servo_keys {
+                return Err(v.invalid(
+                    "joint.servo_kp",
+                    "servo gains".into(),
+                    "only with model = \"nonlinear\"",
+                ));
+            }
+            if matches!(excitation, Excitation::InitialState { .. }) {
+                return Err(v.invalid(
+                    "excitation.kind",
+                    "\"initial-state\"".into(),
+                    "only with model = \"nonlinear\"",
+                ));
+            }
+        }
+        let model = match kind {
+            "nonlinear" => {
+                let mut servo = Vec::new();
+                for (i, j) in raw_joints.iter().enumerate() {
+                    let key = |k: &str| format!("joint[{}].{k}", i + 1);
+                    servo.push(crate::nonlinear::Servo {
+                        kp: v.non_negative(&key("servo_kp"), j.servo_kp.unwrap_or(0.0))?,
+                        kd: v.non_negative(&key("servo_kd"), j.servo_kd.unwrap_or(0.0))?,
+                    });
+                }
+                let moves = parse_moves(&v, raw.moves.unwrap_or_default(), arm.joint_count())?;
+                crate::nonlinear::Command::for_excitation(arm.joint_count(), &excitation, &moves).map_err(|e| match e {
+                    ModelError::Move { index, key, value, allowed } => {
+                        v.invalid(&format!("move[{index}].{key}"), fmt_f(value), allowed)
+                    }
+                    other => v.invalid("move", String::new(), &other.to_string()),
+                })?;
+                ModelKind::Nonlinear {
+                    options: crate::nonlinear::Options { servo, stiffening: true },
+                    moves,
+                }
+            }
             "linear" => {
                 if raw.modal.is_some() {
                     return Err(v.invalid("modal", "a [modal] table".into(), "only with model = \"modal\""));
@@ -454,6 +541,37 @@ impl Scenario {
             source: file.to_string(),
         })
     }
+}
+
+fn parse_moves(v: &Validator, raw: Vec<RawMove>, joints: usize) -> Result<Vec<crate::nonlinear::Move>, ConfigError> {
+    use crate::nonlinear::{motion::PROFILES, Move, Profile};
+    let mut out = Vec::new();
+    for (i, m) in raw.into_iter().enumerate() {
+        let key = |k: &str| format!("move[{}].{k}", i + 1);
+        let joint = m.joint.unwrap_or(1);
+        if joint < 1 || joint as usize > joints {
+            return Err(v.invalid(&key("joint"), joint.to_string(), &format!("a joint number from 1 to {joints}")));
+        }
+        let profile = match m.profile.as_deref().unwrap_or("cycloidal") {
+            "cycloidal" => Profile::Cycloidal,
+            "quintic" => Profile::Quintic,
+            other => {
+                return Err(v.invalid(&key("profile"), format!("\"{other}\""), &format!("one of {}", PROFILES.join(", "))))
+            }
+        };
+        let duration = m
+            .duration
+            .ok_or_else(|| v.invalid(&key("duration"), "missing".into(), "a time > 0 s"))?;
+        out.push(Move {
+            joint: joint as usize - 1,
+            from: v.finite(&key("from"), m.from.unwrap_or(0.0))?,
+            to: v.finite(&key("to"), m.to.ok_or_else(|| v.invalid(&key("to"), "missing".into(), "an angle in rad"))?)?,
+            start: v.non_negative(&key("start"), m.start.unwrap_or(0.0))?,
+            duration: v.positive(&key("duration"), duration)?,
+            profile,
+        });
+    }
+    Ok(out)
 }
 
 fn modal_table(

@@ -634,6 +634,27 @@ impl Nonlinear {
         Ok(lambda)
     }
 
+    /// Every node of the deformed arm in the plane, joint 1 first: `(x, z)`
+    /// in m, and the index of each joint among them.
+    pub fn node_positions(&self, q: &[f64]) -> (Vec<(f64, f64)>, Vec<usize>) {
+        let (mut root, mut phi) = ((0.0, 0.0), 0.0);
+        let mut pts = vec![(0.0, 0.0)];
+        let mut joints = Vec::with_capacity(self.joints());
+        for (i, body) in self.bodies.iter().enumerate() {
+            joints.push(pts.len() - 1);
+            phi += q[i] + if i > 0 { q[self.bodies[i - 1].tip().1] } else { 0.0 };
+            let (s, c) = phi.sin_cos();
+            let nodes = body.dofs / 2;
+            let h = body.length / nodes as f64;
+            for a in 1..=nodes {
+                let (x, w) = (a as f64 * h, q[body.offset + 2 * a - 2]);
+                pts.push((root.0 + c * x - s * w, root.1 + s * x + c * w));
+            }
+            root = *pts.last().expect("a node");
+        }
+        (pts, joints)
+    }
+
     /// Tip positions `(x_i, z_i)` of every link in the plane, with their
     /// velocities and accelerations (`x` along the straight arm at zero
     /// joint angles).

@@ -150,27 +150,48 @@ impl NonlinearSim {
         &self.command
     }
 
-    /// Modes of the linearisation about the initial pose at rest.
+    /// Modes of the linearisation about the initial pose at rest: the
+    /// undamped frequencies, each with the damped eigenvalue nearest to it
+    /// in modulus (damping ratio `-Re/|lambda|`, damped frequency `Im/2 pi`).
     pub fn modes(&self) -> Result<Vec<Mode>, ModelError> {
         let mut q = vec![0.0; self.model.size()];
         q[..self.joints()].copy_from_slice(self.command.initial());
         let (omega, _) = self.model.linearised(&q)?;
+        let mut lambda = self.model.linearised_eigenvalues(&q)?;
         let rigid = if self.model.prescribed() == 0 {
             self.model.servo.iter().filter(|s| s.kp == 0.0).count()
         } else {
             0
         };
+        let tau = 2.0 * std::f64::consts::PI;
         Ok(omega
             .iter()
             .enumerate()
             .map(|(i, w)| {
-                let is_rigid = i < rigid;
-                let f = if is_rigid { 0.0 } else { w / (2.0 * std::f64::consts::PI) };
+                if i < rigid {
+                    return Mode {
+                        frequency_hz: 0.0,
+                        damping_ratio: 0.0,
+                        damped_frequency_hz: 0.0,
+                        rigid: true,
+                    };
+                }
+                let nearest = (0..lambda.len()).min_by(|&a, &b| {
+                    (lambda[a].norm() - w).abs().total_cmp(&(lambda[b].norm() - w).abs())
+                });
+                let (zeta, fd) = match nearest {
+                    Some(k) => {
+                        let l = lambda.swap_remove(k);
+                        let m = l.norm();
+                        (if m > 0.0 { -l.re / m } else { 0.0 }, l.im / tau)
+                    }
+                    None => (0.0, w / tau),
+                };
                 Mode {
-                    frequency_hz: f,
-                    damping_ratio: 0.0,
-                    damped_frequency_hz: f,
-                    rigid: is_rigid,
+                    frequency_hz: w / tau,
+                    damping_ratio: zeta,
+                    damped_frequency_hz: fd,
+                    rigid: false,
                 }
             })
             .collect())
@@ -274,23 +295,39 @@ impl NonlinearSim {
         }
         if let Excitation::TipDeflection { amplitude } = self.excitation {
             let shape = model::tip_deflection_shape(&self.arm, amplitude)?;
-            for (i, body) in self.model.bodies.iter().enumerate() {
-                let (y0, s0) = shape[i][0];
-                let h = body.length / (body.dofs / 2) as f64;
-                for (node, (y, s)) in shape[i].iter().enumerate().skip(1) {
-                    let x = node as f64 * h;
-                    q[body.offset + 2 * node - 2] = y - y0 - x * s0;
-                    q[body.offset + 2 * node - 1] = s - s0;
-                }
-            }
+            add_link_shape(&self.model, &shape, &mut q);
         }
-        // Accelerations from the equations of motion at t = 0.
+        let mut state = State {
+            sample: 0,
+            q,
+            v,
+            a,
+            torque: vec![0.0; k],
+            iterations: 0,
+            scale: 0.0,
+            contraction: 1.0,
+            since: 0,
+        };
+        self.settle(&mut state)?;
+        Ok(state)
+    }
+
+    /// Recomputes the accelerations (and torques) of `state` from the
+    /// equations of motion: after the model or the state changed.
+    pub fn settle(&self, state: &mut State) -> Result<(), ModelError> {
+        let n = self.model.size();
         let p = self.model.prescribed();
-        let mut forces = vec![0.0; n];
-        let mut r = vec![0.0; n];
-        let refs = self.references(0.0);
-        self.residual(0.0, &refs, &q, &v, &a, &mut forces, &mut r);
-        let m = self.model.mass_matrix(&q);
+        let t = state.sample as f64 * self.dt;
+        let refs = self.references(t);
+        for j in 0..p {
+            state.a[j] = refs[j].2;
+        }
+        let (mut forces, mut r) = (vec![0.0; n], vec![0.0; n]);
+        for x in state.a[p..].iter_mut() {
+            *x = 0.0;
+        }
+        self.residual(t, &refs, &state.q, &state.v, &state.a, &mut forces, &mut r);
+        let m = self.model.mass_matrix(&state.q);
         let nf = n - p;
         let mff = m.view((p, p), (nf, nf)).into_owned();
         let rhs = -DVector::from_column_slice(&r[p..]);
@@ -298,24 +335,23 @@ impl NonlinearSim {
             .cholesky()
             .ok_or(ModelError::MassNotPositiveDefinite("nonlinear mass matrix"))?
             .solve(&rhs);
-        a[p..].copy_from_slice(af.as_slice());
-        self.residual(0.0, &refs, &q, &v, &a, &mut forces, &mut r);
-        let mut torque = vec![0.0; k];
-        self.torques(0.0, &refs, &q, &v, &forces, &mut torque);
-        Ok(State {
-            sample: 0,
-            q,
-            v,
-            a,
-            torque,
-            iterations: 0,
-            scale: 0.0,
-            contraction: 1.0,
-            since: 0,
-        })
+        state.a[p..].copy_from_slice(af.as_slice());
+        self.residual(t, &refs, &state.q, &state.v, &state.a, &mut forces, &mut r);
+        let mut torque = vec![0.0; self.joints()];
+        self.torques(t, &refs, &state.q, &state.v, &forces, &mut torque);
+        state.torque = torque;
+        state.contraction = 1.0;
+        Ok(())
     }
 
-    #[inline(always)]
+    /// Adds the held tip-deflection shape of `amplitude` (m) to the links'
+    /// deflections of `state` (the dashboard's kick).
+    pub fn perturb(&self, state: &mut State, amplitude: f64) -> Result<(), ModelError> {
+        let shape = model::tip_deflection_shape(&self.arm, amplitude)?;
+        add_link_shape(&self.model, &shape, &mut state.q);
+        self.settle(state)
+    }
+
     fn torques(&self, t: f64, refs: &Refs, q: &[f64], v: &[f64], forces: &[f64], out: &mut [f64]) {
         for (j, x) in out.iter_mut().enumerate() {
             *x = if self.model.prescribed() > 0 {
@@ -530,6 +566,21 @@ impl NonlinearSim {
         sim.record(&state, &mut out);
         sim.advance(&mut state, samples - 1, &mut out)?;
         Ok(out)
+    }
+}
+
+/// Adds a straight-arm nodal field `(y, y')` per link node (the linear
+/// model's clamped-free shape) to the link-frame deflections in `q`: each
+/// link's deflection relative to the tangent at its root.
+fn add_link_shape(model: &Nonlinear, shape: &[Vec<(f64, f64)>], q: &mut [f64]) {
+    for (i, body) in model.bodies.iter().enumerate() {
+        let (y0, s0) = shape[i][0];
+        let h = body.length / (body.dofs / 2) as f64;
+        for (node, (y, s)) in shape[i].iter().enumerate().skip(1) {
+            let x = node as f64 * h;
+            q[body.offset + 2 * node - 2] += y - y0 - x * s0;
+            q[body.offset + 2 * node - 1] += s - s0;
+        }
     }
 }
 

@@ -7,6 +7,7 @@ use nalgebra::DVector;
 use crate::config::{ModelKind, Scenario};
 use crate::modal::Mode;
 use crate::model::{Arm, BoundaryCondition, Damping, Payload, Structural};
+use crate::nonlinear::{NonlinearSim, State};
 use crate::paper_modal::ModalTerm;
 use crate::signal::{self, Peak};
 use crate::sim::{Derivative, Excitation, Quantity, Response, Simulator, Stepper};
@@ -36,6 +37,8 @@ pub enum View {
 pub enum Source {
     /// The finite element model, stepped exactly.
     Fem { sim: Box<Simulator>, stepper: Stepper },
+    /// The large-motion floating-frame model, stepped implicitly.
+    Nonlinear { sim: Box<NonlinearSim>, state: Box<State> },
     /// The paper's tables (physics.md §5): closed-form curves that restart
     /// at sample `origin` (a kick restarts them).
     Modal {
@@ -62,6 +65,9 @@ pub struct Panel {
     pub peaks: Vec<Peak>,
     /// First flexible mode shapes, normalised to a peak of 1: `(x, y)`.
     pub mode_shapes: Vec<(f64, Vec<(f64, f64)>)>,
+    /// Nonlinear model: `shape` holds the nodes in the plane `(x, z)` at
+    /// true scale, and these are the joints among them.
+    pub planar_joints: Option<Vec<usize>>,
 }
 
 impl Panel {
@@ -90,6 +96,22 @@ impl Panel {
                     Vec::new(),
                 )
             }
+            ModelKind::Nonlinear { options, moves } => {
+                let sim = NonlinearSim::new(arm, bc, options, moves, s.excitation, s.sample_interval)
+                    .map_err(|e| e.to_string())?;
+                let state = sim.initial_state().map_err(|e| e.to_string())?;
+                let modes = sim.modes().map_err(|e| e.to_string())?;
+                let k = sim.joints();
+                (
+                    Source::Nonlinear {
+                        sim: Box::new(sim),
+                        state: Box::new(state),
+                    },
+                    k,
+                    modes,
+                    Vec::new(),
+                )
+            }
             ModelKind::Linear => {
                 let sim = Simulator::new(arm, bc, s.sample_interval).map_err(|e| e.to_string())?;
                 let stepper = sim.start(&s.excitation).map_err(|e| e.to_string())?;
@@ -105,8 +127,14 @@ impl Panel {
                 )
             }
         };
+        let mut history = Response::new(bc, joints, window + window / 8);
+        if let Source::Nonlinear { sim, state } = &source {
+            history = sim.response(window + window / 8);
+            sim.record(state, &mut history);
+        }
         let mut p = Panel {
-            history: Response::new(bc, joints, window + window / 8),
+            planar_joints: None,
+            history,
             modes,
             mode_shapes: shapes,
             source,
@@ -122,6 +150,7 @@ impl Panel {
     pub fn bc(&self) -> BoundaryCondition {
         match &self.source {
             Source::Fem { sim, .. } => sim.bc(),
+            Source::Nonlinear { sim, .. } => sim.bc(),
             Source::Modal { bc, .. } => *bc,
         }
     }
@@ -130,6 +159,7 @@ impl Panel {
     pub fn next_sample(&self) -> u64 {
         match &self.source {
             Source::Fem { stepper, .. } => stepper.next_sample(),
+            Source::Nonlinear { state, .. } => state.sample + 1,
             Source::Modal { next, .. } => *next,
         }
     }
@@ -151,6 +181,11 @@ impl Panel {
                     .map(|(x, y)| (*x, *y))
                     .collect()
             }
+            Source::Nonlinear { sim, state } => {
+                let (pts, joints) = sim.model.node_positions(&state.q);
+                self.planar_joints = Some(joints);
+                pts
+            }
             // The tables describe no arm.
             Source::Modal { .. } => Vec::new(),
         };
@@ -164,6 +199,12 @@ impl Panel {
         match &mut self.source {
             Source::Fem { sim, stepper } => {
                 if let Err(e) = stepper.advance(sim, count, &mut self.history) {
+                    self.diverged = Some(e.to_string());
+                    return;
+                }
+            }
+            Source::Nonlinear { sim, state } => {
+                if let Err(e) = sim.advance(state, count, &mut self.history) {
                     self.diverged = Some(e.to_string());
                     return;
                 }
@@ -393,6 +434,30 @@ impl App {
                 "the paper's modal model has no payload or damping to change (its tables are fixed)".into();
             return;
         }
+        if let ModelKind::Nonlinear { options, moves } = &self.scenario.model {
+            for p in &mut self.panels {
+                if let Source::Nonlinear { sim, state } = &mut p.source {
+                    let rebuilt = NonlinearSim::new(&arm, sim.bc(), options, moves, self.scenario.excitation, sim.dt())
+                        .and_then(|new| new.settle(state).map(|_| new))
+                        .and_then(|new| new.modes().map(|m| (new, m)));
+                    match rebuilt {
+                        Ok((new, modes)) => {
+                            **sim = new;
+                            p.modes = modes;
+                        }
+                        Err(e) => {
+                            self.status = format!("cannot rebuild the model: {e}");
+                            return;
+                        }
+                    }
+                }
+                p.update_shape();
+            }
+            self.arm = arm;
+            self.after_model_change();
+            self.refresh_derived();
+            return;
+        }
         let mut panels = Vec::new();
         for p in &self.panels {
             match Simulator::new(&arm, p.bc(), self.dt()) {
@@ -548,6 +613,15 @@ impl App {
         for p in &mut self.panels {
             match &mut p.source {
                 Source::Modal { origin, next, .. } => *origin = *next,
+                Source::Nonlinear { sim, state } => {
+                    let amplitude = match ex {
+                        Excitation::TipDeflection { amplitude } => amplitude,
+                        _ => crate::config::defaults::AMPLITUDE,
+                    };
+                    if let Err(e) = sim.perturb(state, amplitude) {
+                        self.status = format!("kick: {e}");
+                    }
+                }
                 Source::Fem { sim, stepper } => match ex {
                     Excitation::TorquePulse {
                         joint,
