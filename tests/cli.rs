@@ -254,7 +254,7 @@ fn statespace_json_dimensions() {
 
 #[test]
 fn check_describes_the_shipped_configs() {
-    for f in ["configs/default.toml", "configs/single-link.toml"] {
+    for f in ["configs/default.toml", "configs/single-link.toml", "configs/nonlinear-move.toml"] {
         let o = flexarm(&["check", f]);
         assert!(o.status.success(), "{f}: {}", stderr(&o));
         assert!(String::from_utf8_lossy(&o.stdout).contains("valid scenario"));
@@ -275,4 +275,54 @@ fn dashboard_without_a_terminal_points_to_the_headless_commands() {
     let o = flexarm(&["tui", "--print-settings"]);
     assert!(o.status.success());
     assert!(String::from_utf8_lossy(&o.stdout).contains("[keys]"));
+}
+
+/// The nonlinear model's keys: bad moves, negative servo gains, an unknown
+/// model kind, and its keys used with the linear model.
+#[test]
+fn nonlinear_scenario_errors() {
+    let nl = "model = \"nonlinear\"\n[[link]]\n[[joint]]\n";
+    let mv = |body: &str| format!("{nl}[[move]]\njoint = 1\nto = 1.0\n{body}\n");
+    rejects(&mv("duration = 0.0"), &["move[1].duration", "0", "> 0"]);
+    rejects(&mv("duration = -1.0"), &["move[1].duration"]);
+    rejects(&mv("duration = 1.0\nprofile = \"linear\""), &["move[1].profile", "cycloidal"]);
+    rejects(&format!("{nl}[[move]]\njoint = 2\nto = 1.0\nduration = 1.0\n"), &["move[1].joint", "1 to 1"]);
+    rejects(&format!("{}[[move]]\njoint = 1\nfrom = 0.3\nto = 0.0\nstart = 0.5\nduration = 1.0\n", mv("duration = 1.0")), &["move[2]"]);
+    rejects(&format!("{nl}servo_kp = -1.0\n"), &["joint[1].servo_kp", "-1", ">= 0"]);
+    rejects(&format!("{nl}servo_kd = nan\n"), &["joint[1].servo_kd"]);
+    rejects("model = \"floppy\"\n", &["model", "floppy", "linear, nonlinear, modal"]);
+    rejects("[[link]]\n[[joint]]\nservo_kp = 1.0\n", &["servo", "nonlinear"]);
+    rejects("[[link]]\n[[move]]\njoint = 1\nto = 1\nduration = 1\n", &["move", "nonlinear"]);
+    rejects("[excitation]\nkind = \"initial-state\"\n", &["initial-state", "nonlinear"]);
+    rejects(
+        &format!("{nl}[excitation]\nkind = \"initial-state\"\njoint_angles = [0.1, 0.2]\n"),
+        &["excitation.joint_angles", "one value per joint"],
+    );
+}
+
+/// The nonlinear scenario runs headless: `modes` is the linearisation about
+/// the initial pose (the straight pose of this file: the linear model's
+/// 1.86 Hz), `run` writes the tip positions before `energy`.
+#[test]
+fn nonlinear_scenario_runs_headless() {
+    let o = flexarm(&["modes", "--config", "configs/nonlinear-move.toml", "--json"]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    let f1 = v["clamped_free"]["modes"][0]["frequency_hz"].as_f64().unwrap();
+    assert!((f1 - 1.8569).abs() < 1e-3, "{f1}");
+    let d = tempdir();
+    let o = flexarm(&[
+        "run",
+        "--config",
+        "configs/nonlinear-move.toml",
+        "--set",
+        "simulation.duration=1",
+        "--out",
+        d.path().to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let csv = std::fs::read_to_string(d.path().join("pinned-free.csv")).unwrap();
+    let header = csv.lines().next().unwrap();
+    assert!(header.ends_with("torque3,x1,z1,x2,z2,x3,z3,energy"), "{header}");
+    assert_eq!(csv.lines().count(), 1002);
 }
