@@ -27,7 +27,11 @@ pub enum ModelError {
     #[error("simulation diverged: {what} is not finite at t = {time} s")]
     NonFinite { what: String, time: f64 },
     #[error("move {index}: joint {joint} does not exist (the arm has {joints} joints)")]
-    MoveJoint { index: usize, joint: usize, joints: usize },
+    MoveJoint {
+        index: usize,
+        joint: usize,
+        joints: usize,
+    },
     #[error("move {index}: {key} = {value} is out of range, allowed {allowed}")]
     Move {
         index: usize,

@@ -112,7 +112,13 @@ pub fn modal_basis(sys: &SecondOrder) -> Result<ModalBasis, ModelError> {
     let omega: Vec<f64> = lambda
         .iter()
         .enumerate()
-        .map(|(c, l)| if c < sys.rigid_modes { 0.0 } else { l.max(0.0).sqrt() })
+        .map(|(c, l)| {
+            if c < sys.rigid_modes {
+                0.0
+            } else {
+                l.max(0.0).sqrt()
+            }
+        })
         .collect();
     // C_hub = sum_j b_j r_j r_j^T over the joints the model leaves free, so
     // Phi^T C_hub Phi = F F^T with F_j = sqrt(b_j) Phi^T r_j.

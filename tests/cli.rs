@@ -254,7 +254,11 @@ fn statespace_json_dimensions() {
 
 #[test]
 fn check_describes_the_shipped_configs() {
-    for f in ["configs/default.toml", "configs/single-link.toml", "configs/nonlinear-move.toml"] {
+    for f in [
+        "configs/default.toml",
+        "configs/single-link.toml",
+        "configs/nonlinear-move.toml",
+    ] {
         let o = flexarm(&["check", f]);
         assert!(o.status.success(), "{f}: {}", stderr(&o));
         assert!(String::from_utf8_lossy(&o.stdout).contains("valid scenario"));
@@ -285,15 +289,39 @@ fn nonlinear_scenario_errors() {
     let mv = |body: &str| format!("{nl}[[move]]\njoint = 1\nto = 1.0\n{body}\n");
     rejects(&mv("duration = 0.0"), &["move[1].duration", "0", "> 0"]);
     rejects(&mv("duration = -1.0"), &["move[1].duration"]);
-    rejects(&mv("duration = 1.0\nprofile = \"linear\""), &["move[1].profile", "cycloidal"]);
-    rejects(&format!("{nl}[[move]]\njoint = 2\nto = 1.0\nduration = 1.0\n"), &["move[1].joint", "1 to 1"]);
-    rejects(&format!("{}[[move]]\njoint = 1\nfrom = 0.3\nto = 0.0\nstart = 0.5\nduration = 1.0\n", mv("duration = 1.0")), &["move[2]"]);
-    rejects(&format!("{nl}servo_kp = -1.0\n"), &["joint[1].servo_kp", "-1", ">= 0"]);
+    rejects(
+        &mv("duration = 1.0\nprofile = \"linear\""),
+        &["move[1].profile", "cycloidal"],
+    );
+    rejects(
+        &format!("{nl}[[move]]\njoint = 2\nto = 1.0\nduration = 1.0\n"),
+        &["move[1].joint", "1 to 1"],
+    );
+    rejects(
+        &format!(
+            "{}[[move]]\njoint = 1\nfrom = 0.3\nto = 0.0\nstart = 0.5\nduration = 1.0\n",
+            mv("duration = 1.0")
+        ),
+        &["move[2]"],
+    );
+    rejects(
+        &format!("{nl}servo_kp = -1.0\n"),
+        &["joint[1].servo_kp", "-1", ">= 0"],
+    );
     rejects(&format!("{nl}servo_kd = nan\n"), &["joint[1].servo_kd"]);
-    rejects("model = \"floppy\"\n", &["model", "floppy", "linear, nonlinear, modal"]);
+    rejects(
+        "model = \"floppy\"\n",
+        &["model", "floppy", "linear, nonlinear, modal"],
+    );
     rejects("[[link]]\n[[joint]]\nservo_kp = 1.0\n", &["servo", "nonlinear"]);
-    rejects("[[link]]\n[[move]]\njoint = 1\nto = 1\nduration = 1\n", &["move", "nonlinear"]);
-    rejects("[excitation]\nkind = \"initial-state\"\n", &["initial-state", "nonlinear"]);
+    rejects(
+        "[[link]]\n[[move]]\njoint = 1\nto = 1\nduration = 1\n",
+        &["move", "nonlinear"],
+    );
+    rejects(
+        "[excitation]\nkind = \"initial-state\"\n",
+        &["initial-state", "nonlinear"],
+    );
     rejects(
         &format!("{nl}[excitation]\nkind = \"initial-state\"\njoint_angles = [0.1, 0.2]\n"),
         &["excitation.joint_angles", "one value per joint"],

@@ -2,13 +2,15 @@
 //! closed-form rotating-beam results and against an independent rigid
 //! three-link model written here.
 
+#![allow(clippy::needless_range_loop)] // the rigid reference model indexes its 3x3 matrices
+
 mod common;
 
 use flexarm::config::Scenario;
 use flexarm::modal::modal_basis;
 use flexarm::model::{second_order, Arm, BoundaryCondition, Damping, Link, Payload, Section, Structural};
 use flexarm::nonlinear::{Command, Move, Nonlinear, NonlinearSim, Options, Profile, Servo, Spin};
-use flexarm::sim::{Derivative, Excitation, Quantity, Response, Simulator};
+use flexarm::sim::{Derivative, Excitation, Quantity, Simulator};
 use std::f64::consts::PI;
 
 fn undamped(mut arm: Arm) -> Arm {
@@ -36,7 +38,17 @@ fn deviation(a: &[f64], b: &[f64]) -> f64 {
 fn linearisation_reproduces_the_linear_frequencies() {
     let arms = [
         default_arm(),
-        common::single_link(0.5, 12, 2e-4, Payload { enabled: true, mass: 0.05, inertia: 1e-5 }, common::undamped()),
+        common::single_link(
+            0.5,
+            12,
+            2e-4,
+            Payload {
+                enabled: true,
+                mass: 0.05,
+                inertia: 1e-5,
+            },
+            common::undamped(),
+        ),
         common::three_link(4, common::undamped()),
     ];
     for arm in &arms {
@@ -73,7 +85,10 @@ fn small_motion_matches_the_linear_model() {
     let mut arm = default_arm();
     arm.damping = Damping {
         enabled: true,
-        structural: Structural::Rayleigh { alpha: 0.0, beta: 1e-5 },
+        structural: Structural::Rayleigh {
+            alpha: 0.0,
+            beta: 1e-5,
+        },
     };
     let excitation = Excitation::TipDeflection { amplitude: 1e-4 };
     let (dt, samples) = (2.5e-5, 20_001);
@@ -82,15 +97,24 @@ fn small_motion_matches_the_linear_model() {
             .unwrap()
             .run(samples)
             .unwrap();
-        let lin = Simulator::new(&arm, bc, dt).unwrap().run(&excitation, samples).unwrap();
+        let lin = Simulator::new(&arm, bc, dt)
+            .unwrap()
+            .run(&excitation, samples)
+            .unwrap();
         for j in 0..3 {
             for q in [Quantity::ElasticDeflection, Quantity::AbsoluteDisplacement] {
-                let d = deviation(nl.signal(j, q, Derivative::Position), lin.signal(j, q, Derivative::Position));
+                let d = deviation(
+                    nl.signal(j, q, Derivative::Position),
+                    lin.signal(j, q, Derivative::Position),
+                );
                 assert!(d < 1e-3, "{bc} joint {} {q:?}: {d:e}", j + 1);
             }
             if bc == BoundaryCondition::PinnedFree {
                 let q = Quantity::JointAngle;
-                let d = deviation(nl.signal(j, q, Derivative::Position), lin.signal(j, q, Derivative::Position));
+                let d = deviation(
+                    nl.signal(j, q, Derivative::Position),
+                    lin.signal(j, q, Derivative::Position),
+                );
                 assert!(d < 1e-3, "{bc} joint {} angle: {d:e}", j + 1);
             }
         }
@@ -108,10 +132,17 @@ fn free_motion_conserves_energy() {
         angles: [0.3, -0.5, 0.8],
         velocities: [4.0, 0.0, -4.0],
     };
-    let r = NonlinearSim::new(&arm, BoundaryCondition::PinnedFree, &Options::open_loop(3), &[], excitation, 1e-3)
-        .unwrap()
-        .run(10_001)
-        .unwrap();
+    let r = NonlinearSim::new(
+        &arm,
+        BoundaryCondition::PinnedFree,
+        &Options::open_loop(3),
+        &[],
+        excitation,
+        1e-3,
+    )
+    .unwrap()
+    .run(10_001)
+    .unwrap();
     let e0 = r.energy[0];
     let drift = r.energy.iter().map(|e| (e - e0).abs()).fold(0.0, f64::max) / e0;
     assert!(drift < 1e-5, "energy drift {drift:e} of {e0} J");
@@ -181,7 +212,9 @@ impl Rigid {
         add_point(self.point[1], jac(1, self.length[1]));
         add_point(self.point[2], jac(2, self.length[2]));
         for i in 0..3 {
-            let inertia = self.mass[i] * self.length[i].powi(2) / 12.0 + self.rotor[i] + if i == 2 { self.tip_inertia } else { 0.0 };
+            let inertia = self.mass[i] * self.length[i].powi(2) / 12.0
+                + self.rotor[i]
+                + if i == 2 { self.tip_inertia } else { 0.0 };
             // Angular velocity of link i is sum_{j <= i} theta_j'.
             for a in 0..=i {
                 for b in 0..=i {
@@ -273,11 +306,21 @@ fn stiff_links_match_an_independent_rigid_model() {
     )
     .unwrap();
     let (angles, rates) = ([0.2, 0.9, -0.6], [1.5, -1.0, 2.0]);
-    let excitation = Excitation::InitialState { angles, velocities: rates };
-    let r = NonlinearSim::new(&arm, BoundaryCondition::PinnedFree, &Options::open_loop(3), &[], excitation, 1e-3)
-        .unwrap()
-        .run(2001)
-        .unwrap();
+    let excitation = Excitation::InitialState {
+        angles,
+        velocities: rates,
+    };
+    let r = NonlinearSim::new(
+        &arm,
+        BoundaryCondition::PinnedFree,
+        &Options::open_loop(3),
+        &[],
+        excitation,
+        1e-3,
+    )
+    .unwrap()
+    .run(2001)
+    .unwrap();
     let rigid = Rigid::of(&arm).run(angles, rates, 1e-4, 20_000, 10);
     let mut worst = 0.0f64;
     for (k, th) in rigid.iter().enumerate() {
@@ -288,7 +331,11 @@ fn stiff_links_match_an_independent_rigid_model() {
     assert!(worst < 1e-4, "joint angles differ by {worst:e} rad");
     // And the motion is not small: joint 3 swings by more than 1 rad.
     let th3 = r.signal(2, Quantity::JointAngle, Derivative::Position);
-    assert!(th3.iter().fold(f64::NEG_INFINITY, |m, x| m.max(*x)) - th3.iter().fold(f64::INFINITY, |m, x| m.min(*x)) > 1.0);
+    assert!(
+        th3.iter().fold(f64::NEG_INFINITY, |m, x| m.max(*x))
+            - th3.iter().fold(f64::INFINITY, |m, x| m.min(*x))
+            > 1.0
+    );
 }
 
 /// A single 0.5 m steel strip spun up by its hub (clamped-free: hub angle
@@ -322,12 +369,20 @@ fn spin_up_stays_bounded_by_centrifugal_stiffening() {
     assert!(spin > 1.4 * omega1);
     let command = |stiffening: bool| {
         let c = Command::hold(vec![0.0])
-            .with_spin(Spin { joint: 0, delta: spin, start: 0.0, duration: 2.0 })
+            .with_spin(Spin {
+                joint: 0,
+                delta: spin,
+                start: 0.0,
+                duration: 2.0,
+            })
             .unwrap();
         NonlinearSim::with_command(
             &arm,
             BoundaryCondition::ClampedFree,
-            &Options { servo: vec![Servo::default()], stiffening },
+            &Options {
+                servo: vec![Servo::default()],
+                stiffening,
+            },
             c,
             Excitation::None,
             1e-3,
@@ -350,7 +405,10 @@ fn spin_up_stays_bounded_by_centrifugal_stiffening() {
     let spectrum = flexarm::signal::amplitude_spectrum(after, 1e-3).unwrap();
     let f = spectrum.peaks(1, 0.0)[0].frequency_hz;
     let expected = (6.4495f64.powi(2) - 25.0).sqrt() * unit / (2.0 * PI);
-    assert!(((f - expected) / expected).abs() < 0.01, "{f} Hz vs rotating-beam {expected} Hz");
+    assert!(
+        ((f - expected) / expected).abs() < 0.01,
+        "{f} Hz vs rotating-beam {expected} Hz"
+    );
     // Without the stiffening term the rotating beam is unstable.
     let unstiffened = command(false).run(30_001);
     let diverged = match unstiffened {
@@ -388,13 +446,23 @@ fn dominant(x: &[f64], dt: f64) -> f64 {
 #[test]
 fn rest_to_rest_move_leaves_residual_vibration_at_the_linearised_frequency() {
     let arm = undamped(default_arm());
-    let mv = Move { joint: 0, from: 0.0, to: 1.0, start: 0.0, duration: 1.0, profile: Profile::Cycloidal };
+    let mv = Move {
+        joint: 0,
+        from: 0.0,
+        to: 1.0,
+        start: 0.0,
+        duration: 1.0,
+        profile: Profile::Cycloidal,
+    };
     for bc in BoundaryCondition::BOTH {
         let servo = match bc {
             BoundaryCondition::PinnedFree => servos(),
             BoundaryCondition::ClampedFree => vec![Servo::default(); 3],
         };
-        let options = Options { servo, stiffening: true };
+        let options = Options {
+            servo,
+            stiffening: true,
+        };
         let sim = NonlinearSim::new(&arm, bc, &options, &[mv], Excitation::None, 1e-3).unwrap();
         let r = sim.run(21_001).unwrap();
         let w = r.signal(2, Quantity::ElasticDeflection, Derivative::Position);
@@ -414,7 +482,10 @@ fn rest_to_rest_move_leaves_residual_vibration_at_the_linearised_frequency() {
             .filter(|f| *f > 0.01)
             .min_by(|a, b| (a - f).abs().total_cmp(&(b - f).abs()))
             .unwrap();
-        assert!(((f - nearest) / nearest).abs() < 0.01, "{bc}: ringing at {f} Hz, linearised {nearest} Hz");
+        assert!(
+            ((f - nearest) / nearest).abs() < 0.01,
+            "{bc}: ringing at {f} Hz, linearised {nearest} Hz"
+        );
         if bc == BoundaryCondition::ClampedFree {
             // The first cantilever mode: 1.86 Hz for the default arm.
             assert!((nearest / (omega[0] / (2.0 * PI)) - 1.0).abs() < 1e-6);
@@ -422,7 +493,11 @@ fn rest_to_rest_move_leaves_residual_vibration_at_the_linearised_frequency() {
         // The joint reaches its target (the PD servo of pinned-free settles
         // within a few of its periods).
         let th = r.signal(0, Quantity::JointAngle, Derivative::Position);
-        assert!((th[6_000] - 1.0).abs() < 1e-2, "{bc}: joint 1 at {} rad at 6 s", th[6_000]);
+        assert!(
+            (th[6_000] - 1.0).abs() < 1e-2,
+            "{bc}: joint 1 at {} rad at 6 s",
+            th[6_000]
+        );
     }
 }
 
@@ -433,9 +508,19 @@ fn rest_to_rest_move_leaves_residual_vibration_at_the_linearised_frequency() {
 #[test]
 fn outputs_are_consistent() {
     let arm = undamped(default_arm());
-    let excitation = Excitation::InitialState { angles: [0.4, -0.3, 0.5], velocities: [2.0, 0.5, -1.0] };
-    let mut sim =
-        NonlinearSim::new(&arm, BoundaryCondition::PinnedFree, &Options::open_loop(3), &[], excitation, 1e-3).unwrap();
+    let excitation = Excitation::InitialState {
+        angles: [0.4, -0.3, 0.5],
+        velocities: [2.0, 0.5, -1.0],
+    };
+    let mut sim = NonlinearSim::new(
+        &arm,
+        BoundaryCondition::PinnedFree,
+        &Options::open_loop(3),
+        &[],
+        excitation,
+        1e-3,
+    )
+    .unwrap();
     let mut state = sim.initial_state().unwrap();
     let mut r = sim.response(2001);
     sim.record(&state, &mut r);
@@ -457,6 +542,9 @@ fn outputs_are_consistent() {
         let reach = (x1[k] * x1[k] + z1[k] * z1[k]).sqrt();
         assert!((reach - 0.4).abs() < 1e-3, "link 1 reach {reach}");
     }
-    assert_eq!(&r.names[r.names.len() - 6..], ["x1", "z1", "x2", "z2", "x3", "z3"]);
+    assert_eq!(
+        &r.names[r.names.len() - 6..],
+        ["x1", "z1", "x2", "z2", "x3", "z3"]
+    );
     assert_eq!(r.len(), 2001);
 }

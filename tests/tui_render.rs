@@ -169,3 +169,29 @@ fn readme_lists_every_action_of_the_key_table() {
         assert!(readme.contains(b.help), "README key table lacks `{}`", b.help);
     }
 }
+
+/// The nonlinear scenario in the dashboard: both columns draw the arm in
+/// the plane at true scale, and after the 2 s commanded move joint 3's tip
+/// has left the straight line (the drawing follows the large motion).
+#[test]
+fn nonlinear_scenario_draws_the_arm_in_the_plane() {
+    let text = std::fs::read_to_string("configs/nonlinear-move.toml").unwrap();
+    let s = Scenario::parse(&text, "configs/nonlinear-move.toml", &[]).unwrap();
+    let mut a = App::with_defaults(s).unwrap();
+    a.step_samples(3000);
+    let screen = screen(&a, 120, 40);
+    assert_eq!(
+        screen.matches("arm in the plane, true scale").count(),
+        2,
+        "{screen}"
+    );
+    for p in &a.panels {
+        let (x, z) = p.history.tip_position(2).unwrap();
+        let (xe, ze) = (*x.last().unwrap(), *z.last().unwrap());
+        // Commanded pose: 1, -0.8, 0.6 rad; the tip is far off the x axis.
+        assert!(ze > 0.5 && xe < 0.9, "{:?} tip at ({xe}, {ze})", p.bc());
+    }
+    a.apply(Action::TogglePayload);
+    a.step_samples(100);
+    assert!(a.panels.iter().all(|p| p.diverged.is_none()));
+}

@@ -6,8 +6,8 @@ use crate::error::ModelError;
 use crate::export::plots::{Figure, Series};
 use crate::modal::{modal_basis, Mode};
 use crate::model::{second_order, Arm, BoundaryCondition, Link};
-use crate::sim::{Derivative, Quantity, Response, Simulator};
 use crate::nonlinear::NonlinearSim;
+use crate::sim::{Derivative, Quantity, Response, Simulator};
 use crate::{paper_modal, signal};
 
 /// One boundary condition solved.

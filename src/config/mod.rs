@@ -10,8 +10,8 @@ use std::path::Path;
 
 use serde::Deserialize;
 
-use crate::model::{Arm, Damping, Joint, Link, Payload, Section, Structural};
 use crate::error::ModelError;
+use crate::model::{Arm, Damping, Joint, Link, Payload, Section, Structural};
 use crate::sim::Excitation;
 
 /// The built-in default scenario (`configs/default.toml`).
@@ -208,7 +208,13 @@ pub mod defaults {
 }
 
 /// The excitation kinds accepted in `[excitation] kind`.
-pub const EXCITATION_KINDS: [&str; 5] = ["tip-deflection", "torque-pulse", "torque-step", "initial-state", "none"];
+pub const EXCITATION_KINDS: [&str; 5] = [
+    "tip-deflection",
+    "torque-pulse",
+    "torque-step",
+    "initial-state",
+    "none",
+];
 
 /// A validated scenario.
 #[derive(Debug, Clone, PartialEq)]
@@ -459,10 +465,16 @@ impl Scenario {
         let arm = Arm::new(links, joints, payload, damping)
             .map_err(|e| v.invalid("arm", String::new(), &e.to_string()))?;
         let kind = raw.model.as_deref().unwrap_or("linear");
-        let servo_keys = raw_joints.iter().any(|j| j.servo_kp.is_some() || j.servo_kd.is_some());
+        let servo_keys = raw_joints
+            .iter()
+            .any(|j| j.servo_kp.is_some() || j.servo_kd.is_some());
         if kind != "nonlinear" {
             if raw.moves.is_some() {
-                return Err(v.invalid("move", "[[move]] tables".into(), "only with model = \"nonlinear\""));
+                return Err(v.invalid(
+                    "move",
+                    "[[move]] tables".into(),
+                    "only with model = \"nonlinear\"",
+                ));
             }
             if servo_keys {
                 return Err(v.invalid(
@@ -490,14 +502,22 @@ impl Scenario {
                     });
                 }
                 let moves = parse_moves(&v, raw.moves.unwrap_or_default(), arm.joint_count())?;
-                crate::nonlinear::Command::for_excitation(arm.joint_count(), &excitation, &moves).map_err(|e| match e {
-                    ModelError::Move { index, key, value, allowed } => {
-                        v.invalid(&format!("move[{index}].{key}"), fmt_f(value), allowed)
-                    }
-                    other => v.invalid("move", String::new(), &other.to_string()),
-                })?;
+                crate::nonlinear::Command::for_excitation(arm.joint_count(), &excitation, &moves).map_err(
+                    |e| match e {
+                        ModelError::Move {
+                            index,
+                            key,
+                            value,
+                            allowed,
+                        } => v.invalid(&format!("move[{index}].{key}"), fmt_f(value), allowed),
+                        other => v.invalid("move", String::new(), &other.to_string()),
+                    },
+                )?;
                 ModelKind::Nonlinear {
-                    options: crate::nonlinear::Options { servo, stiffening: true },
+                    options: crate::nonlinear::Options {
+                        servo,
+                        stiffening: true,
+                    },
                     moves,
                 }
             }
@@ -543,20 +563,32 @@ impl Scenario {
     }
 }
 
-fn parse_moves(v: &Validator, raw: Vec<RawMove>, joints: usize) -> Result<Vec<crate::nonlinear::Move>, ConfigError> {
+fn parse_moves(
+    v: &Validator,
+    raw: Vec<RawMove>,
+    joints: usize,
+) -> Result<Vec<crate::nonlinear::Move>, ConfigError> {
     use crate::nonlinear::{motion::PROFILES, Move, Profile};
     let mut out = Vec::new();
     for (i, m) in raw.into_iter().enumerate() {
         let key = |k: &str| format!("move[{}].{k}", i + 1);
         let joint = m.joint.unwrap_or(1);
         if joint < 1 || joint as usize > joints {
-            return Err(v.invalid(&key("joint"), joint.to_string(), &format!("a joint number from 1 to {joints}")));
+            return Err(v.invalid(
+                &key("joint"),
+                joint.to_string(),
+                &format!("a joint number from 1 to {joints}"),
+            ));
         }
         let profile = match m.profile.as_deref().unwrap_or("cycloidal") {
             "cycloidal" => Profile::Cycloidal,
             "quintic" => Profile::Quintic,
             other => {
-                return Err(v.invalid(&key("profile"), format!("\"{other}\""), &format!("one of {}", PROFILES.join(", "))))
+                return Err(v.invalid(
+                    &key("profile"),
+                    format!("\"{other}\""),
+                    &format!("one of {}", PROFILES.join(", ")),
+                ))
             }
         };
         let duration = m
@@ -565,7 +597,10 @@ fn parse_moves(v: &Validator, raw: Vec<RawMove>, joints: usize) -> Result<Vec<cr
         out.push(Move {
             joint: joint as usize - 1,
             from: v.finite(&key("from"), m.from.unwrap_or(0.0))?,
-            to: v.finite(&key("to"), m.to.ok_or_else(|| v.invalid(&key("to"), "missing".into(), "an angle in rad"))?)?,
+            to: v.finite(
+                &key("to"),
+                m.to.ok_or_else(|| v.invalid(&key("to"), "missing".into(), "an angle in rad"))?,
+            )?,
             start: v.non_negative(&key("start"), m.start.unwrap_or(0.0))?,
             duration: v.positive(&key("duration"), duration)?,
             profile,

@@ -32,6 +32,8 @@
 //! iteration matrix is solved by a Schur complement on those few
 //! coordinates ([`solver`]).
 
+#![allow(clippy::needless_range_loop)] // index loops read better in the numerical kernels
+
 pub mod motion;
 pub mod run;
 pub mod solver;
@@ -129,7 +131,13 @@ pub(crate) fn on_deflection(b: &Body, w: &[f64], ew: &mut [f64], kw: &mut [f64])
     let n = w.len();
     ew.iter_mut().for_each(|v| *v = 0.0);
     kw.iter_mut().for_each(|v| *v = 0.0);
-    for (o, (de, dk)) in b.softening_band.diag.iter().zip(&b.stiffness_band.diag).enumerate() {
+    for (o, (de, dk)) in b
+        .softening_band
+        .diag
+        .iter()
+        .zip(&b.stiffness_band.diag)
+        .enumerate()
+    {
         let (lo, off_x, len) = if o >= 3 {
             let off = o - 3;
             (0, off, n.saturating_sub(off))
@@ -418,7 +426,11 @@ impl Nonlinear {
                 Frame {
                     cos,
                     sin,
-                    vel: [cos * vt[0] + sin * vt[1], -sin * vt[0] + cos * vt[1], w + v[is] + v[i]],
+                    vel: [
+                        cos * vt[0] + sin * vt[1],
+                        -sin * vt[0] + cos * vt[1],
+                        w + v[is] + v[i],
+                    ],
                     acc: [
                         cos * at[0] + sin * at[1],
                         -sin * at[0] + cos * at[1],
@@ -441,13 +453,7 @@ impl Nonlinear {
 
     /// Frame twists only (the velocity half of [`Nonlinear::frames`]).
     #[inline(always)]
-    pub(crate) fn frames_velocity(
-        &self,
-        q: &[f64],
-        v: &[f64],
-        rot: &[(f64, f64)],
-        frames: &mut [Frame],
-    ) {
+    pub(crate) fn frames_velocity(&self, q: &[f64], v: &[f64], rot: &[(f64, f64)], frames: &mut [Frame]) {
         for i in 0..self.joints() {
             frames[i].vel = if i == 0 {
                 [0.0, 0.0, v[0]]
@@ -459,7 +465,11 @@ impl Nonlinear {
                 let w = f.vel[2];
                 let vt = [f.vel[0] - w * d, f.vel[1] + w * l + dd];
                 let (cos, sin) = rot[i];
-                [cos * vt[0] + sin * vt[1], -sin * vt[0] + cos * vt[1], w + v[is] + v[i]]
+                [
+                    cos * vt[0] + sin * vt[1],
+                    -sin * vt[0] + cos * vt[1],
+                    w + v[is] + v[i],
+                ]
             };
         }
     }
@@ -502,7 +512,8 @@ impl Nonlinear {
             for j in 0..nd {
                 out_w[j] += body.a[j] * ay + body.b[j] * alpha;
             }
-            let mut fx = body.mass_total * ax - alpha * aw - omega * omega * body.first_moment - 2.0 * omega * awd;
+            let mut fx =
+                body.mass_total * ax - alpha * aw - omega * omega * body.first_moment - 2.0 * omega * awd;
             let mut fy = body.mass_total * ay + alpha * body.first_moment - omega * omega * aw + awdd;
             let mut n = -ax * aw
                 + ay * body.first_moment
@@ -526,6 +537,7 @@ impl Nonlinear {
     }
 
     /// Kinetic energy (with the foreshortening term) and strain energy, J.
+    #[inline(always)]
     pub fn energy(&self, q: &[f64], v: &[f64]) -> (f64, f64) {
         let mut frames = [Frame::default(); crate::model::arm::MAX_LINKS];
         self.frames(q, v, v, &mut frames);
@@ -615,7 +627,8 @@ impl Nonlinear {
         let mut k = self.stiffness_matrix().view((p, p), (n, n)).into_owned();
         let mut c = DMatrix::zeros(self.size, self.size);
         for b in &self.bodies {
-            c.view_mut((b.offset, b.offset), (b.dofs, b.dofs)).copy_from(&b.damping);
+            c.view_mut((b.offset, b.offset), (b.dofs, b.dofs))
+                .copy_from(&b.damping);
         }
         let mut c = c.view((p, p), (n, n)).into_owned();
         if p == 0 {
@@ -624,12 +637,19 @@ impl Nonlinear {
                 c[(j, j)] += s.kd + self.friction[j];
             }
         }
-        let chol = m.cholesky().ok_or(ModelError::MassNotPositiveDefinite("nonlinear mass matrix"))?;
+        let chol = m
+            .cholesky()
+            .ok_or(ModelError::MassNotPositiveDefinite("nonlinear mass matrix"))?;
         let mut a = DMatrix::zeros(2 * n, 2 * n);
         a.view_mut((0, n), (n, n)).fill_with_identity();
         a.view_mut((n, 0), (n, n)).copy_from(&(-chol.solve(&k)));
         a.view_mut((n, n), (n, n)).copy_from(&(-chol.solve(&c)));
-        let mut lambda: Vec<_> = a.complex_eigenvalues().iter().copied().filter(|l| l.im >= 0.0).collect();
+        let mut lambda: Vec<_> = a
+            .complex_eigenvalues()
+            .iter()
+            .copied()
+            .filter(|l| l.im >= 0.0)
+            .collect();
         lambda.sort_by(|x, y| x.norm().total_cmp(&y.norm()));
         Ok(lambda)
     }
@@ -658,6 +678,7 @@ impl Nonlinear {
     /// Tip positions `(x_i, z_i)` of every link in the plane, with their
     /// velocities and accelerations (`x` along the straight arm at zero
     /// joint angles).
+    #[inline(always)]
     pub fn tip_motion(&self, q: &[f64], v: &[f64], a: &[f64]) -> Vec<[[f64; 2]; 3]> {
         let mut frames = [Frame::default(); crate::model::arm::MAX_LINKS];
         self.frames(q, v, a, &mut frames);
@@ -742,4 +763,3 @@ pub(crate) fn gemv_slice(data: &[f64], n: usize, x: &[f64], y: &mut [f64], beta:
         }
     }
 }
-

@@ -78,15 +78,29 @@ impl Command {
         for (i, m) in moves.iter().enumerate() {
             let index = i + 1;
             if m.joint >= k {
-                return Err(ModelError::MoveJoint { index, joint: m.joint + 1, joints: k });
+                return Err(ModelError::MoveJoint {
+                    index,
+                    joint: m.joint + 1,
+                    joints: k,
+                });
             }
             for (what, v) in [("from", m.from), ("to", m.to)] {
                 if !v.is_finite() {
-                    return Err(ModelError::Move { index, key: what, value: v, allowed: "a finite angle (rad)" });
+                    return Err(ModelError::Move {
+                        index,
+                        key: what,
+                        value: v,
+                        allowed: "a finite angle (rad)",
+                    });
                 }
             }
             if !(m.start.is_finite() && m.start >= 0.0) {
-                return Err(ModelError::Move { index, key: "start", value: m.start, allowed: "a time >= 0 s" });
+                return Err(ModelError::Move {
+                    index,
+                    key: "start",
+                    value: m.start,
+                    allowed: "a time >= 0 s",
+                });
             }
             if !(m.duration.is_finite() && m.duration > 0.0) {
                 return Err(ModelError::Move {
@@ -126,7 +140,10 @@ impl Command {
         Ok(Command {
             initial,
             rate,
-            moves: per.into_iter().map(|l| l.into_iter().map(|(_, m)| m).collect()).collect(),
+            moves: per
+                .into_iter()
+                .map(|l| l.into_iter().map(|(_, m)| m).collect())
+                .collect(),
             spins: Vec::new(),
         })
     }
@@ -140,7 +157,8 @@ impl Command {
                 joints: self.initial.len(),
             });
         }
-        if !(spin.duration.is_finite() && spin.duration > 0.0 && spin.start >= 0.0 && spin.delta.is_finite()) {
+        if !(spin.duration.is_finite() && spin.duration > 0.0 && spin.start >= 0.0 && spin.delta.is_finite())
+        {
             return Err(ModelError::Move {
                 index: 1,
                 key: "duration",
@@ -155,7 +173,11 @@ impl Command {
     /// The command of a scenario: the initial pose and rates of an
     /// `initial-state` excitation, else each joint at the `from` of its
     /// first move (or 0), then the moves.
-    pub fn for_excitation(joints: usize, excitation: &Excitation, moves: &[Move]) -> Result<Self, ModelError> {
+    pub fn for_excitation(
+        joints: usize,
+        excitation: &Excitation,
+        moves: &[Move],
+    ) -> Result<Self, ModelError> {
         let (initial, rate) = match *excitation {
             Excitation::InitialState { angles, velocities } => {
                 (angles[..joints].to_vec(), velocities[..joints].to_vec())
@@ -174,7 +196,11 @@ impl Command {
         for (j, x) in initial.iter().chain(&rate).enumerate() {
             if !x.is_finite() {
                 return Err(ModelError::OutOfRange {
-                    what: if j < joints { "initial joint angle" } else { "initial joint velocity" },
+                    what: if j < joints {
+                        "initial joint angle"
+                    } else {
+                        "initial joint velocity"
+                    },
                     index: j % joints + 1,
                     value: *x,
                     allowed: "a finite number",
@@ -187,7 +213,12 @@ impl Command {
     /// Joint angles held where they are, no moves.
     pub fn hold(initial: Vec<f64>) -> Self {
         let k = initial.len();
-        Command { initial, rate: vec![0.0; k], moves: vec![Vec::new(); k], spins: Vec::new() }
+        Command {
+            initial,
+            rate: vec![0.0; k],
+            moves: vec![Vec::new(); k],
+            spins: Vec::new(),
+        }
     }
 
     pub fn initial(&self) -> &[f64] {
@@ -266,7 +297,14 @@ mod tests {
 
     #[test]
     fn moves_chain_and_hold() {
-        let mv = |from, to, start| Move { joint: 0, from, to, start, duration: 1.0, profile: Profile::Cycloidal };
+        let mv = |from, to, start| Move {
+            joint: 0,
+            from,
+            to,
+            start,
+            duration: 1.0,
+            profile: Profile::Cycloidal,
+        };
         let c = Command::new(vec![0.2], vec![0.0], &[mv(0.2, 1.2, 1.0), mv(1.2, 0.0, 3.0)]).unwrap();
         assert_eq!(c.eval(0, 0.5), (0.2, 0.0, 0.0));
         assert!((c.eval(0, 1.5).0 - 0.7).abs() < 1e-12);
@@ -274,13 +312,30 @@ mod tests {
         assert!((c.eval(0, 9.0).0 - 0.0).abs() < 1e-12);
         assert_eq!(c.end(), 4.0);
         let bad_from = Command::new(vec![0.0], vec![0.0], &[mv(0.5, 1.0, 0.0)]);
-        assert!(matches!(bad_from, Err(ModelError::Move { key: "from", index: 1, .. })));
+        assert!(matches!(
+            bad_from,
+            Err(ModelError::Move {
+                key: "from",
+                index: 1,
+                ..
+            })
+        ));
         let overlap = Command::new(vec![0.0], vec![0.0], &[mv(0.0, 1.0, 0.0), mv(1.0, 2.0, 0.5)]);
-        assert!(matches!(overlap, Err(ModelError::Move { key: "start", index: 2, .. })));
+        assert!(matches!(
+            overlap,
+            Err(ModelError::Move {
+                key: "start",
+                index: 2,
+                ..
+            })
+        ));
         let zero = Command::new(
             vec![0.0],
             vec![0.0],
-            &[Move { duration: 0.0, ..mv(0.0, 1.0, 0.0) }],
+            &[Move {
+                duration: 0.0,
+                ..mv(0.0, 1.0, 0.0)
+            }],
         );
         assert!(matches!(zero, Err(ModelError::Move { key: "duration", .. })));
     }

@@ -98,11 +98,17 @@ impl NonlinearSim {
         }
         let k = arm.joint_count();
         if command.initial().len() != k {
-            return Err(ModelError::JointCount { links: k, joints: command.initial().len() });
+            return Err(ModelError::JointCount {
+                links: k,
+                joints: command.initial().len(),
+            });
         }
         if let Excitation::TorquePulse { joint, .. } | Excitation::TorqueStep { joint, .. } = excitation {
             if joint >= k {
-                return Err(ModelError::ExcitationJoint { joint: joint + 1, joints: k });
+                return Err(ModelError::ExcitationJoint {
+                    joint: joint + 1,
+                    joints: k,
+                });
             }
         }
         let model = Nonlinear::new(arm, bc, options)?;
@@ -177,7 +183,9 @@ impl NonlinearSim {
                     };
                 }
                 let nearest = (0..lambda.len()).min_by(|&a, &b| {
-                    (lambda[a].norm() - w).abs().total_cmp(&(lambda[b].norm() - w).abs())
+                    (lambda[a].norm() - w)
+                        .abs()
+                        .total_cmp(&(lambda[b].norm() - w).abs())
                 });
                 let (zeta, fd) = match nearest {
                     Some(k) => {
@@ -200,7 +208,9 @@ impl NonlinearSim {
     /// Excitation torque of joint `j` at `t` (pinned-free), N m.
     fn excitation_torque(&self, j: usize, t: f64) -> f64 {
         match self.excitation {
-            Excitation::TorquePulse { joint, torque, .. } if joint == j && t < self.pulse_end - 1e-9 => torque,
+            Excitation::TorquePulse { joint, torque, .. } if joint == j && t < self.pulse_end - 1e-9 => {
+                torque
+            }
             Excitation::TorqueStep { joint, torque } if joint == j => torque,
             _ => 0.0,
         }
@@ -383,7 +393,7 @@ impl NonlinearSim {
         // contraction rate times the correction, is below the tolerance.
         let mut converged = false;
         let mut previous = f64::INFINITY;
-        let floor = 1e-13 * state.scale;
+        let floor = 1e-12 * state.scale;
         for iteration in 0..MAX_ITERATIONS {
             for i in p..n {
                 q[i] = q0[i] + h * v0[i] + 0.25 * h * h * (a0[i] + a[i]);
@@ -424,7 +434,10 @@ impl NonlinearSim {
                     r
                 }
             };
-            if step <= floor || rate * step <= TOLERANCE * big + floor {
+            // Round-off floor: once the corrections stop contracting at a
+            // size far below the accelerations seen, the step has converged.
+            let stalled = iteration >= 2 && step >= 0.5 * previous && step <= 1e-9 * state.scale;
+            if step <= floor || rate * step <= TOLERANCE * big + floor || stalled {
                 converged = true;
                 break;
             }
@@ -505,7 +518,12 @@ impl NonlinearSim {
     }
 
     /// Advances `state` by `samples` samples, appending each to `out`.
-    pub fn advance(&mut self, state: &mut State, samples: usize, out: &mut Response) -> Result<(), ModelError> {
+    pub fn advance(
+        &mut self,
+        state: &mut State,
+        samples: usize,
+        out: &mut Response,
+    ) -> Result<(), ModelError> {
         #[cfg(target_arch = "x86_64")]
         if std::is_x86_feature_detected!("avx2") {
             // SAFETY: the CPU has the feature `advance_avx2` is compiled for.
@@ -616,9 +634,17 @@ fn rigid_response(inertia: f64, friction: f64, u: f64, t_off: f64, t: f64) -> (f
             let vinf = u / friction;
             let e = (-r * tau).exp();
             let v = vinf + (v0 - vinf) * e;
-            (x0 + vinf * tau + (v0 - vinf) * (1.0 - e) / r, v, (u - friction * v) / inertia)
+            (
+                x0 + vinf * tau + (v0 - vinf) * (1.0 - e) / r,
+                v,
+                (u - friction * v) / inertia,
+            )
         } else {
-            (x0 + v0 * tau + 0.5 * u * tau * tau / inertia, v0 + u * tau / inertia, u / inertia)
+            (
+                x0 + v0 * tau + 0.5 * u * tau * tau / inertia,
+                v0 + u * tau / inertia,
+                u / inertia,
+            )
         }
     };
     if t < t_off {
@@ -628,4 +654,3 @@ fn rigid_response(inertia: f64, friction: f64, u: f64, t_off: f64, t: f64) -> (f
         constant(x, v, 0.0, t - t_off)
     }
 }
-

@@ -74,7 +74,7 @@ fn cholesky(a: &mut [[f64; MAX_B]; MAX_B], n: usize) -> bool {
         for k in 0..j {
             d -= a[j][k] * a[j][k];
         }
-        if !(d > 0.0) {
+        if d.is_nan() || d <= 0.0 {
             return false;
         }
         let d = d.sqrt();
@@ -251,7 +251,9 @@ impl Solver {
                 ];
                 for c in 0..=r {
                     let gc = twist[c][i];
-                    schur[r][c] += mg[0] * gc[0] + mg[1] * gc[1] + mg[2] * gc[2]
+                    schur[r][c] += mg[0] * gc[0]
+                        + mg[1] * gc[1]
+                        + mg[2] * gc[2]
                         + g[r] * part.a_tip[c]
                         + part.a_tip[r] * g[c]
                         + part.g_omega[r] * part.b_tip[c]
@@ -326,11 +328,25 @@ mod tests {
     #[test]
     fn structured_solve_matches_dense() {
         let arm = crate::config::Scenario::builtin().arm;
-        let servo = vec![Servo { kp: 3.0, kd: 0.4 }, Servo { kp: 2.0, kd: 0.1 }, Servo { kp: 1.0, kd: 0.2 }];
+        let servo = vec![
+            Servo { kp: 3.0, kd: 0.4 },
+            Servo { kp: 2.0, kd: 0.1 },
+            Servo { kp: 1.0, kd: 0.2 },
+        ];
         for bc in BoundaryCondition::BOTH {
-            let model = Nonlinear::new(&arm, bc, &Options { servo: servo.clone(), stiffening: true }).unwrap();
+            let model = Nonlinear::new(
+                &arm,
+                bc,
+                &Options {
+                    servo: servo.clone(),
+                    stiffening: true,
+                },
+            )
+            .unwrap();
             let n = model.size();
-            let q: Vec<f64> = (0..n).map(|i| 0.3 * ((i as f64) * 1.7).sin() * if i < 3 { 3.0 } else { 0.01 }).collect();
+            let q: Vec<f64> = (0..n)
+                .map(|i| 0.3 * ((i as f64) * 1.7).sin() * if i < 3 { 3.0 } else { 0.01 })
+                .collect();
             let (c_k, c_c) = (0.25e-6, 0.5e-3);
             let mut solver = Solver::new(&model, c_k, c_c).unwrap();
             let mut scratch = vec![0.0; n];

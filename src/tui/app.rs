@@ -38,7 +38,10 @@ pub enum Source {
     /// The finite element model, stepped exactly.
     Fem { sim: Box<Simulator>, stepper: Stepper },
     /// The large-motion floating-frame model, stepped implicitly.
-    Nonlinear { sim: Box<NonlinearSim>, state: Box<State> },
+    Nonlinear {
+        sim: Box<NonlinearSim>,
+        state: Box<State>,
+    },
     /// The paper's tables (physics.md §5): closed-form curves that restart
     /// at sample `origin` (a kick restarts them).
     Modal {
@@ -437,9 +440,10 @@ impl App {
         if let ModelKind::Nonlinear { options, moves } = &self.scenario.model {
             for p in &mut self.panels {
                 if let Source::Nonlinear { sim, state } = &mut p.source {
-                    let rebuilt = NonlinearSim::new(&arm, sim.bc(), options, moves, self.scenario.excitation, sim.dt())
-                        .and_then(|new| new.settle(state).map(|_| new))
-                        .and_then(|new| new.modes().map(|m| (new, m)));
+                    let rebuilt =
+                        NonlinearSim::new(&arm, sim.bc(), options, moves, self.scenario.excitation, sim.dt())
+                            .and_then(|new| new.settle(state).map(|_| new))
+                            .and_then(|new| new.modes().map(|m| (new, m)));
                     match rebuilt {
                         Ok((new, modes)) => {
                             **sim = new;

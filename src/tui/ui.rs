@@ -564,7 +564,12 @@ fn render_arm(app: &App, panel: &Panel, area: Rect, buf: &mut Buffer) {
 fn render_arm_planar(app: &App, panel: &Panel, joints: &[usize], area: Rect, buf: &mut Buffer) {
     let t = app.theme();
     let reach = 1.05 * app.arm.length();
-    let pts: Vec<(f64, f64)> = panel.shape.iter().copied().filter(|p| p.0.is_finite() && p.1.is_finite()).collect();
+    let pts: Vec<(f64, f64)> = panel
+        .shape
+        .iter()
+        .copied()
+        .filter(|p| p.0.is_finite() && p.1.is_finite())
+        .collect();
     let marks: Vec<(f64, f64)> = joints.iter().filter_map(|&i| pts.get(i).copied()).collect();
     let tip = pts.last().copied().unwrap_or((0.0, 0.0));
     let (line_color, joint_color, dim, text) = (bc_color(t, panel.bc()), t.highlight, t.dim, t.text);
@@ -575,18 +580,43 @@ fn render_arm_planar(app: &App, panel: &Panel, joints: &[usize], area: Rect, buf
         .x_bounds([-reach, reach])
         .y_bounds([-reach, reach])
         .paint(move |ctx| {
-            ctx.draw(&CLine { x1: -reach, y1: 0.0, x2: reach, y2: 0.0, color: dim });
+            ctx.draw(&CLine {
+                x1: -reach,
+                y1: 0.0,
+                x2: reach,
+                y2: 0.0,
+                color: dim,
+            });
             for w in pts.windows(2) {
-                ctx.draw(&CLine { x1: w[0].0, y1: w[0].1, x2: w[1].0, y2: w[1].1, color: line_color });
+                ctx.draw(&CLine {
+                    x1: w[0].0,
+                    y1: w[0].1,
+                    x2: w[1].0,
+                    y2: w[1].1,
+                    color: line_color,
+                });
             }
-            ctx.draw(&Points { coords: &marks, color: joint_color });
+            ctx.draw(&Points {
+                coords: &marks,
+                color: joint_color,
+            });
             if payload {
                 let s = 0.02 * reach;
-                ctx.draw(&Rectangle { x: tip.0 - s, y: tip.1 - s, width: 2.0 * s, height: 2.0 * s, color: joint_color });
+                ctx.draw(&Rectangle {
+                    x: tip.0 - s,
+                    y: tip.1 - s,
+                    width: 2.0 * s,
+                    height: 2.0 * s,
+                    color: joint_color,
+                });
             }
             ctx.layer();
             for (i, (x, y)) in marks.iter().enumerate() {
-                ctx.print(*x, *y - 0.08 * reach, Span::styled(format!("J{}", i + 1), Style::default().fg(text)));
+                ctx.print(
+                    *x,
+                    *y - 0.08 * reach,
+                    Span::styled(format!("J{}", i + 1), Style::default().fg(text)),
+                );
             }
         })
         .render(area, buf);
