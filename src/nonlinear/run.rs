@@ -434,9 +434,11 @@ impl NonlinearSim {
                     r
                 }
             };
-            // Round-off floor: once the corrections stop contracting at a
-            // size far below the accelerations seen, the step has converged.
-            let stalled = iteration >= 2 && step >= 0.5 * previous && step <= 1e-9 * state.scale;
+            // Round-off floor: the residual carries the elastic forces of the
+            // unresolved stiff modes, so its round-off can reach ~1e-7 of the
+            // accelerations; once the corrections stop contracting below
+            // 1e-6 of them, the step has converged as far as it can.
+            let stalled = iteration >= 2 && step >= 0.5 * previous && step <= 1e-6 * big;
             if step <= floor || rate * step <= TOLERANCE * big + floor || stalled {
                 converged = true;
                 break;
