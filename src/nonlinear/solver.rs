@@ -35,16 +35,13 @@ struct Part {
     /// Rows of `F0` and `X0` for this link (`interior x |B|`).
     f0: DMatrix<f64>,
     x0: DMatrix<f64>,
-    /// `a_i` on the interior, `y_i`, `c_i`, `p_i`.
+    /// `a_i` on the interior, `y_i`, `c_i`.
     a: DVector<f64>,
     y: DVector<f64>,
     c: f64,
-    p: DVector<f64>,
-    /// Rotation row of the twist map on `B` (constant).
-    g_omega: DVector<f64>,
-    /// `a_i`, `b_i` on this link's own tip coordinates in `B`, as `|B|` vectors.
-    a_tip: DVector<f64>,
-    b_tip: DVector<f64>,
+    /// `a_i` on this link's own tip coordinates in `B` minus `p_i`: the
+    /// coefficient of `g_i` in the Schur complement.
+    u: [f64; MAX_B],
 }
 
 /// Largest boundary set: 3 joint angles and the tips of links 1 and 2.
@@ -55,11 +52,12 @@ const MAX_B: usize = MAX_LINKS + 2 * (MAX_LINKS - 1);
 pub(crate) struct Solver {
     boundary: Vec<usize>,
     parts: Vec<Part>,
-    /// `S_BB` constant part minus `P0`.
-    base: DMatrix<f64>,
+    /// The constant part of the Schur complement: `S_BB` constants, the
+    /// rotation-row couplings, minus `P0`.
+    base: [[f64; MAX_B]; MAX_B],
     /// Per step: the transverse twist rows `g_i` on `B` and the Cholesky
     /// factor (lower triangle) of the Schur complement.
-    g: Vec<DVector<f64>>,
+    g: [[f64; MAX_B]; MAX_LINKS],
     chol: [[f64; MAX_B]; MAX_B],
     /// Scratch: interior solutions per link.
     z: Vec<DVector<f64>>,
@@ -122,7 +120,7 @@ impl Solver {
         }
         let nb = boundary.len();
         let pos = |c: usize| boundary.iter().position(|&b| b == c);
-        let mut sbb_const = DMatrix::zeros(nb, nb);
+        let mut sbb_const = DMatrix::<f64>::zeros(nb, nb);
         if pinned {
             for j in 0..k {
                 let s = model.servo[j];
@@ -130,7 +128,7 @@ impl Solver {
             }
         }
         let mut parts = Vec::with_capacity(k);
-        let mut p0 = DMatrix::zeros(nb, nb);
+        let mut p0 = DMatrix::<f64>::zeros(nb, nb);
         for (i, body) in model.bodies.iter().enumerate() {
             let a_mat = &body.mass + &body.stiffness * c_k + &body.damping * c_c;
             let inboard = i + 1 < k;
@@ -174,27 +172,37 @@ impl Solver {
             let x0 = &inverse * &f0;
             let y = &inverse * &a_int;
             p0 += f0.transpose() * &x0;
+            // Constant rotation-row couplings g_omega (x) b_tip + transpose.
+            p0 -= &g_omega * b_tip.transpose() + &b_tip * g_omega.transpose();
+            let p = f0.transpose() * &y;
+            let mut u = [0.0; MAX_B];
+            for j in 0..nb {
+                u[j] = a_tip[j] - p[j];
+            }
             parts.push(Part {
                 rows: interior.iter().map(|l| body.offset + l).collect(),
                 c: a_int.dot(&y),
-                p: f0.transpose() * &y,
                 inverse,
                 f0,
                 x0,
                 a: a_int,
                 y,
-                g_omega,
-                a_tip,
-                b_tip,
+                u,
             });
         }
+        let mut base = [[0.0; MAX_B]; MAX_B];
+        for r in 0..nb {
+            for c in 0..nb {
+                base[r][c] = sbb_const[(r, c)] - p0[(r, c)];
+            }
+        }
         Ok(Solver {
-            g: vec![DVector::zeros(nb); k],
+            g: [[0.0; MAX_B]; MAX_LINKS],
             boundary,
             z: parts.iter().map(|p| DVector::zeros(p.rows.len())).collect(),
             ri: parts.iter().map(|p| DVector::zeros(p.rows.len())).collect(),
             parts,
-            base: sbb_const - p0,
+            base,
             chol: [[0.0; MAX_B]; MAX_B],
         })
     }
@@ -217,12 +225,7 @@ impl Solver {
                 twist[j][i] = frames[i].vel;
             }
         }
-        let mut schur = [[0.0; MAX_B]; MAX_B];
-        for (r, row) in schur.iter_mut().enumerate().take(nb) {
-            for (c, x) in row.iter_mut().enumerate().take(nb) {
-                *x = self.base[(r, c)];
-            }
-        }
+        let mut schur = self.base;
         for (i, body) in model.bodies.iter().enumerate() {
             let w = &q[body.offset..body.offset + body.dofs];
             let nd = body.dofs;
@@ -254,13 +257,8 @@ impl Solver {
                     schur[r][c] += mg[0] * gc[0]
                         + mg[1] * gc[1]
                         + mg[2] * gc[2]
-                        + g[r] * part.a_tip[c]
-                        + part.a_tip[r] * g[c]
-                        + part.g_omega[r] * part.b_tip[c]
-                        + part.b_tip[r] * part.g_omega[c]
-                        - part.p[r] * g[c]
-                        - g[r] * part.p[c]
-                        - part.c * g[r] * g[c];
+                        + g[r] * (part.u[c] - part.c * g[c])
+                        + part.u[r] * g[c];
                 }
             }
         }
