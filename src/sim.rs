@@ -62,6 +62,20 @@ impl Excitation {
     }
 }
 
+/// A sample interval must be a finite number of seconds > 0.
+pub(crate) fn check_sample_interval(dt: f64) -> Result<(), ModelError> {
+    if dt.is_finite() && dt > 0.0 {
+        Ok(())
+    } else {
+        Err(ModelError::OutOfRange {
+            what: "sample interval",
+            index: 0,
+            value: dt,
+            allowed: "a finite number > 0",
+        })
+    }
+}
+
 /// Outputs per joint, in this order (the CSV and state-space column order).
 pub const JOINT_OUTPUTS: [&str; 10] = [
     "theta",
@@ -190,14 +204,7 @@ pub struct Simulator {
 impl Simulator {
     /// Builds, analyses and discretises `arm` under `bc` at `dt` seconds.
     pub fn new(arm: &Arm, bc: BoundaryCondition, dt: f64) -> Result<Self, ModelError> {
-        if !(dt.is_finite() && dt > 0.0) {
-            return Err(ModelError::OutOfRange {
-                what: "sample interval",
-                index: 0,
-                value: dt,
-                allowed: "a finite number > 0",
-            });
-        }
+        check_sample_interval(dt)?;
         let system = model::second_order(arm, bc);
         let basis = modal_basis(&system)?;
         let (realisation, kin) = modal_realisation(&system, &basis);

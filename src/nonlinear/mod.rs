@@ -205,6 +205,21 @@ impl Body {
     }
 }
 
+/// Velocity and acceleration, in the axes of frame `f`, of the tip point
+/// `(l, d)` of a link whose tip deflection moves at `dd`, `ddd`:
+/// `a = a_0 + alpha S r - omega^2 r + 2 omega S r' + r''`, `S` the quarter turn.
+#[inline(always)]
+fn tip_point(f: &Frame, l: f64, d: f64, dd: f64, ddd: f64) -> ([f64; 2], [f64; 2]) {
+    let w = f.vel[2];
+    (
+        [f.vel[0] - w * d, f.vel[1] + w * l + dd],
+        [
+            f.acc[0] - f.acc[2] * d - w * w * l - 2.0 * w * dd,
+            f.acc[1] + f.acc[2] * l - w * w * d + ddd,
+        ],
+    )
+}
+
 /// Frame of one link: relative rotation `beta` to its parent's tip frame,
 /// twist `(v_x, v_y, omega)` and acceleration in its own axes.
 #[derive(Debug, Clone, Copy, Default)]
@@ -415,13 +430,8 @@ impl Nonlinear {
                 let p = &self.bodies[i - 1];
                 let f = frames[i - 1];
                 let (id, is) = p.tip();
-                let (d, dd, ddd, l) = (q[id], v[id], a[id], p.length);
+                let (vt, at) = tip_point(&f, p.length, q[id], v[id], a[id]);
                 let w = f.vel[2];
-                let vt = [f.vel[0] - w * d, f.vel[1] + w * l + dd];
-                let at = [
-                    f.acc[0] - f.acc[2] * d - w * w * l - 2.0 * w * dd,
-                    f.acc[1] + f.acc[2] * l - w * w * d + ddd,
-                ];
                 let (sin, cos) = (q[is] + q[i]).sin_cos();
                 Frame {
                     cos,
@@ -688,13 +698,8 @@ impl Nonlinear {
             let f = frames[i];
             phi += q[i] + if i > 0 { q[self.bodies[i - 1].tip().1] } else { 0.0 };
             let (id, _) = body.tip();
-            let (d, dd, ddd, l) = (q[id], v[id], a[id], body.length);
-            let w = f.vel[2];
-            let vt = [f.vel[0] - w * d, f.vel[1] + w * l + dd];
-            let at = [
-                f.acc[0] - f.acc[2] * d - w * w * l - 2.0 * w * dd,
-                f.acc[1] + f.acc[2] * l - w * w * d + ddd,
-            ];
+            let (d, l) = (q[id], body.length);
+            let (vt, at) = tip_point(&f, l, d, v[id], a[id]);
             let (s, c) = phi.sin_cos();
             let rot = |p: [f64; 2]| [c * p[0] - s * p[1], s * p[0] + c * p[1]];
             let local = rot([l, d]);

@@ -88,14 +88,7 @@ impl NonlinearSim {
         excitation: Excitation,
         dt: f64,
     ) -> Result<Self, ModelError> {
-        if !(dt.is_finite() && dt > 0.0) {
-            return Err(ModelError::OutOfRange {
-                what: "sample interval",
-                index: 0,
-                value: dt,
-                allowed: "a finite number > 0",
-            });
-        }
+        crate::sim::check_sample_interval(dt)?;
         let k = arm.joint_count();
         if command.initial().len() != k {
             return Err(ModelError::JointCount {

@@ -2,7 +2,7 @@
 
 use ratatui::buffer::Buffer;
 use ratatui::layout::{Constraint, Layout, Rect};
-use ratatui::style::{Modifier, Style};
+use ratatui::style::{Color, Modifier, Style};
 use ratatui::text::{Line, Span};
 use ratatui::widgets::canvas::{Canvas, Line as CLine, Points, Rectangle};
 use ratatui::widgets::{
@@ -504,7 +504,6 @@ fn render_arm(app: &App, panel: &Panel, area: Rect, buf: &mut Buffer) {
             (x, y)
         })
         .collect();
-    let tip = pts.last().copied().unwrap_or((length, 0.0));
     let payload = app.arm.payload.enabled;
     let line_color = bc_color(t, panel.bc());
     let joint_color = t.highlight;
@@ -524,29 +523,14 @@ fn render_arm(app: &App, panel: &Panel, area: Rect, buf: &mut Buffer) {
                 y2: 0.0,
                 color: dim,
             });
-            for w in pts.windows(2) {
-                ctx.draw(&CLine {
-                    x1: w[0].0,
-                    y1: w[0].1,
-                    x2: w[1].0,
-                    y2: w[1].1,
-                    color: line_color,
-                });
-            }
-            ctx.draw(&Points {
-                coords: &joints,
-                color: joint_color,
-            });
-            if payload {
-                let s = 0.02 * length;
-                ctx.draw(&Rectangle {
-                    x: tip.0 - s,
-                    y: tip.1 - s,
-                    width: 2.0 * s,
-                    height: 2.0 * s,
-                    color: joint_color,
-                });
-            }
+            paint_arm(
+                ctx,
+                &pts,
+                &joints,
+                payload.then_some(0.02 * length),
+                line_color,
+                joint_color,
+            );
             ctx.layer();
             for (i, (x, _)) in joints.iter().enumerate() {
                 ctx.print(
@@ -557,6 +541,40 @@ fn render_arm(app: &App, panel: &Panel, area: Rect, buf: &mut Buffer) {
             }
         })
         .render(area, buf);
+}
+
+/// The deformed arm through `pts`, its joints as points and, with `payload`
+/// (half-size), the payload as a square at the last point.
+fn paint_arm(
+    ctx: &mut ratatui::widgets::canvas::Context<'_>,
+    pts: &[(f64, f64)],
+    joints: &[(f64, f64)],
+    payload: Option<f64>,
+    line_color: Color,
+    joint_color: Color,
+) {
+    for w in pts.windows(2) {
+        ctx.draw(&CLine {
+            x1: w[0].0,
+            y1: w[0].1,
+            x2: w[1].0,
+            y2: w[1].1,
+            color: line_color,
+        });
+    }
+    ctx.draw(&Points {
+        coords: joints,
+        color: joint_color,
+    });
+    if let (Some(s), Some(tip)) = (payload, pts.last()) {
+        ctx.draw(&Rectangle {
+            x: tip.0 - s,
+            y: tip.1 - s,
+            width: 2.0 * s,
+            height: 2.0 * s,
+            color: joint_color,
+        });
+    }
 }
 
 /// The nonlinear model's arm: every node in the plane, true scale, joint 1
@@ -571,7 +589,6 @@ fn render_arm_planar(app: &App, panel: &Panel, joints: &[usize], area: Rect, buf
         .filter(|p| p.0.is_finite() && p.1.is_finite())
         .collect();
     let marks: Vec<(f64, f64)> = joints.iter().filter_map(|&i| pts.get(i).copied()).collect();
-    let tip = pts.last().copied().unwrap_or((0.0, 0.0));
     let (line_color, joint_color, dim, text) = (bc_color(t, panel.bc()), t.highlight, t.dim, t.text);
     let payload = app.arm.payload.enabled;
     Canvas::default()
@@ -587,29 +604,14 @@ fn render_arm_planar(app: &App, panel: &Panel, joints: &[usize], area: Rect, buf
                 y2: 0.0,
                 color: dim,
             });
-            for w in pts.windows(2) {
-                ctx.draw(&CLine {
-                    x1: w[0].0,
-                    y1: w[0].1,
-                    x2: w[1].0,
-                    y2: w[1].1,
-                    color: line_color,
-                });
-            }
-            ctx.draw(&Points {
-                coords: &marks,
-                color: joint_color,
-            });
-            if payload {
-                let s = 0.02 * reach;
-                ctx.draw(&Rectangle {
-                    x: tip.0 - s,
-                    y: tip.1 - s,
-                    width: 2.0 * s,
-                    height: 2.0 * s,
-                    color: joint_color,
-                });
-            }
+            paint_arm(
+                ctx,
+                &pts,
+                &marks,
+                payload.then_some(0.02 * reach),
+                line_color,
+                joint_color,
+            );
             ctx.layer();
             for (i, (x, y)) in marks.iter().enumerate() {
                 ctx.print(
