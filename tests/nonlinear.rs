@@ -10,7 +10,7 @@ use flexarm::config::Scenario;
 use flexarm::modal::modal_basis;
 use flexarm::model::{second_order, Arm, BoundaryCondition, Damping, Link, Payload, Section, Structural};
 use flexarm::nonlinear::{Command, Move, Nonlinear, NonlinearSim, Options, Profile, Servo, Spin};
-use flexarm::sim::{Derivative, Excitation, Quantity, Simulator};
+use flexarm::sim::{Derivative, Excitation, Quantity, Response, Simulator};
 use std::f64::consts::PI;
 
 fn undamped(mut arm: Arm) -> Arm {
@@ -20,6 +20,25 @@ fn undamped(mut arm: Arm) -> Arm {
 
 fn default_arm() -> Arm {
     Scenario::builtin().arm
+}
+
+/// Open-loop pinned-free motion from joint `angles` and `rates`, 1 ms samples.
+fn free_motion(arm: &Arm, angles: [f64; 3], rates: [f64; 3], samples: usize) -> Response {
+    let excitation = Excitation::InitialState {
+        angles,
+        velocities: rates,
+    };
+    NonlinearSim::new(
+        arm,
+        BoundaryCondition::PinnedFree,
+        &Options::open_loop(3),
+        &[],
+        excitation,
+        1e-3,
+    )
+    .unwrap()
+    .run(samples)
+    .unwrap()
 }
 
 /// Relative deviation `max |a - b| / max |b|`.
@@ -128,21 +147,7 @@ fn small_motion_matches_the_linear_model() {
 #[test]
 fn free_motion_conserves_energy() {
     let arm = undamped(default_arm());
-    let excitation = Excitation::InitialState {
-        angles: [0.3, -0.5, 0.8],
-        velocities: [4.0, 0.0, -4.0],
-    };
-    let r = NonlinearSim::new(
-        &arm,
-        BoundaryCondition::PinnedFree,
-        &Options::open_loop(3),
-        &[],
-        excitation,
-        1e-3,
-    )
-    .unwrap()
-    .run(10_001)
-    .unwrap();
+    let r = free_motion(&arm, [0.3, -0.5, 0.8], [4.0, 0.0, -4.0], 10_001);
     let e0 = r.energy[0];
     let drift = r.energy.iter().map(|e| (e - e0).abs()).fold(0.0, f64::max) / e0;
     assert!(drift < 1e-5, "energy drift {drift:e} of {e0} J");
@@ -306,21 +311,7 @@ fn stiff_links_match_an_independent_rigid_model() {
     )
     .unwrap();
     let (angles, rates) = ([0.2, 0.9, -0.6], [1.5, -1.0, 2.0]);
-    let excitation = Excitation::InitialState {
-        angles,
-        velocities: rates,
-    };
-    let r = NonlinearSim::new(
-        &arm,
-        BoundaryCondition::PinnedFree,
-        &Options::open_loop(3),
-        &[],
-        excitation,
-        1e-3,
-    )
-    .unwrap()
-    .run(2001)
-    .unwrap();
+    let r = free_motion(&arm, angles, rates, 2001);
     let rigid = Rigid::of(&arm).run(angles, rates, 1e-4, 20_000, 10);
     let mut worst = 0.0f64;
     for (k, th) in rigid.iter().enumerate() {
