@@ -143,7 +143,7 @@ fn small_motion_matches_the_linear_model() {
 /// Undamped, open-loop pinned-free arm thrown from a bent pose with large
 /// joint rates (up to 4 rad/s): the Newmark average-acceleration rule at
 /// 1 ms keeps the total energy (kinetic with the foreshortening term, plus
-/// strain) within 1e-5 of its initial value over 10 s (seen: 2e-6).
+/// strain) within 1e-5 of its initial value over 10 s (seen: 1.8e-6).
 #[test]
 fn free_motion_conserves_energy() {
     let arm = undamped(default_arm());

@@ -8,8 +8,11 @@
 //! `Q(q_{n+1}, v_{n+1}, a_{n+1}) = f(t_{n+1})` for `a_{n+1}` by Newton's
 //! method with the iteration matrix `M(q) + h^2/4 K + h/2 C` (factored once
 //! per step by [`super::solver`]); the neglected velocity and position
-//! derivatives are `O(h omega)` of it, so two or three corrections reach
-//! round-off. Steps are at most 1 ms; a longer sample interval is split.
+//! derivatives are `O(h omega)` of it. The predictor is the last
+//! acceleration or, per link where that predicted the last step better, its
+//! linear extrapolation; on the benchmark move 1.1 to 1.2 corrections per
+//! step reach the tolerance. Steps are at most 1 ms; a longer sample
+//! interval is split.
 
 use nalgebra::DVector;
 
@@ -25,8 +28,11 @@ use crate::sim::{Excitation, Response};
 /// Longest integration step, s.
 pub const MAX_STEP: f64 = 1e-3;
 /// Newton stops when the estimated error left in the accelerations is
-/// below this fraction of them (infinity norms).
-const TOLERANCE: f64 = 1e-8;
+/// below this fraction of them (infinity norms). The trapezoidal rule's own
+/// error is far larger (`(omega h)^2 / 12`, 1e-5 at the first flexible mode
+/// of the default arm); tightening this to 1e-8 changes no test result and
+/// costs 40 % more iterations.
+const TOLERANCE: f64 = 1e-7;
 const MAX_ITERATIONS: usize = 30;
 
 /// Commanded `(angle, rate, acceleration)` of every joint at one time.
@@ -64,6 +70,12 @@ pub struct State {
     /// since it was measured.
     contraction: f64,
     since: u32,
+    /// The same for the first correction (`c1 / c0`).
+    first_contraction: f64,
+    since_first: u32,
+    /// Accelerations of the two samples before (for the predictor).
+    history: [Vec<f64>; 2],
+    steps: u64,
 }
 
 impl NonlinearSim {
@@ -310,6 +322,10 @@ impl NonlinearSim {
             scale: 0.0,
             contraction: 1.0,
             since: 0,
+            first_contraction: 1.0,
+            since_first: 0,
+            history: [Vec::new(), Vec::new()],
+            steps: 0,
         };
         self.settle(&mut state)?;
         Ok(state)
@@ -344,6 +360,8 @@ impl NonlinearSim {
         self.torques(t, &refs, &state.q, &state.v, &forces, &mut torque);
         state.torque = torque;
         state.contraction = 1.0;
+        state.first_contraction = 1.0;
+        state.steps = 0;
         Ok(())
     }
 
@@ -373,7 +391,31 @@ impl NonlinearSim {
         let t1 = t + h;
         let (q0, v0, a0) = (&state.q, &state.v, &state.a);
         let a = &mut work.a;
+        // Predictor: the last acceleration, or its linear extrapolation when
+        // that would have predicted the last step better (smooth motion; not
+        // when unresolved stiff modes alternate from step to step).
         a.copy_from_slice(a0);
+        if state.steps >= 2 {
+            let [a1, a2] = &state.history;
+            // Per link (and for the free joint angles as one group).
+            let mut groups: [(usize, usize); MAX_LINKS + 1] = [(0, 0); MAX_LINKS + 1];
+            groups[0] = (p, self.joints().max(p));
+            for (g, b) in groups[1..].iter_mut().zip(&self.model.bodies) {
+                *g = (b.offset, b.offset + b.dofs);
+            }
+            for &(lo, hi) in &groups[..=self.joints()] {
+                let (mut constant, mut linear) = (0.0f64, 0.0f64);
+                for i in lo..hi {
+                    constant = constant.max((a0[i] - a1[i]).abs());
+                    linear = linear.max((a0[i] - 2.0 * a1[i] + a2[i]).abs());
+                }
+                if linear < constant {
+                    for i in lo..hi {
+                        a[i] = 2.0 * a0[i] - a1[i];
+                    }
+                }
+            }
+        }
         let (q, v) = (&mut work.q, &mut work.v);
         let refs = self.references(t1);
         for j in 0..p {
@@ -413,13 +455,23 @@ impl NonlinearSim {
             state.scale = state.scale.max(big);
             // The first correction removes the predictor's error, which the
             // iteration matrix handles almost exactly (the linear elastic
-            // part), so c1/c0 understates the asymptotic contraction: that is
-            // measured from c2/c1 on, and reused (for at most 32 steps) to
-            // judge the second correction.
+            // part), so its contraction c1/c0 is far stronger than the
+            // asymptotic one (c2/c1). Each is measured when it occurs and
+            // reused to judge later steps' first (for 16 steps) and second
+            // (for 32 steps) corrections; past that a step iterates once more
+            // to measure it again.
             let rate = match iteration {
+                0 if state.since_first < 16 => state.first_contraction,
                 0 => f64::INFINITY,
-                1 if state.since < 32 => state.contraction,
-                1 => f64::INFINITY,
+                1 => {
+                    state.first_contraction = (step / previous).min(1.0);
+                    state.since_first = 0;
+                    if state.since < 32 {
+                        state.contraction
+                    } else {
+                        f64::INFINITY
+                    }
+                }
                 _ => {
                     let r = (step / previous).min(1.0);
                     state.contraction = r;
@@ -439,9 +491,16 @@ impl NonlinearSim {
             previous = step;
         }
         state.since += 1;
+        state.since_first += 1;
         if !converged {
             return Err(ModelError::NoConvergence { time: t1 });
         }
+        // Keep the accelerations of the last two steps for the predictor.
+        let [h1, h2] = &mut state.history;
+        std::mem::swap(h1, h2);
+        h1.clear();
+        h1.extend_from_slice(&state.a);
+        state.steps += 1;
         for i in p..n {
             q[i] = q0[i] + h * v0[i] + 0.25 * h * h * (a0[i] + a[i]);
             v[i] = v0[i] + 0.5 * h * (a0[i] + a[i]);
