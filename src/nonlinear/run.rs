@@ -31,7 +31,7 @@ pub const MAX_STEP: f64 = 1e-3;
 /// below this fraction of them (infinity norms). The trapezoidal rule's own
 /// error is far larger (`(omega h)^2 / 12`, 1e-5 at the first flexible mode
 /// of the default arm); tightening this to 1e-8 changes no test result and
-/// costs 40 % more iterations.
+/// costs 20 to 50 % more iterations.
 const TOLERANCE: f64 = 1e-7;
 const MAX_ITERATIONS: usize = 30;
 
