@@ -56,8 +56,9 @@ pub struct Servo {
     pub kd: f64,
 }
 
-/// Links up to this many elastic coordinates keep their scratch on the stack.
-pub(crate) const SMALL: usize = 64;
+/// Links up to this many elastic coordinates (16 elements) keep their
+/// scratch on the stack; longer ones take it from the heap.
+pub(crate) const SMALL: usize = 32;
 
 /// `len` scratch values: from `stack` when it is long enough, else `heap`.
 pub(crate) fn scratch<'a>(stack: &'a mut [f64], heap: &'a mut Vec<f64>, len: usize) -> &'a mut [f64] {
@@ -69,100 +70,84 @@ pub(crate) fn scratch<'a>(stack: &'a mut [f64], heap: &'a mut Vec<f64>, len: usi
     }
 }
 
-/// A link's finite element matrix by diagonals: nodes couple only to
-/// their neighbours, so `m_ij = 0` for `|i - j| > 3`. `diag[o][i] =
-/// m[i][i + o - 3]`; a product is seven contiguous passes.
+/// A link's finite element matrix by rows of its band: nodes couple only
+/// to their neighbours, so `m_ij = 0` for `|i - j| > 3`, and row `i` keeps
+/// `m[i][i - 3 ..= i + 3]` (zeros outside the matrix). A product runs over
+/// the input padded by three zeros on each side, seven terms a row.
 #[derive(Debug, Clone, Default)]
 pub(crate) struct Band {
-    diag: [Vec<f64>; 7],
+    rows: Vec<[f64; 7]>,
 }
 
 impl Band {
     fn from_dense(m: &DMatrix<f64>) -> Self {
         let n = m.nrows();
-        let mut b = Band::default();
-        for (o, d) in b.diag.iter_mut().enumerate() {
-            *d = (0..n)
-                .map(|i| {
+        let rows = (0..n)
+            .map(|i| {
+                let mut r = [0.0; 7];
+                for (o, x) in r.iter_mut().enumerate() {
                     let j = i as isize + o as isize - 3;
                     if j >= 0 && (j as usize) < n {
-                        m[(i, j as usize)]
-                    } else {
-                        0.0
+                        *x = m[(i, j as usize)];
                     }
-                })
-                .collect();
-        }
-        b
+                }
+                r
+            })
+            .collect();
+        Band { rows }
     }
 
-    /// `y = B x` (`beta = 0`) or `y += B x` (`beta = 1`).
+    /// `y = B x`.
     #[inline(always)]
-    pub(crate) fn apply(&self, x: &[f64], y: &mut [f64], beta: f64) {
-        let n = x.len();
-        if beta == 0.0 {
-            y.iter_mut().for_each(|v| *v = 0.0);
-        }
-        for (o, d) in self.diag.iter().enumerate() {
-            if o >= 3 {
-                let off = o - 3;
-                if off >= n {
-                    continue;
-                }
-                for ((yi, di), xi) in y[..n - off].iter_mut().zip(&d[..n - off]).zip(&x[off..]) {
-                    *yi += di * xi;
-                }
-            } else {
-                let off = 3 - o;
-                if off >= n {
-                    continue;
-                }
-                for ((yi, di), xi) in y[off..].iter_mut().zip(&d[off..]).zip(&x[..n - off]) {
-                    *yi += di * xi;
-                }
+    pub(crate) fn apply(&self, x: &[f64], y: &mut [f64]) {
+        with_padded(x, |xp| {
+            for ((yi, row), win) in y.iter_mut().zip(&self.rows).zip(xp.windows(7)) {
+                *yi = band_row(row, win);
             }
-        }
+        });
     }
+}
+
+#[inline(always)]
+fn band_row(row: &[f64; 7], x: &[f64]) -> f64 {
+    (row[0] * x[0] + row[1] * x[1])
+        + (row[2] * x[2] + row[3] * x[3])
+        + (row[4] * x[4] + row[5] * x[5])
+        + row[6] * x[6]
+}
+
+/// Runs `f` on `x` with three zeros before and after it.
+#[inline(always)]
+fn with_padded<R>(x: &[f64], f: impl FnOnce(&[f64]) -> R) -> R {
+    let n = x.len();
+    let mut stack = [0.0; SMALL + 6];
+    let mut heap = Vec::new();
+    let xp: &mut [f64] = if n + 6 <= stack.len() {
+        &mut stack[..n + 6]
+    } else {
+        heap.resize(n + 6, 0.0);
+        &mut heap[..]
+    };
+    xp[3..n + 3].copy_from_slice(x);
+    f(xp)
 }
 
 /// `(E w, K w)` in one pass, `E = M_t - G` (softening less stiffening).
 #[inline(always)]
 pub(crate) fn on_deflection(b: &Body, w: &[f64], ew: &mut [f64], kw: &mut [f64]) {
-    let n = w.len();
-    ew.iter_mut().for_each(|v| *v = 0.0);
-    kw.iter_mut().for_each(|v| *v = 0.0);
-    for (o, (de, dk)) in b
-        .softening_band
-        .diag
-        .iter()
-        .zip(&b.stiffness_band.diag)
-        .enumerate()
-    {
-        let (lo, off_x, len) = if o >= 3 {
-            let off = o - 3;
-            (0, off, n.saturating_sub(off))
-        } else {
-            let off = 3 - o;
-            (off, 0, n.saturating_sub(off))
-        };
-        let x = &w[off_x..off_x + len];
-        for ((((e, k), a), c), xi) in ew[lo..lo + len]
-            .iter_mut()
-            .zip(&mut kw[lo..lo + len])
-            .zip(&de[lo..lo + len])
-            .zip(&dk[lo..lo + len])
-            .zip(x)
-        {
-            *e += a * xi;
-            *k += c * xi;
+    with_padded(w, |xp| {
+        let rows = b.softening_band.rows.iter().zip(&b.stiffness_band.rows);
+        for (((e, k), (re, rk)), win) in ew.iter_mut().zip(kw.iter_mut()).zip(rows).zip(xp.windows(7)) {
+            *e = band_row(re, win);
+            *k = band_row(rk, win);
         }
-    }
+    });
 }
 
 /// `M w'' + C w'` into `out`.
 #[inline(always)]
 fn on_rates(b: &Body, wd: &[f64], wdd: &[f64], out: &mut [f64]) {
-    b.mass_band.apply(wdd, out, 0.0);
+    b.mass_band.apply(wdd, out);
     if b.damped {
         gemv(&b.damping, wd, out, 1.0);
     }
@@ -507,7 +492,7 @@ impl Nonlinear {
             let out_w = &mut out[r.clone()];
             // M w'' + K w + C w' - omega^2 (M_t - G) w + a a_y + b alpha
             let nd = body.dofs;
-            let mut stack = [0.0; 3 * SMALL];
+            let mut stack = [0.0; 2 * SMALL];
             let mut heap = Vec::new();
             let buf = scratch(&mut stack, &mut heap, 2 * nd);
             let (ew, kw) = buf.split_at_mut(nd);
@@ -557,13 +542,13 @@ impl Nonlinear {
             let (w, wd) = (&q[r.clone()], &v[r]);
             let [vx, vy, omega] = frames[i].vel;
             let nd = body.dofs;
-            let mut stack = [0.0; 4 * SMALL];
+            let mut stack = [0.0; 3 * SMALL];
             let mut heap = Vec::new();
             let buf = scratch(&mut stack, &mut heap, 3 * nd);
             let (ew, rest) = buf.split_at_mut(nd);
             let (kw, mwd) = rest.split_at_mut(nd);
             on_deflection(body, w, ew, kw);
-            body.mass_band.apply(wd, mwd, 0.0);
+            body.mass_band.apply(wd, mwd);
             let wdmwd = dot(mwd, wd);
             u += 0.5 * dot(kw, w);
             t += 0.5

@@ -232,7 +232,7 @@ impl Solver {
             let mut stack = [0.0; SMALL];
             let mut heap = Vec::new();
             let ew = scratch_buf(&mut stack, &mut heap, nd);
-            body.softening_band.apply(w, ew, 0.0);
+            body.softening_band.apply(w, ew);
             let aw = dot(body.a.as_slice(), w);
             let rot = body.second_moment + dot(ew, w);
             let mm = [
