@@ -713,6 +713,36 @@ fn describe(s: &Scenario, w: &mut dyn Write) -> std::io::Result<()> {
         if d.enabled { "on" } else { "off" }
     )?;
     writeln!(w, "excitation: {:?}", s.excitation)?;
+    match &s.model {
+        crate::config::ModelKind::Linear => {
+            writeln!(w, "model: linear (small motion about the straight pose)")?
+        }
+        crate::config::ModelKind::Modal { .. } => writeln!(w, "model: modal (the paper's tables)")?,
+        crate::config::ModelKind::Nonlinear { options, moves } => {
+            writeln!(w, "model: nonlinear (floating frames, large motion)")?;
+            for (j, sv) in options.servo.iter().enumerate() {
+                writeln!(
+                    w,
+                    "  joint {}: pinned-free servo kp = {} N m/rad, kd = {} N m s/rad",
+                    j + 1,
+                    sv.kp,
+                    sv.kd
+                )?;
+            }
+            for m in moves {
+                writeln!(
+                    w,
+                    "  move joint {}: {} -> {} rad from {} s over {} s ({:?})",
+                    m.joint + 1,
+                    m.from,
+                    m.to,
+                    m.start,
+                    m.duration,
+                    m.profile
+                )?;
+            }
+        }
+    }
     writeln!(
         w,
         "simulation: {} s at {} s ({} samples)",
