@@ -539,3 +539,23 @@ fn outputs_are_consistent() {
     );
     assert_eq!(r.len(), 2001);
 }
+
+/// Stiff links at the full step: 32 elements per link (elastic modes up
+/// to about 5e5 rad/s, 500 times 1/h) at 1 ms through 2 s of
+/// large free motion: the implicit rule stays bounded and, undamped, keeps
+/// the energy within 1e-5.
+#[test]
+fn thirty_two_elements_per_link_at_one_millisecond() {
+    let base = undamped(default_arm());
+    let links: Vec<Link> = base.links().iter().map(|l| Link { elements: 32, ..*l }).collect();
+    let arm = Arm::new(links, base.joints().to_vec(), base.payload, base.damping).unwrap();
+    let r = free_motion(&arm, [0.3, -0.5, 0.8], [3.0, 0.0, -3.0], 2001);
+    let e0 = r.energy[0];
+    let drift = r.energy.iter().map(|e| (e - e0).abs()).fold(0.0, f64::max) / e0;
+    assert!(drift < 1e-5, "energy drift {drift:e}");
+    let w = r.signal(2, Quantity::ElasticDeflection, Derivative::Position);
+    assert!(
+        w.iter().all(|x| x.is_finite() && x.abs() < 0.05),
+        "tip deflection out of bounds"
+    );
+}

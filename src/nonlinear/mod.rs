@@ -536,6 +536,12 @@ impl Nonlinear {
     pub fn energy(&self, q: &[f64], v: &[f64]) -> (f64, f64) {
         let mut frames = [Frame::default(); crate::model::arm::MAX_LINKS];
         self.frames(q, v, v, &mut frames);
+        self.energy_in(q, v, &frames)
+    }
+
+    /// [`Nonlinear::energy`] with the frames of `(q, v)` already computed.
+    #[inline(always)]
+    pub(crate) fn energy_in(&self, q: &[f64], v: &[f64], frames: &[Frame]) -> (f64, f64) {
         let (mut t, mut u) = (0.0, 0.0);
         for (i, body) in self.bodies.iter().enumerate() {
             let r = body.offset..body.offset + body.dofs;
@@ -677,7 +683,19 @@ impl Nonlinear {
     pub fn tip_motion(&self, q: &[f64], v: &[f64], a: &[f64]) -> Vec<[[f64; 2]; 3]> {
         let mut frames = [Frame::default(); crate::model::arm::MAX_LINKS];
         self.frames(q, v, a, &mut frames);
-        let mut out = Vec::with_capacity(self.joints());
+        self.tip_motion_in(q, v, a, &frames)[..self.joints()].to_vec()
+    }
+
+    /// [`Nonlinear::tip_motion`] with the frames of `(q, v, a)` computed.
+    #[inline(always)]
+    pub(crate) fn tip_motion_in(
+        &self,
+        q: &[f64],
+        v: &[f64],
+        a: &[f64],
+        frames: &[Frame],
+    ) -> [[[f64; 2]; 3]; crate::model::arm::MAX_LINKS] {
+        let mut out = [[[0.0; 2]; 3]; crate::model::arm::MAX_LINKS];
         let (mut root, mut phi) = ([0.0, 0.0], 0.0);
         for (i, body) in self.bodies.iter().enumerate() {
             let f = frames[i];
@@ -689,7 +707,7 @@ impl Nonlinear {
             let rot = |p: [f64; 2]| [c * p[0] - s * p[1], s * p[0] + c * p[1]];
             let local = rot([l, d]);
             let tip = [root[0] + local[0], root[1] + local[1]];
-            out.push([tip, rot(vt), rot(at)]);
+            out[i] = [tip, rot(vt), rot(at)];
             root = tip;
         }
         out

@@ -521,7 +521,10 @@ impl NonlinearSim {
     #[inline(always)]
     pub fn record(&self, state: &State, out: &mut Response) {
         let k = self.joints();
-        let tips = self.model.tip_motion(&state.q, &state.v, &state.a);
+        let mut frames = [super::Frame::default(); MAX_LINKS];
+        self.model.frames(&state.q, &state.v, &state.a, &mut frames);
+        let tips = self.model.tip_motion_in(&state.q, &state.v, &state.a, &frames);
+        let tips = &tips[..k];
         let mut col = 0;
         let mut push = |out: &mut Response, x: f64| {
             out.columns[col].push(x);
@@ -549,26 +552,31 @@ impl NonlinearSim {
             push(out, tip[0][1]);
         }
         out.time.push(state.sample as f64 * self.dt);
-        out.energy.push(self.energy(state));
+        let (t, u) = self.model.energy_in(&state.q, &state.v, &frames);
+        out.energy.push(t + u + self.servo_energy(state));
     }
 
     /// Kinetic plus strain energy, plus the servo springs, J.
     #[inline(always)]
     pub fn energy(&self, state: &State) -> f64 {
         let (t, u) = self.model.energy(&state.q, &state.v);
+        t + u + self.servo_energy(state)
+    }
+
+    /// `1/2 kp (theta_ref - theta)^2` of the pinned-free servos, J.
+    #[inline(always)]
+    fn servo_energy(&self, state: &State) -> f64 {
         let time = state.sample as f64 * self.dt;
-        let servo: f64 = if self.model.prescribed() == 0 {
-            (0..self.joints())
-                .map(|j| {
-                    let kp = self.model.servo[j].kp;
-                    let e = self.reference(j, time).0 - state.q[j];
-                    0.5 * kp * e * e
-                })
-                .sum()
-        } else {
-            0.0
-        };
-        t + u + servo
+        if self.model.prescribed() > 0 {
+            return 0.0;
+        }
+        (0..self.joints())
+            .map(|j| {
+                let kp = self.model.servo[j].kp;
+                let e = self.reference(j, time).0 - state.q[j];
+                0.5 * kp * e * e
+            })
+            .sum()
     }
 
     /// Advances `state` by `samples` samples, appending each to `out`.
