@@ -227,6 +227,47 @@ pub struct Nonlinear {
     size: usize,
 }
 
+/// The free partition of the model linearised about a pose at rest.
+#[derive(Debug, Clone)]
+pub struct Linearisation {
+    pub mass: DMatrix<f64>,
+    pub stiffness: DMatrix<f64>,
+    pub damping: DMatrix<f64>,
+}
+
+impl Linearisation {
+    /// Natural frequencies (rad/s, ascending) and mass-normalised shapes.
+    pub fn undamped(&self) -> Result<(Vec<f64>, DMatrix<f64>), ModelError> {
+        let (lambda, shapes) = generalized_symmetric(&self.mass, &self.stiffness)?;
+        Ok((lambda.iter().map(|l| l.max(0.0).sqrt()).collect(), shapes))
+    }
+
+    /// The eigenvalues `lambda` of `[[0, I], [-M^-1 K, -M^-1 C]]` with
+    /// `Im >= 0`, ascending in `|lambda|`.
+    pub fn eigenvalues(&self) -> Result<Vec<nalgebra::Complex<f64>>, ModelError> {
+        let n = self.mass.nrows();
+        let chol = self
+            .mass
+            .clone()
+            .cholesky()
+            .ok_or(ModelError::MassNotPositiveDefinite("nonlinear mass matrix"))?;
+        let mut a = DMatrix::zeros(2 * n, 2 * n);
+        a.view_mut((0, n), (n, n)).fill_with_identity();
+        a.view_mut((n, 0), (n, n))
+            .copy_from(&(-chol.solve(&self.stiffness)));
+        a.view_mut((n, n), (n, n))
+            .copy_from(&(-chol.solve(&self.damping)));
+        let mut lambda: Vec<_> = a
+            .complex_eigenvalues()
+            .iter()
+            .copied()
+            .filter(|l| l.im >= 0.0)
+            .collect();
+        lambda.sort_by(|x, y| x.norm().total_cmp(&y.norm()));
+        Ok(lambda)
+    }
+}
+
 /// Model options beyond the arm.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Options {
@@ -535,7 +576,7 @@ impl Nonlinear {
     #[inline(always)]
     pub fn energy(&self, q: &[f64], v: &[f64]) -> (f64, f64) {
         let mut frames = [Frame::default(); crate::model::arm::MAX_LINKS];
-        self.frames(q, v, v, &mut frames);
+        self.frames_velocity(q, v, &self.rotations(q), &mut frames);
         self.energy_in(q, v, &frames)
     }
 
@@ -600,59 +641,43 @@ impl Nonlinear {
         k
     }
 
-    /// Linearisation about the pose `q` at rest, free partition: natural
-    /// frequencies (rad/s, ascending) and the mass-normalised shapes. A
-    /// pinned-free joint's servo adds its `kp` to the stiffness.
-    pub fn linearised(&self, q: &[f64]) -> Result<(Vec<f64>, DMatrix<f64>), ModelError> {
+    /// The free partition linearised about the pose `q` at rest: mass,
+    /// stiffness (with the pinned-free servos' `kp`) and damping
+    /// (structural, hub friction and the servos' `kd`).
+    pub fn linearisation(&self, q: &[f64]) -> Linearisation {
         let p = self.prescribed();
         let n = self.size - p;
-        let m = self.mass_matrix(q).view((p, p), (n, n)).into_owned();
-        let mut k = self.stiffness_matrix().view((p, p), (n, n)).into_owned();
-        if p == 0 {
-            for (j, s) in self.servo.iter().enumerate() {
-                k[(j, j)] += s.kp;
-            }
-        }
-        let (lambda, shapes) = generalized_symmetric(&m, &k)?;
-        Ok((lambda.iter().map(|l| l.max(0.0).sqrt()).collect(), shapes))
-    }
-
-    /// Damped linearisation about the pose `q` at rest: the eigenvalues
-    /// `lambda` of `[[0, I], [-M^-1 K, -M^-1 C]]` on the free partition with
-    /// `Im >= 0`, ascending in `|lambda|` (C: structural damping, hub
-    /// friction and the servos' `kd`; K with the servos' `kp`).
-    pub fn linearised_eigenvalues(&self, q: &[f64]) -> Result<Vec<nalgebra::Complex<f64>>, ModelError> {
-        let p = self.prescribed();
-        let n = self.size - p;
-        let m = self.mass_matrix(q).view((p, p), (n, n)).into_owned();
-        let mut k = self.stiffness_matrix().view((p, p), (n, n)).into_owned();
+        let free = |m: DMatrix<f64>| m.view((p, p), (n, n)).into_owned();
         let mut c = DMatrix::zeros(self.size, self.size);
         for b in &self.bodies {
             c.view_mut((b.offset, b.offset), (b.dofs, b.dofs))
                 .copy_from(&b.damping);
         }
-        let mut c = c.view((p, p), (n, n)).into_owned();
+        let (mass, mut stiffness, mut damping) =
+            (free(self.mass_matrix(q)), free(self.stiffness_matrix()), free(c));
         if p == 0 {
             for (j, s) in self.servo.iter().enumerate() {
-                k[(j, j)] += s.kp;
-                c[(j, j)] += s.kd + self.friction[j];
+                stiffness[(j, j)] += s.kp;
+                damping[(j, j)] += s.kd + self.friction[j];
             }
         }
-        let chol = m
-            .cholesky()
-            .ok_or(ModelError::MassNotPositiveDefinite("nonlinear mass matrix"))?;
-        let mut a = DMatrix::zeros(2 * n, 2 * n);
-        a.view_mut((0, n), (n, n)).fill_with_identity();
-        a.view_mut((n, 0), (n, n)).copy_from(&(-chol.solve(&k)));
-        a.view_mut((n, n), (n, n)).copy_from(&(-chol.solve(&c)));
-        let mut lambda: Vec<_> = a
-            .complex_eigenvalues()
-            .iter()
-            .copied()
-            .filter(|l| l.im >= 0.0)
-            .collect();
-        lambda.sort_by(|x, y| x.norm().total_cmp(&y.norm()));
-        Ok(lambda)
+        Linearisation {
+            mass,
+            stiffness,
+            damping,
+        }
+    }
+
+    /// Natural frequencies (rad/s, ascending) and mass-normalised shapes of
+    /// the linearisation about `q` ([`Linearisation::undamped`]).
+    pub fn linearised(&self, q: &[f64]) -> Result<(Vec<f64>, DMatrix<f64>), ModelError> {
+        self.linearisation(q).undamped()
+    }
+
+    /// Damped eigenvalues of the linearisation about `q`
+    /// ([`Linearisation::eigenvalues`]).
+    pub fn linearised_eigenvalues(&self, q: &[f64]) -> Result<Vec<nalgebra::Complex<f64>>, ModelError> {
+        self.linearisation(q).eigenvalues()
     }
 
     /// Every node of the deformed arm in the plane, joint 1 first: `(x, z)`
@@ -678,17 +703,9 @@ impl Nonlinear {
 
     /// Tip positions `(x_i, z_i)` of every link in the plane, with their
     /// velocities and accelerations (`x` along the straight arm at zero
-    /// joint angles).
+    /// joint angles), from the frames of `(q, v, a)`.
     #[inline(always)]
-    pub fn tip_motion(&self, q: &[f64], v: &[f64], a: &[f64]) -> Vec<[[f64; 2]; 3]> {
-        let mut frames = [Frame::default(); crate::model::arm::MAX_LINKS];
-        self.frames(q, v, a, &mut frames);
-        self.tip_motion_in(q, v, a, &frames)[..self.joints()].to_vec()
-    }
-
-    /// [`Nonlinear::tip_motion`] with the frames of `(q, v, a)` computed.
-    #[inline(always)]
-    pub(crate) fn tip_motion_in(
+    pub(crate) fn tip_motion(
         &self,
         q: &[f64],
         v: &[f64],
@@ -750,15 +767,10 @@ pub(crate) fn dot(a: &[f64], b: &[f64]) -> f64 {
     (s[0] + s[1]) + (s[2] + s[3]) + tail
 }
 
-/// `y = m x + beta y` for a small dense column-major matrix.
+/// `y = m x + beta y` for a small dense column-major matrix (`beta` 0 or 1).
 #[inline(always)]
 pub(crate) fn gemv(m: &DMatrix<f64>, x: &[f64], y: &mut [f64], beta: f64) {
-    gemv_slice(m.as_slice(), m.nrows(), x, y, beta);
-}
-
-/// `y = m x + beta y`, `m` column-major with `n` rows in `data` (`beta` 0 or 1).
-#[inline(always)]
-pub(crate) fn gemv_slice(data: &[f64], n: usize, x: &[f64], y: &mut [f64], beta: f64) {
+    let (n, data) = (m.nrows(), m.as_slice());
     if beta == 0.0 {
         y.iter_mut().for_each(|v| *v = 0.0);
     }

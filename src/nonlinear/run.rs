@@ -48,7 +48,8 @@ pub struct NonlinearSim {
     dt: f64,
     substeps: usize,
     solver: Solver,
-    /// Clamped-free torque excitation: the rigid-arm inertia of each joint.
+    /// Clamped-free torque excitation: the rigid-arm inertia of each joint
+    /// in the initial pose (empty otherwise).
     reference_inertia: Vec<f64>,
     pulse_end: f64,
 }
@@ -62,8 +63,6 @@ pub struct State {
     pub v: Vec<f64>,
     pub a: Vec<f64>,
     torque: Vec<f64>,
-    /// Newton corrections so far (all steps).
-    pub iterations: u64,
     /// Largest acceleration seen (sets the round-off floor of convergence).
     scale: f64,
     /// Last measured contraction of the Newton corrections, and the steps
@@ -120,16 +119,25 @@ impl NonlinearSim {
         let substeps = ((dt / MAX_STEP) - 1e-9).ceil().max(1.0) as usize;
         let h = dt / substeps as f64;
         let solver = Solver::new(&model, h * h / 4.0, h / 2.0)?;
-        let q0 = command.initial();
-        let mut q = vec![0.0; model.size()];
-        q[..k].copy_from_slice(q0);
-        let mass = model.mass_matrix(&q);
+        // Only a clamped-free torque excitation needs the joints' inertias.
+        let torque = matches!(
+            excitation,
+            Excitation::TorquePulse { .. } | Excitation::TorqueStep { .. }
+        );
+        let reference_inertia = if bc == BoundaryCondition::ClampedFree && torque {
+            let mut q = vec![0.0; model.size()];
+            q[..k].copy_from_slice(command.initial());
+            let mass = model.mass_matrix(&q);
+            (0..k).map(|j| mass[(j, j)]).collect()
+        } else {
+            Vec::new()
+        };
         let pulse_end = match excitation {
             Excitation::TorquePulse { duration, .. } => (duration / dt).round() * dt,
             _ => f64::INFINITY,
         };
         Ok(NonlinearSim {
-            reference_inertia: (0..k).map(|j| mass[(j, j)]).collect(),
+            reference_inertia,
             model,
             arm: arm.clone(),
             command,
@@ -167,8 +175,9 @@ impl NonlinearSim {
     pub fn modes(&self) -> Result<Vec<Mode>, ModelError> {
         let mut q = vec![0.0; self.model.size()];
         q[..self.joints()].copy_from_slice(self.command.initial());
-        let (omega, _) = self.model.linearised(&q)?;
-        let mut lambda = self.model.linearised_eigenvalues(&q)?;
+        let linear = self.model.linearisation(&q);
+        let (omega, _) = linear.undamped()?;
+        let mut lambda = linear.eigenvalues()?;
         let rigid = if self.model.prescribed() == 0 {
             self.model.servo.iter().filter(|s| s.kp == 0.0).count()
         } else {
@@ -318,7 +327,6 @@ impl NonlinearSim {
             v,
             a,
             torque: vec![0.0; k],
-            iterations: 0,
             scale: 0.0,
             contraction: 1.0,
             since: 0,
@@ -439,7 +447,6 @@ impl NonlinearSim {
                 self.solver.factor(&self.model, q, &mut work.dx)?;
             }
             self.solver.solve(&work.r, &mut work.dx);
-            state.iterations += 1;
             let (mut big, mut step) = (0.0f64, 0.0f64);
             for i in p..n {
                 a[i] -= work.dx[i];
@@ -523,7 +530,7 @@ impl NonlinearSim {
         let k = self.joints();
         let mut frames = [super::Frame::default(); MAX_LINKS];
         self.model.frames(&state.q, &state.v, &state.a, &mut frames);
-        let tips = self.model.tip_motion_in(&state.q, &state.v, &state.a, &frames);
+        let tips = self.model.tip_motion(&state.q, &state.v, &state.a, &frames);
         let tips = &tips[..k];
         let mut col = 0;
         let mut push = |out: &mut Response, x: f64| {
@@ -554,13 +561,6 @@ impl NonlinearSim {
         out.time.push(state.sample as f64 * self.dt);
         let (t, u) = self.model.energy_in(&state.q, &state.v, &frames);
         out.energy.push(t + u + self.servo_energy(state));
-    }
-
-    /// Kinetic plus strain energy, plus the servo springs, J.
-    #[inline(always)]
-    pub fn energy(&self, state: &State) -> f64 {
-        let (t, u) = self.model.energy(&state.q, &state.v);
-        t + u + self.servo_energy(state)
     }
 
     /// `1/2 kp (theta_ref - theta)^2` of the pinned-free servos, J.
