@@ -11,7 +11,6 @@
 //!   200x60, each frame 1/30 s of simulation apart.
 
 use criterion::{criterion_group, criterion_main, Criterion};
-use flexarm::config::Scenario;
 use flexarm::tui::app::App;
 use ratatui::backend::{CrosstermBackend, TestBackend};
 use ratatui::layout::Rect;
@@ -20,7 +19,7 @@ use std::hint::black_box;
 use std::io::Write;
 
 fn app() -> App {
-    let mut a = App::with_defaults(Scenario::builtin()).unwrap();
+    let mut a = App::with_defaults(flexarm::config::builtin()).unwrap();
     a.step_samples(12_000);
     a
 }

@@ -8,13 +8,12 @@
 //!   file writing. Target < 20 ms.
 
 use criterion::{criterion_group, criterion_main, Criterion};
-use flexarm::config::Scenario;
 use flexarm::modal::modal_basis;
 use flexarm::model::{second_order, BoundaryCondition};
 use std::hint::black_box;
 
 fn modes(c: &mut Criterion) {
-    let s = Scenario::builtin();
+    let s = flexarm::config::builtin();
     c.bench_function("modes", |b| {
         b.iter(|| {
             for bc in BoundaryCondition::BOTH {
@@ -26,10 +25,10 @@ fn modes(c: &mut Criterion) {
 }
 
 fn run(c: &mut Criterion) {
-    let s = Scenario::builtin();
+    let s = flexarm::config::builtin();
     assert_eq!(s.samples(), 10_001);
     c.bench_function("run_10s_both", |b| {
-        b.iter(|| black_box(flexarm::cli::study::solve(&s, &BoundaryCondition::BOTH).unwrap()))
+        b.iter(|| black_box(flexarm::study::solve(&s, &BoundaryCondition::BOTH).unwrap()))
     });
     let mut g = c.benchmark_group("run_10s_single_thread");
     for bc in BoundaryCondition::BOTH {
@@ -46,9 +45,9 @@ fn run(c: &mut Criterion) {
 /// One case of a sweep: both models built and analysed and run for 5 s,
 /// sequentially (a sweep runs cases in parallel, one per core).
 fn sweep_case(c: &mut Criterion) {
-    let s = Scenario::load(None, &["simulation.duration=5".to_string()]).unwrap();
+    let s = flexarm::config::load(None, &["simulation.duration=5".to_string()]).unwrap();
     c.bench_function("sweep_case_5s", |b| {
-        b.iter(|| black_box(flexarm::cli::study::solve_with(&s, &BoundaryCondition::BOTH, false).unwrap()))
+        b.iter(|| black_box(flexarm::study::solve_with(&s, &BoundaryCondition::BOTH, false).unwrap()))
     });
 }
 

@@ -11,15 +11,16 @@
 //! - `modes_both`: the linearisation (undamped and damped) of both.
 
 use criterion::{criterion_group, criterion_main, Criterion};
-use flexarm::cli::study;
-use flexarm::config::Scenario;
+use flexarm::nonlinear::NonlinearSim;
+use flexarm::scenario::{ModelKind, Scenario};
+use flexarm::study;
 use flexarm::model::BoundaryCondition;
 use std::hint::black_box;
 
 fn scenario() -> Scenario {
     let path = concat!(env!("CARGO_MANIFEST_DIR"), "/configs/nonlinear-move.toml");
     let text = std::fs::read_to_string(path).unwrap();
-    let s = Scenario::parse(&text, path, &[]).unwrap();
+    let s = flexarm::config::parse(&text, path, &[]).unwrap();
     assert_eq!(s.samples(), 10_001);
     s
 }
@@ -30,9 +31,13 @@ fn nonlinear(c: &mut Criterion) {
     g.bench_function("both_parallel", |b| {
         b.iter(|| black_box(study::solve(&s, &BoundaryCondition::BOTH).unwrap()))
     });
+    // The floating-frame model itself, below the engine interface.
+    let ModelKind::Nonlinear { options, moves } = &s.model else {
+        panic!("a nonlinear scenario")
+    };
     let sims: Vec<_> = BoundaryCondition::BOTH
         .iter()
-        .map(|&bc| study::nonlinear_sim(&s, bc).unwrap().unwrap())
+        .map(|&bc| NonlinearSim::new(&s.arm, bc, options, moves, s.excitation, s.sample_interval).unwrap())
         .collect();
     g.bench_function("both_parallel_run_only", |b| {
         b.iter(|| {

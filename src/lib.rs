@@ -1,24 +1,16 @@
-//! flexarm: finite element models of flexible robot arms under pinned-free
-//! and clamped-free joint conditions.
+//! flexarm: the app around the physics of [`flexarm_core`].
 //!
-//! The core ([`fem`], [`model`], [`modal`], [`integrate`], [`sim`],
-//! [`signal`], [`analytic`]) does no I/O and returns typed errors
-//! ([`error::ModelError`]). The app layer ([`config`], [`export`], [`cli`])
-//! turns files and flags into core types and core results into files.
+//! The core's modules are re-exported under their own names so that the
+//! app (and its tests) reads `flexarm::model`, `flexarm::sim`, ... The app
+//! layer ([`config`], [`export`], [`cli`], [`tui`]) turns files, flags and
+//! keys into validated core types, and core results into files and screens.
 
-pub mod analysis;
-pub mod analytic;
+pub use flexarm_core::{
+    analysis, analytic, engine, error, fem, integrate, modal, model, nonlinear, paper_modal, scenario, schema,
+    signal, sim, statespace, study,
+};
+
 pub mod cli;
 pub mod config;
-pub mod error;
 pub mod export;
-pub mod fem;
-pub mod integrate;
-pub mod modal;
-pub mod model;
-pub mod nonlinear;
-pub mod paper_modal;
-pub mod signal;
-pub mod sim;
-pub mod statespace;
 pub mod tui;

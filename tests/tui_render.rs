@@ -1,7 +1,6 @@
 //! Dashboard rendering through ratatui's TestBackend: snapshots at 120x40
 //! and 80x24, degenerate areas, and the screen facts users rely on.
 
-use flexarm::config::Scenario;
 use flexarm::tui::app::App;
 use flexarm::tui::keys::{default_table, Action};
 use flexarm::tui::theme::BUILTIN;
@@ -12,7 +11,7 @@ use ratatui::layout::Rect;
 use ratatui::Terminal;
 
 fn app() -> App {
-    let mut a = App::with_defaults(Scenario::builtin()).unwrap();
+    let mut a = App::with_defaults(flexarm::config::builtin()).unwrap();
     a.step_samples(1500);
     a
 }
@@ -86,7 +85,7 @@ fn footer_and_help_come_from_the_key_table() {
     a.apply(Action::ToggleHelp);
     let s = screen(&a, 120, 40);
     for b in default_table() {
-        assert!(s.contains(b.help), "help lists `{}`", b.help);
+        assert!(s.contains(&b.help), "help lists `{}`", b.help);
     }
     let footer = screen(&app(), 120, 40).lines().last().unwrap().to_string();
     for b in default_table().iter().filter(|b| b.footer.is_some()) {
@@ -166,7 +165,7 @@ fn decimation_keeps_peaks() {
 fn readme_lists_every_action_of_the_key_table() {
     let readme = std::fs::read_to_string("README.md").unwrap();
     for b in default_table() {
-        assert!(readme.contains(b.help), "README key table lacks `{}`", b.help);
+        assert!(readme.contains(&b.help), "README key table lacks `{}`", b.help);
     }
 }
 
@@ -176,7 +175,7 @@ fn readme_lists_every_action_of_the_key_table() {
 #[test]
 fn nonlinear_scenario_draws_the_arm_in_the_plane() {
     let text = std::fs::read_to_string("configs/nonlinear-move.toml").unwrap();
-    let s = Scenario::parse(&text, "configs/nonlinear-move.toml", &[]).unwrap();
+    let s = flexarm::config::parse(&text, "configs/nonlinear-move.toml", &[]).unwrap();
     let mut a = App::with_defaults(s).unwrap();
     a.step_samples(3000);
     let screen = screen(&a, 120, 40);
@@ -185,7 +184,7 @@ fn nonlinear_scenario_draws_the_arm_in_the_plane() {
         2,
         "{screen}"
     );
-    for p in &a.panels {
+    for p in &a.lab.panels {
         let (x, z) = p.history.tip_position(2).unwrap();
         let (xe, ze) = (*x.last().unwrap(), *z.last().unwrap());
         // Commanded pose: 1, -0.8, 0.6 rad; the tip is far off the x axis.
@@ -193,5 +192,5 @@ fn nonlinear_scenario_draws_the_arm_in_the_plane() {
     }
     a.apply(Action::TogglePayload);
     a.step_samples(100);
-    assert!(a.panels.iter().all(|p| p.diverged.is_none()));
+    assert!(a.lab.panels.iter().all(|p| p.diverged.is_none()));
 }

@@ -17,7 +17,6 @@ use crate::error::ModelError;
 use crate::export::{self, Batch, ExportError};
 use crate::modal::Mode;
 use crate::model::BoundaryCondition;
-use crate::sim::Simulator;
 
 pub mod report;
 pub mod study;
@@ -202,7 +201,7 @@ struct ScenarioArgs {
 
 impl ScenarioArgs {
     fn load(&self) -> Result<Scenario, AppError> {
-        Ok(Scenario::load(self.config.as_deref(), &self.set)?)
+        Ok(crate::config::load(self.config.as_deref(), &self.set)?)
     }
 }
 
@@ -375,9 +374,8 @@ and no --plots or other --format"
         }
         Some(Command::Statespace { scenario, bc, json }) => {
             let s = scenario.load()?;
-            linear_only(&s, "statespace")?;
-            let sim = Simulator::new(&s.arm, bc.into(), s.sample_interval)?;
-            let ss = StateSpaceJson::from(sim.physical_state_space());
+            let bc: BoundaryCondition = bc.into();
+            let ss = StateSpaceJson::from(linear_state_space(&s, bc, "statespace")?);
             if json {
                 stdout_write(|w| export::write_json(&ss, w))
             } else {
@@ -385,7 +383,7 @@ and no --plots or other --format"
                     writeln!(
                         w,
                         "{} state space of {}: {} states, {} inputs, {} outputs",
-                        sim.bc(),
+                        bc,
                         s.name,
                         ss.states.len(),
                         ss.inputs.len(),
@@ -416,7 +414,9 @@ and no --plots or other --format"
         }) => sweep::run(&scenario.config, &scenario.set, &vary, &out, force, quiet),
         Some(Command::Report { scenario, out, force }) => {
             let s = scenario.load()?;
-            linear_only(&s, "report")?;
+            // The report compares variants of a linear arm: the models whose
+            // state space exists.
+            linear_state_space(&s, BoundaryCondition::PinnedFree, "report")?;
             let files = report::write(&s, &out, force)?;
             for f in files {
                 eprintln!("wrote {}", f.display());
@@ -424,8 +424,9 @@ and no --plots or other --format"
             Ok(())
         }
         Some(Command::Check { file, set }) => {
-            let s = Scenario::load(Some(&file), &set)?;
-            stdout_write(|w| describe(&s, w))
+            let s = crate::config::load(Some(&file), &set)?;
+            let model = crate::engine::build(&s, BoundaryCondition::PinnedFree)?.describe();
+            stdout_write(|w| describe(&s, &model, w))
         }
     }
 }
@@ -466,66 +467,32 @@ pub struct BothModes {
 }
 
 fn both_modes(s: &Scenario) -> Result<BothModes, AppError> {
-    if let crate::config::ModelKind::Modal {
-        pinned_free,
-        clamped_free,
-    } = &s.model
-    {
-        let list = |t: &[crate::paper_modal::ModalTerm]| ModeList {
-            modes: t.iter().map(|m| m.mode()).collect(),
-        };
-        return Ok(BothModes {
-            pinned_free: list(pinned_free),
-            clamped_free: list(clamped_free),
-        });
-    }
-    if matches!(s.model, crate::config::ModelKind::Nonlinear { .. }) {
-        let modes = |bc| -> Result<ModeList, ModelError> {
-            let sim = study::nonlinear_sim(s, bc).expect("nonlinear scenario")?;
-            Ok(ModeList { modes: sim.modes()? })
-        };
-        return Ok(BothModes {
-            pinned_free: modes(BoundaryCondition::PinnedFree)?,
-            clamped_free: modes(BoundaryCondition::ClampedFree)?,
-        });
-    }
-    let [p, c] = simulators(s, &BoundaryCondition::BOTH)?
+    let [p, c] = crate::study::engines(s, &BoundaryCondition::BOTH)?
         .try_into()
-        .expect("two simulators");
+        .map_err(|_| AppError::Io("two engines expected".into()))?;
     Ok(BothModes {
-        pinned_free: ModeList { modes: p.modes() },
-        clamped_free: ModeList { modes: c.modes() },
+        pinned_free: ModeList {
+            modes: p.modes().to_vec(),
+        },
+        clamped_free: ModeList {
+            modes: c.modes().to_vec(),
+        },
     })
 }
 
-fn linear_only(s: &Scenario, what: &str) -> Result<(), AppError> {
-    match s.model {
-        crate::config::ModelKind::Linear => Ok(()),
-        crate::config::ModelKind::Modal { .. } => Err(AppError::Usage(format!(
-            "{}: {what} needs the finite element model (model = \"linear\"); the modal model \
-(the paper's tables) supports modes, run and the dashboard",
-            s.source
-        ))),
-        crate::config::ModelKind::Nonlinear { .. } => Err(AppError::Usage(format!(
-            "{}: {what} needs the linear finite element model (model = \"linear\"); the nonlinear \
-model supports modes (linearised about the initial pose), run and the dashboard",
-            s.source
-        ))),
-    }
-}
-
-/// Builds the simulators of `bcs`, in parallel.
-pub fn simulators(s: &Scenario, bcs: &[BoundaryCondition]) -> Result<Vec<Simulator>, ModelError> {
-    std::thread::scope(|scope| {
-        let handles: Vec<_> = bcs
-            .iter()
-            .map(|&bc| scope.spawn(move || Simulator::new(&s.arm, bc, s.sample_interval)))
-            .collect();
-        handles
-            .into_iter()
-            .map(|h| h.join().expect("model thread"))
-            .collect()
-    })
+/// The physical state space of `bc`, or a usage error naming `what` for
+/// a model that has none.
+fn linear_state_space(
+    s: &Scenario,
+    bc: BoundaryCondition,
+    what: &str,
+) -> Result<crate::statespace::StateSpace, AppError> {
+    crate::engine::build(s, bc)?
+        .state_space()
+        .map_err(|e| match e {
+            ModelError::Unsupported(why) => AppError::Usage(format!("{}: {what} {why}", s.source)),
+            other => other.into(),
+        })
 }
 
 #[derive(Debug, Serialize)]
@@ -660,7 +627,7 @@ fn print_modes(s: &Scenario, m: &BothModes) -> Result<(), AppError> {
     })
 }
 
-fn describe(s: &Scenario, w: &mut dyn Write) -> std::io::Result<()> {
+fn describe(s: &Scenario, model: &[String], w: &mut dyn Write) -> std::io::Result<()> {
     writeln!(w, "{}: valid scenario \"{}\"", s.source, s.name)?;
     let arm = &s.arm;
     writeln!(
@@ -713,35 +680,8 @@ fn describe(s: &Scenario, w: &mut dyn Write) -> std::io::Result<()> {
         if d.enabled { "on" } else { "off" }
     )?;
     writeln!(w, "excitation: {:?}", s.excitation)?;
-    match &s.model {
-        crate::config::ModelKind::Linear => {
-            writeln!(w, "model: linear (small motion about the straight pose)")?
-        }
-        crate::config::ModelKind::Modal { .. } => writeln!(w, "model: modal (the paper's tables)")?,
-        crate::config::ModelKind::Nonlinear { options, moves } => {
-            writeln!(w, "model: nonlinear (floating frames, large motion)")?;
-            for (j, sv) in options.servo.iter().enumerate() {
-                writeln!(
-                    w,
-                    "  joint {}: pinned-free servo kp = {} N m/rad, kd = {} N m s/rad",
-                    j + 1,
-                    sv.kp,
-                    sv.kd
-                )?;
-            }
-            for m in moves {
-                writeln!(
-                    w,
-                    "  move joint {}: {} -> {} rad from {} s over {} s ({:?})",
-                    m.joint + 1,
-                    m.from,
-                    m.to,
-                    m.start,
-                    m.duration,
-                    m.profile
-                )?;
-            }
-        }
+    for line in model {
+        writeln!(w, "{line}")?;
     }
     writeln!(
         w,

@@ -7,10 +7,10 @@ use std::path::{Path, PathBuf};
 
 use super::study::{self, Solved};
 use super::AppError;
-use crate::config::{ModelKind, Scenario};
+use crate::scenario::Scenario;
 use crate::export::plots::Format;
 use crate::export::{self, Batch};
-use crate::model::{Arm, BoundaryCondition, Damping, Payload};
+use crate::model::{BoundaryCondition, Damping, Payload};
 use crate::signal;
 use crate::sim::{Derivative, Quantity};
 
@@ -56,8 +56,7 @@ fn variant(s: &Scenario, payload: bool, damping: bool) -> Result<Scenario, AppEr
         enabled: damping && a.damping.enabled,
         ..a.damping
     };
-    let arm = Arm::new(a.links().to_vec(), a.joints().to_vec(), p, d)?;
-    Ok(Scenario { arm, ..s.clone() })
+    Ok(s.with_arm(a.with_payload(p)?.with_damping(d)?))
 }
 
 fn fmt_opt(v: Option<f64>) -> String {
@@ -81,7 +80,7 @@ pub fn write(s: &Scenario, dir: &Path, force: bool) -> Result<Vec<PathBuf>, AppE
             target.display()
         )));
     }
-    let paper = Scenario::parse(PAPER_TABLES, "configs/paper-tables.toml", &[])?;
+    let paper = crate::config::parse(PAPER_TABLES, "configs/paper-tables.toml", &[])?;
     let paper_solved = study::solve(&paper, &BoundaryCondition::BOTH)?;
     let variants = [
         ("as configured", true, true),
@@ -116,12 +115,9 @@ pub fn write(s: &Scenario, dir: &Path, force: bool) -> Result<Vec<PathBuf>, AppE
     let _ = writeln!(w, "The paper's section 3 uses no finite element model: its curves are `A exp(-eta t) cos(omega t)` from Tables 1-2 (mode i drawn as joint i).\n");
     let _ = writeln!(w, "| condition | mode | A | omega [rad/s] | f [Hz] | eta [1/s] |");
     let _ = writeln!(w, "|---|---|---|---|---|---|");
-    if let ModelKind::Modal {
-        pinned_free,
-        clamped_free,
-    } = &paper.model
     {
-        for (bc, terms) in [("pinned-free", pinned_free), ("clamped-free", clamped_free)] {
+        use crate::paper_modal::{TABLE_1, TABLE_2};
+        for (bc, terms) in [("pinned-free", &TABLE_1), ("clamped-free", &TABLE_2)] {
             for (i, t) in terms.iter().enumerate() {
                 let _ = writeln!(
                     w,

@@ -16,7 +16,7 @@ use rayon::prelude::*;
 
 use super::study;
 use super::AppError;
-use crate::config::{Scenario, DEFAULT_SCENARIO, DEFAULT_SOURCE};
+use crate::config::{DEFAULT_SCENARIO, DEFAULT_SOURCE};
 use crate::export::{self, Batch};
 use crate::model::BoundaryCondition;
 use crate::signal;
@@ -130,7 +130,7 @@ fn case_row(
         row.push(e.replace(['\n', '\r'], " "));
         row
     };
-    let s = match Scenario::parse(text, source, &set) {
+    let s = match crate::config::parse(text, source, &set) {
         Ok(s) => s,
         Err(e) => return fail(row, e.to_string()),
     };
@@ -198,14 +198,14 @@ pub fn run(
     };
     // The base scenario, and every varied key on its first value, must be
     // valid: a typo in a key is a usage error, not a thousand failed rows.
-    let base = Scenario::parse(&text, &source, base_set)?;
+    let base = crate::config::parse(&text, &source, base_set)?;
     let mut probe = base_set.to_vec();
     probe.extend(
         vary.iter()
             .map(|v| format!("{}={}", v.key, value_text(v.values[0], v.integer))),
     );
     if let Err(e @ crate::config::ConfigError::Override { .. })
-    | Err(e @ crate::config::ConfigError::Syntax { .. }) = Scenario::parse(&text, &source, &probe)
+    | Err(e @ crate::config::ConfigError::Syntax { .. }) = crate::config::parse(&text, &source, &probe)
     {
         return Err(AppError::Config(e));
     }

@@ -11,17 +11,15 @@ use std::path::Path;
 use serde::Deserialize;
 
 use crate::error::ModelError;
+use crate::model::arm::{bounds, Bound, MAX_ELEMENTS, MAX_LINKS};
 use crate::model::{Arm, Damping, Joint, Link, Payload, Section, Structural};
+pub use crate::scenario::{defaults, Scenario, MAX_SAMPLES};
+use crate::scenario::ModelKind;
 use crate::sim::Excitation;
 
 /// The built-in default scenario (`configs/default.toml`).
 pub const DEFAULT_SCENARIO: &str = include_str!("../../configs/default.toml");
 pub const DEFAULT_SOURCE: &str = "<built-in default scenario>";
-
-/// Largest number of samples one run may produce (memory bound: about
-/// 250 bytes per sample per boundary condition in the dashboard and the
-/// exported columns).
-pub const MAX_SAMPLES: f64 = 2e7;
 
 #[derive(Debug, Clone, PartialEq)]
 pub enum ConfigError {
@@ -109,23 +107,6 @@ struct RawTerm {
     eta: f64,
 }
 
-/// Which model a scenario runs.
-#[derive(Debug, Clone, PartialEq)]
-pub enum ModelKind {
-    /// The finite element arm (default).
-    Linear,
-    /// The paper's Tables 1-2 as `A exp(-eta t) cos(omega t)` per mode.
-    Modal {
-        pinned_free: Vec<crate::paper_modal::ModalTerm>,
-        clamped_free: Vec<crate::paper_modal::ModalTerm>,
-    },
-    /// The large-motion floating-frame model: joint servos and commanded moves.
-    Nonlinear {
-        options: crate::nonlinear::Options,
-        moves: Vec<crate::nonlinear::Move>,
-    },
-}
-
 /// Accepted values of `model`.
 pub const MODEL_KINDS: [&str; 3] = ["linear", "nonlinear", "modal"];
 
@@ -192,21 +173,6 @@ struct RawSimulation {
     sample_interval: Option<f64>,
 }
 
-/// Documented defaults of every key (README "Scenario file").
-pub mod defaults {
-    pub const LENGTH: f64 = 0.5;
-    pub const ELEMENTS: i64 = 8;
-    pub const YOUNGS_MODULUS: f64 = 200e9;
-    pub const DENSITY: f64 = 7850.0;
-    pub const WIDTH: f64 = 0.02;
-    pub const THICKNESS: f64 = 0.001;
-    pub const DAMPING_RATIO: f64 = 0.01;
-    pub const AMPLITUDE: f64 = 0.01;
-    pub const PULSE_DURATION: f64 = 0.05;
-    pub const DURATION: f64 = 10.0;
-    pub const SAMPLE_INTERVAL: f64 = 0.001;
-}
-
 /// The excitation kinds accepted in `[excitation] kind`.
 pub const EXCITATION_KINDS: [&str; 5] = [
     "tip-deflection",
@@ -216,350 +182,371 @@ pub const EXCITATION_KINDS: [&str; 5] = [
     "none",
 ];
 
-/// A validated scenario.
-#[derive(Debug, Clone, PartialEq)]
-pub struct Scenario {
-    pub name: String,
-    pub model: ModelKind,
-    pub arm: Arm,
-    pub excitation: Excitation,
-    /// s.
-    pub duration: f64,
-    /// s.
-    pub sample_interval: f64,
-    /// Where it came from (file path or the built-in default).
-    pub source: String,
+/// The built-in default scenario.
+pub fn builtin() -> Scenario {
+    parse(DEFAULT_SCENARIO, DEFAULT_SOURCE, &[]).expect("the built-in default scenario is valid")
 }
 
-impl Scenario {
-    /// Samples in a run, including `t = 0`.
-    pub fn samples(&self) -> usize {
-        (self.duration / self.sample_interval).round() as usize + 1
-    }
-
-    /// The built-in default scenario.
-    pub fn builtin() -> Scenario {
-        Scenario::parse(DEFAULT_SCENARIO, DEFAULT_SOURCE, &[])
-            .expect("the built-in default scenario is valid")
-    }
-
-    /// Reads `path` (or the built-in default when `None`) and applies the
-    /// `--set KEY=VALUE` overrides.
-    pub fn load(path: Option<&Path>, overrides: &[String]) -> Result<Scenario, ConfigError> {
-        match path {
-            None => Scenario::parse(DEFAULT_SCENARIO, DEFAULT_SOURCE, overrides),
-            Some(p) => {
-                let file = p.display().to_string();
-                let text = std::fs::read_to_string(p).map_err(|e| ConfigError::Read {
-                    file: file.clone(),
-                    message: e.to_string(),
-                })?;
-                Scenario::parse(&text, &file, overrides)
-            }
+/// Reads `path` (or the built-in default when `None`) and applies the
+/// `--set KEY=VALUE` overrides.
+pub fn load(path: Option<&Path>, overrides: &[String]) -> Result<Scenario, ConfigError> {
+    match path {
+        None => parse(DEFAULT_SCENARIO, DEFAULT_SOURCE, overrides),
+        Some(p) => {
+            let file = p.display().to_string();
+            let text = std::fs::read_to_string(p).map_err(|e| ConfigError::Read {
+                file: file.clone(),
+                message: e.to_string(),
+            })?;
+            parse(&text, &file, overrides)
         }
     }
+}
 
-    /// Parses scenario text; `source` names it in errors.
-    pub fn parse(text: &str, source: &str, overrides: &[String]) -> Result<Scenario, ConfigError> {
-        let mut table: toml::Table = text.parse().map_err(|e: toml::de::Error| ConfigError::Syntax {
-            file: source.to_string(),
-            message: e.to_string(),
-        })?;
-        for o in overrides {
-            apply_override(&mut table, o)?;
-        }
-        let src = if overrides.is_empty() {
-            source.to_string()
-        } else {
-            format!("{source} (with --set {})", overrides.join(", --set "))
-        };
-        let raw: RawScenario = RawScenario::deserialize(table).map_err(|e| ConfigError::Syntax {
-            file: src.clone(),
-            message: e.to_string(),
-        })?;
-        Scenario::from_raw(raw, &src)
+/// Parses scenario text; `source` names it in errors.
+pub fn parse(text: &str, source: &str, overrides: &[String]) -> Result<Scenario, ConfigError> {
+    let mut table: toml::Table = text.parse().map_err(|e: toml::de::Error| ConfigError::Syntax {
+        file: source.to_string(),
+        message: e.to_string(),
+    })?;
+    for o in overrides {
+        apply_override(&mut table, o)?;
     }
+    let src = if overrides.is_empty() {
+        source.to_string()
+    } else {
+        format!("{source} (with --set {})", overrides.join(", --set "))
+    };
+    let raw: RawScenario = RawScenario::deserialize(table).map_err(|e| ConfigError::Syntax {
+        file: src.clone(),
+        message: e.to_string(),
+    })?;
+    from_raw(raw, &src)
+}
 
-    fn from_raw(raw: RawScenario, file: &str) -> Result<Scenario, ConfigError> {
-        let v = Validator { file };
-        let raw_links = raw.link.unwrap_or_else(|| vec![RawLink::default()]);
-        if raw_links.is_empty() || raw_links.len() > crate::model::arm::MAX_LINKS {
-            return Err(v.invalid(
-                "link",
-                format!("{} links", raw_links.len()),
-                "1 to 3 [[link]] tables",
-            ));
-        }
-        let mut links = Vec::new();
-        for (i, l) in raw_links.iter().enumerate() {
+/// Checks every table and builds the core's scenario.
+fn from_raw(raw: RawScenario, file: &str) -> Result<Scenario, ConfigError> {
+    let v = Validator { file };
+    let links = links(&v, raw.link)?;
+    let raw_joints = raw
+        .joint
+        .unwrap_or_else(|| (0..links.len()).map(|_| RawJoint::default()).collect());
+    let joints = joints(&v, &raw_joints, links.len())?;
+    let payload = payload(&v, raw.payload.unwrap_or_default())?;
+    let damping = damping(&v, raw.damping.unwrap_or_default())?;
+    let excitation = excitation(&v, raw.excitation.unwrap_or_default(), links.len())?;
+    let (duration, sample_interval) = simulation(&v, raw.simulation.unwrap_or_default())?;
+    let arm = Arm::new(links, joints, payload, damping)
+        .map_err(|e| v.invalid("arm", String::new(), &e.to_string()))?;
+    let model = model(&v, &raw.model, raw.modal, raw.moves, &raw_joints, &excitation, &arm)?;
+    Ok(Scenario {
+        model,
+        name: raw.name.unwrap_or_else(|| "unnamed scenario".into()),
+        arm,
+        excitation,
+        duration,
+        sample_interval,
+        source: file.to_string(),
+    })
+}
+
+/// `[[link]]`: 1 to `MAX_LINKS` links.
+fn links(v: &Validator, raw: Option<Vec<RawLink>>) -> Result<Vec<Link>, ConfigError> {
+    let raw = raw.unwrap_or_else(|| vec![RawLink::default()]);
+    if raw.is_empty() || raw.len() > MAX_LINKS {
+        return Err(v.invalid(
+            "link",
+            format!("{} links", raw.len()),
+            &format!("1 to {MAX_LINKS} [[link]] tables"),
+        ));
+    }
+    raw.iter()
+        .enumerate()
+        .map(|(i, l)| {
             let key = |k: &str| format!("link[{}].{k}", i + 1);
-            let length = v.positive(&key("length"), l.length.unwrap_or(defaults::LENGTH))?;
-            let elements = l.elements.unwrap_or(defaults::ELEMENTS);
-            if !(1..=crate::model::arm::MAX_ELEMENTS as i64).contains(&elements) {
-                return Err(v.invalid(&key("elements"), elements.to_string(), "an integer from 1 to 200"));
+            let length = v.check(&key("length"), l.length.unwrap_or(defaults::LENGTH), bounds::LENGTH)?;
+            let elements = l.elements.unwrap_or(defaults::ELEMENTS as i64);
+            if !(1..=MAX_ELEMENTS as i64).contains(&elements) {
+                return Err(v.invalid(
+                    &key("elements"),
+                    elements.to_string(),
+                    &format!("an integer from 1 to {MAX_ELEMENTS}"),
+                ));
             }
-            let e = v.positive(
-                &key("youngs_modulus"),
-                l.youngs_modulus.unwrap_or(defaults::YOUNGS_MODULUS),
-            )?;
-            let rho = v.positive(&key("density"), l.density.unwrap_or(defaults::DENSITY))?;
-            let b = v.positive(&key("width"), l.width.unwrap_or(defaults::WIDTH))?;
-            let t = v.positive(&key("thickness"), l.thickness.unwrap_or(defaults::THICKNESS))?;
+            let section = |k: &str, x: f64| v.check(&key(k), x, bounds::SECTION);
+            let e = section("youngs_modulus", l.youngs_modulus.unwrap_or(defaults::YOUNGS_MODULUS))?;
+            let rho = section("density", l.density.unwrap_or(defaults::DENSITY))?;
+            let b = section("width", l.width.unwrap_or(defaults::WIDTH))?;
+            let t = section("thickness", l.thickness.unwrap_or(defaults::THICKNESS))?;
             let rect = Section::rectangular(e, rho, b, t);
-            let section = Section {
-                flexural_rigidity: match l.flexural_rigidity {
-                    Some(x) => v.positive(&key("flexural_rigidity"), x)?,
-                    None => rect.flexural_rigidity,
-                },
-                mass_per_length: match l.mass_per_length {
-                    Some(x) => v.positive(&key("mass_per_length"), x)?,
-                    None => rect.mass_per_length,
-                },
-            };
-            links.push(Link {
+            Ok(Link {
                 length,
                 elements: elements as usize,
-                section,
-            });
-        }
-        let raw_joints = match raw.joint {
-            None => (0..links.len()).map(|_| RawJoint::default()).collect(),
-            Some(j) => j,
-        };
-        if raw_joints.len() != links.len() {
-            return Err(v.invalid(
-                "joint",
-                format!("{} [[joint]] tables", raw_joints.len()),
-                &format!("one [[joint]] per [[link]] ({} here)", links.len()),
-            ));
-        }
-        let mut joints = Vec::new();
-        let d = Joint::default();
-        for (i, j) in raw_joints.iter().enumerate() {
-            let key = |k: &str| format!("joint[{}].{k}", i + 1);
-            joints.push(Joint {
-                gear_ratio: v.positive(&key("gear_ratio"), j.gear_ratio.unwrap_or(d.gear_ratio))?,
-                motor_inertia: v
-                    .non_negative(&key("motor_inertia"), j.motor_inertia.unwrap_or(d.motor_inertia))?,
-                gear_inertia: v
-                    .non_negative(&key("gear_inertia"), j.gear_inertia.unwrap_or(d.gear_inertia))?,
-                hub_inertia: v.non_negative(&key("hub_inertia"), j.hub_inertia.unwrap_or(d.hub_inertia))?,
-                motor_damping: v
-                    .non_negative(&key("motor_damping"), j.motor_damping.unwrap_or(d.motor_damping))?,
-                shaft_damping: v
-                    .non_negative(&key("shaft_damping"), j.shaft_damping.unwrap_or(d.shaft_damping))?,
-                mass: v.non_negative(&key("mass"), j.mass.unwrap_or(d.mass))?,
-            });
-        }
-        let p = raw.payload.unwrap_or_default();
-        let payload = Payload {
-            enabled: p.enabled.unwrap_or(true),
-            mass: v.non_negative("payload.mass", p.mass.unwrap_or(0.0))?,
-            inertia: v.non_negative("payload.inertia", p.inertia.unwrap_or(0.0))?,
-        };
-        let dm = raw.damping.unwrap_or_default();
-        let structural = match (dm.ratio, dm.rayleigh_alpha, dm.rayleigh_beta) {
-            (Some(_), Some(_), _) | (Some(_), _, Some(_)) => {
-                return Err(v.invalid(
-                    "damping",
-                    "ratio and rayleigh_alpha/rayleigh_beta".into(),
-                    "either ratio or the Rayleigh coefficients, not both",
-                ))
-            }
-            (_, None, None) => {
-                let z = dm.ratio.unwrap_or(defaults::DAMPING_RATIO);
-                if !(z.is_finite() && (0.0..1.0).contains(&z)) {
-                    return Err(v.invalid("damping.ratio", fmt_f(z), "0 <= ratio < 1"));
-                }
-                Structural::ModalRatio(z)
-            }
-            (None, a, b) => Structural::Rayleigh {
-                alpha: v.non_negative("damping.rayleigh_alpha", a.unwrap_or(0.0))?,
-                beta: v.non_negative("damping.rayleigh_beta", b.unwrap_or(0.0))?,
-            },
-        };
-        let damping = Damping {
-            enabled: dm.enabled.unwrap_or(true),
-            structural,
-        };
+                section: Section {
+                    flexural_rigidity: match l.flexural_rigidity {
+                        Some(x) => section("flexural_rigidity", x)?,
+                        None => rect.flexural_rigidity,
+                    },
+                    mass_per_length: match l.mass_per_length {
+                        Some(x) => section("mass_per_length", x)?,
+                        None => rect.mass_per_length,
+                    },
+                },
+            })
+        })
+        .collect()
+}
 
-        let ex = raw.excitation.unwrap_or_default();
-        let kind = ex.kind.unwrap_or_else(|| "tip-deflection".into());
-        let joint = ex.joint.unwrap_or(1);
-        if joint < 1 || joint as usize > links.len() {
-            return Err(v.invalid(
-                "excitation.joint",
-                joint.to_string(),
-                &format!("a joint number from 1 to {}", links.len()),
-            ));
-        }
-        let joint = joint as usize - 1;
-        let torque = v.finite("excitation.torque", ex.torque.unwrap_or(0.0))?;
-        let excitation = match kind.as_str() {
-            "tip-deflection" => Excitation::TipDeflection {
-                amplitude: v.finite(
-                    "excitation.amplitude",
-                    ex.amplitude.unwrap_or(defaults::AMPLITUDE),
+/// `[[joint]]`: one per link.
+fn joints(v: &Validator, raw: &[RawJoint], links: usize) -> Result<Vec<Joint>, ConfigError> {
+    if raw.len() != links {
+        return Err(v.invalid(
+            "joint",
+            format!("{} [[joint]] tables", raw.len()),
+            &format!("one [[joint]] per [[link]] ({links} here)"),
+        ));
+    }
+    let d = Joint::default();
+    raw.iter()
+        .enumerate()
+        .map(|(i, j)| {
+            let key = |k: &str| format!("joint[{}].{k}", i + 1);
+            let value = |k: &str, x: Option<f64>, default: f64| {
+                v.check(&key(k), x.unwrap_or(default), bounds::NON_NEGATIVE)
+            };
+            Ok(Joint {
+                gear_ratio: v.check(
+                    &key("gear_ratio"),
+                    j.gear_ratio.unwrap_or(d.gear_ratio),
+                    bounds::GEAR_RATIO,
                 )?,
-            },
-            "torque-pulse" => Excitation::TorquePulse {
-                joint,
-                torque,
-                duration: v.positive(
-                    "excitation.duration",
-                    ex.duration.unwrap_or(defaults::PULSE_DURATION),
-                )?,
-            },
-            "torque-step" => Excitation::TorqueStep { joint, torque },
-            "initial-state" => {
-                let k = links.len();
-                let pick = |key: &str, values: Option<Vec<f64>>| -> Result<[f64; 3], ConfigError> {
-                    let values = values.unwrap_or_else(|| vec![0.0; k]);
-                    if values.len() != k {
-                        return Err(v.invalid(
-                            &format!("excitation.{key}"),
-                            format!("{} values", values.len()),
-                            &format!("one value per joint ({k} here)"),
-                        ));
-                    }
-                    let mut out = [0.0; 3];
-                    for (i, x) in values.iter().enumerate() {
-                        out[i] = v.finite(&format!("excitation.{key}[{}]", i + 1), *x)?;
-                    }
-                    Ok(out)
-                };
-                Excitation::InitialState {
-                    angles: pick("joint_angles", ex.joint_angles)?,
-                    velocities: pick("joint_velocities", ex.joint_velocities)?,
-                }
-            }
-            "none" => Excitation::None,
-            other => {
-                return Err(v.invalid(
-                    "excitation.kind",
-                    format!("\"{other}\""),
-                    &format!("one of {}", EXCITATION_KINDS.join(", ")),
-                ))
-            }
-        };
-        let sim = raw.simulation.unwrap_or_default();
-        let duration = v.positive("simulation.duration", sim.duration.unwrap_or(defaults::DURATION))?;
-        let dt = v.positive(
-            "simulation.sample_interval",
-            sim.sample_interval.unwrap_or(defaults::SAMPLE_INTERVAL),
-        )?;
-        if dt > duration {
+                motor_inertia: value("motor_inertia", j.motor_inertia, d.motor_inertia)?,
+                gear_inertia: value("gear_inertia", j.gear_inertia, d.gear_inertia)?,
+                hub_inertia: value("hub_inertia", j.hub_inertia, d.hub_inertia)?,
+                motor_damping: value("motor_damping", j.motor_damping, d.motor_damping)?,
+                shaft_damping: value("shaft_damping", j.shaft_damping, d.shaft_damping)?,
+                mass: value("mass", j.mass, d.mass)?,
+            })
+        })
+        .collect()
+}
+
+/// `[payload]`.
+fn payload(v: &Validator, p: RawPayload) -> Result<Payload, ConfigError> {
+    Ok(Payload {
+        enabled: p.enabled.unwrap_or(true),
+        mass: v.check("payload.mass", p.mass.unwrap_or(0.0), bounds::NON_NEGATIVE)?,
+        inertia: v.check("payload.inertia", p.inertia.unwrap_or(0.0), bounds::NON_NEGATIVE)?,
+    })
+}
+
+/// `[damping]`: a modal ratio or Rayleigh coefficients.
+fn damping(v: &Validator, dm: RawDamping) -> Result<Damping, ConfigError> {
+    let structural = match (dm.ratio, dm.rayleigh_alpha, dm.rayleigh_beta) {
+        (Some(_), Some(_), _) | (Some(_), _, Some(_)) => {
             return Err(v.invalid(
-                "simulation.sample_interval",
-                fmt_f(dt),
-                "at most simulation.duration",
-            ));
+                "damping",
+                "ratio and rayleigh_alpha/rayleigh_beta".into(),
+                "either ratio or the Rayleigh coefficients, not both",
+            ))
         }
-        if duration / dt > MAX_SAMPLES {
-            return Err(v.invalid(
-                "simulation.duration",
-                fmt_f(duration),
-                &format!("at most {MAX_SAMPLES:e} samples (duration / sample_interval)"),
-            ));
-        }
-        let arm = Arm::new(links, joints, payload, damping)
-            .map_err(|e| v.invalid("arm", String::new(), &e.to_string()))?;
-        let kind = raw.model.as_deref().unwrap_or("linear");
-        let servo_keys = raw_joints
-            .iter()
-            .any(|j| j.servo_kp.is_some() || j.servo_kd.is_some());
-        if kind != "nonlinear" {
-            if raw.moves.is_some() {
-                return Err(v.invalid(
-                    "move",
-                    "[[move]] tables".into(),
-                    "only with model = \"nonlinear\"",
-                ));
-            }
-            if servo_keys {
-                return Err(v.invalid(
-                    "joint.servo_kp",
-                    "servo gains".into(),
-                    "only with model = \"nonlinear\"",
-                ));
-            }
-            if matches!(excitation, Excitation::InitialState { .. }) {
-                return Err(v.invalid(
-                    "excitation.kind",
-                    "\"initial-state\"".into(),
-                    "only with model = \"nonlinear\"",
-                ));
-            }
-        }
-        let model = match kind {
-            "nonlinear" => {
-                let mut servo = Vec::new();
-                for (i, j) in raw_joints.iter().enumerate() {
-                    let key = |k: &str| format!("joint[{}].{k}", i + 1);
-                    servo.push(crate::nonlinear::Servo {
-                        kp: v.non_negative(&key("servo_kp"), j.servo_kp.unwrap_or(0.0))?,
-                        kd: v.non_negative(&key("servo_kd"), j.servo_kd.unwrap_or(0.0))?,
-                    });
-                }
-                let moves = parse_moves(&v, raw.moves.unwrap_or_default(), arm.joint_count())?;
-                crate::nonlinear::Command::for_excitation(arm.joint_count(), &excitation, &moves).map_err(
-                    |e| match e {
-                        ModelError::Move {
-                            index,
-                            key,
-                            value,
-                            allowed,
-                        } => v.invalid(&format!("move[{index}].{key}"), fmt_f(value), allowed),
-                        other => v.invalid("move", String::new(), &other.to_string()),
-                    },
-                )?;
-                ModelKind::Nonlinear {
-                    options: crate::nonlinear::Options {
-                        servo,
-                        stiffening: true,
-                    },
-                    moves,
-                }
-            }
-            "linear" => {
-                if raw.modal.is_some() {
-                    return Err(v.invalid("modal", "a [modal] table".into(), "only with model = \"modal\""));
-                }
-                ModelKind::Linear
-            }
-            "modal" => {
-                let m = raw.modal.unwrap_or_default();
-                let pinned_free = modal_table(&v, "pinned_free", m.pinned_free)?;
-                let clamped_free = modal_table(&v, "clamped_free", m.clamped_free)?;
-                if pinned_free.len() != clamped_free.len() {
+        (_, None, None) => Structural::ModalRatio(v.check(
+            "damping.ratio",
+            dm.ratio.unwrap_or(defaults::DAMPING_RATIO),
+            bounds::DAMPING_RATIO,
+        )?),
+        (None, a, b) => Structural::Rayleigh {
+            alpha: v.check("damping.rayleigh_alpha", a.unwrap_or(0.0), bounds::NON_NEGATIVE)?,
+            beta: v.check("damping.rayleigh_beta", b.unwrap_or(0.0), bounds::NON_NEGATIVE)?,
+        },
+    };
+    Ok(Damping {
+        enabled: dm.enabled.unwrap_or(true),
+        structural,
+    })
+}
+
+/// `[excitation]` of an arm of `joints` joints.
+fn excitation(v: &Validator, ex: RawExcitation, joints: usize) -> Result<Excitation, ConfigError> {
+    let kind = ex.kind.unwrap_or_else(|| "tip-deflection".into());
+    let joint = ex.joint.unwrap_or(1);
+    if joint < 1 || joint as usize > joints {
+        return Err(v.invalid(
+            "excitation.joint",
+            joint.to_string(),
+            &format!("a joint number from 1 to {joints}"),
+        ));
+    }
+    let joint = joint as usize - 1;
+    let torque = v.check("excitation.torque", ex.torque.unwrap_or(0.0), Bound::Finite)?;
+    Ok(match kind.as_str() {
+        "tip-deflection" => Excitation::TipDeflection {
+            amplitude: v.check(
+                "excitation.amplitude",
+                ex.amplitude.unwrap_or(defaults::AMPLITUDE),
+                Bound::Finite,
+            )?,
+        },
+        "torque-pulse" => Excitation::TorquePulse {
+            joint,
+            torque,
+            duration: v.check(
+                "excitation.duration",
+                ex.duration.unwrap_or(defaults::PULSE_DURATION),
+                Bound::Positive,
+            )?,
+        },
+        "torque-step" => Excitation::TorqueStep { joint, torque },
+        "initial-state" => {
+            let pick = |key: &str, values: Option<Vec<f64>>| -> Result<[f64; MAX_LINKS], ConfigError> {
+                let values = values.unwrap_or_else(|| vec![0.0; joints]);
+                if values.len() != joints {
                     return Err(v.invalid(
-                        "modal.clamped_free",
-                        format!("{} rows", clamped_free.len()),
-                        "as many rows as modal.pinned_free",
+                        &format!("excitation.{key}"),
+                        format!("{} values", values.len()),
+                        &format!("one value per joint ({joints} here)"),
                     ));
                 }
-                ModelKind::Modal {
-                    pinned_free,
-                    clamped_free,
+                let mut out = [0.0; MAX_LINKS];
+                for (i, x) in values.iter().enumerate() {
+                    out[i] = v.check(&format!("excitation.{key}[{}]", i + 1), *x, Bound::Finite)?;
                 }
+                Ok(out)
+            };
+            Excitation::InitialState {
+                angles: pick("joint_angles", ex.joint_angles)?,
+                velocities: pick("joint_velocities", ex.joint_velocities)?,
             }
-            other => {
+        }
+        "none" => Excitation::None,
+        other => {
+            return Err(v.invalid(
+                "excitation.kind",
+                format!("\"{other}\""),
+                &format!("one of {}", EXCITATION_KINDS.join(", ")),
+            ))
+        }
+    })
+}
+
+/// `[simulation]`: `(duration, sample interval)`, s.
+fn simulation(v: &Validator, sim: RawSimulation) -> Result<(f64, f64), ConfigError> {
+    let duration = v.check(
+        "simulation.duration",
+        sim.duration.unwrap_or(defaults::DURATION),
+        Bound::Positive,
+    )?;
+    let dt = v.check(
+        "simulation.sample_interval",
+        sim.sample_interval.unwrap_or(defaults::SAMPLE_INTERVAL),
+        Bound::Positive,
+    )?;
+    if dt > duration {
+        return Err(v.invalid(
+            "simulation.sample_interval",
+            fmt_f(dt),
+            "at most simulation.duration",
+        ));
+    }
+    if duration / dt > MAX_SAMPLES {
+        return Err(v.invalid(
+            "simulation.duration",
+            fmt_f(duration),
+            &format!("at most {MAX_SAMPLES:e} samples (duration / sample_interval)"),
+        ));
+    }
+    Ok((duration, dt))
+}
+
+/// `model`, with what only one model takes: `[[move]]` and the servo gains
+/// (nonlinear), `[modal]` (modal).
+fn model(
+    v: &Validator,
+    kind: &Option<String>,
+    modal: Option<RawModal>,
+    moves: Option<Vec<RawMove>>,
+    raw_joints: &[RawJoint],
+    excitation: &Excitation,
+    arm: &Arm,
+) -> Result<ModelKind, ConfigError> {
+    let kind = kind.as_deref().unwrap_or("linear");
+    if kind != "nonlinear" {
+        if moves.is_some() {
+            return Err(v.invalid("move", "[[move]] tables".into(), "only with model = \"nonlinear\""));
+        }
+        if raw_joints.iter().any(|j| j.servo_kp.is_some() || j.servo_kd.is_some()) {
+            return Err(v.invalid(
+                "joint.servo_kp",
+                "servo gains".into(),
+                "only with model = \"nonlinear\"",
+            ));
+        }
+        if matches!(excitation, Excitation::InitialState { .. }) {
+            return Err(v.invalid(
+                "excitation.kind",
+                "\"initial-state\"".into(),
+                "only with model = \"nonlinear\"",
+            ));
+        }
+    }
+    match kind {
+        "nonlinear" => {
+            let servo = raw_joints
+                .iter()
+                .enumerate()
+                .map(|(i, j)| {
+                    let key = |k: &str| format!("joint[{}].{k}", i + 1);
+                    Ok(crate::nonlinear::Servo {
+                        kp: v.check(&key("servo_kp"), j.servo_kp.unwrap_or(0.0), Bound::NonNegative)?,
+                        kd: v.check(&key("servo_kd"), j.servo_kd.unwrap_or(0.0), Bound::NonNegative)?,
+                    })
+                })
+                .collect::<Result<Vec<_>, ConfigError>>()?;
+            let moves = parse_moves(v, moves.unwrap_or_default(), arm.joint_count())?;
+            crate::nonlinear::Command::for_excitation(arm.joint_count(), excitation, &moves).map_err(|e| match e {
+                ModelError::Move {
+                    index,
+                    key,
+                    value,
+                    allowed,
+                } => v.invalid(&format!("move[{index}].{key}"), fmt_f(value), allowed),
+                other => v.invalid("move", String::new(), &other.to_string()),
+            })?;
+            Ok(ModelKind::Nonlinear {
+                options: crate::nonlinear::Options {
+                    servo,
+                    stiffening: true,
+                },
+                moves,
+            })
+        }
+        "linear" => {
+            if modal.is_some() {
+                return Err(v.invalid("modal", "a [modal] table".into(), "only with model = \"modal\""));
+            }
+            Ok(ModelKind::Linear)
+        }
+        "modal" => {
+            let m = modal.unwrap_or_default();
+            let pinned_free = modal_table(v, "pinned_free", m.pinned_free)?;
+            let clamped_free = modal_table(v, "clamped_free", m.clamped_free)?;
+            if pinned_free.len() != clamped_free.len() {
                 return Err(v.invalid(
-                    "model",
-                    format!("\"{other}\""),
-                    &format!("one of {}", MODEL_KINDS.join(", ")),
-                ))
+                    "modal.clamped_free",
+                    format!("{} rows", clamped_free.len()),
+                    "as many rows as modal.pinned_free",
+                ));
             }
-        };
-        Ok(Scenario {
-            model,
-            name: raw.name.unwrap_or_else(|| "unnamed scenario".into()),
-            arm,
-            excitation,
-            duration,
-            sample_interval: dt,
-            source: file.to_string(),
-        })
+            Ok(ModelKind::Modal {
+                pinned_free,
+                clamped_free,
+            })
+        }
+        other => Err(v.invalid(
+            "model",
+            format!("\"{other}\""),
+            &format!("one of {}", MODEL_KINDS.join(", ")),
+        )),
     }
 }
 
@@ -596,13 +583,14 @@ fn parse_moves(
             .ok_or_else(|| v.invalid(&key("duration"), "missing".into(), "a time > 0 s"))?;
         out.push(Move {
             joint: joint as usize - 1,
-            from: v.finite(&key("from"), m.from.unwrap_or(0.0))?,
-            to: v.finite(
+            from: v.check(&key("from"), m.from.unwrap_or(0.0), Bound::Finite)?,
+            to: v.check(
                 &key("to"),
                 m.to.ok_or_else(|| v.invalid(&key("to"), "missing".into(), "an angle in rad"))?,
+                Bound::Finite,
             )?,
-            start: v.non_negative(&key("start"), m.start.unwrap_or(0.0))?,
-            duration: v.positive(&key("duration"), duration)?,
+            start: v.check(&key("start"), m.start.unwrap_or(0.0), Bound::NonNegative)?,
+            duration: v.check(&key("duration"), duration, Bound::Positive)?,
             profile,
         });
     }
@@ -633,9 +621,9 @@ fn modal_table(
         .map(|(i, r)| {
             let k = |f: &str| format!("modal.{key}[{}].{f}", i + 1);
             Ok(crate::paper_modal::ModalTerm {
-                amplitude: v.finite(&k("amplitude"), r.amplitude)?,
-                omega: v.positive(&k("omega"), r.omega)?,
-                eta: v.non_negative(&k("eta"), r.eta)?,
+                amplitude: v.check(&k("amplitude"), r.amplitude, Bound::Finite)?,
+                omega: v.check(&k("omega"), r.omega, Bound::Positive)?,
+                eta: v.check(&k("eta"), r.eta, Bound::NonNegative)?,
             })
         })
         .collect()
@@ -659,27 +647,12 @@ impl Validator<'_> {
         }
     }
 
-    fn finite(&self, key: &str, x: f64) -> Result<f64, ConfigError> {
-        if x.is_finite() {
+    /// The core's range check, the key carried into the message.
+    fn check(&self, key: &str, x: f64, bound: Bound) -> Result<f64, ConfigError> {
+        if bound.contains(x) {
             Ok(x)
         } else {
-            Err(self.invalid(key, fmt_f(x), "a finite number"))
-        }
-    }
-
-    fn positive(&self, key: &str, x: f64) -> Result<f64, ConfigError> {
-        if x.is_finite() && x > 0.0 {
-            Ok(x)
-        } else {
-            Err(self.invalid(key, fmt_f(x), "a finite number > 0"))
-        }
-    }
-
-    fn non_negative(&self, key: &str, x: f64) -> Result<f64, ConfigError> {
-        if x.is_finite() && x >= 0.0 {
-            Ok(x)
-        } else {
-            Err(self.invalid(key, fmt_f(x), "a finite number >= 0"))
+            Err(self.invalid(key, fmt_f(x), bound.allowed()))
         }
     }
 }
@@ -740,4 +713,50 @@ pub fn apply_override(table: &mut toml::Table, arg: &str) -> Result<(), ConfigEr
     }
     current.insert(parts[parts.len() - 1].to_string(), value);
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The core's example scenario and the app's built-in default are one
+    /// scenario written twice (Rust for programs using the core alone,
+    /// commented TOML for users).
+    #[test]
+    fn builtin_default_is_the_cores_lab_scenario() {
+        assert_eq!(builtin(), Scenario::lab());
+    }
+
+    /// The paper's tables as shipped in `configs/paper-tables.toml` are the
+    /// core's `TABLE_1` and `TABLE_2`.
+    #[test]
+    fn paper_tables_config_holds_the_cores_tables() {
+        let s = parse(crate::cli::report::PAPER_TABLES, "configs/paper-tables.toml", &[]).unwrap();
+        let ModelKind::Modal {
+            pinned_free,
+            clamped_free,
+        } = s.model
+        else {
+            panic!("a modal scenario")
+        };
+        assert_eq!(pinned_free, crate::paper_modal::TABLE_1);
+        assert_eq!(clamped_free, crate::paper_modal::TABLE_2);
+    }
+
+    /// Messages name the key, the value and the range of the core's bound.
+    #[test]
+    fn range_messages_come_from_the_cores_bounds() {
+        let e = parse("[[link]]\nlength = -1", "f.toml", &[]).unwrap_err();
+        assert_eq!(
+            e.to_string(),
+            format!("f.toml: link[1].length = -1 is not allowed: {}", bounds::LENGTH.allowed())
+        );
+        let e = parse("[damping]\nratio = 1.5", "f.toml", &[]).unwrap_err();
+        assert_eq!(
+            e.to_string(),
+            "f.toml: damping.ratio = 1.5 is not allowed: 0 <= ratio < 1"
+        );
+        let e = parse("[[link]]\nelements = 201", "f.toml", &[]).unwrap_err();
+        assert!(e.to_string().ends_with("an integer from 1 to 200"), "{e}");
+    }
 }

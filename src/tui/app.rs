@@ -1,16 +1,15 @@
-//! Dashboard state. Keys become [`Action`]s, [`App::apply`] changes the
-//! state, [`App::advance`] moves the simulation clock; rendering
-//! (`ui.rs`) only reads.
+//! Dashboard state, in three parts: the [`Lab`] (the scenario, the arm as
+//! the keys changed it, one [`Panel`] per boundary condition with its
+//! engine and history; no terminal types), the [`ViewState`] (what is shown)
+//! and the [`Settings`] (themes, keys, markers, window). Keys become
+//! [`Action`]s, [`App::apply`] changes the state, [`App::advance`] moves the
+//! simulation clock; rendering (`ui.rs`) only reads.
 
-use nalgebra::DVector;
-
-use crate::config::{ModelKind, Scenario};
-use crate::modal::Mode;
-use crate::model::{Arm, BoundaryCondition, Damping, Payload, Structural};
-use crate::nonlinear::{NonlinearSim, State};
-use crate::paper_modal::ModalTerm;
+use crate::engine::{Engine, Shape};
+use crate::model::{Arm, BoundaryCondition, Structural};
+use crate::scenario::Scenario;
 use crate::signal::{self, Peak};
-use crate::sim::{Derivative, Excitation, Quantity, Response, Simulator, Stepper};
+use crate::sim::{Derivative, Quantity, Response};
 
 use super::keys::{Action, Binding};
 use super::theme::Theme;
@@ -27,171 +26,81 @@ pub const MAX_SAMPLES_PER_FRAME: usize = 50_000;
 /// seconds) while running, and at once after any user action.
 pub const DERIVED_REFRESH_S: f64 = 0.25;
 
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum View {
-    Live,
-    ModeShapes,
+/// The steps of the payload and damping keys (the help text says them too).
+pub mod steps {
+    /// `+` and `-` multiply and divide the payload mass by this.
+    pub const PAYLOAD_FACTOR: f64 = 1.25;
+    /// `+` from no payload mass starts here, kg.
+    pub const PAYLOAD_FIRST: f64 = 0.01;
+    /// `p` switching on a payload of no mass and no inertia gives it this mass, kg.
+    pub const PAYLOAD_ON: f64 = 0.05;
+    /// `+` stops here, kg.
+    pub const PAYLOAD_MAX: f64 = 100.0;
+    /// `]` and `[` multiply and divide the damping by this.
+    pub const DAMPING_FACTOR: f64 = 1.5;
+    /// `]` from a zero damping ratio starts here.
+    pub const DAMPING_FIRST: f64 = 0.001;
+    /// `]` stops at this damping ratio.
+    pub const DAMPING_MAX: f64 = 0.5;
 }
 
-/// Where a panel's samples come from.
-pub enum Source {
-    /// The finite element model, stepped exactly.
-    Fem { sim: Box<Simulator>, stepper: Stepper },
-    /// The large-motion floating-frame model, stepped implicitly.
-    Nonlinear {
-        sim: Box<NonlinearSim>,
-        state: Box<State>,
-    },
-    /// The paper's tables (physics.md §5): closed-form curves that restart
-    /// at sample `origin` (a kick restarts them).
-    Modal {
-        bc: BoundaryCondition,
-        terms: Vec<ModalTerm>,
-        dt: f64,
-        origin: u64,
-        next: u64,
-    },
+/// Live charts or mode shapes.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum View {
+    /// Arm, displacement, phase portrait, spectrum.
+    Live,
+    /// The first mode shapes of each condition.
+    ModeShapes,
 }
 
 /// One boundary condition's live simulation.
 pub struct Panel {
-    pub source: Source,
+    /// The model, running.
+    pub engine: Box<dyn Engine>,
     /// The last `window` seconds of every output.
     pub history: Response,
-    pub modes: Vec<Mode>,
     /// Set when the simulation produced a non-finite value; it then stops.
     pub diverged: Option<String>,
-    /// Absolute displacement at the nodes now, `(x, y)` in m.
-    pub shape: Vec<(f64, f64)>,
+    /// The arm as drawn now.
+    pub shape: Shape,
     /// Live spectrum of the selected joint's quantity: `(Hz, amplitude)`.
     pub spectrum: Vec<(f64, f64)>,
+    /// Labelled peaks of `spectrum`.
     pub peaks: Vec<Peak>,
-    /// First flexible mode shapes, normalised to a peak of 1: `(x, y)`.
-    pub mode_shapes: Vec<(f64, Vec<(f64, f64)>)>,
-    /// Nonlinear model: `shape` holds the nodes in the plane `(x, z)` at
-    /// true scale, and these are the joints among them.
-    pub planar_joints: Option<Vec<usize>>,
 }
 
 impl Panel {
-    fn new(arm: &Arm, bc: BoundaryCondition, s: &Scenario, window: usize) -> Result<Panel, String> {
-        let (source, joints, modes, shapes) = match &s.model {
-            ModelKind::Modal {
-                pinned_free,
-                clamped_free,
-            } => {
-                let terms = match bc {
-                    BoundaryCondition::PinnedFree => pinned_free.clone(),
-                    BoundaryCondition::ClampedFree => clamped_free.clone(),
-                };
-                let modes = terms.iter().map(|t| t.mode()).collect();
-                let k = terms.len();
-                (
-                    Source::Modal {
-                        bc,
-                        terms,
-                        dt: s.sample_interval,
-                        origin: 0,
-                        next: 0,
-                    },
-                    k,
-                    modes,
-                    Vec::new(),
-                )
-            }
-            ModelKind::Nonlinear { options, moves } => {
-                let sim = NonlinearSim::new(arm, bc, options, moves, s.excitation, s.sample_interval)
-                    .map_err(|e| e.to_string())?;
-                let state = sim.initial_state().map_err(|e| e.to_string())?;
-                let modes = sim.modes().map_err(|e| e.to_string())?;
-                let k = sim.joints();
-                (
-                    Source::Nonlinear {
-                        sim: Box::new(sim),
-                        state: Box::new(state),
-                    },
-                    k,
-                    modes,
-                    Vec::new(),
-                )
-            }
-            ModelKind::Linear => {
-                let sim = Simulator::new(arm, bc, s.sample_interval).map_err(|e| e.to_string())?;
-                let stepper = sim.start(&s.excitation).map_err(|e| e.to_string())?;
-                let (k, modes, shapes) = (sim.joints(), sim.modes(), mode_shapes(&sim, 3));
-                (
-                    Source::Fem {
-                        sim: Box::new(sim),
-                        stepper,
-                    },
-                    k,
-                    modes,
-                    shapes,
-                )
-            }
-        };
-        let mut history = Response::new(bc, joints, window + window / 8);
-        if let Source::Nonlinear { sim, state } = &source {
-            history = sim.response(window + window / 8);
-            sim.record(state, &mut history);
-        }
+    fn new(engine: Box<dyn Engine>, window: usize) -> Panel {
+        let history = engine.new_response(window + window / 8);
         let mut p = Panel {
-            planar_joints: None,
+            shape: engine.shape(),
+            engine,
             history,
-            modes,
-            mode_shapes: shapes,
-            source,
             diverged: None,
-            shape: Vec::new(),
             spectrum: Vec::new(),
             peaks: Vec::new(),
         };
         p.update_shape();
-        Ok(p)
+        p
     }
 
+    /// The boundary condition.
     pub fn bc(&self) -> BoundaryCondition {
-        match &self.source {
-            Source::Fem { sim, .. } => sim.bc(),
-            Source::Nonlinear { sim, .. } => sim.bc(),
-            Source::Modal { bc, .. } => *bc,
-        }
+        self.engine.bc()
     }
 
     /// Index of the next sample to be produced.
     pub fn next_sample(&self) -> u64 {
-        match &self.source {
-            Source::Fem { stepper, .. } => stepper.next_sample(),
-            Source::Nonlinear { state, .. } => state.sample + 1,
-            Source::Modal { next, .. } => *next,
-        }
+        self.engine.next_sample()
     }
 
-    /// Whether this panel shows the paper's modal model.
-    pub fn is_modal(&self) -> bool {
-        matches!(self.source, Source::Modal { .. })
+    /// Natural frequencies and damping ratios.
+    pub fn modes(&self) -> &[crate::modal::Mode] {
+        self.engine.modes()
     }
 
     fn update_shape(&mut self) {
-        self.shape = match &self.source {
-            Source::Fem { sim, stepper } => {
-                let z = stepper.state(sim);
-                let y = sim.node_displacement(&z);
-                sim.system
-                    .node_x
-                    .iter()
-                    .zip(y.iter())
-                    .map(|(x, y)| (*x, *y))
-                    .collect()
-            }
-            Source::Nonlinear { sim, state } => {
-                let (pts, joints) = sim.model.node_positions(&state.q);
-                self.planar_joints = Some(joints);
-                pts
-            }
-            // The tables describe no arm.
-            Source::Modal { .. } => Vec::new(),
-        };
+        self.shape = self.engine.shape();
     }
 
     /// Simulates `count` more samples, keeping at most `window` of them.
@@ -199,30 +108,9 @@ impl Panel {
         if self.diverged.is_some() || count == 0 {
             return;
         }
-        match &mut self.source {
-            Source::Fem { sim, stepper } => {
-                if let Err(e) = stepper.advance(sim, count, &mut self.history) {
-                    self.diverged = Some(e.to_string());
-                    return;
-                }
-            }
-            Source::Nonlinear { sim, state } => {
-                if let Err(e) = sim.advance(state, count, &mut self.history) {
-                    self.diverged = Some(e.to_string());
-                    return;
-                }
-            }
-            Source::Modal {
-                bc,
-                terms,
-                dt,
-                origin,
-                next,
-            } => {
-                let chunk = crate::paper_modal::response_from(*bc, terms, *dt, *origin, *next, count);
-                *next += count as u64;
-                self.history.append(chunk);
-            }
+        if let Err(e) = self.engine.advance(count, &mut self.history) {
+            self.diverged = Some(e.to_string());
+            return;
         }
         if self.history.len() > window + window / 8 {
             let excess = self.history.len() - window;
@@ -241,7 +129,7 @@ impl Panel {
         }
         if let Ok(s) = signal::amplitude_spectrum(&x[x.len() - n..], dt) {
             self.peaks = s
-                .peaks(3, 0.02)
+                .peaks(signal::LABELLED_PEAKS, signal::LABEL_FLOOR)
                 .into_iter()
                 .filter(|p| p.frequency_hz <= f_max)
                 .collect();
@@ -256,137 +144,68 @@ impl Panel {
     }
 }
 
-/// The first `count` flexible mode shapes of a model as absolute
-/// displacement along the arm, normalised to a largest value of 1.
-pub fn mode_shapes(sim: &Simulator, count: usize) -> Vec<(f64, Vec<(f64, f64)>)> {
-    let sys = &sim.system;
-    let b = &sim.basis;
-    (b.rigid..b.len().min(b.rigid + count))
-        .map(|k| {
-            let mut q = DVector::zeros(sys.size());
-            q.rows_mut(sys.prescribed, sys.free())
-                .copy_from(&b.shapes.column(k));
-            let y = &sys.node_field * q;
-            let peak = y
-                .iter()
-                .fold(0.0f64, |m, v| if v.abs() > m.abs() { *v } else { m });
-            let scale = if peak != 0.0 { 1.0 / peak } else { 1.0 };
-            let pts = sys
-                .node_x
-                .iter()
-                .zip(y.iter())
-                .map(|(x, v)| (*x, v * scale))
-                .collect();
-            (b.omega[k] / std::f64::consts::TAU, pts)
-        })
-        .collect()
-}
-
-/// The whole dashboard state.
-pub struct App {
+/// The simulations: the scenario, the arm as the keys changed it, both
+/// conditions, and what is derived from their histories.
+pub struct Lab {
+    /// The scenario as loaded.
     pub scenario: Scenario,
     /// The arm as currently modified by the payload and damping keys.
     pub arm: Arm,
+    /// Pinned-free, then clamped-free.
     pub panels: Vec<Panel>,
-    pub visible: [bool; 3],
-    pub selected: usize,
-    pub quantity: Quantity,
-    pub paused: bool,
-    pub speed_index: usize,
-    pub view: View,
-    pub help: bool,
-    pub themes: Vec<Theme>,
-    pub theme_index: usize,
-    pub keys: Vec<Binding>,
-    pub marker: ratatui::symbols::Marker,
-    /// Seconds of history shown in the displacement chart.
-    pub window_s: f64,
-    /// Status line (export results, errors of a key action).
-    pub status: String,
-    pub quit: bool,
-    pub export_requested: bool,
     /// Deflection magnification of the arm drawing, shared by both columns.
     pub magnification: f64,
     /// Highest frequency shown in the spectra, Hz.
     pub f_max: f64,
+    /// Samples of history kept.
+    window: usize,
     /// Simulated time of the last spectrum/magnification refresh.
     derived_at: f64,
 }
 
-impl App {
-    pub fn new(
-        scenario: Scenario,
-        themes: Vec<Theme>,
-        theme_index: usize,
-        keys: Vec<Binding>,
-        marker: ratatui::symbols::Marker,
-        window_s: f64,
-    ) -> Result<App, String> {
-        let arm = scenario.arm.clone();
-        let mut app = App {
+impl Lab {
+    /// Both conditions of `scenario`, keeping `window_s` seconds of history.
+    pub fn new(scenario: Scenario, window_s: f64) -> Result<Lab, String> {
+        let window = ((window_s / scenario.sample_interval).round() as usize).max(16);
+        let mut lab = Lab {
+            arm: scenario.arm.clone(),
             panels: Vec::new(),
-            visible: [true; 3],
-            selected: 0,
-            quantity: Quantity::AbsoluteDisplacement,
-            paused: false,
-            speed_index: SPEEDS.iter().position(|s| *s == 1.0).expect("1x speed"),
-            view: View::Live,
-            help: false,
-            themes,
-            theme_index,
-            keys,
-            marker,
-            window_s,
-            status: String::new(),
-            quit: false,
-            export_requested: false,
             magnification: 1.0,
             f_max: 50.0,
+            window,
             derived_at: f64::NEG_INFINITY,
-            arm,
             scenario,
         };
-        app.rebuild_fresh()?;
-        Ok(app)
+        let engines = crate::study::engines(&lab.scenario, &BoundaryCondition::BOTH).map_err(|e| e.to_string())?;
+        lab.panels = engines.into_iter().map(|e| Panel::new(e, window)).collect();
+        lab.after_model_change();
+        lab.show_first_sample();
+        Ok(lab)
     }
 
-    /// The dashboard on `scenario` with the defaults of a fresh install:
-    /// every built-in theme (dark first, 256 colours), the default keys,
-    /// braille markers, a 10 s window. For tests, benchmarks and examples.
-    pub fn with_defaults(scenario: Scenario) -> Result<App, String> {
-        use super::theme::{ColorDepth, BUILTIN};
-        let themes = BUILTIN
-            .iter()
-            .map(|(n, _)| Theme::builtin(n, ColorDepth::Indexed256).expect("built-in theme"))
-            .collect();
-        App::new(
-            scenario,
-            themes,
-            0,
-            super::keys::default_table(),
-            ratatui::symbols::Marker::Braille,
-            10.0,
-        )
-    }
-
-    pub fn theme(&self) -> &Theme {
-        &self.themes[self.theme_index % self.themes.len()]
-    }
-
-    pub fn joints(&self) -> usize {
-        self.arm.joint_count()
-    }
-
-    pub fn speed(&self) -> f64 {
-        SPEEDS[self.speed_index]
-    }
-
+    /// Sample interval, s.
     pub fn dt(&self) -> f64 {
         self.scenario.sample_interval
     }
 
-    fn window_samples(&self) -> usize {
-        ((self.window_s / self.dt()).round() as usize).max(16)
+    /// Number of joints.
+    pub fn joints(&self) -> usize {
+        self.arm.joint_count()
+    }
+
+    /// Whether the model describes an arm (payload, damping, drawing).
+    pub fn has_arm(&self) -> bool {
+        self.panels.iter().all(|p| p.engine.has_arm())
+    }
+
+    /// Whether lengths are in m.
+    pub fn si_units(&self) -> bool {
+        self.panels.iter().all(|p| p.engine.si_units())
+    }
+
+    /// A name of the model, for titles.
+    pub fn model_label(&self) -> &'static str {
+        self.panels.first().map_or("", |p| p.engine.label())
     }
 
     /// Simulated time of the newest sample, s.
@@ -397,313 +216,85 @@ impl App {
             .unwrap_or(0.0)
     }
 
-    fn rebuild_fresh(&mut self) -> Result<(), String> {
-        let window = self.window_samples();
-        self.panels = BoundaryCondition::BOTH
-            .iter()
-            .map(|&bc| Panel::new(&self.arm, bc, &self.scenario, window))
-            .collect::<Result<_, _>>()?;
-        self.after_model_change();
-        // Show t = 0 at once.
+    /// The sample at `t = 0`, at once.
+    fn show_first_sample(&mut self) {
         for p in &mut self.panels {
-            p.step(1, window);
+            p.step(1, self.window);
         }
-        self.refresh_derived();
+    }
+
+    /// Back to `t = 0` with the models as they are.
+    pub fn restart(&mut self) -> Result<(), String> {
+        for p in &mut self.panels {
+            p.engine.restart().map_err(|e| e.to_string())?;
+            p.history = p.engine.new_response(self.window + self.window / 8);
+            p.diverged = None;
+            p.update_shape();
+        }
+        self.show_first_sample();
         Ok(())
     }
 
     fn after_model_change(&mut self) {
-        let second = |p: &Panel| {
-            p.modes
-                .iter()
-                .filter(|m| !m.rigid)
-                .nth(1)
-                .map_or(10.0, |m| m.frequency_hz)
-        };
-        let top = self.panels.iter().map(second).fold(0.0, f64::max);
-        let nyquist = 0.5 / self.dt();
-        self.f_max = (1.5 * top).clamp(5.0, nyquist);
-    }
-
-    /// Whether the scenario is the paper's modal model.
-    pub fn is_modal(&self) -> bool {
-        matches!(self.scenario.model, ModelKind::Modal { .. })
+        let resolution = 1.0 / (SPECTRUM_SAMPLES as f64 * self.dt());
+        self.f_max = signal::display_band_hz(self.panels.iter().map(Panel::modes), resolution, self.dt());
     }
 
     /// Rebuilds both models for `arm`, continuing from the current state.
-    fn rebuild_continuing(&mut self, arm: Arm) {
-        if self.is_modal() {
-            self.status =
-                "the paper's modal model has no payload or damping to change (its tables are fixed)".into();
-            return;
-        }
-        if let ModelKind::Nonlinear { options, moves } = &self.scenario.model {
-            for p in &mut self.panels {
-                if let Source::Nonlinear { sim, state } = &mut p.source {
-                    let rebuilt =
-                        NonlinearSim::new(&arm, sim.bc(), options, moves, self.scenario.excitation, sim.dt())
-                            .and_then(|new| new.settle(state).map(|_| new))
-                            .and_then(|new| new.modes().map(|m| (new, m)));
-                    match rebuilt {
-                        Ok((new, modes)) => {
-                            **sim = new;
-                            p.modes = modes;
-                        }
-                        Err(e) => {
-                            self.status = format!("cannot rebuild the model: {e}");
-                            return;
-                        }
-                    }
+    /// On error nothing changes.
+    pub fn rebuild(&mut self, arm: Arm) -> Result<(), String> {
+        for i in 0..self.panels.len() {
+            if let Err(e) = self.panels[i].engine.rebuild(&arm) {
+                // Both or neither: the ones already rebuilt go back to the
+                // arm they had (which built before, so builds again).
+                for p in &mut self.panels[..i] {
+                    let _ = p.engine.rebuild(&self.arm);
                 }
-                p.update_shape();
-            }
-            self.arm = arm;
-            self.after_model_change();
-            self.refresh_derived();
-            return;
-        }
-        let mut panels = Vec::new();
-        for p in &self.panels {
-            match Simulator::new(&arm, p.bc(), self.dt()) {
-                Ok(sim) => panels.push(sim),
-                Err(e) => {
-                    self.status = format!("cannot rebuild the model: {e}");
-                    return;
-                }
+                return Err(match e {
+                    crate::error::ModelError::Unsupported(why) => why.to_string(),
+                    other => format!("cannot rebuild the model: {other}"),
+                });
             }
         }
-        for (p, new) in self.panels.iter_mut().zip(panels) {
-            if let Source::Fem { sim, stepper } = &mut p.source {
-                stepper.rebase(sim, &new);
-                p.modes = new.modes();
-                p.mode_shapes = mode_shapes(&new, 3);
-                **sim = new;
-            }
+        for p in &mut self.panels {
             p.update_shape();
         }
         self.arm = arm;
         self.after_model_change();
-        self.refresh_derived();
+        Ok(())
     }
 
-    fn with_payload(&self, payload: Payload) -> Option<Arm> {
-        Arm::new(
-            self.arm.links().to_vec(),
-            self.arm.joints().to_vec(),
-            payload,
-            self.arm.damping,
-        )
-        .ok()
-    }
-
-    fn with_damping(&self, damping: Damping) -> Option<Arm> {
-        Arm::new(
-            self.arm.links().to_vec(),
-            self.arm.joints().to_vec(),
-            self.arm.payload,
-            damping,
-        )
-        .ok()
-    }
-
-    /// Applies one user action.
-    pub fn apply(&mut self, action: Action) {
-        let k = self.joints();
-        match action {
-            Action::ToggleJoint(j) if j < k => self.visible[j] = !self.visible[j],
-            Action::ToggleJoint(_) => self.status = format!("the arm has {k} joint(s)"),
-            Action::NextJoint => {
-                self.selected = (self.selected + 1) % k;
-                self.refresh_derived();
-            }
-            Action::PrevJoint => {
-                self.selected = (self.selected + k - 1) % k;
-                self.refresh_derived();
-            }
-            Action::TogglePayload => {
-                let mut p = self.arm.payload;
-                p.enabled = !p.enabled;
-                if p.enabled && p.mass == 0.0 && p.inertia == 0.0 {
-                    p.mass = 0.05;
-                }
-                if let Some(arm) = self.with_payload(p) {
-                    self.rebuild_continuing(arm);
-                }
-            }
-            Action::PayloadMore | Action::PayloadLess => {
-                let mut p = self.arm.payload;
-                p.enabled = true;
-                p.mass = if action == Action::PayloadMore {
-                    if p.mass <= 0.0 {
-                        0.01
-                    } else {
-                        (p.mass * 1.25).min(100.0)
-                    }
-                } else {
-                    p.mass / 1.25
-                };
-                if let Some(arm) = self.with_payload(p) {
-                    self.rebuild_continuing(arm);
-                }
-            }
-            Action::ToggleDamping => {
-                let mut d = self.arm.damping;
-                d.enabled = !d.enabled;
-                if let Some(arm) = self.with_damping(d) {
-                    self.rebuild_continuing(arm);
-                }
-            }
-            Action::DampingMore | Action::DampingLess => {
-                let f = if action == Action::DampingMore {
-                    1.5
-                } else {
-                    1.0 / 1.5
-                };
-                let mut d = self.arm.damping;
-                d.enabled = true;
-                d.structural = match d.structural {
-                    Structural::ModalRatio(z) => {
-                        let z = if z <= 0.0 { 0.001 } else { z * f };
-                        Structural::ModalRatio(z.clamp(0.0, 0.5))
-                    }
-                    Structural::Rayleigh { alpha, beta } => Structural::Rayleigh {
-                        alpha: alpha * f,
-                        beta: beta * f,
-                    },
-                };
-                if let Some(arm) = self.with_damping(d) {
-                    self.rebuild_continuing(arm);
-                }
-            }
-            Action::CycleQuantity => {
-                self.quantity = match self.quantity {
-                    Quantity::AbsoluteDisplacement => Quantity::ElasticDeflection,
-                    Quantity::ElasticDeflection => Quantity::JointAngle,
-                    Quantity::JointAngle => Quantity::AbsoluteDisplacement,
-                };
-                self.refresh_derived();
-            }
-            Action::TogglePause => self.paused = !self.paused,
-            Action::Restart => {
-                if let Err(e) = self.rebuild_fresh() {
-                    self.status = e;
-                }
-            }
-            Action::Kick => self.kick(),
-            Action::Slower => self.speed_index = self.speed_index.saturating_sub(1),
-            Action::Faster => self.speed_index = (self.speed_index + 1).min(SPEEDS.len() - 1),
-            Action::CycleTheme => self.theme_index = (self.theme_index + 1) % self.themes.len(),
-            Action::Export => self.export_requested = true,
-            Action::ToggleModes => {
-                self.view = match self.view {
-                    View::Live => View::ModeShapes,
-                    View::ModeShapes => View::Live,
-                }
-            }
-            Action::ToggleHelp => self.help = !self.help,
-            Action::Back => {
-                if self.help {
-                    self.help = false;
-                } else {
-                    self.quit = true;
-                }
-            }
-            Action::Quit => self.quit = true,
-        }
-    }
-
-    fn kick(&mut self) {
-        let ex = self.scenario.excitation;
+    /// Re-applies the scenario's disturbance to the running state.
+    pub fn kick(&mut self) -> Result<(), String> {
+        let mut result = Ok(());
         for p in &mut self.panels {
-            match &mut p.source {
-                Source::Modal { origin, next, .. } => *origin = *next,
-                Source::Nonlinear { sim, state } => {
-                    let amplitude = match ex {
-                        Excitation::TipDeflection { amplitude } => amplitude,
-                        _ => crate::config::defaults::AMPLITUDE,
-                    };
-                    if let Err(e) = sim.perturb(state, amplitude) {
-                        self.status = format!("kick: {e}");
-                    }
-                }
-                Source::Fem { sim, stepper } => match ex {
-                    Excitation::TorquePulse {
-                        joint,
-                        torque,
-                        duration,
-                    } => {
-                        let mut u = DVector::zeros(sim.joints());
-                        u[joint] = torque;
-                        let samples = (duration / sim.dt()).round() as u64;
-                        stepper.schedule_pulse(sim, u, samples);
-                    }
-                    _ => {
-                        let amplitude = match ex {
-                            Excitation::TipDeflection { amplitude } => amplitude,
-                            _ => crate::config::defaults::AMPLITUDE,
-                        };
-                        if let Ok(dz) = sim.initial_state(&Excitation::TipDeflection { amplitude }) {
-                            stepper.perturb(sim, &dz);
-                        }
-                    }
-                },
+            if let Err(e) = p.engine.kick() {
+                result = Err(format!("kick: {e}"));
             }
             p.update_shape();
             p.diverged = None;
         }
+        result
     }
 
-    /// Moves the simulation clock by `real_dt` seconds of wall time (times
-    /// the speed). Returns whether anything changed.
-    pub fn advance(&mut self, real_dt: f64) -> bool {
-        if self.paused || self.panels.iter().all(|p| p.diverged.is_some()) {
-            return false;
-        }
-        let window = self.window_samples();
-        let target = self.panels[0].next_sample() as f64 + real_dt * self.speed() / self.dt();
-        let count = (target.floor() as u64).saturating_sub(self.panels[0].next_sample()) as usize;
-        let count = count.min(MAX_SAMPLES_PER_FRAME);
-        if count == 0 {
-            return false;
-        }
+    /// Advances both conditions by `count` samples.
+    pub fn step(&mut self, count: usize) {
         for p in &mut self.panels {
-            p.step(count, window);
+            p.step(count.min(MAX_SAMPLES_PER_FRAME), self.window);
         }
-        self.refresh_derived_throttled();
-        true
     }
 
-    /// Fractional samples owed to the clock are carried by the caller; this
-    /// is the number of samples `real_dt` is worth.
-    pub fn samples_for(&self, real_dt: f64) -> f64 {
-        real_dt * self.speed() / self.dt()
-    }
-
-    /// Advances by exactly `count` samples (tests, benchmarks, the clock).
-    pub fn step_samples(&mut self, count: usize) {
-        if self.paused {
-            return;
-        }
-        let window = self.window_samples();
-        for p in &mut self.panels {
-            p.step(count.min(MAX_SAMPLES_PER_FRAME), window);
-        }
-        self.refresh_derived_throttled();
-    }
-
-    fn refresh_derived_throttled(&mut self) {
-        if self.time() - self.derived_at >= DERIVED_REFRESH_S || self.time() < self.derived_at {
-            self.refresh_derived();
-        }
+    fn refresh_due(&self) -> bool {
+        self.time() - self.derived_at >= DERIVED_REFRESH_S || self.time() < self.derived_at
     }
 
     /// Spectra, magnification: everything rendering needs that is derived
     /// from the histories.
-    pub fn refresh_derived(&mut self) {
+    pub fn refresh_derived(&mut self, selected: usize, quantity: Quantity) {
         self.derived_at = self.time();
-        let (sel, q, dt, f_max) = (self.selected, self.quantity, self.dt(), self.f_max);
+        let (dt, f_max) = (self.dt(), self.f_max);
         for p in &mut self.panels {
-            p.update_spectrum(sel, q, dt, f_max);
+            p.update_spectrum(selected, quantity, dt, f_max);
         }
         let peak = self
             .panels
@@ -718,13 +309,282 @@ impl App {
                 })
             })
             .fold(0.0, f64::max);
-        let length = self.arm.length();
-        self.magnification = nice_magnification(0.2 * length / peak.max(1e-12));
+        self.magnification = nice_magnification(0.2 * self.arm.length() / peak.max(1e-12));
     }
 
-    /// Rows of the current window of both panels, for export.
+    /// Rows of the current window of one condition, for export.
     pub fn window_of(&self, bc: BoundaryCondition) -> Option<&Response> {
         self.panels.iter().find(|p| p.bc() == bc).map(|p| &p.history)
+    }
+}
+
+/// What is shown, and the requests of the last keys.
+#[derive(Debug, Clone)]
+pub struct ViewState {
+    /// Which joints the displacement chart shows.
+    pub visible: [bool; 3],
+    /// The joint of the phase portrait and the spectrum (0-based).
+    pub selected: usize,
+    /// The displayed quantity.
+    pub quantity: Quantity,
+    /// Whether the clock stands.
+    pub paused: bool,
+    /// Index into [`SPEEDS`].
+    pub speed_index: usize,
+    /// Live charts or mode shapes.
+    pub view: View,
+    /// Whether the help overlay is up.
+    pub help: bool,
+    /// Index into the settings' themes.
+    pub theme_index: usize,
+    /// Status line (export results, errors of a key action).
+    pub status: String,
+    /// Quit requested.
+    pub quit: bool,
+    /// Export requested (the loop writes the files).
+    pub export_requested: bool,
+}
+
+/// Settings resolved from flags, the settings file and the defaults.
+pub struct Settings {
+    /// Themes to cycle through.
+    pub themes: Vec<Theme>,
+    /// The key table.
+    pub keys: Vec<Binding>,
+    /// Chart marker.
+    pub marker: ratatui::symbols::Marker,
+    /// Seconds of history shown in the displacement chart.
+    pub window_s: f64,
+}
+
+/// The whole dashboard state.
+pub struct App {
+    /// The simulations.
+    pub lab: Lab,
+    /// What is shown.
+    pub view: ViewState,
+    /// Themes, keys, marker, window.
+    pub settings: Settings,
+}
+
+impl App {
+    /// The dashboard on `scenario` with `settings`, starting with theme `theme_index`.
+    pub fn new(scenario: Scenario, settings: Settings, theme_index: usize) -> Result<App, String> {
+        let lab = Lab::new(scenario, settings.window_s)?;
+        let mut app = App {
+            lab,
+            view: ViewState {
+                visible: [true; 3],
+                selected: 0,
+                quantity: Quantity::AbsoluteDisplacement,
+                paused: false,
+                speed_index: SPEEDS.iter().position(|s| *s == 1.0).expect("1x speed"),
+                view: View::Live,
+                help: false,
+                theme_index,
+                status: String::new(),
+                quit: false,
+                export_requested: false,
+            },
+            settings,
+        };
+        app.refresh_derived();
+        Ok(app)
+    }
+
+    /// The dashboard on `scenario` with the defaults of a fresh install:
+    /// every built-in theme (dark first, 256 colours), the default keys,
+    /// braille markers, a 10 s window. For tests, benchmarks and examples.
+    pub fn with_defaults(scenario: Scenario) -> Result<App, String> {
+        use super::theme::{ColorDepth, BUILTIN};
+        let themes = BUILTIN
+            .iter()
+            .map(|(n, _)| Theme::builtin(n, ColorDepth::Indexed256).expect("built-in theme"))
+            .collect();
+        let settings = Settings {
+            themes,
+            keys: super::keys::default_table(),
+            marker: ratatui::symbols::Marker::Braille,
+            window_s: 10.0,
+        };
+        App::new(scenario, settings, 0)
+    }
+
+    /// The current theme.
+    pub fn theme(&self) -> &Theme {
+        &self.settings.themes[self.view.theme_index % self.settings.themes.len()]
+    }
+
+    /// Number of joints.
+    pub fn joints(&self) -> usize {
+        self.lab.joints()
+    }
+
+    /// Simulation speed, multiple of real time.
+    pub fn speed(&self) -> f64 {
+        SPEEDS[self.view.speed_index]
+    }
+
+    /// Sample interval, s.
+    pub fn dt(&self) -> f64 {
+        self.lab.dt()
+    }
+
+    /// Simulated time of the newest sample, s.
+    pub fn time(&self) -> f64 {
+        self.lab.time()
+    }
+
+    fn refresh_derived(&mut self) {
+        self.lab.refresh_derived(self.view.selected, self.view.quantity);
+    }
+
+    fn rebuild(&mut self, arm: Result<Arm, crate::error::ModelError>) {
+        let result = arm
+            .map_err(|e| e.to_string())
+            .and_then(|arm| self.lab.rebuild(arm));
+        match result {
+            Ok(()) => self.refresh_derived(),
+            Err(e) => self.view.status = e,
+        }
+    }
+
+    /// Applies one user action.
+    pub fn apply(&mut self, action: Action) {
+        use steps::*;
+        let k = self.joints();
+        let arm = &self.lab.arm;
+        match action {
+            Action::ToggleJoint(j) if j < k => self.view.visible[j] = !self.view.visible[j],
+            Action::ToggleJoint(_) => self.view.status = format!("the arm has {k} joint(s)"),
+            Action::NextJoint => {
+                self.view.selected = (self.view.selected + 1) % k;
+                self.refresh_derived();
+            }
+            Action::PrevJoint => {
+                self.view.selected = (self.view.selected + k - 1) % k;
+                self.refresh_derived();
+            }
+            Action::TogglePayload => {
+                let mut p = arm.payload;
+                p.enabled = !p.enabled;
+                if p.enabled && p.mass == 0.0 && p.inertia == 0.0 {
+                    p.mass = PAYLOAD_ON;
+                }
+                self.rebuild(arm.with_payload(p));
+            }
+            Action::PayloadMore | Action::PayloadLess => {
+                let mut p = arm.payload;
+                p.enabled = true;
+                p.mass = if action == Action::PayloadMore {
+                    if p.mass <= 0.0 {
+                        PAYLOAD_FIRST
+                    } else {
+                        (p.mass * PAYLOAD_FACTOR).min(PAYLOAD_MAX)
+                    }
+                } else {
+                    p.mass / PAYLOAD_FACTOR
+                };
+                self.rebuild(arm.with_payload(p));
+            }
+            Action::ToggleDamping => {
+                let mut d = arm.damping;
+                d.enabled = !d.enabled;
+                self.rebuild(arm.with_damping(d));
+            }
+            Action::DampingMore | Action::DampingLess => {
+                let f = if action == Action::DampingMore {
+                    DAMPING_FACTOR
+                } else {
+                    1.0 / DAMPING_FACTOR
+                };
+                let mut d = arm.damping;
+                d.enabled = true;
+                d.structural = match d.structural {
+                    Structural::ModalRatio(z) => {
+                        let z = if z <= 0.0 { DAMPING_FIRST } else { z * f };
+                        Structural::ModalRatio(z.clamp(0.0, DAMPING_MAX))
+                    }
+                    Structural::Rayleigh { alpha, beta } => Structural::Rayleigh {
+                        alpha: alpha * f,
+                        beta: beta * f,
+                    },
+                };
+                self.rebuild(arm.with_damping(d));
+            }
+            Action::CycleQuantity => {
+                self.view.quantity = match self.view.quantity {
+                    Quantity::AbsoluteDisplacement => Quantity::ElasticDeflection,
+                    Quantity::ElasticDeflection => Quantity::JointAngle,
+                    _ => Quantity::AbsoluteDisplacement,
+                };
+                self.refresh_derived();
+            }
+            Action::TogglePause => self.view.paused = !self.view.paused,
+            Action::Restart => match self.lab.restart() {
+                Ok(()) => self.refresh_derived(),
+                Err(e) => self.view.status = e,
+            },
+            Action::Kick => {
+                if let Err(e) = self.lab.kick() {
+                    self.view.status = e;
+                }
+            }
+            Action::Slower => self.view.speed_index = self.view.speed_index.saturating_sub(1),
+            Action::Faster => self.view.speed_index = (self.view.speed_index + 1).min(SPEEDS.len() - 1),
+            Action::CycleTheme => {
+                self.view.theme_index = (self.view.theme_index + 1) % self.settings.themes.len();
+            }
+            Action::Export => self.view.export_requested = true,
+            Action::ToggleModes => {
+                self.view.view = match self.view.view {
+                    View::Live => View::ModeShapes,
+                    View::ModeShapes => View::Live,
+                }
+            }
+            Action::ToggleHelp => self.view.help = !self.view.help,
+            Action::Back => {
+                if self.view.help {
+                    self.view.help = false;
+                } else {
+                    self.view.quit = true;
+                }
+            }
+            Action::Quit => self.view.quit = true,
+        }
+    }
+
+    /// Moves the simulation clock by `real_dt` seconds of wall time (times
+    /// the speed). Returns whether anything changed.
+    pub fn advance(&mut self, real_dt: f64) -> bool {
+        if self.view.paused || self.lab.panels.iter().all(|p| p.diverged.is_some()) {
+            return false;
+        }
+        let next = self.lab.panels[0].next_sample();
+        let target = next as f64 + real_dt * self.speed() / self.dt();
+        let count = (target.floor() as u64).saturating_sub(next) as usize;
+        if count == 0 {
+            return false;
+        }
+        self.step_samples(count);
+        true
+    }
+
+    /// Fractional samples owed to the clock are carried by the caller; this
+    /// is the number of samples `real_dt` is worth.
+    pub fn samples_for(&self, real_dt: f64) -> f64 {
+        real_dt * self.speed() / self.dt()
+    }
+
+    /// Advances by exactly `count` samples (tests, benchmarks, the clock).
+    pub fn step_samples(&mut self, count: usize) {
+        if self.view.paused {
+            return;
+        }
+        self.lab.step(count);
+        if self.lab.refresh_due() {
+            self.refresh_derived();
+        }
     }
 }
 
@@ -752,42 +612,43 @@ mod tests {
     use super::*;
 
     pub(crate) fn app() -> App {
-        App::with_defaults(Scenario::builtin()).unwrap()
+        App::with_defaults(crate::config::builtin()).unwrap()
     }
 
     #[test]
     fn payload_toggle_rebuilds_and_changes_frequencies_at_once() {
         let mut a = app();
         a.step_samples(500);
-        let f_on = a.panels[1].modes[0].frequency_hz;
+        let f_on = a.lab.panels[1].modes()[0].frequency_hz;
         let t = a.time();
         a.apply(Action::TogglePayload);
-        assert!(!a.arm.payload.enabled);
+        assert!(!a.lab.arm.payload.enabled);
         assert!(
-            a.panels[1].modes[0].frequency_hz > f_on,
+            a.lab.panels[1].modes()[0].frequency_hz > f_on,
             "lighter arm, higher frequency"
         );
         // The simulation continues from the same time and state.
         a.step_samples(10);
         assert!((a.time() - (t + 0.01)).abs() < 1e-9);
         a.apply(Action::PayloadMore);
-        assert!(a.arm.payload.enabled && a.arm.payload.mass > 0.05);
+        assert!(a.lab.arm.payload.enabled && a.lab.arm.payload.mass > 0.05);
     }
 
     #[test]
     fn damping_keys() {
         let mut a = app();
         a.apply(Action::ToggleDamping);
-        assert!(!a.arm.damping.enabled);
+        assert!(!a.lab.arm.damping.enabled);
         assert!(a
+            .lab
             .panels
             .iter()
-            .all(|p| p.modes.iter().all(|m| m.damping_ratio == 0.0)));
+            .all(|p| p.modes().iter().all(|m| m.damping_ratio == 0.0)));
         a.apply(Action::DampingMore);
-        assert!(a.arm.damping.enabled);
-        assert_eq!(a.arm.damping.structural, Structural::ModalRatio(0.015));
+        assert!(a.lab.arm.damping.enabled);
+        assert_eq!(a.lab.arm.damping.structural, Structural::ModalRatio(0.015));
         a.apply(Action::DampingLess);
-        match a.arm.damping.structural {
+        match a.lab.arm.damping.structural {
             Structural::ModalRatio(z) => assert!((z - 0.01).abs() < 1e-15),
             _ => unreachable!(),
         }
@@ -797,27 +658,27 @@ mod tests {
     fn joints_selection_quantity_speed_view_help_quit() {
         let mut a = app();
         a.apply(Action::ToggleJoint(1));
-        assert_eq!(a.visible, [true, false, true]);
+        assert_eq!(a.view.visible, [true, false, true]);
         a.apply(Action::NextJoint);
         a.apply(Action::NextJoint);
         a.apply(Action::NextJoint);
-        assert_eq!(a.selected, 0);
+        assert_eq!(a.view.selected, 0);
         a.apply(Action::PrevJoint);
-        assert_eq!(a.selected, 2);
+        assert_eq!(a.view.selected, 2);
         a.apply(Action::CycleQuantity);
-        assert_eq!(a.quantity, Quantity::ElasticDeflection);
+        assert_eq!(a.view.quantity, Quantity::ElasticDeflection);
         a.apply(Action::Faster);
         assert_eq!(a.speed(), 2.0);
         a.apply(Action::Slower);
         a.apply(Action::Slower);
         assert_eq!(a.speed(), 0.5);
         a.apply(Action::ToggleModes);
-        assert_eq!(a.view, View::ModeShapes);
+        assert_eq!(a.view.view, View::ModeShapes);
         a.apply(Action::ToggleHelp);
         a.apply(Action::Back);
-        assert!(!a.help && !a.quit, "Esc closes the overlay first");
+        assert!(!a.view.help && !a.view.quit, "Esc closes the overlay first");
         a.apply(Action::Back);
-        assert!(a.quit);
+        assert!(a.view.quit);
     }
 
     #[test]
@@ -836,9 +697,13 @@ mod tests {
     fn kick_adds_the_disturbance_to_the_running_state() {
         let mut a = app();
         a.step_samples(3000);
-        let before = a.panels[1].shape.last().unwrap().1;
+        let tip = |a: &App| match &a.lab.panels[1].shape {
+            Shape::Straight(points) => points.last().unwrap().1,
+            other => panic!("a straight arm, got {other:?}"),
+        };
+        let before = tip(&a);
         a.apply(Action::Kick);
-        let after = a.panels[1].shape.last().unwrap().1;
+        let after = tip(&a);
         assert!((after - before - 0.02).abs() < 1e-6, "{before} -> {after}");
     }
 
@@ -848,31 +713,31 @@ mod tests {
         for _ in 0..30 {
             a.step_samples(1000);
         }
-        assert!(a.panels[0].history.len() <= 10_000 + 10_000 / 8);
+        assert!(a.lab.panels[0].history.len() <= 10_000 + 10_000 / 8);
         assert!((a.time() - 30.0).abs() < 1e-9);
     }
 
     #[test]
     fn the_paper_modal_model_runs_in_the_dashboard() {
-        let s = Scenario::load(Some(std::path::Path::new("configs/paper-tables.toml")), &[]).unwrap();
+        let s = crate::config::load(Some(std::path::Path::new("configs/paper-tables.toml")), &[]).unwrap();
         let mut a = App::with_defaults(s).unwrap();
         a.step_samples(250);
-        let p = &a.panels[0];
-        assert!(p.is_modal());
+        let p = &a.lab.panels[0];
+        assert!(!p.engine.has_arm());
         // y1 = 0.85 exp(-0.08 t) cos(1.4 t) at t = 2.5 s (sample 250 at 10 ms).
         let y = p
             .history
             .signal(0, Quantity::AbsoluteDisplacement, Derivative::Position);
         let t: f64 = 2.5;
         assert!((y.last().unwrap() - 0.85 * (-0.08 * t).exp() * (1.4 * t).cos()).abs() < 1e-12);
-        assert!((a.panels[1].modes[0].damped_frequency_hz - 3.2 / std::f64::consts::TAU).abs() < 1e-12);
+        assert!((a.lab.panels[1].modes()[0].damped_frequency_hz - 3.2 / std::f64::consts::TAU).abs() < 1e-12);
         // Payload and damping keys explain instead of changing anything.
         a.apply(Action::TogglePayload);
-        assert!(a.status.contains("modal model"));
+        assert!(a.view.status.contains("modal model"));
         // A kick restarts the curves from their amplitude.
         a.apply(Action::Kick);
         a.step_samples(1);
-        let y = a.panels[0]
+        let y = a.lab.panels[0]
             .history
             .signal(0, Quantity::AbsoluteDisplacement, Derivative::Position);
         assert_eq!(*y.last().unwrap(), 0.85);

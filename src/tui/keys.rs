@@ -108,7 +108,7 @@ pub struct Binding {
     pub action: Action,
     pub keys: Vec<Key>,
     /// Help overlay text.
-    pub help: &'static str,
+    pub help: String,
     /// Short footer text, if the binding is shown in the footer.
     pub footer: Option<&'static str>,
 }
@@ -119,13 +119,18 @@ fn k(s: &str) -> Key {
 
 /// The default key table, in help order.
 pub fn default_table() -> Vec<Binding> {
-    let b = |name, action, keys: &[&str], help, footer| Binding {
+    use super::app::steps::{DAMPING_FACTOR, PAYLOAD_FACTOR};
+    let b = |name, action, keys: &[&str], help: &str, footer| Binding {
         name,
         action,
         keys: keys.iter().map(|s| k(s)).collect(),
-        help,
+        help: help.to_string(),
         footer,
     };
+    let payload_more = format!("payload mass x{PAYLOAD_FACTOR}");
+    let payload_less = format!("payload mass /{PAYLOAD_FACTOR}");
+    let damping_more = format!("damping ratio x{DAMPING_FACTOR}");
+    let damping_less = format!("damping ratio /{DAMPING_FACTOR}");
     vec![
         b(
             "joint1",
@@ -173,14 +178,14 @@ pub fn default_table() -> Vec<Binding> {
             "payload_more",
             Action::PayloadMore,
             &["+", "="],
-            "payload mass x1.25",
+            &payload_more,
             None,
         ),
         b(
             "payload_less",
             Action::PayloadLess,
             &["-"],
-            "payload mass /1.25",
+            &payload_less,
             None,
         ),
         b(
@@ -194,14 +199,14 @@ pub fn default_table() -> Vec<Binding> {
             "damping_more",
             Action::DampingMore,
             &["]"],
-            "damping ratio x1.5",
+            &damping_more,
             None,
         ),
         b(
             "damping_less",
             Action::DampingLess,
             &["["],
-            "damping ratio /1.5",
+            &damping_less,
             None,
         ),
         b(

@@ -35,7 +35,7 @@ use ratatui::layout::Rect;
 use ratatui::symbols::Marker;
 use ratatui::Terminal;
 
-use crate::config::Scenario;
+use crate::scenario::Scenario;
 use crate::export::{self, Batch};
 use app::App;
 use theme::{ColorDepth, Theme};
@@ -101,7 +101,13 @@ pub fn build_app(scenario: Scenario, opts: &Options) -> Result<(App, u32), Strin
     }
     let overrides: Vec<(String, String)> = settings.keys.into_iter().collect();
     let keys = keys::table_with(&overrides)?;
-    let app = App::new(scenario, themes, theme_index, keys, marker, window)?;
+    let settings = app::Settings {
+        themes,
+        keys,
+        marker,
+        window_s: window,
+    };
+    let app = App::new(scenario, settings, theme_index)?;
     Ok((app, fps))
 }
 
@@ -210,7 +216,7 @@ fn event_loop(
             last_draw = Instant::now();
             dirty = false;
         }
-        let running = !app.paused;
+        let running = !app.view.paused;
         let timeout = if running || dirty {
             frame.saturating_sub(last_draw.elapsed())
         } else {
@@ -219,8 +225,8 @@ fn event_loop(
         if event::poll(timeout).map_err(io)? {
             match event::read().map_err(io)? {
                 Event::Key(k) if k.kind != KeyEventKind::Release => {
-                    if let Some(a) = keys::action_for(&app.keys, &k) {
-                        app.status.clear();
+                    if let Some(a) = keys::action_for(&app.settings.keys, &k) {
+                        app.view.status.clear();
                         app.apply(a);
                     }
                     dirty = true;
@@ -232,13 +238,13 @@ fn event_loop(
                 _ => {}
             }
         }
-        if app.quit {
+        if app.view.quit {
             break;
         }
-        if app.export_requested {
-            app.export_requested = false;
+        if app.view.export_requested {
+            app.view.export_requested = false;
             let size = term.size().map_err(io)?;
-            app.status = match export_window(&app, Rect::new(0, 0, size.width, size.height)) {
+            app.view.status = match export_window(&app, Rect::new(0, 0, size.width, size.height)) {
                 Ok(names) => format!("exported {}", names.join(", ")),
                 Err(e) => format!("export failed: {e}"),
             };
@@ -247,7 +253,7 @@ fn event_loop(
         let now = Instant::now();
         let real = now - last_tick;
         last_tick = now;
-        if app.paused {
+        if app.view.paused {
             owed = 0.0;
         } else {
             owed += app.samples_for(real.as_secs_f64());
@@ -277,7 +283,7 @@ pub fn export_window(app: &App, area: Rect) -> Result<Vec<String>, String> {
     }
     let mut batch = Batch::new();
     let mut names = Vec::new();
-    for p in &app.panels {
+    for p in &app.lab.panels {
         let name = format!("{base}-{}.csv", p.bc());
         batch
             .stage(std::path::Path::new(&name), |w| export::write_csv(&p.history, w))

@@ -12,6 +12,7 @@ use ratatui::widgets::{
 use super::app::{App, Panel, View, PHASE_TRAIL_S};
 use super::keys::{keys_label, Action};
 use super::theme::Theme;
+use crate::engine::Shape;
 use crate::model::BoundaryCondition;
 use crate::sim::{Derivative, Quantity};
 
@@ -36,11 +37,11 @@ pub fn render_app(app: &App, area: Rect, buf: &mut Buffer) {
         Layout::vertical([Constraint::Length(1), Constraint::Min(0), Constraint::Length(1)]).areas(area);
     render_header(app, header, buf);
     let [left, right] = Layout::horizontal([Constraint::Ratio(1, 2), Constraint::Ratio(1, 2)]).areas(body);
-    for (panel, col) in app.panels.iter().zip([left, right]) {
+    for (panel, col) in app.lab.panels.iter().zip([left, right]) {
         render_panel(app, panel, col, buf);
     }
     render_footer(app, footer, buf);
-    if app.help {
+    if app.view.help {
         render_help(app, area, buf);
     }
 }
@@ -62,29 +63,26 @@ fn too_small(area: Rect, buf: &mut Buffer, theme: &Theme) {
 
 /// `(name, unit, scale from the model's unit)` of the displayed quantity.
 fn quantity_label(app: &App) -> (&'static str, &'static str, f64) {
-    if app.is_modal() {
-        // The paper's tables give no unit.
-        return (
-            match app.quantity {
-                Quantity::AbsoluteDisplacement => "y absolute",
-                Quantity::ElasticDeflection => "w elastic",
-                Quantity::JointAngle => "theta joint",
-            },
-            "paper units",
-            1.0,
-        );
-    }
-    match app.quantity {
+    let (name, unit, scale) = match app.view.quantity {
         Quantity::AbsoluteDisplacement => ("y absolute", "mm", 1e3),
         Quantity::ElasticDeflection => ("w elastic", "mm", 1e3),
         Quantity::JointAngle => ("theta joint", "mrad", 1e3),
+        Quantity::Torque => ("torque", "N m", 1.0),
+        Quantity::TipX => ("x tip", "mm", 1e3),
+        Quantity::TipZ => ("z tip", "mm", 1e3),
+    };
+    if app.lab.si_units() {
+        (name, unit, scale)
+    } else {
+        // The paper's tables give no unit.
+        (name, "paper units", 1.0)
     }
 }
 
 fn render_header(app: &App, area: Rect, buf: &mut Buffer) {
     let t = app.theme();
-    let p = app.arm.payload;
-    let d = app.arm.damping;
+    let p = app.lab.arm.payload;
+    let d = app.lab.arm.damping;
     let damping = match (d.enabled, d.structural) {
         (false, _) => "damping off".to_string(),
         (true, crate::model::Structural::ModalRatio(z)) => format!("damping on (ζ {z:.3})"),
@@ -95,21 +93,18 @@ fn render_header(app: &App, area: Rect, buf: &mut Buffer) {
     } else {
         "payload off".to_string()
     };
-    let (payload, damping) = if app.is_modal() {
-        (
-            "paper's modal model (Tables 1-2)".to_string(),
-            "fixed damping".to_string(),
-        )
+    let (payload, damping) = if !app.lab.has_arm() {
+        (app.lab.model_label().to_string(), "fixed damping".to_string())
     } else {
         (payload, damping)
     };
-    let state = if app.paused { "paused" } else { "running" };
+    let state = if app.view.paused { "paused" } else { "running" };
     let (q, _, _) = quantity_label(app);
     let line = Line::from(vec![
         Span::styled(" flexarm ", t.fg(t.title).add_modifier(Modifier::BOLD)),
         Span::raw(format!(
             "{} │ t {:.2} s │ {}x │ ",
-            app.scenario.name,
+            app.lab.scenario.name,
             app.time(),
             app.speed()
         )),
@@ -121,13 +116,13 @@ fn render_header(app: &App, area: Rect, buf: &mut Buffer) {
 
 fn render_footer(app: &App, area: Rect, buf: &mut Buffer) {
     let t = app.theme();
-    if !app.status.is_empty() {
-        Paragraph::new(Line::styled(format!(" {}", app.status), t.fg(t.highlight))).render(area, buf);
+    if !app.view.status.is_empty() {
+        Paragraph::new(Line::styled(format!(" {}", app.view.status), t.fg(t.highlight))).render(area, buf);
         return;
     }
     // Help and quit first: a narrow terminal cuts the end of the line.
     let mut shown: Vec<(&super::keys::Binding, &str)> =
-        app.keys.iter().filter_map(|b| b.footer.map(|f| (b, f))).collect();
+        app.settings.keys.iter().filter_map(|b| b.footer.map(|f| (b, f))).collect();
     shown.sort_by_key(|(b, _)| !matches!(b.action, Action::ToggleHelp | Action::Quit));
     let mut spans = vec![Span::raw(" ")];
     for (i, (b, label)) in shown.iter().enumerate() {
@@ -146,7 +141,7 @@ fn render_footer(app: &App, area: Rect, buf: &mut Buffer) {
 
 fn render_help(app: &App, area: Rect, buf: &mut Buffer) {
     let t = app.theme();
-    let rows = app.keys.len() as u16 + 4;
+    let rows = app.settings.keys.len() as u16 + 4;
     let w = 78.min(area.width);
     let h = rows.min(area.height);
     let popup = Rect {
@@ -157,12 +152,13 @@ fn render_help(app: &App, area: Rect, buf: &mut Buffer) {
     };
     Clear.render(popup, buf);
     let mut lines: Vec<Line> = app
+        .settings
         .keys
         .iter()
         .map(|b| {
             Line::from(vec![
                 Span::styled(format!(" {:>14} ", keys_label(b)), t.fg(t.highlight)),
-                Span::raw(b.help),
+                Span::raw(b.help.as_str()),
             ])
         })
         .collect();
@@ -208,7 +204,7 @@ fn render_panel(app: &App, panel: &Panel, area: Rect, buf: &mut Buffer) {
     ])
     .areas(inner);
     render_arm(app, panel, arm, buf);
-    match app.view {
+    match app.view.view {
         View::Live => {
             let [disp, lower] =
                 Layout::vertical([Constraint::Percentage(50), Constraint::Percentage(50)]).areas(charts);
@@ -297,16 +293,16 @@ fn render_displacement(app: &App, panel: &Panel, area: Rect, buf: &mut Buffer) {
     let (name, unit, scale) = quantity_label(app);
     let h = &panel.history;
     let t1 = app.time();
-    let t0 = (t1 - app.window_s).max(0.0).min(t1);
+    let t0 = (t1 - app.settings.window_s).max(0.0).min(t1);
     let buckets = (area.width as usize).saturating_mul(2).max(1);
     let series: Vec<(usize, Vec<(f64, f64)>)> = (0..h.joints())
-        .filter(|j| app.visible[*j])
+        .filter(|j| app.view.visible[*j])
         .map(|j| {
             (
                 j,
                 decimate(
                     &h.time,
-                    h.signal(j, app.quantity, Derivative::Position),
+                    h.signal(j, app.view.quantity, Derivative::Position),
                     scale,
                     buckets,
                 ),
@@ -323,7 +319,7 @@ fn render_displacement(app: &App, panel: &Panel, area: Rect, buf: &mut Buffer) {
         .map(|(j, s)| {
             Dataset::default()
                 .name(format!("joint {}", j + 1))
-                .marker(app.marker)
+                .marker(app.settings.marker)
                 .graph_type(GraphType::Line)
                 .style(t.joint(*j))
                 .data(s)
@@ -352,12 +348,12 @@ fn render_displacement(app: &App, panel: &Panel, area: Rect, buf: &mut Buffer) {
 fn render_phase(app: &App, panel: &Panel, area: Rect, buf: &mut Buffer) {
     let t = app.theme();
     let (_, unit, scale) = quantity_label(app);
-    let j = app.selected.min(panel.history.joints().saturating_sub(1));
+    let j = app.view.selected.min(panel.history.joints().saturating_sub(1));
     let h = &panel.history;
     let n = h.len();
     let trail = ((PHASE_TRAIL_S / app.dt()) as usize).min(n);
-    let x = h.signal(j, app.quantity, Derivative::Position);
-    let v = h.signal(j, app.quantity, Derivative::Velocity);
+    let x = h.signal(j, app.view.quantity, Derivative::Position);
+    let v = h.signal(j, app.view.quantity, Derivative::Velocity);
     let start = n - trail;
     let stride = (trail / (area.width as usize * 4).max(1)).max(1);
     let pts: Vec<(f64, f64)> = (start..n)
@@ -375,7 +371,7 @@ fn render_phase(app: &App, panel: &Panel, area: Rect, buf: &mut Buffer) {
         .zip(styles)
         .map(|(c, s)| {
             Dataset::default()
-                .marker(app.marker)
+                .marker(app.settings.marker)
                 .graph_type(GraphType::Line)
                 .style(s)
                 .data(c)
@@ -403,8 +399,8 @@ fn render_phase(app: &App, panel: &Panel, area: Rect, buf: &mut Buffer) {
 fn render_spectrum(app: &App, panel: &Panel, area: Rect, buf: &mut Buffer) {
     let t = app.theme();
     let (_, unit, scale) = quantity_label(app);
-    let j = app.selected.min(panel.history.joints().saturating_sub(1));
-    let f_max = app.f_max;
+    let j = app.view.selected.min(panel.history.joints().saturating_sub(1));
+    let f_max = app.lab.f_max;
     let a_max = panel
         .spectrum
         .iter()
@@ -415,12 +411,12 @@ fn render_spectrum(app: &App, panel: &Panel, area: Rect, buf: &mut Buffer) {
     let joint_style = t.joint(j);
     let modal_color = t.modal;
     let modal: Vec<f64> = panel
-        .modes
+        .modes()
         .iter()
         .filter(|m| !m.rigid && m.frequency_hz <= f_max)
         .map(|m| m.frequency_hz)
         .collect();
-    let marker = app.marker;
+    let marker = app.settings.marker;
     let spectrum = &panel.spectrum;
     let peaks = &panel.peaks;
     let peak_style = t.fg(t.peak);
@@ -473,38 +469,40 @@ fn render_spectrum(app: &App, panel: &Panel, area: Rect, buf: &mut Buffer) {
 
 fn render_arm(app: &App, panel: &Panel, area: Rect, buf: &mut Buffer) {
     let t = app.theme();
-    if panel.is_modal() {
-        Paragraph::new(vec![
-            Line::styled("arm", t.fg(t.title)),
-            Line::styled(
-                "the paper's tables describe no arm: mode i is drawn as joint i",
-                t.fg(t.dim),
-            ),
-        ])
-        .wrap(Wrap { trim: true })
-        .render(area, buf);
-        return;
-    }
-    if let Some(joints) = &panel.planar_joints {
-        render_arm_planar(app, panel, joints, area, buf);
-        return;
-    }
-    let length = app.arm.length();
-    let mag = app.magnification;
-    let pts: Vec<(f64, f64)> = panel
-        .shape
+    let points = match &panel.shape {
+        Shape::Straight(points) => points,
+        Shape::Planar { points, joints } => {
+            render_arm_planar(app, panel, points, joints, area, buf);
+            return;
+        }
+        Shape::None => {
+            Paragraph::new(vec![
+                Line::styled("arm", t.fg(t.title)),
+                Line::styled(
+                    "the paper's tables describe no arm: mode i is drawn as joint i",
+                    t.fg(t.dim),
+                ),
+            ])
+            .wrap(Wrap { trim: true })
+            .render(area, buf);
+            return;
+        }
+    };
+    let length = app.lab.arm.length();
+    let mag = app.lab.magnification;
+    let pts: Vec<(f64, f64)> = points
         .iter()
         .map(|(x, y)| (*x, y * mag))
         .filter(|p| p.1.is_finite())
         .collect();
     let joints: Vec<(f64, f64)> = (0..app.joints())
         .map(|i| {
-            let x = app.arm.joint_position(i);
+            let x = app.lab.arm.joint_position(i);
             let y = pts.iter().find(|p| (p.0 - x).abs() < 1e-12).map_or(0.0, |p| p.1);
             (x, y)
         })
         .collect();
-    let payload = app.arm.payload.enabled;
+    let payload = app.lab.arm.payload.enabled;
     let line_color = bc_color(t, panel.bc());
     let joint_color = t.highlight;
     let dim = t.dim;
@@ -512,7 +510,7 @@ fn render_arm(app: &App, panel: &Panel, area: Rect, buf: &mut Buffer) {
     let half = 0.25 * length;
     Canvas::default()
         .block(Block::default().title(Line::styled(format!("arm, deflection x{mag:.0}"), t.fg(t.title))))
-        .marker(app.marker)
+        .marker(app.settings.marker)
         .x_bounds([-0.04 * length, 1.08 * length])
         .y_bounds([-half, half])
         .paint(move |ctx| {
@@ -579,21 +577,20 @@ fn paint_arm(
 
 /// The nonlinear model's arm: every node in the plane, true scale, joint 1
 /// at the origin.
-fn render_arm_planar(app: &App, panel: &Panel, joints: &[usize], area: Rect, buf: &mut Buffer) {
+fn render_arm_planar(app: &App, panel: &Panel, points: &[(f64, f64)], joints: &[usize], area: Rect, buf: &mut Buffer) {
     let t = app.theme();
-    let reach = 1.05 * app.arm.length();
-    let pts: Vec<(f64, f64)> = panel
-        .shape
+    let reach = 1.05 * app.lab.arm.length();
+    let pts: Vec<(f64, f64)> = points
         .iter()
         .copied()
         .filter(|p| p.0.is_finite() && p.1.is_finite())
         .collect();
     let marks: Vec<(f64, f64)> = joints.iter().filter_map(|&i| pts.get(i).copied()).collect();
     let (line_color, joint_color, dim, text) = (bc_color(t, panel.bc()), t.highlight, t.dim, t.text);
-    let payload = app.arm.payload.enabled;
+    let payload = app.lab.arm.payload.enabled;
     Canvas::default()
         .block(Block::default().title(Line::styled("arm in the plane, true scale", t.fg(t.title))))
-        .marker(app.marker)
+        .marker(app.settings.marker)
         .x_bounds([-reach, reach])
         .y_bounds([-reach, reach])
         .paint(move |ctx| {
@@ -626,31 +623,30 @@ fn render_arm_planar(app: &App, panel: &Panel, joints: &[usize], area: Rect, buf
 
 fn render_mode_shapes(app: &App, panel: &Panel, area: Rect, buf: &mut Buffer) {
     let t = app.theme();
-    if panel.mode_shapes.is_empty() {
+    let shapes = panel.engine.mode_shapes();
+    if shapes.is_empty() {
         Paragraph::new(Line::styled(
-            if panel.planar_joints.is_some() {
-                "no mode shapes drawn for the nonlinear model: `flexarm modes` lists its linearisation"
-            } else {
-                "no mode shapes: the paper's modal model has only its tables"
-            },
+            format!(
+                "no mode shapes drawn for the {}: `flexarm modes` lists its modes",
+                panel.engine.label()
+            ),
             t.fg(t.dim),
         ))
         .wrap(Wrap { trim: true })
         .render(area, buf);
         return;
     }
-    let length = app.arm.length();
-    let datasets: Vec<Dataset> = panel
-        .mode_shapes
+    let length = app.lab.arm.length();
+    let datasets: Vec<Dataset> = shapes
         .iter()
         .enumerate()
-        .map(|(k, (f, pts))| {
+        .map(|(k, shape)| {
             Dataset::default()
-                .name(format!("mode {} {:.2} Hz", k + 1, f))
-                .marker(app.marker)
+                .name(format!("mode {} {:.2} Hz", k + 1, shape.frequency_hz))
+                .marker(app.settings.marker)
                 .graph_type(GraphType::Line)
                 .style(t.joint(k))
-                .data(pts)
+                .data(&shape.points)
         })
         .collect();
     Chart::new(datasets)
@@ -678,16 +674,16 @@ fn render_mode_shapes(app: &App, panel: &Panel, area: Rect, buf: &mut Buffer) {
 fn render_readout(app: &App, panel: &Panel, area: Rect, buf: &mut Buffer) {
     let t = app.theme();
     let flex: Vec<String> = panel
-        .modes
+        .modes()
         .iter()
         .filter(|m| !m.rigid)
         .take(3)
         .map(|m| format!("{:.2} Hz ζ{:.3}", m.frequency_hz, m.damping_ratio))
         .collect();
-    let rigid = panel.modes.iter().filter(|m| m.rigid).count();
+    let rigid = panel.modes().iter().filter(|m| m.rigid).count();
     let (name, unit, scale) = quantity_label(app);
-    let j = app.selected.min(panel.history.joints().saturating_sub(1));
-    let peak = crate::signal::peak_abs(panel.history.signal(j, app.quantity, Derivative::Position)) * scale;
+    let j = app.view.selected.min(panel.history.joints().saturating_sub(1));
+    let peak = crate::signal::peak_abs(panel.history.signal(j, app.view.quantity, Derivative::Position)) * scale;
     let energy = panel.history.energy.last().copied().unwrap_or(0.0);
     let lines = vec![
         Line::from(vec![
@@ -724,15 +720,14 @@ pub fn buffer_text(buf: &Buffer) -> String {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::config::Scenario;
 
     /// Every widget of the dashboard, called directly (not through the
     /// minimum-size guard of `render_app`), into degenerate areas.
     #[test]
     fn every_widget_renders_into_0x0_and_1x1() {
-        let mut app = App::with_defaults(Scenario::builtin()).unwrap();
+        let mut app = App::with_defaults(crate::config::builtin()).unwrap();
         app.step_samples(200);
-        let p = &app.panels[0];
+        let p = &app.lab.panels[0];
         for (w, h) in [(0, 0), (1, 1), (1, 0), (0, 1), (3, 2)] {
             let area = Rect::new(0, 0, w, h);
             let mut buf = Buffer::empty(area);

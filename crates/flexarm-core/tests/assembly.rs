@@ -3,7 +3,7 @@
 
 mod common;
 use common::*;
-use flexarm::model::{consistent_free_hub, second_order, BoundaryCondition, Payload};
+use flexarm_core::model::{consistent_free_hub, second_order, BoundaryCondition, Payload};
 use nalgebra::DVector;
 
 fn symmetric(m: &nalgebra::DMatrix<f64>) -> f64 {
@@ -12,7 +12,7 @@ fn symmetric(m: &nalgebra::DMatrix<f64>) -> f64 {
 
 #[test]
 fn mass_and_stiffness_are_symmetric_and_mass_is_positive_definite() {
-    for damping in [undamped(), flexarm::model::Damping::default()] {
+    for damping in [undamped(), flexarm_core::model::Damping::default()] {
         let arm = three_link(5, damping);
         for bc in BoundaryCondition::BOTH {
             let s = second_order(&arm, bc);
@@ -64,7 +64,7 @@ fn rigid_rotation_inertia_matches_hand_calculation() {
 
 /// The rigid rotation q = [1, h, 1, 2h, 1, ...] of physics.md §2.1: every
 /// node at `y = x`, every slope 1.
-fn rigid_rotation(arm: &flexarm::model::Arm, s: &flexarm::model::SecondOrder) -> DVector<f64> {
+fn rigid_rotation(arm: &flexarm_core::model::Arm, s: &flexarm_core::model::SecondOrder) -> DVector<f64> {
     let nodal: Vec<Vec<(f64, f64)>> = arm
         .links()
         .iter()
@@ -118,7 +118,7 @@ fn total_mass_is_the_translational_mass() {
     let h = l.length / l.elements as f64;
     let u = nalgebra::Vector4::new(1.0, 0.0, 1.0, 0.0);
     for _ in 0..l.elements {
-        total += (u.transpose() * flexarm::fem::element_mass(l.section.mass_per_length, h) * u)[0];
+        total += (u.transpose() * flexarm_core::fem::element_mass(l.section.mass_per_length, h) * u)[0];
     }
     assert!(rel(total + 0.2, arm.total_mass()) < 1e-13);
 }

@@ -325,7 +325,7 @@ mod tests {
     /// bent, deflected configuration (to round-off, 1e-9 relative).
     #[test]
     fn structured_solve_matches_dense() {
-        let arm = crate::config::Scenario::builtin().arm;
+        let arm = crate::scenario::Scenario::lab().arm;
         let servo = vec![
             Servo { kp: 3.0, kd: 0.4 },
             Servo { kp: 2.0, kd: 0.1 },

@@ -13,6 +13,7 @@ use rustfft::{num_complex::Complex, FftPlanner};
 
 use crate::error::ModelError;
 
+/// A one-sided amplitude spectrum.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Spectrum {
     /// Bin frequencies, Hz.
@@ -23,10 +24,49 @@ pub struct Spectrum {
     pub resolution_hz: f64,
 }
 
+/// A spectral peak.
 #[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
 pub struct Peak {
+    /// Interpolated frequency, Hz.
     pub frequency_hz: f64,
+    /// Interpolated amplitude, in the signal's unit.
     pub amplitude: f64,
+}
+
+/// Peaks labelled on a spectrum (the dashboard and the figures).
+pub const LABELLED_PEAKS: usize = 3;
+/// Smallest labelled peak, relative to the largest: below 5 % a label is
+/// mostly window leakage of a strong neighbour.
+pub const LABEL_FLOOR: f64 = 0.05;
+/// Flexible modes a shown spectrum band covers.
+pub const BAND_MODES: usize = 3;
+/// The band reaches this factor above the highest of those modes, so its
+/// peak and the skirt of the window around it are in view.
+pub const BAND_MARGIN: f64 = 1.5;
+/// The band holds at least this many bins.
+pub const BAND_MIN_BINS: f64 = 5.0;
+
+/// Top of the frequency band a spectrum is shown over, Hz:
+/// [`BAND_MARGIN`] times the highest of the first [`BAND_MODES`] flexible
+/// natural frequencies of every model in `modes`, at least
+/// [`BAND_MIN_BINS`] bins of `resolution_hz`, at most Nyquist (`0.5 / dt`).
+pub fn display_band_hz<'a>(
+    modes: impl IntoIterator<Item = &'a [crate::modal::Mode]>,
+    resolution_hz: f64,
+    dt: f64,
+) -> f64 {
+    let top = modes
+        .into_iter()
+        .flat_map(|m| {
+            m.iter()
+                .filter(|m| !m.rigid)
+                .take(BAND_MODES)
+                .map(|m| m.frequency_hz)
+        })
+        .fold(0.0, f64::max);
+    (BAND_MARGIN * top)
+        .max(BAND_MIN_BINS * resolution_hz)
+        .min(0.5 / dt)
 }
 
 /// One-sided amplitude spectrum of `x` sampled every `dt` seconds.

@@ -23,6 +23,7 @@ use crate::error::ModelError;
 use crate::modal::Mode;
 use crate::model::arm::MAX_LINKS;
 use crate::model::{self, Arm, BoundaryCondition};
+use crate::schema::{Layout, Quantity};
 use crate::sim::{Excitation, Response};
 
 /// Longest integration step, s.
@@ -521,42 +522,27 @@ impl NonlinearSim {
 
     /// An empty response with this model's outputs.
     pub fn response(&self, capacity: usize) -> Response {
-        Response::with_positions(self.bc(), self.joints(), capacity)
+        Response::new(self.bc(), Layout::planar(self.joints()), capacity)
     }
 
     /// Appends the sample `state` to `out`.
     #[inline(always)]
     pub fn record(&self, state: &State, out: &mut Response) {
-        let k = self.joints();
         let mut frames = [super::Frame::default(); MAX_LINKS];
         self.model.frames(&state.q, &state.v, &state.a, &mut frames);
         let tips = self.model.tip_motion(&state.q, &state.v, &state.a, &frames);
-        let tips = &tips[..k];
-        let mut col = 0;
-        let mut push = |out: &mut Response, x: f64| {
-            out.columns[col].push(x);
-            col += 1;
-        };
-        for (j, tip) in tips.iter().enumerate() {
-            let d = self.model.tip_deflection_index(j);
-            for x in [
-                state.q[j],
-                state.v[j],
-                state.a[j],
-                state.q[d],
-                state.v[d],
-                state.a[d],
-                tip[0][1],
-                tip[1][1],
-                tip[2][1],
-                state.torque[j],
-            ] {
-                push(out, x);
-            }
-        }
-        for tip in tips.iter().take(k) {
-            push(out, tip[0][0]);
-            push(out, tip[0][1]);
+        let layout = out.layout();
+        for ((j, c), column) in layout.columns().zip(out.columns.iter_mut()) {
+            let d = c.derivative as usize;
+            let by_derivative = [&state.q, &state.v, &state.a];
+            column.push(match c.quantity {
+                Quantity::JointAngle => by_derivative[d][j],
+                Quantity::ElasticDeflection => by_derivative[d][self.model.tip_deflection_index(j)],
+                Quantity::AbsoluteDisplacement => tips[j][d][1],
+                Quantity::Torque => state.torque[j],
+                Quantity::TipX => tips[j][0][0],
+                Quantity::TipZ => tips[j][0][1],
+            });
         }
         out.time.push(state.sample as f64 * self.dt);
         let (t, u) = self.model.energy_in(&state.q, &state.v, &frames);

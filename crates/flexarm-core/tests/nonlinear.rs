@@ -6,11 +6,11 @@
 
 mod common;
 
-use flexarm::config::Scenario;
-use flexarm::modal::modal_basis;
-use flexarm::model::{second_order, Arm, BoundaryCondition, Damping, Link, Payload, Section, Structural};
-use flexarm::nonlinear::{Command, Move, Nonlinear, NonlinearSim, Options, Profile, Servo, Spin};
-use flexarm::sim::{Derivative, Excitation, Quantity, Response, Simulator};
+use flexarm_core::scenario::Scenario;
+use flexarm_core::modal::modal_basis;
+use flexarm_core::model::{second_order, Arm, BoundaryCondition, Damping, Link, Payload, Section, Structural};
+use flexarm_core::nonlinear::{Command, Move, Nonlinear, NonlinearSim, Options, Profile, Servo, Spin};
+use flexarm_core::sim::{Derivative, Excitation, Quantity, Response, Simulator};
 use std::f64::consts::PI;
 
 fn undamped(mut arm: Arm) -> Arm {
@@ -19,7 +19,7 @@ fn undamped(mut arm: Arm) -> Arm {
 }
 
 fn default_arm() -> Arm {
-    Scenario::builtin().arm
+    Scenario::lab().arm
 }
 
 /// Open-loop pinned-free motion from joint `angles` and `rates`, 1 ms samples.
@@ -393,7 +393,7 @@ fn spin_up_stays_bounded_by_centrifugal_stiffening() {
     assert!(late < 0.1 * peak, "still {late:e} m after 30 s (peak {peak:e} m)");
     // Frequency of the oscillation after the spin-up (2..12 s).
     let after = &w[2_000..12_000];
-    let spectrum = flexarm::signal::amplitude_spectrum(after, 1e-3).unwrap();
+    let spectrum = flexarm_core::signal::amplitude_spectrum(after, 1e-3).unwrap();
     let f = spectrum.peaks(1, 0.0)[0].frequency_hz;
     let expected = (6.4495f64.powi(2) - 25.0).sqrt() * unit / (2.0 * PI);
     assert!(
@@ -424,7 +424,7 @@ fn servos() -> Vec<Servo> {
 
 /// Frequency (Hz) of the strongest spectral peak of `x`.
 fn dominant(x: &[f64], dt: f64) -> f64 {
-    flexarm::signal::amplitude_spectrum(x, dt).unwrap().peaks(1, 0.0)[0].frequency_hz
+    flexarm_core::signal::amplitude_spectrum(x, dt).unwrap().peaks(1, 0.0)[0].frequency_hz
 }
 
 /// Rest-to-rest move of joint 1 by 1 rad in 1 s (cycloidal): after the move

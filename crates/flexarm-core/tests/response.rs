@@ -3,9 +3,9 @@
 
 mod common;
 use common::*;
-use flexarm::model::{BoundaryCondition, Damping, Payload, Structural};
-use flexarm::signal;
-use flexarm::sim::{Derivative, Excitation, Quantity, Simulator};
+use flexarm_core::model::{BoundaryCondition, Damping, Payload, Structural};
+use flexarm_core::signal;
+use flexarm_core::sim::{Derivative, Excitation, Quantity, Simulator};
 use nalgebra::DVector;
 
 /// Damping off: the exact discretisation conserves total energy (the only
@@ -67,7 +67,7 @@ fn decay_rate_of_each_mode_matches_its_damping_ratio() {
         stepper.set_state(&sim, z);
         let periods = 40.0;
         let samples = (periods * std::f64::consts::TAU / omega / 2e-4) as usize;
-        let mut r = flexarm::sim::Response::new(sim.bc(), 1, samples);
+        let mut r = flexarm_core::sim::Response::new(sim.bc(), flexarm_core::schema::Layout::joints(1), samples);
         stepper.advance(&sim, samples, &mut r).unwrap();
         let w = r.signal(0, Quantity::ElasticDeflection, Derivative::Position);
         let d = signal::decay(w, 2e-4).unwrap();
@@ -141,7 +141,7 @@ fn modal_and_physical_realisations_agree() {
         let r = sim.run(&ex, 200).unwrap();
         let dt = 1e-3;
         let n = phys.a.nrows();
-        let prop = flexarm::integrate::Propagator::new(&phys.a, &phys.b, dt);
+        let prop = flexarm_core::integrate::Propagator::new(&phys.a, &phys.b, dt);
         let mut z = DVector::zeros(n + 3);
         for k in 0..200 {
             let u = if k < 20 { 0.05 } else { 0.0 };
@@ -254,14 +254,14 @@ fn secular_damped_eigenvalues_match_the_dense_eigensolver() {
         let joints: Vec<_> = arm
             .joints()
             .iter()
-            .map(|j| flexarm::model::Joint {
+            .map(|j| flexarm_core::model::Joint {
                 shaft_damping: 5e-3,
                 ..*j
             })
             .collect();
-        arm = flexarm::model::Arm::new(arm.links().to_vec(), joints, arm.payload, arm.damping).unwrap();
+        arm = flexarm_core::model::Arm::new(arm.links().to_vec(), joints, arm.payload, arm.damping).unwrap();
         let b =
-            flexarm::modal::modal_basis(&flexarm::model::second_order(&arm, BoundaryCondition::PinnedFree))
+            flexarm_core::modal::modal_basis(&flexarm_core::model::second_order(&arm, BoundaryCondition::PinnedFree))
                 .unwrap();
         assert!(!b.is_diagonal());
         let dense = b.dense_eigenvalues().unwrap();
@@ -283,7 +283,7 @@ fn decoupled_kernel_equals_dense_propagation() {
     assert!(sim.decoupled());
     let a = &sim.realisation.a;
     let b = &sim.realisation.b;
-    let dense = flexarm::integrate::Propagator::new(a, b, 1e-3);
+    let dense = flexarm_core::integrate::Propagator::new(a, b, 1e-3);
     let ex = Excitation::TorquePulse {
         joint: 0,
         torque: 0.2,

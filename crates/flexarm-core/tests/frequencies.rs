@@ -1,6 +1,6 @@
 #![allow(clippy::needless_range_loop)] // mode and joint numbers index several arrays at once
 //! Natural frequencies against closed-form Euler-Bernoulli theory
-//! (physics.md §6 and the frequency equations derived in `flexarm::analytic`).
+//! (physics.md §6 and the frequency equations derived in `flexarm_core::analytic`).
 //!
 //! ```text
 //!  clamped-free          pinned-free on a hub       cantilever + tip mass
@@ -9,11 +9,11 @@
 
 mod common;
 use common::*;
-use flexarm::analytic;
-use flexarm::modal::modal_basis;
-use flexarm::model::{consistent_free_hub, second_order, BoundaryCondition, Payload};
+use flexarm_core::analytic;
+use flexarm_core::modal::modal_basis;
+use flexarm_core::model::{consistent_free_hub, second_order, BoundaryCondition, Payload};
 
-fn frequencies(arm: &flexarm::model::Arm, bc: BoundaryCondition) -> Vec<f64> {
+fn frequencies(arm: &flexarm_core::model::Arm, bc: BoundaryCondition) -> Vec<f64> {
     let b = modal_basis(&second_order(arm, bc)).unwrap();
     b.omega[b.rigid..].to_vec()
 }
@@ -72,7 +72,7 @@ fn frequency_error_falls_as_h_to_the_fourth() {
 }
 
 /// Pinned-free single link on a free hub of inertia J: the hub-inertia
-/// frequency equation (derived in `flexarm::analytic`), for J from nearly
+/// frequency equation (derived in `flexarm_core::analytic`), for J from nearly
 /// hinged to nearly clamped.
 #[test]
 fn pinned_free_with_hub_inertia_matches_frequency_equation() {
@@ -107,7 +107,7 @@ fn pinned_free_without_hub_is_hinged_free() {
 }
 
 /// Cantilever with tip mass and rotary inertia: frequency equation in
-/// `flexarm::analytic`.
+/// `flexarm_core::analytic`.
 #[test]
 fn tip_payload_matches_cantilever_with_tip_mass() {
     let s = strip();

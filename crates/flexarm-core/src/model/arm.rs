@@ -136,30 +136,72 @@ pub struct Arm {
 pub const MAX_LINKS: usize = 3;
 pub const MAX_ELEMENTS: usize = 200;
 
-fn positive(what: &'static str, index: usize, value: f64) -> Result<(), ModelError> {
-    if value.is_finite() && value > 0.0 {
-        Ok(())
-    } else {
-        Err(ModelError::OutOfRange {
-            what,
-            index,
-            value,
-            allowed: "a finite number > 0",
-        })
+/// The range a scalar parameter must lie in: the one range check of the
+/// core, used by [`Arm::new`] and by the app's scenario validation.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Bound {
+    /// Any finite number.
+    Finite,
+    /// A finite number > 0.
+    Positive,
+    /// A finite number >= 0.
+    NonNegative,
+    /// `0 <= x < 1` (a damping ratio).
+    Fraction,
+}
+
+impl Bound {
+    /// Whether `x` lies in the range.
+    pub fn contains(self, x: f64) -> bool {
+        x.is_finite()
+            && match self {
+                Bound::Finite => true,
+                Bound::Positive => x > 0.0,
+                Bound::NonNegative => x >= 0.0,
+                Bound::Fraction => (0.0..1.0).contains(&x),
+            }
+    }
+
+    /// The range in words, for messages.
+    pub fn allowed(self) -> &'static str {
+        match self {
+            Bound::Finite => "a finite number",
+            Bound::Positive => "a finite number > 0",
+            Bound::NonNegative => "a finite number >= 0",
+            Bound::Fraction => "0 <= ratio < 1",
+        }
+    }
+
+    /// `Ok(x)` when `x` lies in the range, else the core's error naming
+    /// `what` (and `index`, 1-based, 0 for none).
+    pub fn check(self, what: &'static str, index: usize, x: f64) -> Result<f64, ModelError> {
+        if self.contains(x) {
+            Ok(x)
+        } else {
+            Err(ModelError::OutOfRange {
+                what,
+                index,
+                value: x,
+                allowed: self.allowed(),
+            })
+        }
     }
 }
 
-fn non_negative(what: &'static str, index: usize, value: f64) -> Result<(), ModelError> {
-    if value.is_finite() && value >= 0.0 {
-        Ok(())
-    } else {
-        Err(ModelError::OutOfRange {
-            what,
-            index,
-            value,
-            allowed: "a finite number >= 0",
-        })
-    }
+/// The allowed range of every arm parameter.
+pub mod bounds {
+    use super::Bound;
+    /// Link length, m.
+    pub const LENGTH: Bound = Bound::Positive;
+    /// Flexural rigidity, Young's modulus, density, section dimensions, mass per length.
+    pub const SECTION: Bound = Bound::Positive;
+    /// Gear ratio.
+    pub const GEAR_RATIO: Bound = Bound::Positive;
+    /// Inertias, frictions and masses of a joint; payload mass and inertia;
+    /// Rayleigh coefficients.
+    pub const NON_NEGATIVE: Bound = Bound::NonNegative;
+    /// Modal damping ratio.
+    pub const DAMPING_RATIO: Bound = Bound::Fraction;
 }
 
 impl Arm {
@@ -180,9 +222,9 @@ impl Arm {
         }
         for (i, l) in links.iter().enumerate() {
             let i = i + 1;
-            positive("link length", i, l.length)?;
-            positive("link flexural rigidity", i, l.section.flexural_rigidity)?;
-            positive("link mass per length", i, l.section.mass_per_length)?;
+            bounds::LENGTH.check("link length", i, l.length)?;
+            bounds::SECTION.check("link flexural rigidity", i, l.section.flexural_rigidity)?;
+            bounds::SECTION.check("link mass per length", i, l.section.mass_per_length)?;
             if l.elements == 0 || l.elements > MAX_ELEMENTS {
                 return Err(ModelError::Elements {
                     link: i,
@@ -192,30 +234,23 @@ impl Arm {
         }
         for (i, j) in joints.iter().enumerate() {
             let i = i + 1;
-            positive("joint gear ratio", i, j.gear_ratio)?;
-            non_negative("joint motor inertia", i, j.motor_inertia)?;
-            non_negative("joint gear inertia", i, j.gear_inertia)?;
-            non_negative("joint hub inertia", i, j.hub_inertia)?;
-            non_negative("joint motor damping", i, j.motor_damping)?;
-            non_negative("joint shaft damping", i, j.shaft_damping)?;
-            non_negative("joint mass", i, j.mass)?;
+            bounds::GEAR_RATIO.check("joint gear ratio", i, j.gear_ratio)?;
+            bounds::NON_NEGATIVE.check("joint motor inertia", i, j.motor_inertia)?;
+            bounds::NON_NEGATIVE.check("joint gear inertia", i, j.gear_inertia)?;
+            bounds::NON_NEGATIVE.check("joint hub inertia", i, j.hub_inertia)?;
+            bounds::NON_NEGATIVE.check("joint motor damping", i, j.motor_damping)?;
+            bounds::NON_NEGATIVE.check("joint shaft damping", i, j.shaft_damping)?;
+            bounds::NON_NEGATIVE.check("joint mass", i, j.mass)?;
         }
-        non_negative("payload mass", 0, payload.mass)?;
-        non_negative("payload inertia", 0, payload.inertia)?;
+        bounds::NON_NEGATIVE.check("payload mass", 0, payload.mass)?;
+        bounds::NON_NEGATIVE.check("payload inertia", 0, payload.inertia)?;
         match damping.structural {
             Structural::ModalRatio(z) => {
-                if !(z.is_finite() && (0.0..1.0).contains(&z)) {
-                    return Err(ModelError::OutOfRange {
-                        what: "damping ratio",
-                        index: 0,
-                        value: z,
-                        allowed: "0 <= ratio < 1",
-                    });
-                }
+                bounds::DAMPING_RATIO.check("damping ratio", 0, z)?;
             }
             Structural::Rayleigh { alpha, beta } => {
-                non_negative("rayleigh alpha", 0, alpha)?;
-                non_negative("rayleigh beta", 0, beta)?;
+                bounds::NON_NEGATIVE.check("rayleigh alpha", 0, alpha)?;
+                bounds::NON_NEGATIVE.check("rayleigh beta", 0, beta)?;
             }
         }
         Ok(Arm {
@@ -226,6 +261,23 @@ impl Arm {
         })
     }
 
+    /// The same arm with another payload.
+    pub fn with_payload(&self, payload: Payload) -> Result<Arm, ModelError> {
+        Arm::new(self.links.clone(), self.joints.clone(), payload, self.damping)
+    }
+
+    /// The same arm with other damping.
+    pub fn with_damping(&self, damping: Damping) -> Result<Arm, ModelError> {
+        Arm::new(self.links.clone(), self.joints.clone(), self.payload, damping)
+    }
+
+    /// The same arm meshed with `elements` elements on every link.
+    pub fn with_elements(&self, elements: usize) -> Result<Arm, ModelError> {
+        let links = self.links.iter().map(|l| Link { elements, ..*l }).collect();
+        Arm::new(links, self.joints.clone(), self.payload, self.damping)
+    }
+
+    /// The links, base first.
     pub fn links(&self) -> &[Link] {
         &self.links
     }

@@ -22,6 +22,8 @@ use crate::error::ModelError;
 use crate::integrate::{ModalLayout, Propagator};
 use crate::modal::{modal_basis, ModalBasis, Mode};
 use crate::model::{self, Arm, BoundaryCondition, SecondOrder};
+use crate::schema::Layout;
+pub use crate::schema::{Derivative, Quantity};
 use crate::statespace::StateSpace;
 
 /// How the arm is set in motion at `t = 0`.
@@ -76,32 +78,10 @@ pub(crate) fn check_sample_interval(dt: f64) -> Result<(), ModelError> {
     }
 }
 
-/// Outputs per joint, in this order (the CSV and state-space column order).
-pub const JOINT_OUTPUTS: [&str; 10] = [
-    "theta",
-    "theta_vel",
-    "theta_acc",
-    "w",
-    "w_vel",
-    "w_acc",
-    "y",
-    "y_vel",
-    "y_acc",
-    "torque",
-];
-
-/// Output names for `joints` joints: `theta1, theta1_vel, ..., torque1, theta2, ...`.
+/// Output names of `joints` joints (the state-space outputs and the
+/// finite element response): [`Layout::names`] of the joint columns.
 pub fn output_names(joints: usize) -> Vec<String> {
-    (1..=joints)
-        .flat_map(|j| JOINT_OUTPUTS.iter().map(move |o| insert_index(o, j)))
-        .collect()
-}
-
-fn insert_index(output: &str, joint: usize) -> String {
-    match output.split_once('_') {
-        Some((base, suffix)) => format!("{base}{joint}_{suffix}"),
-        None => format!("{output}{joint}"),
-    }
+    Layout::joints(joints).names()
 }
 
 /// Linear maps from `[x; u]` to coordinates, velocities, accelerations.
@@ -367,9 +347,37 @@ impl Simulator {
     /// The response to `excitation` over `samples` samples.
     pub fn run(&self, excitation: &Excitation, samples: usize) -> Result<Response, ModelError> {
         let mut stepper = self.start(excitation)?;
-        let mut response = Response::new(self.bc(), self.joints(), samples);
+        let mut response = Response::new(self.bc(), Layout::joints(self.joints()), samples);
         stepper.advance(self, samples, &mut response)?;
         Ok(response)
+    }
+
+    /// The first `count` flexible mode shapes as absolute displacement
+    /// along the arm, each normalised to a largest magnitude of 1.
+    pub fn mode_shapes(&self, count: usize) -> Vec<crate::engine::ModeShape> {
+        let sys = &self.system;
+        let b = &self.basis;
+        (b.rigid..b.len().min(b.rigid + count))
+            .map(|k| {
+                let mut q = DVector::zeros(sys.size());
+                q.rows_mut(sys.prescribed, sys.free())
+                    .copy_from(&b.shapes.column(k));
+                let y = &sys.node_field * q;
+                let peak = y
+                    .iter()
+                    .fold(0.0f64, |m, v| if v.abs() > m.abs() { *v } else { m });
+                let scale = if peak != 0.0 { 1.0 / peak } else { 1.0 };
+                crate::engine::ModeShape {
+                    frequency_hz: b.omega[k] / std::f64::consts::TAU,
+                    points: sys
+                        .node_x
+                        .iter()
+                        .zip(y.iter())
+                        .map(|(x, v)| (*x, v * scale))
+                        .collect(),
+                }
+            })
+            .collect()
     }
 
     /// The physical state-space model `x = [q; q']` (see [`physical_state_space`]).
@@ -389,99 +397,81 @@ fn scale(omega: f64) -> f64 {
 /// Outputs of a set of samples, one column per output.
 #[derive(Debug, Clone)]
 pub struct Response {
+    /// The boundary condition that produced it.
     pub bc: BoundaryCondition,
     /// Sample times, s.
     pub time: Vec<f64>,
-    /// Output names, [`output_names`].
+    /// Output names, [`Layout::names`].
     pub names: Vec<String>,
     /// `columns[i][k]`: output `i` at sample `k`.
     pub columns: Vec<Vec<f64>>,
     /// Total mechanical energy, J.
     pub energy: Vec<f64>,
-    joints: usize,
-}
-
-/// The kinds of joint signal.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum Quantity {
-    /// `theta_i`, rad.
-    JointAngle,
-    /// `w_i`, m.
-    ElasticDeflection,
-    /// `y_i`, m.
-    AbsoluteDisplacement,
-}
-
-/// `0` position, `1` velocity, `2` acceleration.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum Derivative {
-    Position = 0,
-    Velocity = 1,
-    Acceleration = 2,
+    layout: Layout,
 }
 
 impl Response {
-    pub fn new(bc: BoundaryCondition, joints: usize, capacity: usize) -> Self {
-        Response::with_names(bc, joints, output_names(joints), capacity)
-    }
-
-    /// The joint outputs followed by the tip position of each link in the
-    /// plane, `x1, z1, x2, z2, ...` (nonlinear model).
-    pub fn with_positions(bc: BoundaryCondition, joints: usize, capacity: usize) -> Self {
-        let mut names = output_names(joints);
-        for j in 1..=joints {
-            names.extend([format!("x{j}"), format!("z{j}")]);
-        }
-        Response::with_names(bc, joints, names, capacity)
-    }
-
-    fn with_names(bc: BoundaryCondition, joints: usize, names: Vec<String>, capacity: usize) -> Self {
+    /// An empty response laid out by `layout`, room for `capacity` samples.
+    pub fn new(bc: BoundaryCondition, layout: Layout, capacity: usize) -> Self {
+        let names = layout.names();
         Response {
             bc,
             time: Vec::with_capacity(capacity),
             columns: names.iter().map(|_| Vec::with_capacity(capacity)).collect(),
             names,
             energy: Vec::with_capacity(capacity),
-            joints,
+            layout,
         }
     }
 
     /// An empty response with the same outputs.
     pub fn empty_like(&self, capacity: usize) -> Self {
-        Response::with_names(self.bc, self.joints, self.names.clone(), capacity)
+        Response::new(self.bc, self.layout, capacity)
+    }
+
+    /// The columns it holds.
+    pub fn layout(&self) -> Layout {
+        self.layout
     }
 
     /// Tip position `(x, z)` columns of link `joint`, when the model has them.
     pub fn tip_position(&self, joint: usize) -> Option<(&[f64], &[f64])> {
-        let base = self.joints * JOINT_OUTPUTS.len() + 2 * joint;
-        (self.columns.len() >= base + 2).then(|| (&self.columns[base][..], &self.columns[base + 1][..]))
+        let x = self.layout.index(joint, Quantity::TipX, Derivative::Position)?;
+        let z = self.layout.index(joint, Quantity::TipZ, Derivative::Position)?;
+        Some((&self.columns[x][..], &self.columns[z][..]))
     }
 
+    /// Number of samples.
     pub fn len(&self) -> usize {
         self.time.len()
     }
 
+    /// Whether it holds no sample.
     pub fn is_empty(&self) -> bool {
         self.time.is_empty()
     }
 
+    /// Number of joints.
     pub fn joints(&self) -> usize {
-        self.joints
+        self.layout.joints
     }
 
     /// Joint `joint` (0-based) signal.
+    ///
+    /// # Panics
+    /// If the layout has no such column (a joint beyond the arm's, or a
+    /// planar quantity of a straight-arm model).
     pub fn signal(&self, joint: usize, quantity: Quantity, derivative: Derivative) -> &[f64] {
-        let base = match quantity {
-            Quantity::JointAngle => 0,
-            Quantity::ElasticDeflection => 3,
-            Quantity::AbsoluteDisplacement => 6,
-        };
-        &self.columns[joint * JOINT_OUTPUTS.len() + base + derivative as usize]
+        let i = self
+            .layout
+            .index(joint, quantity, derivative)
+            .expect("a column of the response's layout");
+        &self.columns[i]
     }
 
     /// Joint torque (link side), N m.
     pub fn torque(&self, joint: usize) -> &[f64] {
-        &self.columns[joint * JOINT_OUTPUTS.len() + 9]
+        self.signal(joint, Quantity::Torque, Derivative::Position)
     }
 
     /// Appends the samples of `other` (same outputs).
@@ -799,31 +789,40 @@ fn modal_realisation(sys: &SecondOrder, basis: &ModalBasis) -> (StateSpace, Kine
     (ss, kin)
 }
 
-/// Output matrices `(C, D)` from the kinematic maps over `[x; u]`.
+/// Output matrices `(C, D)` from the kinematic maps over `[x; u]`, one
+/// row per column of [`Layout::joints`].
 fn outputs(sys: &SecondOrder, kin: &Kinematics, nx: usize) -> (DMatrix<f64>, DMatrix<f64>) {
     let k = sys.joints();
     let p = sys.prescribed;
     let nxu = kin.q.ncols();
-    let mut rows = DMatrix::zeros(k * JOINT_OUTPUTS.len(), nxu);
-    for j in 0..k {
-        let base = j * JOINT_OUTPUTS.len();
-        let maps = [&sys.joint_angle, &sys.elastic_tip, &sys.absolute_tip];
-        for (m, map) in maps.iter().enumerate() {
-            let row = map.row(j);
-            rows.set_row(base + 3 * m, &(row * &kin.q));
-            rows.set_row(base + 3 * m + 1, &(row * &kin.qd));
-            rows.set_row(base + 3 * m + 2, &(row * &kin.qdd));
-        }
-        let torque = if j < p {
-            // Servo torque: the prescribed coordinate's row of the equations
-            // of motion, M_j. q'' + b_j q_j'.
-            sys.mass.row(j) * &kin.qdd + kin.qd.row(j) * sys.reference_friction[j]
-        } else {
-            let mut t = RowDVector::zeros(nxu);
-            t[nx + j] = 1.0;
-            t
+    let layout = Layout::joints(k);
+    let mut rows = DMatrix::zeros(layout.len(), nxu);
+    for (i, (j, c)) in layout.columns().enumerate() {
+        let map = match c.quantity {
+            Quantity::JointAngle => &sys.joint_angle,
+            Quantity::ElasticDeflection => &sys.elastic_tip,
+            Quantity::AbsoluteDisplacement => &sys.absolute_tip,
+            Quantity::Torque => {
+                let torque = if j < p {
+                    // Servo torque: the prescribed coordinate's row of the
+                    // equations of motion, M_j. q'' + b_j q_j'.
+                    sys.mass.row(j) * &kin.qdd + kin.qd.row(j) * sys.reference_friction[j]
+                } else {
+                    let mut t = RowDVector::zeros(nxu);
+                    t[nx + j] = 1.0;
+                    t
+                };
+                rows.set_row(i, &torque);
+                continue;
+            }
+            Quantity::TipX | Quantity::TipZ => unreachable!("a straight-arm layout has no planar columns"),
         };
-        rows.set_row(base + 9, &torque);
+        let state = match c.derivative {
+            Derivative::Position => &kin.q,
+            Derivative::Velocity => &kin.qd,
+            Derivative::Acceleration => &kin.qdd,
+        };
+        rows.set_row(i, &(map.row(j) * state));
     }
     (rows.columns(0, nx).into_owned(), rows.columns(nx, k).into_owned())
 }

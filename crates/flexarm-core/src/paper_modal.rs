@@ -16,7 +16,8 @@
 
 use crate::modal::Mode;
 use crate::model::BoundaryCondition;
-use crate::sim::{Response, JOINT_OUTPUTS};
+use crate::schema::{Derivative, Layout, Quantity};
+use crate::sim::Response;
 
 /// One row of the paper's tables.
 #[derive(Debug, Clone, Copy, PartialEq, serde::Serialize, serde::Deserialize)]
@@ -29,7 +30,18 @@ pub struct ModalTerm {
     pub eta: f64,
 }
 
+const fn term(amplitude: f64, omega: f64, eta: f64) -> ModalTerm {
+    ModalTerm { amplitude, omega, eta }
+}
+
+/// The paper's Table 1 (pinned-free), modes 1-3 (`configs/paper-tables.toml`
+/// holds the same rows; a test of the app keeps them equal).
+pub const TABLE_1: [ModalTerm; 3] = [term(0.85, 1.4, 0.08), term(0.65, 1.1, 0.10), term(0.55, 0.9, 0.12)];
+/// The paper's Table 2 (clamped-free), modes 1-3.
+pub const TABLE_2: [ModalTerm; 3] = [term(0.35, 3.2, 0.22), term(0.28, 2.7, 0.27), term(0.22, 2.2, 0.32)];
+
 impl ModalTerm {
+    /// The mode this term is the free response of.
     pub fn mode(&self) -> Mode {
         let wn = (self.omega * self.omega + self.eta * self.eta).sqrt();
         Mode {
@@ -69,18 +81,24 @@ pub fn response_from(
     count: usize,
 ) -> Response {
     let k = terms.len();
-    let mut r = Response::new(bc, k, count);
+    let layout = Layout::joints(k);
+    let mut r = Response::new(bc, layout, count);
     for n in first..first + count as u64 {
         r.time.push(n as f64 * dt);
         let t = n.saturating_sub(origin) as f64 * dt;
         let mut energy = 0.0;
-        for (j, term) in terms.iter().enumerate() {
-            let (x, v, a) = term.at(t);
-            let base = j * JOINT_OUTPUTS.len();
-            let values = [0.0, 0.0, 0.0, x, v, a, x, v, a, 0.0];
-            for (i, val) in values.iter().enumerate() {
-                r.columns[base + i].push(*val);
-            }
+        let values: Vec<(f64, f64, f64)> = terms.iter().map(|term| term.at(t)).collect();
+        for ((j, c), column) in layout.columns().zip(r.columns.iter_mut()) {
+            let (x, v, a) = values[j];
+            column.push(match (c.quantity, c.derivative) {
+                // The paper's "displacement" is both y and w.
+                (Quantity::ElasticDeflection | Quantity::AbsoluteDisplacement, Derivative::Position) => x,
+                (Quantity::ElasticDeflection | Quantity::AbsoluteDisplacement, Derivative::Velocity) => v,
+                (Quantity::ElasticDeflection | Quantity::AbsoluteDisplacement, Derivative::Acceleration) => a,
+                _ => 0.0,
+            });
+        }
+        for (term, (x, v, _)) in terms.iter().zip(values) {
             energy += 0.5 * (v * v + (term.omega * term.omega + term.eta * term.eta) * x * x);
         }
         r.energy.push(energy);

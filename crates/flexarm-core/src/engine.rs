@@ -1,0 +1,479 @@
+//! The one model interface: every front end (the command line, sweeps, the
+//! report, the dashboard) builds an [`Engine`] with [`build`] and talks to
+//! nothing else. [`build`] is the only place that looks at the
+//! [`ModelKind`]; a new model kind is one more arm there and one more
+//! `impl Engine`.
+//!
+//! An engine is one boundary condition of one scenario, running: it has
+//! its modes, a current state, and produces samples on demand. It is a
+//! trait object rather than an enum so that the front ends cannot match on
+//! the kind: what differs between models is said by the methods
+//! ([`Engine::has_arm`], [`Engine::si_units`], [`Engine::state_space`]
+//! returning [`ModelError::Unsupported`]).
+
+use nalgebra::DVector;
+
+use crate::error::ModelError;
+use crate::modal::Mode;
+use crate::model::{Arm, BoundaryCondition};
+use crate::nonlinear::{Move, NonlinearSim, Options, State};
+use crate::paper_modal::{self, ModalTerm};
+use crate::scenario::{defaults, ModelKind, Scenario};
+use crate::schema::Layout;
+use crate::sim::{Excitation, Response, Simulator, Stepper};
+use crate::statespace::StateSpace;
+
+/// Flexible mode shapes an engine reports (the first ones).
+pub const MODE_SHAPES: usize = 3;
+
+/// A flexible mode shape along the straight arm.
+#[derive(Debug, Clone, PartialEq)]
+pub struct ModeShape {
+    /// Natural frequency, Hz.
+    pub frequency_hz: f64,
+    /// `(x, y)`: position along the arm (m) and absolute displacement,
+    /// normalised to a largest magnitude of 1.
+    pub points: Vec<(f64, f64)>,
+}
+
+/// The arm as drawn now.
+#[derive(Debug, Clone, PartialEq)]
+pub enum Shape {
+    /// The model describes no arm (the paper's tables).
+    None,
+    /// Small motion: `(x, y)` per node, position along the straight arm and
+    /// absolute transverse displacement (m).
+    Straight(Vec<(f64, f64)>),
+    /// Large motion: every node in the plane `(x, z)` at true scale (m), and
+    /// which of them are the joints.
+    Planar {
+        /// The nodes.
+        points: Vec<(f64, f64)>,
+        /// Indices of the joints among `points`.
+        joints: Vec<usize>,
+    },
+}
+
+/// One boundary condition of one scenario, running.
+///
+/// Sample `k` is at `t = k dt`; a new engine is before sample 0 (its first
+/// [`advance`](Engine::advance) emits `t = 0`).
+pub trait Engine: Send {
+    /// The boundary condition at the joints.
+    fn bc(&self) -> BoundaryCondition;
+    /// Number of joints.
+    fn joints(&self) -> usize;
+    /// Sample interval, s.
+    fn dt(&self) -> f64;
+    /// The columns of its responses.
+    fn layout(&self) -> Layout;
+    /// Natural frequencies and damping ratios, lowest first.
+    fn modes(&self) -> &[Mode];
+    /// The first [`MODE_SHAPES`] flexible mode shapes (empty when the model
+    /// has none to draw).
+    fn mode_shapes(&self) -> &[ModeShape];
+    /// A one-line name of the model, for titles.
+    fn label(&self) -> &'static str;
+    /// Lines describing the model's settings (the `check` command).
+    fn describe(&self) -> Vec<String>;
+    /// Whether the model describes an arm: the payload and damping can be
+    /// changed ([`rebuild`](Engine::rebuild)) and the arm can be drawn.
+    fn has_arm(&self) -> bool {
+        true
+    }
+    /// Whether lengths are in m (false for the paper's tables, whose unit
+    /// is not stated).
+    fn si_units(&self) -> bool {
+        true
+    }
+    /// Index of the next sample [`advance`](Engine::advance) produces.
+    fn next_sample(&self) -> u64;
+    /// Produces the next `count` samples into `out` (laid out by
+    /// [`layout`](Engine::layout)). Stops at the first non-finite value
+    /// with [`ModelError::NonFinite`].
+    fn advance(&mut self, count: usize, out: &mut Response) -> Result<(), ModelError>;
+    /// The arm as drawn at the next sample.
+    fn shape(&self) -> Shape;
+    /// Applies the scenario's disturbance again, to the running state: a
+    /// torque pulse is scheduled again, otherwise the tip-deflection shape
+    /// (the scenario's amplitude, else [`defaults::AMPLITUDE`]) is added.
+    fn kick(&mut self) -> Result<(), ModelError>;
+    /// Continues on another arm (payload, damping changed) from the current
+    /// physical state. On error the engine is unchanged.
+    fn rebuild(&mut self, arm: &Arm) -> Result<(), ModelError>;
+    /// Back to the state before sample 0, with the same model.
+    fn restart(&mut self) -> Result<(), ModelError>;
+    /// The physical state-space model `x = [q; q']`, for the models that
+    /// are linear.
+    fn state_space(&self) -> Result<StateSpace, ModelError>;
+
+    /// An empty response with this engine's columns.
+    fn new_response(&self, capacity: usize) -> Response {
+        Response::new(self.bc(), self.layout(), capacity)
+    }
+
+    /// The next `samples` samples as a new response.
+    fn run(&mut self, samples: usize) -> Result<Response, ModelError> {
+        let mut out = self.new_response(samples);
+        self.advance(samples, &mut out)?;
+        Ok(out)
+    }
+}
+
+/// Builds the engine of `bc` for `scenario`: the one place that dispatches
+/// on the model kind.
+pub fn build(scenario: &Scenario, bc: BoundaryCondition) -> Result<Box<dyn Engine>, ModelError> {
+    let dt = scenario.sample_interval;
+    Ok(match &scenario.model {
+        ModelKind::Linear => Box::new(Fem::new(&scenario.arm, bc, scenario.excitation, dt)?),
+        ModelKind::Nonlinear { options, moves } => Box::new(Floating::new(
+            &scenario.arm,
+            bc,
+            options,
+            moves,
+            scenario.excitation,
+            dt,
+        )?),
+        ModelKind::Modal {
+            pinned_free,
+            clamped_free,
+        } => Box::new(Tables::new(
+            bc,
+            match bc {
+                BoundaryCondition::PinnedFree => pinned_free.clone(),
+                BoundaryCondition::ClampedFree => clamped_free.clone(),
+            },
+            dt,
+        )),
+    })
+}
+
+/// The tip-deflection amplitude a kick applies for `excitation`.
+fn kick_amplitude(excitation: &Excitation) -> f64 {
+    match *excitation {
+        Excitation::TipDeflection { amplitude } => amplitude,
+        _ => defaults::AMPLITUDE,
+    }
+}
+
+/// The finite element model (small motion), stepped exactly.
+struct Fem {
+    sim: Simulator,
+    stepper: Stepper,
+    excitation: Excitation,
+    modes: Vec<Mode>,
+    shapes: Vec<ModeShape>,
+}
+
+impl Fem {
+    fn new(arm: &Arm, bc: BoundaryCondition, excitation: Excitation, dt: f64) -> Result<Self, ModelError> {
+        let sim = Simulator::new(arm, bc, dt)?;
+        let stepper = sim.start(&excitation)?;
+        Ok(Fem {
+            modes: sim.modes(),
+            shapes: sim.mode_shapes(MODE_SHAPES),
+            sim,
+            stepper,
+            excitation,
+        })
+    }
+}
+
+impl Engine for Fem {
+    fn bc(&self) -> BoundaryCondition {
+        self.sim.bc()
+    }
+    fn joints(&self) -> usize {
+        self.sim.joints()
+    }
+    fn dt(&self) -> f64 {
+        self.sim.dt()
+    }
+    fn layout(&self) -> Layout {
+        Layout::joints(self.sim.joints())
+    }
+    fn modes(&self) -> &[Mode] {
+        &self.modes
+    }
+    fn mode_shapes(&self) -> &[ModeShape] {
+        &self.shapes
+    }
+    fn label(&self) -> &'static str {
+        "finite element model"
+    }
+    fn describe(&self) -> Vec<String> {
+        vec!["model: linear (small motion about the straight pose)".into()]
+    }
+    fn next_sample(&self) -> u64 {
+        self.stepper.next_sample()
+    }
+    fn advance(&mut self, count: usize, out: &mut Response) -> Result<(), ModelError> {
+        self.stepper.advance(&self.sim, count, out)
+    }
+    fn shape(&self) -> Shape {
+        let z = self.stepper.state(&self.sim);
+        let y = self.sim.node_displacement(&z);
+        Shape::Straight(
+            self.sim
+                .system
+                .node_x
+                .iter()
+                .zip(y.iter())
+                .map(|(x, y)| (*x, *y))
+                .collect(),
+        )
+    }
+    fn kick(&mut self) -> Result<(), ModelError> {
+        if let Excitation::TorquePulse {
+            joint,
+            torque,
+            duration,
+        } = self.excitation
+        {
+            let mut u = DVector::zeros(self.sim.joints());
+            u[joint] = torque;
+            let samples = (duration / self.sim.dt()).round() as u64;
+            self.stepper.schedule_pulse(&self.sim, u, samples);
+        } else {
+            let amplitude = kick_amplitude(&self.excitation);
+            let dz = self
+                .sim
+                .initial_state(&Excitation::TipDeflection { amplitude })?;
+            self.stepper.perturb(&self.sim, &dz);
+        }
+        Ok(())
+    }
+    fn rebuild(&mut self, arm: &Arm) -> Result<(), ModelError> {
+        let new = Simulator::new(arm, self.sim.bc(), self.sim.dt())?;
+        self.stepper.rebase(&self.sim, &new);
+        self.modes = new.modes();
+        self.shapes = new.mode_shapes(MODE_SHAPES);
+        self.sim = new;
+        Ok(())
+    }
+    fn restart(&mut self) -> Result<(), ModelError> {
+        self.stepper = self.sim.start(&self.excitation)?;
+        Ok(())
+    }
+    fn state_space(&self) -> Result<StateSpace, ModelError> {
+        Ok(self.sim.physical_state_space())
+    }
+}
+
+/// The floating-frame model (large motion), stepped implicitly.
+struct Floating {
+    sim: NonlinearSim,
+    state: State,
+    /// Whether the sample of `state` has been emitted.
+    emitted: bool,
+    options: Options,
+    moves: Vec<Move>,
+    excitation: Excitation,
+    modes: Vec<Mode>,
+}
+
+impl Floating {
+    fn new(
+        arm: &Arm,
+        bc: BoundaryCondition,
+        options: &Options,
+        moves: &[Move],
+        excitation: Excitation,
+        dt: f64,
+    ) -> Result<Self, ModelError> {
+        let sim = NonlinearSim::new(arm, bc, options, moves, excitation, dt)?;
+        let state = sim.initial_state()?;
+        let modes = sim.modes()?;
+        Ok(Floating {
+            sim,
+            state,
+            emitted: false,
+            options: options.clone(),
+            moves: moves.to_vec(),
+            excitation,
+            modes,
+        })
+    }
+}
+
+impl Engine for Floating {
+    fn bc(&self) -> BoundaryCondition {
+        self.sim.bc()
+    }
+    fn joints(&self) -> usize {
+        self.sim.joints()
+    }
+    fn dt(&self) -> f64 {
+        self.sim.dt()
+    }
+    fn layout(&self) -> Layout {
+        Layout::planar(self.sim.joints())
+    }
+    fn modes(&self) -> &[Mode] {
+        &self.modes
+    }
+    fn mode_shapes(&self) -> &[ModeShape] {
+        &[]
+    }
+    fn label(&self) -> &'static str {
+        "floating-frame model"
+    }
+    fn describe(&self) -> Vec<String> {
+        let mut lines = vec!["model: nonlinear (floating frames, large motion)".to_string()];
+        for (j, sv) in self.options.servo.iter().enumerate() {
+            lines.push(format!(
+                "  joint {}: pinned-free servo kp = {} N m/rad, kd = {} N m s/rad",
+                j + 1,
+                sv.kp,
+                sv.kd
+            ));
+        }
+        for m in &self.moves {
+            lines.push(format!(
+                "  move joint {}: {} -> {} rad from {} s over {} s ({:?})",
+                m.joint + 1,
+                m.from,
+                m.to,
+                m.start,
+                m.duration,
+                m.profile
+            ));
+        }
+        lines
+    }
+    fn next_sample(&self) -> u64 {
+        self.state.sample + u64::from(self.emitted)
+    }
+    fn advance(&mut self, mut count: usize, out: &mut Response) -> Result<(), ModelError> {
+        if count > 0 && !self.emitted {
+            self.sim.record(&self.state, out);
+            self.emitted = true;
+            count -= 1;
+        }
+        self.sim.advance(&mut self.state, count, out)
+    }
+    fn shape(&self) -> Shape {
+        let (points, joints) = self.sim.model.node_positions(&self.state.q);
+        Shape::Planar { points, joints }
+    }
+    fn kick(&mut self) -> Result<(), ModelError> {
+        self.sim
+            .perturb(&mut self.state, kick_amplitude(&self.excitation))
+    }
+    fn rebuild(&mut self, arm: &Arm) -> Result<(), ModelError> {
+        let new = NonlinearSim::new(
+            arm,
+            self.sim.bc(),
+            &self.options,
+            &self.moves,
+            self.excitation,
+            self.sim.dt(),
+        )?;
+        let mut state = self.state.clone();
+        new.settle(&mut state)?;
+        self.modes = new.modes()?;
+        self.sim = new;
+        self.state = state;
+        Ok(())
+    }
+    fn restart(&mut self) -> Result<(), ModelError> {
+        self.state = self.sim.initial_state()?;
+        self.emitted = false;
+        Ok(())
+    }
+    fn state_space(&self) -> Result<StateSpace, ModelError> {
+        Err(ModelError::Unsupported(
+            "needs the linear finite element model (model = \"linear\"); the nonlinear model supports \
+modes (linearised about the initial pose), run and the dashboard",
+        ))
+    }
+}
+
+/// The paper's tables: closed-form curves that restart at sample `origin`
+/// (a kick restarts them).
+struct Tables {
+    bc: BoundaryCondition,
+    terms: Vec<ModalTerm>,
+    modes: Vec<Mode>,
+    dt: f64,
+    origin: u64,
+    next: u64,
+}
+
+impl Tables {
+    fn new(bc: BoundaryCondition, terms: Vec<ModalTerm>, dt: f64) -> Self {
+        Tables {
+            modes: terms.iter().map(ModalTerm::mode).collect(),
+            bc,
+            terms,
+            dt,
+            origin: 0,
+            next: 0,
+        }
+    }
+}
+
+impl Engine for Tables {
+    fn bc(&self) -> BoundaryCondition {
+        self.bc
+    }
+    fn joints(&self) -> usize {
+        self.terms.len()
+    }
+    fn dt(&self) -> f64 {
+        self.dt
+    }
+    fn layout(&self) -> Layout {
+        Layout::joints(self.terms.len())
+    }
+    fn modes(&self) -> &[Mode] {
+        &self.modes
+    }
+    fn mode_shapes(&self) -> &[ModeShape] {
+        &[]
+    }
+    fn label(&self) -> &'static str {
+        "paper's modal model (Tables 1-2)"
+    }
+    fn describe(&self) -> Vec<String> {
+        vec!["model: modal (the paper's tables)".into()]
+    }
+    fn has_arm(&self) -> bool {
+        false
+    }
+    fn si_units(&self) -> bool {
+        false
+    }
+    fn next_sample(&self) -> u64 {
+        self.next
+    }
+    fn advance(&mut self, count: usize, out: &mut Response) -> Result<(), ModelError> {
+        let chunk = paper_modal::response_from(self.bc, &self.terms, self.dt, self.origin, self.next, count);
+        self.next += count as u64;
+        out.append(chunk);
+        Ok(())
+    }
+    fn shape(&self) -> Shape {
+        Shape::None
+    }
+    fn kick(&mut self) -> Result<(), ModelError> {
+        self.origin = self.next;
+        Ok(())
+    }
+    fn rebuild(&mut self, _arm: &Arm) -> Result<(), ModelError> {
+        Err(ModelError::Unsupported(
+            "the paper's modal model has no payload or damping to change (its tables are fixed)",
+        ))
+    }
+    fn restart(&mut self) -> Result<(), ModelError> {
+        self.origin = 0;
+        self.next = 0;
+        Ok(())
+    }
+    fn state_space(&self) -> Result<StateSpace, ModelError> {
+        Err(ModelError::Unsupported(
+            "needs the finite element model (model = \"linear\"); the modal model (the paper's tables) \
+supports modes, run and the dashboard",
+        ))
+    }
+}

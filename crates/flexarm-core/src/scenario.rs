@@ -1,0 +1,141 @@
+//! A validated scenario: which model, which arm, how it is set in motion,
+//! how long and how finely it is sampled. The app builds one from a file
+//! and flags; a program using the core alone builds one directly.
+
+use crate::model::{Arm, Damping, Joint, Link, Payload, Section, Structural};
+use crate::nonlinear::{Move, Options};
+use crate::paper_modal::ModalTerm;
+use crate::sim::Excitation;
+
+/// Largest number of samples one run may produce (memory bound: about
+/// 250 bytes per sample per boundary condition in the dashboard and the
+/// exported columns).
+pub const MAX_SAMPLES: f64 = 2e7;
+
+/// Documented defaults of every scenario key (README "Scenario files").
+pub mod defaults {
+    /// Link length, m.
+    pub const LENGTH: f64 = 0.5;
+    /// Hermite elements per link.
+    pub const ELEMENTS: usize = 8;
+    /// Young's modulus, Pa (steel).
+    pub const YOUNGS_MODULUS: f64 = 200e9;
+    /// Density, kg/m^3 (steel).
+    pub const DENSITY: f64 = 7850.0;
+    /// Section width, m.
+    pub const WIDTH: f64 = 0.02;
+    /// Section thickness, m.
+    pub const THICKNESS: f64 = 0.001;
+    /// Modal damping ratio of every flexible mode.
+    pub const DAMPING_RATIO: f64 = 0.01;
+    /// Tip deflection of the `tip-deflection` excitation (and of a kick when
+    /// the scenario's excitation has none), m.
+    pub const AMPLITUDE: f64 = 0.01;
+    /// Duration of a torque pulse, s.
+    pub const PULSE_DURATION: f64 = 0.05;
+    /// Simulated time, s.
+    pub const DURATION: f64 = 10.0;
+    /// Sample interval, s.
+    pub const SAMPLE_INTERVAL: f64 = 0.001;
+}
+
+/// Which model a scenario runs, with what only that model needs.
+#[derive(Debug, Clone, PartialEq)]
+pub enum ModelKind {
+    /// The finite element arm, small motion about the straight pose (default).
+    Linear,
+    /// The paper's Tables 1-2 as `A exp(-eta t) cos(omega t)` per mode.
+    Modal {
+        /// Table rows of the pinned-free condition, mode `i` drawn as joint `i`.
+        pinned_free: Vec<ModalTerm>,
+        /// Table rows of the clamped-free condition.
+        clamped_free: Vec<ModalTerm>,
+    },
+    /// The large-motion floating-frame model: joint servos and commanded moves.
+    Nonlinear {
+        /// Servo gains and model switches.
+        options: Options,
+        /// Commanded rest-to-rest moves.
+        moves: Vec<Move>,
+    },
+}
+
+/// A validated scenario.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Scenario {
+    /// Its title.
+    pub name: String,
+    /// Which model runs it.
+    pub model: ModelKind,
+    /// The arm.
+    pub arm: Arm,
+    /// How the arm is set in motion at `t = 0`.
+    pub excitation: Excitation,
+    /// Simulated time, s.
+    pub duration: f64,
+    /// Sample interval, s.
+    pub sample_interval: f64,
+    /// Where it came from (a file path, the built-in default, ...), for messages.
+    pub source: String,
+}
+
+impl Scenario {
+    /// Samples in a run, including `t = 0`.
+    pub fn samples(&self) -> usize {
+        (self.duration / self.sample_interval).round() as usize + 1
+    }
+
+    /// The same scenario on another arm.
+    pub fn with_arm(&self, arm: Arm) -> Scenario {
+        Scenario { arm, ..self.clone() }
+    }
+
+    /// The three-link lab arm of the app's built-in default scenario
+    /// (`configs/default.toml`, whose comments explain the numbers; a test
+    /// of the app keeps the two equal), released from a 20 mm tip
+    /// deflection and run for 10 s at 1 ms.
+    pub fn lab() -> Scenario {
+        let section = |e: f64, rho: f64, b: f64, t: f64| Section::rectangular(e, rho, b, t);
+        let link = |length: f64, section: Section| Link {
+            length,
+            elements: defaults::ELEMENTS,
+            section,
+        };
+        let joint = |mass: f64| Joint {
+            gear_ratio: 70.0,
+            motor_inertia: 3.9e-7,
+            gear_inertia: 1e-5,
+            hub_inertia: 2e-4,
+            motor_damping: 1e-6,
+            shaft_damping: 4e-3,
+            mass,
+        };
+        let arm = Arm::new(
+            vec![
+                link(0.40, section(69e9, 2700.0, 0.030, 0.004)),
+                link(0.35, section(69e9, 2700.0, 0.025, 0.003)),
+                link(0.30, section(200e9, 7850.0, 0.020, 0.0012)),
+            ],
+            vec![joint(0.0), joint(0.25), joint(0.12)],
+            Payload {
+                enabled: true,
+                mass: 0.05,
+                inertia: 1e-5,
+            },
+            Damping {
+                enabled: true,
+                structural: Structural::ModalRatio(0.01),
+            },
+        )
+        .expect("the lab arm is valid");
+        Scenario {
+            name: "three-link lab arm".into(),
+            model: ModelKind::Linear,
+            arm,
+            excitation: Excitation::TipDeflection { amplitude: 0.02 },
+            duration: defaults::DURATION,
+            sample_interval: defaults::SAMPLE_INTERVAL,
+            source: "<built-in default scenario>".into(),
+        }
+    }
+}

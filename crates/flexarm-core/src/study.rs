@@ -1,0 +1,118 @@
+//! Whole scenarios through the model interface: both conditions solved (in
+//! parallel), and the mesh-convergence study of the finite element model.
+
+use crate::engine::{self, Engine, ModeShape};
+use crate::error::ModelError;
+use crate::modal::{modal_basis, Mode};
+use crate::model::{second_order, Arm, BoundaryCondition};
+use crate::scenario::Scenario;
+use crate::sim::Response;
+
+/// One boundary condition solved.
+#[derive(Debug, Clone)]
+pub struct Solved {
+    /// The condition.
+    pub bc: BoundaryCondition,
+    /// Its modes.
+    pub modes: Vec<Mode>,
+    /// The whole run, `scenario.samples()` samples from `t = 0`.
+    pub response: Response,
+    /// First flexible mode shapes (empty for a model without them).
+    pub shapes: Vec<ModeShape>,
+    /// Whether lengths are in m ([`Engine::si_units`]).
+    pub si_units: bool,
+}
+
+/// Runs `bcs` of `s`, one thread per condition.
+pub fn solve(s: &Scenario, bcs: &[BoundaryCondition]) -> Result<Vec<Solved>, ModelError> {
+    solve_with(s, bcs, true)
+}
+
+/// As [`solve`]; `parallel` runs the conditions on their own threads (off
+/// when the caller already runs cases in parallel).
+pub fn solve_with(s: &Scenario, bcs: &[BoundaryCondition], parallel: bool) -> Result<Vec<Solved>, ModelError> {
+    let one = |bc| {
+        let mut e = engine::build(s, bc)?;
+        let response = e.run(s.samples())?;
+        Ok(Solved {
+            bc,
+            modes: e.modes().to_vec(),
+            shapes: e.mode_shapes().to_vec(),
+            si_units: e.si_units(),
+            response,
+        })
+    };
+    per_condition(bcs, parallel, one)
+}
+
+/// The engines of `bcs`, built in parallel.
+pub fn engines(s: &Scenario, bcs: &[BoundaryCondition]) -> Result<Vec<Box<dyn Engine>>, ModelError> {
+    per_condition(bcs, true, |bc| engine::build(s, bc))
+}
+
+fn per_condition<T: Send>(
+    bcs: &[BoundaryCondition],
+    parallel: bool,
+    f: impl Fn(BoundaryCondition) -> Result<T, ModelError> + Sync,
+) -> Result<Vec<T>, ModelError> {
+    if !parallel || bcs.len() < 2 {
+        return bcs.iter().map(|&bc| f(bc)).collect();
+    }
+    std::thread::scope(|scope| {
+        let f = &f;
+        let handles: Vec<_> = bcs.iter().map(|&bc| scope.spawn(move || f(bc))).collect();
+        handles
+            .into_iter()
+            .map(|h| h.join().expect("solver thread"))
+            .collect()
+    })
+}
+
+/// Elements per link of the convergence study; the reference is the finest
+/// mesh of the list times two.
+pub const CONVERGENCE_ELEMENTS: [usize; 7] = [1, 2, 3, 4, 6, 8, 16];
+
+/// Relative frequency error of one mode against the mesh.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Convergence {
+    /// The condition.
+    pub bc: BoundaryCondition,
+    /// Flexible mode number, 0 for the first.
+    pub mode: usize,
+    /// `(elements per link, |f_n / f_ref - 1|)`.
+    pub points: Vec<(f64, f64)>,
+}
+
+/// Elements per link of the reference mesh of [`convergence`].
+pub fn convergence_reference() -> usize {
+    2 * CONVERGENCE_ELEMENTS[CONVERGENCE_ELEMENTS.len() - 1]
+}
+
+/// First three flexible natural frequencies (rad/s) of `bc` at `n` elements per link.
+fn flexible(arm: &Arm, n: usize, bc: BoundaryCondition) -> Result<Vec<f64>, ModelError> {
+    let b = modal_basis(&second_order(&arm.with_elements(n)?, bc))?;
+    Ok(b.omega[b.rigid..].iter().take(3).copied().collect())
+}
+
+/// The convergence of the first three flexible frequencies of both
+/// conditions over [`CONVERGENCE_ELEMENTS`] against [`convergence_reference`].
+pub fn convergence(arm: &Arm) -> Result<Vec<Convergence>, ModelError> {
+    let mut out = Vec::new();
+    for bc in BoundaryCondition::BOTH {
+        let exact = flexible(arm, convergence_reference(), bc)?;
+        let mut per_mode: Vec<Vec<(f64, f64)>> = vec![Vec::new(); exact.len()];
+        for n in CONVERGENCE_ELEMENTS {
+            let w = flexible(arm, n, bc)?;
+            for (k, (a, e)) in w.iter().zip(&exact).enumerate() {
+                per_mode[k].push((n as f64, (a / e - 1.0).abs()));
+            }
+        }
+        out.extend(
+            per_mode
+                .into_iter()
+                .enumerate()
+                .map(|(mode, points)| Convergence { bc, mode, points }),
+        );
+    }
+    Ok(out)
+}
