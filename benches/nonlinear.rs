@@ -11,10 +11,10 @@
 //! - `modes_both`: the linearisation (undamped and damped) of both.
 
 use criterion::{criterion_group, criterion_main, Criterion};
+use flexarm::model::BoundaryCondition;
 use flexarm::nonlinear::NonlinearSim;
 use flexarm::scenario::{ModelKind, Scenario};
 use flexarm::study;
-use flexarm::model::BoundaryCondition;
 use std::hint::black_box;
 
 fn scenario() -> Scenario {

@@ -354,3 +354,62 @@ fn nonlinear_scenario_runs_headless() {
     assert!(header.ends_with("torque3,x1,z1,x2,z2,x3,z3,energy"), "{header}");
     assert_eq!(csv.lines().count(), 1002);
 }
+
+/// The README's column table is the output schema, generated: a column
+/// added to `flexarm::schema` fails here until the README shows it.
+#[test]
+fn readme_column_table_is_the_schema() {
+    let readme = std::fs::read_to_string("README.md").unwrap();
+    let table = flexarm::schema::markdown_table();
+    assert!(
+        readme.contains(&table),
+        "the README's column table differs from the schema; it should read:\n{table}"
+    );
+}
+
+/// Every column name a response carries is the schema's, in its order:
+/// the CSV header of each model kind.
+#[test]
+fn csv_headers_follow_the_schema() {
+    use flexarm::schema::Layout;
+    for (args, layout) in [
+        (
+            vec!["run", "--out", "-", "--bc", "pinned-free"],
+            Layout::joints(3),
+        ),
+        (
+            vec![
+                "run",
+                "--config",
+                "configs/paper-tables.toml",
+                "--out",
+                "-",
+                "--bc",
+                "clamped-free",
+            ],
+            Layout::joints(3),
+        ),
+        (
+            vec![
+                "run",
+                "--config",
+                "configs/nonlinear-move.toml",
+                "--set",
+                "simulation.duration=0.01",
+                "--out",
+                "-",
+                "--bc",
+                "clamped-free",
+            ],
+            Layout::planar(3),
+        ),
+    ] {
+        let o = flexarm(&args);
+        assert!(o.status.success(), "{}", stderr(&o));
+        let csv = String::from_utf8(o.stdout).unwrap();
+        let mut expected = vec!["t".to_string()];
+        expected.extend(layout.names());
+        expected.push("energy".into());
+        assert_eq!(csv.lines().next().unwrap(), expected.join(","), "{args:?}");
+    }
+}

@@ -25,10 +25,35 @@ fn read_csv(path: &Path) -> (Vec<String>, Vec<Vec<f64>>) {
     (header, rows)
 }
 
+/// Whether the Python interop checks can run: `python3` with numpy and
+/// pandas. Where they are missing the checks are skipped (a machine with
+/// only the Rust toolchain runs the README's test command), unless
+/// `FLEXARM_REQUIRE_PYTHON=1` (set by `.ci/run`, which installs them) makes
+/// the absence a failure.
+fn python_with_numpy_and_pandas() -> bool {
+    let ok = Command::new("python3")
+        .args(["-c", "import numpy, pandas"])
+        .stdout(Stdio::null())
+        .stderr(Stdio::null())
+        .status()
+        .is_ok_and(|s| s.success());
+    if !ok {
+        assert!(
+            std::env::var("FLEXARM_REQUIRE_PYTHON").as_deref() != Ok("1"),
+            "FLEXARM_REQUIRE_PYTHON=1 but python3 cannot import numpy and pandas"
+        );
+        eprintln!("skipped: python3 with numpy and pandas is not available (set FLEXARM_REQUIRE_PYTHON=1 to fail instead)");
+    }
+    ok
+}
+
 /// numpy.load and pandas.read_csv read the exports as they are, and agree
 /// with the CSV values exactly (CSV floats are shortest round-trip).
 #[test]
 fn numpy_and_pandas_load_the_exports() {
+    if !python_with_numpy_and_pandas() {
+        return;
+    }
     let d = tempfile::tempdir().unwrap();
     let out = d.path().join("r");
     let o = flexarm(&[
@@ -221,7 +246,7 @@ fn png_figures_are_deterministic() {
     }
 }
 
-/// physics.md §5: the modal model's exported curves give back, per joint,
+/// docs/physics.md §5: the modal model's exported curves give back, per joint,
 /// the table's angular frequency (spectral peak) and damping rate (log
 /// decrement) to 1 %.
 #[test]

@@ -487,12 +487,10 @@ fn linear_state_space(
     bc: BoundaryCondition,
     what: &str,
 ) -> Result<crate::statespace::StateSpace, AppError> {
-    crate::engine::build(s, bc)?
-        .state_space()
-        .map_err(|e| match e {
-            ModelError::Unsupported(why) => AppError::Usage(format!("{}: {what} {why}", s.source)),
-            other => other.into(),
-        })
+    crate::engine::build(s, bc)?.state_space().map_err(|e| match e {
+        ModelError::Unsupported(why) => AppError::Usage(format!("{}: {what} {why}", s.source)),
+        other => other.into(),
+    })
 }
 
 #[derive(Debug, Serialize)]

@@ -7,10 +7,10 @@ use std::path::{Path, PathBuf};
 
 use super::study::{self, Solved};
 use super::AppError;
-use crate::scenario::Scenario;
 use crate::export::plots::Format;
 use crate::export::{self, Batch};
 use crate::model::{BoundaryCondition, Damping, Payload};
+use crate::scenario::Scenario;
 use crate::signal;
 use crate::sim::{Derivative, Quantity};
 

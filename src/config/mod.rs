@@ -13,8 +13,8 @@ use serde::Deserialize;
 use crate::error::ModelError;
 use crate::model::arm::{bounds, Bound, MAX_ELEMENTS, MAX_LINKS};
 use crate::model::{Arm, Damping, Joint, Link, Payload, Section, Structural};
-pub use crate::scenario::{defaults, Scenario, MAX_SAMPLES};
 use crate::scenario::ModelKind;
+pub use crate::scenario::{defaults, Scenario, MAX_SAMPLES};
 use crate::sim::Excitation;
 
 /// The built-in default scenario (`configs/default.toml`).
@@ -238,7 +238,15 @@ fn from_raw(raw: RawScenario, file: &str) -> Result<Scenario, ConfigError> {
     let (duration, sample_interval) = simulation(&v, raw.simulation.unwrap_or_default())?;
     let arm = Arm::new(links, joints, payload, damping)
         .map_err(|e| v.invalid("arm", String::new(), &e.to_string()))?;
-    let model = model(&v, &raw.model, raw.modal, raw.moves, &raw_joints, &excitation, &arm)?;
+    let model = model(
+        &v,
+        &raw.model,
+        raw.modal,
+        raw.moves,
+        &raw_joints,
+        &excitation,
+        &arm,
+    )?;
     Ok(Scenario {
         model,
         name: raw.name.unwrap_or_else(|| "unnamed scenario".into()),
@@ -264,7 +272,11 @@ fn links(v: &Validator, raw: Option<Vec<RawLink>>) -> Result<Vec<Link>, ConfigEr
         .enumerate()
         .map(|(i, l)| {
             let key = |k: &str| format!("link[{}].{k}", i + 1);
-            let length = v.check(&key("length"), l.length.unwrap_or(defaults::LENGTH), bounds::LENGTH)?;
+            let length = v.check(
+                &key("length"),
+                l.length.unwrap_or(defaults::LENGTH),
+                bounds::LENGTH,
+            )?;
             let elements = l.elements.unwrap_or(defaults::ELEMENTS as i64);
             if !(1..=MAX_ELEMENTS as i64).contains(&elements) {
                 return Err(v.invalid(
@@ -274,7 +286,10 @@ fn links(v: &Validator, raw: Option<Vec<RawLink>>) -> Result<Vec<Link>, ConfigEr
                 ));
             }
             let section = |k: &str, x: f64| v.check(&key(k), x, bounds::SECTION);
-            let e = section("youngs_modulus", l.youngs_modulus.unwrap_or(defaults::YOUNGS_MODULUS))?;
+            let e = section(
+                "youngs_modulus",
+                l.youngs_modulus.unwrap_or(defaults::YOUNGS_MODULUS),
+            )?;
             let rho = section("density", l.density.unwrap_or(defaults::DENSITY))?;
             let b = section("width", l.width.unwrap_or(defaults::WIDTH))?;
             let t = section("thickness", l.thickness.unwrap_or(defaults::THICKNESS))?;
@@ -472,9 +487,16 @@ fn model(
     let kind = kind.as_deref().unwrap_or("linear");
     if kind != "nonlinear" {
         if moves.is_some() {
-            return Err(v.invalid("move", "[[move]] tables".into(), "only with model = \"nonlinear\""));
+            return Err(v.invalid(
+                "move",
+                "[[move]] tables".into(),
+                "only with model = \"nonlinear\"",
+            ));
         }
-        if raw_joints.iter().any(|j| j.servo_kp.is_some() || j.servo_kd.is_some()) {
+        if raw_joints
+            .iter()
+            .any(|j| j.servo_kp.is_some() || j.servo_kd.is_some())
+        {
             return Err(v.invalid(
                 "joint.servo_kp",
                 "servo gains".into(),
@@ -503,15 +525,17 @@ fn model(
                 })
                 .collect::<Result<Vec<_>, ConfigError>>()?;
             let moves = parse_moves(v, moves.unwrap_or_default(), arm.joint_count())?;
-            crate::nonlinear::Command::for_excitation(arm.joint_count(), excitation, &moves).map_err(|e| match e {
-                ModelError::Move {
-                    index,
-                    key,
-                    value,
-                    allowed,
-                } => v.invalid(&format!("move[{index}].{key}"), fmt_f(value), allowed),
-                other => v.invalid("move", String::new(), &other.to_string()),
-            })?;
+            crate::nonlinear::Command::for_excitation(arm.joint_count(), excitation, &moves).map_err(
+                |e| match e {
+                    ModelError::Move {
+                        index,
+                        key,
+                        value,
+                        allowed,
+                    } => v.invalid(&format!("move[{index}].{key}"), fmt_f(value), allowed),
+                    other => v.invalid("move", String::new(), &other.to_string()),
+                },
+            )?;
             Ok(ModelKind::Nonlinear {
                 options: crate::nonlinear::Options {
                     servo,
@@ -749,7 +773,10 @@ mod tests {
         let e = parse("[[link]]\nlength = -1", "f.toml", &[]).unwrap_err();
         assert_eq!(
             e.to_string(),
-            format!("f.toml: link[1].length = -1 is not allowed: {}", bounds::LENGTH.allowed())
+            format!(
+                "f.toml: link[1].length = -1 is not allowed: {}",
+                bounds::LENGTH.allowed()
+            )
         );
         let e = parse("[damping]\nratio = 1.5", "f.toml", &[]).unwrap_err();
         assert_eq!(

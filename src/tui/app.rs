@@ -176,7 +176,8 @@ impl Lab {
             derived_at: f64::NEG_INFINITY,
             scenario,
         };
-        let engines = crate::study::engines(&lab.scenario, &BoundaryCondition::BOTH).map_err(|e| e.to_string())?;
+        let engines =
+            crate::study::engines(&lab.scenario, &BoundaryCondition::BOTH).map_err(|e| e.to_string())?;
         lab.panels = engines.into_iter().map(|e| Panel::new(e, window)).collect();
         lab.after_model_change();
         lab.show_first_sample();

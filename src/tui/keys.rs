@@ -181,13 +181,7 @@ pub fn default_table() -> Vec<Binding> {
             &payload_more,
             None,
         ),
-        b(
-            "payload_less",
-            Action::PayloadLess,
-            &["-"],
-            &payload_less,
-            None,
-        ),
+        b("payload_less", Action::PayloadLess, &["-"], &payload_less, None),
         b(
             "damping",
             Action::ToggleDamping,
@@ -195,20 +189,8 @@ pub fn default_table() -> Vec<Binding> {
             "damping on/off (structural and hub)",
             Some("damping"),
         ),
-        b(
-            "damping_more",
-            Action::DampingMore,
-            &["]"],
-            &damping_more,
-            None,
-        ),
-        b(
-            "damping_less",
-            Action::DampingLess,
-            &["["],
-            &damping_less,
-            None,
-        ),
+        b("damping_more", Action::DampingMore, &["]"], &damping_more, None),
+        b("damping_less", Action::DampingLess, &["["], &damping_less, None),
         b(
             "quantity",
             Action::CycleQuantity,

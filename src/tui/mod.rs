@@ -35,8 +35,8 @@ use ratatui::layout::Rect;
 use ratatui::symbols::Marker;
 use ratatui::Terminal;
 
-use crate::scenario::Scenario;
 use crate::export::{self, Batch};
+use crate::scenario::Scenario;
 use app::App;
 use theme::{ColorDepth, Theme};
 

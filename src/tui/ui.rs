@@ -121,8 +121,12 @@ fn render_footer(app: &App, area: Rect, buf: &mut Buffer) {
         return;
     }
     // Help and quit first: a narrow terminal cuts the end of the line.
-    let mut shown: Vec<(&super::keys::Binding, &str)> =
-        app.settings.keys.iter().filter_map(|b| b.footer.map(|f| (b, f))).collect();
+    let mut shown: Vec<(&super::keys::Binding, &str)> = app
+        .settings
+        .keys
+        .iter()
+        .filter_map(|b| b.footer.map(|f| (b, f)))
+        .collect();
     shown.sort_by_key(|(b, _)| !matches!(b.action, Action::ToggleHelp | Action::Quit));
     let mut spans = vec![Span::raw(" ")];
     for (i, (b, label)) in shown.iter().enumerate() {
@@ -577,7 +581,14 @@ fn paint_arm(
 
 /// The nonlinear model's arm: every node in the plane, true scale, joint 1
 /// at the origin.
-fn render_arm_planar(app: &App, panel: &Panel, points: &[(f64, f64)], joints: &[usize], area: Rect, buf: &mut Buffer) {
+fn render_arm_planar(
+    app: &App,
+    panel: &Panel,
+    points: &[(f64, f64)],
+    joints: &[usize],
+    area: Rect,
+    buf: &mut Buffer,
+) {
     let t = app.theme();
     let reach = 1.05 * app.lab.arm.length();
     let pts: Vec<(f64, f64)> = points
@@ -683,7 +694,8 @@ fn render_readout(app: &App, panel: &Panel, area: Rect, buf: &mut Buffer) {
     let rigid = panel.modes().iter().filter(|m| m.rigid).count();
     let (name, unit, scale) = quantity_label(app);
     let j = app.view.selected.min(panel.history.joints().saturating_sub(1));
-    let peak = crate::signal::peak_abs(panel.history.signal(j, app.view.quantity, Derivative::Position)) * scale;
+    let peak =
+        crate::signal::peak_abs(panel.history.signal(j, app.view.quantity, Derivative::Position)) * scale;
     let energy = panel.history.energy.last().copied().unwrap_or(0.0);
     let lines = vec![
         Line::from(vec![

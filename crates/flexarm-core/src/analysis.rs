@@ -14,19 +14,29 @@ pub const PEAK_FLOOR: f64 = 1e-3;
 pub const SETTLING_BAND: f64 = 0.02;
 
 #[derive(Debug, Clone, Serialize)]
+/// Peaks, spectra, decay and settling of one joint over a run (`summary.json`).
 pub struct JointSummary {
     /// 1-based joint number.
     pub joint: usize,
+    /// Largest |theta|, rad.
     pub peak_theta_rad: f64,
+    /// Largest |w|, m.
     pub peak_w_m: f64,
+    /// Largest |y|, m.
     pub peak_y_m: f64,
+    /// Largest |torque|, N m.
     pub peak_torque_nm: f64,
+    /// Strongest spectral peaks of `y`.
     pub y_peaks: Vec<Peak>,
+    /// Strongest spectral peaks of `w`.
     pub w_peaks: Vec<Peak>,
+    /// Envelope decay of `y` (None: no decay found).
     pub y_decay: Option<Decay>,
+    /// Envelope decay of `w`.
     pub w_decay: Option<Decay>,
     /// Time after which `y` stays within 2 % of its largest excursion, s.
     pub y_settling_time_s: Option<f64>,
+    /// The same for `w`, s.
     pub w_settling_time_s: Option<f64>,
 }
 

@@ -140,7 +140,7 @@ pub fn tip_mass_roots(alpha: f64, j: f64, count: usize) -> Vec<f64> {
 mod tests {
     use super::*;
 
-    /// physics.md §6 table.
+    /// docs/physics.md §6 table.
     #[test]
     fn tabulated_roots() {
         let c = clamped_free_roots(4);

@@ -236,9 +236,7 @@ impl Engine for Fem {
             self.stepper.schedule_pulse(&self.sim, u, samples);
         } else {
             let amplitude = kick_amplitude(&self.excitation);
-            let dz = self
-                .sim
-                .initial_state(&Excitation::TipDeflection { amplitude })?;
+            let dz = self.sim.initial_state(&Excitation::TipDeflection { amplitude })?;
             self.stepper.perturb(&self.sim, &dz);
         }
         Ok(())

@@ -3,46 +3,94 @@
 
 use thiserror::Error;
 
+/// Everything that can go wrong in the core.
 #[derive(Debug, Error, Clone, PartialEq)]
 pub enum ModelError {
+    /// An arm has 1 to 3 links.
     #[error("an arm has 1 to 3 links, got {0}")]
     LinkCount(usize),
+    /// There must be one joint per link.
     #[error("there must be one joint per link: {links} links but {joints} joints")]
-    JointCount { links: usize, joints: usize },
-    #[error("link {link}: elements = {value}, allowed 1..=200")]
-    Elements { link: usize, value: usize },
-    #[error("{what} {index}: {value} is out of range, allowed {allowed}")]
-    OutOfRange {
-        what: &'static str,
-        index: usize,
-        value: f64,
-        allowed: &'static str,
-    },
-    #[error("excitation joint {joint} does not exist (the arm has {joints} joints)")]
-    ExcitationJoint { joint: usize, joints: usize },
-    #[error("the mass matrix is not positive definite ({0})")]
-    MassNotPositiveDefinite(&'static str),
-    #[error("the system matrix is singular ({0})")]
-    Singular(&'static str),
-    #[error("simulation diverged: {what} is not finite at t = {time} s")]
-    NonFinite { what: String, time: f64 },
-    #[error("move {index}: joint {joint} does not exist (the arm has {joints} joints)")]
-    MoveJoint {
-        index: usize,
-        joint: usize,
+    JointCount {
+        /// Links given.
+        links: usize,
+        /// Joints given.
         joints: usize,
     },
-    #[error("move {index}: {key} = {value} is out of range, allowed {allowed}")]
-    Move {
+    /// Elements per link out of range.
+    #[error("link {link}: elements = {value}, allowed 1..=200")]
+    Elements {
+        /// 1-based link.
+        link: usize,
+        /// Elements given.
+        value: usize,
+    },
+    /// A parameter out of its range ([`crate::model::arm::Bound`]).
+    #[error("{what} {index}: {value} is out of range, allowed {allowed}")]
+    OutOfRange {
+        /// What it is.
+        what: &'static str,
+        /// 1-based link or joint, 0 for none.
         index: usize,
-        key: &'static str,
+        /// The value given.
         value: f64,
+        /// The range in words.
         allowed: &'static str,
     },
+    /// An excitation names a joint the arm does not have.
+    #[error("excitation joint {joint} does not exist (the arm has {joints} joints)")]
+    ExcitationJoint {
+        /// 1-based joint named.
+        joint: usize,
+        /// Joints of the arm.
+        joints: usize,
+    },
+    /// A mass matrix is not positive definite (what it was, in words).
+    #[error("the mass matrix is not positive definite ({0})")]
+    MassNotPositiveDefinite(&'static str),
+    /// A system matrix is singular (which one).
+    #[error("the system matrix is singular ({0})")]
+    Singular(&'static str),
+    /// A simulation produced a non-finite value.
+    #[error("simulation diverged: {what} is not finite at t = {time} s")]
+    NonFinite {
+        /// The output (or state) that went non-finite.
+        what: String,
+        /// When, s.
+        time: f64,
+    },
+    /// A commanded move names a joint the arm does not have.
+    #[error("move {index}: joint {joint} does not exist (the arm has {joints} joints)")]
+    MoveJoint {
+        /// 1-based move.
+        index: usize,
+        /// 1-based joint named.
+        joint: usize,
+        /// Joints of the arm.
+        joints: usize,
+    },
+    /// A commanded move's parameter is out of range.
+    #[error("move {index}: {key} = {value} is out of range, allowed {allowed}")]
+    Move {
+        /// 1-based move.
+        index: usize,
+        /// The key (`start`, `duration`, ...).
+        key: &'static str,
+        /// The value given.
+        value: f64,
+        /// The range in words.
+        allowed: &'static str,
+    },
+    /// The implicit step of the nonlinear model did not converge.
     #[error("the implicit step did not converge at t = {time} s")]
-    NoConvergence { time: f64 },
+    NoConvergence {
+        /// When, s.
+        time: f64,
+    },
+    /// The model does not offer this (why, in words).
     #[error("{0}")]
     Unsupported(&'static str),
+    /// A signal is too short to analyse (its length).
     #[error("signal too short for analysis: {0} samples")]
     SignalTooShort(usize),
 }

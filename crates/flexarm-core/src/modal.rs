@@ -61,6 +61,7 @@ pub struct Mode {
     pub damping_ratio: f64,
     /// `Im(lambda)/(2 pi)`, Hz: the frequency a free vibration shows.
     pub damped_frequency_hz: f64,
+    /// Whether it is a zero-frequency (rigid-body) mode.
     pub rigid: bool,
 }
 
@@ -160,10 +161,12 @@ pub fn modal_basis(sys: &SecondOrder) -> Result<ModalBasis, ModelError> {
 }
 
 impl ModalBasis {
+    /// Number of modes.
     pub fn len(&self) -> usize {
         self.omega.len()
     }
 
+    /// Whether there is no mode.
     pub fn is_empty(&self) -> bool {
         self.omega.is_empty()
     }

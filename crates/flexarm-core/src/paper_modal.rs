@@ -1,4 +1,4 @@
-//! The paper's "simulation" (physics.md §5): no finite elements, only its
+//! The paper's "simulation" (docs/physics.md §5): no finite elements, only its
 //! Tables 1 and 2, mode `i` drawn as joint `i`:
 //!
 //! ```text
@@ -31,14 +31,26 @@ pub struct ModalTerm {
 }
 
 const fn term(amplitude: f64, omega: f64, eta: f64) -> ModalTerm {
-    ModalTerm { amplitude, omega, eta }
+    ModalTerm {
+        amplitude,
+        omega,
+        eta,
+    }
 }
 
 /// The paper's Table 1 (pinned-free), modes 1-3 (`configs/paper-tables.toml`
 /// holds the same rows; a test of the app keeps them equal).
-pub const TABLE_1: [ModalTerm; 3] = [term(0.85, 1.4, 0.08), term(0.65, 1.1, 0.10), term(0.55, 0.9, 0.12)];
+pub const TABLE_1: [ModalTerm; 3] = [
+    term(0.85, 1.4, 0.08),
+    term(0.65, 1.1, 0.10),
+    term(0.55, 0.9, 0.12),
+];
 /// The paper's Table 2 (clamped-free), modes 1-3.
-pub const TABLE_2: [ModalTerm; 3] = [term(0.35, 3.2, 0.22), term(0.28, 2.7, 0.27), term(0.22, 2.2, 0.32)];
+pub const TABLE_2: [ModalTerm; 3] = [
+    term(0.35, 3.2, 0.22),
+    term(0.28, 2.7, 0.27),
+    term(0.22, 2.2, 0.32),
+];
 
 impl ModalTerm {
     /// The mode this term is the free response of.

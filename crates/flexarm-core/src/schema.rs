@@ -39,7 +39,11 @@ pub enum Derivative {
 
 impl Derivative {
     /// Position, velocity, acceleration.
-    pub const ALL: [Derivative; 3] = [Derivative::Position, Derivative::Velocity, Derivative::Acceleration];
+    pub const ALL: [Derivative; 3] = [
+        Derivative::Position,
+        Derivative::Velocity,
+        Derivative::Acceleration,
+    ];
 }
 
 /// One column of a joint.
@@ -86,7 +90,13 @@ pub const JOINT_COLUMNS: [Column; 10] = [
         "joint angle (joint 1 against ground, joints 2-3 relative to the link before)",
     ),
     column(JointAngle, V, "theta_vel", "rad/s", "its rate"),
-    column(JointAngle, A, "theta_acc", "rad/s^2", "its acceleration"),
+    column(
+        JointAngle,
+        A,
+        "theta_acc",
+        "rad/s^2",
+        "its acceleration, from the equations of motion (not differences)",
+    ),
     column(
         ElasticDeflection,
         P,
@@ -95,7 +105,13 @@ pub const JOINT_COLUMNS: [Column; 10] = [
         "elastic tip deflection of link i in its root frame",
     ),
     column(ElasticDeflection, V, "w_vel", "m/s", "its rate"),
-    column(ElasticDeflection, A, "w_acc", "m/s^2", "its acceleration"),
+    column(
+        ElasticDeflection,
+        A,
+        "w_acc",
+        "m/s^2",
+        "its acceleration, from the equations of motion (not differences)",
+    ),
     column(
         AbsoluteDisplacement,
         P,
@@ -104,7 +120,13 @@ pub const JOINT_COLUMNS: [Column; 10] = [
         "absolute transverse tip displacement of link i",
     ),
     column(AbsoluteDisplacement, V, "y_vel", "m/s", "its rate"),
-    column(AbsoluteDisplacement, A, "y_acc", "m/s^2", "its acceleration"),
+    column(
+        AbsoluteDisplacement,
+        A,
+        "y_acc",
+        "m/s^2",
+        "its acceleration, from the equations of motion (not differences)",
+    ),
     column(
         Torque,
         P,
@@ -117,8 +139,20 @@ pub const JOINT_COLUMNS: [Column; 10] = [
 /// The tip of every link in the plane (models of large motion), after the
 /// joint columns of all joints: `x1, z1, x2, z2, ...`.
 pub const PLANAR_COLUMNS: [Column; 2] = [
-    column(TipX, P, "x", "m", "tip of link i along the rest line of joint 1 (nonlinear model)"),
-    column(TipZ, P, "z", "m", "tip of link i across the rest line of joint 1 (nonlinear model)"),
+    column(
+        TipX,
+        P,
+        "x",
+        "m",
+        "tip of link i along the rest line of joint 1 (nonlinear model)",
+    ),
+    column(
+        TipZ,
+        P,
+        "z",
+        "m",
+        "tip of link i across the rest line of joint 1 (nonlinear model)",
+    ),
 ];
 
 /// The first column of every table: the sample time.
@@ -138,7 +172,10 @@ pub struct Layout {
 impl Layout {
     /// The joint columns of `joints` joints.
     pub fn joints(joints: usize) -> Self {
-        Layout { joints, planar: false }
+        Layout {
+            joints,
+            planar: false,
+        }
     }
 
     /// The joint columns and the planar tip columns of `joints` joints.
@@ -204,7 +241,12 @@ pub fn markdown_table() -> String {
     };
     row(&mut out, TIME.0, TIME.1, TIME.2);
     for c in JOINT_COLUMNS.iter().chain(&PLANAR_COLUMNS) {
-        row(&mut out, &numbered(c.name, 0).replace('0', "{i}"), c.unit, c.description);
+        row(
+            &mut out,
+            &numbered(c.name, 0).replace('0', "{i}"),
+            c.unit,
+            c.description,
+        );
     }
     row(&mut out, ENERGY.0, ENERGY.1, ENERGY.2);
     out

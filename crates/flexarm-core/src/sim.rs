@@ -21,6 +21,7 @@ use nalgebra::{DMatrix, DVector, RowDVector};
 use crate::error::ModelError;
 use crate::integrate::{ModalLayout, Propagator};
 use crate::modal::{modal_basis, ModalBasis, Mode};
+use crate::model::arm::MAX_LINKS;
 use crate::model::{self, Arm, BoundaryCondition, SecondOrder};
 use crate::schema::Layout;
 pub use crate::schema::{Derivative, Quantity};
@@ -32,26 +33,35 @@ pub enum Excitation {
     /// Static shape under a tip force with every joint held, tip deflected by
     /// `amplitude` (m), released at rest.
     TipDeflection {
+        /// Tip deflection, m.
         amplitude: f64,
     },
     /// Joint torque `torque` (N m, link side) at `joint` (0-based) during
     /// `duration` seconds (rounded to whole samples).
     TorquePulse {
+        /// Joint, 0-based.
         joint: usize,
+        /// Torque, N m, link side.
         torque: f64,
+        /// Duration, s.
         duration: f64,
     },
     /// Joint torque from `t = 0` on.
     TorqueStep {
+        /// Joint, 0-based.
         joint: usize,
+        /// Torque, N m, link side.
         torque: f64,
     },
     /// Joint angles (rad) and rates (rad/s) at `t = 0`, links undeformed
     /// (nonlinear model only; `MAX_LINKS` entries, the unused ones zero).
     InitialState {
-        angles: [f64; crate::model::arm::MAX_LINKS],
-        velocities: [f64; crate::model::arm::MAX_LINKS],
+        /// Joint angles, rad.
+        angles: [f64; MAX_LINKS],
+        /// Joint rates, rad/s.
+        velocities: [f64; MAX_LINKS],
     },
+    /// At rest, undeformed.
     None,
 }
 
@@ -169,7 +179,9 @@ impl Quadratic {
 /// One boundary-condition model, analysed and discretised.
 #[derive(Debug, Clone)]
 pub struct Simulator {
+    /// The second-order model.
     pub system: SecondOrder,
+    /// Its modes.
     pub basis: ModalBasis,
     /// Modal realisation `x' = A x + B u`, `y = C x + D u`.
     pub realisation: StateSpace,
@@ -220,22 +232,27 @@ impl Simulator {
         })
     }
 
+    /// The boundary condition.
     pub fn bc(&self) -> BoundaryCondition {
         self.system.bc
     }
 
+    /// The arm.
     pub fn arm(&self) -> &Arm {
         &self.arm
     }
 
+    /// Sample interval, s.
     pub fn dt(&self) -> f64 {
         self.propagator.dt
     }
 
+    /// Number of joints.
     pub fn joints(&self) -> usize {
         self.system.joints()
     }
 
+    /// Natural frequencies and damping ratios, lowest first.
     pub fn modes(&self) -> Vec<Mode> {
         self.basis.modes()
     }

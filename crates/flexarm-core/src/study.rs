@@ -30,7 +30,11 @@ pub fn solve(s: &Scenario, bcs: &[BoundaryCondition]) -> Result<Vec<Solved>, Mod
 
 /// As [`solve`]; `parallel` runs the conditions on their own threads (off
 /// when the caller already runs cases in parallel).
-pub fn solve_with(s: &Scenario, bcs: &[BoundaryCondition], parallel: bool) -> Result<Vec<Solved>, ModelError> {
+pub fn solve_with(
+    s: &Scenario,
+    bcs: &[BoundaryCondition],
+    parallel: bool,
+) -> Result<Vec<Solved>, ModelError> {
     let one = |bc| {
         let mut e = engine::build(s, bc)?;
         let response = e.run(s.samples())?;

@@ -62,7 +62,7 @@ fn rigid_rotation_inertia_matches_hand_calculation() {
     );
 }
 
-/// The rigid rotation q = [1, h, 1, 2h, 1, ...] of physics.md §2.1: every
+/// The rigid rotation q = [1, h, 1, 2h, 1, ...] of docs/physics.md §2.1: every
 /// node at `y = x`, every slope 1.
 fn rigid_rotation(arm: &flexarm_core::model::Arm, s: &flexarm_core::model::SecondOrder) -> DVector<f64> {
     let nodal: Vec<Vec<(f64, f64)>> = arm
@@ -125,7 +125,7 @@ fn total_mass_is_the_translational_mass() {
 
 #[test]
 fn consistent_free_hub_has_the_paper_form_for_one_element() {
-    // physics.md §2.2: M = [[J_h + m L^3/3 + m_p L^2 + I_p, r^T], [r, M_w]],
+    // docs/physics.md §2.2: M = [[J_h + m L^3/3 + m_p L^2 + I_p, r^T], [r, M_w]],
     // r = [7 m L^2/20, -m L^3/20] + [m_p L, I_p] for n = 1.
     let (l, j, mp, ip) = (0.8, 0.01, 0.1, 0.002);
     let arm = single_link(

@@ -1,6 +1,6 @@
 #![allow(clippy::needless_range_loop)] // mode and joint numbers index several arrays at once
 //! Natural frequencies against closed-form Euler-Bernoulli theory
-//! (physics.md §6 and the frequency equations derived in `flexarm_core::analytic`).
+//! (docs/physics.md §6 and the frequency equations derived in `flexarm_core::analytic`).
 //!
 //! ```text
 //!  clamped-free          pinned-free on a hub       cantilever + tip mass
@@ -36,7 +36,7 @@ fn clamped_free_single_link_matches_beta_l_roots() {
 
 #[test]
 fn physics_md_one_and_four_element_values() {
-    // physics.md §6: n = 1 gives beta L = 1.8796, n = 4 gives 1.87513.
+    // docs/physics.md §6: n = 1 gives beta L = 1.8796, n = 4 gives 1.87513.
     let s = strip();
     for (n, expect) in [(1, 1.8796), (4, 1.87513)] {
         let arm = single_link(1.0, n, 0.0, Payload::default(), undamped());
@@ -144,7 +144,7 @@ fn tip_payload_matches_cantilever_with_tip_mass() {
     }
 }
 
-/// physics.md §2.2: the clamped beam on a free motor hub (consistent form,
+/// docs/physics.md §2.2: the clamped beam on a free motor hub (consistent form,
 /// built by quadrature of the kinematic map) and the pinned-free model
 /// (absolute nodal coordinates, closed-form element matrices) are one
 /// physical system in two coordinate sets: equal frequencies to 1e-9.

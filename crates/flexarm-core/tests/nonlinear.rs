@@ -6,10 +6,12 @@
 
 mod common;
 
-use flexarm_core::scenario::Scenario;
 use flexarm_core::modal::modal_basis;
-use flexarm_core::model::{second_order, Arm, BoundaryCondition, Damping, Link, Payload, Section, Structural};
+use flexarm_core::model::{
+    second_order, Arm, BoundaryCondition, Damping, Link, Payload, Section, Structural,
+};
 use flexarm_core::nonlinear::{Command, Move, Nonlinear, NonlinearSim, Options, Profile, Servo, Spin};
+use flexarm_core::scenario::Scenario;
 use flexarm_core::sim::{Derivative, Excitation, Quantity, Response, Simulator};
 use std::f64::consts::PI;
 
@@ -95,7 +97,7 @@ fn linearisation_reproduces_the_linear_frequencies() {
 /// rule, whose error falls as h^2 (seen: 3e-3 at 0.1 ms, 1.3e-3 at 50 us,
 /// about 4e-4 at the 25 us used here).
 /// Releasing the held shape excites hinge modes far above anything a time
-/// step resolves (physics-choices.md), so both models get the same
+/// step resolves (docs/physics.md §7, Excitation), so both models get the same
 /// stiffness-proportional damping `C = 1e-5 K` (damping ratio 3e-4 at the
 /// first flexible mode, over 0.5 at 1e5 rad/s) and the same hub friction.
 /// Nonlinear terms are `(w/L)^2 ~ 1e-8` here.
@@ -424,7 +426,10 @@ fn servos() -> Vec<Servo> {
 
 /// Frequency (Hz) of the strongest spectral peak of `x`.
 fn dominant(x: &[f64], dt: f64) -> f64 {
-    flexarm_core::signal::amplitude_spectrum(x, dt).unwrap().peaks(1, 0.0)[0].frequency_hz
+    flexarm_core::signal::amplitude_spectrum(x, dt)
+        .unwrap()
+        .peaks(1, 0.0)[0]
+        .frequency_hz
 }
 
 /// Rest-to-rest move of joint 1 by 1 rad in 1 s (cycloidal): after the move

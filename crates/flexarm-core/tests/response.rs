@@ -67,7 +67,8 @@ fn decay_rate_of_each_mode_matches_its_damping_ratio() {
         stepper.set_state(&sim, z);
         let periods = 40.0;
         let samples = (periods * std::f64::consts::TAU / omega / 2e-4) as usize;
-        let mut r = flexarm_core::sim::Response::new(sim.bc(), flexarm_core::schema::Layout::joints(1), samples);
+        let mut r =
+            flexarm_core::sim::Response::new(sim.bc(), flexarm_core::schema::Layout::joints(1), samples);
         stepper.advance(&sim, samples, &mut r).unwrap();
         let w = r.signal(0, Quantity::ElasticDeflection, Derivative::Position);
         let d = signal::decay(w, 2e-4).unwrap();
@@ -260,9 +261,11 @@ fn secular_damped_eigenvalues_match_the_dense_eigensolver() {
             })
             .collect();
         arm = flexarm_core::model::Arm::new(arm.links().to_vec(), joints, arm.payload, arm.damping).unwrap();
-        let b =
-            flexarm_core::modal::modal_basis(&flexarm_core::model::second_order(&arm, BoundaryCondition::PinnedFree))
-                .unwrap();
+        let b = flexarm_core::modal::modal_basis(&flexarm_core::model::second_order(
+            &arm,
+            BoundaryCondition::PinnedFree,
+        ))
+        .unwrap();
         assert!(!b.is_diagonal());
         let dense = b.dense_eigenvalues().unwrap();
         let mut secular = b.secular_eigenvalues().expect("secular solve");

@@ -29,8 +29,11 @@ use nalgebra::{DMatrix, DVector};
 /// `(first + k, second + k)`; every other state is a "driver".
 #[derive(Debug, Clone, Copy)]
 pub struct ModalLayout {
+    /// First state of mode 0 (`omega eta` for a flexible mode).
     pub first: usize,
+    /// Second state of mode 0 (`eta'`).
     pub second: usize,
+    /// Number of modes.
     pub modes: usize,
 }
 

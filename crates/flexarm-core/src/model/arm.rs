@@ -29,6 +29,7 @@ pub struct Link {
     pub length: f64,
     /// Hermite elements along the link, 1..=200.
     pub elements: usize,
+    /// Bending section.
     pub section: Section,
 }
 
@@ -80,6 +81,7 @@ impl Joint {
 /// Tip payload at the end of the last link.
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
 pub struct Payload {
+    /// Whether the payload is on the arm.
     pub enabled: bool,
     /// kg.
     pub mass: f64,
@@ -104,13 +106,20 @@ pub enum Structural {
     /// The same damping ratio `zeta` on every flexible mode of the model.
     ModalRatio(f64),
     /// `C = alpha M + beta K` (alpha in 1/s, beta in s).
-    Rayleigh { alpha: f64, beta: f64 },
+    Rayleigh {
+        /// Mass-proportional coefficient, 1/s.
+        alpha: f64,
+        /// Stiffness-proportional coefficient, s.
+        beta: f64,
+    },
 }
 
 #[derive(Debug, Clone, Copy, PartialEq)]
+/// Damping of the arm: structural and hub friction.
 pub struct Damping {
     /// Off: no structural damping and no hub friction (energy is conserved).
     pub enabled: bool,
+    /// Damping of the flexible modes.
     pub structural: Structural,
 }
 
@@ -129,11 +138,15 @@ impl Default for Damping {
 pub struct Arm {
     links: Vec<Link>,
     joints: Vec<Joint>,
+    /// Tip payload.
     pub payload: Payload,
+    /// Damping.
     pub damping: Damping,
 }
 
+/// Most links an arm has.
 pub const MAX_LINKS: usize = 3;
+/// Most elements per link.
 pub const MAX_ELEMENTS: usize = 200;
 
 /// The range a scalar parameter must lie in: the one range check of the
@@ -205,6 +218,7 @@ pub mod bounds {
 }
 
 impl Arm {
+    /// A validated arm: every parameter checked against [`bounds`].
     pub fn new(
         links: Vec<Link>,
         joints: Vec<Joint>,
@@ -282,10 +296,12 @@ impl Arm {
         &self.links
     }
 
+    /// The joints, base first (joint `i` at the root of link `i`).
     pub fn joints(&self) -> &[Joint] {
         &self.joints
     }
 
+    /// Number of joints (= links).
     pub fn joint_count(&self) -> usize {
         self.links.len()
     }

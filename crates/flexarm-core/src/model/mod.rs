@@ -1,10 +1,10 @@
 //! The two boundary-condition models of the same arm, as second-order
-//! systems `M q'' + C q' + K q = B u` (physics.md §2-4).
+//! systems `M q'' + C q' + K q = B u` (docs/physics.md §2-4).
 //!
 //! ```text
 //!   pinned-free   q = [theta_1, y_1, y'_1, ..., y'_in(joint 2), y'_out(joint 2), ...]
 //!                 absolute nodal displacements and slopes; y(0) = 0 and the
-//!                 root slope is the hub angle (physics.md §2.1). At joints 2
+//!                 root slope is the hub angle (docs/physics.md §2.1). At joints 2
 //!                 and 3 the slope has an inboard and an outboard DOF (a hinge).
 //!   clamped-free  q = [theta_1 .. theta_k, w_1, w'_1, ...]
 //!                 joint angles (held by the servos) and the elastic deflection
@@ -17,11 +17,11 @@
 //! The pinned-free mass matrix is assembled from the closed-form element
 //! matrices; the clamped-free mass matrix is integrated from the kinematic
 //! map by Gauss quadrature. Freeing the joint angles of the second gives the
-//! "clamped beam on a free motor hub" (physics.md §2.2, consistent form),
+//! "clamped beam on a free motor hub" (docs/physics.md §2.2, consistent form),
 //! [`consistent_free_hub`], which must have the frequencies of the first: two
 //! independent constructions of one physical system, compared in the tests.
 //!
-//! Choices where physics.md is silent (also in docs/physics-choices.md):
+//! Choices beyond the paper (docs/physics.md §7):
 //! - the rotor inertia `J_h` of joint `i` acts on the absolute slope just
 //!   outboard of the joint; its motor mass is a point mass at the joint;
 //! - in clamped-free, a joint torque command `u_i` moves the servo along the
@@ -48,8 +48,10 @@ pub enum BoundaryCondition {
 }
 
 impl BoundaryCondition {
+    /// Both conditions, pinned-free first.
     pub const BOTH: [BoundaryCondition; 2] = [BoundaryCondition::PinnedFree, BoundaryCondition::ClampedFree];
 
+    /// The name used in files and messages (`pinned-free`, `clamped-free`).
     pub fn name(self) -> &'static str {
         match self {
             BoundaryCondition::PinnedFree => "pinned-free",
@@ -342,13 +344,16 @@ impl Discretisation {
 /// A linear second-order model of one boundary condition, with its outputs.
 #[derive(Debug, Clone)]
 pub struct SecondOrder {
+    /// The condition it models.
     pub bc: BoundaryCondition,
+    /// Name of each coordinate (`theta1`, `y1`, `s1`, ...).
     pub dof_names: Vec<String>,
     /// The first `prescribed` coordinates are held by the joint servos
     /// (clamped-free: the joint angles); the rest are free.
     pub prescribed: usize,
     /// kg, kg m, kg m^2 (mixed translational/rotational coordinates).
     pub mass: DMatrix<f64>,
+    /// N/m, N, N m (as the coordinates).
     pub stiffness: DMatrix<f64>,
     /// Hub friction only (structural damping is applied in modal form):
     /// `sum_j b_j r_j r_j^T` over the free joints, `r_j` = `joint_angle` row j.
@@ -360,15 +365,19 @@ pub struct SecondOrder {
     /// Servo reference model of each prescribed coordinate:
     /// `inertia_i theta_i'' + friction_i theta_i' = u_i`.
     pub reference_inertia: Vec<f64>,
+    /// `friction_i` of the reference model, N m s/rad.
     pub reference_friction: Vec<f64>,
     /// Rows mapping `q` to joint angles, elastic tip deflections, absolute
     /// tip displacements (`k x n` each).
     pub joint_angle: DMatrix<f64>,
+    /// Rows mapping `q` to the elastic tip deflections.
     pub elastic_tip: DMatrix<f64>,
+    /// Rows mapping `q` to the absolute tip displacements.
     pub absolute_tip: DMatrix<f64>,
     /// Node positions along the straight arm (m) and rows mapping `q` to the
     /// absolute displacement there.
     pub node_x: Vec<f64>,
+    /// Rows mapping `q` to the absolute displacement at every node.
     pub node_field: DMatrix<f64>,
     /// Number of zero-frequency (rigid) modes of the free partition.
     pub rigid_modes: usize,
@@ -378,14 +387,17 @@ pub struct SecondOrder {
 }
 
 impl SecondOrder {
+    /// Number of coordinates.
     pub fn size(&self) -> usize {
         self.mass.nrows()
     }
 
+    /// Number of free (not prescribed) coordinates.
     pub fn free(&self) -> usize {
         self.size() - self.prescribed
     }
 
+    /// Number of joints.
     pub fn joints(&self) -> usize {
         self.joint_angle.nrows()
     }
@@ -463,7 +475,7 @@ pub fn second_order(arm: &Arm, bc: BoundaryCondition) -> SecondOrder {
 
 /// The clamped-free coordinates with every joint angle released: the
 /// clamped beam on a free motor hub, consistent (symmetric) form of
-/// physics.md §2.2. Physically the pinned-free arm.
+/// docs/physics.md §2.2. Physically the pinned-free arm.
 pub fn consistent_free_hub(arm: &Arm) -> SecondOrder {
     let mut s = build(arm, BoundaryCondition::ClampedFree, true);
     s.bc = BoundaryCondition::PinnedFree;

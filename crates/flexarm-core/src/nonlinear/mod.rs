@@ -22,7 +22,7 @@
 //! centrifugal tension per `omega^2` (`m_out`: everything outboard of the
 //! link, carried at its tip). Kept as a term of the Lagrangian, so the model
 //! still conserves `T + V` exactly with damping off. Its rotor inertia acts
-//! on the frame angle of the link (physics.md §3: the outboard slope).
+//! on the frame angle of the link (docs/physics.md §3: the outboard slope).
 //!
 //! Generalized forces come from a recursive pass: frame velocities and
 //! accelerations outward, link loads inward ([`Nonlinear::forces`]). The
@@ -218,11 +218,14 @@ pub(crate) struct Frame {
 /// The floating-frame model of an arm under one boundary condition.
 #[derive(Debug, Clone)]
 pub struct Nonlinear {
+    /// The condition it models.
     pub bc: BoundaryCondition,
     pub(crate) bodies: Vec<Body>,
     /// Hub friction `b_j` (zero with damping off), N m s/rad.
     pub friction: Vec<f64>,
+    /// PD servo gains of each pinned-free joint.
     pub servo: Vec<Servo>,
+    /// Whether the centrifugal stiffening term is in.
     pub stiffening: bool,
     size: usize,
 }
@@ -230,8 +233,11 @@ pub struct Nonlinear {
 /// The free partition of the model linearised about a pose at rest.
 #[derive(Debug, Clone)]
 pub struct Linearisation {
+    /// Mass matrix of the free coordinates.
     pub mass: DMatrix<f64>,
+    /// Stiffness matrix of the free coordinates (servo springs included).
     pub stiffness: DMatrix<f64>,
+    /// Damping matrix of the free coordinates (hub friction, servo rates, structure).
     pub damping: DMatrix<f64>,
 }
 
@@ -278,6 +284,7 @@ pub struct Options {
 }
 
 impl Options {
+    /// No servo on any of `joints` joints, stiffening on.
     pub fn open_loop(joints: usize) -> Self {
         Options {
             servo: vec![Servo::default(); joints],
@@ -306,6 +313,7 @@ fn assemble(target: &mut DMatrix<f64>, e: usize, m: &nalgebra::Matrix4<f64>) {
 }
 
 impl Nonlinear {
+    /// The model of `arm` under `bc`.
     pub fn new(arm: &Arm, bc: BoundaryCondition, options: &Options) -> Result<Self, ModelError> {
         let k = arm.joint_count();
         if options.servo.len() != k {
@@ -420,10 +428,12 @@ impl Nonlinear {
         })
     }
 
+    /// Number of coordinates.
     pub fn size(&self) -> usize {
         self.size
     }
 
+    /// Number of joints.
     pub fn joints(&self) -> usize {
         self.bodies.len()
     }

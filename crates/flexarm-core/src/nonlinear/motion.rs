@@ -13,6 +13,7 @@ pub enum Profile {
     Quintic,
 }
 
+/// Accepted names of the move profiles.
 pub const PROFILES: [&str; 2] = ["cycloidal", "quintic"];
 
 impl Profile {
@@ -39,11 +40,17 @@ impl Profile {
 /// One commanded move of one joint (0-based), angles in rad, times in s.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Move {
+    /// Joint, 0-based.
     pub joint: usize,
+    /// Commanded angle at the start, rad.
     pub from: f64,
+    /// Commanded angle at the end, rad.
     pub to: f64,
+    /// Start time, s.
     pub start: f64,
+    /// Duration, s (> 0).
     pub duration: f64,
+    /// Shape of the move.
     pub profile: Profile,
 }
 
@@ -51,9 +58,13 @@ pub struct Move {
 /// from `start` (cycloidal in the rate): the spin-up of a rotating beam.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct Spin {
+    /// Joint, 0-based.
     pub joint: usize,
+    /// Change of rate, rad/s.
     pub delta: f64,
+    /// Start time, s.
     pub start: f64,
+    /// Duration, s.
     pub duration: f64,
 }
 
@@ -221,10 +232,12 @@ impl Command {
         }
     }
 
+    /// Commanded angles at `t = 0`, rad.
     pub fn initial(&self) -> &[f64] {
         &self.initial
     }
 
+    /// Commanded rates at `t = 0`, rad/s.
     pub fn rate(&self) -> &[f64] {
         &self.rate
     }

@@ -42,6 +42,7 @@ type Refs = [(f64, f64, f64); MAX_LINKS];
 /// A nonlinear simulation: model, command, excitation, sampling.
 #[derive(Debug, Clone)]
 pub struct NonlinearSim {
+    /// The floating-frame model.
     pub model: Nonlinear,
     arm: Arm,
     command: Command,
@@ -59,9 +60,13 @@ pub struct NonlinearSim {
 /// the generalized forces of the last residual (joint rows: torques).
 #[derive(Debug, Clone)]
 pub struct State {
+    /// Sample index.
     pub sample: u64,
+    /// Coordinates (joint angles, then link deflections).
     pub q: Vec<f64>,
+    /// Their rates.
     pub v: Vec<f64>,
+    /// Their accelerations.
     pub a: Vec<f64>,
     torque: Vec<f64>,
     /// Largest acceleration seen (sets the round-off floor of convergence).
@@ -79,6 +84,7 @@ pub struct State {
 }
 
 impl NonlinearSim {
+    /// The simulation of `arm` under `bc`, following `moves`, set in motion by `excitation`, sampled every `dt` seconds.
     pub fn new(
         arm: &Arm,
         bc: BoundaryCondition,
@@ -150,22 +156,27 @@ impl NonlinearSim {
         })
     }
 
+    /// The boundary condition.
     pub fn bc(&self) -> BoundaryCondition {
         self.model.bc
     }
 
+    /// The arm.
     pub fn arm(&self) -> &Arm {
         &self.arm
     }
 
+    /// Sample interval, s.
     pub fn dt(&self) -> f64 {
         self.dt
     }
 
+    /// Number of joints.
     pub fn joints(&self) -> usize {
         self.model.joints()
     }
 
+    /// The joints' command.
     pub fn command(&self) -> &Command {
         &self.command
     }
