@@ -69,7 +69,7 @@ fn benches(c: &mut Criterion) {
     c.bench_function("render_200x60", |b| {
         b.iter(|| {
             term.draw(|f| f.render_widget(&a, f.area())).unwrap();
-        })
+        });
     });
     let mut live = app();
     c.bench_function("live_second_both", |b| {
@@ -79,7 +79,7 @@ fn benches(c: &mut Criterion) {
             }
             live.step_samples(1000 - 30 * (1000 / 30));
             black_box(live.time())
-        })
+        });
     });
 }
 

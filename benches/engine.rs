@@ -20,7 +20,7 @@ fn modes(c: &mut Criterion) {
                 let basis = modal_basis(&second_order(&s.arm, bc)).unwrap();
                 black_box(basis.modes());
             }
-        })
+        });
     });
 }
 
@@ -28,7 +28,7 @@ fn run(c: &mut Criterion) {
     let s = flexarm::config::builtin();
     assert_eq!(s.samples(), 10_001);
     c.bench_function("run_10s_both", |b| {
-        b.iter(|| black_box(flexarm::study::solve(&s, &BoundaryCondition::BOTH).unwrap()))
+        b.iter(|| black_box(flexarm::study::solve(&s, &BoundaryCondition::BOTH).unwrap()));
     });
     let mut g = c.benchmark_group("run_10s_single_thread");
     for bc in BoundaryCondition::BOTH {
@@ -36,7 +36,7 @@ fn run(c: &mut Criterion) {
             b.iter(|| {
                 let sim = flexarm::sim::Simulator::new(&s.arm, bc, s.sample_interval).unwrap();
                 black_box(sim.run(&s.excitation, s.samples()).unwrap())
-            })
+            });
         });
     }
     g.finish();
@@ -47,7 +47,7 @@ fn run(c: &mut Criterion) {
 fn sweep_case(c: &mut Criterion) {
     let s = flexarm::config::load(None, &["simulation.duration=5".to_string()]).unwrap();
     c.bench_function("sweep_case_5s", |b| {
-        b.iter(|| black_box(flexarm::study::solve_with(&s, &BoundaryCondition::BOTH, false).unwrap()))
+        b.iter(|| black_box(flexarm::study::solve_with(&s, &BoundaryCondition::BOTH, false).unwrap()));
     });
 }
 

@@ -29,7 +29,7 @@ fn nonlinear(c: &mut Criterion) {
     let s = scenario();
     let mut g = c.benchmark_group("nonlinear_move_10s");
     g.bench_function("both_parallel", |b| {
-        b.iter(|| black_box(study::solve(&s, &BoundaryCondition::BOTH).unwrap()))
+        b.iter(|| black_box(study::solve(&s, &BoundaryCondition::BOTH).unwrap()));
     });
     // The floating-frame model itself, below the engine interface.
     let ModelKind::Nonlinear { options, moves } = &s.model else {
@@ -50,11 +50,11 @@ fn nonlinear(c: &mut Criterion) {
                     .map(|h| black_box(h.join().unwrap().len()))
                     .sum::<usize>()
             })
-        })
+        });
     });
     for sim in &sims {
         g.bench_function(sim.bc().name(), |b| {
-            b.iter(|| black_box(sim.run(s.samples()).unwrap()))
+            b.iter(|| black_box(sim.run(s.samples()).unwrap()));
         });
     }
     g.bench_function("modes_both", |b| {
@@ -62,7 +62,7 @@ fn nonlinear(c: &mut Criterion) {
             sims.iter()
                 .map(|s| black_box(s.modes().unwrap().len()))
                 .sum::<usize>()
-        })
+        });
     });
     g.finish();
 }

@@ -174,7 +174,7 @@ fn existing_files_need_force_and_no_temporaries_are_left() {
 fn png_size_and_colours(path: &Path) -> ((u32, u32), usize) {
     let img = image::open(path).unwrap().to_rgb8();
     let mut colours: Vec<[u8; 3]> = img.pixels().map(|p| p.0).collect();
-    colours.sort();
+    colours.sort_unstable();
     colours.dedup();
     (img.dimensions(), colours.len())
 }

@@ -324,7 +324,7 @@ pub fn main() -> ExitCode {
 fn stdout_write(f: impl FnOnce(&mut dyn Write) -> std::io::Result<()>) -> Result<(), AppError> {
     let stdout = std::io::stdout();
     let mut lock = std::io::BufWriter::new(stdout.lock());
-    match f(&mut lock).and_then(|_| lock.flush()) {
+    match f(&mut lock).and_then(|()| lock.flush()) {
         Ok(()) => Ok(()),
         // A closed pipe (`| head`) is not an error of ours.
         Err(e) if e.kind() == std::io::ErrorKind::BrokenPipe => Ok(()),
@@ -553,13 +553,13 @@ fn run_to_dir(
         for f in formats {
             match f {
                 DataFormat::Csv => {
-                    batch.stage(&dir.join(format!("{}.csv", sv.bc)), |w| export::write_csv(r, w))?
+                    batch.stage(&dir.join(format!("{}.csv", sv.bc)), |w| export::write_csv(r, w))?;
                 }
                 DataFormat::Json => batch.stage(&dir.join(format!("{}.json", sv.bc)), |w| {
                     export::write_response_json(r, w)
                 })?,
                 DataFormat::Npy => {
-                    batch.stage(&dir.join(format!("{}.npy", sv.bc)), |w| export::write_npy(r, w))?
+                    batch.stage(&dir.join(format!("{}.npy", sv.bc)), |w| export::write_npy(r, w))?;
                 }
             }
         }

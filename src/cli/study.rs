@@ -75,7 +75,7 @@ pub fn figures(s: &Scenario, solved: &[Solved]) -> Vec<(String, Figure)> {
             f.series.push(Series {
                 label: sv.bc.to_string(),
                 points: series(&sv.response, 0, d, scale, stride),
-                color: if dashed(sv.bc) { 1 } else { 0 },
+                color: usize::from(dashed(sv.bc)),
                 dashed: dashed(sv.bc),
             });
         }
@@ -102,7 +102,7 @@ pub fn figures(s: &Scenario, solved: &[Solved]) -> Vec<(String, Figure)> {
                 .step_by(stride)
                 .map(|(a, b)| (a * scale, b * scale))
                 .collect(),
-            color: if dashed(sv.bc) { 1 } else { 0 },
+            color: usize::from(dashed(sv.bc)),
             dashed: dashed(sv.bc),
         });
     }
@@ -132,7 +132,7 @@ pub fn figures(s: &Scenario, solved: &[Solved]) -> Vec<(String, Figure)> {
                     .filter(|(f, _)| **f <= f_max)
                     .map(|(f, a)| (*f, a * scale))
                     .collect(),
-                color: if dashed(sv.bc) { 1 } else { 0 },
+                color: usize::from(dashed(sv.bc)),
                 dashed: dashed(sv.bc),
             });
             for p in spec

@@ -204,8 +204,9 @@ pub fn run(
         vary.iter()
             .map(|v| format!("{}={}", v.key, value_text(v.values[0], v.integer))),
     );
-    if let Err(e @ crate::config::ConfigError::Override { .. })
-    | Err(e @ crate::config::ConfigError::Syntax { .. }) = crate::config::parse(&text, &source, &probe)
+    if let Err(
+        e @ (crate::config::ConfigError::Override { .. } | crate::config::ConfigError::Syntax { .. }),
+    ) = crate::config::parse(&text, &source, &probe)
     {
         return Err(AppError::Config(e));
     }
@@ -260,7 +261,7 @@ pub fn run(
     if let Some(b) = bar {
         b.finish_and_clear();
     }
-    if stop.load(Ordering::Relaxed) || rows.iter().any(|r| r.is_none()) {
+    if stop.load(Ordering::Relaxed) || rows.iter().any(std::option::Option::is_none) {
         return Err(AppError::Interrupted);
     }
     let failed = rows

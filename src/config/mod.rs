@@ -232,15 +232,15 @@ fn from_raw(raw: RawScenario, file: &str) -> Result<Scenario, ConfigError> {
         .joint
         .unwrap_or_else(|| (0..links.len()).map(|_| RawJoint::default()).collect());
     let joints = joints(&v, &raw_joints, links.len())?;
-    let payload = payload(&v, raw.payload.unwrap_or_default())?;
-    let damping = damping(&v, raw.damping.unwrap_or_default())?;
+    let payload = payload(&v, &raw.payload.unwrap_or_default())?;
+    let damping = damping(&v, &raw.damping.unwrap_or_default())?;
     let excitation = excitation(&v, raw.excitation.unwrap_or_default(), links.len())?;
-    let (duration, sample_interval) = simulation(&v, raw.simulation.unwrap_or_default())?;
+    let (duration, sample_interval) = simulation(&v, &raw.simulation.unwrap_or_default())?;
     let arm = Arm::new(links, joints, payload, damping)
         .map_err(|e| v.invalid("arm", String::new(), &e.to_string()))?;
     let model = model(
         &v,
-        &raw.model,
+        raw.model.as_deref(),
         raw.modal,
         raw.moves,
         &raw_joints,
@@ -347,7 +347,7 @@ fn joints(v: &Validator, raw: &[RawJoint], links: usize) -> Result<Vec<Joint>, C
 }
 
 /// `[payload]`.
-fn payload(v: &Validator, p: RawPayload) -> Result<Payload, ConfigError> {
+fn payload(v: &Validator, p: &RawPayload) -> Result<Payload, ConfigError> {
     Ok(Payload {
         enabled: p.enabled.unwrap_or(true),
         mass: v.check("payload.mass", p.mass.unwrap_or(0.0), bounds::NON_NEGATIVE)?,
@@ -356,7 +356,7 @@ fn payload(v: &Validator, p: RawPayload) -> Result<Payload, ConfigError> {
 }
 
 /// `[damping]`: a modal ratio or Rayleigh coefficients.
-fn damping(v: &Validator, dm: RawDamping) -> Result<Damping, ConfigError> {
+fn damping(v: &Validator, dm: &RawDamping) -> Result<Damping, ConfigError> {
     let structural = match (dm.ratio, dm.rayleigh_alpha, dm.rayleigh_beta) {
         (Some(_), Some(_), _) | (Some(_), _, Some(_)) => {
             return Err(v.invalid(
@@ -445,7 +445,7 @@ fn excitation(v: &Validator, ex: RawExcitation, joints: usize) -> Result<Excitat
 }
 
 /// `[simulation]`: `(duration, sample interval)`, s.
-fn simulation(v: &Validator, sim: RawSimulation) -> Result<(f64, f64), ConfigError> {
+fn simulation(v: &Validator, sim: &RawSimulation) -> Result<(f64, f64), ConfigError> {
     let duration = v.check(
         "simulation.duration",
         sim.duration.unwrap_or(defaults::DURATION),
@@ -477,14 +477,14 @@ fn simulation(v: &Validator, sim: RawSimulation) -> Result<(f64, f64), ConfigErr
 /// (nonlinear), `[modal]` (modal).
 fn model(
     v: &Validator,
-    kind: &Option<String>,
+    kind: Option<&str>,
     modal: Option<RawModal>,
     moves: Option<Vec<RawMove>>,
     raw_joints: &[RawJoint],
     excitation: &Excitation,
     arm: &Arm,
 ) -> Result<ModelKind, ConfigError> {
-    let kind = kind.as_deref().unwrap_or("linear");
+    let kind = kind.unwrap_or("linear");
     if kind != "nonlinear" {
         if moves.is_some() {
             return Err(v.invalid(

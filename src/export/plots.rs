@@ -187,7 +187,7 @@ where
     root.present().map_err(err)
 }
 
-fn draw<DB: DrawingBackend>(root: DrawingArea<DB, Shift>, fig: &Figure) -> DrawResult<()> {
+fn draw<DB: DrawingBackend>(root: &DrawingArea<DB, Shift>, fig: &Figure) -> DrawResult<()> {
     if fig.log_log {
         draw_log_log(root, fig)
     } else {
@@ -195,10 +195,10 @@ fn draw<DB: DrawingBackend>(root: DrawingArea<DB, Shift>, fig: &Figure) -> DrawR
     }
 }
 
-fn draw_linear<DB: DrawingBackend>(root: DrawingArea<DB, Shift>, fig: &Figure) -> DrawResult<()> {
+fn draw_linear<DB: DrawingBackend>(root: &DrawingArea<DB, Shift>, fig: &Figure) -> DrawResult<()> {
     root.fill(&WHITE).map_err(err)?;
     let ((x0, x1), (y0, y1)) = fig.bounds();
-    let mut chart = ChartBuilder::on(&root)
+    let mut chart = ChartBuilder::on(root)
         .caption(&fig.title, ("sans-serif", 26))
         .margin(20)
         .x_label_area_size(50)
@@ -232,13 +232,13 @@ fn draw_linear<DB: DrawingBackend>(root: DrawingArea<DB, Shift>, fig: &Figure) -
             )))
             .map_err(err)?;
     }
-    finish(chart, &root)
+    finish(chart, root)
 }
 
-fn draw_log_log<DB: DrawingBackend>(root: DrawingArea<DB, Shift>, fig: &Figure) -> DrawResult<()> {
+fn draw_log_log<DB: DrawingBackend>(root: &DrawingArea<DB, Shift>, fig: &Figure) -> DrawResult<()> {
     root.fill(&WHITE).map_err(err)?;
     let ((x0, x1), (y0, y1)) = fig.bounds();
-    let mut chart = ChartBuilder::on(&root)
+    let mut chart = ChartBuilder::on(root)
         .caption(&fig.title, ("sans-serif", 26))
         .margin(20)
         .x_label_area_size(50)
@@ -256,15 +256,15 @@ fn draw_log_log<DB: DrawingBackend>(root: DrawingArea<DB, Shift>, fig: &Figure) 
         .draw()
         .map_err(err)?;
     draw_curves(&mut chart, fig, |p| p.0 > 0.0 && p.1 > 0.0, true)?;
-    finish(chart, &root)
+    finish(chart, root)
 }
 
 /// Renders `fig` into `path` (format from `format`).
 pub fn render(fig: &Figure, path: &Path, format: Format) -> DrawResult<()> {
     register_font();
     match format {
-        Format::Png => draw(BitMapBackend::new(path, SIZE).into_drawing_area(), fig),
-        Format::Svg => draw(SVGBackend::new(path, SIZE).into_drawing_area(), fig),
+        Format::Png => draw(&BitMapBackend::new(path, SIZE).into_drawing_area(), fig),
+        Format::Svg => draw(&SVGBackend::new(path, SIZE).into_drawing_area(), fig),
     }
 }
 

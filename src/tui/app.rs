@@ -452,7 +452,10 @@ impl App {
 
     /// Applies one user action.
     pub fn apply(&mut self, action: Action) {
-        use steps::*;
+        use steps::{
+            DAMPING_FACTOR, DAMPING_FIRST, DAMPING_MAX, PAYLOAD_FACTOR, PAYLOAD_FIRST, PAYLOAD_MAX,
+            PAYLOAD_ON,
+        };
         let k = self.joints();
         let arm = &self.lab.arm;
         match action {
@@ -651,7 +654,7 @@ mod tests {
         a.apply(Action::DampingLess);
         match a.lab.arm.damping.structural {
             Structural::ModalRatio(z) => assert!((z - 0.01).abs() < 1e-15),
-            _ => unreachable!(),
+            Structural::Rayleigh { .. } => unreachable!(),
         }
     }
 

@@ -78,12 +78,11 @@ pub fn build_app(scenario: Scenario, opts: &Options) -> Result<(App, u32), Strin
             .or(settings.theme.clone())
             .unwrap_or_else(|| "dark".into())
     };
-    let theme_index = match themes.iter().position(|t| t.name == wanted) {
-        Some(i) => i,
-        None => {
-            themes.push(Theme::load(&wanted, depth)?);
-            themes.len() - 1
-        }
+    let theme_index = if let Some(i) = themes.iter().position(|t| t.name == wanted) {
+        i
+    } else {
+        themes.push(Theme::load(&wanted, depth)?);
+        themes.len() - 1
     };
     let fps = opts.fps.or(settings.fps).unwrap_or(30);
     if !(1..=120).contains(&fps) {
@@ -206,7 +205,7 @@ fn event_loop(
 ) -> Result<(), String> {
     let frame = Duration::from_secs_f64(1.0 / fps as f64);
     let mut last_tick = Instant::now();
-    let mut last_draw = Instant::now() - frame;
+    let mut last_draw = Instant::now().checked_sub(frame).unwrap();
     let mut owed = 0.0;
     let mut dirty = true;
     let io = |e: std::io::Error| format!("terminal: {e}");
@@ -273,8 +272,7 @@ fn event_loop(
 pub fn export_window(app: &App, area: Rect) -> Result<Vec<String>, String> {
     let stamp = std::time::SystemTime::now()
         .duration_since(std::time::UNIX_EPOCH)
-        .map(|d| d.as_secs())
-        .unwrap_or(0);
+        .map_or(0, |d| d.as_secs());
     let mut base = format!("flexarm-{stamp}");
     let mut n = 1;
     while std::path::Path::new(&format!("{base}-screen.txt")).exists() {

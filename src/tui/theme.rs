@@ -64,7 +64,7 @@ impl ColorDepth {
     /// From `COLORTERM` (`truecolor` or `24bit` means 24-bit colour).
     pub fn detect() -> Self {
         match std::env::var("COLORTERM").as_deref() {
-            Ok("truecolor") | Ok("24bit") => ColorDepth::TrueColor,
+            Ok("truecolor" | "24bit") => ColorDepth::TrueColor,
             _ => ColorDepth::Indexed256,
         }
     }

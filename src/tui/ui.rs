@@ -93,10 +93,10 @@ fn render_header(app: &App, area: Rect, buf: &mut Buffer) {
     } else {
         "payload off".to_string()
     };
-    let (payload, damping) = if !app.lab.has_arm() {
-        (app.lab.model_label().to_string(), "fixed damping".to_string())
-    } else {
+    let (payload, damping) = if app.lab.has_arm() {
         (payload, damping)
+    } else {
+        (app.lab.model_label().to_string(), "fixed damping".to_string())
     };
     let state = if app.view.paused { "paused" } else { "running" };
     let (q, _, _) = quantity_label(app);
@@ -134,7 +134,7 @@ fn render_footer(app: &App, area: Rect, buf: &mut Buffer) {
             spans.push(Span::styled("1/2/3", t.fg(t.highlight)));
             spans.push(Span::raw(" joints "));
         }
-        let key = b.keys.first().map(|k| k.label()).unwrap_or_default();
+        let key = b.keys.first().map(super::keys::Key::label).unwrap_or_default();
         spans.push(Span::styled(key, t.fg(t.highlight)));
         spans.push(Span::raw(format!(" {label} ")));
     }

@@ -86,6 +86,7 @@ impl Scenario {
     }
 
     /// The same scenario on another arm.
+    #[must_use]
     pub fn with_arm(&self, arm: Arm) -> Scenario {
         Scenario { arm, ..self.clone() }
     }

@@ -237,7 +237,8 @@ pub fn numbered(name: &str, joint: usize) -> String {
 pub fn markdown_table() -> String {
     let mut out = String::from("| column | unit | what |\n|---|---|---|\n");
     let row = |out: &mut String, name: &str, unit: &str, what: &str| {
-        out.push_str(&format!("| `{name}` | {unit} | {what} |\n"));
+        use std::fmt::Write as _;
+        let _ = writeln!(out, "| `{name}` | {unit} | {what} |");
     };
     row(&mut out, TIME.0, TIME.1, TIME.2);
     for c in JOINT_COLUMNS.iter().chain(&PLANAR_COLUMNS) {

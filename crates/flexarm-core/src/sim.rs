@@ -383,7 +383,7 @@ impl Simulator {
                 let peak = y
                     .iter()
                     .fold(0.0f64, |m, v| if v.abs() > m.abs() { *v } else { m });
-                let scale = if peak != 0.0 { 1.0 / peak } else { 1.0 };
+                let scale = if peak == 0.0 { 1.0 } else { 1.0 / peak };
                 crate::engine::ModeShape {
                     frequency_hz: b.omega[k] / std::f64::consts::TAU,
                     points: sys
@@ -442,6 +442,7 @@ impl Response {
     }
 
     /// An empty response with the same outputs.
+    #[must_use]
     pub fn empty_like(&self, capacity: usize) -> Self {
         Response::new(self.bc, self.layout, capacity)
     }

@@ -44,7 +44,10 @@ fn rigid_rotation_inertia_matches_hand_calculation() {
     let joints = arm.joints();
     let (x2, x3) = (ls[0].length, ls[0].length + ls[1].length);
     inertia += joints[1].mass * x2 * x2 + joints[2].mass * x3 * x3;
-    inertia += joints.iter().map(|j| j.reflected_inertia()).sum::<f64>();
+    inertia += joints
+        .iter()
+        .map(flexarm_core::model::Joint::reflected_inertia)
+        .sum::<f64>();
     let (mp, ip) = arm.payload.effective();
     inertia += mp * x0 * x0 + ip;
 

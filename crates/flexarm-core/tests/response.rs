@@ -27,7 +27,7 @@ fn energy_is_conserved_without_damping() {
         // most of its initial value (pinned-free oscillates about the offset
         // that the released shape leaves in the rigid modes).
         let w = r.signal(2, Quantity::ElasticDeflection, Derivative::Position);
-        let range = w.iter().cloned().fold(f64::MIN, f64::max) - w.iter().cloned().fold(f64::MAX, f64::min);
+        let range = w.iter().copied().fold(f64::MIN, f64::max) - w.iter().copied().fold(f64::MAX, f64::min);
         assert!(range > 0.5 * w[0].abs(), "{bc}: tip deflection range {range}");
     }
 }

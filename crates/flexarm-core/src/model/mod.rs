@@ -305,7 +305,7 @@ impl Discretisation {
         let mut rows = Vec::new();
         for (l, link) in arm.links().iter().enumerate() {
             for e in 0..link.elements {
-                let start = if l == 0 && e == 0 { 0 } else { 1 };
+                let start = i32::from(!(l == 0 && e == 0));
                 for s in start..=1 {
                     // s = 0 only for the very first node.
                     let s = s as f64;

@@ -527,7 +527,7 @@ impl Nonlinear {
     pub fn forces(&self, q: &[f64], v: &[f64], a: &[f64], out: &mut [f64]) {
         let mut frames = [Frame::default(); crate::model::arm::MAX_LINKS];
         self.frames(q, v, a, &mut frames);
-        out.iter_mut().for_each(|x| *x = 0.0);
+        out.fill(0.0);
         let mut child: Option<(f64, f64, f64)> = None; // (F_x, F_y, N) of link i+1, its axes
         for i in (0..self.joints()).rev() {
             let body = &self.bodies[i];
@@ -782,7 +782,7 @@ pub(crate) fn dot(a: &[f64], b: &[f64]) -> f64 {
 pub(crate) fn gemv(m: &DMatrix<f64>, x: &[f64], y: &mut [f64], beta: f64) {
     let (n, data) = (m.nrows(), m.as_slice());
     if beta == 0.0 {
-        y.iter_mut().for_each(|v| *v = 0.0);
+        y.fill(0.0);
     }
     for (j, xj) in x.iter().enumerate() {
         if *xj != 0.0 {

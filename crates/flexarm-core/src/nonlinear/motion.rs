@@ -189,20 +189,17 @@ impl Command {
         excitation: &Excitation,
         moves: &[Move],
     ) -> Result<Self, ModelError> {
-        let (initial, rate) = match *excitation {
-            Excitation::InitialState { angles, velocities } => {
-                (angles[..joints].to_vec(), velocities[..joints].to_vec())
-            }
-            _ => {
-                let first = |j: usize| {
-                    moves
-                        .iter()
-                        .filter(|m| m.joint == j)
-                        .min_by(|a, b| a.start.total_cmp(&b.start))
-                        .map_or(0.0, |m| m.from)
-                };
-                ((0..joints).map(first).collect(), vec![0.0; joints])
-            }
+        let (initial, rate) = if let Excitation::InitialState { angles, velocities } = *excitation {
+            (angles[..joints].to_vec(), velocities[..joints].to_vec())
+        } else {
+            let first = |j: usize| {
+                moves
+                    .iter()
+                    .filter(|m| m.joint == j)
+                    .min_by(|a, b| a.start.total_cmp(&b.start))
+                    .map_or(0.0, |m| m.from)
+            };
+            ((0..joints).map(first).collect(), vec![0.0; joints])
         };
         for (j, x) in initial.iter().chain(&rate).enumerate() {
             if !x.is_finite() {

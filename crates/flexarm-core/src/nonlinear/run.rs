@@ -306,7 +306,7 @@ impl NonlinearSim {
         self.model.forces(q, v, a, forces);
         r.copy_from_slice(forces);
         let p = self.model.prescribed();
-        for x in r[..p].iter_mut() {
+        for x in &mut r[..p] {
             *x = 0.0;
         }
         if p == 0 {
@@ -362,7 +362,7 @@ impl NonlinearSim {
             state.a[j] = refs[j].2;
         }
         let (mut forces, mut r) = (vec![0.0; n], vec![0.0; n]);
-        for x in state.a[p..].iter_mut() {
+        for x in &mut state.a[p..] {
             *x = 0.0;
         }
         self.residual(t, &refs, &state.q, &state.v, &state.a, &mut forces, &mut r);

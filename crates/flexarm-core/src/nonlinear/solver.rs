@@ -216,7 +216,7 @@ impl Solver {
         let mut twist = [[[0.0; 3]; MAX_LINKS]; MAX_B];
         let mut frames = [Frame::default(); MAX_LINKS];
         let rot = model.rotations(q);
-        scratch.iter_mut().for_each(|x| *x = 0.0);
+        scratch.fill(0.0);
         for (j, &c) in self.boundary.iter().enumerate() {
             scratch[c] = 1.0;
             model.frames_velocity(q, scratch, &rot, &mut frames);
@@ -290,7 +290,7 @@ impl Solver {
             }
         }
         cholesky_solve(&self.chol, nb, &mut xb);
-        x.iter_mut().for_each(|v| *v = 0.0);
+        x.fill(0.0);
         for (j, &c) in self.boundary.iter().enumerate() {
             x[c] = xb[j];
         }

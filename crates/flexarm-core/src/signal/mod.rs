@@ -107,7 +107,7 @@ impl Spectrum {
     /// at most `count`, with interpolated frequencies.
     pub fn peaks(&self, count: usize, min_relative: f64) -> Vec<Peak> {
         let a = &self.amplitude;
-        let top = a.iter().cloned().fold(0.0, f64::max);
+        let top = a.iter().copied().fold(0.0, f64::max);
         if top <= 0.0 || a.len() < 3 {
             return Vec::new();
         }
