@@ -195,22 +195,41 @@ fn draw<DB: DrawingBackend>(root: &DrawingArea<DB, Shift>, fig: &Figure) -> Draw
     }
 }
 
-fn draw_linear<DB: DrawingBackend>(root: &DrawingArea<DB, Shift>, fig: &Figure) -> DrawResult<()> {
+/// The mesh of `chart` with the axis titles of `fig` in the figures' fonts
+/// (a macro: the mesh style's type differs between linear and log axes).
+macro_rules! mesh {
+    ($chart:expr, $fig:expr) => {
+        $chart
+            .configure_mesh()
+            .x_desc(&$fig.x_label)
+            .y_desc(&$fig.y_label)
+            .label_style(("sans-serif", 16))
+            .axis_desc_style(("sans-serif", 18))
+    };
+}
+
+/// A white canvas with the title and room for the axis labels (`y_area`
+/// pixels wide for the y labels).
+fn builder<'a, 'b, DB: DrawingBackend>(
+    root: &'a DrawingArea<DB, Shift>,
+    fig: &'b Figure,
+    y_area: u32,
+) -> DrawResult<ChartBuilder<'a, 'b, DB>> {
     root.fill(&WHITE).map_err(err)?;
-    let ((x0, x1), (y0, y1)) = fig.bounds();
-    let mut chart = ChartBuilder::on(root)
-        .caption(&fig.title, ("sans-serif", 26))
+    let mut b = ChartBuilder::on(root);
+    b.caption(&fig.title, ("sans-serif", 26))
         .margin(20)
         .x_label_area_size(50)
-        .y_label_area_size(80)
+        .y_label_area_size(y_area);
+    Ok(b)
+}
+
+fn draw_linear<DB: DrawingBackend>(root: &DrawingArea<DB, Shift>, fig: &Figure) -> DrawResult<()> {
+    let ((x0, x1), (y0, y1)) = fig.bounds();
+    let mut chart = builder(root, fig, 80)?
         .build_cartesian_2d(x0..x1, y0..y1)
         .map_err(err)?;
-    chart
-        .configure_mesh()
-        .x_desc(&fig.x_label)
-        .y_desc(&fig.y_label)
-        .label_style(("sans-serif", 16))
-        .axis_desc_style(("sans-serif", 18))
+    mesh!(chart, fig)
         .light_line_style(RGBColor(235, 235, 235))
         .draw()
         .map_err(err)?;
@@ -236,21 +255,11 @@ fn draw_linear<DB: DrawingBackend>(root: &DrawingArea<DB, Shift>, fig: &Figure) 
 }
 
 fn draw_log_log<DB: DrawingBackend>(root: &DrawingArea<DB, Shift>, fig: &Figure) -> DrawResult<()> {
-    root.fill(&WHITE).map_err(err)?;
     let ((x0, x1), (y0, y1)) = fig.bounds();
-    let mut chart = ChartBuilder::on(root)
-        .caption(&fig.title, ("sans-serif", 26))
-        .margin(20)
-        .x_label_area_size(50)
-        .y_label_area_size(90)
+    let mut chart = builder(root, fig, 90)?
         .build_cartesian_2d((x0..x1).log_scale(), (y0..y1).log_scale())
         .map_err(err)?;
-    chart
-        .configure_mesh()
-        .x_desc(&fig.x_label)
-        .y_desc(&fig.y_label)
-        .label_style(("sans-serif", 16))
-        .axis_desc_style(("sans-serif", 18))
+    mesh!(chart, fig)
         .x_label_formatter(&|v| format!("{v:.0}"))
         .y_label_formatter(&|v| format!("{v:.0e}"))
         .draw()

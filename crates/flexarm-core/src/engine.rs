@@ -54,24 +54,55 @@ pub enum Shape {
     },
 }
 
+/// What an engine is, the same for every model: the part of the
+/// interface that is data.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Summary {
+    /// The boundary condition at the joints.
+    pub bc: BoundaryCondition,
+    /// Sample interval, s.
+    pub dt: f64,
+    /// The columns of its responses.
+    pub layout: Layout,
+    /// Natural frequencies and damping ratios, lowest first.
+    pub modes: Vec<Mode>,
+    /// The first [`MODE_SHAPES`] flexible mode shapes (empty when the model
+    /// has none to draw).
+    pub shapes: Vec<ModeShape>,
+}
+
 /// One boundary condition of one scenario, running.
 ///
 /// Sample `k` is at `t = k dt`; a new engine is before sample 0 (its first
 /// [`advance`](Engine::advance) emits `t = 0`).
 pub trait Engine: Send {
+    /// What the model is: condition, sampling, columns, modes.
+    fn summary(&self) -> &Summary;
     /// The boundary condition at the joints.
-    fn bc(&self) -> BoundaryCondition;
+    fn bc(&self) -> BoundaryCondition {
+        self.summary().bc
+    }
     /// Number of joints.
-    fn joints(&self) -> usize;
+    fn joints(&self) -> usize {
+        self.summary().layout.joints
+    }
     /// Sample interval, s.
-    fn dt(&self) -> f64;
+    fn dt(&self) -> f64 {
+        self.summary().dt
+    }
     /// The columns of its responses.
-    fn layout(&self) -> Layout;
+    fn layout(&self) -> Layout {
+        self.summary().layout
+    }
     /// Natural frequencies and damping ratios, lowest first.
-    fn modes(&self) -> &[Mode];
+    fn modes(&self) -> &[Mode] {
+        &self.summary().modes
+    }
     /// The first [`MODE_SHAPES`] flexible mode shapes (empty when the model
     /// has none to draw).
-    fn mode_shapes(&self) -> &[ModeShape];
+    fn mode_shapes(&self) -> &[ModeShape] {
+        &self.summary().shapes
+    }
     /// A one-line name of the model, for titles.
     fn label(&self) -> &'static str;
     /// Lines describing the model's settings (the `check` command).
@@ -128,11 +159,13 @@ pub fn build(scenario: &Scenario, bc: BoundaryCondition) -> Result<Box<dyn Engin
         ModelKind::Linear => Box::new(Fem::new(&scenario.arm, bc, scenario.excitation, dt)?),
         ModelKind::Nonlinear { options, moves } => Box::new(Floating::new(
             &scenario.arm,
-            bc,
-            options,
-            moves,
-            scenario.excitation,
-            dt,
+            Setup {
+                bc,
+                options: options.clone(),
+                moves: moves.clone(),
+                excitation: scenario.excitation,
+                dt,
+            },
         )?),
         ModelKind::Modal {
             pinned_free,
@@ -161,8 +194,7 @@ struct Fem {
     sim: Simulator,
     stepper: Stepper,
     excitation: Excitation,
-    modes: Vec<Mode>,
-    shapes: Vec<ModeShape>,
+    summary: Summary,
 }
 
 impl Fem {
@@ -170,33 +202,27 @@ impl Fem {
         let sim = Simulator::new(arm, bc, dt)?;
         let stepper = sim.start(&excitation)?;
         Ok(Fem {
-            modes: sim.modes(),
-            shapes: sim.mode_shapes(MODE_SHAPES),
+            summary: Fem::summary_of(&sim),
             sim,
             stepper,
             excitation,
         })
     }
+
+    fn summary_of(sim: &Simulator) -> Summary {
+        Summary {
+            bc: sim.bc(),
+            dt: sim.dt(),
+            layout: Layout::joints(sim.joints()),
+            modes: sim.modes(),
+            shapes: sim.mode_shapes(MODE_SHAPES),
+        }
+    }
 }
 
 impl Engine for Fem {
-    fn bc(&self) -> BoundaryCondition {
-        self.sim.bc()
-    }
-    fn joints(&self) -> usize {
-        self.sim.joints()
-    }
-    fn dt(&self) -> f64 {
-        self.sim.dt()
-    }
-    fn layout(&self) -> Layout {
-        Layout::joints(self.sim.joints())
-    }
-    fn modes(&self) -> &[Mode] {
-        &self.modes
-    }
-    fn mode_shapes(&self) -> &[ModeShape] {
-        &self.shapes
+    fn summary(&self) -> &Summary {
+        &self.summary
     }
     fn label(&self) -> &'static str {
         "finite element model"
@@ -244,8 +270,7 @@ impl Engine for Fem {
     fn rebuild(&mut self, arm: &Arm) -> Result<(), ModelError> {
         let new = Simulator::new(arm, self.sim.bc(), self.sim.dt())?;
         self.stepper.rebase(&self.sim, &new);
-        self.modes = new.modes();
-        self.shapes = new.mode_shapes(MODE_SHAPES);
+        self.summary = Fem::summary_of(&new);
         self.sim = new;
         Ok(())
     }
@@ -258,67 +283,65 @@ impl Engine for Fem {
     }
 }
 
+/// What the floating-frame model is built from, besides the arm.
+struct Setup {
+    bc: BoundaryCondition,
+    options: Options,
+    moves: Vec<Move>,
+    excitation: Excitation,
+    dt: f64,
+}
+
+impl Setup {
+    fn sim(&self, arm: &Arm) -> Result<NonlinearSim, ModelError> {
+        NonlinearSim::new(arm, self.bc, &self.options, &self.moves, self.excitation, self.dt)
+    }
+
+    fn summary(&self, sim: &NonlinearSim) -> Result<Summary, ModelError> {
+        Ok(Summary {
+            bc: self.bc,
+            dt: self.dt,
+            layout: Layout::planar(sim.joints()),
+            modes: sim.modes()?,
+            shapes: Vec::new(),
+        })
+    }
+}
+
 /// The floating-frame model (large motion), stepped implicitly.
 struct Floating {
     sim: NonlinearSim,
     state: State,
     /// Whether the sample of `state` has been emitted.
     emitted: bool,
-    options: Options,
-    moves: Vec<Move>,
-    excitation: Excitation,
-    modes: Vec<Mode>,
+    setup: Setup,
+    summary: Summary,
 }
 
 impl Floating {
-    fn new(
-        arm: &Arm,
-        bc: BoundaryCondition,
-        options: &Options,
-        moves: &[Move],
-        excitation: Excitation,
-        dt: f64,
-    ) -> Result<Self, ModelError> {
-        let sim = NonlinearSim::new(arm, bc, options, moves, excitation, dt)?;
+    fn new(arm: &Arm, setup: Setup) -> Result<Self, ModelError> {
+        let sim = setup.sim(arm)?;
         let state = sim.initial_state()?;
-        let modes = sim.modes()?;
         Ok(Floating {
+            summary: setup.summary(&sim)?,
             sim,
             state,
             emitted: false,
-            options: options.clone(),
-            moves: moves.to_vec(),
-            excitation,
-            modes,
+            setup,
         })
     }
 }
 
 impl Engine for Floating {
-    fn bc(&self) -> BoundaryCondition {
-        self.sim.bc()
-    }
-    fn joints(&self) -> usize {
-        self.sim.joints()
-    }
-    fn dt(&self) -> f64 {
-        self.sim.dt()
-    }
-    fn layout(&self) -> Layout {
-        Layout::planar(self.sim.joints())
-    }
-    fn modes(&self) -> &[Mode] {
-        &self.modes
-    }
-    fn mode_shapes(&self) -> &[ModeShape] {
-        &[]
+    fn summary(&self) -> &Summary {
+        &self.summary
     }
     fn label(&self) -> &'static str {
         "floating-frame model"
     }
     fn describe(&self) -> Vec<String> {
         let mut lines = vec!["model: nonlinear (floating frames, large motion)".to_string()];
-        for (j, sv) in self.options.servo.iter().enumerate() {
+        for (j, sv) in self.setup.options.servo.iter().enumerate() {
             lines.push(format!(
                 "  joint {}: pinned-free servo kp = {} N m/rad, kd = {} N m s/rad",
                 j + 1,
@@ -326,7 +349,7 @@ impl Engine for Floating {
                 sv.kd
             ));
         }
-        for m in &self.moves {
+        for m in &self.setup.moves {
             lines.push(format!(
                 "  move joint {}: {} -> {} rad from {} s over {} s ({:?})",
                 m.joint + 1,
@@ -356,20 +379,13 @@ impl Engine for Floating {
     }
     fn kick(&mut self) -> Result<(), ModelError> {
         self.sim
-            .perturb(&mut self.state, kick_amplitude(&self.excitation))
+            .perturb(&mut self.state, kick_amplitude(&self.setup.excitation))
     }
     fn rebuild(&mut self, arm: &Arm) -> Result<(), ModelError> {
-        let new = NonlinearSim::new(
-            arm,
-            self.sim.bc(),
-            &self.options,
-            &self.moves,
-            self.excitation,
-            self.sim.dt(),
-        )?;
+        let new = self.setup.sim(arm)?;
         let mut state = self.state.clone();
         new.settle(&mut state)?;
-        self.modes = new.modes()?;
+        self.summary = self.setup.summary(&new)?;
         self.sim = new;
         self.state = state;
         Ok(())
@@ -390,10 +406,8 @@ modes (linearised about the initial pose), run and the dashboard",
 /// The paper's tables: closed-form curves that restart at sample `origin`
 /// (a kick restarts them).
 struct Tables {
-    bc: BoundaryCondition,
     terms: Vec<ModalTerm>,
-    modes: Vec<Mode>,
-    dt: f64,
+    summary: Summary,
     origin: u64,
     next: u64,
 }
@@ -401,10 +415,14 @@ struct Tables {
 impl Tables {
     fn new(bc: BoundaryCondition, terms: Vec<ModalTerm>, dt: f64) -> Self {
         Tables {
-            modes: terms.iter().map(ModalTerm::mode).collect(),
-            bc,
+            summary: Summary {
+                bc,
+                dt,
+                layout: Layout::joints(terms.len()),
+                modes: terms.iter().map(ModalTerm::mode).collect(),
+                shapes: Vec::new(),
+            },
             terms,
-            dt,
             origin: 0,
             next: 0,
         }
@@ -412,23 +430,8 @@ impl Tables {
 }
 
 impl Engine for Tables {
-    fn bc(&self) -> BoundaryCondition {
-        self.bc
-    }
-    fn joints(&self) -> usize {
-        self.terms.len()
-    }
-    fn dt(&self) -> f64 {
-        self.dt
-    }
-    fn layout(&self) -> Layout {
-        Layout::joints(self.terms.len())
-    }
-    fn modes(&self) -> &[Mode] {
-        &self.modes
-    }
-    fn mode_shapes(&self) -> &[ModeShape] {
-        &[]
+    fn summary(&self) -> &Summary {
+        &self.summary
     }
     fn label(&self) -> &'static str {
         "paper's modal model (Tables 1-2)"
@@ -446,7 +449,8 @@ impl Engine for Tables {
         self.next
     }
     fn advance(&mut self, count: usize, out: &mut Response) -> Result<(), ModelError> {
-        let chunk = paper_modal::response_from(self.bc, &self.terms, self.dt, self.origin, self.next, count);
+        let (bc, dt) = (self.summary.bc, self.summary.dt);
+        let chunk = paper_modal::response_from(bc, &self.terms, dt, self.origin, self.next, count);
         self.next += count as u64;
         out.append(chunk);
         Ok(())
