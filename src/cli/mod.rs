@@ -164,10 +164,11 @@ and the decay rate of y (1/s) for each condition, then `error` (empty when the c
         after_help = "Examples:\n  flexarm check configs/default.toml\n  flexarm check my.toml --set payload.mass=0.2"
     )]
     Check {
-        /// Scenario file (TOML).
-        file: PathBuf,
-        #[arg(long = "set", value_name = "KEY=VALUE", help = OVERRIDE_HELP)]
-        set: Vec<String>,
+        /// Scenario file (TOML), as `--config FILE` takes it too; the
+        /// built-in default scenario if neither is given.
+        file: Option<PathBuf>,
+        #[command(flatten)]
+        scenario: ScenarioArgs,
     },
 }
 
@@ -309,13 +310,34 @@ impl From<ExportError> for AppError {
     }
 }
 
+/// Writes one line to stderr. A stderr that cannot be written (closed,
+/// full) loses the line; it is not worth a panic or a changed exit status.
+macro_rules! say {
+    ($($arg:tt)*) => {{
+        use std::io::Write as _;
+        let _ = writeln!(std::io::stderr(), "{}", $crate::config::printable(&format!($($arg)*)));
+    }};
+}
+pub(crate) use say;
+
+/// `items` without repeats, in their first order.
+fn unique<T: PartialEq + Copy>(items: &[T]) -> Vec<T> {
+    let mut out = Vec::with_capacity(items.len());
+    for x in items {
+        if !out.contains(x) {
+            out.push(*x);
+        }
+    }
+    out
+}
+
 /// Entry point of the binary.
 pub fn main() -> ExitCode {
     let cli = Cli::parse();
     match run(cli) {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {
-            eprintln!("flexarm: error: {e}");
+            say!("flexarm: error: {e}");
             ExitCode::from(e.exit_code())
         }
     }
@@ -353,6 +375,8 @@ pub fn run(cli: Cli) -> Result<(), AppError> {
             plots,
             force,
         }) => {
+            // `--format csv,csv` writes each file once.
+            let (format, plots) = (unique(&format), unique(&plots));
             let s = scenario.load()?;
             if out.as_os_str() == "-" {
                 let bcs = bc.list();
@@ -368,7 +392,7 @@ and no --plots or other --format"
             }
             let files = run_to_dir(&s, &bc.list(), &out, &format, &plots, force)?;
             for f in files {
-                eprintln!("wrote {}", f.display());
+                say!("wrote {}", f.display());
             }
             Ok(())
         }
@@ -419,12 +443,17 @@ and no --plots or other --format"
             linear_state_space(&s, BoundaryCondition::PinnedFree, "report")?;
             let files = report::write(&s, &out, force)?;
             for f in files {
-                eprintln!("wrote {}", f.display());
+                say!("wrote {}", f.display());
             }
             Ok(())
         }
-        Some(Command::Check { file, set }) => {
-            let s = crate::config::load(Some(&file), &set)?;
+        Some(Command::Check { file, scenario }) => {
+            if file.is_some() && scenario.config.is_some() {
+                return Err(AppError::Usage(
+                    "check takes the scenario file once: as FILE or as --config FILE".into(),
+                ));
+            }
+            let s = crate::config::load(file.as_deref().or(scenario.config.as_deref()), &scenario.set)?;
             let model = crate::engine::build(&s, BoundaryCondition::PinnedFree)?.describe();
             stdout_write(|w| describe(&s, &model, w))
         }
@@ -677,7 +706,7 @@ fn describe(s: &Scenario, model: &[String], w: &mut dyn Write) -> std::io::Resul
         "damping: {} ({st}, plus hub friction)",
         if d.enabled { "on" } else { "off" }
     )?;
-    writeln!(w, "excitation: {:?}", s.excitation)?;
+    writeln!(w, "excitation: {}", s.excitation)?;
     for line in model {
         writeln!(w, "{line}")?;
     }

@@ -48,25 +48,34 @@ pub fn parse_vary(arg: &str) -> Result<Vary, String> {
         num(parts[0]).ok_or_else(|| bad("START is not a finite number"))?,
         num(parts[1]).ok_or_else(|| bad("STOP is not a finite number"))?,
     );
-    let count: usize = parts[2]
+    // Counted before anything is allocated: a huge COUNT is a usage error.
+    let count: u128 = parts[2]
         .trim()
         .parse()
         .ok()
         .filter(|c| *c >= 1)
         .ok_or_else(|| bad("COUNT must be an integer >= 1"))?;
+    if count > MAX_CASES as u128 {
+        return Err(bad(&format!("COUNT is above {MAX_CASES}, the most cases a sweep may have")));
+    }
+    let count = count as usize;
     let key = key.trim().to_string();
     let integer = key.ends_with("elements") || key.ends_with("joint");
     let values = (0..count)
         .map(|i| {
-            let v = if count == 1 {
-                start
-            } else {
-                start + (stop - start) * i as f64 / (count - 1) as f64
-            };
+            if count == 1 {
+                return start;
+            }
+            // Ends exactly at START and STOP; in between, the nearest
+            // 12-digit decimal (no float noise such as 0.010000000000000002).
+            let t = i as f64 / (count - 1) as f64;
+            let v = start * (1.0 - t) + stop * t;
             if integer {
                 v.round()
+            } else if i + 1 == count {
+                stop
             } else {
-                v
+                format!("{v:.11e}").parse().unwrap_or(v)
             }
         })
         .collect();
@@ -187,10 +196,10 @@ pub fn run(
     let (text, source) = match config {
         None => (DEFAULT_SCENARIO.to_string(), DEFAULT_SOURCE.to_string()),
         Some(p) => (
-            std::fs::read_to_string(p).map_err(|e| {
+            crate::config::read_text(p).map_err(|message| {
                 AppError::Config(crate::config::ConfigError::Read {
-                    file: p.display().to_string(),
-                    message: e.to_string(),
+                    file: crate::config::printable(&p.display().to_string()).into_owned(),
+                    message,
                 })
             })?,
             p.display().to_string(),
@@ -216,6 +225,12 @@ pub fn run(
         .try_fold(1usize, |acc, v| acc.checked_mul(v.values.len()))
         .filter(|n| *n <= MAX_CASES);
     let total = total.ok_or_else(|| AppError::Usage(format!("the sweep has more than {MAX_CASES} cases")))?;
+    if out.is_dir() {
+        return Err(AppError::Usage(format!(
+            "--out {} is a directory; name the CSV file to write",
+            out.display()
+        )));
+    }
     if out.exists() && !force {
         return Err(AppError::Usage(format!(
             "{} exists; use --force to overwrite",
@@ -253,7 +268,7 @@ pub fn run(
             if let Some(b) = &bar {
                 b.inc(1);
             } else if plain && (n % step == 0 || n == total) {
-                eprintln!("sweep: {n}/{total} cases");
+                super::say!("sweep: {n}/{total} cases");
             }
             Some(row)
         })
@@ -273,15 +288,15 @@ pub fn run(
     batch.stage(out, |w| {
         let mut csv = csv::Writer::from_writer(w);
         csv.write_record(header(&vary, joints))
-            .map_err(std::io::Error::other)?;
+            .map_err(export::csv_io)?;
         for r in rows.iter().flatten() {
-            csv.write_record(r).map_err(std::io::Error::other)?;
+            csv.write_record(r).map_err(export::csv_io)?;
         }
         csv.flush()
     })?;
     batch.commit()?;
     if !quiet {
-        eprintln!("wrote {} ({total} cases, {failed} failed)", out.display());
+        super::say!("wrote {} ({total} cases, {failed} failed)", out.display());
     }
     Ok(())
 }
@@ -293,7 +308,24 @@ mod tests {
     #[test]
     fn vary_parsing() {
         let v = parse_vary("payload.mass=0:0.2:5").unwrap();
-        assert_eq!(v.values, vec![0.0, 0.05, 0.1, 0.15000000000000002, 0.2]);
+        // No float noise (was 0.15000000000000002), and the ends exact.
+        assert_eq!(v.values, vec![0.0, 0.05, 0.1, 0.15, 0.2]);
+        let d = parse_vary("damping.ratio=0.005:0.05:10").unwrap();
+        assert_eq!(d.values[1], 0.01);
+        assert_eq!(*d.values.last().unwrap(), 0.05);
+        let t = parse_vary("link.3.thickness=0.001:0.0015:10").unwrap();
+        // Twelve significant digits at most: the shortest text of each value.
+        assert!(
+            t.values.iter().all(|x| format!("{x:.11e}").parse::<f64>() == Ok(*x)),
+            "{:?}",
+            t.values
+        );
+        assert_eq!(*t.values.last().unwrap(), 0.0015);
+        // A huge COUNT is refused before anything is allocated.
+        for huge in ["a=0:1:1000000000000", "a=0:1:18446744073709551615", "a=0:1:1000001"] {
+            let m = parse_vary(huge).unwrap_err();
+            assert!(m.contains("1000000"), "{m}");
+        }
         assert!(!v.integer);
         let e = parse_vary("link.1.elements=2:8:4").unwrap();
         assert_eq!(e.values, vec![2.0, 4.0, 6.0, 8.0]);

@@ -182,6 +182,46 @@ pub const EXCITATION_KINDS: [&str; 5] = [
     "none",
 ];
 
+/// Largest scenario, settings or theme file read, bytes (16 MiB: a
+/// scenario is a few kB; this bounds a mistaken `--config /dev/zero`).
+pub const MAX_FILE_BYTES: u64 = 16 << 20;
+
+/// Reads a text file of at most [`MAX_FILE_BYTES`]; the error is the
+/// reason, for the caller to put after the file name.
+pub fn read_text(path: &Path) -> Result<String, String> {
+    use std::io::Read as _;
+    let file = std::fs::File::open(path).map_err(|e| e.to_string())?;
+    let mut bytes = Vec::new();
+    file.take(MAX_FILE_BYTES + 1)
+        .read_to_end(&mut bytes)
+        .map_err(|e| e.to_string())?;
+    if bytes.len() as u64 > MAX_FILE_BYTES {
+        return Err(format!("larger than {} MiB", MAX_FILE_BYTES >> 20));
+    }
+    String::from_utf8(bytes).map_err(|_| "not UTF-8 text".to_string())
+}
+
+/// `text` with its control characters (escape sequences, bells, ...)
+/// written as escapes, so that nothing a scenario, a path or an argument
+/// holds can drive the terminal it is shown on. Newlines and tabs stay.
+pub fn printable(text: &str) -> std::borrow::Cow<'_, str> {
+    let unsafe_char = |c: char| c.is_control() && c != '\n' && c != '\t';
+    if !text.chars().any(unsafe_char) {
+        return std::borrow::Cow::Borrowed(text);
+    }
+    std::borrow::Cow::Owned(
+        text.chars()
+            .map(|c| {
+                if unsafe_char(c) {
+                    c.escape_default().to_string()
+                } else {
+                    c.to_string()
+                }
+            })
+            .collect(),
+    )
+}
+
 /// The built-in default scenario.
 pub fn builtin() -> Scenario {
     parse(DEFAULT_SCENARIO, DEFAULT_SOURCE, &[]).expect("the built-in default scenario is valid")
@@ -193,10 +233,10 @@ pub fn load(path: Option<&Path>, overrides: &[String]) -> Result<Scenario, Confi
     match path {
         None => parse(DEFAULT_SCENARIO, DEFAULT_SOURCE, overrides),
         Some(p) => {
-            let file = p.display().to_string();
-            let text = std::fs::read_to_string(p).map_err(|e| ConfigError::Read {
+            let file = printable(&p.display().to_string()).into_owned();
+            let text = read_text(p).map_err(|message| ConfigError::Read {
                 file: file.clone(),
-                message: e.to_string(),
+                message,
             })?;
             parse(&text, &file, overrides)
         }
@@ -217,6 +257,7 @@ pub fn parse(text: &str, source: &str, overrides: &[String]) -> Result<Scenario,
     } else {
         format!("{source} (with --set {})", overrides.join(", --set "))
     };
+    let src = printable(&src).into_owned();
     let raw: RawScenario = RawScenario::deserialize(table).map_err(|e| ConfigError::Syntax {
         file: src.clone(),
         message: e.to_string(),
@@ -249,7 +290,9 @@ fn from_raw(raw: RawScenario, file: &str) -> Result<Scenario, ConfigError> {
     )?;
     Ok(Scenario {
         model,
-        name: raw.name.unwrap_or_else(|| "unnamed scenario".into()),
+        name: raw
+            .name
+            .map_or_else(|| "unnamed scenario".into(), |n| printable(&n).into_owned()),
         arm,
         excitation,
         duration,
@@ -285,25 +328,26 @@ fn links(v: &Validator, raw: Option<Vec<RawLink>>) -> Result<Vec<Link>, ConfigEr
                     &format!("an integer from 1 to {MAX_ELEMENTS}"),
                 ));
             }
-            let section = |k: &str, x: f64| v.check(&key(k), x, bounds::SECTION);
+            let section = |k: &str, x: f64, bound: Bound| v.check(&key(k), x, bound);
             let e = section(
                 "youngs_modulus",
                 l.youngs_modulus.unwrap_or(defaults::YOUNGS_MODULUS),
+                bounds::YOUNGS_MODULUS,
             )?;
-            let rho = section("density", l.density.unwrap_or(defaults::DENSITY))?;
-            let b = section("width", l.width.unwrap_or(defaults::WIDTH))?;
-            let t = section("thickness", l.thickness.unwrap_or(defaults::THICKNESS))?;
+            let rho = section("density", l.density.unwrap_or(defaults::DENSITY), bounds::DENSITY)?;
+            let b = section("width", l.width.unwrap_or(defaults::WIDTH), bounds::DIMENSION)?;
+            let t = section("thickness", l.thickness.unwrap_or(defaults::THICKNESS), bounds::DIMENSION)?;
             let rect = Section::rectangular(e, rho, b, t);
             Ok(Link {
                 length,
                 elements: elements as usize,
                 section: Section {
                     flexural_rigidity: match l.flexural_rigidity {
-                        Some(x) => section("flexural_rigidity", x)?,
+                        Some(x) => section("flexural_rigidity", x, bounds::FLEXURAL_RIGIDITY)?,
                         None => rect.flexural_rigidity,
                     },
                     mass_per_length: match l.mass_per_length {
-                        Some(x) => section("mass_per_length", x)?,
+                        Some(x) => section("mass_per_length", x, bounds::MASS_PER_LENGTH)?,
                         None => rect.mass_per_length,
                     },
                 },
@@ -645,16 +689,26 @@ fn modal_table(
         .map(|(i, r)| {
             let k = |f: &str| format!("modal.{key}[{}].{f}", i + 1);
             Ok(crate::paper_modal::ModalTerm {
-                amplitude: v.check(&k("amplitude"), r.amplitude, Bound::Finite)?,
-                omega: v.check(&k("omega"), r.omega, Bound::Positive)?,
-                eta: v.check(&k("eta"), r.eta, Bound::NonNegative)?,
+                amplitude: v.check(&k("amplitude"), r.amplitude, bounds::TABLE_VALUE)?,
+                omega: v
+                    .check(&k("omega"), r.omega, Bound::Positive)
+                    .and_then(|x| v.check(&k("omega"), x, bounds::TABLE_VALUE))?,
+                eta: v
+                    .check(&k("eta"), r.eta, Bound::NonNegative)
+                    .and_then(|x| v.check(&k("eta"), x, bounds::TABLE_VALUE))?,
             })
         })
         .collect()
 }
 
+/// A value as the user wrote it, in scientific notation when plain digits
+/// would run long (`1e308`, `1e-300`).
 fn fmt_f(x: f64) -> String {
-    format!("{x}")
+    if x.is_finite() && x != 0.0 && !(1e-6..1e16).contains(&x.abs()) {
+        format!("{x:e}")
+    } else {
+        format!("{x}")
+    }
 }
 
 struct Validator<'a> {
@@ -694,9 +748,20 @@ pub fn apply_override(table: &mut toml::Table, arg: &str) -> Result<(), ConfigEr
         .ok_or_else(|| err("expected KEY=VALUE, e.g. payload.mass=0.1".into()))?;
     let key = key.trim();
     let value_text = value.trim();
+    // A TOML value; a bare word (`torque-pulse`, `quintic`) is a string.
+    // Anything else that is not TOML (`99999999999999999999`, `[1, 2`) is
+    // an error here, not a string that fails later with a type error.
+    let bare_word = value_text.starts_with(|c: char| c.is_ascii_alphabetic())
+        && value_text
+            .chars()
+            .all(|c| c.is_ascii_alphanumeric() || matches!(c, '-' | '_' | '.'));
     let value: toml::Value = match format!("v = {value_text}").parse::<toml::Table>() {
         Ok(mut t) => t.remove("v").expect("parsed key"),
-        Err(_) => toml::Value::String(value_text.to_string()),
+        Err(_) if bare_word => toml::Value::String(value_text.to_string()),
+        Err(e) => {
+            let why = e.message().trim_end().to_string();
+            return Err(err(format!("`{value_text}` is not a TOML value ({why})")));
+        }
     };
     let parts: Vec<&str> = key.split('.').collect();
     if parts.iter().any(|p| p.is_empty()) {

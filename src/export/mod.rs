@@ -33,6 +33,26 @@ fn err(path: &Path, e: impl std::fmt::Display) -> ExportError {
 
 pub mod plots;
 
+/// A CSV error as the I/O error it wraps (so that a closed pipe stays a
+/// `BrokenPipe`), or as an `Other` error.
+pub fn csv_io(e: csv::Error) -> std::io::Error {
+    if e.is_io_error() {
+        if let csv::ErrorKind::Io(io) = e.into_kind() {
+            return io;
+        }
+        unreachable!("is_io_error");
+    }
+    std::io::Error::other(e)
+}
+
+/// A JSON error as the I/O error it wraps, keeping its kind.
+fn json_io(e: serde_json::Error) -> std::io::Error {
+    match e.io_error_kind() {
+        Some(kind) => std::io::Error::new(kind, e),
+        None => std::io::Error::other(e),
+    }
+}
+
 /// A batch of files that appear together or not at all.
 #[derive(Default)]
 pub struct Batch {
@@ -140,21 +160,21 @@ pub fn write_csv_range(
     out: &mut dyn Write,
 ) -> std::io::Result<()> {
     let mut w = csv::Writer::from_writer(out);
-    w.write_record(csv_header(r)).map_err(std::io::Error::other)?;
+    w.write_record(csv_header(r)).map_err(csv_io)?;
     let mut row = Vec::with_capacity(r.columns.len() + 2);
     for k in range {
         row.clear();
         row.push(r.time[k]);
         row.extend(r.columns.iter().map(|c| c[k]));
         row.push(r.energy[k]);
-        w.serialize(&row).map_err(std::io::Error::other)?;
+        w.serialize(&row).map_err(csv_io)?;
     }
     w.flush()
 }
 
 /// Pretty JSON with a trailing newline.
 pub fn write_json(value: &impl Serialize, out: &mut dyn Write) -> std::io::Result<()> {
-    serde_json::to_writer_pretty(&mut *out, value).map_err(std::io::Error::other)?;
+    serde_json::to_writer_pretty(&mut *out, value).map_err(json_io)?;
     out.write_all(b"\n")
 }
 
@@ -166,7 +186,7 @@ pub fn write_response_json(r: &Response, out: &mut dyn Write) -> std::io::Result
         map.insert(n.clone(), serde_json::json!(c));
     }
     map.insert("energy".into(), serde_json::json!(r.energy));
-    serde_json::to_writer(&mut *out, &serde_json::Value::Object(map)).map_err(std::io::Error::other)?;
+    serde_json::to_writer(&mut *out, &serde_json::Value::Object(map)).map_err(json_io)?;
     out.write_all(b"\n")
 }
 

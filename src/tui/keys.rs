@@ -268,6 +268,19 @@ pub fn table_with(overrides: &[(String, String)]) -> Result<Vec<Binding>, String
             q.keys.push(k("ctrl-c"));
         }
     }
+    // One key, one action: a key bound twice would leave one action dead.
+    for (i, a) in table.iter().enumerate() {
+        for b in &table[i + 1..] {
+            if let Some(key) = a.keys.iter().find(|k| b.keys.contains(k)) {
+                return Err(format!(
+                    "[keys] \"{}\" is bound to both {} and {}: give each action its own keys",
+                    key.label(),
+                    a.name,
+                    b.name
+                ));
+            }
+        }
+    }
     Ok(table)
 }
 

@@ -74,15 +74,21 @@ pub fn path() -> Option<PathBuf> {
     directories::ProjectDirs::from("", "", "flexarm").map(|d| d.config_dir().join("settings.toml"))
 }
 
-/// Loads the settings file; a missing file is the defaults.
+/// Loads the settings file. A missing file in the default place is the
+/// defaults; a file named by `FLEXARM_SETTINGS` must exist.
 pub fn load() -> Result<Settings, String> {
+    let named = std::env::var_os("FLEXARM_SETTINGS").is_some();
     let Some(p) = path() else {
         return Ok(Settings::default());
     };
-    match std::fs::read_to_string(&p) {
-        Ok(text) => parse(&text, &p.display().to_string()),
-        Err(e) if e.kind() == std::io::ErrorKind::NotFound => Ok(Settings::default()),
-        Err(e) => Err(format!("{}: cannot read: {e}", p.display())),
+    if !named && !p.exists() {
+        return Ok(Settings::default());
+    }
+    let shown = crate::config::printable(&p.display().to_string()).into_owned();
+    match crate::config::read_text(&p) {
+        Ok(text) => parse(&text, &shown),
+        Err(e) if named && !p.exists() => Err(format!("{shown} (FLEXARM_SETTINGS): cannot read: {e}")),
+        Err(e) => Err(format!("{shown}: cannot read: {e}")),
     }
 }
 

@@ -148,7 +148,7 @@ impl Theme {
             return Ok(t);
         }
         let names: Vec<&str> = BUILTIN.iter().map(|(n, _)| *n).collect();
-        let text = std::fs::read_to_string(spec).map_err(|e| {
+        let text = crate::config::read_text(std::path::Path::new(spec)).map_err(|e| {
             format!(
                 "theme \"{spec}\": not a built-in theme ({}) and not a readable file: {e}",
                 names.join(", ")

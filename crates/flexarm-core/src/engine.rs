@@ -351,7 +351,7 @@ impl Engine for Floating {
         }
         for m in &self.setup.moves {
             lines.push(format!(
-                "  move joint {}: {} -> {} rad from {} s over {} s ({:?})",
+                "  move joint {}: {} -> {} rad from {} s over {} s ({})",
                 m.joint + 1,
                 m.from,
                 m.to,
@@ -451,6 +451,16 @@ impl Engine for Tables {
     fn advance(&mut self, count: usize, out: &mut Response) -> Result<(), ModelError> {
         let (bc, dt) = (self.summary.bc, self.summary.dt);
         let chunk = paper_modal::response_from(bc, &self.terms, dt, self.origin, self.next, count);
+        // Non-finite values stop here, as in the other models.
+        let columns = chunk.columns.iter().chain(std::iter::once(&chunk.energy));
+        for (column, name) in columns.zip(chunk.names.iter().map(String::as_str).chain(["energy"])) {
+            if let Some(k) = column.iter().position(|x| !x.is_finite()) {
+                return Err(ModelError::NonFinite {
+                    what: name.to_string(),
+                    time: chunk.time[k],
+                });
+            }
+        }
         self.next += count as u64;
         out.append(chunk);
         Ok(())

@@ -3,6 +3,18 @@
 
 use thiserror::Error;
 
+/// A time in s for messages: at most 9 decimals, no float noise
+/// (`1.572`, not `1.5719999999999998`).
+pub fn seconds(t: f64) -> String {
+    let s = format!("{t:.9}");
+    let s = s.trim_end_matches('0').trim_end_matches('.');
+    if s.is_empty() || s == "-" {
+        "0".into()
+    } else {
+        s.into()
+    }
+}
+
 /// Everything that can go wrong in the core.
 #[derive(Debug, Error, Clone, PartialEq)]
 pub enum ModelError {
@@ -52,7 +64,7 @@ pub enum ModelError {
     #[error("the system matrix is singular ({0})")]
     Singular(&'static str),
     /// A simulation produced a non-finite value.
-    #[error("simulation diverged: {what} is not finite at t = {time} s")]
+    #[error("simulation diverged: {what} is not finite at t = {} s", seconds(*.time))]
     NonFinite {
         /// The output (or state) that went non-finite.
         what: String,
@@ -82,7 +94,7 @@ pub enum ModelError {
         allowed: &'static str,
     },
     /// The implicit step of the nonlinear model did not converge.
-    #[error("the implicit step did not converge at t = {time} s")]
+    #[error("the implicit step did not converge at t = {} s", seconds(*.time))]
     NoConvergence {
         /// When, s.
         time: f64,

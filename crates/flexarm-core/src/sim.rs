@@ -65,6 +65,28 @@ pub enum Excitation {
     None,
 }
 
+/// In words, for messages and reports: `tip deflection 0.02 m`,
+/// `torque pulse 0.05 N m at joint 1 for 0.05 s`, ...
+impl std::fmt::Display for Excitation {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match *self {
+            Excitation::TipDeflection { amplitude } => write!(f, "tip deflection {amplitude} m"),
+            Excitation::TorquePulse {
+                joint,
+                torque,
+                duration,
+            } => write!(f, "torque pulse {torque} N m at joint {} for {duration} s", joint + 1),
+            Excitation::TorqueStep { joint, torque } => {
+                write!(f, "torque step {torque} N m at joint {}", joint + 1)
+            }
+            Excitation::InitialState { angles, velocities } => {
+                write!(f, "initial state: joint angles {angles:?} rad, rates {velocities:?} rad/s")
+            }
+            Excitation::None => f.write_str("none (at rest)"),
+        }
+    }
+}
+
 impl Excitation {
     fn joint(&self) -> Option<usize> {
         match *self {

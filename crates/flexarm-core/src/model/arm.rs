@@ -151,7 +151,7 @@ pub const MAX_ELEMENTS: usize = 200;
 
 /// The range a scalar parameter must lie in: the one range check of the
 /// core, used by [`Arm::new`] and by the app's scenario validation.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+#[derive(Debug, Clone, Copy, PartialEq)]
 pub enum Bound {
     /// Any finite number.
     Finite,
@@ -161,6 +161,16 @@ pub enum Bound {
     NonNegative,
     /// `0 <= x < 1` (a damping ratio).
     Fraction,
+    /// `min <= x <= max`, said as `allowed`: a physical size whose
+    /// extremes no arm has and the numerics cannot carry.
+    Between {
+        /// Smallest value.
+        min: f64,
+        /// Largest value.
+        max: f64,
+        /// The range in words.
+        allowed: &'static str,
+    },
 }
 
 impl Bound {
@@ -172,6 +182,7 @@ impl Bound {
                 Bound::Positive => x > 0.0,
                 Bound::NonNegative => x >= 0.0,
                 Bound::Fraction => (0.0..1.0).contains(&x),
+                Bound::Between { min, max, .. } => (min..=max).contains(&x),
             }
     }
 
@@ -182,6 +193,7 @@ impl Bound {
             Bound::Positive => "a finite number > 0",
             Bound::NonNegative => "a finite number >= 0",
             Bound::Fraction => "0 <= ratio < 1",
+            Bound::Between { allowed, .. } => allowed,
         }
     }
 
@@ -201,20 +213,38 @@ impl Bound {
     }
 }
 
-/// The allowed range of every arm parameter.
+/// The allowed range of every arm parameter. The physical sizes are
+/// bounded far beyond any arm (a link from 1 mm to 1 km, a section from a
+/// micrometre to 10 m) but well inside what the numerics carry: a
+/// `length = 1e-300` is refused here, naming its key, not deep in an
+/// eigensolver.
 pub mod bounds {
     use super::Bound;
+    const fn between(min: f64, max: f64, allowed: &'static str) -> Bound {
+        Bound::Between { min, max, allowed }
+    }
     /// Link length, m.
-    pub const LENGTH: Bound = Bound::Positive;
-    /// Flexural rigidity, Young's modulus, density, section dimensions, mass per length.
-    pub const SECTION: Bound = Bound::Positive;
+    pub const LENGTH: Bound = between(1e-3, 1e3, "a finite number > 0, from 1e-3 to 1e3 (m)");
+    /// Young's modulus, Pa.
+    pub const YOUNGS_MODULUS: Bound = between(1e3, 1e13, "a finite number > 0, from 1e3 to 1e13 (Pa)");
+    /// Density, kg/m^3.
+    pub const DENSITY: Bound = between(1.0, 1e5, "a finite number > 0, from 1 to 1e5 (kg/m^3)");
+    /// Section width and thickness, m.
+    pub const DIMENSION: Bound = between(1e-6, 10.0, "a finite number > 0, from 1e-6 to 10 (m)");
+    /// Flexural rigidity `EI`, N m^2.
+    pub const FLEXURAL_RIGIDITY: Bound = between(1e-9, 1e12, "a finite number > 0, from 1e-9 to 1e12 (N m^2)");
+    /// Mass per length, kg/m.
+    pub const MASS_PER_LENGTH: Bound = between(1e-6, 1e6, "a finite number > 0, from 1e-6 to 1e6 (kg/m)");
     /// Gear ratio.
-    pub const GEAR_RATIO: Bound = Bound::Positive;
+    pub const GEAR_RATIO: Bound = between(1e-3, 1e6, "a finite number > 0, from 1e-3 to 1e6");
     /// Inertias, frictions and masses of a joint; payload mass and inertia;
     /// Rayleigh coefficients.
-    pub const NON_NEGATIVE: Bound = Bound::NonNegative;
+    pub const NON_NEGATIVE: Bound = between(0.0, 1e6, "a finite number >= 0, at most 1e6");
     /// Modal damping ratio.
     pub const DAMPING_RATIO: Bound = Bound::Fraction;
+    /// A row of the paper's tables (amplitude, omega, eta): finite, and
+    /// small enough that the energy `A^2 (omega^2 + eta^2)` stays finite.
+    pub const TABLE_VALUE: Bound = between(-1e50, 1e50, "a finite number of magnitude at most 1e50");
 }
 
 impl Arm {
@@ -237,8 +267,8 @@ impl Arm {
         for (i, l) in links.iter().enumerate() {
             let i = i + 1;
             bounds::LENGTH.check("link length", i, l.length)?;
-            bounds::SECTION.check("link flexural rigidity", i, l.section.flexural_rigidity)?;
-            bounds::SECTION.check("link mass per length", i, l.section.mass_per_length)?;
+            bounds::FLEXURAL_RIGIDITY.check("link flexural rigidity", i, l.section.flexural_rigidity)?;
+            bounds::MASS_PER_LENGTH.check("link mass per length", i, l.section.mass_per_length)?;
             if l.elements == 0 || l.elements > MAX_ELEMENTS {
                 return Err(ModelError::Elements {
                     link: i,

@@ -16,6 +16,15 @@ pub enum Profile {
 /// Accepted names of the move profiles.
 pub const PROFILES: [&str; 2] = ["cycloidal", "quintic"];
 
+impl std::fmt::Display for Profile {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.write_str(match self {
+            Profile::Cycloidal => PROFILES[0],
+            Profile::Quintic => PROFILES[1],
+        })
+    }
+}
+
 impl Profile {
     /// `(p, dp/dtau, d2p/dtau2)`.
     fn eval(self, tau: f64) -> (f64, f64, f64) {
