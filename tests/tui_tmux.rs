@@ -1,6 +1,8 @@
 //! End to end: the real `flexarm` binary in a tmux pane, driven with
 //! send-keys and read with capture-pane, as a person would use it.
-//! `.ci/run` installs tmux; without tmux this test fails, it does not skip.
+//! `.ci/run` installs tmux and sets `FLEXARM_REQUIRE_TMUX=1`, so there a
+//! missing tmux fails; on a machine with only the Rust toolchain these
+//! tests say so and are skipped.
 
 use std::process::Command;
 use std::time::{Duration, Instant};
@@ -9,8 +11,29 @@ struct Tmux {
     socket: String,
 }
 
+/// Whether tmux runs here; without it the tests skip, unless
+/// `FLEXARM_REQUIRE_TMUX=1` (CI) makes that a failure.
+fn tmux_available() -> bool {
+    let ok = Command::new("tmux")
+        .arg("-V")
+        .output()
+        .is_ok_and(|o| o.status.success());
+    if !ok {
+        assert!(
+            std::env::var("FLEXARM_REQUIRE_TMUX").as_deref() != Ok("1"),
+            "FLEXARM_REQUIRE_TMUX=1 but tmux is not installed"
+        );
+        eprintln!("skipped: tmux is not installed (set FLEXARM_REQUIRE_TMUX=1 to fail instead)");
+    }
+    ok
+}
+
 impl Tmux {
-    fn start(name: &str, dir: &std::path::Path) -> Tmux {
+    /// A tmux server with one 120x40 pane, or `None` where tmux is missing.
+    fn start(name: &str, dir: &std::path::Path) -> Option<Tmux> {
+        if !tmux_available() {
+            return None;
+        }
         let socket = format!("flexarm-test-{name}-{}", std::process::id());
         let t = Tmux { socket };
         let ok = t
@@ -29,9 +52,9 @@ impl Tmux {
             ])
             .status
             .success();
-        assert!(ok, "tmux must be installed (.ci/run installs it)");
+        assert!(ok, "tmux new-session failed");
         t.wait_for("shell prompt", |s| s.contains("READY$"));
-        t
+        Some(t)
     }
 
     fn cmd(&self, args: &[&str]) -> std::process::Output {
@@ -107,7 +130,9 @@ fn legend(screen: &str, joint: usize) -> usize {
 #[test]
 fn dashboard_keys_and_quit() {
     let dir = tempfile::tempdir().unwrap();
-    let t = Tmux::start("keys", dir.path());
+    let Some(t) = Tmux::start("keys", dir.path()) else {
+        return;
+    };
     let bin = env!("CARGO_BIN_EXE_flexarm");
     t.keys(&[&format!("{bin}; echo EXIT=$?"), "Enter"]);
     let s = t.wait_for("both columns", |s| {
@@ -152,7 +177,9 @@ fn dashboard_keys_and_quit() {
 
 fn signal_restores(sig: &str, status: i32) {
     let dir = tempfile::tempdir().unwrap();
-    let t = Tmux::start(sig, dir.path());
+    let Some(t) = Tmux::start(sig, dir.path()) else {
+        return;
+    };
     let bin = env!("CARGO_BIN_EXE_flexarm");
     t.keys(&[&format!("{bin} --fps 10; echo EXIT=$?"), "Enter"]);
     t.wait_for("dashboard", |s| s.contains("clamped-free"));
@@ -186,7 +213,9 @@ fn signal_restores(sig: &str, status: i32) {
 #[test]
 fn hangup_of_the_terminal_ends_the_process() {
     let dir = tempfile::tempdir().unwrap();
-    let t = Tmux::start("hangup", dir.path());
+    let Some(t) = Tmux::start("hangup", dir.path()) else {
+        return;
+    };
     let bin = env!("CARGO_BIN_EXE_flexarm");
     t.keys(&[&format!("exec {bin}"), "Enter"]);
     t.wait_for("dashboard", |s| s.contains("clamped-free"));

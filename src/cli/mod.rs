@@ -548,6 +548,9 @@ fn run_to_dir(
     force: bool,
 ) -> Result<Vec<PathBuf>, AppError> {
     export::prepare_dir(dir).map_err(|e| AppError::Usage(format!("--out {e}")))?;
+    // One writer per folder; a signal removes what this run has staged.
+    let _lock = export::DirLock::acquire(dir).map_err(AppError::Usage)?;
+    export::clean_up_on_signals()?;
     let mut targets: Vec<PathBuf> = Vec::new();
     for bc in bcs {
         for f in formats {

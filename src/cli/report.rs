@@ -73,6 +73,9 @@ fn verdict(holds: bool) -> &'static str {
 
 pub fn write(s: &Scenario, dir: &Path, force: bool) -> Result<Vec<PathBuf>, AppError> {
     export::prepare_dir(dir).map_err(|e| AppError::Usage(format!("--out {e}")))?;
+    // One writer per folder; a signal removes what this run has staged.
+    let _lock = export::DirLock::acquire(dir).map_err(AppError::Usage)?;
+    export::clean_up_on_signals()?;
     let target = dir.join("report.md");
     if target.exists() && !force {
         return Err(AppError::Usage(format!(

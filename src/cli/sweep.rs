@@ -56,7 +56,9 @@ pub fn parse_vary(arg: &str) -> Result<Vary, String> {
         .filter(|c| *c >= 1)
         .ok_or_else(|| bad("COUNT must be an integer >= 1"))?;
     if count > MAX_CASES as u128 {
-        return Err(bad(&format!("COUNT is above {MAX_CASES}, the most cases a sweep may have")));
+        return Err(bad(&format!(
+            "COUNT is above {MAX_CASES}, the most cases a sweep may have"
+        )));
     }
     let count = count as usize;
     let key = key.trim().to_string();
@@ -231,14 +233,19 @@ pub fn run(
             out.display()
         )));
     }
+    let dir = out
+        .parent()
+        .filter(|p| !p.as_os_str().is_empty())
+        .unwrap_or(Path::new("."));
+    export::prepare_dir(dir).map_err(|e| AppError::Usage(format!("--out {e}")))?;
+    // One writer per folder (the lock of a sweep killed by a signal is
+    // stale and taken over by the next run).
+    let _lock = export::DirLock::acquire(dir).map_err(AppError::Usage)?;
     if out.exists() && !force {
         return Err(AppError::Usage(format!(
             "{} exists; use --force to overwrite",
             out.display()
         )));
-    }
-    if let Some(dir) = out.parent().filter(|p| !p.as_os_str().is_empty()) {
-        export::prepare_dir(dir).map_err(|e| AppError::Usage(format!("--out {e}")))?;
     }
 
     let stop = Arc::new(AtomicBool::new(false));
@@ -287,8 +294,7 @@ pub fn run(
     let mut batch = Batch::new();
     batch.stage(out, |w| {
         let mut csv = csv::Writer::from_writer(w);
-        csv.write_record(header(&vary, joints))
-            .map_err(export::csv_io)?;
+        csv.write_record(header(&vary, joints)).map_err(export::csv_io)?;
         for r in rows.iter().flatten() {
             csv.write_record(r).map_err(export::csv_io)?;
         }
@@ -316,13 +322,19 @@ mod tests {
         let t = parse_vary("link.3.thickness=0.001:0.0015:10").unwrap();
         // Twelve significant digits at most: the shortest text of each value.
         assert!(
-            t.values.iter().all(|x| format!("{x:.11e}").parse::<f64>() == Ok(*x)),
+            t.values
+                .iter()
+                .all(|x| format!("{x:.11e}").parse::<f64>() == Ok(*x)),
             "{:?}",
             t.values
         );
         assert_eq!(*t.values.last().unwrap(), 0.0015);
         // A huge COUNT is refused before anything is allocated.
-        for huge in ["a=0:1:1000000000000", "a=0:1:18446744073709551615", "a=0:1:1000001"] {
+        for huge in [
+            "a=0:1:1000000000000",
+            "a=0:1:18446744073709551615",
+            "a=0:1:1000001",
+        ] {
             let m = parse_vary(huge).unwrap_err();
             assert!(m.contains("1000000"), "{m}");
         }

@@ -336,7 +336,11 @@ fn links(v: &Validator, raw: Option<Vec<RawLink>>) -> Result<Vec<Link>, ConfigEr
             )?;
             let rho = section("density", l.density.unwrap_or(defaults::DENSITY), bounds::DENSITY)?;
             let b = section("width", l.width.unwrap_or(defaults::WIDTH), bounds::DIMENSION)?;
-            let t = section("thickness", l.thickness.unwrap_or(defaults::THICKNESS), bounds::DIMENSION)?;
+            let t = section(
+                "thickness",
+                l.thickness.unwrap_or(defaults::THICKNESS),
+                bounds::DIMENSION,
+            )?;
             let rect = Section::rectangular(e, rho, b, t);
             Ok(Link {
                 length,
@@ -437,13 +441,13 @@ fn excitation(v: &Validator, ex: RawExcitation, joints: usize) -> Result<Excitat
         ));
     }
     let joint = joint as usize - 1;
-    let torque = v.check("excitation.torque", ex.torque.unwrap_or(0.0), Bound::Finite)?;
+    let torque = v.check("excitation.torque", ex.torque.unwrap_or(0.0), bounds::TORQUE)?;
     Ok(match kind.as_str() {
         "tip-deflection" => Excitation::TipDeflection {
             amplitude: v.check(
                 "excitation.amplitude",
                 ex.amplitude.unwrap_or(defaults::AMPLITUDE),
-                Bound::Finite,
+                bounds::DEFLECTION,
             )?,
         },
         "torque-pulse" => Excitation::TorquePulse {
@@ -452,12 +456,15 @@ fn excitation(v: &Validator, ex: RawExcitation, joints: usize) -> Result<Excitat
             duration: v.check(
                 "excitation.duration",
                 ex.duration.unwrap_or(defaults::PULSE_DURATION),
-                Bound::Positive,
+                bounds::SPAN,
             )?,
         },
         "torque-step" => Excitation::TorqueStep { joint, torque },
         "initial-state" => {
-            let pick = |key: &str, values: Option<Vec<f64>>| -> Result<[f64; MAX_LINKS], ConfigError> {
+            let pick = |key: &str,
+                        values: Option<Vec<f64>>,
+                        bound: Bound|
+             -> Result<[f64; MAX_LINKS], ConfigError> {
                 let values = values.unwrap_or_else(|| vec![0.0; joints]);
                 if values.len() != joints {
                     return Err(v.invalid(
@@ -468,13 +475,13 @@ fn excitation(v: &Validator, ex: RawExcitation, joints: usize) -> Result<Excitat
                 }
                 let mut out = [0.0; MAX_LINKS];
                 for (i, x) in values.iter().enumerate() {
-                    out[i] = v.check(&format!("excitation.{key}[{}]", i + 1), *x, Bound::Finite)?;
+                    out[i] = v.check(&format!("excitation.{key}[{}]", i + 1), *x, bound)?;
                 }
                 Ok(out)
             };
             Excitation::InitialState {
-                angles: pick("joint_angles", ex.joint_angles)?,
-                velocities: pick("joint_velocities", ex.joint_velocities)?,
+                angles: pick("joint_angles", ex.joint_angles, bounds::ANGLE)?,
+                velocities: pick("joint_velocities", ex.joint_velocities, bounds::RATE)?,
             }
         }
         "none" => Excitation::None,
@@ -563,8 +570,8 @@ fn model(
                 .map(|(i, j)| {
                     let key = |k: &str| format!("joint[{}].{k}", i + 1);
                     Ok(crate::nonlinear::Servo {
-                        kp: v.check(&key("servo_kp"), j.servo_kp.unwrap_or(0.0), Bound::NonNegative)?,
-                        kd: v.check(&key("servo_kd"), j.servo_kd.unwrap_or(0.0), Bound::NonNegative)?,
+                        kp: v.check(&key("servo_kp"), j.servo_kp.unwrap_or(0.0), bounds::GAIN)?,
+                        kd: v.check(&key("servo_kd"), j.servo_kd.unwrap_or(0.0), bounds::GAIN)?,
                     })
                 })
                 .collect::<Result<Vec<_>, ConfigError>>()?;
@@ -651,14 +658,14 @@ fn parse_moves(
             .ok_or_else(|| v.invalid(&key("duration"), "missing".into(), "a time > 0 s"))?;
         out.push(Move {
             joint: joint as usize - 1,
-            from: v.check(&key("from"), m.from.unwrap_or(0.0), Bound::Finite)?,
+            from: v.check(&key("from"), m.from.unwrap_or(0.0), bounds::ANGLE)?,
             to: v.check(
                 &key("to"),
                 m.to.ok_or_else(|| v.invalid(&key("to"), "missing".into(), "an angle in rad"))?,
-                Bound::Finite,
+                bounds::ANGLE,
             )?,
-            start: v.check(&key("start"), m.start.unwrap_or(0.0), Bound::NonNegative)?,
-            duration: v.check(&key("duration"), duration, Bound::Positive)?,
+            start: v.check(&key("start"), m.start.unwrap_or(0.0), bounds::START)?,
+            duration: v.check(&key("duration"), duration, bounds::SPAN)?,
             profile,
         });
     }

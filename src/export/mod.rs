@@ -59,10 +59,27 @@ pub struct Batch {
     staged: Vec<(tempfile::TempPath, PathBuf)>,
 }
 
+/// Temporary files of this process are named `.flexarm-<pid>-XXXXXX<suffix>`:
+/// the pid tells a later run whether their writer is still alive.
+fn temp_prefix() -> String {
+    format!(".flexarm-{}-", std::process::id())
+}
+
+/// Every temporary file and lock this process has created (those already
+/// renamed or removed are simply gone): what a signal must clean up.
+static LIVE: std::sync::Mutex<Vec<PathBuf>> = std::sync::Mutex::new(Vec::new());
+
+fn track(path: &Path) {
+    if let Ok(mut live) = LIVE.lock() {
+        live.push(path.to_path_buf());
+    }
+}
+
 /// A temporary file in `dir` with ordinary (umask) permissions.
 fn temp_in(dir: &Path, suffix: &str) -> std::io::Result<NamedTempFile> {
     let mut builder = tempfile::Builder::new();
-    builder.prefix(".flexarm-").suffix(suffix);
+    let prefix = temp_prefix();
+    builder.prefix(&prefix).suffix(suffix);
     // Exported data is ordinary user data: 0666 less the umask, not the
     // private 0600 of a temporary file.
     #[cfg(unix)]
@@ -70,7 +87,128 @@ fn temp_in(dir: &Path, suffix: &str) -> std::io::Result<NamedTempFile> {
         use std::os::unix::fs::PermissionsExt;
         builder.permissions(std::fs::Permissions::from_mode(0o666));
     }
-    builder.tempfile_in(dir)
+    let tmp = builder.tempfile_in(dir)?;
+    track(tmp.path());
+    Ok(tmp)
+}
+
+/// Removes every temporary file and lock of this process (a signal is
+/// ending it).
+fn remove_live() {
+    let paths = match LIVE.lock() {
+        Ok(live) => live.clone(),
+        Err(poisoned) => poisoned.into_inner().clone(),
+    };
+    for p in paths {
+        let _ = std::fs::remove_file(p);
+    }
+}
+
+/// From now on SIGINT, SIGTERM and SIGHUP remove this process's temporary
+/// files and locks, then end it with status 128 + the signal (130 for
+/// Ctrl-C). For commands that write files; the dashboard and the sweep
+/// handle their signals themselves.
+pub fn clean_up_on_signals() -> Result<(), ExportError> {
+    use signal_hook::consts::{SIGHUP, SIGINT, SIGTERM};
+    let mut signals =
+        signal_hook::iterator::Signals::new([SIGINT, SIGTERM, SIGHUP]).map_err(|e| ExportError {
+            path: PathBuf::from("(signals)"),
+            message: e.to_string(),
+        })?;
+    std::thread::spawn(move || {
+        if let Some(sig) = signals.forever().next() {
+            remove_live();
+            std::process::exit(128 + sig);
+        }
+    });
+    Ok(())
+}
+
+/// Whether process `pid` is alive (`/proc` where there is one; elsewhere
+/// every process is taken to be alive, so nothing of it is removed).
+fn alive(pid: u32) -> bool {
+    if cfg!(target_os = "linux") {
+        Path::new("/proc").join(pid.to_string()).exists()
+    } else {
+        true
+    }
+}
+
+/// The pid in a name `.flexarm-<pid>-...` (temporary files) or the content
+/// of a lock.
+fn pid_of_temp(name: &str) -> Option<u32> {
+    name.strip_prefix(".flexarm-")?.split('-').next()?.parse().ok()
+}
+
+/// Removes the temporary files left in `dir` by flexarm processes that are
+/// no longer running (killed before they could clean up).
+pub fn remove_stale_temporaries(dir: &Path) {
+    let Ok(entries) = std::fs::read_dir(dir) else {
+        return;
+    };
+    for e in entries.flatten() {
+        let name = e.file_name();
+        let Some(name) = name.to_str() else { continue };
+        if let Some(pid) = pid_of_temp(name) {
+            if pid != std::process::id() && !alive(pid) {
+                let _ = std::fs::remove_file(e.path());
+            }
+        }
+    }
+}
+
+/// The output folder claimed by one flexarm process: `DIR/.flexarm.lock`
+/// holds its pid, made with `create_new` (atomic), removed on drop and on
+/// a signal. A lock whose process is gone is taken over.
+#[derive(Debug)]
+pub struct DirLock {
+    path: PathBuf,
+}
+
+impl DirLock {
+    /// Claims `dir`; the error names the process that holds it.
+    pub fn acquire(dir: &Path) -> Result<DirLock, String> {
+        let path = dir.join(".flexarm.lock");
+        for _ in 0..2 {
+            match std::fs::OpenOptions::new()
+                .write(true)
+                .create_new(true)
+                .open(&path)
+            {
+                Ok(mut f) => {
+                    track(&path);
+                    let _ = write!(f, "{}", std::process::id());
+                    return Ok(DirLock { path });
+                }
+                Err(e) if e.kind() == std::io::ErrorKind::AlreadyExists => {
+                    let holder = std::fs::read_to_string(&path)
+                        .ok()
+                        .and_then(|t| t.trim().parse::<u32>().ok());
+                    match holder {
+                        Some(pid) if alive(pid) => {
+                            return Err(format!(
+                                "{} is being written by another flexarm (pid {pid}); wait for it, or use another folder",
+                                dir.display()
+                            ))
+                        }
+                        // Its writer is gone (or it is being written right
+                        // now, within microseconds): take it over once.
+                        _ => {
+                            let _ = std::fs::remove_file(&path);
+                        }
+                    }
+                }
+                Err(e) => return Err(format!("{}: cannot lock: {e}", dir.display())),
+            }
+        }
+        Err(format!("{}: cannot lock (contended)", dir.display()))
+    }
+}
+
+impl Drop for DirLock {
+    fn drop(&mut self) {
+        let _ = std::fs::remove_file(&self.path);
+    }
 }
 
 impl Batch {
@@ -88,16 +226,7 @@ impl Batch {
             .parent()
             .filter(|p| !p.as_os_str().is_empty())
             .unwrap_or(Path::new("."));
-        let mut builder = tempfile::Builder::new();
-        builder.prefix(".flexarm-").suffix(".tmp");
-        // Exported data is ordinary user data: 0666 less the umask, not the
-        // private 0600 of a temporary file.
-        #[cfg(unix)]
-        {
-            use std::os::unix::fs::PermissionsExt;
-            builder.permissions(std::fs::Permissions::from_mode(0o666));
-        }
-        let tmp = builder.tempfile_in(dir).map_err(|e| err(path, e))?;
+        let tmp = temp_in(dir, ".tmp").map_err(|e| err(path, e))?;
         {
             let mut w = BufWriter::new(tmp.as_file());
             write(&mut w).map_err(|e| err(path, e))?;
@@ -213,6 +342,7 @@ pub fn write_npy(r: &Response, out: &mut dyn Write) -> std::io::Result<()> {
 /// Checks that `dir` exists (creating it) and that files can be created in it.
 pub fn prepare_dir(dir: &Path) -> Result<(), ExportError> {
     std::fs::create_dir_all(dir).map_err(|e| err(dir, e))?;
+    remove_stale_temporaries(dir);
     tempfile::Builder::new()
         .prefix(".flexarm-probe-")
         .tempfile_in(dir)

@@ -299,6 +299,18 @@ pub fn keys_label(b: &Binding) -> String {
 
 #[cfg(test)]
 mod tests {
+    /// Two actions on one key: the second would be dead, so it is refused.
+    #[test]
+    fn a_key_bound_twice_is_refused() {
+        let e = table_with(&[("quit".into(), "p".into())]).unwrap_err();
+        assert!(
+            e.contains("\"p\"") && e.contains("payload") && e.contains("quit"),
+            "{e}"
+        );
+        assert!(table_with(&[("quit".into(), "Q".into())]).is_ok());
+        assert!(table_with(&[]).is_ok(), "the default table has no key twice");
+    }
+
     use super::*;
 
     fn ev(c: char) -> KeyEvent {

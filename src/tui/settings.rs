@@ -77,8 +77,12 @@ pub fn path() -> Option<PathBuf> {
 /// Loads the settings file. A missing file in the default place is the
 /// defaults; a file named by `FLEXARM_SETTINGS` must exist.
 pub fn load() -> Result<Settings, String> {
-    let named = std::env::var_os("FLEXARM_SETTINGS").is_some();
-    let Some(p) = path() else {
+    load_from(path(), std::env::var_os("FLEXARM_SETTINGS").is_some())
+}
+
+/// As [`load`] from `path`; `named`: the user named it (it must exist).
+pub fn load_from(path: Option<PathBuf>, named: bool) -> Result<Settings, String> {
+    let Some(p) = path else {
         return Ok(Settings::default());
     };
     if !named && !p.exists() {
@@ -129,5 +133,18 @@ mod tests {
         );
         let e = parse("colour = 1\n", "s.toml").unwrap_err();
         assert!(e.contains("colour"), "{e}");
+    }
+
+    /// A settings file the user named (`FLEXARM_SETTINGS`) must exist; a
+    /// missing one in the default place is the defaults.
+    #[test]
+    fn a_named_settings_file_must_exist() {
+        let missing = PathBuf::from("/nonexistent/flexarm-settings.toml");
+        let e = load_from(Some(missing.clone()), true).unwrap_err();
+        assert!(
+            e.contains("FLEXARM_SETTINGS") && e.contains("flexarm-settings.toml"),
+            "{e}"
+        );
+        assert_eq!(load_from(Some(missing), false).unwrap(), Settings::default());
     }
 }

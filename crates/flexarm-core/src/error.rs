@@ -15,6 +15,19 @@ pub fn seconds(t: f64) -> String {
     }
 }
 
+#[cfg(test)]
+#[test]
+fn times_print_without_float_noise() {
+    assert_eq!(seconds(1.5719999999999998), "1.572");
+    assert_eq!(seconds(0.0), "0");
+    assert_eq!(seconds(12.0), "12");
+    assert_eq!(seconds(0.000_25), "0.00025");
+    let e = ModelError::NoConvergence {
+        time: 1.5719999999999998,
+    };
+    assert_eq!(e.to_string(), "the implicit step did not converge at t = 1.572 s");
+}
+
 /// Everything that can go wrong in the core.
 #[derive(Debug, Error, Clone, PartialEq)]
 pub enum ModelError {

@@ -75,12 +75,19 @@ impl std::fmt::Display for Excitation {
                 joint,
                 torque,
                 duration,
-            } => write!(f, "torque pulse {torque} N m at joint {} for {duration} s", joint + 1),
+            } => write!(
+                f,
+                "torque pulse {torque} N m at joint {} for {duration} s",
+                joint + 1
+            ),
             Excitation::TorqueStep { joint, torque } => {
                 write!(f, "torque step {torque} N m at joint {}", joint + 1)
             }
             Excitation::InitialState { angles, velocities } => {
-                write!(f, "initial state: joint angles {angles:?} rad, rates {velocities:?} rad/s")
+                write!(
+                    f,
+                    "initial state: joint angles {angles:?} rad, rates {velocities:?} rad/s"
+                )
             }
             Excitation::None => f.write_str("none (at rest)"),
         }

@@ -232,7 +232,8 @@ pub mod bounds {
     /// Section width and thickness, m.
     pub const DIMENSION: Bound = between(1e-6, 10.0, "a finite number > 0, from 1e-6 to 10 (m)");
     /// Flexural rigidity `EI`, N m^2.
-    pub const FLEXURAL_RIGIDITY: Bound = between(1e-9, 1e12, "a finite number > 0, from 1e-9 to 1e12 (N m^2)");
+    pub const FLEXURAL_RIGIDITY: Bound =
+        between(1e-9, 1e12, "a finite number > 0, from 1e-9 to 1e12 (N m^2)");
     /// Mass per length, kg/m.
     pub const MASS_PER_LENGTH: Bound = between(1e-6, 1e6, "a finite number > 0, from 1e-6 to 1e6 (kg/m)");
     /// Gear ratio.
@@ -242,6 +243,20 @@ pub mod bounds {
     pub const NON_NEGATIVE: Bound = between(0.0, 1e6, "a finite number >= 0, at most 1e6");
     /// Modal damping ratio.
     pub const DAMPING_RATIO: Bound = Bound::Fraction;
+    /// Tip deflection of an excitation, m.
+    pub const DEFLECTION: Bound = between(-1e3, 1e3, "a finite number from -1e3 to 1e3 (m)");
+    /// Joint torque of an excitation, N m.
+    pub const TORQUE: Bound = between(-1e6, 1e6, "a finite number from -1e6 to 1e6 (N m)");
+    /// A time span (pulse, move), s.
+    pub const SPAN: Bound = between(1e-6, 1e6, "a finite number > 0, from 1e-6 to 1e6 (s)");
+    /// A start time, s.
+    pub const START: Bound = between(0.0, 1e6, "a finite number >= 0, at most 1e6 (s)");
+    /// A joint angle (initial state, move), rad.
+    pub const ANGLE: Bound = between(-1e3, 1e3, "a finite number from -1e3 to 1e3 (rad)");
+    /// A joint rate (initial state), rad/s.
+    pub const RATE: Bound = between(-1e3, 1e3, "a finite number from -1e3 to 1e3 (rad/s)");
+    /// A servo gain (N m/rad, N m s/rad).
+    pub const GAIN: Bound = between(0.0, 1e9, "a finite number >= 0, at most 1e9");
     /// A row of the paper's tables (amplitude, omega, eta): finite, and
     /// small enough that the energy `A^2 (omega^2 + eta^2)` stays finite.
     pub const TABLE_VALUE: Bound = between(-1e50, 1e50, "a finite number of magnitude at most 1e50");

@@ -1,0 +1,444 @@
+//! Edges a new user and a hostile input find: a corpus of hostile
+//! scenarios and `--set` strings, special files, signals, closed pipes, a
+//! full stderr, locks, bounds.
+
+use std::io::Read;
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, ExitStatus, Stdio};
+use std::time::{Duration, Instant};
+
+mod common;
+use common::{flexarm, stderr};
+
+const BIN: &str = env!("CARGO_BIN_EXE_flexarm");
+
+/// Runs `flexarm args` under a 4 GB address-space limit, killed after
+/// `limit`; `(status, stdout, stderr)`.
+fn bounded(args: &[&str], limit: Duration) -> (ExitStatus, String, String) {
+    let mut child = Command::new("sh")
+        .arg("-c")
+        .arg("ulimit -v 4000000; exec \"$0\" \"$@\"")
+        .arg(BIN)
+        .args(args)
+        .stdin(Stdio::null())
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .expect("run flexarm");
+    let (mut out, mut err) = (child.stdout.take().unwrap(), child.stderr.take().unwrap());
+    let reader = std::thread::spawn(move || {
+        let (mut o, mut e) = (String::new(), String::new());
+        let _ = out.read_to_string(&mut o);
+        let _ = err.read_to_string(&mut e);
+        (o, e)
+    });
+    let status = wait_until(&mut child, limit).unwrap_or_else(|| {
+        let _ = child.kill();
+        panic!("flexarm {args:?} took more than {limit:?}")
+    });
+    let (o, e) = reader.join().unwrap();
+    (status, o, e)
+}
+
+fn wait_until(child: &mut Child, limit: Duration) -> Option<ExitStatus> {
+    let t0 = Instant::now();
+    while t0.elapsed() < limit {
+        if let Some(s) = child.try_wait().unwrap() {
+            return Some(s);
+        }
+        std::thread::sleep(Duration::from_millis(10));
+    }
+    None
+}
+
+/// Every entry of `dir` (hidden ones too).
+fn entries(dir: &Path) -> Vec<String> {
+    match std::fs::read_dir(dir) {
+        Ok(r) => r.map(|e| e.unwrap().file_name().into_string().unwrap()).collect(),
+        Err(_) => Vec::new(),
+    }
+}
+
+/// The hostile scenario files that are valid: what each shows is
+/// documented here. Every other file of `tests/hostile` must be refused
+/// with status 2.
+const VALID_HOSTILE: [(&str, &str); 3] = [
+    ("empty-link.toml", "one link of every default value"),
+    ("escape-name.toml", "a name with escape sequences, shown escaped"),
+    ("long-name.toml", "a 200 000-character name"),
+];
+
+#[test]
+fn hostile_scenario_files() {
+    let dir = Path::new("tests/hostile");
+    let mut files: Vec<PathBuf> = std::fs::read_dir(dir)
+        .unwrap()
+        .map(|e| e.unwrap().path())
+        .filter(|p| p.extension().is_some_and(|x| x == "toml"))
+        .collect();
+    files.sort();
+    assert!(files.len() >= 30, "the corpus is there: {}", files.len());
+    let tmp = tempfile::tempdir().unwrap();
+    for f in &files {
+        let name = f.file_name().unwrap().to_str().unwrap();
+        let valid = VALID_HOSTILE.iter().any(|(n, _)| *n == name);
+        let path = f.to_str().unwrap();
+        let (status, out, err) = bounded(&["check", path], Duration::from_secs(20));
+        let code = status.code();
+        assert_eq!(code, Some(if valid { 0 } else { 2 }), "check {name}: {err}");
+        assert!(
+            !out.contains('\x1b') && !err.contains('\x1b'),
+            "{name}: raw escape shown"
+        );
+        if !valid {
+            assert!(
+                err.starts_with("flexarm: error: ") && err.contains(name),
+                "{name}: {err}"
+            );
+        }
+        let o = tmp.path().join(name);
+        let (status, _, err) = bounded(
+            &["run", "--config", path, "--out", o.to_str().unwrap()],
+            Duration::from_secs(60),
+        );
+        assert_eq!(
+            status.code(),
+            Some(if valid { 0 } else { 2 }),
+            "run {name}: {err}"
+        );
+        let left = entries(&o);
+        if valid {
+            assert!(
+                left.iter().all(|e| !e.starts_with(".flexarm")),
+                "{name}: {left:?}"
+            );
+        } else {
+            assert!(left.is_empty(), "run {name} left {left:?}");
+        }
+    }
+}
+
+/// `--set` strings a user (or a script gone wrong) passes: each is refused
+/// with status 2 and a message naming it, in bounded time.
+#[test]
+fn hostile_set_strings() {
+    let cases = [
+        "link.1.length=inf",
+        "link.1.length=-nan",
+        "link.1.length=1e-300",
+        "link.1.length=\"x\"",
+        "link.1.elements=99999999999999999999",
+        "link.1.elements=1.5",
+        "link.0.length=1",
+        "link.99.length=1",
+        "link=3",
+        "link.1=3",
+        "excitation.joint_velocities=[1,2",
+        "excitation.kind=",
+        "excitation.kind=\u{1b}[31m",
+        "simulation.duration=1e308",
+        "simulation.sample_interval=0",
+        "damping.ratio=-0.5",
+        "payload.mass=1e999",
+        "=1",
+        "no-equals-sign",
+        "a..b=1",
+        "model=\"nonlinear\u{7}\"",
+        "name=[[[[[[[[[[]]]]]]]]]]",
+    ];
+    for set in cases {
+        let (status, out, err) = bounded(&["check", "--set", set], Duration::from_secs(20));
+        assert_eq!(status.code(), Some(2), "--set {set:?}: {out}{err}");
+        assert!(err.starts_with("flexarm: error: "), "--set {set:?}: {err}");
+        assert!(
+            !err.contains('\x1b') && !err.contains('\u{7}'),
+            "raw control characters: {err:?}"
+        );
+        assert!(
+            !err.contains("expected a sequence") || set.starts_with("link"),
+            "{err}"
+        );
+    }
+    let (_, _, err) = bounded(
+        &["check", "--set", "link.1.elements=99999999999999999999"],
+        Duration::from_secs(20),
+    );
+    assert!(
+        err.contains("is not a TOML value") && !err.contains("invalid type: string"),
+        "{err}"
+    );
+    let (_, _, err) = bounded(
+        &["check", "--set", "link.1.length=1e-300"],
+        Duration::from_secs(20),
+    );
+    assert!(
+        err.contains("link[1].length = 1e-300") && err.contains("1e-3 to 1e3"),
+        "{err}"
+    );
+}
+
+/// Special files: unbounded, empty, a directory.
+#[test]
+fn special_files_as_scenarios() {
+    let t0 = Instant::now();
+    let (status, _, err) = bounded(&["check", "--config", "/dev/zero"], Duration::from_secs(20));
+    assert_eq!(status.code(), Some(2), "{err}");
+    assert!(err.contains("/dev/zero") && err.contains("16 MiB"), "{err}");
+    assert!(t0.elapsed() < Duration::from_secs(10));
+    let (status, out, _) = bounded(&["check", "/dev/null"], Duration::from_secs(20));
+    assert_eq!(status.code(), Some(0), "an empty file is every default: {out}");
+    let (status, _, err) = bounded(&["check", "/"], Duration::from_secs(20));
+    assert_eq!(status.code(), Some(2), "{err}");
+}
+
+fn spawn_run(dir: &Path, extra: &[&str]) -> Child {
+    Command::new(BIN)
+        .args(["run", "--out", dir.to_str().unwrap()])
+        .args(extra)
+        .stdin(Stdio::null())
+        .stdout(Stdio::null())
+        .stderr(Stdio::piped())
+        .spawn()
+        .unwrap()
+}
+
+/// Ctrl-C, SIGTERM or SIGHUP while a long run writes its files: the
+/// status says which, and no temporary file is left.
+#[test]
+fn an_interrupted_run_leaves_nothing() {
+    for (sig, code) in [("INT", 130), ("TERM", 143), ("HUP", 129)] {
+        let tmp = tempfile::tempdir().unwrap();
+        let dir = tmp.path().join("o");
+        let mut child = spawn_run(
+            &dir,
+            &["--set", "simulation.duration=300", "--format", "csv,json,npy"],
+        );
+        // Wait until it is writing (a temporary file is there), at most 60 s.
+        let t0 = Instant::now();
+        while !entries(&dir).iter().any(|e| e.ends_with(".tmp")) {
+            assert!(
+                t0.elapsed() < Duration::from_secs(60),
+                "no temporary file appeared"
+            );
+            assert!(child.try_wait().unwrap().is_none(), "finished before the signal");
+            std::thread::sleep(Duration::from_millis(20));
+        }
+        let kill = Command::new("kill")
+            .args([&format!("-{sig}"), &child.id().to_string()])
+            .status()
+            .unwrap();
+        assert!(kill.success());
+        let status = wait_until(&mut child, Duration::from_secs(20)).expect("ends after the signal");
+        assert_eq!(status.code(), Some(code), "SIG{sig}");
+        assert_eq!(entries(&dir), Vec::<String>::new(), "SIG{sig} left files");
+    }
+}
+
+/// A pid no process has (above any pid_max).
+const DEAD_PID: u32 = 4_294_967;
+
+/// What a run killed outright (SIGKILL) leaves, the next run removes; a
+/// lock of a dead process is taken over.
+#[test]
+fn stale_temporaries_and_locks_are_removed() {
+    let tmp = tempfile::tempdir().unwrap();
+    let dir = tmp.path();
+    std::fs::write(dir.join(format!(".flexarm-{DEAD_PID}-abcdef.tmp")), "partial").unwrap();
+    std::fs::write(dir.join(format!(".flexarm-{DEAD_PID}-ghijkl.png")), "partial").unwrap();
+    std::fs::write(dir.join(".flexarm.lock"), DEAD_PID.to_string()).unwrap();
+    std::fs::write(dir.join("mine.txt"), "not flexarm's").unwrap();
+    let o = flexarm(&[
+        "run",
+        "--out",
+        dir.to_str().unwrap(),
+        "--set",
+        "simulation.duration=0.1",
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let mut left = entries(dir);
+    left.sort();
+    assert_eq!(
+        left,
+        ["clamped-free.csv", "mine.txt", "pinned-free.csv", "summary.json"]
+    );
+}
+
+/// Two runs into one folder at once: the second is refused with status 2
+/// (the first holds the folder's lock), not silently replacing the first.
+#[test]
+fn a_folder_being_written_is_refused() {
+    let tmp = tempfile::tempdir().unwrap();
+    let dir = tmp.path();
+    // A live process holds the lock: this test.
+    std::fs::write(dir.join(".flexarm.lock"), std::process::id().to_string()).unwrap();
+    let o = flexarm(&[
+        "run",
+        "--out",
+        dir.to_str().unwrap(),
+        "--force",
+        "--set",
+        "simulation.duration=0.1",
+    ]);
+    assert_eq!(o.status.code(), Some(2));
+    let e = stderr(&o);
+    assert!(
+        e.contains("another flexarm") && e.contains(&std::process::id().to_string()),
+        "{e}"
+    );
+    assert_eq!(entries(dir), [".flexarm.lock"]);
+    // And for real: two at once, one wins.
+    std::fs::remove_file(dir.join(".flexarm.lock")).unwrap();
+    let args = ["--set", "simulation.duration=30", "--force"];
+    let (mut a, mut b) = (spawn_run(dir, &args), spawn_run(dir, &args));
+    let sa = wait_until(&mut a, Duration::from_secs(60)).unwrap();
+    let sb = wait_until(&mut b, Duration::from_secs(60)).unwrap();
+    let mut codes = [sa.code(), sb.code()];
+    codes.sort();
+    assert_eq!(codes, [Some(0), Some(2)], "one writes, the other is refused");
+}
+
+/// `| head` closes stdout early: the command ends quietly with status 0.
+#[test]
+fn a_closed_stdout_ends_quietly() {
+    for args in [
+        vec!["run", "--out", "-", "--bc", "pinned-free"],
+        vec!["statespace", "--bc", "clamped-free", "--json"],
+    ] {
+        let mut child = Command::new(BIN)
+            .args(&args)
+            .stdout(Stdio::piped())
+            .stderr(Stdio::piped())
+            .spawn()
+            .unwrap();
+        let mut first = [0u8; 1];
+        child.stdout.as_mut().unwrap().read_exact(&mut first).unwrap();
+        drop(child.stdout.take());
+        let status = wait_until(&mut child, Duration::from_secs(60)).unwrap();
+        let mut err = String::new();
+        child.stderr.take().unwrap().read_to_string(&mut err).unwrap();
+        assert_eq!(status.code(), Some(0), "{args:?}: {err}");
+        assert_eq!(err, "", "{args:?}");
+    }
+}
+
+/// A stderr that cannot be written is not a panic (status 101) or a failure.
+#[test]
+fn a_full_stderr_is_not_a_panic() {
+    let tmp = tempfile::tempdir().unwrap();
+    let full = std::fs::OpenOptions::new().write(true).open("/dev/full").unwrap();
+    let o = Command::new(BIN)
+        .args(["run", "--force", "--set", "simulation.duration=0.1", "--out"])
+        .arg(tmp.path())
+        .stderr(full)
+        .output()
+        .unwrap();
+    assert_eq!(o.status.code(), Some(0));
+    let full = std::fs::OpenOptions::new().write(true).open("/dev/full").unwrap();
+    let o = Command::new(BIN)
+        .args(["check", "--set", "link.1.length=-1"])
+        .stderr(full)
+        .output()
+        .unwrap();
+    assert_eq!(o.status.code(), Some(2), "the error still sets the status");
+}
+
+/// A sweep too large to hold is a usage error, at once, naming the limit.
+#[test]
+fn huge_sweeps_are_refused_before_allocating() {
+    let tmp = tempfile::tempdir().unwrap();
+    let out = tmp.path().join("s.csv");
+    for count in [
+        "1000000000000",
+        "18446744073709551615",
+        "340282366920938463463374607431768211455",
+    ] {
+        let vary = format!("payload.mass=0:1:{count}");
+        let (status, _, err) = bounded(
+            &["sweep", "--vary", &vary, "--out", out.to_str().unwrap()],
+            Duration::from_secs(10),
+        );
+        assert_eq!(status.code(), Some(2), "{err}");
+        assert!(err.contains("1000000"), "{err}");
+    }
+    // Two moderate counts whose product is too large.
+    let (status, _, err) = bounded(
+        &[
+            "sweep",
+            "--vary",
+            "payload.mass=0:1:1000",
+            "--vary",
+            "damping.ratio=0:0.1:10000",
+            "--out",
+            out.to_str().unwrap(),
+        ],
+        Duration::from_secs(10),
+    );
+    assert_eq!(status.code(), Some(2), "{err}");
+    assert!(!out.exists());
+}
+
+/// `sweep --force` onto a directory fails before computing any case.
+#[test]
+fn a_sweep_onto_a_directory_fails_at_once() {
+    let tmp = tempfile::tempdir().unwrap();
+    let t0 = Instant::now();
+    let (status, _, err) = bounded(
+        &[
+            "sweep",
+            "--vary",
+            "payload.mass=0:0.2:400",
+            "--force",
+            "--out",
+            tmp.path().to_str().unwrap(),
+        ],
+        Duration::from_secs(30),
+    );
+    assert_eq!(status.code(), Some(2), "{err}");
+    assert!(err.contains("is a directory"), "{err}");
+    assert!(t0.elapsed() < Duration::from_secs(5), "{:?}", t0.elapsed());
+}
+
+/// `--format csv,csv` writes each file once.
+#[test]
+fn a_repeated_format_writes_once() {
+    let tmp = tempfile::tempdir().unwrap();
+    let o = flexarm(&[
+        "run",
+        "--out",
+        tmp.path().to_str().unwrap(),
+        "--format",
+        "csv,csv,json,csv",
+        "--set",
+        "simulation.duration=0.1",
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert_eq!(stderr(&o).lines().filter(|l| l.starts_with("wrote ")).count(), 5);
+}
+
+/// `check` takes the file as `FILE` or as `--config FILE`, not both.
+#[test]
+fn check_takes_config_like_every_command() {
+    let a = flexarm(&["check", "configs/single-link.toml"]);
+    let b = flexarm(&["check", "--config", "configs/single-link.toml"]);
+    assert!(a.status.success() && b.status.success());
+    assert_eq!(a.stdout, b.stdout);
+    let both = flexarm(&[
+        "check",
+        "configs/default.toml",
+        "--config",
+        "configs/single-link.toml",
+    ]);
+    assert_eq!(both.status.code(), Some(2));
+}
+
+/// What users read is words, not Rust debug text.
+#[test]
+fn messages_are_in_words() {
+    let o = flexarm(&["check"]);
+    let out = String::from_utf8_lossy(&o.stdout);
+    assert!(out.contains("excitation: tip deflection 0.02 m"), "{out}");
+    assert!(!out.contains("TipDeflection") && !out.contains('{'), "{out}");
+    let o = flexarm(&["check", "configs/nonlinear-move.toml"]);
+    let out = String::from_utf8_lossy(&o.stdout);
+    assert!(out.contains("(cycloidal)") && !out.contains("Cycloidal"), "{out}");
+}
