@@ -215,7 +215,10 @@ fn an_interrupted_run_leaves_nothing() {
         );
         // Wait until it is writing (a temporary file is there), at most 60 s.
         let t0 = Instant::now();
-        while !entries(&dir).iter().any(|e| e.ends_with(".tmp")) {
+        while !entries(&dir)
+            .iter()
+            .any(|e| Path::new(e).extension().is_some_and(|x| x == "tmp"))
+        {
             assert!(
                 t0.elapsed() < Duration::from_secs(60),
                 "no temporary file appeared"
