@@ -42,7 +42,12 @@ fn python_with_numpy_and_pandas() -> bool {
             std::env::var("FLEXARM_REQUIRE_PYTHON").as_deref() != Ok("1"),
             "FLEXARM_REQUIRE_PYTHON=1 but python3 cannot import numpy and pandas"
         );
-        eprintln!("skipped: python3 with numpy and pandas is not available (set FLEXARM_REQUIRE_PYTHON=1 to fail instead)");
+        // Written past the test harness's capture, so that the skip shows.
+        use std::io::Write as _;
+        let _ = writeln!(
+            std::io::stderr(),
+            "skipped: python3 with numpy and pandas is not available (set FLEXARM_REQUIRE_PYTHON=1 to fail instead)"
+        );
     }
     ok
 }

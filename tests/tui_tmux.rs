@@ -23,7 +23,12 @@ fn tmux_available() -> bool {
             std::env::var("FLEXARM_REQUIRE_TMUX").as_deref() != Ok("1"),
             "FLEXARM_REQUIRE_TMUX=1 but tmux is not installed"
         );
-        eprintln!("skipped: tmux is not installed (set FLEXARM_REQUIRE_TMUX=1 to fail instead)");
+        // Written past the test harness's capture, so that the skip shows.
+        use std::io::Write as _;
+        let _ = writeln!(
+            std::io::stderr(),
+            "skipped: tmux is not installed (set FLEXARM_REQUIRE_TMUX=1 to fail instead)"
+        );
     }
     ok
 }
