@@ -15,9 +15,14 @@ const BIN: &str = env!("CARGO_BIN_EXE_flexarm");
 /// Runs `flexarm args` under a 4 GB address-space limit, killed after
 /// `limit`; `(status, stdout, stderr)`.
 fn bounded(args: &[&str], limit: Duration) -> (ExitStatus, String, String) {
+    bounded_in(args, limit, 4_000_000)
+}
+
+/// As [`bounded`] with an address-space limit of `kb` kB.
+fn bounded_in(args: &[&str], limit: Duration, kb: u64) -> (ExitStatus, String, String) {
     let mut child = Command::new("sh")
         .arg("-c")
-        .arg("ulimit -v 4000000; exec \"$0\" \"$@\"")
+        .arg(format!("ulimit -v {kb}; exec \"$0\" \"$@\""))
         .arg(BIN)
         .args(args)
         .stdin(Stdio::null())
@@ -444,4 +449,32 @@ fn messages_are_in_words() {
     let o = flexarm(&["check", "configs/nonlinear-move.toml"]);
     let out = String::from_utf8_lossy(&o.stdout);
     assert!(out.contains("(cycloidal)") && !out.contains("Cycloidal"), "{out}");
+}
+
+/// A long run's memory does not grow with its duration: 1e6 samples of
+/// both conditions in a 700 MB address space, where the two responses
+/// alone would take 510 MB, before any copy for writing. The files are
+/// complete.
+#[test]
+fn a_long_run_streams_in_bounded_memory() {
+    let tmp = tempfile::tempdir().unwrap();
+    let out = tmp.path().join("long");
+    let (status, _, err) = bounded_in(
+        &[
+            "run",
+            "--set",
+            "simulation.duration=1000",
+            "--format",
+            "npy",
+            "--out",
+            out.to_str().unwrap(),
+        ],
+        Duration::from_secs(300),
+        700_000,
+    );
+    assert_eq!(status.code(), Some(0), "{err}");
+    for bc in ["pinned-free", "clamped-free"] {
+        let npy = std::fs::metadata(out.join(format!("{bc}.npy"))).unwrap().len();
+        assert!(npy >= 1_000_001 * 32 * 8, "{npy} bytes");
+    }
 }

@@ -43,10 +43,9 @@ fn python_with_numpy_and_pandas() -> bool {
             "FLEXARM_REQUIRE_PYTHON=1 but python3 cannot import numpy and pandas"
         );
         // Written past the test harness's capture, so that the skip shows.
-        use std::io::Write as _;
-        let _ = writeln!(
-            std::io::stderr(),
-            "skipped: python3 with numpy and pandas is not available (set FLEXARM_REQUIRE_PYTHON=1 to fail instead)"
+        let _ = std::io::Write::write_all(
+            &mut std::io::stderr(),
+            b"skipped: python3 with numpy and pandas is not available (set FLEXARM_REQUIRE_PYTHON=1 to fail instead)\n",
         );
     }
     ok

@@ -24,10 +24,9 @@ fn tmux_available() -> bool {
             "FLEXARM_REQUIRE_TMUX=1 but tmux is not installed"
         );
         // Written past the test harness's capture, so that the skip shows.
-        use std::io::Write as _;
-        let _ = writeln!(
-            std::io::stderr(),
-            "skipped: tmux is not installed (set FLEXARM_REQUIRE_TMUX=1 to fail instead)"
+        let _ = std::io::Write::write_all(
+            &mut std::io::stderr(),
+            b"skipped: tmux is not installed (set FLEXARM_REQUIRE_TMUX=1 to fail instead)\n",
         );
     }
     ok

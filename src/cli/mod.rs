@@ -11,7 +11,7 @@ use std::process::ExitCode;
 use clap::{Args, Parser, Subcommand, ValueEnum};
 use serde::Serialize;
 
-use crate::analysis::{summarize, JointSummary};
+use crate::analysis::JointSummary;
 use crate::config::{ConfigError, Scenario};
 use crate::error::ModelError;
 use crate::export::{self, Batch, ExportError};
@@ -387,8 +387,31 @@ and no --plots or other --format"
                             .into(),
                     ));
                 }
-                let solved = study::solve(&s, &bcs)?;
-                return stdout_write(|w| export::write_csv(&solved[0].response, w));
+                // Streamed: rows go out as they are computed.
+                let mut engine = crate::engine::build(&s, bcs[0])?;
+                let total = s.samples();
+                let mut failure = None;
+                let written = stdout_write(|w| {
+                    let mut csv = export::stream::CsvStream::new(w, &engine.new_response(0))?;
+                    let mut done = 0;
+                    while done < total {
+                        match engine.run(STREAM_CHUNK.min(total - done)) {
+                            Ok(chunk) => {
+                                csv.push(&chunk)?;
+                                done += chunk.len();
+                            }
+                            Err(e) => {
+                                failure = Some(e);
+                                break;
+                            }
+                        }
+                    }
+                    csv.finish().map(drop)
+                });
+                return match failure {
+                    Some(e) => Err(e.into()),
+                    None => written,
+                };
             }
             let files = run_to_dir(&s, &bc.list(), &out, &format, &plots, force)?;
             for f in files {
@@ -571,7 +594,6 @@ fn run_to_dir(
             )));
         }
     }
-    let solved = study::solve(s, bcs)?;
     let mut summary = RunSummary {
         scenario: s.name.clone(),
         duration_s: s.duration,
@@ -579,34 +601,37 @@ fn run_to_dir(
         pinned_free: None,
         clamped_free: None,
     };
+    // Both conditions at once, each streaming its files as it computes.
+    let engines = crate::study::engines(s, bcs)?;
+    let streamed: Vec<Streamed> = std::thread::scope(|scope| {
+        let handles: Vec<_> = engines
+            .into_iter()
+            .map(|e| scope.spawn(move || stream_condition(e, s, dir, formats)))
+            .collect();
+        handles
+            .into_iter()
+            .map(|h| h.join().expect("condition thread"))
+            .collect::<Result<_, AppError>>()
+    })?;
     let mut batch = Batch::new();
-    for sv in &solved {
-        let r = &sv.response;
-        for f in formats {
-            match f {
-                DataFormat::Csv => {
-                    batch.stage(&dir.join(format!("{}.csv", sv.bc)), |w| export::write_csv(r, w))?;
-                }
-                DataFormat::Json => batch.stage(&dir.join(format!("{}.json", sv.bc)), |w| {
-                    export::write_response_json(r, w)
-                })?,
-                DataFormat::Npy => {
-                    batch.stage(&dir.join(format!("{}.npy", sv.bc)), |w| export::write_npy(r, w))?;
-                }
-            }
+    let mut traces = Vec::new();
+    for c in streamed {
+        for (tmp, target) in c.files {
+            batch.stage_written(tmp, &target);
         }
         let bs = BcSummary {
-            modes: sv.modes.clone(),
-            joints: summarize(r, s.sample_interval),
+            modes: c.traces.modes.clone(),
+            joints: c.joints,
         };
-        match sv.bc {
+        match c.traces.bc {
             BoundaryCondition::PinnedFree => summary.pinned_free = Some(bs),
             BoundaryCondition::ClampedFree => summary.clamped_free = Some(bs),
         }
+        traces.push(c.traces);
     }
     batch.stage(&dir.join("summary.json"), |w| export::write_json(&summary, w))?;
     if !plots.is_empty() {
-        for (stem, fig) in study::figures(s, &solved) {
+        for (stem, fig) in study::figures(s, &traces) {
             for p in plots {
                 let format = crate::export::plots::Format::from(*p);
                 let target = dir.join(format!("{stem}.{}", format.ext()));
@@ -622,6 +647,108 @@ fn run_to_dir(
         }
     }
     Ok(batch.commit()?)
+}
+
+/// Samples computed and written at a time by a streamed run.
+const STREAM_CHUNK: usize = 16_384;
+
+/// One condition of a streamed run: its staged files, summary and traces.
+struct Streamed {
+    files: Vec<(tempfile::TempPath, PathBuf)>,
+    joints: Vec<JointSummary>,
+    traces: study::Traces,
+}
+
+/// Runs `engine` over the scenario, writing each chunk to the files of
+/// `formats` as it comes: memory stays bounded whatever the duration.
+fn stream_condition(
+    mut engine: Box<dyn crate::engine::Engine>,
+    s: &Scenario,
+    dir: &Path,
+    formats: &[DataFormat],
+) -> Result<Streamed, AppError> {
+    use crate::export::stream::{CsvStream, JsonStream, NpyStream, Staging};
+    let bc = engine.bc();
+    let total = s.samples();
+    let like = engine.new_response(0);
+    let target = |ext: &str| dir.join(format!("{bc}.{ext}"));
+    let io = |path: &Path| {
+        let path = path.to_path_buf();
+        move |e: std::io::Error| {
+            AppError::Export(crate::export::ExportError {
+                path: path.clone(),
+                message: e.to_string(),
+            })
+        }
+    };
+    let (mut csv, mut npy, mut json) = (None, None, None);
+    for f in formats {
+        match f {
+            DataFormat::Csv => {
+                let t = target("csv");
+                csv = Some(CsvStream::new(Staging::new(&t)?, &like).map_err(io(&t))?);
+            }
+            DataFormat::Npy => {
+                let t = target("npy");
+                let staging = Staging::new(&t)?;
+                let w = NpyStream::new(staging.shared().map_err(io(&t))?, &like, total).map_err(io(&t))?;
+                npy = Some((staging, w));
+            }
+            DataFormat::Json => {
+                let t = target("json");
+                json = Some((Staging::new(&t)?, JsonStream::new(dir, &like).map_err(io(&t))?));
+            }
+        }
+    }
+    let mut summary = crate::analysis::Summarizer::new(engine.joints(), total, s.sample_interval);
+    let mut traces = study::Traces::new(engine.as_ref(), total);
+    let mut done = 0;
+    while done < total {
+        let chunk = engine.run(STREAM_CHUNK.min(total - done))?;
+        if let Some(w) = &mut csv {
+            w.push(&chunk).map_err(io(&target("csv")))?;
+        }
+        if let Some((_, w)) = &mut npy {
+            w.push(&chunk).map_err(io(&target("npy")))?;
+        }
+        if let Some((_, w)) = &mut json {
+            w.push(&chunk).map_err(io(&target("json")))?;
+        }
+        summary.push(&chunk);
+        traces.push(&chunk, done);
+        done += chunk.len();
+    }
+    traces.set_spectrum(summary.y_spectrum(0));
+    // Closed in the order of `formats`, as the files are listed.
+    let (mut csv, mut npy, mut json) = (csv.map(CsvStream::finish), npy, json);
+    let npy_bytes = (total * (like.columns.len() + 2) * 8) as u64;
+    let mut files = Vec::new();
+    for f in formats {
+        match f {
+            DataFormat::Csv => {
+                if let Some(w) = csv.take() {
+                    files.push(w.map_err(io(&target("csv")))?.close()?);
+                }
+            }
+            DataFormat::Npy => {
+                if let Some((staging, w)) = npy.take() {
+                    w.finish().map_err(io(&target("npy")))?;
+                    files.push(staging.close_sized(npy_bytes)?);
+                }
+            }
+            DataFormat::Json => {
+                if let Some((mut staging, w)) = json.take() {
+                    w.finish(&mut staging).map_err(io(&target("json")))?;
+                    files.push(staging.close()?);
+                }
+            }
+        }
+    }
+    Ok(Streamed {
+        files,
+        joints: summary.finish(),
+        traces,
+    })
 }
 
 fn print_modes(s: &Scenario, m: &BothModes) -> Result<(), AppError> {

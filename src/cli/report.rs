@@ -199,13 +199,21 @@ pub fn write(s: &Scenario, dir: &Path, force: bool) -> Result<Vec<PathBuf>, AppE
     let _ = writeln!(w, "## Figures\n");
     let mut batch = Batch::new();
     let mut figs: Vec<(String, String)> = Vec::new();
-    for (stem, fig) in study::figures(s, &base) {
+    let traces: Vec<_> = base
+        .iter()
+        .map(|sv| study::Traces::of(sv, s.sample_interval))
+        .collect();
+    for (stem, fig) in study::figures(s, &traces) {
         figs.push((format!("{stem}.png"), fig.title.clone()));
         let path = dir.join(format!("{stem}.png"));
         let tmp = crate::export::plots::render_staged(&fig, &path, Format::Png).map_err(AppError::Io)?;
         batch.stage_written(tmp, &path);
     }
-    for (stem, fig) in study::figures(&paper, &paper_solved) {
+    let traces: Vec<_> = paper_solved
+        .iter()
+        .map(|sv| study::Traces::of(sv, paper.sample_interval))
+        .collect();
+    for (stem, fig) in study::figures(&paper, &traces) {
         let name = format!("paper-{stem}.png");
         figs.push((name.clone(), format!("{} (the paper's tables)", fig.title)));
         let path = dir.join(&name);

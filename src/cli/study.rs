@@ -8,23 +8,95 @@ use crate::sim::{Derivative, Quantity, Response};
 pub use crate::study::{solve, solve_with, Solved};
 use crate::{signal, study};
 
+/// Points kept per curve of a figure (at most, about).
+pub const FIGURE_POINTS: usize = 4000;
+
+/// What the figures need of one solved condition, gathered as the run is
+/// computed: every `stride`-th sample of each joint's `y` (position,
+/// velocity, acceleration) and the spectrum of joint 1's `y`.
+pub struct Traces {
+    /// The condition.
+    pub bc: BoundaryCondition,
+    /// Its modes.
+    pub modes: Vec<crate::modal::Mode>,
+    /// Its first flexible mode shapes (empty for a model without them).
+    pub shapes: Vec<crate::engine::ModeShape>,
+    /// Whether lengths are in m.
+    pub si_units: bool,
+    stride: usize,
+    t: Vec<f64>,
+    /// Per joint: `y`, `y'`, `y''` at the kept samples.
+    y: Vec<[Vec<f64>; 3]>,
+    spectrum: Option<signal::Spectrum>,
+}
+
+impl Traces {
+    /// Empty traces of a run of `samples` samples of `engine`.
+    pub fn new(engine: &dyn crate::engine::Engine, samples: usize) -> Traces {
+        Traces {
+            bc: engine.bc(),
+            modes: engine.modes().to_vec(),
+            shapes: engine.mode_shapes().to_vec(),
+            si_units: engine.si_units(),
+            stride: (samples / FIGURE_POINTS).max(1),
+            t: Vec::new(),
+            y: (0..engine.joints()).map(|_| Default::default()).collect(),
+            spectrum: None,
+        }
+    }
+
+    /// Takes the samples of `r`, the first of which is sample `first` of the run.
+    pub fn push(&mut self, r: &Response, first: usize) {
+        let skip = (self.stride - first % self.stride) % self.stride;
+        self.t.extend(r.time.iter().skip(skip).step_by(self.stride));
+        for (j, y) in self.y.iter_mut().enumerate() {
+            for (d, kept) in Derivative::ALL.iter().zip(y.iter_mut()) {
+                let x = r.signal(j, Quantity::AbsoluteDisplacement, *d);
+                kept.extend(x.iter().skip(skip).step_by(self.stride));
+            }
+        }
+    }
+
+    /// The spectrum of joint 1's `y` over the run.
+    pub fn set_spectrum(&mut self, spectrum: Option<signal::Spectrum>) {
+        self.spectrum = spectrum;
+    }
+
+    /// The traces of a whole solved run sampled every `dt` seconds.
+    pub fn of(sv: &Solved, dt: f64) -> Traces {
+        let r = &sv.response;
+        let mut t = Traces {
+            bc: sv.bc,
+            modes: sv.modes.clone(),
+            shapes: sv.shapes.clone(),
+            si_units: sv.si_units,
+            stride: (r.len() / FIGURE_POINTS).max(1),
+            t: Vec::new(),
+            y: (0..r.joints()).map(|_| Default::default()).collect(),
+            spectrum: None,
+        };
+        t.push(r, 0);
+        let y1 = r.signal(0, Quantity::AbsoluteDisplacement, Derivative::Position);
+        t.set_spectrum(signal::amplitude_spectrum(y1, dt).ok());
+        t
+    }
+
+    fn series(&self, joint: usize, d: Derivative, scale: f64) -> Vec<(f64, f64)> {
+        self.t
+            .iter()
+            .zip(&self.y[joint][d as usize])
+            .map(|(t, v)| (*t, v * scale))
+            .collect()
+    }
+}
+
 /// Display unit of a displacement: (label, scale from the model's unit).
-fn unit(solved: &[Solved]) -> (&'static str, f64) {
-    if solved.iter().all(|sv| sv.si_units) {
+fn unit(traces: &[Traces]) -> (&'static str, f64) {
+    if traces.iter().all(|sv| sv.si_units) {
         ("mm", 1e3)
     } else {
         ("paper units", 1.0)
     }
-}
-
-fn series(r: &Response, joint: usize, d: Derivative, scale: f64, stride: usize) -> Vec<(f64, f64)> {
-    let x = r.signal(joint, Quantity::AbsoluteDisplacement, d);
-    r.time
-        .iter()
-        .zip(x)
-        .step_by(stride)
-        .map(|(t, v)| (*t, v * scale))
-        .collect()
 }
 
 fn dashed(bc: BoundaryCondition) -> bool {
@@ -33,10 +105,8 @@ fn dashed(bc: BoundaryCondition) -> bool {
 
 /// The paper's Figs. 4-8 for the solved conditions, plus mode shapes and
 /// convergence for the finite element model: `(file stem, figure)`.
-pub fn figures(s: &Scenario, solved: &[Solved]) -> Vec<(String, Figure)> {
+pub fn figures(s: &Scenario, solved: &[Traces]) -> Vec<(String, Figure)> {
     let (u, scale) = unit(solved);
-    let n = solved.first().map_or(0, |x| x.response.len());
-    let stride = (n / 4000).max(1);
     let mut out = Vec::new();
 
     let mut f4 = Figure::new(
@@ -45,10 +115,10 @@ pub fn figures(s: &Scenario, solved: &[Solved]) -> Vec<(String, Figure)> {
         &format!("tip displacement y [{u}]"),
     );
     for sv in solved {
-        for j in 0..sv.response.joints() {
+        for j in 0..sv.y.len() {
             f4.series.push(Series {
                 label: format!("joint {} {}", j + 1, sv.bc),
-                points: series(&sv.response, j, Derivative::Position, scale, stride),
+                points: sv.series(j, Derivative::Position, scale),
                 color: j,
                 dashed: dashed(sv.bc),
             });
@@ -74,7 +144,7 @@ pub fn figures(s: &Scenario, solved: &[Solved]) -> Vec<(String, Figure)> {
         for sv in solved {
             f.series.push(Series {
                 label: sv.bc.to_string(),
-                points: series(&sv.response, 0, d, scale, stride),
+                points: sv.series(0, d, scale),
                 color: usize::from(dashed(sv.bc)),
                 dashed: dashed(sv.bc),
             });
@@ -88,20 +158,10 @@ pub fn figures(s: &Scenario, solved: &[Solved]) -> Vec<(String, Figure)> {
         &format!("dy1/dt [{u}/s]"),
     );
     for sv in solved {
-        let x = sv
-            .response
-            .signal(0, Quantity::AbsoluteDisplacement, Derivative::Position);
-        let v = sv
-            .response
-            .signal(0, Quantity::AbsoluteDisplacement, Derivative::Velocity);
+        let (x, v) = (&sv.y[0][0], &sv.y[0][1]);
         f7.series.push(Series {
             label: sv.bc.to_string(),
-            points: x
-                .iter()
-                .zip(v)
-                .step_by(stride)
-                .map(|(a, b)| (a * scale, b * scale))
-                .collect(),
+            points: x.iter().zip(v).map(|(a, b)| (a * scale, b * scale)).collect(),
             color: usize::from(dashed(sv.bc)),
             dashed: dashed(sv.bc),
         });
@@ -114,10 +174,7 @@ pub fn figures(s: &Scenario, solved: &[Solved]) -> Vec<(String, Figure)> {
         &format!("amplitude of y1 [{u}]"),
     );
     for sv in solved {
-        let x = sv
-            .response
-            .signal(0, Quantity::AbsoluteDisplacement, Derivative::Position);
-        if let Ok(spec) = signal::amplitude_spectrum(x, s.sample_interval) {
+        if let Some(spec) = &sv.spectrum {
             let f_max = signal::display_band_hz(
                 solved.iter().map(|sv| &sv.modes[..]),
                 spec.resolution_hz,

@@ -32,6 +32,7 @@ fn err(path: &Path, e: impl std::fmt::Display) -> ExportError {
 }
 
 pub mod plots;
+pub mod stream;
 
 /// A CSV error as the I/O error it wraps (so that a closed pipe stays a
 /// `BrokenPipe`), or as an `Other` error.

@@ -1,0 +1,205 @@
+//! Writers fed a response chunk by chunk, so that a run's files are written
+//! as it is computed and memory does not grow with its duration. Each
+//! writes the same bytes as its whole-response counterpart in
+//! [`super`] (`write_csv`, `write_response_json`, `write_npy`).
+
+use std::fs::File;
+use std::io::{BufWriter, Seek, Write};
+use std::path::{Path, PathBuf};
+
+use super::{csv_header, csv_io, err, json_io, temp_in, ExportError};
+use crate::sim::Response;
+
+/// A file of a batch being written: a temporary file beside its target,
+/// renamed only when the whole batch commits (see [`super::Batch`]).
+pub struct Staging {
+    file: BufWriter<File>,
+    tmp: tempfile::TempPath,
+    target: PathBuf,
+}
+
+impl Staging {
+    /// A new temporary file beside `target`.
+    pub fn new(target: &Path) -> Result<Staging, ExportError> {
+        let dir = target
+            .parent()
+            .filter(|p| !p.as_os_str().is_empty())
+            .unwrap_or(Path::new("."));
+        let (file, tmp) = temp_in(dir, ".tmp").map_err(|e| err(target, e))?.into_parts();
+        Ok(Staging {
+            file: BufWriter::with_capacity(1 << 16, file),
+            tmp,
+            target: target.to_path_buf(),
+        })
+    }
+
+    /// A second handle on the same file, for a writer that consumes its
+    /// output (the NPY writer); what it writes is checked by [`Staging::close_sized`].
+    pub fn shared(&self) -> std::io::Result<BufWriter<File>> {
+        Ok(BufWriter::with_capacity(
+            1 << 16,
+            self.file.get_ref().try_clone()?,
+        ))
+    }
+
+    /// As [`Staging::close`], after checking that the file holds at least
+    /// `bytes` bytes (a writer that flushed on drop could not report).
+    pub fn close_sized(self, bytes: u64) -> Result<(tempfile::TempPath, PathBuf), ExportError> {
+        let (tmp, target) = self.close()?;
+        let len = std::fs::metadata(&tmp).map_err(|e| err(&target, e))?.len();
+        if len < bytes {
+            return Err(err(
+                &target,
+                format!("short write: {len} of at least {bytes} bytes"),
+            ));
+        }
+        Ok((tmp, target))
+    }
+
+    /// Flushed and synced: `(temporary path, target)` for
+    /// [`super::Batch::stage_written`].
+    pub fn close(mut self) -> Result<(tempfile::TempPath, PathBuf), ExportError> {
+        self.file.flush().map_err(|e| err(&self.target, e))?;
+        self.file.get_ref().sync_all().map_err(|e| err(&self.target, e))?;
+        Ok((self.tmp, self.target))
+    }
+}
+
+impl Write for Staging {
+    fn write(&mut self, buf: &[u8]) -> std::io::Result<usize> {
+        self.file.write(buf)
+    }
+    fn flush(&mut self) -> std::io::Result<()> {
+        self.file.flush()
+    }
+}
+
+/// CSV rows as the chunks come, the header first.
+pub struct CsvStream<W: Write> {
+    w: csv::Writer<W>,
+    row: Vec<f64>,
+}
+
+impl<W: Write> CsvStream<W> {
+    /// Writes the header of responses shaped like `like`.
+    pub fn new(out: W, like: &Response) -> std::io::Result<Self> {
+        let mut w = csv::Writer::from_writer(out);
+        w.write_record(csv_header(like)).map_err(csv_io)?;
+        Ok(CsvStream { w, row: Vec::new() })
+    }
+
+    /// Appends the rows of `r`.
+    pub fn push(&mut self, r: &Response) -> std::io::Result<()> {
+        for k in 0..r.len() {
+            self.row.clear();
+            self.row.push(r.time[k]);
+            self.row.extend(r.columns.iter().map(|c| c[k]));
+            self.row.push(r.energy[k]);
+            self.w.serialize(&self.row).map_err(csv_io)?;
+        }
+        Ok(())
+    }
+
+    /// The writer, flushed.
+    pub fn finish(self) -> std::io::Result<W> {
+        self.w.into_inner().map_err(csv::IntoInnerError::into_error)
+    }
+}
+
+/// An NPY array of a known number of samples, rows as the chunks come.
+pub struct NpyStream<W: Write> {
+    w: npyz::NpyWriter<f64, W>,
+}
+
+impl<W: Write> NpyStream<W> {
+    /// The header of `samples` rows of the columns of `like`.
+    pub fn new(out: W, like: &Response, samples: usize) -> std::io::Result<Self> {
+        use npyz::WriterBuilder;
+        let cols = like.columns.len() + 2;
+        let w = npyz::WriteOptions::new()
+            .default_dtype()
+            .shape(&[samples as u64, cols as u64])
+            .writer(out)
+            .begin_nd()?;
+        Ok(NpyStream { w })
+    }
+
+    /// Appends the rows of `r`.
+    pub fn push(&mut self, r: &Response) -> std::io::Result<()> {
+        for k in 0..r.len() {
+            self.w.push(&r.time[k])?;
+            for c in &r.columns {
+                self.w.push(&c[k])?;
+            }
+            self.w.push(&r.energy[k])?;
+        }
+        Ok(())
+    }
+
+    /// Checks the row count and ends the array.
+    pub fn finish(self) -> std::io::Result<()> {
+        self.w.finish()
+    }
+}
+
+/// `{"t": [...], "theta1": [...], ..., "energy": [...]}` of a run too long
+/// to hold: each column goes to its own anonymous temporary file beside
+/// the target (nothing of it is visible, or left, in the folder), and the
+/// document is put together at the end.
+pub struct JsonStream {
+    names: Vec<String>,
+    columns: Vec<BufWriter<File>>,
+    empty: bool,
+}
+
+impl JsonStream {
+    /// Column files for responses shaped like `like`, in `dir`.
+    pub fn new(dir: &Path, like: &Response) -> std::io::Result<Self> {
+        let mut names = vec!["t".to_string()];
+        names.extend(like.names.iter().cloned());
+        names.push("energy".into());
+        let columns = names
+            .iter()
+            .map(|_| tempfile::tempfile_in(dir).map(|f| BufWriter::with_capacity(1 << 15, f)))
+            .collect::<std::io::Result<_>>()?;
+        Ok(JsonStream {
+            names,
+            columns,
+            empty: true,
+        })
+    }
+
+    /// Appends the samples of `r`.
+    pub fn push(&mut self, r: &Response) -> std::io::Result<()> {
+        let sources = std::iter::once(&r.time)
+            .chain(&r.columns)
+            .chain(std::iter::once(&r.energy));
+        for (out, values) in self.columns.iter_mut().zip(sources) {
+            for (i, v) in values.iter().enumerate() {
+                out.write_all(if self.empty && i == 0 { b"[" } else { b"," })?;
+                serde_json::to_writer(&mut *out, v).map_err(json_io)?;
+            }
+        }
+        if !r.is_empty() {
+            self.empty = false;
+        }
+        Ok(())
+    }
+
+    /// The document, into `out`.
+    pub fn finish(self, out: &mut impl Write) -> std::io::Result<()> {
+        out.write_all(b"{")?;
+        for (i, (name, column)) in self.names.iter().zip(self.columns).enumerate() {
+            if i > 0 {
+                out.write_all(b",")?;
+            }
+            serde_json::to_writer(&mut *out, name).map_err(json_io)?;
+            out.write_all(b":")?;
+            let mut file = column.into_inner().map_err(std::io::IntoInnerError::into_error)?;
+            file.rewind()?;
+            std::io::copy(&mut file, out)?;
+            out.write_all(if self.empty { b"[]" } else { b"]" })?;
+        }
+        out.write_all(b"}\n")
+    }
+}
