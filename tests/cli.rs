@@ -413,3 +413,62 @@ fn csv_headers_follow_the_schema() {
         assert_eq!(csv.lines().next().unwrap(), expected.join(","), "{args:?}");
     }
 }
+
+/// `sweep --shard I/4` in four separate processes and `sweep merge` give
+/// the file of the unsharded sweep, byte for byte; a missing or repeated
+/// shard is refused.
+#[test]
+fn sharded_sweep_merges_to_the_whole_sweep() {
+    let d = tempfile::tempdir().unwrap();
+    let p = |n: &str| d.path().join(n).to_str().unwrap().to_string();
+    let vary = [
+        "--vary",
+        "payload.mass=0:0.2:9",
+        "--vary",
+        "damping.ratio=0.005:0.05:5",
+        "--set",
+        "simulation.duration=0.5",
+        "-q",
+    ];
+    let whole = p("all.csv");
+    let o = flexarm(&[&["sweep", "--out", whole.as_str()][..], &vary[..]].concat());
+    assert!(o.status.success(), "{}", stderr(&o));
+    let shards: Vec<String> = (1..=4).map(|i| p(&format!("shard-{i}.csv"))).collect();
+    let children: Vec<_> = shards
+        .iter()
+        .enumerate()
+        .map(|(i, s)| {
+            std::process::Command::new(env!("CARGO_BIN_EXE_flexarm"))
+                .args(["sweep", "--shard", &format!("{}/4", i + 1), "--out", s])
+                .args(vary)
+                .spawn()
+                .unwrap()
+        })
+        .collect();
+    for mut c in children {
+        assert!(c.wait().unwrap().success());
+    }
+    let merged = p("merged.csv");
+    let mut args = vec!["sweep", "merge", "--out", merged.as_str()];
+    args.extend(shards.iter().rev().map(String::as_str));
+    let o = flexarm(&args);
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert_eq!(std::fs::read(&whole).unwrap(), std::fs::read(&merged).unwrap());
+    let partial = flexarm(&["sweep", "merge", "--out", &p("x.csv"), &shards[0], &shards[2]]);
+    assert_eq!(partial.status.code(), Some(2));
+    assert!(stderr(&partial).contains("missing"), "{}", stderr(&partial));
+    let twice = flexarm(&[
+        "sweep",
+        "merge",
+        "--out",
+        &p("x.csv"),
+        &shards[0],
+        &shards[0],
+        &shards[1],
+        &shards[2],
+        &shards[3],
+    ]);
+    assert_eq!(twice.status.code(), Some(2));
+    let not_shard = flexarm(&["sweep", "merge", "--out", &p("x.csv"), &whole]);
+    assert_eq!(not_shard.status.code(), Some(2));
+}

@@ -118,21 +118,29 @@ Each case: modes of both conditions and a run of simulation.duration (use --set 
 Columns: the varied keys, f1..f3 of each condition (Hz, flexible modes), and per joint the peak |y| (m)\n\
 and the decay rate of y (1/s) for each condition, then `error` (empty when the case ran)."
     )]
+    #[command(subcommand_negates_reqs = true, args_conflicts_with_subcommands = true)]
     Sweep {
+        #[command(subcommand)]
+        action: Option<SweepAction>,
         #[command(flatten)]
         scenario: ScenarioArgs,
         /// KEY=START:STOP:COUNT, COUNT values evenly spaced from START to STOP (repeatable).
         #[arg(long, value_name = "KEY=START:STOP:COUNT", required = true)]
         vary: Vec<String>,
         /// Output CSV file.
-        #[arg(long, value_name = "FILE.csv")]
-        out: PathBuf,
+        #[arg(long, value_name = "FILE.csv", required = true)]
+        out: Option<PathBuf>,
         /// Overwrite an existing output file.
         #[arg(long)]
         force: bool,
         /// No progress output.
         #[arg(long, short)]
         quiet: bool,
+        /// Only the I-th of N disjoint slices of the cases (1-based), with a
+        /// leading `case` column, for one task of a batch-scheduler job
+        /// array; `flexarm sweep merge` joins the slices.
+        #[arg(long, value_name = "I/N")]
+        shard: Option<String>,
     },
     /// Comparison report: the paper's claims against the finite element model.
     #[command(
@@ -169,6 +177,24 @@ and the decay rate of y (1/s) for each condition, then `error` (empty when the c
         file: Option<PathBuf>,
         #[command(flatten)]
         scenario: ScenarioArgs,
+    },
+}
+
+#[derive(Debug, Subcommand)]
+enum SweepAction {
+    /// Joins the shard files of one sweep (written with --shard I/N) into the
+    /// file the whole sweep writes.
+    #[command(after_help = "Example:\n  flexarm sweep merge shard-*.csv --out all.csv")]
+    Merge {
+        /// The shard files, in any order.
+        #[arg(required = true)]
+        files: Vec<PathBuf>,
+        /// Output CSV file.
+        #[arg(long, value_name = "FILE.csv")]
+        out: PathBuf,
+        /// Overwrite an existing output file.
+        #[arg(long)]
+        force: bool,
     },
 }
 
@@ -453,12 +479,26 @@ and no --plots or other --format"
             clap_mangen::Man::new(cmd).render(w)
         }),
         Some(Command::Sweep {
+            action: Some(SweepAction::Merge { files, out, force }),
+            ..
+        }) => sweep::merge(&files, &out, force),
+        Some(Command::Sweep {
+            action: None,
             scenario,
             vary,
             out,
             force,
             quiet,
-        }) => sweep::run(&scenario.config, &scenario.set, &vary, &out, force, quiet),
+            shard,
+        }) => {
+            let shard = shard
+                .as_deref()
+                .map(sweep::parse_shard)
+                .transpose()
+                .map_err(AppError::Usage)?;
+            let out = out.ok_or_else(|| AppError::Usage("sweep needs --out FILE.csv".into()))?;
+            sweep::run(&scenario.config, &scenario.set, &vary, &out, force, quiet, shard)
+        }
         Some(Command::Report { scenario, out, force }) => {
             let s = scenario.load()?;
             // The report compares variants of a linear arm: the models whose

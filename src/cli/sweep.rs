@@ -182,6 +182,33 @@ fn case_row(
     row
 }
 
+/// `I/N` of `--shard`: the 1-based slice and the number of slices.
+pub fn parse_shard(arg: &str) -> Result<(usize, usize), String> {
+    let bad = || format!("--shard {arg}: expected I/N with 1 <= I <= N, e.g. 3/8");
+    let (i, n) = arg.split_once('/').ok_or_else(bad)?;
+    let (i, n): (usize, usize) = (
+        i.trim().parse().map_err(|_| bad())?,
+        n.trim().parse().map_err(|_| bad())?,
+    );
+    if i == 0 || i > n {
+        return Err(bad());
+    }
+    Ok((i, n))
+}
+
+/// Cases of slice `i` of `n` (1-based) of `total`: consecutive, disjoint,
+/// together every case once.
+pub fn shard_range(total: usize, (i, n): (usize, usize)) -> std::ops::Range<usize> {
+    let at = |k: usize| (k as u128 * total as u128 / n as u128) as usize;
+    at(i - 1)..at(i)
+}
+
+/// The leading column of a shard file is `case/TOTAL` (the number of cases
+/// of the whole sweep), its values each case's index in the whole sweep.
+pub const CASE_COLUMN: &str = "case/";
+
+/// A sweep: `--vary` over the scenario of `config` and `base_set`, the
+/// cases of `shard` (all without), into `out`.
 pub fn run(
     config: &Option<PathBuf>,
     base_set: &[String],
@@ -189,6 +216,7 @@ pub fn run(
     out: &Path,
     force: bool,
     quiet: bool,
+    shard: Option<(usize, usize)>,
 ) -> Result<(), AppError> {
     let vary: Vec<Vary> = vary_args
         .iter()
@@ -240,7 +268,7 @@ pub fn run(
     export::prepare_dir(dir).map_err(|e| AppError::Usage(format!("--out {e}")))?;
     // One writer per folder (the lock of a sweep killed by a signal is
     // stale and taken over by the next run).
-    let _lock = export::DirLock::acquire(dir).map_err(AppError::Usage)?;
+    let _lock = export::DirLock::acquire_file(out).map_err(AppError::Usage)?;
     if out.exists() && !force {
         return Err(AppError::Usage(format!(
             "{} exists; use --force to overwrite",
@@ -263,14 +291,23 @@ pub fn run(
         b
     });
     let plain = !quiet && bar.is_none();
+    let cases = shard.map_or(0..total, |s| shard_range(total, s));
+    let all = total;
+    let total = cases.len();
+    if let Some(b) = &bar {
+        b.set_length(total as u64);
+    }
     let step = (total / 10).max(1);
-    let rows: Vec<Option<Vec<String>>> = (0..total)
+    let rows: Vec<Option<Vec<String>>> = cases
         .into_par_iter()
         .map(|i| {
             if stop.load(Ordering::Relaxed) {
                 return None;
             }
-            let row = case_row(&text, &source, base_set, &vary, i, joints);
+            let mut row = case_row(&text, &source, base_set, &vary, i, joints);
+            if shard.is_some() {
+                row.insert(0, i.to_string());
+            }
             let n = done.fetch_add(1, Ordering::Relaxed) + 1;
             if let Some(b) = &bar {
                 b.inc(1);
@@ -294,7 +331,11 @@ pub fn run(
     let mut batch = Batch::new();
     batch.stage(out, |w| {
         let mut csv = csv::Writer::from_writer(w);
-        csv.write_record(header(&vary, joints)).map_err(export::csv_io)?;
+        let mut h = header(&vary, joints);
+        if shard.is_some() {
+            h.insert(0, format!("{CASE_COLUMN}{all}"));
+        }
+        csv.write_record(h).map_err(export::csv_io)?;
         for r in rows.iter().flatten() {
             csv.write_record(r).map_err(export::csv_io)?;
         }
@@ -302,14 +343,129 @@ pub fn run(
     })?;
     batch.commit()?;
     if !quiet {
-        super::say!("wrote {} ({total} cases, {failed} failed)", out.display());
+        match shard {
+            Some((i, n)) => super::say!(
+                "wrote {} (shard {i}/{n}: {total} of {all} cases, {failed} failed)",
+                out.display()
+            ),
+            None => super::say!("wrote {} ({total} cases, {failed} failed)", out.display()),
+        }
     }
+    Ok(())
+}
+
+/// `sweep merge`: the shard files of one sweep (any order) into the file
+/// the whole sweep writes, byte for byte. Every case must be there once.
+pub fn merge(files: &[PathBuf], out: &Path, force: bool) -> Result<(), AppError> {
+    let usage = |m: String| AppError::Usage(m);
+    if out.exists() && !force {
+        return Err(usage(format!(
+            "{} exists; use --force to overwrite",
+            out.display()
+        )));
+    }
+    let mut header: Option<csv::StringRecord> = None;
+    let mut rows: Vec<(usize, csv::StringRecord)> = Vec::new();
+    for f in files {
+        let text = crate::config::read_text(f).map_err(|e| usage(format!("{}: {e}", f.display())))?;
+        let mut r = csv::Reader::from_reader(text.as_bytes());
+        let h = r
+            .headers()
+            .map_err(|e| usage(format!("{}: {e}", f.display())))?
+            .clone();
+        if !h.get(0).is_some_and(|c| {
+            c.strip_prefix(CASE_COLUMN)
+                .is_some_and(|n| n.parse::<usize>().is_ok())
+        }) {
+            return Err(usage(format!(
+                "{}: not a shard file (its first column is not `{CASE_COLUMN}N`; write shards with --shard I/N)",
+                f.display()
+            )));
+        }
+        match &header {
+            None => header = Some(h),
+            Some(first) if *first != h => {
+                return Err(usage(format!(
+                    "{}: its columns differ from {}'s: shards of different sweeps",
+                    f.display(),
+                    files[0].display()
+                )))
+            }
+            Some(_) => {}
+        }
+        for rec in r.records() {
+            let rec = rec.map_err(|e| usage(format!("{}: {e}", f.display())))?;
+            let case = rec
+                .get(0)
+                .and_then(|c| c.parse::<usize>().ok())
+                .ok_or_else(|| usage(format!("{}: a row without a case number", f.display())))?;
+            rows.push((case, rec));
+        }
+    }
+    let header = header.ok_or_else(|| usage("sweep merge needs shard files".into()))?;
+    let total: usize = header[0][CASE_COLUMN.len()..].parse().expect("checked above");
+    rows.sort_by_key(|(c, _)| *c);
+    if rows.len() < total {
+        // The first gap says which shard is missing.
+        let missing = (0..total)
+            .find(|k| rows.get(*k).is_none_or(|(c, _)| c != k))
+            .unwrap_or(rows.len());
+        return Err(usage(format!(
+            "{} of the sweep's {total} cases are given; case {missing} is missing (a shard not given?)",
+            rows.len()
+        )));
+    }
+    for (k, (c, _)) in rows.iter().enumerate() {
+        if *c != k {
+            return Err(usage(if *c > k {
+                format!("case {k} is missing (a shard not given?)")
+            } else {
+                format!("case {c} is given twice (a shard given twice?)")
+            }));
+        }
+    }
+    if let Some(dir) = out.parent().filter(|p| !p.as_os_str().is_empty()) {
+        export::prepare_dir(dir).map_err(|e| AppError::Usage(format!("--out {e}")))?;
+    }
+    let mut batch = Batch::new();
+    batch.stage(out, |w| {
+        let mut csv = csv::Writer::from_writer(w);
+        csv.write_record(header.iter().skip(1)).map_err(export::csv_io)?;
+        for (_, r) in &rows {
+            csv.write_record(r.iter().skip(1)).map_err(export::csv_io)?;
+        }
+        csv.flush()
+    })?;
+    batch.commit()?;
+    super::say!(
+        "wrote {} ({} cases from {} shards)",
+        out.display(),
+        rows.len(),
+        files.len()
+    );
     Ok(())
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn shards_cover_every_case_once() {
+        for total in [1, 7, 200, 1001] {
+            for n in [1, 2, 3, 4, 8] {
+                let mut seen = Vec::new();
+                for i in 1..=n {
+                    seen.extend(shard_range(total, (i, n)));
+                }
+                assert_eq!(seen, (0..total).collect::<Vec<_>>(), "{total} in {n}");
+            }
+        }
+        assert_eq!(parse_shard("3/8"), Ok((3, 8)));
+        for bad in ["0/4", "5/4", "1", "a/b", "1/0"] {
+            assert!(parse_shard(bad).is_err(), "{bad}");
+        }
+    }
 
     #[test]
     fn vary_parsing() {

@@ -169,7 +169,24 @@ pub struct DirLock {
 impl DirLock {
     /// Claims `dir`; the error names the process that holds it.
     pub fn acquire(dir: &Path) -> Result<DirLock, String> {
-        let path = dir.join(".flexarm.lock");
+        DirLock::claim(dir, &dir.join(".flexarm.lock"))
+    }
+
+    /// Claims the one file `target` (a sweep's CSV): `.flexarm.lock.NAME`
+    /// beside it, so that shards of one sweep write into one folder at once.
+    pub fn acquire_file(target: &Path) -> Result<DirLock, String> {
+        let dir = target
+            .parent()
+            .filter(|p| !p.as_os_str().is_empty())
+            .unwrap_or(Path::new("."));
+        let name = target
+            .file_name()
+            .map_or_else(String::new, |n| n.to_string_lossy().into_owned());
+        DirLock::claim(target, &dir.join(format!(".flexarm.lock.{name}")))
+    }
+
+    fn claim(dir: &Path, path: &Path) -> Result<DirLock, String> {
+        let path = path.to_path_buf();
         for _ in 0..2 {
             match std::fs::OpenOptions::new()
                 .write(true)
@@ -188,7 +205,7 @@ impl DirLock {
                     match holder {
                         Some(pid) if alive(pid) => {
                             return Err(format!(
-                                "{} is being written by another flexarm (pid {pid}); wait for it, or use another folder",
+                                "{} is being written by another flexarm (pid {pid}); wait for it, or write elsewhere",
                                 dir.display()
                             ))
                         }
