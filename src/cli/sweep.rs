@@ -343,12 +343,13 @@ pub fn run(
     })?;
     batch.commit()?;
     if !quiet {
-        match shard {
-            Some((i, n)) => super::say!(
+        if let Some((i, n)) = shard {
+            super::say!(
                 "wrote {} (shard {i}/{n}: {total} of {all} cases, {failed} failed)",
                 out.display()
-            ),
-            None => super::say!("wrote {} ({total} cases, {failed} failed)", out.display()),
+            );
+        } else {
+            super::say!("wrote {} ({total} cases, {failed} failed)", out.display());
         }
     }
     Ok(())
