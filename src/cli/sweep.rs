@@ -207,6 +207,105 @@ pub fn shard_range(total: usize, (i, n): (usize, usize)) -> std::ops::Range<usiz
 /// of the whole sweep), its values each case's index in the whole sweep.
 pub const CASE_COLUMN: &str = "case/";
 
+/// A checked sweep: the scenario text, the overrides every case shares,
+/// the varied keys, and the number of cases. The CLI and the Python
+/// package (`flexarm.sweep`, locally or on a Dask cluster) run its cases.
+#[derive(Debug, Clone)]
+pub struct Plan {
+    /// Scenario text (TOML).
+    pub text: String,
+    /// Where it came from, for messages.
+    pub source: String,
+    /// `KEY=VALUE` overrides of every case.
+    pub base_set: Vec<String>,
+    /// The varied keys and their values.
+    pub vary: Vec<Vary>,
+    /// Joints of the arm.
+    pub joints: usize,
+    /// Number of cases (the product of the value counts).
+    pub total: usize,
+}
+
+impl Plan {
+    /// Checks the base scenario, and every varied key on its first value:
+    /// a typo in a key is a usage error, not a thousand failed rows.
+    pub fn new(
+        text: &str,
+        source: &str,
+        base_set: &[String],
+        vary_args: &[String],
+    ) -> Result<Plan, AppError> {
+        let vary: Vec<Vary> = vary_args
+            .iter()
+            .map(|a| parse_vary(a))
+            .collect::<Result<_, _>>()
+            .map_err(AppError::Usage)?;
+        if vary.is_empty() {
+            return Err(AppError::Usage(
+                "a sweep needs at least one --vary KEY=START:STOP:COUNT".into(),
+            ));
+        }
+        let base = crate::config::parse(text, source, base_set)?;
+        let mut probe = base_set.to_vec();
+        probe.extend(
+            vary.iter()
+                .map(|v| format!("{}={}", v.key, value_text(v.values[0], v.integer))),
+        );
+        if let Err(
+            e @ (crate::config::ConfigError::Override { .. } | crate::config::ConfigError::Syntax { .. }),
+        ) = crate::config::parse(text, source, &probe)
+        {
+            return Err(AppError::Config(e));
+        }
+        let total = vary
+            .iter()
+            .try_fold(1usize, |acc, v| acc.checked_mul(v.values.len()))
+            .filter(|n| *n <= MAX_CASES)
+            .ok_or_else(|| AppError::Usage(format!("the sweep has more than {MAX_CASES} cases")))?;
+        Ok(Plan {
+            text: text.to_string(),
+            source: source.to_string(),
+            base_set: base_set.to_vec(),
+            vary,
+            joints: base.arm.joint_count(),
+            total,
+        })
+    }
+
+    /// The CSV header.
+    pub fn header(&self) -> Vec<String> {
+        header(&self.vary, self.joints)
+    }
+
+    /// The rows of cases `range`, computed in parallel on every core.
+    pub fn rows(&self, range: std::ops::Range<usize>) -> Vec<Vec<String>> {
+        range
+            .into_par_iter()
+            .map(|i| {
+                case_row(
+                    &self.text,
+                    &self.source,
+                    &self.base_set,
+                    &self.vary,
+                    i,
+                    self.joints,
+                )
+            })
+            .collect()
+    }
+}
+
+/// The CSV text of a sweep's header and rows, as `flexarm sweep` writes it.
+pub fn csv_text(header: &[String], rows: &[Vec<String>]) -> std::io::Result<String> {
+    let mut csv = csv::Writer::from_writer(Vec::new());
+    csv.write_record(header).map_err(export::csv_io)?;
+    for r in rows {
+        csv.write_record(r).map_err(export::csv_io)?;
+    }
+    let bytes = csv.into_inner().map_err(csv::IntoInnerError::into_error)?;
+    String::from_utf8(bytes).map_err(std::io::Error::other)
+}
+
 /// A sweep: `--vary` over the scenario of `config` and `base_set`, the
 /// cases of `shard` (all without), into `out`.
 pub fn run(
@@ -218,11 +317,6 @@ pub fn run(
     quiet: bool,
     shard: Option<(usize, usize)>,
 ) -> Result<(), AppError> {
-    let vary: Vec<Vary> = vary_args
-        .iter()
-        .map(|a| parse_vary(a))
-        .collect::<Result<_, _>>()
-        .map_err(AppError::Usage)?;
     let (text, source) = match config {
         None => (DEFAULT_SCENARIO.to_string(), DEFAULT_SOURCE.to_string()),
         Some(p) => (
@@ -235,26 +329,9 @@ pub fn run(
             p.display().to_string(),
         ),
     };
-    // The base scenario, and every varied key on its first value, must be
-    // valid: a typo in a key is a usage error, not a thousand failed rows.
-    let base = crate::config::parse(&text, &source, base_set)?;
-    let mut probe = base_set.to_vec();
-    probe.extend(
-        vary.iter()
-            .map(|v| format!("{}={}", v.key, value_text(v.values[0], v.integer))),
-    );
-    if let Err(
-        e @ (crate::config::ConfigError::Override { .. } | crate::config::ConfigError::Syntax { .. }),
-    ) = crate::config::parse(&text, &source, &probe)
-    {
-        return Err(AppError::Config(e));
-    }
-    let joints = base.arm.joint_count();
-    let total = vary
-        .iter()
-        .try_fold(1usize, |acc, v| acc.checked_mul(v.values.len()))
-        .filter(|n| *n <= MAX_CASES);
-    let total = total.ok_or_else(|| AppError::Usage(format!("the sweep has more than {MAX_CASES} cases")))?;
+    let plan = Plan::new(&text, &source, base_set, vary_args)?;
+    let (total, joints) = (plan.total, plan.joints);
+    let (vary, text, source) = (&plan.vary, &plan.text, &plan.source);
     if out.is_dir() {
         return Err(AppError::Usage(format!(
             "--out {} is a directory; name the CSV file to write",
@@ -304,7 +381,7 @@ pub fn run(
             if stop.load(Ordering::Relaxed) {
                 return None;
             }
-            let mut row = case_row(&text, &source, base_set, &vary, i, joints);
+            let mut row = case_row(text, source, base_set, vary, i, joints);
             if shard.is_some() {
                 row.insert(0, i.to_string());
             }
@@ -331,7 +408,7 @@ pub fn run(
     let mut batch = Batch::new();
     batch.stage(out, |w| {
         let mut csv = csv::Writer::from_writer(w);
-        let mut h = header(&vary, joints);
+        let mut h = header(vary, joints);
         if shard.is_some() {
             h.insert(0, format!("{CASE_COLUMN}{all}"));
         }

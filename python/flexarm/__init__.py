@@ -1,0 +1,211 @@
+"""flexarm from Python: finite element models of flexible robot arms under
+the pinned-free and clamped-free joint conditions.
+
+    >>> import flexarm
+    >>> s = flexarm.Scenario.default().with_(**{"payload.mass": 0.1})
+    >>> modes = flexarm.modes(s)["clamped_free"]
+    >>> r = flexarm.run(s, bc="clamped-free")["clamped_free"]
+    >>> r["y3"]            # numpy array, m
+    >>> r.to_pandas()      # a DataFrame with the CSV's columns (needs pandas)
+
+Units are SI throughout (m, s, rad, N m, J, Hz). Everything runs in the
+same Rust core as the `flexarm` command; results equal its CSV exactly.
+"""
+
+from __future__ import annotations
+
+import io
+import numbers
+from typing import Any, Dict, Iterable, List, Mapping, NamedTuple, Optional, Sequence, Tuple, Union
+
+from . import _flexarm
+
+__all__ = [
+    "Scenario",
+    "ConfigError",
+    "ModelError",
+    "Columns",
+    "StateSpace",
+    "modes",
+    "run",
+    "statespace",
+    "sweep",
+    "__version__",
+]
+
+__version__: str = _flexarm.version()
+
+ConfigError = _flexarm.ConfigError
+"""A scenario that is not valid. ``.key`` is the scenario key at fault (or None)."""
+ConfigError.key = property(lambda self: self.args[1] if len(self.args) > 1 else None)
+ConfigError.__str__ = lambda self: str(self.args[0]) if self.args else ""
+
+ModelError = _flexarm.ModelError
+"""A model that cannot be built or run."""
+
+
+def _toml_value(value: Any) -> str:
+    """A Python value as the TOML text ``--set`` takes."""
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    if isinstance(value, numbers.Integral):
+        return str(int(value))
+    if isinstance(value, numbers.Real):
+        return repr(float(value))
+    if isinstance(value, str):
+        return '"' + value.replace("\\", "\\\\").replace('"', '\\"') + '"'
+    if isinstance(value, (list, tuple)):
+        return "[" + ", ".join(_toml_value(v) for v in value) + "]"
+    raise TypeError(f"{value!r}: a bool, number, string or list of them")
+
+
+class Scenario:
+    """A validated scenario (the TOML keys of ``flexarm``'s scenario files).
+
+    Build one with :meth:`default`, :meth:`from_toml` or :meth:`from_str`,
+    and change keys with :meth:`with_`. Invalid values raise
+    :class:`ConfigError` naming the key and the allowed range.
+    """
+
+    __slots__ = ("_inner",)
+
+    def __init__(self, inner: "_flexarm.Scenario"):
+        self._inner = inner
+
+    @staticmethod
+    def default() -> "Scenario":
+        """The built-in default scenario: the three-link lab arm."""
+        return Scenario(_flexarm.Scenario.default())
+
+    @staticmethod
+    def from_toml(path: "str | Any") -> "Scenario":
+        """Reads a scenario file, as ``flexarm --config FILE`` does."""
+        return Scenario(_flexarm.Scenario.from_toml(str(path)))
+
+    @staticmethod
+    def from_str(text: str, source: str = "<string>") -> "Scenario":
+        """Scenario TOML from a string; ``source`` names it in messages."""
+        return Scenario(_flexarm.Scenario.from_str(text, source))
+
+    def with_(self, **keys: Any) -> "Scenario":
+        """The same scenario with keys changed, as ``--set KEY=VALUE``:
+        ``s.with_(**{"payload.mass": 0.1, "link.2.elements": 16})``."""
+        return Scenario(self._inner.with_overrides([f"{k}={_toml_value(v)}" for k, v in keys.items()]))
+
+    name = property(lambda self: self._inner.name, doc="Its title.")
+    source = property(lambda self: self._inner.source, doc="Where it came from, with its overrides.")
+    joints = property(lambda self: self._inner.joints, doc="Number of joints (= links).")
+    duration = property(lambda self: self._inner.duration, doc="Simulated time, s.")
+    sample_interval = property(lambda self: self._inner.sample_interval, doc="Sample interval, s.")
+    samples = property(lambda self: self._inner.samples, doc="Samples of a run, t = 0 included.")
+
+    def __repr__(self) -> str:
+        return repr(self._inner)
+
+    def __reduce__(self):
+        return (Scenario, (self._inner,))
+
+
+class Columns(dict):
+    """One condition's run: numpy arrays keyed by the CSV column names, in
+    the CSV's order (``t``, ``theta1``, ..., ``energy``)."""
+
+    def to_pandas(self):
+        """A pandas DataFrame with the CSV's columns (needs pandas)."""
+        import pandas
+
+        return pandas.DataFrame(dict(self))
+
+
+class StateSpace(NamedTuple):
+    """``x' = A x + B u``, ``y = C x + D u`` with ``x = [q; q']``, the joint
+    torques as inputs and the CSV's joint columns as outputs."""
+
+    a: Any
+    b: Any
+    c: Any
+    d: Any
+    states: List[str]
+    inputs: List[str]
+    outputs: List[str]
+
+    def to_control(self):
+        """python-control's ``StateSpace`` (needs the ``control`` package)."""
+        import control
+
+        return control.ss(self.a, self.b, self.c, self.d, states=self.states, inputs=self.inputs, outputs=self.outputs)
+
+
+def modes(scenario: Scenario) -> Dict[str, List[Dict[str, Any]]]:
+    """The modes of both conditions: ``{"pinned_free": [...], "clamped_free": [...]}``,
+    each mode a dict of ``frequency_hz`` (undamped), ``damping_ratio``,
+    ``damped_frequency_hz``, ``rigid`` and ``shape`` (``(x, y)`` arrays along
+    the arm, m and normalised, for the first flexible modes of the finite
+    element model; else None)."""
+    return _flexarm.modes(scenario._inner)
+
+
+def run(scenario: Scenario, bc: str = "both") -> Dict[str, Columns]:
+    """Runs the scenario: per condition (``pinned_free``, ``clamped_free``)
+    its :class:`Columns`. ``bc``: ``"both"``, ``"pinned-free"`` or
+    ``"clamped-free"``. The GIL is released while the model runs."""
+    return {k: Columns(v) for k, v in _flexarm.run(scenario._inner, bc).items()}
+
+
+def statespace(scenario: Scenario, bc: str) -> StateSpace:
+    """The physical state space of one condition of a linear scenario."""
+    return StateSpace(*_flexarm.statespace(scenario._inner, bc))
+
+
+VarySpec = Union[str, Tuple[float, float, int], Sequence[float]]
+
+
+def _vary_args(vary: Mapping[str, VarySpec]) -> List[str]:
+    out = []
+    for key, spec in vary.items():
+        if isinstance(spec, str):
+            out.append(f"{key}={spec}")
+        else:
+            start, stop, count = spec
+            out.append(f"{key}={start!r}:{stop!r}:{int(count)}")
+    return out
+
+
+def _rows(args):
+    """One task of a distributed sweep (runs in a worker process)."""
+    from . import _flexarm as native
+
+    return native.sweep_rows(*args)
+
+
+def sweep(
+    scenario: Scenario,
+    vary: Mapping[str, VarySpec],
+    client: Optional[Any] = None,
+    tasks: Optional[int] = None,
+):
+    """The cartesian product of ``vary`` (``{"payload.mass": (0, 0.2, 11)}``
+    or ``{"payload.mass": "0:0.2:11"}``: START, STOP, COUNT) over the
+    scenario: one pandas DataFrame row per case, the columns of ``flexarm
+    sweep``'s CSV (read as ``pandas.read_csv`` reads that file).
+
+    Without ``client`` the cases run here, on every core. With a Dask
+    ``client`` they are split into ``tasks`` slices (default: 4 per worker)
+    mapped over the cluster's workers and gathered in order.
+    """
+    import pandas
+
+    args = _vary_args(vary)
+    inner = scenario._inner
+    header, total = _flexarm.sweep_plan(inner, args)
+    base = (inner.text, inner.source, inner.overrides, args)
+    if client is None:
+        texts = [_rows(base + (0, total))]
+    else:
+        workers = max(1, len(client.scheduler_info().get("workers", {})))
+        n = max(1, min(total, tasks or 4 * workers))
+        bounds = [(k * total // n, (k + 1) * total // n) for k in range(n)]
+        futures = client.map(_rows, [base + b for b in bounds], pure=False)
+        texts = client.gather(futures)
+    csv = texts[0] + "".join(t.split("\n", 1)[1] for t in texts[1:])
+    return pandas.read_csv(io.StringIO(csv))

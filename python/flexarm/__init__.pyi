@@ -1,0 +1,60 @@
+"""Type stubs of ``flexarm`` (units: SI; frequencies in Hz)."""
+
+from typing import Any, Dict, List, Mapping, NamedTuple, Optional, Sequence, Tuple, Union
+
+import numpy as np
+from numpy.typing import NDArray
+
+__version__: str
+
+class ConfigError(ValueError):
+    @property
+    def key(self) -> Optional[str]:
+        """The scenario key at fault, e.g. ``"link[1].length"``, or None."""
+
+class ModelError(RuntimeError): ...
+
+class Scenario:
+    @staticmethod
+    def default() -> "Scenario": ...
+    @staticmethod
+    def from_toml(path: Any) -> "Scenario": ...
+    @staticmethod
+    def from_str(text: str, source: str = "<string>") -> "Scenario": ...
+    def with_(self, **keys: Any) -> "Scenario": ...
+    @property
+    def name(self) -> str: ...
+    @property
+    def source(self) -> str: ...
+    @property
+    def joints(self) -> int: ...
+    @property
+    def duration(self) -> float:
+        """Simulated time, s."""
+    @property
+    def sample_interval(self) -> float:
+        """Sample interval, s."""
+    @property
+    def samples(self) -> int: ...
+
+class Columns(Dict[str, NDArray[np.float64]]):
+    def to_pandas(self) -> Any: ...
+
+class StateSpace(NamedTuple):
+    a: NDArray[np.float64]
+    b: NDArray[np.float64]
+    c: NDArray[np.float64]
+    d: NDArray[np.float64]
+    states: List[str]
+    inputs: List[str]
+    outputs: List[str]
+    def to_control(self) -> Any: ...
+
+VarySpec = Union[str, Tuple[float, float, int], Sequence[float]]
+
+def modes(scenario: Scenario) -> Dict[str, List[Dict[str, Any]]]: ...
+def run(scenario: Scenario, bc: str = "both") -> Dict[str, Columns]: ...
+def statespace(scenario: Scenario, bc: str) -> StateSpace: ...
+def sweep(
+    scenario: Scenario, vary: Mapping[str, VarySpec], client: Optional[Any] = None, tasks: Optional[int] = None
+) -> Any: ...

@@ -1,0 +1,359 @@
+//! `flexarm._flexarm`: the native part of the Python package. It binds the
+//! core's model interface (`flexarm::study`, `flexarm::engine`) and the
+//! app's scenario files (`flexarm::config`) and sweep rows
+//! (`flexarm::cli::sweep::Plan`); the Python API (`flexarm/__init__.py`)
+//! wraps it. Long computations run with the GIL released.
+
+// PyO3 extracts a function's arguments as owned values (`Vec<String>`,
+// `PathBuf`): taking them by value is the binding's shape, not a copy.
+#![allow(clippy::needless_pass_by_value)]
+
+use flexarm::cli::sweep::Plan;
+use flexarm::config::{self, ConfigError};
+use flexarm::engine;
+use flexarm::error::ModelError;
+use flexarm::model::BoundaryCondition;
+use flexarm::scenario;
+use numpy::{PyArray1, PyArray2};
+use pyo3::exceptions::{PyRuntimeError, PyValueError};
+use pyo3::prelude::*;
+use pyo3::types::{PyDict, PyList};
+
+pyo3::create_exception!(
+    _flexarm,
+    FlexarmConfigError,
+    PyValueError,
+    "A scenario that is not valid: `args` is `(message, key)`, `key` the scenario key at fault (or None)."
+);
+pyo3::create_exception!(_flexarm, FlexarmModelError, PyRuntimeError, "A model that cannot be built or run (a mass matrix that is not positive definite, a run that diverged, ...).");
+
+/// The scenario key a config error names, when it names one.
+fn error_key(e: &ConfigError) -> Option<String> {
+    match e {
+        ConfigError::Invalid { key, .. } => Some(key.clone()),
+        ConfigError::Override { arg, .. } => Some(
+            arg.split_once('=')
+                .map_or(arg.as_str(), |(k, _)| k)
+                .trim()
+                .to_string(),
+        ),
+        ConfigError::Read { .. } | ConfigError::Syntax { .. } => None,
+    }
+}
+
+fn config_err(e: &ConfigError) -> PyErr {
+    FlexarmConfigError::new_err((e.to_string(), error_key(e)))
+}
+
+fn model_err(e: &ModelError) -> PyErr {
+    FlexarmModelError::new_err(e.to_string())
+}
+
+fn app_err(e: &flexarm::cli::AppError) -> PyErr {
+    match e {
+        flexarm::cli::AppError::Config(c) => config_err(c),
+        flexarm::cli::AppError::Model(m) => model_err(m),
+        other => PyValueError::new_err(other.to_string()),
+    }
+}
+
+/// A validated scenario: the TOML text it came from, where from, and the
+/// `--set` overrides applied to it.
+#[pyclass(module = "flexarm._flexarm", frozen)]
+#[derive(Clone)]
+struct Scenario {
+    text: String,
+    source: String,
+    overrides: Vec<String>,
+    inner: scenario::Scenario,
+}
+
+impl Scenario {
+    fn parse(text: String, source: String, overrides: Vec<String>) -> PyResult<Scenario> {
+        let inner = config::parse(&text, &source, &overrides).map_err(|e| config_err(&e))?;
+        Ok(Scenario {
+            text,
+            source,
+            overrides,
+            inner,
+        })
+    }
+}
+
+#[pymethods]
+impl Scenario {
+    /// Reads a scenario file (TOML), as `flexarm --config FILE` does.
+    #[staticmethod]
+    fn from_toml(path: std::path::PathBuf) -> PyResult<Scenario> {
+        let shown = config::printable(&path.display().to_string()).into_owned();
+        let text = config::read_text(&path).map_err(|message| {
+            config_err(&ConfigError::Read {
+                file: shown.clone(),
+                message,
+            })
+        })?;
+        Scenario::parse(text, path.display().to_string(), Vec::new())
+    }
+
+    /// The built-in default scenario (the three-link lab arm).
+    #[staticmethod]
+    fn default() -> PyResult<Scenario> {
+        Scenario::parse(
+            config::DEFAULT_SCENARIO.into(),
+            config::DEFAULT_SOURCE.into(),
+            Vec::new(),
+        )
+    }
+
+    /// Scenario text from a string; `source` names it in messages.
+    #[staticmethod]
+    #[pyo3(signature = (text, source = "<string>"))]
+    fn from_str(text: String, source: &str) -> PyResult<Scenario> {
+        Scenario::parse(text, source.into(), Vec::new())
+    }
+
+    /// The same scenario with `KEY=VALUE` overrides (the `--set` keys and
+    /// values as TOML text), checked as the command line checks them.
+    fn with_overrides(&self, overrides: Vec<String>) -> PyResult<Scenario> {
+        let mut all = self.overrides.clone();
+        all.extend(overrides);
+        Scenario::parse(self.text.clone(), self.source.clone(), all)
+    }
+
+    /// Its title.
+    #[getter]
+    fn name(&self) -> String {
+        self.inner.name.clone()
+    }
+    /// Where it came from (with its overrides).
+    #[getter]
+    fn source(&self) -> String {
+        self.inner.source.clone()
+    }
+    /// The `--set` overrides applied.
+    #[getter]
+    fn overrides(&self) -> Vec<String> {
+        self.overrides.clone()
+    }
+    /// The scenario text (TOML) before the overrides.
+    #[getter]
+    fn text(&self) -> String {
+        self.text.clone()
+    }
+    /// Number of joints (= links).
+    #[getter]
+    fn joints(&self) -> usize {
+        self.inner.arm.joint_count()
+    }
+    /// Simulated time, s.
+    #[getter]
+    fn duration(&self) -> f64 {
+        self.inner.duration
+    }
+    /// Sample interval, s.
+    #[getter]
+    fn sample_interval(&self) -> f64 {
+        self.inner.sample_interval
+    }
+    /// Samples of a run, `t = 0` included.
+    #[getter]
+    fn samples(&self) -> usize {
+        self.inner.samples()
+    }
+
+    fn __repr__(&self) -> String {
+        format!(
+            "Scenario({:?}, {} joint(s), {} s at {} s)",
+            self.inner.name,
+            self.joints(),
+            self.inner.duration,
+            self.inner.sample_interval
+        )
+    }
+
+    /// Pickled as its text, source and overrides (for worker processes).
+    fn __reduce__(slf: &Bound<'_, Self>) -> PyResult<(Py<PyAny>, Parts)> {
+        let py = slf.py();
+        let s = slf.get();
+        let rebuild = py.import("flexarm._flexarm")?.getattr("_scenario")?.unbind();
+        Ok((rebuild, (s.text.clone(), s.source.clone(), s.overrides.clone())))
+    }
+}
+
+/// A scenario as `(text, source, overrides)`.
+type Parts = (String, String, Vec<String>);
+
+/// Rebuilds a pickled scenario.
+#[pyfunction]
+fn _scenario(text: String, source: String, overrides: Vec<String>) -> PyResult<Scenario> {
+    Scenario::parse(text, source, overrides)
+}
+
+/// `"both"`, `"pinned-free"`, `"clamped-free"` (or with underscores).
+fn conditions(bc: &str) -> PyResult<Vec<BoundaryCondition>> {
+    match bc.replace('_', "-").as_str() {
+        "both" => Ok(BoundaryCondition::BOTH.to_vec()),
+        "pinned-free" => Ok(vec![BoundaryCondition::PinnedFree]),
+        "clamped-free" => Ok(vec![BoundaryCondition::ClampedFree]),
+        other => Err(PyValueError::new_err(format!(
+            "bc = {other:?}: one of \"both\", \"pinned-free\", \"clamped-free\""
+        ))),
+    }
+}
+
+fn key(bc: BoundaryCondition) -> String {
+    bc.name().replace('-', "_")
+}
+
+/// Per condition (`pinned_free`, `clamped_free`) the modes: dicts of
+/// `frequency_hz`, `damping_ratio`, `damped_frequency_hz`, `rigid` and, for
+/// the first flexible ones of a finite element model, `shape` as `(x, y)`
+/// arrays (m, normalised).
+#[pyfunction]
+fn modes<'py>(py: Python<'py>, scenario: &Scenario) -> PyResult<Bound<'py, PyDict>> {
+    let s = &scenario.inner;
+    let engines = py
+        .detach(|| flexarm::study::engines(s, &BoundaryCondition::BOTH))
+        .map_err(|e| model_err(&e))?;
+    let out = PyDict::new(py);
+    for e in engines {
+        let list = PyList::empty(py);
+        let mut shapes = e.mode_shapes().iter();
+        for m in e.modes() {
+            let d = PyDict::new(py);
+            d.set_item("frequency_hz", m.frequency_hz)?;
+            d.set_item("damping_ratio", m.damping_ratio)?;
+            d.set_item("damped_frequency_hz", m.damped_frequency_hz)?;
+            d.set_item("rigid", m.rigid)?;
+            match (!m.rigid).then(|| shapes.next()).flatten() {
+                Some(shape) => {
+                    let x: Vec<f64> = shape.points.iter().map(|p| p.0).collect();
+                    let y: Vec<f64> = shape.points.iter().map(|p| p.1).collect();
+                    d.set_item("shape", (PyArray1::from_vec(py, x), PyArray1::from_vec(py, y)))?;
+                }
+                None => d.set_item("shape", py.None())?,
+            }
+            list.append(d)?;
+        }
+        out.set_item(key(e.bc()), list)?;
+    }
+    Ok(out)
+}
+
+/// Per condition a dict of arrays keyed by the CSV column names (`t`, the
+/// outputs, `energy`). The GIL is released while the model runs.
+#[pyfunction]
+#[pyo3(signature = (scenario, bc = "both"))]
+fn run<'py>(py: Python<'py>, scenario: &Scenario, bc: &str) -> PyResult<Bound<'py, PyDict>> {
+    let bcs = conditions(bc)?;
+    let s = &scenario.inner;
+    let solved = py
+        .detach(|| flexarm::study::solve(s, &bcs))
+        .map_err(|e| model_err(&e))?;
+    let out = PyDict::new(py);
+    for sv in solved {
+        let r = sv.response;
+        let columns = PyDict::new(py);
+        columns.set_item("t", PyArray1::from_vec(py, r.time))?;
+        for (name, c) in r.names.into_iter().zip(r.columns) {
+            columns.set_item(name, PyArray1::from_vec(py, c))?;
+        }
+        columns.set_item("energy", PyArray1::from_vec(py, r.energy))?;
+        out.set_item(key(sv.bc), columns)?;
+    }
+    Ok(out)
+}
+
+/// `(a, b, c, d, states, inputs, outputs)` of a state space.
+type Matrices<'py> = (
+    Bound<'py, PyArray2<f64>>,
+    Bound<'py, PyArray2<f64>>,
+    Bound<'py, PyArray2<f64>>,
+    Bound<'py, PyArray2<f64>>,
+    Vec<String>,
+    Vec<String>,
+    Vec<String>,
+);
+
+/// The physical state space `x = [q; q']` of one condition:
+/// `(a, b, c, d, states, inputs, outputs)`.
+#[pyfunction]
+fn statespace<'py>(py: Python<'py>, scenario: &Scenario, bc: &str) -> PyResult<Matrices<'py>> {
+    let bcs = conditions(bc)?;
+    let [bc] = bcs[..] else {
+        return Err(PyValueError::new_err(
+            "statespace takes one condition: \"pinned-free\" or \"clamped-free\"",
+        ));
+    };
+    let s = &scenario.inner;
+    let ss = py
+        .detach(|| engine::build(s, bc).and_then(|e| e.state_space()))
+        .map_err(|e| model_err(&e))?;
+    let array = |m: &nalgebra::DMatrix<f64>| -> PyResult<Bound<'py, PyArray2<f64>>> {
+        let rows: Vec<Vec<f64>> = (0..m.nrows())
+            .map(|i| m.row(i).iter().copied().collect())
+            .collect();
+        if m.ncols() == 0 {
+            return Ok(PyArray2::zeros(py, [m.nrows(), 0], false));
+        }
+        PyArray2::from_vec2(py, &rows).map_err(|e| PyValueError::new_err(e.to_string()))
+    };
+    Ok((
+        array(&ss.a)?,
+        array(&ss.b)?,
+        array(&ss.c)?,
+        array(&ss.d)?,
+        ss.states,
+        ss.inputs,
+        ss.outputs,
+    ))
+}
+
+/// A checked sweep of `scenario` over `vary` (`KEY=START:STOP:COUNT`
+/// strings): `(header, total)`.
+#[pyfunction]
+fn sweep_plan(scenario: &Scenario, vary: Vec<String>) -> PyResult<(Vec<String>, usize)> {
+    let plan =
+        Plan::new(&scenario.text, &scenario.source, &scenario.overrides, &vary).map_err(|e| app_err(&e))?;
+    Ok((plan.header(), plan.total))
+}
+
+/// The CSV text (header and rows) of cases `start..stop` of the sweep,
+/// exactly as `flexarm sweep` writes them; computed on every core with the
+/// GIL released. Takes plain strings so that a Dask worker can run it.
+#[pyfunction]
+fn sweep_rows(
+    py: Python<'_>,
+    text: String,
+    source: String,
+    overrides: Vec<String>,
+    vary: Vec<String>,
+    start: usize,
+    stop: usize,
+) -> PyResult<String> {
+    let plan = Plan::new(&text, &source, &overrides, &vary).map_err(|e| app_err(&e))?;
+    let stop = stop.min(plan.total);
+    let rows = py.detach(|| plan.rows(start.min(stop)..stop));
+    flexarm::cli::sweep::csv_text(&plan.header(), &rows).map_err(|e| PyRuntimeError::new_err(e.to_string()))
+}
+
+/// The version of the package (and of the `flexarm` binary it matches).
+#[pyfunction]
+fn version() -> &'static str {
+    env!("CARGO_PKG_VERSION")
+}
+
+#[pymodule]
+fn _flexarm(m: &Bound<'_, PyModule>) -> PyResult<()> {
+    m.add_class::<Scenario>()?;
+    m.add_function(wrap_pyfunction!(_scenario, m)?)?;
+    m.add_function(wrap_pyfunction!(modes, m)?)?;
+    m.add_function(wrap_pyfunction!(run, m)?)?;
+    m.add_function(wrap_pyfunction!(statespace, m)?)?;
+    m.add_function(wrap_pyfunction!(sweep_plan, m)?)?;
+    m.add_function(wrap_pyfunction!(sweep_rows, m)?)?;
+    m.add_function(wrap_pyfunction!(version, m)?)?;
+    m.add("ConfigError", m.py().get_type::<FlexarmConfigError>())?;
+    m.add("ModelError", m.py().get_type::<FlexarmModelError>())?;
+    Ok(())
+}

@@ -1,0 +1,207 @@
+"""The Python package against the command line: the same scenarios give
+the same numbers, errors name their keys, the GIL is released, and sweeps
+run locally, on a Dask cluster and in shards alike."""
+
+import os
+import pathlib
+import pickle
+import subprocess
+import threading
+import time
+
+import numpy as np
+import pandas as pd
+import pytest
+
+import flexarm
+
+ROOT = pathlib.Path(__file__).resolve().parents[2]
+BIN = os.environ.get("FLEXARM_BIN", str(ROOT / "target" / "release" / "flexarm"))
+NONLINEAR = ROOT / "configs" / "nonlinear-move.toml"
+
+
+def cli(*args, cwd=None):
+    out = subprocess.run([BIN, *args], capture_output=True, text=True, cwd=cwd)
+    assert out.returncode == 0, out.stderr
+    return out
+
+
+def scenarios():
+    return {
+        "default": (flexarm.Scenario.default().with_(**{"simulation.duration": 1.0}), []),
+        "nonlinear": (
+            flexarm.Scenario.from_toml(NONLINEAR).with_(**{"simulation.duration": 0.5}),
+            ["--config", str(NONLINEAR)],
+        ),
+    }
+
+
+def test_scenarios_build_change_and_pickle():
+    s = flexarm.Scenario.default()
+    assert s.name == "three-link lab arm" and s.joints == 3
+    assert s.samples == 10_001 and s.sample_interval == 0.001
+    t = s.with_(**{"payload.mass": 0.1, "link.2.elements": 16, "excitation.kind": "torque-pulse"})
+    assert "payload.mass=0.1" in t.source and t.samples == s.samples
+    n = flexarm.Scenario.from_toml(NONLINEAR)
+    assert n.joints == 3
+    back = pickle.loads(pickle.dumps(t))
+    assert back.source == t.source
+    one = flexarm.Scenario.from_str('[[link]]\nlength = 0.3\n', "inline.toml")
+    assert one.joints == 1
+
+
+@pytest.mark.parametrize(
+    "keys, key, words",
+    [
+        ({"link.1.length": -1.0}, "link[1].length", "> 0"),
+        ({"damping.ratio": 1.5}, "damping.ratio", "0 <= ratio < 1"),
+        ({"link.1.elements": 500}, "link[1].elements", "1 to 200"),
+        ({"payload.mass": float("nan")}, "payload.mass", "finite"),
+    ],
+)
+def test_errors_carry_the_key(keys, key, words):
+    with pytest.raises(flexarm.ConfigError) as e:
+        flexarm.Scenario.default().with_(**keys)
+    assert e.value.key == key, e.value
+    assert key in str(e.value) and words in str(e.value)
+
+
+def test_a_bad_file_names_the_file():
+    with pytest.raises(flexarm.ConfigError) as e:
+        flexarm.Scenario.from_toml("/nonexistent/scenario.toml")
+    assert "/nonexistent/scenario.toml" in str(e.value) and e.value.key is None
+
+
+def test_modes_match_the_cli():
+    for name, (s, args) in scenarios().items():
+        m = flexarm.modes(s)
+        import json
+
+        expected = json.loads(cli("modes", "--json", *args, "--set", "simulation.duration=1.0").stdout)
+        for bc in ("pinned_free", "clamped_free"):
+            got = [(x["frequency_hz"], x["damping_ratio"], x["rigid"]) for x in m[bc]]
+            want = [(x["frequency_hz"], x["damping_ratio"], x["rigid"]) for x in expected[bc]["modes"]]
+            assert got == want, (name, bc)
+    fem = flexarm.modes(scenarios()["default"][0])
+    assert [x["rigid"] for x in fem["pinned_free"][:3]] == [True, True, True]
+    x, y = fem["clamped_free"][0]["shape"]
+    assert isinstance(x, np.ndarray) and x.shape == y.shape and np.max(np.abs(y)) == pytest.approx(1.0)
+    assert all(m["shape"] is None for m in flexarm.modes(scenarios()["nonlinear"][0])["clamped_free"])
+
+
+def test_run_equals_the_cli_csv_exactly(tmp_path):
+    for name, (s, args) in scenarios().items():
+        duration = str(s.duration)
+        cli("run", *args, "--set", f"simulation.duration={duration}", "--out", str(tmp_path / name))
+        runs = flexarm.run(s)
+        assert list(runs) == ["pinned_free", "clamped_free"]
+        for bc in ("pinned-free", "clamped-free"):
+            csv = pd.read_csv(tmp_path / name / f"{bc}.csv")
+            got = runs[bc.replace("-", "_")]
+            assert list(got) == list(csv.columns)
+            assert all(isinstance(v, np.ndarray) and v.dtype == np.float64 for v in got.values())
+            pd.testing.assert_frame_equal(got.to_pandas(), csv, check_exact=True)
+    single = flexarm.run(scenarios()["default"][0], bc="clamped-free")
+    assert list(single) == ["clamped_free"]
+    with pytest.raises(ValueError):
+        flexarm.run(scenarios()["default"][0], bc="sideways")
+
+
+def test_statespace_matches_the_cli_and_python_control():
+    import json
+
+    s = flexarm.Scenario.default()
+    for bc in ("pinned-free", "clamped-free"):
+        ss = flexarm.statespace(s, bc)
+        want = json.loads(cli("statespace", "--bc", bc, "--json").stdout)
+        for k in "abcd":
+            np.testing.assert_array_equal(getattr(ss, k), np.array(want[k]).reshape(getattr(ss, k).shape))
+        assert ss.states == want["states"] and ss.inputs == want["inputs"] and ss.outputs == want["outputs"]
+        control = pytest.importorskip("control") if os.environ.get("FLEXARM_REQUIRE_PYTHON") != "1" else __import__("control")
+        sys = ss.to_control()
+        assert isinstance(sys, control.StateSpace)
+        assert sys.nstates == ss.a.shape[0] and sys.ninputs == 3 and sys.noutputs == 30
+    with pytest.raises(flexarm.ModelError) as e:
+        flexarm.statespace(flexarm.Scenario.from_toml(NONLINEAR), "clamped-free")
+    assert "linear" in str(e.value)
+
+
+def long_scenario():
+    return flexarm.Scenario.default().with_(**{"simulation.duration": 400.0})
+
+
+def test_the_gil_is_released_while_the_model_runs():
+    s = long_scenario()
+    done = threading.Event()
+
+    def work():
+        flexarm.run(s, bc="clamped-free")
+        done.set()
+
+    t = threading.Thread(target=work)
+    t.start()
+    ticks = 0
+    while not done.is_set():
+        ticks += 1
+        time.sleep(0)
+    t.join()
+    # Held for the whole run, the GIL would leave this loop a few turns.
+    assert ticks > 1000, ticks
+
+
+def test_two_threads_run_faster_than_one_after_the_other():
+    s = long_scenario()
+    best = None
+    for _ in range(3):
+        t0 = time.perf_counter()
+        flexarm.run(s, bc="pinned-free")
+        flexarm.run(s, bc="pinned-free")
+        serial = time.perf_counter() - t0
+        threads = [threading.Thread(target=flexarm.run, args=(s, "pinned-free")) for _ in range(2)]
+        t0 = time.perf_counter()
+        for t in threads:
+            t.start()
+        for t in threads:
+            t.join()
+        concurrent = time.perf_counter() - t0
+        best = min(best or 9e9, concurrent / serial)
+        if best < 0.85:
+            break
+    assert best < 0.85, f"concurrent/serial = {best:.2f}"
+
+
+VARY = {"payload.mass": (0.0, 0.2, 10), "damping.ratio": "0.005:0.05:20"}
+VARY_CLI = ["--vary", "payload.mass=0.0:0.2:10", "--vary", "damping.ratio=0.005:0.05:20"]
+SHORT = {"simulation.duration": 0.2}
+
+
+def cli_sweep(tmp_path):
+    out = tmp_path / "cli-sweep.csv"
+    cli("sweep", *VARY_CLI, "--set", "simulation.duration=0.2", "--out", str(out), "-q")
+    return pd.read_csv(out)
+
+
+def test_sweep_here_equals_the_cli(tmp_path):
+    s = flexarm.Scenario.default().with_(**SHORT)
+    df = flexarm.sweep(s, VARY)
+    assert len(df) == 200
+    pd.testing.assert_frame_equal(df, cli_sweep(tmp_path), check_exact=True)
+
+
+def test_sweep_on_a_dask_cluster_equals_here_and_the_cli(tmp_path):
+    distributed = pytest.importorskip("dask.distributed") if os.environ.get("FLEXARM_REQUIRE_PYTHON") != "1" else __import__("dask.distributed").distributed
+    s = flexarm.Scenario.default().with_(**SHORT)
+    with distributed.LocalCluster(
+        n_workers=2, threads_per_worker=1, processes=True, host="127.0.0.1", dashboard_address=None
+    ) as cluster, distributed.Client(cluster) as client:
+        remote = flexarm.sweep(s, VARY, client=client)
+    pd.testing.assert_frame_equal(remote, flexarm.sweep(s, VARY), check_exact=True)
+    pd.testing.assert_frame_equal(remote, cli_sweep(tmp_path), check_exact=True)
+
+
+def test_sweep_errors():
+    s = flexarm.Scenario.default()
+    with pytest.raises(flexarm.ConfigError):
+        flexarm.sweep(s, {"payload.nonsense": (0, 1, 3)})
+    with pytest.raises(ValueError):
+        flexarm.sweep(s, {"payload.mass": (0, 1, 10**9)})
