@@ -172,10 +172,11 @@ def _vary_args(vary: Mapping[str, VarySpec]) -> List[str]:
 
 
 def _rows(args):
-    """One task of a distributed sweep (runs in a worker process)."""
+    """One task of a distributed sweep (runs in a worker process, on one
+    of its threads: one core)."""
     from . import _flexarm as native
 
-    return native.sweep_rows(*args)
+    return native.sweep_rows(*args, threads=1)
 
 
 def sweep(
@@ -200,10 +201,11 @@ def sweep(
     header, total = _flexarm.sweep_plan(inner, args)
     base = (inner.text, inner.source, inner.overrides, args)
     if client is None:
-        texts = [_rows(base + (0, total))]
+        texts = [_flexarm.sweep_rows(*base, 0, total)]
     else:
-        workers = max(1, len(client.scheduler_info().get("workers", {})))
-        n = max(1, min(total, tasks or 4 * workers))
+        info = client.scheduler_info().get("workers", {})
+        cores = max(1, sum(w.get("nthreads", 1) for w in info.values()))
+        n = max(1, min(total, tasks or 4 * cores))
         bounds = [(k * total // n, (k + 1) * total // n) for k in range(n)]
         futures = client.map(_rows, [base + b for b in bounds], pure=False)
         texts = client.gather(futures)

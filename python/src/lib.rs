@@ -319,9 +319,12 @@ fn sweep_plan(scenario: &Scenario, vary: Vec<String>) -> PyResult<(Vec<String>, 
 }
 
 /// The CSV text (header and rows) of cases `start..stop` of the sweep,
-/// exactly as `flexarm sweep` writes them; computed on every core with the
-/// GIL released. Takes plain strings so that a Dask worker can run it.
+/// exactly as `flexarm sweep` writes them; computed with the GIL released
+/// on every core, or on `threads` threads (one per Dask worker thread).
+/// Takes plain strings so that a Dask worker can run it.
 #[pyfunction]
+#[pyo3(signature = (text, source, overrides, vary, start, stop, threads = None))]
+#[allow(clippy::too_many_arguments)]
 fn sweep_rows(
     py: Python<'_>,
     text: String,
@@ -330,10 +333,21 @@ fn sweep_rows(
     vary: Vec<String>,
     start: usize,
     stop: usize,
+    threads: Option<usize>,
 ) -> PyResult<String> {
     let plan = Plan::new(&text, &source, &overrides, &vary).map_err(|e| app_err(&e))?;
     let stop = stop.min(plan.total);
-    let rows = py.detach(|| plan.rows(start.min(stop)..stop));
+    let range = start.min(stop)..stop;
+    let rows = match threads {
+        None => py.detach(|| plan.rows(range)),
+        Some(n) => {
+            let pool = rayon::ThreadPoolBuilder::new()
+                .num_threads(n.max(1))
+                .build()
+                .map_err(|e| PyRuntimeError::new_err(e.to_string()))?;
+            py.detach(|| pool.install(|| plan.rows(range)))
+        }
+    };
     flexarm::cli::sweep::csv_text(&plan.header(), &rows).map_err(|e| PyRuntimeError::new_err(e.to_string()))
 }
 
