@@ -205,3 +205,25 @@ def test_sweep_errors():
         flexarm.sweep(s, {"payload.nonsense": (0, 1, 3)})
     with pytest.raises(ValueError):
         flexarm.sweep(s, {"payload.mass": (0, 1, 10**9)})
+
+
+def test_sweep_of_the_nonlinear_model_equals_the_cli(tmp_path):
+    s = flexarm.Scenario.from_toml(NONLINEAR).with_(**{"simulation.duration": 0.2})
+    df = flexarm.sweep(s, {"joint.1.servo_kp": (0.0, 2.0, 3), "payload.mass": "0:0.1:2"})
+    out = tmp_path / "nl.csv"
+    cli(
+        "sweep",
+        "--config",
+        str(NONLINEAR),
+        "--set",
+        "simulation.duration=0.2",
+        "--vary",
+        "joint.1.servo_kp=0.0:2.0:3",
+        "--vary",
+        "payload.mass=0:0.1:2",
+        "--out",
+        str(out),
+        "-q",
+    )
+    assert len(df) == 6 and df["error"].isna().all(), df["error"]
+    pd.testing.assert_frame_equal(df, pd.read_csv(out), check_exact=True)
