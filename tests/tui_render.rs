@@ -27,6 +27,20 @@ fn snapshot_120x40() {
     insta::assert_snapshot!(screen(&app(), 120, 40));
 }
 
+/// The README's dashboard capture is this screen, so it never shows an
+/// older dashboard.
+#[test]
+fn readme_shows_the_current_dashboard() {
+    let readme = std::fs::read_to_string("README.md").unwrap();
+    let shown = screen(&app(), 120, 40);
+    let trimmed: Vec<&str> = shown.lines().map(str::trim_end).collect();
+    let readme_lines: Vec<&str> = readme.lines().map(str::trim_end).collect();
+    assert!(
+        readme_lines.windows(trimmed.len()).any(|w| w == trimmed.as_slice()),
+        "README's dashboard capture is stale; it should be:\n{shown}"
+    );
+}
+
 #[test]
 fn snapshot_80x24() {
     insta::assert_snapshot!(screen(&app(), 80, 24));
