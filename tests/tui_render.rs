@@ -36,7 +36,9 @@ fn readme_shows_the_current_dashboard() {
     let trimmed: Vec<&str> = shown.lines().map(str::trim_end).collect();
     let readme_lines: Vec<&str> = readme.lines().map(str::trim_end).collect();
     assert!(
-        readme_lines.windows(trimmed.len()).any(|w| w == trimmed.as_slice()),
+        readme_lines
+            .windows(trimmed.len())
+            .any(|w| w == trimmed.as_slice()),
         "README's dashboard capture is stale; it should be:\n{shown}"
     );
 }
@@ -207,4 +209,78 @@ fn nonlinear_scenario_draws_the_arm_in_the_plane() {
     a.apply(Action::TogglePayload);
     a.step_samples(100);
     assert!(a.lab.panels.iter().all(|p| p.diverged.is_none()));
+}
+
+/// At the advertised minimum of 80x24 the header keeps the payload, the
+/// damping and the quantity, and the readout cuts no number.
+#[test]
+fn eighty_by_twenty_four_keeps_what_matters() {
+    let s = screen(&app(), 80, 24);
+    let lines: Vec<&str> = s.lines().collect();
+    let header = lines[0];
+    assert!(
+        header.contains("pay on 0.050 kg") && header.contains("ζ 0.010"),
+        "{header}"
+    );
+    assert!(header.trim_end().ends_with("│ y"), "the quantity: {header}");
+    let readout: Vec<&&str> = lines.iter().filter(|l| l.contains("rigid ")).collect();
+    assert_eq!(readout.len(), 1);
+    for half in readout[0].split("││") {
+        assert!(
+            half.trim_end_matches('│').trim_end().ends_with(" J"),
+            "energy cut: {half}"
+        );
+    }
+    for l in lines.iter().filter(|l| l.contains("modes ")) {
+        for half in l.split("││") {
+            let cell = half.trim_matches('│').trim_end();
+            assert!(cell.ends_with(|c: char| c.is_ascii_digit()), "a mode cut: {cell}");
+        }
+    }
+}
+
+/// The pinned-free phase portrait and spectrum show the vibration (the
+/// elastic `w`), not the rigid drift of the free joints: the tallest peak is
+/// a flexible mode, and the titles say `w`.
+#[test]
+fn pinned_free_vibration_charts_show_the_elastic_part() {
+    let a = app();
+    let pinned = &a.lab.panels[0];
+    let top = pinned.peaks.first().expect("a peak").frequency_hz;
+    let first_mode = pinned.modes().iter().find(|m| !m.rigid).unwrap().frequency_hz;
+    assert!(
+        top > 0.9 * first_mode,
+        "tallest peak {top} Hz, first mode {first_mode} Hz"
+    );
+    let s = screen(&a, 120, 40);
+    assert!(
+        s.contains("phase j1 w") && s.contains("spectrum j1 w [mm]"),
+        "{s}"
+    );
+}
+
+/// The legend of the scrolling chart sits left, away from the newest data;
+/// every peak label is shown whole.
+#[test]
+fn legend_and_peak_labels_leave_the_data_and_the_border_alone() {
+    let a = app();
+    let s = screen(&a, 120, 40);
+    let mut legends = 0;
+    for line in s.lines() {
+        for column in line.split("││") {
+            if let Some(at) = column.find("joint 1") {
+                legends += 1;
+                assert!(
+                    at < column.len() / 2,
+                    "legend at byte {at} of {}: {line}",
+                    column.len()
+                );
+            }
+        }
+    }
+    assert_eq!(legends, 2, "one legend per column");
+    for p in a.lab.panels.iter().flat_map(|p| &p.peaks) {
+        let label = format!("{:.2}", p.frequency_hz);
+        assert!(s.contains(&label), "peak label {label} cut or missing");
+    }
 }

@@ -346,6 +346,20 @@ pub struct ViewState {
     pub export_requested: bool,
 }
 
+impl ViewState {
+    /// What the phase portrait and the spectrum show: the elastic part `w`
+    /// when the chart shows the absolute `y` (in pinned-free `y` carries the
+    /// rigid drift of the free joints, which would squeeze the phase trail
+    /// and put the tallest peak at the drift, not at a mode), else the
+    /// chart's quantity.
+    pub fn vibration(&self) -> Quantity {
+        match self.quantity {
+            Quantity::AbsoluteDisplacement => Quantity::ElasticDeflection,
+            q => q,
+        }
+    }
+}
+
 /// Settings resolved from flags, the settings file and the defaults.
 pub struct Settings {
     /// Themes to cycle through.
@@ -437,7 +451,8 @@ impl App {
     }
 
     fn refresh_derived(&mut self) {
-        self.lab.refresh_derived(self.view.selected, self.view.quantity);
+        self.lab
+            .refresh_derived(self.view.selected, self.view.vibration());
     }
 
     fn rebuild(&mut self, arm: Result<Arm, crate::error::ModelError>) {

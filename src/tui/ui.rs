@@ -63,7 +63,12 @@ fn too_small(area: Rect, buf: &mut Buffer, theme: &Theme) {
 
 /// `(name, unit, scale from the model's unit)` of the displayed quantity.
 fn quantity_label(app: &App) -> (&'static str, &'static str, f64) {
-    let (name, unit, scale) = match app.view.quantity {
+    label_of(app, app.view.quantity)
+}
+
+/// As [`quantity_label`] for `quantity`.
+fn label_of(app: &App, quantity: Quantity) -> (&'static str, &'static str, f64) {
+    let (name, unit, scale) = match quantity {
         Quantity::AbsoluteDisplacement => ("y absolute", "mm", 1e3),
         Quantity::ElasticDeflection => ("w elastic", "mm", 1e3),
         Quantity::JointAngle => ("theta joint", "mrad", 1e3),
@@ -100,18 +105,32 @@ fn render_header(app: &App, area: Rect, buf: &mut Buffer) {
     };
     let state = if app.view.paused { "paused" } else { "running" };
     let (q, _, _) = quantity_label(app);
-    let line = Line::from(vec![
-        Span::styled(" flexarm ", t.fg(t.title).add_modifier(Modifier::BOLD)),
-        Span::raw(format!(
-            "{} │ t {:.2} s │ {}x │ ",
-            app.lab.scenario.name,
-            app.time(),
-            app.speed()
-        )),
-        Span::styled(state, t.fg(t.highlight)),
-        Span::raw(format!(" │ {payload} │ {damping} │ {q}")),
-    ]);
-    Paragraph::new(line).render(area, buf);
+    let line = |name: &str, payload: &str, damping: &str, q: &str| {
+        Line::from(vec![
+            Span::styled(" flexarm ", t.fg(t.title).add_modifier(Modifier::BOLD)),
+            Span::raw(format!("{name}t {:.2} s │ {}x │ ", app.time(), app.speed())),
+            Span::styled(state, t.fg(t.highlight)),
+            Span::raw(format!(" │ {payload} │ {damping} │ {q}")),
+        ])
+    };
+    let full = line(&format!("{} │ ", app.lab.scenario.name), &payload, &damping, q);
+    // Narrow terminals: the scenario name goes, then the words shorten;
+    // the state of payload, damping and quantity always shows.
+    let header = if full.width() <= usize::from(area.width) {
+        full
+    } else {
+        let short = |s: &str| {
+            s.replace("payload ", "pay ")
+                .replace("damping on (ζ ", "ζ ")
+                .replace("damping on (Rayleigh)", "Rayleigh")
+                .replace("damping off", "ζ off")
+                .trim_end_matches(')')
+                .to_string()
+        };
+        let q_short = q.split(' ').next().unwrap_or(q);
+        line("", &short(&payload), &short(&damping), q_short)
+    };
+    Paragraph::new(header).render(area, buf);
 }
 
 fn render_footer(app: &App, area: Rect, buf: &mut Buffer) {
@@ -344,20 +363,22 @@ fn render_displacement(app: &App, panel: &Panel, area: Rect, buf: &mut Buffer) {
                 .labels([fmt_tick(-yb), "0".to_string(), fmt_tick(yb)])
                 .style(t.fg(t.axis)),
         )
-        .legend_position(Some(LegendPosition::TopRight))
+        // The newest data scrolls in on the right: the legend goes left.
+        .legend_position(Some(LegendPosition::TopLeft))
         .hidden_legend_constraints((Constraint::Ratio(1, 1), Constraint::Ratio(1, 1)))
         .render(area, buf);
 }
 
 fn render_phase(app: &App, panel: &Panel, area: Rect, buf: &mut Buffer) {
     let t = app.theme();
-    let (_, unit, scale) = quantity_label(app);
+    let quantity = app.view.vibration();
+    let (name, unit, scale) = label_of(app, quantity);
     let j = app.view.selected.min(panel.history.joints().saturating_sub(1));
     let h = &panel.history;
     let n = h.len();
     let trail = ((PHASE_TRAIL_S / app.dt()) as usize).min(n);
-    let x = h.signal(j, app.view.quantity, Derivative::Position);
-    let v = h.signal(j, app.view.quantity, Derivative::Velocity);
+    let x = h.signal(j, quantity, Derivative::Position);
+    let v = h.signal(j, quantity, Derivative::Velocity);
     let start = n - trail;
     let stride = (trail / (area.width as usize * 4).max(1)).max(1);
     let pts: Vec<(f64, f64)> = (start..n)
@@ -382,7 +403,10 @@ fn render_phase(app: &App, panel: &Panel, area: Rect, buf: &mut Buffer) {
         })
         .collect();
     Chart::new(datasets)
-        .block(Block::default().title(Line::styled(format!("phase j{} (x, v)", j + 1), t.fg(t.title))))
+        .block(Block::default().title(Line::styled(
+            format!("phase j{} {}", j + 1, name.split(' ').next().unwrap_or(name)),
+            t.fg(t.title),
+        )))
         .x_axis(
             Axis::default()
                 .bounds([-xb, xb])
@@ -402,7 +426,8 @@ fn render_phase(app: &App, panel: &Panel, area: Rect, buf: &mut Buffer) {
 
 fn render_spectrum(app: &App, panel: &Panel, area: Rect, buf: &mut Buffer) {
     let t = app.theme();
-    let (_, unit, scale) = quantity_label(app);
+    let (name, unit, scale) = label_of(app, app.view.vibration());
+    let short = name.split(' ').next().unwrap_or(name);
     let j = app.view.selected.min(panel.history.joints().saturating_sub(1));
     let f_max = app.lab.f_max;
     let a_max = panel
@@ -424,9 +449,15 @@ fn render_spectrum(app: &App, panel: &Panel, area: Rect, buf: &mut Buffer) {
     let spectrum = &panel.spectrum;
     let peaks = &panel.peaks;
     let peak_style = t.fg(t.peak);
+    // A label starts no later than its width before the right border.
+    let inner = f64::from(area.width.saturating_sub(2).max(1));
+    let label_x = move |f: f64, text: &str| {
+        f.min(f_max * (1.0 - (text.chars().count() as f64 + 0.5) / inner))
+            .max(0.0)
+    };
     Canvas::default()
         .block(Block::default().title(Line::styled(
-            format!("spectrum j{} [{unit}] 0-{f_max:.0} Hz", j + 1),
+            format!("spectrum j{} {short} [{unit}] 0-{f_max:.0} Hz", j + 1),
             t.fg(t.title),
         )))
         .marker(marker)
@@ -460,11 +491,8 @@ fn render_spectrum(app: &App, panel: &Panel, area: Rect, buf: &mut Buffer) {
             for p in peaks {
                 let y = (p.amplitude * scale).min(a_top);
                 if y.is_finite() {
-                    ctx.print(
-                        p.frequency_hz,
-                        y,
-                        Span::styled(format!("{:.2}", p.frequency_hz), peak_style),
-                    );
+                    let text = format!("{:.2}", p.frequency_hz);
+                    ctx.print(label_x(p.frequency_hz, &text), y, Span::styled(text, peak_style));
                 }
             }
         })
@@ -697,21 +725,37 @@ fn render_readout(app: &App, panel: &Panel, area: Rect, buf: &mut Buffer) {
     let peak =
         crate::signal::peak_abs(panel.history.signal(j, app.view.quantity, Derivative::Position)) * scale;
     let energy = panel.history.energy.last().copied().unwrap_or(0.0);
-    let lines = vec![
-        Line::from(vec![
-            Span::styled("modes ", t.fg(t.dim)),
-            Span::raw(flex.join(" | ")),
-        ]),
+    let width = usize::from(area.width);
+    // As many whole modes as fit: a number is never cut.
+    let mut shown = flex.len();
+    while shown > 1 && 6 + flex[..shown].join(" | ").chars().count() > width {
+        shown -= 1;
+    }
+    let modes = Line::from(vec![
+        Span::styled("modes ", t.fg(t.dim)),
+        Span::raw(flex[..shown.min(flex.len())].join(" | ")),
+    ]);
+    let facts = |peak_label: String, energy_label: &str, energy: String| {
         Line::from(vec![
             Span::styled("rigid ", t.fg(t.dim)),
             Span::raw(format!("{rigid}  ")),
-            Span::styled(format!("peak {name} j{} ", j + 1), t.fg(t.dim)),
+            Span::styled(peak_label, t.fg(t.dim)),
             Span::raw(format!("{peak:.3} {unit}  ")),
-            Span::styled("energy ", t.fg(t.dim)),
-            Span::raw(format!("{energy:.3e} J")),
-        ]),
-    ];
-    Paragraph::new(lines).render(area, buf);
+            Span::styled(energy_label.to_string(), t.fg(t.dim)),
+            Span::raw(energy),
+        ])
+    };
+    let long = facts(
+        format!("peak {name} j{} ", j + 1),
+        "energy ",
+        format!("{energy:.3e} J"),
+    );
+    let second = if long.width() <= width {
+        long
+    } else {
+        facts(format!("peak j{} ", j + 1), "E ", format!("{energy:.1e} J"))
+    };
+    Paragraph::new(vec![modes, second]).render(area, buf);
 }
 
 /// The buffer as plain text, one line per row (the screen snapshot).
