@@ -90,6 +90,7 @@ fn header_shows_payload_and_pause_state() {
     let mut a = app();
     assert!(screen(&a, 120, 40).lines().next().unwrap().contains("payload on"));
     a.apply(Action::TogglePayload);
+    a.settle().unwrap();
     a.apply(Action::TogglePause);
     let top = screen(&a, 120, 40).lines().next().unwrap().to_string();
     assert!(top.contains("payload off") && top.contains("paused"), "{top}");
@@ -207,6 +208,7 @@ fn nonlinear_scenario_draws_the_arm_in_the_plane() {
         assert!(ze > 0.5 && xe < 0.9, "{:?} tip at ({xe}, {ze})", p.bc());
     }
     a.apply(Action::TogglePayload);
+    a.settle().unwrap();
     a.step_samples(100);
     assert!(a.lab.panels.iter().all(|p| p.diverged.is_none()));
 }

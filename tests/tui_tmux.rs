@@ -249,3 +249,72 @@ fn sigterm_restores_the_terminal() {
 fn sighup_restores_the_terminal() {
     signal_restores("HUP", 129);
 }
+
+/// The simulated time in the header, s.
+fn header_time(screen: &str) -> f64 {
+    let header = screen.lines().find(|l| l.contains("flexarm")).unwrap_or("");
+    header
+        .split("│ t ")
+        .nth(1)
+        .and_then(|r| r.split(' ').next())
+        .and_then(|t| t.parse().ok())
+        .unwrap_or(f64::NAN)
+}
+
+/// Models of a fine mesh are built in the background: the first frame
+/// comes at once (saying so), the dashboard keeps drawing and running
+/// while `p` rebuilds (three quick `p`s coalesce), and `q` quits at once
+/// in the middle of a rebuild.
+#[test]
+fn rebuilds_do_not_freeze_the_dashboard() {
+    let dir = tempfile::tempdir().unwrap();
+    let Some(t) = Tmux::start("rebuild", dir.path()) else {
+        return;
+    };
+    let bin = env!("CARGO_BIN_EXE_flexarm");
+    let fine = "--set link.1.elements=64 --set link.2.elements=64 --set link.3.elements=64";
+    t.keys(&[&format!("{bin} {fine}; echo EXIT=$?"), "Enter"]);
+    let started = Instant::now();
+    t.wait_for("the first frame", |s| s.contains("building"));
+    assert!(
+        started.elapsed() < Duration::from_secs(2),
+        "first frame after {:?}",
+        started.elapsed()
+    );
+    let s = t.wait_for("the models", |s| {
+        s.contains("running") && s.contains("clamped-free")
+    });
+    assert!(s.contains("payload on"), "{s}");
+    t.keys(&["p"]);
+    let s = t.wait_for("the rebuild", |s| s.contains("rebuilding"));
+    let before = header_time(&s);
+    std::thread::sleep(Duration::from_millis(400));
+    let s = t.screen();
+    let after = header_time(&s);
+    if s.contains("rebuilding") {
+        assert!(
+            after > before,
+            "time stands during the rebuild: {before} -> {after}\n{s}"
+        );
+    }
+    t.wait_for("payload off", |s| {
+        s.contains("payload off") && s.contains("running")
+    });
+    // Three toggles at once: two builds at most (the second keeps only the
+    // latest request), ending with the payload on again (odd count).
+    t.keys(&["p", "p", "p"]);
+    t.wait_for("payload on again", |s| {
+        s.contains("payload on") && s.contains("running")
+    });
+    t.keys(&["p"]);
+    t.wait_for("another rebuild", |s| s.contains("rebuilding"));
+    let asked = Instant::now();
+    t.keys(&["q"]);
+    t.wait_for("exit", |s| s.contains("EXIT=0"));
+    assert!(
+        asked.elapsed() < Duration::from_secs(1),
+        "quit took {:?}",
+        asked.elapsed()
+    );
+    t.assert_restored();
+}

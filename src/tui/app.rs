@@ -144,8 +144,24 @@ impl Panel {
     }
 }
 
+/// Models being built on another thread for `arm`.
+struct Build {
+    arm: Arm,
+    job: std::thread::JoinHandle<Result<Vec<Box<dyn Engine>>, crate::error::ModelError>>,
+}
+
+impl Build {
+    fn start(scenario: &Scenario, arm: Arm) -> Build {
+        let s = scenario.with_arm(arm.clone());
+        let job = std::thread::spawn(move || crate::study::engines(&s, &BoundaryCondition::BOTH));
+        Build { arm, job }
+    }
+}
+
 /// The simulations: the scenario, the arm as the keys changed it, both
-/// conditions, and what is derived from their histories.
+/// conditions, and what is derived from their histories. Models are built
+/// on another thread ([`Lab::request`], [`Lab::poll`]): the dashboard keeps
+/// drawing and running the models it has meanwhile.
 pub struct Lab {
     /// The scenario as loaded.
     pub scenario: Scenario,
@@ -161,27 +177,114 @@ pub struct Lab {
     window: usize,
     /// Simulated time of the last spectrum/magnification refresh.
     derived_at: f64,
+    /// The build in progress.
+    build: Option<Build>,
+    /// The arm of a build asked for while another ran (only the latest).
+    queued: Option<Arm>,
 }
 
 impl Lab {
-    /// Both conditions of `scenario`, keeping `window_s` seconds of history.
-    pub fn new(scenario: Scenario, window_s: f64) -> Result<Lab, String> {
+    /// Both conditions of `scenario`, keeping `window_s` seconds of
+    /// history. The models are built on another thread: there are no
+    /// panels until [`Lab::poll`] (or [`Lab::wait`]) installs them.
+    pub fn new(scenario: Scenario, window_s: f64) -> Lab {
         let window = ((window_s / scenario.sample_interval).round() as usize).max(16);
-        let mut lab = Lab {
+        Lab {
             arm: scenario.arm.clone(),
             panels: Vec::new(),
             magnification: 1.0,
             f_max: 50.0,
             window,
             derived_at: f64::NEG_INFINITY,
+            build: Some(Build::start(&scenario, scenario.arm.clone())),
+            queued: None,
             scenario,
+        }
+    }
+
+    /// Whether models are being built.
+    pub fn building(&self) -> bool {
+        self.build.is_some()
+    }
+
+    /// The arm the models will have once the builds asked for are done.
+    pub fn target_arm(&self) -> &Arm {
+        self.queued
+            .as_ref()
+            .or(self.build.as_ref().map(|b| &b.arm))
+            .unwrap_or(&self.arm)
+    }
+
+    /// Asks for both models on `arm`, continuing from the state they will
+    /// have then. While a build runs, the request waits (a newer one
+    /// replaces it: repeated keys cost one build).
+    pub fn request(&mut self, arm: Arm) -> Result<(), String> {
+        if !self.has_arm() {
+            return Err(format!(
+                "the {} has no payload or damping to change",
+                self.model_label()
+            ));
+        }
+        if self.build.is_some() {
+            self.queued = Some(arm);
+        } else {
+            self.build = Some(Build::start(&self.scenario, arm));
+        }
+        Ok(())
+    }
+
+    /// Installs a finished build (and starts the queued one). `Some` when
+    /// the models changed (`Err`: the build failed, the old models stay).
+    pub fn poll(&mut self) -> Option<Result<(), String>> {
+        if !self.build.as_ref()?.job.is_finished() {
+            return None;
+        }
+        let build = self.build.take()?;
+        let result = match build.job.join() {
+            Ok(Ok(engines)) => self.install(build.arm, engines),
+            Ok(Err(e)) => Err(format!("cannot build the model: {e}")),
+            Err(_) => Err("the model build panicked".to_string()),
         };
-        let engines =
-            crate::study::engines(&lab.scenario, &BoundaryCondition::BOTH).map_err(|e| e.to_string())?;
-        lab.panels = engines.into_iter().map(|e| Panel::new(e, window)).collect();
-        lab.after_model_change();
-        lab.show_first_sample();
-        Ok(lab)
+        if let Some(arm) = self.queued.take() {
+            self.build = Some(Build::start(&self.scenario, arm));
+        }
+        Some(result)
+    }
+
+    /// Waits for every build asked for (tests, benchmarks, the first frame
+    /// of a non-interactive use).
+    pub fn wait(&mut self) -> Result<(), String> {
+        while let Some(build) = &self.build {
+            while !build.job.is_finished() {
+                std::thread::sleep(std::time::Duration::from_millis(1));
+            }
+            if let Some(Err(e)) = self.poll() {
+                return Err(e);
+            }
+        }
+        Ok(())
+    }
+
+    /// New engines in place of the panels' ones, from the running state.
+    fn install(&mut self, arm: Arm, mut engines: Vec<Box<dyn Engine>>) -> Result<(), String> {
+        if self.panels.is_empty() {
+            self.panels = engines.into_iter().map(|e| Panel::new(e, self.window)).collect();
+            self.arm = arm;
+            self.after_model_change();
+            self.show_first_sample();
+            return Ok(());
+        }
+        for (new, p) in engines.iter_mut().zip(&self.panels) {
+            new.continue_from(p.engine.as_ref())
+                .map_err(|e| format!("cannot continue on the rebuilt model: {e}"))?;
+        }
+        for (p, new) in self.panels.iter_mut().zip(engines) {
+            p.engine = new;
+            p.update_shape();
+        }
+        self.arm = arm;
+        self.after_model_change();
+        Ok(())
     }
 
     /// Sample interval, s.
@@ -239,30 +342,6 @@ impl Lab {
     fn after_model_change(&mut self) {
         let resolution = 1.0 / (SPECTRUM_SAMPLES as f64 * self.dt());
         self.f_max = signal::display_band_hz(self.panels.iter().map(Panel::modes), resolution, self.dt());
-    }
-
-    /// Rebuilds both models for `arm`, continuing from the current state.
-    /// On error nothing changes.
-    pub fn rebuild(&mut self, arm: Arm) -> Result<(), String> {
-        for i in 0..self.panels.len() {
-            if let Err(e) = self.panels[i].engine.rebuild(&arm) {
-                // Both or neither: the ones already rebuilt go back to the
-                // arm they had (which built before, so builds again).
-                for p in &mut self.panels[..i] {
-                    let _ = p.engine.rebuild(&self.arm);
-                }
-                return Err(match e {
-                    crate::error::ModelError::Unsupported(why) => why.to_string(),
-                    other => format!("cannot rebuild the model: {other}"),
-                });
-            }
-        }
-        for p in &mut self.panels {
-            p.update_shape();
-        }
-        self.arm = arm;
-        self.after_model_change();
-        Ok(())
     }
 
     /// Re-applies the scenario's disturbance to the running state.
@@ -384,8 +463,8 @@ pub struct App {
 
 impl App {
     /// The dashboard on `scenario` with `settings`, starting with theme `theme_index`.
-    pub fn new(scenario: Scenario, settings: Settings, theme_index: usize) -> Result<App, String> {
-        let lab = Lab::new(scenario, settings.window_s)?;
+    pub fn new(scenario: Scenario, settings: Settings, theme_index: usize) -> App {
+        let lab = Lab::new(scenario, settings.window_s);
         let mut app = App {
             lab,
             view: ViewState {
@@ -404,7 +483,7 @@ impl App {
             settings,
         };
         app.refresh_derived();
-        Ok(app)
+        app
     }
 
     /// The dashboard on `scenario` with the defaults of a fresh install:
@@ -422,7 +501,9 @@ impl App {
             marker: ratatui::symbols::Marker::Braille,
             window_s: 10.0,
         };
-        App::new(scenario, settings, 0)
+        let mut app = App::new(scenario, settings, 0);
+        app.settle()?;
+        Ok(app)
     }
 
     /// The current theme.
@@ -456,13 +537,35 @@ impl App {
     }
 
     fn rebuild(&mut self, arm: Result<Arm, crate::error::ModelError>) {
-        let result = arm
+        if let Err(e) = arm
             .map_err(|e| e.to_string())
-            .and_then(|arm| self.lab.rebuild(arm));
-        match result {
-            Ok(()) => self.refresh_derived(),
-            Err(e) => self.view.status = e,
+            .and_then(|arm| self.lab.request(arm))
+        {
+            self.view.status = e;
         }
+    }
+
+    /// Installs models built in the background; whether the screen changed.
+    pub fn poll(&mut self) -> bool {
+        match self.lab.poll() {
+            None => false,
+            Some(Ok(())) => {
+                self.refresh_derived();
+                true
+            }
+            Some(Err(e)) => {
+                self.view.status = e;
+                true
+            }
+        }
+    }
+
+    /// Waits for the models being built and installs them (tests,
+    /// benchmarks).
+    pub fn settle(&mut self) -> Result<(), String> {
+        self.lab.wait()?;
+        self.refresh_derived();
+        Ok(())
     }
 
     /// Applies one user action.
@@ -472,7 +575,7 @@ impl App {
             PAYLOAD_ON,
         };
         let k = self.joints();
-        let arm = &self.lab.arm;
+        let arm = self.lab.target_arm();
         match action {
             Action::ToggleJoint(j) if j < k => self.view.visible[j] = !self.view.visible[j],
             Action::ToggleJoint(_) => self.view.status = format!("the arm has {k} joint(s)"),
@@ -641,6 +744,7 @@ mod tests {
         let f_on = a.lab.panels[1].modes()[0].frequency_hz;
         let t = a.time();
         a.apply(Action::TogglePayload);
+        a.settle().unwrap();
         assert!(!a.lab.arm.payload.enabled);
         assert!(
             a.lab.panels[1].modes()[0].frequency_hz > f_on,
@@ -650,6 +754,7 @@ mod tests {
         a.step_samples(10);
         assert!((a.time() - (t + 0.01)).abs() < 1e-9);
         a.apply(Action::PayloadMore);
+        a.settle().unwrap();
         assert!(a.lab.arm.payload.enabled && a.lab.arm.payload.mass > 0.05);
     }
 
@@ -657,6 +762,7 @@ mod tests {
     fn damping_keys() {
         let mut a = app();
         a.apply(Action::ToggleDamping);
+        a.settle().unwrap();
         assert!(!a.lab.arm.damping.enabled);
         assert!(a
             .lab
@@ -664,9 +770,11 @@ mod tests {
             .iter()
             .all(|p| p.modes().iter().all(|m| m.damping_ratio == 0.0)));
         a.apply(Action::DampingMore);
+        a.settle().unwrap();
         assert!(a.lab.arm.damping.enabled);
         assert_eq!(a.lab.arm.damping.structural, Structural::ModalRatio(0.015));
         a.apply(Action::DampingLess);
+        a.settle().unwrap();
         match a.lab.arm.damping.structural {
             Structural::ModalRatio(z) => assert!((z - 0.01).abs() < 1e-15),
             Structural::Rayleigh { .. } => unreachable!(),
@@ -712,6 +820,32 @@ mod tests {
         assert_eq!(a.time(), 0.0);
     }
 
+    /// `r` restarts the models it has: no build.
+    #[test]
+    fn restart_does_not_rebuild() {
+        let mut a = app();
+        a.step_samples(700);
+        a.apply(Action::Restart);
+        assert!(!a.lab.building(), "a restart builds nothing");
+        assert_eq!(a.time(), 0.0);
+    }
+
+    /// A rebuild in the background leaves the old models running until it
+    /// is installed, then continues from their state at that moment.
+    #[test]
+    fn a_background_rebuild_continues_from_the_running_state() {
+        let mut a = app();
+        a.step_samples(400);
+        a.apply(Action::TogglePayload);
+        assert!(a.lab.building());
+        a.step_samples(100);
+        assert!((a.time() - 0.5).abs() < 1e-9, "the old models ran on");
+        a.settle().unwrap();
+        assert!(!a.lab.arm.payload.enabled);
+        a.step_samples(10);
+        assert!((a.time() - 0.51).abs() < 1e-9, "{}", a.time());
+    }
+
     #[test]
     fn kick_adds_the_disturbance_to_the_running_state() {
         let mut a = app();
@@ -752,6 +886,7 @@ mod tests {
         assert!((a.lab.panels[1].modes()[0].damped_frequency_hz - 3.2 / std::f64::consts::TAU).abs() < 1e-12);
         // Payload and damping keys explain instead of changing anything.
         a.apply(Action::TogglePayload);
+        a.settle().unwrap();
         assert!(a.view.status.contains("modal model"));
         // A kick restarts the curves from their amplitude.
         a.apply(Action::Kick);

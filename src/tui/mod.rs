@@ -106,7 +106,7 @@ pub fn build_app(scenario: Scenario, opts: &Options) -> Result<(App, u32), Strin
         marker,
         window_s: window,
     };
-    let app = App::new(scenario, settings, theme_index)?;
+    let app = App::new(scenario, settings, theme_index);
     Ok((app, fps))
 }
 
@@ -215,7 +215,8 @@ fn event_loop(
             last_draw = Instant::now();
             dirty = false;
         }
-        let running = !app.view.paused;
+        // A build in the background is polled at the frame rate.
+        let running = !app.view.paused || app.lab.building();
         let timeout = if running || dirty {
             frame.saturating_sub(last_draw.elapsed())
         } else {
@@ -239,6 +240,13 @@ fn event_loop(
         }
         if app.view.quit {
             break;
+        }
+        if app.poll() {
+            dirty = true;
+            if app.lab.panels.is_empty() {
+                // The first build failed: there is nothing to show.
+                return Err(app.view.status.clone());
+            }
         }
         if app.view.export_requested {
             app.view.export_requested = false;

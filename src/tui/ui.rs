@@ -37,6 +37,9 @@ pub fn render_app(app: &App, area: Rect, buf: &mut Buffer) {
         Layout::vertical([Constraint::Length(1), Constraint::Min(0), Constraint::Length(1)]).areas(area);
     render_header(app, header, buf);
     let [left, right] = Layout::horizontal([Constraint::Ratio(1, 2), Constraint::Ratio(1, 2)]).areas(body);
+    if app.lab.panels.is_empty() {
+        render_building(app, body, buf);
+    }
     for (panel, col) in app.lab.panels.iter().zip([left, right]) {
         render_panel(app, panel, col, buf);
     }
@@ -44,6 +47,26 @@ pub fn render_app(app: &App, area: Rect, buf: &mut Buffer) {
     if app.view.help {
         render_help(app, area, buf);
     }
+}
+
+/// The first frame of a model still being built.
+fn render_building(app: &App, area: Rect, buf: &mut Buffer) {
+    let t = app.theme();
+    let elements: usize = app.lab.scenario.arm.links().iter().map(|l| l.elements).sum();
+    let text = vec![
+        Line::from(""),
+        Line::styled(
+            format!(
+                "building the models: {} link(s), {elements} elements in all ...",
+                app.lab.scenario.arm.joint_count()
+            ),
+            t.fg(t.title),
+        ),
+        Line::styled("q quits at once", t.fg(t.dim)),
+    ];
+    Paragraph::new(text)
+        .alignment(ratatui::layout::Alignment::Center)
+        .render(area, buf);
 }
 
 fn too_small(area: Rect, buf: &mut Buffer, theme: &Theme) {
@@ -103,7 +126,12 @@ fn render_header(app: &App, area: Rect, buf: &mut Buffer) {
     } else {
         (app.lab.model_label().to_string(), "fixed damping".to_string())
     };
-    let state = if app.view.paused { "paused" } else { "running" };
+    let state = match (app.lab.building(), app.view.paused) {
+        (true, _) if app.lab.panels.is_empty() => "building...",
+        (true, _) => "rebuilding...",
+        (false, true) => "paused",
+        (false, false) => "running",
+    };
     let (q, _, _) = quantity_label(app);
     let line = |name: &str, payload: &str, damping: &str, q: &str| {
         Line::from(vec![

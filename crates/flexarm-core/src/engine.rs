@@ -75,7 +75,7 @@ pub struct Summary {
 ///
 /// Sample `k` is at `t = k dt`; a new engine is before sample 0 (its first
 /// [`advance`](Engine::advance) emits `t = 0`).
-pub trait Engine: Send {
+pub trait Engine: Send + 'static {
     /// What the model is: condition, sampling, columns, modes.
     fn summary(&self) -> &Summary;
     /// The boundary condition at the joints.
@@ -134,6 +134,13 @@ pub trait Engine: Send {
     fn rebuild(&mut self, arm: &Arm) -> Result<(), ModelError>;
     /// Back to the state before sample 0, with the same model.
     fn restart(&mut self) -> Result<(), ModelError>;
+    /// Takes over the running state of `old`, an engine of the same model
+    /// kind, condition and mesh built for another payload or damping (the
+    /// new engine was built elsewhere, on another thread, while `old` ran):
+    /// the same physical state, sample and inputs, on this model.
+    fn continue_from(&mut self, old: &dyn Engine) -> Result<(), ModelError>;
+    /// For [`Engine::continue_from`]: the engine as `Any`, to find its kind.
+    fn as_any(&self) -> &dyn std::any::Any;
     /// The physical state-space model `x = [q; q']`, for the models that
     /// are linear.
     fn state_space(&self) -> Result<StateSpace, ModelError>;
@@ -179,6 +186,18 @@ pub fn build(scenario: &Scenario, bc: BoundaryCondition) -> Result<Box<dyn Engin
             dt,
         )),
     })
+}
+
+/// `old` as an engine of kind `E` under condition `bc`.
+fn same_kind<E: 'static>(bc: BoundaryCondition, old: &dyn Engine) -> Result<&E, ModelError> {
+    if old.bc() != bc {
+        return Err(ModelError::Unsupported(
+            "a running state continues only under the same condition",
+        ));
+    }
+    old.as_any().downcast_ref::<E>().ok_or(ModelError::Unsupported(
+        "a running state continues only on the same model kind",
+    ))
 }
 
 /// The tip-deflection amplitude a kick applies for `excitation`.
@@ -277,6 +296,21 @@ impl Engine for Fem {
     fn restart(&mut self) -> Result<(), ModelError> {
         self.stepper = self.sim.start(&self.excitation)?;
         Ok(())
+    }
+    fn continue_from(&mut self, old: &dyn Engine) -> Result<(), ModelError> {
+        let old = same_kind::<Fem>(self.bc(), old)?;
+        if old.sim.system.size() != self.sim.system.size() {
+            return Err(ModelError::Unsupported(
+                "a running state continues only on the same mesh",
+            ));
+        }
+        let mut stepper = old.stepper.clone();
+        stepper.rebase(&old.sim, &self.sim);
+        self.stepper = stepper;
+        Ok(())
+    }
+    fn as_any(&self) -> &dyn std::any::Any {
+        self
     }
     fn state_space(&self) -> Result<StateSpace, ModelError> {
         Ok(self.sim.physical_state_space())
@@ -395,6 +429,22 @@ impl Engine for Floating {
         self.emitted = false;
         Ok(())
     }
+    fn continue_from(&mut self, old: &dyn Engine) -> Result<(), ModelError> {
+        let old = same_kind::<Floating>(self.bc(), old)?;
+        if old.state.q.len() != self.state.q.len() {
+            return Err(ModelError::Unsupported(
+                "a running state continues only on the same mesh",
+            ));
+        }
+        let mut state = old.state.clone();
+        self.sim.settle(&mut state)?;
+        self.state = state;
+        self.emitted = old.emitted;
+        Ok(())
+    }
+    fn as_any(&self) -> &dyn std::any::Any {
+        self
+    }
     fn state_space(&self) -> Result<StateSpace, ModelError> {
         Err(ModelError::Unsupported(
             "needs the linear finite element model (model = \"linear\"); the nonlinear model supports \
@@ -482,10 +532,65 @@ impl Engine for Tables {
         self.next = 0;
         Ok(())
     }
+    fn continue_from(&mut self, old: &dyn Engine) -> Result<(), ModelError> {
+        let old = same_kind::<Tables>(self.bc(), old)?;
+        (self.origin, self.next) = (old.origin, old.next);
+        Ok(())
+    }
+    fn as_any(&self) -> &dyn std::any::Any {
+        self
+    }
     fn state_space(&self) -> Result<StateSpace, ModelError> {
         Err(ModelError::Unsupported(
             "needs the finite element model (model = \"linear\"); the modal model (the paper's tables) \
 supports modes, run and the dashboard",
         ))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::model::Payload;
+
+    /// An engine built for another payload and continued from a running one
+    /// is the running one rebuilt in place: the same samples, to the bit.
+    #[test]
+    fn continue_from_equals_rebuild_in_place() {
+        for model in [
+            ModelKind::Linear,
+            ModelKind::Nonlinear {
+                options: Options::open_loop(3),
+                moves: Vec::new(),
+            },
+        ] {
+            let s = Scenario {
+                model,
+                duration: 1.0,
+                ..Scenario::lab()
+            };
+            for bc in BoundaryCondition::BOTH {
+                let mut a = build(&s, bc).unwrap();
+                let _ = a.run(300).unwrap();
+                let arm = s
+                    .arm
+                    .with_payload(Payload {
+                        mass: 0.2,
+                        ..s.arm.payload
+                    })
+                    .unwrap();
+                let mut fresh = build(&s.with_arm(arm.clone()), bc).unwrap();
+                fresh.continue_from(a.as_ref()).unwrap();
+                a.rebuild(&arm).unwrap();
+                let (x, y) = (a.run(200).unwrap(), fresh.run(200).unwrap());
+                assert_eq!(x.columns, y.columns, "{bc}");
+                assert_eq!(x.time, y.time);
+            }
+        }
+        // Another kind or condition is refused.
+        let s = Scenario::lab();
+        let a = build(&s, BoundaryCondition::PinnedFree).unwrap();
+        let mut b = build(&s, BoundaryCondition::ClampedFree).unwrap();
+        assert!(b.continue_from(a.as_ref()).is_err());
     }
 }
