@@ -286,3 +286,37 @@ fn legend_and_peak_labels_leave_the_data_and_the_border_alone() {
         assert!(s.contains(&label), "peak label {label} cut or missing");
     }
 }
+
+/// At 80x24 the help overlay shows every key (in two columns).
+#[test]
+fn help_fits_eighty_by_twenty_four() {
+    let mut a = app();
+    a.apply(Action::ToggleHelp);
+    let s = screen(&a, 80, 24);
+    // Long lines wrap in the two columns: every word of every entry shows.
+    for b in default_table() {
+        for word in b.help.split(' ') {
+            assert!(
+                s.contains(word),
+                "help at 80x24 lacks `{word}` of `{}`:\n{s}",
+                b.help
+            );
+        }
+    }
+    assert!(
+        s.contains("q/Ctrl-c quit") && s.contains("1 show/hide joint 1"),
+        "{s}"
+    );
+    assert!(s.contains("Esc or ? closes this help"), "{s}");
+}
+
+/// Hiding every joint leaves a hint, not an empty chart.
+#[test]
+fn all_joints_hidden_says_how_to_show_one() {
+    let mut a = app();
+    for j in 0..3 {
+        a.apply(Action::ToggleJoint(j));
+    }
+    let s = screen(&a, 120, 40);
+    assert!(s.contains("every joint is hidden: press 1, 2 or 3"), "{s}");
+}

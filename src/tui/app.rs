@@ -579,12 +579,17 @@ impl App {
         match action {
             Action::ToggleJoint(j) if j < k => self.view.visible[j] = !self.view.visible[j],
             Action::ToggleJoint(_) => self.view.status = format!("the arm has {k} joint(s)"),
-            Action::NextJoint => {
-                self.view.selected = (self.view.selected + 1) % k;
-                self.refresh_derived();
-            }
-            Action::PrevJoint => {
-                self.view.selected = (self.view.selected + k - 1) % k;
+            Action::NextJoint | Action::PrevJoint => {
+                // The next shown joint (any joint when every one is hidden).
+                let step = if action == Action::NextJoint { 1 } else { k - 1 };
+                let mut j = self.view.selected;
+                for _ in 0..k {
+                    j = (j + step) % k;
+                    if self.view.visible[j] {
+                        break;
+                    }
+                }
+                self.view.selected = j;
                 self.refresh_derived();
             }
             Action::TogglePayload => {
@@ -597,6 +602,7 @@ impl App {
             }
             Action::PayloadMore | Action::PayloadLess => {
                 let mut p = arm.payload;
+                let was_on = p.enabled;
                 p.enabled = true;
                 p.mass = if action == Action::PayloadMore {
                     if p.mass <= 0.0 {
@@ -607,7 +613,17 @@ impl App {
                 } else {
                     p.mass / PAYLOAD_FACTOR
                 };
+                let note = if !was_on {
+                    format!("payload switched on: {} kg", mass_text(p.mass))
+                } else if action == Action::PayloadMore && p.mass >= PAYLOAD_MAX {
+                    format!("payload mass at its limit, {PAYLOAD_MAX} kg")
+                } else {
+                    String::new()
+                };
                 self.rebuild(arm.with_payload(p));
+                if self.view.status.is_empty() {
+                    self.view.status = note;
+                }
             }
             Action::ToggleDamping => {
                 let mut d = arm.damping;
@@ -621,10 +637,15 @@ impl App {
                     1.0 / DAMPING_FACTOR
                 };
                 let mut d = arm.damping;
+                let was_on = d.enabled;
                 d.enabled = true;
+                let mut note = (!was_on).then(|| "damping switched on".to_string());
                 d.structural = match d.structural {
                     Structural::ModalRatio(z) => {
                         let z = if z <= 0.0 { DAMPING_FIRST } else { z * f };
+                        if z > DAMPING_MAX {
+                            note = Some(format!("damping ratio at its limit, {DAMPING_MAX}"));
+                        }
                         Structural::ModalRatio(z.clamp(0.0, DAMPING_MAX))
                     }
                     Structural::Rayleigh { alpha, beta } => Structural::Rayleigh {
@@ -633,6 +654,9 @@ impl App {
                     },
                 };
                 self.rebuild(arm.with_damping(d));
+                if let (true, Some(n)) = (self.view.status.is_empty(), note) {
+                    self.view.status = n;
+                }
             }
             Action::CycleQuantity => {
                 self.view.quantity = match self.view.quantity {
@@ -665,13 +689,8 @@ impl App {
                 }
             }
             Action::ToggleHelp => self.view.help = !self.view.help,
-            Action::Back => {
-                if self.view.help {
-                    self.view.help = false;
-                } else {
-                    self.view.quit = true;
-                }
-            }
+            // Esc closes the help; it never quits (q does).
+            Action::Back => self.view.help = false,
             Action::Quit => self.view.quit = true,
         }
     }
@@ -707,6 +726,16 @@ impl App {
         if self.lab.refresh_due() {
             self.refresh_derived();
         }
+    }
+}
+
+/// A payload mass for the header and messages: three decimals, or three
+/// significant digits below a gram (never `0.000` for a mass that is not 0).
+pub fn mass_text(kg: f64) -> String {
+    if kg == 0.0 || kg >= 1e-3 {
+        format!("{kg:.3}")
+    } else {
+        format!("{kg:.2e}")
     }
 }
 
@@ -786,12 +815,13 @@ mod tests {
         let mut a = app();
         a.apply(Action::ToggleJoint(1));
         assert_eq!(a.view.visible, [true, false, true]);
+        // Joint 2 is hidden: Tab goes 1 -> 3 -> 1 -> 3.
         a.apply(Action::NextJoint);
         a.apply(Action::NextJoint);
         a.apply(Action::NextJoint);
-        assert_eq!(a.view.selected, 0);
-        a.apply(Action::PrevJoint);
         assert_eq!(a.view.selected, 2);
+        a.apply(Action::PrevJoint);
+        assert_eq!(a.view.selected, 0);
         a.apply(Action::CycleQuantity);
         assert_eq!(a.view.quantity, Quantity::ElasticDeflection);
         a.apply(Action::Faster);
@@ -803,9 +833,41 @@ mod tests {
         assert_eq!(a.view.view, View::ModeShapes);
         a.apply(Action::ToggleHelp);
         a.apply(Action::Back);
-        assert!(!a.view.help && !a.view.quit, "Esc closes the overlay first");
+        assert!(!a.view.help && !a.view.quit, "Esc closes the overlay");
         a.apply(Action::Back);
+        assert!(!a.view.quit, "Esc never quits: a stray Esc loses nothing");
+        a.apply(Action::Quit);
         assert!(a.view.quit);
+    }
+
+    /// Tab skips hidden joints; the limits and the keys that switch payload
+    /// or damping back on say so; tiny masses do not show as 0.000.
+    #[test]
+    fn selection_limits_and_switches_are_said() {
+        let mut a = app();
+        a.apply(Action::ToggleJoint(1));
+        a.apply(Action::NextJoint);
+        assert_eq!(a.view.selected, 2, "joint 2 is hidden");
+        a.apply(Action::PrevJoint);
+        assert_eq!(a.view.selected, 0);
+        a.apply(Action::TogglePayload);
+        a.settle().unwrap();
+        a.apply(Action::PayloadMore);
+        assert!(a.view.status.contains("payload switched on"), "{}", a.view.status);
+        a.settle().unwrap();
+        for _ in 0..40 {
+            a.view.status.clear();
+            a.apply(Action::PayloadMore);
+        }
+        assert!(a.view.status.contains("limit"), "{}", a.view.status);
+        a.apply(Action::ToggleDamping);
+        a.settle().unwrap();
+        a.view.status.clear();
+        a.apply(Action::DampingMore);
+        assert!(a.view.status.contains("damping switched on"), "{}", a.view.status);
+        assert_eq!(mass_text(0.05), "0.050");
+        assert_eq!(mass_text(2.6e-5), "2.60e-5");
+        assert_eq!(mass_text(0.0), "0.000");
     }
 
     #[test]

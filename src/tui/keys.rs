@@ -243,7 +243,7 @@ pub fn default_table() -> Vec<Binding> {
             Some("modes"),
         ),
         b("help", Action::ToggleHelp, &["?"], "this help", Some("help")),
-        b("back", Action::Back, &["esc"], "close help, else quit", None),
+        b("back", Action::Back, &["esc"], "close help", None),
         b("quit", Action::Quit, &["q", "ctrl-c"], "quit", Some("quit")),
     ]
 }

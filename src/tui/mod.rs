@@ -275,12 +275,35 @@ fn event_loop(
     Ok(())
 }
 
+/// `20261216-022530`: a UTC time as export names carry it.
+pub fn timestamp(unix: u64) -> String {
+    let (days, secs) = (unix / 86_400, unix % 86_400);
+    // Civil date from days since 1970-01-01 (Howard Hinnant's algorithm).
+    let z = days as i64 + 719_468;
+    let era = z.div_euclid(146_097);
+    let doe = z - era * 146_097;
+    let yoe = (doe - doe / 1460 + doe / 36_524 - doe / 146_096) / 365;
+    let doy = doe - (365 * yoe + yoe / 4 - yoe / 100);
+    let mp = (5 * doy + 2) / 153;
+    let day = doy - (153 * mp + 2) / 5 + 1;
+    let month = if mp < 10 { mp + 3 } else { mp - 9 };
+    let year = yoe + era * 400 + i64::from(month <= 2);
+    format!(
+        "{year:04}{month:02}{day:02}-{:02}{:02}{:02}",
+        secs / 3600,
+        secs % 3600 / 60,
+        secs % 60
+    )
+}
+
 /// Writes the current window (CSV per boundary condition) and a text
 /// snapshot of the screen into the working directory; returns the names.
 pub fn export_window(app: &App, area: Rect) -> Result<Vec<String>, String> {
-    let stamp = std::time::SystemTime::now()
-        .duration_since(std::time::UNIX_EPOCH)
-        .map_or(0, |d| d.as_secs());
+    let stamp = timestamp(
+        std::time::SystemTime::now()
+            .duration_since(std::time::UNIX_EPOCH)
+            .map_or(0, |d| d.as_secs()),
+    );
     let mut base = format!("flexarm-{stamp}");
     let mut n = 1;
     while std::path::Path::new(&format!("{base}-screen.txt")).exists() {
@@ -306,4 +329,15 @@ pub fn export_window(app: &App, area: Rect) -> Result<Vec<String>, String> {
     names.push(name);
     batch.commit().map_err(|e| e.to_string())?;
     Ok(names)
+}
+
+#[cfg(test)]
+mod tests {
+    /// Export names carry a readable UTC time.
+    #[test]
+    fn timestamps_are_readable() {
+        assert_eq!(super::timestamp(0), "19700101-000000");
+        assert_eq!(super::timestamp(1_797_387_930), "20261216-022530");
+        assert_eq!(super::timestamp(951_782_400), "20000229-000000");
+    }
 }

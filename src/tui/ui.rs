@@ -117,7 +117,7 @@ fn render_header(app: &App, area: Rect, buf: &mut Buffer) {
         (true, crate::model::Structural::Rayleigh { .. }) => "damping on (Rayleigh)".to_string(),
     };
     let payload = if p.enabled {
-        format!("payload on {:.3} kg", p.mass)
+        format!("payload on {} kg", super::app::mass_text(p.mass))
     } else {
         "payload off".to_string()
     };
@@ -192,8 +192,56 @@ fn render_footer(app: &App, area: Rect, buf: &mut Buffer) {
 
 fn render_help(app: &App, area: Rect, buf: &mut Buffer) {
     let t = app.theme();
-    let rows = app.settings.keys.len() as u16 + 4;
-    let w = 78.min(area.width);
+    let keys = &app.settings.keys;
+    // One column when it fits; on a short terminal (80x24) two columns,
+    // long lines wrapped under their text, split where the lines balance.
+    let two = keys.len() as u16 + 4 > area.height;
+    let w = if two { area.width } else { 78.min(area.width) };
+    let column_width = usize::from(if two { (w - 2) / 2 } else { w - 2 });
+    let label_width = if two { 8 } else { 14 };
+    let entry = |b: &super::keys::Binding| -> Vec<Line<'static>> {
+        let room = column_width.saturating_sub(label_width + 3).max(8);
+        let mut lines: Vec<String> = vec![String::new()];
+        for word in b.help.split(' ') {
+            let last = lines.last_mut().expect("a line");
+            if !last.is_empty() && last.chars().count() + 1 + word.chars().count() > room {
+                lines.push(word.to_string());
+            } else {
+                if !last.is_empty() {
+                    last.push(' ');
+                }
+                last.push_str(word);
+            }
+        }
+        lines
+            .into_iter()
+            .enumerate()
+            .map(|(k, text)| {
+                let label = if k == 0 { keys_label(b) } else { String::new() };
+                Line::from(vec![
+                    Span::styled(format!(" {label:>label_width$} "), t.fg(t.highlight)),
+                    Span::raw(text),
+                ])
+            })
+            .collect()
+    };
+    let entries: Vec<Vec<Line>> = keys.iter().map(entry).collect();
+    let total: usize = entries.iter().map(Vec::len).sum();
+    let columns: Vec<Vec<Line>> = if two {
+        let mut left = Vec::new();
+        let mut right = Vec::new();
+        for e in entries {
+            if left.len() + e.len() <= total.div_ceil(2) && right.is_empty() {
+                left.extend(e);
+            } else {
+                right.extend(e);
+            }
+        }
+        vec![left, right]
+    } else {
+        vec![entries.into_iter().flatten().collect()]
+    };
+    let rows = columns.iter().map(Vec::len).max().unwrap_or(0) as u16 + 4;
     let h = rows.min(area.height);
     let popup = Rect {
         x: area.x + (area.width - w) / 2,
@@ -202,27 +250,27 @@ fn render_help(app: &App, area: Rect, buf: &mut Buffer) {
         height: h,
     };
     Clear.render(popup, buf);
-    let mut lines: Vec<Line> = app
-        .settings
-        .keys
-        .iter()
-        .map(|b| {
-            Line::from(vec![
-                Span::styled(format!(" {:>14} ", keys_label(b)), t.fg(t.highlight)),
-                Span::raw(b.help.as_str()),
-            ])
-        })
-        .collect();
-    lines.push(Line::from(""));
-    lines.push(Line::styled(" Esc or ? closes this help", t.fg(t.dim)));
-    Paragraph::new(lines)
-        .block(
-            Block::bordered()
-                .title(" keys ")
-                .border_style(t.fg(t.border))
-                .style(t.base()),
-        )
-        .render(popup, buf);
+    let block = Block::bordered()
+        .title(" keys ")
+        .border_style(t.fg(t.border))
+        .style(t.base());
+    let inner = block.inner(popup);
+    block.render(popup, buf);
+    for (c, lines) in columns.into_iter().enumerate() {
+        let area = Rect {
+            x: inner.x + (c * column_width) as u16,
+            y: inner.y,
+            width: column_width as u16,
+            height: inner.height.saturating_sub(1),
+        };
+        Paragraph::new(lines).render(area, buf);
+    }
+    let last = Rect {
+        y: inner.y + inner.height.saturating_sub(1),
+        height: 1,
+        ..inner
+    };
+    Paragraph::new(Line::styled(" Esc or ? closes this help", t.fg(t.dim))).render(last, buf);
 }
 
 fn bc_color(t: &Theme, bc: BoundaryCondition) -> ratatui::style::Color {
@@ -377,6 +425,14 @@ fn render_displacement(app: &App, panel: &Panel, area: Rect, buf: &mut Buffer) {
         })
         .collect();
     let x1 = if t1 > t0 { t1 } else { t0 + 1.0 };
+    if series.is_empty() {
+        Paragraph::new(vec![
+            Line::styled(format!("{name} [{unit}] vs t [s]"), t.fg(t.title)),
+            Line::styled("every joint is hidden: press 1, 2 or 3 to show one", t.fg(t.dim)),
+        ])
+        .render(area, buf);
+        return;
+    }
     Chart::new(datasets)
         .block(Block::default().title(Line::styled(format!("{name} [{unit}] vs t [s]"), t.fg(t.title))))
         .x_axis(
