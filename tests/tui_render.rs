@@ -320,3 +320,48 @@ fn all_joints_hidden_says_how_to_show_one() {
     let s = screen(&a, 120, 40);
     assert!(s.contains("every joint is hidden: press 1, 2 or 3"), "{s}");
 }
+
+/// The y ticks of each column's displacement chart (the label before `│`
+/// on the chart's first row).
+fn y_ticks(s: &str) -> Vec<String> {
+    let lines: Vec<&str> = s.lines().collect();
+    let title = lines.iter().position(|l| l.contains("vs t [s]")).unwrap();
+    lines[title + 1]
+        .split("││")
+        .map(|c| {
+            c.trim_start_matches('│')
+                .split('│')
+                .next()
+                .unwrap_or("")
+                .trim()
+                .to_string()
+        })
+        .collect()
+}
+
+/// Side by side, both columns share one y-scale by default (`s` gives
+/// each its own): the joint angles, which the clamped-free servos hold
+/// near zero, show on the pinned-free scale in both.
+#[test]
+fn both_columns_share_one_scale_by_default() {
+    let mut a = app();
+    a.apply(Action::CycleQuantity);
+    a.apply(Action::CycleQuantity);
+    let shared = y_ticks(&screen(&a, 120, 40));
+    assert_eq!(shared[0], shared[1], "{shared:?}");
+    a.apply(Action::ToggleSharedScale);
+    let own = y_ticks(&screen(&a, 120, 40));
+    assert_ne!(own[0], own[1], "{own:?}");
+}
+
+/// The paper's tables describe no arm: their note takes two rows, not a
+/// fifth of the column.
+#[test]
+fn the_paper_tables_spend_no_rows_on_an_arm() {
+    let s = flexarm::config::load(Some(std::path::Path::new("configs/paper-tables.toml")), &[]).unwrap();
+    let mut a = App::with_defaults(s).unwrap();
+    a.step_samples(100);
+    let screen = screen(&a, 120, 40);
+    let title = screen.lines().position(|l| l.contains("vs t [s]")).unwrap();
+    assert!(title <= 4, "the chart starts on row {title}:\n{screen}");
+}

@@ -423,6 +423,9 @@ pub struct ViewState {
     pub quit: bool,
     /// Export requested (the loop writes the files).
     pub export_requested: bool,
+    /// One y-scale for both columns (side by side, the same quantity
+    /// compares at a glance), or each column its own.
+    pub shared_scale: bool,
 }
 
 impl ViewState {
@@ -479,6 +482,7 @@ impl App {
                 status: String::new(),
                 quit: false,
                 export_requested: false,
+                shared_scale: true,
             },
             settings,
         };
@@ -682,6 +686,7 @@ impl App {
                 self.view.theme_index = (self.view.theme_index + 1) % self.settings.themes.len();
             }
             Action::Export => self.view.export_requested = true,
+            Action::ToggleSharedScale => self.view.shared_scale = !self.view.shared_scale,
             Action::ToggleModes => {
                 self.view.view = match self.view.view {
                     View::Live => View::ModeShapes,

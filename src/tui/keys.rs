@@ -24,6 +24,8 @@ pub enum Action {
     CycleTheme,
     Export,
     ToggleModes,
+    /// One y-scale for both columns, or each its own.
+    ToggleSharedScale,
     ToggleHelp,
     /// Esc: closes the help overlay first, then quits.
     Back,
@@ -242,6 +244,13 @@ pub fn default_table() -> Vec<Binding> {
             "mode shapes / live charts",
             Some("modes"),
         ),
+        b(
+            "scale",
+            Action::ToggleSharedScale,
+            &["s"],
+            "one y-scale for both columns / each its own",
+            None,
+        ),
         b("help", Action::ToggleHelp, &["?"], "this help", Some("help")),
         b("back", Action::Back, &["esc"], "close help", None),
         b("quit", Action::Quit, &["q", "ctrl-c"], "quit", Some("quit")),
@@ -363,10 +372,10 @@ mod tests {
 
     #[test]
     fn overrides_rebind_and_keep_ctrl_c() {
-        let t = table_with(&[("quit".into(), "Q".into()), ("pause".into(), "s space".into())]).unwrap();
+        let t = table_with(&[("quit".into(), "Q".into()), ("pause".into(), "w space".into())]).unwrap();
         assert_eq!(action_for(&t, &ev('Q')), Some(Action::Quit));
         assert_eq!(action_for(&t, &ev('q')), None);
-        assert_eq!(action_for(&t, &ev('s')), Some(Action::TogglePause));
+        assert_eq!(action_for(&t, &ev('w')), Some(Action::TogglePause));
         assert_eq!(
             action_for(&t, &KeyEvent::new(KeyCode::Char('c'), KeyModifiers::CONTROL)),
             Some(Action::Quit)

@@ -61,6 +61,7 @@ pub const TEMPLATE: &str = r#"# flexarm dashboard settings.
 # theme = "t"
 # export = "e"
 # modes = "m"
+# scale = "s"
 # help = "?"
 # back = "esc"
 # quit = "q ctrl-c"

@@ -195,8 +195,8 @@ fn render_help(app: &App, area: Rect, buf: &mut Buffer) {
     let keys = &app.settings.keys;
     // One column when it fits; on a short terminal (80x24) two columns,
     // long lines wrapped under their text, split where the lines balance.
-    let two = keys.len() as u16 + 4 > area.height;
-    let w = if two { area.width } else { 78.min(area.width) };
+    let two = keys.len() as u16 + 5 > area.height;
+    let w = if two { area.width } else { 96.min(area.width) };
     let column_width = usize::from(if two { (w - 2) / 2 } else { w - 2 });
     let label_width = if two { 8 } else { 14 };
     let entry = |b: &super::keys::Binding| -> Vec<Line<'static>> {
@@ -241,7 +241,7 @@ fn render_help(app: &App, area: Rect, buf: &mut Buffer) {
     } else {
         vec![entries.into_iter().flatten().collect()]
     };
-    let rows = columns.iter().map(Vec::len).max().unwrap_or(0) as u16 + 4;
+    let rows = columns.iter().map(Vec::len).max().unwrap_or(0) as u16 + 5;
     let h = rows.min(area.height);
     let popup = Rect {
         x: area.x + (area.width - w) / 2,
@@ -261,7 +261,7 @@ fn render_help(app: &App, area: Rect, buf: &mut Buffer) {
             x: inner.x + (c * column_width) as u16,
             y: inner.y,
             width: column_width as u16,
-            height: inner.height.saturating_sub(1),
+            height: inner.height.saturating_sub(2),
         };
         Paragraph::new(lines).render(area, buf);
     }
@@ -270,6 +270,15 @@ fn render_help(app: &App, area: Rect, buf: &mut Buffer) {
         height: 1,
         ..inner
     };
+    let legend = Rect {
+        y: last.y.saturating_sub(1),
+        ..last
+    };
+    Paragraph::new(Line::styled(
+        " pinned-free: joints turn freely · clamped-free: joints held by servos · rigid N: 0 Hz modes",
+        t.fg(t.dim),
+    ))
+    .render(legend, buf);
     Paragraph::new(Line::styled(" Esc or ? closes this help", t.fg(t.dim))).render(last, buf);
 }
 
@@ -296,12 +305,15 @@ fn render_panel(app: &App, panel: &Panel, area: Rect, buf: &mut Buffer) {
         return;
     }
     let readout_h = 3;
-    let [arm, charts, readout] = Layout::vertical([
-        Constraint::Percentage(22),
-        Constraint::Min(0),
-        Constraint::Length(readout_h),
-    ])
-    .areas(inner);
+    // A model that describes no arm (the paper's tables) gets two rows for
+    // the note, not a fifth of the column.
+    let arm_rows = if matches!(panel.shape, Shape::None) {
+        Constraint::Length(2)
+    } else {
+        Constraint::Percentage(22)
+    };
+    let [arm, charts, readout] =
+        Layout::vertical([arm_rows, Constraint::Min(0), Constraint::Length(readout_h)]).areas(inner);
     render_arm(app, panel, arm, buf);
     match app.view.view {
         View::Live => {
@@ -408,10 +420,29 @@ fn render_displacement(app: &App, panel: &Panel, area: Rect, buf: &mut Buffer) {
             )
         })
         .collect();
-    let max = series
+    let own = series
         .iter()
         .flat_map(|(_, s)| s.iter().map(|p| p.1.abs()))
         .fold(0.0, f64::max);
+    let max = if app.view.shared_scale {
+        // Both columns on one scale: the largest visible excursion of the
+        // window in either.
+        let shared = app
+            .lab
+            .panels
+            .iter()
+            .flat_map(|p| {
+                let h = &p.history;
+                let from = h.time.partition_point(|t| *t < t0);
+                (0..h.joints()).filter(|j| app.view.visible[*j]).map(move |j| {
+                    crate::signal::peak_abs(&h.signal(j, app.view.quantity, Derivative::Position)[from..])
+                })
+            })
+            .fold(0.0, f64::max);
+        own.max(shared * scale)
+    } else {
+        own
+    };
     let yb = symmetric_bound(max);
     let datasets: Vec<Dataset> = series
         .iter()
