@@ -365,3 +365,30 @@ fn the_paper_tables_spend_no_rows_on_an_arm() {
     let title = screen.lines().position(|l| l.contains("vs t [s]")).unwrap();
     assert!(title <= 4, "the chart starts on row {title}:\n{screen}");
 }
+
+/// At 80 columns the footer still shows every footer key (in short words);
+/// the spectrum carries its scale (the band's end, and the amplitude of its
+/// top where there are rows to spare).
+#[test]
+fn footer_and_spectrum_scale() {
+    let a = app();
+    let narrow = screen(&a, 80, 24);
+    let footer = narrow.lines().last().unwrap();
+    for key in [
+        "? help", "q quit", "1-3", "p pay", "d damp", "v qty", "> speed", "e exp", "m modes",
+    ] {
+        assert!(footer.contains(key), "footer lacks `{key}`: {footer}");
+    }
+    let wide = screen(&a, 120, 40);
+    assert_eq!(
+        wide.matches("45 Hz").count(),
+        4,
+        "title and end label, both columns:\n{wide}"
+    );
+    let spectrum_top = wide.lines().find(|l| l.contains("│mm/s")).unwrap();
+    assert_eq!(
+        spectrum_top.matches(" mm ").count(),
+        2,
+        "amplitude labels: {spectrum_top}"
+    );
+}

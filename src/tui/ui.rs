@@ -175,19 +175,52 @@ fn render_footer(app: &App, area: Rect, buf: &mut Buffer) {
         .filter_map(|b| b.footer.map(|f| (b, f)))
         .collect();
     shown.sort_by_key(|(b, _)| !matches!(b.action, Action::ToggleHelp | Action::Quit));
-    let mut spans = vec![Span::raw(" ")];
-    for (i, (b, label)) in shown.iter().enumerate() {
-        if i == 2 {
-            spans.push(Span::styled("1/2/3", t.fg(t.highlight)));
-            spans.push(Span::raw(" joints "));
+    // Every footer key, words shortened when the full line does not fit.
+    let line = |short: bool| {
+        let word = |w: &str| -> String {
+            if !short {
+                return w.to_string();
+            }
+            match w {
+                "joint" => "sel".into(),
+                "payload" => "pay".into(),
+                "damping" => "damp".into(),
+                "quantity" => "qty".into(),
+                "pause" => "pause".into(),
+                "export" => "exp".into(),
+                other => other.to_string(),
+            }
+        };
+        let gap = if short { "" } else { " " };
+        let mut spans = vec![Span::raw(" ")];
+        for (i, (b, label)) in shown.iter().enumerate() {
+            if i == 2 {
+                spans.push(Span::styled(
+                    if short { "1-3" } else { "1/2/3" },
+                    t.fg(t.highlight),
+                ));
+                if short {
+                    spans.push(Span::raw(" "));
+                } else {
+                    spans.push(Span::raw(" joints  "));
+                }
+            }
+            let mut key = b.keys.first().map(super::keys::Key::label).unwrap_or_default();
+            if short && key == "space" {
+                key = "spc".into();
+            }
+            spans.push(Span::styled(key, t.fg(t.highlight)));
+            spans.push(Span::raw(format!(" {}{gap} ", word(label))));
         }
-        let key = b.keys.first().map(super::keys::Key::label).unwrap_or_default();
-        spans.push(Span::styled(key, t.fg(t.highlight)));
-        spans.push(Span::raw(format!(" {label} ")));
-    }
-    Paragraph::new(Line::from(spans))
-        .style(t.fg(t.dim))
-        .render(area, buf);
+        Line::from(spans)
+    };
+    let full = line(false);
+    let footer = if full.width() <= usize::from(area.width) {
+        full
+    } else {
+        line(true)
+    };
+    Paragraph::new(footer).style(t.fg(t.dim)).render(area, buf);
 }
 
 fn render_help(app: &App, area: Rect, buf: &mut Buffer) {
@@ -384,7 +417,13 @@ fn symmetric_bound(max: f64) -> f64 {
     }
 }
 
+/// A tick label, right-aligned in a constant width so that the plot's
+/// origin does not move as the values change.
 fn fmt_tick(v: f64) -> String {
+    format!("{:>7}", tick_text(v))
+}
+
+fn tick_text(v: f64) -> String {
     let a = v.abs();
     if a == 0.0 {
         "0".into()
@@ -469,7 +508,7 @@ fn render_displacement(app: &App, panel: &Panel, area: Rect, buf: &mut Buffer) {
         .x_axis(
             Axis::default()
                 .bounds([t0, x1])
-                .labels([fmt_tick(t0), fmt_tick(x1)])
+                .labels([tick_text(t0), tick_text(x1)])
                 .style(t.fg(t.axis)),
         )
         .y_axis(
@@ -525,14 +564,14 @@ fn render_phase(app: &App, panel: &Panel, area: Rect, buf: &mut Buffer) {
         .x_axis(
             Axis::default()
                 .bounds([-xb, xb])
-                .labels([fmt_tick(-xb), fmt_tick(xb)])
+                .labels([tick_text(-xb), tick_text(xb)])
                 .title(unit)
                 .style(t.fg(t.axis)),
         )
         .y_axis(
             Axis::default()
                 .bounds([-vb, vb])
-                .labels([fmt_tick(-vb), fmt_tick(vb)])
+                .labels([tick_text(-vb), tick_text(vb)])
                 .title(format!("{unit}/s"))
                 .style(t.fg(t.axis)),
         )
@@ -564,6 +603,8 @@ fn render_spectrum(app: &App, panel: &Panel, area: Rect, buf: &mut Buffer) {
     let spectrum = &panel.spectrum;
     let peaks = &panel.peaks;
     let peak_style = t.fg(t.peak);
+    let axis_color = t.axis;
+    let tall = area.height >= 8;
     // A label starts no later than its width before the right border.
     let inner = f64::from(area.width.saturating_sub(2).max(1));
     let label_x = move |f: f64, text: &str| {
@@ -603,6 +644,18 @@ fn render_spectrum(app: &App, panel: &Panel, area: Rect, buf: &mut Buffer) {
                     });
                 }
             }
+            // The scale: the amplitude at the top left (where the chart has
+            // rows to spare above its peaks), the band's end.
+            if tall {
+                let top = format!("{} {unit}", tick_text(a_top));
+                ctx.print(0.0, a_top, Span::styled(top, Style::default().fg(axis_color)));
+            }
+            let end = format!("{f_max:.0} Hz");
+            ctx.print(
+                label_x(f_max, &end),
+                0.0,
+                Span::styled(end, Style::default().fg(axis_color)),
+            );
             for p in peaks {
                 let y = (p.amplitude * scale).min(a_top);
                 if y.is_finite() {
