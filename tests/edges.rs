@@ -296,7 +296,8 @@ fn a_folder_being_written_is_refused() {
     assert_eq!(entries(dir), [".flexarm.lock"]);
     // And for real: two at once, one wins.
     std::fs::remove_file(dir.join(".flexarm.lock")).unwrap();
-    let args = ["--set", "simulation.duration=30", "--force"];
+    // Long enough (about 0.5 s) that the second starts while the first writes.
+    let args = ["--set", "simulation.duration=200", "--format", "npy", "--force"];
     let (mut a, mut b) = (spawn_run(dir, &args), spawn_run(dir, &args));
     let sa = wait_until(&mut a, Duration::from_secs(60)).unwrap();
     let sb = wait_until(&mut b, Duration::from_secs(60)).unwrap();
