@@ -85,14 +85,8 @@ impl Scenario {
     /// Reads a scenario file (TOML), as `flexarm --config FILE` does.
     #[staticmethod]
     fn from_toml(path: std::path::PathBuf) -> PyResult<Scenario> {
-        let shown = config::printable(&path.display().to_string()).into_owned();
-        let text = config::read_text(&path).map_err(|message| {
-            config_err(&ConfigError::Read {
-                file: shown.clone(),
-                message,
-            })
-        })?;
-        Scenario::parse(text, path.display().to_string(), Vec::new())
+        let (text, source) = config::read_scenario(Some(&path)).map_err(|e| config_err(&e))?;
+        Scenario::parse(text, source, Vec::new())
     }
 
     /// The built-in default scenario (the three-link lab arm).

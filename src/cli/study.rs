@@ -33,14 +33,33 @@ pub struct Traces {
 impl Traces {
     /// Empty traces of a run of `samples` samples of `engine`.
     pub fn new(engine: &dyn crate::engine::Engine, samples: usize) -> Traces {
+        let (modes, shapes) = (engine.modes().to_vec(), engine.mode_shapes().to_vec());
+        Traces::empty(
+            engine.bc(),
+            modes,
+            shapes,
+            engine.si_units(),
+            engine.joints(),
+            samples,
+        )
+    }
+
+    fn empty(
+        bc: BoundaryCondition,
+        modes: Vec<crate::modal::Mode>,
+        shapes: Vec<crate::engine::ModeShape>,
+        si_units: bool,
+        joints: usize,
+        samples: usize,
+    ) -> Traces {
         Traces {
-            bc: engine.bc(),
-            modes: engine.modes().to_vec(),
-            shapes: engine.mode_shapes().to_vec(),
-            si_units: engine.si_units(),
+            bc,
+            modes,
+            shapes,
+            si_units,
             stride: (samples / FIGURE_POINTS).max(1),
             t: Vec::new(),
-            y: (0..engine.joints()).map(|_| Default::default()).collect(),
+            y: (0..joints).map(|_| Default::default()).collect(),
             spectrum: None,
         }
     }
@@ -65,16 +84,8 @@ impl Traces {
     /// The traces of a whole solved run sampled every `dt` seconds.
     pub fn of(sv: &Solved, dt: f64) -> Traces {
         let r = &sv.response;
-        let mut t = Traces {
-            bc: sv.bc,
-            modes: sv.modes.clone(),
-            shapes: sv.shapes.clone(),
-            si_units: sv.si_units,
-            stride: (r.len() / FIGURE_POINTS).max(1),
-            t: Vec::new(),
-            y: (0..r.joints()).map(|_| Default::default()).collect(),
-            spectrum: None,
-        };
+        let (modes, shapes) = (sv.modes.clone(), sv.shapes.clone());
+        let mut t = Traces::empty(sv.bc, modes, shapes, sv.si_units, r.joints(), r.len());
         t.push(r, 0);
         let y1 = r.signal(0, Quantity::AbsoluteDisplacement, Derivative::Position);
         t.set_spectrum(signal::amplitude_spectrum(y1, dt).ok());

@@ -16,7 +16,6 @@ use rayon::prelude::*;
 
 use super::study;
 use super::AppError;
-use crate::config::{DEFAULT_SCENARIO, DEFAULT_SOURCE};
 use crate::export::{self, Batch};
 use crate::model::BoundaryCondition;
 use crate::signal;
@@ -295,14 +294,24 @@ impl Plan {
     }
 }
 
-/// The CSV text of a sweep's header and rows, as `flexarm sweep` writes it.
-pub fn csv_text(header: &[String], rows: &[Vec<String>]) -> std::io::Result<String> {
-    let mut csv = csv::Writer::from_writer(Vec::new());
+/// Writes a sweep's header and rows as CSV: the one writer of the sweep
+/// file, the shard files, the merged file and the Python package's text.
+fn write_rows<W: std::io::Write, F: AsRef<[u8]>>(
+    out: W,
+    header: impl IntoIterator<Item = F>,
+    rows: impl IntoIterator<Item = impl IntoIterator<Item = F>>,
+) -> std::io::Result<W> {
+    let mut csv = csv::Writer::from_writer(out);
     csv.write_record(header).map_err(export::csv_io)?;
     for r in rows {
         csv.write_record(r).map_err(export::csv_io)?;
     }
-    let bytes = csv.into_inner().map_err(csv::IntoInnerError::into_error)?;
+    csv.into_inner().map_err(csv::IntoInnerError::into_error)
+}
+
+/// The CSV text of a sweep's header and rows, as `flexarm sweep` writes it.
+pub fn csv_text(header: &[String], rows: &[Vec<String>]) -> std::io::Result<String> {
+    let bytes = write_rows(Vec::new(), header, rows)?;
     String::from_utf8(bytes).map_err(std::io::Error::other)
 }
 
@@ -317,18 +326,7 @@ pub fn run(
     quiet: bool,
     shard: Option<(usize, usize)>,
 ) -> Result<(), AppError> {
-    let (text, source) = match config {
-        None => (DEFAULT_SCENARIO.to_string(), DEFAULT_SOURCE.to_string()),
-        Some(p) => (
-            crate::config::read_text(p).map_err(|message| {
-                AppError::Config(crate::config::ConfigError::Read {
-                    file: crate::config::printable(&p.display().to_string()).into_owned(),
-                    message,
-                })
-            })?,
-            p.display().to_string(),
-        ),
-    };
+    let (text, source) = crate::config::read_scenario(config.as_deref())?;
     let plan = Plan::new(&text, &source, base_set, vary_args)?;
     let (total, joints) = (plan.total, plan.joints);
     let (vary, text, source) = (&plan.vary, &plan.text, &plan.source);
@@ -338,10 +336,7 @@ pub fn run(
             out.display()
         )));
     }
-    let dir = out
-        .parent()
-        .filter(|p| !p.as_os_str().is_empty())
-        .unwrap_or(Path::new("."));
+    let dir = export::parent_dir(out);
     export::prepare_dir(dir).map_err(|e| AppError::Usage(format!("--out {e}")))?;
     // One writer per folder (the lock of a sweep killed by a signal is
     // stale and taken over by the next run).
@@ -406,18 +401,11 @@ pub fn run(
         .filter(|r| r.last().is_some_and(|e| !e.is_empty()))
         .count();
     let mut batch = Batch::new();
-    batch.stage(out, |w| {
-        let mut csv = csv::Writer::from_writer(w);
-        let mut h = header(vary, joints);
-        if shard.is_some() {
-            h.insert(0, format!("{CASE_COLUMN}{all}"));
-        }
-        csv.write_record(h).map_err(export::csv_io)?;
-        for r in rows.iter().flatten() {
-            csv.write_record(r).map_err(export::csv_io)?;
-        }
-        csv.flush()
-    })?;
+    let mut h = header(vary, joints);
+    if shard.is_some() {
+        h.insert(0, format!("{CASE_COLUMN}{all}"));
+    }
+    batch.stage(out, |w| write_rows(w, &h, rows.iter().flatten()).map(drop))?;
     batch.commit()?;
     if !quiet {
         if let Some((i, n)) = shard {
@@ -502,17 +490,11 @@ pub fn merge(files: &[PathBuf], out: &Path, force: bool) -> Result<(), AppError>
             }));
         }
     }
-    if let Some(dir) = out.parent().filter(|p| !p.as_os_str().is_empty()) {
-        export::prepare_dir(dir).map_err(|e| AppError::Usage(format!("--out {e}")))?;
-    }
+    export::prepare_dir(export::parent_dir(out)).map_err(|e| AppError::Usage(format!("--out {e}")))?;
     let mut batch = Batch::new();
     batch.stage(out, |w| {
-        let mut csv = csv::Writer::from_writer(w);
-        csv.write_record(header.iter().skip(1)).map_err(export::csv_io)?;
-        for (_, r) in &rows {
-            csv.write_record(r.iter().skip(1)).map_err(export::csv_io)?;
-        }
-        csv.flush()
+        let body = rows.iter().map(|(_, r)| r.iter().skip(1));
+        write_rows(w, header.iter().skip(1), body).map(drop)
     })?;
     batch.commit()?;
     super::say!(

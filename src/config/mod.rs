@@ -227,20 +227,25 @@ pub fn builtin() -> Scenario {
     parse(DEFAULT_SCENARIO, DEFAULT_SOURCE, &[]).expect("the built-in default scenario is valid")
 }
 
+/// `(text, source)` of a scenario file (the built-in default when `None`),
+/// `source` naming it in messages.
+pub fn read_scenario(path: Option<&Path>) -> Result<(String, String), ConfigError> {
+    let Some(p) = path else {
+        return Ok((DEFAULT_SCENARIO.to_string(), DEFAULT_SOURCE.to_string()));
+    };
+    let file = printable(&p.display().to_string()).into_owned();
+    let text = read_text(p).map_err(|message| ConfigError::Read {
+        file: file.clone(),
+        message,
+    })?;
+    Ok((text, file))
+}
+
 /// Reads `path` (or the built-in default when `None`) and applies the
 /// `--set KEY=VALUE` overrides.
 pub fn load(path: Option<&Path>, overrides: &[String]) -> Result<Scenario, ConfigError> {
-    match path {
-        None => parse(DEFAULT_SCENARIO, DEFAULT_SOURCE, overrides),
-        Some(p) => {
-            let file = printable(&p.display().to_string()).into_owned();
-            let text = read_text(p).map_err(|message| ConfigError::Read {
-                file: file.clone(),
-                message,
-            })?;
-            parse(&text, &file, overrides)
-        }
-    }
+    let (text, source) = read_scenario(path)?;
+    parse(&text, &source, overrides)
 }
 
 /// Parses scenario text; `source` names it in errors.

@@ -54,6 +54,13 @@ fn json_io(e: serde_json::Error) -> std::io::Error {
     }
 }
 
+/// The folder a file is in (`.` for a bare name).
+pub fn parent_dir(path: &Path) -> &Path {
+    path.parent()
+        .filter(|p| !p.as_os_str().is_empty())
+        .unwrap_or(Path::new("."))
+}
+
 /// A batch of files that appear together or not at all.
 #[derive(Default)]
 pub struct Batch {
@@ -175,10 +182,7 @@ impl DirLock {
     /// Claims the one file `target` (a sweep's CSV): `.flexarm.lock.NAME`
     /// beside it, so that shards of one sweep write into one folder at once.
     pub fn acquire_file(target: &Path) -> Result<DirLock, String> {
-        let dir = target
-            .parent()
-            .filter(|p| !p.as_os_str().is_empty())
-            .unwrap_or(Path::new("."));
+        let dir = parent_dir(target);
         let name = target
             .file_name()
             .map_or_else(String::new, |n| n.to_string_lossy().into_owned());
@@ -240,10 +244,7 @@ impl Batch {
         path: &Path,
         write: impl FnOnce(&mut dyn Write) -> std::io::Result<()>,
     ) -> Result<(), ExportError> {
-        let dir = path
-            .parent()
-            .filter(|p| !p.as_os_str().is_empty())
-            .unwrap_or(Path::new("."));
+        let dir = parent_dir(path);
         let tmp = temp_in(dir, ".tmp").map_err(|e| err(path, e))?;
         {
             let mut w = BufWriter::new(tmp.as_file());
@@ -263,10 +264,7 @@ impl Batch {
     /// A fresh temporary path beside `path`, ending in `suffix` (for
     /// writers that open files by name).
     pub fn temp_path(path: &Path, suffix: &str) -> Result<tempfile::TempPath, ExportError> {
-        let dir = path
-            .parent()
-            .filter(|p| !p.as_os_str().is_empty())
-            .unwrap_or(Path::new("."));
+        let dir = parent_dir(path);
         Ok(temp_in(dir, suffix).map_err(|e| err(path, e))?.into_temp_path())
     }
 
@@ -295,66 +293,18 @@ pub fn csv_header(r: &Response) -> Vec<String> {
     h
 }
 
-/// Writes a response as CSV (shortest round-trip decimal floats).
+/// Writes a response as CSV (shortest round-trip decimal floats), as
+/// [`stream::CsvStream`] does chunk by chunk.
 pub fn write_csv(r: &Response, out: &mut dyn Write) -> std::io::Result<()> {
-    write_csv_range(r, 0..r.len(), out)
-}
-
-/// Writes samples `range` of a response as CSV.
-pub fn write_csv_range(
-    r: &Response,
-    range: std::ops::Range<usize>,
-    out: &mut dyn Write,
-) -> std::io::Result<()> {
-    let mut w = csv::Writer::from_writer(out);
-    w.write_record(csv_header(r)).map_err(csv_io)?;
-    let mut row = Vec::with_capacity(r.columns.len() + 2);
-    for k in range {
-        row.clear();
-        row.push(r.time[k]);
-        row.extend(r.columns.iter().map(|c| c[k]));
-        row.push(r.energy[k]);
-        w.serialize(&row).map_err(csv_io)?;
-    }
-    w.flush()
+    let mut csv = stream::CsvStream::new(out, r)?;
+    csv.push(r)?;
+    csv.finish()?.flush()
 }
 
 /// Pretty JSON with a trailing newline.
 pub fn write_json(value: &impl Serialize, out: &mut dyn Write) -> std::io::Result<()> {
     serde_json::to_writer_pretty(&mut *out, value).map_err(json_io)?;
     out.write_all(b"\n")
-}
-
-/// Writes a response as JSON: `{"t": [...], "theta1": [...], ..., "energy": [...]}`.
-pub fn write_response_json(r: &Response, out: &mut dyn Write) -> std::io::Result<()> {
-    let mut map = serde_json::Map::new();
-    map.insert("t".into(), serde_json::json!(r.time));
-    for (n, c) in r.names.iter().zip(&r.columns) {
-        map.insert(n.clone(), serde_json::json!(c));
-    }
-    map.insert("energy".into(), serde_json::json!(r.energy));
-    serde_json::to_writer(&mut *out, &serde_json::Value::Object(map)).map_err(json_io)?;
-    out.write_all(b"\n")
-}
-
-/// Writes a response as NPY: one `float64` array of shape
-/// `(samples, columns)`, columns in the CSV header order.
-pub fn write_npy(r: &Response, out: &mut dyn Write) -> std::io::Result<()> {
-    use npyz::WriterBuilder;
-    let cols = r.columns.len() + 2;
-    let mut w = npyz::WriteOptions::new()
-        .default_dtype()
-        .shape(&[r.len() as u64, cols as u64])
-        .writer(out)
-        .begin_nd()?;
-    for k in 0..r.len() {
-        w.push(&r.time[k])?;
-        for c in &r.columns {
-            w.push(&c[k])?;
-        }
-        w.push(&r.energy[k])?;
-    }
-    w.finish()
 }
 
 /// Checks that `dir` exists (creating it) and that files can be created in it.

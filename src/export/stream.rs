@@ -1,7 +1,7 @@
 //! Writers fed a response chunk by chunk, so that a run's files are written
-//! as it is computed and memory does not grow with its duration. Each
-//! writes the same bytes as its whole-response counterpart in
-//! [`super`] (`write_csv`, `write_response_json`, `write_npy`).
+//! as it is computed and memory does not grow with its duration (the bytes
+//! are those the whole-response writers wrote before; `run`'s golden
+//! outputs were compared).
 
 use std::fs::File;
 use std::io::{BufWriter, Seek, Write};
@@ -21,11 +21,9 @@ pub struct Staging {
 impl Staging {
     /// A new temporary file beside `target`.
     pub fn new(target: &Path) -> Result<Staging, ExportError> {
-        let dir = target
-            .parent()
-            .filter(|p| !p.as_os_str().is_empty())
-            .unwrap_or(Path::new("."));
-        let (file, tmp) = temp_in(dir, ".tmp").map_err(|e| err(target, e))?.into_parts();
+        let (file, tmp) = temp_in(super::parent_dir(target), ".tmp")
+            .map_err(|e| err(target, e))?
+            .into_parts();
         Ok(Staging {
             file: BufWriter::with_capacity(1 << 16, file),
             tmp,
