@@ -282,7 +282,7 @@ fn dashboard_without_a_terminal_points_to_the_headless_commands() {
 }
 
 /// The nonlinear model's keys: bad moves, negative servo gains, an unknown
-/// model kind, and its keys used with the linear model.
+/// model kind, and its moves used with the linear model.
 #[test]
 fn nonlinear_scenario_errors() {
     let nl = "model = \"nonlinear\"\n[[link]]\n[[joint]]\n";
@@ -313,7 +313,8 @@ fn nonlinear_scenario_errors() {
         "model = \"floppy\"\n",
         &["model", "floppy", "linear, nonlinear, modal"],
     );
-    rejects("[[link]]\n[[joint]]\nservo_kp = 1.0\n", &["servo", "nonlinear"]);
+    // The servo gains are the linear model's too (its servo condition).
+    rejects("[[link]]\n[[joint]]\nservo_kp = -1.0\n", &["joint[1].servo_kp", ">= 0"]);
     rejects(
         "[[link]]\n[[move]]\njoint = 1\nto = 1\nduration = 1\n",
         &["move", "nonlinear"],

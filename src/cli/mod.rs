@@ -67,11 +67,15 @@ Keys: press ? in the dashboard. NO_COLOR=1 selects the monochrome theme."
     },
     /// Natural frequencies and damping ratios of both boundary conditions.
     #[command(
-        after_help = "Examples:\n  flexarm modes\n  flexarm modes --config configs/single-link.toml --json"
+        after_help = "Examples:\n  flexarm modes\n  flexarm modes --config configs/single-link.toml --json\n  \
+flexarm modes --bc all --set joint.1.servo_kp=5 --set joint.1.servo_kd=0.1"
     )]
     Modes {
         #[command(flatten)]
         scenario: ScenarioArgs,
+        /// Which boundary condition(s).
+        #[arg(long, value_enum, default_value_t = BcChoice::Both)]
+        bc: BcChoice,
         /// Print JSON: {"pinned_free": {"modes": [...]}, "clamped_free": {...}}.
         #[arg(long)]
         json: bool,
@@ -236,7 +240,12 @@ impl ScenarioArgs {
 enum BcChoice {
     PinnedFree,
     ClampedFree,
+    /// Every joint on its PD servo (servo_kp, servo_kd; linear model).
+    Servo,
+    /// pinned-free and clamped-free.
     Both,
+    /// pinned-free, servo and clamped-free.
+    All,
 }
 
 impl BcChoice {
@@ -244,7 +253,9 @@ impl BcChoice {
         match self {
             BcChoice::PinnedFree => vec![BoundaryCondition::PinnedFree],
             BcChoice::ClampedFree => vec![BoundaryCondition::ClampedFree],
+            BcChoice::Servo => vec![BoundaryCondition::Servo],
             BcChoice::Both => BoundaryCondition::BOTH.to_vec(),
+            BcChoice::All => BoundaryCondition::ALL.to_vec(),
         }
     }
 }
@@ -275,6 +286,8 @@ impl From<PlotFormat> for crate::export::plots::Format {
 enum SingleBc {
     PinnedFree,
     ClampedFree,
+    /// Every joint on its PD servo (servo_kp, servo_kd; linear model).
+    Servo,
 }
 
 impl From<SingleBc> for BoundaryCondition {
@@ -282,6 +295,7 @@ impl From<SingleBc> for BoundaryCondition {
         match b {
             SingleBc::PinnedFree => BoundaryCondition::PinnedFree,
             SingleBc::ClampedFree => BoundaryCondition::ClampedFree,
+            SingleBc::Servo => BoundaryCondition::Servo,
         }
     }
 }
@@ -384,9 +398,9 @@ pub fn run(cli: Cli) -> Result<(), AppError> {
     match cli.command {
         None => tui(&cli.scenario, &cli.tui),
         Some(Command::Tui { scenario, tui: args }) => tui(&scenario, &args),
-        Some(Command::Modes { scenario, json }) => {
+        Some(Command::Modes { scenario, bc, json }) => {
             let s = scenario.load()?;
-            let modes = both_modes(&s)?;
+            let modes = mode_table(&s, &bc.list())?;
             if json {
                 stdout_write(|w| export::write_json(&modes, w))
             } else {
@@ -552,24 +566,36 @@ pub struct ModeList {
     pub modes: Vec<Mode>,
 }
 
-#[derive(Debug, Serialize)]
-pub struct BothModes {
-    pub pinned_free: ModeList,
-    pub clamped_free: ModeList,
+/// The modes of each condition asked for, in order: a JSON object keyed
+/// by [`BoundaryCondition::key`] (`{"pinned_free": {"modes": [...]}, ...}`).
+pub struct ModeTable(Vec<(BoundaryCondition, ModeList)>);
+
+impl Serialize for ModeTable {
+    fn serialize<S: serde::Serializer>(&self, s: S) -> Result<S::Ok, S::Error> {
+        use serde::ser::SerializeMap;
+        let mut map = s.serialize_map(Some(self.0.len()))?;
+        for (bc, list) in &self.0 {
+            map.serialize_entry(&bc.key(), list)?;
+        }
+        map.end()
+    }
 }
 
-fn both_modes(s: &Scenario) -> Result<BothModes, AppError> {
-    let [p, c] = crate::study::engines(s, &BoundaryCondition::BOTH)?
-        .try_into()
-        .map_err(|_| AppError::Io("two engines expected".into()))?;
-    Ok(BothModes {
-        pinned_free: ModeList {
-            modes: p.modes().to_vec(),
-        },
-        clamped_free: ModeList {
-            modes: c.modes().to_vec(),
-        },
-    })
+fn mode_table(s: &Scenario, bcs: &[BoundaryCondition]) -> Result<ModeTable, AppError> {
+    let engines = crate::study::engines(s, bcs)?;
+    Ok(ModeTable(
+        engines
+            .iter()
+            .map(|e| {
+                (
+                    e.bc(),
+                    ModeList {
+                        modes: e.modes().to_vec(),
+                    },
+                )
+            })
+            .collect(),
+    ))
 }
 
 /// The physical state space of `bc`, or a usage error naming `what` for
@@ -594,6 +620,8 @@ struct RunSummary {
     pinned_free: Option<BcSummary>,
     #[serde(skip_serializing_if = "Option::is_none")]
     clamped_free: Option<BcSummary>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    servo: Option<BcSummary>,
 }
 
 #[derive(Debug, Serialize)]
@@ -640,6 +668,7 @@ fn run_to_dir(
         sample_interval_s: s.sample_interval,
         pinned_free: None,
         clamped_free: None,
+        servo: None,
     };
     // Both conditions at once, each streaming its files as it computes.
     let engines = crate::study::engines(s, bcs)?;
@@ -666,6 +695,7 @@ fn run_to_dir(
         match c.traces.bc {
             BoundaryCondition::PinnedFree => summary.pinned_free = Some(bs),
             BoundaryCondition::ClampedFree => summary.clamped_free = Some(bs),
+            BoundaryCondition::Servo => summary.servo = Some(bs),
         }
         traces.push(c.traces);
     }
@@ -791,36 +821,35 @@ fn stream_condition(
     })
 }
 
-fn print_modes(s: &Scenario, m: &BothModes) -> Result<(), AppError> {
+fn print_modes(s: &Scenario, m: &ModeTable) -> Result<(), AppError> {
     stdout_write(|w| {
         writeln!(w, "{} ({})", s.name, s.source)?;
-        writeln!(w, "{:>5}  {:>24}  {:>24}", "", "pinned-free", "clamped-free")?;
-        writeln!(
-            w,
-            "{:>5}  {:>12} {:>11}  {:>12} {:>11}",
-            "mode", "f [Hz]", "zeta", "f [Hz]", "zeta"
-        )?;
+        write!(w, "{:>5}", "")?;
+        for (bc, _) in &m.0 {
+            write!(w, "  {:>24}", bc.name())?;
+        }
+        writeln!(w)?;
+        write!(w, "{:>5}", "mode")?;
+        for _ in &m.0 {
+            write!(w, "  {:>12} {:>11}", "f [Hz]", "zeta")?;
+        }
+        writeln!(w)?;
         let cell = |mode: Option<&Mode>| match mode {
             None => format!("{:>24}", ""),
             Some(m) if m.rigid => format!("{:>12} {:>11}", "rigid", "-"),
             Some(m) => format!("{:>12.4} {:>11.5}", m.frequency_hz, m.damping_ratio),
         };
-        let rows = 10.min(m.pinned_free.modes.len().max(m.clamped_free.modes.len()));
+        let longest = m.0.iter().map(|(_, l)| l.modes.len()).max().unwrap_or(0);
+        let rows = 10.min(longest);
         for i in 0..rows {
-            writeln!(
-                w,
-                "{:>5}  {}  {}",
-                i + 1,
-                cell(m.pinned_free.modes.get(i)),
-                cell(m.clamped_free.modes.get(i))
-            )?;
+            write!(w, "{:>5}", i + 1)?;
+            for (_, l) in &m.0 {
+                write!(w, "  {}", cell(l.modes.get(i)))?;
+            }
+            writeln!(w)?;
         }
-        writeln!(
-            w,
-            "(first {rows} of {} / {} modes; --json for all)",
-            m.pinned_free.modes.len(),
-            m.clamped_free.modes.len()
-        )
+        let counts: Vec<String> = m.0.iter().map(|(_, l)| l.modes.len().to_string()).collect();
+        writeln!(w, "(first {rows} of {} modes; --json for all)", counts.join(" / "))
     })
 }
 

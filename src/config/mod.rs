@@ -289,7 +289,6 @@ fn from_raw(raw: RawScenario, file: &str) -> Result<Scenario, ConfigError> {
         raw.model.as_deref(),
         raw.modal,
         raw.moves,
-        &raw_joints,
         &excitation,
         &arm,
     )?;
@@ -394,6 +393,10 @@ fn joints(v: &Validator, raw: &[RawJoint], links: usize) -> Result<Vec<Joint>, C
                 motor_damping: value("motor_damping", j.motor_damping, d.motor_damping)?,
                 shaft_damping: value("shaft_damping", j.shaft_damping, d.shaft_damping)?,
                 mass: value("mass", j.mass, d.mass)?,
+                servo: crate::model::Servo {
+                    kp: v.check(&key("servo_kp"), j.servo_kp.unwrap_or(0.0), bounds::GAIN)?,
+                    kd: v.check(&key("servo_kd"), j.servo_kd.unwrap_or(0.0), bounds::GAIN)?,
+                },
             })
         })
         .collect()
@@ -536,7 +539,6 @@ fn model(
     kind: Option<&str>,
     modal: Option<RawModal>,
     moves: Option<Vec<RawMove>>,
-    raw_joints: &[RawJoint],
     excitation: &Excitation,
     arm: &Arm,
 ) -> Result<ModelKind, ConfigError> {
@@ -546,16 +548,6 @@ fn model(
             return Err(v.invalid(
                 "move",
                 "[[move]] tables".into(),
-                "only with model = \"nonlinear\"",
-            ));
-        }
-        if raw_joints
-            .iter()
-            .any(|j| j.servo_kp.is_some() || j.servo_kd.is_some())
-        {
-            return Err(v.invalid(
-                "joint.servo_kp",
-                "servo gains".into(),
                 "only with model = \"nonlinear\"",
             ));
         }
@@ -569,17 +561,6 @@ fn model(
     }
     match kind {
         "nonlinear" => {
-            let servo = raw_joints
-                .iter()
-                .enumerate()
-                .map(|(i, j)| {
-                    let key = |k: &str| format!("joint[{}].{k}", i + 1);
-                    Ok(crate::nonlinear::Servo {
-                        kp: v.check(&key("servo_kp"), j.servo_kp.unwrap_or(0.0), bounds::GAIN)?,
-                        kd: v.check(&key("servo_kd"), j.servo_kd.unwrap_or(0.0), bounds::GAIN)?,
-                    })
-                })
-                .collect::<Result<Vec<_>, ConfigError>>()?;
             let moves = parse_moves(v, moves.unwrap_or_default(), arm.joint_count())?;
             crate::nonlinear::Command::for_excitation(arm.joint_count(), excitation, &moves).map_err(
                 |e| match e {
@@ -593,10 +574,7 @@ fn model(
                 },
             )?;
             Ok(ModelKind::Nonlinear {
-                options: crate::nonlinear::Options {
-                    servo,
-                    stiffening: true,
-                },
+                options: crate::nonlinear::Options::default(),
                 moves,
             })
         }

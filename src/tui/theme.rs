@@ -27,6 +27,9 @@ struct RawTheme {
     joints: [String; 3],
     pinned: String,
     clamped: String,
+    /// Optional (theme files from before the servo condition): the
+    /// highlight colour.
+    servo: Option<String>,
     modal: String,
     peak: String,
     warning: String,
@@ -45,6 +48,7 @@ pub struct Theme {
     pub joints: [Color; 3],
     pub pinned: Color,
     pub clamped: Color,
+    pub servo: Color,
     pub modal: Color,
     pub peak: Color,
     pub warning: Color,
@@ -127,6 +131,7 @@ impl Theme {
             ],
             pinned: c("pinned", &raw.pinned)?,
             clamped: c("clamped", &raw.clamped)?,
+            servo: c("servo", raw.servo.as_deref().unwrap_or(&raw.highlight))?,
             modal: c("modal", &raw.modal)?,
             peak: c("peak", &raw.peak)?,
             warning: c("warning", &raw.warning)?,

@@ -319,6 +319,7 @@ fn bc_color(t: &Theme, bc: BoundaryCondition) -> ratatui::style::Color {
     match bc {
         BoundaryCondition::PinnedFree => t.pinned,
         BoundaryCondition::ClampedFree => t.clamped,
+        BoundaryCondition::Servo => t.servo,
     }
 }
 

@@ -21,6 +21,18 @@
 //! `mu -> inf` gives `1 + cos cosh = 0` (clamped-free), `mu -> 0` gives
 //! `tan = tanh` (hinged-free).
 //!
+//! Hub inertia and a torsional spring (the servo condition with `kd = 0`:
+//! a position servo of gain `k_p` on the hub angle): the hub now obeys
+//! `J theta'' + k_p theta = EI y''(0)`, i.e.
+//! `(k_p - omega^2 J) Y'(0) = EI Y''(0)`. With `Y'(0) = beta (b + c)`,
+//! `Y''(0) = 2 a beta^2`, `omega^2 = beta^4 EI / m` and `kappa = k_p L / EI`
+//! it reads `a + (mu l^3 - kappa / l) (b + c) / 2 = 0`: the first row of the
+//! determinant above with `mu l^3 / 2` replaced by `(mu l^3 - kappa / l) / 2`.
+//! `kappa = 0` is the hub-inertia equation; as `kappa -> inf` the row tends
+//! to `b + c = 0`, `Y'(0) = 0`, and the roots to `1 + cos cosh = 0`
+//! (clamped-free). With `kappa > 0` the hub's rigid mode becomes the first
+//! root, the servo mode (`l^4 -> kappa / (mu + 1/3)` as `kappa -> 0`).
+//!
 //! Tip mass (clamped root, tip mass `M` and rotary inertia `I` at the free
 //! end): `Y = a (cosh - cos) + b (sinh - sin)`, with
 //! `EI Y''(L) = omega^2 I Y'(L)` and `EI Y'''(L) = -omega^2 M Y(L)`; with
@@ -114,6 +126,30 @@ pub fn hub_inertia_roots(mu: f64, count: usize) -> Vec<f64> {
     )
 }
 
+/// Roots of a pinned beam on a hub with `mu = J / (m L^3)` restrained by a
+/// torsional spring `kappa = k_p L / EI`. With `kappa = 0` the flexible
+/// roots (as [`hub_inertia_roots`]); with `kappa > 0` the servo mode first.
+pub fn hub_spring_roots(mu: f64, kappa: f64, count: usize) -> Vec<f64> {
+    let start = if kappa == 0.0 { 1.0 } else { 1e-4 };
+    roots(
+        |l| {
+            let e = (-l).exp();
+            let (ch, sh) = (0.5 * (1.0 + e * e), 0.5 * (1.0 - e * e));
+            let (co, sn) = (l.cos() * e, l.sin() * e);
+            let g = (mu * l.powi(3) - kappa / l) / 2.0;
+            let r2 = [ch + co, sh, -sn];
+            let r3 = [sh - sn, ch, -co];
+            let minor = |i: usize, j: usize| r2[i] * r3[j] - r2[j] * r3[i];
+            // Divided by 1 + |g| so that a stiff spring does not swamp the
+            // sign test (the roots are unchanged).
+            (minor(1, 2) - g * minor(0, 2) + g * minor(0, 1)) / (1.0 + g.abs())
+        },
+        start,
+        0.005,
+        count,
+    )
+}
+
 /// Roots of a cantilever with tip mass ratio `alpha = M/(mL)` and tip
 /// inertia ratio `j = I/(m L^3)`.
 pub fn tip_mass_roots(alpha: f64, j: f64, count: usize) -> Vec<f64> {
@@ -165,6 +201,32 @@ mod tests {
         }
         let mid = hub_inertia_roots(0.5, 1)[0];
         assert!(mid > c[0] && mid < h[0]);
+    }
+
+    /// The spring hub spans the hub-inertia equation (`kappa = 0`) to
+    /// clamped-free (`kappa -> inf`); the servo mode tends to the rigid-hub
+    /// oscillator `l^4 = kappa / (mu + 1/3)` for a soft spring.
+    #[test]
+    fn hub_spring_spans_hub_inertia_to_clamped() {
+        let mu = 0.4;
+        let free = hub_spring_roots(mu, 0.0, 3);
+        let hub = hub_inertia_roots(mu, 3);
+        for i in 0..3 {
+            assert!((free[i] - hub[i]).abs() < 1e-12, "{free:?} {hub:?}");
+        }
+        // kappa = 1e-8: the servo mode first, then the hub-inertia roots
+        // moved by O(kappa).
+        let soft = hub_spring_roots(mu, 1e-8, 3);
+        let rigid = (1e-8f64 / (mu + 1.0 / 3.0)).powf(0.25);
+        assert!((soft[0] / rigid - 1.0).abs() < 1e-6, "{} vs {rigid}", soft[0]);
+        assert!((soft[1] - hub[0]).abs() < 1e-6);
+        // kappa = 1e9: the flexible roots are clamped-free's to O(1/kappa);
+        // the servo mode lies far above.
+        let stiff = hub_spring_roots(mu, 1e9, 2);
+        let c = clamped_free_roots(2);
+        for i in 0..2 {
+            assert!((stiff[i] - c[i]).abs() < 1e-7, "{stiff:?} {c:?}");
+        }
     }
 
     #[test]

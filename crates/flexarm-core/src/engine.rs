@@ -182,6 +182,12 @@ pub fn build(scenario: &Scenario, bc: BoundaryCondition) -> Result<Box<dyn Engin
             match bc {
                 BoundaryCondition::PinnedFree => pinned_free.clone(),
                 BoundaryCondition::ClampedFree => clamped_free.clone(),
+                BoundaryCondition::Servo => {
+                    return Err(ModelError::Unsupported(
+                        "the paper's tables have no servo condition (model = \"modal\"); \
+                         the servo condition needs the linear model",
+                    ))
+                }
             },
             dt,
         )),
@@ -375,7 +381,7 @@ impl Engine for Floating {
     }
     fn describe(&self) -> Vec<String> {
         let mut lines = vec!["model: nonlinear (floating frames, large motion)".to_string()];
-        for (j, sv) in self.setup.options.servo.iter().enumerate() {
+        for (j, sv) in self.sim.model.servo.iter().enumerate() {
             lines.push(format!(
                 "  joint {}: pinned-free servo kp = {} N m/rad, kd = {} N m s/rad",
                 j + 1,
@@ -560,7 +566,7 @@ mod tests {
         for model in [
             ModelKind::Linear,
             ModelKind::Nonlinear {
-                options: Options::open_loop(3),
+                options: Options::default(),
                 moves: Vec::new(),
             },
         ] {

@@ -110,6 +110,7 @@ impl Scenario {
             motor_damping: 1e-6,
             shaft_damping: 4e-3,
             mass,
+            servo: crate::model::Servo::default(),
         };
         let arm = Arm::new(
             vec![

@@ -855,9 +855,12 @@ fn outputs(sys: &SecondOrder, kin: &Kinematics, nx: usize) -> (DMatrix<f64>, DMa
                     // equations of motion, M_j. q'' + b_j q_j'.
                     sys.mass.row(j) * &kin.qdd + kin.qd.row(j) * sys.reference_friction[j]
                 } else {
+                    // The commanded torque, plus the servo's own
+                    // -kp theta_j - kd theta_j' (zero but under `servo`).
                     let mut t = RowDVector::zeros(nxu);
                     t[nx + j] = 1.0;
-                    t
+                    let s = sys.servo[j];
+                    t - sys.joint_angle.row(j) * (&kin.q * s.kp + &kin.qd * s.kd)
                 };
                 rows.set_row(i, &torque);
                 continue;

@@ -33,7 +33,7 @@ fn free_motion(arm: &Arm, angles: [f64; 3], rates: [f64; 3], samples: usize) -> 
     NonlinearSim::new(
         arm,
         BoundaryCondition::PinnedFree,
-        &Options::open_loop(3),
+        &Options::default(),
         &[],
         excitation,
         1e-3,
@@ -74,7 +74,7 @@ fn linearisation_reproduces_the_linear_frequencies() {
     ];
     for arm in &arms {
         for bc in BoundaryCondition::BOTH {
-            let nl = Nonlinear::new(arm, bc, &Options::open_loop(arm.joint_count())).unwrap();
+            let nl = Nonlinear::new(arm, bc, &Options::default()).unwrap();
             let (omega, _) = nl.linearised(&vec![0.0; nl.size()]).unwrap();
             let linear = modal_basis(&second_order(arm, bc)).unwrap();
             assert_eq!(omega.len(), linear.omega.len());
@@ -114,7 +114,7 @@ fn small_motion_matches_the_linear_model() {
     let excitation = Excitation::TipDeflection { amplitude: 1e-4 };
     let (dt, samples) = (2.5e-5, 20_001);
     for bc in BoundaryCondition::BOTH {
-        let nl = NonlinearSim::new(&arm, bc, &Options::open_loop(3), &[], excitation, dt)
+        let nl = NonlinearSim::new(&arm, bc, &Options::default(), &[], excitation, dt)
             .unwrap()
             .run(samples)
             .unwrap();
@@ -140,6 +140,51 @@ fn small_motion_matches_the_linear_model() {
             }
         }
     }
+}
+
+/// The same keys mean the same servo in both models: the nonlinear
+/// model's pinned-free joints on their PD servos (servo_kp, servo_kd)
+/// against the linear model's `servo` condition, on the tip release of
+/// 1e-4 m above (same damping, same step), every joint angle, elastic and
+/// absolute tip displacement within 1e-3 of its peak. The gains put the
+/// servo modes between the rigid and the first flexible modes.
+#[test]
+fn pd_servo_matches_the_linear_servo_condition() {
+    let mut arm = default_arm();
+    arm.damping = Damping {
+        enabled: true,
+        structural: Structural::Rayleigh {
+            alpha: 0.0,
+            beta: 1e-5,
+        },
+    };
+    let gains = [Servo { kp: 3.0, kd: 0.2 }, Servo { kp: 1.5, kd: 0.05 }, Servo { kp: 0.4, kd: 0.01 }];
+    let arm = arm.with_servo(|j| gains[j]).unwrap();
+    let excitation = Excitation::TipDeflection { amplitude: 1e-4 };
+    let (dt, samples) = (2.5e-5, 20_001);
+    let nl = NonlinearSim::new(&arm, BoundaryCondition::PinnedFree, &Options::default(), &[], excitation, dt)
+        .unwrap()
+        .run(samples)
+        .unwrap();
+    let lin = Simulator::new(&arm, BoundaryCondition::Servo, dt)
+        .unwrap()
+        .run(&excitation, samples)
+        .unwrap();
+    for j in 0..3 {
+        for q in [
+            Quantity::JointAngle,
+            Quantity::ElasticDeflection,
+            Quantity::AbsoluteDisplacement,
+        ] {
+            let (a, b) = (nl.signal(j, q, Derivative::Position), lin.signal(j, q, Derivative::Position));
+            let d = deviation(a, b);
+            assert!(d < 1e-3, "joint {} {q:?}: {d:e}", j + 1);
+        }
+    }
+    // The servo is doing something: the joint angles swing and settle
+    // back toward zero, unlike the open-loop drift.
+    let th = lin.signal(0, Quantity::JointAngle, Derivative::Position);
+    assert!(th.iter().any(|x| x.abs() > 1e-7));
 }
 
 /// Undamped, open-loop pinned-free arm thrown from a bent pose with large
@@ -372,10 +417,7 @@ fn spin_up_stays_bounded_by_centrifugal_stiffening() {
         NonlinearSim::with_command(
             &arm,
             BoundaryCondition::ClampedFree,
-            &Options {
-                servo: vec![Servo::default()],
-                stiffening,
-            },
+            &Options { stiffening },
             c,
             Excitation::None,
             1e-3,
@@ -453,12 +495,10 @@ fn rest_to_rest_move_leaves_residual_vibration_at_the_linearised_frequency() {
     for bc in BoundaryCondition::BOTH {
         let servo = match bc {
             BoundaryCondition::PinnedFree => servos(),
-            BoundaryCondition::ClampedFree => vec![Servo::default(); 3],
+            _ => vec![Servo::default(); 3],
         };
-        let options = Options {
-            servo,
-            stiffening: true,
-        };
+        let arm = arm.with_servo(|j| servo[j]).unwrap();
+        let options = Options::default();
         let sim = NonlinearSim::new(&arm, bc, &options, &[mv], Excitation::None, 1e-3).unwrap();
         let r = sim.run(21_001).unwrap();
         let w = r.signal(2, Quantity::ElasticDeflection, Derivative::Position);
@@ -511,7 +551,7 @@ fn outputs_are_consistent() {
     let mut sim = NonlinearSim::new(
         &arm,
         BoundaryCondition::PinnedFree,
-        &Options::open_loop(3),
+        &Options::default(),
         &[],
         excitation,
         1e-3,

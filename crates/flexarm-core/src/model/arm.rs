@@ -50,6 +50,21 @@ pub struct Joint {
     pub shaft_damping: f64,
     /// Motor mass at the joint, kg.
     pub mass: f64,
+    /// The joint's position servo: used by the `servo` condition of the
+    /// linear model and by the pinned-free joints of the nonlinear model.
+    pub servo: Servo,
+}
+
+/// PD servo of a joint on its joint angle: the motor torque is
+/// `kp (theta_ref - theta) + kd (theta_ref' - theta')` plus any commanded
+/// torque. `kp = kd = 0` is a joint with no servo (pinned-free); `kp -> inf`
+/// holds the joint (clamped-free).
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct Servo {
+    /// Proportional gain, N m/rad.
+    pub kp: f64,
+    /// Derivative gain, N m s/rad.
+    pub kd: f64,
 }
 
 impl Default for Joint {
@@ -62,6 +77,7 @@ impl Default for Joint {
             motor_damping: 0.0,
             shaft_damping: 0.0,
             mass: 0.0,
+            servo: Servo::default(),
         }
     }
 }
@@ -300,6 +316,8 @@ impl Arm {
             bounds::NON_NEGATIVE.check("joint motor damping", i, j.motor_damping)?;
             bounds::NON_NEGATIVE.check("joint shaft damping", i, j.shaft_damping)?;
             bounds::NON_NEGATIVE.check("joint mass", i, j.mass)?;
+            bounds::GAIN.check("joint servo kp", i, j.servo.kp)?;
+            bounds::GAIN.check("joint servo kd", i, j.servo.kd)?;
         }
         bounds::NON_NEGATIVE.check("payload mass", 0, payload.mass)?;
         bounds::NON_NEGATIVE.check("payload inertia", 0, payload.inertia)?;
@@ -334,6 +352,17 @@ impl Arm {
     pub fn with_elements(&self, elements: usize) -> Result<Arm, ModelError> {
         let links = self.links.iter().map(|l| Link { elements, ..*l }).collect();
         Arm::new(links, self.joints.clone(), self.payload, self.damping)
+    }
+
+    /// The same arm with every joint's servo replaced by `servo(joint index)`.
+    pub fn with_servo(&self, servo: impl Fn(usize) -> Servo) -> Result<Arm, ModelError> {
+        let joints = self
+            .joints
+            .iter()
+            .enumerate()
+            .map(|(i, j)| Joint { servo: servo(i), ..*j })
+            .collect();
+        Arm::new(self.links.clone(), joints, self.payload, self.damping)
     }
 
     /// The links, base first.

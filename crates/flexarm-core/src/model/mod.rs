@@ -10,6 +10,9 @@
 //!                 joint angles (held by the servos) and the elastic deflection
 //!                 w in the frame of joint 1, clamped at the root and C1 at the
 //!                 joints: y(x) = sum_{x_j <= x} (x - x_j) theta_j + w(x).
+//!   servo         the pinned-free coordinates, with each joint's PD servo
+//!                 added: K += kp_j r_j r_j^T, C += kd_j r_j r_j^T, r_j the
+//!                 joint-angle row (docs/physics.md §9).
 //! ```
 //!
 //! Both are built from one [`Discretisation`] (which node carries which DOF,
@@ -35,7 +38,7 @@ use nalgebra::{DMatrix, DVector};
 
 use crate::error::ModelError;
 use crate::fem;
-pub use arm::{Arm, Damping, Joint, Link, Payload, Section, Structural};
+pub use arm::{Arm, Damping, Joint, Link, Payload, Section, Servo, Structural};
 
 /// How the joints hold the links.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, serde::Serialize, serde::Deserialize)]
@@ -45,18 +48,49 @@ pub enum BoundaryCondition {
     PinnedFree,
     /// Every joint held by its position servo.
     ClampedFree,
+    /// Every joint driven by its PD servo of finite gains (`servo_kp`,
+    /// `servo_kd`) on its joint angle: pinned-free at zero gain,
+    /// clamped-free as `kp -> inf`.
+    Servo,
 }
 
 impl BoundaryCondition {
     /// Both conditions, pinned-free first.
     pub const BOTH: [BoundaryCondition; 2] = [BoundaryCondition::PinnedFree, BoundaryCondition::ClampedFree];
 
-    /// The name used in files and messages (`pinned-free`, `clamped-free`).
+    /// Every condition, in the order of the servo gain: pinned-free (no
+    /// servo), servo, clamped-free (infinitely stiff servo).
+    pub const ALL: [BoundaryCondition; 3] = [
+        BoundaryCondition::PinnedFree,
+        BoundaryCondition::Servo,
+        BoundaryCondition::ClampedFree,
+    ];
+
+    /// The name used in files and messages (`pinned-free`, `clamped-free`, `servo`).
     pub fn name(self) -> &'static str {
         match self {
             BoundaryCondition::PinnedFree => "pinned-free",
             BoundaryCondition::ClampedFree => "clamped-free",
+            BoundaryCondition::Servo => "servo",
         }
+    }
+
+    /// The name as a key of JSON objects and Python dicts (`pinned_free`, ...).
+    pub fn key(self) -> String {
+        self.name().replace('-', "_")
+    }
+
+    /// The condition named `name` (`pinned-free`, `clamped-free`, `servo`;
+    /// underscores for dashes accepted).
+    pub fn from_name(name: &str) -> Option<BoundaryCondition> {
+        let name = name.replace('_', "-");
+        BoundaryCondition::ALL.into_iter().find(|b| b.name() == name)
+    }
+
+    /// Whether the joint angles are coordinates the model leaves free
+    /// (pinned-free and servo) rather than held (clamped-free).
+    pub fn joints_free(self) -> bool {
+        self != BoundaryCondition::ClampedFree
     }
 }
 
@@ -105,7 +139,7 @@ impl Discretisation {
         let k = arm.joint_count();
         let mut names = Vec::new();
         let joint_coords = match bc {
-            BoundaryCondition::PinnedFree => 0,
+            BoundaryCondition::PinnedFree | BoundaryCondition::Servo => 0,
             BoundaryCondition::ClampedFree => {
                 for j in 0..k {
                     names.push(format!("theta{}", j + 1));
@@ -125,28 +159,25 @@ impl Discretisation {
             for a in 0..=link.elements {
                 let entry = if a == 0 {
                     if l == 0 {
-                        match bc {
-                            BoundaryCondition::PinnedFree => {
-                                (None, Some(new_dof(&mut names, "theta1".into())))
-                            }
-                            BoundaryCondition::ClampedFree => (None, None),
+                        if bc.joints_free() {
+                            (None, Some(new_dof(&mut names, "theta1".into())))
+                        } else {
+                            (None, None)
                         }
                     } else {
                         let prev: &(Option<usize>, Option<usize>) =
                             nodes[l - 1].last().expect("link has nodes");
-                        match bc {
-                            BoundaryCondition::PinnedFree => (
+                        if bc.joints_free() {
+                            (
                                 prev.0,
                                 Some(new_dof(&mut names, format!("link{}_root_slope", l + 1))),
-                            ),
-                            BoundaryCondition::ClampedFree => *prev,
+                            )
+                        } else {
+                            *prev
                         }
                     }
                 } else {
-                    let prefix = match bc {
-                        BoundaryCondition::PinnedFree => "y",
-                        BoundaryCondition::ClampedFree => "w",
-                    };
+                    let prefix = if bc.joints_free() { "y" } else { "w" };
                     (
                         Some(new_dof(&mut names, format!("{prefix}_link{}_node{a}", l + 1))),
                         Some(new_dof(
@@ -355,10 +386,11 @@ pub struct SecondOrder {
     pub mass: DMatrix<f64>,
     /// N/m, N, N m (as the coordinates).
     pub stiffness: DMatrix<f64>,
-    /// Hub friction only (structural damping is applied in modal form):
-    /// `sum_j b_j r_j r_j^T` over the free joints, `r_j` = `joint_angle` row j.
+    /// Hub friction and servo rate gain (structural damping is applied in
+    /// modal form): `sum_j (b_j + kd_j) r_j r_j^T` over the free joints,
+    /// `r_j` = `joint_angle` row j.
     pub hub_damping: DMatrix<f64>,
-    /// `b_j` of each joint in `hub_damping` (0 for a held joint), N m s/rad.
+    /// `b_j + kd_j` of each joint in `hub_damping` (0 for a held joint), N m s/rad.
     pub joint_friction: Vec<f64>,
     /// Generalized force of each joint torque on the free coordinates, `n x k`.
     pub input: DMatrix<f64>,
@@ -381,6 +413,10 @@ pub struct SecondOrder {
     pub node_field: DMatrix<f64>,
     /// Number of zero-frequency (rigid) modes of the free partition.
     pub rigid_modes: usize,
+    /// The servo gains of each joint in the model (zero but in the `servo`
+    /// condition); `kp` is in `stiffness`, `kd` in `hub_damping` and
+    /// `joint_friction`.
+    pub servo: Vec<Servo>,
     /// Structural damping to apply to the flexible modes (None: damping off).
     pub structural: Option<Structural>,
     discretisation: Discretisation,
@@ -412,12 +448,13 @@ fn build(arm: &Arm, bc: BoundaryCondition, free_hub: bool) -> SecondOrder {
     let d = Discretisation::new(arm, bc);
     let n = d.size;
     let k = arm.joint_count();
-    let mut mass = match bc {
-        BoundaryCondition::PinnedFree => d.beam_mass_closed_form(arm),
-        BoundaryCondition::ClampedFree => d.beam_mass_quadrature(arm),
+    let mut mass = if d.joint_coords == 0 {
+        d.beam_mass_closed_form(arm)
+    } else {
+        d.beam_mass_quadrature(arm)
     };
     d.add_lumped(arm, &mut mass);
-    let stiffness = d.stiffness(arm);
+    let mut stiffness = d.stiffness(arm);
 
     let rel: Vec<Row> = (0..k).map(|j| d.relative_rotation_row(j)).collect();
     let mut joint_angle = DMatrix::zeros(k, n);
@@ -434,17 +471,32 @@ fn build(arm: &Arm, bc: BoundaryCondition, free_hub: bool) -> SecondOrder {
     let mut input = DMatrix::zeros(n, k);
     let (mut reference_inertia, mut reference_friction) = (Vec::new(), Vec::new());
     let mut joint_friction = vec![0.0; k];
+    let servo: Vec<Servo> = if bc == BoundaryCondition::Servo {
+        arm.joints().iter().map(|j| j.servo).collect()
+    } else {
+        vec![Servo::default(); k]
+    };
     for j in 0..k {
         let b = arm.hub_friction(j);
         if held {
             reference_inertia.push(mass[(j, j)]);
             reference_friction.push(b);
         } else {
-            joint_friction[j] = b;
-            add_outer(&mut hub_damping, &rel[j], b);
+            // The servo: a torsional spring kp and a dashpot kd on the
+            // joint angle (relative rotation), besides the hub friction.
+            let c = b + servo[j].kd;
+            joint_friction[j] = c;
+            add_outer(&mut hub_damping, &rel[j], c);
+            add_outer(&mut stiffness, &rel[j], servo[j].kp);
             input.set_column(j, &dense(&rel[j], n));
         }
     }
+    // A joint with no servo spring is a hinge: one zero-frequency mode each.
+    let rigid_modes = if held {
+        0
+    } else {
+        servo.iter().filter(|s| s.kp == 0.0).count()
+    };
     let (node_x, node_field) = d.node_field(arm);
     SecondOrder {
         bc,
@@ -462,7 +514,8 @@ fn build(arm: &Arm, bc: BoundaryCondition, free_hub: bool) -> SecondOrder {
         absolute_tip,
         node_x,
         node_field,
-        rigid_modes: if held { 0 } else { k },
+        rigid_modes,
+        servo,
         structural: arm.damping.enabled.then_some(arm.damping.structural),
         discretisation: d,
     }

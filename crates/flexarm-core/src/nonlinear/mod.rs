@@ -47,14 +47,9 @@ use crate::model::{Arm, BoundaryCondition, Structural};
 pub use motion::{Command, Move, Profile, Spin};
 pub use run::{NonlinearSim, State};
 
-/// PD servo of a pinned-free joint toward its commanded angle.
-#[derive(Debug, Clone, Copy, PartialEq, Default)]
-pub struct Servo {
-    /// N m/rad.
-    pub kp: f64,
-    /// N m s/rad.
-    pub kd: f64,
-}
+/// PD servo of a pinned-free joint toward its commanded angle (the
+/// arm's [`crate::model::Servo`]).
+pub use crate::model::Servo;
 
 /// Links up to this many elastic coordinates (16 elements) keep their
 /// scratch on the stack; longer ones take it from the heap.
@@ -274,22 +269,17 @@ impl Linearisation {
     }
 }
 
-/// Model options beyond the arm.
+/// Model options beyond the arm (the servo gains are the arm's joints').
 #[derive(Debug, Clone, PartialEq)]
 pub struct Options {
-    /// Per joint; pinned-free only (a clamped-free joint follows its command).
-    pub servo: Vec<Servo>,
     /// Centrifugal (geometric) stiffening; off only to show what it does.
     pub stiffening: bool,
 }
 
-impl Options {
-    /// No servo on any of `joints` joints, stiffening on.
-    pub fn open_loop(joints: usize) -> Self {
-        Options {
-            servo: vec![Servo::default(); joints],
-            stiffening: true,
-        }
+impl Default for Options {
+    /// Stiffening on.
+    fn default() -> Self {
+        Options { stiffening: true }
     }
 }
 
@@ -316,23 +306,11 @@ impl Nonlinear {
     /// The model of `arm` under `bc`.
     pub fn new(arm: &Arm, bc: BoundaryCondition, options: &Options) -> Result<Self, ModelError> {
         let k = arm.joint_count();
-        if options.servo.len() != k {
-            return Err(ModelError::JointCount {
-                links: k,
-                joints: options.servo.len(),
-            });
-        }
-        for (j, s) in options.servo.iter().enumerate() {
-            for (what, v) in [("servo kp", s.kp), ("servo kd", s.kd)] {
-                if !(v.is_finite() && v >= 0.0) {
-                    return Err(ModelError::OutOfRange {
-                        what,
-                        index: j + 1,
-                        value: v,
-                        allowed: "a finite number >= 0",
-                    });
-                }
-            }
+        if bc == BoundaryCondition::Servo {
+            return Err(ModelError::Unsupported(
+                "the nonlinear model has no separate servo condition: its pinned-free joints \
+                 carry the servo (servo_kp, servo_kd); use --bc pinned-free",
+            ));
         }
         let (mp, ip) = arm.payload.effective();
         let links = arm.links();
@@ -422,7 +400,7 @@ impl Nonlinear {
             bc,
             bodies,
             friction: (0..k).map(|j| arm.hub_friction(j)).collect(),
-            servo: options.servo.clone(),
+            servo: arm.joints().iter().map(|j| j.servo).collect(),
             stiffening: options.stiffening,
             size: offset,
         })
@@ -440,9 +418,10 @@ impl Nonlinear {
 
     /// Joint angles are prescribed (clamped-free) or free (pinned-free).
     pub fn prescribed(&self) -> usize {
-        match self.bc {
-            BoundaryCondition::ClampedFree => self.joints(),
-            BoundaryCondition::PinnedFree => 0,
+        if self.bc.joints_free() {
+            0
+        } else {
+            self.joints()
         }
     }
 

@@ -325,22 +325,14 @@ mod tests {
     /// bent, deflected configuration (to round-off, 1e-9 relative).
     #[test]
     fn structured_solve_matches_dense() {
-        let arm = crate::scenario::Scenario::lab().arm;
-        let servo = vec![
+        let servo = [
             Servo { kp: 3.0, kd: 0.4 },
             Servo { kp: 2.0, kd: 0.1 },
             Servo { kp: 1.0, kd: 0.2 },
         ];
+        let arm = crate::scenario::Scenario::lab().arm.with_servo(|j| servo[j]).unwrap();
         for bc in BoundaryCondition::BOTH {
-            let model = Nonlinear::new(
-                &arm,
-                bc,
-                &Options {
-                    servo: servo.clone(),
-                    stiffening: true,
-                },
-            )
-            .unwrap();
+            let model = Nonlinear::new(&arm, bc, &Options::default()).unwrap();
             let n = model.size();
             let q: Vec<f64> = (0..n)
                 .map(|i| 0.3 * ((i as f64) * 1.7).sin() * if i < 3 { 3.0 } else { 0.01 })

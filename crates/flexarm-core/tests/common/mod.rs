@@ -25,6 +25,7 @@ pub fn hub(j: f64) -> Joint {
         motor_damping: 0.0,
         shaft_damping: 0.0,
         mass: 0.0,
+        servo: flexarm_core::model::Servo::default(),
     }
 }
 
@@ -75,6 +76,7 @@ pub fn three_link(elements: usize, damping: Damping) -> Arm {
         motor_damping: b,
         shaft_damping: 1e-3,
         mass: m,
+        servo: flexarm_core::model::Servo::default(),
     };
     let joints = vec![joint(0.0, 2e-6), joint(0.25, 1e-6), joint(0.12, 1e-6)];
     Arm::new(

@@ -1,0 +1,189 @@
+#![allow(clippy::needless_range_loop)] // mode and joint numbers index several arrays at once
+//! The servo condition: joints on PD servos of finite gain, between
+//! pinned-free (no servo) and clamped-free (an infinitely stiff one).
+//!
+//! ```text
+//!  (J)~kp~========== o      hub of inertia J on a torsional spring kp
+//! ```
+//!
+//! - the single link against the spring-hub frequency equation
+//!   (`flexarm_core::analytic::hub_spring_roots`) at five gains;
+//! - `kp = kd = 0` is pinned-free;
+//! - as `kp` grows the flexible frequencies tend to clamped-free's at the
+//!   rate derived in docs/physics.md §9: `omega_c - omega(kp) = omega_c
+//!   k_arm / (2 kp) + O(kp^-2)`, `k_arm = sum_j M_j^2 / omega_c^2`, `M_j`
+//!   the torque of joint `j` in the mass-normalised clamped-free mode.
+
+mod common;
+use common::*;
+use flexarm_core::analytic;
+use flexarm_core::modal::modal_basis;
+use flexarm_core::model::{second_order, Arm, BoundaryCondition, Damping, Payload, Servo};
+
+fn flexible(arm: &Arm, bc: BoundaryCondition) -> Vec<f64> {
+    let b = modal_basis(&second_order(arm, bc)).unwrap();
+    b.omega[b.rigid..].to_vec()
+}
+
+fn with_gain(arm: &Arm, kp: f64, kd: f64) -> Arm {
+    arm.with_servo(|_| Servo { kp, kd }).unwrap()
+}
+
+/// One link on a hub of inertia J held by a spring kp: the finite element
+/// servo condition at 32 elements against the frequency equation, every
+/// root below beta L = 6 (the servo mode and the first flexible ones, at
+/// least two per gain), for kappa = kp L / EI from 1e-2 (nearly pinned) to
+/// 1e4 (nearly clamped). The Hermite discretisation error of a mode is
+/// about (beta h)^4 / 1440 (observed: 2.5e-6 at beta L = 7.85), below
+/// 8e-7 for beta L < 6 at 32 elements, so 1e-6 tests the spring, not the
+/// mesh.
+#[test]
+fn single_link_matches_the_spring_hub_equation() {
+    let s = strip();
+    let l: f64 = 0.6;
+    let mu = 0.3;
+    let j = mu * s.mass_per_length * l.powi(3);
+    let arm = single_link(l, 32, j, Payload::default(), undamped());
+    for kappa in [1e-2, 1e-1, 1.0, 10.0, 1e2, 1e4] {
+        let kp = kappa * s.flexural_rigidity / l;
+        let w = flexible(&with_gain(&arm, kp, 0.0), BoundaryCondition::Servo);
+        assert_eq!(w.len(), modal_basis(&second_order(&arm, BoundaryCondition::PinnedFree)).unwrap().len());
+        let roots: Vec<f64> = analytic::hub_spring_roots(mu, kappa, 4)
+            .into_iter()
+            .filter(|r| *r < 6.0)
+            .collect();
+        assert!(roots.len() >= 2, "kappa {kappa}: {roots:?}");
+        for (k, root) in roots.iter().enumerate() {
+            let exact = analytic::omega(*root, s.flexural_rigidity, s.mass_per_length, l);
+            assert!(
+                rel(w[k], exact) < 1e-6,
+                "kappa {kappa} mode {}: {} vs {exact} ({:e})",
+                k + 1,
+                w[k],
+                rel(w[k], exact)
+            );
+        }
+    }
+}
+
+/// No gain is no servo: the same model as pinned-free, rigid modes and
+/// all, to 1e-9 (the two are assembled identically; the tolerance leaves
+/// room only for a differently ordered sum).
+#[test]
+fn zero_gain_is_pinned_free() {
+    let arm = three_link(8, Damping::default());
+    let servo = modal_basis(&second_order(&with_gain(&arm, 0.0, 0.0), BoundaryCondition::Servo)).unwrap();
+    let pinned = modal_basis(&second_order(&arm, BoundaryCondition::PinnedFree)).unwrap();
+    assert_eq!(servo.rigid, 3);
+    for (a, b) in servo.omega.iter().zip(&pinned.omega) {
+        assert!((a - b).abs() <= 1e-9 * b.max(1.0), "{a} vs {b}");
+    }
+    let (ms, mp) = (servo.modes(), pinned.modes());
+    for (a, b) in ms.iter().zip(&mp) {
+        assert!((a.damping_ratio - b.damping_ratio).abs() < 1e-9);
+    }
+}
+
+/// `k_arm` of the first clamped-free mode of `arm`: the joint torques of the
+/// mass-normalised mode, `M = (K phi - omega^2 M phi)` on the joint-angle
+/// coordinates, summed as `sum M_j^2 / omega^2` (N m/rad).
+fn arm_stiffness(arm: &Arm) -> (f64, f64) {
+    let sys = second_order(arm, BoundaryCondition::ClampedFree);
+    let b = modal_basis(&sys).unwrap();
+    let p = sys.prescribed;
+    let n = sys.size();
+    let w = b.omega[0];
+    let mut phi = nalgebra::DVector::zeros(n);
+    phi.rows_mut(p, n - p).copy_from(&b.shapes.column(0));
+    let reaction = &sys.stiffness * &phi - &sys.mass * &phi * (w * w);
+    let k_arm: f64 = (0..p).map(|j| reaction[j] * reaction[j]).sum::<f64>() / (w * w);
+    (w, k_arm)
+}
+
+/// The flexible frequency of the servo model nearest to `target`.
+fn nearest(ws: &[f64], target: f64) -> f64 {
+    *ws.iter()
+        .min_by(|a, b| (*a - target).abs().total_cmp(&(*b - target).abs()))
+        .unwrap()
+}
+
+/// The stiff limit, on the three-link arm with hub and hinge inertias,
+/// a payload and no damping:
+/// - at kp = 1e6 k_arm every one of the first four clamped-free frequencies
+///   is matched by a servo frequency within 1e-6;
+/// - the first one approaches from below at the derived rate: the scaled
+///   error (omega_c - omega) / omega_c * kp / k_arm is 1/2, within 1 % at
+///   kp = 1e3 and 1e4 k_arm (the O(kp^-2) term is 1e-3 of the first there),
+///   and the error falls tenfold per decade of gain.
+#[test]
+fn stiff_servo_tends_to_clamped_free_at_the_derived_rate() {
+    let arm = three_link(8, undamped());
+    let (w1, k_arm) = arm_stiffness(&arm);
+    let clamped = flexible(&arm, BoundaryCondition::ClampedFree);
+    assert!((clamped[0] - w1).abs() < 1e-12 * w1);
+    let servo = flexible(&with_gain(&arm, 1e6 * k_arm, 0.0), BoundaryCondition::Servo);
+    for k in 0..4 {
+        let w = nearest(&servo, clamped[k]);
+        assert!(rel(w, clamped[k]) < 1e-6, "mode {}: {w} vs {} ({:e})", k + 1, clamped[k], rel(w, clamped[k]));
+    }
+    let scaled = |g: f64| {
+        let w = nearest(&flexible(&with_gain(&arm, g * k_arm, 0.0), BoundaryCondition::Servo), w1);
+        assert!(w < w1, "a finite servo is softer than a clamp");
+        (w1 - w) / w1 * g
+    };
+    let (s3, s4) = (scaled(1e3), scaled(1e4));
+    for s in [s3, s4] {
+        assert!((s - 0.5).abs() < 5e-3, "scaled error {s} (expected 1/2)");
+    }
+    let ratio = (s3 / 1e3) / (s4 / 1e4);
+    assert!((ratio - 10.0).abs() < 0.1, "error ratio per decade {ratio}");
+}
+
+/// Energy with damping off and kd = 0: the servo spring is in the energy
+/// form, so a tip release conserves it to round-off over 10 s.
+#[test]
+fn servo_energy_is_conserved_without_damping() {
+    use flexarm_core::sim::{Excitation, Simulator};
+    let arm = with_gain(&three_link(8, undamped()), 5.0, 0.0);
+    let sim = Simulator::new(&arm, BoundaryCondition::Servo, 1e-3).unwrap();
+    let r = sim
+        .run(&Excitation::TipDeflection { amplitude: 0.01 }, 10_001)
+        .unwrap();
+    let e0 = r.energy[0];
+    assert!(e0 > 0.0);
+    let drift = r.energy.iter().map(|e| (e - e0).abs()).fold(0.0, f64::max) / e0;
+    assert!(drift < 1e-9, "energy drift {drift:e}");
+    // The joints move (the servo is not a clamp) and come back (it is a spring).
+    let th = r.signal(0, flexarm_core::sim::Quantity::JointAngle, flexarm_core::sim::Derivative::Position);
+    let peak = th.iter().fold(0.0f64, |m, x| m.max(x.abs()));
+    assert!(peak > 1e-5 && peak < 1.0, "joint 1 peak {peak}");
+}
+
+/// The servo torque output is the PD law: `tau = u - kp theta - kd theta'`.
+#[test]
+fn servo_torque_is_the_pd_law() {
+    use flexarm_core::sim::{Derivative, Excitation, Quantity, Simulator};
+    let (kp, kd) = (4.0, 0.3);
+    let arm = with_gain(&three_link(8, Damping::default()), kp, kd);
+    let sim = Simulator::new(&arm, BoundaryCondition::Servo, 1e-3).unwrap();
+    let r = sim
+        .run(
+            &Excitation::TorquePulse {
+                joint: 1,
+                torque: 0.05,
+                duration: 0.05,
+            },
+            2_000,
+        )
+        .unwrap();
+    for j in 0..3 {
+        let th = r.signal(j, Quantity::JointAngle, Derivative::Position);
+        let om = r.signal(j, Quantity::JointAngle, Derivative::Velocity);
+        let tau = r.torque(j);
+        for k in [10, 40, 70, 500, 1999] {
+            let u = if j == 1 && k < 50 { 0.05 } else { 0.0 };
+            let expect = u - kp * th[k] - kd * om[k];
+            assert!((tau[k] - expect).abs() < 1e-12 * (1.0 + expect.abs()), "joint {j} sample {k}");
+        }
+    }
+}
