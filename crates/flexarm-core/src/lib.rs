@@ -32,6 +32,7 @@ pub mod engine;
 pub mod error;
 pub mod fem;
 pub mod integrate;
+pub mod locus;
 pub mod modal;
 pub mod model;
 pub mod nonlinear;

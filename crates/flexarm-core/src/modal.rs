@@ -185,16 +185,59 @@ impl ModalBasis {
 
     /// Every mode with its damped eigenvalue (see [`Mode`]).
     pub fn modes(&self) -> Vec<Mode> {
+        self.spectrum(false).1
+    }
+
+    /// Every pole of the model (eigenvalue of the state matrix) with
+    /// `Im >= 0`: one of each complex pair and every real pole (two per
+    /// overdamped or rigid mode), ascending in modulus.
+    pub fn poles(&self) -> Vec<Complex<f64>> {
+        self.spectrum(true).0
+    }
+
+    /// The poles (when `with_poles`, else empty) and the modes, from one
+    /// solve: in closed form per mode when the damping is proportional; by
+    /// the secular equation (each mode's roots near those of its diagonal
+    /// quadratic: one complex root, or two real ones when it is
+    /// overdamped); else by the dense eigensolver.
+    pub fn spectrum(&self, with_poles: bool) -> (Vec<Complex<f64>>, Vec<Mode>) {
         let n = self.len();
         let mut ratios: Vec<(f64, f64)> = (0..n)
             .map(|i| per_mode_damping(self.omega[i], self.damping[(i, i)]))
             .collect();
-        if !self.is_diagonal() {
-            if let Some(coupled) = self.secular_damping().or_else(|| self.dense_damping()) {
-                ratios[self.rigid..].copy_from_slice(&coupled);
+        let mut poles = Vec::new();
+        if self.is_diagonal() {
+            if with_poles {
+                poles = (0..n)
+                    .flat_map(|i| quadratic_roots(self.omega[i], self.damping[(i, i)]))
+                    .collect();
+            }
+        } else if let Some(roots) = self.secular_roots() {
+            for (r, m) in ratios[self.rigid..].iter_mut().zip(&roots) {
+                *r = root_damping(m);
+            }
+            if with_poles {
+                poles = if self.rigid == 0 {
+                    roots.into_iter().flatten().collect()
+                } else {
+                    self.dense_poles()
+                };
+            }
+        } else {
+            let all = self.dense_poles();
+            let mut complex: Vec<Complex<f64>> = all.iter().filter(|l| l.im > 0.0).copied().collect();
+            complex.sort_by(|x, y| x.norm().total_cmp(&y.norm()));
+            if complex.len() == n - self.rigid {
+                for (r, l) in ratios[self.rigid..].iter_mut().zip(&complex) {
+                    *r = (-l.re / l.norm(), l.im);
+                }
+            }
+            if with_poles {
+                poles = all;
             }
         }
-        (0..n)
+        poles.sort_by(|x, y| x.norm().total_cmp(&y.norm()));
+        let modes = (0..n)
             .map(|i| {
                 let rigid = i < self.rigid;
                 let (zeta, wd) = if rigid { (0.0, 0.0) } else { ratios[i] };
@@ -205,6 +248,167 @@ impl ModalBasis {
                     rigid,
                 }
             })
+            .collect();
+        (poles, modes)
+    }
+
+    /// The mode whose diagonal quadratic `s^2 + D_ii s + omega_i^2` is
+    /// smallest at `s` (relative to its size): the mode a pole belongs to.
+    pub fn nearest_mode(&self, s: Complex<f64>) -> usize {
+        let s2 = s * s;
+        let size = |j: usize| {
+            let w2 = self.omega[j] * self.omega[j];
+            let p = s2 + s * self.damping[(j, j)] + w2;
+            let scale = s.norm_sqr() + w2 + f64::MIN_POSITIVE;
+            p.norm_sqr() / (scale * scale)
+        };
+        (0..self.len())
+            .min_by(|&a, &b| size(a).total_cmp(&size(b)))
+            .unwrap_or(0)
+    }
+
+    /// The poles of this model followed from `guesses`, the poles (Im >= 0)
+    /// of a nearby model (the same arm at a nearby servo gain), by the
+    /// Aberth-Ehrlich iteration on the characteristic polynomial (every
+    /// root at once, each kept away from the others and from the complex
+    /// conjugates; a real guess stays real). Each pole comes with its
+    /// nearest mode. `None` when the iteration does not settle, two roots
+    /// coincide, or a complex pair meets the real axis (the count of real
+    /// poles would change): then solve afresh.
+    pub fn follow_poles(&self, guesses: &[Complex<f64>]) -> Option<Vec<(usize, Complex<f64>)>> {
+        let weight: usize = guesses.iter().map(|s| if s.im > 0.0 { 2 } else { 1 }).sum();
+        if self.rigid > 0 || weight != 2 * self.len() {
+            return None;
+        }
+        let mut z: Vec<C64> = guesses.to_vec();
+        let one = C64::new(1.0, 0.0);
+        let mut settled = false;
+        // Roots whose last correction was at round-off stop moving (they
+        // still repel the others).
+        let mut done = vec![false; z.len()];
+        // The mode each root is evaluated about (any mode gives the same
+        // function; the nearest keeps it well conditioned).
+        let about: Vec<usize> = z.iter().map(|r| self.nearest_mode(*r)).collect();
+        // The size of the last plain Newton correction of each root.
+        let mut newton_size = vec![f64::INFINITY; z.len()];
+        for _ in 0..50 {
+            let mut largest = 0.0f64;
+            for m in 0..z.len() {
+                if done[m] {
+                    continue;
+                }
+                let zm = z[m];
+                // On a root exactly, h'/h is infinite (or the solve breaks
+                // down): the root stays.
+                let Some(newton) = self
+                    .log_derivative(about[m], zm)
+                    .map(|l| one / l)
+                    .filter(|n| n.re.is_finite() && n.im.is_finite())
+                else {
+                    newton_size[m] = 0.0;
+                    continue;
+                };
+                let mut repulsion = C64::new(0.0, 0.0);
+                for (l, zl) in z.iter().enumerate() {
+                    if l != m {
+                        repulsion += one / (zm - zl);
+                    }
+                    if zl.im > 0.0 {
+                        repulsion += one / (zm - zl.conj());
+                    }
+                }
+                newton_size[m] = newton.norm() / zm.norm().max(f64::MIN_POSITIVE);
+                let step = newton / (one - newton * repulsion);
+                if !step.re.is_finite() || !step.im.is_finite() {
+                    continue;
+                }
+                let mut next = zm - step;
+                if zm.im == 0.0 {
+                    next.im = 0.0;
+                }
+                z[m] = next;
+                let moved = step.norm() / next.norm().max(f64::MIN_POSITIVE);
+                done[m] = moved <= 1e-14;
+                largest = largest.max(moved);
+            }
+            if largest <= 1e-11 {
+                settled = true;
+                break;
+            }
+        }
+        if !settled || z.iter().zip(guesses).any(|(r, g)| (r.im > 0.0) != (g.im > 0.0)) {
+            return None;
+        }
+        // Each root is a root (the plain Newton correction is small: the
+        // repulsion of a pair squeezed onto the real axis can stall the
+        // iteration away from any root), and no complex root is nearly
+        // real (a pair about to split into two real poles).
+        for (r, newton) in z.iter().zip(&newton_size) {
+            if r.im > 0.0 && r.im <= 1e-6 * r.norm() {
+                return None;
+            }
+            if *newton > 1e-8 {
+                return None;
+            }
+        }
+        let mut sorted = z.clone();
+        sorted.sort_by(|x, y| x.re.total_cmp(&y.re));
+        // Coincident roots: any two within 1e-8 of each other's size.
+        for (a, x) in sorted.iter().enumerate() {
+            for y in &sorted[a + 1..] {
+                if y.re - x.re > 1e-8 * x.norm().max(y.norm()) {
+                    break;
+                }
+                if (x - y).norm() <= 1e-8 * x.norm() {
+                    return None;
+                }
+            }
+        }
+        Some(z.into_iter().map(|s| (self.nearest_mode(s), s)).collect())
+    }
+
+    /// The modes with the damping of the poles assigned to them (`(mode,
+    /// pole)` pairs as [`follow_poles`](Self::follow_poles) gives): one
+    /// complex pole or two real ones per mode; a mode with any other
+    /// assignment keeps its diagonal estimate.
+    pub fn modes_of_poles(&self, poles: &[(usize, Complex<f64>)]) -> Vec<Mode> {
+        let n = self.len();
+        let mut per: Vec<Vec<Complex<f64>>> = vec![Vec::new(); n];
+        for (i, s) in poles {
+            per[*i].push(*s);
+        }
+        (0..n)
+            .map(|i| {
+                let rigid = i < self.rigid;
+                let fits = matches!(per[i].as_slice(), [l] if l.im > 0.0)
+                    || matches!(per[i].as_slice(), [a, b] if a.im == 0.0 && b.im == 0.0);
+                let (zeta, wd) = if rigid {
+                    (0.0, 0.0)
+                } else if fits {
+                    root_damping(&per[i])
+                } else {
+                    per_mode_damping(self.omega[i], self.damping[(i, i)])
+                };
+                Mode {
+                    frequency_hz: self.omega[i] / std::f64::consts::TAU,
+                    damping_ratio: zeta,
+                    damped_frequency_hz: wd / std::f64::consts::TAU,
+                    rigid,
+                }
+            })
+            .collect()
+    }
+
+    /// Every eigenvalue of the state matrix with `Im >= 0`, unsorted, by
+    /// the dense eigensolver (absolute accuracy about `eps |A|`, `|A| ~
+    /// omega_max^2`: small poles of a fine model only to a few digits;
+    /// [`follow_poles`](Self::follow_poles) from them polishes them).
+    pub fn dense_poles(&self) -> Vec<Complex<f64>> {
+        self.state_matrix()
+            .complex_eigenvalues()
+            .iter()
+            .filter(|l| l.im >= 0.0)
+            .copied()
             .collect()
     }
 
@@ -234,6 +438,53 @@ impl ModalBasis {
         Some((g, dg))
     }
 
+    /// `h'(s) / h(s)` of the characteristic polynomial
+    /// `h = det(s^2 + s D + Omega^2) = prod_{j != i} p_j det(A_i) g_i`
+    /// (`A_i`, `g_i` as in [`secular`](Self::secular), friction scale 1):
+    /// `sum_{j != i} p_j' / p_j + tr(A_i^-1 A_i') + g_i' / g_i`. Mode `i`'s
+    /// own pole is kept out of the sums, so the form is regular where `p_i`
+    /// vanishes, and it is the same function for every `i`: a root of `h`
+    /// that no single mode owns (a joint locked by a stiff dashpot) is found
+    /// as well as one near mode `i`.
+    fn log_derivative(&self, i: usize, s: C64) -> Option<C64> {
+        let p = |j: usize| s * s + s * self.structural[j] + self.omega[j] * self.omega[j];
+        let dp = |j: usize| s * 2.0 + self.structural[j];
+        let mut a = Matrix3::<C64>::identity();
+        let mut da = Matrix3::<C64>::zeros();
+        let mut sum = C64::new(0.0, 0.0);
+        for j in (0..self.len()).filter(|&j| j != i) {
+            let (inv, dpj) = (C64::new(1.0, 0.0) / p(j), dp(j));
+            let r = dpj * inv;
+            sum += r;
+            // s / p_j and its derivative (1 - s p_j' / p_j) / p_j.
+            let (c, dc) = (s * inv, (C64::new(1.0, 0.0) - s * r) * inv);
+            let o = &self.outer[j];
+            for col in 0..3 {
+                for row in col..3 {
+                    let v = o[(row, col)];
+                    if v != 0.0 {
+                        a[(row, col)] += c * v;
+                        da[(row, col)] += dc * v;
+                    }
+                }
+            }
+        }
+        for col in 0..3 {
+            for row in col + 1..3 {
+                a[(col, row)] = a[(row, col)];
+                da[(col, row)] = da[(row, col)];
+            }
+        }
+        let lu = a.lu();
+        let fi = self.rows[i].map(|v| C64::new(v, 0.0));
+        let x = lu.solve(&fi)?;
+        let y = lu.solve(&da)?;
+        let fx = fi.dot(&x);
+        let g = p(i) + s * fx;
+        let dg = dp(i) + fx - s * x.dot(&(da * x));
+        Some(sum + y.trace() + dg / g)
+    }
+
     /// Newton's method on `g_i` at friction scale `t` from `s`.
     fn newton(&self, i: usize, mut s: C64, t: f64) -> Option<C64> {
         for _ in 0..60 {
@@ -244,7 +495,7 @@ impl ModalBasis {
             }
             s -= step;
             if step.norm() <= 1e-14 * s.norm() {
-                return (s.im > 0.0).then_some(s);
+                return Some(s);
             }
         }
         None
@@ -263,33 +514,55 @@ impl ModalBasis {
         for step in 1..=steps {
             s = self.newton(i, s, step as f64 / steps as f64)?;
         }
-        Some(s)
+        (s.im > 0.0).then_some(s)
     }
 
     /// Damped eigenvalues `lambda` (Im > 0) of every flexible mode by the
-    /// secular equation, in mode order; `None` if the solve is not clean
-    /// (then use [`dense_eigenvalues`](Self::dense_eigenvalues)).
+    /// secular equation, in mode order; `None` if the solve is not clean or
+    /// some mode is overdamped (then use
+    /// [`dense_eigenvalues`](Self::dense_eigenvalues)).
     pub fn secular_eigenvalues(&self) -> Option<Vec<Complex<f64>>> {
+        self.secular_roots()?
+            .into_iter()
+            .map(|r| (r.len() == 1).then(|| r[0]))
+            .collect()
+    }
+
+    /// The roots of every flexible mode's secular function, in mode order:
+    /// `[lambda]` (Im > 0) for an underdamped mode, two real roots for an
+    /// overdamped one, each found by Newton's method from the roots of the
+    /// mode's diagonal quadratic `s^2 + D_ii s + omega_i^2` (a real start
+    /// stays real: the secular function has real coefficients). `None` if
+    /// a root does not converge, changes kind, or repeats another's.
+    fn secular_roots(&self) -> Option<Vec<Vec<Complex<f64>>>> {
         let n = self.len();
-        let first: Vec<Option<Complex<f64>>> = (self.rigid..n)
+        let first: Vec<Option<Vec<Complex<f64>>>> = (self.rigid..n)
             .map(|i| {
-                let w = self.omega[i];
-                let d = self.damping[(i, i)];
-                let start = (d < 2.0 * w).then(|| Complex::new(-0.5 * d, (w * w - 0.25 * d * d).sqrt()))?;
-                self.newton(i, start, 1.0)
+                quadratic_roots(self.omega[i], self.damping[(i, i)])
+                    .into_iter()
+                    .map(|start| {
+                        let root = self.newton(i, start, 1.0)?;
+                        ((root.im > 0.0) == (start.im > 0.0)).then_some(root)
+                    })
+                    .collect()
             })
             .collect();
-        let clash = |roots: &[Option<Complex<f64>>], m: usize| match roots[m] {
+        let clash = |roots: &[Option<Vec<Complex<f64>>>], m: usize| match &roots[m] {
             None => true,
-            Some(r) => roots
-                .iter()
-                .enumerate()
-                .any(|(o, q)| o != m && q.is_some_and(|q| (q - r).norm() <= 1e-8 * r.norm())),
+            Some(r) => r.iter().enumerate().any(|(a, x)| {
+                roots.iter().enumerate().any(|(o, q)| {
+                    q.as_ref().is_some_and(|q| {
+                        q.iter()
+                            .enumerate()
+                            .any(|(b, y)| (o, b) != (m, a) && (x - y).norm() <= 1e-8 * x.norm())
+                    })
+                })
+            }),
         };
         let mut roots = first.clone();
         for (m, root) in roots.iter_mut().enumerate() {
             if clash(&first, m) {
-                *root = self.continuation(self.rigid + m, 32);
+                *root = self.continuation(self.rigid + m, 32).map(|r| vec![r]);
             }
         }
         if (0..roots.len()).any(|m| clash(&roots, m)) {
@@ -298,24 +571,14 @@ impl ModalBasis {
         roots.into_iter().collect()
     }
 
-    fn secular_damping(&self) -> Option<Vec<(f64, f64)>> {
-        let roots = self.secular_eigenvalues()?;
-        Some(roots.iter().map(|l| (-l.re / l.norm(), l.im)).collect())
-    }
-
     /// Damped eigenvalues (Im > 0) of the flexible modes from the dense
     /// eigensolver of the state matrix, sorted by modulus; `None` if they
     /// cannot be matched one-to-one with the flexible modes (some mode
     /// overdamped).
     pub fn dense_eigenvalues(&self) -> Option<Vec<Complex<f64>>> {
         let n = self.len();
-        let mut a = DMatrix::zeros(2 * n, 2 * n);
-        for i in 0..n {
-            a[(i, n + i)] = 1.0;
-            a[(n + i, i)] = -self.omega[i] * self.omega[i];
-        }
-        a.view_mut((n, n), (n, n)).copy_from(&(-&self.damping));
-        let mut lambdas: Vec<Complex<f64>> = a
+        let mut lambdas: Vec<Complex<f64>> = self
+            .state_matrix()
             .complex_eigenvalues()
             .iter()
             .filter(|l| l.im > 0.0)
@@ -325,9 +588,48 @@ impl ModalBasis {
         (lambdas.len() == n - self.rigid).then_some(lambdas)
     }
 
-    fn dense_damping(&self) -> Option<Vec<(f64, f64)>> {
-        let l = self.dense_eigenvalues()?;
-        Some(l.iter().map(|l| (-l.re / l.norm(), l.im)).collect())
+    /// The first-order state matrix `[[0, I], [-Omega^2, -D]]`.
+    fn state_matrix(&self) -> DMatrix<f64> {
+        let n = self.len();
+        let mut a = DMatrix::zeros(2 * n, 2 * n);
+        for i in 0..n {
+            a[(i, n + i)] = 1.0;
+            a[(n + i, i)] = -self.omega[i] * self.omega[i];
+        }
+        a.view_mut((n, n), (n, n)).copy_from(&(-&self.damping));
+        a
+    }
+
+
+}
+
+/// Roots of `s^2 + d s + omega^2` with `Im >= 0`: one complex root, or
+/// two real ones.
+fn quadratic_roots(omega: f64, d: f64) -> Vec<Complex<f64>> {
+    let disc = d * d - 4.0 * omega * omega;
+    if disc < 0.0 {
+        vec![Complex::new(-0.5 * d, 0.5 * (-disc).sqrt())]
+    } else {
+        let r = disc.sqrt();
+        // The root of larger modulus without cancellation; the other from
+        // the product of the roots, omega^2.
+        let big = -0.5 * (d + r);
+        let small = if big == 0.0 { 0.0 } else { omega * omega / big };
+        vec![Complex::new(small, 0.0), Complex::new(big, 0.0)]
+    }
+}
+
+/// `(zeta, omega_d)` of a mode from its roots: `(-Re/|lambda|, Im)` of a
+/// complex root; of two real roots `r1 r2 = omega^2`, `r1 + r2 = -2 zeta
+/// omega` (zeta >= 1) and no damped frequency.
+fn root_damping(roots: &[Complex<f64>]) -> (f64, f64) {
+    match roots {
+        [l] => (-l.re / l.norm(), l.im),
+        [a, b] => {
+            let w = (a.re * b.re).max(0.0).sqrt();
+            (if w > 0.0 { -(a.re + b.re) / (2.0 * w) } else { 0.0 }, 0.0)
+        }
+        _ => (0.0, 0.0),
     }
 }
 
@@ -344,3 +646,4 @@ fn per_mode_damping(omega: f64, d: f64) -> (f64, f64) {
     };
     (zeta, wd)
 }
+

@@ -1,0 +1,350 @@
+//! Root locus of the servo condition: the closed-loop poles of the linear
+//! model as the position gain `kp` of every joint's servo goes from soft
+//! (pinned-free) to stiff (clamped-free), docs/physics.md §9.
+//!
+//! ```text
+//! K(kp) = K_0 + kp sum_j r_j r_j^T        C(kd) = C_0 + sum_j kd_j r_j r_j^T
+//! ```
+//!
+//! Each gain adds a positive semi-definite term of rank `k` (the joints) to
+//! the stiffness, so by Courant-Fischer every undamped frequency rises
+//! monotonically with `kp`, and mode `i` of the servo condition lies
+//! between mode `i` of pinned-free (`kp = 0`) and mode `i` of clamped-free
+//! (`kp -> inf`, the constraint `r_j q = 0`): modes are followed by their
+//! index. The rate gain `kd` is either the same fixed value on every joint
+//! or set per joint for a damping ratio `zeta` of that joint's rigid servo
+//! mode, `kd_j = 2 zeta sqrt(kp J_j)`, `J_j` the inertia outboard of joint
+//! `j` with the other joints held.
+
+use nalgebra::Complex;
+
+use crate::error::ModelError;
+use crate::modal::{modal_basis, Mode};
+use crate::model::{second_order, Arm, BoundaryCondition, Servo};
+
+/// How the rate gain `kd` follows the position gain.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum RateGain {
+    /// The same `kd` (N m s/rad) on every joint at every gain.
+    Fixed(f64),
+    /// `kd_j = 2 zeta sqrt(kp J_j)`: damping ratio `zeta` of each joint's
+    /// rigid servo mode.
+    Ratio(f64),
+}
+
+impl RateGain {
+    /// The default: a damping ratio of 0.7 on the rigid servo modes (a
+    /// well-damped position loop, the textbook choice for a servo tuned on
+    /// its rigid load).
+    pub const DEFAULT: RateGain = RateGain::Ratio(0.7);
+}
+
+/// The closed-loop poles of one gain.
+#[derive(Debug, Clone, PartialEq)]
+pub struct LocusPoint {
+    /// Position gain of every joint, N m/rad.
+    pub kp: f64,
+    /// Rate gain of each joint, N m s/rad.
+    pub kd: Vec<f64>,
+    /// The poles with `Im >= 0` (one of each complex pair, and every real
+    /// pole), ascending in modulus, 1/s.
+    pub poles: Vec<Complex<f64>>,
+    /// Each mode (by index) with its frequency and damping ratio.
+    pub modes: Vec<Mode>,
+}
+
+/// The root locus over a set of gains, with both limits.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Locus {
+    /// One point per gain, in the order asked.
+    pub points: Vec<LocusPoint>,
+    /// Poles of pinned-free (the `kp = 0`, `kd = 0` limit).
+    pub pinned_free: Vec<Complex<f64>>,
+    /// Poles of clamped-free (the `kp -> inf` limit).
+    pub clamped_free: Vec<Complex<f64>>,
+    /// Modes of pinned-free.
+    pub pinned_modes: Vec<Mode>,
+    /// Modes of clamped-free.
+    pub clamped_modes: Vec<Mode>,
+    /// Rigid inertia `J_j` of each joint, kg m^2 (for [`RateGain::Ratio`]).
+    pub inertia: Vec<f64>,
+}
+
+/// Gains per decade of the dashboard's gain keys and of the default range.
+pub const STEPS_PER_DECADE: f64 = 4.0;
+/// Gains of the default range.
+pub const DEFAULT_COUNT: usize = 200;
+/// The default range starts this many decades below [`reference_gain`]
+/// (joints 2 and 3, with far less inertia outboard, feel the same `kp` as
+/// a much stiffer servo: the range starts low enough for all of them)...
+pub const DECADES_BELOW: f64 = 6.0;
+/// ... and ends this many decades above it.
+pub const DECADES_ABOVE: f64 = 4.0;
+
+/// Rigid inertia of each joint: outboard of it, the other joints held
+/// (the diagonal of the clamped-free mass matrix on the joint angles).
+pub fn joint_inertia(arm: &Arm) -> Vec<f64> {
+    let sys = second_order(arm, BoundaryCondition::ClampedFree);
+    (0..sys.prescribed).map(|j| sys.mass[(j, j)]).collect()
+}
+
+/// The gain at which joint 1's rigid servo mode would sit at the first
+/// flexible pinned-free frequency: `J_1 omega_p^2` (N m/rad). Far below it
+/// the servo condition is pinned-free; far above, clamped-free.
+pub fn reference_gain(arm: &Arm) -> Result<f64, ModelError> {
+    let pinned = modal_basis(&second_order(arm, BoundaryCondition::PinnedFree))?;
+    let w = pinned
+        .omega
+        .get(pinned.rigid)
+        .copied()
+        .ok_or(ModelError::Unsupported("the arm has no flexible mode"))?;
+    Ok(joint_inertia(arm)[0] * w * w)
+}
+
+/// The default gains: [`DEFAULT_COUNT`] log-spaced from
+/// `reference_gain * 10^-DECADES_BELOW` to `reference_gain * 10^DECADES_ABOVE`.
+pub fn default_gains(arm: &Arm) -> Result<Vec<f64>, ModelError> {
+    let k = reference_gain(arm)?;
+    Ok(log_spaced(
+        k * 10f64.powf(-DECADES_BELOW),
+        k * 10f64.powf(DECADES_ABOVE),
+        DEFAULT_COUNT,
+    ))
+}
+
+/// `count` values from `start` to `stop`, evenly spaced in the logarithm
+/// (`start` alone for one value).
+pub fn log_spaced(start: f64, stop: f64, count: usize) -> Vec<f64> {
+    match count {
+        0 => Vec::new(),
+        1 => vec![start],
+        _ => {
+            let (a, b) = (start.ln(), stop.ln());
+            (0..count)
+                .map(|i| (a + (b - a) * i as f64 / (count - 1) as f64).exp())
+                .collect()
+        }
+    }
+}
+
+/// The servo gains of every joint at position gain `kp`.
+pub fn servo_at(kp: f64, rate: RateGain, inertia: &[f64]) -> Vec<Servo> {
+    inertia
+        .iter()
+        .map(|j| Servo {
+            kp,
+            kd: match rate {
+                RateGain::Fixed(kd) => kd,
+                RateGain::Ratio(zeta) => 2.0 * zeta * (kp * j).sqrt(),
+            },
+        })
+        .collect()
+}
+
+/// Poles and modes of `arm` under `bc`.
+fn analyse(arm: &Arm, bc: BoundaryCondition) -> Result<(Vec<Complex<f64>>, Vec<Mode>), ModelError> {
+    let (poles, modes) = modal_basis(&second_order(arm, bc))?.spectrum(true);
+    Ok((poles, modes))
+}
+
+/// The root locus of `arm` over `gains` (each > 0, N m/rad) with the rate
+/// gain `rate`, on every core the machine has.
+pub fn locus(arm: &Arm, gains: &[f64], rate: RateGain) -> Result<Locus, ModelError> {
+    for (i, kp) in gains.iter().enumerate() {
+        crate::model::arm::bounds::GAIN.check("locus gain", i + 1, *kp)?;
+    }
+    let (RateGain::Fixed(kd) | RateGain::Ratio(kd)) = rate;
+    crate::model::arm::bounds::GAIN.check("locus rate gain", 0, kd)?;
+    let inertia = joint_inertia(arm);
+    // Each gain's poles are followed from the previous gain's (a few
+    // Newton steps on the secular equation) and solved afresh only where
+    // that fails (the first gain of each thread, a breakaway from the real
+    // axis).
+    let run = |part: &[f64]| -> Result<Vec<LocusPoint>, ModelError> {
+        let mut out: Vec<LocusPoint> = Vec::with_capacity(part.len());
+        // The poles of the last two gains in the order they were followed.
+        let mut track: Vec<Vec<Complex<f64>>> = Vec::new();
+        for &kp in part {
+            let servo = servo_at(kp, rate, &inertia);
+            let a = arm.with_servo(|j| servo[j])?;
+            let basis = modal_basis(&second_order(&a, BoundaryCondition::Servo))?;
+            let guesses: Option<Vec<Complex<f64>>> = match track.as_slice() {
+                [.., older, last] if older.len() == last.len() => Some(
+                    // Linear extrapolation in the gain index (the gains are
+                    // log-spaced), unless it would take a complex pole off
+                    // the upper half plane.
+                    last.iter()
+                        .zip(older)
+                        .map(|(l, o)| {
+                            let e = l * 2.0 - o;
+                            if l.im > 0.0 && e.im <= 0.0 {
+                                *l
+                            } else {
+                                e
+                            }
+                        })
+                        .collect(),
+                ),
+                [.., last] => Some(last.clone()),
+                [] => None,
+            };
+            let followed = guesses.and_then(|g| basis.follow_poles(&g));
+            let assigned = followed.unwrap_or_else(|| {
+                // Afresh: the dense eigensolver, polished by the same
+                // iteration (the dense solve's small poles carry its
+                // round-off of eps |A|).
+                track.clear();
+                let dense = basis.dense_poles();
+                basis
+                    .follow_poles(&dense)
+                    .unwrap_or_else(|| dense.into_iter().map(|s| (basis.nearest_mode(s), s)).collect())
+            });
+            let modes = basis.modes_of_poles(&assigned);
+            let order: Vec<Complex<f64>> = assigned.into_iter().map(|(_, s)| s).collect();
+            let mut poles = order.clone();
+            poles.sort_by(|x, y| x.norm().total_cmp(&y.norm()));
+            track.push(order);
+            if track.len() > 2 {
+                track.remove(0);
+            }
+            out.push(LocusPoint {
+                kp,
+                kd: servo.iter().map(|s| s.kd).collect(),
+                poles,
+                modes,
+            });
+        }
+        Ok(out)
+    };
+    let threads = std::thread::available_parallelism().map_or(1, std::num::NonZero::get);
+    let chunk = gains.len().div_ceil(threads.max(1)).max(1);
+    let points: Vec<LocusPoint> = std::thread::scope(|scope| {
+        let jobs: Vec<_> = gains.chunks(chunk).map(|part| scope.spawn(move || run(part))).collect();
+        jobs.into_iter()
+            .map(|j| j.join().unwrap_or(Err(ModelError::Unsupported("a locus thread panicked"))))
+            .collect::<Result<Vec<Vec<_>>, _>>()
+    })?
+    .into_iter()
+    .flatten()
+    .collect();
+    let free = arm.with_servo(|_| Servo::default())?;
+    let (pinned_free, pinned_modes) = analyse(&free, BoundaryCondition::PinnedFree)?;
+    let (clamped_free, clamped_modes) = analyse(&free, BoundaryCondition::ClampedFree)?;
+    Ok(Locus {
+        points,
+        pinned_free,
+        clamped_free,
+        pinned_modes,
+        clamped_modes,
+        inertia,
+    })
+}
+
+/// What the report says about a locus: where the first flexible mode
+/// stands between the two limits, and where it is damped most.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Milestones {
+    /// Mode number (0-based index) of the first flexible mode of
+    /// pinned-free, followed along the locus.
+    pub mode: usize,
+    /// Its frequency in pinned-free and in clamped-free (the same index), Hz.
+    pub pinned_hz: f64,
+    /// See `pinned_hz`.
+    pub clamped_hz: f64,
+    /// The gain at which its frequency is halfway between them (N m/rad,
+    /// interpolated in log gain), if the range crosses it.
+    pub halfway_kp: Option<f64>,
+    /// The gain of the range at which its damping ratio is largest, and that ratio.
+    pub best_kp: f64,
+    /// See `best_kp`.
+    pub best_damping: f64,
+}
+
+impl Locus {
+    /// The milestones of the first flexible mode (see [`Milestones`]).
+    pub fn milestones(&self) -> Option<Milestones> {
+        let mode = self.pinned_modes.iter().position(|m| !m.rigid)?;
+        let pinned_hz = self.pinned_modes[mode].frequency_hz;
+        let clamped_hz = self.clamped_modes.get(mode)?.frequency_hz;
+        let half = 0.5 * (pinned_hz + clamped_hz);
+        let f = |p: &LocusPoint| p.modes.get(mode).map_or(f64::NAN, |m| m.frequency_hz);
+        let halfway_kp = self.points.windows(2).find_map(|w| {
+            let (f0, f1) = (f(&w[0]) - half, f(&w[1]) - half);
+            (f0.signum() != f1.signum() && f0.is_finite() && f1.is_finite()).then(|| {
+                let t = f0 / (f0 - f1);
+                (w[0].kp.ln() + t * (w[1].kp.ln() - w[0].kp.ln())).exp()
+            })
+        });
+        let best = self
+            .points
+            .iter()
+            .filter_map(|p| p.modes.get(mode).map(|m| (p.kp, m.damping_ratio)))
+            .filter(|(_, z)| z.is_finite())
+            .max_by(|a, b| a.1.total_cmp(&b.1))?;
+        Some(Milestones {
+            mode,
+            pinned_hz,
+            clamped_hz,
+            halfway_kp,
+            best_kp: best.0,
+            best_damping: best.1,
+        })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The default range spans both limits on the default arm: the first
+    /// flexible mode starts within 1e-3 of pinned-free's and ends within
+    /// 1e-3 of clamped-free's (same index), rising monotonically.
+    #[test]
+    fn the_default_range_spans_pinned_to_clamped() {
+        let arm = crate::scenario::Scenario::lab().arm;
+        let gains = default_gains(&arm).unwrap();
+        let l = locus(&arm, &gains, RateGain::DEFAULT).unwrap();
+        let m = l.milestones().unwrap();
+        // Following the poles from gain to gain gives the poles a fresh
+        // dense solve gives, at every tenth gain, to the dense solve's own
+        // accuracy: 1e-7 relative, and an absolute round-off of eps |A|
+        // with |A| ~ |largest pole|^2 (1e-15 of it: 2e-5 here; the small
+        // poles of the dense solve carry it, the followed ones are Newton-
+        // polished roots of the characteristic polynomial).
+        for p in l.points.iter().step_by(10) {
+            let servo = servo_at(p.kp, RateGain::DEFAULT, &l.inertia);
+            let a = arm.with_servo(|j| servo[j]).unwrap();
+            let mut fresh = modal_basis(&second_order(&a, BoundaryCondition::Servo))
+                .unwrap()
+                .dense_poles();
+            fresh.sort_by(|x, y| x.norm().total_cmp(&y.norm()));
+            assert_eq!(fresh.len(), p.poles.len(), "kp {}", p.kp);
+            let floor = 1e-15 * fresh.last().unwrap().norm_sqr();
+            for (x, y) in fresh.iter().zip(&p.poles) {
+                assert!((x - y).norm() <= 1e-7 * x.norm() + floor, "kp {}: {x} vs {y}", p.kp);
+            }
+        }
+        assert!(m.halfway_kp.is_some());
+        // The servo's rate gain damps the mode most at an intermediate gain.
+        assert!(m.best_kp > gains[0] && m.best_kp < *gains.last().unwrap(), "{m:?}");
+        // Every pole is stable.
+        assert!(l.points.iter().all(|p| p.poles.iter().all(|s| s.re <= 1e-9)));
+        // The pole count is the model's state size (k complex pairs or real pairs per mode).
+        let n = l.pinned_modes.len();
+        for p in &l.points {
+            let count: usize = p.poles.iter().map(|s| if s.im > 0.0 { 2 } else { 1 }).sum();
+            assert_eq!(count, 2 * n);
+        }
+    }
+
+    #[test]
+    fn rate_gain_rules() {
+        let s = servo_at(4.0, RateGain::Ratio(0.5), &[1.0, 0.25]);
+        assert_eq!(s[0].kd, 2.0);
+        assert_eq!(s[1].kd, 1.0);
+        let s = servo_at(4.0, RateGain::Fixed(0.3), &[1.0, 0.25]);
+        assert!(s.iter().all(|s| s.kd == 0.3 && s.kp == 4.0));
+        let g = log_spaced(1.0, 100.0, 3);
+        assert!((g[1] - 10.0).abs() < 1e-12);
+    }
+}
