@@ -314,7 +314,10 @@ fn nonlinear_scenario_errors() {
         &["model", "floppy", "linear, nonlinear, modal"],
     );
     // The servo gains are the linear model's too (its servo condition).
-    rejects("[[link]]\n[[joint]]\nservo_kp = -1.0\n", &["joint[1].servo_kp", ">= 0"]);
+    rejects(
+        "[[link]]\n[[joint]]\nservo_kp = -1.0\n",
+        &["joint[1].servo_kp", ">= 0"],
+    );
     rejects(
         "[[link]]\n[[move]]\njoint = 1\nto = 1\nduration = 1\n",
         &["move", "nonlinear"],

@@ -18,6 +18,7 @@ use crate::export::{self, Batch, ExportError};
 use crate::modal::Mode;
 use crate::model::BoundaryCondition;
 
+pub mod locus;
 pub mod report;
 pub mod study;
 pub mod sweep;
@@ -157,6 +158,39 @@ and the decay rate of y (1/s) for each condition, then `error` (empty when the c
         #[arg(long, value_name = "DIR")]
         out: PathBuf,
         /// Overwrite existing files.
+        #[arg(long)]
+        force: bool,
+    },
+    /// Root locus of the servo condition: the closed-loop poles as the servo gain
+    /// goes from pinned-free to clamped-free (linear model).
+    #[command(after_help = "Examples:\n  flexarm locus --out locus.csv --plots png,svg\n  \
+flexarm locus --kp 0.01:1e4:200 --kd-ratio 0.5 --out locus.csv\n  \
+flexarm locus --config configs/single-link.toml --kd 0.05 --out single.csv\n\n\
+Every joint gets the same kp. Default range: 200 gains from 1e-6 to 1e4 times kp_ref = J1 w^2 (J1 the\n\
+inertia outboard of joint 1, w the first flexible pinned-free frequency), which spans both limits.\n\
+Default kd: a damping ratio of 0.7 on each joint's rigid servo mode, kd_j = 2 0.7 sqrt(kp J_j).\n\
+CSV columns: condition (pinned-free, servo, clamped-free), kp (0 and inf for the limits), kd1..kdN,\n\
+pole (1 = smallest |s|), re, im (1/s, Im >= 0: one of each complex pair), frequency_hz = |s|/2pi,\n\
+damping_ratio = -re/|s|. Figures go beside the CSV (FILE.png, FILE.svg).")]
+    Locus {
+        #[command(flatten)]
+        scenario: ScenarioArgs,
+        /// Output CSV file.
+        #[arg(long, value_name = "FILE.csv")]
+        out: PathBuf,
+        /// Gains START:STOP:COUNT, COUNT values log-spaced (N m/rad, every joint).
+        #[arg(long, value_name = "START:STOP:COUNT")]
+        kp: Option<String>,
+        /// A fixed rate gain on every joint, N m s/rad.
+        #[arg(long, value_name = "N_M_S_PER_RAD", conflicts_with = "kd_ratio")]
+        kd: Option<f64>,
+        /// The rate gain as a damping ratio of each joint's rigid servo mode (default 0.7).
+        #[arg(long, value_name = "ZETA")]
+        kd_ratio: Option<f64>,
+        /// Figures to write beside the CSV, any of png, svg (comma separated).
+        #[arg(long, value_enum, value_delimiter = ',')]
+        plots: Vec<PlotFormat>,
+        /// Overwrite existing output files.
         #[arg(long)]
         force: bool,
     },
@@ -513,6 +547,24 @@ and no --plots or other --format"
             let out = out.ok_or_else(|| AppError::Usage("sweep needs --out FILE.csv".into()))?;
             sweep::run(&scenario.config, &scenario.set, &vary, &out, force, quiet, shard)
         }
+        Some(Command::Locus {
+            scenario,
+            out,
+            kp,
+            kd,
+            kd_ratio,
+            plots,
+            force,
+        }) => {
+            let s = scenario.load()?;
+            let rate = locus::rate_gain(kd, kd_ratio).map_err(AppError::Usage)?;
+            let formats: Vec<_> = unique(&plots).into_iter().map(Into::into).collect();
+            let files = locus::run(&s, kp.as_deref(), rate, &out, &formats, force)?;
+            for f in files {
+                say!("wrote {}", f.display());
+            }
+            Ok(())
+        }
         Some(Command::Report { scenario, out, force }) => {
             let s = scenario.load()?;
             // The report compares variants of a linear arm: the models whose
@@ -849,7 +901,11 @@ fn print_modes(s: &Scenario, m: &ModeTable) -> Result<(), AppError> {
             writeln!(w)?;
         }
         let counts: Vec<String> = m.0.iter().map(|(_, l)| l.modes.len().to_string()).collect();
-        writeln!(w, "(first {rows} of {} modes; --json for all)", counts.join(" / "))
+        writeln!(
+            w,
+            "(first {rows} of {} modes; --json for all)",
+            counts.join(" / ")
+        )
     })
 }
 

@@ -284,14 +284,7 @@ fn from_raw(raw: RawScenario, file: &str) -> Result<Scenario, ConfigError> {
     let (duration, sample_interval) = simulation(&v, &raw.simulation.unwrap_or_default())?;
     let arm = Arm::new(links, joints, payload, damping)
         .map_err(|e| v.invalid("arm", String::new(), &e.to_string()))?;
-    let model = model(
-        &v,
-        raw.model.as_deref(),
-        raw.modal,
-        raw.moves,
-        &excitation,
-        &arm,
-    )?;
+    let model = model(&v, raw.model.as_deref(), raw.modal, raw.moves, &excitation, &arm)?;
     Ok(Scenario {
         model,
         name: raw

@@ -284,3 +284,182 @@ pub fn render_staged(fig: &Figure, target: &Path, format: Format) -> DrawResult<
     render(fig, &tmp, format).map_err(|e| format!("{}: {e}", target.display()))?;
     Ok(tmp)
 }
+
+/// The root-locus figure: the s-plane on the left (the poles of every gain
+/// coloured by gain, low to high on the viridis scale; pinned-free poles
+/// as crosses, clamped-free poles as circles), the natural frequency
+/// (log-log) and the damping ratio of the first modes against the gain on
+/// the right, with the report's gains marked.
+#[derive(Debug, Clone)]
+pub struct LocusPlot {
+    pub title: String,
+    /// `(kp, poles (Re, Im) in the window)` per gain, ascending in kp.
+    pub gains: Vec<(f64, Vec<(f64, f64)>)>,
+    pub pinned: Vec<(f64, f64)>,
+    pub clamped: Vec<(f64, f64)>,
+    /// The s-plane shows `-window <= Re <= window / 20`, `0 <= Im <= window` (1/s).
+    pub window: f64,
+    /// Per mode, `(kp, Hz)`.
+    pub frequency: Vec<Vec<(f64, f64)>>,
+    /// Per mode, `(kp, damping ratio)`.
+    pub damping: Vec<Vec<(f64, f64)>>,
+    /// Gains marked by vertical lines.
+    pub marks: Vec<f64>,
+}
+
+/// Size of the root-locus figure, pixels.
+pub const LOCUS_SIZE: (u32, u32) = (1300, 650);
+
+fn draw_locus<DB: DrawingBackend>(root: &DrawingArea<DB, Shift>, p: &LocusPlot) -> DrawResult<()> {
+    use plotters::style::colors::colormaps::ViridisRGB;
+    root.fill(&WHITE).map_err(err)?;
+    let root = root.titled(&p.title, ("sans-serif", 24)).map_err(err)?;
+    let (left, right) = root.split_horizontally(700);
+    let (top, bottom) = right.split_vertically(300);
+    let w = p.window;
+    let mut plane = ChartBuilder::on(&left)
+        .margin(15)
+        .x_label_area_size(45)
+        .y_label_area_size(70)
+        .caption("s-plane (colour: gain, low -> high)", ("sans-serif", 18))
+        .build_cartesian_2d(-w..w / 20.0, -w / 40.0..w)
+        .map_err(err)?;
+    plane
+        .configure_mesh()
+        .x_desc("Re s (1/s)")
+        .y_desc("Im s (rad/s)")
+        .label_style(("sans-serif", 14))
+        .axis_desc_style(("sans-serif", 16))
+        .light_line_style(RGBColor(235, 235, 235))
+        .draw()
+        .map_err(err)?;
+    plane
+        .draw_series(LineSeries::new(
+            vec![(0.0, -w / 40.0), (0.0, w)],
+            RGBColor(150, 150, 150),
+        ))
+        .map_err(err)?;
+    let (g0, g1) = (
+        p.gains.first().map_or(1.0, |g| g.0.ln()),
+        p.gains.last().map_or(1.0, |g| g.0.ln()),
+    );
+    for (kp, poles) in &p.gains {
+        let h = if g1 > g0 { (kp.ln() - g0) / (g1 - g0) } else { 0.5 };
+        let c = ViridisRGB::get_color(h);
+        plane
+            .draw_series(poles.iter().map(|s| Circle::new(*s, 2, c.filled())))
+            .map_err(err)?;
+    }
+    plane
+        .draw_series(p.pinned.iter().map(|s| Cross::new(*s, 6, BLACK.stroke_width(2))))
+        .map_err(err)?
+        .label("pinned-free (kp = 0)")
+        .legend(|(x, y)| Cross::new((x + 4, y), 5, BLACK.stroke_width(2)));
+    plane
+        .draw_series(p.clamped.iter().map(|s| Circle::new(*s, 6, RED.stroke_width(2))))
+        .map_err(err)?
+        .label("clamped-free (kp -> inf)")
+        .legend(|(x, y)| Circle::new((x + 4, y), 5, RED.stroke_width(2)));
+    plane
+        .configure_series_labels()
+        .label_font(("sans-serif", 14))
+        .background_style(WHITE.mix(0.85))
+        .border_style(BLACK)
+        .position(SeriesLabelPosition::UpperLeft)
+        .draw()
+        .map_err(err)?;
+    let (k0, k1) = (
+        p.gains.first().map_or(1.0, |g| g.0),
+        p.gains
+            .last()
+            .map_or(10.0, |g| g.0)
+            .max(p.gains.first().map_or(1.0, |g| g.0) * 1.01),
+    );
+    let positive = p
+        .frequency
+        .iter()
+        .flatten()
+        .map(|q| q.1)
+        .filter(|f| *f > 0.0 && f.is_finite());
+    let (f0, f1) = positive.fold((f64::MAX, f64::MIN), |(a, b), f| (a.min(f), b.max(f)));
+    let (f0, f1) = if f0 <= f1 {
+        (f0 / 1.5, f1 * 1.5)
+    } else {
+        (0.1, 10.0)
+    };
+    let mut freq = ChartBuilder::on(&top)
+        .margin(15)
+        .x_label_area_size(35)
+        .y_label_area_size(70)
+        .caption("natural frequency of modes 1-6 (Hz)", ("sans-serif", 16))
+        .build_cartesian_2d((k0..k1).log_scale(), (f0..f1).log_scale())
+        .map_err(err)?;
+    freq.configure_mesh()
+        .x_label_formatter(&|v| format!("{v:.0e}"))
+        .y_label_formatter(&|v| format!("{v:.1e}"))
+        .label_style(("sans-serif", 13))
+        .draw()
+        .map_err(err)?;
+    let mut damp = ChartBuilder::on(&bottom)
+        .margin(15)
+        .x_label_area_size(45)
+        .y_label_area_size(70)
+        .caption("damping ratio of modes 1-6", ("sans-serif", 16))
+        .build_cartesian_2d((k0..k1).log_scale(), 0.0..1.2)
+        .map_err(err)?;
+    damp.configure_mesh()
+        .x_desc("servo gain kp (N m/rad)")
+        .x_label_formatter(&|v| format!("{v:.0e}"))
+        .label_style(("sans-serif", 13))
+        .axis_desc_style(("sans-serif", 15))
+        .draw()
+        .map_err(err)?;
+    for (i, (f, z)) in p.frequency.iter().zip(&p.damping).enumerate() {
+        let st = PALETTE[i % PALETTE.len()].stroke_width(2);
+        freq.draw_series(LineSeries::new(
+            f.iter().copied().filter(|q| q.1 > 0.0 && q.1.is_finite()),
+            st,
+        ))
+        .map_err(err)?;
+        damp.draw_series(LineSeries::new(
+            z.iter()
+                .map(|q| (q.0, q.1.clamp(0.0, 1.2)))
+                .filter(|q| q.1.is_finite()),
+            st,
+        ))
+        .map_err(err)?
+        .label(format!("mode {}", i + 1))
+        .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 18, y)], st));
+    }
+    for k in &p.marks {
+        let grey = RGBColor(120, 120, 120).stroke_width(1);
+        freq.draw_series(LineSeries::new(vec![(*k, f0), (*k, f1)], grey))
+            .map_err(err)?;
+        damp.draw_series(LineSeries::new(vec![(*k, 0.0), (*k, 1.2)], grey))
+            .map_err(err)?;
+    }
+    damp.configure_series_labels()
+        .label_font(("sans-serif", 12))
+        .background_style(WHITE.mix(0.85))
+        .border_style(BLACK)
+        .position(SeriesLabelPosition::UpperRight)
+        .draw()
+        .map_err(err)?;
+    root.present().map_err(err)
+}
+
+/// Renders a root-locus figure into `path`.
+pub fn render_locus(p: &LocusPlot, path: &Path, format: Format) -> DrawResult<()> {
+    register_font();
+    match format {
+        Format::Png => draw_locus(&BitMapBackend::new(path, LOCUS_SIZE).into_drawing_area(), p),
+        Format::Svg => draw_locus(&SVGBackend::new(path, LOCUS_SIZE).into_drawing_area(), p),
+    }
+}
+
+/// [`render_locus`] to a temporary file beside `target` (see [`render_staged`]).
+pub fn render_locus_staged(p: &LocusPlot, target: &Path, format: Format) -> DrawResult<tempfile::TempPath> {
+    let tmp = super::Batch::temp_path(target, &format!(".{}", format.ext())).map_err(|e| e.to_string())?;
+    render_locus(p, &tmp, format).map_err(|e| format!("{}: {e}", target.display()))?;
+    Ok(tmp)
+}

@@ -219,9 +219,15 @@ pub fn locus(arm: &Arm, gains: &[f64], rate: RateGain) -> Result<Locus, ModelErr
     let threads = std::thread::available_parallelism().map_or(1, std::num::NonZero::get);
     let chunk = gains.len().div_ceil(threads.max(1)).max(1);
     let points: Vec<LocusPoint> = std::thread::scope(|scope| {
-        let jobs: Vec<_> = gains.chunks(chunk).map(|part| scope.spawn(move || run(part))).collect();
+        let jobs: Vec<_> = gains
+            .chunks(chunk)
+            .map(|part| scope.spawn(move || run(part)))
+            .collect();
         jobs.into_iter()
-            .map(|j| j.join().unwrap_or(Err(ModelError::Unsupported("a locus thread panicked"))))
+            .map(|j| {
+                j.join()
+                    .unwrap_or(Err(ModelError::Unsupported("a locus thread panicked")))
+            })
             .collect::<Result<Vec<Vec<_>>, _>>()
     })?
     .into_iter()
@@ -321,12 +327,19 @@ mod tests {
             assert_eq!(fresh.len(), p.poles.len(), "kp {}", p.kp);
             let floor = 1e-15 * fresh.last().unwrap().norm_sqr();
             for (x, y) in fresh.iter().zip(&p.poles) {
-                assert!((x - y).norm() <= 1e-7 * x.norm() + floor, "kp {}: {x} vs {y}", p.kp);
+                assert!(
+                    (x - y).norm() <= 1e-7 * x.norm() + floor,
+                    "kp {}: {x} vs {y}",
+                    p.kp
+                );
             }
         }
         assert!(m.halfway_kp.is_some());
         // The servo's rate gain damps the mode most at an intermediate gain.
-        assert!(m.best_kp > gains[0] && m.best_kp < *gains.last().unwrap(), "{m:?}");
+        assert!(
+            m.best_kp > gains[0] && m.best_kp < *gains.last().unwrap(),
+            "{m:?}"
+        );
         // Every pole is stable.
         assert!(l.points.iter().all(|p| p.poles.iter().all(|s| s.re <= 1e-9)));
         // The pole count is the model's state size (k complex pairs or real pairs per mode).

@@ -599,8 +599,6 @@ impl ModalBasis {
         a.view_mut((n, n), (n, n)).copy_from(&(-&self.damping));
         a
     }
-
-
 }
 
 /// Roots of `s^2 + d s + omega^2` with `Im >= 0`: one complex root, or
@@ -646,4 +644,3 @@ fn per_mode_damping(omega: f64, d: f64) -> (f64, f64) {
     };
     (zeta, wd)
 }
-

@@ -158,14 +158,25 @@ fn pd_servo_matches_the_linear_servo_condition() {
             beta: 1e-5,
         },
     };
-    let gains = [Servo { kp: 3.0, kd: 0.2 }, Servo { kp: 1.5, kd: 0.05 }, Servo { kp: 0.4, kd: 0.01 }];
+    let gains = [
+        Servo { kp: 3.0, kd: 0.2 },
+        Servo { kp: 1.5, kd: 0.05 },
+        Servo { kp: 0.4, kd: 0.01 },
+    ];
     let arm = arm.with_servo(|j| gains[j]).unwrap();
     let excitation = Excitation::TipDeflection { amplitude: 1e-4 };
     let (dt, samples) = (2.5e-5, 20_001);
-    let nl = NonlinearSim::new(&arm, BoundaryCondition::PinnedFree, &Options::default(), &[], excitation, dt)
-        .unwrap()
-        .run(samples)
-        .unwrap();
+    let nl = NonlinearSim::new(
+        &arm,
+        BoundaryCondition::PinnedFree,
+        &Options::default(),
+        &[],
+        excitation,
+        dt,
+    )
+    .unwrap()
+    .run(samples)
+    .unwrap();
     let lin = Simulator::new(&arm, BoundaryCondition::Servo, dt)
         .unwrap()
         .run(&excitation, samples)
@@ -176,7 +187,10 @@ fn pd_servo_matches_the_linear_servo_condition() {
             Quantity::ElasticDeflection,
             Quantity::AbsoluteDisplacement,
         ] {
-            let (a, b) = (nl.signal(j, q, Derivative::Position), lin.signal(j, q, Derivative::Position));
+            let (a, b) = (
+                nl.signal(j, q, Derivative::Position),
+                lin.signal(j, q, Derivative::Position),
+            );
             let d = deviation(a, b);
             assert!(d < 1e-3, "joint {} {q:?}: {d:e}", j + 1);
         }

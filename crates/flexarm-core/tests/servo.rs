@@ -47,7 +47,12 @@ fn single_link_matches_the_spring_hub_equation() {
     for kappa in [1e-2, 1e-1, 1.0, 10.0, 1e2, 1e4] {
         let kp = kappa * s.flexural_rigidity / l;
         let w = flexible(&with_gain(&arm, kp, 0.0), BoundaryCondition::Servo);
-        assert_eq!(w.len(), modal_basis(&second_order(&arm, BoundaryCondition::PinnedFree)).unwrap().len());
+        assert_eq!(
+            w.len(),
+            modal_basis(&second_order(&arm, BoundaryCondition::PinnedFree))
+                .unwrap()
+                .len()
+        );
         let roots: Vec<f64> = analytic::hub_spring_roots(mu, kappa, 4)
             .into_iter()
             .filter(|r| *r < 6.0)
@@ -72,7 +77,11 @@ fn single_link_matches_the_spring_hub_equation() {
 #[test]
 fn zero_gain_is_pinned_free() {
     let arm = three_link(8, Damping::default());
-    let servo = modal_basis(&second_order(&with_gain(&arm, 0.0, 0.0), BoundaryCondition::Servo)).unwrap();
+    let servo = modal_basis(&second_order(
+        &with_gain(&arm, 0.0, 0.0),
+        BoundaryCondition::Servo,
+    ))
+    .unwrap();
     let pinned = modal_basis(&second_order(&arm, BoundaryCondition::PinnedFree)).unwrap();
     assert_eq!(servo.rigid, 3);
     for (a, b) in servo.omega.iter().zip(&pinned.omega) {
@@ -124,10 +133,19 @@ fn stiff_servo_tends_to_clamped_free_at_the_derived_rate() {
     let servo = flexible(&with_gain(&arm, 1e6 * k_arm, 0.0), BoundaryCondition::Servo);
     for k in 0..4 {
         let w = nearest(&servo, clamped[k]);
-        assert!(rel(w, clamped[k]) < 1e-6, "mode {}: {w} vs {} ({:e})", k + 1, clamped[k], rel(w, clamped[k]));
+        assert!(
+            rel(w, clamped[k]) < 1e-6,
+            "mode {}: {w} vs {} ({:e})",
+            k + 1,
+            clamped[k],
+            rel(w, clamped[k])
+        );
     }
     let scaled = |g: f64| {
-        let w = nearest(&flexible(&with_gain(&arm, g * k_arm, 0.0), BoundaryCondition::Servo), w1);
+        let w = nearest(
+            &flexible(&with_gain(&arm, g * k_arm, 0.0), BoundaryCondition::Servo),
+            w1,
+        );
         assert!(w < w1, "a finite servo is softer than a clamp");
         (w1 - w) / w1 * g
     };
@@ -154,7 +172,11 @@ fn servo_energy_is_conserved_without_damping() {
     let drift = r.energy.iter().map(|e| (e - e0).abs()).fold(0.0, f64::max) / e0;
     assert!(drift < 1e-9, "energy drift {drift:e}");
     // The joints move (the servo is not a clamp) and come back (it is a spring).
-    let th = r.signal(0, flexarm_core::sim::Quantity::JointAngle, flexarm_core::sim::Derivative::Position);
+    let th = r.signal(
+        0,
+        flexarm_core::sim::Quantity::JointAngle,
+        flexarm_core::sim::Derivative::Position,
+    );
     let peak = th.iter().fold(0.0f64, |m, x| m.max(x.abs()));
     assert!(peak > 1e-5 && peak < 1.0, "joint 1 peak {peak}");
 }
@@ -183,7 +205,10 @@ fn servo_torque_is_the_pd_law() {
         for k in [10, 40, 70, 500, 1999] {
             let u = if j == 1 && k < 50 { 0.05 } else { 0.0 };
             let expect = u - kp * th[k] - kd * om[k];
-            assert!((tau[k] - expect).abs() < 1e-12 * (1.0 + expect.abs()), "joint {j} sample {k}");
+            assert!(
+                (tau[k] - expect).abs() < 1e-12 * (1.0 + expect.abs()),
+                "joint {j} sample {k}"
+            );
         }
     }
 }

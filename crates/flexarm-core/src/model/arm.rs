@@ -360,7 +360,10 @@ impl Arm {
             .joints
             .iter()
             .enumerate()
-            .map(|(i, j)| Joint { servo: servo(i), ..*j })
+            .map(|(i, j)| Joint {
+                servo: servo(i),
+                ..*j
+            })
             .collect();
         Arm::new(self.links.clone(), joints, self.payload, self.damping)
     }

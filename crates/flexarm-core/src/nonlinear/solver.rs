@@ -330,7 +330,10 @@ mod tests {
             Servo { kp: 2.0, kd: 0.1 },
             Servo { kp: 1.0, kd: 0.2 },
         ];
-        let arm = crate::scenario::Scenario::lab().arm.with_servo(|j| servo[j]).unwrap();
+        let arm = crate::scenario::Scenario::lab()
+            .arm
+            .with_servo(|j| servo[j])
+            .unwrap();
         for bc in BoundaryCondition::BOTH {
             let model = Nonlinear::new(&arm, bc, &Options::default()).unwrap();
             let n = model.size();
