@@ -6,6 +6,9 @@
 //! - `run_10s_both`: both models built, discretised and run for 10 s at
 //!   1 ms (10 001 samples of every output and the energy), in parallel, no
 //!   file writing. Target < 20 ms.
+//! - `locus_200`: the root locus of the servo condition over the default
+//!   200 gains (every pole of every gain, both limits), kd as a damping
+//!   ratio of 0.7. Target < 100 ms.
 
 use criterion::{criterion_group, criterion_main, Criterion};
 use flexarm::modal::modal_basis;
@@ -51,9 +54,20 @@ fn sweep_case(c: &mut Criterion) {
     });
 }
 
+fn locus(c: &mut Criterion) {
+    let s = flexarm::config::builtin();
+    let gains = flexarm::locus::default_gains(&s.arm).unwrap();
+    assert_eq!(gains.len(), 200);
+    c.bench_function("locus_200", |b| {
+        b.iter(|| {
+            black_box(flexarm::locus::locus(&s.arm, &gains, flexarm::locus::RateGain::DEFAULT).unwrap())
+        });
+    });
+}
+
 criterion_group! {
     name = benches;
     config = Criterion::default().sample_size(30).measurement_time(std::time::Duration::from_secs(4));
-    targets = modes, run, sweep_case
+    targets = modes, run, sweep_case, locus
 }
 criterion_main!(benches);

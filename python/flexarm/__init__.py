@@ -136,25 +136,43 @@ class StateSpace(NamedTuple):
         return control.ss(self.a, self.b, self.c, self.d, states=self.states, inputs=self.inputs, outputs=self.outputs)
 
 
-def modes(scenario: Scenario) -> Dict[str, List[Dict[str, Any]]]:
-    """The modes of both conditions: ``{"pinned_free": [...], "clamped_free": [...]}``,
+def modes(scenario: Scenario, bc: str = "both") -> Dict[str, List[Dict[str, Any]]]:
+    """The modes of the conditions ``bc`` (``"both"``, ``"all"`` or one of
+    ``"pinned-free"``, ``"servo"``, ``"clamped-free"``):
+    ``{"pinned_free": [...], "clamped_free": [...]}``,
     each mode a dict of ``frequency_hz`` (undamped), ``damping_ratio``,
     ``damped_frequency_hz``, ``rigid`` and ``shape`` (``(x, y)`` arrays along
     the arm, m and normalised, for the first flexible modes of the finite
     element model; else None)."""
-    return _flexarm.modes(scenario._inner)
+    return _flexarm.modes(scenario._inner, bc)
 
 
 def run(scenario: Scenario, bc: str = "both") -> Dict[str, Columns]:
     """Runs the scenario: per condition (``pinned_free``, ``clamped_free``)
-    its :class:`Columns`. ``bc``: ``"both"``, ``"pinned-free"`` or
-    ``"clamped-free"``. The GIL is released while the model runs."""
+    its :class:`Columns`. ``bc``: ``"both"``, ``"all"``, ``"pinned-free"``,
+    ``"servo"`` or ``"clamped-free"``. The GIL is released while the model runs."""
     return {k: Columns(v) for k, v in _flexarm.run(scenario._inner, bc).items()}
 
 
 def statespace(scenario: Scenario, bc: str) -> StateSpace:
     """The physical state space of one condition of a linear scenario."""
     return StateSpace(*_flexarm.statespace(scenario._inner, bc))
+
+
+def locus(
+    scenario: Scenario,
+    gains: Optional[Sequence[float]] = None,
+    kd: Optional[float] = None,
+    kd_ratio: Optional[float] = None,
+) -> Dict[str, Any]:
+    """The root locus of the servo condition (as ``flexarm locus``): every
+    joint's servo at each gain of ``gains`` (N m/rad; the default range
+    spanning pinned-free to clamped-free when None), the rate gain ``kd``
+    fixed or ``kd_ratio`` of the rigid servo modes (default ratio 0.7).
+    Returns ``kp``, ``kd``, per gain the poles as lists of ``re``/``im``
+    arrays, ``frequency_hz`` and ``damping_ratio`` (gains x modes) and the
+    limits ``pinned_free``/``clamped_free`` as ``(re, im)``."""
+    return _flexarm.locus(scenario._inner, None if gains is None else [float(g) for g in gains], kd, kd_ratio)
 
 
 VarySpec = Union[str, Tuple[float, float, int], Sequence[float]]

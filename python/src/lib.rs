@@ -183,20 +183,25 @@ fn _scenario(text: String, source: String, overrides: Vec<String>) -> PyResult<S
     Scenario::parse(text, source, overrides)
 }
 
-/// `"both"`, `"pinned-free"`, `"clamped-free"` (or with underscores).
+/// `"both"`, `"all"` (pinned-free, servo, clamped-free) or one condition
+/// by name (`"pinned-free"`, `"clamped-free"`, `"servo"`; underscores for
+/// dashes accepted).
 fn conditions(bc: &str) -> PyResult<Vec<BoundaryCondition>> {
     match bc.replace('_', "-").as_str() {
         "both" => Ok(BoundaryCondition::BOTH.to_vec()),
-        "pinned-free" => Ok(vec![BoundaryCondition::PinnedFree]),
-        "clamped-free" => Ok(vec![BoundaryCondition::ClampedFree]),
-        other => Err(PyValueError::new_err(format!(
-            "bc = {other:?}: one of \"both\", \"pinned-free\", \"clamped-free\""
-        ))),
+        "all" => Ok(BoundaryCondition::ALL.to_vec()),
+        other => BoundaryCondition::from_name(other)
+            .map(|b| vec![b])
+            .ok_or_else(|| {
+                PyValueError::new_err(format!(
+                    "bc = {other:?}: one of \"both\", \"all\", \"pinned-free\", \"clamped-free\", \"servo\""
+                ))
+            }),
     }
 }
 
 fn key(bc: BoundaryCondition) -> String {
-    bc.name().replace('-', "_")
+    bc.key()
 }
 
 /// Per condition (`pinned_free`, `clamped_free`) the modes: dicts of
@@ -204,10 +209,12 @@ fn key(bc: BoundaryCondition) -> String {
 /// the first flexible ones of a finite element model, `shape` as `(x, y)`
 /// arrays (m, normalised).
 #[pyfunction]
-fn modes<'py>(py: Python<'py>, scenario: &Scenario) -> PyResult<Bound<'py, PyDict>> {
+#[pyo3(signature = (scenario, bc = "both"))]
+fn modes<'py>(py: Python<'py>, scenario: &Scenario, bc: &str) -> PyResult<Bound<'py, PyDict>> {
+    let bcs = conditions(bc)?;
     let s = &scenario.inner;
     let engines = py
-        .detach(|| flexarm::study::engines(s, &BoundaryCondition::BOTH))
+        .detach(|| flexarm::study::engines(s, &bcs))
         .map_err(|e| model_err(&e))?;
     let out = PyDict::new(py);
     for e in engines {
@@ -276,7 +283,7 @@ fn statespace<'py>(py: Python<'py>, scenario: &Scenario, bc: &str) -> PyResult<M
     let bcs = conditions(bc)?;
     let [bc] = bcs[..] else {
         return Err(PyValueError::new_err(
-            "statespace takes one condition: \"pinned-free\" or \"clamped-free\"",
+            "statespace takes one condition: \"pinned-free\", \"clamped-free\" or \"servo\"",
         ));
     };
     let s = &scenario.inner;
@@ -351,6 +358,66 @@ fn version() -> &'static str {
     env!("CARGO_PKG_VERSION")
 }
 
+/// The root locus of the servo condition (see `flexarm locus`): a dict of
+/// `kp` (G gains), `kd` (G x joints), per gain the poles as `re`, `im`
+/// (lists of arrays, Im >= 0, ascending |s|), `frequency_hz` and
+/// `damping_ratio` (G x modes, by mode index), and the limits'
+/// `pinned_free` and `clamped_free` poles as `(re, im)`.
+#[pyfunction]
+#[pyo3(signature = (scenario, gains = None, kd = None, kd_ratio = None))]
+fn locus<'py>(
+    py: Python<'py>,
+    scenario: &Scenario,
+    gains: Option<Vec<f64>>,
+    kd: Option<f64>,
+    kd_ratio: Option<f64>,
+) -> PyResult<Bound<'py, PyDict>> {
+    let s = &scenario.inner;
+    let rate = flexarm::cli::locus::rate_gain(kd, kd_ratio).map_err(PyValueError::new_err)?;
+    let l = py
+        .detach(|| {
+            engine::build(s, BoundaryCondition::Servo)?;
+            let gains = match gains {
+                Some(g) => g,
+                None => flexarm::locus::default_gains(&s.arm)?,
+            };
+            flexarm::locus::locus(&s.arm, &gains, rate)
+        })
+        .map_err(|e| model_err(&e))?;
+    let out = PyDict::new(py);
+    let grid = |rows: Vec<Vec<f64>>| -> PyResult<Bound<'py, PyArray2<f64>>> {
+        PyArray2::from_vec2(py, &rows).map_err(|e| PyValueError::new_err(e.to_string()))
+    };
+    let parts = |poles: &[nalgebra::Complex<f64>]| {
+        (
+            PyArray1::from_vec(py, poles.iter().map(|z| z.re).collect()),
+            PyArray1::from_vec(py, poles.iter().map(|z| z.im).collect()),
+        )
+    };
+    out.set_item(
+        "kp",
+        PyArray1::from_vec(py, l.points.iter().map(|p| p.kp).collect()),
+    )?;
+    out.set_item("kd", grid(l.points.iter().map(|p| p.kd.clone()).collect())?)?;
+    let re = PyList::empty(py);
+    let im = PyList::empty(py);
+    for p in &l.points {
+        let (r, i) = parts(&p.poles);
+        re.append(r)?;
+        im.append(i)?;
+    }
+    out.set_item("re", re)?;
+    out.set_item("im", im)?;
+    let by_mode = |f: fn(&flexarm::modal::Mode) -> f64| -> Vec<Vec<f64>> {
+        l.points.iter().map(|p| p.modes.iter().map(f).collect()).collect()
+    };
+    out.set_item("frequency_hz", grid(by_mode(|m| m.frequency_hz))?)?;
+    out.set_item("damping_ratio", grid(by_mode(|m| m.damping_ratio))?)?;
+    out.set_item("pinned_free", parts(&l.pinned_free))?;
+    out.set_item("clamped_free", parts(&l.clamped_free))?;
+    Ok(out)
+}
+
 #[pymodule]
 fn _flexarm(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<Scenario>()?;
@@ -358,6 +425,7 @@ fn _flexarm(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(modes, m)?)?;
     m.add_function(wrap_pyfunction!(run, m)?)?;
     m.add_function(wrap_pyfunction!(statespace, m)?)?;
+    m.add_function(wrap_pyfunction!(locus, m)?)?;
     m.add_function(wrap_pyfunction!(sweep_plan, m)?)?;
     m.add_function(wrap_pyfunction!(sweep_rows, m)?)?;
     m.add_function(wrap_pyfunction!(version, m)?)?;

@@ -89,6 +89,31 @@ def test_modes_match_the_cli():
     assert all(m["shape"] is None for m in flexarm.modes(scenarios()["nonlinear"][0])["clamped_free"])
 
 
+def test_servo_condition_and_locus_match_the_cli(tmp_path):
+    import json
+
+    s = flexarm.Scenario.default().with_(**{"joint.1.servo_kp": 20, "joint.2.servo_kp": 5})
+    m = flexarm.modes(s, bc="all")
+    assert list(m) == ["pinned_free", "servo", "clamped_free"]
+    expected = json.loads(
+        cli("modes", "--json", "--bc", "all", "--set", "joint.1.servo_kp=20", "--set", "joint.2.servo_kp=5").stdout
+    )
+    assert [x["frequency_hz"] for x in m["servo"]] == [x["frequency_hz"] for x in expected["servo"]["modes"]]
+    out = tmp_path / "l.csv"
+    cli("locus", "--kp", "0.1:1000:20", "--out", str(out))
+    table = pd.read_csv(out)
+    servo = table[table.condition == "servo"]
+    got = flexarm.locus(flexarm.Scenario.default(), gains=sorted(set(servo.kp)))
+    assert np.allclose(got["kp"], sorted(set(servo.kp)), rtol=1e-12)
+    for k, kp in enumerate(got["kp"]):
+        rows = servo[np.isclose(servo.kp, kp, rtol=1e-12)]
+        assert np.array_equal(rows.re.to_numpy(), got["re"][k])
+        assert np.array_equal(rows.im.to_numpy(), got["im"][k])
+    assert got["frequency_hz"].shape == (20, len(m["pinned_free"]))
+    with pytest.raises(ValueError):
+        flexarm.locus(flexarm.Scenario.default(), kd=0.1, kd_ratio=0.5)
+
+
 def test_run_equals_the_cli_csv_exactly(tmp_path):
     for name, (s, args) in scenarios().items():
         duration = str(s.duration)

@@ -135,7 +135,23 @@ pub fn figure(s: &Scenario, l: &Locus, rate: RateGain) -> LocusPlot {
         RateGain::Fixed(kd) => format!("kd = {kd} N m s/rad"),
         RateGain::Ratio(z) => format!("kd for zeta = {z} of the rigid servo modes"),
     };
+    let branch: Vec<nalgebra::Complex<f64>> = milestones
+        .and_then(|m| {
+            let target = tau * m.pinned_hz;
+            l.pinned_free
+                .iter()
+                .copied()
+                .min_by(|a, b| (a.norm() - target).abs().total_cmp(&(b.norm() - target).abs()))
+        })
+        .map(|start| l.branch(start))
+        .unwrap_or_default();
     LocusPlot {
+        branch: branch.iter().map(|z| (z.re, z.im)).collect(),
+        branch_damping: branch
+            .iter()
+            .zip(&l.points)
+            .map(|(z, p)| (p.kp, natural(*z).1))
+            .collect(),
         title: format!("Root locus of the servo condition: {} ({rate_text})", s.name),
         gains: l.points.iter().map(|p| (p.kp, plane(&p.poles))).collect(),
         pinned: plane(&l.pinned_free),

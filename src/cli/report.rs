@@ -71,6 +71,72 @@ fn verdict(holds: bool) -> &'static str {
     }
 }
 
+/// The section on the servo condition: the paper's two conditions as the
+/// limits of a position servo of finite gain (docs/physics.md §9), where
+/// the first flexible mode stands between them, and where the servo damps
+/// it most. Returns the locus figure (none for an arm with no flexible mode).
+fn servo_section(w: &mut String, s: &Scenario) -> Result<Option<crate::export::plots::LocusPlot>, AppError> {
+    use crate::locus::{self, RateGain};
+    let gains = locus::default_gains(&s.arm)?;
+    let rate = RateGain::DEFAULT;
+    let l = locus::locus(&s.arm, &gains, rate)?;
+    let _ = writeln!(w, "## Between the two conditions: a servo of finite gain\n");
+    let _ = writeln!(w, "The paper's two conditions are the two limits of a real joint, held by a position servo of finite gain: pinned-free is no servo (`kp = 0`), clamped-free an infinitely stiff one (`kp -> inf`). The `servo` condition puts a PD servo on every joint (`kp` N m/rad on the joint angle, `kd` N m s/rad on its rate; here every joint has the same `kp`, and `kd_j = 2 zeta sqrt(kp J_j)` with `zeta = 0.7` on each joint's rigid servo mode, `J_j` the inertia outboard of joint `j`). A spring only adds stiffness, so every natural frequency rises with `kp`, mode `i` going from pinned-free's mode `i` to clamped-free's mode `i` (`flexarm locus` writes the poles of every gain).\n");
+    let Some(m) = l.milestones() else {
+        let _ = writeln!(w, "The arm has no flexible mode to follow.\n");
+        return Ok(None);
+    };
+    let (k0, k1) = (gains[0], gains[gains.len() - 1]);
+    let _ = writeln!(w, "| quantity | value |");
+    let _ = writeln!(w, "|---|---|");
+    let _ = writeln!(
+        w,
+        "| gains | {} from {k0:.3e} to {k1:.3e} N m/rad (log-spaced) |",
+        gains.len()
+    );
+    let _ = writeln!(
+        w,
+        "| first flexible mode of pinned-free | mode {}, {:.4} Hz |",
+        m.mode + 1,
+        m.pinned_hz
+    );
+    let _ = writeln!(w, "| the same mode in clamped-free | {:.4} Hz |", m.clamped_hz);
+    let _ = writeln!(
+        w,
+        "| gain at which it is halfway between them ({:.4} Hz) | {} |",
+        0.5 * (m.pinned_hz + m.clamped_hz),
+        m.halfway_kp
+            .map_or("not reached in the range".into(), |k| format!("{k:.4e} N m/rad"))
+    );
+    let _ = writeln!(
+        w,
+        "| gain at which the root-locus branch from its pinned-free pole is damped most | {:.4e} N m/rad (damping ratio {:.4}) |",
+        m.best_kp, m.best_damping
+    );
+    let start = l
+        .pinned_free
+        .iter()
+        .copied()
+        .min_by(|a, b| {
+            let t = std::f64::consts::TAU * m.pinned_hz;
+            (a.norm() - t).abs().total_cmp(&(b.norm() - t).abs())
+        })
+        .unwrap_or_default();
+    let branch = l.branch(start);
+    let zeta = |z: &nalgebra::Complex<f64>| if z.norm() > 0.0 { -z.re / z.norm() } else { 0.0 };
+    let (b0, b1) = (branch[0], branch[branch.len() - 1]);
+    let _ = writeln!(
+        w,
+        "| that branch at the ends of the range | {:.4} Hz, damping {:.4} (lowest gain); {:.4} Hz, damping {:.4} (highest) |\n",
+        b0.norm() / std::f64::consts::TAU,
+        zeta(&b0),
+        b1.norm() / std::f64::consts::TAU,
+        zeta(&b1)
+    );
+    let _ = writeln!(w, "A servo damps a flexible mode only through the joint's motion in that mode: with no gain the joint's rate damper is zero (`kd` follows `sqrt(kp)`), with an infinite one the joint does not move, so the damping peaks in between. Frequencies are followed by mode index (monotone in `kp`); the root locus's branches are followed by continuity of the poles, and a branch need not end at the same index{}. In the figure's damping panel the thick line is that branch; the coloured lines are the damping of each mode index, which jumps between branches where branches pass close to each other.\n", if (b1.norm() / std::f64::consts::TAU / m.clamped_hz - 1.0).abs() > 0.01 { " (here the branch from pinned-free's first flexible pole ends elsewhere than that index's clamped-free mode)" } else { "" });
+    Ok(Some(super::locus::figure(s, &l, rate)))
+}
+
 pub fn write(s: &Scenario, dir: &Path, force: bool) -> Result<Vec<PathBuf>, AppError> {
     export::prepare_dir(dir).map_err(|e| AppError::Usage(format!("--out {e}")))?;
     // One writer per folder; a signal removes what this run has staged.
@@ -196,8 +262,16 @@ pub fn write(s: &Scenario, dir: &Path, force: bool) -> Result<Vec<PathBuf>, AppE
     let _ = writeln!(w, "| clamped-free is stiffer, with faster decay | yes | stiffer (higher f1): {}; faster decay: {} | {} |", stiffer, faster, verdict(stiffer && faster));
     let _ = writeln!(w, "\nDisplacement is compared as the RMS over the run: both conditions start from the same deflected shape, so their peaks coincide at t = 0.\n");
 
-    let _ = writeln!(w, "## Figures\n");
     let mut batch = Batch::new();
+    let locus_figure = servo_section(w, s)?;
+    if let Some(fig) = &locus_figure {
+        let path = dir.join("locus.png");
+        let tmp = crate::export::plots::render_locus_staged(fig, &path, Format::Png).map_err(AppError::Io)?;
+        batch.stage_written(tmp, &path);
+        let _ = writeln!(w, "![root locus of the servo condition](locus.png)\n");
+    }
+
+    let _ = writeln!(w, "## Figures\n");
     let mut figs: Vec<(String, String)> = Vec::new();
     let traces: Vec<_> = base
         .iter()

@@ -305,6 +305,11 @@ pub struct LocusPlot {
     pub damping: Vec<Vec<(f64, f64)>>,
     /// Gains marked by vertical lines.
     pub marks: Vec<f64>,
+    /// The branch followed by the report (from the first flexible
+    /// pinned-free pole): its poles `(Re, Im)` and `(kp, damping ratio)`.
+    pub branch: Vec<(f64, f64)>,
+    /// See `branch`.
+    pub branch_damping: Vec<(f64, f64)>,
 }
 
 /// Size of the root-locus figure, pixels.
@@ -349,6 +354,13 @@ fn draw_locus<DB: DrawingBackend>(root: &DrawingArea<DB, Shift>, p: &LocusPlot) 
         plane
             .draw_series(poles.iter().map(|s| Circle::new(*s, 2, c.filled())))
             .map_err(err)?;
+    }
+    if !p.branch.is_empty() {
+        plane
+            .draw_series(LineSeries::new(p.branch.iter().copied(), BLACK.stroke_width(1)))
+            .map_err(err)?
+            .label("branch of the first flexible mode")
+            .legend(|(x, y)| PathElement::new(vec![(x - 4, y), (x + 12, y)], BLACK.stroke_width(1)));
     }
     plane
         .draw_series(p.pinned.iter().map(|s| Cross::new(*s, 6, BLACK.stroke_width(2))))
@@ -430,6 +442,15 @@ fn draw_locus<DB: DrawingBackend>(root: &DrawingArea<DB, Shift>, p: &LocusPlot) 
         .map_err(err)?
         .label(format!("mode {}", i + 1))
         .legend(move |(x, y)| PathElement::new(vec![(x, y), (x + 18, y)], st));
+    }
+    if !p.branch_damping.is_empty() {
+        damp.draw_series(LineSeries::new(
+            p.branch_damping.iter().map(|q| (q.0, q.1.clamp(0.0, 1.2))),
+            BLACK.stroke_width(3),
+        ))
+        .map_err(err)?
+        .label("first flexible branch")
+        .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 18, y)], BLACK.stroke_width(3)));
     }
     for k in &p.marks {
         let grey = RGBColor(120, 120, 120).stroke_width(1);

@@ -51,6 +51,12 @@ pub struct LocusPoint {
     pub poles: Vec<Complex<f64>>,
     /// Each mode (by index) with its frequency and damping ratio.
     pub modes: Vec<Mode>,
+    /// The poles in the order they were followed: `track[m]` continues
+    /// the previous gain's `track[m]` when `followed`.
+    pub track: Vec<Complex<f64>>,
+    /// Whether the poles were followed from the previous gain's (else
+    /// solved afresh: the first gain of each thread, a breakaway).
+    pub followed: bool,
 }
 
 /// The root locus over a set of gains, with both limits.
@@ -189,6 +195,7 @@ pub fn locus(arm: &Arm, gains: &[f64], rate: RateGain) -> Result<Locus, ModelErr
                 [] => None,
             };
             let followed = guesses.and_then(|g| basis.follow_poles(&g));
+            let was_followed = followed.is_some();
             let assigned = followed.unwrap_or_else(|| {
                 // Afresh: the dense eigensolver, polished by the same
                 // iteration (the dense solve's small poles carry its
@@ -203,7 +210,7 @@ pub fn locus(arm: &Arm, gains: &[f64], rate: RateGain) -> Result<Locus, ModelErr
             let order: Vec<Complex<f64>> = assigned.into_iter().map(|(_, s)| s).collect();
             let mut poles = order.clone();
             poles.sort_by(|x, y| x.norm().total_cmp(&y.norm()));
-            track.push(order);
+            track.push(order.clone());
             if track.len() > 2 {
                 track.remove(0);
             }
@@ -212,6 +219,8 @@ pub fn locus(arm: &Arm, gains: &[f64], rate: RateGain) -> Result<Locus, ModelErr
                 kd: servo.iter().map(|s| s.kd).collect(),
                 poles,
                 modes,
+                track: order,
+                followed: was_followed,
             });
         }
         Ok(out)
@@ -260,13 +269,39 @@ pub struct Milestones {
     /// The gain at which its frequency is halfway between them (N m/rad,
     /// interpolated in log gain), if the range crosses it.
     pub halfway_kp: Option<f64>,
-    /// The gain of the range at which its damping ratio is largest, and that ratio.
+    /// The gain of the range at which the branch of the root locus that
+    /// starts at this mode's pinned-free pole is damped most, and that
+    /// damping ratio (`-Re s / |s|` of the branch's pole).
     pub best_kp: f64,
     /// See `best_kp`.
     pub best_damping: f64,
 }
 
 impl Locus {
+    /// The branch of the root locus from `start` (a pole near the first
+    /// gain's): its pole at every gain, followed where the poles were
+    /// followed, else the pole nearest to the last one.
+    pub fn branch(&self, start: Complex<f64>) -> Vec<Complex<f64>> {
+        let nearest = |poles: &[Complex<f64>], z: Complex<f64>| {
+            (0..poles.len())
+                .min_by(|&a, &b| (poles[a] - z).norm().total_cmp(&(poles[b] - z).norm()))
+                .unwrap_or(0)
+        };
+        let mut out = Vec::with_capacity(self.points.len());
+        let mut at: Option<usize> = None;
+        let mut last = start;
+        for p in &self.points {
+            let i = match at {
+                Some(i) if p.followed && i < p.track.len() => i,
+                _ => nearest(&p.track, last),
+            };
+            last = p.track[i];
+            at = Some(i);
+            out.push(last);
+        }
+        out
+    }
+
     /// The milestones of the first flexible mode (see [`Milestones`]).
     pub fn milestones(&self) -> Option<Milestones> {
         let mode = self.pinned_modes.iter().position(|m| !m.rigid)?;
@@ -281,10 +316,15 @@ impl Locus {
                 (w[0].kp.ln() + t * (w[1].kp.ln() - w[0].kp.ln())).exp()
             })
         });
+        let start = self.pinned_free.iter().copied().min_by(|a, b| {
+            let target = std::f64::consts::TAU * pinned_hz;
+            (a.norm() - target).abs().total_cmp(&(b.norm() - target).abs())
+        })?;
         let best = self
-            .points
-            .iter()
-            .filter_map(|p| p.modes.get(mode).map(|m| (p.kp, m.damping_ratio)))
+            .branch(start)
+            .into_iter()
+            .zip(&self.points)
+            .map(|(s, p)| (p.kp, if s.norm() > 0.0 { -s.re / s.norm() } else { 0.0 }))
             .filter(|(_, z)| z.is_finite())
             .max_by(|a, b| a.1.total_cmp(&b.1))?;
         Some(Milestones {
