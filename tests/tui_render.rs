@@ -55,6 +55,24 @@ fn snapshot_help_overlay() {
     insta::assert_snapshot!(screen(&a, 120, 40));
 }
 
+/// The servo column with its root locus: pinned-free | servo, the gain
+/// raised eight steps from its start, the locus in place of the spectrum.
+#[test]
+fn snapshot_servo_locus() {
+    let mut a = App::with_defaults(flexarm::config::builtin()).unwrap();
+    a.apply(Action::CycleColumns);
+    a.apply(Action::ToggleLocus);
+    for _ in 0..8 {
+        a.apply(Action::GainUp);
+    }
+    a.settle().unwrap();
+    a.step_samples(1500);
+    a.view.status.clear();
+    let text = screen(&a, 120, 40);
+    assert!(text.contains("servo kp") && text.contains("locus [Hz]"), "{text}");
+    insta::assert_snapshot!(text);
+}
+
 #[test]
 fn snapshot_mode_shapes() {
     let mut a = app();

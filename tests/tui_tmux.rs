@@ -318,3 +318,57 @@ fn rebuilds_do_not_freeze_the_dashboard() {
     );
     t.assert_restored();
 }
+
+/// The servo column as a person uses it: `c` brings it in beside
+/// pinned-free, `g` raises its gain (shown in its title, the time running
+/// on), `l` draws its root locus, `G` back to no gain; an export writes a
+/// CSV of the servo column too.
+#[test]
+fn servo_gain_keys_and_root_locus() {
+    let dir = tempfile::tempdir().unwrap();
+    let Some(t) = Tmux::start("servo", dir.path()) else {
+        return;
+    };
+    let bin = env!("CARGO_BIN_EXE_flexarm");
+    t.keys(&[&format!("{bin}; echo EXIT=$?"), "Enter"]);
+    t.wait_for("both columns", |s| {
+        s.contains("pinned-free") && s.contains("clamped-free")
+    });
+    t.keys(&["c"]);
+    t.wait_for("the servo column", |s| {
+        s.contains("┌ servo kp 0 ") && !s.contains("clamped-free ─")
+    });
+    for _ in 0..12 {
+        t.keys(&["g"]);
+    }
+    // GAIN_FIRST J1 w1^2 times 10^(11/4): a three-digit gain in the title.
+    let s = t.wait_for("a servo gain", |s| {
+        s.lines()
+            .nth(1)
+            .is_some_and(|l| l.contains("servo kp ") && !l.contains("servo kp 0 "))
+    });
+    let t0 = header_time(&s);
+    t.keys(&["l"]);
+    // The locus (its current poles drawn as blocks) in place of the spectrum.
+    let s = t.wait_for("the root locus", |s| s.contains("locus [Hz]") && s.contains('█'));
+    assert!(
+        s.matches("spectrum j1").count() == 1,
+        "only pinned-free keeps its spectrum:\n{s}"
+    );
+    let s = t.wait_for("time to run on", |s| header_time(s) > t0 + 0.5);
+    assert!(!s.contains("stopped:"), "{s}");
+    t.keys(&["e"]);
+    t.wait_for("export message", |s| s.contains("exported flexarm-"));
+    let files: Vec<String> = std::fs::read_dir(dir.path())
+        .unwrap()
+        .map(|e| e.unwrap().file_name().into_string().unwrap())
+        .collect();
+    assert!(files.iter().any(|f| f.ends_with("-servo.csv")), "{files:?}");
+    for _ in 0..40 {
+        t.keys(&["G"]);
+    }
+    t.wait_for("no gain", |s| s.contains("┌ servo kp 0 "));
+    t.keys(&["q"]);
+    t.wait_for("shell prompt", |s| s.contains("EXIT=0"));
+    t.assert_restored();
+}

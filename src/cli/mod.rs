@@ -74,7 +74,8 @@ flexarm modes --bc all --set joint.1.servo_kp=5 --set joint.1.servo_kd=0.1"
     Modes {
         #[command(flatten)]
         scenario: ScenarioArgs,
-        /// Which boundary condition(s).
+        /// Which boundary condition(s) (servo: every joint on its PD servo, linear model;
+        /// both: pinned-free and clamped-free; all: the three).
         #[arg(long, value_enum, default_value_t = BcChoice::Both)]
         bc: BcChoice,
         /// Print JSON: {"pinned_free": {"modes": [...]}, "clamped_free": {...}}.
@@ -90,7 +91,8 @@ flexarm run --config configs/single-link.toml --out r --bc clamped-free --set ex
         /// Output directory (created if missing), or `-` for one CSV on stdout.
         #[arg(long, value_name = "DIR|-")]
         out: PathBuf,
-        /// Which boundary condition(s) to simulate.
+        /// Which boundary condition(s) to simulate (servo: every joint on its PD servo,
+        /// servo_kp and servo_kd, linear model; both: pinned-free and clamped-free; all: the three).
         #[arg(long, value_enum, default_value_t = BcChoice::Both)]
         bc: BcChoice,
         /// Data formats, any of csv, json, npy (comma separated).
@@ -274,11 +276,8 @@ impl ScenarioArgs {
 enum BcChoice {
     PinnedFree,
     ClampedFree,
-    /// Every joint on its PD servo (servo_kp, servo_kd; linear model).
     Servo,
-    /// pinned-free and clamped-free.
     Both,
-    /// pinned-free, servo and clamped-free.
     All,
 }
 
@@ -320,7 +319,6 @@ impl From<PlotFormat> for crate::export::plots::Format {
 enum SingleBc {
     PinnedFree,
     ClampedFree,
-    /// Every joint on its PD servo (servo_kp, servo_kd; linear model).
     Servo,
 }
 

@@ -6,7 +6,8 @@
 //! simulation clock; rendering (`ui.rs`) only reads.
 
 use crate::engine::{Engine, Shape};
-use crate::model::{Arm, BoundaryCondition, Structural};
+use crate::locus::{self, Locus, RateGain};
+use crate::model::{Arm, BoundaryCondition, Servo, Structural};
 use crate::scenario::Scenario;
 use crate::signal::{self, Peak};
 use crate::sim::{Derivative, Quantity, Response};
@@ -42,6 +43,38 @@ pub mod steps {
     pub const DAMPING_FIRST: f64 = 0.001;
     /// `]` stops at this damping ratio.
     pub const DAMPING_MAX: f64 = 0.5;
+    /// `g` and `G` multiply and divide the servo gain by this (four steps a decade).
+    pub const GAIN_FACTOR: f64 = 1.778_279_410_038_922_8; // 10^(1/4)
+    /// `g` from no servo gain starts at this fraction of `J_1 omega_1^2`
+    /// (`J_1` the inertia outboard of joint 1, `omega_1` the first flexible
+    /// frequency shown): a servo mode well below the arm's first mode.
+    pub const GAIN_FIRST: f64 = 0.01;
+    /// `G` below this fraction of `J_1 omega_1^2` switches the servo off.
+    pub const GAIN_FLOOR: f64 = 1e-6;
+    /// The gain keys stop at this gain, N m/rad (the scenario's bound).
+    pub const GAIN_MAX: f64 = 1e9;
+    /// The column sets `c` cycles through.
+    pub const COLUMNS: [&[super::BoundaryCondition]; 4] = [
+        &[
+            super::BoundaryCondition::PinnedFree,
+            super::BoundaryCondition::ClampedFree,
+        ],
+        &[
+            super::BoundaryCondition::PinnedFree,
+            super::BoundaryCondition::Servo,
+        ],
+        &[
+            super::BoundaryCondition::Servo,
+            super::BoundaryCondition::ClampedFree,
+        ],
+        &[
+            super::BoundaryCondition::PinnedFree,
+            super::BoundaryCondition::Servo,
+            super::BoundaryCondition::ClampedFree,
+        ],
+    ];
+    /// Gains of the dashboard's root locus.
+    pub const LOCUS_GAINS: usize = 120;
 }
 
 /// Live charts or mode shapes.
@@ -144,17 +177,57 @@ impl Panel {
     }
 }
 
-/// Models being built on another thread for `arm`.
+/// Models being built on another thread for `arm`, one per condition.
 struct Build {
     arm: Arm,
+    conditions: Vec<BoundaryCondition>,
     job: std::thread::JoinHandle<Result<Vec<Box<dyn Engine>>, crate::error::ModelError>>,
 }
 
 impl Build {
-    fn start(scenario: &Scenario, arm: Arm) -> Build {
+    fn start(scenario: &Scenario, arm: Arm, conditions: Vec<BoundaryCondition>) -> Build {
         let s = scenario.with_arm(arm.clone());
-        let job = std::thread::spawn(move || crate::study::engines(&s, &BoundaryCondition::BOTH));
-        Build { arm, job }
+        let bcs = conditions.clone();
+        let job = std::thread::spawn(move || crate::study::engines(&s, &bcs));
+        Build { arm, conditions, job }
+    }
+}
+
+/// The root locus shown in the servo column: the locus of the arm over
+/// [`steps::LOCUS_GAINS`] gains of the default range and the poles at the
+/// current gain.
+pub struct LocusView {
+    /// The arm it was computed for (the current gain is its joint 1 `kp`).
+    pub arm: Arm,
+    /// The locus over the default range.
+    pub locus: Locus,
+    /// The poles at the current gain (Im >= 0).
+    pub current: Vec<nalgebra::Complex<f64>>,
+}
+
+/// A root locus being computed on another thread.
+struct LocusJob {
+    arm: Arm,
+    job: std::thread::JoinHandle<Result<LocusView, crate::error::ModelError>>,
+}
+
+impl LocusJob {
+    fn start(arm: Arm) -> LocusJob {
+        let a = arm.clone();
+        let job = std::thread::spawn(move || {
+            let free = a.with_servo(|_| Servo::default())?;
+            let range = locus::default_gains(&free)?;
+            let gains = locus::log_spaced(range[0], range[range.len() - 1], steps::LOCUS_GAINS);
+            let locus = locus::locus(&free, &gains, RateGain::DEFAULT)?;
+            let current =
+                crate::modal::modal_basis(&crate::model::second_order(&a, BoundaryCondition::Servo))?.poles();
+            Ok(LocusView {
+                arm: a,
+                locus,
+                current,
+            })
+        });
+        LocusJob { arm, job }
     }
 }
 
@@ -167,7 +240,7 @@ pub struct Lab {
     pub scenario: Scenario,
     /// The arm as currently modified by the payload and damping keys.
     pub arm: Arm,
-    /// Pinned-free, then clamped-free.
+    /// One per condition of [`Lab::conditions`], in order.
     pub panels: Vec<Panel>,
     /// Deflection magnification of the arm drawing, shared by both columns.
     pub magnification: f64,
@@ -179,8 +252,16 @@ pub struct Lab {
     derived_at: f64,
     /// The build in progress.
     build: Option<Build>,
-    /// The arm of a build asked for while another ran (only the latest).
-    queued: Option<Arm>,
+    /// The arm and conditions of a build asked for while another ran (only the latest).
+    queued: Option<(Arm, Vec<BoundaryCondition>)>,
+    /// The conditions shown, one column each ([`steps::COLUMNS`]).
+    pub conditions: Vec<BoundaryCondition>,
+    /// The servo column's root locus, once computed.
+    pub locus: Option<LocusView>,
+    locus_job: Option<LocusJob>,
+    locus_queued: Option<Arm>,
+    /// The arm whose locus could not be computed (not asked again).
+    pub locus_failed: Option<Arm>,
 }
 
 impl Lab {
@@ -196,8 +277,17 @@ impl Lab {
             f_max: 50.0,
             window,
             derived_at: f64::NEG_INFINITY,
-            build: Some(Build::start(&scenario, scenario.arm.clone())),
+            build: Some(Build::start(
+                &scenario,
+                scenario.arm.clone(),
+                BoundaryCondition::BOTH.to_vec(),
+            )),
             queued: None,
+            conditions: BoundaryCondition::BOTH.to_vec(),
+            locus: None,
+            locus_job: None,
+            locus_queued: None,
+            locus_failed: None,
             scenario,
         }
     }
@@ -207,48 +297,108 @@ impl Lab {
         self.build.is_some()
     }
 
+    /// Whether the root locus is being computed.
+    pub fn locus_pending(&self) -> bool {
+        self.locus_job.is_some()
+    }
+
     /// The arm the models will have once the builds asked for are done.
     pub fn target_arm(&self) -> &Arm {
         self.queued
             .as_ref()
+            .map(|q| &q.0)
             .or(self.build.as_ref().map(|b| &b.arm))
             .unwrap_or(&self.arm)
     }
 
-    /// Asks for both models on `arm`, continuing from the state they will
+    /// The conditions the columns will show once the builds asked for are done.
+    pub fn target_conditions(&self) -> &[BoundaryCondition] {
+        self.queued
+            .as_ref()
+            .map(|q| &q.1[..])
+            .or(self.build.as_ref().map(|b| &b.conditions[..]))
+            .unwrap_or(&self.conditions)
+    }
+
+    /// Asks for the columns `conditions` (the models rebuilt, from t = 0
+    /// when the set changes).
+    pub fn request_conditions(&mut self, conditions: Vec<BoundaryCondition>) -> Result<(), String> {
+        let arm = self.target_arm().clone();
+        self.request_with(arm, conditions)
+    }
+
+    /// Asks for the servo column's root locus on `arm` (coalesced like the
+    /// model builds).
+    pub fn request_locus(&mut self, arm: Arm) {
+        if self.locus.as_ref().is_some_and(|l| l.arm == arm) || self.locus_failed.as_ref() == Some(&arm) {
+            return;
+        }
+        if self.locus_job.is_some() {
+            self.locus_queued = Some(arm);
+        } else {
+            self.locus_job = Some(LocusJob::start(arm));
+        }
+    }
+
+    /// Asks for the models on `arm`, continuing from the state they will
     /// have then. While a build runs, the request waits (a newer one
     /// replaces it: repeated keys cost one build).
     pub fn request(&mut self, arm: Arm) -> Result<(), String> {
+        let conditions = self.target_conditions().to_vec();
+        self.request_with(arm, conditions)
+    }
+
+    fn request_with(&mut self, arm: Arm, conditions: Vec<BoundaryCondition>) -> Result<(), String> {
         if !self.has_arm() {
             return Err(format!(
-                "the {} has no payload or damping to change",
+                "the {} has no payload, damping or servo to change",
                 self.model_label()
             ));
         }
         if self.build.is_some() {
-            self.queued = Some(arm);
+            self.queued = Some((arm, conditions));
         } else {
-            self.build = Some(Build::start(&self.scenario, arm));
+            self.build = Some(Build::start(&self.scenario, arm, conditions));
         }
         Ok(())
     }
 
     /// Installs a finished build (and starts the queued one). `Some` when
     /// the models changed (`Err`: the build failed, the old models stay).
+    /// Installs a finished root locus too (without `Some`: the caller
+    /// redraws every frame the locus is shown).
     pub fn poll(&mut self) -> Option<Result<(), String>> {
+        self.poll_locus();
         if !self.build.as_ref()?.job.is_finished() {
             return None;
         }
         let build = self.build.take()?;
         let result = match build.job.join() {
-            Ok(Ok(engines)) => self.install(build.arm, engines),
+            Ok(Ok(engines)) => self.install(build.arm, build.conditions, engines),
             Ok(Err(e)) => Err(format!("cannot build the model: {e}")),
             Err(_) => Err("the model build panicked".to_string()),
         };
-        if let Some(arm) = self.queued.take() {
-            self.build = Some(Build::start(&self.scenario, arm));
+        if let Some((arm, conditions)) = self.queued.take() {
+            self.build = Some(Build::start(&self.scenario, arm, conditions));
         }
         Some(result)
+    }
+
+    fn poll_locus(&mut self) {
+        let Some(job) = &self.locus_job else { return };
+        if !job.job.is_finished() {
+            return;
+        }
+        let job = self.locus_job.take().expect("a locus job");
+        let arm = job.arm.clone();
+        // A failed locus leaves none: the chart says it could not be computed.
+        self.locus = job.job.join().ok().and_then(Result::ok);
+        if self.locus.is_none() {
+            self.locus_failed = Some(arm);
+        }
+        if let Some(next) = self.locus_queued.take() {
+            self.locus_job = Some(LocusJob::start(next));
+        }
     }
 
     /// Waits for every build asked for (tests, benchmarks, the first frame
@@ -265,8 +415,26 @@ impl Lab {
         Ok(())
     }
 
-    /// New engines in place of the panels' ones, from the running state.
-    fn install(&mut self, arm: Arm, mut engines: Vec<Box<dyn Engine>>) -> Result<(), String> {
+    /// Waits for the root locus asked for (tests).
+    pub fn wait_locus(&mut self) {
+        while self.locus_job.is_some() {
+            std::thread::sleep(std::time::Duration::from_millis(1));
+            self.poll_locus();
+        }
+    }
+
+    /// New engines in place of the panels' ones, from the running state
+    /// (from t = 0 when the conditions changed).
+    fn install(
+        &mut self,
+        arm: Arm,
+        conditions: Vec<BoundaryCondition>,
+        mut engines: Vec<Box<dyn Engine>>,
+    ) -> Result<(), String> {
+        if conditions != self.conditions {
+            self.panels.clear();
+            self.conditions = conditions;
+        }
         if self.panels.is_empty() {
             self.panels = engines.into_iter().map(|e| Panel::new(e, self.window)).collect();
             self.arm = arm;
@@ -426,6 +594,8 @@ pub struct ViewState {
     /// One y-scale for both columns (side by side, the same quantity
     /// compares at a glance), or each column its own.
     pub shared_scale: bool,
+    /// The servo column shows its root locus in place of its spectrum.
+    pub locus: bool,
 }
 
 impl ViewState {
@@ -483,6 +653,7 @@ impl App {
                 quit: false,
                 export_requested: false,
                 shared_scale: true,
+                locus: false,
             },
             settings,
         };
@@ -549,27 +720,88 @@ impl App {
         }
     }
 
-    /// Installs models built in the background; whether the screen changed.
+    /// Installs models and a root locus computed in the background;
+    /// whether the screen changed.
     pub fn poll(&mut self) -> bool {
-        match self.lab.poll() {
+        let locus_pending = self.lab.locus_pending();
+        let changed = match self.lab.poll() {
             None => false,
             Some(Ok(())) => {
                 self.refresh_derived();
+                self.want_locus();
                 true
             }
             Some(Err(e)) => {
                 self.view.status = e;
                 true
             }
+        };
+        changed || (locus_pending && !self.lab.locus_pending())
+    }
+
+    /// Asks for the root locus of the arm shown, when the servo column shows it.
+    fn want_locus(&mut self) {
+        if self.view.locus && self.lab.conditions.contains(&BoundaryCondition::Servo) && self.lab.has_arm() {
+            self.lab.request_locus(self.lab.arm.clone());
         }
     }
 
-    /// Waits for the models being built and installs them (tests,
-    /// benchmarks).
+    /// Waits for the models (and the root locus) being built and installs
+    /// them (tests, benchmarks).
     pub fn settle(&mut self) -> Result<(), String> {
         self.lab.wait()?;
         self.refresh_derived();
+        self.want_locus();
+        self.lab.wait_locus();
         Ok(())
+    }
+
+    /// `J_1 omega_1^2` (N m/rad) of the arm shown: the inertia outboard of
+    /// joint 1 times the square of the first flexible frequency of the
+    /// columns (pinned-free's when shown). The scale of the gain keys.
+    fn gain_scale(&self) -> f64 {
+        let omega = self
+            .lab
+            .panels
+            .iter()
+            .min_by_key(|p| p.bc() != BoundaryCondition::PinnedFree)
+            .and_then(|p| p.modes().iter().find(|m| !m.rigid))
+            .map_or(1.0, |m| std::f64::consts::TAU * m.frequency_hz);
+        locus::joint_inertia(self.lab.target_arm())[0] * omega * omega
+    }
+
+    /// The servo gains after a gain key: every joint `kp`, `kd` for a
+    /// damping ratio of the rigid servo modes ([`RateGain::DEFAULT`]).
+    fn gain_step(&mut self, up: bool) {
+        use steps::{GAIN_FACTOR, GAIN_FIRST, GAIN_FLOOR, GAIN_MAX};
+        let arm = self.lab.target_arm().clone();
+        let kp = arm.joints()[0].servo.kp;
+        let scale = self.gain_scale();
+        let next = match (up, kp > 0.0) {
+            (true, false) => GAIN_FIRST * scale,
+            (true, true) => (kp * GAIN_FACTOR).min(GAIN_MAX),
+            (false, true) if kp / GAIN_FACTOR >= GAIN_FLOOR * scale => kp / GAIN_FACTOR,
+            (false, _) => 0.0,
+        };
+        let inertia = locus::joint_inertia(&arm);
+        let servo = locus::servo_at(next, RateGain::DEFAULT, &inertia);
+        let mut note = if next == 0.0 {
+            "servo off (kp = 0: the servo column is pinned-free)".to_string()
+        } else if up && next >= GAIN_MAX {
+            format!("servo gain at its limit, kp = {GAIN_MAX:.0e} N m/rad")
+        } else {
+            format!(
+                "servo kp = {} N m/rad on every joint (kd for ζ 0.7)",
+                gain_text(next)
+            )
+        };
+        if !self.lab.target_conditions().contains(&BoundaryCondition::Servo) {
+            note.push_str(" · press c for the servo column");
+        }
+        self.rebuild(arm.with_servo(|j| servo[j]));
+        if self.view.status.is_empty() {
+            self.view.status = note;
+        }
     }
 
     /// Applies one user action.
@@ -687,6 +919,34 @@ impl App {
             }
             Action::Export => self.view.export_requested = true,
             Action::ToggleSharedScale => self.view.shared_scale = !self.view.shared_scale,
+            Action::CycleColumns => {
+                let now = self.lab.target_conditions().to_vec();
+                let i = steps::COLUMNS
+                    .iter()
+                    .position(|c| *c == now.as_slice())
+                    .map_or(0, |i| (i + 1) % steps::COLUMNS.len());
+                let next = steps::COLUMNS[i].to_vec();
+                let names: Vec<&str> = next.iter().map(|b| b.name()).collect();
+                match self.lab.request_conditions(next) {
+                    Ok(()) => self.view.status = format!("columns: {} (from t = 0)", names.join(" | ")),
+                    Err(e) => self.view.status = e,
+                }
+            }
+            Action::GainUp | Action::GainDown => {
+                if self.lab.has_arm() {
+                    self.gain_step(action == Action::GainUp);
+                } else {
+                    self.view.status = format!("the {} has no servo to change", self.lab.model_label());
+                }
+            }
+            Action::ToggleLocus => {
+                self.view.locus = !self.view.locus;
+                if self.view.locus && !self.lab.target_conditions().contains(&BoundaryCondition::Servo) {
+                    self.view.status =
+                        "the root locus is drawn in the servo column: press c to show it".into();
+                }
+                self.want_locus();
+            }
             Action::ToggleModes => {
                 self.view.view = match self.view.view {
                     View::Live => View::ModeShapes,
@@ -731,6 +991,18 @@ impl App {
         if self.lab.refresh_due() {
             self.refresh_derived();
         }
+    }
+}
+
+/// A servo gain for titles and messages: three significant digits.
+pub fn gain_text(kp: f64) -> String {
+    match kp {
+        0.0 => "0".into(),
+        k if (100.0..1000.0).contains(&k) => format!("{k:.0}"),
+        k if (10.0..100.0).contains(&k) => format!("{k:.1}"),
+        k if (1.0..10.0).contains(&k) => format!("{k:.2}"),
+        k if (0.1..1.0).contains(&k) => format!("{k:.3}"),
+        k => format!("{k:.2e}"),
     }
 }
 
@@ -962,6 +1234,92 @@ mod tests {
             .history
             .signal(0, Quantity::AbsoluteDisplacement, Derivative::Position);
         assert_eq!(*y.last().unwrap(), 0.85);
+    }
+
+    /// `c` cycles the column sets; a new set starts from t = 0 with one
+    /// panel per condition in order.
+    #[test]
+    fn columns_cycle_through_the_sets() {
+        let mut a = app();
+        a.step_samples(300);
+        for expect in &steps::COLUMNS[1..] {
+            a.apply(Action::CycleColumns);
+            a.settle().unwrap();
+            let got: Vec<BoundaryCondition> = a.lab.panels.iter().map(Panel::bc).collect();
+            assert_eq!(got, *expect);
+            assert_eq!(a.time(), 0.0, "a new set of columns starts at t = 0");
+        }
+        a.apply(Action::CycleColumns);
+        a.settle().unwrap();
+        assert_eq!(a.lab.conditions, BoundaryCondition::BOTH);
+    }
+
+    /// `g` from no gain starts at GAIN_FIRST J1 w1^2, then steps by
+    /// 10^(1/4); the servo column's frequencies rise with it and the run
+    /// continues from the same time; `G` back below the floor is kp = 0.
+    #[test]
+    fn gain_keys_step_the_servo_and_rebuild_in_place() {
+        let mut a = app();
+        a.apply(Action::CycleColumns); // pinned-free | servo
+        a.settle().unwrap();
+        let f0 = a.lab.panels[1].modes()[3].frequency_hz;
+        a.view.status.clear(); // as the key loop does before each key
+        a.apply(Action::GainUp);
+        a.settle().unwrap();
+        let kp1 = a.lab.arm.joints()[0].servo.kp;
+        assert!(kp1 > 0.0 && a.lab.arm.joints().iter().all(|j| j.servo.kp == kp1));
+        assert!(a.view.status.contains("servo kp"), "{}", a.view.status);
+        a.step_samples(200);
+        let t = a.time();
+        for _ in 0..8 {
+            a.apply(Action::GainUp);
+        }
+        a.settle().unwrap();
+        let kp9 = a.lab.arm.joints()[0].servo.kp;
+        assert!(
+            (kp9 / kp1 - 100.0).abs() < 1e-9,
+            "eight steps are two decades: {kp9} / {kp1}"
+        );
+        assert!((a.time() - t).abs() < 1e-12, "the run continues");
+        let f9 = a.lab.panels[1].modes()[3].frequency_hz;
+        assert!(f9 > f0, "a stiffer servo raises the frequencies: {f0} -> {f9}");
+        for _ in 0..40 {
+            a.apply(Action::GainDown);
+        }
+        a.settle().unwrap();
+        assert_eq!(a.lab.arm.joints()[0].servo.kp, 0.0);
+        assert!(
+            a.lab.panels[1].modes()[0].rigid,
+            "no gain: pinned-free's rigid modes"
+        );
+    }
+
+    /// `l` computes the servo column's root locus in the background; its
+    /// current poles follow the gain.
+    #[test]
+    fn the_root_locus_follows_the_gain() {
+        let mut a = app();
+        a.apply(Action::CycleColumns);
+        a.apply(Action::ToggleLocus);
+        a.settle().unwrap();
+        let before = a.lab.locus.as_ref().expect("a locus").current.clone();
+        assert_eq!(
+            a.lab.locus.as_ref().unwrap().locus.points.len(),
+            steps::LOCUS_GAINS
+        );
+        a.apply(Action::GainUp);
+        a.settle().unwrap();
+        let view = a.lab.locus.as_ref().unwrap();
+        assert_eq!(view.arm, a.lab.arm);
+        assert_ne!(view.current, before);
+    }
+
+    #[test]
+    fn gain_text_has_three_digits() {
+        assert_eq!(gain_text(562.694), "563");
+        assert_eq!(gain_text(56.2694), "56.3");
+        assert_eq!(gain_text(0.0), "0");
+        assert_eq!(gain_text(1.5e-3), "1.50e-3");
     }
 
     #[test]

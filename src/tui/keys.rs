@@ -26,6 +26,13 @@ pub enum Action {
     ToggleModes,
     /// One y-scale for both columns, or each its own.
     ToggleSharedScale,
+    /// The next set of columns (pinned-free, servo, clamped-free).
+    CycleColumns,
+    /// Servo gain up / down (log steps).
+    GainUp,
+    GainDown,
+    /// Root locus in the servo column, in place of its spectrum.
+    ToggleLocus,
     ToggleHelp,
     /// Esc: closes the help overlay first, then quits.
     Back,
@@ -133,6 +140,8 @@ pub fn default_table() -> Vec<Binding> {
     let payload_less = format!("payload mass /{PAYLOAD_FACTOR}");
     let damping_more = format!("damping ratio x{DAMPING_FACTOR}");
     let damping_less = format!("damping ratio /{DAMPING_FACTOR}");
+    let gain_up = "servo gain kp x10^(1/4), every joint (kd: ζ 0.7)".to_string();
+    let gain_down = "servo gain kp /10^(1/4) (to 0: pinned-free)".to_string();
     vec![
         b(
             "joint1",
@@ -251,6 +260,22 @@ pub fn default_table() -> Vec<Binding> {
             "one y-scale for both columns / each its own",
             None,
         ),
+        b(
+            "columns",
+            Action::CycleColumns,
+            &["c"],
+            "columns: pinned + clamped, pinned + servo, servo + clamped, all three",
+            None,
+        ),
+        b("gain_up", Action::GainUp, &["g"], &gain_up, None),
+        b("gain_down", Action::GainDown, &["G"], &gain_down, None),
+        b(
+            "locus",
+            Action::ToggleLocus,
+            &["l"],
+            "root locus in the servo column / its spectrum",
+            None,
+        ),
         b("help", Action::ToggleHelp, &["?"], "this help", Some("help")),
         b("back", Action::Back, &["esc"], "close help", None),
         b("quit", Action::Quit, &["q", "ctrl-c"], "quit", Some("quit")),
@@ -350,6 +375,10 @@ mod tests {
             ('t', Action::CycleTheme),
             ('e', Action::Export),
             ('m', Action::ToggleModes),
+            ('c', Action::CycleColumns),
+            ('g', Action::GainUp),
+            ('G', Action::GainDown),
+            ('l', Action::ToggleLocus),
             ('?', Action::ToggleHelp),
             ('q', Action::Quit),
         ] {
@@ -367,7 +396,11 @@ mod tests {
             action_for(&t, &KeyEvent::new(KeyCode::Char('c'), KeyModifiers::CONTROL)),
             Some(Action::Quit)
         );
-        assert_eq!(action_for(&t, &ev('c')), None, "plain c is not ctrl-c");
+        assert_eq!(
+            action_for(&t, &ev('c')),
+            Some(Action::CycleColumns),
+            "plain c is not ctrl-c"
+        );
     }
 
     #[test]

@@ -36,12 +36,13 @@ pub fn render_app(app: &App, area: Rect, buf: &mut Buffer) {
     let [header, body, footer] =
         Layout::vertical([Constraint::Length(1), Constraint::Min(0), Constraint::Length(1)]).areas(area);
     render_header(app, header, buf);
-    let [left, right] = Layout::horizontal([Constraint::Ratio(1, 2), Constraint::Ratio(1, 2)]).areas(body);
+    let n = app.lab.panels.len().max(1) as u32;
+    let columns = Layout::horizontal(vec![Constraint::Ratio(1, n); n as usize]).split(body);
     if app.lab.panels.is_empty() {
         render_building(app, body, buf);
     }
-    for (panel, col) in app.lab.panels.iter().zip([left, right]) {
-        render_panel(app, panel, col, buf);
+    for (panel, col) in app.lab.panels.iter().zip(columns.iter()) {
+        render_panel(app, panel, *col, buf);
     }
     render_footer(app, footer, buf);
     if app.view.help {
@@ -308,11 +309,15 @@ fn render_help(app: &App, area: Rect, buf: &mut Buffer) {
         ..last
     };
     Paragraph::new(Line::styled(
-        " pinned-free: joints turn freely · clamped-free: joints held by servos · rigid N: 0 Hz modes",
+        " pinned-free: joints free · servo: PD servos, gain kp · clamped-free: held",
         t.fg(t.dim),
     ))
     .render(legend, buf);
-    Paragraph::new(Line::styled(" Esc or ? closes this help", t.fg(t.dim))).render(last, buf);
+    Paragraph::new(Line::styled(
+        " rigid N: N modes at 0 Hz · Esc or ? closes this help",
+        t.fg(t.dim),
+    ))
+    .render(last, buf);
 }
 
 fn bc_color(t: &Theme, bc: BoundaryCondition) -> ratatui::style::Color {
@@ -325,10 +330,18 @@ fn bc_color(t: &Theme, bc: BoundaryCondition) -> ratatui::style::Color {
 
 fn render_panel(app: &App, panel: &Panel, area: Rect, buf: &mut Buffer) {
     let t = app.theme();
-    let title = Line::from(vec![Span::styled(
+    let mut title = vec![Span::styled(
         format!(" {} ", panel.bc()),
         t.fg(bc_color(t, panel.bc())).add_modifier(Modifier::BOLD),
-    )]);
+    )];
+    if panel.bc() == BoundaryCondition::Servo {
+        let kp = app.lab.arm.joints()[0].servo.kp;
+        title.push(Span::styled(
+            format!("kp {} ", super::app::gain_text(kp)),
+            t.fg(t.highlight),
+        ));
+    }
+    let title = Line::from(title);
     let block = Block::default()
         .borders(Borders::ALL)
         .border_style(t.fg(t.border))
@@ -357,7 +370,11 @@ fn render_panel(app: &App, panel: &Panel, area: Rect, buf: &mut Buffer) {
             let [phase, spec] =
                 Layout::horizontal([Constraint::Percentage(45), Constraint::Percentage(55)]).areas(lower);
             render_phase(app, panel, phase, buf);
-            render_spectrum(app, panel, spec, buf);
+            if app.view.locus && panel.bc() == BoundaryCondition::Servo {
+                render_locus(app, spec, buf);
+            } else {
+                render_spectrum(app, panel, spec, buf);
+            }
         }
         View::ModeShapes => render_mode_shapes(app, panel, charts, buf),
     }
@@ -665,6 +682,109 @@ fn render_spectrum(app: &App, panel: &Panel, area: Rect, buf: &mut Buffer) {
                 }
             }
         })
+        .render(area, buf);
+}
+
+/// The servo column's root locus: the poles of every gain of the range
+/// (dim), pinned-free's (x) and clamped-free's (o) as the two ends, and
+/// the poles at the current gain (bright). The window holds the first
+/// flexible modes of both limits.
+pub fn render_locus(app: &App, area: Rect, buf: &mut Buffer) {
+    let t = app.theme();
+    let title = |text: String| Block::default().title(Line::styled(text, t.fg(t.title)));
+    let Some(view) = &app.lab.locus else {
+        let text = if app.lab.locus_pending() {
+            "computing the root locus ..."
+        } else if app.lab.locus_failed.is_some() {
+            "the root locus could not be computed for this arm"
+        } else {
+            "root locus: not computed"
+        };
+        Paragraph::new(Line::styled(text, t.fg(t.dim)))
+            .block(title("root locus".into()))
+            .wrap(Wrap { trim: true })
+            .render(area, buf);
+        return;
+    };
+    let l = &view.locus;
+    let tau = std::f64::consts::TAU;
+    let top = |modes: &[crate::modal::Mode]| {
+        modes
+            .iter()
+            .filter(|m| !m.rigid)
+            .take(3)
+            .map(|m| m.frequency_hz)
+            .fold(0.0, f64::max)
+    };
+    // Hz on both axes: Im s / 2 pi is the damped frequency.
+    let im_max = 1.15 * top(&l.pinned_modes).max(top(&l.clamped_modes)).max(1e-6);
+    let re_min = -im_max;
+    let keep = |z: &&nalgebra::Complex<f64>| {
+        let (x, y) = (z.re / tau, z.im / tau);
+        x.is_finite() && y.is_finite() && x >= re_min && y <= im_max
+    };
+    let hz = |z: &nalgebra::Complex<f64>| (z.re / tau, z.im / tau);
+    let branches: Vec<(f64, f64)> = l
+        .points
+        .iter()
+        .flat_map(|p| p.poles.iter().filter(keep).map(hz))
+        .collect();
+    let pinned: Vec<(f64, f64)> = l.pinned_free.iter().filter(keep).map(hz).collect();
+    let clamped: Vec<(f64, f64)> = l.clamped_free.iter().filter(keep).map(hz).collect();
+    let current: Vec<(f64, f64)> = view.current.iter().filter(keep).map(hz).collect();
+    let datasets = vec![
+        Dataset::default()
+            .marker(app.settings.marker)
+            .graph_type(GraphType::Scatter)
+            .style(t.fg(t.dim))
+            .data(&branches),
+        Dataset::default()
+            .name("pinned")
+            .marker(ratatui::symbols::Marker::Dot)
+            .graph_type(GraphType::Scatter)
+            .style(t.fg(t.pinned).add_modifier(Modifier::BOLD))
+            .data(&pinned),
+        Dataset::default()
+            .name("clamped")
+            .marker(ratatui::symbols::Marker::Dot)
+            .graph_type(GraphType::Scatter)
+            .style(t.fg(t.clamped).add_modifier(Modifier::BOLD))
+            .data(&clamped),
+        Dataset::default()
+            .name("now")
+            .marker(ratatui::symbols::Marker::Block)
+            .graph_type(GraphType::Scatter)
+            .style(t.fg(t.highlight).add_modifier(Modifier::BOLD))
+            .data(&current),
+    ];
+    let kp = view.arm.joints()[0].servo.kp;
+    let name = if area.width >= 34 {
+        format!("root locus [Hz] kp {}", super::app::gain_text(kp))
+    } else {
+        "locus [Hz]".to_string()
+    };
+    // The legend only where it leaves the loci room.
+    let legend = if area.width >= 40 && area.height >= 10 {
+        (Constraint::Ratio(1, 1), Constraint::Ratio(1, 1))
+    } else {
+        (Constraint::Length(0), Constraint::Length(0))
+    };
+    Chart::new(datasets)
+        .block(title(name))
+        .x_axis(
+            Axis::default()
+                .bounds([re_min, 0.05 * im_max])
+                .labels([tick_text(re_min), "0".to_string()])
+                .style(t.fg(t.axis)),
+        )
+        .y_axis(
+            Axis::default()
+                .bounds([0.0, im_max])
+                .labels([fmt_tick(0.0), fmt_tick(im_max)])
+                .style(t.fg(t.axis)),
+        )
+        .legend_position(Some(LegendPosition::TopLeft))
+        .hidden_legend_constraints(legend)
         .render(area, buf);
 }
 

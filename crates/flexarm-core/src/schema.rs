@@ -132,7 +132,7 @@ pub const JOINT_COLUMNS: [Column; 10] = [
         P,
         "torque",
         "N m",
-        "joint torque, link side: the applied motor torque (pinned-free), the servo torque (clamped-free)",
+        "joint torque, link side: the applied motor torque (pinned-free), the servo torque (clamped-free; servo: the PD law plus the applied torque)",
     ),
 ];
 
