@@ -180,3 +180,48 @@ fn locus_writes_csv_and_figure() {
     let o = flexarm(&["locus", "--kd", "0.1", "--kd-ratio", "0.5", "--out", "x.csv"]);
     assert_eq!(o.status.code(), Some(2));
 }
+
+/// `sweep --bc all` has the servo condition's columns between the other
+/// two; `check` says the servo gains.
+#[test]
+fn sweep_and_check_know_the_servo() {
+    let d = tempfile::tempdir().unwrap();
+    let out = d.path().join("kp.csv");
+    let o = flexarm(&[
+        "sweep",
+        "--bc",
+        "all",
+        "--vary",
+        "joint.1.servo_kp=0:50:3",
+        "--set",
+        "simulation.duration=0.5",
+        "--quiet",
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let mut r = csv::Reader::from_path(&out).unwrap();
+    let h: Vec<String> = r.headers().unwrap().iter().map(String::from).collect();
+    assert_eq!(
+        h[1..4],
+        ["pinned_free_f1_hz", "pinned_free_f2_hz", "pinned_free_f3_hz"]
+    );
+    assert_eq!(h[4], "servo_f1_hz");
+    let rows: Vec<Vec<String>> = r
+        .records()
+        .map(|x| x.unwrap().iter().map(String::from).collect())
+        .collect();
+    // No gain: the servo column is pinned-free; a gain lowers its first
+    // flexible frequency to the joint's new servo mode.
+    assert_eq!(rows[0][1], rows[0][4]);
+    let f = |r: &Vec<String>, i: usize| r[i].parse::<f64>().unwrap();
+    assert!(f(&rows[2], 4) < f(&rows[2], 1));
+    let o = flexarm(&[
+        "check",
+        "--set",
+        "joint.2.servo_kp=3",
+        "--set",
+        "joint.2.servo_kd=0.1",
+    ]);
+    assert!(stdout(&o).contains("kp = 3 N m/rad, kd = 0.1"), "{}", stdout(&o));
+}

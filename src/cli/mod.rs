@@ -123,7 +123,8 @@ flexarm run --config configs/single-link.toml --out r --bc clamped-free --set ex
 flexarm sweep --vary link.3.thickness=0.0008:0.002:10 --vary damping.ratio=0.005:0.05:10 --out grid.csv\n\n\
 Each case: modes of both conditions and a run of simulation.duration (use --set simulation.duration=5).\n\
 Columns: the varied keys, f1..f3 of each condition (Hz, flexible modes), and per joint the peak |y| (m)\n\
-and the decay rate of y (1/s) for each condition, then `error` (empty when the case ran)."
+and the decay rate of y (1/s) for each condition, then `error` (empty when the case ran).\n\
+--bc servo|all adds the servo condition: flexarm sweep --bc all --vary joint.1.servo_kp=0:50:11 --out kp.csv"
     )]
     #[command(subcommand_negates_reqs = true, args_conflicts_with_subcommands = true)]
     Sweep {
@@ -148,6 +149,9 @@ and the decay rate of y (1/s) for each condition, then `error` (empty when the c
         /// array; `flexarm sweep merge` joins the slices.
         #[arg(long, value_name = "I/N")]
         shard: Option<String>,
+        /// Which boundary condition(s) each case computes (as `run --bc`).
+        #[arg(long, value_enum, default_value_t = BcChoice::Both)]
+        bc: BcChoice,
     },
     /// Comparison report: the paper's claims against the finite element model.
     #[command(
@@ -536,6 +540,7 @@ and no --plots or other --format"
             force,
             quiet,
             shard,
+            bc,
         }) => {
             let shard = shard
                 .as_deref()
@@ -543,7 +548,16 @@ and no --plots or other --format"
                 .transpose()
                 .map_err(AppError::Usage)?;
             let out = out.ok_or_else(|| AppError::Usage("sweep needs --out FILE.csv".into()))?;
-            sweep::run(&scenario.config, &scenario.set, &vary, &out, force, quiet, shard)
+            sweep::run(
+                &scenario.config,
+                &scenario.set,
+                &vary,
+                &out,
+                force,
+                quiet,
+                shard,
+                bc.list(),
+            )
         }
         Some(Command::Locus {
             scenario,
@@ -938,6 +952,13 @@ fn describe(s: &Scenario, model: &[String], w: &mut dyn Write) -> std::io::Resul
             j.reflected_friction(),
             j.mass
         )?;
+        if j.servo != crate::model::Servo::default() {
+            writeln!(
+                w,
+                "    servo (--bc servo; nonlinear pinned-free): kp = {} N m/rad, kd = {} N m s/rad",
+                j.servo.kp, j.servo.kd
+            )?;
+        }
     }
     let p = arm.payload;
     writeln!(

@@ -91,16 +91,18 @@ fn value_text(v: f64, integer: bool) -> String {
     }
 }
 
-/// The CSV header of a sweep over `vary` for `joints` joints.
-pub fn header(vary: &[Vary], joints: usize) -> Vec<String> {
+/// The CSV header of a sweep over `vary` for `joints` joints and the
+/// conditions `bcs`.
+pub fn header(vary: &[Vary], joints: usize, bcs: &[BoundaryCondition]) -> Vec<String> {
     let mut h: Vec<String> = vary.iter().map(|v| v.key.clone()).collect();
-    for bc in ["pinned_free", "clamped_free"] {
+    let keys: Vec<String> = bcs.iter().map(|b| b.key()).collect();
+    for bc in &keys {
         for k in 1..=3 {
             h.push(format!("{bc}_f{k}_hz"));
         }
     }
     for j in 1..=joints {
-        for bc in ["pinned_free", "clamped_free"] {
+        for bc in &keys {
             h.push(format!("{bc}_peak_y{j}_m"));
             h.push(format!("{bc}_decay_y{j}_per_s"));
         }
@@ -117,6 +119,7 @@ fn case_row(
     vary: &[Vary],
     index: usize,
     joints: usize,
+    bcs: &[BoundaryCondition],
 ) -> Vec<String> {
     let mut rest = index;
     let mut set = base_set.to_vec();
@@ -134,7 +137,7 @@ fn case_row(
             .expect("set above");
         row.push(assigned.split_once('=').expect("key=value").1.to_string());
     }
-    let width = header(vary, joints).len();
+    let width = header(vary, joints, bcs).len();
     let fail = |mut row: Vec<String>, e: String| {
         row.resize(width - 1, String::new());
         row.push(e.replace(['\n', '\r'], " "));
@@ -144,7 +147,7 @@ fn case_row(
         Ok(s) => s,
         Err(e) => return fail(row, e.to_string()),
     };
-    let solved = match study::solve_with(&s, &BoundaryCondition::BOTH, false) {
+    let solved = match study::solve_with(&s, bcs, false) {
         Ok(x) => x,
         Err(e) => return fail(row, e.to_string()),
     };
@@ -223,6 +226,9 @@ pub struct Plan {
     pub joints: usize,
     /// Number of cases (the product of the value counts).
     pub total: usize,
+    /// The conditions of every case (pinned-free and clamped-free unless
+    /// [`Plan::with_conditions`] says otherwise).
+    pub conditions: Vec<BoundaryCondition>,
 }
 
 impl Plan {
@@ -268,12 +274,24 @@ impl Plan {
             vary,
             joints: base.arm.joint_count(),
             total,
+            conditions: BoundaryCondition::BOTH.to_vec(),
         })
+    }
+
+    /// The same plan over the conditions `bcs` (checked on the base
+    /// scenario: a condition its model has not is a usage error).
+    pub fn with_conditions(mut self, bcs: Vec<BoundaryCondition>) -> Result<Plan, AppError> {
+        let base = crate::config::parse(&self.text, &self.source, &self.base_set)?;
+        for bc in &bcs {
+            crate::engine::build(&base, *bc)?;
+        }
+        self.conditions = bcs;
+        Ok(self)
     }
 
     /// The CSV header.
     pub fn header(&self) -> Vec<String> {
-        header(&self.vary, self.joints)
+        header(&self.vary, self.joints, &self.conditions)
     }
 
     /// The rows of cases `range`, computed in parallel on every core.
@@ -288,6 +306,7 @@ impl Plan {
                     &self.vary,
                     i,
                     self.joints,
+                    &self.conditions,
                 )
             })
             .collect()
@@ -316,7 +335,7 @@ pub fn csv_text(header: &[String], rows: &[Vec<String>]) -> std::io::Result<Stri
 }
 
 /// A sweep: `--vary` over the scenario of `config` and `base_set`, the
-/// cases of `shard` (all without), into `out`.
+/// cases of `shard` (all without), of the conditions `bcs`, into `out`.
 pub fn run(
     config: &Option<PathBuf>,
     base_set: &[String],
@@ -325,9 +344,10 @@ pub fn run(
     force: bool,
     quiet: bool,
     shard: Option<(usize, usize)>,
+    bcs: Vec<BoundaryCondition>,
 ) -> Result<(), AppError> {
     let (text, source) = crate::config::read_scenario(config.as_deref())?;
-    let plan = Plan::new(&text, &source, base_set, vary_args)?;
+    let plan = Plan::new(&text, &source, base_set, vary_args)?.with_conditions(bcs)?;
     let (total, joints) = (plan.total, plan.joints);
     let (vary, text, source) = (&plan.vary, &plan.text, &plan.source);
     if out.is_dir() {
@@ -376,7 +396,7 @@ pub fn run(
             if stop.load(Ordering::Relaxed) {
                 return None;
             }
-            let mut row = case_row(text, source, base_set, vary, i, joints);
+            let mut row = case_row(text, source, base_set, vary, i, joints, &plan.conditions);
             if shard.is_some() {
                 row.insert(0, i.to_string());
             }
@@ -401,7 +421,7 @@ pub fn run(
         .filter(|r| r.last().is_some_and(|e| !e.is_empty()))
         .count();
     let mut batch = Batch::new();
-    let mut h = header(vary, joints);
+    let mut h = header(vary, joints, &plan.conditions);
     if shard.is_some() {
         h.insert(0, format!("{CASE_COLUMN}{all}"));
     }
