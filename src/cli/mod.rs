@@ -955,7 +955,7 @@ fn describe(s: &Scenario, model: &[String], w: &mut dyn Write) -> std::io::Resul
         if j.servo != crate::model::Servo::default() {
             writeln!(
                 w,
-                "    servo (--bc servo; nonlinear pinned-free): kp = {} N m/rad, kd = {} N m s/rad",
+                "    servo: kp = {} N m/rad, kd = {} N m s/rad (the servo condition; the nonlinear model's pinned-free joint)",
                 j.servo.kp, j.servo.kd
             )?;
         }

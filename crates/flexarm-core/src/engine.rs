@@ -381,14 +381,6 @@ impl Engine for Floating {
     }
     fn describe(&self) -> Vec<String> {
         let mut lines = vec!["model: nonlinear (floating frames, large motion)".to_string()];
-        for (j, sv) in self.sim.model.servo.iter().enumerate() {
-            lines.push(format!(
-                "  joint {}: pinned-free servo kp = {} N m/rad, kd = {} N m s/rad",
-                j + 1,
-                sv.kp,
-                sv.kd
-            ));
-        }
         for m in &self.setup.moves {
             lines.push(format!(
                 "  move joint {}: {} -> {} rad from {} s over {} s ({})",

@@ -19,7 +19,7 @@
 use nalgebra::Complex;
 
 use crate::error::ModelError;
-use crate::modal::{modal_basis, Mode};
+use crate::modal::{modal_basis, GainPencil, Mode};
 use crate::model::{second_order, Arm, BoundaryCondition, Servo};
 
 /// How the rate gain `kd` follows the position gain.
@@ -162,6 +162,11 @@ pub fn locus(arm: &Arm, gains: &[f64], rate: RateGain) -> Result<Locus, ModelErr
     let (RateGain::Fixed(kd) | RateGain::Ratio(kd)) = rate;
     crate::model::arm::bounds::GAIN.check("locus rate gain", 0, kd)?;
     let inertia = joint_inertia(arm);
+    let pencil = GainPencil::new(&second_order(
+        &arm.with_servo(|_| Servo::default())?,
+        BoundaryCondition::Servo,
+    ))?;
+    let pencil = &pencil;
     // Each gain's poles are followed from the previous gain's (a few
     // Newton steps on the secular equation) and solved afresh only where
     // that fails (the first gain of each thread, a breakaway from the real
@@ -172,8 +177,7 @@ pub fn locus(arm: &Arm, gains: &[f64], rate: RateGain) -> Result<Locus, ModelErr
         let mut track: Vec<Vec<Complex<f64>>> = Vec::new();
         for &kp in part {
             let servo = servo_at(kp, rate, &inertia);
-            let a = arm.with_servo(|j| servo[j])?;
-            let basis = modal_basis(&second_order(&a, BoundaryCondition::Servo))?;
+            let basis = pencil.basis(&servo);
             let guesses: Option<Vec<Complex<f64>>> = match track.as_slice() {
                 [.., older, last] if older.len() == last.len() => Some(
                     // Linear extrapolation in the gain index (the gains are

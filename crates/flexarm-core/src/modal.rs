@@ -31,7 +31,7 @@ use nalgebra::{Complex, DMatrix, DVector, Matrix3, Vector3};
 type C64 = Complex<f64>;
 
 use crate::error::ModelError;
-use crate::model::{SecondOrder, Structural};
+use crate::model::{SecondOrder, Servo, Structural};
 
 /// Mass-normalised modes of the free coordinates.
 #[derive(Debug, Clone)]
@@ -110,17 +110,6 @@ pub fn modal_basis(sys: &SecondOrder) -> Result<ModalBasis, ModelError> {
     let k = free_block(&sys.stiffness, p);
     let (lambda, shapes) = generalized_symmetric(&m, &k)?;
     let n = lambda.len();
-    let omega: Vec<f64> = lambda
-        .iter()
-        .enumerate()
-        .map(|(c, l)| {
-            if c < sys.rigid_modes {
-                0.0
-            } else {
-                l.max(0.0).sqrt()
-            }
-        })
-        .collect();
     // C_hub = sum_j b_j r_j r_j^T over the joints the model leaves free, so
     // Phi^T C_hub Phi = F F^T with F_j = sqrt(b_j) Phi^T r_j.
     let k = sys.joints();
@@ -132,16 +121,41 @@ pub fn modal_basis(sys: &SecondOrder) -> Result<ModalBasis, ModelError> {
             hub_factor.set_column(j, &(shapes.transpose() * &r * b.sqrt()));
         }
     }
-    let structural: Vec<f64> = match sys.structural {
+    Ok(assemble(
+        &lambda,
+        sys.rigid_modes,
+        sys.structural,
+        &hub_factor,
+        shapes,
+    ))
+}
+
+/// The basis from the eigenvalues `lambda` (ascending, the first `rigid`
+/// zero), the structural damping rule and the hub factor `F`.
+fn assemble(
+    lambda: &[f64],
+    rigid: usize,
+    rule: Option<Structural>,
+    hub_factor: &DMatrix<f64>,
+    shapes: DMatrix<f64>,
+) -> ModalBasis {
+    let n = lambda.len();
+    let k = hub_factor.ncols();
+    let omega: Vec<f64> = lambda
+        .iter()
+        .enumerate()
+        .map(|(c, l)| if c < rigid { 0.0 } else { l.max(0.0).sqrt() })
+        .collect();
+    let structural: Vec<f64> = match rule {
         None => vec![0.0; n],
         Some(Structural::ModalRatio(zeta)) => omega
             .iter()
             .enumerate()
-            .map(|(i, w)| if i < sys.rigid_modes { 0.0 } else { 2.0 * zeta * w })
+            .map(|(i, w)| if i < rigid { 0.0 } else { 2.0 * zeta * w })
             .collect(),
         Some(Structural::Rayleigh { alpha, beta }) => omega.iter().map(|w| alpha + beta * w * w).collect(),
     };
-    let mut damping = &hub_factor * hub_factor.transpose();
+    let mut damping = hub_factor * hub_factor.transpose();
     for (i, d) in structural.iter().enumerate() {
         damping[(i, i)] += d;
     }
@@ -149,15 +163,97 @@ pub fn modal_basis(sys: &SecondOrder) -> Result<ModalBasis, ModelError> {
         .map(|j| Vector3::from_fn(|r, _| if r < k { hub_factor[(j, r)] } else { 0.0 }))
         .collect();
     let outer = rows.iter().map(|r| r * r.transpose()).collect();
-    Ok(ModalBasis {
+    ModalBasis {
         omega,
         shapes,
-        rigid: sys.rigid_modes,
+        rigid,
         damping,
         structural,
         rows,
         outer,
-    })
+    }
+}
+
+/// The servo condition of one arm prepared for many gains (the root
+/// locus): the mass does not change with the gains, so its Cholesky factor
+/// `M = L L^T`, `A_0 = L^-1 K_0 L^-T` and `G = L^-1 R^T` (`R` the
+/// joint-angle rows) are computed once, and each gain costs one symmetric
+/// eigensolve of `A_0 + G diag(kp) G^T = U diag(omega^2) U^T`, with the
+/// hub factor `F = U^T G diag(sqrt(b + kd))` (since `Phi = L^-T U`,
+/// `Phi^T R^T = U^T G`).
+#[derive(Debug, Clone)]
+pub struct GainPencil {
+    a0: DMatrix<f64>,
+    g: DMatrix<f64>,
+    friction: Vec<f64>,
+    structural: Option<Structural>,
+}
+
+impl GainPencil {
+    /// From the servo condition's model with no servo gain (`sys.servo`
+    /// all zero: the hub friction alone in `joint_friction`).
+    pub fn new(sys: &SecondOrder) -> Result<GainPencil, ModelError> {
+        let p = sys.prescribed;
+        let m = free_block(&sys.mass, p);
+        let k = free_block(&sys.stiffness, p);
+        let l = m
+            .cholesky()
+            .ok_or(ModelError::MassNotPositiveDefinite("free partition"))?
+            .l();
+        let y = l
+            .solve_lower_triangular(&k)
+            .ok_or(ModelError::Singular("mass factor"))?;
+        let a = l
+            .solve_lower_triangular(&y.transpose())
+            .ok_or(ModelError::Singular("mass factor"))?;
+        let n = l.nrows();
+        let rt = sys.joint_angle.columns(p, n).transpose();
+        let g = l
+            .solve_lower_triangular(&rt)
+            .ok_or(ModelError::Singular("mass factor"))?;
+        // The hub friction alone (the model's servo gains, if any, are
+        // replaced by those `basis` is given).
+        let friction = (0..sys.joints())
+            .map(|j| sys.joint_friction[j] - sys.servo[j].kd)
+            .collect();
+        Ok(GainPencil {
+            a0: (&a + a.transpose()) * 0.5,
+            g,
+            friction,
+            structural: sys.structural,
+        })
+    }
+
+    /// The modal basis at the servo gains `servo` (one per joint). Its
+    /// `shapes` are not computed (a `0 x 0` matrix): it serves the poles
+    /// and the modes.
+    pub fn basis(&self, servo: &[Servo]) -> ModalBasis {
+        let n = self.a0.nrows();
+        let k = self.g.ncols();
+        let mut a = self.a0.clone();
+        for (j, s) in servo.iter().enumerate().take(k) {
+            if s.kp != 0.0 {
+                let col = self.g.column(j);
+                a.ger(s.kp, &col, &col, 1.0);
+            }
+        }
+        let eig = a.symmetric_eigen();
+        let mut order: Vec<usize> = (0..n).collect();
+        order.sort_by(|&i, &j| eig.eigenvalues[i].total_cmp(&eig.eigenvalues[j]));
+        let lambda: Vec<f64> = order.iter().map(|&i| eig.eigenvalues[i]).collect();
+        let mut hub_factor = DMatrix::zeros(n, k);
+        for (c, &i) in order.iter().enumerate() {
+            let u = eig.eigenvectors.column(i);
+            for j in 0..k {
+                let b = self.friction[j] + servo.get(j).map_or(0.0, |s| s.kd);
+                if b > 0.0 {
+                    hub_factor[(c, j)] = u.dot(&self.g.column(j)) * b.sqrt();
+                }
+            }
+        }
+        let rigid = servo.iter().take(k).filter(|s| s.kp == 0.0).count();
+        assemble(&lambda, rigid, self.structural, &hub_factor, DMatrix::zeros(0, 0))
+    }
 }
 
 impl ModalBasis {

@@ -212,3 +212,36 @@ fn servo_torque_is_the_pd_law() {
         }
     }
 }
+
+/// The locus's prepared pencil (one mass factor for every gain) gives the
+/// modes a full build of the servo model gives (the same eigenproblem,
+/// reduced once rather than per gain): each `omega^2` to 1e-10 relative
+/// plus the dense solver's own round-off, `1e-15 omega_max^2` absolute
+/// (seen: 1.5e-8 relative on a 1 rad/s mode of this arm, whose stiffness
+/// spectrum reaches 1.7e10 rad^2/s^2).
+#[test]
+fn gain_pencil_matches_a_full_build() {
+    use flexarm_core::modal::GainPencil;
+    let arm = three_link(8, Damping::default());
+    let pencil = GainPencil::new(&second_order(&arm, BoundaryCondition::Servo)).unwrap();
+    for (kp, kd) in [(0.0, 0.0), (0.3, 0.01), (40.0, 0.5), (1e4, 3.0)] {
+        let servo = vec![Servo { kp, kd }; 3];
+        let fast = pencil.basis(&servo);
+        let full = modal_basis(&second_order(&with_gain(&arm, kp, kd), BoundaryCondition::Servo)).unwrap();
+        assert_eq!(fast.rigid, full.rigid);
+        let top = full.omega.last().unwrap().powi(2);
+        for (a, b) in fast.omega.iter().zip(&full.omega) {
+            assert!(
+                (a * a - b * b).abs() <= 1e-10 * b * b + 1e-15 * top,
+                "kp {kp}: {a} vs {b}"
+            );
+        }
+        for (a, b) in fast.modes().iter().zip(&full.modes()) {
+            let tol = 1e-6 + 1e-15 * top / (a.frequency_hz * std::f64::consts::TAU).powi(2).max(1.0);
+            assert!(
+                (a.damping_ratio - b.damping_ratio).abs() < tol,
+                "kp {kp}: {a:?} vs {b:?}"
+            );
+        }
+    }
+}
