@@ -410,3 +410,24 @@ fn footer_and_spectrum_scale() {
         "amplitude labels: {spectrum_top}"
     );
 }
+
+/// Every cell of a frame carries the theme's background (a light theme on
+/// a dark terminal, high-contrast's black), charts included.
+#[test]
+fn themes_paint_every_cell() {
+    use flexarm::tui::theme::{ColorDepth, Theme};
+    for name in ["light", "high-contrast"] {
+        let mut a = app();
+        let t = Theme::builtin(name, ColorDepth::TrueColor).unwrap();
+        let bg = t.background;
+        a.view.theme_index = a.settings.themes.iter().position(|x| x.name == name).unwrap();
+        let mut term = Terminal::new(TestBackend::new(120, 40)).unwrap();
+        term.draw(|f| f.render_widget(&a, f.area())).unwrap();
+        let buf = term.backend().buffer();
+        let unpainted = buf.content.iter().filter(|c| c.bg != bg).count();
+        assert_eq!(
+            unpainted, 0,
+            "{name}: {unpainted} cells without the theme's background {bg:?}"
+        );
+    }
+}

@@ -52,7 +52,9 @@ impl Tmux {
                 "main",
                 "-c",
                 dir.to_str().unwrap(),
-                "env PS1='READY$ ' bash --norc --noprofile",
+                // A UTF-8 locale whatever the machine's (the dashboard draws
+                // ASCII under a non-UTF-8 one; the tests of that set it).
+                "env PS1='READY$ ' LC_ALL=C.UTF-8 bash --norc --noprofile",
             ])
             .status
             .success();
@@ -370,5 +372,77 @@ fn servo_gain_keys_and_root_locus() {
     t.wait_for("no gain", |s| s.contains("┌ servo kp 0 "));
     t.keys(&["q"]);
     t.wait_for("shell prompt", |s| s.contains("EXIT=0"));
+    t.assert_restored();
+}
+
+/// Terminal capabilities: a VT100 gets no colour and only ASCII, a `C`
+/// locale only ASCII, both said in the status line; `--marker ascii` asks
+/// for ASCII anywhere; `TERM=dumb` is refused with a message and status 2.
+#[test]
+fn terminals_without_unicode_or_colour_get_ascii() {
+    let dir = tempfile::tempdir().unwrap();
+    let Some(t) = Tmux::start("caps", dir.path()) else {
+        return;
+    };
+    let bin = env!("CARGO_BIN_EXE_flexarm");
+    let ascii_screen = |s: &str| s.contains("pinned-free") && s.contains("clamped-free") && s.is_ascii();
+    for (env, said) in [
+        ("TERM=vt100", Some("TERM=vt100: no colour, ASCII")),
+        ("LC_ALL=C", Some("locale C is not UTF-8")),
+        ("LC_ALL=C.UTF-8", None),
+    ] {
+        let extra = if said.is_none() { " --marker ascii" } else { "" };
+        t.keys(&[&format!("clear; env {env} {bin}{extra}; echo EXIT=$?"), "Enter"]);
+        let s = t.wait_for(&format!("an ASCII dashboard under {env}"), |s| {
+            ascii_screen(s) && s.contains("+-")
+        });
+        if let Some(said) = said {
+            assert!(s.contains(said), "{env}: the status line says why:\n{s}");
+        }
+        // The charts still draw (as * and . and :).
+        assert!(s.contains('*') || s.contains(':'), "{s}");
+        t.keys(&["q"]);
+        t.wait_for("shell prompt", |s| s.contains("EXIT=0"));
+    }
+    t.keys(&[&format!("clear; env TERM=dumb {bin}; echo EXIT=$?"), "Enter"]);
+    let s = t.wait_for("the refusal", |s| s.contains("EXIT=2"));
+    assert!(s.contains("cursor addressing") && s.contains("TERM=dumb"), "{s}");
+}
+
+/// Ctrl-Z hands the terminal back to the shell with the job stopped; `fg`
+/// brings the dashboard back, redrawn, and it still quits cleanly.
+#[test]
+fn ctrl_z_suspends_and_fg_resumes() {
+    let dir = tempfile::tempdir().unwrap();
+    let Some(t) = Tmux::start("suspend", dir.path()) else {
+        return;
+    };
+    let bin = env!("CARGO_BIN_EXE_flexarm");
+    t.keys(&[bin, "Enter"]);
+    t.wait_for("the dashboard", |s| {
+        s.contains("pinned-free") && s.contains("clamped-free")
+    });
+    t.keys(&["C-z"]);
+    let s = t.wait_for("the stopped job", |s| s.contains("Stopped"));
+    assert_eq!(
+        t.format("#{alternate_on}"),
+        "0",
+        "left the alternate screen:\n{s}"
+    );
+    t.keys(&[
+        "clear; stty -a | tr ' ;' '\\n\\n' | grep -x -e icanon -e -icanon | tr '\\n' ,; echo",
+        "Enter",
+    ]);
+    t.wait_for("canonical mode while stopped", |s| {
+        s.lines().any(|l| l == "icanon,")
+    });
+    t.keys(&["fg", "Enter"]);
+    t.wait_for("the dashboard again", |s| {
+        s.contains("pinned-free") && s.contains("running")
+    });
+    assert_eq!(t.format("#{alternate_on}"), "1");
+    t.keys(&["q"]);
+    t.keys(&["echo EXIT=$?", "Enter"]);
+    t.wait_for("a clean exit", |s| s.contains("EXIT=0"));
     t.assert_restored();
 }

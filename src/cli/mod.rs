@@ -57,7 +57,7 @@ enum Command {
     /// Live dashboard: pinned-free and clamped-free side by side (needs a terminal).
     #[command(
         after_help = "Examples:\n  flexarm tui\n  flexarm tui --config configs/single-link.toml --theme light --fps 20\n  \
-flexarm tui --marker dot          (fonts without braille)\n  flexarm tui --print-settings > ~/.config/flexarm/settings.toml\n\n\
+flexarm tui --marker dot          (fonts without braille)\n  flexarm tui --marker ascii        (terminals without Unicode)\n  flexarm tui --print-settings > ~/.config/flexarm/settings.toml\n\n\
 Keys: press ? in the dashboard. NO_COLOR=1 selects the monochrome theme."
     )]
     Tui {
@@ -250,7 +250,8 @@ struct TuiArgs {
     /// Frame rate cap (1-120, default 30).
     #[arg(long, value_name = "N")]
     fps: Option<u32>,
-    /// Chart marker: braille (default), dot or halfblock.
+    /// Chart marker: braille (default), dot, halfblock, or ascii (every symbol ASCII;
+    /// the default where TERM is a VT terminal or the locale is not UTF-8).
     #[arg(long, value_name = "MARKER")]
     marker: Option<String>,
     /// Seconds of history in the displacement charts (default 10).

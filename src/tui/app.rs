@@ -591,6 +591,8 @@ pub struct ViewState {
     pub quit: bool,
     /// Export requested (the loop writes the files).
     pub export_requested: bool,
+    /// Suspend requested (the loop restores the terminal and stops the process).
+    pub suspend_requested: bool,
     /// One y-scale for both columns (side by side, the same quantity
     /// compares at a glance), or each column its own.
     pub shared_scale: bool,
@@ -620,6 +622,9 @@ pub struct Settings {
     pub keys: Vec<Binding>,
     /// Chart marker.
     pub marker: ratatui::symbols::Marker,
+    /// Every symbol of a frame mapped to ASCII (a terminal or locale that
+    /// shows no more, or `--marker ascii`).
+    pub ascii: bool,
     /// Seconds of history shown in the displacement chart.
     pub window_s: f64,
 }
@@ -652,6 +657,7 @@ impl App {
                 status: String::new(),
                 quit: false,
                 export_requested: false,
+                suspend_requested: false,
                 shared_scale: true,
                 locus: false,
             },
@@ -674,6 +680,7 @@ impl App {
             themes,
             keys: super::keys::default_table(),
             marker: ratatui::symbols::Marker::Braille,
+            ascii: false,
             window_s: 10.0,
         };
         let mut app = App::new(scenario, settings, 0);
@@ -916,6 +923,7 @@ impl App {
             Action::Faster => self.view.speed_index = (self.view.speed_index + 1).min(SPEEDS.len() - 1),
             Action::CycleTheme => {
                 self.view.theme_index = (self.view.theme_index + 1) % self.settings.themes.len();
+                self.view.status = format!("theme: {}", self.theme().name);
             }
             Action::Export => self.view.export_requested = true,
             Action::ToggleSharedScale => self.view.shared_scale = !self.view.shared_scale,
@@ -954,6 +962,7 @@ impl App {
                 }
             }
             Action::ToggleHelp => self.view.help = !self.view.help,
+            Action::Suspend => self.view.suspend_requested = true,
             // Esc closes the help; it never quits (q does).
             Action::Back => self.view.help = false,
             Action::Quit => self.view.quit = true,

@@ -34,6 +34,9 @@ pub enum Action {
     /// Root locus in the servo column, in place of its spectrum.
     ToggleLocus,
     ToggleHelp,
+    /// Ctrl-Z: the terminal restored, the process stopped (job control);
+    /// `fg` brings the dashboard back.
+    Suspend,
     /// Esc: closes the help overlay first, then quits.
     Back,
     Quit,
@@ -140,8 +143,8 @@ pub fn default_table() -> Vec<Binding> {
     let payload_less = format!("payload mass /{PAYLOAD_FACTOR}");
     let damping_more = format!("damping ratio x{DAMPING_FACTOR}");
     let damping_less = format!("damping ratio /{DAMPING_FACTOR}");
-    let gain_up = "servo gain kp x10^(1/4), every joint (kd: ζ 0.7)".to_string();
-    let gain_down = "servo gain kp /10^(1/4) (to 0: pinned-free)".to_string();
+    let gain_up = "servo gain kp up (4/decade)".to_string();
+    let gain_down = "servo gain kp down (to 0)".to_string();
     vec![
         b(
             "joint1",
@@ -264,7 +267,7 @@ pub fn default_table() -> Vec<Binding> {
             "columns",
             Action::CycleColumns,
             &["c"],
-            "columns: pinned + clamped, pinned + servo, servo + clamped, all three",
+            "cycle columns (servo, all 3)",
             None,
         ),
         b("gain_up", Action::GainUp, &["g"], &gain_up, None),
@@ -273,11 +276,18 @@ pub fn default_table() -> Vec<Binding> {
             "locus",
             Action::ToggleLocus,
             &["l"],
-            "root locus in the servo column / its spectrum",
+            "root locus / servo spectrum",
             None,
         ),
         b("help", Action::ToggleHelp, &["?"], "this help", Some("help")),
         b("back", Action::Back, &["esc"], "close help", None),
+        b(
+            "suspend",
+            Action::Suspend,
+            &["ctrl-z"],
+            "suspend (fg resumes)",
+            None,
+        ),
         b("quit", Action::Quit, &["q", "ctrl-c"], "quit", Some("quit")),
     ]
 }

@@ -16,6 +16,7 @@
 //! 128 + the signal number.
 
 pub mod app;
+pub mod caps;
 pub mod keys;
 pub mod settings;
 pub mod theme;
@@ -49,13 +50,16 @@ pub struct Options {
     pub window: Option<f64>,
 }
 
-pub fn parse_marker(s: &str) -> Result<Marker, String> {
+/// A chart marker by name, and whether it asks for ASCII (`ascii`: dots,
+/// then every symbol of the frame mapped to ASCII, see [`caps`]).
+pub fn parse_marker(s: &str) -> Result<(Marker, bool), String> {
     match s {
-        "braille" => Ok(Marker::Braille),
-        "dot" => Ok(Marker::Dot),
-        "halfblock" => Ok(Marker::HalfBlock),
+        "braille" => Ok((Marker::Braille, false)),
+        "dot" => Ok((Marker::Dot, false)),
+        "halfblock" => Ok((Marker::HalfBlock, false)),
+        "ascii" => Ok((Marker::Dot, true)),
         other => Err(format!(
-            "marker \"{other}\" is not one of braille, dot, halfblock"
+            "marker \"{other}\" is not one of braille, dot, halfblock, ascii"
         )),
     }
 }
@@ -64,8 +68,10 @@ pub fn parse_marker(s: &str) -> Result<Marker, String> {
 /// environment; errors are usage errors.
 pub fn build_app(scenario: Scenario, opts: &Options) -> Result<(App, u32), String> {
     let settings = settings::load()?;
+    let caps = caps::from_env()?;
     let depth = ColorDepth::detect();
-    let no_color = std::env::var_os("NO_COLOR").is_some_and(|v| !v.is_empty());
+    let no_color = std::env::var_os("NO_COLOR").is_some_and(|v| !v.is_empty())
+        || (caps.monochrome && opts.theme.is_none());
     let mut themes: Vec<Theme> = theme::BUILTIN
         .iter()
         .map(|(n, _)| Theme::builtin(n, depth).expect("built-in theme"))
@@ -88,12 +94,13 @@ pub fn build_app(scenario: Scenario, opts: &Options) -> Result<(App, u32), Strin
     if !(1..=120).contains(&fps) {
         return Err(format!("--fps {fps}: allowed 1 to 120"));
     }
-    let marker = parse_marker(
-        opts.marker
-            .as_deref()
-            .or(settings.marker.as_deref())
-            .unwrap_or("braille"),
-    )?;
+    // A marker asked for by name beats what the terminal suggests.
+    let asked = opts.marker.as_deref().or(settings.marker.as_deref());
+    let (marker, ascii) = match asked {
+        Some(m) => parse_marker(m)?,
+        None if caps.ascii => parse_marker("ascii")?,
+        None => parse_marker("braille")?,
+    };
     let window = opts.window.or(settings.window).unwrap_or(10.0);
     if !(window.is_finite() && (0.5..=120.0).contains(&window)) {
         return Err(format!("--window {window}: allowed 0.5 to 120 s"));
@@ -104,9 +111,13 @@ pub fn build_app(scenario: Scenario, opts: &Options) -> Result<(App, u32), Strin
         themes,
         keys,
         marker,
+        ascii,
         window_s: window,
     };
-    let app = App::new(scenario, settings, theme_index);
+    let mut app = App::new(scenario, settings, theme_index);
+    if !caps.reason.is_empty() {
+        app.view.status = format!("{} (--marker and --theme override)", caps.reason);
+    }
     Ok((app, fps))
 }
 
@@ -192,9 +203,28 @@ pub fn run(app: App, fps: u32) -> Result<(), String> {
 
 fn draw(term: &mut Terminal<CrosstermBackend<BufWriter<Stdout>>>, app: &App) -> std::io::Result<()> {
     queue!(term.backend_mut(), BeginSynchronizedUpdate)?;
-    term.draw(|f| f.render_widget(app, f.area()))?;
+    term.draw(|f| {
+        f.render_widget(app, f.area());
+        if app.settings.ascii {
+            caps::asciify(f.buffer_mut());
+        }
+    })?;
     queue!(term.backend_mut(), EndSynchronizedUpdate)?;
     term.backend_mut().flush()
+}
+
+/// Ctrl-Z: the terminal as the shell had it, the process stopped by
+/// SIGTSTP (as a shell's job control does); on SIGCONT (`fg`) the
+/// dashboard's terminal modes come back and the whole screen is redrawn.
+fn suspend(term: &mut Terminal<CrosstermBackend<BufWriter<Stdout>>>) -> std::io::Result<()> {
+    restore();
+    #[cfg(unix)]
+    {
+        let _ = signal_hook::low_level::raise(signal_hook::consts::SIGTSTP);
+    }
+    terminal::enable_raw_mode()?;
+    execute!(std::io::stdout(), terminal::EnterAlternateScreen, cursor::Hide)?;
+    term.clear()
 }
 
 fn event_loop(
@@ -247,6 +277,13 @@ fn event_loop(
                 // The first build failed: there is nothing to show.
                 return Err(app.view.status.clone());
             }
+        }
+        if app.view.suspend_requested {
+            app.view.suspend_requested = false;
+            suspend(term).map_err(io)?;
+            // The time the process stood still is not simulated.
+            last_tick = Instant::now();
+            dirty = true;
         }
         if app.view.export_requested {
             app.view.export_requested = false;
@@ -321,6 +358,9 @@ pub fn export_window(app: &App, area: Rect) -> Result<Vec<String>, String> {
     }
     let mut buf = Buffer::empty(area);
     ui::render_app(app, area, &mut buf);
+    if app.settings.ascii {
+        caps::asciify(&mut buf);
+    }
     let text = ui::buffer_text(&buf);
     let name = format!("{base}-screen.txt");
     batch

@@ -31,7 +31,8 @@ pub const TEMPLATE: &str = r#"# flexarm dashboard settings.
 # Frame rate cap, frames per second (1 to 120).
 # fps = 30
 
-# Chart marker: braille | dot | halfblock (for fonts without braille).
+# Chart marker: braille | dot | halfblock (for fonts without braille) | ascii
+# (every symbol ASCII; chosen by itself for TERM=vt100 and non-UTF-8 locales).
 # marker = "braille"
 
 # Seconds of history in the displacement charts (0.5 to 120).

@@ -501,12 +501,26 @@ fn render_displacement(app: &App, panel: &Panel, area: Rect, buf: &mut Buffer) {
         own
     };
     let yb = symmetric_bound(max);
+    // In monochrome the joints differ by marker too (the legend says which).
+    let mono = |j: usize| -> (ratatui::symbols::Marker, &'static str) {
+        use ratatui::symbols::Marker;
+        match j {
+            0 => (app.settings.marker, ""),
+            1 => (Marker::Block, " █"),
+            _ => (Marker::Bar, " ▄"),
+        }
+    };
     let datasets: Vec<Dataset> = series
         .iter()
         .map(|(j, s)| {
+            let (marker, tag) = if t.monochrome {
+                mono(*j)
+            } else {
+                (app.settings.marker, "")
+            };
             Dataset::default()
-                .name(format!("joint {}", j + 1))
-                .marker(app.settings.marker)
+                .name(format!("joint {}{tag}", j + 1))
+                .marker(marker)
                 .graph_type(GraphType::Line)
                 .style(t.joint(*j))
                 .data(s)
@@ -522,6 +536,7 @@ fn render_displacement(app: &App, panel: &Panel, area: Rect, buf: &mut Buffer) {
         return;
     }
     Chart::new(datasets)
+        .style(t.base())
         .block(Block::default().title(Line::styled(format!("{name} [{unit}] vs t [s]"), t.fg(t.title))))
         .x_axis(
             Axis::default()
@@ -575,6 +590,7 @@ fn render_phase(app: &App, panel: &Panel, area: Rect, buf: &mut Buffer) {
         })
         .collect();
     Chart::new(datasets)
+        .style(t.base())
         .block(Block::default().title(Line::styled(
             format!("phase j{} {}", j + 1, name.split(' ').next().unwrap_or(name)),
             t.fg(t.title),
@@ -630,6 +646,7 @@ fn render_spectrum(app: &App, panel: &Panel, area: Rect, buf: &mut Buffer) {
             .max(0.0)
     };
     Canvas::default()
+        .background_color(t.background)
         .block(Block::default().title(Line::styled(
             format!("spectrum j{} {short} [{unit}] 0-{f_max:.0} Hz", j + 1),
             t.fg(t.title),
@@ -770,6 +787,7 @@ pub fn render_locus(app: &App, area: Rect, buf: &mut Buffer) {
         (Constraint::Length(0), Constraint::Length(0))
     };
     Chart::new(datasets)
+        .style(t.base())
         .block(title(name))
         .x_axis(
             Axis::default()
@@ -830,6 +848,7 @@ fn render_arm(app: &App, panel: &Panel, area: Rect, buf: &mut Buffer) {
     let text = t.text;
     let half = 0.25 * length;
     Canvas::default()
+        .background_color(t.background)
         .block(Block::default().title(Line::styled(format!("arm, deflection x{mag:.0}"), t.fg(t.title))))
         .marker(app.settings.marker)
         .x_bounds([-0.04 * length, 1.08 * length])
@@ -917,6 +936,7 @@ fn render_arm_planar(
     let (line_color, joint_color, dim, text) = (bc_color(t, panel.bc()), t.highlight, t.dim, t.text);
     let payload = app.lab.arm.payload.enabled;
     Canvas::default()
+        .background_color(t.background)
         .block(Block::default().title(Line::styled("arm in the plane, true scale", t.fg(t.title))))
         .marker(app.settings.marker)
         .x_bounds([-reach, reach])
@@ -978,6 +998,7 @@ fn render_mode_shapes(app: &App, panel: &Panel, area: Rect, buf: &mut Buffer) {
         })
         .collect();
     Chart::new(datasets)
+        .style(t.base())
         .block(Block::default().title(Line::styled(
             "first flexible mode shapes (normalised)",
             t.fg(t.title),
