@@ -777,34 +777,57 @@ impl App {
         locus::joint_inertia(self.lab.target_arm())[0] * omega * omega
     }
 
-    /// The servo gains after a gain key: every joint `kp`, `kd` for a
-    /// damping ratio of the rigid servo modes ([`RateGain::DEFAULT`]).
+    /// The servo gains after a gain key. From no gain: every joint at
+    /// [`steps::GAIN_FIRST`] `J_1 omega_1^2` with `kd` for a damping ratio of
+    /// 0.7 of its rigid servo mode ([`RateGain::DEFAULT`]). Else every
+    /// joint's `kp` times (or over) [`steps::GAIN_FACTOR`] and its `kd`
+    /// times the square root, which keeps the damping ratio of each rigid
+    /// servo mode (`kd / 2 sqrt(kp J)`); below [`steps::GAIN_FLOOR`] `J_1
+    /// omega_1^2` the servos are off.
     fn gain_step(&mut self, up: bool) {
         use steps::{GAIN_FACTOR, GAIN_FIRST, GAIN_FLOOR, GAIN_MAX};
         let arm = self.lab.target_arm().clone();
         let kp = arm.joints()[0].servo.kp;
         let scale = self.gain_scale();
-        let next = match (up, kp > 0.0) {
-            (true, false) => GAIN_FIRST * scale,
-            (true, true) => (kp * GAIN_FACTOR).min(GAIN_MAX),
-            (false, true) if kp / GAIN_FACTOR >= GAIN_FLOOR * scale => kp / GAIN_FACTOR,
-            (false, _) => 0.0,
+        let servo: Vec<Servo> = if kp <= 0.0 {
+            if up {
+                let inertia = locus::joint_inertia(&arm);
+                locus::servo_at(GAIN_FIRST * scale, RateGain::DEFAULT, &inertia)
+            } else {
+                vec![Servo::default(); arm.joint_count()]
+            }
+        } else {
+            let f = if up { GAIN_FACTOR } else { 1.0 / GAIN_FACTOR };
+            let f = if up { f.min(GAIN_MAX / kp) } else { f };
+            if !up && kp * f < GAIN_FLOOR * scale {
+                vec![Servo::default(); arm.joint_count()]
+            } else {
+                arm.joints()
+                    .iter()
+                    .map(|j| Servo {
+                        kp: j.servo.kp * f,
+                        kd: j.servo.kd * f.sqrt(),
+                    })
+                    .collect()
+            }
         };
-        let inertia = locus::joint_inertia(&arm);
-        let servo = locus::servo_at(next, RateGain::DEFAULT, &inertia);
-        let mut note = if next == 0.0 {
-            "servo off (kp = 0: the servo column is pinned-free)".to_string()
-        } else if up && next >= GAIN_MAX {
+        let next = servo[0].kp;
+        let note = if next == 0.0 {
+            "servo off (kp = 0: the servo condition is pinned-free)".to_string()
+        } else if up && next >= GAIN_MAX * (1.0 - 1e-12) {
             format!("servo gain at its limit, kp = {GAIN_MAX:.0e} N m/rad")
+        } else if kp <= 0.0 {
+            format!(
+                "servo kp = {} N m/rad on every joint, kd for ζ 0.7 (c shows the servo column)",
+                gain_text(next)
+            )
         } else {
             format!(
-                "servo kp = {} N m/rad on every joint (kd for ζ 0.7)",
+                "servo kp x{:.3}: joint 1 kp = {} N m/rad",
+                next / kp,
                 gain_text(next)
             )
         };
-        if !self.lab.target_conditions().contains(&BoundaryCondition::Servo) {
-            note.push_str(" · press c for the servo column");
-        }
         self.rebuild(arm.with_servo(|j| servo[j]));
         if self.view.status.is_empty() {
             self.view.status = note;
@@ -927,6 +950,9 @@ impl App {
             }
             Action::Export => self.view.export_requested = true,
             Action::ToggleSharedScale => self.view.shared_scale = !self.view.shared_scale,
+            Action::CycleColumns if !self.lab.has_arm() => {
+                self.view.status = format!("the {} has no servo condition", self.lab.model_label());
+            }
             Action::CycleColumns => {
                 let now = self.lab.target_conditions().to_vec();
                 let i = steps::COLUMNS
@@ -1289,6 +1315,13 @@ mod tests {
             (kp9 / kp1 - 100.0).abs() < 1e-9,
             "eight steps are two decades: {kp9} / {kp1}"
         );
+        // kd follows sqrt(kp): each rigid servo mode keeps its damping
+        // ratio kd / (2 sqrt(kp J)), 0.7 from the first step on.
+        let inertia = locus::joint_inertia(&a.lab.arm);
+        for (j, joint) in a.lab.arm.joints().iter().enumerate() {
+            let zeta = joint.servo.kd / (2.0 * (joint.servo.kp * inertia[j]).sqrt());
+            assert!((zeta - 0.7).abs() < 1e-9, "joint {j}: zeta {zeta}");
+        }
         assert!((a.time() - t).abs() < 1e-12, "the run continues");
         let f9 = a.lab.panels[1].modes()[3].frequency_hz;
         assert!(f9 > f0, "a stiffer servo raises the frequencies: {f0} -> {f9}");
