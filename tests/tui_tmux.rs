@@ -446,3 +446,52 @@ fn ctrl_z_suspends_and_fg_resumes() {
     t.wait_for("a clean exit", |s| s.contains("EXIT=0"));
     t.assert_restored();
 }
+
+/// Pause and scrub: Left pauses with the cursor on the newest sample and
+/// steps it back; the readout gives t and every joint at the cursor in both
+/// columns; Esc lifts the cursor, space resumes.
+#[test]
+fn left_and_right_scrub_the_history() {
+    let dir = tempfile::tempdir().unwrap();
+    let Some(t) = Tmux::start("scrub", dir.path()) else {
+        return;
+    };
+    let bin = env!("CARGO_BIN_EXE_flexarm");
+    t.keys(&[&format!("{bin}; echo EXIT=$?"), "Enter"]);
+    let s = t.wait_for("two seconds of history", |s| header_time(s) > 2.0);
+    assert!(s.contains("running"));
+    t.keys(&["Left"]);
+    for _ in 0..20 {
+        t.keys(&["Left"]);
+    }
+    let readout = |s: &str| -> Vec<f64> {
+        s.lines()
+            .flat_map(|l| {
+                l.match_indices("│t ")
+                    .filter_map(|(at, m)| l[at + m.len()..].split_whitespace().next()?.parse().ok())
+                    .collect::<Vec<f64>>()
+            })
+            .collect()
+    };
+    // Twenty steps of 1/200 of the 10 s window: 1 s back from the newest sample.
+    let s = t.wait_for("the cursor readout in both columns, 1 s back", |s| {
+        let at = readout(s);
+        at.len() == 2 && (header_time(s) - at[0] - 1.0).abs() < 0.01
+    });
+    assert!(s.lines().next().unwrap().contains("paused"), "{s}");
+    let at = readout(&s);
+    assert!((at[0] - at[1]).abs() < 1e-9, "both columns at one time: {at:?}");
+    assert!(s.contains(" j1 ") && s.contains(" j3 "), "{s}");
+    t.keys(&["Right", "Right"]);
+    t.wait_for("the cursor later", |s| {
+        readout(s).first().is_some_and(|c| *c > at[0] + 0.05)
+    });
+    t.keys(&["Escape"]);
+    t.wait_for("no cursor", |s| readout(s).is_empty());
+    t.keys(&["Space"]);
+    t.wait_for("running again", |s| {
+        s.lines().next().is_some_and(|l| l.contains("running"))
+    });
+    t.keys(&["q"]);
+    t.wait_for("shell prompt", |s| s.contains("EXIT=0"));
+}

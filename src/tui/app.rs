@@ -23,6 +23,9 @@ pub const SPECTRUM_SAMPLES: usize = 4096;
 pub const PHASE_TRAIL_S: f64 = 2.0;
 /// Most simulated samples per frame (a stalled frame does not spiral).
 pub const MAX_SAMPLES_PER_FRAME: usize = 50_000;
+/// The arm's shape is recorded this often (simulated seconds) for the time
+/// cursor.
+pub const SHAPE_INTERVAL_S: f64 = 0.02;
 /// Spectra and the arm magnification are refreshed this often (simulated
 /// seconds) while running, and at once after any user action.
 pub const DERIVED_REFRESH_S: f64 = 0.25;
@@ -100,6 +103,9 @@ pub struct Panel {
     pub spectrum: Vec<(f64, f64)>,
     /// Labelled peaks of `spectrum`.
     pub peaks: Vec<Peak>,
+    /// The arm as drawn at past frames, `(time, shape)`, oldest first, over
+    /// the history's window (for the time cursor).
+    pub shapes: std::collections::VecDeque<(f64, Shape)>,
 }
 
 impl Panel {
@@ -112,6 +118,7 @@ impl Panel {
             diverged: None,
             spectrum: Vec::new(),
             peaks: Vec::new(),
+            shapes: std::collections::VecDeque::new(),
         };
         p.update_shape();
         p
@@ -134,6 +141,26 @@ impl Panel {
 
     fn update_shape(&mut self) {
         self.shape = self.engine.shape();
+        // The shape belongs to the next sample; the newest emitted one is
+        // one sample interval before it.
+        let t = self.next_sample() as f64 * self.engine.dt();
+        if let Some(t0) = self.history.time.first().copied() {
+            while self.shapes.front().is_some_and(|(ts, _)| *ts < t0) {
+                self.shapes.pop_front();
+            }
+        }
+        if self.shapes.back().is_none_or(|(ts, _)| *ts < t) {
+            self.shapes.push_back((t, self.shape.clone()));
+        }
+    }
+
+    /// The arm as drawn nearest to time `t` (the shape now without a past).
+    pub fn shape_at(&self, t: Option<f64>) -> &Shape {
+        let Some(t) = t else { return &self.shape };
+        self.shapes
+            .iter()
+            .min_by(|a, b| (a.0 - t).abs().total_cmp(&(b.0 - t).abs()))
+            .map_or(&self.shape, |(_, s)| s)
     }
 
     /// Simulates `count` more samples, keeping at most `window` of them.
@@ -141,15 +168,23 @@ impl Panel {
         if self.diverged.is_some() || count == 0 {
             return;
         }
-        if let Err(e) = self.engine.advance(count, &mut self.history) {
-            self.diverged = Some(e.to_string());
-            return;
+        // In pieces of SHAPE_INTERVAL_S, each ending with the arm's shape
+        // recorded for the time cursor.
+        let piece = ((SHAPE_INTERVAL_S / self.engine.dt()).round() as usize).max(1);
+        let mut left = count;
+        while left > 0 {
+            let n = left.min(piece);
+            if let Err(e) = self.engine.advance(n, &mut self.history) {
+                self.diverged = Some(e.to_string());
+                return;
+            }
+            left -= n;
+            self.update_shape();
         }
         if self.history.len() > window + window / 8 {
             let excess = self.history.len() - window;
             self.history.drain_front(excess);
         }
-        self.update_shape();
     }
 
     fn update_spectrum(&mut self, joint: usize, quantity: Quantity, dt: f64, f_max: f64) {
@@ -501,6 +536,7 @@ impl Lab {
             p.engine.restart().map_err(|e| e.to_string())?;
             p.history = p.engine.new_response(self.window + self.window / 8);
             p.diverged = None;
+            p.shapes.clear();
             p.update_shape();
         }
         self.show_first_sample();
@@ -598,6 +634,8 @@ pub struct ViewState {
     pub shared_scale: bool,
     /// The servo column shows its root locus in place of its spectrum.
     pub locus: bool,
+    /// The time cursor (paused only), s.
+    pub cursor: Option<f64>,
 }
 
 impl ViewState {
@@ -660,6 +698,7 @@ impl App {
                 suspend_requested: false,
                 shared_scale: true,
                 locus: false,
+                cursor: None,
             },
             settings,
         };
@@ -932,9 +971,18 @@ impl App {
                 };
                 self.refresh_derived();
             }
-            Action::TogglePause => self.view.paused = !self.view.paused,
+            Action::TogglePause => {
+                self.view.paused = !self.view.paused;
+                if !self.view.paused {
+                    self.view.cursor = None;
+                }
+            }
+            Action::CursorLeft | Action::CursorRight => self.move_cursor(action == Action::CursorRight),
             Action::Restart => match self.lab.restart() {
-                Ok(()) => self.refresh_derived(),
+                Ok(()) => {
+                    self.view.cursor = None;
+                    self.refresh_derived();
+                }
                 Err(e) => self.view.status = e,
             },
             Action::Kick => {
@@ -989,10 +1037,46 @@ impl App {
             }
             Action::ToggleHelp => self.view.help = !self.view.help,
             Action::Suspend => self.view.suspend_requested = true,
-            // Esc closes the help; it never quits (q does).
-            Action::Back => self.view.help = false,
+            // Esc closes the help, else lifts the time cursor; it never
+            // quits (q does).
+            Action::Back if self.view.help => self.view.help = false,
+            Action::Back => self.view.cursor = None,
             Action::Quit => self.view.quit = true,
         }
+    }
+
+    /// The time cursor one step (a 200th of the window, at least one
+    /// sample) earlier or later, within the history; the first press pauses
+    /// and puts it on the newest sample.
+    fn move_cursor(&mut self, later: bool) {
+        let Some(h) = self.lab.panels.first().map(|p| &p.history) else {
+            return;
+        };
+        let (Some(&t0), Some(&t1)) = (h.time.first(), h.time.last()) else {
+            return;
+        };
+        let t0 = t0.max(t1 - self.settings.window_s);
+        let step = (self.settings.window_s / 200.0).max(self.dt());
+        self.view.cursor = Some(match (self.view.paused, self.view.cursor) {
+            (true, Some(c)) => (if later { c + step } else { c - step }).clamp(t0, t1),
+            _ => t1,
+        });
+        self.view.paused = true;
+    }
+
+    /// The sample of `panel`'s history nearest to the cursor.
+    pub fn cursor_index(&self, panel: &Panel) -> Option<usize> {
+        let c = self.view.cursor?;
+        let t = &panel.history.time;
+        if t.is_empty() {
+            return None;
+        }
+        let i = t.partition_point(|x| *x < c).min(t.len() - 1);
+        Some(if i > 0 && (t[i - 1] - c).abs() < (t[i] - c).abs() {
+            i - 1
+        } else {
+            i
+        })
     }
 
     /// Moves the simulation clock by `real_dt` seconds of wall time (times
@@ -1354,6 +1438,48 @@ mod tests {
         let view = a.lab.locus.as_ref().unwrap();
         assert_eq!(view.arm, a.lab.arm);
         assert_ne!(view.current, before);
+    }
+
+    /// Left pauses and puts the cursor on the newest sample, then steps it
+    /// back; the readout's sample and the arm follow it; space resumes and
+    /// lifts it, Esc lifts it too.
+    #[test]
+    fn the_time_cursor_scrubs_the_history() {
+        let mut a = app();
+        a.step_samples(3000);
+        a.apply(Action::CursorLeft);
+        assert!(a.view.paused);
+        assert_eq!(a.view.cursor, Some(a.time()));
+        for _ in 0..20 {
+            a.apply(Action::CursorLeft);
+        }
+        let c = a.view.cursor.unwrap();
+        assert!((c - (a.time() - 20.0 * 10.0 / 200.0)).abs() < 1e-9, "{c}");
+        let p = &a.lab.panels[1];
+        let i = a.cursor_index(p).unwrap();
+        assert!((p.history.time[i] - c).abs() <= 0.5e-3 + 1e-12);
+        // The arm drawn at the cursor is the one recorded nearest to it (every
+        // SHAPE_INTERVAL_S), not the one now.
+        let then = p.shape_at(Some(c));
+        assert_ne!(then, &p.shape, "the arm moved in the last second");
+        let nearest = p
+            .shapes
+            .iter()
+            .map(|(t, _)| (t - c).abs())
+            .fold(f64::INFINITY, f64::min);
+        assert!(nearest <= 0.5 * SHAPE_INTERVAL_S + 1e-9, "{nearest}");
+        for _ in 0..1000 {
+            a.apply(Action::CursorLeft);
+        }
+        assert!(
+            a.view.cursor.unwrap() >= a.time() - 10.0 - 1e-9,
+            "stays in the window"
+        );
+        a.apply(Action::Back);
+        assert_eq!(a.view.cursor, None);
+        a.apply(Action::CursorRight);
+        a.apply(Action::TogglePause);
+        assert!(!a.view.paused && a.view.cursor.is_none());
     }
 
     #[test]

@@ -33,6 +33,9 @@ pub enum Action {
     GainDown,
     /// Root locus in the servo column, in place of its spectrum.
     ToggleLocus,
+    /// The time cursor earlier / later (pauses).
+    CursorLeft,
+    CursorRight,
     ToggleHelp,
     /// Ctrl-Z: the terminal restored, the process stopped (job control);
     /// `fg` brings the dashboard back.
@@ -279,8 +282,22 @@ pub fn default_table() -> Vec<Binding> {
             "root locus / servo spectrum",
             None,
         ),
+        b(
+            "cursor_left",
+            Action::CursorLeft,
+            &["left"],
+            "time cursor earlier (pauses)",
+            None,
+        ),
+        b(
+            "cursor_right",
+            Action::CursorRight,
+            &["right"],
+            "time cursor later",
+            None,
+        ),
         b("help", Action::ToggleHelp, &["?"], "this help", Some("help")),
-        b("back", Action::Back, &["esc"], "close help", None),
+        b("back", Action::Back, &["esc"], "close help / cursor", None),
         b(
             "suspend",
             Action::Suspend,

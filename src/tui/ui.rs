@@ -527,6 +527,26 @@ fn render_displacement(app: &App, panel: &Panel, area: Rect, buf: &mut Buffer) {
         })
         .collect();
     let x1 = if t1 > t0 { t1 } else { t0 + 1.0 };
+    let cursor_line: Vec<(f64, f64)> = app
+        .view
+        .cursor
+        .map(|c| {
+            let n = usize::from(area.height.max(2)) * 4;
+            (0..=n)
+                .map(|k| (c, -yb + 2.0 * yb * k as f64 / n as f64))
+                .collect()
+        })
+        .unwrap_or_default();
+    let mut datasets = datasets;
+    if !cursor_line.is_empty() {
+        datasets.push(
+            Dataset::default()
+                .marker(app.settings.marker)
+                .graph_type(GraphType::Scatter)
+                .style(t.fg(t.highlight))
+                .data(&cursor_line),
+        );
+    }
     if series.is_empty() {
         Paragraph::new(vec![
             Line::styled(format!("{name} [{unit}] vs t [s]"), t.fg(t.title)),
@@ -808,7 +828,8 @@ pub fn render_locus(app: &App, area: Rect, buf: &mut Buffer) {
 
 fn render_arm(app: &App, panel: &Panel, area: Rect, buf: &mut Buffer) {
     let t = app.theme();
-    let points = match &panel.shape {
+    // At the time cursor, the arm as it was then.
+    let points = match panel.shape_at(app.view.cursor) {
         Shape::Straight(points) => points,
         Shape::Planar { points, joints } => {
             render_arm_planar(app, panel, points, joints, area, buf);
@@ -1065,7 +1086,22 @@ fn render_readout(app: &App, panel: &Panel, area: Rect, buf: &mut Buffer) {
     } else {
         facts(format!("peak j{} ", j + 1), "E ", format!("{energy:.1e} J"))
     };
-    Paragraph::new(vec![modes, second]).render(area, buf);
+    let mut lines = vec![modes, second];
+    if let Some(i) = app.cursor_index(panel) {
+        let h = &panel.history;
+        let mut spans = vec![Span::styled(
+            format!("t {:.3} s ", h.time[i]),
+            t.fg(t.highlight).add_modifier(Modifier::BOLD),
+        )];
+        for k in (0..h.joints()).filter(|k| app.view.visible[*k]) {
+            let v = h.signal(k, app.view.quantity, Derivative::Position)[i] * scale;
+            spans.push(Span::styled(format!("j{} ", k + 1), t.joint(k)));
+            spans.push(Span::raw(format!("{} ", tick_text(v))));
+        }
+        spans.push(Span::styled(unit, t.fg(t.dim)));
+        lines.push(Line::from(spans));
+    }
+    Paragraph::new(lines).render(area, buf);
 }
 
 /// The buffer as plain text, one line per row (the screen snapshot).
