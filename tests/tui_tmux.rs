@@ -255,8 +255,10 @@ fn sighup_restores_the_terminal() {
 /// The simulated time in the header, s.
 fn header_time(screen: &str) -> f64 {
     let header = screen.lines().find(|l| l.contains("flexarm")).unwrap_or("");
+    // `... │ t 2.98 s │ ...`, or `flexarm t 2.98 s │ ...` when the name
+    // gave way to a narrow terminal.
     header
-        .split("│ t ")
+        .split(" t ")
         .nth(1)
         .and_then(|r| r.split(' ').next())
         .and_then(|t| t.parse().ok())
@@ -494,4 +496,59 @@ fn left_and_right_scrub_the_history() {
     });
     t.keys(&["q"]);
     t.wait_for("shell prompt", |s| s.contains("EXIT=0"));
+}
+
+/// Recording: `w` starts it (REC in the header), the run goes on, `w`
+/// stops it; each condition's CSV has every sample in between, one sample
+/// interval apart, and nothing is left under a temporary name. Quitting
+/// while recording saves the files too.
+#[test]
+fn w_records_every_sample_to_csv() {
+    let dir = tempfile::tempdir().unwrap();
+    let Some(t) = Tmux::start("record", dir.path()) else {
+        return;
+    };
+    let bin = env!("CARGO_BIN_EXE_flexarm");
+    t.keys(&[&format!("{bin}; echo EXIT=$?"), "Enter"]);
+    t.wait_for("the dashboard", |s| {
+        s.contains("pinned-free") && header_time(s) > 0.5
+    });
+    t.keys(&["w"]);
+    let s = t.wait_for("REC in the header", |s| {
+        s.lines().next().is_some_and(|l| l.contains("REC"))
+    });
+    let t0 = header_time(&s);
+    t.wait_for("two seconds recorded", |s| header_time(s) > t0 + 2.0);
+    t.keys(&["w"]);
+    t.wait_for("the files named", |s| s.contains("recorded flexarm-"));
+    let names = || -> Vec<String> {
+        let mut v: Vec<String> = std::fs::read_dir(dir.path())
+            .unwrap()
+            .map(|e| e.unwrap().file_name().into_string().unwrap())
+            .collect();
+        v.sort();
+        v
+    };
+    let files = names();
+    assert_eq!(files.len(), 2, "{files:?}");
+    for f in &files {
+        assert!(
+            f.contains("-record-")
+                && std::path::Path::new(f).extension().is_some_and(|e| e == "csv")
+                && !f.starts_with('.'),
+            "{f}"
+        );
+        let mut r = csv::Reader::from_path(dir.path().join(f)).unwrap();
+        let times: Vec<f64> = r.records().map(|x| x.unwrap()[0].parse().unwrap()).collect();
+        assert!(times.len() > 1500, "{f}: {} samples", times.len());
+        for w in times.windows(2) {
+            assert!((w[1] - w[0] - 1e-3).abs() < 1e-9, "{f}: a gap at {}", w[0]);
+        }
+    }
+    // Quitting while recording saves what was recorded.
+    t.keys(&["w"]);
+    t.wait_for("recording again", |s| s.contains("recording every sample"));
+    t.keys(&["q"]);
+    t.wait_for("shell prompt", |s| s.contains("EXIT=0"));
+    assert_eq!(names().len(), 4, "{:?}", names());
 }

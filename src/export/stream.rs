@@ -88,7 +88,12 @@ impl<W: Write> CsvStream<W> {
 
     /// Appends the rows of `r`.
     pub fn push(&mut self, r: &Response) -> std::io::Result<()> {
-        for k in 0..r.len() {
+        self.push_from(r, 0)
+    }
+
+    /// Appends the rows of `r` from row `start` on.
+    pub fn push_from(&mut self, r: &Response, start: usize) -> std::io::Result<()> {
+        for k in start..r.len() {
             self.row.clear();
             self.row.push(r.time[k]);
             self.row.extend(r.columns.iter().map(|c| c[k]));

@@ -629,6 +629,10 @@ pub struct ViewState {
     pub export_requested: bool,
     /// Suspend requested (the loop restores the terminal and stops the process).
     pub suspend_requested: bool,
+    /// Recording start or stop requested (the loop writes the files).
+    pub record_requested: bool,
+    /// Seconds recorded so far, while a recording runs (set by the loop).
+    pub recording: Option<f64>,
     /// One y-scale for both columns (side by side, the same quantity
     /// compares at a glance), or each column its own.
     pub shared_scale: bool,
@@ -696,6 +700,8 @@ impl App {
                 quit: false,
                 export_requested: false,
                 suspend_requested: false,
+                record_requested: false,
+                recording: None,
                 shared_scale: true,
                 locus: false,
                 cursor: None,
@@ -1037,6 +1043,7 @@ impl App {
             }
             Action::ToggleHelp => self.view.help = !self.view.help,
             Action::Suspend => self.view.suspend_requested = true,
+            Action::ToggleRecord => self.view.record_requested = true,
             // Esc closes the help, else lifts the time cursor; it never
             // quits (q does).
             Action::Back if self.view.help => self.view.help = false,

@@ -33,6 +33,8 @@ pub enum Action {
     GainDown,
     /// Root locus in the servo column, in place of its spectrum.
     ToggleLocus,
+    /// Start / stop recording every sample of every column to CSV.
+    ToggleRecord,
     /// The time cursor earlier / later (pauses).
     CursorLeft,
     CursorRight,
@@ -252,6 +254,7 @@ pub fn default_table() -> Vec<Binding> {
             "export window: CSV per condition + screen text",
             Some("export"),
         ),
+        b("record", Action::ToggleRecord, &["w"], "record CSV on/off", None),
         b(
             "modes",
             Action::ToggleModes,
@@ -432,10 +435,10 @@ mod tests {
 
     #[test]
     fn overrides_rebind_and_keep_ctrl_c() {
-        let t = table_with(&[("quit".into(), "Q".into()), ("pause".into(), "w space".into())]).unwrap();
+        let t = table_with(&[("quit".into(), "Q".into()), ("pause".into(), "y space".into())]).unwrap();
         assert_eq!(action_for(&t, &ev('Q')), Some(Action::Quit));
         assert_eq!(action_for(&t, &ev('q')), None);
-        assert_eq!(action_for(&t, &ev('w')), Some(Action::TogglePause));
+        assert_eq!(action_for(&t, &ev('y')), Some(Action::TogglePause));
         assert_eq!(
             action_for(&t, &KeyEvent::new(KeyCode::Char('c'), KeyModifiers::CONTROL)),
             Some(Action::Quit)

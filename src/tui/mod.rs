@@ -18,6 +18,7 @@
 pub mod app;
 pub mod caps;
 pub mod keys;
+pub mod record;
 pub mod settings;
 pub mod theme;
 pub mod ui;
@@ -238,6 +239,7 @@ fn event_loop(
     let mut last_draw = Instant::now().checked_sub(frame).unwrap();
     let mut owed = 0.0;
     let mut dirty = true;
+    let mut recorder: Option<record::Recorder> = None;
     let io = |e: std::io::Error| format!("terminal: {e}");
     while signal.load(Ordering::Relaxed) == 0 {
         if dirty && last_draw.elapsed() >= frame {
@@ -269,6 +271,12 @@ fn event_loop(
             }
         }
         if app.view.quit {
+            if let Some(mut r) = recorder.take() {
+                if r.matches(&app) {
+                    r.append(&app)?;
+                }
+                r.finish()?;
+            }
             break;
         }
         if app.poll() {
@@ -285,6 +293,23 @@ fn event_loop(
             last_tick = Instant::now();
             dirty = true;
         }
+        if app.view.record_requested {
+            app.view.record_requested = false;
+            app.view.status = match recorder.take() {
+                Some(r) => match r.finish() {
+                    Ok(names) => format!("recorded {}", names.join(", ")),
+                    Err(e) => format!("recording failed: {e}"),
+                },
+                None => match record::Recorder::start(&app, &export_base()) {
+                    Ok(r) => {
+                        recorder = Some(r);
+                        "recording every sample (w stops)".to_string()
+                    }
+                    Err(e) => format!("cannot record: {e}"),
+                },
+            };
+            dirty = true;
+        }
         if app.view.export_requested {
             app.view.export_requested = false;
             let size = term.size().map_err(io)?;
@@ -293,6 +318,25 @@ fn event_loop(
                 Err(e) => format!("export failed: {e}"),
             };
             dirty = true;
+        }
+        if let Some(r) = &mut recorder {
+            let result = if r.matches(&app) {
+                r.append(&app)
+            } else {
+                Err("the clock started over".to_string())
+            };
+            if let Err(why) = result {
+                let r = recorder.take().expect("a recorder");
+                app.view.status = match r.finish() {
+                    Ok(names) => format!("recording stopped ({why}): {}", names.join(", ")),
+                    Err(e) => format!("recording failed: {e}"),
+                };
+                dirty = true;
+            }
+        }
+        let seconds = recorder.as_ref().map(|r| r.seconds(app.dt()));
+        if seconds != app.view.recording {
+            app.view.recording = seconds;
         }
         let now = Instant::now();
         let real = now - last_tick;
@@ -335,17 +379,24 @@ pub fn timestamp(unix: u64) -> String {
 
 /// Writes the current window (CSV per boundary condition) and a text
 /// snapshot of the screen into the working directory; returns the names.
-pub fn export_window(app: &App, area: Rect) -> Result<Vec<String>, String> {
+/// `flexarm-YYYYMMDD-HHMMSS`, the stem of the files an export or a
+/// recording writes now.
+fn export_base() -> String {
     let stamp = timestamp(
         std::time::SystemTime::now()
             .duration_since(std::time::UNIX_EPOCH)
             .map_or(0, |d| d.as_secs()),
     );
-    let mut base = format!("flexarm-{stamp}");
+    format!("flexarm-{stamp}")
+}
+
+pub fn export_window(app: &App, area: Rect) -> Result<Vec<String>, String> {
+    let stamp = export_base();
+    let mut base = stamp.clone();
     let mut n = 1;
     while std::path::Path::new(&format!("{base}-screen.txt")).exists() {
         n += 1;
-        base = format!("flexarm-{stamp}-{n}");
+        base = format!("{stamp}-{n}");
     }
     let mut batch = Batch::new();
     let mut names = Vec::new();

@@ -134,13 +134,21 @@ fn render_header(app: &App, area: Rect, buf: &mut Buffer) {
         (false, false) => "running",
     };
     let (q, _, _) = quantity_label(app);
+    let rec = app.view.recording.map(|s| format!(" │ REC {s:.1} s"));
     let line = |name: &str, payload: &str, damping: &str, q: &str| {
-        Line::from(vec![
+        let mut spans = vec![
             Span::styled(" flexarm ", t.fg(t.title).add_modifier(Modifier::BOLD)),
             Span::raw(format!("{name}t {:.2} s │ {}x │ ", app.time(), app.speed())),
             Span::styled(state, t.fg(t.highlight)),
-            Span::raw(format!(" │ {payload} │ {damping} │ {q}")),
-        ])
+        ];
+        if let Some(r) = &rec {
+            spans.push(Span::styled(
+                r.clone(),
+                t.fg(t.warning).add_modifier(Modifier::BOLD),
+            ));
+        }
+        spans.push(Span::raw(format!(" │ {payload} │ {damping} │ {q}")));
+        Line::from(spans)
     };
     let full = line(&format!("{} │ ", app.lab.scenario.name), &payload, &damping, q);
     // Narrow terminals: the scenario name goes, then the words shorten;
