@@ -431,3 +431,19 @@ fn themes_paint_every_cell() {
         );
     }
 }
+
+/// At 80x24 the arm drawing is too short for a row of joint labels: none
+/// is printed over the arm (the joints stay marked on it).
+#[test]
+fn joint_labels_never_overwrite_the_arm() {
+    let text = screen(&app(), 80, 24);
+    let arm_rows: Vec<&str> = text.lines().skip(2).take(3).collect();
+    for row in &arm_rows {
+        assert!(!row.contains("J1") && !row.contains("J2"), "{row}");
+    }
+    // With room (120x40) the labels have their own row.
+    let big = screen(&app(), 120, 40);
+    assert!(big
+        .lines()
+        .any(|l| l.contains("J1") && l.contains("J2") && !l.contains('⠶')));
+}

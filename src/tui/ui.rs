@@ -876,6 +876,9 @@ fn render_arm(app: &App, panel: &Panel, area: Rect, buf: &mut Buffer) {
     let dim = t.dim;
     let text = t.text;
     let half = 0.25 * length;
+    // Labels below the arm need rows of their own; in a short drawing
+    // (80x24) they would sit on the arm, so the joints are only marked.
+    let labels = area.height >= 6;
     Canvas::default()
         .background_color(t.background)
         .block(Block::default().title(Line::styled(format!("arm, deflection x{mag:.0}"), t.fg(t.title))))
@@ -899,7 +902,7 @@ fn render_arm(app: &App, panel: &Panel, area: Rect, buf: &mut Buffer) {
                 joint_color,
             );
             ctx.layer();
-            for (i, (x, _)) in joints.iter().enumerate() {
+            for (i, (x, _)) in joints.iter().enumerate().filter(|_| labels) {
                 ctx.print(
                     *x,
                     -0.9 * half,
