@@ -447,3 +447,17 @@ fn joint_labels_never_overwrite_the_arm() {
         .lines()
         .any(|l| l.contains("J1") && l.contains("J2") && !l.contains('⠶')));
 }
+
+/// The spectrum's model-frequency lines are numbered (f1, f2, ... from the
+/// first flexible mode) where the chart has the rows for it.
+#[test]
+fn spectrum_model_lines_are_labelled() {
+    let text = screen(&app(), 120, 40);
+    let spectrum_rows: Vec<&str> = text
+        .lines()
+        .skip_while(|l| !l.contains("spectrum j1"))
+        .take(4)
+        .collect();
+    let joined = spectrum_rows.join("\n");
+    assert!(joined.contains("f1") && joined.contains("f2"), "{joined}");
+}

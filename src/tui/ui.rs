@@ -655,11 +655,14 @@ fn render_spectrum(app: &App, panel: &Panel, area: Rect, buf: &mut Buffer) {
     let a_top = if a_max > 0.0 { a_max * 1.25 } else { 1.0 };
     let joint_style = t.joint(j);
     let modal_color = t.modal;
+    // The model's flexible frequencies in the band, numbered from the first
+    // flexible mode (f1 f2 ... at the top of their lines).
     let modal: Vec<f64> = panel
         .modes()
         .iter()
-        .filter(|m| !m.rigid && m.frequency_hz <= f_max)
+        .filter(|m| !m.rigid)
         .map(|m| m.frequency_hz)
+        .take_while(|f| *f <= f_max)
         .collect();
     let marker = app.settings.marker;
     let spectrum = &panel.spectrum;
@@ -719,6 +722,23 @@ fn render_spectrum(app: &App, panel: &Panel, area: Rect, buf: &mut Buffer) {
                 0.0,
                 Span::styled(end, Style::default().fg(axis_color)),
             );
+            if tall {
+                let mut last_end = f64::NEG_INFINITY;
+                for (k, f) in modal.iter().enumerate() {
+                    let text = format!("f{}", k + 1);
+                    let x = label_x(*f, &text);
+                    // One label per column of text: a crowded band keeps the first.
+                    if x < last_end {
+                        continue;
+                    }
+                    last_end = x + f_max * (text.chars().count() as f64 + 1.0) / inner;
+                    ctx.print(
+                        x,
+                        0.86 * a_top,
+                        Span::styled(text, Style::default().fg(modal_color)),
+                    );
+                }
+            }
             for p in peaks {
                 let y = (p.amplitude * scale).min(a_top);
                 if y.is_finite() {
