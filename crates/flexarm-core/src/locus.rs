@@ -167,10 +167,10 @@ pub fn locus(arm: &Arm, gains: &[f64], rate: RateGain) -> Result<Locus, ModelErr
         BoundaryCondition::Servo,
     ))?;
     let pencil = &pencil;
-    // Each gain's poles are followed from the previous gain's (a few
-    // Newton steps on the secular equation) and solved afresh only where
-    // that fails (the first gain of each thread, a breakaway from the real
-    // axis).
+    // Each gain's poles are followed from the previous gains' (extrapolated,
+    // then the Aberth-Ehrlich iteration of `ModalBasis::follow_poles`) and
+    // solved afresh only where that fails (the first gain of each thread, a
+    // breakaway from the real axis).
     let run = |part: &[f64]| -> Result<Vec<LocusPoint>, ModelError> {
         let mut out: Vec<LocusPoint> = Vec::with_capacity(part.len());
         // The poles of the last two gains in the order they were followed.
