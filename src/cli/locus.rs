@@ -72,8 +72,7 @@ fn header(joints: usize) -> Vec<String> {
 /// `(natural frequency Hz, damping ratio)` of a pole `s`: `|s| / 2 pi`,
 /// `-Re s / |s|` (0 at the origin).
 fn natural(s: nalgebra::Complex<f64>) -> (f64, f64) {
-    let m = s.norm();
-    (m / std::f64::consts::TAU, if m > 0.0 { -s.re / m } else { 0.0 })
+    (s.norm() / std::f64::consts::TAU, locus::damping_ratio(s))
 }
 
 /// The rows: pinned-free (`kp = 0`), every gain, clamped-free (`kp = inf`).
@@ -135,22 +134,13 @@ pub fn figure(s: &Scenario, l: &Locus, rate: RateGain) -> LocusPlot {
         RateGain::Fixed(kd) => format!("kd = {kd} N m s/rad"),
         RateGain::Ratio(z) => format!("kd for zeta = {z} of the rigid servo modes"),
     };
-    let branch: Vec<nalgebra::Complex<f64>> = milestones
-        .and_then(|m| {
-            let target = tau * m.pinned_hz;
-            l.pinned_free
-                .iter()
-                .copied()
-                .min_by(|a, b| (a.norm() - target).abs().total_cmp(&(b.norm() - target).abs()))
-        })
-        .map(|start| l.branch(start))
-        .unwrap_or_default();
+    let branch = l.first_flexible_branch().unwrap_or_default();
     LocusPlot {
         branch: branch.iter().map(|z| (z.re, z.im)).collect(),
         branch_damping: branch
             .iter()
             .zip(&l.points)
-            .map(|(z, p)| (p.kp, natural(*z).1))
+            .map(|(z, p)| (p.kp, locus::damping_ratio(*z)))
             .collect(),
         title: format!("Root locus of the servo condition: {} ({rate_text})", s.name),
         gains: l.points.iter().map(|p| (p.kp, plane(&p.poles))).collect(),

@@ -113,17 +113,8 @@ fn servo_section(w: &mut String, s: &Scenario) -> Result<Option<crate::export::p
         "| gain at which the root-locus branch from its pinned-free pole is damped most | {:.4e} N m/rad (damping ratio {:.4}) |",
         m.best_kp, m.best_damping
     );
-    let start = l
-        .pinned_free
-        .iter()
-        .copied()
-        .min_by(|a, b| {
-            let t = std::f64::consts::TAU * m.pinned_hz;
-            (a.norm() - t).abs().total_cmp(&(b.norm() - t).abs())
-        })
-        .unwrap_or_default();
-    let branch = l.branch(start);
-    let zeta = |z: &nalgebra::Complex<f64>| if z.norm() > 0.0 { -z.re / z.norm() } else { 0.0 };
+    let branch = l.first_flexible_branch().unwrap_or_default();
+    let zeta = |z: &nalgebra::Complex<f64>| locus::damping_ratio(*z);
     let (b0, b1) = (branch[0], branch[branch.len() - 1]);
     let _ = writeln!(
         w,

@@ -280,8 +280,17 @@ pub fn render(fig: &Figure, path: &Path, format: Format) -> DrawResult<()> {
 /// Renders `fig` to a temporary file beside `target` and returns it; the
 /// caller renames it into place with the rest of its batch.
 pub fn render_staged(fig: &Figure, target: &Path, format: Format) -> DrawResult<tempfile::TempPath> {
+    stage(target, format, |tmp| render(fig, tmp, format))
+}
+
+/// A temporary file beside `target` that `render` draws into.
+fn stage(
+    target: &Path,
+    format: Format,
+    render: impl FnOnce(&Path) -> DrawResult<()>,
+) -> DrawResult<tempfile::TempPath> {
     let tmp = super::Batch::temp_path(target, &format!(".{}", format.ext())).map_err(|e| e.to_string())?;
-    render(fig, &tmp, format).map_err(|e| format!("{}: {e}", target.display()))?;
+    render(&tmp).map_err(|e| format!("{}: {e}", target.display()))?;
     Ok(tmp)
 }
 
@@ -480,7 +489,5 @@ pub fn render_locus(p: &LocusPlot, path: &Path, format: Format) -> DrawResult<()
 
 /// [`render_locus`] to a temporary file beside `target` (see [`render_staged`]).
 pub fn render_locus_staged(p: &LocusPlot, target: &Path, format: Format) -> DrawResult<tempfile::TempPath> {
-    let tmp = super::Batch::temp_path(target, &format!(".{}", format.ext())).map_err(|e| e.to_string())?;
-    render_locus(p, &tmp, format).map_err(|e| format!("{}: {e}", target.display()))?;
-    Ok(tmp)
+    stage(target, format, |tmp| render_locus(p, tmp, format))
 }

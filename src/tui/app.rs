@@ -808,10 +808,11 @@ impl App {
         Ok(())
     }
 
-    /// `J_1 omega_1^2` (N m/rad) of the arm shown: the inertia outboard of
-    /// joint 1 times the square of the first flexible frequency of the
-    /// columns (pinned-free's when shown). The scale of the gain keys.
-    fn gain_scale(&self) -> f64 {
+    /// `J_1 omega_1^2` (N m/rad) of the arm shown: `inertia[0]`, the
+    /// inertia outboard of joint 1 ([`locus::joint_inertia`]), times the
+    /// square of the first flexible frequency of the columns (pinned-free's
+    /// when shown). The scale of the gain keys.
+    fn gain_scale(&self, inertia: &[f64]) -> f64 {
         let omega = self
             .lab
             .panels
@@ -819,7 +820,7 @@ impl App {
             .min_by_key(|p| p.bc() != BoundaryCondition::PinnedFree)
             .and_then(|p| p.modes().iter().find(|m| !m.rigid))
             .map_or(1.0, |m| std::f64::consts::TAU * m.frequency_hz);
-        locus::joint_inertia(self.lab.target_arm())[0] * omega * omega
+        inertia[0] * omega * omega
     }
 
     /// The servo gains after a gain key. From no gain: every joint at
@@ -833,10 +834,12 @@ impl App {
         use steps::{GAIN_FACTOR, GAIN_FIRST, GAIN_FLOOR, GAIN_MAX};
         let arm = self.lab.target_arm().clone();
         let kp = arm.joints()[0].servo.kp;
-        let scale = self.gain_scale();
+        // One model assembly per key: the inertias give the scale and the
+        // first rate gains.
+        let inertia = locus::joint_inertia(&arm);
+        let scale = self.gain_scale(&inertia);
         let servo: Vec<Servo> = if kp <= 0.0 {
             if up {
-                let inertia = locus::joint_inertia(&arm);
                 locus::servo_at(GAIN_FIRST * scale, RateGain::DEFAULT, &inertia)
             } else {
                 vec![Servo::default(); arm.joint_count()]

@@ -281,7 +281,31 @@ pub struct Milestones {
     pub best_damping: f64,
 }
 
+/// The damping ratio of a pole, `-Re s / |s|` (0 at the origin).
+pub fn damping_ratio(s: Complex<f64>) -> f64 {
+    let m = s.norm();
+    if m > 0.0 {
+        -s.re / m
+    } else {
+        0.0
+    }
+}
+
 impl Locus {
+    /// The branch of the root locus from pinned-free's first flexible pole
+    /// (the pole whose modulus is nearest that mode's frequency), its pole
+    /// at every gain; `None` for an arm with no flexible mode.
+    pub fn first_flexible_branch(&self) -> Option<Vec<Complex<f64>>> {
+        let mode = self.pinned_modes.iter().find(|m| !m.rigid)?;
+        let target = std::f64::consts::TAU * mode.frequency_hz;
+        let start = self
+            .pinned_free
+            .iter()
+            .copied()
+            .min_by(|a, b| (a.norm() - target).abs().total_cmp(&(b.norm() - target).abs()))?;
+        Some(self.branch(start))
+    }
+
     /// The branch of the root locus from `start` (a pole near the first
     /// gain's): its pole at every gain, followed where the poles were
     /// followed, else the pole nearest to the last one.
@@ -320,15 +344,11 @@ impl Locus {
                 (w[0].kp.ln() + t * (w[1].kp.ln() - w[0].kp.ln())).exp()
             })
         });
-        let start = self.pinned_free.iter().copied().min_by(|a, b| {
-            let target = std::f64::consts::TAU * pinned_hz;
-            (a.norm() - target).abs().total_cmp(&(b.norm() - target).abs())
-        })?;
         let best = self
-            .branch(start)
+            .first_flexible_branch()?
             .into_iter()
             .zip(&self.points)
-            .map(|(s, p)| (p.kp, if s.norm() > 0.0 { -s.re / s.norm() } else { 0.0 }))
+            .map(|(s, p)| (p.kp, damping_ratio(s)))
             .filter(|(_, z)| z.is_finite())
             .max_by(|a, b| a.1.total_cmp(&b.1))?;
         Some(Milestones {
