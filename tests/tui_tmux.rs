@@ -431,12 +431,14 @@ fn ctrl_z_suspends_and_fg_resumes() {
         "0",
         "left the alternate screen:\n{s}"
     );
+    // A line of its own form (`icanon,STOPPED`), not the `modes,` line
+    // that `assert_restored` reads at the end.
     t.keys(&[
-        "clear; stty -a | tr ' ;' '\\n\\n' | grep -x -e icanon -e -icanon | tr '\\n' ,; echo",
+        "clear; stty -a | tr ' ;' '\\n\\n' | grep -x -e icanon -e -icanon | tr '\\n' ,; echo STOPPED",
         "Enter",
     ]);
     t.wait_for("canonical mode while stopped", |s| {
-        s.lines().any(|l| l == "icanon,")
+        s.lines().any(|l| l == "icanon,STOPPED")
     });
     t.keys(&["fg", "Enter"]);
     t.wait_for("the dashboard again", |s| {
@@ -444,8 +446,18 @@ fn ctrl_z_suspends_and_fg_resumes() {
     });
     assert_eq!(t.format("#{alternate_on}"), "1");
     t.keys(&["q"]);
-    t.keys(&["echo EXIT=$?", "Enter"]);
-    t.wait_for("a clean exit", |s| s.contains("EXIT=0"));
+    // The exit status is asked for once the dashboard has left the screen
+    // (typed earlier, the command would reach the dashboard).
+    let start = Instant::now();
+    while t.format("#{alternate_on}") != "0" {
+        assert!(
+            start.elapsed() < Duration::from_secs(20),
+            "the dashboard did not quit"
+        );
+        std::thread::sleep(Duration::from_millis(50));
+    }
+    t.keys(&["clear; echo EXIT=$?", "Enter"]);
+    t.wait_for("a clean exit", |s| s.lines().any(|l| l == "EXIT=0"));
     t.assert_restored();
 }
 
