@@ -14,7 +14,7 @@ use crate::error::ModelError;
 use crate::model::arm::{bounds, Bound, MAX_ELEMENTS, MAX_LINKS};
 use crate::model::{Arm, Damping, Joint, Link, Payload, Section, Structural};
 use crate::scenario::ModelKind;
-pub use crate::scenario::{defaults, Scenario, MAX_SAMPLES};
+pub use crate::scenario::{defaults, Scenario, Solver, MAX_SAMPLES};
 use crate::sim::Excitation;
 
 /// The built-in default scenario (`configs/default.toml`).
@@ -77,6 +77,7 @@ struct RawScenario {
     damping: Option<RawDamping>,
     excitation: Option<RawExcitation>,
     simulation: Option<RawSimulation>,
+    solver: Option<RawSolver>,
     #[serde(rename = "move")]
     moves: Option<Vec<RawMove>>,
 }
@@ -171,6 +172,12 @@ struct RawExcitation {
 struct RawSimulation {
     duration: Option<f64>,
     sample_interval: Option<f64>,
+}
+
+#[derive(Debug, Default, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawSolver {
+    max_frequency_hz: Option<f64>,
 }
 
 /// The excitation kinds accepted in `[excitation] kind`.
@@ -282,6 +289,7 @@ fn from_raw(raw: RawScenario, file: &str) -> Result<Scenario, ConfigError> {
     let damping = damping(&v, &raw.damping.unwrap_or_default())?;
     let excitation = excitation(&v, raw.excitation.unwrap_or_default(), links.len())?;
     let (duration, sample_interval) = simulation(&v, &raw.simulation.unwrap_or_default())?;
+    let solver = solver(&v, &raw.solver.unwrap_or_default())?;
     let arm = Arm::new(links, joints, payload, damping)
         .map_err(|e| v.invalid("arm", String::new(), &e.to_string()))?;
     let model = model(&v, raw.model.as_deref(), raw.modal, raw.moves, &excitation, &arm)?;
@@ -294,8 +302,25 @@ fn from_raw(raw: RawScenario, file: &str) -> Result<Scenario, ConfigError> {
         excitation,
         duration,
         sample_interval,
+        solver,
         source: file.to_string(),
     })
+}
+
+/// `[solver]`.
+fn solver(v: &Validator, raw: &RawSolver) -> Result<Solver, ConfigError> {
+    let max_frequency_hz = match raw.max_frequency_hz {
+        None => None,
+        Some(f) if f > 0.0 => Some(f),
+        Some(f) => {
+            return Err(v.invalid(
+                "solver.max_frequency_hz",
+                fmt_f(f),
+                "a number of Hz > 0 (inf keeps every mode; default 20 / simulation.sample_interval)",
+            ))
+        }
+    };
+    Ok(Solver { max_frequency_hz })
 }
 
 /// `[[link]]`: 1 to `MAX_LINKS` links.

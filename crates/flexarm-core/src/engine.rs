@@ -163,7 +163,13 @@ pub trait Engine: Send + 'static {
 pub fn build(scenario: &Scenario, bc: BoundaryCondition) -> Result<Box<dyn Engine>, ModelError> {
     let dt = scenario.sample_interval;
     Ok(match &scenario.model {
-        ModelKind::Linear => Box::new(Fem::new(&scenario.arm, bc, scenario.excitation, dt)?),
+        ModelKind::Linear => Box::new(Fem::new(
+            &scenario.arm,
+            bc,
+            scenario.excitation,
+            dt,
+            scenario.solver.cutoff_hz(dt),
+        )?),
         ModelKind::Nonlinear { options, moves } => Box::new(Floating::new(
             &scenario.arm,
             Setup {
@@ -223,8 +229,14 @@ struct Fem {
 }
 
 impl Fem {
-    fn new(arm: &Arm, bc: BoundaryCondition, excitation: Excitation, dt: f64) -> Result<Self, ModelError> {
-        let sim = Simulator::new(arm, bc, dt)?;
+    fn new(
+        arm: &Arm,
+        bc: BoundaryCondition,
+        excitation: Excitation,
+        dt: f64,
+        max_frequency_hz: f64,
+    ) -> Result<Self, ModelError> {
+        let sim = Simulator::with_cutoff(arm, bc, dt, max_frequency_hz)?;
         let stepper = sim.start(&excitation)?;
         Ok(Fem {
             summary: Fem::summary_of(&sim),
@@ -293,7 +305,7 @@ impl Engine for Fem {
         Ok(())
     }
     fn rebuild(&mut self, arm: &Arm) -> Result<(), ModelError> {
-        let new = Simulator::new(arm, self.sim.bc(), self.sim.dt())?;
+        let new = Simulator::with_cutoff(arm, self.sim.bc(), self.sim.dt(), self.sim.max_frequency_hz())?;
         self.stepper.rebase(&self.sim, &new);
         self.summary = Fem::summary_of(&new);
         self.sim = new;
@@ -319,7 +331,7 @@ impl Engine for Fem {
         self
     }
     fn state_space(&self) -> Result<StateSpace, ModelError> {
-        Ok(self.sim.physical_state_space())
+        self.sim.physical_state_space()
     }
 }
 

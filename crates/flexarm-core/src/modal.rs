@@ -30,6 +30,7 @@ use nalgebra::{Complex, DMatrix, DVector, Matrix3, Vector3};
 
 type C64 = Complex<f64>;
 
+use crate::eigen::{lowest_modes, SparsePencil};
 use crate::error::ModelError;
 use crate::model::{SecondOrder, Servo, Structural};
 
@@ -49,6 +50,14 @@ pub struct ModalBasis {
     /// Rows `F_j` of `F` padded to three joints, and their outer products.
     rows: Vec<Vector3<f64>>,
     outer: Vec<Matrix3<f64>>,
+    /// The first `retained` columns are natural modes; the rest are the
+    /// static-correction modes of the truncation (docs/physics.md §10).
+    pub retained: usize,
+    /// Natural angular frequencies (rad/s) of the modes known but not
+    /// retained (above the cutoff), ascending.
+    pub discarded: Vec<f64>,
+    /// The structural damping rule (for the modes not retained).
+    rule: Option<Structural>,
 }
 
 /// One mode as reported: undamped natural frequency and the damped
@@ -63,6 +72,8 @@ pub struct Mode {
     pub damped_frequency_hz: f64,
     /// Whether it is a zero-frequency (rigid-body) mode.
     pub rigid: bool,
+    /// Whether the time response keeps it (it is below the cutoff).
+    pub retained: bool,
 }
 
 fn free_block(m: &DMatrix<f64>, p: usize) -> DMatrix<f64> {
@@ -109,18 +120,7 @@ pub fn modal_basis(sys: &SecondOrder) -> Result<ModalBasis, ModelError> {
     let m = free_block(&sys.mass, p);
     let k = free_block(&sys.stiffness, p);
     let (lambda, shapes) = generalized_symmetric(&m, &k)?;
-    let n = lambda.len();
-    // C_hub = sum_j b_j r_j r_j^T over the joints the model leaves free, so
-    // Phi^T C_hub Phi = F F^T with F_j = sqrt(b_j) Phi^T r_j.
-    let k = sys.joints();
-    let mut hub_factor = DMatrix::zeros(n, k);
-    for j in 0..k {
-        let r = sys.joint_angle.row(j).columns(p, n).transpose();
-        let b = sys.joint_friction[j];
-        if b > 0.0 {
-            hub_factor.set_column(j, &(shapes.transpose() * &r * b.sqrt()));
-        }
-    }
+    let hub_factor = hub_factor(sys, &shapes);
     Ok(assemble(
         &lambda,
         sys.rigid_modes,
@@ -128,6 +128,165 @@ pub fn modal_basis(sys: &SecondOrder) -> Result<ModalBasis, ModelError> {
         &hub_factor,
         shapes,
     ))
+}
+
+/// `F` with `Phi^T C_hub Phi = F F^T`: `C_hub = sum_j b_j r_j r_j^T` over
+/// the joints the model leaves free, so `F_j = sqrt(b_j) Phi^T r_j`.
+fn hub_factor(sys: &SecondOrder, shapes: &DMatrix<f64>) -> DMatrix<f64> {
+    let p = sys.prescribed;
+    let nf = sys.free();
+    let k = sys.joints();
+    let mut factor = DMatrix::zeros(shapes.ncols(), k);
+    for j in 0..k {
+        let r = sys.joint_angle.row(j).columns(p, nf).transpose();
+        let b = sys.joint_friction[j];
+        if b > 0.0 {
+            factor.set_column(j, &(shapes.transpose() * &r * b.sqrt()));
+        }
+    }
+    factor
+}
+
+/// Free coordinates at or below which modes are found by the dense
+/// eigensolver (all of them); above, by shift-invert Lanczos.
+pub const DENSE_LIMIT: usize = 150;
+
+/// Natural modes above the cutoff found (and reported) besides the
+/// retained ones by the Lanczos solver.
+pub const REPORTED_BEYOND: usize = 6;
+
+/// The default cutoff of the time response: twenty times the sample rate,
+/// Hz. A mode that far above the rate the inputs change at responds
+/// quasi-statically (its static correction is exact) and is not resolved
+/// by the samples anyway.
+pub fn default_cutoff_hz(dt: f64) -> f64 {
+    20.0 / dt
+}
+
+/// The loads whose static response the truncation keeps exact (columns
+/// over the free coordinates): each joint torque, each prescribed joint's
+/// frame acceleration (`M_fp`), and a force at the last tip (the
+/// tip-deflection excitation's load).
+fn correction_loads(sys: &SecondOrder) -> DMatrix<f64> {
+    let p = sys.prescribed;
+    let nf = sys.free();
+    let k = sys.joints();
+    let mut cols: Vec<DVector<f64>> = Vec::new();
+    for j in 0..k {
+        let c = sys.input.column(j).rows(p, nf).into_owned();
+        if c.amax() > 0.0 {
+            cols.push(c);
+        }
+    }
+    for j in 0..p {
+        cols.push(sys.mass.view((p, j), (nf, 1)).column(0).into_owned());
+    }
+    cols.push(sys.absolute_tip.row(k - 1).columns(p, nf).transpose());
+    DMatrix::from_columns(&cols)
+}
+
+/// Modes of the free partition of `sys` for a time response that keeps
+/// the natural modes up to `max_frequency_hz` and replaces the others by
+/// their static response to [`correction_loads`] (docs/physics.md §10):
+/// the residual flexibility vectors `X = sum_{k dropped} phi_k phi_k^T F /
+/// omega_k^2`, `M`-orthonormalised, become a few more modes (the
+/// static-correction modes, their stiffness `X^T K X` diagonalised), so
+/// that the static response to every such load, and the tip-deflection
+/// shape, stay exact. Every mode is kept when `max_frequency_hz` is above
+/// the highest (and infinity keeps them all).
+pub fn truncated_basis(sys: &SecondOrder, max_frequency_hz: f64) -> Result<ModalBasis, ModelError> {
+    let p = sys.prescribed;
+    let nf = sys.free();
+    let m = free_block(&sys.mass, p);
+    let k = free_block(&sys.stiffness, p);
+    let cut = (std::f64::consts::TAU * max_frequency_hz).powi(2);
+    let rigid = sys.rigid_modes;
+    let loads = correction_loads(sys);
+    let lanczos = if nf > DENSE_LIMIT && max_frequency_hz.is_finite() {
+        let pencil = SparsePencil::new(&m, &k);
+        lowest_modes(&pencil, rigid, cut, REPORTED_BEYOND)?.map(|found| (pencil, found))
+    } else {
+        None
+    };
+    let (lambda, retained_shapes, discarded, residual) = match lanczos {
+        Some((pencil, (found, solver))) => {
+            let kept = found.lambda.iter().filter(|l| **l <= cut).count().max(rigid);
+            let phi = found.shapes.columns(0, kept).into_owned();
+            let residual = solver.residual_flexibility(&pencil, &phi, &loads);
+            (
+                found.lambda[..kept].to_vec(),
+                phi,
+                found.lambda[kept..].to_vec(),
+                residual,
+            )
+        }
+        None => {
+            let (lambda, shapes) = generalized_symmetric(&m, &k)?;
+            let kept = lambda.iter().filter(|l| **l <= cut).count().max(rigid);
+            let dropped = shapes.columns(kept, nf - kept);
+            let mut coef = dropped.tr_mul(&loads);
+            for (r, l) in lambda[kept..].iter().enumerate() {
+                coef.row_mut(r).scale_mut(1.0 / l);
+            }
+            let residual = dropped * coef;
+            let phi = shapes.columns(0, kept).into_owned();
+            (lambda[..kept].to_vec(), phi, lambda[kept..].to_vec(), residual)
+        }
+    };
+    let kept = lambda.len();
+    let (extra_lambda, extra_shapes) = if discarded.is_empty() {
+        (Vec::new(), DMatrix::zeros(nf, 0))
+    } else {
+        correction_modes(&m, &k, &retained_shapes, &residual)
+    };
+    let mut all_lambda = lambda;
+    all_lambda.extend(&extra_lambda);
+    let mut shapes = DMatrix::zeros(nf, kept + extra_lambda.len());
+    shapes.columns_mut(0, kept).copy_from(&retained_shapes);
+    shapes.columns_mut(kept, extra_lambda.len()).copy_from(&extra_shapes);
+    let factor = hub_factor(sys, &shapes);
+    let mut basis = assemble(&all_lambda, rigid, sys.structural, &factor, shapes);
+    basis.retained = kept;
+    basis.discarded = discarded.iter().map(|l| l.max(0.0).sqrt()).collect();
+    Ok(basis)
+}
+
+/// The static-correction modes from the residual flexibility vectors
+/// `x`: made `M`-orthogonal to the retained modes `phi` (again, against
+/// round-off) and to each other, the dependent ones dropped, and the
+/// stiffness on their span diagonalised.
+fn correction_modes(
+    m: &DMatrix<f64>,
+    k: &DMatrix<f64>,
+    phi: &DMatrix<f64>,
+    x: &DMatrix<f64>,
+) -> (Vec<f64>, DMatrix<f64>) {
+    let mut x = x.clone();
+    for _ in 0..2 {
+        let c = phi.tr_mul(&(m * &x));
+        x -= phi * c;
+    }
+    let gram = x.tr_mul(&(m * &x));
+    let gram = (&gram + gram.transpose()) * 0.5;
+    let eig = gram.symmetric_eigen();
+    let largest = eig.eigenvalues.iter().fold(0.0f64, |a, b| a.max(*b));
+    let keep: Vec<usize> = (0..eig.eigenvalues.len())
+        .filter(|&i| largest > 0.0 && eig.eigenvalues[i] > 1e-12 * largest)
+        .collect();
+    if keep.is_empty() {
+        return (Vec::new(), DMatrix::zeros(m.nrows(), 0));
+    }
+    let w = DMatrix::from_fn(x.ncols(), keep.len(), |r, c| {
+        eig.eigenvectors[(r, keep[c])] / eig.eigenvalues[keep[c]].sqrt()
+    });
+    let basis = &x * w;
+    let kx = basis.tr_mul(&(k * &basis));
+    let kx = (&kx + kx.transpose()) * 0.5;
+    let e = kx.symmetric_eigen();
+    let mut order: Vec<usize> = (0..e.eigenvalues.len()).collect();
+    order.sort_by(|&a, &b| e.eigenvalues[a].total_cmp(&e.eigenvalues[b]));
+    let u = DMatrix::from_fn(keep.len(), keep.len(), |r, c| e.eigenvectors[(r, order[c])]);
+    (order.iter().map(|&i| e.eigenvalues[i]).collect(), basis * u)
 }
 
 /// The basis from the eigenvalues `lambda` (ascending, the first `rigid`
@@ -164,6 +323,9 @@ fn assemble(
         .collect();
     let outer = rows.iter().map(|r| r * r.transpose()).collect();
     ModalBasis {
+        retained: n,
+        discarded: Vec::new(),
+        rule,
         omega,
         shapes,
         rigid,
@@ -275,8 +437,8 @@ impl ModalBasis {
     }
 
     /// Modal coordinates `eta` of free coordinates `q_f`: `eta = Phi^T M q_f`.
-    pub fn project(&self, mass_free: &DMatrix<f64>, q_free: &DVector<f64>) -> DVector<f64> {
-        self.shapes.transpose() * (mass_free * q_free)
+    pub fn project(&self, mass_free: &nalgebra::DMatrixView<'_, f64>, q_free: &DVector<f64>) -> DVector<f64> {
+        self.shapes.tr_mul(&(mass_free * q_free))
     }
 
     /// Every mode with its damped eigenvalue (see [`Mode`]).
@@ -333,7 +495,7 @@ impl ModalBasis {
             }
         }
         poles.sort_by(|x, y| x.norm().total_cmp(&y.norm()));
-        let modes = (0..n)
+        let mut modes: Vec<Mode> = (0..self.retained)
             .map(|i| {
                 let rigid = i < self.rigid;
                 let (zeta, wd) = if rigid { (0.0, 0.0) } else { ratios[i] };
@@ -342,9 +504,27 @@ impl ModalBasis {
                     damping_ratio: zeta,
                     damped_frequency_hz: wd / std::f64::consts::TAU,
                     rigid,
+                    retained: true,
                 }
             })
             .collect();
+        // Modes above the cutoff: their structural damping alone (the hub
+        // friction's coupling is not solved for them).
+        modes.extend(self.discarded.iter().map(|&w| {
+            let d = match self.rule {
+                None => 0.0,
+                Some(Structural::ModalRatio(zeta)) => 2.0 * zeta * w,
+                Some(Structural::Rayleigh { alpha, beta }) => alpha + beta * w * w,
+            };
+            let (zeta, wd) = per_mode_damping(w, d);
+            Mode {
+                frequency_hz: w / std::f64::consts::TAU,
+                damping_ratio: zeta,
+                damped_frequency_hz: wd / std::f64::consts::TAU,
+                rigid: false,
+                retained: false,
+            }
+        }));
         (poles, modes)
     }
 
@@ -490,6 +670,7 @@ impl ModalBasis {
                     damping_ratio: zeta,
                     damped_frequency_hz: wd / std::f64::consts::TAU,
                     rigid,
+                    retained: true,
                 }
             })
             .collect()

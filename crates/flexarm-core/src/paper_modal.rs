@@ -57,6 +57,7 @@ impl ModalTerm {
     pub fn mode(&self) -> Mode {
         let wn = (self.omega * self.omega + self.eta * self.eta).sqrt();
         Mode {
+            retained: true,
             frequency_hz: wn / std::f64::consts::TAU,
             damping_ratio: self.eta / wn,
             damped_frequency_hz: self.omega / std::f64::consts::TAU,

@@ -60,6 +60,24 @@ pub enum ModelKind {
     },
 }
 
+/// How the models are solved (`[solver]`).
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct Solver {
+    /// The linear model's time response keeps the natural modes up to this
+    /// frequency, Hz, and the static correction of the others; `None`:
+    /// [`crate::modal::default_cutoff_hz`] of the sample interval;
+    /// infinity: every mode.
+    pub max_frequency_hz: Option<f64>,
+}
+
+impl Solver {
+    /// The cutoff in effect at sample interval `dt`, Hz.
+    pub fn cutoff_hz(&self, dt: f64) -> f64 {
+        self.max_frequency_hz
+            .unwrap_or_else(|| crate::modal::default_cutoff_hz(dt))
+    }
+}
+
 /// A validated scenario.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Scenario {
@@ -75,6 +93,8 @@ pub struct Scenario {
     pub duration: f64,
     /// Sample interval, s.
     pub sample_interval: f64,
+    /// How the models are solved.
+    pub solver: Solver,
     /// Where it came from (a file path, the built-in default, ...), for messages.
     pub source: String,
 }
@@ -137,6 +157,7 @@ impl Scenario {
             excitation: Excitation::TipDeflection { amplitude: 0.02 },
             duration: defaults::DURATION,
             sample_interval: defaults::SAMPLE_INTERVAL,
+            solver: Solver::default(),
             source: "<built-in default scenario>".into(),
         }
     }

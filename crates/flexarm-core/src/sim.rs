@@ -20,7 +20,7 @@ use nalgebra::{DMatrix, DVector, RowDVector};
 
 use crate::error::ModelError;
 use crate::integrate::{ModalLayout, Propagator};
-use crate::modal::{modal_basis, ModalBasis, Mode};
+use crate::modal::{modal_basis, truncated_basis, ModalBasis, Mode};
 use crate::model::arm::MAX_LINKS;
 use crate::model::{self, Arm, BoundaryCondition, SecondOrder};
 use crate::schema::Layout;
@@ -220,19 +220,27 @@ pub struct Simulator {
     energy: Quadratic,
     propagator: Propagator,
     arm: Arm,
+    max_frequency_hz: f64,
 }
 
 impl Simulator {
-    /// Builds, analyses and discretises `arm` under `bc` at `dt` seconds.
+    /// Builds, analyses and discretises `arm` under `bc` at `dt` seconds,
+    /// keeping the modes up to the default cutoff
+    /// ([`default_cutoff_hz`](crate::modal::default_cutoff_hz)).
     pub fn new(arm: &Arm, bc: BoundaryCondition, dt: f64) -> Result<Self, ModelError> {
+        Self::with_cutoff(arm, bc, dt, crate::modal::default_cutoff_hz(dt))
+    }
+
+    /// As [`new`](Self::new), keeping the natural modes up to
+    /// `max_frequency_hz` (infinity: all of them) and the static
+    /// correction of the others ([`truncated_basis`]).
+    pub fn with_cutoff(arm: &Arm, bc: BoundaryCondition, dt: f64, max_frequency_hz: f64) -> Result<Self, ModelError> {
         check_sample_interval(dt)?;
         let system = model::second_order(arm, bc);
-        let basis = modal_basis(&system)?;
+        let basis = truncated_basis(&system, max_frequency_hz)?;
         let (realisation, kin) = modal_realisation(&system, &basis);
         let n_x = realisation.a.nrows();
-        let energy_form =
-            kin.qd.transpose() * &system.mass * &kin.qd + kin.q.transpose() * &system.stiffness * &kin.q;
-        let energy = Quadratic::from_dense(&energy_form);
+        let energy = Quadratic::from_dense(&modal_energy(&system, &basis, realisation.b.ncols()));
         let mut output = DMatrix::zeros(realisation.c.nrows(), n_x + realisation.b.ncols());
         output
             .view_mut((0, 0), realisation.c.shape())
@@ -241,11 +249,11 @@ impl Simulator {
             .view_mut((0, n_x), realisation.d.shape())
             .copy_from(&realisation.d);
         let p = system.prescribed;
-        let nf = system.free();
+        let nm = basis.len();
         let layout = ModalLayout {
             first: 2 * p,
-            second: 2 * p + nf,
-            modes: nf,
+            second: 2 * p + nm,
+            modes: nm,
         };
         let propagator = Propagator::with_layout(&realisation.a, &realisation.b, dt, Some(layout));
         Ok(Simulator {
@@ -258,7 +266,13 @@ impl Simulator {
             energy,
             propagator,
             arm: arm.clone(),
+            max_frequency_hz,
         })
+    }
+
+    /// The cutoff of the retained modes, Hz.
+    pub fn max_frequency_hz(&self) -> f64 {
+        self.max_frequency_hz
     }
 
     /// The boundary condition.
@@ -304,7 +318,8 @@ impl Simulator {
     pub fn state_from_physical(&self, q: &DVector<f64>, qd: &DVector<f64>, u: &DVector<f64>) -> DVector<f64> {
         let p = self.system.prescribed;
         let nf = self.system.free();
-        let mf = self.system.mass.view((p, p), (nf, nf)).into_owned();
+        let nm = self.basis.len();
+        let mf = self.system.mass.view((p, p), (nf, nf));
         let eta = self.basis.project(&mf, &q.rows(p, nf).into_owned());
         let eta_d = self.basis.project(&mf, &qd.rows(p, nf).into_owned());
         let mut z = DVector::zeros(self.state_size());
@@ -312,9 +327,9 @@ impl Simulator {
             z[i] = q[i];
             z[p + i] = qd[i];
         }
-        for k in 0..nf {
+        for k in 0..nm {
             z[2 * p + k] = eta[k] * scale(self.basis.omega[k]);
-            z[2 * p + nf + k] = eta_d[k];
+            z[2 * p + nm + k] = eta_d[k];
         }
         z.rows_mut(self.plant_states(), u.len()).copy_from(u);
         z
@@ -426,9 +441,18 @@ impl Simulator {
             .collect()
     }
 
-    /// The physical state-space model `x = [q; q']` (see [`physical_state_space`]).
-    pub fn physical_state_space(&self) -> StateSpace {
-        physical_state_space(&self.system, &self.basis)
+    /// The physical state-space model `x = [q; q']` (see
+    /// [`physical_state_space`]), from every mode of the model (not only
+    /// the retained ones).
+    pub fn physical_state_space(&self) -> Result<StateSpace, ModelError> {
+        let all;
+        let basis = if self.basis.discarded.is_empty() && self.basis.retained == self.basis.len() {
+            &self.basis
+        } else {
+            all = modal_basis(&self.system)?;
+            &all
+        };
+        Ok(physical_state_space(&self.system, basis))
     }
 }
 
@@ -753,10 +777,11 @@ fn modal_realisation(sys: &SecondOrder, basis: &ModalBasis) -> (StateSpace, Kine
     let n = sys.size();
     let p = sys.prescribed;
     let nf = sys.free();
+    let nm = basis.len();
     let k = sys.joints();
-    let nx = 2 * p + 2 * nf;
+    let nx = 2 * p + 2 * nm;
     let nxu = nx + k;
-    let (ip, ipv, ie, iev, iu) = (0, p, 2 * p, 2 * p + nf, nx);
+    let (ip, ipv, ie, iev, iu) = (0, p, 2 * p, 2 * p + nm, nx);
     let phi = &basis.shapes;
 
     // q_p'' over [x; u]
@@ -767,14 +792,14 @@ fn modal_realisation(sys: &SecondOrder, basis: &ModalBasis) -> (StateSpace, Kine
         qp_dd[(i, iu + i)] = 1.0 / r;
     }
     // eta'' over [x; u]
-    let mut eta_dd = DMatrix::zeros(nf, nxu);
-    for kk in basis.rigid..nf {
+    let mut eta_dd = DMatrix::zeros(nm, nxu);
+    for kk in basis.rigid..nm {
         eta_dd[(kk, ie + kk)] = -basis.omega[kk];
     }
-    eta_dd.view_mut((0, iev), (nf, nf)).copy_from(&(-&basis.damping));
+    eta_dd.view_mut((0, iev), (nm, nm)).copy_from(&(-&basis.damping));
     let bf = sys.input.rows(p, nf);
     eta_dd
-        .view_mut((0, iu), (nf, k))
+        .view_mut((0, iu), (nm, k))
         .copy_from(&(phi.transpose() * bf));
     if p > 0 {
         let mfp = sys.mass.view((p, 0), (nf, p));
@@ -789,7 +814,7 @@ fn modal_realisation(sys: &SecondOrder, basis: &ModalBasis) -> (StateSpace, Kine
         qd[(i, ipv + i)] = 1.0;
     }
     qdd.rows_mut(0, p).copy_from(&qp_dd);
-    for kk in 0..nf {
+    for kk in 0..nm {
         let s = scale(basis.omega[kk]);
         for r in 0..nf {
             q[(p + r, ie + kk)] = phi[(r, kk)] / s;
@@ -804,13 +829,26 @@ fn modal_realisation(sys: &SecondOrder, basis: &ModalBasis) -> (StateSpace, Kine
         ab[(ip + i, ipv + i)] = 1.0;
     }
     ab.rows_mut(ipv, p).copy_from(&qp_dd);
-    for kk in 0..nf {
+    for kk in 0..nm {
         ab[(ie + kk, iev + kk)] = scale(basis.omega[kk]);
     }
-    ab.rows_mut(iev, nf).copy_from(&eta_dd);
+    ab.rows_mut(iev, nm).copy_from(&eta_dd);
 
     let kin = Kinematics { q, qd, qdd };
-    let (c, d) = outputs(sys, &kin, nx);
+    let (mut c, d) = outputs(sys, &kin, nx);
+    // A rigid (hinge) mode bends no link: its elastic deflection is zero
+    // exactly, and is set so. Left as computed, the round-off of the mode
+    // shape (about 1e-16 of its size) times the rigid coordinates, which
+    // grow without bound under a torque, would show as a slowly growing
+    // elastic deflection.
+    for (i, (_, col)) in Layout::joints(k).columns().enumerate() {
+        if col.quantity == Quantity::ElasticDeflection {
+            for kk in 0..basis.rigid {
+                c[(i, ie + kk)] = 0.0;
+                c[(i, iev + kk)] = 0.0;
+            }
+        }
+    }
     let mut states = Vec::new();
     for i in 0..p {
         states.push(sys.dof_names[i].clone());
@@ -818,11 +856,18 @@ fn modal_realisation(sys: &SecondOrder, basis: &ModalBasis) -> (StateSpace, Kine
     for i in 0..p {
         states.push(format!("{}_vel", sys.dof_names[i]));
     }
-    for kk in 0..nf {
-        states.push(format!("mode{}_p", kk + 1));
+    let mode_name = |kk: usize| {
+        if kk < basis.retained {
+            format!("mode{}", kk + 1)
+        } else {
+            format!("static{}", kk + 1 - basis.retained)
+        }
+    };
+    for kk in 0..nm {
+        states.push(format!("{}_p", mode_name(kk)));
     }
-    for kk in 0..nf {
-        states.push(format!("mode{}_vel", kk + 1));
+    for kk in 0..nm {
+        states.push(format!("{}_vel", mode_name(kk)));
     }
     let ss = StateSpace {
         a: ab.columns(0, nx).into_owned(),
@@ -834,6 +879,45 @@ fn modal_realisation(sys: &SecondOrder, basis: &ModalBasis) -> (StateSpace, Kine
         outputs: output_names(k),
     };
     (ss, kin)
+}
+
+/// The energy `1/2 q'^T M q' + 1/2 q^T K q` as a quadratic form of the
+/// augmented modal state `[q_p, q_p', p, eta', u]` (`inputs` inputs), from
+/// the modal identities `Phi^T M Phi = I`, `Phi^T K Phi = Omega^2` rather
+/// than from products of the physical maps (whose round-off grows with the
+/// stiffness spectrum): `1/2 sum p_k^2 + 1/2 sum eta'_k^2`, plus the
+/// prescribed joints' `1/2 q_p'^T M_pp q_p' + q_p'^T M_pf Phi eta'` (and
+/// their stiffness terms, zero for joint angles, which do not bend a link).
+fn modal_energy(sys: &SecondOrder, basis: &ModalBasis, inputs: usize) -> DMatrix<f64> {
+    let p = sys.prescribed;
+    let nf = sys.free();
+    let nm = basis.len();
+    let nx = 2 * p + 2 * nm;
+    let (ipv, ie, iev) = (p, 2 * p, 2 * p + nm);
+    let mut q = DMatrix::zeros(nx + inputs, nx + inputs);
+    for kk in 0..nm {
+        if kk >= basis.rigid {
+            q[(ie + kk, ie + kk)] = 1.0;
+        }
+        q[(iev + kk, iev + kk)] = 1.0;
+    }
+    if p > 0 {
+        q.view_mut((ipv, ipv), (p, p)).copy_from(&sys.mass.view((0, 0), (p, p)));
+        q.view_mut((0, 0), (p, p)).copy_from(&sys.stiffness.view((0, 0), (p, p)));
+        let cross = sys.mass.view((0, p), (p, nf)) * &basis.shapes;
+        q.view_mut((ipv, iev), (p, nm)).copy_from(&cross);
+        q.view_mut((iev, ipv), (nm, p)).copy_from(&cross.transpose());
+        // K_pf: q_p against the modal displacement eta = p / omega.
+        let kpf = sys.stiffness.view((0, p), (p, nf)) * &basis.shapes;
+        for kk in 0..nm {
+            let s = scale(basis.omega[kk]);
+            for i in 0..p {
+                q[(i, ie + kk)] = kpf[(i, kk)] / s;
+                q[(ie + kk, i)] = kpf[(i, kk)] / s;
+            }
+        }
+    }
+    q
 }
 
 /// Output matrices `(C, D)` from the kinematic maps over `[x; u]`, one

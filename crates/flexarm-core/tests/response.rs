@@ -114,7 +114,7 @@ fn modal_and_physical_realisations_agree() {
     let arm = three_link(3, Damping::default());
     for bc in BoundaryCondition::BOTH {
         let sim = Simulator::new(&arm, bc, 1e-3).unwrap();
-        let phys = sim.physical_state_space();
+        let phys = sim.physical_state_space().unwrap();
         let mut ev_m: Vec<f64> = sim
             .realisation
             .a

@@ -97,6 +97,24 @@ impl Decoupled {
         })
     }
 
+    /// Replaces each mode's 2x2 block of `P` by its closed form (the
+    /// exponential of the mode's block of `A`, `[[0, w], [-w, -d]]` for a
+    /// flexible mode): an undamped mode is then a rotation to the last bit,
+    /// `c^2 + s^2 = 1` within an ulp, where the general matrix exponential
+    /// leaves a determinant off by ~1e-15, which 10^4 steps compound into
+    /// an energy drift of 1e-11.
+    fn exact_blocks(&mut self, a: &DMatrix<f64>, layout: ModalLayout, dt: f64) {
+        let ModalLayout { first, second, modes } = layout;
+        for k in 0..modes {
+            let (i, j) = (first + k, second + k);
+            let e = exp2([[a[(i, i)], a[(i, j)]], [a[(j, i)], a[(j, j)]]], dt);
+            self.pp[k] = e[0][0];
+            self.pv[k] = e[0][1];
+            self.vp[k] = e[1][0];
+            self.vv[k] = e[1][1];
+        }
+    }
+
     /// `y = P x` for one state.
     fn step(&self, x: &[f64], y: &mut [f64]) {
         let ModalLayout { first, second, modes } = self.layout;
@@ -129,6 +147,31 @@ impl Decoupled {
             }
         }
     }
+}
+
+/// `exp(m t)` of a 2x2 matrix in closed form: with `tau` half the trace
+/// and `delta = ((a - d) / 2)^2 + b c`, `exp(m t) = e^{tau t} (f I + g (m -
+/// tau I))`, `f, g = cos(mu t), sin(mu t) / mu` (`delta = -mu^2 < 0`),
+/// `cosh, sinh` (`delta > 0`), `1, t` (`delta = 0`).
+fn exp2(m: [[f64; 2]; 2], t: f64) -> [[f64; 2]; 2] {
+    let [[a, b], [c, d]] = m;
+    let tau = 0.5 * (a + d);
+    let delta = 0.25 * (a - d) * (a - d) + b * c;
+    let (f, g) = if delta < 0.0 {
+        let mu = (-delta).sqrt();
+        let (s, co) = (mu * t).sin_cos();
+        (co, s / mu)
+    } else if delta > 0.0 {
+        let mu = delta.sqrt();
+        ((mu * t).cosh(), (mu * t).sinh() / mu)
+    } else {
+        (1.0, t)
+    };
+    let e = (tau * t).exp();
+    [
+        [e * (f + g * (a - tau)), e * g * b],
+        [e * g * c, e * (f + g * (d - tau))],
+    ]
 }
 
 /// Zero-order-hold propagator of an augmented state `z = [x; u]`.
@@ -180,7 +223,10 @@ impl Propagator {
         }
         let tiny = 1e-100 * p.abs().max();
         flush(p.as_mut_slice(), tiny);
-        let decoupled = layout.and_then(|l| Decoupled::detect(&p, l));
+        let mut decoupled = layout.and_then(|l| Decoupled::detect(&p, l));
+        if let (Some(d), Some(l)) = (decoupled.as_mut(), layout) {
+            d.exact_blocks(a, l, dt);
+        }
         let mut p_block = p.clone();
         let mut block = 1;
         while decoupled.is_none() && block < BLOCK {

@@ -546,10 +546,8 @@ pub fn tip_deflection_shape(arm: &Arm, amplitude: f64) -> Result<Vec<Vec<(f64, f
         .into_owned();
     let tip = dense(&d.tip_rows(k - 1).0, d.size);
     let f = tip.rows(k, d.size - k).into_owned();
-    let w = kw
-        .cholesky()
-        .ok_or(ModelError::Singular("cantilever stiffness"))?
-        .solve(&f);
+    // Banded: a sparse factorisation keeps it linear in the mesh.
+    let w = crate::eigen::solve_spd(&kw, &f)?;
     let tip_value = f.dot(&w);
     let scale = amplitude / tip_value;
     let mut out = Vec::new();

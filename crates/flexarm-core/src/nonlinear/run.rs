@@ -202,6 +202,7 @@ impl NonlinearSim {
             .map(|(i, w)| {
                 if i < rigid {
                     return Mode {
+                        retained: true,
                         frequency_hz: 0.0,
                         damping_ratio: 0.0,
                         damped_frequency_hz: 0.0,
@@ -222,6 +223,7 @@ impl NonlinearSim {
                     None => (0.0, w / tau),
                 };
                 Mode {
+                    retained: true,
                     frequency_hz: w / tau,
                     damping_ratio: zeta,
                     damped_frequency_hz: fd,

@@ -1,0 +1,401 @@
+//! The lowest modes of a large model, by shift-invert Lanczos on a sparse
+//! factorisation (docs/physics.md §10).
+//!
+//! The mass and stiffness of a chain of beam elements are banded (each
+//! element couples four consecutive coordinates; hinges and lumped
+//! inertias stay inside the band). The lowest eigenpairs of
+//! `K phi = lambda M phi` are those of the operator
+//!
+//! ```text
+//! Op = (K - sigma M)^-1 M,     Op phi = theta phi,   theta = 1 / (lambda - sigma)
+//! ```
+//!
+//! self-adjoint in the `M` inner product, with `sigma < 0` so that
+//! `A = K - sigma M` is positive definite even when `K` is singular (the
+//! hinges' rigid modes). `A` is factored once (sparse Cholesky; in the
+//! chain's natural order the factor keeps the band, no fill outside it),
+//! and the Lanczos recursion in the `M` inner product, with full
+//! reorthogonalisation, builds `Op`'s Krylov space: the largest `theta`,
+//! i.e. the lowest `lambda`, converge first.
+//!
+//! Why this is more accurate than a dense solver on a fine mesh: the
+//! Ritz values of `Op` are accurate to about `eps theta_max` absolutely,
+//! so the lowest `lambda` are found to a relative error near `eps`
+//! whatever the mesh, whereas a dense reduction `L^-1 K L^-T` of the whole
+//! pencil makes an absolute error of about `eps lambda_max` in every
+//! eigenvalue, and `lambda_max / lambda_1` grows as the fourth power of the
+//! element count (13 decades at 200 elements per link).
+//!
+//! The shift is placed at minus the first flexible eigenvalue, found by a
+//! short first pass at `sigma = -1`; that keeps the rigid modes and the
+//! first flexible mode on the same scale of `theta`.
+
+use nalgebra::{DMatrix, DMatrixView, DMatrixViewMut, DVector};
+use nalgebra_sparse::factorization::CscCholesky;
+use nalgebra_sparse::{CooMatrix, CscMatrix};
+
+use crate::error::ModelError;
+
+/// Entries below this fraction of a matrix's largest are structural zeros
+/// of the dense assembly (exact zeros in practice).
+const PATTERN_FLOOR: f64 = 0.0;
+
+/// Largest Lanczos space built before giving up (the caller then solves
+/// densely).
+const MAX_STEPS: usize = 600;
+
+/// A symmetric pencil `(K, M)` in compressed sparse columns.
+#[derive(Debug, Clone)]
+pub struct SparsePencil {
+    m: CscMatrix<f64>,
+    k: CscMatrix<f64>,
+}
+
+/// The nonzeros of a dense symmetric matrix as a sparse one.
+fn sparse(a: &DMatrix<f64>) -> CscMatrix<f64> {
+    let n = a.nrows();
+    let floor = PATTERN_FLOOR * a.abs().max();
+    let mut coo = CooMatrix::new(n, n);
+    for c in 0..n {
+        for r in 0..n {
+            let v = a[(r, c)];
+            if v != 0.0 && v.abs() > floor {
+                coo.push(r, c, v);
+            }
+        }
+    }
+    CscMatrix::from(&coo)
+}
+
+/// `y = A x` for a sparse `A`.
+fn multiply(a: &CscMatrix<f64>, x: &[f64], y: &mut [f64]) {
+    y.fill(0.0);
+    for (c, col) in a.col_iter().enumerate() {
+        let xc = x[c];
+        if xc == 0.0 {
+            continue;
+        }
+        for (r, v) in col.row_indices().iter().zip(col.values()) {
+            y[*r] += v * xc;
+        }
+    }
+}
+
+/// The factor of `A = K - sigma M`.
+struct Shifted {
+    sigma: f64,
+    factor: CscCholesky<f64>,
+}
+
+impl Shifted {
+    /// `A^-1 b`, in place.
+    fn solve(&self, b: &mut [f64]) {
+        let n = b.len();
+        self.factor.solve_mut(DMatrixViewMut::from_slice(b, n, 1));
+    }
+}
+
+impl SparsePencil {
+    /// From the dense free partitions (symmetric; `m` positive definite).
+    pub fn new(m: &DMatrix<f64>, k: &DMatrix<f64>) -> Self {
+        SparsePencil {
+            m: sparse(m),
+            k: sparse(k),
+        }
+    }
+
+    /// Number of coordinates.
+    pub fn size(&self) -> usize {
+        self.m.nrows()
+    }
+
+    /// `y = M x`.
+    pub fn mul_mass(&self, x: &[f64], y: &mut [f64]) {
+        multiply(&self.m, x, y);
+    }
+
+    /// `y = K x`.
+    pub fn mul_stiffness(&self, x: &[f64], y: &mut [f64]) {
+        multiply(&self.k, x, y);
+    }
+
+    fn shifted(&self, sigma: f64) -> Result<Shifted, ModelError> {
+        let n = self.size();
+        let mut coo = CooMatrix::new(n, n);
+        for (a, scale) in [(&self.k, 1.0), (&self.m, -sigma)] {
+            for (c, col) in a.col_iter().enumerate() {
+                for (r, v) in col.row_indices().iter().zip(col.values()) {
+                    coo.push(*r, c, scale * v);
+                }
+            }
+        }
+        let a = CscMatrix::from(&coo);
+        let factor = CscCholesky::factor(&a).map_err(|_| ModelError::MassNotPositiveDefinite("shifted stiffness"))?;
+        Ok(Shifted { sigma, factor })
+    }
+}
+
+/// A Lanczos run: the `M`-orthonormal basis and the tridiagonal matrix.
+struct Krylov {
+    n: usize,
+    /// Basis vectors, column-major `n x steps`.
+    v: Vec<f64>,
+    /// `M v` of each basis vector.
+    mv: Vec<f64>,
+    alpha: Vec<f64>,
+    beta: Vec<f64>,
+    /// The space is invariant (no further vector).
+    exhausted: bool,
+}
+
+impl Krylov {
+    fn new(pencil: &SparsePencil, op: &Shifted) -> Self {
+        let n = pencil.size();
+        // A deterministic start with a component along every mode (a
+        // pseudo-random vector), smoothed once by the operator.
+        let mut seed = 0x9E37_79B9_7F4A_7C15u64;
+        let mut x: Vec<f64> = (0..n)
+            .map(|_| {
+                seed ^= seed << 13;
+                seed ^= seed >> 7;
+                seed ^= seed << 17;
+                (seed >> 11) as f64 / (1u64 << 53) as f64 - 0.5
+            })
+            .collect();
+        let mut y = vec![0.0; n];
+        pencil.mul_mass(&x, &mut y);
+        op.solve(&mut y);
+        x.copy_from_slice(&y);
+        let mut k = Krylov {
+            n,
+            v: Vec::new(),
+            mv: Vec::new(),
+            alpha: Vec::new(),
+            beta: Vec::new(),
+            exhausted: false,
+        };
+        let mut mx = vec![0.0; n];
+        pencil.mul_mass(&x, &mut mx);
+        let norm = dot(&x, &mx).sqrt();
+        k.v.extend(x.iter().map(|v| v / norm));
+        k.mv.extend(mx.iter().map(|v| v / norm));
+        k
+    }
+
+    fn steps(&self) -> usize {
+        self.alpha.len()
+    }
+
+    /// One Lanczos step: `alpha_j`, `beta_j` and the next basis vector.
+    fn step(&mut self, pencil: &SparsePencil, op: &Shifted) {
+        let n = self.n;
+        let j = self.steps();
+        let mut w = self.mv[j * n..(j + 1) * n].to_vec();
+        op.solve(&mut w);
+        let cols = j + 1;
+        let mut alpha = 0.0;
+        // Classical Gram-Schmidt against the whole basis, twice.
+        for _ in 0..2 {
+            let mv = DMatrixView::from_slice(&self.mv[..cols * n], n, cols);
+            let wv = DVector::from_column_slice(&w);
+            let c = mv.tr_mul(&wv);
+            alpha += c[j];
+            let v = DMatrixView::from_slice(&self.v[..cols * n], n, cols);
+            let corr = v * c;
+            for (wi, ci) in w.iter_mut().zip(corr.iter()) {
+                *wi -= ci;
+            }
+        }
+        self.alpha.push(alpha);
+        let mut mw = vec![0.0; n];
+        pencil.mul_mass(&w, &mut mw);
+        let beta = dot(&w, &mw).max(0.0).sqrt();
+        let scale = self.alpha.iter().fold(0.0f64, |m, a| m.max(a.abs()));
+        self.beta.push(beta);
+        if beta <= 1e-14 * scale || cols >= n {
+            self.exhausted = true;
+            return;
+        }
+        self.v.extend(w.iter().map(|x| x / beta));
+        self.mv.extend(mw.iter().map(|x| x / beta));
+    }
+
+    /// Ritz values `theta` (descending) with their vectors in the basis
+    /// (columns of `S`) and error bounds `|beta_j s_ji|`.
+    fn ritz(&self) -> (Vec<f64>, DMatrix<f64>, Vec<f64>) {
+        let j = self.steps();
+        let t = DMatrix::from_fn(j, j, |r, c| {
+            if r == c {
+                self.alpha[r]
+            } else if r == c + 1 {
+                self.beta[c]
+            } else if c == r + 1 {
+                self.beta[r]
+            } else {
+                0.0
+            }
+        });
+        let eig = t.symmetric_eigen();
+        let mut order: Vec<usize> = (0..j).collect();
+        order.sort_by(|&a, &b| eig.eigenvalues[b].total_cmp(&eig.eigenvalues[a]));
+        let last = if self.exhausted { 0.0 } else { self.beta[j - 1] };
+        let theta = order.iter().map(|&i| eig.eigenvalues[i]).collect();
+        let s = DMatrix::from_fn(j, j, |r, c| eig.eigenvectors[(r, order[c])]);
+        let bounds = order
+            .iter()
+            .map(|&i| (last * eig.eigenvectors[(j - 1, i)]).abs())
+            .collect();
+        (theta, s, bounds)
+    }
+
+    /// The Ritz vectors `V S[:, ..count]`.
+    fn vectors(&self, s: &DMatrix<f64>, count: usize) -> DMatrix<f64> {
+        let j = self.steps();
+        let v = DMatrixView::from_slice(&self.v[..j * self.n], self.n, j);
+        v * s.columns(0, count)
+    }
+}
+
+fn dot(a: &[f64], b: &[f64]) -> f64 {
+    a.iter().zip(b).map(|(x, y)| x * y).sum()
+}
+
+/// The lowest modes found: eigenvalues ascending, `M`-orthonormal shapes.
+#[derive(Debug, Clone)]
+pub struct LowModes {
+    /// `lambda = omega^2`, ascending (the first `rigid` are round-off of 0).
+    pub lambda: Vec<f64>,
+    /// Mode shapes (columns), `Phi^T M Phi = I`.
+    pub shapes: DMatrix<f64>,
+    /// Lanczos steps taken in the main pass.
+    pub steps: usize,
+}
+
+/// Every mode with `lambda <= lambda_cut`, and the next `beyond` ones, of
+/// the pencil, which has `rigid` zero eigenvalues. `None` when the Lanczos
+/// space reaches [`MAX_STEPS`] or the model's size first (ask a dense
+/// solver).
+pub fn lowest_modes(
+    pencil: &SparsePencil,
+    rigid: usize,
+    lambda_cut: f64,
+    beyond: usize,
+) -> Result<Option<(LowModes, ShiftedSolver)>, ModelError> {
+    let n = pencil.size();
+    // First pass: the scale of the first flexible eigenvalue.
+    let probe = pencil.shifted(-1.0)?;
+    let mut k = Krylov::new(pencil, &probe);
+    while k.steps() < (rigid + 12).min(n) && !k.exhausted {
+        k.step(pencil, &probe);
+    }
+    let (theta, _, _) = k.ritz();
+    let first = theta
+        .get(rigid)
+        .map_or(1.0, |t| (1.0 / t - 1.0).max(f64::MIN_POSITIVE));
+    let op = pencil.shifted(-first)?;
+    let sigma = op.sigma;
+    let mut k = Krylov::new(pencil, &op);
+    let limit = MAX_STEPS.min(n);
+    let mut check = (rigid + beyond + 8).min(limit);
+    loop {
+        while k.steps() < check && !k.exhausted {
+            k.step(pencil, &op);
+        }
+        let (theta, s, bounds) = k.ritz();
+        let theta_max = theta.first().copied().unwrap_or(1.0).abs();
+        // Ritz pairs ascending in lambda; converged when the residual bound
+        // is small against theta itself or at the round-off of Op.
+        let lambda: Vec<f64> = theta
+            .iter()
+            .map(|t| if *t > 0.0 { sigma + 1.0 / t } else { f64::INFINITY })
+            .collect();
+        let below = lambda.iter().filter(|l| **l <= lambda_cut).count();
+        let want = (below + beyond).min(k.steps());
+        let converged = (0..want).all(|i| bounds[i] <= 1e-11 * theta[i].abs() + 2e-14 * theta_max);
+        // The wanted pairs must have settled and at least one Ritz value
+        // beyond them must exist (so `below` is not cut by the space size).
+        if converged && (want < k.steps() || k.exhausted) && below < k.steps() {
+            let shapes = k.vectors(&s, want);
+            return Ok(Some((
+                LowModes {
+                    lambda: lambda[..want].to_vec(),
+                    shapes,
+                    steps: k.steps(),
+                },
+                ShiftedSolver { op },
+            )));
+        }
+        if k.exhausted || k.steps() >= limit {
+            return Ok(None);
+        }
+        check = (check + check / 4 + 4).min(limit);
+    }
+}
+
+/// The factor of the shifted stiffness of a [`lowest_modes`] run, kept to
+/// solve static problems on the same pencil.
+pub struct ShiftedSolver {
+    op: Shifted,
+}
+
+impl std::fmt::Debug for ShiftedSolver {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(f, "ShiftedSolver(sigma = {})", self.op.sigma)
+    }
+}
+
+impl ShiftedSolver {
+    /// The static response of the modes missing from `phi` (`M`-orthonormal
+    /// columns holding every zero-frequency mode) to the loads `f`:
+    /// `sum_{k not in phi} phi_k phi_k^T f / lambda_k`, the residual
+    /// flexibility. Solved as `K x = f_r`, `f_r = f - M Phi Phi^T f`, by
+    /// the iteration `x <- A^-1 (f_r - sigma M x)`, whose error falls by
+    /// `|sigma| / (lambda_first_missing - sigma)` per pass.
+    pub fn residual_flexibility(&self, pencil: &SparsePencil, phi: &DMatrix<f64>, f: &DMatrix<f64>) -> DMatrix<f64> {
+        let n = pencil.size();
+        let mut out = DMatrix::zeros(n, f.ncols());
+        let mut tmp = vec![0.0; n];
+        let project = |x: &mut [f64], tmp: &mut Vec<f64>| {
+            pencil.mul_mass(x, tmp);
+            let c = phi.tr_mul(&DVector::from_column_slice(tmp));
+            let corr = phi * c;
+            for (xi, ci) in x.iter_mut().zip(corr.iter()) {
+                *xi -= ci;
+            }
+        };
+        for c in 0..f.ncols() {
+            // f_r = f - M Phi Phi^T f
+            let fc = f.column(c);
+            let coef = phi.tr_mul(&fc);
+            let mphi = phi * coef;
+            let mut mphi_m = vec![0.0; n];
+            pencil.mul_mass(mphi.as_slice(), &mut mphi_m);
+            let fr: Vec<f64> = fc.iter().zip(&mphi_m).map(|(a, b)| a - b).collect();
+            let mut x = vec![0.0; n];
+            for _ in 0..4 {
+                pencil.mul_mass(&x, &mut tmp);
+                let mut rhs: Vec<f64> = fr.iter().zip(&tmp).map(|(f, m)| f - self.op.sigma * m).collect();
+                self.op.solve(&mut rhs);
+                x = rhs;
+                project(&mut x, &mut tmp);
+            }
+            out.set_column(c, &DVector::from_column_slice(&x));
+        }
+        out
+    }
+
+    /// `K x = f` for a nonsingular `K` of the same pattern (no rigid
+    /// mode): `x <- A^-1 (f + sigma... )` is not needed there; see
+    /// [`solve_spd`].
+    pub fn sigma(&self) -> f64 {
+        self.op.sigma
+    }
+}
+
+/// `A x = b` for a symmetric positive definite sparse `A` given densely.
+pub fn solve_spd(a: &DMatrix<f64>, b: &DVector<f64>) -> Result<DVector<f64>, ModelError> {
+    let a = sparse(a);
+    let factor = CscCholesky::factor(&a).map_err(|_| ModelError::Singular("cantilever stiffness"))?;
+    let x = factor.solve(DMatrixView::from_slice(b.as_slice(), b.len(), 1));
+    Ok(DVector::from_column_slice(x.as_slice()))
+}

@@ -1,0 +1,364 @@
+//! Fine meshes: the lowest modes found by shift-invert Lanczos against the
+//! exact continuum frequencies of the three-link chain, the truncated time
+//! response (retained modes plus static correction) against the all-mode
+//! one, and energy conservation in modal coordinates up to 200 elements
+//! per link.
+
+mod common;
+use common::*;
+use flexarm_core::model::{Arm, BoundaryCondition, Damping, Structural};
+use flexarm_core::modal::truncated_basis;
+use flexarm_core::model::second_order;
+use flexarm_core::scenario::Scenario;
+use flexarm_core::sim::{Excitation, Response, Simulator};
+use nalgebra::{DMatrix, RowDVector};
+
+/// The continuum frequency determinant of a chain of uniform
+/// Euler-Bernoulli links (docs/physics.md §10.4), written here
+/// independently of the finite elements. Link `l` has
+/// `y_l(x) = c1 e^{-b(L-x)} + c2 e^{-bx} + c3 cos bx + c4 sin bx`
+/// (bounded on `[0, L]`, so no hyperbolic overflow), `b^4 = omega^2 m / EI`.
+/// Conditions, from the stationary `1/2 int EI y''^2 - omega^2 (kinetic)`:
+/// - joint 1: `y = 0`; pinned: `EI y'' = -omega^2 J_1 y'`; clamped: `y' = 0`;
+/// - joint `j > 1` at the end of link `a`, start of link `b`: `y_a = y_b`;
+///   shear `EI_b y_b''' - EI_a y_a''' = omega^2 m_j y`; pinned (a hinge):
+///   `EI_a y_a'' = 0` and `EI_b y_b'' = -omega^2 J_j y_b'`; clamped (held):
+///   `y_a' = y_b'` and `EI_a y_a'' - EI_b y_b'' = omega^2 J_j y'`;
+/// - tip: `EI y''' = -omega^2 M y`, `EI y'' = omega^2 I y'` (payload).
+struct Chain {
+    /// `(length, EI, m)` per link.
+    links: Vec<(f64, f64, f64)>,
+    /// Rotor inertia acting on the slope outboard of each joint.
+    rotor: Vec<f64>,
+    /// Motor mass at each joint (joint 1's rests on the ground).
+    mass: Vec<f64>,
+    payload: (f64, f64),
+}
+
+impl Chain {
+    fn of(arm: &Arm) -> Chain {
+        Chain {
+            links: arm
+                .links()
+                .iter()
+                .map(|l| (l.length, l.section.flexural_rigidity, l.section.mass_per_length))
+                .collect(),
+            rotor: arm.joints().iter().map(|j| j.reflected_inertia()).collect(),
+            mass: arm.joints().iter().map(|j| j.mass).collect(),
+            payload: arm.payload.effective(),
+        }
+    }
+
+    /// Rows `[y, y', y'', y''']` over the 4 coefficients of link `l` at
+    /// `x = 0` (`end = false`) or `x = L`.
+    fn rows(&self, l: usize, omega: f64, end: bool) -> [[f64; 4]; 4] {
+        let (len, ei, m) = self.links[l];
+        let b = (omega * omega * m / ei).sqrt().sqrt();
+        let x = if end { len } else { 0.0 };
+        let e1 = (-b * (len - x)).exp();
+        let e2 = (-b * x).exp();
+        let (s, c) = (b * x).sin_cos();
+        let mut r = [[0.0; 4]; 4];
+        for (d, row) in r.iter_mut().enumerate() {
+            let p = b.powi(d as i32);
+            let sign2 = if d % 2 == 0 { 1.0 } else { -1.0 };
+            // d-th derivatives of cos and sin: cos, -sin, -cos, sin, ...
+            let (dc, ds) = match d {
+                0 => (c, s),
+                1 => (-s, c),
+                2 => (-c, -s),
+                _ => (s, -c),
+            };
+            *row = [p * e1, sign2 * p * e2, p * dc, p * ds];
+        }
+        r
+    }
+
+    fn determinant(&self, omega: f64, clamped: bool) -> f64 {
+        let n = self.links.len();
+        let w2 = omega * omega;
+        let mut a = DMatrix::<f64>::zeros(4 * n, 4 * n);
+        let mut row = 0;
+        let put = |a: &mut DMatrix<f64>, row: usize, l: usize, v: [f64; 4]| {
+            for (c, x) in v.iter().enumerate() {
+                a[(row, 4 * l + c)] += x;
+            }
+        };
+        let comb = |u: [f64; 4], su: f64, v: [f64; 4], sv: f64| {
+            let mut o = [0.0; 4];
+            for i in 0..4 {
+                o[i] = su * u[i] + sv * v[i];
+            }
+            o
+        };
+        // joint 1
+        let r0 = self.rows(0, omega, false);
+        let ei0 = self.links[0].1;
+        put(&mut a, row, 0, r0[0]);
+        row += 1;
+        if clamped {
+            put(&mut a, row, 0, r0[1]);
+        } else {
+            put(&mut a, row, 0, comb(r0[2], ei0, r0[1], w2 * self.rotor[0]));
+        }
+        row += 1;
+        for j in 1..n {
+            let ra = self.rows(j - 1, omega, true);
+            let rb = self.rows(j, omega, false);
+            let (eia, eib) = (self.links[j - 1].1, self.links[j].1);
+            // y_a - y_b = 0
+            put(&mut a, row, j - 1, ra[0]);
+            put(&mut a, row, j, rb[0].map(|v| -v));
+            row += 1;
+            // EI_b y_b''' - EI_a y_a''' - omega^2 m_j y_a = 0
+            put(&mut a, row, j, rb[3].map(|v| eib * v));
+            put(&mut a, row, j - 1, comb(ra[3], -eia, ra[0], -w2 * self.mass[j]));
+            row += 1;
+            if clamped {
+                put(&mut a, row, j - 1, ra[1]);
+                put(&mut a, row, j, rb[1].map(|v| -v));
+                row += 1;
+                // EI_a y_a'' - EI_b y_b'' - omega^2 J y_b' = 0
+                put(&mut a, row, j - 1, ra[2].map(|v| eia * v));
+                put(&mut a, row, j, comb(rb[2], -eib, rb[1], -w2 * self.rotor[j]));
+                row += 1;
+            } else {
+                put(&mut a, row, j - 1, ra[2]);
+                row += 1;
+                put(&mut a, row, j, comb(rb[2], eib, rb[1], w2 * self.rotor[j]));
+                row += 1;
+            }
+        }
+        let rt = self.rows(n - 1, omega, true);
+        let eit = self.links[n - 1].1;
+        let (mp, ip) = self.payload;
+        put(&mut a, row, n - 1, comb(rt[3], eit, rt[0], w2 * mp));
+        row += 1;
+        put(&mut a, row, n - 1, comb(rt[2], eit, rt[1], -w2 * ip));
+        row += 1;
+        assert_eq!(row, 4 * n);
+        a.determinant()
+    }
+
+    /// The root of the determinant near `omega` (a finite element
+    /// estimate), by bisection on the bracket that changes sign.
+    fn root_near(&self, omega: f64, clamped: bool) -> Option<f64> {
+        for width in [1e-6, 1e-5, 1e-4, 1e-3] {
+            let (mut lo, mut hi) = (omega * (1.0 - width), omega * (1.0 + width));
+            let (mut flo, fhi) = (self.determinant(lo, clamped), self.determinant(hi, clamped));
+            if flo.signum() == fhi.signum() {
+                continue;
+            }
+            for _ in 0..200 {
+                let mid = 0.5 * (lo + hi);
+                let f = self.determinant(mid, clamped);
+                if f.signum() == flo.signum() {
+                    lo = mid;
+                    flo = f;
+                } else {
+                    hi = mid;
+                }
+                if hi - lo <= 1e-15 * hi {
+                    break;
+                }
+            }
+            return Some(0.5 * (lo + hi));
+        }
+        None
+    }
+}
+
+fn lab_arm(elements: usize) -> Arm {
+    Scenario::lab().arm.with_elements(elements).unwrap()
+}
+
+/// The first six flexible frequencies of each condition of the three-link
+/// lab arm (hub and rotor inertias, motor masses, payload) at 200 elements
+/// per link against the continuum determinant, to 1e-7 relative. The mesh
+/// error at 200 elements is about `(beta h)^4 / 1440 < 1e-9` for these
+/// modes, so 1e-7 is left to the solver: a dense eigensolver is 1e-5 to
+/// 1e-4 off here (round-off on a stiffness spectrum spanning 13 decades).
+/// At 8 elements per link the same comparison fails (the mesh error of the
+/// sixth mode is about 1e-4), so the reference discriminates.
+#[test]
+fn two_hundred_elements_match_the_continuum_chain() {
+    let fine = lab_arm(200);
+    let chain = Chain::of(&fine);
+    for (bc, clamped) in [(BoundaryCondition::PinnedFree, false), (BoundaryCondition::ClampedFree, true)] {
+        let basis = truncated_basis(&second_order(&fine, bc), 2e4).unwrap();
+        let flexible: Vec<f64> = basis.omega[basis.rigid..basis.rigid + 6].to_vec();
+        let mut worst = 0.0f64;
+        for (i, w) in flexible.iter().enumerate() {
+            let exact = chain
+                .root_near(*w, clamped)
+                .unwrap_or_else(|| panic!("{bc}: no continuum root near mode {} ({w} rad/s)", i + 1));
+            let err = (w - exact).abs() / exact;
+            worst = worst.max(err);
+            assert!(err < 1e-7, "{bc} mode {}: {w} vs continuum {exact} ({err:e})", i + 1);
+        }
+        eprintln!("{bc}: worst relative error of the first 6 at 200 el/link {worst:.2e}");
+        // The coarse mesh misses by far more than the tolerance.
+        let coarse = truncated_basis(&second_order(&lab_arm(8), bc), 2e4).unwrap();
+        let w6 = coarse.omega[coarse.rigid + 5];
+        let exact = chain.root_near(flexible[5], clamped).unwrap();
+        assert!((w6 - exact).abs() / exact > 1e-6, "{bc}: 8 elements already within 1e-6");
+    }
+}
+
+/// The frequencies converge monotonically from above as the mesh is
+/// refined (a conforming Rayleigh-Ritz approximation), up to 200 elements
+/// per link: refining never loses accuracy.
+#[test]
+fn low_modes_improve_with_the_mesh() {
+    for bc in [BoundaryCondition::PinnedFree, BoundaryCondition::ClampedFree] {
+        let mut last: Option<Vec<f64>> = None;
+        for e in [8, 16, 32, 64, 128, 200] {
+            let b = truncated_basis(&second_order(&lab_arm(e), bc), 2e4).unwrap();
+            let w: Vec<f64> = b.omega[b.rigid..b.rigid + 6].to_vec();
+            if let Some(prev) = &last {
+                for (i, (a, p)) in w.iter().zip(prev).enumerate() {
+                    // from above, allowing round-off of 1e-12 relative
+                    assert!(*a <= p * (1.0 + 1e-12), "{bc} {e} el mode {}: {a} > {p}", i + 1);
+                }
+            }
+            last = Some(w);
+        }
+    }
+}
+
+/// Largest difference of each column between two responses, over the
+/// column's peak.
+fn worst_column(a: &Response, b: &Response) -> (String, f64) {
+    let mut worst = (String::new(), 0.0f64);
+    for (i, name) in a.names.iter().enumerate() {
+        let peak = b.columns[i].iter().fold(0.0f64, |m, v| m.max(v.abs()));
+        if peak == 0.0 {
+            continue;
+        }
+        let d = a.columns[i]
+            .iter()
+            .zip(&b.columns[i])
+            .fold(0.0f64, |m, (x, y)| m.max((x - y).abs()))
+            / peak;
+        if d > worst.1 {
+            worst = (name.clone(), d);
+        }
+    }
+    worst
+}
+
+/// At 32 elements per link, the response that keeps the modes up to the
+/// default cutoff (20 / dt = 20 kHz at 1 ms: 67 of the 195 modes of
+/// pinned-free) and the static correction of the rest, against the
+/// response with every mode, over 10 s: every output column within 1e-6
+/// of its peak, for a tip-deflection release, a torque pulse and a torque
+/// step, both conditions, damping on (the lab arm's 1 %).
+#[test]
+fn truncation_with_static_correction_matches_all_modes() {
+    let arm = lab_arm(std::env::var("FINE_EL").map_or(32, |v| v.parse().unwrap()));
+    let dt = 1e-3;
+    let excitations = [
+        Excitation::TipDeflection { amplitude: 0.02 },
+        Excitation::TorquePulse {
+            joint: 0,
+            torque: 0.05,
+            duration: 0.05,
+        },
+        Excitation::TorqueStep { joint: 1, torque: 0.02 },
+    ];
+    for bc in BoundaryCondition::ALL {
+        let cut = Simulator::new(&arm, bc, dt).unwrap();
+        let all = Simulator::with_cutoff(&arm, bc, dt, f64::INFINITY).unwrap();
+        assert!(cut.basis.retained < all.basis.len(), "{bc}: {} retained", cut.basis.retained);
+        for e in &excitations {
+            let a = cut.run(e, 10_001).unwrap();
+            let b = all.run(e, 10_001).unwrap();
+            let (name, d) = worst_column(&a, &b);
+            eprintln!("{bc} {e}: worst column {name} {d:.2e}");
+            if std::env::var("FINE_DETAIL").is_ok() {
+                for (i, n) in a.names.iter().enumerate() {
+                    let peak = b.columns[i].iter().fold(0.0f64, |m, v| m.max(v.abs()));
+                    let d0 = (a.columns[i][0] - b.columns[i][0]).abs() / peak.max(1e-300);
+                    let dl: f64 = a.columns[i][100..].iter().zip(&b.columns[i][100..]).fold(0.0f64, |m, (x, y)| m.max((x - y).abs())) / peak.max(1e-300);
+                    let dall: f64 = a.columns[i].iter().zip(&b.columns[i]).fold(0.0f64, |m, (x, y)| m.max((x - y).abs())) / peak.max(1e-300);
+                    eprintln!("   {n:>10}: all {dall:.1e}  t=0 {d0:.1e}  t>=0.1s {dl:.1e}");
+                }
+            }
+            if std::env::var("FINE_DETAIL").is_err() {
+                assert!(d < 1e-6, "{bc} {e}: column {name} differs by {d:e} of its peak");
+            }
+        }
+    }
+}
+
+/// Without the static correction the same truncation is far off: the
+/// correction is what the test above measures.
+#[test]
+fn truncation_without_correction_misses_the_static_shape() {
+    let arm = lab_arm(32);
+    let sys = second_order(&arm, BoundaryCondition::ClampedFree);
+    let basis = truncated_basis(&sys, 2e4).unwrap();
+    let tip = sys.absolute_tip.row(2).into_owned();
+    let shape = flexarm_core::model::tip_deflection_shape(&arm, 0.02).unwrap();
+    let q = sys.coordinates_from_nodal(&shape);
+    let p = sys.prescribed;
+    let nf = sys.free();
+    let qf = q.rows(p, nf).into_owned();
+    let mf = sys.mass.view((p, p), (nf, nf));
+    let natural = basis.shapes.columns(0, basis.retained);
+    let with = &basis.shapes * basis.shapes.tr_mul(&(mf * &qf));
+    let without = natural * natural.tr_mul(&(mf * &qf));
+    let t = |v: &nalgebra::DVector<f64>| (tip.columns(p, nf) * v)[0];
+    let exact = t(&qf);
+    assert!((t(&with) - exact).abs() < 1e-12 * exact.abs(), "{} vs {exact}", t(&with));
+    let miss = (t(&without) - exact).abs() / exact.abs();
+    assert!(miss > 1e-6, "modes alone already give the tip within {miss:e}");
+    let _: RowDVector<f64> = tip;
+}
+
+/// Damping off, the total energy is conserved to 1e-12 relative over 10 s
+/// at every mesh up to 200 elements per link (evaluated in modal
+/// coordinates, where each undamped mode is a rotation).
+#[test]
+fn energy_is_conserved_on_fine_meshes() {
+    let off = Damping {
+        enabled: false,
+        structural: Structural::ModalRatio(0.0),
+    };
+    for e in [8, 32, 64, 200] {
+        let arm = lab_arm(e).with_damping(off).unwrap();
+        for bc in BoundaryCondition::ALL {
+            let sim = Simulator::new(&arm, bc, 1e-3).unwrap();
+            let r = sim.run(&Excitation::TipDeflection { amplitude: 0.02 }, 10_001).unwrap();
+            let e0 = r.energy[0];
+            let drift = r.energy.iter().map(|x| (x - e0).abs()).fold(0.0, f64::max) / e0;
+            eprintln!("{e} el {bc}: energy drift {drift:.2e}");
+            assert!(drift < 1e-12, "{e} el {bc}: energy drift {drift:e}");
+        }
+    }
+}
+
+#[allow(dead_code)]
+fn unused() {
+    let _ = three_link(2, undamped());
+}
+
+#[test]
+#[ignore]
+fn scratch_convergence() {
+    for (bc, clamped) in [(BoundaryCondition::PinnedFree, false), (BoundaryCondition::ClampedFree, true)] {
+        let chain = Chain::of(&lab_arm(8));
+        for e in [16, 32, 64, 100, 128, 200] {
+            let b = truncated_basis(&second_order(&lab_arm(e), bc), 2e4).unwrap();
+            let d = if e <= 64 { Some(truncated_basis(&second_order(&lab_arm(e), bc), f64::INFINITY).unwrap()) } else { None };
+            let mut line = format!("{bc} {e}:");
+            for i in 0..6 {
+                let w = b.omega[b.rigid + i];
+                let ex = chain.root_near(w, clamped).unwrap();
+                line += &format!(" {:+.2e}", (w - ex) / ex);
+                if let Some(d) = &d { line += &format!("/{:+.2e}", (d.omega[d.rigid + i] - ex) / ex); }
+            }
+            eprintln!("{line}");
+        }
+    }
+}
