@@ -6,6 +6,11 @@
 //! - `run_10s_both`: both models built, discretised and run for 10 s at
 //!   1 ms (10 001 samples of every output and the energy), in parallel, no
 //!   file writing. Target < 20 ms.
+//! - `fine_mesh/modes/E` and `fine_mesh/run/E`: the same two at `E`
+//!   elements per link (8 to 200): modes by the truncated basis (Lanczos
+//!   above 150 free coordinates, damped eigenvalues on the retained modes),
+//!   and a 10 s run of both conditions. Targets at 200: modes < 50 ms,
+//!   run < 100 ms; cost no faster than linear in `E`.
 //! - `locus_200`: the root locus of the servo condition over the default
 //!   200 gains (every pole of every gain, both limits), kd as a damping
 //!   ratio of 0.7. Target < 100 ms.
@@ -65,9 +70,31 @@ fn locus(c: &mut Criterion) {
     });
 }
 
+fn fine_mesh(c: &mut Criterion) {
+    let mut g = c.benchmark_group("fine_mesh");
+    g.sample_size(10);
+    for e in [8usize, 32, 64, 128, 200] {
+        let set: Vec<String> = (1..=3).map(|l| format!("link.{l}.elements={e}")).collect();
+        let s = flexarm::config::load(None, &set).unwrap();
+        let cutoff = s.solver.cutoff_hz(s.sample_interval);
+        g.bench_function(format!("modes/{e}"), |b| {
+            b.iter(|| {
+                for bc in BoundaryCondition::BOTH {
+                    let basis = flexarm::modal::truncated_basis(&second_order(&s.arm, bc), cutoff).unwrap();
+                    black_box(basis.modes());
+                }
+            });
+        });
+        g.bench_function(format!("run/{e}"), |b| {
+            b.iter(|| black_box(flexarm::study::solve(&s, &BoundaryCondition::BOTH).unwrap()));
+        });
+    }
+    g.finish();
+}
+
 criterion_group! {
     name = benches;
     config = Criterion::default().sample_size(30).measurement_time(std::time::Duration::from_secs(4));
-    targets = modes, run, sweep_case, locus
+    targets = modes, run, sweep_case, locus, fine_mesh
 }
 criterion_main!(benches);

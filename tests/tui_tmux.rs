@@ -276,7 +276,11 @@ fn rebuilds_do_not_freeze_the_dashboard() {
         return;
     };
     let bin = env!("CARGO_BIN_EXE_flexarm");
-    let fine = "--set link.1.elements=64 --set link.2.elements=64 --set link.3.elements=64";
+    // Every mode kept (the dense solver): a build of about 2 s, the slow
+    // work this test needs (with the default truncation a 64-element build
+    // takes 0.1 s and shows no "building" frame at all).
+    let fine = "--set link.1.elements=64 --set link.2.elements=64 --set link.3.elements=64 \
+                --set solver.max_frequency_hz=inf";
     t.keys(&[&format!("{bin} {fine}; echo EXIT=$?"), "Enter"]);
     let started = Instant::now();
     t.wait_for("the first frame", |s| s.contains("building"));

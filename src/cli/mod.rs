@@ -596,7 +596,15 @@ and no --plots or other --format"
                 ));
             }
             let s = crate::config::load(file.as_deref().or(scenario.config.as_deref()), &scenario.set)?;
-            let model = crate::engine::build(&s, BoundaryCondition::PinnedFree)?.describe();
+            let mut model = crate::engine::build(&s, BoundaryCondition::PinnedFree)?.describe();
+            // What differs between the conditions (the retained modes).
+            if let Ok(clamped) = crate::engine::build(&s, BoundaryCondition::ClampedFree) {
+                for line in clamped.describe() {
+                    if !model.contains(&line) {
+                        model.push(line);
+                    }
+                }
+            }
             stdout_write(|w| describe(&s, &model, w))
         }
     }
@@ -914,11 +922,25 @@ fn print_modes(s: &Scenario, m: &ModeTable) -> Result<(), AppError> {
             writeln!(w)?;
         }
         let counts: Vec<String> = m.0.iter().map(|(_, l)| l.modes.len().to_string()).collect();
-        writeln!(
-            w,
-            "(first {rows} of {} modes; --json for all)",
-            counts.join(" / ")
-        )
+        let retained: Vec<usize> =
+            m.0.iter()
+                .map(|(_, l)| l.modes.iter().filter(|m| m.retained).count())
+                .collect();
+        if m.0.iter().zip(&retained).all(|((_, l), r)| *r == l.modes.len()) {
+            writeln!(
+                w,
+                "(first {rows} of {} modes; --json for all)",
+                counts.join(" / ")
+            )
+        } else {
+            let kept: Vec<String> = retained.iter().map(ToString::to_string).collect();
+            writeln!(
+                w,
+                "(first {rows} of {} modes found, {} retained in the time response; --json for all)",
+                counts.join(" / "),
+                kept.join(" / ")
+            )
+        }
     })
 }
 

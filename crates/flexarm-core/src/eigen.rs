@@ -81,14 +81,25 @@ fn multiply(a: &CscMatrix<f64>, x: &[f64], y: &mut [f64]) {
     }
 }
 
+/// `A^-1 = (K - sigma M)^-1` of a pencil, applied in place.
+pub trait Inverse: Send + Sync {
+    /// The shift `sigma` (< 0 when `K` may be singular; 0 for an exact
+    /// flexibility).
+    fn sigma(&self) -> f64;
+    /// `b <- A^-1 b`.
+    fn solve(&self, b: &mut [f64]);
+}
+
 /// The factor of `A = K - sigma M`.
 struct Shifted {
     sigma: f64,
     factor: CscCholesky<f64>,
 }
 
-impl Shifted {
-    /// `A^-1 b`, in place.
+impl Inverse for Shifted {
+    fn sigma(&self) -> f64 {
+        self.sigma
+    }
     fn solve(&self, b: &mut [f64]) {
         let n = b.len();
         self.factor.solve_mut(DMatrixViewMut::from_slice(b, n, 1));
@@ -130,7 +141,8 @@ impl SparsePencil {
             }
         }
         let a = CscMatrix::from(&coo);
-        let factor = CscCholesky::factor(&a).map_err(|_| ModelError::MassNotPositiveDefinite("shifted stiffness"))?;
+        let factor =
+            CscCholesky::factor(&a).map_err(|_| ModelError::MassNotPositiveDefinite("shifted stiffness"))?;
         Ok(Shifted { sigma, factor })
     }
 }
@@ -149,7 +161,7 @@ struct Krylov {
 }
 
 impl Krylov {
-    fn new(pencil: &SparsePencil, op: &Shifted) -> Self {
+    fn new(pencil: &SparsePencil, op: &dyn Inverse) -> Self {
         let n = pencil.size();
         // A deterministic start with a component along every mode (a
         // pseudo-random vector), smoothed once by the operator.
@@ -187,7 +199,7 @@ impl Krylov {
     }
 
     /// One Lanczos step: `alpha_j`, `beta_j` and the next basis vector.
-    fn step(&mut self, pencil: &SparsePencil, op: &Shifted) {
+    fn step(&mut self, pencil: &SparsePencil, op: &dyn Inverse) {
         let n = self.n;
         let j = self.steps();
         let mut w = self.mv[j * n..(j + 1) * n].to_vec();
@@ -271,35 +283,48 @@ pub struct LowModes {
     pub steps: usize,
 }
 
+/// What [`lowest_modes`] found, and the inverse it used (for static
+/// solves on the same pencil).
+pub type Found = (LowModes, Box<dyn Inverse>);
+
 /// Every mode with `lambda <= lambda_cut`, and the next `beyond` ones, of
-/// the pencil, which has `rigid` zero eigenvalues. `None` when the Lanczos
-/// space reaches [`MAX_STEPS`] or the model's size first (ask a dense
-/// solver).
+/// the pencil, which has `rigid` zero eigenvalues. With `exact`, an exact
+/// inverse of `K` (`sigma = 0`; the clamped-free stiffness by beam
+/// statics), `Op = K^-1 M`; else `K - sigma M` is factored, `sigma` at
+/// minus the first flexible eigenvalue. `None` when the Lanczos space
+/// reaches `MAX_STEPS` (600) or the model's size first (ask a dense solver).
 pub fn lowest_modes(
     pencil: &SparsePencil,
     rigid: usize,
     lambda_cut: f64,
     beyond: usize,
-) -> Result<Option<(LowModes, ShiftedSolver)>, ModelError> {
+    exact: Option<Box<dyn Inverse>>,
+) -> Result<Option<Found>, ModelError> {
     let n = pencil.size();
-    // First pass: the scale of the first flexible eigenvalue.
-    let probe = pencil.shifted(-1.0)?;
-    let mut k = Krylov::new(pencil, &probe);
-    while k.steps() < (rigid + 12).min(n) && !k.exhausted {
-        k.step(pencil, &probe);
-    }
-    let (theta, _, _) = k.ritz();
-    let first = theta
-        .get(rigid)
-        .map_or(1.0, |t| (1.0 / t - 1.0).max(f64::MIN_POSITIVE));
-    let op = pencil.shifted(-first)?;
-    let sigma = op.sigma;
-    let mut k = Krylov::new(pencil, &op);
+    let op: Box<dyn Inverse> = if let Some(op) = exact {
+        op
+    } else {
+        {
+            // First pass: the scale of the first flexible eigenvalue.
+            let probe = pencil.shifted(-1.0)?;
+            let mut k = Krylov::new(pencil, &probe);
+            while k.steps() < (rigid + 12).min(n) && !k.exhausted {
+                k.step(pencil, &probe);
+            }
+            let (theta, _, _) = k.ritz();
+            let first = theta
+                .get(rigid)
+                .map_or(1.0, |t| (1.0 / t - 1.0).max(f64::MIN_POSITIVE));
+            Box::new(pencil.shifted(-first)?)
+        }
+    };
+    let sigma = op.sigma();
+    let mut k = Krylov::new(pencil, op.as_ref());
     let limit = MAX_STEPS.min(n);
     let mut check = (rigid + beyond + 8).min(limit);
     loop {
         while k.steps() < check && !k.exhausted {
-            k.step(pencil, &op);
+            k.step(pencil, op.as_ref());
         }
         let (theta, s, bounds) = k.ritz();
         let theta_max = theta.first().copied().unwrap_or(1.0).abs();
@@ -322,7 +347,7 @@ pub fn lowest_modes(
                     shapes,
                     steps: k.steps(),
                 },
-                ShiftedSolver { op },
+                op,
             )));
         }
         if k.exhausted || k.steps() >= limit {
@@ -332,64 +357,51 @@ pub fn lowest_modes(
     }
 }
 
-/// The factor of the shifted stiffness of a [`lowest_modes`] run, kept to
-/// solve static problems on the same pencil.
-pub struct ShiftedSolver {
-    op: Shifted,
-}
-
-impl std::fmt::Debug for ShiftedSolver {
-    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        write!(f, "ShiftedSolver(sigma = {})", self.op.sigma)
-    }
-}
-
-impl ShiftedSolver {
-    /// The static response of the modes missing from `phi` (`M`-orthonormal
-    /// columns holding every zero-frequency mode) to the loads `f`:
-    /// `sum_{k not in phi} phi_k phi_k^T f / lambda_k`, the residual
-    /// flexibility. Solved as `K x = f_r`, `f_r = f - M Phi Phi^T f`, by
-    /// the iteration `x <- A^-1 (f_r - sigma M x)`, whose error falls by
-    /// `|sigma| / (lambda_first_missing - sigma)` per pass.
-    pub fn residual_flexibility(&self, pencil: &SparsePencil, phi: &DMatrix<f64>, f: &DMatrix<f64>) -> DMatrix<f64> {
-        let n = pencil.size();
-        let mut out = DMatrix::zeros(n, f.ncols());
-        let mut tmp = vec![0.0; n];
-        let project = |x: &mut [f64], tmp: &mut Vec<f64>| {
-            pencil.mul_mass(x, tmp);
-            let c = phi.tr_mul(&DVector::from_column_slice(tmp));
-            let corr = phi * c;
-            for (xi, ci) in x.iter_mut().zip(corr.iter()) {
-                *xi -= ci;
-            }
-        };
-        for c in 0..f.ncols() {
-            // f_r = f - M Phi Phi^T f
-            let fc = f.column(c);
-            let coef = phi.tr_mul(&fc);
-            let mphi = phi * coef;
-            let mut mphi_m = vec![0.0; n];
-            pencil.mul_mass(mphi.as_slice(), &mut mphi_m);
-            let fr: Vec<f64> = fc.iter().zip(&mphi_m).map(|(a, b)| a - b).collect();
-            let mut x = vec![0.0; n];
-            for _ in 0..4 {
-                pencil.mul_mass(&x, &mut tmp);
-                let mut rhs: Vec<f64> = fr.iter().zip(&tmp).map(|(f, m)| f - self.op.sigma * m).collect();
-                self.op.solve(&mut rhs);
-                x = rhs;
-                project(&mut x, &mut tmp);
-            }
-            out.set_column(c, &DVector::from_column_slice(&x));
+/// The static response of the modes missing from `phi` (`M`-orthonormal
+/// columns holding every zero-frequency mode) to the loads `f`:
+/// `sum_{k not in phi} phi_k phi_k^T f / lambda_k`, the residual
+/// flexibility. Solved as `K x = f_r`, `f_r = f - M Phi Phi^T f`, by the
+/// iteration `x <- A^-1 (f_r + sigma M x)`... written for `K = A + sigma
+/// M`: `x <- A^-1 (f_r - sigma M x)`, whose error falls by `|sigma| /
+/// (lambda_first_missing - sigma)` per pass (one pass is exact when
+/// `sigma = 0`).
+pub fn residual_flexibility(
+    op: &dyn Inverse,
+    pencil: &SparsePencil,
+    phi: &DMatrix<f64>,
+    f: &DMatrix<f64>,
+) -> DMatrix<f64> {
+    let n = pencil.size();
+    let sigma = op.sigma();
+    let passes = if sigma == 0.0 { 1 } else { 4 };
+    let mut out = DMatrix::zeros(n, f.ncols());
+    let mut tmp = vec![0.0; n];
+    let project = |x: &mut [f64], tmp: &mut Vec<f64>| {
+        pencil.mul_mass(x, tmp);
+        let c = phi.tr_mul(&DVector::from_column_slice(tmp));
+        let corr = phi * c;
+        for (xi, ci) in x.iter_mut().zip(corr.iter()) {
+            *xi -= ci;
         }
-        out
+    };
+    for c in 0..f.ncols() {
+        let fc = f.column(c);
+        let coef = phi.tr_mul(&fc);
+        let mphi = phi * coef;
+        let mut mphi_m = vec![0.0; n];
+        pencil.mul_mass(mphi.as_slice(), &mut mphi_m);
+        let fr: Vec<f64> = fc.iter().zip(&mphi_m).map(|(a, b)| a - b).collect();
+        let mut x = vec![0.0; n];
+        for _ in 0..passes {
+            pencil.mul_mass(&x, &mut tmp);
+            let mut rhs: Vec<f64> = fr.iter().zip(&tmp).map(|(f, m)| f - sigma * m).collect();
+            op.solve(&mut rhs);
+            x = rhs;
+            project(&mut x, &mut tmp);
+        }
+        out.set_column(c, &DVector::from_column_slice(&x));
     }
-
-    /// `K x = f` for a nonsingular `K` of the same pattern (no rigid
-    /// mode): `x <- A^-1 (f + sigma... )` is not needed there; see
-    /// [`solve_spd`].
-    pub fn sigma(&self) -> f64 {
-        self.op.sigma
-    }
+    out
 }
 
 /// `A x = b` for a symmetric positive definite sparse `A` given densely.

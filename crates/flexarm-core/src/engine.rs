@@ -265,7 +265,31 @@ impl Engine for Fem {
         "finite element model"
     }
     fn describe(&self) -> Vec<String> {
-        vec!["model: linear (small motion about the straight pose)".into()]
+        let b = &self.sim.basis;
+        let cutoff = self.sim.max_frequency_hz();
+        let limit = if cutoff.is_finite() {
+            format!("{cutoff}")
+        } else {
+            "inf".into()
+        };
+        let rest = if b.len() > b.retained {
+            format!(
+                ", the {} above by {} static-correction modes",
+                self.sim.system.free() - b.retained,
+                b.len() - b.retained
+            )
+        } else {
+            ", all of them".into()
+        };
+        let response = format!(
+            "time response ({}): {} natural modes retained (up to {limit} Hz){rest}",
+            self.bc(),
+            b.retained
+        );
+        vec![
+            "model: linear (small motion about the straight pose)".into(),
+            response,
+        ]
     }
     fn next_sample(&self) -> u64 {
         self.stepper.next_sample()

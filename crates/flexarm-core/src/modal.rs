@@ -30,7 +30,7 @@ use nalgebra::{Complex, DMatrix, DVector, Matrix3, Vector3};
 
 type C64 = Complex<f64>;
 
-use crate::eigen::{lowest_modes, SparsePencil};
+use crate::eigen::{lowest_modes, residual_flexibility, SparsePencil};
 use crate::error::ModelError;
 use crate::model::{SecondOrder, Servo, Structural};
 
@@ -187,7 +187,7 @@ fn correction_loads(sys: &SecondOrder) -> DMatrix<f64> {
 
 /// Modes of the free partition of `sys` for a time response that keeps
 /// the natural modes up to `max_frequency_hz` and replaces the others by
-/// their static response to [`correction_loads`] (docs/physics.md §10):
+/// their static response to the correction loads (`correction_loads`) (docs/physics.md §10):
 /// the residual flexibility vectors `X = sum_{k dropped} phi_k phi_k^T F /
 /// omega_k^2`, `M`-orthonormalised, become a few more modes (the
 /// static-correction modes, their stiffness `X^T K X` diagonalised), so
@@ -204,15 +204,18 @@ pub fn truncated_basis(sys: &SecondOrder, max_frequency_hz: f64) -> Result<Modal
     let loads = correction_loads(sys);
     let lanczos = if nf > DENSE_LIMIT && max_frequency_hz.is_finite() {
         let pencil = SparsePencil::new(&m, &k);
-        lowest_modes(&pencil, rigid, cut, REPORTED_BEYOND)?.map(|found| (pencil, found))
+        let exact = sys
+            .flexibility()
+            .map(|f| Box::new(f) as Box<dyn crate::eigen::Inverse>);
+        lowest_modes(&pencil, rigid, cut, REPORTED_BEYOND, exact)?.map(|found| (pencil, found))
     } else {
         None
     };
-    let (lambda, retained_shapes, discarded, residual) = match lanczos {
-        Some((pencil, (found, solver))) => {
+    let (lambda, retained_shapes, discarded, residual) = if let Some((pencil, (found, solver))) = lanczos {
+        {
             let kept = found.lambda.iter().filter(|l| **l <= cut).count().max(rigid);
             let phi = found.shapes.columns(0, kept).into_owned();
-            let residual = solver.residual_flexibility(&pencil, &phi, &loads);
+            let residual = residual_flexibility(solver.as_ref(), &pencil, &phi, &loads);
             (
                 found.lambda[..kept].to_vec(),
                 phi,
@@ -220,7 +223,8 @@ pub fn truncated_basis(sys: &SecondOrder, max_frequency_hz: f64) -> Result<Modal
                 residual,
             )
         }
-        None => {
+    } else {
+        {
             let (lambda, shapes) = generalized_symmetric(&m, &k)?;
             let kept = lambda.iter().filter(|l| **l <= cut).count().max(rigid);
             let dropped = shapes.columns(kept, nf - kept);
@@ -243,7 +247,9 @@ pub fn truncated_basis(sys: &SecondOrder, max_frequency_hz: f64) -> Result<Modal
     all_lambda.extend(&extra_lambda);
     let mut shapes = DMatrix::zeros(nf, kept + extra_lambda.len());
     shapes.columns_mut(0, kept).copy_from(&retained_shapes);
-    shapes.columns_mut(kept, extra_lambda.len()).copy_from(&extra_shapes);
+    shapes
+        .columns_mut(kept, extra_lambda.len())
+        .copy_from(&extra_shapes);
     let factor = hub_factor(sys, &shapes);
     let mut basis = assemble(&all_lambda, rigid, sys.structural, &factor, shapes);
     basis.retained = kept;

@@ -234,7 +234,12 @@ impl Simulator {
     /// As [`new`](Self::new), keeping the natural modes up to
     /// `max_frequency_hz` (infinity: all of them) and the static
     /// correction of the others ([`truncated_basis`]).
-    pub fn with_cutoff(arm: &Arm, bc: BoundaryCondition, dt: f64, max_frequency_hz: f64) -> Result<Self, ModelError> {
+    pub fn with_cutoff(
+        arm: &Arm,
+        bc: BoundaryCondition,
+        dt: f64,
+        max_frequency_hz: f64,
+    ) -> Result<Self, ModelError> {
         check_sample_interval(dt)?;
         let system = model::second_order(arm, bc);
         let basis = truncated_basis(&system, max_frequency_hz)?;
@@ -841,11 +846,24 @@ fn modal_realisation(sys: &SecondOrder, basis: &ModalBasis) -> (StateSpace, Kine
     // shape (about 1e-16 of its size) times the rigid coordinates, which
     // grow without bound under a torque, would show as a slowly growing
     // elastic deflection.
-    for (i, (_, col)) in Layout::joints(k).columns().enumerate() {
-        if col.quantity == Quantity::ElasticDeflection {
-            for kk in 0..basis.rigid {
-                c[(i, ie + kk)] = 0.0;
-                c[(i, iev + kk)] = 0.0;
+    for (i, (j, col)) in Layout::joints(k).columns().enumerate() {
+        if col.quantity != Quantity::ElasticDeflection || basis.rigid == 0 {
+            continue;
+        }
+        match col.derivative {
+            Derivative::Position | Derivative::Velocity => {
+                for kk in 0..basis.rigid {
+                    c[(i, ie + kk)] = 0.0;
+                    c[(i, iev + kk)] = 0.0;
+                }
+            }
+            Derivative::Acceleration => {
+                // w'' = e_p q_p'' + (e_f Phi) eta'', the rigid entries of
+                // e_f Phi being zero.
+                let mut modal = sys.elastic_tip.row(j).columns(p, nf) * phi;
+                modal.columns_mut(0, basis.rigid).fill(0.0);
+                let row = sys.elastic_tip.row(j).columns(0, p) * &qp_dd + modal * &eta_dd;
+                c.row_mut(i).copy_from(&row.columns(0, nx));
             }
         }
     }
@@ -902,8 +920,10 @@ fn modal_energy(sys: &SecondOrder, basis: &ModalBasis, inputs: usize) -> DMatrix
         q[(iev + kk, iev + kk)] = 1.0;
     }
     if p > 0 {
-        q.view_mut((ipv, ipv), (p, p)).copy_from(&sys.mass.view((0, 0), (p, p)));
-        q.view_mut((0, 0), (p, p)).copy_from(&sys.stiffness.view((0, 0), (p, p)));
+        q.view_mut((ipv, ipv), (p, p))
+            .copy_from(&sys.mass.view((0, 0), (p, p)));
+        q.view_mut((0, 0), (p, p))
+            .copy_from(&sys.stiffness.view((0, 0), (p, p)));
         let cross = sys.mass.view((0, p), (p, nf)) * &basis.shapes;
         q.view_mut((ipv, iev), (p, nm)).copy_from(&cross);
         q.view_mut((iev, ipv), (nm, p)).copy_from(&cross.transpose());

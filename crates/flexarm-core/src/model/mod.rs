@@ -130,6 +130,8 @@ pub struct Discretisation {
     /// of the next root in the clamped form; differs across a hinge).
     x0: Vec<f64>,
     h: Vec<f64>,
+    /// Flexural rigidity of each link, N m^2.
+    rigidity: Vec<f64>,
     size: usize,
     names: Vec<String>,
 }
@@ -197,6 +199,7 @@ impl Discretisation {
             nodes,
             x0,
             h,
+            rigidity: arm.links().iter().map(|l| l.section.flexural_rigidity).collect(),
             size: next,
             names,
         }
@@ -422,7 +425,91 @@ pub struct SecondOrder {
     discretisation: Discretisation,
 }
 
+/// The exact inverse of the clamped-free stiffness `K_ff` (the free
+/// coordinates of a cantilever chain held at its joints), by beam statics
+/// rather than by factoring `K_ff`. Hermite elements are exact at the nodes
+/// for nodal loads, so the static deflection under nodal forces `f_i` and
+/// moments `c_i` is that of the continuous beam: the bending moment
+/// `EI y'' = m(x) = sum_{x_i > x} f_i (x_i - x) + c_i`, linear within each
+/// element (a backward sweep of shear and moment), integrated twice from
+/// the clamped root (a forward sweep): per element of length `h`,
+/// `theta_b = theta_a + h (m_a + m_b) / (2 EI)`,
+/// `y_b = y_a + h theta_a + h^2 (2 m_a + m_b) / (6 EI)`.
+///
+/// Why: every sum is of physical moments and slopes, so the result is
+/// accurate to a few ulps whatever the mesh, whereas `K_ff` itself is
+/// stored with a relative error of an ulp in entries of size `EI / h^3`
+/// that cancel to the small stiffness of a smooth shape: the lowest
+/// eigenvalue of the stored matrix is off by about `eps lambda_max`, 7e-7
+/// of the first clamped-free mode at 200 elements per link.
+#[derive(Debug, Clone)]
+pub struct Flexibility {
+    /// `(h, EI)` of each element, root to tip (element `i` ends at free
+    /// node `i`, whose coordinates are `2 i` (deflection) and `2 i + 1`
+    /// (slope)).
+    elements: Vec<(f64, f64)>,
+}
+
+impl Flexibility {
+    /// `x = K_ff^-1 f`.
+    pub fn apply(&self, f: &[f64], x: &mut [f64]) {
+        let n = self.elements.len();
+        // m_a, m_b: the moment just outboard of the element's first node
+        // and just inboard of its last.
+        let mut moments = vec![(0.0, 0.0); n];
+        let (mut shear, mut outboard) = (0.0, 0.0);
+        for i in (0..n).rev() {
+            let (h, _) = self.elements[i];
+            let inboard_of_node = outboard + f[2 * i + 1];
+            shear += f[2 * i];
+            let at_root = inboard_of_node + shear * h;
+            moments[i] = (at_root, inboard_of_node);
+            outboard = at_root;
+        }
+        let (mut y, mut theta) = (0.0, 0.0);
+        for (i, ((h, ei), (ma, mb))) in self.elements.iter().zip(&moments).enumerate() {
+            y += h * theta + h * h * (2.0 * ma + mb) / (6.0 * ei);
+            theta += h * (ma + mb) / (2.0 * ei);
+            x[2 * i] = y;
+            x[2 * i + 1] = theta;
+        }
+    }
+}
+
+impl crate::eigen::Inverse for Flexibility {
+    fn sigma(&self) -> f64 {
+        0.0
+    }
+    fn solve(&self, b: &mut [f64]) {
+        let f = b.to_vec();
+        self.apply(&f, b);
+    }
+}
+
 impl SecondOrder {
+    /// The exact inverse of the free stiffness, when the model is the
+    /// clamped-free chain held at its joints ([`Flexibility`]).
+    pub fn flexibility(&self) -> Option<Flexibility> {
+        let d = &self.discretisation;
+        if self.bc != BoundaryCondition::ClampedFree || self.prescribed != self.joints() {
+            return None;
+        }
+        let mut elements = Vec::new();
+        let mut next = self.prescribed;
+        for (l, nodes) in d.nodes.iter().enumerate() {
+            for node in &nodes[1..] {
+                // The free coordinates must run node by node, deflection
+                // then slope, from the root.
+                if *node != (Some(next), Some(next + 1)) {
+                    return None;
+                }
+                next += 2;
+                elements.push((d.h[l], d.rigidity[l]));
+            }
+        }
+        (next == self.size()).then_some(Flexibility { elements })
+    }
+
     /// Number of coordinates.
     pub fn size(&self) -> usize {
         self.mass.nrows()
