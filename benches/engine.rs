@@ -7,10 +7,13 @@
 //!   1 ms (10 001 samples of every output and the energy), in parallel, no
 //!   file writing. Target < 20 ms.
 //! - `fine_mesh/modes/E` and `fine_mesh/run/E`: the same two at `E`
-//!   elements per link (8 to 200): modes by the truncated basis (Lanczos
-//!   above 150 free coordinates, damped eigenvalues on the retained modes),
-//!   and a 10 s run of both conditions. Targets at 200: modes < 50 ms,
-//!   run < 100 ms; cost no faster than linear in `E`.
+//!   elements per link (8 to 200), as the command line does them (one
+//!   thread per condition): both engines built (modes by the truncated
+//!   basis, Lanczos above 150 free coordinates, damped eigenvalues on the
+//!   retained modes), and a 10 s run of both conditions.
+//!   `fine_mesh/modes_one_thread/E`: the two bases one after the other.
+//!   Targets at 200: modes < 50 ms, run < 100 ms; cost no faster than
+//!   linear in `E`.
 //! - `locus_200`: the root locus of the servo condition over the default
 //!   200 gains (every pole of every gain, both limits), kd as a damping
 //!   ratio of 0.7. Target < 100 ms.
@@ -77,7 +80,13 @@ fn fine_mesh(c: &mut Criterion) {
         let set: Vec<String> = (1..=3).map(|l| format!("link.{l}.elements={e}")).collect();
         let s = flexarm::config::load(None, &set).unwrap();
         let cutoff = s.solver.cutoff_hz(s.sample_interval);
+        // As `flexarm modes` does it: both engines built on their own
+        // threads (modes, shapes, damped eigenvalues).
         g.bench_function(format!("modes/{e}"), |b| {
+            b.iter(|| black_box(flexarm::study::engines(&s, &BoundaryCondition::BOTH).unwrap()));
+        });
+        // One thread: the two bases one after the other.
+        g.bench_function(format!("modes_one_thread/{e}"), |b| {
             b.iter(|| {
                 for bc in BoundaryCondition::BOTH {
                     let basis = flexarm::modal::truncated_basis(&second_order(&s.arm, bc), cutoff).unwrap();

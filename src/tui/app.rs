@@ -223,7 +223,7 @@ impl Build {
     fn start(scenario: &Scenario, arm: Arm, conditions: Vec<BoundaryCondition>) -> Build {
         let s = scenario.with_arm(arm.clone());
         let bcs = conditions.clone();
-        let job = std::thread::spawn(move || crate::study::engines(&s, &bcs));
+        let job = std::thread::spawn(move || crate::study::ready_engines(&s, &bcs));
         Build { arm, conditions, job }
     }
 }

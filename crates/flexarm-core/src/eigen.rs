@@ -36,10 +36,6 @@ use nalgebra_sparse::{CooMatrix, CscMatrix};
 
 use crate::error::ModelError;
 
-/// Entries below this fraction of a matrix's largest are structural zeros
-/// of the dense assembly (exact zeros in practice).
-const PATTERN_FLOOR: f64 = 0.0;
-
 /// Largest Lanczos space built before giving up (the caller then solves
 /// densely).
 const MAX_STEPS: usize = 600;
@@ -51,35 +47,7 @@ pub struct SparsePencil {
     k: CscMatrix<f64>,
 }
 
-/// The nonzeros of a dense symmetric matrix as a sparse one.
-fn sparse(a: &DMatrix<f64>) -> CscMatrix<f64> {
-    let n = a.nrows();
-    let floor = PATTERN_FLOOR * a.abs().max();
-    let mut coo = CooMatrix::new(n, n);
-    for c in 0..n {
-        for r in 0..n {
-            let v = a[(r, c)];
-            if v != 0.0 && v.abs() > floor {
-                coo.push(r, c, v);
-            }
-        }
-    }
-    CscMatrix::from(&coo)
-}
-
-/// `y = A x` for a sparse `A`.
-fn multiply(a: &CscMatrix<f64>, x: &[f64], y: &mut [f64]) {
-    y.fill(0.0);
-    for (c, col) in a.col_iter().enumerate() {
-        let xc = x[c];
-        if xc == 0.0 {
-            continue;
-        }
-        for (r, v) in col.row_indices().iter().zip(col.values()) {
-            y[*r] += v * xc;
-        }
-    }
-}
+use crate::model::multiply;
 
 /// `A^-1 = (K - sigma M)^-1` of a pencil, applied in place.
 pub trait Inverse: Send + Sync {
@@ -107,12 +75,9 @@ impl Inverse for Shifted {
 }
 
 impl SparsePencil {
-    /// From the dense free partitions (symmetric; `m` positive definite).
-    pub fn new(m: &DMatrix<f64>, k: &DMatrix<f64>) -> Self {
-        SparsePencil {
-            m: sparse(m),
-            k: sparse(k),
-        }
+    /// From the free partitions (symmetric; `m` positive definite).
+    pub fn new(m: CscMatrix<f64>, k: CscMatrix<f64>) -> Self {
+        SparsePencil { m, k }
     }
 
     /// Number of coordinates.
@@ -353,7 +318,12 @@ pub fn lowest_modes(
         if k.exhausted || k.steps() >= limit {
             return Ok(None);
         }
-        check = (check + check / 4 + 4).min(limit);
+        // Each check costs an eigensolve of the tridiagonal matrix: grow
+        // the space fast while it is smaller than what is wanted, then in
+        // small steps (the wanted pairs settle at 1.5 to 2 times their
+        // count).
+        let growth = if want < k.steps() { check / 8 } else { check / 2 };
+        check = (check + growth + 4).min(limit);
     }
 }
 
@@ -402,12 +372,4 @@ pub fn residual_flexibility(
         out.set_column(c, &DVector::from_column_slice(&x));
     }
     out
-}
-
-/// `A x = b` for a symmetric positive definite sparse `A` given densely.
-pub fn solve_spd(a: &DMatrix<f64>, b: &DVector<f64>) -> Result<DVector<f64>, ModelError> {
-    let a = sparse(a);
-    let factor = CscCholesky::factor(&a).map_err(|_| ModelError::Singular("cantilever stiffness"))?;
-    let x = factor.solve(DMatrixView::from_slice(b.as_slice(), b.len(), 1));
-    Ok(DVector::from_column_slice(x.as_slice()))
 }

@@ -91,7 +91,9 @@ pub const DECADES_ABOVE: f64 = 4.0;
 /// (the diagonal of the clamped-free mass matrix on the joint angles).
 pub fn joint_inertia(arm: &Arm) -> Vec<f64> {
     let sys = second_order(arm, BoundaryCondition::ClampedFree);
-    (0..sys.prescribed).map(|j| sys.mass[(j, j)]).collect()
+    (0..sys.prescribed)
+        .map(|j| crate::model::entry(&sys.mass, j, j))
+        .collect()
 }
 
 /// The gain at which joint 1's rigid servo mode would sit at the first

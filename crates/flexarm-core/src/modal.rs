@@ -32,7 +32,8 @@ type C64 = Complex<f64>;
 
 use crate::eigen::{lowest_modes, residual_flexibility, SparsePencil};
 use crate::error::ModelError;
-use crate::model::{SecondOrder, Servo, Structural};
+use crate::model::{dense_block, trailing_block, SecondOrder, Servo, Structural};
+use nalgebra_sparse::CscMatrix;
 
 /// Mass-normalised modes of the free coordinates.
 #[derive(Debug, Clone)]
@@ -76,9 +77,9 @@ pub struct Mode {
     pub retained: bool,
 }
 
-fn free_block(m: &DMatrix<f64>, p: usize) -> DMatrix<f64> {
+fn free_block(m: &CscMatrix<f64>, p: usize) -> DMatrix<f64> {
     let n = m.nrows() - p;
-    m.view((p, p), (n, n)).into_owned()
+    dense_block(m, (p, p), (n, n))
 }
 
 /// Eigenvalues (ascending) and mass-normalised eigenvectors of the
@@ -179,7 +180,7 @@ fn correction_loads(sys: &SecondOrder) -> DMatrix<f64> {
         }
     }
     for j in 0..p {
-        cols.push(sys.mass.view((p, j), (nf, 1)).column(0).into_owned());
+        cols.push(dense_block(&sys.mass, (p, j), (nf, 1)).column(0).into_owned());
     }
     cols.push(sys.absolute_tip.row(k - 1).columns(p, nf).transpose());
     DMatrix::from_columns(&cols)
@@ -197,13 +198,11 @@ fn correction_loads(sys: &SecondOrder) -> DMatrix<f64> {
 pub fn truncated_basis(sys: &SecondOrder, max_frequency_hz: f64) -> Result<ModalBasis, ModelError> {
     let p = sys.prescribed;
     let nf = sys.free();
-    let m = free_block(&sys.mass, p);
-    let k = free_block(&sys.stiffness, p);
     let cut = (std::f64::consts::TAU * max_frequency_hz).powi(2);
     let rigid = sys.rigid_modes;
     let loads = correction_loads(sys);
     let lanczos = if nf > DENSE_LIMIT && max_frequency_hz.is_finite() {
-        let pencil = SparsePencil::new(&m, &k);
+        let pencil = SparsePencil::new(trailing_block(&sys.mass, p), trailing_block(&sys.stiffness, p));
         let exact = sys
             .flexibility()
             .map(|f| Box::new(f) as Box<dyn crate::eigen::Inverse>);
@@ -211,38 +210,52 @@ pub fn truncated_basis(sys: &SecondOrder, max_frequency_hz: f64) -> Result<Modal
     } else {
         None
     };
-    let (lambda, retained_shapes, discarded, residual) = if let Some((pencil, (found, solver))) = lanczos {
-        {
-            let kept = found.lambda.iter().filter(|l| **l <= cut).count().max(rigid);
-            let phi = found.shapes.columns(0, kept).into_owned();
+    let (lambda, retained_shapes, discarded, extra) = if let Some((pencil, (found, solver))) = lanczos {
+        let kept = found.lambda.iter().filter(|l| **l <= cut).count().max(rigid);
+        let phi = found.shapes.columns(0, kept).into_owned();
+        // Lanczos runs only where modes are dropped (the cutoff is finite
+        // and below the top of a large model's spectrum).
+        let extra = {
             let residual = residual_flexibility(solver.as_ref(), &pencil, &phi, &loads);
-            (
-                found.lambda[..kept].to_vec(),
-                phi,
-                found.lambda[kept..].to_vec(),
+            let sparse_product = |mul: &dyn Fn(&[f64], &mut [f64]), x: &DMatrix<f64>| {
+                let mut y = DMatrix::zeros(x.nrows(), x.ncols());
+                for c in 0..x.ncols() {
+                    mul(x.column(c).as_slice(), y.column_mut(c).as_mut_slice());
+                }
+                y
+            };
+            correction_modes(
+                &|x| sparse_product(&|a, b| pencil.mul_mass(a, b), x),
+                &|x| sparse_product(&|a, b| pencil.mul_stiffness(a, b), x),
+                &phi,
                 residual,
             )
-        }
+        };
+        (
+            found.lambda[..kept].to_vec(),
+            phi,
+            found.lambda[kept..].to_vec(),
+            extra,
+        )
     } else {
-        {
-            let (lambda, shapes) = generalized_symmetric(&m, &k)?;
-            let kept = lambda.iter().filter(|l| **l <= cut).count().max(rigid);
+        let (m, k) = (free_block(&sys.mass, p), free_block(&sys.stiffness, p));
+        let (lambda, shapes) = generalized_symmetric(&m, &k)?;
+        let kept = lambda.iter().filter(|l| **l <= cut).count().max(rigid);
+        let phi = shapes.columns(0, kept).into_owned();
+        let extra = if kept < nf {
             let dropped = shapes.columns(kept, nf - kept);
             let mut coef = dropped.tr_mul(&loads);
             for (r, l) in lambda[kept..].iter().enumerate() {
                 coef.row_mut(r).scale_mut(1.0 / l);
             }
-            let residual = dropped * coef;
-            let phi = shapes.columns(0, kept).into_owned();
-            (lambda[..kept].to_vec(), phi, lambda[kept..].to_vec(), residual)
-        }
+            correction_modes(&|x| &m * x, &|x| &k * x, &phi, dropped * coef)
+        } else {
+            (Vec::new(), DMatrix::zeros(nf, 0))
+        };
+        (lambda[..kept].to_vec(), phi, lambda[kept..].to_vec(), extra)
     };
+    let (extra_lambda, extra_shapes) = extra;
     let kept = lambda.len();
-    let (extra_lambda, extra_shapes) = if discarded.is_empty() {
-        (Vec::new(), DMatrix::zeros(nf, 0))
-    } else {
-        correction_modes(&m, &k, &retained_shapes, &residual)
-    };
     let mut all_lambda = lambda;
     all_lambda.extend(&extra_lambda);
     let mut shapes = DMatrix::zeros(nf, kept + extra_lambda.len());
@@ -257,22 +270,24 @@ pub fn truncated_basis(sys: &SecondOrder, max_frequency_hz: f64) -> Result<Modal
     Ok(basis)
 }
 
+/// `M x` or `K x` for a block of columns.
+type Product<'a> = &'a dyn Fn(&DMatrix<f64>) -> DMatrix<f64>;
+
 /// The static-correction modes from the residual flexibility vectors
 /// `x`: made `M`-orthogonal to the retained modes `phi` (again, against
 /// round-off) and to each other, the dependent ones dropped, and the
 /// stiffness on their span diagonalised.
 fn correction_modes(
-    m: &DMatrix<f64>,
-    k: &DMatrix<f64>,
+    m: Product<'_>,
+    k: Product<'_>,
     phi: &DMatrix<f64>,
-    x: &DMatrix<f64>,
+    mut x: DMatrix<f64>,
 ) -> (Vec<f64>, DMatrix<f64>) {
-    let mut x = x.clone();
     for _ in 0..2 {
-        let c = phi.tr_mul(&(m * &x));
+        let c = phi.tr_mul(&m(&x));
         x -= phi * c;
     }
-    let gram = x.tr_mul(&(m * &x));
+    let gram = x.tr_mul(&m(&x));
     let gram = (&gram + gram.transpose()) * 0.5;
     let eig = gram.symmetric_eigen();
     let largest = eig.eigenvalues.iter().fold(0.0f64, |a, b| a.max(*b));
@@ -280,13 +295,13 @@ fn correction_modes(
         .filter(|&i| largest > 0.0 && eig.eigenvalues[i] > 1e-12 * largest)
         .collect();
     if keep.is_empty() {
-        return (Vec::new(), DMatrix::zeros(m.nrows(), 0));
+        return (Vec::new(), DMatrix::zeros(x.nrows(), 0));
     }
     let w = DMatrix::from_fn(x.ncols(), keep.len(), |r, c| {
         eig.eigenvectors[(r, keep[c])] / eig.eigenvalues[keep[c]].sqrt()
     });
     let basis = &x * w;
-    let kx = basis.tr_mul(&(k * &basis));
+    let kx = basis.tr_mul(&k(&basis));
     let kx = (&kx + kx.transpose()) * 0.5;
     let e = kx.symmetric_eigen();
     let mut order: Vec<usize> = (0..e.eigenvalues.len()).collect();
@@ -442,9 +457,15 @@ impl ModalBasis {
         (0..n).all(|i| (0..n).all(|j| i == j || self.damping[(i, j)].abs() <= 1e-14 * scale))
     }
 
-    /// Modal coordinates `eta` of free coordinates `q_f`: `eta = Phi^T M q_f`.
-    pub fn project(&self, mass_free: &nalgebra::DMatrixView<'_, f64>, q_free: &DVector<f64>) -> DVector<f64> {
-        self.shapes.tr_mul(&(mass_free * q_free))
+    /// Modal coordinates `eta` of free coordinates `q_f`: `eta = Phi^T
+    /// M_ff q_f` (`mass` over every coordinate, the first `p` prescribed).
+    pub fn project(&self, mass: &CscMatrix<f64>, p: usize, q_free: &DVector<f64>) -> DVector<f64> {
+        let n = mass.nrows();
+        let mut q = vec![0.0; n];
+        q[p..].copy_from_slice(q_free.as_slice());
+        let mut y = vec![0.0; n];
+        crate::model::multiply(mass, &q, &mut y);
+        self.shapes.tr_mul(&DVector::from_column_slice(&y[p..]))
     }
 
     /// Every mode with its damped eigenvalue (see [`Mode`]).

@@ -22,7 +22,7 @@ use crate::error::ModelError;
 use crate::integrate::{ModalLayout, Propagator};
 use crate::modal::{modal_basis, truncated_basis, ModalBasis, Mode};
 use crate::model::arm::MAX_LINKS;
-use crate::model::{self, Arm, BoundaryCondition, SecondOrder};
+use crate::model::{self, dense_block, Arm, BoundaryCondition, SecondOrder};
 use crate::schema::Layout;
 pub use crate::schema::{Derivative, Quantity};
 use crate::statespace::StateSpace;
@@ -218,7 +218,11 @@ pub struct Simulator {
     kin_qd: DMatrix<f64>,
     output: DMatrix<f64>,
     energy: Quadratic,
-    propagator: Propagator,
+    /// Built on first use (a model asked only for its modes never needs
+    /// it; at 200 elements per link it is a third of the build).
+    propagator: std::sync::OnceLock<Propagator>,
+    layout: ModalLayout,
+    dt: f64,
     arm: Arm,
     max_frequency_hz: f64,
 }
@@ -260,7 +264,6 @@ impl Simulator {
             second: 2 * p + nm,
             modes: nm,
         };
-        let propagator = Propagator::with_layout(&realisation.a, &realisation.b, dt, Some(layout));
         Ok(Simulator {
             system,
             basis,
@@ -269,9 +272,23 @@ impl Simulator {
             kin_qd: kin.qd,
             output,
             energy,
-            propagator,
+            propagator: std::sync::OnceLock::new(),
+            layout,
+            dt,
             arm: arm.clone(),
             max_frequency_hz,
+        })
+    }
+
+    /// The exact discretisation of the realisation (computed on first use).
+    pub fn propagator(&self) -> &Propagator {
+        self.propagator.get_or_init(|| {
+            Propagator::with_layout(
+                &self.realisation.a,
+                &self.realisation.b,
+                self.dt,
+                Some(self.layout),
+            )
         })
     }
 
@@ -292,7 +309,7 @@ impl Simulator {
 
     /// Sample interval, s.
     pub fn dt(&self) -> f64 {
-        self.propagator.dt
+        self.dt
     }
 
     /// Number of joints.
@@ -307,16 +324,16 @@ impl Simulator {
 
     /// Whether the discretised modes are decoupled (proportional damping).
     pub fn decoupled(&self) -> bool {
-        self.propagator.is_decoupled()
+        self.propagator().is_decoupled()
     }
 
     /// Size of the augmented state `[x; u]`.
     pub fn state_size(&self) -> usize {
-        self.propagator.size()
+        self.realisation.a.nrows() + self.realisation.b.ncols()
     }
 
     fn plant_states(&self) -> usize {
-        self.propagator.states()
+        self.realisation.a.nrows()
     }
 
     /// Augmented state from physical coordinates, velocities and inputs.
@@ -324,9 +341,9 @@ impl Simulator {
         let p = self.system.prescribed;
         let nf = self.system.free();
         let nm = self.basis.len();
-        let mf = self.system.mass.view((p, p), (nf, nf));
-        let eta = self.basis.project(&mf, &q.rows(p, nf).into_owned());
-        let eta_d = self.basis.project(&mf, &qd.rows(p, nf).into_owned());
+        let mass = &self.system.mass;
+        let eta = self.basis.project(mass, p, &q.rows(p, nf).into_owned());
+        let eta_d = self.basis.project(mass, p, &qd.rows(p, nf).into_owned());
         let mut z = DVector::zeros(self.state_size());
         for i in 0..p {
             z[i] = q[i];
@@ -347,7 +364,10 @@ impl Simulator {
 
     /// Absolute displacement at every node (m), at positions `system.node_x`.
     pub fn node_displacement(&self, z: &DVector<f64>) -> DVector<f64> {
-        &self.system.node_field * (&self.kin_q * z)
+        let q = &self.kin_q * z;
+        let mut y = DVector::zeros(self.system.node_field.nrows());
+        model::multiply(&self.system.node_field, q.as_slice(), y.as_mut_slice());
+        y
     }
 
     /// Total mechanical energy of an augmented state, J.
@@ -428,7 +448,8 @@ impl Simulator {
                 let mut q = DVector::zeros(sys.size());
                 q.rows_mut(sys.prescribed, sys.free())
                     .copy_from(&b.shapes.column(k));
-                let y = &sys.node_field * q;
+                let mut y = DVector::zeros(sys.node_field.nrows());
+                model::multiply(&sys.node_field, q.as_slice(), y.as_mut_slice());
                 let peak = y
                     .iter()
                     .fold(0.0f64, |m, v| if v.abs() > m.abs() { *v } else { m });
@@ -593,12 +614,13 @@ impl Stepper {
     fn new(sim: &Simulator, z0: DVector<f64>, schedule: Vec<(u64, DVector<f64>)>) -> Self {
         let n = sim.state_size();
         let mut stepper = Stepper {
-            buf: DMatrix::zeros(n, sim.propagator.block() + CHUNK),
+            // Sized at the first advance (by the propagator's block).
+            buf: DMatrix::zeros(n, 0),
             keep: 0,
             pending: None,
             next_sample: 0,
             schedule,
-            outputs: DMatrix::zeros(sim.output.nrows(), CHUNK + sim.propagator.block()),
+            outputs: DMatrix::zeros(sim.output.nrows(), 0),
             scratch: DMatrix::zeros(0, 0),
         };
         stepper.set_state(sim, z0);
@@ -640,7 +662,9 @@ impl Stepper {
     pub fn state(&self, sim: &Simulator) -> DVector<f64> {
         match &self.pending {
             Some(z) => z.clone(),
-            None => sim.propagator.step(&self.buf.column(self.keep - 1).into_owned()),
+            None => sim
+                .propagator()
+                .step(&self.buf.column(self.keep - 1).into_owned()),
         }
     }
 
@@ -651,8 +675,8 @@ impl Stepper {
         let (q, qd) = old.physical(&z);
         let u = DVector::zeros(new.joints());
         let z_new = new.state_from_physical(&q, &qd, &u);
-        self.buf = DMatrix::zeros(new.state_size(), new.propagator.block() + CHUNK);
-        self.outputs = DMatrix::zeros(new.output.nrows(), self.buf.ncols());
+        self.buf = DMatrix::zeros(new.state_size(), 0);
+        self.outputs = DMatrix::zeros(new.output.nrows(), 0);
         self.set_state(new, z_new);
     }
 
@@ -685,7 +709,12 @@ impl Stepper {
         out: &mut Response,
     ) -> Result<(), ModelError> {
         let nx = sim.plant_states();
-        let block = sim.propagator.block();
+        let propagator = sim.propagator();
+        let block = propagator.block();
+        if self.buf.ncols() != block + CHUNK {
+            self.buf = DMatrix::zeros(sim.state_size(), block + CHUNK);
+            self.outputs = DMatrix::zeros(sim.output.nrows(), block + CHUNK);
+        }
         while count > 0 {
             let until_switch = self.next_switch() - self.next_sample;
             let n = (count as u64).min(until_switch) as usize;
@@ -697,7 +726,7 @@ impl Stepper {
                 None => (self.keep, self.keep),
             };
             let width = self.buf.ncols().min(offset + n);
-            sim.propagator.fill(&mut self.buf, known, width);
+            propagator.fill(&mut self.buf, known, width);
             let emitted = width - offset;
             let nz = self.buf.nrows();
             let nout = sim.output.nrows();
@@ -732,7 +761,7 @@ impl Stepper {
             if self.next_sample == self.next_switch_from(self.next_sample - 1) {
                 // The input changes at this sample: the next state is P z_last
                 // with the new input held from here on.
-                let mut z = sim.propagator.step(&self.buf.column(keep - 1).into_owned());
+                let mut z = propagator.step(&self.buf.column(keep - 1).into_owned());
                 if let Some(u) = self.input_at(self.next_sample) {
                     z.rows_mut(nx, u.len()).copy_from(u);
                 }
@@ -807,7 +836,7 @@ fn modal_realisation(sys: &SecondOrder, basis: &ModalBasis) -> (StateSpace, Kine
         .view_mut((0, iu), (nm, k))
         .copy_from(&(phi.transpose() * bf));
     if p > 0 {
-        let mfp = sys.mass.view((p, 0), (nf, p));
+        let mfp = dense_block(&sys.mass, (p, 0), (nf, p));
         eta_dd -= phi.transpose() * mfp * &qp_dd;
     }
 
@@ -921,14 +950,14 @@ fn modal_energy(sys: &SecondOrder, basis: &ModalBasis, inputs: usize) -> DMatrix
     }
     if p > 0 {
         q.view_mut((ipv, ipv), (p, p))
-            .copy_from(&sys.mass.view((0, 0), (p, p)));
+            .copy_from(&dense_block(&sys.mass, (0, 0), (p, p)));
         q.view_mut((0, 0), (p, p))
-            .copy_from(&sys.stiffness.view((0, 0), (p, p)));
-        let cross = sys.mass.view((0, p), (p, nf)) * &basis.shapes;
+            .copy_from(&dense_block(&sys.stiffness, (0, 0), (p, p)));
+        let cross = dense_block(&sys.mass, (0, p), (p, nf)) * &basis.shapes;
         q.view_mut((ipv, iev), (p, nm)).copy_from(&cross);
         q.view_mut((iev, ipv), (nm, p)).copy_from(&cross.transpose());
         // K_pf: q_p against the modal displacement eta = p / omega.
-        let kpf = sys.stiffness.view((0, p), (p, nf)) * &basis.shapes;
+        let kpf = dense_block(&sys.stiffness, (0, p), (p, nf)) * &basis.shapes;
         for kk in 0..nm {
             let s = scale(basis.omega[kk]);
             for i in 0..p {
@@ -957,7 +986,8 @@ fn outputs(sys: &SecondOrder, kin: &Kinematics, nx: usize) -> (DMatrix<f64>, DMa
                 let torque = if j < p {
                     // Servo torque: the prescribed coordinate's row of the
                     // equations of motion, M_j. q'' + b_j q_j'.
-                    sys.mass.row(j) * &kin.qdd + kin.qd.row(j) * sys.reference_friction[j]
+                    dense_block(&sys.mass, (j, 0), (1, sys.size())) * &kin.qdd
+                        + kin.qd.row(j) * sys.reference_friction[j]
                 } else {
                     // The commanded torque, plus the servo's own
                     // -kp theta_j - kd theta_j' (zero but under `servo`).
@@ -995,8 +1025,8 @@ pub fn physical_state_space(sys: &SecondOrder, basis: &ModalBasis) -> StateSpace
     let k = sys.joints();
     let nx = 2 * n;
     let nxu = nx + k;
-    let mff = sys.mass.view((p, p), (nf, nf)).into_owned();
-    let kff = sys.stiffness.view((p, p), (nf, nf)).into_owned();
+    let mff = dense_block(&sys.mass, (p, p), (nf, nf));
+    let kff = dense_block(&sys.stiffness, (p, p), (nf, nf));
     let mphi = &mff * &basis.shapes;
     let cff = &mphi * &basis.damping * mphi.transpose();
     // M_ff^-1 = Phi Phi^T (mass-normalised modes).
@@ -1013,7 +1043,7 @@ pub fn physical_state_space(sys: &SecondOrder, basis: &ModalBasis) -> StateSpace
     force.view_mut((0, n + p), (nf, nf)).copy_from(&(-&cff));
     force.view_mut((0, nx), (nf, k)).copy_from(&sys.input.rows(p, nf));
     if p > 0 {
-        force -= sys.mass.view((p, 0), (nf, p)) * &qp_dd;
+        force -= dense_block(&sys.mass, (p, 0), (nf, p)) * &qp_dd;
     }
     let qf_dd = minv * force;
 

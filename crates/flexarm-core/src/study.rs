@@ -54,6 +54,19 @@ pub fn engines(s: &Scenario, bcs: &[BoundaryCondition]) -> Result<Vec<Box<dyn En
     per_condition(bcs, true, |bc| engine::build(s, bc))
 }
 
+/// As [`engines`], and ready to run: what an engine prepares on its first
+/// [`Engine::advance`] (the discretisation of the linear model) is done
+/// here, on the building threads, so that the first step of a dashboard
+/// frame does not do it.
+pub fn ready_engines(s: &Scenario, bcs: &[BoundaryCondition]) -> Result<Vec<Box<dyn Engine>>, ModelError> {
+    per_condition(bcs, true, |bc| {
+        let mut e = engine::build(s, bc)?;
+        let mut none = e.new_response(0);
+        e.advance(0, &mut none)?;
+        Ok(e)
+    })
+}
+
 fn per_condition<T: Send>(
     bcs: &[BoundaryCondition],
     parallel: bool,

@@ -16,11 +16,11 @@ fn mass_and_stiffness_are_symmetric_and_mass_is_positive_definite() {
         let arm = three_link(5, damping);
         for bc in BoundaryCondition::BOTH {
             let s = second_order(&arm, bc);
-            assert!(symmetric(&s.mass) < 1e-14, "{bc} M");
-            assert!(symmetric(&s.stiffness) < 1e-14, "{bc} K");
-            assert!(symmetric(&s.hub_damping) <= 1e-14, "{bc} C");
+            assert!(symmetric(&s.mass_dense()) < 1e-14, "{bc} M");
+            assert!(symmetric(&s.stiffness_dense()) < 1e-14, "{bc} K");
+            assert!(symmetric(&s.hub_damping()) <= 1e-14, "{bc} C");
             assert!(
-                s.mass.clone().cholesky().is_some(),
+                s.mass_dense().clone().cholesky().is_some(),
                 "{bc} M not positive definite"
             );
         }
@@ -54,14 +54,14 @@ fn rigid_rotation_inertia_matches_hand_calculation() {
     // Pinned-free: the rigid rotation is theta = 1, y = x, slopes 1.
     let s = second_order(&arm, BoundaryCondition::PinnedFree);
     let q = rigid_rotation(&arm, &s);
-    let ke = (q.transpose() * &s.mass * &q)[0];
+    let ke = (q.transpose() * &s.mass_dense() * &q)[0];
     assert!(rel(ke, inertia) < 1e-12, "{ke} vs {inertia}");
     // Clamped-free coordinates: theta_1 = 1, everything else 0.
     let c = second_order(&arm, BoundaryCondition::ClampedFree);
     assert!(
-        rel(c.mass[(0, 0)], inertia) < 1e-12,
+        rel(c.mass_dense()[(0, 0)], inertia) < 1e-12,
         "{} vs {inertia}",
-        c.mass[(0, 0)]
+        c.mass_dense()[(0, 0)]
     );
 }
 
@@ -86,17 +86,20 @@ fn rigid_rotation_is_in_the_null_space_of_pinned_free_stiffness() {
     let s = second_order(&arm, BoundaryCondition::PinnedFree);
     let q = rigid_rotation(&arm, &s);
     assert_eq!(q[0], 1.0);
-    let residual = (&s.stiffness * &q).norm() / (s.stiffness.norm() * q.norm());
+    let residual = (&s.stiffness_dense() * &q).norm() / (s.stiffness_dense().norm() * q.norm());
     assert!(residual < 1e-13, "{residual}");
     // And it is the only kind of null vector besides the hinge mechanisms:
     // the pinned-free stiffness has exactly one zero eigenvalue per joint.
-    let eig = s.stiffness.clone().symmetric_eigen();
+    let eig = s.stiffness_dense().clone().symmetric_eigen();
     let max = eig.eigenvalues.amax();
     let zeros = eig.eigenvalues.iter().filter(|l| l.abs() < 1e-10 * max).count();
     assert_eq!(zeros, 3);
     // The clamped-free elastic block is non-singular.
     let c = second_order(&arm, BoundaryCondition::ClampedFree);
-    let kw = c.stiffness.view((3, 3), (c.free(), c.free())).into_owned();
+    let kw = c
+        .stiffness_dense()
+        .view((3, 3), (c.free(), c.free()))
+        .into_owned();
     assert!(kw.cholesky().is_some());
 }
 
@@ -145,8 +148,11 @@ fn consistent_free_hub_has_the_paper_form_for_one_element() {
     let m = strip().mass_per_length;
     let s = consistent_free_hub(&arm);
     let expect_00 = j + m * l.powi(3) / 3.0 + mp * l * l + ip;
-    assert!(rel(s.mass[(0, 0)], expect_00) < 1e-13);
-    assert!(rel(s.mass[(0, 1)], 7.0 * m * l * l / 20.0 + mp * l) < 1e-13);
-    assert!(rel(s.mass[(0, 2)], -m * l.powi(3) / 20.0 + ip) < 1e-12);
-    assert_eq!(s.stiffness.row(0).iter().map(|v| v.abs()).sum::<f64>(), 0.0);
+    assert!(rel(s.mass_dense()[(0, 0)], expect_00) < 1e-13);
+    assert!(rel(s.mass_dense()[(0, 1)], 7.0 * m * l * l / 20.0 + mp * l) < 1e-13);
+    assert!(rel(s.mass_dense()[(0, 2)], -m * l.powi(3) / 20.0 + ip) < 1e-12);
+    assert_eq!(
+        s.stiffness_dense().row(0).iter().map(|v| v.abs()).sum::<f64>(),
+        0.0
+    );
 }

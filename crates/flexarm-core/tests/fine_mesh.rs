@@ -378,7 +378,8 @@ fn static_correction_keeps_the_released_shape() {
     let p = sys.prescribed;
     let nf = sys.free();
     let qf = q.rows(p, nf).into_owned();
-    let mf = sys.mass.view((p, p), (nf, nf));
+    let mass = sys.mass_dense();
+    let mf = mass.view((p, p), (nf, nf));
     let natural = basis.shapes.columns(0, basis.retained);
     let with = &basis.shapes * basis.shapes.tr_mul(&(mf * &qf));
     let without = natural * natural.tr_mul(&(mf * &qf));
@@ -433,7 +434,8 @@ fn clamped_flexibility_inverts_the_stiffness() {
         let mut x = vec![0.0; nf];
         flex.apply(f.as_slice(), &mut x);
         let x = nalgebra::DVector::from_vec(x);
-        let k = sys.stiffness.view((p, p), (nf, nf));
+        let stiffness = sys.stiffness_dense();
+        let k = stiffness.view((p, p), (nf, nf));
         let r = k * &x - &f;
         let scale = (k.abs() * x.abs()).amax();
         assert!(

@@ -104,7 +104,7 @@ fn arm_stiffness(arm: &Arm) -> (f64, f64) {
     let w = b.omega[0];
     let mut phi = nalgebra::DVector::zeros(n);
     phi.rows_mut(p, n - p).copy_from(&b.shapes.column(0));
-    let reaction = &sys.stiffness * &phi - &sys.mass * &phi * (w * w);
+    let reaction = &sys.stiffness_dense() * &phi - &sys.mass_dense() * &phi * (w * w);
     let k_arm: f64 = (0..p).map(|j| reaction[j] * reaction[j]).sum::<f64>() / (w * w);
     (w, k_arm)
 }

@@ -35,6 +35,7 @@
 pub mod arm;
 
 use nalgebra::{DMatrix, DVector};
+use nalgebra_sparse::{CooMatrix, CscMatrix};
 
 use crate::error::ModelError;
 use crate::fem;
@@ -111,10 +112,66 @@ fn dense(row: &Row, n: usize) -> DVector<f64> {
     v
 }
 
-fn add_outer(m: &mut DMatrix<f64>, row: &Row, scale: f64) {
+fn add_outer(m: &mut CooMatrix<f64>, row: &Row, scale: f64) {
+    if scale == 0.0 {
+        return;
+    }
     for &(i, a) in row {
         for &(j, b) in row {
-            m[(i, j)] += scale * a * b;
+            m.push(i, j, scale * a * b);
+        }
+    }
+}
+
+/// Entry `(i, j)` of a sparse matrix (0 where it has none).
+pub fn entry(m: &CscMatrix<f64>, i: usize, j: usize) -> f64 {
+    m.get_entry(i, j).map_or(0.0, nalgebra_sparse::SparseEntry::into_value)
+}
+
+/// The dense block of `m` at `(row, col)` of `shape`.
+pub fn dense_block(
+    m: &CscMatrix<f64>,
+    (row, col): (usize, usize),
+    (rows, cols): (usize, usize),
+) -> DMatrix<f64> {
+    let mut out = DMatrix::zeros(rows, cols);
+    for c in col..col + cols {
+        let column = m.col(c);
+        for (r, v) in column.row_indices().iter().zip(column.values()) {
+            if (row..row + rows).contains(r) {
+                out[(r - row, c - col)] = *v;
+            }
+        }
+    }
+    out
+}
+
+/// The sparse block of `m` from `(first, first)` to the end (a free
+/// partition).
+pub fn trailing_block(m: &CscMatrix<f64>, first: usize) -> CscMatrix<f64> {
+    let n = m.nrows() - first;
+    let mut coo = CooMatrix::new(n, n);
+    for c in first..m.ncols() {
+        let column = m.col(c);
+        for (r, v) in column.row_indices().iter().zip(column.values()) {
+            if *r >= first {
+                coo.push(r - first, c - first, *v);
+            }
+        }
+    }
+    CscMatrix::from(&coo)
+}
+
+/// `y = m x` for a sparse `m`.
+pub fn multiply(m: &CscMatrix<f64>, x: &[f64], y: &mut [f64]) {
+    y.fill(0.0);
+    for (c, col) in m.col_iter().enumerate() {
+        let xc = x[c];
+        if xc == 0.0 {
+            continue;
+        }
+        for (r, v) in col.row_indices().iter().zip(col.values()) {
+            y[*r] += v * xc;
         }
     }
 }
@@ -263,8 +320,8 @@ impl Discretisation {
         row
     }
 
-    fn stiffness(&self, arm: &Arm) -> DMatrix<f64> {
-        let mut k = DMatrix::zeros(self.size, self.size);
+    fn stiffness(&self, arm: &Arm) -> CooMatrix<f64> {
+        let mut k = CooMatrix::new(self.size, self.size);
         for (l, link) in arm.links().iter().enumerate() {
             let ke = fem::element_stiffness(link.section.flexural_rigidity, self.h[l]);
             for e in 0..link.elements {
@@ -272,7 +329,7 @@ impl Discretisation {
                 for (a, da) in dofs.iter().enumerate() {
                     for (b, db) in dofs.iter().enumerate() {
                         if let (Some(i), Some(j)) = (da, db) {
-                            k[(*i, *j)] += ke[(a, b)];
+                            k.push(*i, *j, ke[(a, b)]);
                         }
                     }
                 }
@@ -283,9 +340,9 @@ impl Discretisation {
 
     /// Beam mass from the closed-form element matrices (valid when the
     /// coordinates are nodal values, i.e. without joint-angle coordinates).
-    fn beam_mass_closed_form(&self, arm: &Arm) -> DMatrix<f64> {
+    fn beam_mass_closed_form(&self, arm: &Arm) -> CooMatrix<f64> {
         assert_eq!(self.joint_coords, 0, "closed-form mass needs nodal coordinates");
-        let mut m = DMatrix::zeros(self.size, self.size);
+        let mut m = CooMatrix::new(self.size, self.size);
         for (l, link) in arm.links().iter().enumerate() {
             let me = fem::element_mass(link.section.mass_per_length, self.h[l]);
             for e in 0..link.elements {
@@ -293,7 +350,7 @@ impl Discretisation {
                 for (a, da) in dofs.iter().enumerate() {
                     for (b, db) in dofs.iter().enumerate() {
                         if let (Some(i), Some(j)) = (da, db) {
-                            m[(*i, *j)] += me[(a, b)];
+                            m.push(*i, *j, me[(a, b)]);
                         }
                     }
                 }
@@ -304,8 +361,8 @@ impl Discretisation {
 
     /// Beam mass `∫ m y_row y_row^T dx` by 4-point Gauss quadrature of the
     /// kinematic map (exact: the integrand is a degree-6 polynomial).
-    fn beam_mass_quadrature(&self, arm: &Arm) -> DMatrix<f64> {
-        let mut m = DMatrix::zeros(self.size, self.size);
+    fn beam_mass_quadrature(&self, arm: &Arm) -> CooMatrix<f64> {
+        let mut m = CooMatrix::new(self.size, self.size);
         for (l, link) in arm.links().iter().enumerate() {
             let h = self.h[l];
             for e in 0..link.elements {
@@ -319,7 +376,7 @@ impl Discretisation {
     }
 
     /// Motor masses and rotor inertias at the joints, payload at the tip.
-    fn add_lumped(&self, arm: &Arm, m: &mut DMatrix<f64>) {
+    fn add_lumped(&self, arm: &Arm, m: &mut CooMatrix<f64>) {
         for (j, joint) in arm.joints().iter().enumerate() {
             let (y, dy) = self.root_rows(j);
             if j > 0 {
@@ -334,9 +391,9 @@ impl Discretisation {
     }
 
     /// Absolute displacement rows at every node (for drawing the arm).
-    fn node_field(&self, arm: &Arm) -> (Vec<f64>, DMatrix<f64>) {
+    fn node_field(&self, arm: &Arm) -> (Vec<f64>, CscMatrix<f64>) {
         let mut xs = Vec::new();
-        let mut rows = Vec::new();
+        let mut rows: Vec<Row> = Vec::new();
         for (l, link) in arm.links().iter().enumerate() {
             for e in 0..link.elements {
                 let start = i32::from(!(l == 0 && e == 0));
@@ -344,15 +401,17 @@ impl Discretisation {
                     // s = 0 only for the very first node.
                     let s = s as f64;
                     xs.push(self.x0[l] + (e as f64 + s) * self.h[l]);
-                    rows.push(dense(&self.field_rows(l, e, s).0, self.size));
+                    rows.push(self.field_rows(l, e, s).0);
                 }
             }
         }
-        let mut field = DMatrix::zeros(rows.len(), self.size);
-        for (r, v) in rows.iter().enumerate() {
-            field.set_row(r, &v.transpose());
+        let mut field = CooMatrix::new(rows.len(), self.size);
+        for (r, row) in rows.iter().enumerate() {
+            for &(c, v) in row {
+                field.push(r, c, v);
+            }
         }
-        (xs, field)
+        (xs, CscMatrix::from(&field))
     }
 
     /// Coordinates of a nodal field `(y, y')` with every joint angle zero.
@@ -385,15 +444,13 @@ pub struct SecondOrder {
     /// The first `prescribed` coordinates are held by the joint servos
     /// (clamped-free: the joint angles); the rest are free.
     pub prescribed: usize,
-    /// kg, kg m, kg m^2 (mixed translational/rotational coordinates).
-    pub mass: DMatrix<f64>,
-    /// N/m, N, N m (as the coordinates).
-    pub stiffness: DMatrix<f64>,
-    /// Hub friction and servo rate gain (structural damping is applied in
-    /// modal form): `sum_j (b_j + kd_j) r_j r_j^T` over the free joints,
-    /// `r_j` = `joint_angle` row j.
-    pub hub_damping: DMatrix<f64>,
-    /// `b_j + kd_j` of each joint in `hub_damping` (0 for a held joint), N m s/rad.
+    /// kg, kg m, kg m^2 (mixed translational/rotational coordinates),
+    /// sparse (banded: each element couples four consecutive coordinates).
+    pub mass: CscMatrix<f64>,
+    /// N/m, N, N m (as the coordinates), sparse.
+    pub stiffness: CscMatrix<f64>,
+    /// `b_j + kd_j` of each joint (hub friction and servo rate gain; 0 for
+    /// a held joint), N m s/rad.
     pub joint_friction: Vec<f64>,
     /// Generalized force of each joint torque on the free coordinates, `n x k`.
     pub input: DMatrix<f64>,
@@ -413,11 +470,11 @@ pub struct SecondOrder {
     /// absolute displacement there.
     pub node_x: Vec<f64>,
     /// Rows mapping `q` to the absolute displacement at every node.
-    pub node_field: DMatrix<f64>,
+    pub node_field: CscMatrix<f64>,
     /// Number of zero-frequency (rigid) modes of the free partition.
     pub rigid_modes: usize,
     /// The servo gains of each joint in the model (zero but in the `servo`
-    /// condition); `kp` is in `stiffness`, `kd` in `hub_damping` and
+    /// condition); `kp` is in `stiffness`, `kd` in [`SecondOrder::hub_damping`] and
     /// `joint_friction`.
     pub servo: Vec<Servo>,
     /// Structural damping to apply to the flexible modes (None: damping off).
@@ -451,6 +508,28 @@ pub struct Flexibility {
 }
 
 impl Flexibility {
+    /// Of a clamped-form discretisation (joint angles first, then the
+    /// nodes' deflection and slope, root to tip).
+    fn of(d: &Discretisation) -> Option<Flexibility> {
+        let mut elements = Vec::new();
+        let mut next = d.joint_coords;
+        if next == 0 {
+            return None;
+        }
+        for (l, nodes) in d.nodes.iter().enumerate() {
+            for node in &nodes[1..] {
+                // The free coordinates must run node by node, deflection
+                // then slope, from the root.
+                if *node != (Some(next), Some(next + 1)) {
+                    return None;
+                }
+                next += 2;
+                elements.push((d.h[l], d.rigidity[l]));
+            }
+        }
+        (next == d.size).then_some(Flexibility { elements })
+    }
+
     /// `x = K_ff^-1 f`.
     pub fn apply(&self, f: &[f64], x: &mut [f64]) {
         let n = self.elements.len();
@@ -490,29 +569,40 @@ impl SecondOrder {
     /// The exact inverse of the free stiffness, when the model is the
     /// clamped-free chain held at its joints ([`Flexibility`]).
     pub fn flexibility(&self) -> Option<Flexibility> {
-        let d = &self.discretisation;
         if self.bc != BoundaryCondition::ClampedFree || self.prescribed != self.joints() {
             return None;
         }
-        let mut elements = Vec::new();
-        let mut next = self.prescribed;
-        for (l, nodes) in d.nodes.iter().enumerate() {
-            for node in &nodes[1..] {
-                // The free coordinates must run node by node, deflection
-                // then slope, from the root.
-                if *node != (Some(next), Some(next + 1)) {
-                    return None;
-                }
-                next += 2;
-                elements.push((d.h[l], d.rigidity[l]));
+        Flexibility::of(&self.discretisation)
+    }
+
+    /// The hub friction and servo rate gain as a damping matrix over the
+    /// coordinates, `sum_j (b_j + kd_j) r_j r_j^T` (`r_j` the joint-angle
+    /// rows; structural damping is applied in modal form).
+    pub fn hub_damping(&self) -> DMatrix<f64> {
+        let n = self.size();
+        let mut c = DMatrix::zeros(n, n);
+        for (j, b) in self.joint_friction.iter().enumerate() {
+            if *b != 0.0 {
+                let r = self.joint_angle.row(j);
+                c.ger(*b, &r.transpose(), &r.transpose(), 1.0);
             }
         }
-        (next == self.size()).then_some(Flexibility { elements })
+        c
     }
 
     /// Number of coordinates.
     pub fn size(&self) -> usize {
         self.mass.nrows()
+    }
+
+    /// The mass matrix, dense.
+    pub fn mass_dense(&self) -> DMatrix<f64> {
+        DMatrix::from(&self.mass)
+    }
+
+    /// The stiffness matrix, dense.
+    pub fn stiffness_dense(&self) -> DMatrix<f64> {
+        DMatrix::from(&self.stiffness)
     }
 
     /// Number of free (not prescribed) coordinates.
@@ -541,6 +631,7 @@ fn build(arm: &Arm, bc: BoundaryCondition, free_hub: bool) -> SecondOrder {
         d.beam_mass_quadrature(arm)
     };
     d.add_lumped(arm, &mut mass);
+    let mass = CscMatrix::from(&mass);
     let mut stiffness = d.stiffness(arm);
 
     let rel: Vec<Row> = (0..k).map(|j| d.relative_rotation_row(j)).collect();
@@ -554,7 +645,6 @@ fn build(arm: &Arm, bc: BoundaryCondition, free_hub: bool) -> SecondOrder {
     }
 
     let held = bc == BoundaryCondition::ClampedFree && !free_hub;
-    let mut hub_damping = DMatrix::zeros(n, n);
     let mut input = DMatrix::zeros(n, k);
     let (mut reference_inertia, mut reference_friction) = (Vec::new(), Vec::new());
     let mut joint_friction = vec![0.0; k];
@@ -566,14 +656,13 @@ fn build(arm: &Arm, bc: BoundaryCondition, free_hub: bool) -> SecondOrder {
     for j in 0..k {
         let b = arm.hub_friction(j);
         if held {
-            reference_inertia.push(mass[(j, j)]);
+            reference_inertia.push(entry(&mass, j, j));
             reference_friction.push(b);
         } else {
             // The servo: a torsional spring kp and a dashpot kd on the
             // joint angle (relative rotation), besides the hub friction.
             let c = b + servo[j].kd;
             joint_friction[j] = c;
-            add_outer(&mut hub_damping, &rel[j], c);
             add_outer(&mut stiffness, &rel[j], servo[j].kp);
             input.set_column(j, &dense(&rel[j], n));
         }
@@ -584,6 +673,7 @@ fn build(arm: &Arm, bc: BoundaryCondition, free_hub: bool) -> SecondOrder {
     } else {
         servo.iter().filter(|s| s.kp == 0.0).count()
     };
+    let stiffness = CscMatrix::from(&stiffness);
     let (node_x, node_field) = d.node_field(arm);
     SecondOrder {
         bc,
@@ -591,7 +681,6 @@ fn build(arm: &Arm, bc: BoundaryCondition, free_hub: bool) -> SecondOrder {
         prescribed: if held { k } else { 0 },
         mass,
         stiffness,
-        hub_damping,
         joint_friction,
         input,
         reference_inertia,
@@ -627,14 +716,12 @@ pub fn consistent_free_hub(arm: &Arm) -> SecondOrder {
 pub fn tip_deflection_shape(arm: &Arm, amplitude: f64) -> Result<Vec<Vec<(f64, f64)>>, ModelError> {
     let d = Discretisation::new(arm, BoundaryCondition::ClampedFree);
     let k = arm.joint_count();
-    let kw = d
-        .stiffness(arm)
-        .view((k, k), (d.size - k, d.size - k))
-        .into_owned();
     let tip = dense(&d.tip_rows(k - 1).0, d.size);
     let f = tip.rows(k, d.size - k).into_owned();
-    // Banded: a sparse factorisation keeps it linear in the mesh.
-    let w = crate::eigen::solve_spd(&kw, &f)?;
+    // The cantilever chain's exact flexibility (statics, linear in the mesh).
+    let flex = Flexibility::of(&d).ok_or(ModelError::Singular("cantilever stiffness"))?;
+    let mut w = DVector::zeros(f.len());
+    flex.apply(f.as_slice(), w.as_mut_slice());
     let tip_value = f.dot(&w);
     let scale = amplitude / tip_value;
     let mut out = Vec::new();
