@@ -205,7 +205,9 @@ fn key(bc: BoundaryCondition) -> String {
 }
 
 /// Per condition (`pinned_free`, `clamped_free`) the modes: dicts of
-/// `frequency_hz`, `damping_ratio`, `damped_frequency_hz`, `rigid` and, for
+/// `frequency_hz`, `damping_ratio`, `damped_frequency_hz`, `rigid`,
+/// `retained` (kept in the time response, below `[solver]
+/// max_frequency_hz`) and, for
 /// the first flexible ones of a finite element model, `shape` as `(x, y)`
 /// arrays (m, normalised).
 #[pyfunction]
@@ -226,6 +228,7 @@ fn modes<'py>(py: Python<'py>, scenario: &Scenario, bc: &str) -> PyResult<Bound<
             d.set_item("damping_ratio", m.damping_ratio)?;
             d.set_item("damped_frequency_hz", m.damped_frequency_hz)?;
             d.set_item("rigid", m.rigid)?;
+            d.set_item("retained", m.retained)?;
             match (!m.rigid).then(|| shapes.next()).flatten() {
                 Some(shape) => {
                     let x: Vec<f64> = shape.points.iter().map(|p| p.0).collect();

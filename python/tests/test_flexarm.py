@@ -79,14 +79,21 @@ def test_modes_match_the_cli():
 
         expected = json.loads(cli("modes", "--json", *args, "--set", "simulation.duration=1.0").stdout)
         for bc in ("pinned_free", "clamped_free"):
-            got = [(x["frequency_hz"], x["damping_ratio"], x["rigid"]) for x in m[bc]]
-            want = [(x["frequency_hz"], x["damping_ratio"], x["rigid"]) for x in expected[bc]["modes"]]
+            keys = ("frequency_hz", "damping_ratio", "rigid", "retained")
+            got = [tuple(x[k] for k in keys) for x in m[bc]]
+            want = [tuple(x[k] for k in keys) for x in expected[bc]["modes"]]
             assert got == want, (name, bc)
     fem = flexarm.modes(scenarios()["default"][0])
     assert [x["rigid"] for x in fem["pinned_free"][:3]] == [True, True, True]
     x, y = fem["clamped_free"][0]["shape"]
     assert isinstance(x, np.ndarray) and x.shape == y.shape and np.max(np.abs(y)) == pytest.approx(1.0)
     assert all(m["shape"] is None for m in flexarm.modes(scenarios()["nonlinear"][0])["clamped_free"])
+    # A fine mesh keeps the modes up to the cutoff (20 kHz at 1 ms) and
+    # reports the first few above it as not retained.
+    fine = flexarm.Scenario.default().with_(**{f"link.{l}.elements": 64 for l in (1, 2, 3)})
+    cf = flexarm.modes(fine)["clamped_free"]
+    kept = [x for x in cf if x["retained"]]
+    assert 0 < len(kept) < len(cf) and max(x["frequency_hz"] for x in kept) <= 2e4
 
 
 def test_servo_condition_and_locus_match_the_cli(tmp_path):

@@ -69,6 +69,21 @@ pub fn display_band_hz<'a>(
         .min(0.5 / dt)
 }
 
+/// The FFT plans and the Hann window of the last length, per thread.
+struct Plans {
+    planner: FftPlanner<f64>,
+    window: std::rc::Rc<[f64]>,
+    window_sum: f64,
+}
+
+thread_local! {
+    static PLANS: std::cell::RefCell<Plans> = std::cell::RefCell::new(Plans {
+        planner: FftPlanner::new(),
+        window: std::rc::Rc::from(Vec::new()),
+        window_sum: 0.0,
+    });
+}
+
 /// One-sided amplitude spectrum of `x` sampled every `dt` seconds.
 pub fn amplitude_spectrum(x: &[f64], dt: f64) -> Result<Spectrum, ModelError> {
     let n = x.len();
@@ -76,17 +91,30 @@ pub fn amplitude_spectrum(x: &[f64], dt: f64) -> Result<Spectrum, ModelError> {
         return Err(ModelError::SignalTooShort(n));
     }
     let mean = x.iter().sum::<f64>() / n as f64;
-    let mut wsum = 0.0;
+    // The plan (its twiddle factors) and the window of a length are made
+    // once per thread: a run takes several spectra of one length, and
+    // making them afresh cost a tenth of a whole `flexarm run`.
+    let (fft, window, wsum) = PLANS.with(|plans| {
+        let mut plans = plans.borrow_mut();
+        let plans = &mut *plans;
+        if plans.window.len() != n {
+            plans.window = (0..n)
+                .map(|i| 0.5 * (1.0 - (std::f64::consts::TAU * i as f64 / n as f64).cos()))
+                .collect();
+            plans.window_sum = plans.window.iter().sum();
+        }
+        (
+            plans.planner.plan_fft_forward(n),
+            std::rc::Rc::clone(&plans.window),
+            plans.window_sum,
+        )
+    });
     let mut buf: Vec<Complex<f64>> = x
         .iter()
-        .enumerate()
-        .map(|(i, v)| {
-            let w = 0.5 * (1.0 - (std::f64::consts::TAU * i as f64 / n as f64).cos());
-            wsum += w;
-            Complex::new((v - mean) * w, 0.0)
-        })
+        .zip(window.iter())
+        .map(|(v, w)| Complex::new((v - mean) * w, 0.0))
         .collect();
-    FftPlanner::new().plan_fft_forward(n).process(&mut buf);
+    fft.process(&mut buf);
     let half = n / 2;
     let df = 1.0 / (n as f64 * dt);
     let amplitude = (0..=half)
