@@ -1006,7 +1006,16 @@ fn outputs(sys: &SecondOrder, kin: &Kinematics, nx: usize) -> (DMatrix<f64>, DMa
             Derivative::Velocity => &kin.qd,
             Derivative::Acceleration => &kin.qdd,
         };
-        rows.set_row(i, &(map.row(j) * state));
+        // The output rows touch a few coordinates (a joint's two slopes,
+        // a tip's deflection): sum their rows of the map rather than
+        // multiply by the whole dense row.
+        let mut row = RowDVector::zeros(nxu);
+        for (c, a) in map.row(j).iter().enumerate() {
+            if *a != 0.0 {
+                row += state.row(c) * *a;
+            }
+        }
+        rows.set_row(i, &row);
     }
     (rows.columns(0, nx).into_owned(), rows.columns(nx, k).into_owned())
 }

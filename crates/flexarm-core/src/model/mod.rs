@@ -125,7 +125,8 @@ fn add_outer(m: &mut CooMatrix<f64>, row: &Row, scale: f64) {
 
 /// Entry `(i, j)` of a sparse matrix (0 where it has none).
 pub fn entry(m: &CscMatrix<f64>, i: usize, j: usize) -> f64 {
-    m.get_entry(i, j).map_or(0.0, nalgebra_sparse::SparseEntry::into_value)
+    m.get_entry(i, j)
+        .map_or(0.0, nalgebra_sparse::SparseEntry::into_value)
 }
 
 /// The dense block of `m` at `(row, col)` of `shape`.
