@@ -29,6 +29,13 @@
 //! The shift is placed at minus the first flexible eigenvalue, found by a
 //! short first pass at `sigma = -1`; that keeps the rigid modes and the
 //! first flexible mode on the same scale of `theta`.
+//!
+//! Even so, the stored `K` limits the accuracy: its entries carry an ulp
+//! of error and cancel down to the small stiffness of a smooth shape. So
+//! where the model has an exact inverse by statics (clamped-free:
+//! `model::Flexibility`; pinned-free on its flexible modes:
+//! `model::HingedFlexibility`), that is the operator, with `sigma = 0`;
+//! only the servo condition factors `K - sigma M`.
 
 use nalgebra::{DMatrix, DMatrixView, DMatrixViewMut, DVector};
 use nalgebra_sparse::factorization::CscCholesky;
@@ -56,6 +63,12 @@ pub trait Inverse: Send + Sync {
     fn sigma(&self) -> f64;
     /// `b <- A^-1 b`.
     fn solve(&self, b: &mut [f64]);
+    /// The `M`-orthonormal zero-frequency modes, when the inverse is an
+    /// exact flexibility of a singular `K` that annihilates them (it acts
+    /// on the flexible modes only, which the Lanczos space then holds).
+    fn rigid_modes(&self) -> Option<&DMatrix<f64>> {
+        None
+    }
 }
 
 /// The factor of `A = K - sigma M`.
@@ -305,10 +318,19 @@ pub fn lowest_modes(
         // The wanted pairs must have settled and at least one Ritz value
         // beyond them must exist (so `below` is not cut by the space size).
         if converged && (want < k.steps() || k.exhausted) && below < k.steps() {
-            let shapes = k.vectors(&s, want);
+            let mut shapes = k.vectors(&s, want);
+            let mut lambda = lambda[..want].to_vec();
+            if let Some(r) = op.rigid_modes() {
+                // The exact flexibility left the rigid modes out: they lead.
+                let mut all = DMatrix::zeros(n, r.ncols() + want);
+                all.columns_mut(0, r.ncols()).copy_from(r);
+                all.columns_mut(r.ncols(), want).copy_from(&shapes);
+                shapes = all;
+                lambda.splice(0..0, std::iter::repeat_n(0.0, r.ncols()));
+            }
             return Ok(Some((
                 LowModes {
-                    lambda: lambda[..want].to_vec(),
+                    lambda,
                     shapes,
                     steps: k.steps(),
                 },
@@ -330,11 +352,10 @@ pub fn lowest_modes(
 /// The static response of the modes missing from `phi` (`M`-orthonormal
 /// columns holding every zero-frequency mode) to the loads `f`:
 /// `sum_{k not in phi} phi_k phi_k^T f / lambda_k`, the residual
-/// flexibility. Solved as `K x = f_r`, `f_r = f - M Phi Phi^T f`, by the
-/// iteration `x <- A^-1 (f_r + sigma M x)`... written for `K = A + sigma
-/// M`: `x <- A^-1 (f_r - sigma M x)`, whose error falls by `|sigma| /
-/// (lambda_first_missing - sigma)` per pass (one pass is exact when
-/// `sigma = 0`).
+/// flexibility. Solved as `K x = f_r`, `f_r = f - M Phi Phi^T f`; with
+/// `K = A + sigma M`, by the iteration `x <- A^-1 (f_r - sigma M x)`, whose
+/// error falls by `|sigma| / (lambda_first_missing - sigma)` per pass (one
+/// pass is exact when `sigma = 0`).
 pub fn residual_flexibility(
     op: &dyn Inverse,
     pencil: &SparsePencil,

@@ -203,9 +203,7 @@ pub fn truncated_basis(sys: &SecondOrder, max_frequency_hz: f64) -> Result<Modal
     let loads = correction_loads(sys);
     let lanczos = if nf > DENSE_LIMIT && max_frequency_hz.is_finite() {
         let pencil = SparsePencil::new(trailing_block(&sys.mass, p), trailing_block(&sys.stiffness, p));
-        let exact = sys
-            .flexibility()
-            .map(|f| Box::new(f) as Box<dyn crate::eigen::Inverse>);
+        let exact = sys.exact_inverse();
         lowest_modes(&pencil, rigid, cut, REPORTED_BEYOND, exact)?.map(|found| (pencil, found))
     } else {
         None

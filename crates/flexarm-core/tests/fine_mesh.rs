@@ -217,12 +217,11 @@ fn two_hundred_elements_match_the_continuum_chain() {
     }
 }
 
-/// Refining never loses accuracy. Clamped-free (solved with the exact
-/// flexibility): the frequencies fall monotonically onto the continuum
-/// values from above, as a conforming Rayleigh-Ritz approximation must.
-/// Pinned-free (the shifted stiffness is factored): the error falls as
-/// `h^4` down to the round-off of the stored stiffness (below 1e-8 from
-/// 64 elements per link on), and does not grow beyond it.
+/// Refining never loses accuracy: the frequencies of both conditions fall
+/// monotonically onto the continuum values from above, as a conforming
+/// Rayleigh-Ritz approximation must, up to 200 elements per link (both are
+/// solved with an exact flexibility by statics, so no round-off floor of
+/// the stored stiffness stops them).
 #[test]
 fn low_modes_improve_with_the_mesh() {
     let chain = Chain::of(&lab_arm(8));
@@ -450,4 +449,35 @@ fn clamped_flexibility_inverts_the_stiffness() {
     assert!(second_order(&lab_arm(8), BoundaryCondition::Servo)
         .flexibility()
         .is_none());
+}
+
+/// The hinged (pinned-free) flexibility by inertia relief: for a load
+/// relieved of its rigid part, `K x = b'` to the round-off of `K`'s
+/// products, and `x` is `M`-orthogonal to the hinge rotations, which the
+/// operator annihilates.
+#[test]
+fn hinged_flexibility_inverts_the_stiffness_on_the_flexible_modes() {
+    for e in [3, 8, 50] {
+        let sys = second_order(&lab_arm(e), BoundaryCondition::PinnedFree);
+        let op = sys.exact_inverse().expect("pinned-free has an exact flexibility");
+        let r = op.rigid_modes().expect("the hinge rotations").clone();
+        assert_eq!(r.ncols(), 3);
+        let m = sys.mass_dense();
+        let k = sys.stiffness_dense();
+        let b = nalgebra::DVector::from_fn(sys.size(), |i, _| ((i * 7919) % 13) as f64 - 6.0);
+        let relieved = &b - &m * &r * r.tr_mul(&b);
+        let mut x = b.clone();
+        op.solve(x.as_mut_slice());
+        let residual = &k * &x - &relieved;
+        let scale = (k.abs() * x.abs()).amax();
+        assert!(
+            residual.amax() < 1e-10 * scale,
+            "{e} el: residual {} of {scale}",
+            residual.amax()
+        );
+        let rigid_part = r.tr_mul(&(&m * &x)).amax() / (x.amax() * m.amax());
+        assert!(rigid_part < 1e-12, "{e} el: rigid part {rigid_part:e}");
+        // and the rigid modes are rigid: no strain energy
+        assert!((r.tr_mul(&(&k * &r))).amax() < 1e-9 * k.amax() * r.amax() * r.amax());
+    }
 }

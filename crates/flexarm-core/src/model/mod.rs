@@ -481,6 +481,7 @@ pub struct SecondOrder {
     /// Structural damping to apply to the flexible modes (None: damping off).
     pub structural: Option<Structural>,
     discretisation: Discretisation,
+    hinged: Option<HingedFlexibility>,
 }
 
 /// The exact inverse of the clamped-free stiffness `K_ff` (the free
@@ -556,6 +557,121 @@ impl Flexibility {
     }
 }
 
+/// The exact flexibility of the hinged (pinned-free) arm on its flexible
+/// modes, by inertia relief in the free-hub coordinates (the clamped-free
+/// coordinates with every joint angle free, `q_p = T q_c`): a load `b` is
+/// first relieved of its rigid part, `b' = b - M R R^T b` (`R` the
+/// `M`-orthonormal hinge rotations, exactly `T` of the unit joint angles);
+/// `b'` then loads no joint angle, so `K_p x = b'` is solved by the
+/// cantilever chain's [`Flexibility`], `x = T [0; K_ww^-1 (T^T b')_w]`, and
+/// `x` is made `M`-orthogonal to `R`. So the operator is `sum_flexible
+/// phi phi^T / omega^2`, computed by statics as for clamped-free, with no
+/// factorisation and no round-off of the stored `K`.
+#[derive(Debug, Clone)]
+pub struct HingedFlexibility {
+    t: CscMatrix<f64>,
+    joints: usize,
+    flex: Flexibility,
+    mass: CscMatrix<f64>,
+    rigid: DMatrix<f64>,
+}
+
+impl HingedFlexibility {
+    fn new(arm: &Arm, pinned: &Discretisation, mass: &CscMatrix<f64>) -> Option<HingedFlexibility> {
+        let hub = Discretisation::new(arm, BoundaryCondition::ClampedFree);
+        let flex = Flexibility::of(&hub)?;
+        let k = hub.joint_coords;
+        let mut coo = CooMatrix::new(pinned.size, hub.size);
+        let mut set = |dof: Option<usize>, row: &Row| {
+            if let Some(i) = dof {
+                for &(c, v) in row {
+                    coo.push(i, c, v);
+                }
+            }
+        };
+        for (l, nodes) in pinned.nodes.iter().enumerate() {
+            for (a, (y, slope)) in nodes.iter().enumerate() {
+                if a == 0 {
+                    // The root slope of the link (its y is the previous
+                    // link's last node, or held at zero).
+                    set(*slope, &hub.field_rows(l, 0, 0.0).1);
+                } else {
+                    let (ry, rs) = hub.field_rows(l, a - 1, 1.0);
+                    set(*y, &ry);
+                    set(*slope, &rs);
+                }
+            }
+        }
+        let t = CscMatrix::from(&coo);
+        if t.nnz() == 0 || pinned.size != hub.size {
+            return None;
+        }
+        // The hinge rotations, M-orthonormalised.
+        let mut r = dense_block(&t, (0, 0), (pinned.size, k));
+        let mut mr = DMatrix::zeros(pinned.size, k);
+        for j in 0..k {
+            multiply(mass, r.column(j).as_slice(), mr.column_mut(j).as_mut_slice());
+        }
+        let l = r.tr_mul(&mr).cholesky()?.l();
+        r = l.solve_lower_triangular(&r.transpose())?.transpose();
+        Some(HingedFlexibility {
+            t,
+            joints: k,
+            flex,
+            mass: mass.clone(),
+            rigid: r,
+        })
+    }
+
+    /// `x -= R R^T M x` (or, with `load`, `b -= M R R^T b`).
+    fn relieve(&self, x: &mut [f64], load: bool) {
+        let n = x.len();
+        let mut mx = vec![0.0; n];
+        if load {
+            let c = self.rigid.tr_mul(&DVector::from_column_slice(x));
+            let rc = &self.rigid * c;
+            multiply(&self.mass, rc.as_slice(), &mut mx);
+            for (xi, m) in x.iter_mut().zip(&mx) {
+                *xi -= m;
+            }
+        } else {
+            multiply(&self.mass, x, &mut mx);
+            let c = self.rigid.tr_mul(&DVector::from_column_slice(&mx));
+            let rc = &self.rigid * c;
+            for (xi, r) in x.iter_mut().zip(rc.iter()) {
+                *xi -= r;
+            }
+        }
+    }
+}
+
+impl crate::eigen::Inverse for HingedFlexibility {
+    fn sigma(&self) -> f64 {
+        0.0
+    }
+    fn solve(&self, b: &mut [f64]) {
+        self.relieve(b, true);
+        // g = T^T b'
+        let nc = self.t.ncols();
+        let mut g = vec![0.0; nc];
+        for (c, col) in self.t.col_iter().enumerate() {
+            g[c] = col
+                .row_indices()
+                .iter()
+                .zip(col.values())
+                .map(|(r, v)| v * b[*r])
+                .sum();
+        }
+        let mut q = vec![0.0; nc];
+        self.flex.apply(&g[self.joints..], &mut q[self.joints..]);
+        multiply(&self.t, &q, b);
+        self.relieve(b, false);
+    }
+    fn rigid_modes(&self) -> Option<&DMatrix<f64>> {
+        Some(&self.rigid)
+    }
+}
+
 impl crate::eigen::Inverse for Flexibility {
     fn sigma(&self) -> f64 {
         0.0
@@ -574,6 +690,18 @@ impl SecondOrder {
             return None;
         }
         Flexibility::of(&self.discretisation)
+    }
+
+    /// An exact inverse of the free stiffness by statics, when the model
+    /// has one: the clamped-free chain ([`Flexibility`]) or the hinged
+    /// pinned-free arm on its flexible modes ([`HingedFlexibility`]).
+    pub fn exact_inverse(&self) -> Option<Box<dyn crate::eigen::Inverse>> {
+        if let Some(f) = self.flexibility() {
+            return Some(Box::new(f));
+        }
+        self.hinged
+            .clone()
+            .map(|h| Box::new(h) as Box<dyn crate::eigen::Inverse>)
     }
 
     /// The hub friction and servo rate gain as a damping matrix over the
@@ -676,6 +804,11 @@ fn build(arm: &Arm, bc: BoundaryCondition, free_hub: bool) -> SecondOrder {
     };
     let stiffness = CscMatrix::from(&stiffness);
     let (node_x, node_field) = d.node_field(arm);
+    let hinged = if bc == BoundaryCondition::PinnedFree && !free_hub {
+        HingedFlexibility::new(arm, &d, &mass)
+    } else {
+        None
+    };
     SecondOrder {
         bc,
         dof_names: d.names.clone(),
@@ -695,6 +828,7 @@ fn build(arm: &Arm, bc: BoundaryCondition, free_hub: bool) -> SecondOrder {
         servo,
         structural: arm.damping.enabled.then_some(arm.damping.structural),
         discretisation: d,
+        hinged,
     }
 }
 
