@@ -81,7 +81,10 @@ pub struct CsvStream<W: Write> {
 impl<W: Write> CsvStream<W> {
     /// Writes the header of responses shaped like `like`.
     pub fn new(out: W, like: &Response) -> std::io::Result<Self> {
-        let mut w = csv::Writer::from_writer(out);
+        // Numbers and column names never need quotes: skip the check.
+        let mut w = csv::WriterBuilder::new()
+            .quote_style(csv::QuoteStyle::Never)
+            .from_writer(out);
         w.write_record(csv_header(like)).map_err(csv_io)?;
         Ok(CsvStream { w, row: Vec::new() })
     }
@@ -93,12 +96,19 @@ impl<W: Write> CsvStream<W> {
 
     /// Appends the rows of `r` from row `start` on.
     pub fn push_from(&mut self, r: &Response, start: usize) -> std::io::Result<()> {
+        // Each number as serde's `serialize` of the row would write it
+        // (ryu's shortest round-trip form), without serde's per-field
+        // dispatch.
+        let mut text = ryu::Buffer::new();
         for k in start..r.len() {
             self.row.clear();
             self.row.push(r.time[k]);
             self.row.extend(r.columns.iter().map(|c| c[k]));
             self.row.push(r.energy[k]);
-            self.w.serialize(&self.row).map_err(csv_io)?;
+            for v in &self.row {
+                self.w.write_field(text.format(*v)).map_err(csv_io)?;
+            }
+            self.w.write_record(std::iter::empty::<&[u8]>()).map_err(csv_io)?;
         }
         Ok(())
     }
