@@ -42,6 +42,7 @@ use nalgebra_sparse::factorization::CscCholesky;
 use nalgebra_sparse::{CooMatrix, CscMatrix};
 
 use crate::error::ModelError;
+use crate::model::multiply;
 
 /// Largest Lanczos space built before giving up (the caller then solves
 /// densely).
@@ -53,8 +54,6 @@ pub struct SparsePencil {
     m: CscMatrix<f64>,
     k: CscMatrix<f64>,
 }
-
-use crate::model::multiply;
 
 /// `A^-1 = (K - sigma M)^-1` of a pencil, applied in place.
 pub trait Inverse: Send + Sync {

@@ -25,6 +25,11 @@
 //! found by Newton's method from the uncoupled eigenvalue (O(n k^2) per
 //! step instead of the O(n^3) dense eigensolver). If any root fails to
 //! converge, is real, or repeats another, the dense eigensolver is used.
+//!
+//! [`truncated_basis`] is the basis of the time response: on a large model
+//! only the modes up to the cutoff are found (shift-invert Lanczos,
+//! [`crate::eigen`]), and the static response of the others is kept as a
+//! few static-correction modes (docs/physics.md §10).
 
 use nalgebra::{Complex, DMatrix, DVector, Matrix3, Vector3};
 

@@ -1,6 +1,8 @@
 //! Time response of one boundary-condition model.
 //!
-//! The model is realised in scaled modal coordinates of its free partition,
+//! The model is realised in scaled modal coordinates of its free partition
+//! (the natural modes up to the cutoff and the static-correction modes of
+//! the rest, [`truncated_basis`]; every mode on a small mesh),
 //!
 //! ```text
 //! x = [q_p, q_p', p, eta'],   p_k = omega_k eta_k (flexible), p_k = eta_k (rigid)
