@@ -12,7 +12,7 @@ use flexarm_core::sim::{Excitation, Simulator};
 use nalgebra::{DMatrix, RowDVector};
 
 /// The continuum frequency determinant of a chain of uniform
-/// Euler-Bernoulli links (docs/physics.md §10.4), written here
+/// Euler-Bernoulli links (docs/physics.md §10.5), written here
 /// independently of the finite elements. Link `l` has
 /// `y_l(x) = c1 e^{-b(L-x)} + c2 e^{-bx} + c3 cos bx + c4 sin bx`
 /// (bounded on `[0, L]`, so no hyperbolic overflow), `b^4 = omega^2 m / EI`.
