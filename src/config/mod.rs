@@ -859,4 +859,27 @@ mod tests {
         let e = parse("[[link]]\nelements = 201", "f.toml", &[]).unwrap_err();
         assert!(e.to_string().ends_with("an integer from 1 to 200"), "{e}");
     }
+
+    /// `[solver] max_frequency_hz`: absent means the default of the sample
+    /// interval, `inf` keeps every mode, and zero, negative or NaN cutoffs
+    /// are refused with the file, the key and the range.
+    #[test]
+    fn solver_cutoff_is_checked() {
+        let s = parse("", "f.toml", &[]).unwrap();
+        assert_eq!(s.solver.max_frequency_hz, None);
+        assert_eq!(s.solver.cutoff_hz(s.sample_interval), 20.0 / s.sample_interval);
+        let s = parse("[solver]\nmax_frequency_hz = 5000", "f.toml", &[]).unwrap();
+        assert_eq!(s.solver.cutoff_hz(1e-3), 5000.0);
+        let s = parse("", "f.toml", &["solver.max_frequency_hz=inf".into()]).unwrap();
+        assert_eq!(s.solver.max_frequency_hz, Some(f64::INFINITY));
+        for bad in ["0", "-1", "nan"] {
+            let e = parse(&format!("[solver]\nmax_frequency_hz = {bad}"), "f.toml", &[]).unwrap_err();
+            let text = e.to_string();
+            assert!(
+                text.starts_with("f.toml: solver.max_frequency_hz = ") && text.contains("a number of Hz > 0"),
+                "{text}"
+            );
+        }
+        assert!(parse("[solver]\nmax_frequency = 1", "f.toml", &[]).is_err());
+    }
 }
