@@ -55,6 +55,15 @@ pub struct SparsePencil {
     k: CscMatrix<f64>,
 }
 
+/// `A X`, column by column, for a sparse `A`.
+fn times(a: &CscMatrix<f64>, x: &DMatrix<f64>) -> DMatrix<f64> {
+    let mut y = DMatrix::zeros(a.nrows(), x.ncols());
+    for c in 0..x.ncols() {
+        multiply(a, x.column(c).as_slice(), y.column_mut(c).as_mut_slice());
+    }
+    y
+}
+
 /// `A^-1 = (K - sigma M)^-1` of a pencil, applied in place.
 pub trait Inverse: Send + Sync {
     /// The shift `sigma` (< 0 when `K` may be singular; 0 for an exact
@@ -102,9 +111,14 @@ impl SparsePencil {
         multiply(&self.m, x, y);
     }
 
-    /// `y = K x`.
-    pub fn mul_stiffness(&self, x: &[f64], y: &mut [f64]) {
-        multiply(&self.k, x, y);
+    /// `M X` for a block of columns.
+    pub fn mass_times(&self, x: &DMatrix<f64>) -> DMatrix<f64> {
+        times(&self.m, x)
+    }
+
+    /// `K X` for a block of columns.
+    pub fn stiffness_times(&self, x: &DMatrix<f64>) -> DMatrix<f64> {
+        times(&self.k, x)
     }
 
     fn shifted(&self, sigma: f64) -> Result<Shifted, ModelError> {
@@ -256,8 +270,6 @@ pub struct LowModes {
     pub lambda: Vec<f64>,
     /// Mode shapes (columns), `Phi^T M Phi = I`.
     pub shapes: DMatrix<f64>,
-    /// Lanczos steps taken in the main pass.
-    pub steps: usize,
 }
 
 /// What [`lowest_modes`] found, and the inverse it used (for static
@@ -281,19 +293,17 @@ pub fn lowest_modes(
     let op: Box<dyn Inverse> = if let Some(op) = exact {
         op
     } else {
-        {
-            // First pass: the scale of the first flexible eigenvalue.
-            let probe = pencil.shifted(-1.0)?;
-            let mut k = Krylov::new(pencil, &probe);
-            while k.steps() < (rigid + 12).min(n) && !k.exhausted {
-                k.step(pencil, &probe);
-            }
-            let (theta, _, _) = k.ritz();
-            let first = theta
-                .get(rigid)
-                .map_or(1.0, |t| (1.0 / t - 1.0).max(f64::MIN_POSITIVE));
-            Box::new(pencil.shifted(-first)?)
+        // First pass: the scale of the first flexible eigenvalue.
+        let probe = pencil.shifted(-1.0)?;
+        let mut k = Krylov::new(pencil, &probe);
+        while k.steps() < (rigid + 12).min(n) && !k.exhausted {
+            k.step(pencil, &probe);
         }
+        let (theta, _, _) = k.ritz();
+        let first = theta
+            .get(rigid)
+            .map_or(1.0, |t| (1.0 / t - 1.0).max(f64::MIN_POSITIVE));
+        Box::new(pencil.shifted(-first)?)
     };
     let sigma = op.sigma();
     let mut k = Krylov::new(pencil, op.as_ref());
@@ -327,14 +337,7 @@ pub fn lowest_modes(
                 shapes = all;
                 lambda.splice(0..0, std::iter::repeat_n(0.0, r.ncols()));
             }
-            return Ok(Some((
-                LowModes {
-                    lambda,
-                    shapes,
-                    steps: k.steps(),
-                },
-                op,
-            )));
+            return Ok(Some((LowModes { lambda, shapes }, op)));
         }
         if k.exhausted || k.steps() >= limit {
             return Ok(None);

@@ -218,22 +218,13 @@ pub fn truncated_basis(sys: &SecondOrder, max_frequency_hz: f64) -> Result<Modal
         let phi = found.shapes.columns(0, kept).into_owned();
         // Lanczos runs only where modes are dropped (the cutoff is finite
         // and below the top of a large model's spectrum).
-        let extra = {
-            let residual = residual_flexibility(solver.as_ref(), &pencil, &phi, &loads);
-            let sparse_product = |mul: &dyn Fn(&[f64], &mut [f64]), x: &DMatrix<f64>| {
-                let mut y = DMatrix::zeros(x.nrows(), x.ncols());
-                for c in 0..x.ncols() {
-                    mul(x.column(c).as_slice(), y.column_mut(c).as_mut_slice());
-                }
-                y
-            };
-            correction_modes(
-                &|x| sparse_product(&|a, b| pencil.mul_mass(a, b), x),
-                &|x| sparse_product(&|a, b| pencil.mul_stiffness(a, b), x),
-                &phi,
-                residual,
-            )
-        };
+        let residual = residual_flexibility(solver.as_ref(), &pencil, &phi, &loads);
+        let extra = correction_modes(
+            &|x| pencil.mass_times(x),
+            &|x| pencil.stiffness_times(x),
+            &phi,
+            residual,
+        );
         (
             found.lambda[..kept].to_vec(),
             phi,
@@ -313,6 +304,17 @@ fn correction_modes(
     (order.iter().map(|&i| e.eigenvalues[i]).collect(), basis * u)
 }
 
+/// The diagonal structural damping `D_0` of a mode of frequency `omega`
+/// (rad/s) under `rule`, 1/s: `2 zeta omega` (modal ratio) or
+/// `alpha + beta omega^2` (Rayleigh); 0 with damping off.
+fn structural_damping(rule: Option<Structural>, omega: f64) -> f64 {
+    match rule {
+        None => 0.0,
+        Some(Structural::ModalRatio(zeta)) => 2.0 * zeta * omega,
+        Some(Structural::Rayleigh { alpha, beta }) => alpha + beta * omega * omega,
+    }
+}
+
 /// The basis from the eigenvalues `lambda` (ascending, the first `rigid`
 /// zero), the structural damping rule and the hub factor `F`.
 fn assemble(
@@ -329,15 +331,8 @@ fn assemble(
         .enumerate()
         .map(|(c, l)| if c < rigid { 0.0 } else { l.max(0.0).sqrt() })
         .collect();
-    let structural: Vec<f64> = match rule {
-        None => vec![0.0; n],
-        Some(Structural::ModalRatio(zeta)) => omega
-            .iter()
-            .enumerate()
-            .map(|(i, w)| if i < rigid { 0.0 } else { 2.0 * zeta * w })
-            .collect(),
-        Some(Structural::Rayleigh { alpha, beta }) => omega.iter().map(|w| alpha + beta * w * w).collect(),
-    };
+    // Rigid modes have omega = 0: no modal-ratio damping, Rayleigh's alpha.
+    let structural: Vec<f64> = omega.iter().map(|w| structural_damping(rule, *w)).collect();
     let mut damping = hub_factor * hub_factor.transpose();
     for (i, d) in structural.iter().enumerate() {
         damping[(i, i)] += d;
@@ -541,12 +536,7 @@ impl ModalBasis {
         // Modes above the cutoff: their structural damping alone (the hub
         // friction's coupling is not solved for them).
         modes.extend(self.discarded.iter().map(|&w| {
-            let d = match self.rule {
-                None => 0.0,
-                Some(Structural::ModalRatio(zeta)) => 2.0 * zeta * w,
-                Some(Structural::Rayleigh { alpha, beta }) => alpha + beta * w * w,
-            };
-            let (zeta, wd) = per_mode_damping(w, d);
+            let (zeta, wd) = per_mode_damping(w, structural_damping(self.rule, w));
             Mode {
                 frequency_hz: w / std::f64::consts::TAU,
                 damping_ratio: zeta,

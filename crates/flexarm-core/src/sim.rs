@@ -134,11 +134,10 @@ struct Kinematics {
 
 /// Quadratic form `1/2 v^T Q v = sum_i d_i v_i^2 + sum_{r in R} v_r (O v)_r`:
 /// a dense diagonal plus the strictly-upper off-diagonal part `O`, kept as
-/// dense rows `R` (in modal coordinates only a dozen rows have off-diagonal
-/// terms: the joint-angle rates and a few low modes). Off-diagonal terms
-/// below `1e-13` of the largest coefficient are round-off of
-/// `Phi^T M Phi = I`, `Phi^T K Phi = Omega^2` and are dropped (less than
-/// 1e-12 relative in energy).
+/// dense rows `R` (in modal coordinates only the held joints' rates have
+/// off-diagonal terms, [`modal_energy`]). Off-diagonal terms below `1e-13`
+/// of the largest coefficient are dropped (less than 1e-12 relative in
+/// energy).
 #[derive(Debug, Clone)]
 struct Quadratic {
     diag: DVector<f64>,

@@ -6,6 +6,8 @@
 
 use flexarm_core::modal::truncated_basis;
 use flexarm_core::model::second_order;
+mod common;
+use common::energy_drift;
 use flexarm_core::model::{Arm, BoundaryCondition, Damping, Structural};
 use flexarm_core::scenario::Scenario;
 use flexarm_core::sim::{Excitation, Simulator};
@@ -410,8 +412,7 @@ fn energy_is_conserved_on_fine_meshes() {
             let r = sim
                 .run(&Excitation::TipDeflection { amplitude: 0.02 }, 10_001)
                 .unwrap();
-            let e0 = r.energy[0];
-            let drift = r.energy.iter().map(|x| (x - e0).abs()).fold(0.0, f64::max) / e0;
+            let drift = energy_drift(&r.energy);
             eprintln!("{e} el {bc}: energy drift {drift:.2e}");
             assert!(drift < 1e-12, "{e} el {bc}: energy drift {drift:e}");
         }

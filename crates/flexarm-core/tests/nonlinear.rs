@@ -210,7 +210,7 @@ fn free_motion_conserves_energy() {
     let arm = undamped(default_arm());
     let r = free_motion(&arm, [0.3, -0.5, 0.8], [4.0, 0.0, -4.0], 10_001);
     let e0 = r.energy[0];
-    let drift = r.energy.iter().map(|e| (e - e0).abs()).fold(0.0, f64::max) / e0;
+    let drift = common::energy_drift(&r.energy);
     assert!(drift < 1e-5, "energy drift {drift:e} of {e0} J");
     // The motion is large: joint 1 turns through several revolutions.
     let th = r.signal(0, Quantity::JointAngle, Derivative::Position);
@@ -609,8 +609,7 @@ fn thirty_two_elements_per_link_at_one_millisecond() {
     let links: Vec<Link> = base.links().iter().map(|l| Link { elements: 32, ..*l }).collect();
     let arm = Arm::new(links, base.joints().to_vec(), base.payload, base.damping).unwrap();
     let r = free_motion(&arm, [0.3, -0.5, 0.8], [3.0, 0.0, -3.0], 2001);
-    let e0 = r.energy[0];
-    let drift = r.energy.iter().map(|e| (e - e0).abs()).fold(0.0, f64::max) / e0;
+    let drift = common::energy_drift(&r.energy);
     assert!(drift < 1e-5, "energy drift {drift:e}");
     let w = r.signal(2, Quantity::ElasticDeflection, Derivative::Position);
     assert!(

@@ -21,7 +21,7 @@ fn energy_is_conserved_without_damping() {
             .unwrap();
         let e0 = r.energy[0];
         assert!(e0 > 0.0);
-        let drift = r.energy.iter().map(|e| (e - e0).abs()).fold(0.0, f64::max) / e0;
+        let drift = energy_drift(&r.energy);
         assert!(drift < 1e-9, "{bc}: energy drift {drift:e}");
         // Not a frozen system: the last link's tip deflection swings through
         // most of its initial value (pinned-free oscillates about the offset

@@ -169,7 +169,7 @@ fn servo_energy_is_conserved_without_damping() {
         .unwrap();
     let e0 = r.energy[0];
     assert!(e0 > 0.0);
-    let drift = r.energy.iter().map(|e| (e - e0).abs()).fold(0.0, f64::max) / e0;
+    let drift = energy_drift(&r.energy);
     assert!(drift < 1e-9, "energy drift {drift:e}");
     // The joints move (the servo is not a clamp) and come back (it is a spring).
     let th = r.signal(

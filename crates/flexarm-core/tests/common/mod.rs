@@ -95,3 +95,10 @@ pub fn three_link(elements: usize, damping: Damping) -> Arm {
 pub fn rel(a: f64, b: f64) -> f64 {
     ((a - b) / b).abs()
 }
+
+/// Largest deviation of an energy column from its first sample, relative
+/// to it.
+pub fn energy_drift(energy: &[f64]) -> f64 {
+    let e0 = energy[0];
+    energy.iter().map(|e| (e - e0).abs()).fold(0.0, f64::max) / e0
+}
