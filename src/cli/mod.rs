@@ -793,7 +793,7 @@ fn run_to_dir(
 }
 
 /// Samples computed and written at a time by a streamed run.
-const STREAM_CHUNK: usize = 16_384;
+const STREAM_CHUNK: usize = 2048;
 
 /// One condition of a streamed run: its staged files, summary and traces.
 struct Streamed {
@@ -846,8 +846,10 @@ fn stream_condition(
     let mut summary = crate::analysis::Summarizer::new(engine.joints(), total, s.sample_interval);
     let mut traces = study::Traces::new(engine.as_ref(), total);
     let mut done = 0;
+    let mut chunk = engine.new_response(STREAM_CHUNK.min(total));
     while done < total {
-        let chunk = engine.run(STREAM_CHUNK.min(total - done))?;
+        chunk.clear();
+        engine.advance(STREAM_CHUNK.min(total - done), &mut chunk)?;
         if let Some(w) = &mut csv {
             w.push(&chunk).map_err(io(&target("csv")))?;
         }
@@ -861,35 +863,52 @@ fn stream_condition(
         traces.push(&chunk, done);
         done += chunk.len();
     }
-    traces.set_spectrum(summary.y_spectrum(0));
-    // Closed in the order of `formats`, as the files are listed.
-    let (mut csv, mut npy, mut json) = (csv.map(CsvStream::finish), npy, json);
+    // The writers end here; the files are flushed and synced to disk on a
+    // thread of their own while the summary's spectra are computed.
     let npy_bytes = (total * (like.columns.len() + 2) * 8) as u64;
-    let mut files = Vec::new();
+    let (mut csv, mut npy, mut json) = (csv.map(CsvStream::finish), npy, json);
+    let mut ended = Vec::new();
     for f in formats {
         match f {
             DataFormat::Csv => {
                 if let Some(w) = csv.take() {
-                    files.push(w.map_err(io(&target("csv")))?.close()?);
+                    ended.push((w.map_err(io(&target("csv")))?, None));
                 }
             }
             DataFormat::Npy => {
                 if let Some((staging, w)) = npy.take() {
                     w.finish().map_err(io(&target("npy")))?;
-                    files.push(staging.close_sized(npy_bytes)?);
+                    ended.push((staging, Some(npy_bytes)));
                 }
             }
             DataFormat::Json => {
                 if let Some((mut staging, w)) = json.take() {
                     w.finish(&mut staging).map_err(io(&target("json")))?;
-                    files.push(staging.close()?);
+                    ended.push((staging, None));
                 }
             }
         }
     }
+    // Closed in the order of `formats`, as the files are listed.
+    let close_all = move || -> Result<Vec<_>, AppError> {
+        let mut files = Vec::new();
+        for (staging, bytes) in ended {
+            files.push(match bytes {
+                Some(b) => staging.close_sized(b)?,
+                None => staging.close()?,
+            });
+        }
+        Ok(files)
+    };
+    let (files, joints) = std::thread::scope(|scope| {
+        let closing = scope.spawn(close_all);
+        traces.set_spectrum(summary.y_spectrum(0));
+        let joints = summary.finish();
+        (closing.join().expect("closing thread"), joints)
+    });
     Ok(Streamed {
-        files,
-        joints: summary.finish(),
+        files: files?,
+        joints,
         traces,
     })
 }

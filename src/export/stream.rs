@@ -99,7 +99,7 @@ impl<W: Write> CsvStream<W> {
         // Each number as serde's `serialize` of the row would write it
         // (ryu's shortest round-trip form), without serde's per-field
         // dispatch.
-        let mut text = ryu::Buffer::new();
+        let mut text = zmij::Buffer::new();
         for k in start..r.len() {
             self.row.clear();
             self.row.push(r.time[k]);

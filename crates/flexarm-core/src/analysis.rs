@@ -42,10 +42,9 @@ pub struct JointSummary {
     pub w_settling_time_s: Option<f64>,
 }
 
-fn peaks(x: &[f64], dt: f64) -> Vec<Peak> {
-    signal::amplitude_spectrum(x, dt)
-        .map(|s| s.peaks(PEAKS, PEAK_FLOOR))
-        .unwrap_or_default()
+/// The reported peaks of a spectrum (none without one).
+fn peaks(spectrum: Option<&signal::Spectrum>) -> Vec<Peak> {
+    spectrum.map(|s| s.peaks(PEAKS, PEAK_FLOOR)).unwrap_or_default()
 }
 
 /// Summary of every joint of `r` sampled every `dt` seconds.
@@ -55,16 +54,20 @@ pub fn summarize(r: &Response, dt: f64) -> Vec<JointSummary> {
             let y = r.signal(j, Quantity::AbsoluteDisplacement, Derivative::Position);
             let w = r.signal(j, Quantity::ElasticDeflection, Derivative::Position);
             let th = r.signal(j, Quantity::JointAngle, Derivative::Position);
+            let (ys, ws) = (
+                signal::amplitude_spectrum(y, dt).ok(),
+                signal::amplitude_spectrum(w, dt).ok(),
+            );
             JointSummary {
                 joint: j + 1,
                 peak_theta_rad: signal::peak_abs(th),
                 peak_w_m: signal::peak_abs(w),
                 peak_y_m: signal::peak_abs(y),
                 peak_torque_nm: signal::peak_abs(r.torque(j)),
-                y_peaks: peaks(y, dt),
-                w_peaks: peaks(w, dt),
-                y_decay: signal::decay(y, dt),
-                w_decay: signal::decay(w, dt),
+                y_peaks: peaks(ys.as_ref()),
+                w_peaks: peaks(ws.as_ref()),
+                y_decay: ys.and_then(|s| signal::decay_with(y, dt, &s)),
+                w_decay: ws.and_then(|s| signal::decay_with(w, dt, &s)),
                 y_settling_time_s: signal::settling_time(y, dt, SETTLING_BAND),
                 w_settling_time_s: signal::settling_time(w, dt, SETTLING_BAND),
             }
@@ -98,6 +101,9 @@ struct Streamed {
     tail_sum: f64,
     /// Samples seen.
     count: usize,
+    /// The spectrum of the whole record while it is held, made once for
+    /// its peaks, its decay and the figures.
+    held_spectrum: std::cell::OnceCell<Option<signal::Spectrum>>,
 }
 
 impl Streamed {
@@ -110,10 +116,12 @@ impl Streamed {
             blocks: Vec::new(),
             tail_sum: 0.0,
             count: 0,
+            held_spectrum: std::cell::OnceCell::new(),
         }
     }
 
     fn push(&mut self, x: &[f64], total: usize, dt: f64) {
+        self.held_spectrum.take();
         let tail_from = total - (total / 10).max(1);
         for &v in x {
             if self.count >= tail_from {
@@ -157,9 +165,10 @@ impl Streamed {
         let Some(first) = &self.first else {
             // The whole record is held: exactly as `summarize`.
             let x = &self.segment;
+            let spectrum = self.held_spectrum(dt);
             return (
-                peaks(x, dt),
-                signal::decay(x, dt),
+                peaks(spectrum),
+                spectrum.and_then(|s| signal::decay_with(x, dt, s)),
                 signal::settling_time(x, dt, SETTLING_BAND),
             );
         };
@@ -171,6 +180,13 @@ impl Streamed {
             mean.peaks(PEAKS, PEAK_FLOOR)
         });
         (peaks, signal::decay(first, dt), self.settling(total, dt))
+    }
+
+    /// The spectrum of the held record (`None`: too short).
+    fn held_spectrum(&self, dt: f64) -> Option<&signal::Spectrum> {
+        self.held_spectrum
+            .get_or_init(|| signal::amplitude_spectrum(&self.segment, dt).ok())
+            .as_ref()
     }
 
     /// As [`signal::settling_time`], from the block extremes: the end of the
@@ -237,7 +253,7 @@ impl Summarizer {
     pub fn y_spectrum(&self, j: usize) -> Option<signal::Spectrum> {
         let y = &self.signals.get(j)?[0];
         match &y.spectrum_sum {
-            None => signal::amplitude_spectrum(&y.segment, self.dt).ok(),
+            None => y.held_spectrum(self.dt).cloned(),
             Some(sum) => {
                 let mut mean = sum.clone();
                 for a in &mut mean.amplitude {

@@ -549,6 +549,15 @@ impl Response {
         self.time.is_empty()
     }
 
+    /// Removes every sample, keeping the memory for the next ones.
+    pub fn clear(&mut self) {
+        self.time.clear();
+        self.energy.clear();
+        for c in &mut self.columns {
+            c.clear();
+        }
+    }
+
     /// Number of joints.
     pub fn joints(&self) -> usize {
         self.layout.joints

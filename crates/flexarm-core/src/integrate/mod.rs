@@ -97,6 +97,74 @@ impl Decoupled {
         })
     }
 
+    /// The decoupled `P = exp(G dt)` of the augmented generator `G =
+    /// [[A, B], [0, 0]]` (`n` plant states), when `G` has the decoupled
+    /// structure (which `P` then has too), made block by block without the
+    /// exponential of the whole of `G`: the drivers' block is the
+    /// exponential of their own block of `G`; mode `k`'s coupling to the
+    /// drivers is the corresponding block of the exponential of `G`
+    /// restricted to mode `k` and the drivers (block upper triangular, so
+    /// that exponential's blocks are `P`'s); its own 2x2 block is closed
+    /// form ([`exp2`]). The cost is `modes (2 + drivers)^3`, not `(n + m)^3`.
+    fn from_generator(g: &DMatrix<f64>, n: usize, layout: ModalLayout, dt: f64) -> Option<Self> {
+        let mut d = Self::detect(g, layout)?;
+        let nd = d.drivers.len();
+        let ModalLayout { first, second, modes } = layout;
+        let mut dd = DMatrix::from_fn(nd, nd, |a, b| g[(d.drivers[a], d.drivers[b])] * dt);
+        if nd > 0 {
+            dd = dd.exp();
+        }
+        // The held inputs stay as they are, exactly.
+        for (a, &da) in d.drivers.iter().enumerate() {
+            if da >= n {
+                dd.row_mut(a).fill(0.0);
+                dd[(a, a)] = 1.0;
+            }
+        }
+        d.dd = dd;
+        let mut sub = DMatrix::zeros(2 + nd, 2 + nd);
+        for k in 0..modes {
+            let rows = [first + k, second + k];
+            for (r, &i) in rows.iter().enumerate() {
+                for (c, &j) in rows.iter().chain(&d.drivers).enumerate() {
+                    sub[(r, c)] = g[(i, j)] * dt;
+                }
+            }
+            for a in 0..nd {
+                for b in 0..nd {
+                    sub[(2 + a, 2 + b)] = g[(d.drivers[a], d.drivers[b])] * dt;
+                }
+            }
+            if nd > 0 && (0..2).any(|r| (0..nd).any(|c| sub[(r, 2 + c)] != 0.0)) {
+                let e = sub.exp();
+                for c in 0..nd {
+                    d.first_from[(k, c)] = e[(0, 2 + c)];
+                    d.second_from[(k, c)] = e[(1, 2 + c)];
+                }
+            } else {
+                d.first_from.row_mut(k).fill(0.0);
+                d.second_from.row_mut(k).fill(0.0);
+            }
+        }
+        d.exact_blocks(g, layout, dt);
+        let tiny = 1e-100
+            * [&d.dd, &d.first_from, &d.second_from]
+                .iter()
+                .map(|m| m.abs().max())
+                .chain(
+                    d.pp.iter()
+                        .chain(&d.pv)
+                        .chain(&d.vp)
+                        .chain(&d.vv)
+                        .map(|v| v.abs()),
+                )
+                .fold(0.0, f64::max);
+        for m in [&mut d.dd, &mut d.first_from, &mut d.second_from] {
+            flush(m.as_mut_slice(), tiny);
+        }
+        Some(d)
+    }
+
     /// Replaces each mode's 2x2 block of `P` by its closed form (the
     /// exponential of the mode's block of `A`, `[[0, w], [-w, -d]]` for a
     /// flexible mode): an undamped mode is then a rotation to the last bit,
@@ -181,6 +249,7 @@ pub struct Propagator {
     p_block: DMatrix<f64>,
     decoupled: Option<Decoupled>,
     block: usize,
+    size: usize,
     states: usize,
     /// Sample interval, s.
     pub dt: f64,
@@ -212,10 +281,21 @@ impl Propagator {
     pub fn with_layout(a: &DMatrix<f64>, b: &DMatrix<f64>, dt: f64, layout: Option<ModalLayout>) -> Self {
         let n = a.nrows();
         let m = b.ncols();
-        let mut aug = DMatrix::zeros(n + m, n + m);
-        aug.view_mut((0, 0), (n, n)).copy_from(&(a * dt));
-        aug.view_mut((0, n), (n, m)).copy_from(&(b * dt));
-        let mut p = aug.exp();
+        let mut g = DMatrix::zeros(n + m, n + m);
+        g.view_mut((0, 0), (n, n)).copy_from(a);
+        g.view_mut((0, n), (n, m)).copy_from(b);
+        if let Some(d) = layout.and_then(|l| Decoupled::from_generator(&g, n, l, dt)) {
+            return Propagator {
+                p: DMatrix::zeros(0, 0),
+                p_block: DMatrix::zeros(0, 0),
+                decoupled: Some(d),
+                block: 1,
+                size: n + m,
+                states: n,
+                dt,
+            };
+        }
+        let mut p = (g * dt).exp();
         // The input rows of P are exactly [0, I].
         p.view_mut((n, 0), (m, n + m)).fill(0.0);
         for i in 0..m {
@@ -223,13 +303,9 @@ impl Propagator {
         }
         let tiny = 1e-100 * p.abs().max();
         flush(p.as_mut_slice(), tiny);
-        let mut decoupled = layout.and_then(|l| Decoupled::detect(&p, l));
-        if let (Some(d), Some(l)) = (decoupled.as_mut(), layout) {
-            d.exact_blocks(a, l, dt);
-        }
         let mut p_block = p.clone();
         let mut block = 1;
-        while decoupled.is_none() && block < BLOCK {
+        while block < BLOCK {
             p_block = &p_block * &p_block;
             block *= 2;
         }
@@ -237,8 +313,9 @@ impl Propagator {
         Propagator {
             p,
             p_block,
-            decoupled,
+            decoupled: None,
             block,
+            size: n + m,
             states: n,
             dt,
         }
@@ -246,7 +323,7 @@ impl Propagator {
 
     /// Size of the augmented state `[x; u]`.
     pub fn size(&self) -> usize {
-        self.p.nrows()
+        self.size
     }
 
     /// Number of plant states `x` (without the held inputs).
@@ -256,7 +333,14 @@ impl Propagator {
 
     /// One step: `z_{k+1} = P z_k`.
     pub fn step(&self, z: &DVector<f64>) -> DVector<f64> {
-        &self.p * z
+        match &self.decoupled {
+            Some(d) => {
+                let mut y = DVector::zeros(self.size);
+                d.step(z.as_slice(), y.as_mut_slice());
+                y
+            }
+            None => &self.p * z,
+        }
     }
 
     /// Whether steps use the decoupled-mode kernel.

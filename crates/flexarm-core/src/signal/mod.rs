@@ -192,7 +192,12 @@ fn final_value(x: &[f64], period: Option<usize>) -> f64 {
 /// below `1e-6` of the first are left out (round-off floor). `None` if fewer
 /// than three periods are usable.
 pub fn decay(x: &[f64], dt: f64) -> Option<Decay> {
-    let spectrum = amplitude_spectrum(x, dt).ok()?;
+    decay_with(x, dt, &amplitude_spectrum(x, dt).ok()?)
+}
+
+/// As [`decay`], given the [`amplitude_spectrum`] of `x` (when the caller
+/// has it already).
+pub fn decay_with(x: &[f64], dt: f64, spectrum: &Spectrum) -> Option<Decay> {
     let f0 = spectrum.peaks(1, 0.0).first()?.frequency_hz;
     if f0 <= 0.0 {
         return None;
