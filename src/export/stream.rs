@@ -97,8 +97,9 @@ impl<W: Write> CsvStream<W> {
     /// Appends the rows of `r` from row `start` on.
     pub fn push_from(&mut self, r: &Response, start: usize) -> std::io::Result<()> {
         // Each number as serde's `serialize` of the row would write it
-        // (ryu's shortest round-trip form), without serde's per-field
-        // dispatch.
+        // (the shortest form that reads back to the same bits; zmij writes
+        // the bytes ryu, which csv uses, does, about twice as fast),
+        // without serde's per-field dispatch.
         let mut text = zmij::Buffer::new();
         for k in start..r.len() {
             self.row.clear();
