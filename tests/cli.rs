@@ -359,6 +359,52 @@ fn nonlinear_scenario_runs_headless() {
     assert_eq!(csv.lines().count(), 1002);
 }
 
+/// A nonlinear run that cannot go on says which physical limit the arm
+/// reached, and when (on the sample grid), exits 1, and leaves no folder
+/// behind; `summary.json` of a run that ends counts its steps.
+#[test]
+fn nonlinear_failure_names_the_limit_and_leaves_nothing() {
+    let d = tempdir();
+    let out = d.path().join("x");
+    let o = flexarm(&[
+        "run",
+        "--set",
+        "model=nonlinear",
+        "--set",
+        "excitation.kind=initial-state",
+        "--set",
+        "excitation.joint_velocities=[30,0,-30]",
+        "--bc",
+        "pinned-free",
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    let e = stderr(&o);
+    assert_eq!(o.status.code(), Some(1), "{e}");
+    assert!(
+        e.contains("link 2 bent beyond the range of the floating-frame model at t = 0.004 s"),
+        "{e}"
+    );
+    assert!(!out.exists(), "the folder the run made is gone");
+    let o = flexarm(&[
+        "run",
+        "--config",
+        "configs/nonlinear-move.toml",
+        "--set",
+        "simulation.duration=0.5",
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let v: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(out.join("summary.json")).unwrap()).unwrap();
+    let i = &v["pinned_free"]["integration"];
+    assert_eq!(i["method"], "generalized-alpha");
+    assert_eq!(i["spectral_radius"], 0.9);
+    assert_eq!(i["steps"], 500);
+    assert_eq!(i["rejected"], 0);
+}
+
 /// The README's column table is the output schema, generated: a column
 /// added to `flexarm::schema` fails here until the README shows it.
 #[test]

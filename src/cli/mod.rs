@@ -701,9 +701,31 @@ struct RunSummary {
 struct BcSummary {
     modes: Vec<Mode>,
     joints: Vec<JointSummary>,
+    /// The steps of a model integrated step by step (the nonlinear one).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    integration: Option<crate::nonlinear::StepCount>,
 }
 
+/// Runs into `dir`; a folder this run created is removed again when the
+/// run fails (it is then empty: nothing half-written is left).
 fn run_to_dir(
+    s: &Scenario,
+    bcs: &[BoundaryCondition],
+    dir: &Path,
+    formats: &[DataFormat],
+    plots: &[PlotFormat],
+    force: bool,
+) -> Result<Vec<PathBuf>, AppError> {
+    let created = !dir.exists();
+    let result = run_into_dir(s, bcs, dir, formats, plots, force);
+    if result.is_err() && created {
+        // Only an empty folder goes (`remove_dir` refuses any other).
+        let _ = std::fs::remove_dir(dir);
+    }
+    result
+}
+
+fn run_into_dir(
     s: &Scenario,
     bcs: &[BoundaryCondition],
     dir: &Path,
@@ -764,6 +786,7 @@ fn run_to_dir(
         let bs = BcSummary {
             modes: c.traces.modes.clone(),
             joints: c.joints,
+            integration: c.integration,
         };
         match c.traces.bc {
             BoundaryCondition::PinnedFree => summary.pinned_free = Some(bs),
@@ -800,6 +823,7 @@ struct Streamed {
     files: Vec<(tempfile::TempPath, PathBuf)>,
     joints: Vec<JointSummary>,
     traces: study::Traces,
+    integration: Option<crate::nonlinear::StepCount>,
 }
 
 /// Runs `engine` over the scenario, writing each chunk to the files of
@@ -910,6 +934,7 @@ fn stream_condition(
         files: files?,
         joints,
         traces,
+        integration: engine.step_count(),
     })
 }
 

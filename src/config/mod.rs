@@ -178,6 +178,7 @@ struct RawSimulation {
 #[serde(deny_unknown_fields)]
 struct RawSolver {
     max_frequency_hz: Option<f64>,
+    spectral_radius: Option<f64>,
 }
 
 /// The excitation kinds accepted in `[excitation] kind`.
@@ -320,7 +321,25 @@ fn solver(v: &Validator, raw: &RawSolver) -> Result<Solver, ConfigError> {
             ))
         }
     };
-    Ok(Solver { max_frequency_hz })
+    let spectral_radius = match raw.spectral_radius {
+        None => None,
+        Some(r) if (0.0..=1.0).contains(&r) => Some(r),
+        Some(r) => {
+            return Err(v.invalid(
+                "solver.spectral_radius",
+                fmt_f(r),
+                &format!(
+                    "0 to 1 (the generalized-alpha step of the nonlinear model: 1 dissipates \
+                     nothing, lower damps the modes a step cannot resolve; default {})",
+                    crate::nonlinear::DEFAULT_SPECTRAL_RADIUS
+                ),
+            ))
+        }
+    };
+    Ok(Solver {
+        max_frequency_hz,
+        spectral_radius,
+    })
 }
 
 /// `[[link]]`: 1 to `MAX_LINKS` links.
@@ -881,5 +900,42 @@ mod tests {
             );
         }
         assert!(parse("[solver]\nmax_frequency = 1", "f.toml", &[]).is_err());
+    }
+
+    /// `[solver] spectral_radius`: absent means the default 0.9, 0 and 1
+    /// are allowed, and anything outside 0..=1 (or NaN) is refused with the
+    /// file, the key and the range; the value reaches the nonlinear engine.
+    #[test]
+    fn spectral_radius_is_checked() {
+        let s = parse("", "f.toml", &[]).unwrap();
+        assert_eq!(
+            s.solver.spectral_radius(),
+            crate::nonlinear::DEFAULT_SPECTRAL_RADIUS
+        );
+        for good in ["0", "1", "0.6"] {
+            let s = parse(&format!("[solver]\nspectral_radius = {good}"), "f.toml", &[]).unwrap();
+            assert_eq!(s.solver.spectral_radius(), good.parse::<f64>().unwrap());
+        }
+        for bad in ["-0.1", "1.01", "nan"] {
+            let e = parse(
+                "model = \"nonlinear\"",
+                "f.toml",
+                &[format!("solver.spectral_radius={bad}")],
+            )
+            .unwrap_err();
+            let text = e.to_string();
+            assert!(
+                text.starts_with("f.toml (with --set solver.spectral_radius=") && text.contains(": 0 to 1 ("),
+                "{text}"
+            );
+        }
+        let s = parse(
+            "model = \"nonlinear\"\n[solver]\nspectral_radius = 0.5",
+            "f.toml",
+            &[],
+        )
+        .unwrap();
+        let e = crate::engine::build(&s, crate::model::BoundaryCondition::PinnedFree).unwrap();
+        assert_eq!(e.step_count().unwrap().spectral_radius, 0.5);
     }
 }

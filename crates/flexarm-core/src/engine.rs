@@ -16,7 +16,7 @@ use nalgebra::DVector;
 use crate::error::ModelError;
 use crate::modal::Mode;
 use crate::model::{Arm, BoundaryCondition};
-use crate::nonlinear::{Move, NonlinearSim, Options, State};
+use crate::nonlinear::{Move, NonlinearSim, Options, State, StepCount};
 use crate::paper_modal::{self, ModalTerm};
 use crate::scenario::{defaults, ModelKind, Scenario};
 use crate::schema::Layout;
@@ -144,6 +144,11 @@ pub trait Engine: Send + 'static {
     /// The physical state-space model `x = [q; q']`, for the models that
     /// are linear.
     fn state_space(&self) -> Result<StateSpace, ModelError>;
+    /// The steps taken and rejected so far, for the models integrated
+    /// step by step (`None`: exact propagation, no steps to count).
+    fn step_count(&self) -> Option<StepCount> {
+        None
+    }
 
     /// An empty response with this engine's columns.
     fn new_response(&self, capacity: usize) -> Response {
@@ -174,7 +179,10 @@ pub fn build(scenario: &Scenario, bc: BoundaryCondition) -> Result<Box<dyn Engin
             &scenario.arm,
             Setup {
                 bc,
-                options: options.clone(),
+                options: Options {
+                    spectral_radius: scenario.solver.spectral_radius(),
+                    ..options.clone()
+                },
                 moves: moves.clone(),
                 excitation: scenario.excitation,
                 dt,
@@ -416,7 +424,16 @@ impl Engine for Floating {
         "floating-frame model"
     }
     fn describe(&self) -> Vec<String> {
-        let mut lines = vec!["model: nonlinear (floating frames, large motion)".to_string()];
+        let mut lines = vec![
+            "model: nonlinear (floating frames, large motion)".to_string(),
+            format!(
+                "  integrator: generalized-alpha, spectral radius {} (steps of at most {} ms, \
+                 halved on a failure down to 1/{})",
+                self.setup.options.spectral_radius,
+                crate::error::seconds(self.sim.step_count(&self.state).largest_step_s * 1e3),
+                1u32 << crate::nonlinear::run::MAX_HALVINGS
+            ),
+        ];
         for m in &self.setup.moves {
             lines.push(format!(
                 "  move joint {}: {} -> {} rad from {} s over {} s ({})",
@@ -448,6 +465,9 @@ impl Engine for Floating {
     fn kick(&mut self) -> Result<(), ModelError> {
         self.sim
             .perturb(&mut self.state, kick_amplitude(&self.setup.excitation))
+    }
+    fn step_count(&self) -> Option<StepCount> {
+        Some(self.sim.step_count(&self.state))
     }
     fn rebuild(&mut self, arm: &Arm) -> Result<(), ModelError> {
         let new = self.setup.sim(arm)?;

@@ -24,8 +24,13 @@ fn times_print_without_float_noise() {
     assert_eq!(seconds(0.000_25), "0.00025");
     let e = ModelError::NoConvergence {
         time: 1.5719999999999998,
+        step: 1e-3 / 1024.0,
     };
-    assert_eq!(e.to_string(), "the implicit step did not converge at t = 1.572 s");
+    assert!(
+        e.to_string()
+            .starts_with("the implicit step did not converge at t = 1.572 s, even at steps of 0.977 µs"),
+        "{e}"
+    );
 }
 
 /// Everything that can go wrong in the core.
@@ -106,9 +111,54 @@ pub enum ModelError {
         /// The range in words.
         allowed: &'static str,
     },
-    /// The implicit step of the nonlinear model did not converge.
-    #[error("the implicit step did not converge at t = {} s", seconds(*.time))]
+    /// The implicit step of the nonlinear model did not converge, even at
+    /// its shortest length.
+    #[error(
+        "the implicit step did not converge at t = {} s, even at steps of {:.3} µs; \
+         no physical limit of the model was reached (the slopes are within its range, \
+         no link buckles): a shorter sample interval or a smoother move may help",
+        seconds(*.time),
+        .step * 1e6
+    )]
     NoConvergence {
+        /// When, s.
+        time: f64,
+        /// The step length that failed, s.
+        step: f64,
+    },
+    /// A link of the nonlinear model bent beyond the range of its
+    /// floating-frame kinematics.
+    #[error(
+        "link {link} bent beyond the range of the floating-frame model at t = {} s: \
+         its elastic slope reached {slope:.2} rad (the model holds to about 0.4 rad) and \
+         its tip deflection {:.0} % of its length; slow the move, lighten the payload \
+         or stiffen the link",
+        seconds(*.time),
+        .deflection * 100.0
+    )]
+    DeflectionBeyondRange {
+        /// 1-based link.
+        link: usize,
+        /// Its largest elastic slope in its own frame, rad.
+        slope: f64,
+        /// Its tip deflection over its length.
+        deflection: f64,
+        /// When, s.
+        time: f64,
+    },
+    /// A link's bending stiffness in its rotating frame vanished: it
+    /// buckles under its centrifugal (inertial) load.
+    #[error(
+        "link {link} buckles under its centrifugal load at t = {} s: turning at {rate:.1} rad/s, \
+         its bending stiffness in its rotating frame is gone (K - omega^2 (M - G) is no longer \
+         positive definite); lower the joint speeds or stiffen the link",
+        seconds(*.time)
+    )]
+    CentrifugalBuckling {
+        /// 1-based link.
+        link: usize,
+        /// Its frame's angular velocity, rad/s.
+        rate: f64,
         /// When, s.
         time: f64,
     },

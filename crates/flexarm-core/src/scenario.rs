@@ -68,6 +68,11 @@ pub struct Solver {
     /// [`crate::modal::default_cutoff_hz`] of the sample interval;
     /// infinity: every mode.
     pub max_frequency_hz: Option<f64>,
+    /// The nonlinear model's step: spectral radius at infinity of the
+    /// generalized-alpha method, `0..=1`; `None`:
+    /// [`crate::nonlinear::DEFAULT_SPECTRAL_RADIUS`]. The linear model
+    /// propagates exactly and has no use for it.
+    pub spectral_radius: Option<f64>,
 }
 
 impl Solver {
@@ -75,6 +80,12 @@ impl Solver {
     pub fn cutoff_hz(&self, dt: f64) -> f64 {
         self.max_frequency_hz
             .unwrap_or_else(|| crate::modal::default_cutoff_hz(dt))
+    }
+
+    /// The spectral radius in effect.
+    pub fn spectral_radius(&self) -> f64 {
+        self.spectral_radius
+            .unwrap_or(crate::nonlinear::DEFAULT_SPECTRAL_RADIUS)
     }
 }
 

@@ -26,21 +26,25 @@ fn default_arm() -> Arm {
 
 /// Open-loop pinned-free motion from joint `angles` and `rates`, 1 ms samples.
 fn free_motion(arm: &Arm, angles: [f64; 3], rates: [f64; 3], samples: usize) -> Response {
+    free_motion_with(arm, angles, rates, samples, &Options::default())
+}
+
+/// As [`free_motion`] with model `options`.
+fn free_motion_with(
+    arm: &Arm,
+    angles: [f64; 3],
+    rates: [f64; 3],
+    samples: usize,
+    options: &Options,
+) -> Response {
     let excitation = Excitation::InitialState {
         angles,
         velocities: rates,
     };
-    NonlinearSim::new(
-        arm,
-        BoundaryCondition::PinnedFree,
-        &Options::default(),
-        &[],
-        excitation,
-        1e-3,
-    )
-    .unwrap()
-    .run(samples)
-    .unwrap()
+    NonlinearSim::new(arm, BoundaryCondition::PinnedFree, options, &[], excitation, 1e-3)
+        .unwrap()
+        .run(samples)
+        .unwrap()
 }
 
 /// Relative deviation `max |a - b| / max |b|`.
@@ -202,16 +206,31 @@ fn pd_servo_matches_the_linear_servo_condition() {
 }
 
 /// Undamped, open-loop pinned-free arm thrown from a bent pose with large
-/// joint rates (up to 4 rad/s): the Newmark average-acceleration rule at
-/// 1 ms keeps the total energy (kinetic with the foreshortening term, plus
-/// strain) within 1e-5 of its initial value over 10 s (seen: 1.8e-6).
+/// joint rates (up to 4 rad/s): the generalized-alpha step at spectral
+/// radius 1 (the average-acceleration rule) at 1 ms keeps the total energy
+/// (kinetic with the foreshortening term, plus strain) within 1e-5 of its
+/// initial value over 10 s (seen: 1.8e-6). At the default 0.9 the step
+/// dissipates, but only what it cannot resolve: the drift stays below 1e-3
+/// and is a loss, never a gain.
 #[test]
 fn free_motion_conserves_energy() {
     let arm = undamped(default_arm());
-    let r = free_motion(&arm, [0.3, -0.5, 0.8], [4.0, 0.0, -4.0], 10_001);
+    let average = Options {
+        spectral_radius: 1.0,
+        ..Options::default()
+    };
+    let r = free_motion_with(&arm, [0.3, -0.5, 0.8], [4.0, 0.0, -4.0], 10_001, &average);
     let e0 = r.energy[0];
     let drift = common::energy_drift(&r.energy);
     assert!(drift < 1e-5, "energy drift {drift:e} of {e0} J");
+    let r9 = free_motion(&arm, [0.3, -0.5, 0.8], [4.0, 0.0, -4.0], 10_001);
+    let drift9 = common::energy_drift(&r9.energy);
+    let end = *r9.energy.last().unwrap();
+    assert!(
+        drift9 < 1e-3 && end <= r9.energy[0],
+        "rho 0.9: drift {drift9:e}, {} -> {end} J",
+        r9.energy[0]
+    );
     // The motion is large: joint 1 turns through several revolutions.
     let th = r.signal(0, Quantity::JointAngle, Derivative::Position);
     assert!(th.iter().fold(0.0f64, |m, x| m.max(x.abs())) > 10.0);
@@ -431,7 +450,10 @@ fn spin_up_stays_bounded_by_centrifugal_stiffening() {
         NonlinearSim::with_command(
             &arm,
             BoundaryCondition::ClampedFree,
-            &Options { stiffening },
+            &Options {
+                stiffening,
+                ..Options::default()
+            },
             c,
             Excitation::None,
             1e-3,

@@ -45,7 +45,7 @@ use crate::fem;
 use crate::modal::generalized_symmetric;
 use crate::model::{Arm, BoundaryCondition, Structural};
 pub use motion::{Command, Move, Profile, Spin};
-pub use run::{NonlinearSim, State};
+pub use run::{Alpha, NonlinearSim, State, StepCount};
 
 /// PD servo of a pinned-free joint toward its commanded angle (the
 /// arm's [`crate::model::Servo`]).
@@ -236,11 +236,65 @@ pub struct Linearisation {
     pub damping: DMatrix<f64>,
 }
 
+/// Undamped frequencies (rad/s, ascending) and damped eigenvalues
+/// (`Im >= 0`, ascending in modulus) of the lowest modes.
+pub type LowestModes = (Vec<f64>, Vec<nalgebra::Complex<f64>>);
+
 impl Linearisation {
     /// Natural frequencies (rad/s, ascending) and mass-normalised shapes.
     pub fn undamped(&self) -> Result<(Vec<f64>, DMatrix<f64>), ModelError> {
         let (lambda, shapes) = generalized_symmetric(&self.mass, &self.stiffness)?;
         Ok((lambda.iter().map(|l| l.max(0.0).sqrt()).collect(), shapes))
+    }
+
+    /// The lowest modes, up to `lambda_cut = omega^2` and the next
+    /// `beyond`, of a linearisation too large for the dense solvers
+    /// (`rigid` zero frequencies): shift-invert Lanczos on the sparse
+    /// pencil ([`crate::eigen::lowest_modes`]), the coordinates `last`
+    /// ordered last so that their dense rows (the pose couples the joint
+    /// angles and inboard tips to every outboard deflection) cause no fill
+    /// in the factor. Their damped
+    /// eigenvalues are those of the damping projected on these modes
+    /// (Rayleigh-Ritz: exact to first order in the damping, the modes
+    /// the step cannot see left out). `None`: the dense solvers are needed.
+    pub fn lowest(
+        &self,
+        rigid: usize,
+        lambda_cut: f64,
+        beyond: usize,
+        last: &[usize],
+    ) -> Result<Option<LowestModes>, ModelError> {
+        let n = self.mass.nrows();
+        let order: Vec<usize> = (0..n)
+            .filter(|i| !last.contains(i))
+            .chain(last.iter().copied())
+            .collect();
+        let permuted = |m: &DMatrix<f64>| DMatrix::from_fn(n, n, |i, j| m[(order[i], order[j])]);
+        let pencil = crate::eigen::SparsePencil::new(
+            nalgebra_sparse::CscMatrix::from(&permuted(&self.mass)),
+            nalgebra_sparse::CscMatrix::from(&permuted(&self.stiffness)),
+        );
+        let Some((found, _)) = crate::eigen::lowest_modes(&pencil, rigid, lambda_cut, beyond, None)? else {
+            return Ok(None);
+        };
+        let omega: Vec<f64> = found.lambda.iter().map(|l| l.max(0.0).sqrt()).collect();
+        let phi = &found.shapes;
+        let c = phi.transpose() * permuted(&self.damping) * phi;
+        let m = omega.len();
+        let mut a = DMatrix::zeros(2 * m, 2 * m);
+        a.view_mut((0, m), (m, m)).fill_with_identity();
+        for (i, w) in omega.iter().enumerate() {
+            a[(m + i, i)] = -w * w;
+        }
+        a.view_mut((m, m), (m, m)).copy_from(&(-c));
+        let mut lambda: Vec<_> = a
+            .complex_eigenvalues()
+            .iter()
+            .copied()
+            .filter(|l| l.im >= 0.0)
+            .collect();
+        lambda.sort_by(|x, y| x.norm().total_cmp(&y.norm()));
+        Ok(Some((omega, lambda)))
     }
 
     /// The eigenvalues `lambda` of `[[0, I], [-M^-1 K, -M^-1 C]]` with
@@ -274,12 +328,23 @@ impl Linearisation {
 pub struct Options {
     /// Centrifugal (geometric) stiffening; off only to show what it does.
     pub stiffening: bool,
+    /// Spectral radius at infinity of the generalized-alpha step, `0..=1`
+    /// ([`run::Alpha`]): 1 is the average-acceleration rule (no numerical
+    /// dissipation), smaller values damp the modes the step does not
+    /// resolve.
+    pub spectral_radius: f64,
 }
 
+/// The default [`Options::spectral_radius`].
+pub const DEFAULT_SPECTRAL_RADIUS: f64 = 0.9;
+
 impl Default for Options {
-    /// Stiffening on.
+    /// Stiffening on, spectral radius [`DEFAULT_SPECTRAL_RADIUS`].
     fn default() -> Self {
-        Options { stiffening: true }
+        Options {
+            stiffening: true,
+            spectral_radius: DEFAULT_SPECTRAL_RADIUS,
+        }
     }
 }
 

@@ -1,18 +1,30 @@
 //! Time integration of the floating-frame model.
 //!
-//! Newmark's average-acceleration rule (trapezoidal, `beta = 1/4`,
-//! `gamma = 1/2`): implicit, unconditionally stable and without numerical
-//! dissipation for the linear elastic part, so stiff links (32 elements at
-//! 1 ms) need no small step, and the equations of motion hold at every
-//! sample (the reported accelerations are theirs). Each step solves
+//! The generalized-alpha method (Chung & Hulbert 1993) in the form of
+//! Arnold & Brüls (2007), [`Alpha`]: implicit, unconditionally stable,
+//! second order, with its numerical dissipation set by one number, the
+//! spectral radius at infinity `rho` (`[solver] spectral_radius`). At
+//! `rho = 1` it is Newmark's average-acceleration rule (no dissipation);
+//! below 1 the modes the step does not resolve (the stiff modes of a fine
+//! mesh, `omega h >> 1`) lose the factor `rho` per step, while the resolved
+//! ones keep their energy to `O((omega h)^3)`. The equations of motion hold
+//! at every sample (the reported accelerations are theirs): each step solves
 //! `Q(q_{n+1}, v_{n+1}, a_{n+1}) = f(t_{n+1})` for `a_{n+1}` by Newton's
-//! method with the iteration matrix `M(q) + h^2/4 K + h/2 C` (factored once
-//! per step by [`super::solver`]); the neglected velocity and position
-//! derivatives are `O(h omega)` of it. The predictor is the last
+//! method with the iteration matrix `M(q) + beta' h^2 K + gamma' h C`
+//! (factored once per step by [`super::solver`]); the neglected velocity and
+//! position derivatives are `O(h omega)` of it. The predictor is the last
 //! acceleration or, per link where that predicted the last step better, its
 //! linear extrapolation; on the benchmark move 1.1 to 1.2 corrections per
-//! step reach the tolerance. Steps are at most 1 ms; a longer sample
-//! interval is split.
+//! step reach the tolerance.
+//!
+//! Steps are at most 1 ms; a longer sample interval is split. A step whose
+//! Newton iteration fails (no convergence, a non-finite value, an
+//! indefinite iteration matrix) is rejected and retried at half the length,
+//! down to [`MAX_HALVINGS`] halvings; after [`GROW_AFTER`] accepted steps the
+//! length doubles again (never past a sample boundary). A run that fails at
+//! the smallest step is diagnosed: the error names the physical limit the
+//! arm reached (a deflection beyond the model's range, a link that buckles
+//! under its centrifugal load) and when.
 
 use nalgebra::DVector;
 
@@ -35,6 +47,114 @@ pub const MAX_STEP: f64 = 1e-3;
 /// costs 20 to 50 % more iterations.
 const TOLERANCE: f64 = 1e-7;
 const MAX_ITERATIONS: usize = 30;
+/// A Newton iteration that has stopped contracting is accepted when its
+/// correction moves the coordinates by less than this fraction of the arm's
+/// length: the round-off floor of the accelerations of a fine mesh's slope
+/// coordinates (their mass falls as the cube of the element length) is far
+/// above 1e-6 of the accelerations, but far below any deflection.
+const STALL_DISPLACEMENT: f64 = 1e-10;
+/// A rejected step is retried at half the length, at most this many times
+/// in a row (the smallest step is `2^-10`, about a thousandth, of the
+/// largest).
+pub const MAX_HALVINGS: u32 = 10;
+/// Accepted steps at a reduced length before it doubles again.
+pub const GROW_AFTER: u32 = 4;
+/// Elastic slope (rad, in the link's frame) beyond which the floating-frame
+/// model is out of its range: its foreshortening is the second-order term
+/// `1/2 w'^2`, whose error is a quarter of it at 0.4 rad, and the mass
+/// matrix it gives loses positive definiteness near there.
+pub const SLOPE_RANGE: f64 = 0.4;
+
+/// The generalized-alpha step (Chung & Hulbert 1993) as Arnold & Brüls
+/// (2007) write it for multibody systems: the equations of motion hold at
+/// the end of each step for the true accelerations `x = q''_{n+1}`, and a
+/// pseudo-acceleration `p` carries the dissipation,
+///
+/// ```text
+/// (1 - alpha_m) p_{n+1} + alpha_m p_n = (1 - alpha_f) x_{n+1} + alpha_f x_n
+/// q_{n+1} = q_n + h v_n + h^2 ((1/2 - beta) p_n + beta p_{n+1})
+/// v_{n+1} = v_n + h ((1 - gamma) p_n + gamma p_{n+1})
+/// alpha_m = (2 rho - 1) / (rho + 1),  alpha_f = rho / (rho + 1),
+/// gamma = 1/2 - alpha_m + alpha_f,    beta = (1 - alpha_m + alpha_f)^2 / 4
+/// ```
+///
+/// with `p_0 = x_0`. `rho = 1` gives `alpha_m = alpha_f = 1/2`, `p = x`:
+/// the average-acceleration rule.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Alpha {
+    /// Spectral radius at infinity.
+    pub rho: f64,
+    beta: f64,
+    gamma: f64,
+    /// `p_{n+1} = cx x_{n+1} + (ca x_n - cp p_n)`.
+    cx: f64,
+    ca: f64,
+    cp: f64,
+}
+
+impl Alpha {
+    /// The step of spectral radius `rho` at infinity (`0..=1`).
+    pub fn new(rho: f64) -> Self {
+        let am = (2.0 * rho - 1.0) / (rho + 1.0);
+        let af = rho / (rho + 1.0);
+        Alpha {
+            rho,
+            beta: 0.25 * (1.0 - am + af) * (1.0 - am + af),
+            gamma: 0.5 - am + af,
+            cx: (1.0 - af) / (1.0 - am),
+            ca: af / (1.0 - am),
+            cp: am / (1.0 - am),
+        }
+    }
+
+    /// `p_{n+1}` from the new acceleration `x`, the last one `x0` and the
+    /// last pseudo-acceleration `p0` (`x` itself at `rho = 1`: `x0 - p0`
+    /// is then exactly zero).
+    #[inline(always)]
+    pub fn pseudo(&self, x: f64, x0: f64, p0: f64) -> f64 {
+        self.cx * x + (self.ca * x0 - self.cp * p0)
+    }
+
+    /// `q_{n+1}`.
+    #[inline(always)]
+    pub fn position(&self, q0: f64, v0: f64, p0: f64, p1: f64, h: f64) -> f64 {
+        q0 + h * v0 + h * h * ((0.5 - self.beta) * p0 + self.beta * p1)
+    }
+
+    /// `v_{n+1}`.
+    #[inline(always)]
+    pub fn velocity(&self, v0: f64, p0: f64, p1: f64, h: f64) -> f64 {
+        v0 + h * ((1.0 - self.gamma) * p0 + self.gamma * p1)
+    }
+
+    /// `d q_{n+1} / d x_{n+1}` per `h^2` (the stiffness weight of the
+    /// iteration matrix).
+    pub fn stiffness_weight(&self) -> f64 {
+        self.beta * self.cx
+    }
+
+    /// `d v_{n+1} / d x_{n+1}` per `h` (its damping weight).
+    pub fn damping_weight(&self) -> f64 {
+        self.gamma * self.cx
+    }
+}
+
+/// Steps of a run so far (`summary.json`'s `integration`).
+#[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
+pub struct StepCount {
+    /// The integrator.
+    pub method: &'static str,
+    /// Its spectral radius at infinity.
+    pub spectral_radius: f64,
+    /// Steps accepted.
+    pub steps: u64,
+    /// Steps rejected and retried at half the length.
+    pub rejected: u64,
+    /// The longest step, s.
+    pub largest_step_s: f64,
+    /// The shortest step taken, s.
+    pub smallest_step_s: f64,
+}
 
 /// Commanded `(angle, rate, acceleration)` of every joint at one time.
 type Refs = [(f64, f64, f64); MAX_LINKS];
@@ -49,7 +169,10 @@ pub struct NonlinearSim {
     excitation: Excitation,
     dt: f64,
     substeps: usize,
-    solver: Solver,
+    alpha: Alpha,
+    /// The iteration matrix of each step length `h / 2^level` (built when
+    /// a step of that length is first needed).
+    solvers: Vec<Option<Solver>>,
     /// Clamped-free torque excitation: the rigid-arm inertia of each joint
     /// in the initial pose (empty otherwise).
     reference_inertia: Vec<f64>,
@@ -81,6 +204,26 @@ pub struct State {
     /// Accelerations of the two samples before (for the predictor).
     history: [Vec<f64>; 2],
     steps: u64,
+    /// Pseudo-accelerations of the generalized-alpha step ([`Alpha`]).
+    pseudo: Vec<f64>,
+    /// Current step length, as halvings of the longest.
+    level: u32,
+    /// Steps accepted at this length in a row.
+    run_length: u32,
+    /// Steps accepted and rejected since the start.
+    taken: u64,
+    rejected: u64,
+    smallest: f64,
+}
+
+impl State {
+    /// Forgets what the last steps taught the predictor and the
+    /// convergence test (after the step length changed).
+    fn restart_history(&mut self) {
+        self.steps = 0;
+        self.since = u32::MAX;
+        self.since_first = u32::MAX;
+    }
 }
 
 impl NonlinearSim {
@@ -122,10 +265,24 @@ impl NonlinearSim {
                 });
             }
         }
+        if !(0.0..=1.0).contains(&options.spectral_radius) {
+            return Err(ModelError::OutOfRange {
+                what: "spectral radius",
+                index: 0,
+                value: options.spectral_radius,
+                allowed: "0..=1",
+            });
+        }
         let model = Nonlinear::new(arm, bc, options)?;
         let substeps = ((dt / MAX_STEP) - 1e-9).ceil().max(1.0) as usize;
         let h = dt / substeps as f64;
-        let solver = Solver::new(&model, h * h / 4.0, h / 2.0)?;
+        let alpha = Alpha::new(options.spectral_radius);
+        let mut solvers = vec![None; MAX_HALVINGS as usize + 1];
+        solvers[0] = Some(Solver::new(
+            &model,
+            alpha.stiffness_weight() * h * h,
+            alpha.damping_weight() * h,
+        )?);
         // Only a clamped-free torque excitation needs the joints' inertias.
         let torque = matches!(
             excitation,
@@ -151,7 +308,8 @@ impl NonlinearSim {
             excitation,
             dt,
             substeps,
-            solver,
+            alpha,
+            solvers,
             pulse_end,
         })
     }
@@ -188,12 +346,29 @@ impl NonlinearSim {
         let mut q = vec![0.0; self.model.size()];
         q[..self.joints()].copy_from_slice(self.command.initial());
         let linear = self.model.linearisation(&q);
-        let (omega, _) = linear.undamped()?;
-        let mut lambda = linear.eigenvalues()?;
         let rigid = if self.model.prescribed() == 0 {
             self.model.servo.iter().filter(|s| s.kp == 0.0).count()
         } else {
             0
+        };
+        // A fine mesh: the modes up to the linear model's default cutoff.
+        let cut = (std::f64::consts::TAU * crate::modal::default_cutoff_hz(self.dt)).powi(2);
+        let lowest = if linear.mass.nrows() > crate::modal::DENSE_LIMIT {
+            // The free joint angles and the inboard tips (the boundary set
+            // of the solver), as free coordinates.
+            let p = self.model.prescribed();
+            let mut last: Vec<usize> = (p..self.joints()).map(|j| j - p).collect();
+            for b in &self.model.bodies[..self.joints() - 1] {
+                let (d, s) = b.tip();
+                last.extend([d - p, s - p]);
+            }
+            linear.lowest(rigid, cut, crate::modal::REPORTED_BEYOND, &last)?
+        } else {
+            None
+        };
+        let (omega, mut lambda) = match lowest {
+            Some(found) => found,
+            None => (linear.undamped()?.0, linear.eigenvalues()?),
         };
         let tau = 2.0 * std::f64::consts::PI;
         Ok(omega
@@ -348,6 +523,12 @@ impl NonlinearSim {
             since_first: 0,
             history: [Vec::new(), Vec::new()],
             steps: 0,
+            pseudo: Vec::new(),
+            level: 0,
+            run_length: 0,
+            taken: 0,
+            rejected: 0,
+            smallest: f64::INFINITY,
         };
         self.settle(&mut state)?;
         Ok(state)
@@ -384,6 +565,7 @@ impl NonlinearSim {
         state.contraction = 1.0;
         state.first_contraction = 1.0;
         state.steps = 0;
+        state.pseudo.clone_from(&state.a);
         Ok(())
     }
 
@@ -405,13 +587,23 @@ impl NonlinearSim {
         }
     }
 
-    /// One Newmark step of length `h` from time `t`.
+    /// One generalized-alpha step of length `h` from time `t`, with the
+    /// iteration matrix `solver` of that length. On an error `state` is left as it was (but for the statistics
+    /// of the convergence test).
     #[inline(always)]
-    fn step(&mut self, state: &mut State, t: f64, h: f64, work: &mut Work) -> Result<(), ModelError> {
+    fn step(
+        &self,
+        solver: &mut Solver,
+        state: &mut State,
+        t: f64,
+        h: f64,
+        work: &mut Work,
+    ) -> Result<(), ModelError> {
         let n = self.model.size();
         let p = self.model.prescribed();
         let t1 = t + h;
-        let (q0, v0, a0) = (&state.q, &state.v, &state.a);
+        let alpha = self.alpha;
+        let (q0, v0, a0, p0) = (&state.q, &state.v, &state.a, &state.pseudo);
         let a = &mut work.a;
         // Predictor: the last acceleration, or its linear extrapolation when
         // that would have predicted the last step better (smooth motion; not
@@ -451,23 +643,26 @@ impl NonlinearSim {
         let mut converged = false;
         let mut previous = f64::INFINITY;
         let floor = 1e-12 * state.scale;
+        let stall = STALL_DISPLACEMENT * self.arm.length() / (alpha.stiffness_weight() * h * h);
         for iteration in 0..MAX_ITERATIONS {
             for i in p..n {
-                q[i] = q0[i] + h * v0[i] + 0.25 * h * h * (a0[i] + a[i]);
-                v[i] = v0[i] + 0.5 * h * (a0[i] + a[i]);
+                let p1 = alpha.pseudo(a[i], a0[i], p0[i]);
+                q[i] = alpha.position(q0[i], v0[i], p0[i], p1, h);
+                v[i] = alpha.velocity(v0[i], p0[i], p1, h);
             }
             self.residual(t1, &refs, q, v, a, &mut work.forces, &mut work.r);
             if iteration == 0 {
-                self.solver.factor(&self.model, q, &mut work.dx)?;
+                solver.factor(&self.model, q, &mut work.dx)?;
             }
-            self.solver.solve(&work.r, &mut work.dx);
+            solver.solve(&work.r, &mut work.dx);
             let (mut big, mut step) = (0.0f64, 0.0f64);
             for i in p..n {
                 a[i] -= work.dx[i];
                 big = big.max(a[i].abs());
                 step = step.max(work.dx[i].abs());
             }
-            if !step.is_finite() {
+            // (`max` passes NaN by: test every correction.)
+            if !step.is_finite() || work.dx[p..n].iter().any(|x| !x.is_finite()) {
                 return Err(ModelError::NonFinite {
                     what: "acceleration".into(),
                     time: t1,
@@ -504,17 +699,30 @@ impl NonlinearSim {
             // unresolved stiff modes, so its round-off can reach ~1e-7 of the
             // accelerations; once the corrections stop contracting below
             // 1e-6 of them, the step has converged as far as it can.
-            let stalled = iteration >= 2 && step >= 0.5 * previous && step <= 1e-6 * big;
+            let stalled = iteration >= 2 && step >= 0.5 * previous && (step <= 1e-6 * big || step <= stall);
             if step <= floor || rate * step <= TOLERANCE * big + floor || stalled {
                 converged = true;
                 break;
             }
             previous = step;
         }
-        state.since += 1;
-        state.since_first += 1;
+        state.since = state.since.saturating_add(1);
+        state.since_first = state.since_first.saturating_add(1);
         if !converged {
-            return Err(ModelError::NoConvergence { time: t1 });
+            return Err(ModelError::NoConvergence { time: t1, step: h });
+        }
+        let pseudo = &mut work.pseudo;
+        pseudo[..p].copy_from_slice(&a[..p]);
+        for i in p..n {
+            pseudo[i] = alpha.pseudo(a[i], a0[i], p0[i]);
+            q[i] = alpha.position(q0[i], v0[i], p0[i], pseudo[i], h);
+            v[i] = alpha.velocity(v0[i], p0[i], pseudo[i], h);
+        }
+        if q.iter().chain(v.iter()).chain(a.iter()).any(|x| !x.is_finite()) {
+            return Err(ModelError::NonFinite {
+                what: "state".into(),
+                time: t1,
+            });
         }
         // Keep the accelerations of the last two steps for the predictor.
         let [h1, h2] = &mut state.history;
@@ -522,14 +730,11 @@ impl NonlinearSim {
         h1.clear();
         h1.extend_from_slice(&state.a);
         state.steps += 1;
-        for i in p..n {
-            q[i] = q0[i] + h * v0[i] + 0.25 * h * h * (a0[i] + a[i]);
-            v[i] = v0[i] + 0.5 * h * (a0[i] + a[i]);
-        }
         self.torques(t1, &refs, q, v, &work.forces, &mut state.torque);
         std::mem::swap(&mut state.q, &mut work.q);
         std::mem::swap(&mut state.v, &mut work.v);
         std::mem::swap(&mut state.a, &mut work.a);
+        std::mem::swap(&mut state.pseudo, &mut work.pseudo);
         Ok(())
     }
 
@@ -616,12 +821,9 @@ impl NonlinearSim {
     ) -> Result<(), ModelError> {
         let n = self.model.size();
         let mut work = Work::new(n);
-        let h = self.dt / self.substeps as f64;
         for _ in 0..samples {
             let t0 = state.sample as f64 * self.dt;
-            for s in 0..self.substeps {
-                self.step(state, t0 + s as f64 * h, h, &mut work)?;
-            }
+            self.sample_interval(state, t0, &mut work)?;
             state.sample += 1;
             if let Some(bad) = state.q.iter().position(|x| !x.is_finite()) {
                 return Err(ModelError::NonFinite {
@@ -632,6 +834,120 @@ impl NonlinearSim {
             self.record(state, out);
         }
         Ok(())
+    }
+
+    /// Integrates one sample interval from `t0`: steps of the current
+    /// length, halved on a failure and doubled back after [`GROW_AFTER`]
+    /// accepted ones, landing exactly on the sample (lengths are binary
+    /// fractions of the longest, positions counted in the shortest).
+    #[inline(always)]
+    fn sample_interval(&mut self, state: &mut State, t0: f64, work: &mut Work) -> Result<(), ModelError> {
+        let units = (self.substeps as u64) << MAX_HALVINGS;
+        let unit = self.dt / units as f64;
+        let mut pos = 0u64;
+        while pos < units {
+            let level = state.level;
+            let size = 1u64 << (MAX_HALVINGS - level);
+            let h = unit * size as f64;
+            let mut solver = match self.solvers[level as usize].take() {
+                Some(s) => s,
+                None => Solver::new(
+                    &self.model,
+                    self.alpha.stiffness_weight() * h * h,
+                    self.alpha.damping_weight() * h,
+                )?,
+            };
+            let result = self.step(&mut solver, state, t0 + pos as f64 * unit, h, work);
+            self.solvers[level as usize] = Some(solver);
+            match result {
+                Ok(()) => {
+                    pos += size;
+                    state.taken += 1;
+                    state.smallest = state.smallest.min(h);
+                    state.run_length += 1;
+                    if level > 0 && state.run_length >= GROW_AFTER && pos % (2 * size) == 0 {
+                        state.level -= 1;
+                        state.run_length = 0;
+                        state.restart_history();
+                    }
+                }
+                Err(e) if retryable(&e) => {
+                    state.rejected += 1;
+                    if level == MAX_HALVINGS {
+                        return Err(self.diagnose(state, t0 + pos as f64 * unit, e));
+                    }
+                    state.level += 1;
+                    state.run_length = 0;
+                    state.restart_history();
+                }
+                Err(e) => return Err(e),
+            }
+        }
+        Ok(())
+    }
+
+    /// The steps of `state`'s run so far.
+    pub fn step_count(&self, state: &State) -> StepCount {
+        let largest = self.dt / self.substeps as f64;
+        StepCount {
+            method: "generalized-alpha",
+            spectral_radius: self.alpha.rho,
+            steps: state.taken,
+            rejected: state.rejected,
+            largest_step_s: largest,
+            smallest_step_s: if state.taken == 0 { largest } else { state.smallest },
+        }
+    }
+
+    /// What stopped a run at `time` (s) from `state`, the last accepted
+    /// state, when even the shortest step failed with `cause`: the first
+    /// physical limit the arm is past, else `cause` itself.
+    fn diagnose(&self, state: &State, time: f64, cause: ModelError) -> ModelError {
+        let time = (time / self.dt).round() * self.dt;
+        let k = self.joints();
+        // Each link's largest elastic slope and tip deflection (its frame).
+        let bent: Vec<(f64, f64)> = self
+            .model
+            .bodies
+            .iter()
+            .map(|b| {
+                let slope = (0..b.dofs / 2)
+                    .map(|node| state.q[b.offset + 2 * node + 1].abs())
+                    .fold(0.0, f64::max);
+                (slope, state.q[b.tip().0].abs() / b.length)
+            })
+            .collect();
+        let most_bent = (0..k)
+            .max_by(|&i, &j| bent[i].0.total_cmp(&bent[j].0))
+            .unwrap_or(0);
+        let beyond = |link: usize| ModelError::DeflectionBeyondRange {
+            link: link + 1,
+            slope: bent[link].0,
+            deflection: bent[link].1,
+            time,
+        };
+        if self.model.mass_matrix(&state.q).cholesky().is_none() || bent[most_bent].0 > SLOPE_RANGE {
+            return beyond(most_bent);
+        }
+        // The link's bending stiffness in its rotating frame, K - omega^2 E.
+        let mut frames = [super::Frame::default(); MAX_LINKS];
+        self.model.frames(&state.q, &state.v, &state.a, &mut frames);
+        for (i, b) in self.model.bodies.iter().enumerate() {
+            let omega = frames[i].vel[2];
+            let softening = &b.mass_t - &b.geometric;
+            if (&b.stiffness - omega * omega * softening).cholesky().is_none() {
+                return ModelError::CentrifugalBuckling {
+                    link: i + 1,
+                    rate: omega,
+                    time,
+                };
+            }
+        }
+        match cause {
+            ModelError::NoConvergence { step, .. } => ModelError::NoConvergence { time, step },
+            ModelError::NonFinite { what, .. } => ModelError::NonFinite { what, time },
+            other => other,
+        }
     }
 
     /// `samples` samples from `t = 0` (the first is the initial state).
@@ -663,11 +979,22 @@ fn add_link_shape(model: &Nonlinear, shape: &[Vec<(f64, f64)>], q: &mut [f64]) {
     }
 }
 
+/// Whether a step that failed with `e` may succeed when shorter.
+fn retryable(e: &ModelError) -> bool {
+    matches!(
+        e,
+        ModelError::NoConvergence { .. }
+            | ModelError::NonFinite { .. }
+            | ModelError::MassNotPositiveDefinite(_)
+    )
+}
+
 /// Scratch vectors of a step.
 struct Work {
     q: Vec<f64>,
     v: Vec<f64>,
     a: Vec<f64>,
+    pseudo: Vec<f64>,
     r: Vec<f64>,
     dx: Vec<f64>,
     forces: Vec<f64>,
@@ -679,6 +1006,7 @@ impl Work {
             q: vec![0.0; n],
             v: vec![0.0; n],
             a: vec![0.0; n],
+            pseudo: vec![0.0; n],
             r: vec![0.0; n],
             dx: vec![0.0; n],
             forces: vec![0.0; n],
