@@ -210,8 +210,8 @@ fn pd_servo_matches_the_linear_servo_condition() {
 /// radius 1 (the average-acceleration rule) at 1 ms keeps the total energy
 /// (kinetic with the foreshortening term, plus strain) within 1e-5 of its
 /// initial value over 10 s (seen: 1.8e-6). At the default 0.9 the step
-/// dissipates, but only what it cannot resolve: the drift stays below 1e-3
-/// and is a loss, never a gain.
+/// dissipates only what it cannot resolve, and the energy of this motion,
+/// carried by resolved modes, keeps to the same 1e-5 (seen: 1.6e-6).
 #[test]
 fn free_motion_conserves_energy() {
     let arm = undamped(default_arm());
@@ -225,12 +225,7 @@ fn free_motion_conserves_energy() {
     assert!(drift < 1e-5, "energy drift {drift:e} of {e0} J");
     let r9 = free_motion(&arm, [0.3, -0.5, 0.8], [4.0, 0.0, -4.0], 10_001);
     let drift9 = common::energy_drift(&r9.energy);
-    let end = *r9.energy.last().unwrap();
-    assert!(
-        drift9 < 1e-3 && end <= r9.energy[0],
-        "rho 0.9: drift {drift9:e}, {} -> {end} J",
-        r9.energy[0]
-    );
+    assert!(drift9 < 1e-5, "rho 0.9: energy drift {drift9:e}");
     // The motion is large: joint 1 turns through several revolutions.
     let th = r.signal(0, Quantity::JointAngle, Derivative::Position);
     assert!(th.iter().fold(0.0f64, |m, x| m.max(x.abs())) > 10.0);
