@@ -643,6 +643,7 @@ impl NonlinearSim {
         let mut converged = false;
         let mut previous = f64::INFINITY;
         let floor = 1e-12 * state.scale;
+        let mut scale = state.scale;
         let stall = STALL_DISPLACEMENT * self.arm.length() / (alpha.stiffness_weight() * h * h);
         for iteration in 0..MAX_ITERATIONS {
             for i in p..n {
@@ -668,7 +669,9 @@ impl NonlinearSim {
                     time: t1,
                 });
             }
-            state.scale = state.scale.max(big);
+            // Kept for this step only until it is accepted: a rejected
+            // step's wild accelerations must not raise later floors.
+            scale = scale.max(big);
             // The first correction removes the predictor's error, which the
             // iteration matrix handles almost exactly (the linear elastic
             // part), so its contraction c1/c0 is far stronger than the
@@ -724,6 +727,7 @@ impl NonlinearSim {
                 time: t1,
             });
         }
+        state.scale = scale;
         // Keep the accelerations of the last two steps for the predictor.
         let [h1, h2] = &mut state.history;
         std::mem::swap(h1, h2);
