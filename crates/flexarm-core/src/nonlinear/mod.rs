@@ -101,6 +101,16 @@ impl Band {
             }
         });
     }
+
+    /// `y += B x`.
+    #[inline(always)]
+    pub(crate) fn apply_add(&self, x: &[f64], y: &mut [f64]) {
+        with_padded(x, |xp| {
+            for ((yi, row), win) in y.iter_mut().zip(&self.rows).zip(xp.windows(7)) {
+                *yi += band_row(row, win);
+            }
+        });
+    }
 }
 
 #[inline(always)]
@@ -143,8 +153,20 @@ pub(crate) fn on_deflection(b: &Body, w: &[f64], ew: &mut [f64], kw: &mut [f64])
 #[inline(always)]
 fn on_rates(b: &Body, wd: &[f64], wdd: &[f64], out: &mut [f64]) {
     b.mass_band.apply(wdd, out);
-    if b.damped {
-        gemv(&b.damping, wd, out, 1.0);
+    match &b.rate_damping {
+        RateDamping::None => {}
+        RateDamping::Dense => gemv(&b.damping, wd, out, 1.0),
+        RateDamping::Band(band) => band.apply_add(wd, out),
+        RateDamping::LowRank { u, d } => {
+            let (n, data) = (u.nrows(), u.as_slice());
+            for (k, dk) in d.iter().enumerate() {
+                let col = &data[k * n..(k + 1) * n];
+                let t = dk * dot(col, wd);
+                for (o, c) in out.iter_mut().zip(col) {
+                    *o += t * c;
+                }
+            }
+        }
     }
 }
 
@@ -175,9 +197,35 @@ pub(crate) struct Body {
     /// `E = M_t - G`: every deflection-dependent inertia term is `E w`.
     pub softening_band: Band,
     pub stiffness_band: Band,
-    /// Structural damping is present (it is dense in modal form).
-    pub damped: bool,
+    /// How `C w'` is applied in a step (`damping` is the same matrix).
+    pub rate_damping: RateDamping,
 }
+
+/// A link's structural damping as a step applies it: dense on short links;
+/// on long ones banded (Rayleigh) or of low rank (the modal ratio on the
+/// modes up to [`DAMPING_CUTOFF_HZ`]), so that a step's cost stays linear
+/// in the element count.
+#[derive(Debug, Clone)]
+pub(crate) enum RateDamping {
+    /// No structural damping.
+    None,
+    /// `Body::damping` as it is.
+    Dense,
+    /// `alpha M + beta K`, by band rows.
+    Band(Band),
+    /// `U diag(d) U^T`, `U = M Phi` over the damped modes.
+    LowRank { u: DMatrix<f64>, d: DVector<f64> },
+}
+
+/// Links of at most this many elastic coordinates (32 elements) keep their
+/// damping and their iteration block dense (cheapest at that size).
+pub(crate) const DENSE_LINK: usize = 64;
+
+/// The modal damping ratio acts on each link's cantilever modes up to this
+/// frequency: the linear model's default cutoff at 1 ms, the longest step.
+/// The modes above it cannot be followed by the step; its own dissipation
+/// (the spectral radius) damps them instead.
+pub const DAMPING_CUTOFF_HZ: f64 = 20_000.0;
 
 impl Body {
     pub fn tip(&self) -> (usize, usize) {
@@ -413,7 +461,7 @@ impl Nonlinear {
                 mass_band: Band::default(),
                 softening_band: Band::default(),
                 stiffness_band: Band::default(),
-                damped: false,
+                rate_damping: RateDamping::None,
             };
             let ke = fem::element_stiffness(link.section.flexural_rigidity, h);
             let me = fem::element_mass(m, h);
@@ -453,8 +501,7 @@ impl Nonlinear {
                 body.b[s] += ip;
                 body.mass[(s, s)] += ip;
             }
-            body.damping = structural_damping(arm, &body.mass, &body.stiffness)?;
-            body.damped = body.damping.iter().any(|x| *x != 0.0);
+            (body.damping, body.rate_damping) = structural_damping(arm, &body.mass, &body.stiffness)?;
             body.mass_band = Band::from_dense(&body.mass);
             body.softening_band = Band::from_dense(&(&body.mass_t - &body.geometric));
             body.stiffness_band = Band::from_dense(&body.stiffness);
@@ -785,22 +832,55 @@ impl Nonlinear {
     }
 }
 
-fn structural_damping(arm: &Arm, m: &DMatrix<f64>, k: &DMatrix<f64>) -> Result<DMatrix<f64>, ModelError> {
+/// A link's structural damping matrix, and how a step applies it
+/// ([`RateDamping`]): the modal ratio `zeta` on the link's cantilever modes
+/// up to [`DAMPING_CUTOFF_HZ`], `C = sum_k 2 zeta omega_k (M phi_k)(M
+/// phi_k)^T`, or Rayleigh `alpha M + beta K`.
+fn structural_damping(
+    arm: &Arm,
+    m: &DMatrix<f64>,
+    k: &DMatrix<f64>,
+) -> Result<(DMatrix<f64>, RateDamping), ModelError> {
     let n = m.nrows();
     if !arm.damping.enabled {
-        return Ok(DMatrix::zeros(n, n));
+        return Ok((DMatrix::zeros(n, n), RateDamping::None));
     }
     Ok(match arm.damping.structural {
         Structural::ModalRatio(zeta) => {
             let (lambda, phi) = generalized_symmetric(m, k)?;
-            let mut d = DMatrix::zeros(n, n);
-            for (i, l) in lambda.iter().enumerate() {
-                d[(i, i)] = 2.0 * zeta * l.max(0.0).sqrt();
-            }
-            let mp = m * &phi;
-            &mp * d * mp.transpose()
+            let cut = std::f64::consts::TAU * DAMPING_CUTOFF_HZ;
+            let kept: Vec<usize> = (0..n)
+                .filter(|&i| {
+                    let w = lambda[i].max(0.0).sqrt();
+                    w <= cut && zeta * w > 0.0
+                })
+                .collect();
+            let d = DVector::from_iterator(
+                kept.len(),
+                kept.iter().map(|&i| 2.0 * zeta * lambda[i].max(0.0).sqrt()),
+            );
+            let u = m * phi.select_columns(&kept);
+            let dense = &u * DMatrix::from_diagonal(&d) * u.transpose();
+            let how = if kept.is_empty() {
+                RateDamping::None
+            } else if n <= DENSE_LINK {
+                RateDamping::Dense
+            } else {
+                RateDamping::LowRank { u, d }
+            };
+            (dense, how)
         }
-        Structural::Rayleigh { alpha, beta } => m * alpha + k * beta,
+        Structural::Rayleigh { alpha, beta } => {
+            let dense = m * alpha + k * beta;
+            let how = if alpha == 0.0 && beta == 0.0 {
+                RateDamping::None
+            } else if n <= DENSE_LINK {
+                RateDamping::Dense
+            } else {
+                RateDamping::Band(Band::from_dense(&dense))
+            };
+            (dense, how)
+        }
     })
 }
 

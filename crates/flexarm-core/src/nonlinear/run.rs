@@ -150,6 +150,9 @@ pub struct StepCount {
     pub steps: u64,
     /// Steps rejected and retried at half the length.
     pub rejected: u64,
+    /// Newton corrections (residuals and solves) over all steps, the
+    /// rejected ones included.
+    pub newton_iterations: u64,
     /// The longest step, s.
     pub largest_step_s: f64,
     /// The shortest step taken, s.
@@ -213,6 +216,7 @@ pub struct State {
     /// Steps accepted and rejected since the start.
     taken: u64,
     rejected: u64,
+    iterations: u64,
     smallest: f64,
 }
 
@@ -528,6 +532,7 @@ impl NonlinearSim {
             run_length: 0,
             taken: 0,
             rejected: 0,
+            iterations: 0,
             smallest: f64::INFINITY,
         };
         self.settle(&mut state)?;
@@ -656,6 +661,7 @@ impl NonlinearSim {
                 solver.factor(&self.model, q, &mut work.dx)?;
             }
             solver.solve(&work.r, &mut work.dx);
+            state.iterations += 1;
             let (mut big, mut step) = (0.0f64, 0.0f64);
             for i in p..n {
                 a[i] -= work.dx[i];
@@ -898,6 +904,7 @@ impl NonlinearSim {
             spectral_radius: self.alpha.rho,
             steps: state.taken,
             rejected: state.rejected,
+            newton_iterations: state.iterations,
             largest_step_s: largest,
             smallest_step_s: if state.taken == 0 { largest } else { state.smallest },
         }

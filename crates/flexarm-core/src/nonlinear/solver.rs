@@ -22,7 +22,7 @@
 
 use nalgebra::{DMatrix, DVector};
 
-use super::{dot, gemv, scratch as scratch_buf, Frame, Nonlinear, SMALL};
+use super::{dot, gemv, scratch as scratch_buf, Frame, Nonlinear, RateDamping, DENSE_LINK, SMALL};
 use crate::error::ModelError;
 use crate::model::arm::MAX_LINKS;
 
@@ -30,8 +30,8 @@ use crate::model::arm::MAX_LINKS;
 struct Part {
     /// Global coordinate of each interior row of this link.
     rows: Vec<usize>,
-    /// `S_II^-1` block of this link.
-    inverse: DMatrix<f64>,
+    /// `S_II^-1` of this link.
+    inverse: Interior,
     /// Rows of `F0` and `X0` for this link (`interior x |B|`).
     f0: DMatrix<f64>,
     x0: DMatrix<f64>,
@@ -42,6 +42,108 @@ struct Part {
     /// `a_i` on this link's own tip coordinates in `B` minus `p_i`: the
     /// coefficient of `g_i` in the Schur complement.
     u: [f64; MAX_B],
+}
+
+/// `S_II^-1` of one link: dense on a short link; on a long one the banded
+/// factor of `M + c_K K (+ c_C C)` when the damping is banded, with the
+/// low-rank modal damping `c_C U D U^T` added by the Woodbury identity,
+/// `S^-1 = B^-1 - W (D^-1 / c_C + U^T W)^-1 W^T`, `W = B^-1 U`: a solve
+/// costs `O(n (7 + rank))`, not `O(n^2)`.
+#[derive(Debug, Clone)]
+enum Interior {
+    Dense(DMatrix<f64>),
+    Banded(Box<Banded>),
+}
+
+/// The banded factor of a long link's interior block, and its low-rank
+/// damping.
+#[derive(Debug, Clone)]
+struct Banded {
+    factor: nalgebra_sparse::factorization::CscCholesky<f64>,
+    /// Absent without low-rank damping.
+    low_rank: Option<LowRank>,
+}
+
+/// `U` on the interior rows, `W = B^-1 U`, and the Cholesky factor of the
+/// capacitance matrix `D^-1 / c_C + U^T W`.
+#[derive(Debug, Clone)]
+struct LowRank {
+    u: DMatrix<f64>,
+    w: DMatrix<f64>,
+    capacitance: nalgebra::Cholesky<f64, nalgebra::Dyn>,
+}
+
+impl Interior {
+    fn new(body: &super::Body, interior: &[usize], c_k: f64, c_c: f64) -> Result<Self, ModelError> {
+        let ni = interior.len();
+        let pick = |m: &DMatrix<f64>| DMatrix::from_fn(ni, ni, |r, c| m[(interior[r], interior[c])]);
+        let failed = ModelError::MassNotPositiveDefinite("link iteration matrix");
+        if ni <= DENSE_LINK {
+            let a = &body.mass + &body.stiffness * c_k + &body.damping * c_c;
+            return Ok(Interior::Dense(pick(&a).cholesky().ok_or(failed)?.inverse()));
+        }
+        let mut banded = &body.mass + &body.stiffness * c_k;
+        let mut low_rank = None;
+        match &body.rate_damping {
+            RateDamping::None => {}
+            RateDamping::Band(_) | RateDamping::Dense => banded += &body.damping * c_c,
+            RateDamping::LowRank { u, d } => {
+                let ui = DMatrix::from_fn(ni, u.ncols(), |r, c| u[(interior[r], c)]);
+                low_rank = Some((ui, d.map(|x| 1.0 / (c_c * x))));
+            }
+        }
+        let b = pick(&banded);
+        let csc = nalgebra_sparse::CscMatrix::from(&b);
+        let factor = nalgebra_sparse::factorization::CscCholesky::factor(&csc).map_err(|_| failed.clone())?;
+        let low_rank = match low_rank {
+            None => None,
+            Some((ui, dinv)) => {
+                let mut w = ui.clone();
+                factor.solve_mut(&mut w);
+                let capacitance = DMatrix::from_diagonal(&dinv) + ui.transpose() * &w;
+                Some(LowRank {
+                    u: ui,
+                    w,
+                    capacitance: capacitance.cholesky().ok_or(failed)?,
+                })
+            }
+        };
+        Ok(Interior::Banded(Box::new(Banded { factor, low_rank })))
+    }
+
+    /// `z = S_II^-1 r`.
+    #[inline(always)]
+    fn apply(&self, r: &[f64], z: &mut [f64]) {
+        match self {
+            Interior::Dense(inverse) => gemv(inverse, r, z, 0.0),
+            Interior::Banded(banded) => {
+                z.copy_from_slice(r);
+                let n = z.len();
+                banded
+                    .factor
+                    .solve_mut(nalgebra::DMatrixViewMut::from_slice(z, n, 1));
+                if let Some(LowRank { u, w, capacitance }) = &banded.low_rank {
+                    let t = capacitance.solve(&u.tr_mul(&nalgebra::DVectorView::from_slice(z, n)));
+                    let (data, m) = (w.as_slice(), t.len());
+                    for k in 0..m {
+                        let col = &data[k * n..(k + 1) * n];
+                        for (zi, wi) in z.iter_mut().zip(col) {
+                            *zi -= t[k] * wi;
+                        }
+                    }
+                }
+            }
+        }
+    }
+
+    /// `S_II^-1 X` for the columns of `x`.
+    fn apply_columns(&self, x: &DMatrix<f64>) -> DMatrix<f64> {
+        let mut out = DMatrix::zeros(x.nrows(), x.ncols());
+        for c in 0..x.ncols() {
+            self.apply(x.column(c).as_slice(), out.column_mut(c).as_mut_slice());
+        }
+        out
+    }
 }
 
 /// Largest boundary set: 3 joint angles and the tips of links 1 and 2.
@@ -139,11 +241,7 @@ impl Solver {
             };
             let interior: Vec<usize> = (0..body.dofs).filter(|l| !own_b.contains(l)).collect();
             let ni = interior.len();
-            let sub = DMatrix::from_fn(ni, ni, |r, c| a_mat[(interior[r], interior[c])]);
-            let inverse = sub
-                .cholesky()
-                .ok_or(ModelError::MassNotPositiveDefinite("link iteration matrix"))?
-                .inverse();
+            let inverse = Interior::new(body, &interior, c_k, c_c)?;
             let mut g_omega = DVector::zeros(nb);
             for (j, coord) in boundary.iter().enumerate() {
                 let is_angle = pinned && *coord <= i;
@@ -169,8 +267,12 @@ impl Solver {
             let a_int = DVector::from_fn(ni, |r, _| body.a[interior[r]]);
             let b_int = DVector::from_fn(ni, |r, _| body.b[interior[r]]);
             f0 += &b_int * g_omega.transpose();
-            let x0 = &inverse * &f0;
-            let y = &inverse * &a_int;
+            let x0 = inverse.apply_columns(&f0);
+            let y = DVector::from_column_slice(
+                inverse
+                    .apply_columns(&DMatrix::from_column_slice(ni, 1, a_int.as_slice()))
+                    .as_slice(),
+            );
             p0 += f0.transpose() * &x0;
             // Constant rotation-row couplings g_omega (x) b_tip + transpose.
             p0 -= &g_omega * b_tip.transpose() + &b_tip * g_omega.transpose();
@@ -281,7 +383,7 @@ impl Solver {
             for (j, &c) in part.rows.iter().enumerate() {
                 ri[j] = r[c];
             }
-            gemv(&part.inverse, ri.as_slice(), z.as_mut_slice(), 0.0);
+            part.inverse.apply(ri.as_slice(), z.as_mut_slice());
             let z = z.as_slice();
             let az = dot(part.a.as_slice(), z);
             let ni = z.len();
@@ -322,23 +424,49 @@ mod tests {
 
     /// The Schur-complement solve equals a dense solve of
     /// `M(q) + c_K (K + servo kp) + c_C (C + hub friction + servo kd)` at a
-    /// bent, deflected configuration (to round-off, 1e-9 relative).
+    /// bent, deflected configuration (to the reference's round-off): on the
+    /// lab arm's 8 elements per link (dense interior blocks) and at 40
+    /// (banded factors, with the modal damping by Woodbury, or Rayleigh in
+    /// the band).
     #[test]
     fn structured_solve_matches_dense() {
+        use crate::model::{Damping, Structural};
         let servo = [
             Servo { kp: 3.0, kd: 0.4 },
             Servo { kp: 2.0, kd: 0.1 },
             Servo { kp: 1.0, kd: 0.2 },
         ];
-        let arm = crate::scenario::Scenario::lab()
+        let lab = crate::scenario::Scenario::lab()
             .arm
             .with_servo(|j| servo[j])
             .unwrap();
-        for bc in BoundaryCondition::BOTH {
-            let model = Nonlinear::new(&arm, bc, &Options::default()).unwrap();
+        let fine = lab.with_elements(40).unwrap();
+        let rayleigh = fine
+            .with_damping(Damping {
+                enabled: true,
+                structural: Structural::Rayleigh {
+                    alpha: 0.3,
+                    beta: 2e-5,
+                },
+            })
+            .unwrap();
+        for (arm, bc) in [&lab, &fine, &rayleigh]
+            .into_iter()
+            .flat_map(|a| BoundaryCondition::BOTH.into_iter().map(move |bc| (a, bc)))
+        {
+            let banded = arm.links()[0].elements * 2 > DENSE_LINK;
+            let model = Nonlinear::new(arm, bc, &Options::default()).unwrap();
             let n = model.size();
             let q: Vec<f64> = (0..n)
-                .map(|i| 0.3 * ((i as f64) * 1.7).sin() * if i < 3 { 3.0 } else { 0.01 })
+                // The elastic part as rough as on 8 elements, whatever the mesh.
+                .map(|i| {
+                    0.3 * ((i as f64) * 1.7).sin()
+                        * if i < 3 {
+                            3.0
+                        } else {
+                            0.08 / arm.links()[0].elements as f64
+                        }
+                })
                 .collect();
             let (c_k, c_c) = (0.25e-6, 0.5e-3);
             let mut solver = Solver::new(&model, c_k, c_c).unwrap();
@@ -363,7 +491,22 @@ mod tests {
             let rf = DVector::from_column_slice(&r[p..]);
             let dense = sf.lu().solve(&rf).unwrap();
             let err = (0..nf).map(|i| (x[p + i] - dense[i]).abs()).fold(0.0, f64::max);
-            assert!(err <= 1e-9 * dense.amax(), "{bc}: {err:e} vs {:e}", dense.amax());
+            // The dense LU reference's own round-off grows with the condition
+            // number, as the fourth power of the element count: 1.5e-10 at 8
+            // elements, 6.8e-9 at 40 (the dense interior inverse the banded
+            // solve replaced gave the same 6.8e-9).
+            let tolerance = if banded { 2e-8 } else { 1e-9 };
+            assert!(
+                err <= tolerance * dense.amax(),
+                "{bc}, banded {banded}: {err:e} vs {:e}",
+                dense.amax()
+            );
+            if banded {
+                assert!(solver
+                    .parts
+                    .iter()
+                    .all(|p| matches!(p.inverse, Interior::Banded(_))));
+            }
         }
     }
 }
