@@ -137,16 +137,43 @@ fn with_padded<R>(x: &[f64], f: impl FnOnce(&[f64]) -> R) -> R {
     f(xp)
 }
 
-/// `(E w, K w)` in one pass, `E = M_t - G` (softening less stiffening).
+/// `(E w, K w)`, `E = M_t - G` (softening less stiffening).
 #[inline(always)]
 pub(crate) fn on_deflection(b: &Body, w: &[f64], ew: &mut [f64], kw: &mut [f64]) {
-    with_padded(w, |xp| {
-        let rows = b.softening_band.rows.iter().zip(&b.stiffness_band.rows);
-        for (((e, k), (re, rk)), win) in ew.iter_mut().zip(kw.iter_mut()).zip(rows).zip(xp.windows(7)) {
-            *e = band_row(re, win);
-            *k = band_row(rk, win);
+    b.softening_band.apply(w, ew);
+    elastic_forces(b, w, kw);
+}
+
+/// `K w` element by element in difference form. With `g = (w_j - w_i) /
+/// h` the chord slope of an element and `a = w'_i - g`, `b = w'_j - g`
+/// (small: `h` times the curvature), its end forces are `+-6 EI / h^2 (a +
+/// b)` and its end moments `EI / h (4 a + 2 b)`, `EI / h (2 a + 4 b)`: the
+/// same as the Hermite stiffness matrix, but the large nodal deflections
+/// cancel (in `w_j - w_i`) before they are multiplied by `EI / h^3`, where
+/// the matrix's band sums seven terms of that size per force. With the band
+/// form, Newton on 128 and 200 elements per link took 2.7 to 3.0
+/// corrections per step, the last ones wandering at 1e-7 of the
+/// accelerations; with this one it takes 1.1, as on coarse meshes.
+#[inline(always)]
+pub(crate) fn elastic_forces(b: &Body, w: &[f64], kw: &mut [f64]) {
+    kw.fill(0.0);
+    let h = b.element_length;
+    let (c_force, c_moment) = (6.0 * b.flexural_rigidity / (h * h), b.flexural_rigidity / h);
+    let mut left = (0.0, 0.0);
+    for e in 0..b.dofs / 2 {
+        let (wi, ti) = left;
+        let (wj, tj) = (w[2 * e], w[2 * e + 1]);
+        let g = (wj - wi) / h;
+        let (a, bb) = (ti - g, tj - g);
+        let f = c_force * (a + bb);
+        if e > 0 {
+            kw[2 * e - 2] += f;
+            kw[2 * e - 1] += c_moment * (4.0 * a + 2.0 * bb);
         }
-    });
+        kw[2 * e] -= f;
+        kw[2 * e + 1] += c_moment * (2.0 * a + 4.0 * bb);
+        left = (wj, tj);
+    }
 }
 
 /// `M w'' + C w'` into `out`.
@@ -190,13 +217,15 @@ pub(crate) struct Body {
     /// Translational part only (the centrifugal and Coriolis terms).
     pub mass_t: DMatrix<f64>,
     pub stiffness: DMatrix<f64>,
+    /// `EI` and the element length of the (uniform) link.
+    pub flexural_rigidity: f64,
+    pub element_length: f64,
     pub damping: DMatrix<f64>,
     /// Geometric stiffness per `omega^2` (zero when stiffening is off).
     pub geometric: DMatrix<f64>,
     pub mass_band: Band,
     /// `E = M_t - G`: every deflection-dependent inertia term is `E w`.
     pub softening_band: Band,
-    pub stiffness_band: Band,
     /// How `C w'` is applied in a step (`damping` is the same matrix).
     pub rate_damping: RateDamping,
 }
@@ -456,11 +485,12 @@ impl Nonlinear {
                 mass: DMatrix::zeros(n, n),
                 mass_t: DMatrix::zeros(n, n),
                 stiffness: DMatrix::zeros(n, n),
+                flexural_rigidity: link.section.flexural_rigidity,
+                element_length: h,
                 damping: DMatrix::zeros(n, n),
                 geometric: DMatrix::zeros(n, n),
                 mass_band: Band::default(),
                 softening_band: Band::default(),
-                stiffness_band: Band::default(),
                 rate_damping: RateDamping::None,
             };
             let ke = fem::element_stiffness(link.section.flexural_rigidity, h);
@@ -504,7 +534,6 @@ impl Nonlinear {
             (body.damping, body.rate_damping) = structural_damping(arm, &body.mass, &body.stiffness)?;
             body.mass_band = Band::from_dense(&body.mass);
             body.softening_band = Band::from_dense(&(&body.mass_t - &body.geometric));
-            body.stiffness_band = Band::from_dense(&body.stiffness);
             offset += n;
             bodies.push(body);
         }
@@ -913,6 +942,54 @@ pub(crate) fn gemv(m: &DMatrix<f64>, x: &[f64], y: &mut [f64], beta: f64) {
             let col = &data[j * n..(j + 1) * n];
             for (yi, mij) in y.iter_mut().zip(col) {
                 *yi += mij * xj;
+            }
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The difference form of `K w` is the Hermite stiffness matrix: on a
+    /// rough deflection of every link of the lab arm at 1, 8 and 200
+    /// elements it equals the matrix product to the product's own
+    /// round-off (1e-12 of the largest force at up to 8 elements, 1e-9 at
+    /// 200, where the product's terms are `EI |w| / h^3`, 10^6 times the
+    /// forces they sum to).
+    #[test]
+    fn elastic_forces_are_the_stiffness_matrix() {
+        let lab = crate::scenario::Scenario::lab().arm;
+        for elements in [1, 8, 200] {
+            let arm = lab.with_elements(elements).unwrap();
+            let model = Nonlinear::new(&arm, BoundaryCondition::PinnedFree, &Options::default()).unwrap();
+            for body in &model.bodies {
+                let n = body.dofs;
+                let x = |i: usize| (i / 2 + 1) as f64 * body.element_length / body.length;
+                let w: Vec<f64> = (0..n)
+                    .map(|i| {
+                        let smooth = if i % 2 == 0 {
+                            0.01 * x(i) * x(i)
+                        } else {
+                            0.02 * x(i) / body.length
+                        };
+                        smooth + 1e-5 * ((i as f64) * 1.3).sin()
+                    })
+                    .collect();
+                let dense = &body.stiffness * DVector::from_column_slice(&w);
+                let mut kw = vec![0.0; n];
+                elastic_forces(body, &w, &mut kw);
+                let err = dense
+                    .iter()
+                    .zip(&kw)
+                    .map(|(a, b)| (a - b).abs())
+                    .fold(0.0, f64::max);
+                let tolerance = if elements <= 8 { 1e-12 } else { 1e-9 };
+                assert!(
+                    err <= tolerance * dense.amax(),
+                    "{elements} el: {err:e} of {:e}",
+                    dense.amax()
+                );
             }
         }
     }
