@@ -9,6 +9,9 @@
 //!   linearised modes.
 //! - `pinned-free`, `clamped-free`: one condition's run on one thread.
 //! - `modes_both`: the linearisation (undamped and damped) of both.
+//! - `nonlinear_mesh/run_both/E`: the same 10 s move at E elements per
+//!   link, both conditions on two threads (the cost should grow about
+//!   linearly in E).
 
 use criterion::{criterion_group, criterion_main, Criterion};
 use flexarm::model::BoundaryCondition;
@@ -64,6 +67,29 @@ fn nonlinear(c: &mut Criterion) {
                 .sum::<usize>()
         });
     });
+    g.finish();
+    let mut g = c.benchmark_group("nonlinear_mesh");
+    g.sample_size(10);
+    for elements in [8, 16, 32, 64, 128, 200] {
+        let arm = s.arm.with_elements(elements).unwrap();
+        let sims: Vec<_> = BoundaryCondition::BOTH
+            .iter()
+            .map(|&bc| NonlinearSim::new(&arm, bc, options, moves, s.excitation, s.sample_interval).unwrap())
+            .collect();
+        g.bench_function(format!("run_both/{elements}"), |b| {
+            b.iter(|| {
+                std::thread::scope(|scope| {
+                    let h: Vec<_> = sims
+                        .iter()
+                        .map(|sim| scope.spawn(|| sim.run(s.samples()).unwrap()))
+                        .collect();
+                    h.into_iter()
+                        .map(|h| black_box(h.join().unwrap().len()))
+                        .sum::<usize>()
+                })
+            });
+        });
+    }
     g.finish();
 }
 
