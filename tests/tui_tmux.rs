@@ -165,10 +165,17 @@ fn dashboard_keys_and_quit() {
         .unwrap()
         .map(|e| e.unwrap().file_name().into_string().unwrap())
         .collect();
-    assert_eq!(files.len(), 3, "{files:?}\n{s}");
+    assert_eq!(files.len(), 4, "{files:?}\n{s}");
     assert!(
         files.iter().any(|f| f.ends_with("-pinned-free.csv"))
             && files.iter().any(|f| f.ends_with("-screen.txt"))
+    );
+    // The coloured screenshot: the screen with its SGR colours.
+    let ans = files.iter().find(|f| f.ends_with("-screen.ans")).unwrap();
+    let ans = std::fs::read_to_string(dir.path().join(ans)).unwrap();
+    assert!(
+        ans.contains("clamped-free") && ans.contains("\x1b[0;3"),
+        "{ans:.200}"
     );
     let snap = files.iter().find(|f| f.ends_with("-screen.txt")).unwrap();
     assert!(std::fs::read_to_string(dir.path().join(snap))

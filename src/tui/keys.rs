@@ -251,7 +251,7 @@ pub fn default_table() -> Vec<Binding> {
             "export",
             Action::Export,
             &["e"],
-            "export window: CSV per condition + screen text",
+            "export window: CSV per condition + screen text and ANSI",
             Some("export"),
         ),
         b("record", Action::ToggleRecord, &["w"], "record CSV on/off", None),

@@ -377,8 +377,9 @@ pub fn timestamp(unix: u64) -> String {
     )
 }
 
-/// Writes the current window (CSV per boundary condition) and a text
-/// snapshot of the screen into the working directory; returns the names.
+/// Writes the current window (CSV per boundary condition) and a snapshot
+/// of the screen, as plain text and in colour (ANSI), into the working
+/// directory; returns the names.
 /// `flexarm-YYYYMMDD-HHMMSS`, the stem of the files an export or a
 /// recording writes now.
 fn export_base() -> String {
@@ -416,6 +417,13 @@ pub fn export_window(app: &App, area: Rect) -> Result<Vec<String>, String> {
     let name = format!("{base}-screen.txt");
     batch
         .stage(std::path::Path::new(&name), |w| w.write_all(text.as_bytes()))
+        .map_err(|e| e.to_string())?;
+    names.push(name);
+    // The same screen in colour (`cat` or `less -R` it).
+    let ansi = ui::buffer_ansi(&buf);
+    let name = format!("{base}-screen.ans");
+    batch
+        .stage(std::path::Path::new(&name), |w| w.write_all(ansi.as_bytes()))
         .map_err(|e| e.to_string())?;
     names.push(name);
     batch.commit().map_err(|e| e.to_string())?;

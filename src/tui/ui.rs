@@ -1135,6 +1135,71 @@ fn render_readout(app: &App, panel: &Panel, area: Rect, buf: &mut Buffer) {
     Paragraph::new(lines).render(area, buf);
 }
 
+/// The buffer with its colours and weights as ANSI escape sequences (SGR),
+/// one line per row, the attributes reset at each line's end: `cat` or
+/// `less -R` shows the screen as it was. Colours keep their kind: the 16
+/// named colours as `30-37`/`90-97`, indexed ones as `38;5;n`, RGB as
+/// `38;2;r;g;b` (so a 16-colour theme stays 16 colours).
+pub fn buffer_ansi(buf: &Buffer) -> String {
+    use ratatui::style::{Color, Modifier};
+    fn sgr(c: Color, background: bool) -> String {
+        let base = if background { 40 } else { 30 };
+        let named = |n: u8| format!("{}", base + n);
+        let bright = |n: u8| format!("{}", base + 60 + n);
+        match c {
+            Color::Reset => format!("{}", base + 9),
+            Color::Black => named(0),
+            Color::Red => named(1),
+            Color::Green => named(2),
+            Color::Yellow => named(3),
+            Color::Blue => named(4),
+            Color::Magenta => named(5),
+            Color::Cyan => named(6),
+            Color::Gray => named(7),
+            Color::DarkGray => bright(0),
+            Color::LightRed => bright(1),
+            Color::LightGreen => bright(2),
+            Color::LightYellow => bright(3),
+            Color::LightBlue => bright(4),
+            Color::LightMagenta => bright(5),
+            Color::LightCyan => bright(6),
+            Color::White => bright(7),
+            Color::Indexed(i) => format!("{};5;{i}", base + 8),
+            Color::Rgb(r, g, b) => format!("{};2;{r};{g};{b}", base + 8),
+        }
+    }
+    let area = buf.area;
+    let mut out = String::new();
+    for y in area.top()..area.bottom() {
+        let mut last: Option<(Color, Color, Modifier)> = None;
+        let mut line = String::new();
+        for x in area.left()..area.right() {
+            let cell = &buf[(x, y)];
+            let style = (cell.fg, cell.bg, cell.modifier);
+            if last != Some(style) {
+                let mut codes = vec!["0".to_string(), sgr(cell.fg, false), sgr(cell.bg, true)];
+                for (m, code) in [
+                    (Modifier::BOLD, "1"),
+                    (Modifier::DIM, "2"),
+                    (Modifier::ITALIC, "3"),
+                    (Modifier::UNDERLINED, "4"),
+                    (Modifier::REVERSED, "7"),
+                ] {
+                    if cell.modifier.contains(m) {
+                        codes.push(code.into());
+                    }
+                }
+                line.push_str(&format!("\x1b[{}m", codes.join(";")));
+                last = Some(style);
+            }
+            line.push_str(cell.symbol());
+        }
+        out.push_str(&line);
+        out.push_str("\x1b[0m\n");
+    }
+    out
+}
+
 /// The buffer as plain text, one line per row (the screen snapshot).
 pub fn buffer_text(buf: &Buffer) -> String {
     let area = buf.area;
@@ -1153,6 +1218,51 @@ pub fn buffer_text(buf: &Buffer) -> String {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// The coloured screenshot is the plain one with SGR sequences: the
+    /// same text once they are stripped (trailing blanks aside), the
+    /// theme's colours in it, and every line ending reset.
+    #[test]
+    fn ansi_screenshot_is_the_screen_in_colour() {
+        let mut app = App::with_defaults(crate::config::builtin()).unwrap();
+        app.step_samples(500);
+        let area = Rect::new(0, 0, 120, 40);
+        let mut buf = Buffer::empty(area);
+        render_app(&app, area, &mut buf);
+        let ansi = buffer_ansi(&buf);
+        let mut plain = String::new();
+        let mut chars = ansi.chars();
+        while let Some(c) = chars.next() {
+            if c == '\x1b' {
+                for d in chars.by_ref() {
+                    if d == 'm' {
+                        break;
+                    }
+                }
+            } else {
+                plain.push(c);
+            }
+        }
+        let trimmed: String = plain.lines().map(|l| format!("{}\n", l.trim_end())).collect();
+        assert_eq!(trimmed, buffer_text(&buf));
+        assert_eq!(ansi.lines().count(), 40);
+        assert!(ansi.lines().all(|l| l.ends_with("\x1b[0m")));
+        // The dark theme's 16 colours: some named foreground besides the default.
+        assert!(
+            [
+                "\x1b[0;31",
+                "\x1b[0;32",
+                "\x1b[0;33",
+                "\x1b[0;34",
+                "\x1b[0;35",
+                "\x1b[0;36",
+                "\x1b[0;9"
+            ]
+            .iter()
+            .any(|c| ansi.contains(c)),
+            "no colour in the screenshot"
+        );
+    }
 
     /// Every widget of the dashboard, called directly (not through the
     /// minimum-size guard of `render_app`), into degenerate areas.
