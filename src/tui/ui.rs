@@ -1189,7 +1189,9 @@ pub fn buffer_ansi(buf: &Buffer) -> String {
                         codes.push(code.into());
                     }
                 }
-                line.push_str(&format!("\x1b[{}m", codes.join(";")));
+                line.push_str("\x1b[");
+                line.push_str(&codes.join(";"));
+                line.push('m');
                 last = Some(style);
             }
             line.push_str(cell.symbol());
@@ -1243,7 +1245,7 @@ mod tests {
                 plain.push(c);
             }
         }
-        let trimmed: String = plain.lines().map(|l| format!("{}\n", l.trim_end())).collect();
+        let trimmed: String = plain.lines().flat_map(|l| [l.trim_end(), "\n"]).collect();
         assert_eq!(trimmed, buffer_text(&buf));
         assert_eq!(ansi.lines().count(), 40);
         assert!(ansi.lines().all(|l| l.ends_with("\x1b[0m")));
