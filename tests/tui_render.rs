@@ -461,3 +461,61 @@ fn spectrum_model_lines_are_labelled() {
     let joined = spectrum_rows.join("\n");
     assert!(joined.contains("f1") && joined.contains("f2"), "{joined}");
 }
+
+/// Axis control: `(` halves the time window (its axis starts later), `)`
+/// doubles it back, never beyond the history kept nor below 0.5 s; `z`
+/// halves the spectrum's band (its title and end label say so), `Z` gives
+/// it back; `L` puts the amplitude in dB (title, and the scale's label).
+#[test]
+fn axis_keys_change_the_window_the_band_and_the_amplitude_scale() {
+    let mut a = App::with_defaults(flexarm::config::builtin()).unwrap();
+    a.step_samples(12_000);
+    // The first time label of the displacement chart (the row under its
+    // axis line, ending at the current time).
+    let start = |s: &str| {
+        let lines: Vec<&str> = s.lines().collect();
+        let row = (1..lines.len())
+            .find(|&i| lines[i - 1].contains("└─") && lines[i].contains("12.0"))
+            .map(|i| lines[i])
+            .unwrap_or_default();
+        row.trim_start_matches('│')
+            .split_whitespace()
+            .next()
+            .unwrap_or("")
+            .to_string()
+    };
+    let s = screen(&a, 120, 40);
+    assert_eq!(start(&s), "2.0", "{s}");
+    a.apply(Action::WindowShorter);
+    let s = screen(&a, 120, 40);
+    assert_eq!(start(&s), "7.0", "{s}");
+    for _ in 0..10 {
+        a.apply(Action::WindowShorter);
+    }
+    assert_eq!(a.view.window_s, 0.5);
+    for _ in 0..10 {
+        a.apply(Action::WindowLonger);
+    }
+    assert_eq!(a.view.window_s, 10.0);
+    assert!(
+        a.view.status.contains("all the history kept"),
+        "{}",
+        a.view.status
+    );
+
+    assert!(screen(&a, 120, 40).contains("spectrum j1 w [mm] 0-45 Hz"));
+    a.apply(Action::SpectrumZoomIn);
+    let s = screen(&a, 120, 40);
+    assert!(
+        s.contains("spectrum j1 w [mm] 0-22 Hz") && s.contains("22 Hz⣀"),
+        "{s}"
+    );
+    a.apply(Action::SpectrumZoomOut);
+    assert!(screen(&a, 120, 40).contains("0-45 Hz"));
+    a.apply(Action::ToggleLogAmplitude);
+    let s = screen(&a, 120, 40);
+    assert!(
+        s.contains("spectrum j1 w [dB] 0-45 Hz") && s.contains("0 dB="),
+        "{s}"
+    );
+}

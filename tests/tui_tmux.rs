@@ -575,3 +575,34 @@ fn w_records_every_sample_to_csv() {
     t.wait_for("shell prompt", |s| s.contains("EXIT=0"));
     assert_eq!(names().len(), 4, "{:?}", names());
 }
+
+/// Axis control as a person uses it: `(` halves the time window (the
+/// footer says so), `z` zooms the spectrum on its low half, `L` puts it in
+/// dB, `Z` and `L` give the linear full band back.
+#[test]
+fn axis_keys_zoom_the_window_and_the_spectrum() {
+    let dir = tempfile::tempdir().unwrap();
+    let Some(t) = Tmux::start("axes", dir.path()) else {
+        return;
+    };
+    let bin = env!("CARGO_BIN_EXE_flexarm");
+    t.keys(&[&format!("{bin}; echo EXIT=$?"), "Enter"]);
+    t.wait_for("the spectrum", |s| s.contains("spectrum j1 w [mm] 0-45 Hz"));
+    t.keys(&["("]);
+    t.wait_for("a 5 s window", |s| s.contains("time window 5 s"));
+    t.keys(&["z"]);
+    t.wait_for("half the band", |s| {
+        s.matches("spectrum j1 w [mm] 0-22 Hz").count() == 2
+    });
+    t.keys(&["L"]);
+    let s = t.wait_for("the spectrum in dB", |s| {
+        s.matches("spectrum j1 w [dB] 0-22 Hz").count() == 2
+    });
+    assert!(s.contains("0 dB="), "{s}");
+    t.keys(&["Z", "L"]);
+    t.wait_for("linear, full band", |s| {
+        s.matches("spectrum j1 w [mm] 0-45 Hz").count() == 2
+    });
+    t.keys(&["q"]);
+    t.wait_for("shell prompt", |s| s.contains("EXIT=0"));
+}

@@ -640,7 +640,24 @@ pub struct ViewState {
     pub locus: bool,
     /// The time cursor (paused only), s.
     pub cursor: Option<f64>,
+    /// Seconds of history the displacement chart shows (at most the
+    /// history the dashboard keeps, `Settings::window_s`).
+    pub window_s: f64,
+    /// The spectrum shows `0 .. f_max / spectrum_zoom` (1, 2, 4 ... 64).
+    pub spectrum_zoom: u32,
+    /// The spectrum's amplitude in dB of its largest value in the band,
+    /// down to [`LOG_FLOOR_DB`], rather than linear.
+    pub log_amplitude: bool,
 }
+
+/// The bottom of a spectrum in dB, dB.
+pub const LOG_FLOOR_DB: f64 = -80.0;
+
+/// The shortest time window, s.
+pub const MIN_WINDOW_S: f64 = 0.5;
+
+/// The largest spectrum zoom.
+pub const MAX_SPECTRUM_ZOOM: u32 = 64;
 
 impl ViewState {
     /// What the phase portrait and the spectrum show: the elastic part `w`
@@ -703,6 +720,9 @@ impl App {
                 record_requested: false,
                 recording: None,
                 shared_scale: true,
+                window_s: settings.window_s,
+                spectrum_zoom: 1,
+                log_amplitude: false,
                 locus: false,
                 cursor: None,
             },
@@ -1007,6 +1027,26 @@ impl App {
             }
             Action::Export => self.view.export_requested = true,
             Action::ToggleSharedScale => self.view.shared_scale = !self.view.shared_scale,
+            Action::WindowShorter => {
+                self.view.window_s = (self.view.window_s / 2.0).max(MIN_WINDOW_S.min(self.settings.window_s));
+                self.view.status = format!("time window {} s", crate::error::seconds(self.view.window_s));
+            }
+            Action::WindowLonger => {
+                self.view.window_s = (self.view.window_s * 2.0).min(self.settings.window_s);
+                self.view.status = if self.view.window_s >= self.settings.window_s {
+                    format!(
+                        "time window {} s (all the history kept; --window sets it)",
+                        crate::error::seconds(self.view.window_s)
+                    )
+                } else {
+                    format!("time window {} s", crate::error::seconds(self.view.window_s))
+                };
+            }
+            Action::SpectrumZoomIn => {
+                self.view.spectrum_zoom = (self.view.spectrum_zoom * 2).min(MAX_SPECTRUM_ZOOM);
+            }
+            Action::SpectrumZoomOut => self.view.spectrum_zoom = (self.view.spectrum_zoom / 2).max(1),
+            Action::ToggleLogAmplitude => self.view.log_amplitude = !self.view.log_amplitude,
             Action::CycleColumns if !self.lab.has_arm() => {
                 self.view.status = format!("the {} has no servo condition", self.lab.model_label());
             }
@@ -1065,8 +1105,8 @@ impl App {
         let (Some(&t0), Some(&t1)) = (h.time.first(), h.time.last()) else {
             return;
         };
-        let t0 = t0.max(t1 - self.settings.window_s);
-        let step = (self.settings.window_s / 200.0).max(self.dt());
+        let t0 = t0.max(t1 - self.view.window_s);
+        let step = (self.view.window_s / 200.0).max(self.dt());
         self.view.cursor = Some(match (self.view.paused, self.view.cursor) {
             (true, Some(c)) => (if later { c + step } else { c - step }).clamp(t0, t1),
             _ => t1,

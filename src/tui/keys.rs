@@ -35,6 +35,14 @@ pub enum Action {
     ToggleLocus,
     /// Start / stop recording every sample of every column to CSV.
     ToggleRecord,
+    /// The displacement chart's time window halved / doubled.
+    WindowShorter,
+    WindowLonger,
+    /// The spectrum's band halved / doubled (zoom on the low frequencies).
+    SpectrumZoomIn,
+    SpectrumZoomOut,
+    /// The spectrum's amplitude in dB / linear.
+    ToggleLogAmplitude,
     /// The time cursor earlier / later (pauses).
     CursorLeft,
     CursorRight,
@@ -176,7 +184,7 @@ pub fn default_table() -> Vec<Binding> {
             "next_joint",
             Action::NextJoint,
             &["tab", "j"],
-            "select next joint (phase, spectrum)",
+            "next joint (phase, spectrum)",
             Some("joint"),
         ),
         b(
@@ -214,7 +222,7 @@ pub fn default_table() -> Vec<Binding> {
             "quantity",
             Action::CycleQuantity,
             &["v"],
-            "cycle quantity: y absolute, w elastic, theta joint",
+            "quantity: y absolute, w elastic, theta",
             Some("quantity"),
         ),
         b(
@@ -228,16 +236,10 @@ pub fn default_table() -> Vec<Binding> {
             "restart",
             Action::Restart,
             &["r"],
-            "restart from the initial disturbance",
+            "restart (initial disturbance)",
             None,
         ),
-        b(
-            "kick",
-            Action::Kick,
-            &["x"],
-            "kick: re-apply the initial disturbance now",
-            None,
-        ),
+        b("kick", Action::Kick, &["x"], "kick: the disturbance again", None),
         b("slower", Action::Slower, &["<", ","], "slower simulation", None),
         b(
             "faster",
@@ -251,7 +253,7 @@ pub fn default_table() -> Vec<Binding> {
             "export",
             Action::Export,
             &["e"],
-            "export window: CSV per condition + screen text and ANSI",
+            "export: CSV, screen txt+ANSI",
             Some("export"),
         ),
         b("record", Action::ToggleRecord, &["w"], "record CSV on/off", None),
@@ -266,7 +268,42 @@ pub fn default_table() -> Vec<Binding> {
             "scale",
             Action::ToggleSharedScale,
             &["s"],
-            "one y-scale for both columns / each its own",
+            "one y-scale / one per column",
+            None,
+        ),
+        b(
+            "window_shorter",
+            Action::WindowShorter,
+            &["("],
+            "time window /2",
+            None,
+        ),
+        b(
+            "window_longer",
+            Action::WindowLonger,
+            &[")"],
+            "time window x2",
+            None,
+        ),
+        b(
+            "spectrum_zoom_in",
+            Action::SpectrumZoomIn,
+            &["z"],
+            "spectrum band /2",
+            None,
+        ),
+        b(
+            "spectrum_zoom_out",
+            Action::SpectrumZoomOut,
+            &["Z"],
+            "spectrum band x2",
+            None,
+        ),
+        b(
+            "log_amplitude",
+            Action::ToggleLogAmplitude,
+            &["L"],
+            "spectrum in dB / linear",
             None,
         ),
         b(
@@ -409,6 +446,11 @@ mod tests {
             ('g', Action::GainUp),
             ('G', Action::GainDown),
             ('l', Action::ToggleLocus),
+            ('(', Action::WindowShorter),
+            (')', Action::WindowLonger),
+            ('z', Action::SpectrumZoomIn),
+            ('Z', Action::SpectrumZoomOut),
+            ('L', Action::ToggleLogAmplitude),
             ('?', Action::ToggleHelp),
             ('q', Action::Quit),
         ] {

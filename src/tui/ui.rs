@@ -469,7 +469,7 @@ fn render_displacement(app: &App, panel: &Panel, area: Rect, buf: &mut Buffer) {
     let (name, unit, scale) = quantity_label(app);
     let h = &panel.history;
     let t1 = app.time();
-    let t0 = (t1 - app.settings.window_s).max(0.0).min(t1);
+    let t0 = (t1 - app.view.window_s).max(0.0).min(t1);
     let buckets = (area.width as usize).saturating_mul(2).max(1);
     let series: Vec<(usize, Vec<(f64, f64)>)> = (0..h.joints())
         .filter(|j| app.view.visible[*j])
@@ -645,14 +645,39 @@ fn render_spectrum(app: &App, panel: &Panel, area: Rect, buf: &mut Buffer) {
     let (name, unit, scale) = label_of(app, app.view.vibration());
     let short = name.split(' ').next().unwrap_or(name);
     let j = app.view.selected.min(panel.history.joints().saturating_sub(1));
-    let f_max = app.lab.f_max;
+    // The band shown (zoomed on the low end) and the amplitude's scale:
+    // linear from 0, or dB of the band's largest value down to the floor.
+    let f_max = app.lab.f_max / f64::from(app.view.spectrum_zoom.max(1));
+    let in_band = |f: f64| f <= f_max * (1.0 + 1e-9);
     let a_max = panel
         .spectrum
         .iter()
+        .filter(|p| in_band(p.0))
         .map(|p| p.1 * scale)
         .filter(|v| v.is_finite())
         .fold(0.0, f64::max);
-    let a_top = if a_max > 0.0 { a_max * 1.25 } else { 1.0 };
+    let log = app.view.log_amplitude;
+    let floor = crate::tui::app::LOG_FLOOR_DB;
+    let y_of = move |a: f64| {
+        if log {
+            if a_max > 0.0 && a > 0.0 {
+                (20.0 * (a / a_max).log10()).max(floor)
+            } else {
+                floor
+            }
+        } else {
+            a
+        }
+    };
+    let (a_bottom, a_top) = if log {
+        // Headroom above 0 dB, as the linear scale keeps 25 %: the peak
+        // labels stay clear of the scale label on the top row.
+        (floor, -0.2 * floor)
+    } else if a_max > 0.0 {
+        (0.0, a_max * 1.25)
+    } else {
+        (0.0, 1.0)
+    };
     let joint_style = t.joint(j);
     let modal_color = t.modal;
     // The model's flexible frequencies in the band, numbered from the first
@@ -679,17 +704,21 @@ fn render_spectrum(app: &App, panel: &Panel, area: Rect, buf: &mut Buffer) {
     Canvas::default()
         .background_color(t.background)
         .block(Block::default().title(Line::styled(
-            format!("spectrum j{} {short} [{unit}] 0-{f_max:.0} Hz", j + 1),
+            if log {
+                format!("spectrum j{} {short} [dB] 0-{f_max:.0} Hz", j + 1)
+            } else {
+                format!("spectrum j{} {short} [{unit}] 0-{f_max:.0} Hz", j + 1)
+            },
             t.fg(t.title),
         )))
         .marker(marker)
         .x_bounds([0.0, f_max])
-        .y_bounds([0.0, a_top])
+        .y_bounds([a_bottom, a_top])
         .paint(move |ctx| {
             for f in &modal {
                 ctx.draw(&CLine {
                     x1: *f,
-                    y1: 0.0,
+                    y1: a_bottom,
                     x2: *f,
                     y2: a_top,
                     color: modal_color,
@@ -699,7 +728,10 @@ fn render_spectrum(app: &App, panel: &Panel, area: Rect, buf: &mut Buffer) {
             let color = joint_style.fg.unwrap_or_default();
             for w in spectrum.windows(2) {
                 let (a, b) = (w[0], w[1]);
-                let (ya, yb) = (a.1 * scale, b.1 * scale);
+                if !in_band(a.0) {
+                    break;
+                }
+                let (ya, yb) = (y_of(a.1 * scale), y_of(b.1 * scale));
                 if ya.is_finite() && yb.is_finite() {
                     ctx.draw(&CLine {
                         x1: a.0,
@@ -713,13 +745,17 @@ fn render_spectrum(app: &App, panel: &Panel, area: Rect, buf: &mut Buffer) {
             // The scale: the amplitude at the top left (where the chart has
             // rows to spare above its peaks), the band's end.
             if tall {
-                let top = format!("{} {unit}", tick_text(a_top));
+                let top = if log {
+                    format!("0 dB={} {unit}", tick_text(a_max))
+                } else {
+                    format!("{} {unit}", tick_text(a_top))
+                };
                 ctx.print(0.0, a_top, Span::styled(top, Style::default().fg(axis_color)));
             }
             let end = format!("{f_max:.0} Hz");
             ctx.print(
                 label_x(f_max, &end),
-                0.0,
+                a_bottom,
                 Span::styled(end, Style::default().fg(axis_color)),
             );
             if tall {
@@ -734,13 +770,13 @@ fn render_spectrum(app: &App, panel: &Panel, area: Rect, buf: &mut Buffer) {
                     last_end = x + f_max * (text.chars().count() as f64 + 1.0) / inner;
                     ctx.print(
                         x,
-                        0.86 * a_top,
+                        a_bottom + 0.86 * (a_top - a_bottom),
                         Span::styled(text, Style::default().fg(modal_color)),
                     );
                 }
             }
-            for p in peaks {
-                let y = (p.amplitude * scale).min(a_top);
+            for p in peaks.iter().filter(|p| in_band(p.frequency_hz)) {
+                let y = y_of(p.amplitude * scale).min(a_top);
                 if y.is_finite() {
                     let text = format!("{:.2}", p.frequency_hz);
                     ctx.print(label_x(p.frequency_hz, &text), y, Span::styled(text, peak_style));
