@@ -109,6 +109,7 @@ impl Tmux {
         self.wait_for("prompt after exit", exited);
         assert_eq!(self.format("#{alternate_on}"), "0", "left the alternate screen");
         assert_eq!(self.format("#{cursor_flag}"), "1", "cursor visible");
+        assert_eq!(self.format("#{mouse_any_flag}"), "0", "mouse reporting off");
         self.keys(&["clear; stty -a | tr ' ;' '\\n\\n' | grep -x -e icanon -e -icanon -e echo -e -echo | sort | tr '\\n' ,; echo", "Enter"]);
         let is_modes = |l: &str| l.ends_with(',') && !l.contains("stty");
         let s = self.wait_for("stty output", |s| s.lines().any(is_modes));
@@ -605,4 +606,49 @@ fn axis_keys_zoom_the_window_and_the_spectrum() {
     });
     t.keys(&["q"]);
     t.wait_for("shell prompt", |s| s.contains("EXIT=0"));
+}
+
+/// The mouse as a person uses it (SGR reports, as a terminal sends them):
+/// the wheel zooms the time window, a click on a displacement chart puts
+/// the time cursor there (pausing), the readout shows that time; quitting
+/// turns mouse reporting off. `--no-mouse` never turns it on.
+#[test]
+fn mouse_wheel_zooms_and_a_click_places_the_cursor() {
+    let dir = tempfile::tempdir().unwrap();
+    let Some(t) = Tmux::start("mouse", dir.path()) else {
+        return;
+    };
+    let bin = env!("CARGO_BIN_EXE_flexarm");
+    t.keys(&[&format!("{bin}; echo EXIT=$?"), "Enter"]);
+    t.wait_for("three seconds of history", |s| header_time(s) > 3.0);
+    assert_eq!(t.format("#{mouse_any_flag}"), "1", "mouse reporting on");
+    // Wheel up over the left column: the window halves.
+    t.keys(&["-l", "\x1b[<64;30;15M"]);
+    t.wait_for("a 5 s window", |s| s.contains("time window 5 s"));
+    // A click in the middle of the left displacement chart's plot.
+    t.keys(&["-l", "\x1b[<0;34;18M\x1b[<0;34;18m"]);
+    let s = t.wait_for("paused with the cursor readout", |s| {
+        s.lines().next().is_some_and(|l| l.contains("paused")) && s.contains("│t ")
+    });
+    let at: f64 = s
+        .lines()
+        .find_map(|l| l.split("│t ").nth(1)?.split_whitespace().next()?.parse().ok())
+        .unwrap();
+    let now = header_time(&s);
+    assert!(
+        at > now - 5.0 && at < now,
+        "cursor at {at} s, clock {now} s:\n{s}"
+    );
+    t.keys(&["q"]);
+    t.wait_for("shell prompt", |s| s.contains("EXIT=0"));
+    t.assert_restored();
+
+    t.keys(&["clear", "Enter"]);
+    t.keys(&[&format!("{bin} --no-mouse; echo EXIT=$?"), "Enter"]);
+    t.wait_for("the dashboard", |s| {
+        s.contains("pinned-free") && s.contains("clamped-free")
+    });
+    assert_eq!(t.format("#{mouse_any_flag}"), "0", "--no-mouse");
+    t.keys(&["q"]);
+    t.wait_for("shell prompt", |s| s.matches("EXIT=0").count() >= 1);
 }

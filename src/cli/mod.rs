@@ -257,6 +257,10 @@ struct TuiArgs {
     /// Seconds of history in the displacement charts (default 10).
     #[arg(long, value_name = "SECONDS")]
     window: Option<f64>,
+    /// No mouse reporting (the wheel zooms the time window and a click on a
+    /// displacement chart puts the time cursor there, otherwise).
+    #[arg(long)]
+    no_mouse: bool,
     /// Print a commented settings-file template and exit.
     #[arg(long)]
     print_settings: bool,
@@ -629,6 +633,7 @@ headless commands: `flexarm modes`, `flexarm run --out DIR`, `flexarm statespace
         fps: args.fps,
         marker: args.marker.clone(),
         window: args.window,
+        mouse: !args.no_mouse,
     };
     let (app, fps) = crate::tui::build_app(s, &opts).map_err(AppError::Usage)?;
     crate::tui::run(app, fps).map_err(AppError::Io)

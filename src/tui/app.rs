@@ -686,6 +686,9 @@ pub struct Settings {
     pub ascii: bool,
     /// Seconds of history shown in the displacement chart.
     pub window_s: f64,
+    /// Mouse reporting on: the wheel zooms the time window, a click on a
+    /// displacement chart puts the time cursor there.
+    pub mouse: bool,
 }
 
 /// The whole dashboard state.
@@ -747,6 +750,7 @@ impl App {
             marker: ratatui::symbols::Marker::Braille,
             ascii: false,
             window_s: 10.0,
+            mouse: true,
         };
         let mut app = App::new(scenario, settings, 0);
         app.settle()?;
@@ -1093,6 +1097,12 @@ impl App {
             Action::Back => self.view.cursor = None,
             Action::Quit => self.view.quit = true,
         }
+    }
+
+    /// The time cursor at `t` (pauses): a click on a displacement chart.
+    pub fn cursor_at(&mut self, t: f64) {
+        self.view.paused = true;
+        self.view.cursor = Some(t);
     }
 
     /// The time cursor one step (a 200th of the window, at least one

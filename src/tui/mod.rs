@@ -49,6 +49,8 @@ pub struct Options {
     pub fps: Option<u32>,
     pub marker: Option<String>,
     pub window: Option<f64>,
+    /// Mouse reporting (off: `--no-mouse`).
+    pub mouse: bool,
 }
 
 /// A chart marker by name, and whether it asks for ASCII (`ascii`: dots,
@@ -114,6 +116,7 @@ pub fn build_app(scenario: Scenario, opts: &Options) -> Result<(App, u32), Strin
         marker,
         ascii,
         window_s: window,
+        mouse: opts.mouse,
     };
     let mut app = App::new(scenario, settings, theme_index);
     if !caps.reason.is_empty() {
@@ -130,6 +133,7 @@ fn restore() {
     let _ = execute!(
         out,
         EndSynchronizedUpdate,
+        event::DisableMouseCapture,
         terminal::LeaveAlternateScreen,
         cursor::Show
     );
@@ -137,10 +141,13 @@ fn restore() {
 }
 
 impl Guard {
-    fn enter() -> std::io::Result<Guard> {
+    fn enter(mouse: bool) -> std::io::Result<Guard> {
         terminal::enable_raw_mode()?;
         let guard = Guard;
         execute!(std::io::stdout(), terminal::EnterAlternateScreen, cursor::Hide)?;
+        if mouse {
+            execute!(std::io::stdout(), event::EnableMouseCapture)?;
+        }
         Ok(guard)
     }
 }
@@ -186,7 +193,7 @@ pub fn run(app: App, fps: u32) -> Result<(), String> {
         restore();
         default_hook(info);
     }));
-    let guard = Guard::enter().map_err(|e| format!("cannot set up the terminal: {e}"))?;
+    let guard = Guard::enter(app.settings.mouse).map_err(|e| format!("cannot set up the terminal: {e}"))?;
     let backend = CrosstermBackend::new(BufWriter::with_capacity(1 << 16, std::io::stdout()));
     let mut term = Terminal::new(backend).map_err(|e| e.to_string())?;
     let result = event_loop(&mut term, app, fps, &signal);
@@ -217,7 +224,7 @@ fn draw(term: &mut Terminal<CrosstermBackend<BufWriter<Stdout>>>, app: &App) -> 
 /// Ctrl-Z: the terminal as the shell had it, the process stopped by
 /// SIGTSTP (as a shell's job control does); on SIGCONT (`fg`) the
 /// dashboard's terminal modes come back and the whole screen is redrawn.
-fn suspend(term: &mut Terminal<CrosstermBackend<BufWriter<Stdout>>>) -> std::io::Result<()> {
+fn suspend(term: &mut Terminal<CrosstermBackend<BufWriter<Stdout>>>, mouse: bool) -> std::io::Result<()> {
     restore();
     #[cfg(unix)]
     {
@@ -225,6 +232,9 @@ fn suspend(term: &mut Terminal<CrosstermBackend<BufWriter<Stdout>>>) -> std::io:
     }
     terminal::enable_raw_mode()?;
     execute!(std::io::stdout(), terminal::EnterAlternateScreen, cursor::Hide)?;
+    if mouse {
+        execute!(std::io::stdout(), event::EnableMouseCapture)?;
+    }
     term.clear()
 }
 
@@ -267,6 +277,23 @@ fn event_loop(
                     term.autoresize().map_err(io)?;
                     dirty = true;
                 }
+                Event::Mouse(m) => {
+                    use event::{MouseButton, MouseEventKind};
+                    let size = term.size().map_err(io)?;
+                    let area = Rect::new(0, 0, size.width, size.height);
+                    match m.kind {
+                        MouseEventKind::ScrollUp => app.apply(keys::Action::WindowShorter),
+                        MouseEventKind::ScrollDown => app.apply(keys::Action::WindowLonger),
+                        MouseEventKind::Down(MouseButton::Left) => {
+                            if let Some(t) = ui::time_at(&app, area, m.column, m.row) {
+                                app.view.status.clear();
+                                app.cursor_at(t);
+                            }
+                        }
+                        _ => {}
+                    }
+                    dirty = true;
+                }
                 _ => {}
             }
         }
@@ -288,7 +315,7 @@ fn event_loop(
         }
         if app.view.suspend_requested {
             app.view.suspend_requested = false;
-            suspend(term).map_err(io)?;
+            suspend(term, app.settings.mouse).map_err(io)?;
             // The time the process stood still is not simulated.
             last_tick = Instant::now();
             dirty = true;

@@ -336,6 +336,72 @@ fn bc_color(t: &Theme, bc: BoundaryCondition) -> ratatui::style::Color {
     }
 }
 
+/// A panel's rows inside its border: the arm, the charts, the readout.
+fn panel_rows(panel: &Panel, inner: Rect) -> [Rect; 3] {
+    let readout_h = 3;
+    // A model that describes no arm (the paper's tables) gets two rows for
+    // the note, not a fifth of the column.
+    let arm_rows = if matches!(panel.shape, Shape::None) {
+        Constraint::Length(2)
+    } else {
+        Constraint::Percentage(22)
+    };
+    Layout::vertical([arm_rows, Constraint::Min(0), Constraint::Length(readout_h)]).areas(inner)
+}
+
+/// The live charts' areas: displacement, phase portrait, spectrum.
+fn live_charts(charts: Rect) -> [Rect; 3] {
+    let [disp, lower] =
+        Layout::vertical([Constraint::Percentage(50), Constraint::Percentage(50)]).areas(charts);
+    let [phase, spec] =
+        Layout::horizontal([Constraint::Percentage(45), Constraint::Percentage(55)]).areas(lower);
+    [disp, phase, spec]
+}
+
+/// The time at column `x`, row `y` of a screen of `area`, when that point
+/// is over the plot of a displacement chart (the live view): the chart's
+/// axis as drawn, from its corner to the end of its line, spans the window.
+pub fn time_at(app: &App, area: Rect, x: u16, y: u16) -> Option<f64> {
+    if app.view.view != View::Live || app.view.help || area.width < MIN_WIDTH || area.height < MIN_HEIGHT {
+        return None;
+    }
+    let [_, body, _] =
+        Layout::vertical([Constraint::Length(1), Constraint::Min(0), Constraint::Length(1)]).areas(area);
+    let n = app.lab.panels.len().max(1) as u32;
+    let columns = Layout::horizontal(vec![Constraint::Ratio(1, n); n as usize]).split(body);
+    let (panel, col) = app
+        .lab
+        .panels
+        .iter()
+        .zip(columns.iter())
+        .find(|(_, c)| c.contains(ratatui::layout::Position { x, y }))?;
+    let inner = Block::default().borders(Borders::ALL).inner(*col);
+    let [_, charts, _] = panel_rows(panel, inner);
+    let [disp, _, _] = live_charts(charts);
+    if !disp.contains(ratatui::layout::Position { x, y }) {
+        return None;
+    }
+    // The axis line: render the chart and find its corner below the point.
+    let mut buf = Buffer::empty(disp);
+    render_displacement(app, panel, disp, &mut buf);
+    let (corner, axis_row) = (disp.top()..disp.bottom()).rev().find_map(|r| {
+        (disp.left()..disp.right())
+            .find(|&c| buf[(c, r)].symbol() == "└")
+            .map(|c| (c, r))
+    })?;
+    let end = (corner + 1..disp.right())
+        .take_while(|&c| buf[(c, axis_row)].symbol() == "─")
+        .last()?;
+    if x <= corner || x > end || y >= axis_row {
+        return None;
+    }
+    let t1 = app.time();
+    let t0 = (t1 - app.view.window_s).max(0.0).min(t1);
+    let x1 = if t1 > t0 { t1 } else { t0 + 1.0 };
+    let fraction = (f64::from(x - corner) - 0.5) / f64::from(end - corner);
+    Some((t0 + fraction * (x1 - t0)).clamp(t0, t1))
+}
+
 fn render_panel(app: &App, panel: &Panel, area: Rect, buf: &mut Buffer) {
     let t = app.theme();
     let mut title = vec![Span::styled(
@@ -359,24 +425,12 @@ fn render_panel(app: &App, panel: &Panel, area: Rect, buf: &mut Buffer) {
     if inner.height < 4 || inner.width < 10 {
         return;
     }
-    let readout_h = 3;
-    // A model that describes no arm (the paper's tables) gets two rows for
-    // the note, not a fifth of the column.
-    let arm_rows = if matches!(panel.shape, Shape::None) {
-        Constraint::Length(2)
-    } else {
-        Constraint::Percentage(22)
-    };
-    let [arm, charts, readout] =
-        Layout::vertical([arm_rows, Constraint::Min(0), Constraint::Length(readout_h)]).areas(inner);
+    let [arm, charts, readout] = panel_rows(panel, inner);
     render_arm(app, panel, arm, buf);
     match app.view.view {
         View::Live => {
-            let [disp, lower] =
-                Layout::vertical([Constraint::Percentage(50), Constraint::Percentage(50)]).areas(charts);
+            let [disp, phase, spec] = live_charts(charts);
             render_displacement(app, panel, disp, buf);
-            let [phase, spec] =
-                Layout::horizontal([Constraint::Percentage(45), Constraint::Percentage(55)]).areas(lower);
             render_phase(app, panel, phase, buf);
             if app.view.locus && panel.bc() == BoundaryCondition::Servo {
                 render_locus(app, spec, buf);
