@@ -519,3 +519,33 @@ fn axis_keys_change_the_window_the_band_and_the_amplitude_scale() {
         "{s}"
     );
 }
+
+/// `Y` locks the displacement charts' y-scale: as the response decays the
+/// scale stays where it was (its top label unchanged, "y locked" in the
+/// title); unlocked, it follows the data down again.
+#[test]
+fn a_locked_y_scale_stays_as_the_response_decays() {
+    let mut a = App::with_defaults(flexarm::config::builtin()).unwrap();
+    a.step_samples(1500);
+    let top = |s: &str| {
+        s.lines()
+            .find(|l| l.contains("│┌───────┐"))
+            .and_then(|l| {
+                l.trim_start_matches('│')
+                    .split('│')
+                    .next()
+                    .map(|x| x.trim().to_string())
+            })
+            .unwrap_or_default()
+    };
+    let before = screen(&a, 120, 40);
+    a.apply(Action::ToggleLockScale);
+    a.step_samples(11_000);
+    let locked = screen(&a, 120, 40);
+    assert_eq!(top(&locked), top(&before), "{locked}");
+    assert!(locked.contains("vs t [s] (y locked)"), "{locked}");
+    a.apply(Action::ToggleLockScale);
+    let free = screen(&a, 120, 40);
+    assert_ne!(top(&free), top(&before), "{free}");
+    assert!(!free.contains("(y locked)"));
+}

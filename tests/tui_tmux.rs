@@ -579,7 +579,8 @@ fn w_records_every_sample_to_csv() {
 
 /// Axis control as a person uses it: `(` halves the time window (the
 /// footer says so), `z` zooms the spectrum on its low half, `L` puts it in
-/// dB, `Z` and `L` give the linear full band back.
+/// dB, `Z` and `L` give the linear full band back, `Y` locks the y-scale
+/// of both columns and frees it again.
 #[test]
 fn axis_keys_zoom_the_window_and_the_spectrum() {
     let dir = tempfile::tempdir().unwrap();
@@ -604,6 +605,12 @@ fn axis_keys_zoom_the_window_and_the_spectrum() {
     t.wait_for("linear, full band", |s| {
         s.matches("spectrum j1 w [mm] 0-45 Hz").count() == 2
     });
+    t.keys(&["Y"]);
+    t.wait_for("the y-scale locked in both columns", |s| {
+        s.matches("(y locked)").count() == 2
+    });
+    t.keys(&["Y"]);
+    t.wait_for("the y-scale following again", |s| !s.contains("(y locked)"));
     t.keys(&["q"]);
     t.wait_for("shell prompt", |s| s.contains("EXIT=0"));
 }

@@ -648,6 +648,10 @@ pub struct ViewState {
     /// The spectrum's amplitude in dB of its largest value in the band,
     /// down to [`LOG_FLOOR_DB`], rather than linear.
     pub log_amplitude: bool,
+    /// The displacement charts' y-scale locked at this excursion (SI
+    /// units) of this quantity, in every column: it no longer follows the
+    /// data, so a growing or decaying response reads against one scale.
+    pub locked_y: Option<(Quantity, f64)>,
 }
 
 /// The bottom of a spectrum in dB, dB.
@@ -660,6 +664,13 @@ pub const MIN_WINDOW_S: f64 = 0.5;
 pub const MAX_SPECTRUM_ZOOM: u32 = 64;
 
 impl ViewState {
+    /// The locked excursion of `quantity` (SI units), when the scale is
+    /// locked on it (a lock taken on another quantity does not apply).
+    pub fn locked_scale(&self, quantity: Quantity) -> Option<f64> {
+        self.locked_y
+            .and_then(|(q, v)| (q == quantity && v > 0.0 && v.is_finite()).then_some(v))
+    }
+
     /// What the phase portrait and the spectrum show: the elastic part `w`
     /// when the chart shows the absolute `y` (in pinned-free `y` carries the
     /// rigid drift of the free joints, which would squeeze the phase trail
@@ -726,6 +737,7 @@ impl App {
                 window_s: settings.window_s,
                 spectrum_zoom: 1,
                 log_amplitude: false,
+                locked_y: None,
                 locus: false,
                 cursor: None,
             },
@@ -1051,6 +1063,12 @@ impl App {
             }
             Action::SpectrumZoomOut => self.view.spectrum_zoom = (self.view.spectrum_zoom / 2).max(1),
             Action::ToggleLogAmplitude => self.view.log_amplitude = !self.view.log_amplitude,
+            Action::ToggleLockScale => {
+                self.view.locked_y = match self.view.locked_y {
+                    Some(_) => None,
+                    None => Some((self.view.quantity, self.window_peak())),
+                };
+            }
             Action::CycleColumns if !self.lab.has_arm() => {
                 self.view.status = format!("the {} has no servo condition", self.lab.model_label());
             }
@@ -1097,6 +1115,23 @@ impl App {
             Action::Back => self.view.cursor = None,
             Action::Quit => self.view.quit = true,
         }
+    }
+
+    /// The largest excursion of the shown quantity over the displayed window,
+    /// every visible joint of every column (SI units).
+    pub fn window_peak(&self) -> f64 {
+        let t0 = (self.time() - self.view.window_s).max(0.0);
+        self.lab
+            .panels
+            .iter()
+            .flat_map(|p| {
+                let h = &p.history;
+                let from = h.time.partition_point(|t| *t < t0);
+                (0..h.joints()).filter(|j| self.view.visible[*j]).map(move |j| {
+                    crate::signal::peak_abs(&h.signal(j, self.view.quantity, Derivative::Position)[from..])
+                })
+            })
+            .fold(0.0, f64::max)
     }
 
     /// The time cursor at `t` (pauses): a click on a displacement chart.

@@ -43,6 +43,8 @@ pub enum Action {
     SpectrumZoomOut,
     /// The spectrum's amplitude in dB / linear.
     ToggleLogAmplitude,
+    /// The displacement charts' y-scale locked where it is / following.
+    ToggleLockScale,
     /// The time cursor earlier / later (pauses).
     CursorLeft,
     CursorRight,
@@ -213,7 +215,7 @@ pub fn default_table() -> Vec<Binding> {
             "damping",
             Action::ToggleDamping,
             &["d"],
-            "damping on/off (structural and hub)",
+            "damping on/off: struct., hub",
             Some("damping"),
         ),
         b("damping_more", Action::DampingMore, &["]"], &damping_more, None),
@@ -232,13 +234,7 @@ pub fn default_table() -> Vec<Binding> {
             "pause/resume",
             Some("pause"),
         ),
-        b(
-            "restart",
-            Action::Restart,
-            &["r"],
-            "restart (initial disturbance)",
-            None,
-        ),
+        b("restart", Action::Restart, &["r"], "restart from t = 0", None),
         b("kick", Action::Kick, &["x"], "kick: the disturbance again", None),
         b("slower", Action::Slower, &["<", ","], "slower simulation", None),
         b(
@@ -304,6 +300,13 @@ pub fn default_table() -> Vec<Binding> {
             Action::ToggleLogAmplitude,
             &["L"],
             "spectrum in dB / linear",
+            None,
+        ),
+        b(
+            "lock_scale",
+            Action::ToggleLockScale,
+            &["Y"],
+            "lock the y-scale / follow",
             None,
         ),
         b(
@@ -451,6 +454,7 @@ mod tests {
             ('z', Action::SpectrumZoomIn),
             ('Z', Action::SpectrumZoomOut),
             ('L', Action::ToggleLogAmplitude),
+            ('Y', Action::ToggleLockScale),
             ('?', Action::ToggleHelp),
             ('q', Action::Quit),
         ] {

@@ -489,6 +489,15 @@ pub fn decimate(t: &[f64], x: &[f64], scale: f64, buckets: usize) -> Vec<(f64, f
     out
 }
 
+/// ` (y locked)` when the displacement charts' scale is locked.
+fn lock_tag(app: &App) -> &'static str {
+    if app.view.locked_scale(app.view.quantity).is_some() {
+        " (y locked)"
+    } else {
+        ""
+    }
+}
+
 fn symmetric_bound(max: f64) -> f64 {
     if max.is_finite() && max > 0.0 {
         max * 1.1
@@ -543,22 +552,13 @@ fn render_displacement(app: &App, panel: &Panel, area: Rect, buf: &mut Buffer) {
         .iter()
         .flat_map(|(_, s)| s.iter().map(|p| p.1.abs()))
         .fold(0.0, f64::max);
-    let max = if app.view.shared_scale {
+    let max = if let Some(locked) = app.view.locked_scale(app.view.quantity) {
+        // Locked: the bound taken when `Y` was pressed, whatever comes.
+        locked * scale
+    } else if app.view.shared_scale {
         // Both columns on one scale: the largest visible excursion of the
         // window in either.
-        let shared = app
-            .lab
-            .panels
-            .iter()
-            .flat_map(|p| {
-                let h = &p.history;
-                let from = h.time.partition_point(|t| *t < t0);
-                (0..h.joints()).filter(|j| app.view.visible[*j]).map(move |j| {
-                    crate::signal::peak_abs(&h.signal(j, app.view.quantity, Derivative::Position)[from..])
-                })
-            })
-            .fold(0.0, f64::max);
-        own.max(shared * scale)
+        own.max(app.window_peak() * scale)
     } else {
         own
     };
@@ -611,7 +611,10 @@ fn render_displacement(app: &App, panel: &Panel, area: Rect, buf: &mut Buffer) {
     }
     if series.is_empty() {
         Paragraph::new(vec![
-            Line::styled(format!("{name} [{unit}] vs t [s]"), t.fg(t.title)),
+            Line::styled(
+                format!("{name} [{unit}] vs t [s]{}", lock_tag(app)),
+                t.fg(t.title),
+            ),
             Line::styled("every joint is hidden: press 1, 2 or 3 to show one", t.fg(t.dim)),
         ])
         .render(area, buf);
@@ -619,7 +622,10 @@ fn render_displacement(app: &App, panel: &Panel, area: Rect, buf: &mut Buffer) {
     }
     Chart::new(datasets)
         .style(t.base())
-        .block(Block::default().title(Line::styled(format!("{name} [{unit}] vs t [s]"), t.fg(t.title))))
+        .block(Block::default().title(Line::styled(
+            format!("{name} [{unit}] vs t [s]{}", lock_tag(app)),
+            t.fg(t.title),
+        )))
         .x_axis(
             Axis::default()
                 .bounds([t0, x1])
