@@ -158,6 +158,9 @@ impl Drop for Guard {
     }
 }
 
+/// How often a background build is looked for.
+const BUILD_POLL: Duration = Duration::from_millis(3);
+
 /// How long the loop may take to stop after SIGTERM/SIGHUP before the
 /// watchdog exits the process.
 pub const SIGNAL_GRACE: Duration = Duration::from_millis(500);
@@ -264,6 +267,14 @@ fn event_loop(
         } else {
             Duration::from_millis(250)
         };
+        // While a model is being built, its result is looked for every few
+        // milliseconds, not once a frame: a rebuild shows up to a frame
+        // sooner (the draw itself stays at the frame rate).
+        let timeout = if app.lab.building() {
+            timeout.min(BUILD_POLL)
+        } else {
+            timeout
+        };
         if event::poll(timeout).map_err(io)? {
             match event::read().map_err(io)? {
                 Event::Key(k) if k.kind != KeyEventKind::Release => {
@@ -308,6 +319,9 @@ fn event_loop(
         }
         if app.poll() {
             dirty = true;
+            // A finished build is drawn at once, not at the next frame
+            // (it is the frame a key like `p` waited for).
+            last_draw = Instant::now().checked_sub(frame).unwrap_or(last_draw);
             if app.lab.panels.is_empty() {
                 // The first build failed: there is nothing to show.
                 return Err(app.view.status.clone());
