@@ -28,6 +28,19 @@ fn scenario() -> Scenario {
     s
 }
 
+/// `samples` samples of each of `sims`, each on its own thread.
+fn run_both(sims: &[NonlinearSim], samples: usize) -> usize {
+    std::thread::scope(|scope| {
+        let h: Vec<_> = sims
+            .iter()
+            .map(|sim| scope.spawn(move || sim.run(samples).unwrap()))
+            .collect();
+        h.into_iter()
+            .map(|h| black_box(h.join().unwrap().len()))
+            .sum::<usize>()
+    })
+}
+
 fn nonlinear(c: &mut Criterion) {
     let s = scenario();
     let mut g = c.benchmark_group("nonlinear_move_10s");
@@ -43,17 +56,7 @@ fn nonlinear(c: &mut Criterion) {
         .map(|&bc| NonlinearSim::new(&s.arm, bc, options, moves, s.excitation, s.sample_interval).unwrap())
         .collect();
     g.bench_function("both_parallel_run_only", |b| {
-        b.iter(|| {
-            std::thread::scope(|scope| {
-                let h: Vec<_> = sims
-                    .iter()
-                    .map(|sim| scope.spawn(|| sim.run(s.samples()).unwrap()))
-                    .collect();
-                h.into_iter()
-                    .map(|h| black_box(h.join().unwrap().len()))
-                    .sum::<usize>()
-            })
-        });
+        b.iter(|| run_both(&sims, s.samples()));
     });
     for sim in &sims {
         g.bench_function(sim.bc().name(), |b| {
@@ -77,17 +80,7 @@ fn nonlinear(c: &mut Criterion) {
             .map(|&bc| NonlinearSim::new(&arm, bc, options, moves, s.excitation, s.sample_interval).unwrap())
             .collect();
         g.bench_function(format!("run_both/{elements}"), |b| {
-            b.iter(|| {
-                std::thread::scope(|scope| {
-                    let h: Vec<_> = sims
-                        .iter()
-                        .map(|sim| scope.spawn(|| sim.run(s.samples()).unwrap()))
-                        .collect();
-                    h.into_iter()
-                        .map(|h| black_box(h.join().unwrap().len()))
-                        .sum::<usize>()
-                })
-            });
+            b.iter(|| run_both(&sims, s.samples()));
         });
     }
     g.finish();

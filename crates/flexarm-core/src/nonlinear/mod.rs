@@ -313,6 +313,19 @@ pub struct Linearisation {
     pub damping: DMatrix<f64>,
 }
 
+/// The eigenvalues of the state matrix `a` with `Im >= 0`, ascending in
+/// modulus.
+fn upper_eigenvalues(a: &DMatrix<f64>) -> Vec<nalgebra::Complex<f64>> {
+    let mut lambda: Vec<_> = a
+        .complex_eigenvalues()
+        .iter()
+        .copied()
+        .filter(|l| l.im >= 0.0)
+        .collect();
+    lambda.sort_by(|x, y| x.norm().total_cmp(&y.norm()));
+    lambda
+}
+
 /// Undamped frequencies (rad/s, ascending) and damped eigenvalues
 /// (`Im >= 0`, ascending in modulus) of the lowest modes.
 pub type LowestModes = (Vec<f64>, Vec<nalgebra::Complex<f64>>);
@@ -364,14 +377,7 @@ impl Linearisation {
             a[(m + i, i)] = -w * w;
         }
         a.view_mut((m, m), (m, m)).copy_from(&(-c));
-        let mut lambda: Vec<_> = a
-            .complex_eigenvalues()
-            .iter()
-            .copied()
-            .filter(|l| l.im >= 0.0)
-            .collect();
-        lambda.sort_by(|x, y| x.norm().total_cmp(&y.norm()));
-        Ok(Some((omega, lambda)))
+        Ok(Some((omega, upper_eigenvalues(&a))))
     }
 
     /// The eigenvalues `lambda` of `[[0, I], [-M^-1 K, -M^-1 C]]` with
@@ -389,14 +395,7 @@ impl Linearisation {
             .copy_from(&(-chol.solve(&self.stiffness)));
         a.view_mut((n, n), (n, n))
             .copy_from(&(-chol.solve(&self.damping)));
-        let mut lambda: Vec<_> = a
-            .complex_eigenvalues()
-            .iter()
-            .copied()
-            .filter(|l| l.im >= 0.0)
-            .collect();
-        lambda.sort_by(|x, y| x.norm().total_cmp(&y.norm()));
-        Ok(lambda)
+        Ok(upper_eigenvalues(&a))
     }
 }
 

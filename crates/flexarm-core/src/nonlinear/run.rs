@@ -137,6 +137,11 @@ impl Alpha {
     pub fn damping_weight(&self) -> f64 {
         self.gamma * self.cx
     }
+
+    /// The iteration matrix of `model` for steps of length `h`.
+    fn iteration_matrix(&self, model: &Nonlinear, h: f64) -> Result<Solver, ModelError> {
+        Solver::new(model, self.stiffness_weight() * h * h, self.damping_weight() * h)
+    }
 }
 
 /// Steps of a run so far (`summary.json`'s `integration`).
@@ -282,11 +287,7 @@ impl NonlinearSim {
         let h = dt / substeps as f64;
         let alpha = Alpha::new(options.spectral_radius);
         let mut solvers = vec![None; MAX_HALVINGS as usize + 1];
-        solvers[0] = Some(Solver::new(
-            &model,
-            alpha.stiffness_weight() * h * h,
-            alpha.damping_weight() * h,
-        )?);
+        solvers[0] = Some(alpha.iteration_matrix(&model, h)?);
         // Only a clamped-free torque excitation needs the joints' inertias.
         let torque = matches!(
             excitation,
@@ -834,13 +835,8 @@ impl NonlinearSim {
         for _ in 0..samples {
             let t0 = state.sample as f64 * self.dt;
             self.sample_interval(state, t0, &mut work)?;
+            // (Every accepted step's state is finite: `step` checks it.)
             state.sample += 1;
-            if let Some(bad) = state.q.iter().position(|x| !x.is_finite()) {
-                return Err(ModelError::NonFinite {
-                    what: format!("coordinate {bad}"),
-                    time: state.sample as f64 * self.dt,
-                });
-            }
             self.record(state, out);
         }
         Ok(())
@@ -861,11 +857,7 @@ impl NonlinearSim {
             let h = unit * size as f64;
             let mut solver = match self.solvers[level as usize].take() {
                 Some(s) => s,
-                None => Solver::new(
-                    &self.model,
-                    self.alpha.stiffness_weight() * h * h,
-                    self.alpha.damping_weight() * h,
-                )?,
+                None => self.alpha.iteration_matrix(&self.model, h)?,
             };
             let result = self.step(&mut solver, state, t0 + pos as f64 * unit, h, work);
             self.solvers[level as usize] = Some(solver);

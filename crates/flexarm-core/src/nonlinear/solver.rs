@@ -123,7 +123,8 @@ impl Interior {
                     .factor
                     .solve_mut(nalgebra::DMatrixViewMut::from_slice(z, n, 1));
                 if let Some(LowRank { u, w, capacitance }) = &banded.low_rank {
-                    let t = capacitance.solve(&u.tr_mul(&nalgebra::DVectorView::from_slice(z, n)));
+                    let mut t = u.tr_mul(&nalgebra::DVectorView::from_slice(z, n));
+                    capacitance.solve_mut(&mut t);
                     let (data, m) = (w.as_slice(), t.len());
                     for k in 0..m {
                         let col = &data[k * n..(k + 1) * n];
