@@ -179,6 +179,7 @@ struct RawSimulation {
 struct RawSolver {
     max_frequency_hz: Option<f64>,
     spectral_radius: Option<f64>,
+    frames_per_link: Option<i64>,
 }
 
 /// The excitation kinds accepted in `[excitation] kind`.
@@ -336,9 +337,25 @@ fn solver(v: &Validator, raw: &RawSolver) -> Result<Solver, ConfigError> {
             ))
         }
     };
+    let max = crate::nonlinear::MAX_FRAMES_PER_LINK;
+    let frames_per_link = match raw.frames_per_link {
+        None => None,
+        Some(f) if (1..=max as i64).contains(&f) => Some(f as usize),
+        Some(f) => {
+            return Err(v.invalid(
+                "solver.frames_per_link",
+                f.to_string(),
+                &format!(
+                    "a whole number from 1 to {max}, at most each link's elements (the nonlinear \
+                     model's floating frames per link; more follow larger deflections; default 1)"
+                ),
+            ))
+        }
+    };
     Ok(Solver {
         max_frequency_hz,
         spectral_radius,
+        frames_per_link,
     })
 }
 
@@ -937,5 +954,38 @@ mod tests {
         .unwrap();
         let e = crate::engine::build(&s, crate::model::BoundaryCondition::PinnedFree).unwrap();
         assert_eq!(e.step_count().unwrap().spectral_radius, 0.5);
+    }
+
+    /// `[solver] frames_per_link`: absent means 1; 1 to 16 are allowed (and
+    /// reach the engine), anything else is refused with the file, the key
+    /// and the range; more frames than a link's elements, or a modal damping
+    /// ratio with more than one frame, are refused by the model with what to
+    /// change.
+    #[test]
+    fn frames_per_link_is_checked() {
+        assert_eq!(parse("", "f.toml", &[]).unwrap().solver.frames_per_link(), 1);
+        let nonlinear = "model = \"nonlinear\"\n[damping]\nenabled = false\n";
+        for good in [1, 4, 8] {
+            let s = parse(nonlinear, "f.toml", &[format!("solver.frames_per_link={good}")]).unwrap();
+            let e = crate::engine::build(&s, crate::model::BoundaryCondition::ClampedFree).unwrap();
+            assert_eq!(e.step_count().unwrap().frames_per_link, good);
+        }
+        for bad in ["0", "17", "-2", "2.5"] {
+            let e = parse(nonlinear, "f.toml", &[format!("solver.frames_per_link={bad}")]).unwrap_err();
+            let text = e.to_string();
+            assert!(text.contains("solver.frames_per_link"), "{bad}: {text}");
+        }
+        // The default arm has 8 elements per link.
+        let s = parse(nonlinear, "f.toml", &["solver.frames_per_link=9".into()]).unwrap();
+        let e = crate::engine::build(&s, crate::model::BoundaryCondition::ClampedFree)
+            .err()
+            .unwrap();
+        assert!(e.to_string().contains("more than the elements of link 1"), "{e}");
+        let damped = "model = \"nonlinear\"\n[solver]\nframes_per_link = 2\n";
+        let s = parse(damped, "f.toml", &[]).unwrap();
+        let e = crate::engine::build(&s, crate::model::BoundaryCondition::ClampedFree)
+            .err()
+            .unwrap();
+        assert!(e.to_string().contains("rayleigh"), "{e}");
     }
 }

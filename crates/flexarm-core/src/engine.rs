@@ -181,6 +181,7 @@ pub fn build(scenario: &Scenario, bc: BoundaryCondition) -> Result<Box<dyn Engin
                 bc,
                 options: Options {
                     spectral_radius: scenario.solver.spectral_radius(),
+                    frames_per_link: scenario.solver.frames_per_link(),
                     ..options.clone()
                 },
                 moves: moves.clone(),
@@ -424,8 +425,18 @@ impl Engine for Floating {
         "floating-frame model"
     }
     fn describe(&self) -> Vec<String> {
+        let frames = self.setup.options.frames_per_link;
         let mut lines = vec![
             "model: nonlinear (floating frames, large motion)".to_string(),
+            if frames == 1 {
+                "  frames: one per link (rotating-beam foreshortening; \
+                 solver.frames_per_link splits the links for large deflection)"
+                    .to_string()
+            } else {
+                format!(
+                    "  frames: {frames} per link, each welded to the tip tangent inboard (large deflection)"
+                )
+            },
             format!(
                 "  integrator: generalized-alpha, spectral radius {} (steps of at most {} ms, \
                  halved on a failure down to 1/{})",

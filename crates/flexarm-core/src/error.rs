@@ -130,9 +130,10 @@ pub enum ModelError {
     /// floating-frame kinematics.
     #[error(
         "link {link} bent beyond the range of the floating-frame model at t = {} s: \
-         its elastic slope reached {slope:.2} rad (the model holds to about 0.4 rad) and \
-         its tip deflection {:.0} % of its length; slow the move, lighten the payload \
-         or stiffen the link",
+         its elastic slope reached {slope:.2} rad in a frame (each frame holds to about \
+         0.4 rad) and its tip deflection {:.0} % of its length; split the links into more \
+         frames (solver.frames_per_link, up to 16), slow the move, lighten the payload or \
+         stiffen the link",
         seconds(*.time),
         .deflection * 100.0
     )]

@@ -73,6 +73,9 @@ pub struct Solver {
     /// [`crate::nonlinear::DEFAULT_SPECTRAL_RADIUS`]. The linear model
     /// propagates exactly and has no use for it.
     pub spectral_radius: Option<f64>,
+    /// The nonlinear model's floating frames per link,
+    /// `1..=`[`crate::nonlinear::MAX_FRAMES_PER_LINK`]; `None`: 1.
+    pub frames_per_link: Option<usize>,
 }
 
 impl Solver {
@@ -80,6 +83,11 @@ impl Solver {
     pub fn cutoff_hz(&self, dt: f64) -> f64 {
         self.max_frequency_hz
             .unwrap_or_else(|| crate::modal::default_cutoff_hz(dt))
+    }
+
+    /// The frames per link in effect.
+    pub fn frames_per_link(&self) -> usize {
+        self.frames_per_link.unwrap_or(1)
     }
 
     /// The spectral radius in effect.

@@ -201,6 +201,13 @@ fn on_rates(b: &Body, wd: &[f64], wdd: &[f64], out: &mut [f64]) {
 /// strain energy. Local coordinates: nodes 1..=n, `(w, w')` each.
 #[derive(Debug, Clone)]
 pub(crate) struct Body {
+    /// The link this body is part of (0-based).
+    pub link: usize,
+    /// The joint that turns it relative to its parent's tip, `None` for
+    /// a segment welded to the one inboard (the parent's tip tangent).
+    pub joint: Option<usize>,
+    /// Where it starts along its link's straight centre line, m.
+    pub root: f64,
     /// Index of the first elastic coordinate in `q`.
     pub offset: usize,
     pub dofs: usize,
@@ -228,6 +235,17 @@ pub(crate) struct Body {
     pub softening_band: Band,
     /// How `C w'` is applied in a step (`damping` is the same matrix).
     pub rate_damping: RateDamping,
+    /// `int N' N'^T` of one element: the axial shortening of the centre
+    /// line is `f = 1/2 sum_e w_e^T H_e w_e`.
+    pub shortening: nalgebra::Matrix4<f64>,
+    /// `F = int N' N'^T mu(x)`, `mu(x)` the body's mass beyond `x` (tip
+    /// mass included): `U = 1/2 w^T F w = int m u_f` is how far the
+    /// shortening moves the body's first moment inward (segmented models
+    /// only; zero with one frame per link).
+    pub inward_band: Band,
+    /// Whether the tip of the body (the root of the next) follows the
+    /// shortening of its centre line (segmented models only).
+    pub shortens: bool,
 }
 
 /// A link's structural damping as a step applies it: dense on short links;
@@ -260,19 +278,97 @@ impl Body {
     pub fn tip(&self) -> (usize, usize) {
         (self.offset + self.dofs - 2, self.offset + self.dofs - 1)
     }
+
+    /// `U = 1/2 w^T F w` ([`Body::inward_band`]), with `buf` as scratch.
+    #[inline(always)]
+    pub(crate) fn inward(&self, w: &[f64], buf: &mut [f64]) -> f64 {
+        if !self.shortens {
+            return 0.0;
+        }
+        self.inward_band.apply(w, buf);
+        0.5 * dot(buf, w)
+    }
+
+    /// `sum_e x_e^T H_e y_e = int x' y'` over the body's elements (its root
+    /// node clamped), `H_e` the element's `int N' N'^T`.
+    #[inline(always)]
+    fn slope_product(&self, x: &[f64], y: &[f64]) -> f64 {
+        let h = &self.shortening;
+        let mut sum = 0.0;
+        let mut left = ([0.0, 0.0], [0.0, 0.0]);
+        for e in 0..self.dofs / 2 {
+            let xe = [left.0[0], left.0[1], x[2 * e], x[2 * e + 1]];
+            let ye = [left.1[0], left.1[1], y[2 * e], y[2 * e + 1]];
+            for r in 0..4 {
+                let hy = h[(r, 0)] * ye[0] + h[(r, 1)] * ye[1] + h[(r, 2)] * ye[2] + h[(r, 3)] * ye[3];
+                sum += xe[r] * hy;
+            }
+            left = ([x[2 * e], x[2 * e + 1]], [y[2 * e], y[2 * e + 1]]);
+        }
+        sum
+    }
+
+    /// `out -= c H w` (the shortening gradient `H w` scaled by `c`).
+    #[inline(always)]
+    fn sub_shortening_gradient(&self, w: &[f64], c: f64, out: &mut [f64]) {
+        let h = &self.shortening;
+        let mut left = [0.0, 0.0];
+        for e in 0..self.dofs / 2 {
+            let we = [left[0], left[1], w[2 * e], w[2 * e + 1]];
+            for r in 0..4 {
+                let hw = h[(r, 0)] * we[0] + h[(r, 1)] * we[1] + h[(r, 2)] * we[2] + h[(r, 3)] * we[3];
+                if e > 0 || r >= 2 {
+                    out[2 * e + r - 2] -= c * hw;
+                }
+            }
+            left = [w[2 * e], w[2 * e + 1]];
+        }
+    }
+
+    /// The tip of the body in its frame, `r = (L - f, d)` with the axial
+    /// shortening `f = 1/2 int w'^2` of the inextensible centre line, and
+    /// its first two time derivatives in that frame.
+    #[inline(always)]
+    fn tip_place(&self, q: &[f64], v: &[f64], a: &[f64]) -> [[f64; 2]; 3] {
+        let r = self.offset..self.offset + self.dofs;
+        let (w, wd, wdd) = (&q[r.clone()], &v[r.clone()], &a[r]);
+        let id = self.dofs - 2;
+        if !self.shortens {
+            return [[self.length, w[id]], [0.0, wd[id]], [0.0, wdd[id]]];
+        }
+        let f = 0.5 * self.slope_product(w, w);
+        let fd = self.slope_product(w, wd);
+        let fdd = self.slope_product(w, wdd) + self.slope_product(wd, wd);
+        [[self.length - f, w[id]], [-fd, wd[id]], [-fdd, wdd[id]]]
+    }
+
+    /// [`Body::tip_place`] without the accelerations.
+    #[inline(always)]
+    fn tip_place_velocity(&self, q: &[f64], v: &[f64]) -> [[f64; 2]; 2] {
+        let r = self.offset..self.offset + self.dofs;
+        let (w, wd) = (&q[r.clone()], &v[r]);
+        let id = self.dofs - 2;
+        if !self.shortens {
+            return [[self.length, w[id]], [0.0, wd[id]]];
+        }
+        let f = 0.5 * self.slope_product(w, w);
+        let fd = self.slope_product(w, wd);
+        [[self.length - f, w[id]], [-fd, wd[id]]]
+    }
 }
 
-/// Velocity and acceleration, in the axes of frame `f`, of the tip point
-/// `(l, d)` of a link whose tip deflection moves at `dd`, `ddd`:
+/// Velocity and acceleration, in the axes of frame `f`, of the point at
+/// `r` (moving at `r'`, `r''` in that frame):
 /// `a = a_0 + alpha S r - omega^2 r + 2 omega S r' + r''`, `S` the quarter turn.
 #[inline(always)]
-fn tip_point(f: &Frame, l: f64, d: f64, dd: f64, ddd: f64) -> ([f64; 2], [f64; 2]) {
+fn tip_point(f: &Frame, p: &[[f64; 2]; 3]) -> ([f64; 2], [f64; 2]) {
     let w = f.vel[2];
+    let [r, rd, rdd] = p;
     (
-        [f.vel[0] - w * d, f.vel[1] + w * l + dd],
+        [f.vel[0] - w * r[1] + rd[0], f.vel[1] + w * r[0] + rd[1]],
         [
-            f.acc[0] - f.acc[2] * d - w * w * l - 2.0 * w * dd,
-            f.acc[1] + f.acc[2] * l - w * w * d + ddd,
+            f.acc[0] - f.acc[2] * r[1] - w * w * r[0] - 2.0 * w * rd[1] + rdd[0],
+            f.acc[1] + f.acc[2] * r[0] - w * w * r[1] + 2.0 * w * rd[0] + rdd[1],
         ],
     )
 }
@@ -299,8 +395,18 @@ pub struct Nonlinear {
     pub servo: Vec<Servo>,
     /// Whether the centrifugal stiffening term is in.
     pub stiffening: bool,
+    /// Floating frames per link ([`Options::frames_per_link`]).
+    pub frames_per_link: usize,
+    /// Number of joints (and links).
+    links: usize,
     size: usize,
 }
+
+/// Most floating frames a link may be split into.
+pub const MAX_FRAMES_PER_LINK: usize = 16;
+
+/// Most bodies of a model: every link split into the most frames.
+pub(crate) const MAX_BODIES: usize = crate::model::arm::MAX_LINKS * MAX_FRAMES_PER_LINK;
 
 /// The free partition of the model linearised about a pose at rest.
 #[derive(Debug, Clone)]
@@ -409,17 +515,27 @@ pub struct Options {
     /// dissipation), smaller values damp the modes the step does not
     /// resolve.
     pub spectral_radius: f64,
+    /// Floating frames per link, `1..=`[`MAX_FRAMES_PER_LINK`] (at most the
+    /// link's element count): each link is split into this many segments
+    /// of whole elements, each with its own frame, welded to the tip
+    /// tangent of the one inboard. 1 is one frame per link; more follow
+    /// larger deflections (the deflection each frame carries, and the
+    /// error of the second-order foreshortening in it, shrink with the
+    /// segment), docs/physics-choices.md.
+    pub frames_per_link: usize,
 }
 
 /// The default [`Options::spectral_radius`].
 pub const DEFAULT_SPECTRAL_RADIUS: f64 = 0.9;
 
 impl Default for Options {
-    /// Stiffening on, spectral radius [`DEFAULT_SPECTRAL_RADIUS`].
+    /// Stiffening on, spectral radius [`DEFAULT_SPECTRAL_RADIUS`], one
+    /// frame per link.
     fn default() -> Self {
         Options {
             stiffening: true,
             spectral_radius: DEFAULT_SPECTRAL_RADIUS,
+            frames_per_link: 1,
         }
     }
 }
@@ -456,7 +572,31 @@ impl Nonlinear {
         let (mp, ip) = arm.payload.effective();
         let links = arm.links();
         let joints = arm.joints();
-        // Mass outboard of each link's tip (for the centrifugal tension).
+        let frames = options.frames_per_link;
+        if frames == 0 || frames > MAX_FRAMES_PER_LINK {
+            return Err(ModelError::OutOfRange {
+                what: "solver.frames_per_link",
+                index: 0,
+                value: frames as f64,
+                allowed: "1 to 16",
+            });
+        }
+        if let Some(i) = links.iter().position(|l| l.elements < frames) {
+            return Err(ModelError::OutOfRange {
+                what: "solver.frames_per_link, more than the elements of link",
+                index: i + 1,
+                value: frames as f64,
+                allowed: "at most the link's elements (a frame holds whole elements)",
+            });
+        }
+        // One frame per link: the rotating-beam model, whose centrifugal
+        // tension (own mass and everything outboard, per omega^2 about the
+        // link's root) is a term of the kinetic energy; the chain keeps each
+        // tip at (L, d). More: each body's tip follows the shortening of its
+        // centre line, so the outboard bodies' loads and the root's axial
+        // acceleration tension it through the chain (docs/physics-choices.md).
+        let segmented = frames > 1;
+        // Mass outboard of each link's tip (its tip mass included).
         let outboard: Vec<f64> = (0..k)
             .map(|i| {
                 let beyond: f64 = (i + 1..k)
@@ -465,76 +605,123 @@ impl Nonlinear {
                 beyond + mp
             })
             .collect();
-        let mut bodies = Vec::with_capacity(k);
+        if frames > 1 && arm.damping.enabled && matches!(arm.damping.structural, Structural::ModalRatio(_)) {
+            // Each segment's own modes lie far above its link's: a modal
+            // ratio on them would not damp the link's modes as it says.
+            return Err(ModelError::Unsupported(
+                "more than one floating frame per link takes Rayleigh structural damping \
+                 (damping.rayleigh_alpha, damping.rayleigh_beta: the stiffness part is the \
+                 link's exactly) or none (damping.enabled = false), not a modal ratio",
+            ));
+        }
+        let mut bodies = Vec::with_capacity(k * frames);
         let mut offset = k;
         for (i, link) in links.iter().enumerate() {
-            let n = 2 * link.elements;
             let h = link.length / link.elements as f64;
             let m = link.section.mass_per_length;
-            let l = link.length;
-            let mut body = Body {
-                offset,
-                dofs: n,
-                length: l,
-                mass_total: m * l,
-                first_moment: m * l * l / 2.0,
-                second_moment: m * l * l * l / 3.0 + joints[i].reflected_inertia(),
-                a: DVector::zeros(n),
-                b: DVector::zeros(n),
-                mass: DMatrix::zeros(n, n),
-                mass_t: DMatrix::zeros(n, n),
-                stiffness: DMatrix::zeros(n, n),
-                flexural_rigidity: link.section.flexural_rigidity,
-                element_length: h,
-                damping: DMatrix::zeros(n, n),
-                geometric: DMatrix::zeros(n, n),
-                mass_band: Band::default(),
-                softening_band: Band::default(),
-                rate_damping: RateDamping::None,
-            };
-            let ke = fem::element_stiffness(link.section.flexural_rigidity, h);
-            let me = fem::element_mass(m, h);
-            for e in 0..link.elements {
-                assemble(&mut body.stiffness, e, &ke);
-                assemble(&mut body.mass_t, e, &me);
-                let mut ge = nalgebra::Matrix4::zeros();
+            let mut done = 0;
+            for segment in 0..frames {
+                // Whole elements per segment, the spare ones inboard.
+                let elements = link.elements / frames + usize::from(segment < link.elements % frames);
+                let root = done as f64 * h;
+                done += elements;
+                let (first, last) = (segment == 0, segment + 1 == frames);
+                let n = 2 * elements;
+                let l = elements as f64 * h;
+                let mut body = Body {
+                    link: i,
+                    joint: first.then_some(i),
+                    root,
+                    offset,
+                    dofs: n,
+                    length: l,
+                    mass_total: m * l,
+                    first_moment: m * l * l / 2.0,
+                    second_moment: m * l * l * l / 3.0
+                        + if first { joints[i].reflected_inertia() } else { 0.0 },
+                    a: DVector::zeros(n),
+                    b: DVector::zeros(n),
+                    mass: DMatrix::zeros(n, n),
+                    mass_t: DMatrix::zeros(n, n),
+                    stiffness: DMatrix::zeros(n, n),
+                    flexural_rigidity: link.section.flexural_rigidity,
+                    element_length: h,
+                    damping: DMatrix::zeros(n, n),
+                    geometric: DMatrix::zeros(n, n),
+                    mass_band: Band::default(),
+                    softening_band: Band::default(),
+                    rate_damping: RateDamping::None,
+                    shortening: nalgebra::Matrix4::zeros(),
+                    inward_band: Band::default(),
+                    shortens: segmented,
+                };
+                let ke = fem::element_stiffness(link.section.flexural_rigidity, h);
+                let me = fem::element_mass(m, h);
                 for (s, wq) in fem::gauss4() {
-                    let x = (e as f64 + s) * h;
-                    let nv = fem::shape(s, h);
                     let dn = fem::shape_dx(s, h);
-                    let tension = m * (l * l - x * x) / 2.0 + outboard[i] * l;
-                    ge += dn * dn.transpose() * (tension * wq * h);
-                    for (r, d) in element_dofs(e).iter().enumerate() {
-                        if let Some(d) = d {
-                            body.a[*d] += m * wq * h * nv[r];
-                            body.b[*d] += m * wq * h * x * nv[r];
+                    body.shortening += dn * dn.transpose() * (wq * h);
+                }
+                // The point mass at the body's tip (the next joint's motor, or
+                // the payload): the outboard bodies are carried by the chain,
+                // whose roots follow the shortened tip.
+                let tip_mass = match (last, i + 1 < k) {
+                    (false, _) => 0.0,
+                    (true, true) => joints[i + 1].mass,
+                    (true, false) => mp,
+                };
+                let mut inward = DMatrix::zeros(n, n);
+                for e in 0..elements {
+                    assemble(&mut body.stiffness, e, &ke);
+                    assemble(&mut body.mass_t, e, &me);
+                    let mut ge = nalgebra::Matrix4::zeros();
+                    let mut fe = nalgebra::Matrix4::zeros();
+                    for (s, wq) in fem::gauss4() {
+                        let x = (e as f64 + s) * h;
+                        let nv = fem::shape(s, h);
+                        let dn = fem::shape_dx(s, h);
+                        // Centrifugal tension per omega^2 of the body's own
+                        // mass turning about its root (and, with one frame
+                        // per link, of the links outboard).
+                        let carried = if segmented { tip_mass } else { outboard[i] };
+                        let tension = m * (l * l - x * x) / 2.0 + carried * l;
+                        ge += dn * dn.transpose() * (tension * wq * h);
+                        fe += dn * dn.transpose() * ((m * (l - x) + tip_mass) * wq * h);
+                        for (r, d) in element_dofs(e).iter().enumerate() {
+                            if let Some(d) = d {
+                                body.a[*d] += m * wq * h * nv[r];
+                                body.b[*d] += m * wq * h * x * nv[r];
+                            }
+                        }
+                    }
+                    if options.stiffening {
+                        assemble(&mut body.geometric, e, &ge);
+                        if segmented {
+                            assemble(&mut inward, e, &fe);
                         }
                     }
                 }
-                if options.stiffening {
-                    assemble(&mut body.geometric, e, &ge);
+                body.inward_band = Band::from_dense(&inward);
+                let (d, s) = (n - 2, n - 1);
+                if last {
+                    body.mass_total += tip_mass;
+                    body.first_moment += tip_mass * l;
+                    body.second_moment += tip_mass * l * l;
+                    body.a[d] += tip_mass;
+                    body.b[d] += tip_mass * l;
+                    body.mass_t[(d, d)] += tip_mass;
                 }
+                body.mass = body.mass_t.clone();
+                if last && i + 1 == k {
+                    body.second_moment += ip;
+                    body.b[s] += ip;
+                    body.mass[(s, s)] += ip;
+                }
+                (body.damping, body.rate_damping) = structural_damping(arm, &body.mass, &body.stiffness)?;
+                body.mass_band = Band::from_dense(&body.mass);
+                body.softening_band = Band::from_dense(&(&body.mass_t - &body.geometric));
+                offset += n;
+                bodies.push(body);
             }
-            // Point mass at the tip: the next joint's motor, or the payload.
-            let tip_mass = if i + 1 < k { joints[i + 1].mass } else { mp };
-            let (d, s) = (n - 2, n - 1);
-            body.mass_total += tip_mass;
-            body.first_moment += tip_mass * l;
-            body.second_moment += tip_mass * l * l;
-            body.a[d] += tip_mass;
-            body.b[d] += tip_mass * l;
-            body.mass_t[(d, d)] += tip_mass;
-            body.mass = body.mass_t.clone();
-            if i + 1 == k {
-                body.second_moment += ip;
-                body.b[s] += ip;
-                body.mass[(s, s)] += ip;
-            }
-            (body.damping, body.rate_damping) = structural_damping(arm, &body.mass, &body.stiffness)?;
-            body.mass_band = Band::from_dense(&body.mass);
-            body.softening_band = Band::from_dense(&(&body.mass_t - &body.geometric));
-            offset += n;
-            bodies.push(body);
         }
         Ok(Nonlinear {
             bc,
@@ -542,6 +729,8 @@ impl Nonlinear {
             friction: (0..k).map(|j| arm.hub_friction(j)).collect(),
             servo: arm.joints().iter().map(|j| j.servo).collect(),
             stiffening: options.stiffening,
+            frames_per_link: frames,
+            links: k,
             size: offset,
         })
     }
@@ -551,9 +740,30 @@ impl Nonlinear {
         self.size
     }
 
-    /// Number of joints.
+    /// Number of joints (and links).
     pub fn joints(&self) -> usize {
+        self.links
+    }
+
+    /// Number of bodies (floating frames): the links times
+    /// [`Nonlinear::frames_per_link`].
+    pub fn bodies(&self) -> usize {
         self.bodies.len()
+    }
+
+    /// The rotation of body `b` relative to its parent's tip tangent (the
+    /// hub for body 0) in the coordinates, rates or accelerations `x`: its
+    /// joint's angle plus the parent's tip slope.
+    #[inline(always)]
+    fn turn(&self, b: usize, x: &[f64]) -> f64 {
+        let slope = if b > 0 { x[self.bodies[b - 1].tip().1] } else { 0.0 };
+        slope + self.bodies[b].joint.map_or(0.0, |j| x[j])
+    }
+
+    /// The first and the last body of link `i`.
+    pub(crate) fn link_bodies(&self, i: usize) -> (usize, usize) {
+        let f = self.frames_per_link;
+        (i * f, i * f + f - 1)
     }
 
     /// Joint angles are prescribed (clamped-free) or free (pinned-free).
@@ -565,15 +775,10 @@ impl Nonlinear {
         }
     }
 
-    /// Index of the elastic tip deflection of link `i` in `q`.
-    pub fn tip_deflection_index(&self, i: usize) -> usize {
-        self.bodies[i].tip().0
-    }
-
     /// Frames of every link: outward pass over `(q, v, a)`.
     #[inline(always)]
     pub(crate) fn frames(&self, q: &[f64], v: &[f64], a: &[f64], frames: &mut [Frame]) {
-        for i in 0..self.joints() {
+        for i in 0..self.bodies.len() {
             frames[i] = if i == 0 {
                 Frame {
                     cos: 1.0,
@@ -584,33 +789,32 @@ impl Nonlinear {
             } else {
                 let p = &self.bodies[i - 1];
                 let f = frames[i - 1];
-                let (id, is) = p.tip();
-                let (vt, at) = tip_point(&f, p.length, q[id], v[id], a[id]);
+                let (vt, at) = tip_point(&f, &p.tip_place(q, v, a));
                 let w = f.vel[2];
-                let (sin, cos) = (q[is] + q[i]).sin_cos();
+                let (sin, cos) = self.turn(i, q).sin_cos();
                 Frame {
                     cos,
                     sin,
                     vel: [
                         cos * vt[0] + sin * vt[1],
                         -sin * vt[0] + cos * vt[1],
-                        w + v[is] + v[i],
+                        w + self.turn(i, v),
                     ],
                     acc: [
                         cos * at[0] + sin * at[1],
                         -sin * at[0] + cos * at[1],
-                        f.acc[2] + a[is] + a[i],
+                        f.acc[2] + self.turn(i, a),
                     ],
                 }
             };
         }
     }
 
-    /// Relative rotations `(cos, sin)` of every link to its parent's tip.
-    pub(crate) fn rotations(&self, q: &[f64]) -> [(f64, f64); crate::model::arm::MAX_LINKS] {
-        let mut r = [(1.0, 0.0); crate::model::arm::MAX_LINKS];
-        for i in 1..self.joints() {
-            let (s, c) = (q[self.bodies[i - 1].tip().1] + q[i]).sin_cos();
+    /// Relative rotations `(cos, sin)` of every body to its parent's tip.
+    pub(crate) fn rotations(&self, q: &[f64]) -> [(f64, f64); MAX_BODIES] {
+        let mut r = [(1.0, 0.0); MAX_BODIES];
+        for i in 1..self.bodies.len() {
+            let (s, c) = self.turn(i, q).sin_cos();
             r[i] = (c, s);
         }
         r
@@ -619,21 +823,20 @@ impl Nonlinear {
     /// Frame twists only (the velocity half of [`Nonlinear::frames`]).
     #[inline(always)]
     pub(crate) fn frames_velocity(&self, q: &[f64], v: &[f64], rot: &[(f64, f64)], frames: &mut [Frame]) {
-        for i in 0..self.joints() {
+        for i in 0..self.bodies.len() {
             frames[i].vel = if i == 0 {
                 [0.0, 0.0, v[0]]
             } else {
                 let p = &self.bodies[i - 1];
                 let f = frames[i - 1];
-                let (id, is) = p.tip();
-                let (d, dd, l) = (q[id], v[id], p.length);
+                let [r, rd] = p.tip_place_velocity(q, v);
                 let w = f.vel[2];
-                let vt = [f.vel[0] - w * d, f.vel[1] + w * l + dd];
+                let vt = [f.vel[0] - w * r[1] + rd[0], f.vel[1] + w * r[0] + rd[1]];
                 let (cos, sin) = rot[i];
                 [
                     cos * vt[0] + sin * vt[1],
                     -sin * vt[0] + cos * vt[1],
-                    w + v[is] + v[i],
+                    w + self.turn(i, v),
                 ]
             };
         }
@@ -644,11 +847,11 @@ impl Nonlinear {
     /// forces; no joint torque or hub friction) into `out`.
     #[inline(always)]
     pub fn forces(&self, q: &[f64], v: &[f64], a: &[f64], out: &mut [f64]) {
-        let mut frames = [Frame::default(); crate::model::arm::MAX_LINKS];
+        let mut frames = [Frame::default(); MAX_BODIES];
         self.frames(q, v, a, &mut frames);
         out.fill(0.0);
-        let mut child: Option<(f64, f64, f64)> = None; // (F_x, F_y, N) of link i+1, its axes
-        for i in (0..self.joints()).rev() {
+        let mut child: Option<(f64, f64, f64)> = None; // (F_x, F_y, N) of body i+1, its axes
+        for i in (0..self.bodies.len()).rev() {
             let body = &self.bodies[i];
             let f = frames[i];
             let r = body.offset..body.offset + body.dofs;
@@ -662,41 +865,64 @@ impl Nonlinear {
             let out_w = &mut out[r.clone()];
             // M w'' + K w + C w' - omega^2 (M_t - G) w + a a_y + b alpha
             let nd = body.dofs;
-            let mut stack = [0.0; 2 * SMALL];
+            let mut stack = [0.0; 4 * SMALL];
             let mut heap = Vec::new();
-            let buf = scratch(&mut stack, &mut heap, 2 * nd);
-            let (ew, kw) = buf.split_at_mut(nd);
+            let buf = scratch(&mut stack, &mut heap, 4 * nd);
+            let (ew, rest) = buf.split_at_mut(nd);
+            let (kw, rest) = rest.split_at_mut(nd);
+            let (fw, fwd) = rest.split_at_mut(nd);
             on_deflection(body, w, ew, kw);
             on_rates(body, wd, wdd, out_w);
             let wew = dot(ew, w);
             let wewd = dot(ew, wd);
             let w2 = omega * omega;
+            // The shortening's inward shift U of the first moment, with
+            // the root's axial acceleration: -a_x F w on the deflection.
+            let (mut inward, mut inward_d, mut inward_dd) = (0.0, 0.0, 0.0);
+            if body.shortens {
+                body.inward_band.apply(w, fw);
+                body.inward_band.apply(wd, fwd);
+                inward = 0.5 * dot(fw, w);
+                inward_d = dot(fw, wd);
+                inward_dd = dot(fw, wdd) + dot(fwd, wd);
+                for j in 0..nd {
+                    out_w[j] -= ax * fw[j];
+                }
+            }
             for j in 0..nd {
                 out_w[j] += kw[j] - w2 * ew[j];
             }
             for j in 0..nd {
                 out_w[j] += body.a[j] * ay + body.b[j] * alpha;
             }
+            let first = body.first_moment - inward;
             let mut fx =
-                body.mass_total * ax - alpha * aw - omega * omega * body.first_moment - 2.0 * omega * awd;
-            let mut fy = body.mass_total * ay + alpha * body.first_moment - omega * omega * aw + awdd;
-            let mut n = -ax * aw
-                + ay * body.first_moment
-                + alpha * (body.second_moment + wew)
-                + 2.0 * omega * wewd
-                + bwdd;
+                body.mass_total * ax - alpha * aw - omega * omega * first - 2.0 * omega * awd - inward_dd;
+            let mut fy =
+                body.mass_total * ay + alpha * first - omega * omega * aw + awdd - 2.0 * omega * inward_d;
+            let mut n =
+                -ax * aw + ay * first + alpha * (body.second_moment + wew) + 2.0 * omega * wewd + bwdd;
             if let Some((cx, cy, cn)) = child {
+                // The child's load at the shortened tip (L - f, d): its
+                // axial part works through the shortening, -px H w.
                 let g = frames[i + 1];
                 let (px, py) = (g.cos * cx - g.sin * cy, g.sin * cx + g.cos * cy);
                 let (id, is) = body.tip();
                 let d = q[id];
+                let mut reach = body.length;
+                if body.shortens {
+                    reach -= 0.5 * body.slope_product(w, w);
+                    body.sub_shortening_gradient(w, px, &mut out[r.clone()]);
+                }
                 fx += px;
                 fy += py;
-                n += cn + body.length * py - d * px;
+                n += cn + reach * py - d * px;
                 out[id] += py;
                 out[is] += cn;
             }
-            out[i] = n;
+            if let Some(j) = body.joint {
+                out[j] = n;
+            }
             child = Some((fx, fy, n));
         }
     }
@@ -704,7 +930,7 @@ impl Nonlinear {
     /// Kinetic energy (with the foreshortening term) and strain energy, J.
     #[inline(always)]
     pub fn energy(&self, q: &[f64], v: &[f64]) -> (f64, f64) {
-        let mut frames = [Frame::default(); crate::model::arm::MAX_LINKS];
+        let mut frames = [Frame::default(); MAX_BODIES];
         self.frames_velocity(q, v, &self.rotations(q), &mut frames);
         self.energy_in(q, v, &frames)
     }
@@ -718,18 +944,26 @@ impl Nonlinear {
             let (w, wd) = (&q[r.clone()], &v[r]);
             let [vx, vy, omega] = frames[i].vel;
             let nd = body.dofs;
-            let mut stack = [0.0; 3 * SMALL];
+            let mut stack = [0.0; 4 * SMALL];
             let mut heap = Vec::new();
-            let buf = scratch(&mut stack, &mut heap, 3 * nd);
+            let buf = scratch(&mut stack, &mut heap, 4 * nd);
             let (ew, rest) = buf.split_at_mut(nd);
-            let (kw, mwd) = rest.split_at_mut(nd);
+            let (kw, rest) = rest.split_at_mut(nd);
+            let (mwd, fw) = rest.split_at_mut(nd);
             on_deflection(body, w, ew, kw);
             body.mass_band.apply(wd, mwd);
+            let (mut inward, mut inward_d) = (0.0, 0.0);
+            if body.shortens {
+                body.inward_band.apply(w, fw);
+                (inward, inward_d) = (0.5 * dot(fw, w), dot(fw, wd));
+            }
             let wdmwd = dot(mwd, wd);
             u += 0.5 * dot(kw, w);
             t += 0.5
-                * (body.mass_total * (vx * vx + vy * vy) - 2.0 * vx * omega * dot(body.a.as_slice(), w)
-                    + 2.0 * vy * omega * body.first_moment
+                * (body.mass_total * (vx * vx + vy * vy)
+                    - 2.0 * vx * omega * dot(body.a.as_slice(), w)
+                    - 2.0 * vx * inward_d
+                    + 2.0 * vy * omega * (body.first_moment - inward)
                     + omega * omega * (body.second_moment + dot(ew, w))
                     + 2.0 * vy * dot(body.a.as_slice(), wd)
                     + 2.0 * omega * dot(body.b.as_slice(), wd)
@@ -816,18 +1050,56 @@ impl Nonlinear {
         let mut pts = vec![(0.0, 0.0)];
         let mut joints = Vec::with_capacity(self.joints());
         for (i, body) in self.bodies.iter().enumerate() {
-            joints.push(pts.len() - 1);
-            phi += q[i] + if i > 0 { q[self.bodies[i - 1].tip().1] } else { 0.0 };
+            if body.joint.is_some() {
+                joints.push(pts.len() - 1);
+            }
+            phi += self.turn(i, q);
             let (s, c) = phi.sin_cos();
             let nodes = body.dofs / 2;
             let h = body.length / nodes as f64;
+            let w = &q[body.offset..body.offset + body.dofs];
+            // The shortening up to each node, element by element.
+            let mut shortened = 0.0;
+            let mut left = [0.0, 0.0];
             for a in 1..=nodes {
-                let (x, w) = (a as f64 * h, q[body.offset + 2 * a - 2]);
-                pts.push((root.0 + c * x - s * w, root.1 + s * x + c * w));
+                if body.shortens {
+                    let we = [left[0], left[1], w[2 * a - 2], w[2 * a - 1]];
+                    let hw = body.shortening * nalgebra::Vector4::from(we);
+                    shortened += 0.5 * nalgebra::Vector4::from(we).dot(&hw);
+                    left = [w[2 * a - 2], w[2 * a - 1]];
+                }
+                let (x, y) = (a as f64 * h - shortened, w[2 * a - 2]);
+                pts.push((root.0 + c * x - s * y, root.1 + s * x + c * y));
             }
             root = *pts.last().expect("a node");
         }
         (pts, joints)
+    }
+
+    /// Root and tip of every body in the plane, each as `[position,
+    /// velocity, acceleration]` (`x` along the straight arm at zero joint
+    /// angles), with the body's angle: from the frames of `(q, v, a)`.
+    #[inline(always)]
+    fn body_motion(&self, q: &[f64], v: &[f64], a: &[f64], frames: &[Frame]) -> [BodyMotion; MAX_BODIES] {
+        let mut out = [BodyMotion::default(); MAX_BODIES];
+        let (mut root, mut phi) = ([0.0, 0.0], 0.0);
+        for (i, body) in self.bodies.iter().enumerate() {
+            let f = frames[i];
+            phi += self.turn(i, q);
+            let place = body.tip_place(q, v, a);
+            let (vt, at) = tip_point(&f, &place);
+            let (s, c) = phi.sin_cos();
+            let rot = |p: [f64; 2]| [c * p[0] - s * p[1], s * p[0] + c * p[1]];
+            let local = rot(place[0]);
+            let tip = [root[0] + local[0], root[1] + local[1]];
+            out[i] = BodyMotion {
+                angle: phi,
+                root: [root, rot([f.vel[0], f.vel[1]]), rot([f.acc[0], f.acc[1]])],
+                tip: [tip, rot(vt), rot(at)],
+            };
+            root = tip;
+        }
+        out
     }
 
     /// Tip positions `(x_i, z_i)` of every link in the plane, with their
@@ -841,23 +1113,65 @@ impl Nonlinear {
         a: &[f64],
         frames: &[Frame],
     ) -> [[[f64; 2]; 3]; crate::model::arm::MAX_LINKS] {
+        let bodies = self.body_motion(q, v, a, frames);
         let mut out = [[[0.0; 2]; 3]; crate::model::arm::MAX_LINKS];
-        let (mut root, mut phi) = ([0.0, 0.0], 0.0);
-        for (i, body) in self.bodies.iter().enumerate() {
-            let f = frames[i];
-            phi += q[i] + if i > 0 { q[self.bodies[i - 1].tip().1] } else { 0.0 };
-            let (id, _) = body.tip();
-            let (d, l) = (q[id], body.length);
-            let (vt, at) = tip_point(&f, l, d, v[id], a[id]);
-            let (s, c) = phi.sin_cos();
-            let rot = |p: [f64; 2]| [c * p[0] - s * p[1], s * p[0] + c * p[1]];
-            let local = rot([l, d]);
-            let tip = [root[0] + local[0], root[1] + local[1]];
-            out[i] = [tip, rot(vt), rot(at)];
-            root = tip;
+        for (i, o) in out.iter_mut().enumerate().take(self.joints()) {
+            *o = bodies[self.link_bodies(i).1].tip;
         }
         out
     }
+
+    /// Each link's tip deflection in its root frame (the frame of its first
+    /// body), with its rate and acceleration in that rotating frame, m,
+    /// m/s, m/s^2. One frame per link: the tip coordinate itself; more:
+    /// the tip's place relative to the root, `r = R_0^T (p - p_0)`,
+    /// `r' = R_0^T (v - v_0) - omega S r`, `r'' = R_0^T (a - a_0) - alpha
+    /// S r + omega^2 r - 2 omega S r'` (`S` the quarter turn), its
+    /// transverse part.
+    #[inline(always)]
+    pub(crate) fn link_deflections(
+        &self,
+        q: &[f64],
+        v: &[f64],
+        a: &[f64],
+        frames: &[Frame],
+    ) -> [[f64; 3]; crate::model::arm::MAX_LINKS] {
+        let mut out = [[0.0; 3]; crate::model::arm::MAX_LINKS];
+        if self.frames_per_link == 1 {
+            for (i, o) in out.iter_mut().enumerate().take(self.joints()) {
+                let d = self.bodies[i].tip().0;
+                *o = [q[d], v[d], a[d]];
+            }
+            return out;
+        }
+        let bodies = self.body_motion(q, v, a, frames);
+        for (i, o) in out.iter_mut().enumerate().take(self.joints()) {
+            let (first, last) = self.link_bodies(i);
+            let (r0, tip) = (&bodies[first], &bodies[last].tip);
+            let (s, c) = r0.angle.sin_cos();
+            let back = |p: [f64; 2], o: [f64; 2]| {
+                let d = [p[0] - o[0], p[1] - o[1]];
+                [c * d[0] + s * d[1], -s * d[0] + c * d[1]]
+            };
+            let (omega, alpha) = (frames[first].vel[2], frames[first].acc[2]);
+            let r = back(tip[0], r0.root[0]);
+            let rv = back(tip[1], r0.root[1]);
+            let rd = [rv[0] + omega * r[1], rv[1] - omega * r[0]];
+            let ra = back(tip[2], r0.root[2]);
+            let rdd_y = ra[1] - alpha * r[0] + omega * omega * r[1] - 2.0 * omega * rd[0];
+            *o = [r[1], rd[1], rdd_y];
+        }
+        out
+    }
+}
+
+/// Where one body is: its angle in the plane, and its root and tip as
+/// `[position, velocity, acceleration]`.
+#[derive(Debug, Clone, Copy, Default)]
+struct BodyMotion {
+    angle: f64,
+    root: [[f64; 2]; 3],
+    tip: [[f64; 2]; 3],
 }
 
 /// A link's structural damping matrix, and how a step applies it

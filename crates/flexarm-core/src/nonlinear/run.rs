@@ -30,7 +30,7 @@ use nalgebra::DVector;
 
 use super::motion::{Command, Move};
 use super::solver::Solver;
-use super::{Nonlinear, Options};
+use super::{Nonlinear, Options, MAX_BODIES};
 use crate::error::ModelError;
 use crate::modal::Mode;
 use crate::model::arm::MAX_LINKS;
@@ -151,6 +151,8 @@ pub struct StepCount {
     pub method: &'static str,
     /// Its spectral radius at infinity.
     pub spectral_radius: f64,
+    /// Floating frames per link.
+    pub frames_per_link: usize,
     /// Steps accepted.
     pub steps: u64,
     /// Steps rejected and retried at half the length.
@@ -363,7 +365,7 @@ impl NonlinearSim {
             // of the solver), as free coordinates.
             let p = self.model.prescribed();
             let mut last: Vec<usize> = (p..self.joints()).map(|j| j - p).collect();
-            for b in &self.model.bodies[..self.joints() - 1] {
+            for b in &self.model.bodies[..self.model.bodies() - 1] {
                 let (d, s) = b.tip();
                 last.extend([d - p, s - p]);
             }
@@ -618,12 +620,12 @@ impl NonlinearSim {
         if state.steps >= 2 {
             let [a1, a2] = &state.history;
             // Per link (and for the free joint angles as one group).
-            let mut groups: [(usize, usize); MAX_LINKS + 1] = [(0, 0); MAX_LINKS + 1];
+            let mut groups: [(usize, usize); MAX_BODIES + 1] = [(0, 0); MAX_BODIES + 1];
             groups[0] = (p, self.joints().max(p));
             for (g, b) in groups[1..].iter_mut().zip(&self.model.bodies) {
                 *g = (b.offset, b.offset + b.dofs);
             }
-            for &(lo, hi) in &groups[..=self.joints()] {
+            for &(lo, hi) in &groups[..=self.model.bodies()] {
                 let (mut constant, mut linear) = (0.0f64, 0.0f64);
                 for i in lo..hi {
                     constant = constant.max((a0[i] - a1[i]).abs());
@@ -757,16 +759,17 @@ impl NonlinearSim {
     /// Appends the sample `state` to `out`.
     #[inline(always)]
     pub fn record(&self, state: &State, out: &mut Response) {
-        let mut frames = [super::Frame::default(); MAX_LINKS];
+        let mut frames = [super::Frame::default(); MAX_BODIES];
         self.model.frames(&state.q, &state.v, &state.a, &mut frames);
         let tips = self.model.tip_motion(&state.q, &state.v, &state.a, &frames);
+        let deflections = self.model.link_deflections(&state.q, &state.v, &state.a, &frames);
         let layout = out.layout();
         for ((j, c), column) in layout.columns().zip(out.columns.iter_mut()) {
             let d = c.derivative as usize;
             let by_derivative = [&state.q, &state.v, &state.a];
             column.push(match c.quantity {
                 Quantity::JointAngle => by_derivative[d][j],
-                Quantity::ElasticDeflection => by_derivative[d][self.model.tip_deflection_index(j)],
+                Quantity::ElasticDeflection => deflections[j][d],
                 Quantity::AbsoluteDisplacement => tips[j][d][1],
                 Quantity::Torque => state.torque[j],
                 Quantity::TipX => tips[j][0][0],
@@ -894,6 +897,7 @@ impl NonlinearSim {
         StepCount {
             method: "generalized-alpha",
             spectral_radius: self.alpha.rho,
+            frames_per_link: self.model.frames_per_link,
             steps: state.taken,
             rejected: state.rejected,
             newton_iterations: state.iterations,
@@ -908,16 +912,20 @@ impl NonlinearSim {
     fn diagnose(&self, state: &State, time: f64, cause: ModelError) -> ModelError {
         let time = (time / self.dt).round() * self.dt;
         let k = self.joints();
-        // Each link's largest elastic slope and tip deflection (its frame).
-        let bent: Vec<(f64, f64)> = self
-            .model
-            .bodies
-            .iter()
-            .map(|b| {
-                let slope = (0..b.dofs / 2)
-                    .map(|node| state.q[b.offset + 2 * node + 1].abs())
+        // Each link's largest elastic slope (in the frames of its bodies)
+        // and its tip deflection (in its root frame).
+        let mut frames = [super::Frame::default(); MAX_BODIES];
+        self.model.frames(&state.q, &state.v, &state.a, &mut frames);
+        let tips = self.model.link_deflections(&state.q, &state.v, &state.a, &frames);
+        let bent: Vec<(f64, f64)> = (0..k)
+            .map(|i| {
+                let (first, last) = self.model.link_bodies(i);
+                let slope = self.model.bodies[first..=last]
+                    .iter()
+                    .flat_map(|b| (0..b.dofs / 2).map(move |node| state.q[b.offset + 2 * node + 1].abs()))
                     .fold(0.0, f64::max);
-                (slope, state.q[b.tip().0].abs() / b.length)
+                let length: f64 = self.model.bodies[first..=last].iter().map(|b| b.length).sum();
+                (slope, tips[i][0].abs() / length)
             })
             .collect();
         let most_bent = (0..k)
@@ -932,15 +940,13 @@ impl NonlinearSim {
         if self.model.mass_matrix(&state.q).cholesky().is_none() || bent[most_bent].0 > SLOPE_RANGE {
             return beyond(most_bent);
         }
-        // The link's bending stiffness in its rotating frame, K - omega^2 E.
-        let mut frames = [super::Frame::default(); MAX_LINKS];
-        self.model.frames(&state.q, &state.v, &state.a, &mut frames);
+        // Each body's bending stiffness in its rotating frame, K - omega^2 E.
         for (i, b) in self.model.bodies.iter().enumerate() {
             let omega = frames[i].vel[2];
             let softening = &b.mass_t - &b.geometric;
             if (&b.stiffness - omega * omega * softening).cholesky().is_none() {
                 return ModelError::CentrifugalBuckling {
-                    link: i + 1,
+                    link: b.link + 1,
                     rate: omega,
                     time,
                 };
@@ -968,13 +974,18 @@ impl NonlinearSim {
 }
 
 /// Adds a straight-arm nodal field `(y, y')` per link node (the linear
-/// model's clamped-free shape) to the link-frame deflections in `q`: each
-/// link's deflection relative to the tangent at its root.
+/// model's clamped-free shape) to the body-frame deflections in `q`: each
+/// body's deflection relative to the tangent at its root (to first order,
+/// as the frames of welded bodies turn with the tip slope inboard).
 fn add_link_shape(model: &Nonlinear, shape: &[Vec<(f64, f64)>], q: &mut [f64]) {
-    for (i, body) in model.bodies.iter().enumerate() {
-        let (y0, s0) = shape[i][0];
-        let h = body.length / (body.dofs / 2) as f64;
-        for (node, (y, s)) in shape[i].iter().enumerate().skip(1) {
+    for body in &model.bodies {
+        let h = body.element_length;
+        // The body's first node among its link's nodes.
+        let first = (body.root / h).round() as usize;
+        let link = &shape[body.link];
+        let (y0, s0) = link[first];
+        for node in 1..=body.dofs / 2 {
+            let (y, s) = link[first + node];
             let x = node as f64 * h;
             q[body.offset + 2 * node - 2] += y - y0 - x * s0;
             q[body.offset + 2 * node - 1] += s - s0;

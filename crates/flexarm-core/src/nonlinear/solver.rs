@@ -22,9 +22,10 @@
 
 use nalgebra::{DMatrix, DVector};
 
-use super::{dot, gemv, scratch as scratch_buf, Frame, Nonlinear, RateDamping, DENSE_LINK, SMALL};
+use super::{
+    dot, gemv, scratch as scratch_buf, Frame, Nonlinear, RateDamping, DENSE_LINK, MAX_BODIES, SMALL,
+};
 use crate::error::ModelError;
-use crate::model::arm::MAX_LINKS;
 
 #[derive(Debug, Clone)]
 struct Part {
@@ -39,9 +40,9 @@ struct Part {
     a: DVector<f64>,
     y: DVector<f64>,
     c: f64,
-    /// `a_i` on this link's own tip coordinates in `B` minus `p_i`: the
-    /// coefficient of `g_i` in the Schur complement.
-    u: [f64; MAX_B],
+    /// `a_i` on this body's own tip coordinates in `B` minus `p_i`: the
+    /// coefficient of `g_i` in the Schur complement (`|B|` values).
+    u: Vec<f64>,
 }
 
 /// `S_II^-1` of one link: dense on a short link; on a long one the banded
@@ -147,77 +148,72 @@ impl Interior {
     }
 }
 
-/// Largest boundary set: 3 joint angles and the tips of links 1 and 2.
-const MAX_B: usize = MAX_LINKS + 2 * (MAX_LINKS - 1);
-
 /// Factorisable iteration matrix for fixed `(c_K, c_C)`.
 #[derive(Debug, Clone)]
 pub(crate) struct Solver {
     boundary: Vec<usize>,
     parts: Vec<Part>,
     /// The constant part of the Schur complement: `S_BB` constants, the
-    /// rotation-row couplings, minus `P0`.
-    base: [[f64; MAX_B]; MAX_B],
-    /// Per step: the transverse twist rows `g_i` on `B` and the Cholesky
-    /// factor (lower triangle) of the Schur complement.
-    g: [[f64; MAX_B]; MAX_LINKS],
-    chol: [[f64; MAX_B]; MAX_B],
+    /// rotation-row couplings, minus `P0` (`|B| x |B|`, by rows).
+    base: Vec<f64>,
+    /// Per step: the transverse twist rows `g_i` on `B` (per body, `|B|`
+    /// each) and the Cholesky factor (lower triangle, by rows) of the Schur
+    /// complement.
+    g: Vec<Vec<f64>>,
+    chol: Vec<f64>,
+    /// Scratch: the twist of every body per unit rate of each boundary
+    /// coordinate (`|B| x bodies`), and the boundary unknowns.
+    twist: Vec<[f64; 3]>,
+    xb: Vec<f64>,
     /// Scratch: interior solutions per link.
     z: Vec<DVector<f64>>,
     ri: Vec<DVector<f64>>,
 }
 
-/// In-place Cholesky of the leading `n x n` block (lower triangle).
+/// In-place Cholesky of the `n x n` matrix `a` (by rows; lower triangle).
 #[inline(always)]
-fn cholesky(a: &mut [[f64; MAX_B]; MAX_B], n: usize) -> bool {
+fn cholesky(a: &mut [f64], n: usize) -> bool {
     for j in 0..n {
-        let mut d = a[j][j];
-        for k in 0..j {
-            d -= a[j][k] * a[j][k];
-        }
+        let rj = &a[j * n..j * n + j];
+        let d = a[j * n + j] - dot(rj, rj);
         if d.is_nan() || d <= 0.0 {
             return false;
         }
         let d = d.sqrt();
-        a[j][j] = d;
+        a[j * n + j] = d;
         for i in j + 1..n {
-            let mut x = a[i][j];
-            for k in 0..j {
-                x -= a[i][k] * a[j][k];
-            }
-            a[i][j] = x / d;
+            let x = a[i * n + j] - dot(&a[i * n..i * n + j], &a[j * n..j * n + j]);
+            a[i * n + j] = x / d;
         }
     }
     true
 }
 
 #[inline(always)]
-fn cholesky_solve(l: &[[f64; MAX_B]; MAX_B], n: usize, x: &mut [f64; MAX_B]) {
+fn cholesky_solve(l: &[f64], n: usize, x: &mut [f64]) {
     for i in 0..n {
-        let mut v = x[i];
-        for k in 0..i {
-            v -= l[i][k] * x[k];
-        }
-        x[i] = v / l[i][i];
+        let v = x[i] - dot(&l[i * n..i * n + i], &x[..i]);
+        x[i] = v / l[i * n + i];
     }
     for i in (0..n).rev() {
         let mut v = x[i];
         for k in i + 1..n {
-            v -= l[k][i] * x[k];
+            v -= l[k * n + i] * x[k];
         }
-        x[i] = v / l[i][i];
+        x[i] = v / l[i * n + i];
     }
 }
 
 impl Solver {
     pub fn new(model: &Nonlinear, c_k: f64, c_c: f64) -> Result<Self, ModelError> {
         let k = model.joints();
+        let nbodies = model.bodies();
         let pinned = model.prescribed() == 0;
         let mut boundary = Vec::new();
         if pinned {
             boundary.extend(0..k);
         }
-        for body in &model.bodies[..k - 1] {
+        for body in &model.bodies[..nbodies - 1] {
             let (d, s) = body.tip();
             boundary.extend([d, s]);
         }
@@ -230,11 +226,11 @@ impl Solver {
                 sbb_const[(j, j)] += c_c * (model.friction[j] + s.kd) + c_k * s.kp;
             }
         }
-        let mut parts = Vec::with_capacity(k);
+        let mut parts = Vec::with_capacity(nbodies);
         let mut p0 = DMatrix::<f64>::zeros(nb, nb);
         for (i, body) in model.bodies.iter().enumerate() {
             let a_mat = &body.mass + &body.stiffness * c_k + &body.damping * c_c;
-            let inboard = i + 1 < k;
+            let inboard = i + 1 < nbodies;
             let own_b: Vec<usize> = if inboard {
                 vec![body.dofs - 2, body.dofs - 1]
             } else {
@@ -245,7 +241,8 @@ impl Solver {
             let inverse = Interior::new(body, &interior, c_k, c_c)?;
             let mut g_omega = DVector::zeros(nb);
             for (j, coord) in boundary.iter().enumerate() {
-                let is_angle = pinned && *coord <= i;
+                let is_angle =
+                    pinned && *coord < k && model.bodies[..=i].iter().any(|b| b.joint == Some(*coord));
                 let is_slope = model.bodies[..i].iter().any(|b| b.tip().1 == *coord);
                 if is_angle || is_slope {
                     g_omega[j] = 1.0;
@@ -278,10 +275,7 @@ impl Solver {
             // Constant rotation-row couplings g_omega (x) b_tip + transpose.
             p0 -= &g_omega * b_tip.transpose() + &b_tip * g_omega.transpose();
             let p = f0.transpose() * &y;
-            let mut u = [0.0; MAX_B];
-            for j in 0..nb {
-                u[j] = a_tip[j] - p[j];
-            }
+            let u: Vec<f64> = (0..nb).map(|j| a_tip[j] - p[j]).collect();
             parts.push(Part {
                 rows: interior.iter().map(|l| body.offset + l).collect(),
                 c: a_int.dot(&y),
@@ -293,42 +287,45 @@ impl Solver {
                 u,
             });
         }
-        let mut base = [[0.0; MAX_B]; MAX_B];
+        let mut base = vec![0.0; nb * nb];
         for r in 0..nb {
             for c in 0..nb {
-                base[r][c] = sbb_const[(r, c)] - p0[(r, c)];
+                base[r * nb + c] = sbb_const[(r, c)] - p0[(r, c)];
             }
         }
         Ok(Solver {
-            g: [[0.0; MAX_B]; MAX_LINKS],
+            g: vec![vec![0.0; nb]; nbodies],
             boundary,
             z: parts.iter().map(|p| DVector::zeros(p.rows.len())).collect(),
             ri: parts.iter().map(|p| DVector::zeros(p.rows.len())).collect(),
             parts,
+            chol: base.clone(),
             base,
-            chol: [[0.0; MAX_B]; MAX_B],
+            twist: vec![[0.0; 3]; nb * nbodies],
+            xb: vec![0.0; nb],
         })
     }
 
     /// Factors the Schur complement at configuration `q`.
     #[inline(always)]
     pub fn factor(&mut self, model: &Nonlinear, q: &[f64], scratch: &mut [f64]) -> Result<(), ModelError> {
-        let k = model.joints();
+        let nbodies = model.bodies();
         let nb = self.boundary.len();
         // Twist map columns on B: unit rates through the outward pass.
-        let mut twist = [[[0.0; 3]; MAX_LINKS]; MAX_B];
-        let mut frames = [Frame::default(); MAX_LINKS];
+        let twist = &mut self.twist;
+        let mut frames = [Frame::default(); MAX_BODIES];
         let rot = model.rotations(q);
         scratch.fill(0.0);
         for (j, &c) in self.boundary.iter().enumerate() {
             scratch[c] = 1.0;
             model.frames_velocity(q, scratch, &rot, &mut frames);
             scratch[c] = 0.0;
-            for i in 0..k {
-                twist[j][i] = frames[i].vel;
+            for i in 0..nbodies {
+                twist[j * nbodies + i] = frames[i].vel;
             }
         }
-        let mut schur = self.base;
+        let schur = &mut self.chol;
+        schur.copy_from_slice(&self.base);
         for (i, body) in model.bodies.iter().enumerate() {
             let w = &q[body.offset..body.offset + body.dofs];
             let nd = body.dofs;
@@ -338,26 +335,27 @@ impl Solver {
             body.softening_band.apply(w, ew);
             let aw = dot(body.a.as_slice(), w);
             let rot = body.second_moment + dot(ew, w);
+            let first = body.first_moment - body.inward(w, ew);
             let mm = [
                 [body.mass_total, 0.0, -aw],
-                [0.0, body.mass_total, body.first_moment],
-                [-aw, body.first_moment, rot],
+                [0.0, body.mass_total, first],
+                [-aw, first, rot],
             ];
             let part = &self.parts[i];
             let g = &mut self.g[i];
             for j in 0..nb {
-                g[j] = twist[j][i][1];
+                g[j] = twist[j * nbodies + i][1];
             }
             for r in 0..nb {
-                let gr = twist[r][i];
+                let gr = twist[r * nbodies + i];
                 let mg = [
                     mm[0][0] * gr[0] + mm[0][1] * gr[1] + mm[0][2] * gr[2],
                     mm[1][0] * gr[0] + mm[1][1] * gr[1] + mm[1][2] * gr[2],
                     mm[2][0] * gr[0] + mm[2][1] * gr[1] + mm[2][2] * gr[2],
                 ];
                 for c in 0..=r {
-                    let gc = twist[c][i];
-                    schur[r][c] += mg[0] * gc[0]
+                    let gc = twist[c * nbodies + i];
+                    schur[r * nb + c] += mg[0] * gc[0]
                         + mg[1] * gc[1]
                         + mg[2] * gc[2]
                         + g[r] * (part.u[c] - part.c * g[c])
@@ -365,10 +363,9 @@ impl Solver {
                 }
             }
         }
-        if !cholesky(&mut schur, nb) {
+        if !cholesky(schur, nb) {
             return Err(ModelError::MassNotPositiveDefinite("iteration matrix"));
         }
-        self.chol = schur;
         Ok(())
     }
 
@@ -376,7 +373,7 @@ impl Solver {
     #[inline(always)]
     pub fn solve(&mut self, r: &[f64], x: &mut [f64]) {
         let nb = self.boundary.len();
-        let mut xb = [0.0; MAX_B];
+        let xb = &mut self.xb;
         for j in 0..nb {
             xb[j] = r[self.boundary[j]];
         }
@@ -392,7 +389,7 @@ impl Solver {
                 xb[j] -= dot(col, z) + g[j] * az;
             }
         }
-        cholesky_solve(&self.chol, nb, &mut xb);
+        cholesky_solve(&self.chol, nb, xb);
         x.fill(0.0);
         for (j, &c) in self.boundary.iter().enumerate() {
             x[c] = xb[j];
@@ -428,7 +425,11 @@ mod tests {
     /// bent, deflected configuration (to the reference's round-off): on the
     /// lab arm's 8 elements per link (dense interior blocks) and at 40
     /// (banded factors, with the modal damping by Woodbury, or Rayleigh in
-    /// the band).
+    /// the band). Split into frames, the same at a bent pose of straight
+    /// links: at a deflected one the structured matrix leaves out the
+    /// inertial couplings of the shortening (proportional to the slopes),
+    /// which the step's Newton iteration absorbs (about two corrections a
+    /// step at 21 % deflection, tests/large_deflection.rs).
     #[test]
     fn structured_solve_matches_dense() {
         use crate::model::{Damping, Structural};
@@ -451,12 +452,23 @@ mod tests {
                 },
             })
             .unwrap();
-        for (arm, bc) in [&lab, &fine, &rayleigh]
-            .into_iter()
-            .flat_map(|a| BoundaryCondition::BOTH.into_iter().map(move |bc| (a, bc)))
+        let lab_rayleigh = lab.with_damping(rayleigh.damping).unwrap();
+        for ((arm, frames), bc) in [
+            (&lab, 1),
+            (&lab_rayleigh, 4),
+            (&fine, 1),
+            (&rayleigh, 1),
+            (&rayleigh, 3),
+        ]
+        .into_iter()
+        .flat_map(|a| BoundaryCondition::BOTH.into_iter().map(move |bc| (a, bc)))
         {
-            let banded = arm.links()[0].elements * 2 > DENSE_LINK;
-            let model = Nonlinear::new(arm, bc, &Options::default()).unwrap();
+            let options = Options {
+                frames_per_link: frames,
+                ..Options::default()
+            };
+            let model = Nonlinear::new(arm, bc, &options).unwrap();
+            let banded = model.bodies[0].dofs > DENSE_LINK;
             let n = model.size();
             let q: Vec<f64> = (0..n)
                 // The elastic part as rough as on 8 elements, whatever the mesh.
@@ -464,6 +476,10 @@ mod tests {
                     0.3 * ((i as f64) * 1.7).sin()
                         * if i < 3 {
                             3.0
+                        } else if frames > 1 {
+                            // Segmented: exact only where the shortening's
+                            // couplings vanish, at zero deflection (see below).
+                            0.0
                         } else {
                             0.08 / arm.links()[0].elements as f64
                         }
@@ -499,7 +515,7 @@ mod tests {
             let tolerance = if banded { 2e-8 } else { 1e-9 };
             assert!(
                 err <= tolerance * dense.amax(),
-                "{bc}, banded {banded}: {err:e} vs {:e}",
+                "{bc}, banded {banded}, {frames} frames: {err:e} vs {:e}",
                 dense.amax()
             );
             if banded {
