@@ -12,6 +12,9 @@
 //! - `nonlinear_mesh/run_both/E`: the same 10 s move at E elements per
 //!   link, both conditions on two threads (the cost should grow about
 //!   linearly in E).
+//! - `large_deflection/run_both/F`: configs/large-deflection.toml (a steel
+//!   strip swung to 21 % tip deflection, 16 elements, 3 s at 1 ms) split
+//!   into F floating frames, both conditions on two threads.
 
 use criterion::{criterion_group, criterion_main, Criterion};
 use flexarm::model::BoundaryCondition;
@@ -81,6 +84,38 @@ fn nonlinear(c: &mut Criterion) {
             .collect();
         g.bench_function(format!("run_both/{elements}"), |b| {
             b.iter(|| run_both(&sims, s.samples()));
+        });
+    }
+    g.finish();
+    let path = concat!(env!("CARGO_MANIFEST_DIR"), "/configs/large-deflection.toml");
+    let text = std::fs::read_to_string(path).unwrap();
+    let strip = flexarm::config::parse(&text, path, &[]).unwrap();
+    let ModelKind::Nonlinear { options, moves } = &strip.model else {
+        panic!("a nonlinear scenario")
+    };
+    let mut g = c.benchmark_group("large_deflection");
+    g.sample_size(10);
+    for frames in [1, 4, 16] {
+        let options = flexarm::nonlinear::Options {
+            frames_per_link: frames,
+            ..options.clone()
+        };
+        let sims: Vec<_> = BoundaryCondition::BOTH
+            .iter()
+            .map(|&bc| {
+                NonlinearSim::new(
+                    &strip.arm,
+                    bc,
+                    &options,
+                    moves,
+                    strip.excitation,
+                    strip.sample_interval,
+                )
+                .unwrap()
+            })
+            .collect();
+        g.bench_function(format!("run_both/{frames}"), |b| {
+            b.iter(|| run_both(&sims, strip.samples()));
         });
     }
     g.finish();

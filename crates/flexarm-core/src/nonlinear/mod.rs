@@ -405,8 +405,18 @@ pub struct Nonlinear {
 /// Most floating frames a link may be split into.
 pub const MAX_FRAMES_PER_LINK: usize = 16;
 
-/// Most bodies of a model: every link split into the most frames.
-pub(crate) const MAX_BODIES: usize = crate::model::arm::MAX_LINKS * MAX_FRAMES_PER_LINK;
+/// `f` with scratch for the frames of every body of `model`: on the stack
+/// for one frame per link (the hot case), else on the heap.
+#[inline(always)]
+pub(crate) fn with_frames<R>(model: &Nonlinear, f: impl FnOnce(&mut [Frame]) -> R) -> R {
+    let n = model.bodies.len();
+    if n <= crate::model::arm::MAX_LINKS {
+        let mut frames = [Frame::default(); crate::model::arm::MAX_LINKS];
+        f(&mut frames[..n])
+    } else {
+        f(&mut vec![Frame::default(); n])
+    }
+}
 
 /// The free partition of the model linearised about a pose at rest.
 #[derive(Debug, Clone)]
@@ -811,13 +821,12 @@ impl Nonlinear {
     }
 
     /// Relative rotations `(cos, sin)` of every body to its parent's tip.
-    pub(crate) fn rotations(&self, q: &[f64]) -> [(f64, f64); MAX_BODIES] {
-        let mut r = [(1.0, 0.0); MAX_BODIES];
+    pub(crate) fn rotations(&self, q: &[f64], r: &mut [(f64, f64)]) {
+        r[0] = (1.0, 0.0);
         for i in 1..self.bodies.len() {
             let (s, c) = self.turn(i, q).sin_cos();
             r[i] = (c, s);
         }
-        r
     }
 
     /// Frame twists only (the velocity half of [`Nonlinear::frames`]).
@@ -847,8 +856,19 @@ impl Nonlinear {
     /// forces; no joint torque or hub friction) into `out`.
     #[inline(always)]
     pub fn forces(&self, q: &[f64], v: &[f64], a: &[f64], out: &mut [f64]) {
-        let mut frames = [Frame::default(); MAX_BODIES];
-        self.frames(q, v, a, &mut frames);
+        let n = self.bodies.len();
+        if n <= crate::model::arm::MAX_LINKS {
+            let mut frames = [Frame::default(); crate::model::arm::MAX_LINKS];
+            self.forces_in(q, v, a, out, &mut frames[..n]);
+        } else {
+            self.forces_in(q, v, a, out, &mut vec![Frame::default(); n]);
+        }
+    }
+
+    /// [`Nonlinear::forces`] with scratch for the frames.
+    #[inline(always)]
+    pub(crate) fn forces_in(&self, q: &[f64], v: &[f64], a: &[f64], out: &mut [f64], frames: &mut [Frame]) {
+        self.frames(q, v, a, frames);
         out.fill(0.0);
         let mut child: Option<(f64, f64, f64)> = None; // (F_x, F_y, N) of body i+1, its axes
         for i in (0..self.bodies.len()).rev() {
@@ -865,12 +885,10 @@ impl Nonlinear {
             let out_w = &mut out[r.clone()];
             // M w'' + K w + C w' - omega^2 (M_t - G) w + a a_y + b alpha
             let nd = body.dofs;
-            let mut stack = [0.0; 4 * SMALL];
+            let mut stack = [0.0; 2 * SMALL];
             let mut heap = Vec::new();
-            let buf = scratch(&mut stack, &mut heap, 4 * nd);
-            let (ew, rest) = buf.split_at_mut(nd);
-            let (kw, rest) = rest.split_at_mut(nd);
-            let (fw, fwd) = rest.split_at_mut(nd);
+            let buf = scratch(&mut stack, &mut heap, 2 * nd);
+            let (ew, kw) = buf.split_at_mut(nd);
             on_deflection(body, w, ew, kw);
             on_rates(body, wd, wdd, out_w);
             let wew = dot(ew, w);
@@ -880,6 +898,10 @@ impl Nonlinear {
             // the root's axial acceleration: -a_x F w on the deflection.
             let (mut inward, mut inward_d, mut inward_dd) = (0.0, 0.0, 0.0);
             if body.shortens {
+                let mut stack = [0.0; 2 * SMALL];
+                let mut heap = Vec::new();
+                let buf = scratch(&mut stack, &mut heap, 2 * nd);
+                let (fw, fwd) = buf.split_at_mut(nd);
                 body.inward_band.apply(w, fw);
                 body.inward_band.apply(wd, fwd);
                 inward = 0.5 * dot(fw, w);
@@ -930,9 +952,12 @@ impl Nonlinear {
     /// Kinetic energy (with the foreshortening term) and strain energy, J.
     #[inline(always)]
     pub fn energy(&self, q: &[f64], v: &[f64]) -> (f64, f64) {
-        let mut frames = [Frame::default(); MAX_BODIES];
-        self.frames_velocity(q, v, &self.rotations(q), &mut frames);
-        self.energy_in(q, v, &frames)
+        let mut rot = vec![(1.0, 0.0); self.bodies.len()];
+        self.rotations(q, &mut rot);
+        with_frames(self, |frames| {
+            self.frames_velocity(q, v, &rot, frames);
+            self.energy_in(q, v, frames)
+        })
     }
 
     /// [`Nonlinear::energy`] with the frames of `(q, v)` already computed.
@@ -944,18 +969,20 @@ impl Nonlinear {
             let (w, wd) = (&q[r.clone()], &v[r]);
             let [vx, vy, omega] = frames[i].vel;
             let nd = body.dofs;
-            let mut stack = [0.0; 4 * SMALL];
+            let mut stack = [0.0; 3 * SMALL];
             let mut heap = Vec::new();
-            let buf = scratch(&mut stack, &mut heap, 4 * nd);
+            let buf = scratch(&mut stack, &mut heap, 3 * nd);
             let (ew, rest) = buf.split_at_mut(nd);
-            let (kw, rest) = rest.split_at_mut(nd);
-            let (mwd, fw) = rest.split_at_mut(nd);
+            let (kw, mwd) = rest.split_at_mut(nd);
             on_deflection(body, w, ew, kw);
             body.mass_band.apply(wd, mwd);
             let (mut inward, mut inward_d) = (0.0, 0.0);
             if body.shortens {
-                body.inward_band.apply(w, fw);
-                (inward, inward_d) = (0.5 * dot(fw, w), dot(fw, wd));
+                // mwd is done with once wd^T M wd is taken below; ew and kw
+                // are still needed, so the shift takes its own scratch.
+                let mut fw = vec![0.0; nd];
+                body.inward_band.apply(w, &mut fw);
+                (inward, inward_d) = (0.5 * dot(&fw, w), dot(&fw, wd));
             }
             let wdmwd = dot(mwd, wd);
             u += 0.5 * dot(kw, w);
@@ -1078,10 +1105,17 @@ impl Nonlinear {
 
     /// Root and tip of every body in the plane, each as `[position,
     /// velocity, acceleration]` (`x` along the straight arm at zero joint
-    /// angles), with the body's angle: from the frames of `(q, v, a)`.
+    /// angles), with the body's angle, from the frames of `(q, v, a)`:
+    /// handed to `visit` body by body, outward.
     #[inline(always)]
-    fn body_motion(&self, q: &[f64], v: &[f64], a: &[f64], frames: &[Frame]) -> [BodyMotion; MAX_BODIES] {
-        let mut out = [BodyMotion::default(); MAX_BODIES];
+    fn body_motion(
+        &self,
+        q: &[f64],
+        v: &[f64],
+        a: &[f64],
+        frames: &[Frame],
+        mut visit: impl FnMut(usize, &BodyMotion),
+    ) {
         let (mut root, mut phi) = ([0.0, 0.0], 0.0);
         for (i, body) in self.bodies.iter().enumerate() {
             let f = frames[i];
@@ -1092,14 +1126,16 @@ impl Nonlinear {
             let rot = |p: [f64; 2]| [c * p[0] - s * p[1], s * p[0] + c * p[1]];
             let local = rot(place[0]);
             let tip = [root[0] + local[0], root[1] + local[1]];
-            out[i] = BodyMotion {
-                angle: phi,
-                root: [root, rot([f.vel[0], f.vel[1]]), rot([f.acc[0], f.acc[1]])],
-                tip: [tip, rot(vt), rot(at)],
-            };
+            visit(
+                i,
+                &BodyMotion {
+                    angle: phi,
+                    root: [root, rot([f.vel[0], f.vel[1]]), rot([f.acc[0], f.acc[1]])],
+                    tip: [tip, rot(vt), rot(at)],
+                },
+            );
             root = tip;
         }
-        out
     }
 
     /// Tip positions `(x_i, z_i)` of every link in the plane, with their
@@ -1113,11 +1149,12 @@ impl Nonlinear {
         a: &[f64],
         frames: &[Frame],
     ) -> [[[f64; 2]; 3]; crate::model::arm::MAX_LINKS] {
-        let bodies = self.body_motion(q, v, a, frames);
         let mut out = [[[0.0; 2]; 3]; crate::model::arm::MAX_LINKS];
-        for (i, o) in out.iter_mut().enumerate().take(self.joints()) {
-            *o = bodies[self.link_bodies(i).1].tip;
-        }
+        self.body_motion(q, v, a, frames, |i, m| {
+            if i + 1 == self.bodies.len() || self.bodies[i + 1].joint.is_some() {
+                out[self.bodies[i].link] = m.tip;
+            }
+        });
         out
     }
 
@@ -1144,23 +1181,29 @@ impl Nonlinear {
             }
             return out;
         }
-        let bodies = self.body_motion(q, v, a, frames);
-        for (i, o) in out.iter_mut().enumerate().take(self.joints()) {
-            let (first, last) = self.link_bodies(i);
-            let (r0, tip) = (&bodies[first], &bodies[last].tip);
-            let (s, c) = r0.angle.sin_cos();
+        let mut root = BodyMotion::default();
+        self.body_motion(q, v, a, frames, |i, m| {
+            let link = self.bodies[i].link;
+            let (first, last) = self.link_bodies(link);
+            if i == first {
+                root = *m;
+            }
+            if i != last {
+                return;
+            }
+            let (s, c) = root.angle.sin_cos();
             let back = |p: [f64; 2], o: [f64; 2]| {
                 let d = [p[0] - o[0], p[1] - o[1]];
                 [c * d[0] + s * d[1], -s * d[0] + c * d[1]]
             };
             let (omega, alpha) = (frames[first].vel[2], frames[first].acc[2]);
-            let r = back(tip[0], r0.root[0]);
-            let rv = back(tip[1], r0.root[1]);
+            let r = back(m.tip[0], root.root[0]);
+            let rv = back(m.tip[1], root.root[1]);
             let rd = [rv[0] + omega * r[1], rv[1] - omega * r[0]];
-            let ra = back(tip[2], r0.root[2]);
+            let ra = back(m.tip[2], root.root[2]);
             let rdd_y = ra[1] - alpha * r[0] + omega * omega * r[1] - 2.0 * omega * rd[0];
-            *o = [r[1], rd[1], rdd_y];
-        }
+            out[link] = [r[1], rd[1], rdd_y];
+        });
         out
     }
 }

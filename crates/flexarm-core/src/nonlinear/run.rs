@@ -30,7 +30,7 @@ use nalgebra::DVector;
 
 use super::motion::{Command, Move};
 use super::solver::Solver;
-use super::{Nonlinear, Options, MAX_BODIES};
+use super::{Nonlinear, Options};
 use crate::error::ModelError;
 use crate::modal::Mode;
 use crate::model::arm::MAX_LINKS;
@@ -620,12 +620,9 @@ impl NonlinearSim {
         if state.steps >= 2 {
             let [a1, a2] = &state.history;
             // Per link (and for the free joint angles as one group).
-            let mut groups: [(usize, usize); MAX_BODIES + 1] = [(0, 0); MAX_BODIES + 1];
-            groups[0] = (p, self.joints().max(p));
-            for (g, b) in groups[1..].iter_mut().zip(&self.model.bodies) {
-                *g = (b.offset, b.offset + b.dofs);
-            }
-            for &(lo, hi) in &groups[..=self.model.bodies()] {
+            let groups = std::iter::once((p, self.joints().max(p)))
+                .chain(self.model.bodies.iter().map(|b| (b.offset, b.offset + b.dofs)));
+            for (lo, hi) in groups {
                 let (mut constant, mut linear) = (0.0f64, 0.0f64);
                 for i in lo..hi {
                     constant = constant.max((a0[i] - a1[i]).abs());
@@ -759,10 +756,21 @@ impl NonlinearSim {
     /// Appends the sample `state` to `out`.
     #[inline(always)]
     pub fn record(&self, state: &State, out: &mut Response) {
-        let mut frames = [super::Frame::default(); MAX_BODIES];
-        self.model.frames(&state.q, &state.v, &state.a, &mut frames);
-        let tips = self.model.tip_motion(&state.q, &state.v, &state.a, &frames);
-        let deflections = self.model.link_deflections(&state.q, &state.v, &state.a, &frames);
+        let n = self.model.bodies();
+        if n <= MAX_LINKS {
+            let mut frames = [super::Frame::default(); MAX_LINKS];
+            self.record_in(state, out, &mut frames[..n]);
+        } else {
+            self.record_in(state, out, &mut vec![super::Frame::default(); n]);
+        }
+    }
+
+    /// [`NonlinearSim::record`] with scratch for the frames.
+    #[inline(always)]
+    fn record_in(&self, state: &State, out: &mut Response, frames: &mut [super::Frame]) {
+        self.model.frames(&state.q, &state.v, &state.a, frames);
+        let tips = self.model.tip_motion(&state.q, &state.v, &state.a, frames);
+        let deflections = self.model.link_deflections(&state.q, &state.v, &state.a, frames);
         let layout = out.layout();
         for ((j, c), column) in layout.columns().zip(out.columns.iter_mut()) {
             let d = c.derivative as usize;
@@ -777,7 +785,7 @@ impl NonlinearSim {
             });
         }
         out.time.push(state.sample as f64 * self.dt);
-        let (t, u) = self.model.energy_in(&state.q, &state.v, &frames);
+        let (t, u) = self.model.energy_in(&state.q, &state.v, frames);
         out.energy.push(t + u + self.servo_energy(state));
     }
 
@@ -914,7 +922,7 @@ impl NonlinearSim {
         let k = self.joints();
         // Each link's largest elastic slope (in the frames of its bodies)
         // and its tip deflection (in its root frame).
-        let mut frames = [super::Frame::default(); MAX_BODIES];
+        let mut frames = vec![super::Frame::default(); self.model.bodies()];
         self.model.frames(&state.q, &state.v, &state.a, &mut frames);
         let tips = self.model.link_deflections(&state.q, &state.v, &state.a, &frames);
         let bent: Vec<(f64, f64)> = (0..k)

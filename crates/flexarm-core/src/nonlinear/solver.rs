@@ -22,9 +22,7 @@
 
 use nalgebra::{DMatrix, DVector};
 
-use super::{
-    dot, gemv, scratch as scratch_buf, Frame, Nonlinear, RateDamping, DENSE_LINK, MAX_BODIES, SMALL,
-};
+use super::{dot, gemv, scratch as scratch_buf, Frame, Nonlinear, RateDamping, DENSE_LINK, SMALL};
 use crate::error::ModelError;
 
 #[derive(Debug, Clone)]
@@ -165,6 +163,9 @@ pub(crate) struct Solver {
     /// coordinate (`|B| x bodies`), and the boundary unknowns.
     twist: Vec<[f64; 3]>,
     xb: Vec<f64>,
+    /// Scratch: the frames and the relative rotations of every body.
+    frames: Vec<Frame>,
+    rot: Vec<(f64, f64)>,
     /// Scratch: interior solutions per link.
     z: Vec<DVector<f64>>,
     ri: Vec<DVector<f64>>,
@@ -303,6 +304,8 @@ impl Solver {
             base,
             twist: vec![[0.0; 3]; nb * nbodies],
             xb: vec![0.0; nb],
+            frames: vec![Frame::default(); nbodies],
+            rot: vec![(1.0, 0.0); nbodies],
         })
     }
 
@@ -311,17 +314,18 @@ impl Solver {
     pub fn factor(&mut self, model: &Nonlinear, q: &[f64], scratch: &mut [f64]) -> Result<(), ModelError> {
         let nbodies = model.bodies();
         let nb = self.boundary.len();
-        // Twist map columns on B: unit rates through the outward pass.
+        // Twist map columns on B (by body): unit rates through the outward
+        // pass.
         let twist = &mut self.twist;
-        let mut frames = [Frame::default(); MAX_BODIES];
-        let rot = model.rotations(q);
+        let frames = &mut self.frames;
+        model.rotations(q, &mut self.rot);
         scratch.fill(0.0);
         for (j, &c) in self.boundary.iter().enumerate() {
             scratch[c] = 1.0;
-            model.frames_velocity(q, scratch, &rot, &mut frames);
+            model.frames_velocity(q, scratch, &self.rot, frames);
             scratch[c] = 0.0;
             for i in 0..nbodies {
-                twist[j * nbodies + i] = frames[i].vel;
+                twist[i * nb + j] = frames[i].vel;
             }
         }
         let schur = &mut self.chol;
@@ -343,23 +347,22 @@ impl Solver {
             ];
             let part = &self.parts[i];
             let g = &mut self.g[i];
-            for j in 0..nb {
-                g[j] = twist[j * nbodies + i][1];
+            let tw = &twist[i * nb..(i + 1) * nb];
+            for (gj, t) in g.iter_mut().zip(tw) {
+                *gj = t[1];
             }
+            let (g, u, cc) = (&g[..nb], &part.u[..nb], part.c);
             for r in 0..nb {
-                let gr = twist[r * nbodies + i];
+                let gr = tw[r];
                 let mg = [
                     mm[0][0] * gr[0] + mm[0][1] * gr[1] + mm[0][2] * gr[2],
                     mm[1][0] * gr[0] + mm[1][1] * gr[1] + mm[1][2] * gr[2],
                     mm[2][0] * gr[0] + mm[2][1] * gr[1] + mm[2][2] * gr[2],
                 ];
-                for c in 0..=r {
-                    let gc = twist[c * nbodies + i];
-                    schur[r * nb + c] += mg[0] * gc[0]
-                        + mg[1] * gc[1]
-                        + mg[2] * gc[2]
-                        + g[r] * (part.u[c] - part.c * g[c])
-                        + part.u[r] * g[c];
+                let (g_r, u_r) = (g[r], u[r]);
+                let row = &mut schur[r * nb..=r * nb + r];
+                for (((x, gc), &g_c), &u_c) in row.iter_mut().zip(tw).zip(g).zip(u) {
+                    *x += mg[0] * gc[0] + mg[1] * gc[1] + mg[2] * gc[2] + g_r * (u_c - cc * g_c) + u_r * g_c;
                 }
             }
         }
