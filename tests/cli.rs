@@ -258,6 +258,8 @@ fn check_describes_the_shipped_configs() {
         "configs/default.toml",
         "configs/single-link.toml",
         "configs/nonlinear-move.toml",
+        "configs/large-deflection.toml",
+        "configs/paper-tables.toml",
     ] {
         let o = flexarm(&["check", f]);
         assert!(o.status.success(), "{f}: {}", stderr(&o));
@@ -403,6 +405,40 @@ fn nonlinear_failure_names_the_limit_and_leaves_nothing() {
     assert_eq!(i["spectral_radius"], 0.9);
     assert_eq!(i["steps"], 500);
     assert_eq!(i["rejected"], 0);
+    assert_eq!(i["frames_per_link"], 1);
+}
+
+/// The shipped large-deflection swing runs to the end in both conditions
+/// with 16 frames per link (reported in `summary.json`), and the
+/// clamped-free strip's hub-frame tip deflection peaks at about a fifth of
+/// its 0.5 m (the reference elastica: 0.1029 m, 20.6 %).
+#[test]
+fn large_deflection_swing_runs_split_into_frames() {
+    let d = tempdir();
+    let out = d.path().join("swing");
+    let o = flexarm(&[
+        "run",
+        "--config",
+        "configs/large-deflection.toml",
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let v: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(out.join("summary.json")).unwrap()).unwrap();
+    for bc in ["pinned_free", "clamped_free"] {
+        let i = &v[bc]["integration"];
+        assert_eq!(i["frames_per_link"], 16, "{bc}");
+        assert_eq!(i["steps"], 3000, "{bc}");
+    }
+    let csv = std::fs::read_to_string(out.join("clamped-free.csv")).unwrap();
+    let mut lines = csv.lines();
+    let header: Vec<&str> = lines.next().unwrap().split(',').collect();
+    let w1 = header.iter().position(|h| *h == "w1").unwrap();
+    let peak = lines
+        .map(|l| l.split(',').nth(w1).unwrap().parse::<f64>().unwrap().abs())
+        .fold(0.0, f64::max);
+    assert!((0.100..0.106).contains(&peak), "peak w1 {peak} m");
 }
 
 /// The README's column table is the output schema, generated: a column
