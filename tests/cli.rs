@@ -384,7 +384,7 @@ fn nonlinear_failure_names_the_limit_and_leaves_nothing() {
     let e = stderr(&o);
     assert_eq!(o.status.code(), Some(1), "{e}");
     assert!(
-        e.contains("link 3 bent beyond the range of the floating-frame model at t = 0.059 s"),
+        e.contains("link 3 bent beyond the range of the floating-frame model at t = 0.031 s"),
         "{e}"
     );
     assert!(!out.exists(), "the folder the run made is gone");

@@ -475,16 +475,67 @@ fn spin_up_stays_bounded_by_centrifugal_stiffening() {
         ((f - expected) / expected).abs() < 0.01,
         "{f} Hz vs rotating-beam {expected} Hz"
     );
-    // Without the stiffening term the rotating beam is unstable.
-    let unstiffened = command(false).run(30_001);
-    let diverged = match unstiffened {
-        Err(_) => true,
-        Ok(r) => {
-            let w = r.signal(0, Quantity::ElasticDeflection, Derivative::Position);
-            w.iter().any(|x| !x.is_finite() || x.abs() > 100.0 * peak)
+    // Without the stiffening term the rotating beam softens as it spins
+    // (`omega^2 = omega_1^2 - Omega^2`): the spin-up's own acceleration
+    // bends it past the model's range before the end, and the run stops
+    // saying so instead of reporting a deflection that has run away.
+    let e = command(false).run(30_001).unwrap_err();
+    match e {
+        flexarm_core::error::ModelError::DeflectionBeyondRange { link, time, .. } => {
+            assert_eq!(link, 1);
+            assert!(time < 2.0, "{time} s: during the spin-up");
         }
+        other => panic!("expected the deflection beyond range, got {other}"),
+    }
+}
+
+/// Centrifugal buckling, named: with the stiffening term off, the strip's
+/// bending stiffness in its rotating frame, `K - Omega^2 M`, is lost when
+/// the spin passes its first cantilever frequency (20.5 rad/s). Spun up
+/// slowly to 1.5 times that, it stays nearly straight until then, and the
+/// run stops at a rate above it, naming link 1 and the rate.
+#[test]
+fn a_link_spun_past_its_frequency_without_stiffening_buckles() {
+    let arm = common::single_link(0.5, 8, 2e-4, Payload::default(), common::undamped());
+    let section = arm.links()[0].section;
+    let unit = (section.flexural_rigidity / (section.mass_per_length * 0.5f64.powi(4))).sqrt();
+    let omega1 = 1.875104f64.powi(2) * unit;
+    let c = Command::hold(vec![0.0])
+        .with_spin(Spin {
+            joint: 0,
+            delta: 1.5 * omega1,
+            start: 0.0,
+            duration: 10.0,
+        })
+        .unwrap();
+    let options = Options {
+        stiffening: false,
+        ..Options::default()
     };
-    assert!(diverged, "without centrifugal stiffening the spin should diverge");
+    let sim = NonlinearSim::with_command(
+        &arm,
+        BoundaryCondition::ClampedFree,
+        &options,
+        c,
+        Excitation::None,
+        1e-3,
+    )
+    .unwrap();
+    let e = sim.run(15_001).unwrap_err();
+    match e {
+        flexarm_core::error::ModelError::CentrifugalBuckling { link, rate, .. } => {
+            assert_eq!(link, 1);
+            assert!(
+                rate > omega1 && rate <= 1.5 * omega1 * 1.001,
+                "{rate} rad/s vs {omega1}"
+            );
+        }
+        other => panic!("expected centrifugal buckling, got {other}"),
+    }
+    assert!(
+        e.to_string().contains("buckles under its centrifugal load"),
+        "{e}"
+    );
 }
 
 /// Servo gains for the default arm's pinned-free joints (about 2 Hz, 0.7

@@ -98,7 +98,7 @@ fn resolved_modes_keep_phase_to_second_order_and_lose_little() {
 /// The lab arm's joints flung apart at 30 rad/s from rest ([30, 0, -30]):
 /// the very first step fails at 1 ms and is taken again in halves (so the
 /// run goes on), and within a tenth of a second link 3 is bent beyond the
-/// model's range (seen: 0.85 rad at t = 0.059 s). The error says so, names
+/// model's range (seen: 0.41 rad at t = 0.031 s, the first sample past 0.4 rad). The error says so, names
 /// the link, and gives the time on the sample grid.
 #[test]
 fn a_hard_moment_costs_steps_and_a_lost_cause_is_named() {

@@ -848,6 +848,12 @@ impl NonlinearSim {
             self.sample_interval(state, t0, &mut work)?;
             // (Every accepted step's state is finite: `step` checks it.)
             state.sample += 1;
+            // A state past the model's range is not an answer, even when
+            // Newton converges on it.
+            if self.largest_slope(state) > SLOPE_RANGE {
+                let time = state.sample as f64 * self.dt;
+                return Err(self.diagnose(state, time, ModelError::NoConvergence { time, step: self.dt }));
+            }
             self.record(state, out);
         }
         Ok(())
@@ -917,6 +923,14 @@ impl NonlinearSim {
     /// What stopped a run at `time` (s) from `state`, the last accepted
     /// state, when even the shortest step failed with `cause`: the first
     /// physical limit the arm is past, else `cause` itself.
+    fn largest_slope(&self, state: &State) -> f64 {
+        self.model
+            .bodies
+            .iter()
+            .flat_map(|b| (0..b.dofs / 2).map(move |node| b.offset + 2 * node + 1))
+            .fold(0.0, |m, i| m.max(state.q[i].abs()))
+    }
+
     fn diagnose(&self, state: &State, time: f64, cause: ModelError) -> ModelError {
         let time = (time / self.dt).round() * self.dt;
         let k = self.joints();
@@ -945,9 +959,6 @@ impl NonlinearSim {
             deflection: bent[link].1,
             time,
         };
-        if self.model.mass_matrix(&state.q).cholesky().is_none() || bent[most_bent].0 > SLOPE_RANGE {
-            return beyond(most_bent);
-        }
         // Each body's bending stiffness in its rotating frame, K - omega^2 E.
         for (i, b) in self.model.bodies.iter().enumerate() {
             let omega = frames[i].vel[2];
@@ -959,6 +970,9 @@ impl NonlinearSim {
                     time,
                 };
             }
+        }
+        if self.model.mass_matrix(&state.q).cholesky().is_none() || bent[most_bent].0 > SLOPE_RANGE {
+            return beyond(most_bent);
         }
         match cause {
             ModelError::NoConvergence { step, .. } => ModelError::NoConvergence { time, step },
