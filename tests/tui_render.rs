@@ -549,3 +549,92 @@ fn a_locked_y_scale_stays_as_the_response_decays() {
     assert_ne!(top(&free), top(&before), "{free}");
     assert!(!free.contains("(y locked)"));
 }
+
+/// Types `text` into the parameter panel, then Enter.
+fn type_line(a: &mut App, text: &str) {
+    use crossterm::event::{KeyCode, KeyEvent, KeyModifiers};
+    for c in text.chars() {
+        a.param_key(&KeyEvent::new(KeyCode::Char(c), KeyModifiers::NONE));
+    }
+    a.param_key(&KeyEvent::new(KeyCode::Enter, KeyModifiers::NONE));
+}
+
+/// The parameter panel at 80x24: the scenario's keys with their values, the
+/// line, and the outcome. A refused value shows the config's own message
+/// and changes nothing; an accepted one is built in the background, then
+/// runs from t = 0, and its row shows the new value.
+#[test]
+fn the_parameter_panel_sets_a_key_with_the_configs_checks() {
+    use crossterm::event::{KeyCode, KeyEvent, KeyModifiers};
+    let mut a = app();
+    a.apply(Action::Params);
+    let s = screen(&a, 80, 24);
+    assert!(
+        s.contains("parameters") && s.contains("damping.enabled") && s.contains("= true"),
+        "{s}"
+    );
+    assert!(s.contains("type KEY=VALUE"), "{s}");
+    type_line(&mut a, "link.1.elements=0");
+    let s = screen(&a, 80, 24);
+    let (error, text) = a.view.params.as_ref().unwrap().message.clone().unwrap();
+    assert!(
+        error && text.contains("link[1].elements = 0 is not allowed: an integer from 1 to 200"),
+        "{text}"
+    );
+    assert!(
+        s.contains("link[1].elements") && s.contains("an integer from 1 to 200"),
+        "{s}"
+    );
+    assert!(!a.lab.building(), "a refused value builds nothing");
+    assert_eq!(a.lab.scenario.arm.links()[0].elements, 8);
+    type_line(&mut a, "link.1.elements=12");
+    assert!(a.lab.building(), "an accepted value is built in the background");
+    a.settle().unwrap();
+    assert_eq!(a.lab.scenario.arm.links()[0].elements, 12);
+    assert_eq!(a.time(), 0.0, "the new scenario runs from t = 0");
+    let s = screen(&a, 80, 24);
+    assert!(s.contains("set link.1.elements=12: running from t = 0"), "{s}");
+    // Row by row: Enter on a row puts it on the line to edit.
+    let key = |a: &mut App, code| a.param_key(&KeyEvent::new(code, KeyModifiers::NONE));
+    key(&mut a, KeyCode::Home);
+    key(&mut a, KeyCode::Enter);
+    let line = a.view.params.as_ref().unwrap().input.clone().unwrap();
+    assert!(line.starts_with("damping.enabled="), "{line}");
+    key(&mut a, KeyCode::Esc);
+    key(&mut a, KeyCode::Esc);
+    assert!(a.view.params.is_none(), "Esc clears the line, then closes");
+}
+
+/// The cell of the first `text` on `screen`: `(column, row)`.
+fn find(screen: &str, text: &str) -> (u16, u16) {
+    screen
+        .lines()
+        .enumerate()
+        .find_map(|(r, l)| {
+            l.find(text)
+                .map(|byte| (l[..byte].chars().count() as u16, r as u16))
+        })
+        .unwrap_or_else(|| panic!("{text} not on screen:\n{screen}"))
+}
+
+/// A click on a joint's label, `J2` in an arm drawing or `joint 3` in a
+/// legend, selects that joint (found on the columns as drawn); a click
+/// elsewhere selects none. Selected, the phase portrait and the spectrum
+/// follow it.
+#[test]
+fn a_click_on_a_joint_label_selects_the_joint() {
+    let mut a = app();
+    let area = Rect::new(0, 0, 120, 40);
+    let s = screen(&a, 120, 40);
+    let (x, y) = find(&s, "J2");
+    assert_eq!(flexarm::tui::ui::joint_at(&a, area, x, y), Some(1));
+    assert_eq!(flexarm::tui::ui::joint_at(&a, area, x + 1, y), Some(1));
+    let (x, y) = find(&s, "joint 3");
+    assert_eq!(flexarm::tui::ui::joint_at(&a, area, x + 3, y), Some(2));
+    assert_eq!(flexarm::tui::ui::joint_at(&a, area, 0, 0), None, "the header");
+    let (x, y) = find(&s, "spectrum j1");
+    assert_eq!(flexarm::tui::ui::joint_at(&a, area, x, y), None, "a chart title");
+    a.select_joint(1);
+    let s = screen(&a, 120, 40);
+    assert!(s.contains("phase j2") && s.contains("spectrum j2"), "{s}");
+}

@@ -646,6 +646,22 @@ fn mouse_wheel_zooms_and_a_click_places_the_cursor() {
         at > now - 5.0 && at < now,
         "cursor at {at} s, clock {now} s:\n{s}"
     );
+    // A click on the label J2 of the right column's arm selects joint 2:
+    // both columns' phase portraits and spectra follow it.
+    let (col, row) = s
+        .lines()
+        .enumerate()
+        .find_map(|(r, l)| {
+            let half: String = l.chars().skip(l.chars().count() / 2).collect();
+            half.find("J2")
+                .map(|b| (l.chars().count() / 2 + half[..b].chars().count(), r))
+        })
+        .expect("J2 in the right column");
+    let click = format!("\x1b[<0;{};{}M\x1b[<0;{};{}m", col + 1, row + 1, col + 1, row + 1);
+    t.keys(&["-l", &click]);
+    t.wait_for("joint 2 selected", |s| {
+        s.matches("phase j2").count() == 2 && s.contains("joint 2 selected")
+    });
     t.keys(&["q"]);
     t.wait_for("shell prompt", |s| s.contains("EXIT=0"));
     t.assert_restored();
@@ -658,4 +674,40 @@ fn mouse_wheel_zooms_and_a_click_places_the_cursor() {
     assert_eq!(t.format("#{mouse_any_flag}"), "0", "--no-mouse");
     t.keys(&["q"]);
     t.wait_for("shell prompt", |s| s.matches("EXIT=0").count() >= 1);
+}
+
+/// The parameter panel as a person uses it: `:` opens it on the scenario's
+/// keys, a refused value shows the config's message and changes nothing, an
+/// accepted one is rebuilt in the background and runs (the header shows
+/// the new damping ratio), Esc closes it, and the dashboard quits cleanly.
+#[test]
+fn the_parameter_panel_sets_a_scenario_key() {
+    let dir = tempfile::tempdir().unwrap();
+    let Some(t) = Tmux::start("params", dir.path()) else {
+        return;
+    };
+    let bin = env!("CARGO_BIN_EXE_flexarm");
+    t.keys(&[&format!("{bin}; echo EXIT=$?"), "Enter"]);
+    t.wait_for("the dashboard", |s| s.contains("ζ 0.010"));
+    t.keys(&[":"]);
+    t.wait_for("the panel", |s| {
+        s.contains("parameters") && s.contains("damping.ratio")
+    });
+    t.keys(&["-l", "damping.ratio=7"]);
+    t.keys(&["Enter"]);
+    t.wait_for("the config's refusal", |s| {
+        s.contains("damping.ratio = 7 is not allowed")
+    });
+    t.keys(&["-l", "damping.ratio=0.05"]);
+    t.keys(&["Enter"]);
+    t.wait_for("the new scenario running", |s| {
+        s.contains("set damping.ratio=0.05: running from t = 0")
+    });
+    t.keys(&["Escape"]);
+    t.wait_for("the header with the new ratio", |s| {
+        s.contains("ζ 0.050") && !s.contains("parameters")
+    });
+    t.keys(&["q"]);
+    t.wait_for("shell prompt", |s| s.contains("EXIT=0"));
+    t.assert_restored();
 }

@@ -627,7 +627,13 @@ headless commands: `flexarm modes`, `flexarm run --out DIR`, `flexarm statespace
                 .into(),
         ));
     }
-    let s = scenario.load()?;
+    let (text, name) = crate::config::read_scenario(scenario.config.as_deref())?;
+    let s = crate::config::parse(&text, &name, &scenario.set)?;
+    let source = crate::tui::params::Source {
+        text,
+        name,
+        overrides: scenario.set.clone(),
+    };
     let opts = crate::tui::Options {
         theme: args.theme.clone(),
         fps: args.fps,
@@ -636,7 +642,7 @@ headless commands: `flexarm modes`, `flexarm run --out DIR`, `flexarm statespace
         mouse: !args.no_mouse,
     };
     let (app, fps) = crate::tui::build_app(s, &opts).map_err(AppError::Usage)?;
-    crate::tui::run(app, fps).map_err(AppError::Io)
+    crate::tui::run(app.with_source(source), fps).map_err(AppError::Io)
 }
 
 #[derive(Debug, Serialize)]

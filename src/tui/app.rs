@@ -216,6 +216,8 @@ impl Panel {
 struct Build {
     arm: Arm,
     conditions: Vec<BoundaryCondition>,
+    /// A new scenario to install with the models (the parameter panel).
+    scenario: Option<Scenario>,
     job: std::thread::JoinHandle<Result<Vec<Box<dyn Engine>>, crate::error::ModelError>>,
 }
 
@@ -224,9 +226,25 @@ impl Build {
         let s = scenario.with_arm(arm.clone());
         let bcs = conditions.clone();
         let job = std::thread::spawn(move || crate::study::ready_engines(&s, &bcs));
-        Build { arm, conditions, job }
+        Build {
+            arm,
+            conditions,
+            scenario: None,
+            job,
+        }
+    }
+
+    /// The models of a new scenario (its own arm).
+    fn start_scenario(scenario: Scenario, conditions: Vec<BoundaryCondition>) -> Build {
+        let mut b = Build::start(&scenario, scenario.arm.clone(), conditions);
+        b.scenario = Some(scenario);
+        b
     }
 }
+
+/// A build asked for while another runs: the arm, the conditions, and a
+/// new scenario when the parameter panel set one.
+type Queued = (Arm, Vec<BoundaryCondition>, Option<Scenario>);
 
 /// The root locus shown in the servo column: the locus of the arm over
 /// [`steps::LOCUS_GAINS`] gains of the default range and the poles at the
@@ -281,14 +299,17 @@ pub struct Lab {
     pub magnification: f64,
     /// Highest frequency shown in the spectra, Hz.
     pub f_max: f64,
-    /// Samples of history kept.
+    /// Samples of history kept, and the seconds they span.
     window: usize,
+    window_s: f64,
+    /// A scenario from the parameter panel was installed (taken by the app).
+    scenario_changed: bool,
     /// Simulated time of the last spectrum/magnification refresh.
     derived_at: f64,
     /// The build in progress.
     build: Option<Build>,
-    /// The arm and conditions of a build asked for while another ran (only the latest).
-    queued: Option<(Arm, Vec<BoundaryCondition>)>,
+    /// The build asked for while another ran (only the latest).
+    queued: Option<Queued>,
     /// The conditions shown, one column each ([`steps::COLUMNS`]).
     pub conditions: Vec<BoundaryCondition>,
     /// The servo column's root locus, once computed.
@@ -311,6 +332,8 @@ impl Lab {
             magnification: 1.0,
             f_max: 50.0,
             window,
+            window_s,
+            scenario_changed: false,
             derived_at: f64::NEG_INFINITY,
             build: Some(Build::start(
                 &scenario,
@@ -391,11 +414,46 @@ impl Lab {
             ));
         }
         if self.build.is_some() {
-            self.queued = Some((arm, conditions));
+            self.queued = Some((arm, conditions, None));
         } else {
             self.build = Some(Build::start(&self.scenario, arm, conditions));
         }
         Ok(())
+    }
+
+    /// Asks for the models of `scenario` (from the parameter panel): built
+    /// in the background, then run from `t = 0` in place of the old ones,
+    /// which keep running meanwhile. The conditions shown stay, unless the
+    /// new model has no servo condition.
+    pub fn request_scenario(&mut self, scenario: Scenario) {
+        let mut conditions = self.target_conditions().to_vec();
+        if !matches!(scenario.model, crate::scenario::ModelKind::Linear) {
+            conditions.retain(|c| *c != BoundaryCondition::Servo);
+            if conditions.is_empty() {
+                conditions = BoundaryCondition::BOTH.to_vec();
+            }
+        }
+        let arm = scenario.arm.clone();
+        if self.build.is_some() {
+            self.queued = Some((arm, conditions, Some(scenario)));
+        } else {
+            self.build = Some(Build::start_scenario(scenario, conditions));
+        }
+    }
+
+    /// Whether a scenario from the parameter panel was installed since the
+    /// last call.
+    pub fn take_scenario_change(&mut self) -> bool {
+        std::mem::take(&mut self.scenario_changed)
+    }
+
+    fn start_queued(&mut self) {
+        if let Some((arm, conditions, scenario)) = self.queued.take() {
+            self.build = Some(match scenario {
+                Some(s) => Build::start_scenario(s, conditions),
+                None => Build::start(&self.scenario, arm, conditions),
+            });
+        }
     }
 
     /// Installs a finished build (and starts the queued one). `Some` when
@@ -409,13 +467,22 @@ impl Lab {
         }
         let build = self.build.take()?;
         let result = match build.job.join() {
-            Ok(Ok(engines)) => self.install(build.arm, build.conditions, engines),
+            Ok(Ok(engines)) => {
+                if let Some(s) = build.scenario {
+                    // A new scenario runs from t = 0 on its own sample grid.
+                    self.window = ((self.window_s / s.sample_interval).round() as usize).max(16);
+                    self.scenario = s;
+                    self.panels.clear();
+                    self.locus = None;
+                    self.locus_failed = None;
+                    self.scenario_changed = true;
+                }
+                self.install(build.arm, build.conditions, engines)
+            }
             Ok(Err(e)) => Err(format!("cannot build the model: {e}")),
             Err(_) => Err("the model build panicked".to_string()),
         };
-        if let Some((arm, conditions)) = self.queued.take() {
-            self.build = Some(Build::start(&self.scenario, arm, conditions));
-        }
+        self.start_queued();
         Some(result)
     }
 
@@ -652,6 +719,8 @@ pub struct ViewState {
     /// units) of this quantity, in every column: it no longer follows the
     /// data, so a growing or decaying response reads against one scale.
     pub locked_y: Option<(Quantity, f64)>,
+    /// The parameter panel, when open.
+    pub params: Option<super::params::ParamPanel>,
 }
 
 /// The bottom of a spectrum in dB, dB.
@@ -710,6 +779,10 @@ pub struct App {
     pub view: ViewState,
     /// Themes, keys, marker, window.
     pub settings: Settings,
+    /// Where the running scenario came from (the parameter panel edits it).
+    pub source: super::params::Source,
+    /// The source of a scenario being built from the panel, until it runs.
+    pending_source: Option<super::params::Source>,
 }
 
 impl App {
@@ -740,11 +813,77 @@ impl App {
                 locked_y: None,
                 locus: false,
                 cursor: None,
+                params: None,
             },
             settings,
+            source: super::params::Source::builtin(),
+            pending_source: None,
         };
         app.refresh_derived();
         app
+    }
+
+    /// The same dashboard, its scenario read from `source` (the file, its
+    /// name, the command line's `--set`s): the parameter panel's edits go
+    /// on top of those.
+    #[must_use]
+    pub fn with_source(mut self, source: super::params::Source) -> App {
+        self.source = source;
+        self
+    }
+
+    /// A key pressed while the parameter panel is open.
+    pub fn param_key(&mut self, k: &crossterm::event::KeyEvent) {
+        use super::params::Edit;
+        let Some(panel) = &mut self.view.params else {
+            return;
+        };
+        match panel.key(k) {
+            Edit::None => {}
+            Edit::Close => self.view.params = None,
+            Edit::Quit => self.view.quit = true,
+            Edit::Apply(line) => {
+                let base = self.pending_source.as_ref().unwrap_or(&self.source);
+                match base.with(&line) {
+                    Ok((next, scenario)) => {
+                        self.lab.request_scenario(scenario);
+                        panel.entries = next.entries();
+                        panel.message = Some((false, format!("{} - rebuilding...", line.trim())));
+                        self.pending_source = Some(next);
+                    }
+                    Err(e) => panel.message = Some((true, e)),
+                }
+            }
+        }
+    }
+
+    /// A scenario from the panel now runs (or failed to build).
+    fn after_scenario_build(&mut self, result: &Result<(), String>) {
+        match result {
+            Ok(()) => {
+                if let Some(next) = self.pending_source.take() {
+                    self.source = next;
+                }
+                let last = self.source.overrides.last().cloned().unwrap_or_default();
+                let text = format!("set {last}: running from t = 0");
+                self.view.cursor = None;
+                self.view.locked_y = None;
+                self.view.selected = self.view.selected.min(self.joints().saturating_sub(1));
+                if let Some(p) = &mut self.view.params {
+                    p.entries = self.source.entries();
+                    p.message = Some((false, text.clone()));
+                }
+                self.view.status = text;
+            }
+            Err(e) => {
+                if self.pending_source.take().is_some() {
+                    if let Some(p) = &mut self.view.params {
+                        p.entries = self.source.entries();
+                        p.message = Some((true, e.clone()));
+                    }
+                }
+            }
+        }
     }
 
     /// The dashboard on `scenario` with the defaults of a fresh install:
@@ -815,11 +954,15 @@ impl App {
         let changed = match self.lab.poll() {
             None => false,
             Some(Ok(())) => {
+                if self.lab.take_scenario_change() {
+                    self.after_scenario_build(&Ok(()));
+                }
                 self.refresh_derived();
                 self.want_locus();
                 true
             }
             Some(Err(e)) => {
+                self.after_scenario_build(&Err(e.clone()));
                 self.view.status = e;
                 true
             }
@@ -837,7 +980,11 @@ impl App {
     /// Waits for the models (and the root locus) being built and installs
     /// them (tests, benchmarks).
     pub fn settle(&mut self) -> Result<(), String> {
-        self.lab.wait()?;
+        let built = self.lab.wait();
+        if built.is_err() || self.lab.take_scenario_change() {
+            self.after_scenario_build(&built);
+        }
+        built?;
         self.refresh_derived();
         self.want_locus();
         self.lab.wait_locus();
@@ -1107,6 +1254,15 @@ impl App {
                 }
             }
             Action::ToggleHelp => self.view.help = !self.view.help,
+            Action::Params => {
+                self.view.help = false;
+                let mut panel = super::params::ParamPanel::new(self.source.entries());
+                panel.message = Some((
+                    false,
+                    "Enter edits a row; or type KEY=VALUE for any key --set takes".to_string(),
+                ));
+                self.view.params = Some(panel);
+            }
             Action::Suspend => self.view.suspend_requested = true,
             Action::ToggleRecord => self.view.record_requested = true,
             // Esc closes the help, else lifts the time cursor; it never
@@ -1132,6 +1288,18 @@ impl App {
                 })
             })
             .fold(0.0, f64::max)
+    }
+
+    /// Joint `j` (0-based) selected for the phase portrait and the
+    /// spectrum, and shown (a click on its label in an arm drawing or in a
+    /// legend).
+    pub fn select_joint(&mut self, j: usize) {
+        if j < self.joints() {
+            self.view.selected = j;
+            self.view.visible[j] = true;
+            self.view.status = format!("joint {} selected (phase, spectrum)", j + 1);
+            self.refresh_derived();
+        }
     }
 
     /// The time cursor at `t` (pauses): a click on a displacement chart.

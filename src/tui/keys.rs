@@ -49,6 +49,9 @@ pub enum Action {
     CursorLeft,
     CursorRight,
     ToggleHelp,
+    /// The parameter panel: every scenario key, and any set as `--set`
+    /// does (checked, rebuilt in the background).
+    Params,
     /// Ctrl-Z: the terminal restored, the process stopped (job control);
     /// `fg` brings the dashboard back.
     Suspend,
@@ -224,7 +227,7 @@ pub fn default_table() -> Vec<Binding> {
             "quantity",
             Action::CycleQuantity,
             &["v"],
-            "quantity: y absolute, w elastic, theta",
+            "quantity: y, w or theta",
             Some("quantity"),
         ),
         b(
@@ -340,6 +343,7 @@ pub fn default_table() -> Vec<Binding> {
             None,
         ),
         b("help", Action::ToggleHelp, &["?"], "this help", Some("help")),
+        b("params", Action::Params, &[":"], "set any scenario key", None),
         b("back", Action::Back, &["esc"], "close help / cursor", None),
         b(
             "suspend",

@@ -18,6 +18,7 @@
 pub mod app;
 pub mod caps;
 pub mod keys;
+pub mod params;
 pub mod record;
 pub mod settings;
 pub mod theme;
@@ -277,6 +278,10 @@ fn event_loop(
         };
         if event::poll(timeout).map_err(io)? {
             match event::read().map_err(io)? {
+                Event::Key(k) if k.kind != KeyEventKind::Release && app.view.params.is_some() => {
+                    app.param_key(&k);
+                    dirty = true;
+                }
                 Event::Key(k) if k.kind != KeyEventKind::Release => {
                     if let Some(a) = keys::action_for(&app.settings.keys, &k) {
                         app.view.status.clear();
@@ -296,7 +301,9 @@ fn event_loop(
                         MouseEventKind::ScrollUp => app.apply(keys::Action::WindowShorter),
                         MouseEventKind::ScrollDown => app.apply(keys::Action::WindowLonger),
                         MouseEventKind::Down(MouseButton::Left) => {
-                            if let Some(t) = ui::time_at(&app, area, m.column, m.row) {
+                            if let Some(j) = ui::joint_at(&app, area, m.column, m.row) {
+                                app.select_joint(j);
+                            } else if let Some(t) = ui::time_at(&app, area, m.column, m.row) {
                                 app.view.status.clear();
                                 app.cursor_at(t);
                             }

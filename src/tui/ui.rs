@@ -48,6 +48,131 @@ pub fn render_app(app: &App, area: Rect, buf: &mut Buffer) {
     if app.view.help {
         render_help(app, area, buf);
     }
+    if let Some(p) = &app.view.params {
+        render_params(app, p, area, buf);
+    }
+}
+
+/// The parameter panel: the scenario's keys and values (the selected row
+/// highlighted, scrolled into view), the line being typed, and the last
+/// outcome (the config's own message when a value was refused).
+fn render_params(app: &App, p: &super::params::ParamPanel, area: Rect, buf: &mut Buffer) {
+    let t = app.theme();
+    let w = 100.min(area.width);
+    let h = area.height.saturating_sub(2).max(8).min(area.height);
+    let popup = Rect {
+        x: area.x + (area.width - w) / 2,
+        y: area.y + (area.height - h) / 2,
+        width: w,
+        height: h,
+    };
+    Clear.render(popup, buf);
+    let title = if app.lab.building() {
+        " parameters (rebuilding...) "
+    } else {
+        " parameters "
+    };
+    let block = Block::bordered()
+        .title(title)
+        .title_bottom(" Enter edit/apply · Esc cancel/close · up/down ")
+        .border_style(t.fg(t.border))
+        .style(t.base());
+    let inner = block.inner(popup);
+    block.render(popup, buf);
+    let width = usize::from(inner.width);
+    // The message, wrapped, then the input line, at the bottom.
+    let mut message: Vec<String> = Vec::new();
+    if let Some((_, text)) = &p.message {
+        let mut line = String::new();
+        for word in text.split(' ') {
+            if !line.is_empty() && line.chars().count() + 1 + word.chars().count() > width.saturating_sub(1) {
+                message.push(std::mem::take(&mut line));
+            }
+            if !line.is_empty() {
+                line.push(' ');
+            }
+            line.push_str(word);
+        }
+        message.push(line);
+    }
+    let message_rows = message.len().min(usize::from(inner.height / 3).max(1));
+    let list_rows = usize::from(inner.height).saturating_sub(message_rows + 1);
+    let first = p.selected.saturating_sub(list_rows.saturating_sub(1));
+    let key_width = p
+        .entries
+        .iter()
+        .map(|(k, _)| k.chars().count())
+        .max()
+        .unwrap_or(0)
+        .min(width / 2);
+    let rows: Vec<Line> = p
+        .entries
+        .iter()
+        .enumerate()
+        .skip(first)
+        .take(list_rows)
+        .map(|(i, (k, v))| {
+            let text = format!(" {k:<key_width$} = {v}");
+            let text: String = text.chars().take(width).collect();
+            if i == p.selected {
+                Line::styled(
+                    format!("{text:<width$}"),
+                    t.fg(t.highlight).add_modifier(Modifier::REVERSED),
+                )
+            } else {
+                Line::raw(text)
+            }
+        })
+        .collect();
+    Paragraph::new(rows).render(
+        Rect {
+            height: list_rows as u16,
+            ..inner
+        },
+        buf,
+    );
+    let input_y = inner.y + list_rows as u16;
+    let input = match &p.input {
+        Some(s) => {
+            // The end of a long line stays in view.
+            let shown: String = {
+                let chars: Vec<char> = s.chars().collect();
+                let room = width.saturating_sub(4);
+                chars[chars.len().saturating_sub(room)..].iter().collect()
+            };
+            Line::from(vec![
+                Span::styled(" > ", t.fg(t.highlight)),
+                Span::raw(shown),
+                Span::styled("_", t.fg(t.highlight)),
+            ])
+        }
+        None => Line::styled(" > (type KEY=VALUE, or Enter to edit the row)", t.fg(t.dim)),
+    };
+    Paragraph::new(input).render(
+        Rect {
+            y: input_y,
+            height: 1,
+            ..inner
+        },
+        buf,
+    );
+    let style = match &p.message {
+        Some((true, _)) => t.fg(t.warning),
+        _ => t.fg(t.dim),
+    };
+    let lines: Vec<Line> = message
+        .into_iter()
+        .take(message_rows)
+        .map(|m| Line::styled(format!(" {m}"), style))
+        .collect();
+    Paragraph::new(lines).render(
+        Rect {
+            y: input_y + 1,
+            height: message_rows as u16,
+            ..inner
+        },
+        buf,
+    );
 }
 
 /// The first frame of a model still being built.
@@ -400,6 +525,59 @@ pub fn time_at(app: &App, area: Rect, x: u16, y: u16) -> Option<f64> {
     let x1 = if t1 > t0 { t1 } else { t0 + 1.0 };
     let fraction = (f64::from(x - corner) - 0.5) / f64::from(end - corner);
     Some((t0 + fraction * (x1 - t0)).clamp(t0, t1))
+}
+
+/// The joint (0-based) whose label is under the screen cell `(x, y)`: its
+/// `J1`.. label in a column's arm drawing, or its `joint 1`.. entry in a
+/// displacement chart's legend (a click selects it). Found on the columns
+/// as they are drawn, like [`time_at`].
+pub fn joint_at(app: &App, area: Rect, x: u16, y: u16) -> Option<usize> {
+    if app.view.view != View::Live || app.view.help || area.width < MIN_WIDTH || area.height < MIN_HEIGHT {
+        return None;
+    }
+    let [_, body, _] =
+        Layout::vertical([Constraint::Length(1), Constraint::Min(0), Constraint::Length(1)]).areas(area);
+    let n = app.lab.panels.len().max(1) as u32;
+    let columns = Layout::horizontal(vec![Constraint::Ratio(1, n); n as usize]).split(body);
+    let at = ratatui::layout::Position { x, y };
+    let (panel, col) = app
+        .lab
+        .panels
+        .iter()
+        .zip(columns.iter())
+        .find(|(_, c)| c.contains(at))?;
+    let inner = Block::default().borders(Borders::ALL).inner(*col);
+    let [arm, charts, _] = panel_rows(panel, inner);
+    let [disp, _, _] = live_charts(charts);
+    let (region, labels): (Rect, Vec<String>) = if arm.contains(at) {
+        (arm, (1..=app.joints()).map(|j| format!("J{j}")).collect())
+    } else if disp.contains(at) {
+        (disp, (1..=app.joints()).map(|j| format!("joint {j}")).collect())
+    } else {
+        return None;
+    };
+    let mut scratch = Buffer::empty(region);
+    if region == arm {
+        render_arm(app, panel, arm, &mut scratch);
+    } else {
+        render_displacement(app, panel, disp, &mut scratch);
+    }
+    let row: String = (region.left()..region.right())
+        .map(|c| scratch[(c, y)].symbol().to_string())
+        .collect();
+    labels.iter().enumerate().find_map(|(j, label)| {
+        // A label's cells, one either side (labels are short).
+        let chars: Vec<char> = row.chars().collect();
+        let width = label.chars().count();
+        (0..chars.len().saturating_sub(width - 1)).find_map(|start| {
+            let here: String = chars[start..start + width].iter().collect();
+            let (first, last) = (
+                region.left() + start as u16,
+                region.left() + (start + width) as u16,
+            );
+            (here == *label && x + 1 >= first && x <= last).then_some(j)
+        })
+    })
 }
 
 fn render_panel(app: &App, panel: &Panel, area: Rect, buf: &mut Buffer) {

@@ -1,0 +1,233 @@
+//! The parameter panel: every scenario key the running scenario sets, with
+//! its value, and a line to set any key as `--set` does (`KEY=VALUE`),
+//! checked by the config loader itself before anything is rebuilt.
+//!
+//! State only: [`ParamPanel::key`] maps a key press to an edit, and the
+//! dashboard ([`super::app::App::param_key`]) applies what it returns;
+//! `ui` draws it.
+
+use crossterm::event::{KeyCode, KeyEvent, KeyModifiers};
+
+/// Where the running scenario came from, so that an edit is checked and
+/// applied exactly as `--set` would be: the file's text, its name for
+/// messages, and the overrides so far (the command line's, then the
+/// panel's).
+#[derive(Debug, Clone)]
+pub struct Source {
+    pub text: String,
+    pub name: String,
+    pub overrides: Vec<String>,
+}
+
+impl Source {
+    /// The built-in default scenario, no overrides.
+    pub fn builtin() -> Source {
+        Source {
+            text: crate::config::DEFAULT_SCENARIO.to_string(),
+            name: crate::config::DEFAULT_SOURCE.to_string(),
+            overrides: Vec::new(),
+        }
+    }
+
+    /// `(key, value)` of every value the scenario sets, by key (the keys
+    /// of `--set`: `link.2.length`, `payload.mass`, ...), the overrides
+    /// applied.
+    pub fn entries(&self) -> Vec<(String, String)> {
+        let Ok(mut table) = self.text.parse::<toml::Table>() else {
+            return Vec::new();
+        };
+        for o in &self.overrides {
+            let _ = crate::config::apply_override(&mut table, o);
+        }
+        let mut out = Vec::new();
+        flatten("", &toml::Value::Table(table), &mut out);
+        out
+    }
+
+    /// The scenario with `arg` (`KEY=VALUE`) set on top: the config's own
+    /// message when it is refused.
+    pub fn with(&self, arg: &str) -> Result<(Source, crate::scenario::Scenario), String> {
+        // A key set again replaces its earlier setting.
+        let key = |o: &str| o.split_once('=').map(|(k, _)| k.trim().to_string());
+        let mut overrides: Vec<String> = self
+            .overrides
+            .iter()
+            .filter(|o| key(o).is_none() || key(o) != key(arg))
+            .cloned()
+            .collect();
+        overrides.push(arg.trim().to_string());
+        let scenario = crate::config::parse(&self.text, &self.name, &overrides).map_err(|e| e.to_string())?;
+        Ok((
+            Source {
+                overrides,
+                ..self.clone()
+            },
+            scenario,
+        ))
+    }
+}
+
+/// `prefix.key = value` for every leaf of `v`; arrays of tables by 1-based
+/// index (`link.1.length`), as `--set` takes them.
+fn flatten(prefix: &str, v: &toml::Value, out: &mut Vec<(String, String)>) {
+    let join = |k: &str| {
+        if prefix.is_empty() {
+            k.to_string()
+        } else {
+            format!("{prefix}.{k}")
+        }
+    };
+    match v {
+        toml::Value::Table(t) => {
+            for (k, v) in t {
+                flatten(&join(k), v, out);
+            }
+        }
+        toml::Value::Array(a) if !a.is_empty() && a.iter().all(toml::Value::is_table) => {
+            for (i, v) in a.iter().enumerate() {
+                flatten(&join(&(i + 1).to_string()), v, out);
+            }
+        }
+        other => out.push((prefix.to_string(), other.to_string())),
+    }
+}
+
+/// The panel's state.
+#[derive(Debug, Clone, Default)]
+pub struct ParamPanel {
+    /// The keys and values shown.
+    pub entries: Vec<(String, String)>,
+    /// The highlighted row.
+    pub selected: usize,
+    /// The line being typed (`KEY=VALUE`), when editing.
+    pub input: Option<String>,
+    /// The last outcome: `(is_error, text)`.
+    pub message: Option<(bool, String)>,
+}
+
+/// What a key press in the panel asks the dashboard to do.
+#[derive(Debug, Clone, PartialEq)]
+pub enum Edit {
+    /// Nothing beyond the panel's own state.
+    None,
+    /// Set `KEY=VALUE` (checked, then rebuilt in the background).
+    Apply(String),
+    /// Close the panel.
+    Close,
+    /// Quit the dashboard (Ctrl-C).
+    Quit,
+}
+
+impl ParamPanel {
+    /// A panel on `entries`.
+    pub fn new(entries: Vec<(String, String)>) -> ParamPanel {
+        ParamPanel {
+            entries,
+            ..ParamPanel::default()
+        }
+    }
+
+    /// The panel's answer to `k`.
+    pub fn key(&mut self, k: &KeyEvent) -> Edit {
+        let ctrl = k.modifiers.contains(KeyModifiers::CONTROL);
+        let last = self.entries.len().saturating_sub(1);
+        match k.code {
+            KeyCode::Char('c') if ctrl => return Edit::Quit,
+            KeyCode::Char('u') if ctrl => self.input = Some(String::new()),
+            // Esc clears the line being typed (the guard takes it), or else closes.
+            KeyCode::Esc if self.input.take().is_none() => return Edit::Close,
+            KeyCode::Up => self.selected = self.selected.saturating_sub(1),
+            KeyCode::Down => self.selected = (self.selected + 1).min(last),
+            KeyCode::PageUp => self.selected = self.selected.saturating_sub(10),
+            KeyCode::PageDown => self.selected = (self.selected + 10).min(last),
+            KeyCode::Home => self.selected = 0,
+            KeyCode::End => self.selected = last,
+            KeyCode::Backspace => {
+                if let Some(s) = &mut self.input {
+                    s.pop();
+                }
+            }
+            KeyCode::Enter => match self.input.take() {
+                Some(line) if !line.trim().is_empty() => return Edit::Apply(line),
+                Some(_) => {}
+                None => {
+                    if let Some((key, value)) = self.entries.get(self.selected) {
+                        self.input = Some(format!("{key}={value}"));
+                    }
+                }
+            },
+            KeyCode::Char(c) if !ctrl => self.input.get_or_insert_with(String::new).push(c),
+            _ => {}
+        }
+        Edit::None
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn press(p: &mut ParamPanel, code: KeyCode) -> Edit {
+        p.key(&KeyEvent::new(code, KeyModifiers::NONE))
+    }
+
+    /// The built-in scenario's keys are listed as `--set` spells them, and
+    /// an override shows in its value.
+    #[test]
+    fn entries_are_the_set_keys_with_their_values() {
+        let mut s = Source::builtin();
+        let e = s.entries();
+        assert!(e.iter().any(|(k, _)| k == "link.2.length"), "{e:?}");
+        assert!(e.iter().any(|(k, _)| k == "payload.mass"), "{e:?}");
+        s.overrides.push("link.2.length=0.42".into());
+        let e = s.entries();
+        assert_eq!(e.iter().find(|(k, _)| k == "link.2.length").unwrap().1, "0.42");
+    }
+
+    /// A good value gives the new scenario and keeps the override; a bad
+    /// one gives the config's own message (file, key, allowed range).
+    #[test]
+    fn a_setting_is_checked_by_the_config() {
+        let s = Source::builtin();
+        let (next, scenario) = s.with("link.1.elements=12").unwrap();
+        assert_eq!(scenario.arm.links()[0].elements, 12);
+        assert_eq!(next.overrides, ["link.1.elements=12"]);
+        let (again, _) = next.with("link.1.elements=10").unwrap();
+        assert_eq!(
+            again.overrides,
+            ["link.1.elements=10"],
+            "a key set again replaces itself"
+        );
+        let e = s.with("link.1.elements=0").unwrap_err();
+        assert!(
+            e.contains("link[1].elements") && e.contains("--set link.1.elements=0"),
+            "{e}"
+        );
+        let e = s.with("nonsense").unwrap_err();
+        assert!(e.contains("KEY=VALUE"), "{e}");
+    }
+
+    /// Typing starts a line, Enter on a row edits it, Enter applies, Esc
+    /// cancels the line and then closes.
+    #[test]
+    fn keys_edit_and_apply_a_line() {
+        let mut p = ParamPanel::new(vec![("a.b".into(), "1".into()), ("c".into(), "2".into())]);
+        assert_eq!(press(&mut p, KeyCode::Down), Edit::None);
+        assert_eq!(p.selected, 1);
+        assert_eq!(press(&mut p, KeyCode::Down), Edit::None);
+        assert_eq!(p.selected, 1, "stops at the last row");
+        press(&mut p, KeyCode::Enter);
+        assert_eq!(p.input.as_deref(), Some("c=2"));
+        press(&mut p, KeyCode::Backspace);
+        press(&mut p, KeyCode::Char('5'));
+        assert_eq!(press(&mut p, KeyCode::Enter), Edit::Apply("c=5".into()));
+        press(&mut p, KeyCode::Char('x'));
+        assert_eq!(press(&mut p, KeyCode::Esc), Edit::None);
+        assert_eq!(p.input, None);
+        assert_eq!(press(&mut p, KeyCode::Esc), Edit::Close);
+        assert_eq!(
+            p.key(&KeyEvent::new(KeyCode::Char('c'), KeyModifiers::CONTROL)),
+            Edit::Quit
+        );
+    }
+}
