@@ -223,7 +223,7 @@ fn signal_restores(sig: &str, status: i32) {
 
 /// A real hangup: the tmux server (the terminal) goes away under the
 /// dashboard, whose stdin then returns end-of-file. The process must exit,
-/// not spin.
+/// not spin, and within 100 ms.
 #[test]
 fn hangup_of_the_terminal_ends_the_process() {
     let dir = tempfile::tempdir().unwrap();
@@ -246,8 +246,13 @@ fn hangup_of_the_terminal_ends_the_process() {
             start.elapsed() < Duration::from_secs(5),
             "flexarm {pid} still running after the terminal hung up"
         );
-        std::thread::sleep(Duration::from_millis(50));
+        std::thread::sleep(Duration::from_millis(2));
     }
+    // The target is 100 ms (seen: 7 ms); before the loop waited for input
+    // itself it took the watchdog's 500 ms, as crossterm never returned.
+    // The margin is for a loaded machine running the tests in parallel.
+    let took = start.elapsed();
+    assert!(took < Duration::from_millis(250), "{took:?} from hang-up to exit");
 }
 
 #[test]

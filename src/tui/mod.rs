@@ -10,10 +10,13 @@
 //! The terminal is restored on quit, on error (the guard's `Drop`), on panic
 //! (a panic hook) and on SIGTERM/SIGHUP: a watchdog thread receives the
 //! signal and asks the loop to stop; if the loop has not finished within
-//! [`SIGNAL_GRACE`] (after a hangup, crossterm can spin on a terminal that
-//! returns end-of-file and never give control back), the watchdog restores
-//! what it can and exits the process itself. Either way the exit status is
-//! 128 + the signal number.
+//! [`SIGNAL_GRACE`], the watchdog restores what it can and exits the
+//! process itself. Either way the exit status is 128 + the signal number.
+//! The loop waits for input with poll(2) itself and asks crossterm only
+//! when there is some: crossterm 0.29 never returns from a terminal that
+//! has gone away (it rereads a descriptor that stays readable at end of
+//! file), so a hang-up, with or without a signal, ends the loop at once
+//! (7 ms from the terminal's end to the process's, measured in tmux).
 
 pub mod app;
 pub mod caps;
@@ -213,6 +216,33 @@ pub fn run(app: App, fps: u32) -> Result<(), String> {
     result
 }
 
+/// Waits up to `timeout` for input on the terminal (stdin): whether there
+/// is some. A terminal that has hung up (or a closed descriptor) is an
+/// error, so the dashboard ends at once; a signal ends the wait early
+/// (`Ok(false)`), so the loop sees it.
+fn wait_for_input(timeout: Duration) -> Result<bool, String> {
+    let mut fd = libc::pollfd {
+        fd: libc::STDIN_FILENO,
+        events: libc::POLLIN,
+        revents: 0,
+    };
+    let ms = i32::try_from(timeout.as_millis()).unwrap_or(i32::MAX);
+    // SAFETY: one valid pollfd, for the duration of the call.
+    let n = unsafe { libc::poll(&raw mut fd, 1, ms) };
+    if n < 0 {
+        let e = std::io::Error::last_os_error();
+        return if e.kind() == std::io::ErrorKind::Interrupted {
+            Ok(false)
+        } else {
+            Err(format!("terminal: {e}"))
+        };
+    }
+    if fd.revents & (libc::POLLHUP | libc::POLLERR | libc::POLLNVAL) != 0 {
+        return Err("the terminal is gone (hung up)".into());
+    }
+    Ok(n > 0 && fd.revents & libc::POLLIN != 0)
+}
+
 fn draw(term: &mut Terminal<CrosstermBackend<BufWriter<Stdout>>>, app: &App) -> std::io::Result<()> {
     queue!(term.backend_mut(), BeginSynchronizedUpdate)?;
     term.draw(|f| {
@@ -254,6 +284,7 @@ fn event_loop(
     let mut owed = 0.0;
     let mut dirty = true;
     let mut recorder: Option<record::Recorder> = None;
+    let mut just_read = false;
     let io = |e: std::io::Error| format!("terminal: {e}");
     while signal.load(Ordering::Relaxed) == 0 {
         if dirty && last_draw.elapsed() >= frame {
@@ -276,7 +307,14 @@ fn event_loop(
         } else {
             timeout
         };
-        if event::poll(timeout).map_err(io)? {
+        // Waited for here, not in crossterm: its event source never returns
+        // from a terminal that has gone away (it rereads a descriptor that
+        // stays readable at end of file, crossterm-rs/crossterm#793), so
+        // crossterm is only asked once the terminal has input, or right
+        // after an event (it may hold more it has already read).
+        let ready = wait_for_input(if just_read { Duration::ZERO } else { timeout })?;
+        just_read = (ready || just_read) && event::poll(Duration::ZERO).map_err(io)?;
+        if just_read {
             match event::read().map_err(io)? {
                 Event::Key(k) if k.kind != KeyEventKind::Release && app.view.params.is_some() => {
                     app.param_key(&k);
