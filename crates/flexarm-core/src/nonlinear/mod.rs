@@ -24,6 +24,16 @@
 //! still conserves `T + V` exactly with damping off. Its rotor inertia acts
 //! on the frame angle of the link (docs/physics.md §3: the outboard slope).
 //!
+//! Large deflection ([`Options::frames_per_link`]): each link may be split
+//! into segments of whole elements, each a body with its own floating frame
+//! welded to the tip tangent of the body inboard (no coordinate of its
+//! own), so that each frame carries a small deflection. A split model also
+//! lets each body's tip (the next one's root) follow the shortening
+//! `1/2 ∫ w'^2` of its centre line and takes each body's own shortened mass
+//! `U = ∫ m u_f` into its kinetic energy; its `G` then holds only its own
+//! mass (docs/physics-choices.md). Bodies, not links, are what the passes
+//! below walk; joints are the first body of each link.
+//!
 //! Generalized forces come from a recursive pass: frame velocities and
 //! accelerations outward, link loads inward ([`Nonlinear::forces`]). The
 //! mass matrix is never needed densely in a step: it is constant on the

@@ -920,9 +920,7 @@ impl NonlinearSim {
         }
     }
 
-    /// What stopped a run at `time` (s) from `state`, the last accepted
-    /// state, when even the shortest step failed with `cause`: the first
-    /// physical limit the arm is past, else `cause` itself.
+    /// The largest elastic slope of any body in its frame, rad.
     fn largest_slope(&self, state: &State) -> f64 {
         self.model
             .bodies
@@ -931,6 +929,10 @@ impl NonlinearSim {
             .fold(0.0, |m, i| m.max(state.q[i].abs()))
     }
 
+    /// What stopped a run at `time` (s) from `state`, the last accepted
+    /// state, when even the shortest step failed with `cause` (or the
+    /// state went past the slope range): the first physical limit the arm
+    /// is past, else `cause` itself.
     fn diagnose(&self, state: &State, time: f64, cause: ModelError) -> ModelError {
         let time = (time / self.dt).round() * self.dt;
         let k = self.joints();
