@@ -27,6 +27,12 @@ fn snapshot_120x40() {
     insta::assert_snapshot!(screen(&app(), 120, 40));
 }
 
+/// The wide layout (200x60): the same columns, more room for every chart.
+#[test]
+fn snapshot_200x60() {
+    insta::assert_snapshot!(screen(&app(), 200, 60));
+}
+
 /// The README's dashboard capture is this screen, so it never shows an
 /// older dashboard.
 #[test]
