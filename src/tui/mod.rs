@@ -499,19 +499,14 @@ pub fn export_window(app: &App, area: Rect) -> Result<Vec<String>, String> {
     if app.settings.ascii {
         caps::asciify(&mut buf);
     }
-    let text = ui::buffer_text(&buf);
-    let name = format!("{base}-screen.txt");
-    batch
-        .stage(std::path::Path::new(&name), |w| w.write_all(text.as_bytes()))
-        .map_err(|e| e.to_string())?;
-    names.push(name);
-    // The same screen in colour (`cat` or `less -R` it).
-    let ansi = ui::buffer_ansi(&buf);
-    let name = format!("{base}-screen.ans");
-    batch
-        .stage(std::path::Path::new(&name), |w| w.write_all(ansi.as_bytes()))
-        .map_err(|e| e.to_string())?;
-    names.push(name);
+    // The screen as text, and the same screen in colour (`cat` or `less -R` it).
+    for (ext, screen) in [("txt", ui::buffer_text(&buf)), ("ans", ui::buffer_ansi(&buf))] {
+        let name = format!("{base}-screen.{ext}");
+        batch
+            .stage(std::path::Path::new(&name), |w| w.write_all(screen.as_bytes()))
+            .map_err(|e| e.to_string())?;
+        names.push(name);
+    }
     batch.commit().map_err(|e| e.to_string())?;
     Ok(names)
 }

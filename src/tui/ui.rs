@@ -36,12 +36,10 @@ pub fn render_app(app: &App, area: Rect, buf: &mut Buffer) {
     let [header, body, footer] =
         Layout::vertical([Constraint::Length(1), Constraint::Min(0), Constraint::Length(1)]).areas(area);
     render_header(app, header, buf);
-    let n = app.lab.panels.len().max(1) as u32;
-    let columns = Layout::horizontal(vec![Constraint::Ratio(1, n); n as usize]).split(body);
     if app.lab.panels.is_empty() {
         render_building(app, body, buf);
     }
-    for (panel, col) in app.lab.panels.iter().zip(columns.iter()) {
+    for (panel, col) in app.lab.panels.iter().zip(columns(app, area).iter()) {
         render_panel(app, panel, *col, buf);
     }
     render_footer(app, footer, buf);
@@ -483,17 +481,23 @@ fn live_charts(charts: Rect) -> [Rect; 3] {
     [disp, phase, spec]
 }
 
-/// The time at column `x`, row `y` of a screen of `area`, when that point
-/// is over the plot of a displacement chart (the live view): the chart's
-/// axis as drawn, from its corner to the end of its line, spans the window.
-pub fn time_at(app: &App, area: Rect, x: u16, y: u16) -> Option<f64> {
-    if app.view.view != View::Live || app.view.help || area.width < MIN_WIDTH || area.height < MIN_HEIGHT {
-        return None;
-    }
+/// The body's columns of a screen of `area`, one per panel, as
+/// [`render_app`] lays them out.
+fn columns(app: &App, area: Rect) -> std::rc::Rc<[Rect]> {
     let [_, body, _] =
         Layout::vertical([Constraint::Length(1), Constraint::Min(0), Constraint::Length(1)]).areas(area);
     let n = app.lab.panels.len().max(1) as u32;
-    let columns = Layout::horizontal(vec![Constraint::Ratio(1, n); n as usize]).split(body);
+    Layout::horizontal(vec![Constraint::Ratio(1, n); n as usize]).split(body)
+}
+
+/// The panel whose column holds the cell `(x, y)` of the live view, with
+/// its arm drawing's and its displacement chart's areas (what the pointer
+/// can act on).
+fn panel_at(app: &App, area: Rect, x: u16, y: u16) -> Option<(&Panel, Rect, Rect)> {
+    if app.view.view != View::Live || app.view.help || area.width < MIN_WIDTH || area.height < MIN_HEIGHT {
+        return None;
+    }
+    let columns = columns(app, area);
     let (panel, col) = app
         .lab
         .panels
@@ -501,8 +505,16 @@ pub fn time_at(app: &App, area: Rect, x: u16, y: u16) -> Option<f64> {
         .zip(columns.iter())
         .find(|(_, c)| c.contains(ratatui::layout::Position { x, y }))?;
     let inner = Block::default().borders(Borders::ALL).inner(*col);
-    let [_, charts, _] = panel_rows(panel, inner);
+    let [arm, charts, _] = panel_rows(panel, inner);
     let [disp, _, _] = live_charts(charts);
+    Some((panel, arm, disp))
+}
+
+/// The time at column `x`, row `y` of a screen of `area`, when that point
+/// is over the plot of a displacement chart (the live view): the chart's
+/// axis as drawn, from its corner to the end of its line, spans the window.
+pub fn time_at(app: &App, area: Rect, x: u16, y: u16) -> Option<f64> {
+    let (panel, _, disp) = panel_at(app, area, x, y)?;
     if !disp.contains(ratatui::layout::Position { x, y }) {
         return None;
     }
@@ -532,23 +544,8 @@ pub fn time_at(app: &App, area: Rect, x: u16, y: u16) -> Option<f64> {
 /// displacement chart's legend (a click selects it). Found on the columns
 /// as they are drawn, like [`time_at`].
 pub fn joint_at(app: &App, area: Rect, x: u16, y: u16) -> Option<usize> {
-    if app.view.view != View::Live || app.view.help || area.width < MIN_WIDTH || area.height < MIN_HEIGHT {
-        return None;
-    }
-    let [_, body, _] =
-        Layout::vertical([Constraint::Length(1), Constraint::Min(0), Constraint::Length(1)]).areas(area);
-    let n = app.lab.panels.len().max(1) as u32;
-    let columns = Layout::horizontal(vec![Constraint::Ratio(1, n); n as usize]).split(body);
+    let (panel, arm, disp) = panel_at(app, area, x, y)?;
     let at = ratatui::layout::Position { x, y };
-    let (panel, col) = app
-        .lab
-        .panels
-        .iter()
-        .zip(columns.iter())
-        .find(|(_, c)| c.contains(at))?;
-    let inner = Block::default().borders(Borders::ALL).inner(*col);
-    let [arm, charts, _] = panel_rows(panel, inner);
-    let [disp, _, _] = live_charts(charts);
     let (region, labels): (Rect, Vec<String>) = if arm.contains(at) {
         (arm, (1..=app.joints()).map(|j| format!("J{j}")).collect())
     } else if disp.contains(at) {
@@ -565,9 +562,9 @@ pub fn joint_at(app: &App, area: Rect, x: u16, y: u16) -> Option<usize> {
     let row: String = (region.left()..region.right())
         .map(|c| scratch[(c, y)].symbol().to_string())
         .collect();
+    let chars: Vec<char> = row.chars().collect();
     labels.iter().enumerate().find_map(|(j, label)| {
         // A label's cells, one either side (labels are short).
-        let chars: Vec<char> = row.chars().collect();
         let width = label.chars().count();
         (0..chars.len().saturating_sub(width - 1)).find_map(|start| {
             let here: String = chars[start..start + width].iter().collect();

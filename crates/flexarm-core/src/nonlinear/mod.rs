@@ -289,6 +289,11 @@ impl Body {
         (self.offset + self.dofs - 2, self.offset + self.dofs - 1)
     }
 
+    /// The largest elastic slope `|w'|` at the body's nodes in `q`, rad.
+    pub(crate) fn largest_slope(&self, q: &[f64]) -> f64 {
+        (0..self.dofs / 2).fold(0.0, |m, node| m.max(q[self.offset + 2 * node + 1].abs()))
+    }
+
     /// `U = 1/2 w^T F w` ([`Body::inward_band`]), with `buf` as scratch.
     #[inline(always)]
     pub(crate) fn inward(&self, w: &[f64], buf: &mut [f64]) -> f64 {
@@ -988,11 +993,11 @@ impl Nonlinear {
             body.mass_band.apply(wd, mwd);
             let (mut inward, mut inward_d) = (0.0, 0.0);
             if body.shortens {
-                // mwd is done with once wd^T M wd is taken below; ew and kw
-                // are still needed, so the shift takes its own scratch.
-                let mut fw = vec![0.0; nd];
-                body.inward_band.apply(w, &mut fw);
-                (inward, inward_d) = (0.5 * dot(&fw, w), dot(&fw, wd));
+                let mut stack = [0.0; SMALL];
+                let mut heap = Vec::new();
+                let fw = scratch(&mut stack, &mut heap, nd);
+                body.inward_band.apply(w, fw);
+                (inward, inward_d) = (0.5 * dot(fw, w), dot(fw, wd));
             }
             let wdmwd = dot(mwd, wd);
             u += 0.5 * dot(kw, w);

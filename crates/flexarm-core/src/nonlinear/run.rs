@@ -925,8 +925,7 @@ impl NonlinearSim {
         self.model
             .bodies
             .iter()
-            .flat_map(|b| (0..b.dofs / 2).map(move |node| b.offset + 2 * node + 1))
-            .fold(0.0, |m, i| m.max(state.q[i].abs()))
+            .fold(0.0, |m, b| m.max(b.largest_slope(&state.q)))
     }
 
     /// What stopped a run at `time` (s) from `state`, the last accepted
@@ -946,8 +945,7 @@ impl NonlinearSim {
                 let (first, last) = self.model.link_bodies(i);
                 let slope = self.model.bodies[first..=last]
                     .iter()
-                    .flat_map(|b| (0..b.dofs / 2).map(move |node| state.q[b.offset + 2 * node + 1].abs()))
-                    .fold(0.0, f64::max);
+                    .fold(0.0f64, |m, b| m.max(b.largest_slope(&state.q)));
                 let length: f64 = self.model.bodies[first..=last].iter().map(|b| b.length).sum();
                 (slope, tips[i][0].abs() / length)
             })
