@@ -667,6 +667,60 @@ fn outputs_are_consistent() {
     assert_eq!(r.len(), 2001);
 }
 
+/// A prescribed joint's torque is what the equations of motion need at
+/// the reported state: at every sample of the first 0.1 s of a commanded
+/// move (where the accelerations change fastest, and Newton's last
+/// correction is largest), `torque_j = Q_j(q, v, a) + c_j theta_j'` to
+/// round-off. Taken from the residual before the last correction, as it
+/// once was, they were off by up to 2.4e-3 of their peak there.
+#[test]
+fn prescribed_torques_belong_to_the_reported_state() {
+    let arm = default_arm();
+    let mv = Move {
+        joint: 0,
+        from: 0.0,
+        to: 1.0,
+        start: 0.0,
+        duration: 1.0,
+        profile: Profile::Cycloidal,
+    };
+    let mut sim = NonlinearSim::new(
+        &arm,
+        BoundaryCondition::ClampedFree,
+        &Options::default(),
+        &[mv],
+        Excitation::None,
+        1e-3,
+    )
+    .unwrap();
+    let mut state = sim.initial_state().unwrap();
+    let mut r = sim.response(101);
+    sim.record(&state, &mut r);
+    let n = sim.model.size();
+    let mut f = vec![0.0; n];
+    let mut worst = [0.0f64; 3];
+    for k in 1..=100 {
+        sim.advance(&mut state, 1, &mut r).unwrap();
+        sim.model.forces(&state.q, &state.v, &state.a, &mut f);
+        for j in 0..3 {
+            let torque = r.signal(j, Quantity::Torque, Derivative::Position)[k];
+            let expected = f[j] + sim.model.friction[j] * state.v[j];
+            worst[j] = worst[j].max((torque - expected).abs());
+        }
+    }
+    for j in 0..3 {
+        let torque = r.signal(j, Quantity::Torque, Derivative::Position);
+        let peak = torque.iter().fold(0.0f64, |m, x| m.max(x.abs()));
+        assert!(peak > 1e-3, "joint {}: no torque", j + 1);
+        assert!(
+            worst[j] <= 1e-12 * peak,
+            "joint {}: torque off its state by {:e} of {peak:e}",
+            j + 1,
+            worst[j]
+        );
+    }
+}
+
 /// Stiff links at the full step: 32 elements per link (elastic modes up
 /// to about 5e5 rad/s, 500 times 1/h) at 1 ms through 2 s of
 /// large free motion: the implicit rule stays bounded and, undamped, keeps

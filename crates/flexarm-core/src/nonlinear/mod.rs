@@ -112,6 +112,18 @@ impl Band {
         });
     }
 
+    /// `x^T B x`, without forming `B x`.
+    #[inline(always)]
+    pub(crate) fn quadratic(&self, x: &[f64]) -> f64 {
+        with_padded(x, |xp| {
+            let mut s = [0.0; 2];
+            for (i, (row, win)) in self.rows.iter().zip(xp.windows(7)).enumerate() {
+                s[i % 2] += x[i] * band_row(row, win);
+            }
+            s[0] + s[1]
+        })
+    }
+
     /// `y += B x`.
     #[inline(always)]
     pub(crate) fn apply_add(&self, x: &[f64], y: &mut [f64]) {
@@ -184,6 +196,24 @@ pub(crate) fn elastic_forces(b: &Body, w: &[f64], kw: &mut [f64]) {
         kw[2 * e + 1] += c_moment * (2.0 * a + 4.0 * bb);
         left = (wj, tj);
     }
+}
+
+/// `1/2 w^T K w`, the strain energy, element by element in the difference
+/// form of [`elastic_forces`]: `EI / h (2 a^2 + 2 a b + 2 b^2)`.
+#[inline(always)]
+pub(crate) fn strain_energy(b: &Body, w: &[f64]) -> f64 {
+    let h = b.element_length;
+    let mut left = (0.0, 0.0);
+    let mut sum = 0.0;
+    for e in 0..b.dofs / 2 {
+        let (wi, ti) = left;
+        let (wj, tj) = (w[2 * e], w[2 * e + 1]);
+        let g = (wj - wi) / h;
+        let (a, bb) = (ti - g, tj - g);
+        sum += a * a + a * bb + bb * bb;
+        left = (wj, tj);
+    }
+    2.0 * b.flexural_rigidity / h * sum
 }
 
 /// `M w'' + C w'` into `out`.
@@ -874,16 +904,28 @@ impl Nonlinear {
         let n = self.bodies.len();
         if n <= crate::model::arm::MAX_LINKS {
             let mut frames = [Frame::default(); crate::model::arm::MAX_LINKS];
-            self.forces_in(q, v, a, out, &mut frames[..n]);
+            self.frames(q, v, a, &mut frames[..n]);
+            self.loads::<true>(q, v, a, &frames[..n], out);
         } else {
-            self.forces_in(q, v, a, out, &mut vec![Frame::default(); n]);
+            let mut frames = vec![Frame::default(); n];
+            self.frames(q, v, a, &mut frames);
+            self.loads::<true>(q, v, a, &frames, out);
         }
     }
 
-    /// [`Nonlinear::forces`] with scratch for the frames.
+    /// The joint rows of [`Nonlinear::forces`] only, into `out` (one value
+    /// per joint), with the frames of `(q, v, a)` already computed: the
+    /// torques the joints carry. Skips the deflection rows.
     #[inline(always)]
-    pub(crate) fn forces_in(&self, q: &[f64], v: &[f64], a: &[f64], out: &mut [f64], frames: &mut [Frame]) {
-        self.frames(q, v, a, frames);
+    pub(crate) fn joint_forces(&self, q: &[f64], v: &[f64], a: &[f64], frames: &[Frame], out: &mut [f64]) {
+        self.loads::<false>(q, v, a, frames, out);
+    }
+
+    /// The inward pass of [`Nonlinear::forces`] over the frames of `(q, v,
+    /// a)`: every row (`ROWS`), or the joint rows only (`out` then holds
+    /// one value per joint).
+    #[inline(always)]
+    fn loads<const ROWS: bool>(&self, q: &[f64], v: &[f64], a: &[f64], frames: &[Frame], out: &mut [f64]) {
         out.fill(0.0);
         let mut child: Option<(f64, f64, f64)> = None; // (F_x, F_y, N) of body i+1, its axes
         for i in (0..self.bodies.len()).rev() {
@@ -897,15 +939,19 @@ impl Nonlinear {
             let awd = dot(body.a.as_slice(), wd);
             let awdd = dot(body.a.as_slice(), wdd);
             let bwdd = dot(body.b.as_slice(), wdd);
-            let out_w = &mut out[r.clone()];
+            let out_w: &mut [f64] = if ROWS { &mut out[r.clone()] } else { &mut [] };
             // M w'' + K w + C w' - omega^2 (M_t - G) w + a a_y + b alpha
             let nd = body.dofs;
             let mut stack = [0.0; 2 * SMALL];
             let mut heap = Vec::new();
             let buf = scratch(&mut stack, &mut heap, 2 * nd);
             let (ew, kw) = buf.split_at_mut(nd);
-            on_deflection(body, w, ew, kw);
-            on_rates(body, wd, wdd, out_w);
+            if ROWS {
+                on_deflection(body, w, ew, kw);
+                on_rates(body, wd, wdd, out_w);
+            } else {
+                body.softening_band.apply(w, ew);
+            }
             let wew = dot(ew, w);
             let wewd = dot(ew, wd);
             let w2 = omega * omega;
@@ -922,15 +968,19 @@ impl Nonlinear {
                 inward = 0.5 * dot(fw, w);
                 inward_d = dot(fw, wd);
                 inward_dd = dot(fw, wdd) + dot(fwd, wd);
-                for j in 0..nd {
-                    out_w[j] -= ax * fw[j];
+                if ROWS {
+                    for j in 0..nd {
+                        out_w[j] -= ax * fw[j];
+                    }
                 }
             }
-            for j in 0..nd {
-                out_w[j] += kw[j] - w2 * ew[j];
-            }
-            for j in 0..nd {
-                out_w[j] += body.a[j] * ay + body.b[j] * alpha;
+            if ROWS {
+                for j in 0..nd {
+                    out_w[j] += kw[j] - w2 * ew[j];
+                }
+                for j in 0..nd {
+                    out_w[j] += body.a[j] * ay + body.b[j] * alpha;
+                }
             }
             let first = body.first_moment - inward;
             let mut fx =
@@ -949,13 +999,17 @@ impl Nonlinear {
                 let mut reach = body.length;
                 if body.shortens {
                     reach -= 0.5 * body.slope_product(w, w);
-                    body.sub_shortening_gradient(w, px, &mut out[r.clone()]);
+                    if ROWS {
+                        body.sub_shortening_gradient(w, px, &mut out[r.clone()]);
+                    }
                 }
                 fx += px;
                 fy += py;
                 n += cn + reach * py - d * px;
-                out[id] += py;
-                out[is] += cn;
+                if ROWS {
+                    out[id] += py;
+                    out[is] += cn;
+                }
             }
             if let Some(j) = body.joint {
                 out[j] = n;
@@ -984,13 +1038,6 @@ impl Nonlinear {
             let (w, wd) = (&q[r.clone()], &v[r]);
             let [vx, vy, omega] = frames[i].vel;
             let nd = body.dofs;
-            let mut stack = [0.0; 3 * SMALL];
-            let mut heap = Vec::new();
-            let buf = scratch(&mut stack, &mut heap, 3 * nd);
-            let (ew, rest) = buf.split_at_mut(nd);
-            let (kw, mwd) = rest.split_at_mut(nd);
-            on_deflection(body, w, ew, kw);
-            body.mass_band.apply(wd, mwd);
             let (mut inward, mut inward_d) = (0.0, 0.0);
             if body.shortens {
                 let mut stack = [0.0; SMALL];
@@ -999,14 +1046,15 @@ impl Nonlinear {
                 body.inward_band.apply(w, fw);
                 (inward, inward_d) = (0.5 * dot(fw, w), dot(fw, wd));
             }
-            let wdmwd = dot(mwd, wd);
-            u += 0.5 * dot(kw, w);
+            let wdmwd = body.mass_band.quadratic(wd);
+            let wew = body.softening_band.quadratic(w);
+            u += strain_energy(body, w);
             t += 0.5
                 * (body.mass_total * (vx * vx + vy * vy)
                     - 2.0 * vx * omega * dot(body.a.as_slice(), w)
                     - 2.0 * vx * inward_d
                     + 2.0 * vy * omega * (body.first_moment - inward)
-                    + omega * omega * (body.second_moment + dot(ew, w))
+                    + omega * omega * (body.second_moment + wew)
                     + 2.0 * vy * dot(body.a.as_slice(), wd)
                     + 2.0 * omega * dot(body.b.as_slice(), wd)
                     + wdmwd);
@@ -1361,6 +1409,24 @@ mod tests {
                     "{elements} el: {err:e} of {:e}",
                     dense.amax()
                 );
+                // The energies of the same deflection: strain `1/2 w^T K w`
+                // (a sum of positive element terms, so it holds to 1e-12 of
+                // itself at any mesh), and the band quadratic forms.
+                let half_wkw = 0.5 * dot(&kw, &w);
+                let u = strain_energy(body, &w);
+                assert!(
+                    (u - half_wkw).abs() <= 1e-12 * u,
+                    "{elements} el: {u:e} vs {half_wkw:e}"
+                );
+                for band in [&body.mass_band, &body.softening_band] {
+                    let mut bw = vec![0.0; n];
+                    band.apply(&w, &mut bw);
+                    let (quadratic, product) = (band.quadratic(&w), dot(&bw, &w));
+                    assert!(
+                        (quadratic - product).abs() <= 1e-13 * product.abs(),
+                        "{quadratic:e} vs {product:e}"
+                    );
+                }
             }
         }
     }

@@ -11,8 +11,10 @@
 //! at every sample (the reported accelerations are theirs): each step solves
 //! `Q(q_{n+1}, v_{n+1}, a_{n+1}) = f(t_{n+1})` for `a_{n+1}` by Newton's
 //! method with the iteration matrix `M(q) + beta' h^2 K + gamma' h C`
-//! (factored once per step by [`super::solver`]); the neglected velocity and
-//! position derivatives are `O(h omega)` of it. The predictor is the last
+//! (factored by [`super::solver`] at most every 8 steps, `REFACTOR_AFTER`,
+//! and afresh for a step's second correction); the neglected velocity and
+//! position derivatives are `O(h omega)` of it. The joint torques of a
+//! prescribed motion are the joint rows of `Q` at the accepted state. The predictor is the last
 //! acceleration or, per link where that predicted the last step better, its
 //! linear extrapolation; on the benchmark move 1.1 to 1.2 corrections per
 //! step reach the tolerance.
@@ -47,6 +49,14 @@ pub const MAX_STEP: f64 = 1e-3;
 /// costs 20 to 50 % more iterations.
 const TOLERANCE: f64 = 1e-7;
 const MAX_ITERATIONS: usize = 30;
+/// Steps an iteration matrix's factor serves before it is taken again at
+/// the current configuration. `M(q)` changes by `O(h q')` of itself per step
+/// (1e-3 on the benchmark move), so a factor 8 steps old contracts the
+/// first correction almost as well as a fresh one: on the benchmark move
+/// the corrections per step rise by 0.2 % (pinned-free) and 1.4 %
+/// (clamped-free), and 7 factors in 8 are saved. A step that needs a
+/// second correction takes a fresh factor for it.
+const REFACTOR_AFTER: u32 = 8;
 /// A Newton iteration that has stopped contracting is accepted when its
 /// correction moves the coordinates by less than this fraction of the arm's
 /// length: the round-off floor of the accelerations of a fine mesh's slope
@@ -190,7 +200,7 @@ pub struct NonlinearSim {
 }
 
 /// State at a sample: time index, coordinates, rates, accelerations, and
-/// the generalized forces of the last residual (joint rows: torques).
+/// the pseudo-accelerations and the step statistics.
 #[derive(Debug, Clone)]
 pub struct State {
     /// Sample index.
@@ -201,7 +211,6 @@ pub struct State {
     pub v: Vec<f64>,
     /// Their accelerations.
     pub a: Vec<f64>,
-    torque: Vec<f64>,
     /// Largest acceleration seen (sets the round-off floor of convergence).
     scale: f64,
     /// Last measured contraction of the Newton corrections, and the steps
@@ -473,22 +482,11 @@ impl NonlinearSim {
         r
     }
 
-    /// Residual of the equations of motion at `t` into `r`; `forces` keeps
-    /// the generalized forces (for the joint torques).
+    /// Residual of the equations of motion at `t` into `r`.
     #[inline(always)]
     #[allow(clippy::too_many_arguments)]
-    fn residual(
-        &self,
-        t: f64,
-        refs: &Refs,
-        q: &[f64],
-        v: &[f64],
-        a: &[f64],
-        forces: &mut [f64],
-        r: &mut [f64],
-    ) {
-        self.model.forces(q, v, a, forces);
-        r.copy_from_slice(forces);
+    fn residual(&self, t: f64, refs: &Refs, q: &[f64], v: &[f64], a: &[f64], r: &mut [f64]) {
+        self.model.forces(q, v, a, r);
         let p = self.model.prescribed();
         for x in &mut r[..p] {
             *x = 0.0;
@@ -522,7 +520,6 @@ impl NonlinearSim {
             q,
             v,
             a,
-            torque: vec![0.0; k],
             scale: 0.0,
             contraction: 1.0,
             since: 0,
@@ -552,11 +549,11 @@ impl NonlinearSim {
         for j in 0..p {
             state.a[j] = refs[j].2;
         }
-        let (mut forces, mut r) = (vec![0.0; n], vec![0.0; n]);
+        let mut r = vec![0.0; n];
         for x in &mut state.a[p..] {
             *x = 0.0;
         }
-        self.residual(t, &refs, &state.q, &state.v, &state.a, &mut forces, &mut r);
+        self.residual(t, &refs, &state.q, &state.v, &state.a, &mut r);
         let m = self.model.mass_matrix(&state.q);
         let nf = n - p;
         let mff = m.view((p, p), (nf, nf)).into_owned();
@@ -566,10 +563,6 @@ impl NonlinearSim {
             .ok_or(ModelError::MassNotPositiveDefinite("nonlinear mass matrix"))?
             .solve(&rhs);
         state.a[p..].copy_from_slice(af.as_slice());
-        self.residual(t, &refs, &state.q, &state.v, &state.a, &mut forces, &mut r);
-        let mut torque = vec![0.0; self.joints()];
-        self.torques(t, &refs, &state.q, &state.v, &forces, &mut torque);
-        state.torque = torque;
         state.contraction = 1.0;
         state.first_contraction = 1.0;
         state.steps = 0;
@@ -585,13 +578,22 @@ impl NonlinearSim {
         self.settle(state)
     }
 
-    fn torques(&self, t: f64, refs: &Refs, q: &[f64], v: &[f64], forces: &[f64], out: &mut [f64]) {
-        for (j, x) in out.iter_mut().enumerate() {
-            *x = if self.model.prescribed() > 0 {
-                forces[j] + self.model.friction[j] * v[j]
-            } else {
-                self.applied(j, t, refs, q, v)
-            };
+    /// The joint torques at `state` (time `t`, commands `refs`, frames
+    /// `frames`) into `out`: what a prescribed joint carries (the joint rows
+    /// of the equations of motion at the state, with the hub friction), or
+    /// what a pinned-free joint's motor applies.
+    #[inline(always)]
+    fn torques(&self, t: f64, refs: &Refs, state: &State, frames: &[super::Frame], out: &mut [f64]) {
+        let (q, v) = (&state.q, &state.v);
+        if self.model.prescribed() > 0 {
+            self.model.joint_forces(q, v, &state.a, frames, out);
+            for (j, x) in out.iter_mut().enumerate() {
+                *x += self.model.friction[j] * v[j];
+            }
+        } else {
+            for (j, x) in out.iter_mut().enumerate() {
+                *x = self.applied(j, t, refs, q, v);
+            }
         }
     }
 
@@ -625,8 +627,8 @@ impl NonlinearSim {
             for (lo, hi) in groups {
                 let (mut constant, mut linear) = (0.0f64, 0.0f64);
                 for i in lo..hi {
-                    constant = constant.max((a0[i] - a1[i]).abs());
-                    linear = linear.max((a0[i] - 2.0 * a1[i] + a2[i]).abs());
+                    constant = larger(constant, (a0[i] - a1[i]).abs());
+                    linear = larger(linear, (a0[i] - 2.0 * a1[i] + a2[i]).abs());
                 }
                 if linear < constant {
                     for i in lo..hi {
@@ -656,8 +658,10 @@ impl NonlinearSim {
                 q[i] = alpha.position(q0[i], v0[i], p0[i], p1, h);
                 v[i] = alpha.velocity(v0[i], p0[i], p1, h);
             }
-            self.residual(t1, &refs, q, v, a, &mut work.forces, &mut work.r);
-            if iteration == 0 {
+            self.residual(t1, &refs, q, v, a, &mut work.r);
+            // A factor up to REFACTOR_AFTER steps old serves a step's first
+            // correction; a step that needs a second is given a fresh one.
+            if (iteration == 0 && solver.age() >= REFACTOR_AFTER) || (iteration == 1 && solver.age() > 0) {
                 solver.factor(&self.model, q, &mut work.dx)?;
             }
             solver.solve(&work.r, &mut work.dx);
@@ -665,11 +669,11 @@ impl NonlinearSim {
             let (mut big, mut step) = (0.0f64, 0.0f64);
             for i in p..n {
                 a[i] -= work.dx[i];
-                big = big.max(a[i].abs());
-                step = step.max(work.dx[i].abs());
+                big = larger(big, a[i].abs());
+                step = larger(step, work.dx[i].abs());
             }
-            // (`max` passes NaN by: test every correction.)
-            if !step.is_finite() || work.dx[p..n].iter().any(|x| !x.is_finite()) {
+            // (`larger` passes NaN by: test every correction.)
+            if !all_finite(&work.dx[p..n]) {
                 return Err(ModelError::NonFinite {
                     what: "acceleration".into(),
                     time: t1,
@@ -715,6 +719,7 @@ impl NonlinearSim {
             }
             previous = step;
         }
+        solver.grow_older();
         state.since = state.since.saturating_add(1);
         state.since_first = state.since_first.saturating_add(1);
         if !converged {
@@ -727,7 +732,7 @@ impl NonlinearSim {
             q[i] = alpha.position(q0[i], v0[i], p0[i], pseudo[i], h);
             v[i] = alpha.velocity(v0[i], p0[i], pseudo[i], h);
         }
-        if q.iter().chain(v.iter()).chain(a.iter()).any(|x| !x.is_finite()) {
+        if !(all_finite(q) && all_finite(v) && all_finite(a)) {
             return Err(ModelError::NonFinite {
                 what: "state".into(),
                 time: t1,
@@ -740,7 +745,6 @@ impl NonlinearSim {
         h1.clear();
         h1.extend_from_slice(&state.a);
         state.steps += 1;
-        self.torques(t1, &refs, q, v, &work.forces, &mut state.torque);
         std::mem::swap(&mut state.q, &mut work.q);
         std::mem::swap(&mut state.v, &mut work.v);
         std::mem::swap(&mut state.a, &mut work.a);
@@ -771,6 +775,10 @@ impl NonlinearSim {
         self.model.frames(&state.q, &state.v, &state.a, frames);
         let tips = self.model.tip_motion(&state.q, &state.v, &state.a, frames);
         let deflections = self.model.link_deflections(&state.q, &state.v, &state.a, frames);
+        let time = state.sample as f64 * self.dt;
+        let refs = self.references(time);
+        let mut torque = [0.0; MAX_LINKS];
+        self.torques(time, &refs, state, frames, &mut torque[..self.joints()]);
         let layout = out.layout();
         for ((j, c), column) in layout.columns().zip(out.columns.iter_mut()) {
             let d = c.derivative as usize;
@@ -779,27 +787,27 @@ impl NonlinearSim {
                 Quantity::JointAngle => by_derivative[d][j],
                 Quantity::ElasticDeflection => deflections[j][d],
                 Quantity::AbsoluteDisplacement => tips[j][d][1],
-                Quantity::Torque => state.torque[j],
+                Quantity::Torque => torque[j],
                 Quantity::TipX => tips[j][0][0],
                 Quantity::TipZ => tips[j][0][1],
             });
         }
-        out.time.push(state.sample as f64 * self.dt);
+        out.time.push(time);
         let (t, u) = self.model.energy_in(&state.q, &state.v, frames);
-        out.energy.push(t + u + self.servo_energy(state));
+        out.energy.push(t + u + self.servo_energy(state, &refs));
     }
 
-    /// `1/2 kp (theta_ref - theta)^2` of the pinned-free servos, J.
+    /// `1/2 kp (theta_ref - theta)^2` of the pinned-free servos at `state`,
+    /// commanded `refs`, J.
     #[inline(always)]
-    fn servo_energy(&self, state: &State) -> f64 {
-        let time = state.sample as f64 * self.dt;
+    fn servo_energy(&self, state: &State, refs: &Refs) -> f64 {
         if self.model.prescribed() > 0 {
             return 0.0;
         }
         (0..self.joints())
             .map(|j| {
                 let kp = self.model.servo[j].kp;
-                let e = self.reference(j, time).0 - state.q[j];
+                let e = refs[j].0 - state.q[j];
                 0.5 * kp * e * e
             })
             .sum()
@@ -1033,7 +1041,6 @@ struct Work {
     pseudo: Vec<f64>,
     r: Vec<f64>,
     dx: Vec<f64>,
-    forces: Vec<f64>,
 }
 
 impl Work {
@@ -1045,9 +1052,36 @@ impl Work {
             pseudo: vec![0.0; n],
             r: vec![0.0; n],
             dx: vec![0.0; n],
-            forces: vec![0.0; n],
         }
     }
+}
+
+/// The larger of `x` and `y` (no NaN handling: the caller tests
+/// finiteness).
+#[inline(always)]
+fn larger(x: f64, y: f64) -> f64 {
+    if y > x {
+        y
+    } else {
+        x
+    }
+}
+
+/// Whether every value of `xs` is finite (`0 x` is NaN exactly for NaN
+/// and the infinities; four running sums, so the loop vectorises).
+#[inline(always)]
+fn all_finite(xs: &[f64]) -> bool {
+    let chunks = xs.chunks_exact(4);
+    let mut s = [0.0; 4];
+    for tail in chunks.remainder() {
+        s[0] += tail * 0.0;
+    }
+    for c in chunks {
+        for k in 0..4 {
+            s[k] += c[k] * 0.0;
+        }
+    }
+    (s[0] + s[1]) + (s[2] + s[3]) == 0.0
 }
 
 /// Response of `J x'' + b x' = u` from rest, `u` on for `t < t_off`:
@@ -1077,5 +1111,29 @@ fn rigid_response(inertia: f64, friction: f64, u: f64, t_off: f64, t: f64) -> (f
     } else {
         let (x, v, _) = constant(0.0, 0.0, u, t_off);
         constant(x, v, 0.0, t - t_off)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Every length (the remainder and the four lanes) and every kind of
+    /// non-finite value, anywhere in the slice.
+    #[test]
+    fn all_finite_finds_any_non_finite_value() {
+        for n in 0..11 {
+            let xs: Vec<f64> = (0..n).map(|i| 1e300 * (i as f64 - 4.5)).collect();
+            assert!(all_finite(&xs));
+            for bad in [f64::NAN, f64::INFINITY, f64::NEG_INFINITY] {
+                for k in 0..n {
+                    let mut ys = xs.clone();
+                    ys[k] = bad;
+                    assert!(!all_finite(&ys), "{bad} at {k} of {n}");
+                }
+            }
+        }
+        assert_eq!(larger(1.0, 2.0), 2.0);
+        assert_eq!(larger(2.0, -3.0), 2.0);
     }
 }

@@ -149,6 +149,8 @@ impl Interior {
 /// Factorisable iteration matrix for fixed `(c_K, c_C)`.
 #[derive(Debug, Clone)]
 pub(crate) struct Solver {
+    /// Steps taken since the last factor (`u32::MAX`: never factored).
+    age: u32,
     boundary: Vec<usize>,
     parts: Vec<Part>,
     /// The constant part of the Schur complement: `S_BB` constants, the
@@ -295,6 +297,7 @@ impl Solver {
             }
         }
         Ok(Solver {
+            age: u32::MAX,
             g: vec![vec![0.0; nb]; nbodies],
             boundary,
             z: parts.iter().map(|p| DVector::zeros(p.rows.len())).collect(),
@@ -307,6 +310,16 @@ impl Solver {
             frames: vec![Frame::default(); nbodies],
             rot: vec![(1.0, 0.0); nbodies],
         })
+    }
+
+    /// Steps taken since the last [`Solver::factor`].
+    pub fn age(&self) -> u32 {
+        self.age
+    }
+
+    /// Counts one more step on the current factor.
+    pub fn grow_older(&mut self) {
+        self.age = self.age.saturating_add(1);
     }
 
     /// Factors the Schur complement at configuration `q`.
@@ -367,8 +380,10 @@ impl Solver {
             }
         }
         if !cholesky(schur, nb) {
+            self.age = u32::MAX;
             return Err(ModelError::MassNotPositiveDefinite("iteration matrix"));
         }
+        self.age = 0;
         Ok(())
     }
 
