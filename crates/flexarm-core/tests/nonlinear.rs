@@ -675,7 +675,6 @@ fn outputs_are_consistent() {
 /// once was, they were off by up to 2.4e-3 of their peak there.
 #[test]
 fn prescribed_torques_belong_to_the_reported_state() {
-    let arm = default_arm();
     let mv = Move {
         joint: 0,
         from: 0.0,
@@ -684,40 +683,48 @@ fn prescribed_torques_belong_to_the_reported_state() {
         duration: 1.0,
         profile: Profile::Cycloidal,
     };
-    let mut sim = NonlinearSim::new(
-        &arm,
-        BoundaryCondition::ClampedFree,
-        &Options::default(),
-        &[mv],
-        Excitation::None,
-        1e-3,
-    )
-    .unwrap();
-    let mut state = sim.initial_state().unwrap();
-    let mut r = sim.response(101);
-    sim.record(&state, &mut r);
-    let n = sim.model.size();
-    let mut f = vec![0.0; n];
-    let mut worst = [0.0f64; 3];
-    for k in 1..=100 {
-        sim.advance(&mut state, 1, &mut r).unwrap();
-        sim.model.forces(&state.q, &state.v, &state.a, &mut f);
-        for j in 0..3 {
-            let torque = r.signal(j, Quantity::Torque, Derivative::Position)[k];
-            let expected = f[j] + sim.model.friction[j] * state.v[j];
-            worst[j] = worst[j].max((torque - expected).abs());
+    // One frame per link, damped; two, undamped (a modal damping ratio is
+    // refused with more than one).
+    for (arm, frames) in [(default_arm(), 1), (undamped(default_arm()), 2)] {
+        let options = Options {
+            frames_per_link: frames,
+            ..Options::default()
+        };
+        let mut sim = NonlinearSim::new(
+            &arm,
+            BoundaryCondition::ClampedFree,
+            &options,
+            &[mv],
+            Excitation::None,
+            1e-3,
+        )
+        .unwrap();
+        let mut state = sim.initial_state().unwrap();
+        let mut r = sim.response(101);
+        sim.record(&state, &mut r);
+        let n = sim.model.size();
+        let mut f = vec![0.0; n];
+        let mut worst = [0.0f64; 3];
+        for k in 1..=100 {
+            sim.advance(&mut state, 1, &mut r).unwrap();
+            sim.model.forces(&state.q, &state.v, &state.a, &mut f);
+            for j in 0..3 {
+                let torque = r.signal(j, Quantity::Torque, Derivative::Position)[k];
+                let expected = f[j] + sim.model.friction[j] * state.v[j];
+                worst[j] = worst[j].max((torque - expected).abs());
+            }
         }
-    }
-    for j in 0..3 {
-        let torque = r.signal(j, Quantity::Torque, Derivative::Position);
-        let peak = torque.iter().fold(0.0f64, |m, x| m.max(x.abs()));
-        assert!(peak > 1e-3, "joint {}: no torque", j + 1);
-        assert!(
-            worst[j] <= 1e-12 * peak,
-            "joint {}: torque off its state by {:e} of {peak:e}",
-            j + 1,
-            worst[j]
-        );
+        for j in 0..3 {
+            let torque = r.signal(j, Quantity::Torque, Derivative::Position);
+            let peak = torque.iter().fold(0.0f64, |m, x| m.max(x.abs()));
+            assert!(peak > 1e-3, "{frames} frames, joint {}: no torque", j + 1);
+            assert!(
+                worst[j] <= 1e-12 * peak,
+                "{frames} frames, joint {}: torque off its state by {:e} of {peak:e}",
+                j + 1,
+                worst[j]
+            );
+        }
     }
 }
 

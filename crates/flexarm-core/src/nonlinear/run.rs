@@ -13,11 +13,11 @@
 //! method with the iteration matrix `M(q) + beta' h^2 K + gamma' h C`
 //! (factored by [`super::solver`] at most every 8 steps, `REFACTOR_AFTER`,
 //! and afresh for a step's second correction); the neglected velocity and
-//! position derivatives are `O(h omega)` of it. The joint torques of a
-//! prescribed motion are the joint rows of `Q` at the accepted state. The predictor is the last
+//! position derivatives are `O(h omega)` of it. The predictor is the last
 //! acceleration or, per link where that predicted the last step better, its
 //! linear extrapolation; on the benchmark move 1.1 to 1.2 corrections per
-//! step reach the tolerance.
+//! step reach the tolerance. The torques of prescribed joints are the joint
+//! rows of `Q` at each reported state.
 //!
 //! Steps are at most 1 ms; a longer sample interval is split. A step whose
 //! Newton iteration fails (no convergence, a non-finite value, an
@@ -199,8 +199,8 @@ pub struct NonlinearSim {
     pulse_end: f64,
 }
 
-/// State at a sample: time index, coordinates, rates, accelerations, and
-/// the pseudo-accelerations and the step statistics.
+/// State at a sample: time index, coordinates, rates and accelerations,
+/// with the pseudo-accelerations and the step statistics.
 #[derive(Debug, Clone)]
 pub struct State {
     /// Sample index.
@@ -484,7 +484,6 @@ impl NonlinearSim {
 
     /// Residual of the equations of motion at `t` into `r`.
     #[inline(always)]
-    #[allow(clippy::too_many_arguments)]
     fn residual(&self, t: f64, refs: &Refs, q: &[f64], v: &[f64], a: &[f64], r: &mut [f64]) {
         self.model.forces(q, v, a, r);
         let p = self.model.prescribed();
