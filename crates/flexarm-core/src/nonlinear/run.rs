@@ -775,7 +775,12 @@ impl NonlinearSim {
         let tips = self.model.tip_motion(&state.q, &state.v, &state.a, frames);
         let deflections = self.model.link_deflections(&state.q, &state.v, &state.a, frames);
         let time = state.sample as f64 * self.dt;
-        let refs = self.references(time);
+        // The commands enter the outputs only through the pinned-free servos.
+        let refs = if self.model.prescribed() == 0 {
+            self.references(time)
+        } else {
+            [(0.0, 0.0, 0.0); MAX_LINKS]
+        };
         let mut torque = [0.0; MAX_LINKS];
         self.torques(time, &refs, state, frames, &mut torque[..self.joints()]);
         let layout = out.layout();
