@@ -51,6 +51,17 @@ pub fn render_app(app: &App, area: Rect, buf: &mut Buffer) {
     }
 }
 
+/// The `w x h` rectangle in the middle of `area` (odd margins: the extra
+/// cell after it), for the overlays.
+fn centered(area: Rect, w: u16, h: u16) -> Rect {
+    Rect {
+        x: area.x + (area.width - w) / 2,
+        y: area.y + (area.height - h) / 2,
+        width: w,
+        height: h,
+    }
+}
+
 /// The parameter panel: the scenario's keys and values (the selected row
 /// highlighted, scrolled into view), the line being typed, and the last
 /// outcome (the config's own message when a value was refused).
@@ -58,12 +69,7 @@ fn render_params(app: &App, p: &super::params::ParamPanel, area: Rect, buf: &mut
     let t = app.theme();
     let w = 100.min(area.width);
     let h = area.height.saturating_sub(2).max(8).min(area.height);
-    let popup = Rect {
-        x: area.x + (area.width - w) / 2,
-        y: area.y + (area.height - h) / 2,
-        width: w,
-        height: h,
-    };
+    let popup = centered(area, w, h);
     Clear.render(popup, buf);
     let title = if app.lab.building() {
         " parameters (rebuilding...) "
@@ -408,12 +414,7 @@ fn render_help(app: &App, area: Rect, buf: &mut Buffer) {
     };
     let rows = columns.iter().map(Vec::len).max().unwrap_or(0) as u16 + 5;
     let h = rows.min(area.height);
-    let popup = Rect {
-        x: area.x + (area.width - w) / 2,
-        y: area.y + (area.height - h) / 2,
-        width: w,
-        height: h,
-    };
+    let popup = centered(area, w, h);
     Clear.render(popup, buf);
     let block = Block::bordered()
         .title(" keys ")

@@ -901,16 +901,10 @@ impl Nonlinear {
     /// forces; no joint torque or hub friction) into `out`.
     #[inline(always)]
     pub fn forces(&self, q: &[f64], v: &[f64], a: &[f64], out: &mut [f64]) {
-        let n = self.bodies.len();
-        if n <= crate::model::arm::MAX_LINKS {
-            let mut frames = [Frame::default(); crate::model::arm::MAX_LINKS];
-            self.frames(q, v, a, &mut frames[..n]);
-            self.loads::<true>(q, v, a, &frames[..n], out);
-        } else {
-            let mut frames = vec![Frame::default(); n];
-            self.frames(q, v, a, &mut frames);
-            self.loads::<true>(q, v, a, &frames, out);
-        }
+        with_frames(self, |frames| {
+            self.frames(q, v, a, frames);
+            self.loads::<true>(q, v, a, frames, out);
+        });
     }
 
     /// The joint rows of [`Nonlinear::forces`] only, into `out` (one value

@@ -759,13 +759,7 @@ impl NonlinearSim {
     /// Appends the sample `state` to `out`.
     #[inline(always)]
     pub fn record(&self, state: &State, out: &mut Response) {
-        let n = self.model.bodies();
-        if n <= MAX_LINKS {
-            let mut frames = [super::Frame::default(); MAX_LINKS];
-            self.record_in(state, out, &mut frames[..n]);
-        } else {
-            self.record_in(state, out, &mut vec![super::Frame::default(); n]);
-        }
+        super::with_frames(&self.model, |frames| self.record_in(state, out, frames));
     }
 
     /// [`NonlinearSim::record`] with scratch for the frames.
