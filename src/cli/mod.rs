@@ -829,6 +829,10 @@ fn run_into_dir(
 /// Samples computed and written at a time by a streamed run.
 const STREAM_CHUNK: usize = 2048;
 
+/// Chunks of a streamed run alive at once: one being computed, one being
+/// written, one waiting between them.
+const CHUNKS_IN_FLIGHT: usize = 3;
+
 /// One condition of a streamed run: its staged files, summary and traces.
 struct Streamed {
     files: Vec<(tempfile::TempPath, PathBuf)>,
@@ -837,112 +841,184 @@ struct Streamed {
     integration: Option<crate::nonlinear::StepCount>,
 }
 
+/// A data file of a streamed run being written.
+enum Sink {
+    Csv(Box<export::stream::CsvStream<export::stream::Staging>>),
+    /// The NPY writer owns a second handle on the staged file; the array
+    /// must hold this many bytes.
+    Npy(
+        export::stream::Staging,
+        export::stream::NpyStream<std::io::BufWriter<std::fs::File>>,
+        u64,
+    ),
+    Json(export::stream::Staging, export::stream::JsonStream),
+}
+
+/// The data files of one condition of a streamed run, in the order of
+/// `--format`.
+struct RunFiles {
+    sinks: Vec<(PathBuf, Sink)>,
+}
+
+impl RunFiles {
+    /// Staged files of `formats` for responses shaped like `like`, `total`
+    /// samples long.
+    fn open(
+        dir: &Path,
+        bc: BoundaryCondition,
+        formats: &[DataFormat],
+        like: &crate::sim::Response,
+        total: usize,
+    ) -> Result<RunFiles, AppError> {
+        use crate::export::stream::{CsvStream, JsonStream, NpyStream, Staging};
+        let mut sinks = Vec::new();
+        for f in formats {
+            let ext = match f {
+                DataFormat::Csv => "csv",
+                DataFormat::Npy => "npy",
+                DataFormat::Json => "json",
+            };
+            let target = dir.join(format!("{bc}.{ext}"));
+            let opened = || -> std::io::Result<Sink> {
+                let staging = Staging::new(&target).map_err(export_io)?;
+                Ok(match f {
+                    DataFormat::Csv => Sink::Csv(Box::new(CsvStream::new(staging, like)?)),
+                    DataFormat::Npy => {
+                        let w = NpyStream::new(staging.shared()?, like, total)?;
+                        let bytes = (total * (like.columns.len() + 2) * 8) as u64;
+                        Sink::Npy(staging, w, bytes)
+                    }
+                    DataFormat::Json => Sink::Json(staging, JsonStream::new(dir, like)?),
+                })
+            };
+            let sink = opened().map_err(|e| file_error(&target, &e))?;
+            sinks.push((target, sink));
+        }
+        Ok(RunFiles { sinks })
+    }
+
+    /// Appends the samples of `r` to every file.
+    fn push(&mut self, r: &crate::sim::Response) -> Result<(), AppError> {
+        for (target, sink) in &mut self.sinks {
+            match sink {
+                Sink::Csv(w) => w.push(r),
+                Sink::Npy(_, w, _) => w.push(r),
+                Sink::Json(_, w) => w.push(r),
+            }
+            .map_err(|e| file_error(target, &e))?;
+        }
+        Ok(())
+    }
+
+    /// Ends every file, flushed and synced: `(temporary path, target)`s
+    /// for [`Batch::stage_written`].
+    fn close(self) -> Result<Vec<(tempfile::TempPath, PathBuf)>, AppError> {
+        let mut files = Vec::new();
+        for (target, sink) in self.sinks {
+            let staged = match sink {
+                Sink::Csv(w) => w.finish().map_err(|e| file_error(&target, &e))?.close()?,
+                Sink::Npy(staging, w, bytes) => {
+                    w.finish().map_err(|e| file_error(&target, &e))?;
+                    staging.close_sized(bytes)?
+                }
+                Sink::Json(mut staging, w) => {
+                    w.finish(&mut staging).map_err(|e| file_error(&target, &e))?;
+                    staging.close()?
+                }
+            };
+            files.push(staged);
+        }
+        Ok(files)
+    }
+}
+
+/// An I/O error of the data file `path`.
+fn file_error(path: &Path, e: &std::io::Error) -> AppError {
+    AppError::Export(ExportError {
+        path: path.to_path_buf(),
+        message: e.to_string(),
+    })
+}
+
+/// An export error carried as an I/O error (its message kept) until
+/// [`file_error`] names the file again.
+fn export_io(e: ExportError) -> std::io::Error {
+    std::io::Error::other(e.message)
+}
+
 /// Runs `engine` over the scenario, writing each chunk to the files of
 /// `formats` as it comes: memory stays bounded whatever the duration.
+///
+/// The files are formatted and written on a thread of their own, one chunk
+/// behind the computation, so that a condition costs the larger of its
+/// computing and its writing rather than their sum (on the default
+/// scenario they are about equal).
 fn stream_condition(
     mut engine: Box<dyn crate::engine::Engine>,
     s: &Scenario,
     dir: &Path,
     formats: &[DataFormat],
 ) -> Result<Streamed, AppError> {
-    use crate::export::stream::{CsvStream, JsonStream, NpyStream, Staging};
-    let bc = engine.bc();
+    use std::sync::mpsc;
     let total = s.samples();
-    let like = engine.new_response(0);
-    let target = |ext: &str| dir.join(format!("{bc}.{ext}"));
-    let io = |path: &Path| {
-        let path = path.to_path_buf();
-        move |e: std::io::Error| {
-            AppError::Export(crate::export::ExportError {
-                path: path.clone(),
-                message: e.to_string(),
-            })
-        }
-    };
-    let (mut csv, mut npy, mut json) = (None, None, None);
-    for f in formats {
-        match f {
-            DataFormat::Csv => {
-                let t = target("csv");
-                csv = Some(CsvStream::new(Staging::new(&t)?, &like).map_err(io(&t))?);
-            }
-            DataFormat::Npy => {
-                let t = target("npy");
-                let staging = Staging::new(&t)?;
-                let w = NpyStream::new(staging.shared().map_err(io(&t))?, &like, total).map_err(io(&t))?;
-                npy = Some((staging, w));
-            }
-            DataFormat::Json => {
-                let t = target("json");
-                json = Some((Staging::new(&t)?, JsonStream::new(dir, &like).map_err(io(&t))?));
-            }
-        }
-    }
+    let (bc, like) = (engine.bc(), engine.new_response(0));
     let mut summary = crate::analysis::Summarizer::new(engine.joints(), total, s.sample_interval);
     let mut traces = study::Traces::new(engine.as_ref(), total);
-    let mut done = 0;
-    let mut chunk = engine.new_response(STREAM_CHUNK.min(total));
-    while done < total {
-        chunk.clear();
-        engine.advance(STREAM_CHUNK.min(total - done), &mut chunk)?;
-        if let Some(w) = &mut csv {
-            w.push(&chunk).map_err(io(&target("csv")))?;
-        }
-        if let Some((_, w)) = &mut npy {
-            w.push(&chunk).map_err(io(&target("npy")))?;
-        }
-        if let Some((_, w)) = &mut json {
-            w.push(&chunk).map_err(io(&target("json")))?;
-        }
-        summary.push(&chunk);
-        traces.push(&chunk, done);
-        done += chunk.len();
-    }
-    // The writers end here; the files are flushed and synced to disk on a
-    // thread of their own while the summary's spectra are computed.
-    let npy_bytes = (total * (like.columns.len() + 2) * 8) as u64;
-    let (mut csv, mut npy, mut json) = (csv.map(CsvStream::finish), npy, json);
-    let mut ended = Vec::new();
-    for f in formats {
-        match f {
-            DataFormat::Csv => {
-                if let Some(w) = csv.take() {
-                    ended.push((w.map_err(io(&target("csv")))?, None));
+    // Computed chunks go to the writer; written ones come back to be
+    // filled again.
+    let (computed, to_write) = mpsc::sync_channel::<crate::sim::Response>(1);
+    let (written, to_fill) = mpsc::channel::<crate::sim::Response>();
+    let (run, closed) = std::thread::scope(|scope| {
+        // Opened on the writer's thread (the NPY writer cannot move
+        // between threads); should that fail, the first chunk's hand-over
+        // does and the computation stops.
+        let writer = scope.spawn(move || {
+            let mut files = RunFiles::open(dir, bc, formats, &like, total)?;
+            for chunk in to_write {
+                files.push(&chunk)?;
+                // The computing side may have stopped already.
+                let _ = written.send(chunk);
+            }
+            files.close()
+        });
+        let run = (|| -> Result<(), ModelError> {
+            let computed = computed;
+            let (mut done, mut made) = (0, 0);
+            while done < total {
+                let mut chunk = match to_fill.try_recv() {
+                    Ok(chunk) => chunk,
+                    Err(_) if made < CHUNKS_IN_FLIGHT => {
+                        made += 1;
+                        engine.new_response(STREAM_CHUNK.min(total))
+                    }
+                    Err(_) => match to_fill.recv() {
+                        Ok(chunk) => chunk,
+                        // The writer failed; its error is the one reported.
+                        Err(_) => return Ok(()),
+                    },
+                };
+                chunk.clear();
+                engine.advance(STREAM_CHUNK.min(total - done), &mut chunk)?;
+                summary.push(&chunk);
+                traces.push(&chunk, done);
+                done += chunk.len();
+                if computed.send(chunk).is_err() {
+                    return Ok(());
                 }
             }
-            DataFormat::Npy => {
-                if let Some((staging, w)) = npy.take() {
-                    w.finish().map_err(io(&target("npy")))?;
-                    ended.push((staging, Some(npy_bytes)));
-                }
-            }
-            DataFormat::Json => {
-                if let Some((mut staging, w)) = json.take() {
-                    w.finish(&mut staging).map_err(io(&target("json")))?;
-                    ended.push((staging, None));
-                }
-            }
-        }
-    }
-    // Closed in the order of `formats`, as the files are listed.
-    let close_all = move || -> Result<Vec<_>, AppError> {
-        let mut files = Vec::new();
-        for (staging, bytes) in ended {
-            files.push(match bytes {
-                Some(b) => staging.close_sized(b)?,
-                None => staging.close()?,
-            });
-        }
-        Ok(files)
-    };
-    let (files, joints) = std::thread::scope(|scope| {
-        let closing = scope.spawn(close_all);
-        traces.set_spectrum(summary.y_spectrum(0));
-        let joints = summary.finish();
-        (closing.join().expect("closing thread"), joints)
+            Ok(())
+        })();
+        // The summary's spectra while the writer flushes and syncs.
+        let joints = run.map(|()| {
+            traces.set_spectrum(summary.y_spectrum(0));
+            summary.finish()
+        });
+        (joints, writer.join().expect("writer thread"))
     });
+    let files = closed?;
+    let joints = run?;
     Ok(Streamed {
-        files: files?,
+        files,
         joints,
         traces,
         integration: engine.step_count(),

@@ -27,6 +27,7 @@ use crate::model::arm::MAX_LINKS;
 use crate::model::{self, dense_block, Arm, BoundaryCondition, SecondOrder};
 use crate::schema::Layout;
 pub use crate::schema::{Derivative, Quantity};
+use crate::signal::all_finite;
 use crate::statespace::StateSpace;
 
 /// How the arm is set in motion at `t = 0`.
@@ -185,24 +186,79 @@ impl Quadratic {
     }
 
     /// Energies of the `m` consecutive columns of the column-major block
-    /// `z` (`n x m`, as a slice), appended to `out`; `scratch` holds `O z`.
+    /// `z` (`n x m`, as a slice), appended to `out`; `scratch` holds
+    /// `(O z)^T` (at least `m` rows).
     fn eval_columns(&self, z: &[f64], m: usize, scratch: &mut DMatrix<f64>, out: &mut Vec<f64>) {
         let n = self.diag.len();
         let r = self.rows.len();
-        if scratch.shape() != (r, m) {
-            *scratch = DMatrix::zeros(r, m);
+        if scratch.ncols() != r || scratch.nrows() < m {
+            *scratch = DMatrix::zeros(m, r);
         }
-        let zv = nalgebra::DMatrixView::from_slice(z, n, m);
-        scratch.gemm(1.0, &self.off, &zv, 0.0);
+        product_transposed(&self.off, z, m, scratch);
         let diag = self.diag.as_slice();
-        let w = scratch.as_slice();
         for c in 0..m {
             let col = &z[c * n..(c + 1) * n];
             let d: f64 = diag.iter().zip(col).map(|(d, x)| d * x * x).sum();
-            let wc = &w[c * r..(c + 1) * r];
-            let cross: f64 = self.rows.iter().zip(wc).map(|(i, w)| col[*i] * w).sum();
+            let cross: f64 = self
+                .rows
+                .iter()
+                .enumerate()
+                .map(|(j, i)| col[*i] * scratch[(c, j)])
+                .sum();
             out.push(d + cross);
         }
+    }
+}
+
+/// The product of `c` (`p x n`) and the `m` consecutive columns of the
+/// column-major `z` (`n x m`, as a slice), written transposed into the
+/// first `m` rows of `out` (`p` columns): each output's samples come out
+/// contiguous, ready to append to its column of a [`Response`].
+///
+/// matrixmultiply (nalgebra's own kernel) is called directly because
+/// neither of nalgebra's routes fits: its `gemm_tr` is a loop of
+/// matrix-vector products, and the product `c z` packs all `m` columns of
+/// `z` at once, a buffer of `n m` numbers that is over the allocator's mmap
+/// threshold at the stepper's chunk and so is faulted in afresh on every
+/// call (it was half the page faults of a default `flexarm run`). This way
+/// round the packed operands are at most 64 rows of `z^T` and `c^T`.
+/// Each entry is the same dot product in the same order either way.
+fn product_transposed(c: &DMatrix<f64>, z: &[f64], m: usize, out: &mut DMatrix<f64>) {
+    let (p, n) = c.shape();
+    assert!(
+        z.len() >= n * m && out.nrows() >= m && out.ncols() == p,
+        "product_transposed: shapes"
+    );
+    if m == 0 || p == 0 {
+        return;
+    }
+    if n == 0 {
+        out.rows_mut(0, m).fill(0.0);
+        return;
+    }
+    let ld = out.nrows();
+    // SAFETY: the three operands are read and written within their slices:
+    // `a = z^T` (m x n) has entry (i, s) at `i n + s < n m <= z.len()`;
+    // `b = c^T` (n x p) has entry (s, o) at `s p + o`, that is `c[(o, s)]`;
+    // `out` (i, o) is at `i + o ld < ld p`, and `out` is borrowed mutably
+    // apart from the other two.
+    unsafe {
+        matrixmultiply::dgemm(
+            m,
+            n,
+            p,
+            1.0,
+            z.as_ptr(),
+            n as isize,
+            1,
+            c.as_ptr(),
+            p as isize,
+            1,
+            0.0,
+            out.as_mut_ptr(),
+            1,
+            ld as isize,
+        );
     }
 }
 
@@ -630,7 +686,7 @@ impl Stepper {
             pending: None,
             next_sample: 0,
             schedule,
-            outputs: DMatrix::zeros(sim.output.nrows(), 0),
+            outputs: DMatrix::zeros(0, sim.output.nrows()),
             scratch: DMatrix::zeros(0, 0),
         };
         stepper.set_state(sim, z0);
@@ -686,7 +742,7 @@ impl Stepper {
         let u = DVector::zeros(new.joints());
         let z_new = new.state_from_physical(&q, &qd, &u);
         self.buf = DMatrix::zeros(new.state_size(), 0);
-        self.outputs = DMatrix::zeros(new.output.nrows(), 0);
+        self.outputs = DMatrix::zeros(0, new.output.nrows());
         self.set_state(new, z_new);
     }
 
@@ -723,7 +779,7 @@ impl Stepper {
         let block = propagator.block();
         if self.buf.ncols() != block + CHUNK {
             self.buf = DMatrix::zeros(sim.state_size(), block + CHUNK);
-            self.outputs = DMatrix::zeros(sim.output.nrows(), block + CHUNK);
+            self.outputs = DMatrix::zeros(block + CHUNK, sim.output.nrows());
         }
         while count > 0 {
             let until_switch = self.next_switch() - self.next_sample;
@@ -739,28 +795,22 @@ impl Stepper {
             propagator.fill(&mut self.buf, known, width);
             let emitted = width - offset;
             let nz = self.buf.nrows();
-            let nout = sim.output.nrows();
             let zs = &self.buf.as_slice()[offset * nz..(offset + emitted) * nz];
-            {
-                let zv = nalgebra::DMatrixView::from_slice(zs, nz, emitted);
-                let mut ys = self.outputs.columns_mut(0, emitted);
-                ys.gemm(1.0, &sim.output, &zv, 0.0);
-            }
-            let ys = &self.outputs.as_slice()[..emitted * nout];
+            product_transposed(&sim.output, zs, emitted, &mut self.outputs);
             let first_energy = out.energy.len();
             sim.energy
                 .eval_columns(zs, emitted, &mut self.scratch, &mut out.energy);
-            // NaN and infinity propagate through a sum: one check per chunk,
-            // and a search only when it fails.
-            let total: f64 = ys.iter().sum::<f64>() + out.energy[first_energy..].iter().sum::<f64>();
-            if !total.is_finite() {
+            let ld = self.outputs.nrows();
+            let ys = self.outputs.as_slice().chunks(ld).map(|y| &y[..emitted]);
+            let finite = ys.clone().all(all_finite) && all_finite(&out.energy[first_energy..]);
+            if !finite {
                 out.energy.truncate(first_energy);
                 return Err(self.diverged(sim, offset, emitted, out));
             }
             out.time
                 .extend((0..emitted).map(|c| (self.next_sample + c as u64) as f64 * sim.dt()));
-            for (i, column) in out.columns.iter_mut().enumerate() {
-                column.extend(ys.iter().skip(i).step_by(nout));
+            for (column, y) in out.columns.iter_mut().zip(ys) {
+                column.extend_from_slice(y);
             }
             self.next_sample += emitted as u64;
             count -= emitted;
@@ -787,7 +837,7 @@ impl Stepper {
     fn diverged(&self, sim: &Simulator, offset: usize, emitted: usize, out: &Response) -> ModelError {
         for c in 0..emitted {
             let time = (self.next_sample + c as u64) as f64 * sim.dt();
-            let ys = self.outputs.column(c);
+            let ys = self.outputs.row(c);
             if let Some(i) = ys.iter().position(|v| !v.is_finite()) {
                 return ModelError::NonFinite {
                     what: out.names[i].clone(),

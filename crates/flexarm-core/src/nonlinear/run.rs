@@ -38,6 +38,7 @@ use crate::modal::Mode;
 use crate::model::arm::MAX_LINKS;
 use crate::model::{self, Arm, BoundaryCondition};
 use crate::schema::{Layout, Quantity};
+use crate::signal::all_finite;
 use crate::sim::{Excitation, Response};
 
 /// Longest integration step, s.
@@ -1065,23 +1066,6 @@ fn larger(x: f64, y: f64) -> f64 {
     }
 }
 
-/// Whether every value of `xs` is finite (`0 x` is NaN exactly for NaN
-/// and the infinities; four running sums, so the loop vectorises).
-#[inline(always)]
-fn all_finite(xs: &[f64]) -> bool {
-    let chunks = xs.chunks_exact(4);
-    let mut s = [0.0; 4];
-    for tail in chunks.remainder() {
-        s[0] += tail * 0.0;
-    }
-    for c in chunks {
-        for k in 0..4 {
-            s[k] += c[k] * 0.0;
-        }
-    }
-    (s[0] + s[1]) + (s[2] + s[3]) == 0.0
-}
-
 /// Response of `J x'' + b x' = u` from rest, `u` on for `t < t_off`:
 /// `(x, x', x'')` at `t`.
 fn rigid_response(inertia: f64, friction: f64, u: f64, t_off: f64, t: f64) -> (f64, f64, f64) {
@@ -1116,21 +1100,8 @@ fn rigid_response(inertia: f64, friction: f64, u: f64, t_off: f64, t: f64) -> (f
 mod tests {
     use super::*;
 
-    /// Every length (the remainder and the four lanes) and every kind of
-    /// non-finite value, anywhere in the slice.
     #[test]
-    fn all_finite_finds_any_non_finite_value() {
-        for n in 0..11 {
-            let xs: Vec<f64> = (0..n).map(|i| 1e300 * (i as f64 - 4.5)).collect();
-            assert!(all_finite(&xs));
-            for bad in [f64::NAN, f64::INFINITY, f64::NEG_INFINITY] {
-                for k in 0..n {
-                    let mut ys = xs.clone();
-                    ys[k] = bad;
-                    assert!(!all_finite(&ys), "{bad} at {k} of {n}");
-                }
-            }
-        }
+    fn larger_is_the_maximum() {
         assert_eq!(larger(1.0, 2.0), 2.0);
         assert_eq!(larger(2.0, -3.0), 2.0);
     }

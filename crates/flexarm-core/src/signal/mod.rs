@@ -69,11 +69,15 @@ pub fn display_band_hz<'a>(
         .min(0.5 / dt)
 }
 
-/// The FFT plans and the Hann window of the last length, per thread.
+/// The FFT plans, the Hann window of the last length and the FFT's
+/// scratch space, per thread.
 struct Plans {
     planner: FftPlanner<f64>,
     window: std::rc::Rc<[f64]>,
     window_sum: f64,
+    /// Taken by a transform while it runs, put back after (rustfft's
+    /// `process` would allocate and zero it on every call).
+    scratch: Vec<Complex<f64>>,
 }
 
 thread_local! {
@@ -81,6 +85,7 @@ thread_local! {
         planner: FftPlanner::new(),
         window: std::rc::Rc::from(Vec::new()),
         window_sum: 0.0,
+        scratch: Vec::new(),
     });
 }
 
@@ -94,7 +99,7 @@ pub fn amplitude_spectrum(x: &[f64], dt: f64) -> Result<Spectrum, ModelError> {
     // The plan (its twiddle factors) and the window of a length are made
     // once per thread: a run takes several spectra of one length, and
     // making them afresh cost a tenth of a whole `flexarm run`.
-    let (fft, window, wsum) = PLANS.with(|plans| {
+    let (fft, window, wsum, mut scratch) = PLANS.with(|plans| {
         let mut plans = plans.borrow_mut();
         let plans = &mut *plans;
         if plans.window.len() != n {
@@ -107,6 +112,7 @@ pub fn amplitude_spectrum(x: &[f64], dt: f64) -> Result<Spectrum, ModelError> {
             plans.planner.plan_fft_forward(n),
             std::rc::Rc::clone(&plans.window),
             plans.window_sum,
+            std::mem::take(&mut plans.scratch),
         )
     });
     let mut buf: Vec<Complex<f64>> = x
@@ -114,7 +120,9 @@ pub fn amplitude_spectrum(x: &[f64], dt: f64) -> Result<Spectrum, ModelError> {
         .zip(window.iter())
         .map(|(v, w)| Complex::new((v - mean) * w, 0.0))
         .collect();
-    fft.process(&mut buf);
+    scratch.resize(fft.get_inplace_scratch_len(), Complex::default());
+    fft.process_with_scratch(&mut buf, &mut scratch);
+    PLANS.with(|plans| plans.borrow_mut().scratch = scratch);
     let half = n / 2;
     let df = 1.0 / (n as f64 * dt);
     let amplitude = (0..=half)
@@ -273,9 +281,43 @@ pub fn peak_abs(x: &[f64]) -> f64 {
     x.iter().map(|v| v.abs()).fold(0.0, f64::max)
 }
 
+/// Whether every value of `xs` is finite (`0 x` is NaN exactly for NaN
+/// and the infinities; four running sums, so the loop vectorises).
+#[inline(always)]
+pub(crate) fn all_finite(xs: &[f64]) -> bool {
+    let chunks = xs.chunks_exact(4);
+    let mut s = [0.0; 4];
+    for tail in chunks.remainder() {
+        s[0] += tail * 0.0;
+    }
+    for c in chunks {
+        for k in 0..4 {
+            s[k] += c[k] * 0.0;
+        }
+    }
+    (s[0] + s[1]) + (s[2] + s[3]) == 0.0
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// Every length (the remainder and the four lanes) and every kind of
+    /// non-finite value, anywhere in the slice.
+    #[test]
+    fn all_finite_finds_any_non_finite_value() {
+        for n in 0..11 {
+            let xs: Vec<f64> = (0..n).map(|i| 1e300 * (i as f64 - 4.5)).collect();
+            assert!(all_finite(&xs));
+            for bad in [f64::NAN, f64::INFINITY, f64::NEG_INFINITY] {
+                for k in 0..n {
+                    let mut ys = xs.clone();
+                    ys[k] = bad;
+                    assert!(!all_finite(&ys), "{bad} at {k} of {n}");
+                }
+            }
+        }
+    }
 
     #[test]
     fn sinusoid_on_a_bin_reads_its_amplitude_and_frequency() {
