@@ -776,12 +776,13 @@ fn run_into_dir(
         clamped_free: None,
         servo: None,
     };
-    // Both conditions at once, each streaming its files as it computes.
-    let engines = crate::study::engines(s, bcs)?;
+    // Both conditions at once, each built and then streaming its files as
+    // it computes, on a thread of its own from the start (a thread per
+    // build and then another per run left a core idle for a few ms).
     let streamed: Vec<Streamed> = std::thread::scope(|scope| {
-        let handles: Vec<_> = engines
-            .into_iter()
-            .map(|e| scope.spawn(move || stream_condition(e, s, dir, formats)))
+        let handles: Vec<_> = bcs
+            .iter()
+            .map(|&bc| scope.spawn(move || stream_condition(crate::engine::build(s, bc)?, s, dir, formats)))
             .collect();
         handles
             .into_iter()
@@ -827,11 +828,13 @@ fn run_into_dir(
 }
 
 /// Samples computed and written at a time by a streamed run.
-const STREAM_CHUNK: usize = 2048;
+const STREAM_CHUNK: usize = 1024;
 
-/// Chunks of a streamed run alive at once: one being computed, one being
-/// written, one waiting between them.
-const CHUNKS_IN_FLIGHT: usize = 3;
+/// Chunks of a streamed run alive at once (computed, waiting, being
+/// written), so that neither the computation nor the writer waits for the
+/// other to finish a chunk: about 1.7 MB on the default scenario, whatever
+/// the run's duration.
+const CHUNKS_IN_FLIGHT: usize = 6;
 
 /// One condition of a streamed run: its staged files, summary and traces.
 struct Streamed {
@@ -966,7 +969,7 @@ fn stream_condition(
     let mut traces = study::Traces::new(engine.as_ref(), total);
     // Computed chunks go to the writer; written ones come back to be
     // filled again.
-    let (computed, to_write) = mpsc::sync_channel::<crate::sim::Response>(1);
+    let (computed, to_write) = mpsc::sync_channel::<crate::sim::Response>(CHUNKS_IN_FLIGHT);
     let (written, to_fill) = mpsc::channel::<crate::sim::Response>();
     let (run, closed) = std::thread::scope(|scope| {
         // Opened on the writer's thread (the NPY writer cannot move

@@ -16,7 +16,18 @@ pub struct Staging {
     file: BufWriter<File>,
     tmp: tempfile::TempPath,
     target: PathBuf,
+    /// Bytes handed to the file so far, and how many of them the kernel
+    /// has been asked to start writing back ([`WRITEBACK_STEP`]).
+    written: u64,
+    kicked: u64,
 }
+
+/// Bytes of a staged file after which its write-back to disk is started
+/// while the rest is still being computed, so that the sync that ends the
+/// file (before it is renamed into place) waits for the last stretch only.
+/// On the default `run`, the sync of 11 MB had both cores idle for about
+/// 3 ms at its end.
+const WRITEBACK_STEP: u64 = 1 << 20;
 
 impl Staging {
     /// A new temporary file beside `target`.
@@ -28,7 +39,34 @@ impl Staging {
             file: BufWriter::with_capacity(1 << 16, file),
             tmp,
             target: target.to_path_buf(),
+            written: 0,
+            kicked: 0,
         })
+    }
+
+    /// Asks the kernel to start writing back what has been written since
+    /// the last time (Linux; advice only, so its failure is ignored: the
+    /// sync in [`Staging::close`] is what guarantees the data).
+    fn start_writeback(&mut self) {
+        #[cfg(target_os = "linux")]
+        {
+            use std::os::fd::AsRawFd;
+            if self.file.flush().is_err() {
+                return;
+            }
+            let (from, to) = (self.kicked, self.written);
+            // SAFETY: the descriptor is this file's, open for the
+            // duration of the call; the call only reads its arguments.
+            unsafe {
+                libc::sync_file_range(
+                    self.file.get_ref().as_raw_fd(),
+                    from as libc::off64_t,
+                    (to - from) as libc::off64_t,
+                    libc::SYNC_FILE_RANGE_WRITE,
+                );
+            }
+        }
+        self.kicked = self.written;
     }
 
     /// A second handle on the same file, for a writer that consumes its
@@ -65,7 +103,12 @@ impl Staging {
 
 impl Write for Staging {
     fn write(&mut self, buf: &[u8]) -> std::io::Result<usize> {
-        self.file.write(buf)
+        let n = self.file.write(buf)?;
+        self.written += n as u64;
+        if self.written - self.kicked >= WRITEBACK_STEP {
+            self.start_writeback();
+        }
+        Ok(n)
     }
     fn flush(&mut self) -> std::io::Result<()> {
         self.file.flush()

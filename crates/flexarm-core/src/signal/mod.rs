@@ -69,24 +69,29 @@ pub fn display_band_hz<'a>(
         .min(0.5 / dt)
 }
 
-/// The FFT plans, the Hann window of the last length and the FFT's
-/// scratch space, per thread.
+/// The FFT plans and the Hann window of the last length, shared by every
+/// thread: a run takes several spectra of one length on each of its
+/// threads, and planning one (its twiddle factors) costs several
+/// transforms.
 struct Plans {
     planner: FftPlanner<f64>,
-    window: std::rc::Rc<[f64]>,
+    window: std::sync::Arc<[f64]>,
     window_sum: f64,
-    /// Taken by a transform while it runs, put back after (rustfft's
-    /// `process` would allocate and zero it on every call).
-    scratch: Vec<Complex<f64>>,
 }
 
-thread_local! {
-    static PLANS: std::cell::RefCell<Plans> = std::cell::RefCell::new(Plans {
+static PLANS: std::sync::LazyLock<std::sync::Mutex<Plans>> = std::sync::LazyLock::new(|| {
+    std::sync::Mutex::new(Plans {
         planner: FftPlanner::new(),
-        window: std::rc::Rc::from(Vec::new()),
+        window: std::sync::Arc::from(Vec::new()),
         window_sum: 0.0,
-        scratch: Vec::new(),
-    });
+    })
+});
+
+thread_local! {
+    /// The FFT's scratch space, taken by a transform while it runs and put
+    /// back after (rustfft's `process` would allocate and zero it on every
+    /// call).
+    static SCRATCH: std::cell::Cell<Vec<Complex<f64>>> = const { std::cell::Cell::new(Vec::new()) };
 }
 
 /// One-sided amplitude spectrum of `x` sampled every `dt` seconds.
@@ -96,12 +101,10 @@ pub fn amplitude_spectrum(x: &[f64], dt: f64) -> Result<Spectrum, ModelError> {
         return Err(ModelError::SignalTooShort(n));
     }
     let mean = x.iter().sum::<f64>() / n as f64;
-    // The plan (its twiddle factors) and the window of a length are made
-    // once per thread: a run takes several spectra of one length, and
-    // making them afresh cost a tenth of a whole `flexarm run`.
-    let (fft, window, wsum, mut scratch) = PLANS.with(|plans| {
-        let mut plans = plans.borrow_mut();
-        let plans = &mut *plans;
+    let (fft, window, wsum) = {
+        // A panic elsewhere cannot leave the plans half-made: the planner
+        // only ever adds finished plans.
+        let mut plans = PLANS.lock().unwrap_or_else(std::sync::PoisonError::into_inner);
         if plans.window.len() != n {
             plans.window = (0..n)
                 .map(|i| 0.5 * (1.0 - (std::f64::consts::TAU * i as f64 / n as f64).cos()))
@@ -110,11 +113,11 @@ pub fn amplitude_spectrum(x: &[f64], dt: f64) -> Result<Spectrum, ModelError> {
         }
         (
             plans.planner.plan_fft_forward(n),
-            std::rc::Rc::clone(&plans.window),
+            std::sync::Arc::clone(&plans.window),
             plans.window_sum,
-            std::mem::take(&mut plans.scratch),
         )
-    });
+    };
+    let mut scratch = SCRATCH.take();
     let mut buf: Vec<Complex<f64>> = x
         .iter()
         .zip(window.iter())
@@ -122,7 +125,7 @@ pub fn amplitude_spectrum(x: &[f64], dt: f64) -> Result<Spectrum, ModelError> {
         .collect();
     scratch.resize(fft.get_inplace_scratch_len(), Complex::default());
     fft.process_with_scratch(&mut buf, &mut scratch);
-    PLANS.with(|plans| plans.borrow_mut().scratch = scratch);
+    SCRATCH.set(scratch);
     let half = n / 2;
     let df = 1.0 / (n as f64 * dt);
     let amplitude = (0..=half)
