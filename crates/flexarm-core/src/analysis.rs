@@ -54,10 +54,8 @@ pub fn summarize(r: &Response, dt: f64) -> Vec<JointSummary> {
             let y = r.signal(j, Quantity::AbsoluteDisplacement, Derivative::Position);
             let w = r.signal(j, Quantity::ElasticDeflection, Derivative::Position);
             let th = r.signal(j, Quantity::JointAngle, Derivative::Position);
-            let (ys, ws) = (
-                signal::amplitude_spectrum(y, dt).ok(),
-                signal::amplitude_spectrum(w, dt).ok(),
-            );
+            let (ys, ws) =
+                signal::amplitude_spectra(y, w, dt).map_or((None, None), |(a, b)| (Some(a), Some(b)));
             JointSummary {
                 joint: j + 1,
                 peak_theta_rad: signal::peak_abs(th),
@@ -248,10 +246,25 @@ impl Summarizer {
         }
     }
 
+    /// Makes the spectra of joint `j`'s held `y` and `w` together (one
+    /// transform for the two, [`signal::amplitude_spectra`]), unless made.
+    fn hold_spectra(&self, j: usize) {
+        let [y, w] = &self.signals[j];
+        let held = y.first.is_none() && w.first.is_none();
+        if held && y.held_spectrum.get().is_none() && w.held_spectrum.get().is_none() {
+            let (ys, ws) = signal::amplitude_spectra(&y.segment, &w.segment, self.dt)
+                .map_or((None, None), |(a, b)| (Some(a), Some(b)));
+            // Both cells were just seen empty.
+            let _ = (y.held_spectrum.set(ys), w.held_spectrum.set(ws));
+        }
+    }
+
     /// The amplitude spectrum of joint `j`'s `y` (the whole record's, or
     /// the segment average of a long run), for figures.
     pub fn y_spectrum(&self, j: usize) -> Option<signal::Spectrum> {
-        let y = &self.signals.get(j)?[0];
+        self.signals.get(j)?;
+        self.hold_spectra(j);
+        let y = &self.signals[j][0];
         match &y.spectrum_sum {
             None => y.held_spectrum(self.dt).cloned(),
             Some(sum) => {
@@ -271,6 +284,7 @@ impl Summarizer {
             .zip(&self.signals)
             .enumerate()
             .map(|(j, (p, [y, w]))| {
+                self.hold_spectra(j);
                 let (y_peaks, y_decay, y_settling_time_s) = y.finish(self.total, self.dt);
                 let (w_peaks, w_decay, w_settling_time_s) = w.finish(self.total, self.dt);
                 JointSummary {

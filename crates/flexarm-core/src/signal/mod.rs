@@ -100,45 +100,100 @@ pub fn amplitude_spectrum(x: &[f64], dt: f64) -> Result<Spectrum, ModelError> {
     if n < 4 {
         return Err(ModelError::SignalTooShort(n));
     }
+    let (window, wsum) = window(n);
     let mean = x.iter().sum::<f64>() / n as f64;
-    let (fft, window, wsum) = {
-        // A panic elsewhere cannot leave the plans half-made: the planner
-        // only ever adds finished plans.
-        let mut plans = PLANS.lock().unwrap_or_else(std::sync::PoisonError::into_inner);
-        if plans.window.len() != n {
-            plans.window = (0..n)
-                .map(|i| 0.5 * (1.0 - (std::f64::consts::TAU * i as f64 / n as f64).cos()))
-                .collect();
-            plans.window_sum = plans.window.iter().sum();
-        }
-        (
-            plans.planner.plan_fft_forward(n),
-            std::sync::Arc::clone(&plans.window),
-            plans.window_sum,
-        )
-    };
-    let mut scratch = SCRATCH.take();
     let mut buf: Vec<Complex<f64>> = x
         .iter()
         .zip(window.iter())
         .map(|(v, w)| Complex::new((v - mean) * w, 0.0))
         .collect();
+    transform(&mut buf);
+    Ok(one_sided(n, dt, |k| buf[k].norm() / wsum))
+}
+
+/// The amplitude spectra of two signals of one length, as
+/// [`amplitude_spectrum`] of each, from one complex transform of
+/// `a + i s b`: the transform of a real signal is conjugate-symmetric, so
+/// `A_k = (Z_k + conj Z_{N-k}) / 2` and `B_k = (Z_k - conj Z_{N-k}) / 2i s`.
+/// `s` is the power of two nearest `max|a| / max|b|` (exact to apply and to
+/// remove), so that neither signal's rounding is that of a much larger
+/// other. The two agree with their separate spectra to rounding (tested:
+/// within 1e-13 of each one's largest amplitude).
+pub fn amplitude_spectra(a: &[f64], b: &[f64], dt: f64) -> Result<(Spectrum, Spectrum), ModelError> {
+    let n = a.len();
+    if b.len() != n {
+        return Ok((amplitude_spectrum(a, dt)?, amplitude_spectrum(b, dt)?));
+    }
+    if n < 4 {
+        return Err(ModelError::SignalTooShort(n));
+    }
+    let (ma, mb) = (a.iter().sum::<f64>() / n as f64, b.iter().sum::<f64>() / n as f64);
+    let excursion = |x: &[f64], m: f64| x.iter().fold(0.0, |e: f64, v| e.max((v - m).abs()));
+    let (pa, pb) = (excursion(a, ma), excursion(b, mb));
+    let ratio = pa / pb;
+    if !(ratio.is_finite() && ratio > 0.0) {
+        // A constant signal (or a non-finite one): its spectrum is exactly
+        // zero alone, and would not be next to the other.
+        return Ok((amplitude_spectrum(a, dt)?, amplitude_spectrum(b, dt)?));
+    }
+    let scale = ratio.log2().round().clamp(-1000.0, 1000.0).exp2();
+    let (window, wsum) = window(n);
+    let mut buf: Vec<Complex<f64>> = a
+        .iter()
+        .zip(b)
+        .zip(window.iter())
+        .map(|((x, y), w)| Complex::new((x - ma) * w, (y - mb) * w * scale))
+        .collect();
+    transform(&mut buf);
+    let mirror = |k: usize| buf[(n - k) % n].conj();
+    let first = one_sided(n, dt, |k| 0.5 * (buf[k] + mirror(k)).norm() / wsum);
+    let second = one_sided(n, dt, |k| 0.5 * (buf[k] - mirror(k)).norm() / scale / wsum);
+    Ok((first, second))
+}
+
+/// The periodic Hann window of length `n` and its sum.
+fn window(n: usize) -> (std::sync::Arc<[f64]>, f64) {
+    // A panic elsewhere cannot leave the plans half-made: a window is
+    // replaced whole.
+    let mut plans = PLANS.lock().unwrap_or_else(std::sync::PoisonError::into_inner);
+    if plans.window.len() != n {
+        plans.window = (0..n)
+            .map(|i| 0.5 * (1.0 - (std::f64::consts::TAU * i as f64 / n as f64).cos()))
+            .collect();
+        plans.window_sum = plans.window.iter().sum();
+    }
+    (std::sync::Arc::clone(&plans.window), plans.window_sum)
+}
+
+/// The forward transform of `buf`, in place.
+fn transform(buf: &mut [Complex<f64>]) {
+    let fft = PLANS
+        .lock()
+        .unwrap_or_else(std::sync::PoisonError::into_inner)
+        .planner
+        .plan_fft_forward(buf.len());
+    let mut scratch = SCRATCH.take();
     scratch.resize(fft.get_inplace_scratch_len(), Complex::default());
-    fft.process_with_scratch(&mut buf, &mut scratch);
+    fft.process_with_scratch(buf, &mut scratch);
     SCRATCH.set(scratch);
+}
+
+/// The one-sided spectrum of a record of `n` samples whose bin `k` has the
+/// two-sided magnitude `magnitude(k)` (normalised by the window's sum).
+fn one_sided(n: usize, dt: f64, magnitude: impl Fn(usize) -> f64) -> Spectrum {
     let half = n / 2;
     let df = 1.0 / (n as f64 * dt);
     let amplitude = (0..=half)
         .map(|k| {
             let doubled = k != 0 && !(n % 2 == 0 && k == half);
-            buf[k].norm() / wsum * if doubled { 2.0 } else { 1.0 }
+            magnitude(k) * if doubled { 2.0 } else { 1.0 }
         })
         .collect();
-    Ok(Spectrum {
+    Spectrum {
         frequency_hz: (0..=half).map(|k| k as f64 * df).collect(),
         amplitude,
         resolution_hz: df,
-    })
+    }
 }
 
 impl Spectrum {
@@ -304,6 +359,54 @@ pub(crate) fn all_finite(xs: &[f64]) -> bool {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// Two spectra from one transform equal the separate ones: odd and
+    /// even lengths, a pair whose amplitudes differ by 1e7 (either way
+    /// round), offsets, a zero signal. Tolerance: 1e-13 of each spectrum's
+    /// largest amplitude, about 100 ulps, the rounding of a transform of
+    /// 10^4 points (the separate transforms are themselves only that
+    /// accurate).
+    #[test]
+    fn two_spectra_from_one_transform_are_the_separate_ones() {
+        let signal = |n: usize, f: f64, a: f64, offset: f64| -> Vec<f64> {
+            (0..n)
+                .map(|i| {
+                    let t = i as f64 * 1e-3;
+                    offset
+                        + a * ((-0.3 * t).exp() * (std::f64::consts::TAU * f * t).sin()
+                            + 0.1 * (7.0 * t).cos())
+                })
+                .collect()
+        };
+        for n in [4, 5, 1000, 10_001] {
+            let cases = [
+                (signal(n, 3.1, 1.0, 0.2), signal(n, 40.0, 1e-7, -3e-7)),
+                (signal(n, 40.0, 1e-7, 0.0), signal(n, 3.1, 1.0, 5.0)),
+                (signal(n, 12.0, 2.0, 0.0), vec![0.0; n]),
+                (signal(n, 12.0, 2.0, 0.0), signal(n, 12.0, 2.0, 0.0)),
+            ];
+            for (a, b) in &cases {
+                let (sa, sb) = amplitude_spectra(a, b, 1e-3).unwrap();
+                for (pair, x) in [(&sa, a), (&sb, b)] {
+                    let alone = amplitude_spectrum(x, 1e-3).unwrap();
+                    assert_eq!(pair.frequency_hz, alone.frequency_hz);
+                    let top = alone.amplitude.iter().copied().fold(0.0, f64::max);
+                    for (p, q) in pair.amplitude.iter().zip(&alone.amplitude) {
+                        assert!(
+                            (p - q).abs() <= 1e-13 * top,
+                            "n = {n}: {p} against {q} (top {top})"
+                        );
+                    }
+                }
+            }
+        }
+        assert!(amplitude_spectra(&[1.0; 3], &[1.0; 3], 1e-3).is_err());
+        // Different lengths: each spectrum alone.
+        let (a, b) = (signal(100, 5.0, 1.0, 0.0), signal(101, 5.0, 1.0, 0.0));
+        let (sa, sb) = amplitude_spectra(&a, &b, 1e-3).unwrap();
+        assert_eq!(sa, amplitude_spectrum(&a, 1e-3).unwrap());
+        assert_eq!(sb, amplitude_spectrum(&b, 1e-3).unwrap());
+    }
 
     /// Every length (the remainder and the four lanes) and every kind of
     /// non-finite value, anywhere in the slice.
