@@ -36,7 +36,7 @@ impl Staging {
             .map_err(|e| err(target, e))?
             .into_parts();
         Ok(Staging {
-            file: BufWriter::with_capacity(1 << 16, file),
+            file: BufWriter::with_capacity(1 << 18, file),
             tmp,
             target: target.to_path_buf(),
             written: 0,
@@ -258,5 +258,35 @@ impl JsonStream {
             out.write_all(if self.empty { b"[]" } else { b"]" })?;
         }
         out.write_all(b"}\n")
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A staged file several write-back steps long, written in odd-sized
+    /// pieces, holds exactly what was written once closed, and only at
+    /// its temporary path until the batch renames it.
+    #[test]
+    fn a_long_staged_file_holds_every_byte() {
+        let dir = tempfile::tempdir().unwrap();
+        let target = dir.path().join("long.csv");
+        let bytes: Vec<u8> = (0..(3 * WRITEBACK_STEP as usize + 12_345))
+            .map(|i| (i % 251) as u8)
+            .collect();
+        let mut staging = Staging::new(&target).unwrap();
+        for piece in bytes.chunks(70_001) {
+            staging.write_all(piece).unwrap();
+        }
+        assert!(
+            staging.kicked >= 3 * WRITEBACK_STEP,
+            "write-back started {} bytes in",
+            staging.kicked
+        );
+        let (tmp, named) = staging.close().unwrap();
+        assert_eq!(named, target);
+        assert!(!target.exists());
+        assert_eq!(std::fs::read(&tmp).unwrap(), bytes);
     }
 }
