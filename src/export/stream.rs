@@ -29,6 +29,9 @@ pub struct Staging {
 /// 3 ms at its end.
 const WRITEBACK_STEP: u64 = 1 << 20;
 
+/// Bytes buffered before a staged file is written to.
+const STAGING_BUFFER: usize = 1 << 18;
+
 impl Staging {
     /// A new temporary file beside `target`.
     pub fn new(target: &Path) -> Result<Staging, ExportError> {
@@ -36,7 +39,7 @@ impl Staging {
             .map_err(|e| err(target, e))?
             .into_parts();
         Ok(Staging {
-            file: BufWriter::with_capacity(1 << 18, file),
+            file: BufWriter::with_capacity(STAGING_BUFFER, file),
             tmp,
             target: target.to_path_buf(),
             written: 0,
@@ -125,8 +128,12 @@ impl<W: Write> CsvStream<W> {
     /// Writes the header of responses shaped like `like`.
     pub fn new(out: W, like: &Response) -> std::io::Result<Self> {
         // Numbers and column names never need quotes: skip the check.
+        // A buffer as large as the staged file's, so that its blocks pass
+        // through that one uncopied (a `BufWriter` hands on whole any write
+        // at least its own size).
         let mut w = csv::WriterBuilder::new()
             .quote_style(csv::QuoteStyle::Never)
+            .buffer_capacity(STAGING_BUFFER)
             .from_writer(out);
         w.write_record(csv_header(like)).map_err(csv_io)?;
         Ok(CsvStream { w, row: Vec::new() })

@@ -105,9 +105,11 @@ struct Streamed {
 }
 
 impl Streamed {
-    fn new() -> Self {
+    /// For a run of `total` samples (the segment is allocated whole, not
+    /// grown).
+    fn new(total: usize) -> Self {
         Streamed {
-            segment: Vec::new(),
+            segment: Vec::with_capacity(total.min(SEGMENT)),
             first: None,
             spectrum_sum: None,
             segments: 0,
@@ -228,7 +230,9 @@ impl Summarizer {
             dt,
             total: total.max(1),
             peak: vec![[0.0; 4]; joints],
-            signals: (0..joints).map(|_| [Streamed::new(), Streamed::new()]).collect(),
+            signals: (0..joints)
+                .map(|_| [Streamed::new(total), Streamed::new(total)])
+                .collect(),
         }
     }
 
