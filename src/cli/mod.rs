@@ -952,10 +952,10 @@ fn export_io(e: ExportError) -> std::io::Error {
 /// Runs `engine` over the scenario, writing each chunk to the files of
 /// `formats` as it comes: memory stays bounded whatever the duration.
 ///
-/// The files are formatted and written on a thread of their own, one chunk
-/// behind the computation, so that a condition costs the larger of its
-/// computing and its writing rather than their sum (on the default
-/// scenario they are about equal).
+/// The files are formatted and written on a thread of their own, up to
+/// [`CHUNKS_IN_FLIGHT`] chunks behind the computation, so that a condition
+/// costs the larger of its computing and its writing rather than their sum
+/// (on the default scenario they are about equal).
 fn stream_condition(
     mut engine: Box<dyn crate::engine::Engine>,
     s: &Scenario,

@@ -220,7 +220,7 @@ impl Quadratic {
 /// matrix-vector products, and the product `c z` packs all `m` columns of
 /// `z` at once, a buffer of `n m` numbers that is over the allocator's mmap
 /// threshold at the stepper's chunk and so is faulted in afresh on every
-/// call (it was half the page faults of a default `flexarm run`). This way
+/// call (it was about 40 % of the page faults of a default `flexarm run`). This way
 /// round the packed operands are at most 64 rows of `z^T` and `c^T`.
 /// Each entry is the same dot product in the same order either way.
 fn product_transposed(c: &DMatrix<f64>, z: &[f64], m: usize, out: &mut DMatrix<f64>) {
@@ -1140,5 +1140,39 @@ pub fn physical_state_space(sys: &SecondOrder, basis: &ModalBasis) -> StateSpace
         states,
         inputs: (1..=k).map(|j| format!("tau{j}")).collect(),
         outputs: output_names(k),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The transposed product is `(c z)^T` into the first rows of a taller
+    /// `out` (the rest untouched), at the shapes the stepper meets (wider
+    /// and narrower than the kernel's panels, an empty model): entrywise
+    /// the same dot products as nalgebra's `c * z`, to 1e-15 of the
+    /// largest entry (the kernels may differ in their last bits).
+    #[test]
+    fn the_transposed_product_is_the_product_transposed() {
+        for (p, n, m) in [(32, 105, 1024), (7, 9, 3), (1, 1, 1), (6, 0, 5), (3, 70, 65)] {
+            let c = DMatrix::from_fn(p, n, |i, j| ((3 * i + 7 * j) % 11) as f64 - 5.0 + 0.1 * j as f64);
+            let z = DMatrix::from_fn(n, m, |i, j| ((i * 13 + j * 5) % 17) as f64 * 0.25 - 2.0);
+            let mut out = DMatrix::from_element(m + 3, p, 7.0);
+            product_transposed(&c, z.as_slice(), m, &mut out);
+            let want = (&c * &z).transpose();
+            let scale = want.abs().max().max(1.0);
+            for i in 0..m {
+                for o in 0..p {
+                    assert!(
+                        (out[(i, o)] - want[(i, o)]).abs() <= 1e-15 * scale,
+                        "{p}x{n}x{m} at ({i}, {o})"
+                    );
+                }
+            }
+            assert!(
+                out.rows(m, 3).iter().all(|v| *v == 7.0),
+                "{p}x{n}x{m}: rows past m written"
+            );
+        }
     }
 }
