@@ -196,8 +196,23 @@ impl Krylov {
         let mut w = self.mv[j * n..(j + 1) * n].to_vec();
         op.solve(&mut w);
         let cols = j + 1;
-        let mut alpha = 0.0;
-        // Classical Gram-Schmidt against the whole basis, twice.
+        // The three-term recurrence first: `w - alpha v_j - beta v_{j-1}`.
+        let mut alpha = dot(&self.mv[j * n..(j + 1) * n], &w);
+        let previous = j.checked_sub(1).map(|i| (i, self.beta[i]));
+        for (k, wk) in w.iter_mut().enumerate() {
+            *wk -= alpha * self.v[j * n + k];
+            if let Some((i, b)) = previous {
+                *wk -= b * self.v[i * n + k];
+            }
+        }
+        let mut mw = vec![0.0; n];
+        pencil.mul_mass(&w, &mut mw);
+        let mut norm = dot(&w, &mw).max(0.0).sqrt();
+        // Then classical Gram-Schmidt against the whole basis, which only
+        // removes what rounding left; once more when that pass removed more
+        // than 1 - 1/sqrt(2) of the vector's norm (the criterion of Daniel,
+        // Gragg, Kaufman and Stewart, 1976: a pass that keeps more leaves
+        // the vector orthogonal to working accuracy).
         for _ in 0..2 {
             let mv = DMatrixView::from_slice(&self.mv[..cols * n], n, cols);
             let wv = DVector::from_column_slice(&w);
@@ -208,11 +223,16 @@ impl Krylov {
             for (wi, ci) in w.iter_mut().zip(corr.iter()) {
                 *wi -= ci;
             }
+            pencil.mul_mass(&w, &mut mw);
+            let kept = dot(&w, &mw).max(0.0).sqrt();
+            let enough = kept > std::f64::consts::FRAC_1_SQRT_2 * norm;
+            norm = kept;
+            if enough {
+                break;
+            }
         }
         self.alpha.push(alpha);
-        let mut mw = vec![0.0; n];
-        pencil.mul_mass(&w, &mut mw);
-        let beta = dot(&w, &mw).max(0.0).sqrt();
+        let beta = norm;
         let scale = self.alpha.iter().fold(0.0f64, |m, a| m.max(a.abs()));
         self.beta.push(beta);
         if beta <= 1e-14 * scale || cols >= n {
