@@ -205,29 +205,29 @@ impl Krylov {
                 *wk -= b * self.v[i * n + k];
             }
         }
-        let mut mw = vec![0.0; n];
-        pencil.mul_mass(&w, &mut mw);
-        let mut norm = dot(&w, &mw).max(0.0).sqrt();
         // Then classical Gram-Schmidt against the whole basis, which only
         // removes what rounding left; once more when that pass removed more
         // than 1 - 1/sqrt(2) of the vector's norm (the criterion of Daniel,
         // Gragg, Kaufman and Stewart, 1976: a pass that keeps more leaves
-        // the vector orthogonal to working accuracy).
+        // the vector orthogonal to working accuracy). The basis being
+        // M-orthonormal, the norm before a pass is `|kept|^2 + |c|^2`.
+        let mut mw = vec![0.0; n];
+        let mut norm = 0.0;
         for _ in 0..2 {
             let mv = DMatrixView::from_slice(&self.mv[..cols * n], n, cols);
             let wv = DVector::from_column_slice(&w);
             let c = mv.tr_mul(&wv);
             alpha += c[j];
+            let removed = c.norm_squared();
             let v = DMatrixView::from_slice(&self.v[..cols * n], n, cols);
             let corr = v * c;
             for (wi, ci) in w.iter_mut().zip(corr.iter()) {
                 *wi -= ci;
             }
             pencil.mul_mass(&w, &mut mw);
-            let kept = dot(&w, &mw).max(0.0).sqrt();
-            let enough = kept > std::f64::consts::FRAC_1_SQRT_2 * norm;
-            norm = kept;
-            if enough {
+            let kept = dot(&w, &mw).max(0.0);
+            norm = kept.sqrt();
+            if kept > removed {
                 break;
             }
         }
