@@ -115,9 +115,10 @@ pub fn amplitude_spectrum(x: &[f64], dt: f64) -> Result<Spectrum, ModelError> {
 /// [`amplitude_spectrum`] of each, from one complex transform of
 /// `a + i s b`: the transform of a real signal is conjugate-symmetric, so
 /// `A_k = (Z_k + conj Z_{N-k}) / 2` and `B_k = (Z_k - conj Z_{N-k}) / 2i s`.
-/// `s` is the power of two nearest `max|a| / max|b|` (exact to apply and to
-/// remove), so that neither signal's rounding is that of a much larger
-/// other. The two agree with their separate spectra to rounding (tested:
+/// `s` is the power of two nearest the ratio of the two signals' largest
+/// excursions from their means (exact to apply and to remove), so that
+/// neither signal's rounding is that of a much larger other; a constant
+/// signal takes its own transform. The two agree with their separate spectra to rounding (tested:
 /// within 1e-13 of each one's largest amplitude).
 pub fn amplitude_spectra(a: &[f64], b: &[f64], dt: f64) -> Result<(Spectrum, Spectrum), ModelError> {
     let n = a.len();
