@@ -208,10 +208,14 @@ fn spawn_run(dir: &Path, extra: &[&str]) -> Child {
 }
 
 /// Ctrl-C, SIGTERM or SIGHUP while a long run writes its files: the
-/// status says which, and no temporary file is left.
+/// status says which, and no temporary file is left. The signal comes just
+/// after the first temporary file appears, while the other files are being
+/// created on other threads: before the clean-up kept its lock until the
+/// process ended, about one round in ten left a file.
 #[test]
 fn an_interrupted_run_leaves_nothing() {
-    for (sig, code) in [("INT", 130), ("TERM", 143), ("HUP", 129)] {
+    let signals = [("INT", 130), ("TERM", 143), ("HUP", 129)];
+    for (sig, code) in signals.into_iter().cycle().take(30) {
         let tmp = tempfile::tempdir().unwrap();
         let dir = tmp.path().join("o");
         let mut child = spawn_run(
@@ -229,7 +233,7 @@ fn an_interrupted_run_leaves_nothing() {
                 "no temporary file appeared"
             );
             assert!(child.try_wait().unwrap().is_none(), "finished before the signal");
-            std::thread::sleep(Duration::from_millis(20));
+            std::thread::sleep(Duration::from_millis(1));
         }
         let kill = Command::new("kill")
             .args([&format!("-{sig}"), &child.id().to_string()])

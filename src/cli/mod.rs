@@ -744,10 +744,11 @@ fn run_into_dir(
     plots: &[PlotFormat],
     force: bool,
 ) -> Result<Vec<PathBuf>, AppError> {
-    export::prepare_dir(dir).map_err(|e| AppError::Usage(format!("--out {e}")))?;
-    // One writer per folder; a signal removes what this run has staged.
-    let _lock = export::DirLock::acquire(dir).map_err(AppError::Usage)?;
+    // From here a signal removes what this run has staged.
     export::clean_up_on_signals()?;
+    export::prepare_dir(dir).map_err(|e| AppError::Usage(format!("--out {e}")))?;
+    // One writer per folder.
+    let _lock = export::DirLock::acquire(dir).map_err(AppError::Usage)?;
     let mut targets: Vec<PathBuf> = Vec::new();
     for bc in bcs {
         for f in formats {

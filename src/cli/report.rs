@@ -129,10 +129,11 @@ fn servo_section(w: &mut String, s: &Scenario) -> Result<Option<crate::export::p
 }
 
 pub fn write(s: &Scenario, dir: &Path, force: bool) -> Result<Vec<PathBuf>, AppError> {
-    export::prepare_dir(dir).map_err(|e| AppError::Usage(format!("--out {e}")))?;
-    // One writer per folder; a signal removes what this run has staged.
-    let _lock = export::DirLock::acquire(dir).map_err(AppError::Usage)?;
+    // From here a signal removes what this run has staged.
     export::clean_up_on_signals()?;
+    export::prepare_dir(dir).map_err(|e| AppError::Usage(format!("--out {e}")))?;
+    // One writer per folder.
+    let _lock = export::DirLock::acquire(dir).map_err(AppError::Usage)?;
     let target = dir.join("report.md");
     if target.exists() && !force {
         return Err(AppError::Usage(format!(

@@ -75,12 +75,15 @@ fn temp_prefix() -> String {
 
 /// Every temporary file and lock this process has created (those already
 /// renamed or removed are simply gone): what a signal must clean up.
+///
+/// Files are created, batches renamed into place and a signal's clean-up
+/// done with this lock held, and the clean-up keeps it until the process
+/// has ended. So a file is either recorded before the clean-up reads the
+/// list or never created, and a batch is renamed whole or not at all.
 static LIVE: std::sync::Mutex<Vec<PathBuf>> = std::sync::Mutex::new(Vec::new());
 
-fn track(path: &Path) {
-    if let Ok(mut live) = LIVE.lock() {
-        live.push(path.to_path_buf());
-    }
+fn live() -> std::sync::MutexGuard<'static, Vec<PathBuf>> {
+    LIVE.lock().unwrap_or_else(std::sync::PoisonError::into_inner)
 }
 
 /// A temporary file in `dir` with ordinary (umask) permissions.
@@ -95,21 +98,21 @@ fn temp_in(dir: &Path, suffix: &str) -> std::io::Result<NamedTempFile> {
         use std::os::unix::fs::PermissionsExt;
         builder.permissions(std::fs::Permissions::from_mode(0o666));
     }
+    let mut live = live();
     let tmp = builder.tempfile_in(dir)?;
-    track(tmp.path());
+    live.push(tmp.path().to_path_buf());
     Ok(tmp)
 }
 
 /// Removes every temporary file and lock of this process (a signal is
-/// ending it).
-fn remove_live() {
-    let paths = match LIVE.lock() {
-        Ok(live) => live.clone(),
-        Err(poisoned) => poisoned.into_inner().clone(),
-    };
-    for p in paths {
+/// ending it). The lock it returns must be held until the process exits,
+/// so that no thread creates or renames a file after the clean-up.
+fn remove_live() -> std::sync::MutexGuard<'static, Vec<PathBuf>> {
+    let live = live();
+    for p in live.iter() {
         let _ = std::fs::remove_file(p);
     }
+    live
 }
 
 /// From now on SIGINT, SIGTERM and SIGHUP remove this process's temporary
@@ -125,7 +128,7 @@ pub fn clean_up_on_signals() -> Result<(), ExportError> {
         })?;
     std::thread::spawn(move || {
         if let Some(sig) = signals.forever().next() {
-            remove_live();
+            let _held = remove_live();
             std::process::exit(128 + sig);
         }
     });
@@ -192,13 +195,15 @@ impl DirLock {
     fn claim(dir: &Path, path: &Path) -> Result<DirLock, String> {
         let path = path.to_path_buf();
         for _ in 0..2 {
+            let mut live = live();
             match std::fs::OpenOptions::new()
                 .write(true)
                 .create_new(true)
                 .open(&path)
             {
                 Ok(mut f) => {
-                    track(&path);
+                    live.push(path.clone());
+                    drop(live);
                     let _ = write!(f, "{}", std::process::id());
                     return Ok(DirLock { path });
                 }
@@ -276,6 +281,8 @@ impl Batch {
     /// Renames every staged file into place. Unstaged (dropped) batches
     /// leave nothing behind.
     pub fn commit(self) -> Result<Vec<PathBuf>, ExportError> {
+        // A signal's clean-up comes before every rename or after all.
+        let _live = live();
         let mut done = Vec::new();
         for (tmp, path) in self.staged {
             tmp.persist(&path).map_err(|e| err(&path, e.error))?;
@@ -311,9 +318,7 @@ pub fn write_json(value: &impl Serialize, out: &mut dyn Write) -> std::io::Resul
 pub fn prepare_dir(dir: &Path) -> Result<(), ExportError> {
     std::fs::create_dir_all(dir).map_err(|e| err(dir, e))?;
     remove_stale_temporaries(dir);
-    tempfile::Builder::new()
-        .prefix(".flexarm-probe-")
-        .tempfile_in(dir)
+    temp_in(dir, ".probe")
         .map(drop)
         .map_err(|e| err(dir, format!("not writable: {e}")))
 }
