@@ -6,12 +6,17 @@
 //! - `live_second_both`: one second of simulated time (1000 samples) of
 //!   both boundary conditions, with the spectra and derived state the
 //!   dashboard updates. Target < 5 ms.
+//! - `toggle/payload_200`: the payload switched (on, then off, alternately)
+//!   on a dashboard at 200 elements per link, until both rebuilt models
+//!   are installed and their derived state refreshed: what a press costs
+//!   before the next frame. Target (with the frame) < 100 ms.
 //! - bytes per frame: printed once (not timed): the bytes ratatui's
 //!   crossterm backend writes per frame for a steady scrolling screen at
 //!   200x60, each frame 1/30 s of simulation apart.
 
 use criterion::{criterion_group, criterion_main, Criterion};
 use flexarm::tui::app::App;
+use flexarm::tui::keys::Action;
 use ratatui::backend::{CrosstermBackend, TestBackend};
 use ratatui::layout::Rect;
 use ratatui::{Terminal, TerminalOptions, Viewport};
@@ -71,6 +76,20 @@ fn benches(c: &mut Criterion) {
             term.draw(|f| f.render_widget(&a, f.area())).unwrap();
         });
     });
+    let set: Vec<String> = (1..=3).map(|l| format!("link.{l}.elements=200")).collect();
+    let mut fine = App::with_defaults(flexarm::config::load(None, &set).unwrap()).unwrap();
+    fine.settle().unwrap();
+    fine.step_samples(2_000);
+    let mut g = c.benchmark_group("toggle");
+    g.sample_size(20);
+    g.bench_function("payload_200", |b| {
+        b.iter(|| {
+            fine.apply(Action::TogglePayload);
+            fine.settle().unwrap();
+            black_box(fine.time())
+        });
+    });
+    g.finish();
     let mut live = app();
     c.bench_function("live_second_both", |b| {
         b.iter(|| {
