@@ -482,3 +482,56 @@ fn hinged_flexibility_inverts_the_stiffness_on_the_flexible_modes() {
         assert!((r.tr_mul(&(&k * &r))).amax() < 1e-9 * k.amax() * r.amax() * r.amax());
     }
 }
+
+/// Every natural mode the Lanczos path reports, the retained ones and the
+/// `REPORTED_BEYOND` past the cutoff (which `modes --json` lists, marked
+/// not retained), is a mode of the model, in order, none missed or
+/// doubled: at 32 elements per link (195 free coordinates, above the dense
+/// limit) against the dense solution of every mode of the same pencil.
+/// The modes past the cutoff meet a convergence test whose bound is partly
+/// absolute (the round-off of the shift-invert operator), so their shapes
+/// are looser than the retained ones'; their frequencies are still
+/// accurate, an eigenvalue's error being the square of its residual.
+/// Tolerances: the dense solver's round-off on this 11-decade stiffness
+/// spectrum is absolute in `lambda`, so relative it is worst at the first
+/// flexible mode (8.7e-9 seen, clamped-free) and below 1e-14 from 10 kHz
+/// up; every mode is held to 2e-8 and those past the cutoff (about 20 kHz)
+/// to 1e-12. A missed or doubled mode shifts the rest of the list by whole
+/// frequency gaps (a per cent or more).
+#[test]
+fn reported_modes_are_the_dense_modes() {
+    let arm = lab_arm(32);
+    for bc in [BoundaryCondition::PinnedFree, BoundaryCondition::ClampedFree] {
+        let sys = second_order(&arm, bc);
+        assert!(
+            sys.free() > flexarm_core::modal::DENSE_LIMIT,
+            "{bc}: not the Lanczos path"
+        );
+        let sparse = truncated_basis(&sys, 2e4).unwrap();
+        let dense = truncated_basis(&sys, f64::INFINITY).unwrap();
+        let mut reported = sparse.omega[..sparse.retained].to_vec();
+        reported.extend(&sparse.discarded);
+        assert_eq!(
+            sparse.discarded.len(),
+            flexarm_core::modal::REPORTED_BEYOND,
+            "{bc}: modes past the cutoff"
+        );
+        assert!(reported.len() < dense.omega.len(), "{bc}: nothing dropped");
+        let mut worst = 0.0f64;
+        for (i, (w, d)) in reported.iter().zip(&dense.omega).enumerate().skip(sparse.rigid) {
+            let err = (w - d).abs() / d;
+            let tol = if i >= sparse.retained { 1e-12 } else { 2e-8 };
+            worst = worst.max(err);
+            assert!(
+                err < tol,
+                "{bc} mode {}: Lanczos {w} vs dense {d} ({err:e})",
+                i + 1
+            );
+        }
+        eprintln!(
+            "{bc}: {} modes reported ({} past the cutoff), worst relative difference from dense {worst:.1e}",
+            reported.len(),
+            sparse.discarded.len()
+        );
+    }
+}
