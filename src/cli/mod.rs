@@ -778,16 +778,25 @@ fn run_into_dir(
         servo: None,
     };
     // Both conditions at once, each built and then streaming its files as
-    // it computes, on a thread of its own from the start (a thread per
-    // build and then another per run left a core idle for a few ms).
+    // it computes, from the start (a thread per build and then another per
+    // run left a core idle for a few ms). The last runs on this thread,
+    // which is on a core already: a thread woken for it could wait a few
+    // ms in the queue of the core the first one took while the other core
+    // stood idle (seen with `perf sched` on a 2-core VM).
+    let condition = |bc| stream_condition(crate::engine::build(s, bc)?, s, dir, formats);
     let streamed: Vec<Streamed> = std::thread::scope(|scope| {
-        let handles: Vec<_> = bcs
+        let Some((&here, others)) = bcs.split_last() else {
+            return Ok(Vec::new());
+        };
+        let handles: Vec<_> = others
             .iter()
-            .map(|&bc| scope.spawn(move || stream_condition(crate::engine::build(s, bc)?, s, dir, formats)))
+            .map(|&bc| scope.spawn(move || condition(bc)))
             .collect();
+        let last = condition(here);
         handles
             .into_iter()
             .map(|h| h.join().expect("condition thread"))
+            .chain(std::iter::once(last))
             .collect::<Result<_, AppError>>()
     })?;
     let mut batch = Batch::new();
