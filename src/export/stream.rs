@@ -122,6 +122,7 @@ impl Write for Staging {
 pub struct CsvStream<W: Write> {
     w: csv::Writer<W>,
     row: Vec<f64>,
+    record: csv::ByteRecord,
 }
 
 impl<W: Write> CsvStream<W> {
@@ -136,7 +137,11 @@ impl<W: Write> CsvStream<W> {
             .buffer_capacity(STAGING_BUFFER)
             .from_writer(out);
         w.write_record(csv_header(like)).map_err(csv_io)?;
-        Ok(CsvStream { w, row: Vec::new() })
+        Ok(CsvStream {
+            w,
+            row: Vec::new(),
+            record: csv::ByteRecord::new(),
+        })
     }
 
     /// Appends the rows of `r`.
@@ -149,17 +154,21 @@ impl<W: Write> CsvStream<W> {
         // Each number as serde's `serialize` of the row would write it
         // (the shortest form that reads back to the same bits; zmij writes
         // the bytes ryu, which csv uses, does, about twice as fast),
-        // without serde's per-field dispatch.
+        // without serde's per-field dispatch. A row goes in as one byte
+        // record: the csv writer copies a record that fits its buffer in
+        // one pass, past its per-field state machine (2-5 % of
+        // `cargo bench --bench export`).
         let mut text = zmij::Buffer::new();
         for k in start..r.len() {
             self.row.clear();
             self.row.push(r.time[k]);
             self.row.extend(r.columns.iter().map(|c| c[k]));
             self.row.push(r.energy[k]);
+            self.record.clear();
             for v in &self.row {
-                self.w.write_field(text.format(*v)).map_err(csv_io)?;
+                self.record.push_field(text.format(*v).as_bytes());
             }
-            self.w.write_record(std::iter::empty::<&[u8]>()).map_err(csv_io)?;
+            self.w.write_byte_record(&self.record).map_err(csv_io)?;
         }
         Ok(())
     }
