@@ -838,13 +838,15 @@ fn run_into_dir(
 }
 
 /// Samples computed and written at a time by a streamed run.
-const STREAM_CHUNK: usize = 1024;
+const STREAM_CHUNK: usize = 512;
 
 /// Chunks of a streamed run alive at once (computed, waiting, being
 /// written), so that neither the computation nor the writer waits for the
-/// other to finish a chunk: about 1.7 MB on the default scenario, whatever
-/// the run's duration.
-const CHUNKS_IN_FLIGHT: usize = 6;
+/// other to finish a chunk: about 0.55 MB a condition on the default
+/// scenario, whatever the run's duration. (Six chunks of 1024 were no
+/// faster, interleaved over 100 runs, and took 3700 page faults a run
+/// against 3200.)
+const CHUNKS_IN_FLIGHT: usize = 3;
 
 /// One condition of a streamed run: its staged files, summary and traces.
 struct Streamed {
