@@ -79,7 +79,8 @@ fn temp_prefix() -> String {
 /// Files are created, batches renamed into place and a signal's clean-up
 /// done with this lock held, and the clean-up keeps it until the process
 /// has ended. So a file is either recorded before the clean-up reads the
-/// list or never created, and a batch is renamed whole or not at all.
+/// list or never created, and the clean-up comes before a batch's renames
+/// or after all of them.
 static LIVE: std::sync::Mutex<Vec<PathBuf>> = std::sync::Mutex::new(Vec::new());
 
 fn live() -> std::sync::MutexGuard<'static, Vec<PathBuf>> {
