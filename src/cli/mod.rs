@@ -309,6 +309,18 @@ pub enum DataFormat {
     Npy,
 }
 
+impl DataFormat {
+    /// The data file of condition `bc` in this format in `dir`.
+    fn file(self, dir: &Path, bc: BoundaryCondition) -> PathBuf {
+        let ext = match self {
+            DataFormat::Csv => "csv",
+            DataFormat::Json => "json",
+            DataFormat::Npy => "npy",
+        };
+        dir.join(format!("{bc}.{ext}"))
+    }
+}
+
 #[derive(Debug, Clone, Copy, PartialEq, Eq, ValueEnum)]
 pub enum PlotFormat {
     Png,
@@ -752,12 +764,7 @@ fn run_into_dir(
     let mut targets: Vec<PathBuf> = Vec::new();
     for bc in bcs {
         for f in formats {
-            let ext = match f {
-                DataFormat::Csv => "csv",
-                DataFormat::Json => "json",
-                DataFormat::Npy => "npy",
-            };
-            targets.push(dir.join(format!("{bc}.{ext}")));
+            targets.push(f.file(dir, *bc));
         }
     }
     targets.push(dir.join("summary.json"));
@@ -888,12 +895,7 @@ impl RunFiles {
         use crate::export::stream::{CsvStream, JsonStream, NpyStream, Staging};
         let mut sinks = Vec::new();
         for f in formats {
-            let ext = match f {
-                DataFormat::Csv => "csv",
-                DataFormat::Npy => "npy",
-                DataFormat::Json => "json",
-            };
-            let target = dir.join(format!("{bc}.{ext}"));
+            let target = f.file(dir, bc);
             let opened = || -> std::io::Result<Sink> {
                 let staging = Staging::new(&target).map_err(export_io)?;
                 Ok(match f {
