@@ -1,10 +1,11 @@
 //! The output path of `flexarm run` on the built-in default scenario
-//! (3 links x 8 elements, 10 s at 1 ms: 10 001 rows of 34 numbers per
+//! (3 links x 8 elements, 10 s at 1 ms: 10 001 rows of 32 numbers per
 //! condition), the responses computed beforehand.
 //!
 //! - `csv_10s/<condition>`: the rows formatted as CSV (shortest round-trip
-//!   numbers) into a sink, in the chunks `run` streams them in. The whole
-//!   default `run` writes both, one per thread; it must end within 30 ms.
+//!   numbers) into a sink, in chunks of 512 samples as `run` streams
+//!   them (its `STREAM_CHUNK`). The whole default `run` writes both, one
+//!   per thread; it must end within 30 ms.
 
 use criterion::{criterion_group, criterion_main, Criterion};
 use flexarm::export::stream::CsvStream;
@@ -17,8 +18,8 @@ fn csv(c: &mut Criterion) {
     for bc in BoundaryCondition::BOTH {
         let mut engine = flexarm::engine::build(&s, bc).unwrap();
         let chunks: Vec<_> = (0..s.samples())
-            .step_by(2048)
-            .map(|done| engine.run(2048.min(s.samples() - done)).unwrap())
+            .step_by(512)
+            .map(|done| engine.run(512.min(s.samples() - done)).unwrap())
             .collect();
         g.bench_function(bc.name(), |b| {
             b.iter(|| {
