@@ -268,39 +268,54 @@ fn low_modes_improve_with_the_mesh() {
 /// pinned-free) and the static correction of the rest, against the
 /// response with every mode, over 10 s, for a tip-deflection release, a
 /// torque pulse and a torque step, every condition, damping on (the lab
-/// arm's 1 %):
+/// arm's 1 %), each column against its own peak in the all-mode response:
 /// - at t = 0 every position column is exact, to 1e-8 of its peak: the
 ///   released static shape is in the retained space (the bound is the
 ///   round-off of the dense all-mode solution, which the small elastic
 ///   deflection of the stiff first link magnifies to 2e-9 of its peak);
-/// - from t = 0.1 s on, every column, accelerations included, within 1e-6
-///   of its peak.
+/// - every column, accelerations included, within 1e-6 at every sample
+///   but the first [`RINGING`] after each step of the load (t = 0, and the
+///   end of the pulse at 50 ms); the worst of the rest is 3.3e-7;
+/// - clamped-free's positions, velocities and servo torques within 1e-6
+///   at every sample of the 10 s, those first ones included.
 ///
-/// In the first 0.1 s the all-mode model rings in its modes above 20 kHz
-/// (a point load released or applied excites every mode with a weight that
-/// does not fall with frequency in the acceleration); they decay within
-/// 0.1 s under the 1 % damping. That ringing is not a property of the arm
-/// but of the mesh: the all-mode acceleration of pinned-free's second
-/// hinge at release grows eightfold per halving of the elements (checked
-/// below), so there is nothing converged for the truncated model to match
-/// there.
+/// What the window leaves out is the all-mode model ringing in its modes
+/// above 20 kHz: a load applied or released at once excites every mode
+/// with a weight that does not fall with frequency in the acceleration,
+/// and the 1 % damping removes that ringing within a few ms (every column
+/// is within 1e-6 from 4 to 15 samples after a step, depending on the
+/// case; printed). That ringing is not a property of the arm but of the
+/// mesh: the all-mode acceleration of pinned-free's second hinge at release
+/// grows eightfold per halving of the elements (checked below), so there
+/// is nothing converged for the truncated model to match there.
 #[test]
 fn truncation_with_static_correction_matches_all_modes() {
+    /// Samples after a step of the load left out of the comparison.
+    const RINGING: usize = 20;
     let arm = lab_arm(std::env::var("FINE_EL").map_or(32, |v| v.parse().unwrap()));
     let dt = 1e-3;
+    let pulse = 0.05;
     let excitations = [
-        Excitation::TipDeflection { amplitude: 0.02 },
-        Excitation::TorquePulse {
-            joint: 0,
-            torque: 0.05,
-            duration: 0.05,
-        },
-        Excitation::TorqueStep {
-            joint: 1,
-            torque: 0.02,
-        },
+        (Excitation::TipDeflection { amplitude: 0.02 }, vec![0]),
+        (
+            Excitation::TorquePulse {
+                joint: 0,
+                torque: 0.05,
+                duration: pulse,
+            },
+            vec![0, (pulse / dt).round() as usize],
+        ),
+        (
+            Excitation::TorqueStep {
+                joint: 1,
+                torque: 0.02,
+            },
+            vec![0],
+        ),
     ];
-    let settle = 100;
+    let rate = |name: &str| name.ends_with("_acc");
+    let velocity = |name: &str| name.ends_with("_vel");
+    let position = |name: &str| !rate(name) && !velocity(name) && !name.starts_with("torque");
     for bc in BoundaryCondition::ALL {
         let cut = Simulator::new(&arm, bc, dt).unwrap();
         let all = Simulator::with_cutoff(&arm, bc, dt, f64::INFINITY).unwrap();
@@ -309,36 +324,39 @@ fn truncation_with_static_correction_matches_all_modes() {
             "{bc}: {} retained",
             cut.basis.retained
         );
-        for e in &excitations {
+        for (e, steps) in &excitations {
             let a = cut.run(e, 10_001).unwrap();
             let b = all.run(e, 10_001).unwrap();
-            let mut worst = (String::new(), 0.0f64);
+            let ringing = |k: usize| steps.iter().any(|s| (*s..s + RINGING).contains(&k));
+            let (mut worst, mut settled) = ((String::new(), 0.0f64), 0usize);
             for (i, name) in a.names.iter().enumerate() {
                 let peak = b.columns[i].iter().fold(0.0f64, |m, v| m.max(v.abs()));
                 if peak == 0.0 {
                     continue;
                 }
-                // Displacements (the clamped-free servo torque comes from
-                // the accelerations, like them).
-                if !name.ends_with("_vel") && !name.ends_with("_acc") && !name.starts_with("torque") {
-                    let d0 = (a.columns[i][0] - b.columns[i][0]).abs() / peak;
+                let off = |k: usize| (a.columns[i][k] - b.columns[i][k]).abs() / peak;
+                if position(name) {
+                    let d0 = off(0);
                     assert!(d0 < 1e-8, "{bc} {e}: {name} at t = 0 off by {d0:e} of its peak");
                 }
-                let d = a.columns[i][settle..]
-                    .iter()
-                    .zip(&b.columns[i][settle..])
-                    .fold(0.0f64, |m, (x, y)| m.max((x - y).abs()))
-                    / peak;
-                if d > worst.1 {
-                    worst = (name.clone(), d);
+                let whole = bc == BoundaryCondition::ClampedFree && !rate(name);
+                for k in 0..a.len() {
+                    let d = off(k);
+                    if d >= 1e-6 {
+                        assert!(!whole, "{bc} {e}: {name} off by {d:e} of its peak at sample {k}");
+                        assert!(
+                            ringing(k),
+                            "{bc} {e}: {name} off by {d:e} of its peak at sample {k}, after the ringing"
+                        );
+                        settled = settled.max(k + 1 - steps.iter().filter(|s| **s <= k).max().unwrap());
+                    } else if !ringing(k) && d > worst.1 {
+                        worst = (format!("{name} at sample {k}"), d);
+                    }
                 }
             }
-            eprintln!("{bc} {e}: worst column after 0.1 s {} {:.2e}", worst.0, worst.1);
-            assert!(
-                worst.1 < 1e-6,
-                "{bc} {e}: column {} differs by {:e} of its peak",
-                worst.0,
-                worst.1
+            eprintln!(
+                "{bc} {e}: within 1e-6 from {settled} samples after each step; worst outside the ringing {} {:.2e}",
+                worst.0, worst.1
             );
         }
     }
