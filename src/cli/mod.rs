@@ -19,6 +19,7 @@ use crate::modal::Mode;
 use crate::model::BoundaryCondition;
 
 pub mod locus;
+mod pipeline;
 pub mod report;
 pub mod study;
 pub mod sweep;
@@ -488,7 +489,7 @@ and no --plots or other --format"
                     let mut csv = export::stream::CsvStream::new(w, &engine.new_response(0))?;
                     let mut done = 0;
                     while done < total {
-                        match engine.run(STREAM_CHUNK.min(total - done)) {
+                        match engine.run(pipeline::STREAM_CHUNK.min(total - done)) {
                             Ok(chunk) => {
                                 csv.push(&chunk)?;
                                 done += chunk.len();
@@ -784,28 +785,8 @@ fn run_into_dir(
         clamped_free: None,
         servo: None,
     };
-    // Both conditions at once, each built and then streaming its files as
-    // it computes, from the start (a thread per build and then another per
-    // run left a core idle for a few ms). The last runs on this thread,
-    // which is on a core already: a thread woken for it could wait a few
-    // ms in the queue of the core the first one took while the other core
-    // stood idle (seen with `perf sched` on a 2-core VM).
-    let condition = |bc| stream_condition(crate::engine::build(s, bc)?, s, dir, formats);
-    let streamed: Vec<Streamed> = std::thread::scope(|scope| {
-        let Some((&here, others)) = bcs.split_last() else {
-            return Ok(Vec::new());
-        };
-        let handles: Vec<_> = others
-            .iter()
-            .map(|&bc| scope.spawn(move || condition(bc)))
-            .collect();
-        let last = condition(here);
-        handles
-            .into_iter()
-            .map(|h| h.join().expect("condition thread"))
-            .chain(std::iter::once(last))
-            .collect::<Result<_, AppError>>()
-    })?;
+    // Every condition at once, each streaming its files as it computes.
+    let streamed = pipeline::run(s, bcs, dir, formats)?;
     let mut batch = Batch::new();
     let mut traces = Vec::new();
     for c in streamed {
@@ -842,25 +823,6 @@ fn run_into_dir(
         }
     }
     Ok(batch.commit()?)
-}
-
-/// Samples computed and written at a time by a streamed run.
-const STREAM_CHUNK: usize = 512;
-
-/// Chunks of a streamed run alive at once (computed, waiting, being
-/// written), so that neither the computation nor the writer waits for the
-/// other to finish a chunk: about 0.55 MB a condition on the default
-/// scenario, whatever the run's duration. (Six chunks of 1024 were no
-/// faster, interleaved over 100 runs, and took 3700 page faults a run
-/// against 3200.)
-const CHUNKS_IN_FLIGHT: usize = 3;
-
-/// One condition of a streamed run: its staged files, summary and traces.
-struct Streamed {
-    files: Vec<(tempfile::TempPath, PathBuf)>,
-    joints: Vec<JointSummary>,
-    traces: study::Traces,
-    integration: Option<crate::nonlinear::StepCount>,
 }
 
 /// A data file of a streamed run being written.
@@ -961,85 +923,6 @@ fn file_error(path: &Path, e: &std::io::Error) -> AppError {
 /// [`file_error`] names the file again.
 fn export_io(e: ExportError) -> std::io::Error {
     std::io::Error::other(e.message)
-}
-
-/// Runs `engine` over the scenario, writing each chunk to the files of
-/// `formats` as it comes: memory stays bounded whatever the duration.
-///
-/// The files are formatted and written on a thread of their own, up to
-/// [`CHUNKS_IN_FLIGHT`] chunks behind the computation, so that a condition
-/// costs the larger of its computing and its writing rather than their sum
-/// (on the default scenario they are about equal).
-fn stream_condition(
-    mut engine: Box<dyn crate::engine::Engine>,
-    s: &Scenario,
-    dir: &Path,
-    formats: &[DataFormat],
-) -> Result<Streamed, AppError> {
-    use std::sync::mpsc;
-    let total = s.samples();
-    let (bc, like) = (engine.bc(), engine.new_response(0));
-    let mut summary = crate::analysis::Summarizer::new(engine.joints(), total, s.sample_interval);
-    let mut traces = study::Traces::new(engine.as_ref(), total);
-    // Computed chunks go to the writer; written ones come back to be
-    // filled again.
-    let (computed, to_write) = mpsc::sync_channel::<crate::sim::Response>(CHUNKS_IN_FLIGHT);
-    let (written, to_fill) = mpsc::channel::<crate::sim::Response>();
-    let (run, closed) = std::thread::scope(|scope| {
-        // Opened on the writer's thread (the NPY writer cannot move
-        // between threads); should that fail, the first chunk's hand-over
-        // does and the computation stops.
-        let writer = scope.spawn(move || {
-            let mut files = RunFiles::open(dir, bc, formats, &like, total)?;
-            for chunk in to_write {
-                files.push(&chunk)?;
-                // The computing side may have stopped already.
-                let _ = written.send(chunk);
-            }
-            files.close()
-        });
-        let run = (|| -> Result<(), ModelError> {
-            let computed = computed;
-            let (mut done, mut made) = (0, 0);
-            while done < total {
-                let mut chunk = match to_fill.try_recv() {
-                    Ok(chunk) => chunk,
-                    Err(_) if made < CHUNKS_IN_FLIGHT => {
-                        made += 1;
-                        engine.new_response(STREAM_CHUNK.min(total))
-                    }
-                    Err(_) => match to_fill.recv() {
-                        Ok(chunk) => chunk,
-                        // The writer failed; its error is the one reported.
-                        Err(_) => return Ok(()),
-                    },
-                };
-                chunk.clear();
-                engine.advance(STREAM_CHUNK.min(total - done), &mut chunk)?;
-                summary.push(&chunk);
-                traces.push(&chunk, done);
-                done += chunk.len();
-                if computed.send(chunk).is_err() {
-                    return Ok(());
-                }
-            }
-            Ok(())
-        })();
-        // The summary's spectra while the writer flushes and syncs.
-        let joints = run.map(|()| {
-            traces.set_spectrum(summary.y_spectrum(0));
-            summary.finish()
-        });
-        (joints, writer.join().expect("writer thread"))
-    });
-    let files = closed?;
-    let joints = run?;
-    Ok(Streamed {
-        files,
-        joints,
-        traces,
-        integration: engine.step_count(),
-    })
 }
 
 fn print_modes(s: &Scenario, m: &ModeTable) -> Result<(), AppError> {
