@@ -196,7 +196,30 @@ impl Quadratic {
         }
         product_transposed(&self.off, z, m, scratch);
         let diag = self.diag.as_slice();
-        for c in 0..m {
+        // `ENERGY_LANES` samples at a time, each its own sum in the order
+        // of `Iterator::sum` (from -0.0, term by term), so the same bits;
+        // the sums of different samples overlap instead of each addition
+        // waiting for the one before (a fifth of a default run's stepping).
+        let mut c = 0;
+        while c + ENERGY_LANES <= m {
+            let cols: [&[f64]; ENERGY_LANES] = std::array::from_fn(|k| &z[(c + k) * n..(c + k + 1) * n]);
+            let mut d = [-0.0f64; ENERGY_LANES];
+            for (i, di) in diag.iter().enumerate() {
+                for (dk, col) in d.iter_mut().zip(&cols) {
+                    *dk += di * col[i] * col[i];
+                }
+            }
+            let mut cross = [-0.0f64; ENERGY_LANES];
+            for (j, i) in self.rows.iter().enumerate() {
+                let o = scratch.column(j);
+                for (k, (ck, col)) in cross.iter_mut().zip(&cols).enumerate() {
+                    *ck += col[*i] * o[c + k];
+                }
+            }
+            out.extend(d.iter().zip(&cross).map(|(d, x)| d + x));
+            c += ENERGY_LANES;
+        }
+        for c in c..m {
             let col = &z[c * n..(c + 1) * n];
             let d: f64 = diag.iter().zip(col).map(|(d, x)| d * x * x).sum();
             let cross: f64 = self
@@ -209,6 +232,9 @@ impl Quadratic {
         }
     }
 }
+
+/// Samples whose energies [`Quadratic::eval_columns`] sums side by side.
+const ENERGY_LANES: usize = 8;
 
 /// The product of `c` (`p x n`) and the `m` consecutive columns of the
 /// column-major `z` (`n x m`, as a slice), written transposed into the
@@ -1146,6 +1172,53 @@ pub fn physical_state_space(sys: &SecondOrder, basis: &ModalBasis) -> StateSpace
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// The energies of a block of samples, eight at a time, are bit for
+    /// bit the plain sums of each sample (`Iterator::sum`, the order the
+    /// stepper used before): at block widths that leave a remainder, with
+    /// cross terms, and for a zero state (whose energy keeps its sign of
+    /// zero).
+    #[test]
+    fn blocked_energies_are_the_plain_sums() {
+        let n = 23;
+        let q = DMatrix::from_fn(n, n, |i, j| {
+            let d = if i == j { 1.0 + 0.3 * i as f64 } else { 0.0 };
+            let off = if (i < 3 || j < 3) && i != j {
+                0.01 * ((i * 7 + j * 3) % 5) as f64
+            } else {
+                0.0
+            };
+            d + off
+        });
+        let quad = Quadratic::from_dense(&q);
+        assert!(!quad.rows.is_empty(), "no cross terms to check");
+        for m in [1, 7, 8, 19, 64] {
+            let mut z = DMatrix::from_fn(n, m, |i, j| {
+                ((i * 13 + j * 29) % 31) as f64 * 0.37 - 5.0 + 1e-3 * j as f64
+            });
+            z.column_mut(m / 2).fill(0.0);
+            let (mut scratch, mut got) = (DMatrix::zeros(0, 0), Vec::new());
+            quad.eval_columns(z.as_slice(), m, &mut scratch, &mut got);
+            product_transposed(&quad.off, z.as_slice(), m, &mut scratch);
+            for c in 0..m {
+                let col = z.column(c);
+                let d: f64 = quad.diag.iter().zip(col.iter()).map(|(d, x)| d * x * x).sum();
+                let cross: f64 = quad
+                    .rows
+                    .iter()
+                    .enumerate()
+                    .map(|(j, i)| col[*i] * scratch[(c, j)])
+                    .sum();
+                let want = d + cross;
+                assert_eq!(
+                    got[c].to_bits(),
+                    want.to_bits(),
+                    "m = {m}, sample {c}: {} vs {want}",
+                    got[c]
+                );
+            }
+        }
+    }
 
     /// The transposed product is `(c z)^T` into the first rows of a taller
     /// `out` (the rest untouched), at the shapes the stepper meets (wider
