@@ -165,7 +165,8 @@ struct Condition {
 }
 
 enum Task {
-    Compute(usize, Computing, Response),
+    /// Condition, its engine, the chunk to fill, the samples computed so far.
+    Compute(usize, Computing, Response, usize),
     /// The summary's spectra of a condition computed to the end.
     Summarise(usize, Computing),
     Write(usize, Response),
@@ -196,13 +197,7 @@ impl Pool {
         impl Drop for Stop<'_> {
             fn drop(&mut self) {
                 if std::thread::panicking() {
-                    let mut state = self
-                        .0
-                        .state
-                        .lock()
-                        .unwrap_or_else(std::sync::PoisonError::into_inner);
-                    state.panicked = true;
-                    drop(state);
+                    self.0.lock().panicked = true;
                     self.0.changed.notify_all();
                 }
             }
@@ -243,7 +238,7 @@ impl Pool {
                 return;
             };
             let outcome = match task {
-                Task::Compute(i, computing, chunk) => self.compute(i, computing, chunk),
+                Task::Compute(i, computing, chunk, done) => self.compute(i, computing, chunk, done),
                 Task::Summarise(i, computing) => {
                     let finished = finish(computing);
                     self.lock().conditions[i].finished = Some(finished);
@@ -316,7 +311,7 @@ impl Pool {
                     computing.engine.new_response(STREAM_CHUNK.min(total))
                 });
                 c.last = Some(w);
-                return Some(Task::Compute(i, computing, chunk));
+                return Some(Task::Compute(i, computing, chunk, c.computed));
             }
             if let Some(i) = ready {
                 let chunk = state.conditions[i].ready.pop_front().expect("ready");
@@ -344,9 +339,9 @@ impl Pool {
         }
     }
 
-    /// Computes the next chunk of condition `i` into `chunk`.
-    fn compute(&self, i: usize, mut c: Computing, mut chunk: Response) -> Result<(), AppError> {
-        let done = self.lock().conditions[i].computed;
+    /// Computes the next chunk of condition `i`, `done` samples computed,
+    /// into `chunk`.
+    fn compute(&self, i: usize, mut c: Computing, mut chunk: Response, done: usize) -> Result<(), AppError> {
         chunk.clear();
         c.engine
             .advance(STREAM_CHUNK.min(self.total - done), &mut chunk)?;
