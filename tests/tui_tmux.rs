@@ -716,3 +716,114 @@ fn the_parameter_panel_sets_a_scenario_key() {
     t.wait_for("shell prompt", |s| s.contains("EXIT=0"));
     t.assert_restored();
 }
+
+/// The process's pid in the pane (the shell's child), for signals and CPU.
+fn dashboard_pid(t: &Tmux) -> String {
+    let shell = t.format("#{pane_pid}");
+    let out = Command::new("pgrep").args(["-P", &shell]).output().unwrap();
+    String::from_utf8_lossy(&out.stdout).trim().to_string()
+}
+
+/// User plus system CPU time of a process so far, in clock ticks.
+fn cpu_ticks(pid: &str) -> u64 {
+    let stat = std::fs::read_to_string(format!("/proc/{pid}/stat")).unwrap_or_default();
+    // Fields after the command name (which is in parentheses).
+    let rest = stat.rsplit(')').next().unwrap_or("");
+    let f: Vec<&str> = rest.split_whitespace().collect();
+    f.get(11).and_then(|u| u.parse::<u64>().ok()).unwrap_or(0)
+        + f.get(12).and_then(|s| s.parse::<u64>().ok()).unwrap_or(0)
+}
+
+/// A key typed right after a resize is taken at once (defect: the first
+/// input after a resize was held until the next key, and the loop spun
+/// meanwhile), a resize while paused is redrawn, and a paused dashboard
+/// uses no CPU.
+#[test]
+fn a_key_after_a_resize_is_not_held_back() {
+    let dir = tempfile::tempdir().unwrap();
+    let Some(t) = Tmux::start("resize", dir.path()) else {
+        return;
+    };
+    let bin = env!("CARGO_BIN_EXE_flexarm");
+    assert!(t
+        .cmd(&["resize-window", "-t", "main", "-x", "160", "-y", "48"])
+        .status
+        .success());
+    t.keys(&[&format!("{bin}; echo EXIT=$?"), "Enter"]);
+    t.wait_for("dashboard", |s| s.contains("clamped-free") && legend(s, 2) == 2);
+    t.keys(&["2"]);
+    t.wait_for("joint 2 off", |s| legend(s, 2) == 0);
+    t.keys(&["space"]);
+    t.wait_for("paused", |s| {
+        s.lines().next().is_some_and(|l| l.contains("paused"))
+    });
+    // Resizes while paused are drawn, with no key after them.
+    for (w, h) in [(150, 45), (100, 30), (160, 48)] {
+        assert!(t
+            .cmd(&[
+                "resize-window",
+                "-t",
+                "main",
+                "-x",
+                &w.to_string(),
+                "-y",
+                &h.to_string()
+            ])
+            .status
+            .success());
+        t.wait_for(&format!("the frame at {w}x{h}"), |s| {
+            s.lines().next().is_some_and(|l| l.contains("paused"))
+                && s.lines().map(|l| l.chars().count()).max() == Some(w)
+                && s.lines().count() >= h - 1
+        });
+    }
+    // Paused and idle: no CPU (the loop used to spin at a third of a core).
+    let pid = dashboard_pid(&t);
+    let before = cpu_ticks(&pid);
+    std::thread::sleep(Duration::from_secs(2));
+    let used = cpu_ticks(&pid) - before;
+    assert!(used <= 2, "{used} ticks of CPU in 2 s while paused (at most 1 %)");
+    // A key right after a resize.
+    assert!(t
+        .cmd(&["resize-window", "-t", "main", "-x", "150", "-y", "45"])
+        .status
+        .success());
+    t.keys(&["q"]);
+    let start = Instant::now();
+    t.wait_for("exit after q", |s| s.contains("EXIT=0"));
+    assert!(
+        start.elapsed() < Duration::from_secs(1),
+        "q took {:?}",
+        start.elapsed()
+    );
+}
+
+/// Alt-[ and Alt-O (the first bytes of an escape sequence) freeze nothing:
+/// the clock runs on, and the next key still quits.
+#[test]
+fn alt_bracket_does_not_freeze_the_dashboard() {
+    let dir = tempfile::tempdir().unwrap();
+    let Some(t) = Tmux::start("altkeys", dir.path()) else {
+        return;
+    };
+    let bin = env!("CARGO_BIN_EXE_flexarm");
+    t.keys(&[&format!("{bin}; echo EXIT=$?"), "Enter"]);
+    t.wait_for("dashboard", |s| {
+        s.contains("clamped-free") && header_time(s) > 0.5
+    });
+    for alt in ["M-[", "M-O"] {
+        t.keys(&[alt]);
+        let t0 = header_time(&t.screen());
+        std::thread::sleep(Duration::from_millis(800));
+        let t1 = header_time(&t.screen());
+        assert!(t1 > t0 + 0.3, "after {alt} the clock went {t0} -> {t1}");
+    }
+    t.keys(&["q"]);
+    let start = Instant::now();
+    t.wait_for("exit after q", |s| s.contains("EXIT=0"));
+    assert!(
+        start.elapsed() < Duration::from_secs(1),
+        "q took {:?}",
+        start.elapsed()
+    );
+}

@@ -221,11 +221,41 @@ struct Build {
     job: std::thread::JoinHandle<Result<Vec<Box<dyn Engine>>, crate::error::ModelError>>,
 }
 
+/// Called by a background job when it has finished (the event loop's
+/// channel: a finished build reaches the loop like a key does).
+pub type Waker = std::sync::Arc<dyn Fn() + Send + Sync>;
+
+/// Where the jobs find the waker: set once the loop runs (the first build
+/// starts before), read by each job as it finishes.
+type WakerSlot = std::sync::Arc<std::sync::Mutex<Option<Waker>>>;
+
+/// Runs `job` on another thread, calling the slot's waker (if any) once it
+/// is done.
+fn spawn_job<T: Send + 'static>(
+    waker: &WakerSlot,
+    job: impl FnOnce() -> T + Send + 'static,
+) -> std::thread::JoinHandle<T> {
+    let slot = std::sync::Arc::clone(waker);
+    std::thread::spawn(move || {
+        let out = job();
+        let waker = slot.lock().ok().and_then(|w| w.clone());
+        if let Some(w) = waker {
+            // From a thread of its own, so that this one has ended (and
+            // its handle reads finished) by the time the loop looks.
+            std::thread::spawn(move || {
+                std::thread::sleep(std::time::Duration::from_micros(200));
+                w();
+            });
+        }
+        out
+    })
+}
+
 impl Build {
-    fn start(scenario: &Scenario, arm: Arm, conditions: Vec<BoundaryCondition>) -> Build {
+    fn start(scenario: &Scenario, arm: Arm, conditions: Vec<BoundaryCondition>, waker: &WakerSlot) -> Build {
         let s = scenario.with_arm(arm.clone());
         let bcs = conditions.clone();
-        let job = std::thread::spawn(move || crate::study::ready_engines(&s, &bcs));
+        let job = spawn_job(waker, move || crate::study::ready_engines(&s, &bcs));
         Build {
             arm,
             conditions,
@@ -235,8 +265,8 @@ impl Build {
     }
 
     /// The models of a new scenario (its own arm).
-    fn start_scenario(scenario: Scenario, conditions: Vec<BoundaryCondition>) -> Build {
-        let mut b = Build::start(&scenario, scenario.arm.clone(), conditions);
+    fn start_scenario(scenario: Scenario, conditions: Vec<BoundaryCondition>, waker: &WakerSlot) -> Build {
+        let mut b = Build::start(&scenario, scenario.arm.clone(), conditions, waker);
         b.scenario = Some(scenario);
         b
     }
@@ -265,9 +295,9 @@ struct LocusJob {
 }
 
 impl LocusJob {
-    fn start(arm: Arm) -> LocusJob {
+    fn start(arm: Arm, waker: &WakerSlot) -> LocusJob {
         let a = arm.clone();
-        let job = std::thread::spawn(move || {
+        let job = spawn_job(waker, move || {
             let free = a.with_servo(|_| Servo::default())?;
             let range = locus::default_gains(&free)?;
             let gains = locus::log_spaced(range[0], range[range.len() - 1], steps::LOCUS_GAINS);
@@ -318,6 +348,8 @@ pub struct Lab {
     locus_queued: Option<Arm>,
     /// The arm whose locus could not be computed (not asked again).
     pub locus_failed: Option<Arm>,
+    /// Told when a background job finishes.
+    waker: WakerSlot,
 }
 
 impl Lab {
@@ -326,6 +358,7 @@ impl Lab {
     /// panels until [`Lab::poll`] (or [`Lab::wait`]) installs them.
     pub fn new(scenario: Scenario, window_s: f64) -> Lab {
         let window = ((window_s / scenario.sample_interval).round() as usize).max(16);
+        let waker = WakerSlot::default();
         Lab {
             arm: scenario.arm.clone(),
             panels: Vec::new(),
@@ -339,6 +372,7 @@ impl Lab {
                 &scenario,
                 scenario.arm.clone(),
                 BoundaryCondition::BOTH.to_vec(),
+                &waker,
             )),
             queued: None,
             conditions: BoundaryCondition::BOTH.to_vec(),
@@ -346,7 +380,16 @@ impl Lab {
             locus_job: None,
             locus_queued: None,
             locus_failed: None,
+            waker,
             scenario,
+        }
+    }
+
+    /// Has `waker` called whenever a background build or root locus
+    /// finishes (the loop then calls [`Lab::poll`]).
+    pub fn set_waker(&self, waker: Waker) {
+        if let Ok(mut slot) = self.waker.lock() {
+            *slot = Some(waker);
         }
     }
 
@@ -394,7 +437,7 @@ impl Lab {
         if self.locus_job.is_some() {
             self.locus_queued = Some(arm);
         } else {
-            self.locus_job = Some(LocusJob::start(arm));
+            self.locus_job = Some(LocusJob::start(arm, &self.waker));
         }
     }
 
@@ -416,7 +459,7 @@ impl Lab {
         if self.build.is_some() {
             self.queued = Some((arm, conditions, None));
         } else {
-            self.build = Some(Build::start(&self.scenario, arm, conditions));
+            self.build = Some(Build::start(&self.scenario, arm, conditions, &self.waker));
         }
         Ok(())
     }
@@ -437,7 +480,7 @@ impl Lab {
         if self.build.is_some() {
             self.queued = Some((arm, conditions, Some(scenario)));
         } else {
-            self.build = Some(Build::start_scenario(scenario, conditions));
+            self.build = Some(Build::start_scenario(scenario, conditions, &self.waker));
         }
     }
 
@@ -450,8 +493,8 @@ impl Lab {
     fn start_queued(&mut self) {
         if let Some((arm, conditions, scenario)) = self.queued.take() {
             self.build = Some(match scenario {
-                Some(s) => Build::start_scenario(s, conditions),
-                None => Build::start(&self.scenario, arm, conditions),
+                Some(s) => Build::start_scenario(s, conditions, &self.waker),
+                None => Build::start(&self.scenario, arm, conditions, &self.waker),
             });
         }
     }
@@ -499,7 +542,7 @@ impl Lab {
             self.locus_failed = Some(arm);
         }
         if let Some(next) = self.locus_queued.take() {
-            self.locus_job = Some(LocusJob::start(next));
+            self.locus_job = Some(LocusJob::start(next, &self.waker));
         }
     }
 
@@ -690,16 +733,11 @@ pub struct ViewState {
     pub theme_index: usize,
     /// Status line (export results, errors of a key action).
     pub status: String,
-    /// Quit requested.
-    pub quit: bool,
-    /// Export requested (the loop writes the files).
-    pub export_requested: bool,
-    /// Suspend requested (the loop restores the terminal and stops the process).
-    pub suspend_requested: bool,
-    /// Recording start or stop requested (the loop writes the files).
-    pub record_requested: bool,
     /// Seconds recorded so far, while a recording runs (set by the loop).
     pub recording: Option<f64>,
+    /// The rate the simulation achieves, multiple of real time, when it
+    /// falls short of the speed asked for (set by the loop's clock).
+    pub achieved: Option<f64>,
     /// One y-scale for both columns (side by side, the same quantity
     /// compares at a glance), or each column its own.
     pub shared_scale: bool,
@@ -753,6 +791,20 @@ impl ViewState {
     }
 }
 
+/// What an action asks of the event loop beyond the state it changes: the
+/// loop, which owns the terminal and the files, carries it out.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Effect {
+    /// End the dashboard (a recording in progress is completed first).
+    Quit,
+    /// Write the displayed window and the screen to files.
+    Export,
+    /// Give the terminal back to the shell and stop (Ctrl-Z).
+    Suspend,
+    /// Start or stop a recording.
+    ToggleRecord,
+}
+
 /// Settings resolved from flags, the settings file and the defaults.
 pub struct Settings {
     /// Themes to cycle through.
@@ -801,11 +853,8 @@ impl App {
                 help: false,
                 theme_index,
                 status: String::new(),
-                quit: false,
-                export_requested: false,
-                suspend_requested: false,
-                record_requested: false,
                 recording: None,
+                achieved: None,
                 shared_scale: true,
                 window_s: settings.window_s,
                 spectrum_zoom: 1,
@@ -833,15 +882,13 @@ impl App {
     }
 
     /// A key pressed while the parameter panel is open.
-    pub fn param_key(&mut self, k: &crossterm::event::KeyEvent) {
+    pub fn param_key(&mut self, k: &crossterm::event::KeyEvent) -> Option<Effect> {
         use super::params::Edit;
-        let Some(panel) = &mut self.view.params else {
-            return;
-        };
+        let panel = self.view.params.as_mut()?;
         match panel.key(k) {
             Edit::None => {}
             Edit::Close => self.view.params = None,
-            Edit::Quit => self.view.quit = true,
+            Edit::Quit => return Some(Effect::Quit),
             Edit::Apply(line) => {
                 let base = self.pending_source.as_ref().unwrap_or(&self.source);
                 match base.with(&line) {
@@ -855,6 +902,7 @@ impl App {
                 }
             }
         }
+        None
     }
 
     /// A scenario from the panel now runs (or failed to build).
@@ -1065,8 +1113,9 @@ impl App {
         }
     }
 
-    /// Applies one user action.
-    pub fn apply(&mut self, action: Action) {
+    /// Applies one user action to the state; what it asks of the loop
+    /// beyond that (files, the terminal, the process) is the returned effect.
+    pub fn apply(&mut self, action: Action) -> Option<Effect> {
         use steps::{
             DAMPING_FACTOR, DAMPING_FIRST, DAMPING_MAX, PAYLOAD_FACTOR, PAYLOAD_FIRST, PAYLOAD_MAX,
             PAYLOAD_ON,
@@ -1188,7 +1237,7 @@ impl App {
                 self.view.theme_index = (self.view.theme_index + 1) % self.settings.themes.len();
                 self.view.status = format!("theme: {}", self.theme().name);
             }
-            Action::Export => self.view.export_requested = true,
+            Action::Export => return Some(Effect::Export),
             Action::ToggleSharedScale => self.view.shared_scale = !self.view.shared_scale,
             Action::WindowShorter => {
                 self.view.window_s = (self.view.window_s / 2.0).max(MIN_WINDOW_S.min(self.settings.window_s));
@@ -1263,14 +1312,15 @@ impl App {
                 ));
                 self.view.params = Some(panel);
             }
-            Action::Suspend => self.view.suspend_requested = true,
-            Action::ToggleRecord => self.view.record_requested = true,
+            Action::Suspend => return Some(Effect::Suspend),
+            Action::ToggleRecord => return Some(Effect::ToggleRecord),
             // Esc closes the help, else lifts the time cursor; it never
             // quits (q does).
             Action::Back if self.view.help => self.view.help = false,
             Action::Back => self.view.cursor = None,
-            Action::Quit => self.view.quit = true,
+            Action::Quit => return Some(Effect::Quit),
         }
+        None
     }
 
     /// The largest excursion of the shown quantity over the displayed window,
@@ -1490,13 +1540,17 @@ mod tests {
         assert_eq!(a.speed(), 0.5);
         a.apply(Action::ToggleModes);
         assert_eq!(a.view.view, View::ModeShapes);
-        a.apply(Action::ToggleHelp);
-        a.apply(Action::Back);
-        assert!(!a.view.help && !a.view.quit, "Esc closes the overlay");
-        a.apply(Action::Back);
-        assert!(!a.view.quit, "Esc never quits: a stray Esc loses nothing");
-        a.apply(Action::Quit);
-        assert!(a.view.quit);
+        assert_eq!(a.apply(Action::ToggleHelp), None);
+        assert_eq!(a.apply(Action::Back), None, "Esc closes the overlay");
+        assert!(!a.view.help);
+        assert_eq!(
+            a.apply(Action::Back),
+            None,
+            "Esc never quits: a stray Esc loses nothing"
+        );
+        assert_eq!(a.apply(Action::Quit), Some(Effect::Quit));
+        assert_eq!(a.apply(Action::Export), Some(Effect::Export));
+        assert_eq!(a.apply(Action::ToggleRecord), Some(Effect::ToggleRecord));
     }
 
     /// Tab skips hidden joints; the limits and the keys that switch payload

@@ -12,11 +12,14 @@
 //! signal and asks the loop to stop; if the loop has not finished within
 //! [`SIGNAL_GRACE`], the watchdog restores what it can and exits the
 //! process itself. Either way the exit status is 128 + the signal number.
-//! The loop waits for input with poll(2) itself and asks crossterm only
-//! when there is some: crossterm 0.29 never returns from a terminal that
-//! has gone away (it rereads a descriptor that stays readable at end of
-//! file), so a hang-up, with or without a signal, ends the loop at once
-//! (7 ms from the terminal's end to the process's, measured in tmux).
+//! One input path: a reader thread blocks on crossterm's events and sends
+//! them into one channel, with the signal thread's signals, a hang-up
+//! watch's word that the terminal is gone, and the background builds'
+//! completions; the loop waits on that channel or the frame tick, maps
+//! keys to actions and actions to effects ([`app::Effect`]) that it
+//! carries out. The models are stepped within a share of each frame
+//! ([`STEP_BUDGET`]): a model too slow for the speed asked for slows the
+//! simulation (the header then says the rate achieved), never the input.
 
 pub mod app;
 pub mod caps;
@@ -29,7 +32,7 @@ pub mod ui;
 
 use std::io::{BufWriter, IsTerminal, Stdout, Write};
 use std::sync::atomic::{AtomicBool, AtomicI32, Ordering};
-use std::sync::Arc;
+use std::sync::{mpsc, Arc};
 use std::time::{Duration, Instant};
 
 use crossterm::event::{self, Event, KeyEventKind};
@@ -43,7 +46,7 @@ use ratatui::Terminal;
 
 use crate::export::{self, Batch};
 use crate::scenario::Scenario;
-use app::App;
+use app::{App, Effect};
 use theme::{ColorDepth, Theme};
 
 /// Options from the command line (each beats the settings file).
@@ -162,12 +165,26 @@ impl Drop for Guard {
     }
 }
 
-/// How often a background build is looked for.
-const BUILD_POLL: Duration = Duration::from_millis(3);
-
 /// How long the loop may take to stop after SIGTERM/SIGHUP before the
 /// watchdog exits the process.
 pub const SIGNAL_GRACE: Duration = Duration::from_millis(500);
+
+/// How long a paused, idle dashboard sleeps between looks at its clock
+/// (input, resizes, finished builds and signals wake it at once).
+const IDLE_WAIT: Duration = Duration::from_secs(1);
+
+/// What reaches the event loop, from every source, through one channel.
+enum Msg {
+    /// A key, a mouse event or a resize (the reader thread).
+    Input(Event),
+    /// A background build or root locus finished.
+    Built,
+    /// SIGTERM or SIGHUP (the signal thread; the number is kept for the
+    /// exit status there).
+    Signal,
+    /// The terminal is gone, or reading it failed.
+    Gone(String),
+}
 
 /// Runs the dashboard until the user quits. `Err` is a message for stderr.
 /// After SIGTERM or SIGHUP the process exits with 128 + the signal number.
@@ -175,6 +192,7 @@ pub fn run(app: App, fps: u32) -> Result<(), String> {
     if !std::io::stdout().is_terminal() || !std::io::stdin().is_terminal() {
         return Err("not a terminal".into());
     }
+    let (tx, rx) = mpsc::channel::<Msg>();
     // The signal received (0: none), and whether the loop has finished.
     let signal = Arc::new(AtomicI32::new(0));
     let finished = Arc::new(AtomicBool::new(false));
@@ -183,10 +201,11 @@ pub fn run(app: App, fps: u32) -> Result<(), String> {
             .map_err(|e| format!("signal handler: {e}"))?;
     let signals_handle = signals.handle();
     let watchdog = {
-        let (signal, finished) = (Arc::clone(&signal), Arc::clone(&finished));
+        let (signal, finished, tx) = (Arc::clone(&signal), Arc::clone(&finished), tx.clone());
         std::thread::spawn(move || {
             if let Some(sig) = signals.forever().next() {
                 signal.store(sig, Ordering::SeqCst);
+                let _ = tx.send(Msg::Signal);
                 std::thread::sleep(SIGNAL_GRACE);
                 if !finished.load(Ordering::SeqCst) {
                     restore();
@@ -200,10 +219,17 @@ pub fn run(app: App, fps: u32) -> Result<(), String> {
         restore();
         default_hook(info);
     }));
+    // Stale recordings of dead dashboards in the working directory.
+    export::remove_stale_temporaries(std::path::Path::new("."));
     let guard = Guard::enter(app.settings.mouse).map_err(|e| format!("cannot set up the terminal: {e}"))?;
+    spawn_reader(tx.clone());
+    spawn_hangup_watch(tx.clone());
+    app.lab.set_waker(Arc::new(move || {
+        let _ = tx.send(Msg::Built);
+    }));
     let backend = CrosstermBackend::new(BufWriter::with_capacity(1 << 16, std::io::stdout()));
     let mut term = Terminal::new(backend).map_err(|e| e.to_string())?;
-    let result = event_loop(&mut term, app, fps, &signal);
+    let result = event_loop(&mut term, app, fps, &rx);
     drop(term);
     drop(guard);
     finished.store(true, Ordering::SeqCst);
@@ -216,31 +242,47 @@ pub fn run(app: App, fps: u32) -> Result<(), String> {
     result
 }
 
-/// Waits up to `timeout` for input on the terminal (stdin): whether there
-/// is some. A terminal that has hung up (or a closed descriptor) is an
-/// error, so the dashboard ends at once; a signal ends the wait early
-/// (`Ok(false)`), so the loop sees it.
-fn wait_for_input(timeout: Duration) -> Result<bool, String> {
-    let mut fd = libc::pollfd {
-        fd: libc::STDIN_FILENO,
-        events: libc::POLLIN,
-        revents: 0,
-    };
-    let ms = i32::try_from(timeout.as_millis()).unwrap_or(i32::MAX);
-    // SAFETY: one valid pollfd, for the duration of the call.
-    let n = unsafe { libc::poll(&raw mut fd, 1, ms) };
-    if n < 0 {
-        let e = std::io::Error::last_os_error();
-        return if e.kind() == std::io::ErrorKind::Interrupted {
-            Ok(false)
-        } else {
-            Err(format!("terminal: {e}"))
+/// The one reader of the terminal: blocks on crossterm's events and sends
+/// each into the loop's channel. crossterm's `/dev/tty` event source (the
+/// `use-dev-tty` feature) waits with level-triggered poll(2): a resize that
+/// arrives with input does not hide the input (its default mio source is
+/// edge-triggered and did), and a partial escape sequence (Alt-[ is
+/// `ESC [`) waits here, never in the loop.
+fn spawn_reader(tx: mpsc::Sender<Msg>) {
+    std::thread::spawn(move || loop {
+        let msg = match event::read() {
+            Ok(ev) => Msg::Input(ev),
+            Err(e) => Msg::Gone(format!("terminal: {e}")),
         };
-    }
-    if fd.revents & (libc::POLLHUP | libc::POLLERR | libc::POLLNVAL) != 0 {
-        return Err("the terminal is gone (hung up)".into());
-    }
-    Ok(n > 0 && fd.revents & libc::POLLIN != 0)
+        let gone = matches!(msg, Msg::Gone(_));
+        if tx.send(msg).is_err() || gone {
+            return;
+        }
+    });
+}
+
+/// Waits for the terminal to hang up (poll(2) on stdin asking for no
+/// event reports only hang-ups and errors, and consumes nothing): the
+/// dashboard ends at once, whether or not a SIGHUP comes with it. crossterm
+/// 0.29 never returns from a terminal that has gone away (it rereads a
+/// descriptor that stays readable at end of file, crossterm-rs/crossterm#793).
+fn spawn_hangup_watch(tx: mpsc::Sender<Msg>) {
+    std::thread::spawn(move || loop {
+        let mut fd = libc::pollfd {
+            fd: libc::STDIN_FILENO,
+            events: 0,
+            revents: 0,
+        };
+        // SAFETY: one valid pollfd, for the duration of the call.
+        let n = unsafe { libc::poll(&raw mut fd, 1, -1) };
+        if n < 0 && std::io::Error::last_os_error().kind() == std::io::ErrorKind::Interrupted {
+            continue;
+        }
+        if n < 0 || fd.revents & (libc::POLLHUP | libc::POLLERR | libc::POLLNVAL) != 0 {
+            let _ = tx.send(Msg::Gone("the terminal is gone (hung up)".into()));
+            return;
+        }
+    });
 }
 
 fn draw(term: &mut Terminal<CrosstermBackend<BufWriter<Stdout>>>, app: &App) -> std::io::Result<()> {
@@ -269,98 +311,252 @@ fn suspend(term: &mut Terminal<CrosstermBackend<BufWriter<Stdout>>>, mouse: bool
     if mouse {
         execute!(std::io::stdout(), event::EnableMouseCapture)?;
     }
-    term.clear()
+    // Cleared and drawn whole at the next frame. Not `Terminal::clear`: it
+    // asks the terminal for the cursor position, whose answer the reader
+    // thread would take as input.
+    let area = screen_area(term)?;
+    term.resize(area)
+}
+
+/// The screen's area now.
+fn screen_area(term: &Terminal<CrosstermBackend<BufWriter<Stdout>>>) -> std::io::Result<Rect> {
+    let size = term.size()?;
+    Ok(Rect::new(0, 0, size.width, size.height))
+}
+
+/// What one input event does: the state it changes (through the key table,
+/// the parameter panel or the mouse) and the effect it asks for.
+fn on_input(app: &mut App, area: Rect, ev: &Event) -> Option<Effect> {
+    use event::{MouseButton, MouseEventKind};
+    match ev {
+        Event::Key(k) if k.kind == KeyEventKind::Release => None,
+        Event::Key(k) if app.view.params.is_some() => app.param_key(k),
+        Event::Key(k) => {
+            let a = keys::action_for(&app.settings.keys, k)?;
+            app.view.status.clear();
+            app.apply(a)
+        }
+        // The open parameter panel takes the wheel; nothing behind it
+        // sees the mouse.
+        Event::Mouse(m) if app.view.params.is_some() => {
+            if let Some(p) = &mut app.view.params {
+                match m.kind {
+                    MouseEventKind::ScrollUp => p.scroll(true),
+                    MouseEventKind::ScrollDown => p.scroll(false),
+                    _ => {}
+                }
+            }
+            None
+        }
+        Event::Mouse(m) => match m.kind {
+            MouseEventKind::ScrollUp => app.apply(keys::Action::WindowShorter),
+            MouseEventKind::ScrollDown => app.apply(keys::Action::WindowLonger),
+            MouseEventKind::Down(MouseButton::Left) => {
+                if let Some(j) = ui::joint_at(app, area, m.column, m.row) {
+                    app.select_joint(j);
+                } else if let Some(t) = ui::time_at(app, area, m.column, m.row) {
+                    app.view.status.clear();
+                    app.cursor_at(t);
+                }
+                None
+            }
+            _ => None,
+        },
+        _ => None,
+    }
+}
+
+/// The share of a frame the models may take; the rest is drawing and input.
+const STEP_BUDGET: f64 = 0.5;
+
+/// How long the achieved rate is averaged over, s of wall time.
+const RATE_WINDOW_S: f64 = 1.0;
+
+/// The simulation clock: samples owed to wall time times the speed,
+/// simulated within a budget of each frame, so that a model slower than
+/// the speed asks for slows the simulation, never the input or the frames.
+/// What could not be simulated in time is dropped, not owed, and the rate
+/// achieved is measured for the header.
+struct Clock {
+    last: Instant,
+    owed: f64,
+    /// Wall seconds per sample, as last measured (0 before).
+    cost: f64,
+    /// `(wall time, samples simulated)` of the recent steps.
+    recent: std::collections::VecDeque<(Instant, usize)>,
+    /// Since when the clock runs without a pause or a change of speed.
+    since: Instant,
+}
+
+impl Clock {
+    fn new() -> Clock {
+        let now = Instant::now();
+        Clock {
+            last: now,
+            owed: 0.0,
+            cost: 0.0,
+            recent: std::collections::VecDeque::new(),
+            since: now,
+        }
+    }
+
+    /// The time that passed is not simulated (a pause, a suspension, a
+    /// change of speed).
+    fn reset(&mut self) {
+        *self = Clock {
+            cost: self.cost,
+            ..Clock::new()
+        };
+    }
+
+    /// Simulates what the wall time since the last call is worth, within
+    /// `budget`; whether anything was simulated.
+    fn tick(&mut self, app: &mut App, budget: Duration) -> bool {
+        let now = Instant::now();
+        let real = now - self.last;
+        self.last = now;
+        if app.view.paused {
+            self.reset();
+            app.view.achieved = None;
+            return false;
+        }
+        self.owed += app.samples_for(real.as_secs_f64());
+        let mut left = self.owed.floor() as usize;
+        self.owed -= left as f64;
+        let start = Instant::now();
+        let mut done = 0;
+        while left > 0 {
+            let spent = start.elapsed();
+            if spent >= budget {
+                break;
+            }
+            let room = budget.saturating_sub(spent).as_secs_f64();
+            let piece = if self.cost > 0.0 {
+                ((room / self.cost) as usize).clamp(1, left)
+            } else {
+                left.min(64)
+            };
+            let t = Instant::now();
+            app.step_samples(piece);
+            self.cost = t.elapsed().as_secs_f64() / piece as f64;
+            left -= piece;
+            done += piece;
+        }
+        // The rest is dropped: a clock that falls behind does not owe it.
+        self.recent.push_back((now, done));
+        while self
+            .recent
+            .front()
+            .is_some_and(|(t, _)| now.duration_since(*t).as_secs_f64() > RATE_WINDOW_S)
+        {
+            self.recent.pop_front();
+        }
+        let span = now.duration_since(self.since).as_secs_f64().min(RATE_WINDOW_S);
+        if span >= 0.5 * RATE_WINDOW_S {
+            let samples: usize = self.recent.iter().map(|(_, n)| n).sum();
+            let rate = samples as f64 * app.dt() / span;
+            // Said only when it falls short of the speed asked for.
+            app.view.achieved = (rate < 0.9 * app.speed()).then_some(rate);
+        }
+        done > 0
+    }
 }
 
 fn event_loop(
     term: &mut Terminal<CrosstermBackend<BufWriter<Stdout>>>,
     mut app: App,
     fps: u32,
-    signal: &AtomicI32,
+    rx: &mpsc::Receiver<Msg>,
 ) -> Result<(), String> {
     let frame = Duration::from_secs_f64(1.0 / fps as f64);
-    let mut last_tick = Instant::now();
+    let budget = frame.mul_f64(STEP_BUDGET);
     let mut last_draw = Instant::now().checked_sub(frame).unwrap();
-    let mut owed = 0.0;
+    let mut clock = Clock::new();
+    let mut speed = app.speed();
     let mut dirty = true;
     let mut recorder: Option<record::Recorder> = None;
-    let mut just_read = false;
     let io = |e: std::io::Error| format!("terminal: {e}");
-    while signal.load(Ordering::Relaxed) == 0 {
+    loop {
         if dirty && last_draw.elapsed() >= frame {
             draw(term, &app).map_err(io)?;
             last_draw = Instant::now();
             dirty = false;
         }
-        // A build in the background is polled at the frame rate.
-        let running = !app.view.paused || app.lab.building();
-        let timeout = if running || dirty {
+        let timeout = if !app.view.paused || dirty {
             frame.saturating_sub(last_draw.elapsed())
         } else {
-            Duration::from_millis(250)
+            IDLE_WAIT
         };
-        // While a model is being built, its result is looked for every few
-        // milliseconds, not once a frame: a rebuild shows up to a frame
-        // sooner (the draw itself stays at the frame rate).
-        let timeout = if app.lab.building() {
-            timeout.min(BUILD_POLL)
-        } else {
-            timeout
+        // The first message or the frame tick, then whatever else waits.
+        let first = match rx.recv_timeout(timeout) {
+            Ok(m) => Some(m),
+            Err(mpsc::RecvTimeoutError::Timeout) => None,
+            Err(mpsc::RecvTimeoutError::Disconnected) => return Err("the terminal's input ended".into()),
         };
-        // Waited for here, not in crossterm: its event source never returns
-        // from a terminal that has gone away (it rereads a descriptor that
-        // stays readable at end of file, crossterm-rs/crossterm#793), so
-        // crossterm is only asked once the terminal has input, or right
-        // after an event (it may hold more it has already read).
-        let ready = wait_for_input(if just_read { Duration::ZERO } else { timeout })?;
-        just_read = (ready || just_read) && event::poll(Duration::ZERO).map_err(io)?;
-        if just_read {
-            match event::read().map_err(io)? {
-                Event::Key(k) if k.kind != KeyEventKind::Release && app.view.params.is_some() => {
-                    app.param_key(&k);
-                    dirty = true;
-                }
-                Event::Key(k) if k.kind != KeyEventKind::Release => {
-                    if let Some(a) = keys::action_for(&app.settings.keys, &k) {
-                        app.view.status.clear();
-                        app.apply(a);
+        let mut effects = Vec::new();
+        let mut stop: Option<Result<(), String>> = None;
+        for msg in first.into_iter().chain(std::iter::from_fn(|| rx.try_recv().ok())) {
+            match msg {
+                Msg::Input(ev) => {
+                    if let Event::Resize(..) = ev {
+                        term.autoresize().map_err(io)?;
                     }
+                    let area = screen_area(term).map_err(io)?;
+                    effects.extend(on_input(&mut app, area, &ev));
                     dirty = true;
                 }
-                Event::Resize(..) => {
-                    term.autoresize().map_err(io)?;
-                    dirty = true;
-                }
-                Event::Mouse(m) => {
-                    use event::{MouseButton, MouseEventKind};
-                    let size = term.size().map_err(io)?;
-                    let area = Rect::new(0, 0, size.width, size.height);
-                    match m.kind {
-                        MouseEventKind::ScrollUp => app.apply(keys::Action::WindowShorter),
-                        MouseEventKind::ScrollDown => app.apply(keys::Action::WindowLonger),
-                        MouseEventKind::Down(MouseButton::Left) => {
-                            if let Some(j) = ui::joint_at(&app, area, m.column, m.row) {
-                                app.select_joint(j);
-                            } else if let Some(t) = ui::time_at(&app, area, m.column, m.row) {
-                                app.view.status.clear();
-                                app.cursor_at(t);
-                            }
-                        }
-                        _ => {}
-                    }
-                    dirty = true;
-                }
-                _ => {}
+                Msg::Built => {}
+                Msg::Signal => stop = Some(Ok(())),
+                Msg::Gone(why) => stop = Some(Err(why)),
+            }
+            if stop.is_some() || effects.contains(&Effect::Quit) {
+                break;
             }
         }
-        if app.view.quit {
-            if let Some(mut r) = recorder.take() {
-                if r.matches(&app) {
-                    r.append(&app)?;
-                }
-                r.finish()?;
+        if let Some(end) = stop {
+            // A signal or a hang-up: the recording is completed and kept.
+            if let Some(r) = recorder.take() {
+                finish_recording(r, &app)?;
             }
-            break;
+            return end;
+        }
+        for effect in effects {
+            match effect {
+                Effect::Quit => {
+                    if let Some(r) = recorder.take() {
+                        finish_recording(r, &app)?;
+                    }
+                    return Ok(());
+                }
+                Effect::Suspend => {
+                    suspend(term, app.settings.mouse).map_err(io)?;
+                    // The time the process stood still is not simulated.
+                    clock.reset();
+                }
+                Effect::ToggleRecord => {
+                    app.view.status = match recorder.take() {
+                        Some(r) => match r.finish() {
+                            Ok(names) => format!("recorded {}", names.join(", ")),
+                            Err(e) => format!("recording failed: {e}"),
+                        },
+                        None => match record::Recorder::start(&app, &export_base()) {
+                            Ok(r) => {
+                                recorder = Some(r);
+                                "recording every sample (w stops)".to_string()
+                            }
+                            Err(e) => format!("cannot record: {e}"),
+                        },
+                    };
+                }
+                Effect::Export => {
+                    let area = screen_area(term).map_err(io)?;
+                    app.view.status = match export_window(&app, area) {
+                        Ok(names) => format!("exported {}", names.join(", ")),
+                        Err(e) => format!("export failed: {e}"),
+                    };
+                }
+            }
+            dirty = true;
         }
         if app.poll() {
             dirty = true;
@@ -371,39 +567,6 @@ fn event_loop(
                 // The first build failed: there is nothing to show.
                 return Err(app.view.status.clone());
             }
-        }
-        if app.view.suspend_requested {
-            app.view.suspend_requested = false;
-            suspend(term, app.settings.mouse).map_err(io)?;
-            // The time the process stood still is not simulated.
-            last_tick = Instant::now();
-            dirty = true;
-        }
-        if app.view.record_requested {
-            app.view.record_requested = false;
-            app.view.status = match recorder.take() {
-                Some(r) => match r.finish() {
-                    Ok(names) => format!("recorded {}", names.join(", ")),
-                    Err(e) => format!("recording failed: {e}"),
-                },
-                None => match record::Recorder::start(&app, &export_base()) {
-                    Ok(r) => {
-                        recorder = Some(r);
-                        "recording every sample (w stops)".to_string()
-                    }
-                    Err(e) => format!("cannot record: {e}"),
-                },
-            };
-            dirty = true;
-        }
-        if app.view.export_requested {
-            app.view.export_requested = false;
-            let size = term.size().map_err(io)?;
-            app.view.status = match export_window(&app, Rect::new(0, 0, size.width, size.height)) {
-                Ok(names) => format!("exported {}", names.join(", ")),
-                Err(e) => format!("export failed: {e}"),
-            };
-            dirty = true;
         }
         if let Some(r) = &mut recorder {
             let result = if r.matches(&app) {
@@ -424,22 +587,21 @@ fn event_loop(
         if seconds != app.view.recording {
             app.view.recording = seconds;
         }
-        let now = Instant::now();
-        let real = now - last_tick;
-        last_tick = now;
-        if app.view.paused {
-            owed = 0.0;
-        } else {
-            owed += app.samples_for(real.as_secs_f64());
-            let n = owed.floor();
-            if n >= 1.0 {
-                owed -= n;
-                app.step_samples(n as usize);
-                dirty = true;
-            }
+        if app.speed() != speed {
+            speed = app.speed();
+            clock.reset();
         }
+        let achieved = app.view.achieved;
+        dirty |= clock.tick(&mut app, budget) || achieved != app.view.achieved;
     }
-    Ok(())
+}
+
+/// Completes a recording as the dashboard ends (quit, signal, hang-up).
+fn finish_recording(mut r: record::Recorder, app: &App) -> Result<(), String> {
+    if r.matches(app) {
+        r.append(app)?;
+    }
+    r.finish().map(|_| ())
 }
 
 /// `20261216-022530`: a UTC time as export names carry it.

@@ -163,6 +163,19 @@ impl ParamPanel {
     }
 }
 
+impl ParamPanel {
+    /// The mouse wheel over the open panel scrolls its list (`up`: towards
+    /// the first row); nothing behind the panel sees it.
+    pub fn scroll(&mut self, up: bool) {
+        let last = self.entries.len().saturating_sub(1);
+        self.selected = if up {
+            self.selected.saturating_sub(1)
+        } else {
+            (self.selected + 1).min(last)
+        };
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

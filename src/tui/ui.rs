@@ -267,7 +267,7 @@ fn render_header(app: &App, area: Rect, buf: &mut Buffer) {
     let line = |name: &str, payload: &str, damping: &str, q: &str| {
         let mut spans = vec![
             Span::styled(" flexarm ", t.fg(t.title).add_modifier(Modifier::BOLD)),
-            Span::raw(format!("{name}t {:.2} s │ {}x │ ", app.time(), app.speed())),
+            Span::raw(format!("{name}t {:.2} s │ {} │ ", app.time(), speed_text(app))),
             Span::styled(state, t.fg(t.highlight)),
         ];
         if let Some(r) = &rec {
@@ -1487,6 +1487,19 @@ pub fn buffer_text(buf: &Buffer) -> String {
         out.push('\n');
     }
     out
+}
+
+/// The speed asked for, and the rate achieved when it falls short
+/// (`3.8x of 25x`).
+pub fn speed_text(app: &App) -> String {
+    match app.view.achieved {
+        // Two significant digits: 3.8x, 0.41x, 12x.
+        Some(r) => {
+            let digits = (1 - r.max(1e-3).log10().floor() as i32).max(0) as usize;
+            format!("{r:.digits$}x of {}x", app.speed())
+        }
+        None => format!("{}x", app.speed()),
+    }
 }
 
 #[cfg(test)]
