@@ -827,3 +827,67 @@ fn alt_bracket_does_not_freeze_the_dashboard() {
         start.elapsed()
     );
 }
+
+/// A recording survives the end of the dashboard by a signal or a closed
+/// terminal: its files are completed and renamed into place, never deleted;
+/// and a recording a killed dashboard left behind (a hidden temporary of a
+/// dead process) is removed by the next dashboard.
+fn recording_survives(how: &str) {
+    let dir = tempfile::tempdir().unwrap();
+    // A dead process's leftover: pid 4194304 is above any pid_max Linux allows.
+    let stale = dir.path().join(".flexarm-4194304-AbCdEf.csv");
+    std::fs::write(&stale, "time\n0\n").unwrap();
+    let Some(t) = Tmux::start(&format!("rec-{how}"), dir.path()) else {
+        return;
+    };
+    let bin = env!("CARGO_BIN_EXE_flexarm");
+    t.keys(&[&format!("{bin}; echo EXIT=$?"), "Enter"]);
+    t.wait_for("the dashboard", |s| s.contains("pinned-free") && header_time(s) > 0.3);
+    assert!(!stale.exists(), "the dead dashboard's temporary file is removed");
+    t.keys(&["w"]);
+    let s = t.wait_for("REC", |s| s.lines().next().is_some_and(|l| l.contains("REC")));
+    let t0 = header_time(&s);
+    t.wait_for("a second recorded", |s| header_time(s) > t0 + 1.0);
+    let pid = dashboard_pid(&t);
+    if how == "kill-session" {
+        let _ = t.cmd(&["kill-server"]);
+    } else {
+        assert!(Command::new("kill").args([&format!("-{how}"), &pid]).status().unwrap().success());
+    }
+    let start = Instant::now();
+    while std::path::Path::new(&format!("/proc/{pid}")).exists()
+        && std::fs::read_to_string(format!("/proc/{pid}/stat"))
+            .unwrap_or_default()
+            .split_whitespace()
+            .nth(2)
+            != Some("Z")
+    {
+        assert!(start.elapsed() < Duration::from_secs(5), "still running after {how}");
+        std::thread::sleep(Duration::from_millis(5));
+    }
+    let files: Vec<String> = std::fs::read_dir(dir.path())
+        .unwrap()
+        .map(|e| e.unwrap().file_name().into_string().unwrap())
+        .collect();
+    assert_eq!(files.len(), 2, "after {how}: {files:?}");
+    for f in &files {
+        assert!(f.contains("-record-") && !f.starts_with('.'), "{f}");
+        let rows = std::fs::read_to_string(dir.path().join(f)).unwrap().lines().count();
+        assert!(rows > 900, "{f}: {rows} rows after {how}");
+    }
+}
+
+#[test]
+fn a_recording_survives_sighup() {
+    recording_survives("HUP");
+}
+
+#[test]
+fn a_recording_survives_sigterm() {
+    recording_survives("TERM");
+}
+
+#[test]
+fn a_recording_survives_a_closed_terminal() {
+    recording_survives("kill-session");
+}
