@@ -644,3 +644,44 @@ fn a_click_on_a_joint_label_selects_the_joint() {
     let s = screen(&a, 120, 40);
     assert!(s.contains("phase j2") && s.contains("spectrum j2"), "{s}");
 }
+
+/// A short window draws the window only, as an envelope: every point is
+/// inside the window, every visible sample's extreme is kept, and the
+/// y-scale comes from what is visible (one scale in both columns when
+/// shared). Before, the whole history was decimated and then clipped: a
+/// 0.5 s window showed 3-4 aliased wiggles on a scale from older data.
+#[test]
+fn a_short_window_is_an_envelope_of_what_is_visible() {
+    let mut a = App::with_defaults(flexarm::config::builtin()).unwrap();
+    // The elastic deflection: it decays, so older data is larger.
+    a.apply(Action::CycleQuantity);
+    a.step_samples(8000);
+    for _ in 0..5 {
+        a.apply(Action::WindowShorter);
+    }
+    assert_eq!(a.view.window_s, 0.5);
+    let t1 = a.time();
+    for p in &a.lab.panels {
+        let h = &p.history;
+        let x = h.signal(0, a.view.quantity, flexarm::schema::Derivative::Position);
+        let from = h.time.partition_point(|t| *t < t1 - 0.5);
+        // The signal's own extremes over the window, in mm.
+        let hi = x[from..].iter().copied().fold(f64::NEG_INFINITY, f64::max) * 1e3;
+        let lo = x[from..].iter().copied().fold(f64::INFINITY, f64::min) * 1e3;
+        let older = x[..from].iter().map(|v| v.abs()).fold(0.0, f64::max) * 1e3;
+        let s = flexarm::tui::ui::visible_series(&a, p, 0, 130);
+        assert!(s.iter().all(|(t, _)| *t >= t1 - 0.5 - 1e-9 && *t <= t1 + 1e-9), "{}", p.bc());
+        let shown_hi = s.iter().map(|p| p.1).fold(f64::NEG_INFINITY, f64::max);
+        let shown_lo = s.iter().map(|p| p.1).fold(f64::INFINITY, f64::min);
+        assert_eq!((shown_hi, shown_lo), (hi, lo), "{}: the envelope keeps the extremes", p.bc());
+        // 500 samples into 130 buckets: both extremes of every bucket.
+        assert!(s.len() > 200, "{}: {} points", p.bc(), s.len());
+        assert!(older > 1.5 * hi.abs().max(lo.abs()), "the test needs older, larger data");
+    }
+    // The scale: 1.1 x the visible peak (the larger column's, in both).
+    let peak = a.window_peak() * 1e3 * 1.1;
+    let ticks = y_ticks(&screen(&a, 120, 40));
+    assert_eq!(ticks[0], ticks[1], "{ticks:?}");
+    let shown: f64 = ticks[0].parse().unwrap();
+    assert!((shown - peak).abs() <= 0.051 * peak.max(1.0), "tick {shown} for a visible peak x1.1 of {peak}");
+}

@@ -665,6 +665,21 @@ pub fn decimate(t: &[f64], x: &[f64], scale: f64, buckets: usize) -> Vec<(f64, f
     out
 }
 
+/// What the displacement chart draws of joint `j`: the displayed window
+/// only, in `buckets` buckets (one per horizontal dot of the plot), each
+/// kept as its min and max, in display units. An envelope, as an
+/// oscilloscope draws one: a fast oscillation neither aliases nor loses
+/// its peaks, and nothing off screen enters the scale.
+pub fn visible_series(app: &App, panel: &Panel, j: usize, buckets: usize) -> Vec<(f64, f64)> {
+    let (_, _, scale) = quantity_label(app);
+    let h = &panel.history;
+    let t1 = app.time();
+    let t0 = (t1 - app.view.window_s).max(0.0).min(t1);
+    let from = h.time.partition_point(|t| *t < t0);
+    let x = h.signal(j, app.view.quantity, Derivative::Position);
+    decimate(&h.time[from..], &x[from..], scale, buckets)
+}
+
 /// ` (y locked)` when the displacement charts' scale is locked.
 fn lock_tag(app: &App) -> &'static str {
     if app.view.locked_scale(app.view.quantity).is_some() {
@@ -712,17 +727,7 @@ fn render_displacement(app: &App, panel: &Panel, area: Rect, buf: &mut Buffer) {
     let buckets = (area.width as usize).saturating_mul(2).max(1);
     let series: Vec<(usize, Vec<(f64, f64)>)> = (0..h.joints())
         .filter(|j| app.view.visible[*j])
-        .map(|j| {
-            (
-                j,
-                decimate(
-                    &h.time,
-                    h.signal(j, app.view.quantity, Derivative::Position),
-                    scale,
-                    buckets,
-                ),
-            )
-        })
+        .map(|j| (j, visible_series(app, panel, j, buckets)))
         .collect();
     let own = series
         .iter()
@@ -733,8 +738,8 @@ fn render_displacement(app: &App, panel: &Panel, area: Rect, buf: &mut Buffer) {
         locked * scale
     } else if app.view.shared_scale {
         // Both columns on one scale: the largest visible excursion of the
-        // window in either.
-        own.max(app.window_peak() * scale)
+        // window in either (the same number in every column).
+        app.window_peak() * scale
     } else {
         own
     };
