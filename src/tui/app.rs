@@ -1238,7 +1238,14 @@ impl App {
                 self.view.status = format!("theme: {}", self.theme().name);
             }
             Action::Export => return Some(Effect::Export),
-            Action::ToggleSharedScale => self.view.shared_scale = !self.view.shared_scale,
+            Action::ToggleSharedScale => {
+                self.view.shared_scale = !self.view.shared_scale;
+                self.view.status = if self.view.shared_scale {
+                    "y-scale shared: one scale in every column (s: each its own)".into()
+                } else {
+                    "y-scale per column: each its own (s: one for all)".into()
+                };
+            }
             Action::WindowShorter => {
                 self.view.window_s = (self.view.window_s / 2.0).max(MIN_WINDOW_S.min(self.settings.window_s));
                 self.view.status = format!("time window {} s", crate::error::seconds(self.view.window_s));
@@ -1321,6 +1328,15 @@ impl App {
             Action::Quit => return Some(Effect::Quit),
         }
         None
+    }
+
+    /// The samples of `panel` the displacement charts show: the displayed
+    /// time window of its history (what `e` exports).
+    pub fn displayed_window(&self, panel: &Panel) -> crate::sim::Response {
+        let t0 = (self.time() - self.view.window_s).max(0.0);
+        let mut r = panel.history.clone();
+        r.drain_front(r.time.partition_point(|t| *t < t0));
+        r
     }
 
     /// The largest excursion of the shown quantity over the displayed window,
@@ -1551,6 +1567,30 @@ mod tests {
         assert_eq!(a.apply(Action::Quit), Some(Effect::Quit));
         assert_eq!(a.apply(Action::Export), Some(Effect::Export));
         assert_eq!(a.apply(Action::ToggleRecord), Some(Effect::ToggleRecord));
+    }
+
+    /// `e` exports what the charts show: the displayed window, not the
+    /// whole history kept; `s` says which scale mode it turned on.
+    #[test]
+    fn export_takes_the_displayed_window_and_s_says_its_mode() {
+        let mut a = app();
+        a.step_samples(3000);
+        for _ in 0..3 {
+            a.apply(Action::WindowShorter);
+        }
+        assert_eq!(a.view.window_s, 1.25);
+        for p in &a.lab.panels {
+            let r = a.displayed_window(p);
+            // [t - 1.25, t] at 1 ms, both ends included, as the chart draws it.
+            assert_eq!(r.len(), 1251, "{}", p.bc());
+            assert!(r.time[0] >= a.time() - 1.25 - 1e-9);
+            assert_eq!(r.time.last(), p.history.time.last());
+            assert!(p.history.len() > 2900);
+        }
+        a.apply(Action::ToggleSharedScale);
+        assert!(a.view.status.contains("per column"), "{}", a.view.status);
+        a.apply(Action::ToggleSharedScale);
+        assert!(a.view.status.contains("shared"), "{}", a.view.status);
     }
 
     /// Tab skips hidden joints; the limits and the keys that switch payload

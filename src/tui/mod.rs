@@ -625,9 +625,6 @@ pub fn timestamp(unix: u64) -> String {
     )
 }
 
-/// Writes the current window (CSV per boundary condition) and a snapshot
-/// of the screen, as plain text and in colour (ANSI), into the working
-/// directory; returns the names.
 /// `flexarm-YYYYMMDD-HHMMSS`, the stem of the files an export or a
 /// recording writes now.
 fn export_base() -> String {
@@ -639,6 +636,9 @@ fn export_base() -> String {
     format!("flexarm-{stamp}")
 }
 
+/// Writes the displayed window (a CSV per boundary condition: the rows the
+/// displacement charts show) and a snapshot of the screen, as plain text
+/// and in colour (ANSI), into the working directory; returns the names.
 pub fn export_window(app: &App, area: Rect) -> Result<Vec<String>, String> {
     let stamp = export_base();
     let mut base = stamp.clone();
@@ -651,8 +651,9 @@ pub fn export_window(app: &App, area: Rect) -> Result<Vec<String>, String> {
     let mut names = Vec::new();
     for p in &app.lab.panels {
         let name = format!("{base}-{}.csv", p.bc());
+        let shown = app.displayed_window(p);
         batch
-            .stage(std::path::Path::new(&name), |w| export::write_csv(&p.history, w))
+            .stage(std::path::Path::new(&name), |w| export::write_csv(&shown, w))
             .map_err(|e| e.to_string())?;
         names.push(name);
     }

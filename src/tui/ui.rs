@@ -680,10 +680,13 @@ pub fn visible_series(app: &App, panel: &Panel, j: usize, buckets: usize) -> Vec
     decimate(&h.time[from..], &x[from..], scale, buckets)
 }
 
-/// ` (y locked)` when the displacement charts' scale is locked.
+/// ` (y locked)` when the displacement charts' scale is locked, ` (own y)`
+/// when each column has its own scale (`s`; shared is the default).
 fn lock_tag(app: &App) -> &'static str {
     if app.view.locked_scale(app.view.quantity).is_some() {
         " (y locked)"
+    } else if !app.view.shared_scale && app.lab.panels.len() > 1 {
+        " (own y)"
     } else {
         ""
     }
