@@ -670,18 +670,94 @@ fn a_short_window_is_an_envelope_of_what_is_visible() {
         let lo = x[from..].iter().copied().fold(f64::INFINITY, f64::min) * 1e3;
         let older = x[..from].iter().map(|v| v.abs()).fold(0.0, f64::max) * 1e3;
         let s = flexarm::tui::ui::visible_series(&a, p, 0, 130);
-        assert!(s.iter().all(|(t, _)| *t >= t1 - 0.5 - 1e-9 && *t <= t1 + 1e-9), "{}", p.bc());
+        assert!(
+            s.iter().all(|(t, _)| *t >= t1 - 0.5 - 1e-9 && *t <= t1 + 1e-9),
+            "{}",
+            p.bc()
+        );
         let shown_hi = s.iter().map(|p| p.1).fold(f64::NEG_INFINITY, f64::max);
         let shown_lo = s.iter().map(|p| p.1).fold(f64::INFINITY, f64::min);
-        assert_eq!((shown_hi, shown_lo), (hi, lo), "{}: the envelope keeps the extremes", p.bc());
+        assert_eq!(
+            (shown_hi, shown_lo),
+            (hi, lo),
+            "{}: the envelope keeps the extremes",
+            p.bc()
+        );
         // 500 samples into 130 buckets: both extremes of every bucket.
         assert!(s.len() > 200, "{}: {} points", p.bc(), s.len());
-        assert!(older > 1.5 * hi.abs().max(lo.abs()), "the test needs older, larger data");
+        assert!(
+            older > 1.5 * hi.abs().max(lo.abs()),
+            "the test needs older, larger data"
+        );
     }
     // The scale: 1.1 x the visible peak (the larger column's, in both).
     let peak = a.window_peak() * 1e3 * 1.1;
     let ticks = y_ticks(&screen(&a, 120, 40));
     assert_eq!(ticks[0], ticks[1], "{ticks:?}");
     let shown: f64 = ticks[0].parse().unwrap();
-    assert!((shown - peak).abs() <= 0.051 * peak.max(1.0), "tick {shown} for a visible peak x1.1 of {peak}");
+    assert!(
+        (shown - peak).abs() <= 0.051 * peak.max(1.0),
+        "tick {shown} for a visible peak x1.1 of {peak}"
+    );
+}
+
+/// Three columns at 80x24, where every chart is narrow: a label that does
+/// not fit is shortened as a number or dropped, never cut. Before, the
+/// phase axis read `122` over `-12` (for +-122) and the readout
+/// `peak j1 3.013 m` (for mm).
+#[test]
+fn narrow_columns_cut_no_number() {
+    let mut a = App::with_defaults(flexarm::config::builtin()).unwrap();
+    for _ in 0..3 {
+        a.apply(Action::CycleColumns);
+    }
+    a.settle().unwrap();
+    assert_eq!(a.lab.panels.len(), 3);
+    a.step_samples(1500);
+    for (w, h) in [(80, 24), (100, 30), (120, 40)] {
+        let s = screen(&a, w, h);
+        let lines: Vec<&str> = s.lines().collect();
+        // The phase portrait's y labels: the first and last rows of its plot.
+        let title = lines.iter().position(|l| l.contains("phase j1")).unwrap();
+        let axis = lines[title..].iter().position(|l| l.contains("└─")).unwrap() + title;
+        let label = |row: &str, col: usize| -> String {
+            let c: Vec<&str> = row.split("││").collect();
+            c[col]
+                .trim_start_matches('│')
+                .split('│')
+                .next()
+                .unwrap()
+                .trim()
+                .to_string()
+        };
+        for col in 0..3 {
+            let top = label(lines[title + 1], col);
+            let bottom = label(lines[axis - 1], col);
+            let (a_top, a_bottom): (f64, f64) = (
+                top.parse().unwrap_or(f64::NAN),
+                bottom.parse().unwrap_or(f64::NAN),
+            );
+            assert!(
+                top.is_empty() || bottom.is_empty() || (a_top + a_bottom).abs() <= 1e-9 * a_top.abs(),
+                "{w}x{h} column {col}: phase labels {top:?} over {bottom:?}\n{s}"
+            );
+            assert!(
+                !top.is_empty() || !bottom.is_empty(),
+                "{w}x{h}: no phase label at all\n{s}"
+            );
+        }
+        // The readout: `peak j1 <number> <unit>` whole, or not there.
+        for l in lines.iter().filter(|l| l.contains("peak ")) {
+            for cell in l.split("││") {
+                if let Some(rest) = cell.split("peak ").nth(1) {
+                    let words: Vec<&str> = rest.split_whitespace().collect();
+                    let value = words.iter().position(|w| w.parse::<f64>().is_ok());
+                    let unit = value
+                        .and_then(|i| words.get(i + 1))
+                        .map(|u| u.trim_end_matches('│'));
+                    assert_eq!(unit, Some("mm"), "{w}x{h}: readout {cell:?}");
+                }
+            }
+        }
+    }
 }

@@ -842,7 +842,9 @@ fn recording_survives(how: &str) {
     };
     let bin = env!("CARGO_BIN_EXE_flexarm");
     t.keys(&[&format!("{bin}; echo EXIT=$?"), "Enter"]);
-    t.wait_for("the dashboard", |s| s.contains("pinned-free") && header_time(s) > 0.3);
+    t.wait_for("the dashboard", |s| {
+        s.contains("pinned-free") && header_time(s) > 0.3
+    });
     assert!(!stale.exists(), "the dead dashboard's temporary file is removed");
     t.keys(&["w"]);
     let s = t.wait_for("REC", |s| s.lines().next().is_some_and(|l| l.contains("REC")));
@@ -852,7 +854,11 @@ fn recording_survives(how: &str) {
     if how == "kill-session" {
         let _ = t.cmd(&["kill-server"]);
     } else {
-        assert!(Command::new("kill").args([&format!("-{how}"), &pid]).status().unwrap().success());
+        assert!(Command::new("kill")
+            .args([&format!("-{how}"), &pid])
+            .status()
+            .unwrap()
+            .success());
     }
     let start = Instant::now();
     while std::path::Path::new(&format!("/proc/{pid}")).exists()
@@ -862,7 +868,10 @@ fn recording_survives(how: &str) {
             .nth(2)
             != Some("Z")
     {
-        assert!(start.elapsed() < Duration::from_secs(5), "still running after {how}");
+        assert!(
+            start.elapsed() < Duration::from_secs(5),
+            "still running after {how}"
+        );
         std::thread::sleep(Duration::from_millis(5));
     }
     let files: Vec<String> = std::fs::read_dir(dir.path())
@@ -872,7 +881,10 @@ fn recording_survives(how: &str) {
     assert_eq!(files.len(), 2, "after {how}: {files:?}");
     for f in &files {
         assert!(f.contains("-record-") && !f.starts_with('.'), "{f}");
-        let rows = std::fs::read_to_string(dir.path().join(f)).unwrap().lines().count();
+        let rows = std::fs::read_to_string(dir.path().join(f))
+            .unwrap()
+            .lines()
+            .count();
         assert!(rows > 900, "{f}: {rows} rows after {how}");
     }
 }

@@ -706,6 +706,59 @@ fn fmt_tick(v: f64) -> String {
     format!("{:>7}", tick_text(v))
 }
 
+/// The ticks `-b`, `0`, `b` of a chart `width` wide, in its label room.
+fn fmt_ticks_in(b: f64, width: u16) -> [String; 3] {
+    let room = y_label_room(width);
+    let [lo, hi] = fit_symmetric(b, room);
+    let w = room.min(7);
+    [format!("{lo:>w$}"), "0".to_string(), format!("{hi:>w$}")]
+}
+
+/// `v` in at most `room` characters: the tick's own form, then fewer
+/// digits, then a power of ten; empty when nothing fits. Never a number
+/// with its digits cut off (`-122` in three characters is dropped, not
+/// shown as `-12`).
+pub fn fit_number(v: f64, room: usize) -> String {
+    let fits = |s: &String| s.chars().count() <= room;
+    let first = tick_text(v);
+    if fits(&first) {
+        return first;
+    }
+    let a = v.abs();
+    let mut candidates = Vec::new();
+    if a >= 1.0 {
+        candidates.push(format!("{v:.0}"));
+    } else if a > 0.0 {
+        for d in (1..3).rev() {
+            candidates.push(format!("{v:.d$}"));
+        }
+    }
+    // `3e-5`, `-1e3`: the mantissa rounded to what fits.
+    candidates.push(format!("{v:.1e}"));
+    candidates.push(format!("{v:.0e}"));
+    candidates
+        .into_iter()
+        .find(|s| fits(s) && s.parse::<f64>().is_ok_and(|x| x != 0.0 || v == 0.0))
+        .unwrap_or_default()
+}
+
+/// The labels `-b` and `b` of a symmetric axis in `room` characters, with
+/// the same digits (`-51.2`/`51.2`, or `-51`/`51`, never `-51`/`51.2`); the
+/// negative one is dropped where only the positive fits.
+fn fit_symmetric(b: f64, room: usize) -> [String; 2] {
+    let neg = fit_number(-b, room);
+    match neg.strip_prefix('-') {
+        Some(pos) if b != 0.0 => [neg.clone(), pos.to_string()],
+        _ => [String::new(), fit_number(b, room)],
+    }
+}
+
+/// The room ratatui's `Chart` gives the y-axis labels of a chart `width`
+/// wide (a third of it).
+fn y_label_room(width: u16) -> usize {
+    usize::from(width / 3)
+}
+
 fn tick_text(v: f64) -> String {
     let a = v.abs();
     if a == 0.0 {
@@ -819,7 +872,7 @@ fn render_displacement(app: &App, panel: &Panel, area: Rect, buf: &mut Buffer) {
         .y_axis(
             Axis::default()
                 .bounds([-yb, yb])
-                .labels([fmt_tick(-yb), "0".to_string(), fmt_tick(yb)])
+                .labels(fmt_ticks_in(yb, area.width))
                 .style(t.fg(t.axis)),
         )
         // The newest data scrolls in on the right: the legend goes left.
@@ -877,7 +930,7 @@ fn render_phase(app: &App, panel: &Panel, area: Rect, buf: &mut Buffer) {
         .y_axis(
             Axis::default()
                 .bounds([-vb, vb])
-                .labels([tick_text(-vb), tick_text(vb)])
+                .labels(fit_symmetric(vb, y_label_room(area.width)))
                 .title(format!("{unit}/s"))
                 .style(t.fg(t.axis)),
         )
@@ -1370,32 +1423,36 @@ fn render_readout(app: &App, panel: &Panel, area: Rect, buf: &mut Buffer) {
     let width = usize::from(area.width);
     // As many whole modes as fit: a number is never cut.
     let mut shown = flex.len();
-    while shown > 1 && 6 + flex[..shown].join(" | ").chars().count() > width {
+    while shown > 0 && 6 + flex[..shown].join(" | ").chars().count() > width {
         shown -= 1;
     }
     let modes = Line::from(vec![
         Span::styled("modes ", t.fg(t.dim)),
         Span::raw(flex[..shown.min(flex.len())].join(" | ")),
     ]);
+    // Whole facts only, in order, as many as fit: a number and its unit
+    // are never cut (`3.013 m` for 3.013 mm).
     let facts = |peak_label: String, energy_label: &str, energy: String| {
-        Line::from(vec![
-            Span::styled("rigid ", t.fg(t.dim)),
-            Span::raw(format!("{rigid}  ")),
-            Span::styled(peak_label, t.fg(t.dim)),
-            Span::raw(format!("{peak:.3} {unit}  ")),
-            Span::styled(energy_label.to_string(), t.fg(t.dim)),
-            Span::raw(energy),
-        ])
+        fit_groups(
+            &t,
+            &[
+                ("rigid ".to_string(), rigid.to_string()),
+                (peak_label, format!("{peak:.3} {unit}")),
+                (energy_label.to_string(), energy),
+            ],
+            width,
+        )
     };
     let long = facts(
         format!("peak {name} j{} ", j + 1),
         "energy ",
         format!("{energy:.3e} J"),
     );
-    let second = if long.width() <= width {
+    let short = facts(format!("peak j{} ", j + 1), "E ", format!("{energy:.1e} J"));
+    let second = if long.spans.len() >= short.spans.len() {
         long
     } else {
-        facts(format!("peak j{} ", j + 1), "E ", format!("{energy:.1e} J"))
+        short
     };
     let mut lines = vec![modes, second];
     if let Some(i) = app.cursor_index(panel) {
@@ -1404,15 +1461,43 @@ fn render_readout(app: &App, panel: &Panel, area: Rect, buf: &mut Buffer) {
             format!("t {:.3} s ", h.time[i]),
             t.fg(t.highlight).add_modifier(Modifier::BOLD),
         )];
+        let mut used = spans[0].width();
+        // Each joint's value with the unit, whole or not at all.
         for k in (0..h.joints()).filter(|k| app.view.visible[*k]) {
             let v = h.signal(k, app.view.quantity, Derivative::Position)[i] * scale;
-            spans.push(Span::styled(format!("j{} ", k + 1), t.joint(k)));
-            spans.push(Span::raw(format!("{} ", tick_text(v))));
+            let (label, value) = (format!("j{} ", k + 1), format!("{} {unit} ", tick_text(v)));
+            let w = label.chars().count() + value.chars().count();
+            if used + w > width + 1 {
+                break;
+            }
+            used += w;
+            spans.push(Span::styled(label, t.joint(k)));
+            spans.push(Span::raw(value));
         }
-        spans.push(Span::styled(unit, t.fg(t.dim)));
         lines.push(Line::from(spans));
     }
     Paragraph::new(lines).render(area, buf);
+}
+
+/// `label value` groups, two spaces apart, as many whole groups as fit in
+/// `width`, in order (one that does not fit is left out, never cut).
+fn fit_groups(t: &Theme, groups: &[(String, String)], width: usize) -> Line<'static> {
+    let mut spans = Vec::new();
+    let mut used = 0;
+    for (label, value) in groups {
+        let sep = if spans.is_empty() { 0 } else { 2 };
+        let w = sep + label.chars().count() + value.chars().count();
+        if used + w > width {
+            continue;
+        }
+        if sep > 0 {
+            spans.push(Span::raw("  "));
+        }
+        spans.push(Span::styled(label.clone(), t.fg(t.dim)));
+        spans.push(Span::raw(value.clone()));
+        used += w;
+    }
+    Line::from(spans)
 }
 
 /// The buffer with its colours and weights as ANSI escape sequences (SGR),
@@ -1513,6 +1598,21 @@ pub fn speed_text(app: &App) -> String {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// A number shortened to its room keeps its value's digits, or goes.
+    #[test]
+    fn fitted_numbers_are_never_cut() {
+        assert_eq!(fit_number(-0.337, 6), "-0.337");
+        assert_eq!(fit_number(-0.337, 5), "-0.34");
+        assert_eq!(fit_number(-0.337, 4), "-0.3");
+        assert_eq!(fit_number(-122.4, 3), "");
+        assert_eq!(fit_number(8.2e-5, 6), "8.2e-5");
+        assert_eq!(fit_number(8.2e-5, 4), "8e-5");
+        assert_eq!(fit_number(8.2e-5, 3), "");
+        assert_eq!(fit_symmetric(51.23, 4), ["-51".to_string(), "51".to_string()]);
+        assert_eq!(fit_symmetric(51.23, 5), ["-51.2".to_string(), "51.2".to_string()]);
+        assert_eq!(fit_symmetric(122.4, 3), [String::new(), "122".to_string()]);
+    }
 
     /// The coloured screenshot is the plain one with SGR sequences: the
     /// same text once they are stripped (trailing blanks aside), the
