@@ -903,3 +903,70 @@ fn a_recording_survives_sigterm() {
 fn a_recording_survives_a_closed_terminal() {
     recording_survives("kill-session");
 }
+
+/// Polls the screen every 5 ms until `pred` holds: the time it took.
+fn time_until(t: &Tmux, what: &str, pred: impl Fn(&str) -> bool) -> Duration {
+    let start = Instant::now();
+    loop {
+        let s = t.screen();
+        if pred(&s) {
+            return start.elapsed();
+        }
+        assert!(
+            start.elapsed() < Duration::from_secs(20),
+            "timed out waiting for {what}:\n{s}"
+        );
+        std::thread::sleep(Duration::from_millis(5));
+    }
+}
+
+/// A model slower than the speed asked for slows the simulation, not the
+/// dashboard: at 25x on the large-deflection scenario keys still answer
+/// within a frame or two, and the header says the rate achieved. Before,
+/// frames came 3-10 s apart and `q` took 5 s.
+#[test]
+fn a_heavy_model_at_high_speed_keeps_answering() {
+    let dir = tempfile::tempdir().unwrap();
+    let Some(t) = Tmux::start("heavy", dir.path()) else {
+        return;
+    };
+    let bin = env!("CARGO_BIN_EXE_flexarm");
+    let config = concat!(env!("CARGO_MANIFEST_DIR"), "/configs/large-deflection.toml");
+    t.keys(&[&format!("{bin} tui --config {config}; echo EXIT=$?"), "Enter"]);
+    t.wait_for("dashboard", |s| {
+        s.contains("clamped-free") && header_time(s) > 0.2
+    });
+    for _ in 0..4 {
+        t.keys(&[">"]);
+    }
+    let header = |s: &str| s.lines().next().unwrap_or("").to_string();
+    let s = t.wait_for("the achieved rate", |s| header(s).contains("x of 25x"));
+    let rate: f64 = header(&s)
+        .split("x of 25x")
+        .next()
+        .and_then(|l| l.rsplit(' ').next())
+        .and_then(|r| r.parse().ok())
+        .unwrap();
+    assert!(rate > 0.0 && rate < 22.5, "{rate}x said, of 25x");
+    // The clock moves at about the rate said (over 2 s of wall time).
+    let t0 = header_time(&t.screen());
+    std::thread::sleep(Duration::from_secs(2));
+    let moved = header_time(&t.screen()) - t0;
+    assert!(
+        (moved / 2.0 - rate).abs() < 0.5 * rate,
+        "the clock moved {moved} s in 2 s; the header says {rate}x"
+    );
+    let mut latencies = Vec::new();
+    for _ in 0..3 {
+        t.keys(&["space"]);
+        latencies.push(time_until(&t, "paused", |s| header(s).contains("paused")));
+        t.keys(&["space"]);
+        latencies.push(time_until(&t, "running", |s| header(s).contains("running")));
+    }
+    let worst = latencies.iter().max().unwrap();
+    // The target is 100 ms; the margin is for tmux and a loaded machine.
+    assert!(*worst < Duration::from_millis(300), "key to frame: {latencies:?}");
+    t.keys(&["q"]);
+    let took = time_until(&t, "exit", |s| s.contains("EXIT=0"));
+    assert!(took < Duration::from_millis(500), "q took {took:?}");
+}

@@ -231,6 +231,72 @@ pub fn printable(text: &str) -> std::borrow::Cow<'_, str> {
     )
 }
 
+/// The `--set` settings that give a scenario's arm the payload, damping and
+/// servo gains of `arm`: what the dashboard's keys change, put in the form
+/// every other edit takes, so that one path (the config's own checks and
+/// messages) turns all of them into a scenario. Numbers are written in
+/// Rust's shortest round-trip form: parsed back, they are the same `f64`.
+pub fn arm_settings(arm: &Arm) -> Vec<String> {
+    let num = |x: f64| format!("{x:?}");
+    let p = arm.payload;
+    let mut out = vec![
+        format!("payload.enabled={}", p.enabled),
+        format!("payload.mass={}", num(p.mass)),
+        format!("payload.inertia={}", num(p.inertia)),
+        format!("damping.enabled={}", arm.damping.enabled),
+    ];
+    match arm.damping.structural {
+        Structural::ModalRatio(z) => out.push(format!("damping.ratio={}", num(z))),
+        Structural::Rayleigh { alpha, beta } => {
+            out.push(format!("damping.rayleigh_alpha={}", num(alpha)));
+            out.push(format!("damping.rayleigh_beta={}", num(beta)));
+        }
+    }
+    for (i, j) in arm.joints().iter().enumerate() {
+        out.push(format!("joint.{}.servo_kp={}", i + 1, num(j.servo.kp)));
+        out.push(format!("joint.{}.servo_kd={}", i + 1, num(j.servo.kd)));
+    }
+    out
+}
+
+/// The settings of [`arm_settings`] that take `from` to `to` (the ones
+/// whose values differ).
+pub fn arm_changes(from: &Arm, to: &Arm) -> Vec<String> {
+    let before = arm_settings(from);
+    arm_settings(to)
+        .into_iter()
+        .filter(|s| !before.contains(s))
+        .collect()
+}
+
+/// The scenario text with `overrides` applied, as a TOML file to rerun
+/// (`flexarm run --config FILE`): a header comment says where it came
+/// from; the values are the file's with the overrides in place (the
+/// file's own comments do not survive the round trip through TOML).
+pub fn scenario_file(text: &str, source: &str, overrides: &[String]) -> Result<String, ConfigError> {
+    // Checked first: what is written is a scenario that loads.
+    parse(text, source, overrides)?;
+    let mut table: toml::Table = text.parse().map_err(|e: toml::de::Error| ConfigError::Syntax {
+        file: source.to_string(),
+        message: e.message().to_string(),
+    })?;
+    for o in overrides {
+        apply_override(&mut table, o)?;
+    }
+    let body = toml::to_string(&table).map_err(|e| ConfigError::Override {
+        arg: "(the scenario)".into(),
+        message: e.to_string(),
+    })?;
+    let mut head = format!("# flexarm scenario, saved from {}\n", printable(source));
+    if !overrides.is_empty() {
+        head.push_str("# with:\n");
+        for o in overrides {
+            head.push_str(&format!("#   --set {}\n", printable(o)));
+        }
+    }
+    Ok(format!("{head}\n{body}"))
+}
+
 /// The built-in default scenario.
 pub fn builtin() -> Scenario {
     parse(DEFAULT_SCENARIO, DEFAULT_SOURCE, &[]).expect("the built-in default scenario is valid")
@@ -851,6 +917,59 @@ pub fn apply_override(table: &mut toml::Table, arg: &str) -> Result<(), ConfigEr
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// The settings of an arm's payload, damping and servo gains give that
+    /// arm back, to the bit (the dashboard's keys edit through them).
+    #[test]
+    fn arm_settings_reproduce_the_arm() {
+        let base = builtin();
+        let arm = base
+            .arm
+            .with_payload(Payload {
+                enabled: false,
+                mass: 0.05 * 1.25 * 1.25 * 1.25,
+                inertia: 1.0 / 3.0 * 1e-5,
+            })
+            .unwrap()
+            .with_damping(Damping {
+                enabled: true,
+                structural: Structural::ModalRatio(0.01 * 1.5f64.powi(5)),
+            })
+            .unwrap()
+            .with_servo(|j| crate::model::Servo {
+                kp: 1073.0 / (j + 1) as f64,
+                kd: 0.1 * std::f64::consts::PI,
+            })
+            .unwrap();
+        let again = parse(DEFAULT_SCENARIO, DEFAULT_SOURCE, &arm_settings(&arm)).unwrap();
+        assert_eq!(again.arm, arm);
+        let changes = arm_changes(&base.arm, &arm);
+        assert!(
+            !changes.iter().any(|c| c.starts_with("damping.enabled")),
+            "{changes:?}"
+        );
+        let again = parse(DEFAULT_SCENARIO, DEFAULT_SOURCE, &changes).unwrap();
+        assert_eq!(again.arm, arm);
+        // Rayleigh damping is written as its two coefficients.
+        let rayleigh = arm
+            .with_damping(Damping {
+                enabled: true,
+                structural: Structural::Rayleigh {
+                    alpha: 0.3,
+                    beta: 2e-5,
+                },
+            })
+            .unwrap();
+        let settings = arm_settings(&rayleigh);
+        assert!(
+            settings.contains(&"damping.rayleigh_beta=2e-5".to_string()),
+            "{settings:?}"
+        );
+        // The built-in file sets a ratio: Rayleigh goes on a file that does not.
+        let text = DEFAULT_SCENARIO.replace("ratio = 0.01", "");
+        let again = parse(&text, DEFAULT_SOURCE, &settings).unwrap();
+        assert_eq!(again.arm, rayleigh);
+    }
 
     /// The core's example scenario and the app's built-in default are one
     /// scenario written twice (Rust for programs using the core alone,

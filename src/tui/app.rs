@@ -803,6 +803,9 @@ pub enum Effect {
     Suspend,
     /// Start or stop a recording.
     ToggleRecord,
+    /// Write the scenario as edited to a TOML file (the parameter panel's
+    /// Ctrl-S), to rerun headless.
+    SaveScenario,
 }
 
 /// Settings resolved from flags, the settings file and the defaults.
@@ -833,8 +836,10 @@ pub struct App {
     pub settings: Settings,
     /// Where the running scenario came from (the parameter panel edits it).
     pub source: super::params::Source,
-    /// The source of a scenario being built from the panel, until it runs.
+    /// The source as edited, while its models are being built.
     pending_source: Option<super::params::Source>,
+    /// The line the parameter panel set, until its build is done.
+    panel_edit: Option<String>,
 }
 
 impl App {
@@ -867,6 +872,7 @@ impl App {
             settings,
             source: super::params::Source::builtin(),
             pending_source: None,
+            panel_edit: None,
         };
         app.refresh_derived();
         app
@@ -889,46 +895,116 @@ impl App {
             Edit::None => {}
             Edit::Close => self.view.params = None,
             Edit::Quit => return Some(Effect::Quit),
+            Edit::Save => return Some(Effect::SaveScenario),
             Edit::Apply(line) => {
-                let base = self.pending_source.as_ref().unwrap_or(&self.source);
-                match base.with(&line) {
-                    Ok((next, scenario)) => {
-                        self.lab.request_scenario(scenario);
-                        panel.entries = next.entries();
-                        panel.message = Some((false, format!("{} - rebuilding...", line.trim())));
-                        self.pending_source = Some(next);
+                let line = line.trim().to_string();
+                let message = match self.edit(std::slice::from_ref(&line)) {
+                    Ok(in_place) => {
+                        self.panel_edit = Some(line.clone());
+                        let how = if in_place {
+                            "rebuilding in place"
+                        } else {
+                            "rebuilding, to run from t = 0"
+                        };
+                        (false, format!("{line} - {how}..."))
                     }
-                    Err(e) => panel.message = Some((true, e)),
+                    Err(e) => (true, e),
+                };
+                let entries = self.scenario_source().entries();
+                if let Some(panel) = &mut self.view.params {
+                    panel.entries = entries;
+                    panel.message = Some(message);
                 }
             }
         }
         None
     }
 
-    /// A scenario from the panel now runs (or failed to build).
-    fn after_scenario_build(&mut self, result: &Result<(), String>) {
+    /// The source of the scenario as the edits asked so far have it (the
+    /// one being built, else the one running): what the panel lists and
+    /// what the next edit builds on.
+    pub fn scenario_source(&self) -> &super::params::Source {
+        self.pending_source.as_ref().unwrap_or(&self.source)
+    }
+
+    /// The one way the scenario changes, from a key, the parameter panel
+    /// or the mouse: `--set` settings on top of the scenario's source,
+    /// checked by the config loader (its messages when refused). Settings
+    /// that change only the payload, the damping or the servo gains (what
+    /// the keys change) rebuild the models in place, the running state
+    /// going on; any other rebuilds and runs from `t = 0`. Whether it is
+    /// in place.
+    pub fn edit(&mut self, settings: &[String]) -> Result<bool, String> {
+        let base = self.scenario_source().clone();
+        let (next, scenario) = base.with_all(settings)?;
+        let current = base.scenario()?;
+        // In place when nothing but the payload, the damping and the servo
+        // gains changed (the source's name, which lists the overrides,
+        // aside): the models keep their mesh and their state.
+        let same = Scenario {
+            arm: current.arm.clone(),
+            source: current.source.clone(),
+            ..scenario.clone()
+        };
+        let new = &scenario.arm;
+        let arm_keys_only = current
+            .arm
+            .with_payload(new.payload)
+            .and_then(|a| a.with_damping(new.damping))
+            .and_then(|a| a.with_servo(|j| new.joints()[j].servo))
+            .is_ok_and(|a| a == *new);
+        let in_place = self.lab.has_arm() && same == current && arm_keys_only;
+        if in_place {
+            self.lab.request(scenario.arm)?;
+        } else {
+            self.lab.request_scenario(scenario);
+        }
+        self.pending_source = Some(next);
+        Ok(in_place)
+    }
+
+    /// A build asked for by [`App::edit`] finished: the edited source is
+    /// the running one once no other build is on its way (`Err`: the last
+    /// build failed, the running source stays).
+    fn after_build(&mut self, result: &Result<(), String>, restarted: bool) {
+        if self.lab.building() {
+            return;
+        }
+        let line = self.panel_edit.take();
         match result {
             Ok(()) => {
                 if let Some(next) = self.pending_source.take() {
                     self.source = next;
                 }
-                let last = self.source.overrides.last().cloned().unwrap_or_default();
-                let text = format!("set {last}: running from t = 0");
-                self.view.cursor = None;
-                self.view.locked_y = None;
-                self.view.selected = self.view.selected.min(self.joints().saturating_sub(1));
-                if let Some(p) = &mut self.view.params {
-                    p.entries = self.source.entries();
-                    p.message = Some((false, text.clone()));
+                if restarted {
+                    self.view.cursor = None;
+                    self.view.locked_y = None;
+                    self.view.selected = self.view.selected.min(self.joints().saturating_sub(1));
                 }
-                self.view.status = text;
+                let text = line.map(|l| {
+                    if restarted {
+                        format!("set {l}: running from t = 0")
+                    } else {
+                        format!("set {l}: running on")
+                    }
+                });
+                let entries = self.source.entries();
+                if let Some(p) = &mut self.view.params {
+                    p.entries = entries;
+                    if let Some(t) = &text {
+                        p.message = Some((false, t.clone()));
+                    }
+                }
+                if let Some(t) = text {
+                    self.view.status = t;
+                }
             }
             Err(e) => {
-                if self.pending_source.take().is_some() {
-                    if let Some(p) = &mut self.view.params {
-                        p.entries = self.source.entries();
-                        p.message = Some((true, e.clone()));
-                    }
+                self.pending_source = None;
+                let entries = self.source.entries();
+                if let Some(p) = &mut self.view.params {
+                    p.entries = entries;
+                    p.message = Some((true, e.clone()));
                 }
             }
         }
@@ -986,11 +1062,23 @@ impl App {
             .refresh_derived(self.view.selected, self.view.vibration());
     }
 
+    /// A key's new arm, as the settings that give it ([`App::edit`]).
     fn rebuild(&mut self, arm: Result<Arm, crate::error::ModelError>) {
-        if let Err(e) = arm
-            .map_err(|e| e.to_string())
-            .and_then(|arm| self.lab.request(arm))
-        {
+        if !self.lab.has_arm() {
+            self.view.status = format!(
+                "the {} has no payload, damping or servo to change",
+                self.lab.model_label()
+            );
+            return;
+        }
+        let result = arm.map_err(|e| e.to_string()).and_then(|arm| {
+            let changes = crate::config::arm_changes(self.lab.target_arm(), &arm);
+            if changes.is_empty() {
+                return Ok(());
+            }
+            self.edit(&changes).map(|_| ())
+        });
+        if let Err(e) = result {
             self.view.status = e;
         }
     }
@@ -1002,15 +1090,14 @@ impl App {
         let changed = match self.lab.poll() {
             None => false,
             Some(Ok(())) => {
-                if self.lab.take_scenario_change() {
-                    self.after_scenario_build(&Ok(()));
-                }
+                let restarted = self.lab.take_scenario_change();
+                self.after_build(&Ok(()), restarted);
                 self.refresh_derived();
                 self.want_locus();
                 true
             }
             Some(Err(e)) => {
-                self.after_scenario_build(&Err(e.clone()));
+                self.after_build(&Err(e.clone()), false);
                 self.view.status = e;
                 true
             }
@@ -1029,9 +1116,8 @@ impl App {
     /// them (tests, benchmarks).
     pub fn settle(&mut self) -> Result<(), String> {
         let built = self.lab.wait();
-        if built.is_err() || self.lab.take_scenario_change() {
-            self.after_scenario_build(&built);
-        }
+        let restarted = self.lab.take_scenario_change();
+        self.after_build(&built, restarted);
         built?;
         self.refresh_derived();
         self.want_locus();
@@ -1567,6 +1653,90 @@ mod tests {
         assert_eq!(a.apply(Action::Quit), Some(Effect::Quit));
         assert_eq!(a.apply(Action::Export), Some(Effect::Export));
         assert_eq!(a.apply(Action::ToggleRecord), Some(Effect::ToggleRecord));
+    }
+
+    /// Types `line` into the open parameter panel and presses Enter.
+    fn panel_set(a: &mut App, line: &str) {
+        use crossterm::event::{KeyCode, KeyEvent, KeyModifiers};
+        let press = |a: &mut App, code: KeyCode| a.param_key(&KeyEvent::new(code, KeyModifiers::NONE));
+        press(a, KeyCode::Char('u'));
+        a.param_key(&KeyEvent::new(KeyCode::Char('u'), KeyModifiers::CONTROL));
+        for c in line.chars() {
+            press(a, KeyCode::Char(c));
+        }
+        press(a, KeyCode::Enter);
+    }
+
+    fn panel_value(a: &App, key: &str) -> String {
+        let p = a.view.params.as_ref().expect("the panel is open");
+        p.entries
+            .iter()
+            .find(|(k, _)| k == key)
+            .map(|(_, v)| v.clone())
+            .unwrap_or_default()
+    }
+
+    /// Keys, the parameter panel and `r` edit one scenario: the panel lists
+    /// what the keys set, a panel edit keeps it, and the running model is
+    /// the scenario the panel shows. Before, `+` changed the running arm
+    /// only, the panel still said `payload.mass=0.05`, and setting
+    /// `simulation.duration` there put the payload back.
+    #[test]
+    fn keys_and_the_panel_edit_one_scenario() {
+        let mut a = app();
+        a.step_samples(200);
+        a.apply(Action::PayloadMore);
+        a.apply(Action::PayloadMore);
+        a.settle().unwrap();
+        let mass = a.lab.arm.payload.mass;
+        assert!((mass - 0.05 * 1.25 * 1.25).abs() < 1e-15, "{mass}");
+        assert!((a.time() - 0.2).abs() < 1e-9, "a key rebuilds in place");
+        a.apply(Action::Params);
+        assert_eq!(
+            panel_value(&a, "payload.mass"),
+            format!("{mass:?}"),
+            "the panel shows the keys' edit"
+        );
+        // A key that is not the arm's restarts, and keeps the keys' edits.
+        panel_set(&mut a, "simulation.duration=5");
+        a.settle().unwrap();
+        assert_eq!(a.lab.scenario.duration, 5.0);
+        assert_eq!(
+            a.lab.arm.payload.mass, mass,
+            "the payload stays as the keys set it"
+        );
+        assert_eq!(panel_value(&a, "payload.mass"), format!("{mass:?}"));
+        assert!(a.view.status.contains("running from t = 0"), "{}", a.view.status);
+        // An arm key from the panel rebuilds in place, as the keys do.
+        a.step_samples(300);
+        let t = a.time();
+        panel_set(&mut a, "payload.mass=0.1");
+        a.settle().unwrap();
+        assert!((a.time() - t).abs() < 1e-9, "in place: {} vs {t}", a.time());
+        assert_eq!(a.lab.arm.payload.mass, 0.1);
+        assert!(a.view.status.contains("running on"), "{}", a.view.status);
+        // Close the panel, restart, step with a key: all one scenario.
+        a.apply(Action::Back);
+        a.view.params = None;
+        a.apply(Action::Restart);
+        a.apply(Action::PayloadMore);
+        a.apply(Action::ToggleDamping);
+        a.settle().unwrap();
+        assert_eq!(a.lab.arm.payload.mass, 0.1 * 1.25);
+        assert!(!a.lab.arm.damping.enabled);
+        a.apply(Action::Params);
+        assert_eq!(panel_value(&a, "payload.mass"), format!("{:?}", 0.1 * 1.25));
+        assert_eq!(panel_value(&a, "damping.enabled"), "false");
+        assert_eq!(panel_value(&a, "simulation.duration"), "5");
+        // The running model is the scenario the panel's source gives.
+        let from_source = a.scenario_source().scenario().unwrap();
+        assert_eq!(from_source.arm, a.lab.arm);
+        assert_eq!(from_source.duration, a.lab.scenario.duration);
+        // And it saves as a file that loads as that scenario.
+        let text = a.scenario_source().file_text().unwrap();
+        let again = crate::config::parse(&text, "saved.toml", &[]).unwrap();
+        assert_eq!(again.arm, a.lab.arm);
+        assert_eq!(again.duration, 5.0);
     }
 
     /// `e` exports what the charts show: the displayed window, not the

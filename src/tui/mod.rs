@@ -548,6 +548,13 @@ fn event_loop(
                         },
                     };
                 }
+                Effect::SaveScenario => {
+                    let message = save_scenario(&app);
+                    if let Some(p) = &mut app.view.params {
+                        p.message = Some(message.clone());
+                    }
+                    app.view.status = message.1;
+                }
                 Effect::Export => {
                     let area = screen_area(term).map_err(io)?;
                     app.view.status = match export_window(&app, area) {
@@ -593,6 +600,34 @@ fn event_loop(
         }
         let achieved = app.view.achieved;
         dirty |= clock.tick(&mut app, budget) || achieved != app.view.achieved;
+    }
+}
+
+/// Writes the scenario as edited (the running one's source with every
+/// edit) to `flexarm-YYYYMMDD-HHMMSS-scenario.toml` in the working
+/// directory, whole or not at all: `(is_error, message)`.
+fn save_scenario(app: &App) -> (bool, String) {
+    let text = match app.scenario_source().file_text() {
+        Ok(t) => t,
+        Err(e) => return (true, format!("cannot save the scenario: {e}")),
+    };
+    let stamp = export_base();
+    let mut name = format!("{stamp}-scenario.toml");
+    let mut n = 1;
+    while std::path::Path::new(&name).exists() {
+        n += 1;
+        name = format!("{stamp}-{n}-scenario.toml");
+    }
+    let mut batch = Batch::new();
+    let written = batch
+        .stage(std::path::Path::new(&name), |w| w.write_all(text.as_bytes()))
+        .and_then(|()| batch.commit().map(|_| ()));
+    match written {
+        Ok(()) => (
+            false,
+            format!("saved {name} (flexarm run --config {name} reruns it)"),
+        ),
+        Err(e) => (true, format!("cannot save the scenario: {e}")),
     }
 }
 

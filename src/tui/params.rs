@@ -47,15 +47,19 @@ impl Source {
     /// The scenario with `arg` (`KEY=VALUE`) set on top: the config's own
     /// message when it is refused.
     pub fn with(&self, arg: &str) -> Result<(Source, crate::scenario::Scenario), String> {
-        // A key set again replaces its earlier setting.
+        self.with_all(&[arg.to_string()])
+    }
+
+    /// The scenario with every `KEY=VALUE` of `args` set on top, in order;
+    /// a key set again replaces its earlier setting. The config's own
+    /// message when one is refused (then nothing is set).
+    pub fn with_all(&self, args: &[String]) -> Result<(Source, crate::scenario::Scenario), String> {
         let key = |o: &str| o.split_once('=').map(|(k, _)| k.trim().to_string());
-        let mut overrides: Vec<String> = self
-            .overrides
-            .iter()
-            .filter(|o| key(o).is_none() || key(o) != key(arg))
-            .cloned()
-            .collect();
-        overrides.push(arg.trim().to_string());
+        let mut overrides = self.overrides.clone();
+        for arg in args {
+            overrides.retain(|o| key(o).is_none() || key(o) != key(arg));
+            overrides.push(arg.trim().to_string());
+        }
         let scenario = crate::config::parse(&self.text, &self.name, &overrides).map_err(|e| e.to_string())?;
         Ok((
             Source {
@@ -64,6 +68,16 @@ impl Source {
             },
             scenario,
         ))
+    }
+
+    /// The scenario this source gives.
+    pub fn scenario(&self) -> Result<crate::scenario::Scenario, String> {
+        crate::config::parse(&self.text, &self.name, &self.overrides).map_err(|e| e.to_string())
+    }
+
+    /// The scenario as a file to rerun headless (`flexarm run --config`).
+    pub fn file_text(&self) -> Result<String, String> {
+        crate::config::scenario_file(&self.text, &self.name, &self.overrides).map_err(|e| e.to_string())
     }
 }
 
@@ -101,6 +115,8 @@ pub struct ParamPanel {
     pub selected: usize,
     /// The line being typed (`KEY=VALUE`), when editing.
     pub input: Option<String>,
+    /// The text cursor in `input`, in characters from its start.
+    pub cursor: usize,
     /// The last outcome: `(is_error, text)`.
     pub message: Option<(bool, String)>,
 }
@@ -116,6 +132,8 @@ pub enum Edit {
     Close,
     /// Quit the dashboard (Ctrl-C).
     Quit,
+    /// Save the scenario as it runs to a file (Ctrl-S).
+    Save,
 }
 
 impl ParamPanel {
@@ -127,13 +145,60 @@ impl ParamPanel {
         }
     }
 
-    /// The panel's answer to `k`.
+    /// The panel's answer to `k`. While a line is typed, Left/Right,
+    /// Home/End and Delete work on the line; otherwise the arrows and
+    /// pages move through the list.
     pub fn key(&mut self, k: &KeyEvent) -> Edit {
         let ctrl = k.modifiers.contains(KeyModifiers::CONTROL);
         let last = self.entries.len().saturating_sub(1);
+        if let Some(line) = &mut self.input {
+            let len = line.chars().count();
+            let at = |s: &str, i: usize| s.char_indices().nth(i).map_or(s.len(), |(b, _)| b);
+            match k.code {
+                KeyCode::Left => {
+                    self.cursor = self.cursor.saturating_sub(1);
+                    return Edit::None;
+                }
+                KeyCode::Right => {
+                    self.cursor = (self.cursor + 1).min(len);
+                    return Edit::None;
+                }
+                KeyCode::Home => {
+                    self.cursor = 0;
+                    return Edit::None;
+                }
+                KeyCode::End => {
+                    self.cursor = len;
+                    return Edit::None;
+                }
+                KeyCode::Backspace => {
+                    if self.cursor > 0 {
+                        let b = at(line, self.cursor - 1);
+                        line.remove(b);
+                        self.cursor -= 1;
+                    }
+                    return Edit::None;
+                }
+                KeyCode::Delete => {
+                    if self.cursor < len {
+                        let b = at(line, self.cursor);
+                        line.remove(b);
+                    }
+                    return Edit::None;
+                }
+                KeyCode::Char(c) if !ctrl => {
+                    let b = at(line, self.cursor.min(len));
+                    line.insert(b, c);
+                    self.cursor = self.cursor.min(len) + 1;
+                    return Edit::None;
+                }
+                _ => {}
+            }
+        }
         match k.code {
             KeyCode::Char('c') if ctrl => return Edit::Quit,
-            KeyCode::Char('u') if ctrl => self.input = Some(String::new()),
+            KeyCode::Char('s') if ctrl => return Edit::Save,
+            KeyCode::Char('u') if ctrl => self.set_input(String::new()),
             // Esc clears the line being typed (the guard takes it), or else closes.
             KeyCode::Esc if self.input.take().is_none() => return Edit::Close,
             KeyCode::Up => self.selected = self.selected.saturating_sub(1),
@@ -142,24 +207,26 @@ impl ParamPanel {
             KeyCode::PageDown => self.selected = (self.selected + 10).min(last),
             KeyCode::Home => self.selected = 0,
             KeyCode::End => self.selected = last,
-            KeyCode::Backspace => {
-                if let Some(s) = &mut self.input {
-                    s.pop();
-                }
-            }
             KeyCode::Enter => match self.input.take() {
                 Some(line) if !line.trim().is_empty() => return Edit::Apply(line),
                 Some(_) => {}
                 None => {
                     if let Some((key, value)) = self.entries.get(self.selected) {
-                        self.input = Some(format!("{key}={value}"));
+                        let line = format!("{key}={value}");
+                        self.set_input(line);
                     }
                 }
             },
-            KeyCode::Char(c) if !ctrl => self.input.get_or_insert_with(String::new).push(c),
+            KeyCode::Char(c) if !ctrl => self.set_input(c.to_string()),
             _ => {}
         }
         Edit::None
+    }
+
+    /// Starts typing `line`, the cursor at its end.
+    fn set_input(&mut self, line: String) {
+        self.cursor = line.chars().count();
+        self.input = Some(line);
     }
 }
 
@@ -218,6 +285,36 @@ mod tests {
         );
         let e = s.with("nonsense").unwrap_err();
         assert!(e.contains("KEY=VALUE"), "{e}");
+    }
+
+    /// Left/Right move the text cursor, typing and Backspace/Delete work
+    /// at it; Home/End move it to the ends.
+    #[test]
+    fn the_text_cursor_moves_and_edits_in_place() {
+        let mut p = ParamPanel::new(vec![("payload.mass".into(), "0.05".into())]);
+        press(&mut p, KeyCode::Enter);
+        assert_eq!((p.input.as_deref(), p.cursor), (Some("payload.mass=0.05"), 17));
+        for _ in 0..2 {
+            press(&mut p, KeyCode::Left);
+        }
+        press(&mut p, KeyCode::Char('7'));
+        assert_eq!(p.input.as_deref(), Some("payload.mass=0.705"));
+        press(&mut p, KeyCode::Delete);
+        assert_eq!(p.input.as_deref(), Some("payload.mass=0.75"));
+        press(&mut p, KeyCode::Backspace);
+        press(&mut p, KeyCode::Backspace);
+        assert_eq!(p.input.as_deref(), Some("payload.mass=05"));
+        press(&mut p, KeyCode::Home);
+        press(&mut p, KeyCode::Right);
+        press(&mut p, KeyCode::Char('µ'));
+        assert_eq!(p.input.as_deref(), Some("pµayload.mass=05"));
+        press(&mut p, KeyCode::End);
+        press(&mut p, KeyCode::Char('1'));
+        assert_eq!(p.input.as_deref(), Some("pµayload.mass=051"));
+        assert_eq!(
+            p.key(&KeyEvent::new(KeyCode::Char('s'), KeyModifiers::CONTROL)),
+            Edit::Save
+        );
     }
 
     /// Typing starts a line, Enter on a row edits it, Enter applies, Esc

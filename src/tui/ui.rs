@@ -6,7 +6,8 @@ use ratatui::style::{Color, Modifier, Style};
 use ratatui::text::{Line, Span};
 use ratatui::widgets::canvas::{Canvas, Line as CLine, Points, Rectangle};
 use ratatui::widgets::{
-    Axis, Block, Borders, Chart, Clear, Dataset, GraphType, LegendPosition, Paragraph, Widget, Wrap,
+    Axis, Block, Borders, Chart, Clear, Dataset, GraphType, LegendPosition, Paragraph, Scrollbar,
+    ScrollbarOrientation, ScrollbarState, StatefulWidget, Widget, Wrap,
 };
 
 use super::app::{App, Panel, View, PHASE_TRAIL_S};
@@ -78,7 +79,7 @@ fn render_params(app: &App, p: &super::params::ParamPanel, area: Rect, buf: &mut
     };
     let block = Block::bordered()
         .title(title)
-        .title_bottom(" Enter edit/apply · Esc cancel/close · up/down ")
+        .title_bottom(" Enter edit/apply · Esc cancel/close · ^S save as file · ^C quit ")
         .border_style(t.fg(t.border))
         .style(t.base());
     let inner = block.inner(popup);
@@ -87,17 +88,22 @@ fn render_params(app: &App, p: &super::params::ParamPanel, area: Rect, buf: &mut
     // The message, wrapped, then the input line, at the bottom.
     let mut message: Vec<String> = Vec::new();
     if let Some((_, text)) = &p.message {
-        let mut line = String::new();
-        for word in text.split(' ') {
-            if !line.is_empty() && line.chars().count() + 1 + word.chars().count() > width.saturating_sub(1) {
-                message.push(std::mem::take(&mut line));
+        // The message's own lines, each wrapped at words.
+        for para in text.lines() {
+            let mut line = String::new();
+            for word in para.split(' ') {
+                if !line.is_empty()
+                    && line.chars().count() + 1 + word.chars().count() > width.saturating_sub(1)
+                {
+                    message.push(std::mem::take(&mut line));
+                }
+                if !line.is_empty() {
+                    line.push(' ');
+                }
+                line.push_str(word);
             }
-            if !line.is_empty() {
-                line.push(' ');
-            }
-            line.push_str(word);
+            message.push(line);
         }
-        message.push(line);
     }
     let message_rows = message.len().min(usize::from(inner.height / 3).max(1));
     let list_rows = usize::from(inner.height).saturating_sub(message_rows + 1);
@@ -128,26 +134,48 @@ fn render_params(app: &App, p: &super::params::ParamPanel, area: Rect, buf: &mut
             }
         })
         .collect();
-    Paragraph::new(rows).render(
-        Rect {
-            height: list_rows as u16,
-            ..inner
-        },
-        buf,
-    );
+    let list = Rect {
+        height: list_rows as u16,
+        ..inner
+    };
+    Paragraph::new(rows).render(list, buf);
+    // Where the rows shown are in the list, when it does not fit.
+    if p.entries.len() > list_rows && list_rows > 0 {
+        let mut state = ScrollbarState::new(p.entries.len().saturating_sub(list_rows))
+            .position(first)
+            .viewport_content_length(list_rows);
+        let bar = Rect {
+            x: popup.x,
+            width: popup.width,
+            ..list
+        };
+        Scrollbar::new(ScrollbarOrientation::VerticalRight)
+            .style(t.fg(t.dim))
+            .render(bar, buf, &mut state);
+        let counter = format!(" {}-{} of {} ", first + 1, first + list_rows, p.entries.len());
+        let x = (popup.x + popup.width).saturating_sub(counter.chars().count() as u16 + 2);
+        if x > popup.x + title.chars().count() as u16 + 2 {
+            buf.set_string(x, popup.y, counter, t.fg(t.dim));
+        }
+    }
     let input_y = inner.y + list_rows as u16;
     let input = match &p.input {
         Some(s) => {
-            // The end of a long line stays in view.
-            let shown: String = {
-                let chars: Vec<char> = s.chars().collect();
-                let room = width.saturating_sub(4);
-                chars[chars.len().saturating_sub(room)..].iter().collect()
-            };
+            // The text cursor stays in view on a long line; it is drawn
+            // as the character under it reversed (a block past the end).
+            let chars: Vec<char> = s.chars().collect();
+            let cursor = p.cursor.min(chars.len());
+            let room = width.saturating_sub(4).max(1);
+            let start = (cursor + 1).saturating_sub(room);
+            let end = (start + room).min(chars.len());
+            let before: String = chars[start..cursor].iter().collect();
+            let under: String = chars.get(cursor).map_or(" ".to_string(), char::to_string);
+            let after: String = chars[(cursor + 1).min(end)..end].iter().collect();
             Line::from(vec![
                 Span::styled(" > ", t.fg(t.highlight)),
-                Span::raw(shown),
-                Span::styled("_", t.fg(t.highlight)),
+                Span::raw(before),
+                Span::styled(under, t.fg(t.highlight).add_modifier(Modifier::REVERSED)),
+                Span::raw(after),
             ])
         }
         None => Line::styled(" > (type KEY=VALUE, or Enter to edit the row)", t.fg(t.dim)),
@@ -301,6 +329,26 @@ fn render_header(app: &App, area: Rect, buf: &mut Buffer) {
 
 fn render_footer(app: &App, area: Rect, buf: &mut Buffer) {
     let t = app.theme();
+    if app.view.params.is_some() {
+        // The panel has the keys: letters type into its line.
+        let keys = [
+            ("Enter", "edit/apply"),
+            ("Esc", "cancel/close"),
+            ("Up/Down", "row"),
+            ("Left/Right", "cursor"),
+            ("^S", "save as file"),
+            ("^C", "quit"),
+        ];
+        let mut spans = vec![Span::raw(" ")];
+        for (k, what) in keys {
+            spans.push(Span::styled(k, t.fg(t.highlight)));
+            spans.push(Span::raw(format!(" {what}  ")));
+        }
+        Paragraph::new(Line::from(spans))
+            .style(t.fg(t.dim))
+            .render(area, buf);
+        return;
+    }
     if !app.view.status.is_empty() {
         Paragraph::new(Line::styled(format!(" {}", app.view.status), t.fg(t.highlight))).render(area, buf);
         return;
