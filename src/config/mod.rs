@@ -291,7 +291,9 @@ pub fn scenario_file(text: &str, source: &str, overrides: &[String]) -> Result<S
     if !overrides.is_empty() {
         head.push_str("# with:\n");
         for o in overrides {
-            head.push_str(&format!("#   --set {}\n", printable(o)));
+            head.push_str("#   --set ");
+            head.push_str(&printable(o));
+            head.push('\n');
         }
     }
     Ok(format!("{head}\n{body}"))

@@ -1482,7 +1482,7 @@ fn render_readout(app: &App, panel: &Panel, area: Rect, buf: &mut Buffer) {
     // are never cut (`3.013 m` for 3.013 mm).
     let facts = |peak_label: String, energy_label: &str, energy: String| {
         fit_groups(
-            &t,
+            t,
             &[
                 ("rigid ".to_string(), rigid.to_string()),
                 (peak_label, format!("{peak:.3} {unit}")),
