@@ -761,3 +761,28 @@ fn narrow_columns_cut_no_number() {
         }
     }
 }
+
+/// A status message longer than the footer is shown whole, over the rows
+/// above it (the export and recording names were cut at 80 and 160
+/// columns).
+#[test]
+fn a_long_status_message_is_readable_whole() {
+    let mut a = app();
+    let names = [
+        "flexarm-20261218-075912-pinned-free.csv",
+        "flexarm-20261218-075912-clamped-free.csv",
+        "flexarm-20261218-075912-screen.txt",
+        "flexarm-20261218-075912-screen.ans",
+    ];
+    a.view.status = format!("exported {}", names.join(", "));
+    for (w, h) in [(80, 24), (160, 48)] {
+        let s = screen(&a, w, h);
+        for n in names {
+            assert!(s.contains(n), "{w}x{h}: {n} missing:\n{s}");
+        }
+        let last = s.lines().last().unwrap_or("");
+        assert!(!last.contains("? help"), "the message, not the key list, at the bottom");
+    }
+    let lines = flexarm::tui::ui::wrap_words("a bb ccc\ndddddddddd e", 4);
+    assert_eq!(lines, ["a bb", "ccc", "dddd", "dddd", "dd e"]);
+}

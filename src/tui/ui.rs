@@ -44,6 +44,7 @@ pub fn render_app(app: &App, area: Rect, buf: &mut Buffer) {
         render_panel(app, panel, *col, buf);
     }
     render_footer(app, footer, buf);
+    render_status_overflow(app, footer, buf);
     if app.view.help {
         render_help(app, area, buf);
     }
@@ -86,25 +87,12 @@ fn render_params(app: &App, p: &super::params::ParamPanel, area: Rect, buf: &mut
     block.render(popup, buf);
     let width = usize::from(inner.width);
     // The message, wrapped, then the input line, at the bottom.
-    let mut message: Vec<String> = Vec::new();
-    if let Some((_, text)) = &p.message {
-        // The message's own lines, each wrapped at words.
-        for para in text.lines() {
-            let mut line = String::new();
-            for word in para.split(' ') {
-                if !line.is_empty()
-                    && line.chars().count() + 1 + word.chars().count() > width.saturating_sub(1)
-                {
-                    message.push(std::mem::take(&mut line));
-                }
-                if !line.is_empty() {
-                    line.push(' ');
-                }
-                line.push_str(word);
-            }
-            message.push(line);
-        }
-    }
+    // The message's own lines, each wrapped at words.
+    let message: Vec<String> = p
+        .message
+        .as_ref()
+        .map(|(_, text)| wrap_words(text, width.saturating_sub(1)))
+        .unwrap_or_default();
     let message_rows = message.len().min(usize::from(inner.height / 3).max(1));
     let list_rows = usize::from(inner.height).saturating_sub(message_rows + 1);
     let first = p.selected.saturating_sub(list_rows.saturating_sub(1));
@@ -325,6 +313,70 @@ fn render_header(app: &App, area: Rect, buf: &mut Buffer) {
         line("", &short(&payload), &short(&damping), q_short)
     };
     Paragraph::new(header).render(area, buf);
+}
+
+/// `text` in lines of at most `width` characters, broken at spaces (a word
+/// longer than a line, such as a long file name, at the line's end), each
+/// line of the text on its own.
+pub fn wrap_words(text: &str, width: usize) -> Vec<String> {
+    let width = width.max(1);
+    let mut out = Vec::new();
+    for para in text.lines() {
+        let mut line = String::new();
+        for word in para.split(' ') {
+            let mut word: Vec<char> = word.chars().collect();
+            let used = line.chars().count();
+            if used > 0 && used + 1 + word.len() > width {
+                out.push(std::mem::take(&mut line));
+            }
+            if !line.is_empty() {
+                line.push(' ');
+            }
+            while line.chars().count() + word.len() > width {
+                let room = width - line.chars().count();
+                line.extend(word.drain(..room));
+                out.push(std::mem::take(&mut line));
+            }
+            line.extend(word);
+        }
+        out.push(line);
+    }
+    out
+}
+
+/// The status line's text, with its leading space, wrapped to the footer.
+fn status_lines(app: &App, width: u16) -> Vec<String> {
+    wrap_words(&app.view.status, usize::from(width).saturating_sub(1).max(1))
+        .into_iter()
+        .map(|l| format!(" {l}"))
+        .collect()
+}
+
+/// A status message longer than the footer goes on over the rows above it
+/// (at most a third of the screen), so that all of it can be read; the
+/// next key clears it.
+fn render_status_overflow(app: &App, footer: Rect, buf: &mut Buffer) {
+    if app.view.status.is_empty() || app.view.params.is_some() {
+        return;
+    }
+    let lines = status_lines(app, footer.width);
+    let extra = (lines.len().saturating_sub(1) as u16).min(footer.y / 3);
+    if extra == 0 {
+        return;
+    }
+    let t = app.theme();
+    let area = Rect {
+        y: footer.y - extra,
+        height: extra + 1,
+        ..footer
+    };
+    Clear.render(area, buf);
+    let text: Vec<Line> = lines
+        .into_iter()
+        .take(usize::from(extra) + 1)
+        .map(|l| Line::styled(l, t.fg(t.highlight)))
+        .collect();
+    Paragraph::new(text).style(t.base()).render(area, buf);
 }
 
 fn render_footer(app: &App, area: Rect, buf: &mut Buffer) {
