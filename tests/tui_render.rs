@@ -786,3 +786,35 @@ fn a_long_status_message_is_readable_whole() {
     let lines = flexarm::tui::ui::wrap_words("a bb ccc\ndddddddddd e", 4);
     assert_eq!(lines, ["a bb", "ccc", "dddd", "dddd", "dd e"]);
 }
+
+fn mono_app() -> App {
+    let mut a = app();
+    while !a.theme().monochrome {
+        a.apply(Action::CycleTheme);
+    }
+    a
+}
+
+/// In monochrome the legend is the only way to tell the joints apart: each
+/// entry is its name and its own marker, and no chart cell shows through
+/// (it read `joint 1▄▄`, joint 3's marker inside joint 1's entry).
+#[test]
+fn the_monochrome_legend_is_clean() {
+    let a = mono_app();
+    for (w, h) in [(120, 40), (160, 48)] {
+        let s = screen(&a, w, h);
+        let entries: Vec<&str> = s
+            .lines()
+            .flat_map(|l| l.split('│'))
+            .filter(|c| c.trim_start().starts_with("joint "))
+            .collect();
+        assert_eq!(entries.len(), 6, "{w}x{h}: {entries:?}\n{s}");
+        for e in entries {
+            let e = e.trim_end();
+            assert!(
+                matches!(e, "joint 1" | "joint 2 █" | "joint 3 ▄"),
+                "{w}x{h}: legend entry {e:?}\n{s}"
+            );
+        }
+    }
+}

@@ -909,6 +909,15 @@ fn render_displacement(app: &App, panel: &Panel, area: Rect, buf: &mut Buffer) {
             _ => (Marker::Bar, " ▄"),
         }
     };
+    // Every legend entry as wide as the widest: the legend writes its
+    // names' cells only, and a shorter name would leave the chart's cells
+    // behind it showing (`joint 1▄▄` in monochrome).
+    let tag_of = |j: usize| if t.monochrome { mono(j).1 } else { "" };
+    let name_width = series
+        .iter()
+        .map(|(j, _)| format!("joint {}{}", j + 1, tag_of(*j)).chars().count())
+        .max()
+        .unwrap_or(0);
     let datasets: Vec<Dataset> = series
         .iter()
         .map(|(j, s)| {
@@ -918,7 +927,7 @@ fn render_displacement(app: &App, panel: &Panel, area: Rect, buf: &mut Buffer) {
                 (app.settings.marker, "")
             };
             Dataset::default()
-                .name(format!("joint {}{tag}", j + 1))
+                .name(format!("{:<name_width$}", format!("joint {}{tag}", j + 1)))
                 .marker(marker)
                 .graph_type(GraphType::Line)
                 .style(t.joint(*j))
