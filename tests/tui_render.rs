@@ -404,10 +404,12 @@ fn footer_and_spectrum_scale() {
         assert!(footer.contains(key), "footer lacks `{key}`: {footer}");
     }
     let wide = screen(&a, 120, 40);
+    // The band is in the title only (an end label sat on the data's
+    // baseline).
     assert_eq!(
         wide.matches("45 Hz").count(),
-        4,
-        "title and end label, both columns:\n{wide}"
+        2,
+        "the titles of both columns:\n{wide}"
     );
     let spectrum_top = wide.lines().find(|l| l.contains("│mm/s")).unwrap();
     assert_eq!(
@@ -512,10 +514,7 @@ fn axis_keys_change_the_window_the_band_and_the_amplitude_scale() {
     assert!(screen(&a, 120, 40).contains("spectrum j1 w [mm] 0-45 Hz"));
     a.apply(Action::SpectrumZoomIn);
     let s = screen(&a, 120, 40);
-    assert!(
-        s.contains("spectrum j1 w [mm] 0-22 Hz") && s.contains("22 Hz⣀"),
-        "{s}"
-    );
+    assert!(s.contains("spectrum j1 w [mm] 0-22 Hz"), "{s}");
     a.apply(Action::SpectrumZoomOut);
     assert!(screen(&a, 120, 40).contains("0-45 Hz"));
     a.apply(Action::ToggleLogAmplitude);
@@ -781,7 +780,10 @@ fn a_long_status_message_is_readable_whole() {
             assert!(s.contains(n), "{w}x{h}: {n} missing:\n{s}");
         }
         let last = s.lines().last().unwrap_or("");
-        assert!(!last.contains("? help"), "the message, not the key list, at the bottom");
+        assert!(
+            !last.contains("? help"),
+            "the message, not the key list, at the bottom"
+        );
     }
     let lines = flexarm::tui::ui::wrap_words("a bb ccc\ndddddddddd e", 4);
     assert_eq!(lines, ["a bb", "ccc", "dddd", "dddd", "dd e"]);
@@ -817,4 +819,51 @@ fn the_monochrome_legend_is_clean() {
             );
         }
     }
+}
+
+/// The spectrum's labels never write over each other: at every size the
+/// scale label reads whole (`2.8 mm`, not `21.86m`), and the title gives
+/// the band whole or in a shorter form, never cut.
+#[test]
+fn spectrum_labels_do_not_collide() {
+    let sizes = [(80, 24), (120, 40), (160, 48), (200, 60)];
+    let mut a = app();
+    for columns in 0..4 {
+        a.settle().unwrap();
+        a.step_samples(1500);
+        for (w, h) in sizes {
+            let s = screen(&a, w, h);
+            let lines: Vec<&str> = s.lines().collect();
+            let Some(title) = lines.iter().position(|l| l.contains("phase j")) else {
+                continue;
+            };
+            for cell in lines[title].split("││") {
+                // The band in the title is whole: `0-45 Hz` (or the zoom's).
+                assert!(cell.contains(" Hz"), "{w}x{h}, columns {columns}: title {cell:?}");
+            }
+            for cell in lines[title + 1].split("││") {
+                if let Some(i) = cell.find(" mm") {
+                    // The scale label: a number right before the unit.
+                    let number = cell[..i]
+                        .rsplit(|c: char| !(c.is_ascii_digit() || c == '.'))
+                        .next()
+                        .unwrap();
+                    assert!(
+                        number.parse::<f64>().is_ok() && cell[..i].ends_with(number),
+                        "{w}x{h}, columns {columns}: scale {cell:?}"
+                    );
+                    let before = cell[..i - number.len()].chars().last();
+                    assert!(
+                        before.is_none_or(|c| c == ' ' || ('\u{2800}'..='\u{28ff}').contains(&c)),
+                        "{w}x{h}: something written against the scale label: {cell:?}"
+                    );
+                }
+            }
+        }
+        a.apply(Action::CycleColumns);
+    }
+    // The rule itself: important labels first, a cell between any two.
+    let spots =
+        flexarm::tui::ui::place_labels(20, 5, &[(0, 0, 6), (3, 0, 4), (3, 0, 4), (3, 0, 4), (18, 2, 4)]);
+    assert_eq!(spots, [Some((0, 0)), Some((3, 1)), None, None, Some((16, 2))]);
 }

@@ -577,8 +577,11 @@ fn panel_rows(panel: &Panel, inner: Rect) -> [Rect; 3] {
 fn live_charts(charts: Rect) -> [Rect; 3] {
     let [disp, lower] =
         Layout::vertical([Constraint::Percentage(50), Constraint::Percentage(50)]).areas(charts);
-    let [phase, spec] =
-        Layout::horizontal([Constraint::Percentage(45), Constraint::Percentage(55)]).areas(lower);
+    // A column between them: the phase portrait's last x label and the
+    // spectrum's first cell never touch.
+    let [phase, spec] = Layout::horizontal([Constraint::Percentage(45), Constraint::Percentage(55)])
+        .spacing(1)
+        .areas(lower);
     [disp, phase, spec]
 }
 
@@ -1097,26 +1100,94 @@ fn render_spectrum(app: &App, panel: &Panel, area: Rect, buf: &mut Buffer) {
         .collect();
     let marker = app.settings.marker;
     let spectrum = &panel.spectrum;
-    let peaks = &panel.peaks;
     let peak_style = t.fg(t.peak);
     let axis_color = t.axis;
     let tall = area.height >= 8;
-    // A label starts no later than its width before the right border.
-    let inner = f64::from(area.width.saturating_sub(2).max(1));
-    let label_x = move |f: f64, text: &str| {
-        f.min(f_max * (1.0 - (text.chars().count() as f64 + 0.5) / inner))
-            .max(0.0)
+    // The title names the band; it is shortened, never cut.
+    let band = format!("0-{f_max:.0} Hz");
+    let what = if log { "dB".to_string() } else { unit.to_string() };
+    let title = [
+        format!("spectrum j{} {short} [{what}] {band}", j + 1),
+        format!("spectrum j{} {short} {band}", j + 1),
+        format!("j{} {short} {band}", j + 1),
+        band.clone(),
+    ]
+    .into_iter()
+    .find(|s| s.chars().count() <= usize::from(area.width))
+    .unwrap_or_default();
+    // The labels, placed in the canvas's cells with a collision check (in
+    // order of importance: the scale, the peaks, the modes' numbers); one
+    // that finds no free place near its own is left out.
+    let plot = Rect {
+        y: area.y + 1,
+        height: area.height.saturating_sub(1),
+        ..area
     };
+    let (cols, rows) = (plot.width.max(1), plot.height.max(1));
+    let col_of = |x: f64| {
+        (x / f_max * f64::from(cols - 1))
+            .floor()
+            .clamp(0.0, f64::from(cols - 1)) as u16
+    };
+    let row_of = |y: f64| {
+        ((a_top - y) / (a_top - a_bottom) * f64::from(rows - 1))
+            .floor()
+            .clamp(0.0, f64::from(rows - 1)) as u16
+    };
+    let mut wanted: Vec<(u16, u16, String, Style)> = Vec::new();
+    if tall {
+        let top = if log {
+            format!("0 dB={} {unit}", tick_text(a_max))
+        } else {
+            format!("{} {unit}", tick_text(a_top))
+        };
+        wanted.push((0, 0, top, Style::default().fg(axis_color)));
+        for p in panel.peaks.iter().filter(|p| in_band(p.frequency_hz)) {
+            let y = y_of(p.amplitude * scale).min(a_top);
+            if y.is_finite() {
+                let text = format!("{:.2}", p.frequency_hz);
+                wanted.push((col_of(p.frequency_hz), row_of(y), text, peak_style));
+            }
+        }
+        for (k, f) in modal.iter().enumerate() {
+            let y = a_bottom + 0.86 * (a_top - a_bottom);
+            wanted.push((
+                col_of(*f),
+                row_of(y),
+                format!("f{}", k + 1),
+                Style::default().fg(modal_color),
+            ));
+        }
+    }
+    let spots = place_labels(
+        cols,
+        rows,
+        &wanted
+            .iter()
+            .map(|(c, r, text, _)| (*c, *r, text.chars().count() as u16))
+            .collect::<Vec<_>>(),
+    );
+    // A cell's canvas coordinates (its middle: the canvas rounds down).
+    let x_of = move |c: u16| (f64::from(c) + 0.5) * f_max / f64::from(cols - 1).max(1.0);
+    let y_of_row =
+        move |r: u16| a_top - (f64::from(r) + 0.5) * (a_top - a_bottom) / f64::from(rows - 1).max(1.0);
+    let labels: Vec<(f64, f64, String, Style)> = wanted
+        .into_iter()
+        .zip(spots)
+        .filter_map(|((_, _, text, style), spot)| {
+            spot.map(|(c, r)| {
+                (
+                    (x_of(c)).min(f_max),
+                    y_of_row(r).clamp(a_bottom, a_top),
+                    text,
+                    style,
+                )
+            })
+        })
+        .collect();
     Canvas::default()
         .background_color(t.background)
-        .block(Block::default().title(Line::styled(
-            if log {
-                format!("spectrum j{} {short} [dB] 0-{f_max:.0} Hz", j + 1)
-            } else {
-                format!("spectrum j{} {short} [{unit}] 0-{f_max:.0} Hz", j + 1)
-            },
-            t.fg(t.title),
-        )))
+        .block(Block::default().title(Line::styled(title, t.fg(t.title))))
         .marker(marker)
         .x_bounds([0.0, f_max])
         .y_bounds([a_bottom, a_top])
@@ -1148,48 +1219,37 @@ fn render_spectrum(app: &App, panel: &Panel, area: Rect, buf: &mut Buffer) {
                     });
                 }
             }
-            // The scale: the amplitude at the top left (where the chart has
-            // rows to spare above its peaks), the band's end.
-            if tall {
-                let top = if log {
-                    format!("0 dB={} {unit}", tick_text(a_max))
-                } else {
-                    format!("{} {unit}", tick_text(a_top))
-                };
-                ctx.print(0.0, a_top, Span::styled(top, Style::default().fg(axis_color)));
-            }
-            let end = format!("{f_max:.0} Hz");
-            ctx.print(
-                label_x(f_max, &end),
-                a_bottom,
-                Span::styled(end, Style::default().fg(axis_color)),
-            );
-            if tall {
-                let mut last_end = f64::NEG_INFINITY;
-                for (k, f) in modal.iter().enumerate() {
-                    let text = format!("f{}", k + 1);
-                    let x = label_x(*f, &text);
-                    // One label per column of text: a crowded band keeps the first.
-                    if x < last_end {
-                        continue;
-                    }
-                    last_end = x + f_max * (text.chars().count() as f64 + 1.0) / inner;
-                    ctx.print(
-                        x,
-                        a_bottom + 0.86 * (a_top - a_bottom),
-                        Span::styled(text, Style::default().fg(modal_color)),
-                    );
-                }
-            }
-            for p in peaks.iter().filter(|p| in_band(p.frequency_hz)) {
-                let y = y_of(p.amplitude * scale).min(a_top);
-                if y.is_finite() {
-                    let text = format!("{:.2}", p.frequency_hz);
-                    ctx.print(label_x(p.frequency_hz, &text), y, Span::styled(text, peak_style));
-                }
+            for (x, y, text, style) in &labels {
+                ctx.print(*x, *y, Span::styled(text.clone(), *style));
             }
         })
         .render(area, buf);
+}
+
+/// Where each label goes in a `cols x rows` grid of cells: `wanted` is
+/// `(column, row, width)` in order of importance; each is moved left to
+/// fit the grid, then tried at its row and the rows next to it, and takes
+/// the first place that leaves a cell between it and every label placed
+/// before it (`None`: nowhere near, left out).
+pub fn place_labels(cols: u16, rows: u16, wanted: &[(u16, u16, u16)]) -> Vec<Option<(u16, u16)>> {
+    let mut taken: Vec<(u16, u16, u16)> = Vec::new();
+    wanted
+        .iter()
+        .map(|&(c, r, w)| {
+            if w == 0 || w > cols {
+                return None;
+            }
+            let c = c.min(cols - w);
+            let tries = [Some(r), r.checked_add(1), r.checked_sub(1)];
+            let spot = tries.into_iter().flatten().filter(|r| *r < rows).find(|&r| {
+                taken
+                    .iter()
+                    .all(|&(tc, tr, tw)| tr != r || c + w < tc || tc + tw < c)
+            })?;
+            taken.push((c, spot, w));
+            Some((c, spot))
+        })
+        .collect()
 }
 
 /// The servo column's root locus: the poles of every gain of the range
