@@ -385,9 +385,28 @@ fn the_paper_tables_spend_no_rows_on_an_arm() {
     let s = flexarm::config::load(Some(std::path::Path::new("configs/paper-tables.toml")), &[]).unwrap();
     let mut a = App::with_defaults(s).unwrap();
     a.step_samples(100);
-    let screen = screen(&a, 120, 40);
-    let title = screen.lines().position(|l| l.contains("vs t [s]")).unwrap();
-    assert!(title <= 4, "the chart starts on row {title}:\n{screen}");
+    let first = screen(&a, 120, 40);
+    let title = first.lines().position(|l| l.contains("vs t [s]")).unwrap();
+    assert!(title <= 4, "the chart starts on row {title}:\n{first}");
+    // Nothing cut: the note and the model's name are whole at every size.
+    for (w, h) in [(80, 24), (120, 40), (160, 48)] {
+        let s = screen(&a, w, h);
+        let header = s.lines().next().unwrap();
+        assert!(
+            header.contains("paper's modal model │") || header.contains("paper's modal model (Tables 1-2) │"),
+            "{w}x{h}: {header}"
+        );
+        assert!(
+            s.contains("mode i is drawn as joint i)")
+                || s.contains("(mode i is joint i)")
+                || s.contains("mode i is joint i"),
+            "{w}x{h}:\n{s}"
+        );
+    }
+    // `l` and `g` say why they do nothing, and point at no key that is refused.
+    a.apply(Action::ToggleLocus);
+    assert!(a.view.status.contains("no servo condition"), "{}", a.view.status);
+    assert!(!a.view.status.contains("press c"), "{}", a.view.status);
 }
 
 /// At 80 columns the footer still shows every footer key (in short words);

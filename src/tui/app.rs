@@ -1182,8 +1182,13 @@ impl App {
         } else if up && next >= GAIN_MAX * (1.0 - 1e-12) {
             format!("servo gain at its limit, kp = {GAIN_MAX:.0e} N m/rad")
         } else if kp <= 0.0 {
+            let hint = if self.lab.target_conditions().contains(&BoundaryCondition::Servo) {
+                ""
+            } else {
+                " (c shows the servo column)"
+            };
             format!(
-                "servo kp = {} N m/rad on every joint, kd for ζ 0.7 (c shows the servo column)",
+                "servo kp = {} N m/rad on every joint, kd for ζ 0.7{hint}",
                 gain_text(next)
             )
         } else {
@@ -1380,6 +1385,12 @@ impl App {
                 } else {
                     self.view.status = format!("the {} has no servo to change", self.lab.model_label());
                 }
+            }
+            Action::ToggleLocus if !self.lab.has_arm() => {
+                self.view.status = format!(
+                    "the {} has no servo condition, so no root locus",
+                    self.lab.model_label()
+                );
             }
             Action::ToggleLocus => {
                 self.view.locus = !self.view.locus;

@@ -306,11 +306,15 @@ fn render_header(app: &App, area: Rect, buf: &mut Buffer) {
                 .replace("damping on (ζ ", "ζ ")
                 .replace("damping on (Rayleigh)", "Rayleigh")
                 .replace("damping off", "ζ off")
-                .trim_end_matches(')')
-                .to_string()
+        };
+        let (payload, damping) = if app.lab.has_arm() {
+            (short(&payload), short(&damping).trim_end_matches(')').to_string())
+        } else {
+            // A model without an arm: its name, shortened by words only.
+            (payload.replace(" (Tables 1-2)", ""), damping)
         };
         let q_short = q.split(' ').next().unwrap_or(q);
-        line("", &short(&payload), &short(&damping), q_short)
+        line("", &payload, &damping, q_short)
     };
     Paragraph::new(header).render(area, buf);
 }
@@ -1366,15 +1370,18 @@ fn render_arm(app: &App, panel: &Panel, area: Rect, buf: &mut Buffer) {
             return;
         }
         Shape::None => {
-            Paragraph::new(vec![
-                Line::styled("arm", t.fg(t.title)),
-                Line::styled(
-                    "the paper's tables describe no arm: mode i is drawn as joint i",
-                    t.fg(t.dim),
-                ),
-            ])
-            .wrap(Wrap { trim: true })
-            .render(area, buf);
+            // The note in the row it has, in the longest form that fits.
+            let width = usize::from(area.width);
+            let note = [
+                "arm: the paper's tables describe none (mode i is drawn as joint i)",
+                "arm: none in the paper's tables (mode i is joint i)",
+                "no arm in the tables: mode i is joint i",
+                "no arm: mode i is joint i",
+            ]
+            .into_iter()
+            .find(|n| n.chars().count() <= width)
+            .unwrap_or("");
+            Paragraph::new(Line::styled(note, t.fg(t.dim))).render(area, buf);
             return;
         }
     };
@@ -1581,7 +1588,7 @@ fn render_readout(app: &App, panel: &Panel, area: Rect, buf: &mut Buffer) {
         .iter()
         .filter(|m| !m.rigid)
         .take(3)
-        .map(|m| format!("{:.2} Hz ζ{:.3}", m.frequency_hz, m.damping_ratio))
+        .map(|m| format!("{:.2} Hz ζ{}", m.frequency_hz, ratio_text(m.damping_ratio)))
         .collect();
     let rigid = panel.modes().iter().filter(|m| m.rigid).count();
     let (name, unit, scale) = quantity_label(app);
@@ -1646,6 +1653,18 @@ fn render_readout(app: &App, panel: &Panel, area: Rect, buf: &mut Buffer) {
         lines.push(Line::from(spans));
     }
     Paragraph::new(lines).render(area, buf);
+}
+
+/// A damping ratio to three decimals; one that rounds to zero is `0.000`
+/// whatever its sign (`-0.000` is round-off of an undamped mode, not a
+/// negative ratio), and a negative one that does not round to zero keeps
+/// its sign: it is an unstable mode.
+fn ratio_text(z: f64) -> String {
+    if z.abs() < 5e-4 {
+        "0.000".into()
+    } else {
+        format!("{z:.3}")
+    }
 }
 
 /// `label value` groups, two spaces apart, as many whole groups as fit in
@@ -1767,6 +1786,15 @@ pub fn speed_text(app: &App) -> String {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// Damping ratios that round to zero read `0.000`, never `-0.000`.
+    #[test]
+    fn damping_ratios_have_no_negative_zero() {
+        assert_eq!(ratio_text(-1e-9), "0.000");
+        assert_eq!(ratio_text(-4.9e-4), "0.000");
+        assert_eq!(ratio_text(0.0104), "0.010");
+        assert_eq!(ratio_text(-0.02), "-0.020");
+    }
 
     /// A number shortened to its room keeps its value's digits, or goes.
     #[test]
