@@ -318,14 +318,16 @@ fn rebuilds_do_not_freeze_the_dashboard() {
             "time stands during the rebuild: {before} -> {after}\n{s}"
         );
     }
+    // The header says `pay` for `payload` when the line is full (as when
+    // it says the rate achieved).
     t.wait_for("payload off", |s| {
-        s.contains("payload off") && s.contains("running")
+        (s.contains("payload off") || s.contains("pay off")) && s.contains("running")
     });
     // Three toggles at once: two builds at most (the second keeps only the
     // latest request), ending with the payload on again (odd count).
     t.keys(&["p", "p", "p"]);
     t.wait_for("payload on again", |s| {
-        s.contains("payload on") && s.contains("running")
+        (s.contains("payload on") || s.contains("pay on")) && s.contains("running")
     });
     t.keys(&["p"]);
     t.wait_for("another rebuild", |s| s.contains("rebuilding"));
@@ -705,8 +707,9 @@ fn the_parameter_panel_sets_a_scenario_key() {
     });
     t.keys(&["-l", "damping.ratio=0.05"]);
     t.keys(&["Enter"]);
+    // The damping ratio is the arm's: rebuilt in place, the run goes on.
     t.wait_for("the new scenario running", |s| {
-        s.contains("set damping.ratio=0.05: running from t = 0")
+        s.contains("set damping.ratio=0.05: running on")
     });
     t.keys(&["Escape"]);
     t.wait_for("the header with the new ratio", |s| {
@@ -817,7 +820,19 @@ fn alt_bracket_does_not_freeze_the_dashboard() {
         std::thread::sleep(Duration::from_millis(800));
         let t1 = header_time(&t.screen());
         assert!(t1 > t0 + 0.3, "after {alt} the clock went {t0} -> {t1}");
+        // The next key is itself, not the end of a sequence: `p` answers.
+        let before = t.screen().lines().next().unwrap_or("").contains("payload on");
+        t.keys(&[alt]);
+        std::thread::sleep(Duration::from_millis(100));
+        t.keys(&["p"]);
+        t.wait_for(&format!("p after {alt}"), |s| {
+            s.lines()
+                .next()
+                .is_some_and(|l| l.contains("payload on") != before)
+        });
     }
+    t.keys(&["M-["]);
+    std::thread::sleep(Duration::from_millis(100));
     t.keys(&["q"]);
     let start = Instant::now();
     t.wait_for("exit after q", |s| s.contains("EXIT=0"));
@@ -969,4 +984,45 @@ fn a_heavy_model_at_high_speed_keeps_answering() {
     t.keys(&["q"]);
     let took = time_until(&t, "exit", |s| s.contains("EXIT=0"));
     assert!(took < Duration::from_millis(500), "q took {took:?}");
+}
+
+/// With the parameter panel open, the mouse is the panel's: the wheel
+/// scrolls its list (not the time window), a click on it does not put the
+/// time cursor on the chart behind (which would pause).
+#[test]
+fn the_mouse_does_not_pass_through_the_parameter_panel() {
+    let dir = tempfile::tempdir().unwrap();
+    let Some(t) = Tmux::start("panel-mouse", dir.path()) else {
+        return;
+    };
+    let bin = env!("CARGO_BIN_EXE_flexarm");
+    t.keys(&[&format!("{bin}; echo EXIT=$?"), "Enter"]);
+    t.wait_for("the dashboard", |s| header_time(s) > 1.0);
+    t.keys(&[":"]);
+    let s = t.wait_for("the panel", |s| s.contains("parameters") && s.contains(" of "));
+    let counter = |s: &str| -> String {
+        s.lines()
+            .find(|l| l.contains("parameters"))
+            .and_then(|l| l.split(" of ").next())
+            .and_then(|l| l.rsplit(' ').next())
+            .unwrap_or("")
+            .to_string()
+    };
+    let first = counter(&s);
+    // A click in the middle of the screen (over a chart behind the panel).
+    t.keys(&["-l", "\x1b[<0;40;18M\x1b[<0;40;18m"]);
+    for _ in 0..45 {
+        t.keys(&["-l", "\x1b[<65;40;18M"]);
+    }
+    let s = t.wait_for("the list scrolled", |s| {
+        counter(s) != first && !counter(s).is_empty()
+    });
+    let header = s.lines().next().unwrap();
+    assert!(header.contains("running"), "the click paused the clock: {header}");
+    assert!(!s.contains("time window"), "the wheel zoomed the chart:\n{s}");
+    t.keys(&["Escape"]);
+    // Esc and a key sent at once are Alt and the key, as in any terminal.
+    t.wait_for("the panel closed", |s| !s.contains("parameters"));
+    t.keys(&["q"]);
+    t.wait_for("exit", |s| s.contains("EXIT=0"));
 }

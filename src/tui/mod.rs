@@ -12,10 +12,10 @@
 //! signal and asks the loop to stop; if the loop has not finished within
 //! [`SIGNAL_GRACE`], the watchdog restores what it can and exits the
 //! process itself. Either way the exit status is 128 + the signal number.
-//! One input path: a reader thread blocks on crossterm's events and sends
-//! them into one channel, with the signal thread's signals, a hang-up
-//! watch's word that the terminal is gone, and the background builds'
-//! completions; the loop waits on that channel or the frame tick, maps
+//! One input path: a reader thread ([`input`]) waits on the terminal,
+//! decodes its keys, mouse events and resizes and sends them into one
+//! channel, with its word that the terminal is gone, the signal thread's
+//! signals and the background builds' completions; the loop waits on that channel or the frame tick, maps
 //! keys to actions and actions to effects ([`app::Effect`]) that it
 //! carries out. The models are stepped within a share of each frame
 //! ([`STEP_BUDGET`]): a model too slow for the speed asked for slows the
@@ -23,6 +23,7 @@
 
 pub mod app;
 pub mod caps;
+pub mod input;
 pub mod keys;
 pub mod params;
 pub mod record;
@@ -222,8 +223,17 @@ pub fn run(app: App, fps: u32) -> Result<(), String> {
     // Stale recordings of dead dashboards in the working directory.
     export::remove_stale_temporaries(std::path::Path::new("."));
     let guard = Guard::enter(app.settings.mouse).map_err(|e| format!("cannot set up the terminal: {e}"))?;
-    spawn_reader(tx.clone());
-    spawn_hangup_watch(tx.clone());
+    {
+        let tx = tx.clone();
+        input::spawn_reader(move |i| {
+            tx.send(match i {
+                input::Input::Event(e) => Msg::Input(e),
+                input::Input::Gone(why) => Msg::Gone(why),
+            })
+            .is_ok()
+        })
+        .map_err(|e| format!("cannot read the terminal: {e}"))?;
+    }
     app.lab.set_waker(Arc::new(move || {
         let _ = tx.send(Msg::Built);
     }));
@@ -240,49 +250,6 @@ pub fn run(app: App, fps: u32) -> Result<(), String> {
     signals_handle.close();
     let _ = watchdog.join();
     result
-}
-
-/// The one reader of the terminal: blocks on crossterm's events and sends
-/// each into the loop's channel. crossterm's `/dev/tty` event source (the
-/// `use-dev-tty` feature) waits with level-triggered poll(2): a resize that
-/// arrives with input does not hide the input (its default mio source is
-/// edge-triggered and did), and a partial escape sequence (Alt-[ is
-/// `ESC [`) waits here, never in the loop.
-fn spawn_reader(tx: mpsc::Sender<Msg>) {
-    std::thread::spawn(move || loop {
-        let msg = match event::read() {
-            Ok(ev) => Msg::Input(ev),
-            Err(e) => Msg::Gone(format!("terminal: {e}")),
-        };
-        let gone = matches!(msg, Msg::Gone(_));
-        if tx.send(msg).is_err() || gone {
-            return;
-        }
-    });
-}
-
-/// Waits for the terminal to hang up (poll(2) on stdin asking for no
-/// event reports only hang-ups and errors, and consumes nothing): the
-/// dashboard ends at once, whether or not a SIGHUP comes with it. crossterm
-/// 0.29 never returns from a terminal that has gone away (it rereads a
-/// descriptor that stays readable at end of file, crossterm-rs/crossterm#793).
-fn spawn_hangup_watch(tx: mpsc::Sender<Msg>) {
-    std::thread::spawn(move || loop {
-        let mut fd = libc::pollfd {
-            fd: libc::STDIN_FILENO,
-            events: 0,
-            revents: 0,
-        };
-        // SAFETY: one valid pollfd, for the duration of the call.
-        let n = unsafe { libc::poll(&raw mut fd, 1, -1) };
-        if n < 0 && std::io::Error::last_os_error().kind() == std::io::ErrorKind::Interrupted {
-            continue;
-        }
-        if n < 0 || fd.revents & (libc::POLLHUP | libc::POLLERR | libc::POLLNVAL) != 0 {
-            let _ = tx.send(Msg::Gone("the terminal is gone (hung up)".into()));
-            return;
-        }
-    });
 }
 
 fn draw(term: &mut Terminal<CrosstermBackend<BufWriter<Stdout>>>, app: &App) -> std::io::Result<()> {
