@@ -6,8 +6,8 @@
 //! simulation clock; rendering (`ui.rs`) only reads.
 
 use crate::engine::{Engine, Shape};
-use crate::locus::{self, Locus, RateGain};
-use crate::model::{Arm, BoundaryCondition, Servo, Structural};
+use crate::locus::{self, Locus};
+use crate::model::{Arm, BoundaryCondition, Structural};
 use crate::scenario::Scenario;
 use crate::signal::{self, Peak};
 use crate::sim::{Derivative, Quantity, Response};
@@ -46,16 +46,8 @@ pub mod steps {
     pub const DAMPING_FIRST: f64 = 0.001;
     /// `]` stops at this damping ratio.
     pub const DAMPING_MAX: f64 = 0.5;
-    /// `g` and `G` multiply and divide the servo gain by this (four steps a decade).
-    pub const GAIN_FACTOR: f64 = 1.778_279_410_038_922_8; // 10^(1/4)
-    /// `g` from no servo gain starts at this fraction of `J_1 omega_1^2`
-    /// (`J_1` the inertia outboard of joint 1, `omega_1` the first flexible
-    /// frequency shown): a servo mode well below the arm's first mode.
-    pub const GAIN_FIRST: f64 = 0.01;
-    /// `G` below this fraction of `J_1 omega_1^2` switches the servo off.
-    pub const GAIN_FLOOR: f64 = 1e-6;
-    /// The gain keys stop at this gain, N m/rad (the scenario's bound).
-    pub const GAIN_MAX: f64 = 1e9;
+    /// The servo gain keys' steps: the core's rule ([`crate::locus::step_gains`]).
+    pub use crate::locus::gain_steps::{FACTOR as GAIN_FACTOR, FIRST as GAIN_FIRST, MAX as GAIN_MAX};
     /// The column sets `c` cycles through.
     pub const COLUMNS: [&[super::BoundaryCondition]; 4] = [
         &[
@@ -298,12 +290,7 @@ impl LocusJob {
     fn start(arm: Arm, waker: &WakerSlot) -> LocusJob {
         let a = arm.clone();
         let job = spawn_job(waker, move || {
-            let free = a.with_servo(|_| Servo::default())?;
-            let range = locus::default_gains(&free)?;
-            let gains = locus::log_spaced(range[0], range[range.len() - 1], steps::LOCUS_GAINS);
-            let locus = locus::locus(&free, &gains, RateGain::DEFAULT)?;
-            let current =
-                crate::modal::modal_basis(&crate::model::second_order(&a, BoundaryCondition::Servo))?.poles();
+            let (locus, current) = locus::locus_and_poles(&a, steps::LOCUS_GAINS)?;
             Ok(LocusView {
                 arm: a,
                 locus,
@@ -1125,57 +1112,24 @@ impl App {
         Ok(())
     }
 
-    /// `J_1 omega_1^2` (N m/rad) of the arm shown: `inertia[0]`, the
-    /// inertia outboard of joint 1 ([`locus::joint_inertia`]), times the
-    /// square of the first flexible frequency of the columns (pinned-free's
-    /// when shown). The scale of the gain keys.
-    fn gain_scale(&self, inertia: &[f64]) -> f64 {
-        let omega = self
-            .lab
+    /// The first flexible frequency of the columns (pinned-free's when
+    /// shown), rad/s: the scale of the gain keys.
+    fn first_flexible_omega(&self) -> f64 {
+        self.lab
             .panels
             .iter()
             .min_by_key(|p| p.bc() != BoundaryCondition::PinnedFree)
             .and_then(|p| p.modes().iter().find(|m| !m.rigid))
-            .map_or(1.0, |m| std::f64::consts::TAU * m.frequency_hz);
-        inertia[0] * omega * omega
+            .map_or(1.0, |m| std::f64::consts::TAU * m.frequency_hz)
     }
 
-    /// The servo gains after a gain key. From no gain: every joint at
-    /// [`steps::GAIN_FIRST`] `J_1 omega_1^2` with `kd` for a damping ratio of
-    /// 0.7 of its rigid servo mode ([`RateGain::DEFAULT`]). Else every
-    /// joint's `kp` times (or over) [`steps::GAIN_FACTOR`] and its `kd`
-    /// times the square root, which keeps the damping ratio of each rigid
-    /// servo mode (`kd / 2 sqrt(kp J)`); below [`steps::GAIN_FLOOR`] `J_1
-    /// omega_1^2` the servos are off.
+    /// The servo gains one step up or down, by the core's rule
+    /// ([`locus::step_gains`]), and what the step did, said in the status.
     fn gain_step(&mut self, up: bool) {
-        use steps::{GAIN_FACTOR, GAIN_FIRST, GAIN_FLOOR, GAIN_MAX};
+        use steps::GAIN_MAX;
         let arm = self.lab.target_arm().clone();
         let kp = arm.joints()[0].servo.kp;
-        // One model assembly per key: the inertias give the scale and the
-        // first rate gains.
-        let inertia = locus::joint_inertia(&arm);
-        let scale = self.gain_scale(&inertia);
-        let servo: Vec<Servo> = if kp <= 0.0 {
-            if up {
-                locus::servo_at(GAIN_FIRST * scale, RateGain::DEFAULT, &inertia)
-            } else {
-                vec![Servo::default(); arm.joint_count()]
-            }
-        } else {
-            let f = if up { GAIN_FACTOR } else { 1.0 / GAIN_FACTOR };
-            let f = if up { f.min(GAIN_MAX / kp) } else { f };
-            if !up && kp * f < GAIN_FLOOR * scale {
-                vec![Servo::default(); arm.joint_count()]
-            } else {
-                arm.joints()
-                    .iter()
-                    .map(|j| Servo {
-                        kp: j.servo.kp * f,
-                        kd: j.servo.kd * f.sqrt(),
-                    })
-                    .collect()
-            }
-        };
+        let servo = locus::step_gains(&arm, self.first_flexible_omega(), up);
         let next = servo[0].kp;
         let note = if next == 0.0 {
             "servo off (kp = 0: the servo condition is pinned-free)".to_string()

@@ -149,6 +149,68 @@ pub fn servo_at(kp: f64, rate: RateGain, inertia: &[f64]) -> Vec<Servo> {
         .collect()
 }
 
+/// The rule of a servo-gain step (the dashboard's `g` and `G`; any front
+/// end's): four steps a decade, each joint's `kd` times the square root of
+/// the `kp` factor, which keeps the damping ratio of each rigid servo mode
+/// (`kd / 2 sqrt(kp J)`).
+pub mod gain_steps {
+    /// A step multiplies or divides `kp` by this (10^(1/4)).
+    pub const FACTOR: f64 = 1.778_279_410_038_922_8;
+    /// A step up from no gain starts at this fraction of `J_1 omega_1^2`
+    /// (`J_1` the inertia outboard of joint 1, `omega_1` the first flexible
+    /// frequency): a servo mode well below the arm's first mode.
+    pub const FIRST: f64 = 0.01;
+    /// A step down below this fraction of `J_1 omega_1^2` switches the servo off.
+    pub const FLOOR: f64 = 1e-6;
+    /// Steps stop at this gain, N m/rad (the scenario's bound).
+    pub const MAX: f64 = 1e9;
+}
+
+/// The servo gains of every joint of `arm` one step up or down
+/// ([`gain_steps`]), `omega_1` (rad/s) the first flexible frequency that
+/// scales the first and the last step. From no gain: every joint at
+/// `FIRST J_1 omega_1^2` with `kd` for a damping ratio of 0.7 of its rigid
+/// servo mode ([`RateGain::DEFAULT`]). Else every joint's `kp` times (or
+/// over) `FACTOR`, stopping at `MAX`, and its `kd` times the square root;
+/// below `FLOOR J_1 omega_1^2` the servos are off (all zero).
+pub fn step_gains(arm: &Arm, omega_1: f64, up: bool) -> Vec<Servo> {
+    use gain_steps::{FACTOR, FIRST, FLOOR, MAX};
+    let kp = arm.joints()[0].servo.kp;
+    let inertia = joint_inertia(arm);
+    let scale = inertia[0] * omega_1 * omega_1;
+    if kp <= 0.0 {
+        return if up {
+            servo_at(FIRST * scale, RateGain::DEFAULT, &inertia)
+        } else {
+            vec![Servo::default(); arm.joint_count()]
+        };
+    }
+    let f = if up { FACTOR.min(MAX / kp) } else { 1.0 / FACTOR };
+    if !up && kp * f < FLOOR * scale {
+        return vec![Servo::default(); arm.joint_count()];
+    }
+    arm.joints()
+        .iter()
+        .map(|j| Servo {
+            kp: j.servo.kp * f,
+            kd: j.servo.kd * f.sqrt(),
+        })
+        .collect()
+}
+
+/// What a live view of the servo condition's root locus shows: the locus
+/// of `arm` with its servos off over `count` gains of [`default_gains`]'
+/// range (the rate gain for a damping ratio of 0.7), and the poles of
+/// `arm` at its own gains (Im >= 0).
+pub fn locus_and_poles(arm: &Arm, count: usize) -> Result<(Locus, Vec<Complex<f64>>), ModelError> {
+    let free = arm.with_servo(|_| Servo::default())?;
+    let range = default_gains(&free)?;
+    let gains = log_spaced(range[0], range[range.len() - 1], count);
+    let locus = locus(&free, &gains, RateGain::DEFAULT)?;
+    let current = modal_basis(&second_order(arm, BoundaryCondition::Servo))?.poles();
+    Ok((locus, current))
+}
+
 /// Poles and modes of `arm` under `bc`.
 fn analyse(arm: &Arm, bc: BoundaryCondition) -> Result<(Vec<Complex<f64>>, Vec<Mode>), ModelError> {
     let (poles, modes) = modal_basis(&second_order(arm, bc))?.spectrum(true);
@@ -371,6 +433,55 @@ mod tests {
     /// The default range spans both limits on the default arm: the first
     /// flexible mode starts within 1e-3 of pinned-free's and ends within
     /// 1e-3 of clamped-free's (same index), rising monotonically.
+    /// The gain steps: the first at `FIRST J_1 omega_1^2` with a 0.7 servo
+    /// damping ratio on every joint; later ones keep every joint's ratio
+    /// `kd / 2 sqrt(kp J)`, stop at `MAX`, and switch off below `FLOOR`.
+    #[test]
+    fn gain_steps_keep_each_servo_damping_ratio() {
+        use super::gain_steps::{FACTOR, FIRST, FLOOR, MAX};
+        let arm = crate::scenario::Scenario::lab().arm;
+        let inertia = joint_inertia(&arm);
+        let omega = 60.0;
+        let first = step_gains(&arm, omega, true);
+        assert_eq!(first[0].kp, FIRST * inertia[0] * omega * omega);
+        let ratio = |s: &[Servo]| -> Vec<f64> {
+            s.iter()
+                .zip(&inertia)
+                .map(|(s, j)| s.kd / (2.0 * (s.kp * j).sqrt()))
+                .collect()
+        };
+        for r in ratio(&first) {
+            assert!((r - 0.7).abs() < 1e-12, "{r}");
+        }
+        let mut a = arm.with_servo(|j| first[j]).unwrap();
+        for _ in 0..5 {
+            let next = step_gains(&a, omega, true);
+            assert!((next[0].kp / a.joints()[0].servo.kp - FACTOR).abs() < 1e-12);
+            for r in ratio(&next) {
+                assert!((r - 0.7).abs() < 1e-12, "{r}");
+            }
+            a = a.with_servo(|j| next[j]).unwrap();
+        }
+        let near_max = a
+            .with_servo(|_| Servo {
+                kp: MAX / 1.1,
+                kd: 1.0,
+            })
+            .unwrap();
+        assert_eq!(step_gains(&near_max, omega, true)[0].kp, MAX);
+        let floor = FLOOR * inertia[0] * omega * omega;
+        let low = a
+            .with_servo(|_| Servo {
+                kp: 1.5 * floor,
+                kd: 0.0,
+            })
+            .unwrap();
+        assert!(step_gains(&low, omega, false)
+            .iter()
+            .all(|s| s.kp == 0.0 && s.kd == 0.0));
+        assert!(step_gains(&arm, omega, false).iter().all(|s| s.kp == 0.0));
+    }
+
     #[test]
     fn the_default_range_spans_pinned_to_clamped() {
         let arm = crate::scenario::Scenario::lab().arm;
