@@ -1026,3 +1026,69 @@ fn the_mouse_does_not_pass_through_the_parameter_panel() {
     t.keys(&["q"]);
     t.wait_for("exit", |s| s.contains("EXIT=0"));
 }
+
+/// Rounds of the random test; `FLEXARM_TMUX_ROUNDS` changes it (200 by
+/// default, the issue's count).
+fn rounds() -> usize {
+    std::env::var("FLEXARM_TMUX_ROUNDS")
+        .ok()
+        .and_then(|r| r.parse().ok())
+        .unwrap_or(200)
+}
+
+/// 200 rounds of: start the dashboard, a random key, a random resize
+/// (below the smallest size too), `q`. Every round must exit with status 0
+/// within 1 s of the `q`: no key lost or held back, no crash, and the
+/// terminal given back (the next round's prompt).
+#[test]
+fn random_key_resize_and_quit_rounds() {
+    let dir = tempfile::tempdir().unwrap();
+    let Some(t) = Tmux::start("random", dir.path()) else {
+        return;
+    };
+    let bin = env!("CARGO_BIN_EXE_flexarm");
+    let keys = [
+        "1", "2", "3", "Tab", "BTab", "p", "+", "-", "d", "]", "[", "v", "space", "r", "x", "<", ">", "t", "e", "w",
+        "m", "s", "(", ")", "z", "Z", "L", "Y", "c", "g", "G", "l", "Left", "Right", "?", "Escape", "M-[", "M-O",
+        "F5", "Up", "PPage", "M-x",
+    ];
+    // A small deterministic generator (xorshift): the same rounds every run.
+    let mut state: u64 = 0x9e37_79b9_7f4a_7c15;
+    let mut next = |n: usize| {
+        state ^= state << 13;
+        state ^= state >> 7;
+        state ^= state << 17;
+        (state % n as u64) as usize
+    };
+    let mut slowest = Duration::ZERO;
+    for round in 0..rounds() {
+        let (w, h) = (60 + next(141), 16 + next(45));
+        let key = keys[next(keys.len())];
+        t.keys(&[&format!("clear; {bin}; echo EXIT{round}=$?"), "Enter"]);
+        t.wait_for("the first frame", |s| s.contains("flexarm ") || s.contains("enlarge"));
+        t.keys(&[key]);
+        assert!(t
+            .cmd(&["resize-window", "-t", "main", "-x", &w.to_string(), "-y", &h.to_string()])
+            .status
+            .success());
+        // Esc (or an Alt key) and q sent at once are Alt-q, as in any
+        // terminal: the q goes after the escape wait.
+        std::thread::sleep(Duration::from_millis(30));
+        t.keys(&["q"]);
+        let sent = Instant::now();
+        let done = format!("EXIT{round}=");
+        let s = t.wait_for(&format!("round {round} ({key}, {w}x{h}) to exit"), |s| s.contains(&done));
+        let took = sent.elapsed();
+        slowest = slowest.max(took);
+        assert!(
+            s.contains(&format!("EXIT{round}=0")),
+            "round {round} ({key}, {w}x{h}) exit status:\n{s}"
+        );
+        assert!(took < Duration::from_secs(1), "round {round} ({key}, {w}x{h}): q took {took:?}");
+    }
+    assert_eq!(t.format("#{alternate_on}"), "0");
+    let _ = std::io::Write::write_all(
+        &mut std::io::stderr(),
+        format!("{} rounds, slowest exit {slowest:?} after q\n", rounds()).as_bytes(),
+    );
+}
