@@ -16,6 +16,7 @@
 
 use criterion::{criterion_group, criterion_main, Criterion};
 use flexarm::tui::app::App;
+use flexarm::tui::params::Source;
 use flexarm::tui::keys::Action;
 use ratatui::backend::{CrosstermBackend, TestBackend};
 use ratatui::layout::Rect;
@@ -24,7 +25,7 @@ use std::hint::black_box;
 use std::io::Write;
 
 fn app() -> App {
-    let mut a = App::with_defaults(flexarm::config::builtin()).unwrap();
+    let mut a = App::with_defaults(Source::builtin()).unwrap();
     a.step_samples(12_000);
     a
 }
@@ -77,7 +78,7 @@ fn benches(c: &mut Criterion) {
         });
     });
     let set: Vec<String> = (1..=3).map(|l| format!("link.{l}.elements=200")).collect();
-    let mut fine = App::with_defaults(flexarm::config::load(None, &set).unwrap()).unwrap();
+    let mut fine = App::with_defaults(Source::builtin_with(&set)).unwrap();
     fine.settle().unwrap();
     fine.step_samples(2_000);
     let mut g = c.benchmark_group("toggle");

@@ -2,6 +2,7 @@
 //! and 80x24, degenerate areas, and the screen facts users rely on.
 
 use flexarm::tui::app::App;
+use flexarm::tui::params::Source;
 use flexarm::tui::keys::{default_table, Action};
 use flexarm::tui::theme::BUILTIN;
 use flexarm::tui::ui::{buffer_text, render_app};
@@ -11,7 +12,7 @@ use ratatui::layout::Rect;
 use ratatui::Terminal;
 
 fn app() -> App {
-    let mut a = App::with_defaults(flexarm::config::builtin()).unwrap();
+    let mut a = App::with_defaults(Source::builtin()).unwrap();
     a.step_samples(1500);
     a
 }
@@ -65,7 +66,7 @@ fn snapshot_help_overlay() {
 /// raised eight steps from its start, the locus in place of the spectrum.
 #[test]
 fn snapshot_servo_locus() {
-    let mut a = App::with_defaults(flexarm::config::builtin()).unwrap();
+    let mut a = App::with_defaults(Source::builtin()).unwrap();
     a.apply(Action::CycleColumns);
     a.apply(Action::ToggleLocus);
     for _ in 0..8 {
@@ -215,8 +216,7 @@ fn readme_lists_every_action_of_the_key_table() {
 /// has left the straight line (the drawing follows the large motion).
 #[test]
 fn nonlinear_scenario_draws_the_arm_in_the_plane() {
-    let text = std::fs::read_to_string("configs/nonlinear-move.toml").unwrap();
-    let s = flexarm::config::parse(&text, "configs/nonlinear-move.toml", &[]).unwrap();
+    let s = Source::file(std::path::Path::new("configs/nonlinear-move.toml"), &[]).unwrap();
     let mut a = App::with_defaults(s).unwrap();
     a.step_samples(3000);
     let screen = screen(&a, 120, 40);
@@ -382,7 +382,7 @@ fn both_columns_share_one_scale_by_default() {
 /// fifth of the column.
 #[test]
 fn the_paper_tables_spend_no_rows_on_an_arm() {
-    let s = flexarm::config::load(Some(std::path::Path::new("configs/paper-tables.toml")), &[]).unwrap();
+    let s = Source::file(std::path::Path::new("configs/paper-tables.toml"), &[]).unwrap();
     let mut a = App::with_defaults(s).unwrap();
     a.step_samples(100);
     let first = screen(&a, 120, 40);
@@ -495,7 +495,7 @@ fn spectrum_model_lines_are_labelled() {
 /// it back; `L` puts the amplitude in dB (title, and the scale's label).
 #[test]
 fn axis_keys_change_the_window_the_band_and_the_amplitude_scale() {
-    let mut a = App::with_defaults(flexarm::config::builtin()).unwrap();
+    let mut a = App::with_defaults(Source::builtin()).unwrap();
     a.step_samples(12_000);
     // The first time label of the displacement chart (the row under its
     // axis line, ending at the current time).
@@ -549,7 +549,7 @@ fn axis_keys_change_the_window_the_band_and_the_amplitude_scale() {
 /// title); unlocked, it follows the data down again.
 #[test]
 fn a_locked_y_scale_stays_as_the_response_decays() {
-    let mut a = App::with_defaults(flexarm::config::builtin()).unwrap();
+    let mut a = App::with_defaults(Source::builtin()).unwrap();
     a.step_samples(1500);
     let top = |s: &str| {
         s.lines()
@@ -670,7 +670,7 @@ fn a_click_on_a_joint_label_selects_the_joint() {
 /// 0.5 s window showed 3-4 aliased wiggles on a scale from older data.
 #[test]
 fn a_short_window_is_an_envelope_of_what_is_visible() {
-    let mut a = App::with_defaults(flexarm::config::builtin()).unwrap();
+    let mut a = App::with_defaults(Source::builtin()).unwrap();
     // The elastic deflection: it decays, so older data is larger.
     a.apply(Action::CycleQuantity);
     a.step_samples(8000);
@@ -725,7 +725,7 @@ fn a_short_window_is_an_envelope_of_what_is_visible() {
 /// `peak j1 3.013 m` (for mm).
 #[test]
 fn narrow_columns_cut_no_number() {
-    let mut a = App::with_defaults(flexarm::config::builtin()).unwrap();
+    let mut a = App::with_defaults(Source::builtin()).unwrap();
     for _ in 0..3 {
         a.apply(Action::CycleColumns);
     }

@@ -641,7 +641,8 @@ headless commands: `flexarm modes`, `flexarm run --out DIR`, `flexarm statespace
         ));
     }
     let (text, name) = crate::config::read_scenario(scenario.config.as_deref())?;
-    let s = crate::config::parse(&text, &name, &scenario.set)?;
+    // Checked here, so that a bad scenario is a config error (its exit status).
+    crate::config::parse(&text, &name, &scenario.set)?;
     let source = crate::tui::params::Source {
         text,
         name,
@@ -654,8 +655,8 @@ headless commands: `flexarm modes`, `flexarm run --out DIR`, `flexarm statespace
         window: args.window,
         mouse: !args.no_mouse,
     };
-    let (app, fps) = crate::tui::build_app(s, &opts).map_err(AppError::Usage)?;
-    crate::tui::run(app.with_source(source), fps).map_err(AppError::Io)
+    let (app, fps) = crate::tui::build_app(source, &opts).map_err(AppError::Usage)?;
+    crate::tui::run(app, fps).map_err(AppError::Io)
 }
 
 #[derive(Debug, Serialize)]

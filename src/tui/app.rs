@@ -831,7 +831,12 @@ pub struct App {
 
 impl App {
     /// The dashboard on `scenario` with `settings`, starting with theme `theme_index`.
-    pub fn new(scenario: Scenario, settings: Settings, theme_index: usize) -> App {
+    /// The dashboard on the scenario `source` gives (a file's text, its
+    /// name, the command line's `--set`s): every edit goes on top of it,
+    /// so the running scenario is always the source's. `Err`: the config's
+    /// message.
+    pub fn new(source: super::params::Source, settings: Settings, theme_index: usize) -> Result<App, String> {
+        let scenario = source.scenario()?;
         let lab = Lab::new(scenario, settings.window_s);
         let mut app = App {
             lab,
@@ -857,21 +862,12 @@ impl App {
                 params: None,
             },
             settings,
-            source: super::params::Source::builtin(),
+            source,
             pending_source: None,
             panel_edit: None,
         };
         app.refresh_derived();
-        app
-    }
-
-    /// The same dashboard, its scenario read from `source` (the file, its
-    /// name, the command line's `--set`s): the parameter panel's edits go
-    /// on top of those.
-    #[must_use]
-    pub fn with_source(mut self, source: super::params::Source) -> App {
-        self.source = source;
-        self
+        Ok(app)
     }
 
     /// A key pressed while the parameter panel is open.
@@ -1000,7 +996,7 @@ impl App {
     /// The dashboard on `scenario` with the defaults of a fresh install:
     /// every built-in theme (dark first, 256 colours), the default keys,
     /// braille markers, a 10 s window. For tests, benchmarks and examples.
-    pub fn with_defaults(scenario: Scenario) -> Result<App, String> {
+    pub fn with_defaults(source: super::params::Source) -> Result<App, String> {
         use super::theme::{ColorDepth, BUILTIN};
         let themes = BUILTIN
             .iter()
@@ -1014,7 +1010,7 @@ impl App {
             window_s: 10.0,
             mouse: true,
         };
-        let mut app = App::new(scenario, settings, 0);
+        let mut app = App::new(source, settings, 0)?;
         app.settle()?;
         Ok(app)
     }
@@ -1539,7 +1535,7 @@ mod tests {
     use super::*;
 
     pub(crate) fn app() -> App {
-        App::with_defaults(crate::config::builtin()).unwrap()
+        App::with_defaults(super::super::params::Source::builtin()).unwrap()
     }
 
     #[test]
@@ -1639,6 +1635,23 @@ mod tests {
             .find(|(k, _)| k == key)
             .map(|(_, v)| v.clone())
             .unwrap_or_default()
+    }
+
+    /// A dashboard started with `--set`s runs their scenario, and the keys
+    /// edit on top of it: a payload press on a 12-element mesh rebuilds in
+    /// place on that mesh (it once rebuilt the file's 8 elements and was
+    /// refused: a running state continues only on the same mesh).
+    #[test]
+    fn keys_edit_the_command_lines_scenario() {
+        let set: Vec<String> = (1..=3).map(|l| format!("link.{l}.elements=12")).collect();
+        let mut a = App::with_defaults(super::super::params::Source::builtin_with(&set)).unwrap();
+        a.step_samples(100);
+        a.apply(Action::TogglePayload);
+        a.settle().unwrap();
+        assert!(a.view.status.is_empty(), "{}", a.view.status);
+        assert!(!a.lab.arm.payload.enabled);
+        assert!(a.lab.arm.links().iter().all(|l| l.elements == 12));
+        assert!((a.time() - 0.1).abs() < 1e-9, "in place");
     }
 
     /// Keys, the parameter panel and `r` edit one scenario: the panel lists
@@ -1822,7 +1835,7 @@ mod tests {
 
     #[test]
     fn the_paper_modal_model_runs_in_the_dashboard() {
-        let s = crate::config::load(Some(std::path::Path::new("configs/paper-tables.toml")), &[]).unwrap();
+        let s = super::super::params::Source::file(std::path::Path::new("configs/paper-tables.toml"), &[]).unwrap();
         let mut a = App::with_defaults(s).unwrap();
         a.step_samples(250);
         let p = &a.lab.panels[0];

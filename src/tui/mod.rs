@@ -46,7 +46,6 @@ use ratatui::symbols::Marker;
 use ratatui::Terminal;
 
 use crate::export::{self, Batch};
-use crate::scenario::Scenario;
 use app::{App, Effect};
 use theme::{ColorDepth, Theme};
 
@@ -77,7 +76,7 @@ pub fn parse_marker(s: &str) -> Result<(Marker, bool), String> {
 
 /// Everything the dashboard needs, resolved from flags, settings and the
 /// environment; errors are usage errors.
-pub fn build_app(scenario: Scenario, opts: &Options) -> Result<(App, u32), String> {
+pub fn build_app(source: params::Source, opts: &Options) -> Result<(App, u32), String> {
     let settings = settings::load()?;
     let caps = caps::from_env()?;
     let depth = ColorDepth::detect();
@@ -126,7 +125,7 @@ pub fn build_app(scenario: Scenario, opts: &Options) -> Result<(App, u32), Strin
         window_s: window,
         mouse: opts.mouse,
     };
-    let mut app = App::new(scenario, settings, theme_index);
+    let mut app = App::new(source, settings, theme_index)?;
     if !caps.reason.is_empty() {
         app.view.status = format!("{} (--marker and --theme override)", caps.reason);
     }

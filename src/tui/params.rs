@@ -29,6 +29,25 @@ impl Source {
         }
     }
 
+    /// The scenario file at `path` with the `--set` `overrides` (the
+    /// config's message when it cannot be read).
+    pub fn file(path: &std::path::Path, overrides: &[String]) -> Result<Source, String> {
+        let (text, name) = crate::config::read_scenario(Some(path)).map_err(|e| e.to_string())?;
+        Ok(Source {
+            text,
+            name,
+            overrides: overrides.to_vec(),
+        })
+    }
+
+    /// The built-in default scenario with the `--set` `overrides`.
+    pub fn builtin_with(overrides: &[String]) -> Source {
+        Source {
+            overrides: overrides.to_vec(),
+            ..Source::builtin()
+        }
+    }
+
     /// `(key, value)` of every value the scenario sets, by key (the keys
     /// of `--set`: `link.2.length`, `payload.mass`, ...), the overrides
     /// applied.

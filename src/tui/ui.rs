@@ -1816,7 +1816,7 @@ mod tests {
     /// theme's colours in it, and every line ending reset.
     #[test]
     fn ansi_screenshot_is_the_screen_in_colour() {
-        let mut app = App::with_defaults(crate::config::builtin()).unwrap();
+        let mut app = App::with_defaults(crate::tui::params::Source::builtin()).unwrap();
         app.step_samples(500);
         let area = Rect::new(0, 0, 120, 40);
         let mut buf = Buffer::empty(area);
@@ -1860,7 +1860,7 @@ mod tests {
     /// minimum-size guard of `render_app`), into degenerate areas.
     #[test]
     fn every_widget_renders_into_0x0_and_1x1() {
-        let mut app = App::with_defaults(crate::config::builtin()).unwrap();
+        let mut app = App::with_defaults(crate::tui::params::Source::builtin()).unwrap();
         app.step_samples(200);
         let p = &app.lab.panels[0];
         for (w, h) in [(0, 0), (1, 1), (1, 0), (0, 1), (3, 2)] {
