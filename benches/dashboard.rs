@@ -16,8 +16,8 @@
 
 use criterion::{criterion_group, criterion_main, Criterion};
 use flexarm::tui::app::App;
-use flexarm::tui::params::Source;
 use flexarm::tui::keys::Action;
+use flexarm::tui::params::Source;
 use ratatui::backend::{CrosstermBackend, TestBackend};
 use ratatui::layout::Rect;
 use ratatui::{Terminal, TerminalOptions, Viewport};

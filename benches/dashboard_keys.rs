@@ -23,7 +23,12 @@ struct Tmux(String);
 
 impl Tmux {
     fn cmd(&self, args: &[&str]) -> String {
-        let out = Command::new("tmux").arg("-L").arg(&self.0).args(args).output().expect("tmux");
+        let out = Command::new("tmux")
+            .arg("-L")
+            .arg(&self.0)
+            .args(args)
+            .output()
+            .expect("tmux");
         String::from_utf8_lossy(&out.stdout).into_owned()
     }
     fn screen(&self) -> String {
@@ -39,7 +44,10 @@ impl Tmux {
             if pred(&s) {
                 return start.elapsed();
             }
-            assert!(start.elapsed() < Duration::from_secs(30), "timed out: {what}\n{s}");
+            assert!(
+                start.elapsed() < Duration::from_secs(30),
+                "timed out: {what}\n{s}"
+            );
             std::thread::sleep(Duration::from_millis(2));
         }
     }
@@ -69,12 +77,16 @@ fn start(name: &str, args: &str) -> (Tmux, String) {
     ]);
     std::thread::sleep(Duration::from_millis(200));
     // Another build of flexarm to compare with, if asked.
-    let bin = std::env::var("FLEXARM_BENCH_BIN").unwrap_or_else(|_| env!("CARGO_BIN_EXE_flexarm").to_string());
+    let bin =
+        std::env::var("FLEXARM_BENCH_BIN").unwrap_or_else(|_| env!("CARGO_BIN_EXE_flexarm").to_string());
     t.cmd(&["send-keys", "-t", "m", &format!("exec {bin} {args}"), "Enter"]);
     t.until("the dashboard", |s| {
         s.lines().next().is_some_and(|l| l.contains("running")) && s.contains("clamped-free")
     });
-    let pid = t.cmd(&["display-message", "-p", "-t", "m", "#{pane_pid}"]).trim().to_string();
+    let pid = t
+        .cmd(&["display-message", "-p", "-t", "m", "#{pane_pid}"])
+        .trim()
+        .to_string();
     (t, pid)
 }
 
@@ -144,10 +156,19 @@ fn main() {
         println!("{elements} elements per link:");
         println!("  p: {}", stats(presses(&t, "p", 20, |h| field(h, "payload"))));
         println!("  d: {}", stats(presses(&t, "d", 20, |h| field(h, "damping"))));
-        println!("  v: {}", stats(presses(&t, "v", 20, |h| h.rsplit('│').next().unwrap_or("").to_string())));
+        println!(
+            "  v: {}",
+            stats(presses(&t, "v", 20, |h| h
+                .rsplit('│')
+                .next()
+                .unwrap_or("")
+                .to_string()))
+        );
         println!("  CPU running: {:.1} %", cpu(&pid, 5));
         t.cmd(&["send-keys", "-t", "m", "space"]);
-        t.until("paused", |s| s.lines().next().is_some_and(|l| l.contains("paused")));
+        t.until("paused", |s| {
+            s.lines().next().is_some_and(|l| l.contains("paused"))
+        });
         println!("  CPU paused: {:.1} %", cpu(&pid, 5));
     }
     let config = concat!(env!("CARGO_MANIFEST_DIR"), "/configs/large-deflection.toml");
@@ -166,7 +187,11 @@ fn main() {
     println!("  clock moved {rate:.2} s per wall second over 5 s");
     println!("  CPU running: {:.1} %", cpu(&pid, 3));
     let pauses = presses(&t, "space", 20, |h| {
-        if h.contains("paused") { "paused".into() } else { "running".into() }
+        if h.contains("paused") {
+            "paused".into()
+        } else {
+            "running".into()
+        }
     });
     println!("  space: {}", stats(pauses));
 }

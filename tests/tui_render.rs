@@ -2,8 +2,8 @@
 //! and 80x24, degenerate areas, and the screen facts users rely on.
 
 use flexarm::tui::app::App;
-use flexarm::tui::params::Source;
 use flexarm::tui::keys::{default_table, Action};
+use flexarm::tui::params::Source;
 use flexarm::tui::theme::BUILTIN;
 use flexarm::tui::ui::{buffer_text, render_app};
 use ratatui::backend::TestBackend;

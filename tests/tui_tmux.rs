@@ -1048,9 +1048,9 @@ fn random_key_resize_and_quit_rounds() {
     };
     let bin = env!("CARGO_BIN_EXE_flexarm");
     let keys = [
-        "1", "2", "3", "Tab", "BTab", "p", "+", "-", "d", "]", "[", "v", "space", "r", "x", "<", ">", "t", "e", "w",
-        "m", "s", "(", ")", "z", "Z", "L", "Y", "c", "g", "G", "l", "Left", "Right", "?", "Escape", "M-[", "M-O",
-        "F5", "Up", "PPage", "M-x",
+        "1", "2", "3", "Tab", "BTab", "p", "+", "-", "d", "]", "[", "v", "space", "r", "x", "<", ">", "t",
+        "e", "w", "m", "s", "(", ")", "z", "Z", "L", "Y", "c", "g", "G", "l", "Left", "Right", "?", "Escape",
+        "M-[", "M-O", "F5", "Up", "PPage", "M-x",
     ];
     // A small deterministic generator (xorshift): the same rounds every run.
     let mut state: u64 = 0x9e37_79b9_7f4a_7c15;
@@ -1065,10 +1065,20 @@ fn random_key_resize_and_quit_rounds() {
         let (w, h) = (60 + next(141), 16 + next(45));
         let key = keys[next(keys.len())];
         t.keys(&[&format!("clear; {bin}; echo EXIT{round}=$?"), "Enter"]);
-        t.wait_for("the first frame", |s| s.contains("flexarm ") || s.contains("enlarge"));
+        t.wait_for("the first frame", |s| {
+            s.contains("flexarm ") || s.contains("enlarge")
+        });
         t.keys(&[key]);
         assert!(t
-            .cmd(&["resize-window", "-t", "main", "-x", &w.to_string(), "-y", &h.to_string()])
+            .cmd(&[
+                "resize-window",
+                "-t",
+                "main",
+                "-x",
+                &w.to_string(),
+                "-y",
+                &h.to_string()
+            ])
             .status
             .success());
         // Esc (or an Alt key) and q sent at once are Alt-q, as in any
@@ -1077,14 +1087,19 @@ fn random_key_resize_and_quit_rounds() {
         t.keys(&["q"]);
         let sent = Instant::now();
         let done = format!("EXIT{round}=");
-        let s = t.wait_for(&format!("round {round} ({key}, {w}x{h}) to exit"), |s| s.contains(&done));
+        let s = t.wait_for(&format!("round {round} ({key}, {w}x{h}) to exit"), |s| {
+            s.contains(&done)
+        });
         let took = sent.elapsed();
         slowest = slowest.max(took);
         assert!(
             s.contains(&format!("EXIT{round}=0")),
             "round {round} ({key}, {w}x{h}) exit status:\n{s}"
         );
-        assert!(took < Duration::from_secs(1), "round {round} ({key}, {w}x{h}): q took {took:?}");
+        assert!(
+            took < Duration::from_secs(1),
+            "round {round} ({key}, {w}x{h}): q took {took:?}"
+        );
     }
     assert_eq!(t.format("#{alternate_on}"), "0");
     let _ = std::io::Write::write_all(
