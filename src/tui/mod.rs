@@ -18,7 +18,7 @@
 //! signals and the background builds' completions; the loop waits on that channel or the frame tick, maps
 //! keys to actions and actions to effects ([`app::Effect`]) that it
 //! carries out. The models are stepped within a share of each frame
-//! ([`STEP_BUDGET`]): a model too slow for the speed asked for slows the
+//! (half of it): a model too slow for the speed asked for slows the
 //! simulation (the header then says the rate achieved), never the input.
 
 pub mod app;

@@ -2,11 +2,22 @@
 //! its value, and a line to set any key as `--set` does (`KEY=VALUE`),
 //! checked by the config loader itself before anything is rebuilt.
 //!
-//! State only: [`ParamPanel::key`] maps a key press to an edit, and the
-//! dashboard ([`super::app::App::param_key`]) applies what it returns;
-//! `ui` draws it.
+//! A component: its state, its keys ([`ParamPanel::key`] maps a press to
+//! an edit that the dashboard, [`super::app::App::param_key`], applies),
+//! its mouse ([`ParamPanel::scroll`]) and its drawing
+//! ([`ParamPanel::render`]).
 
 use crossterm::event::{KeyCode, KeyEvent, KeyModifiers};
+use ratatui::buffer::Buffer;
+use ratatui::layout::Rect;
+use ratatui::style::Modifier;
+use ratatui::text::{Line, Span};
+use ratatui::widgets::{
+    Block, Clear, Paragraph, Scrollbar, ScrollbarOrientation, ScrollbarState, StatefulWidget, Widget,
+};
+
+use super::app::App;
+use super::ui::{centered, wrap_words};
 
 /// Where the running scenario came from, so that an edit is checked and
 /// applied exactly as `--set` would be: the file's text, its name for
@@ -259,6 +270,144 @@ impl ParamPanel {
         } else {
             (self.selected + 1).min(last)
         };
+    }
+}
+
+/// The panel drawn: the scenario's keys and values (the selected row
+/// highlighted, scrolled into view, a scroll bar and a row counter when
+/// the list does not fit), the line being typed with its cursor, and the
+/// last outcome (the config's own message, its lines kept).
+impl ParamPanel {
+    /// The parameter panel: the scenario's keys and values (the selected row
+    /// highlighted, scrolled into view), the line being typed, and the last
+    /// outcome (the config's own message when a value was refused).
+    pub fn render(&self, app: &App, area: Rect, buf: &mut Buffer) {
+        let p = self;
+        let t = app.theme();
+        let w = 100.min(area.width);
+        let h = area.height.saturating_sub(2).max(8).min(area.height);
+        let popup = centered(area, w, h);
+        Clear.render(popup, buf);
+        let title = if app.lab.building() {
+            " parameters (rebuilding...) "
+        } else {
+            " parameters "
+        };
+        let block = Block::bordered()
+            .title(title)
+            .title_bottom(" Enter edit/apply · Esc cancel/close · ^S save as file · ^C quit ")
+            .border_style(t.fg(t.border))
+            .style(t.base());
+        let inner = block.inner(popup);
+        block.render(popup, buf);
+        let width = usize::from(inner.width);
+        // The message, wrapped, then the input line, at the bottom.
+        // The message's own lines, each wrapped at words.
+        let message: Vec<String> = p
+            .message
+            .as_ref()
+            .map(|(_, text)| wrap_words(text, width.saturating_sub(1)))
+            .unwrap_or_default();
+        let message_rows = message.len().min(usize::from(inner.height / 3).max(1));
+        let list_rows = usize::from(inner.height).saturating_sub(message_rows + 1);
+        let first = p.selected.saturating_sub(list_rows.saturating_sub(1));
+        let key_width = p
+            .entries
+            .iter()
+            .map(|(k, _)| k.chars().count())
+            .max()
+            .unwrap_or(0)
+            .min(width / 2);
+        let rows: Vec<Line> = p
+            .entries
+            .iter()
+            .enumerate()
+            .skip(first)
+            .take(list_rows)
+            .map(|(i, (k, v))| {
+                let text = format!(" {k:<key_width$} = {v}");
+                let text: String = text.chars().take(width).collect();
+                if i == p.selected {
+                    Line::styled(
+                        format!("{text:<width$}"),
+                        t.fg(t.highlight).add_modifier(Modifier::REVERSED),
+                    )
+                } else {
+                    Line::raw(text)
+                }
+            })
+            .collect();
+        let list = Rect {
+            height: list_rows as u16,
+            ..inner
+        };
+        Paragraph::new(rows).render(list, buf);
+        // Where the rows shown are in the list, when it does not fit.
+        if p.entries.len() > list_rows && list_rows > 0 {
+            let mut state = ScrollbarState::new(p.entries.len().saturating_sub(list_rows))
+                .position(first)
+                .viewport_content_length(list_rows);
+            let bar = Rect {
+                x: popup.x,
+                width: popup.width,
+                ..list
+            };
+            Scrollbar::new(ScrollbarOrientation::VerticalRight)
+                .style(t.fg(t.dim))
+                .render(bar, buf, &mut state);
+            let counter = format!(" {}-{} of {} ", first + 1, first + list_rows, p.entries.len());
+            let x = (popup.x + popup.width).saturating_sub(counter.chars().count() as u16 + 2);
+            if x > popup.x + title.chars().count() as u16 + 2 {
+                buf.set_string(x, popup.y, counter, t.fg(t.dim));
+            }
+        }
+        let input_y = inner.y + list_rows as u16;
+        let input = match &p.input {
+            Some(s) => {
+                // The text cursor stays in view on a long line; it is drawn
+                // as the character under it reversed (a block past the end).
+                let chars: Vec<char> = s.chars().collect();
+                let cursor = p.cursor.min(chars.len());
+                let room = width.saturating_sub(4).max(1);
+                let start = (cursor + 1).saturating_sub(room);
+                let end = (start + room).min(chars.len());
+                let before: String = chars[start..cursor].iter().collect();
+                let under: String = chars.get(cursor).map_or(" ".to_string(), char::to_string);
+                let after: String = chars[(cursor + 1).min(end)..end].iter().collect();
+                Line::from(vec![
+                    Span::styled(" > ", t.fg(t.highlight)),
+                    Span::raw(before),
+                    Span::styled(under, t.fg(t.highlight).add_modifier(Modifier::REVERSED)),
+                    Span::raw(after),
+                ])
+            }
+            None => Line::styled(" > (type KEY=VALUE, or Enter to edit the row)", t.fg(t.dim)),
+        };
+        Paragraph::new(input).render(
+            Rect {
+                y: input_y,
+                height: 1,
+                ..inner
+            },
+            buf,
+        );
+        let style = match &p.message {
+            Some((true, _)) => t.fg(t.warning),
+            _ => t.fg(t.dim),
+        };
+        let lines: Vec<Line> = message
+            .into_iter()
+            .take(message_rows)
+            .map(|m| Line::styled(format!(" {m}"), style))
+            .collect();
+        Paragraph::new(lines).render(
+            Rect {
+                y: input_y + 1,
+                height: message_rows as u16,
+                ..inner
+            },
+            buf,
+        );
     }
 }
 
