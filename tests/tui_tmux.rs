@@ -1107,3 +1107,52 @@ fn random_key_resize_and_quit_rounds() {
         format!("{} rounds, slowest exit {slowest:?} after q\n", rounds()).as_bytes(),
     );
 }
+
+/// What a user tuned is kept: `+` and a panel edit, then Ctrl-S in the
+/// panel writes a scenario file that `flexarm run` takes as it is.
+#[test]
+fn ctrl_s_saves_the_tuned_scenario_for_a_headless_run() {
+    let dir = tempfile::tempdir().unwrap();
+    let Some(t) = Tmux::start("save", dir.path()) else {
+        return;
+    };
+    let bin = env!("CARGO_BIN_EXE_flexarm");
+    t.keys(&[&format!("{bin}; echo EXIT=$?"), "Enter"]);
+    t.wait_for("the dashboard", |s| s.contains("payload on 0.050 kg"));
+    t.keys(&["+"]);
+    t.wait_for("the heavier payload", |s| s.contains("payload on 0.062 kg"));
+    t.keys(&[":"]);
+    t.wait_for("the panel", |s| s.contains("parameters"));
+    t.keys(&["-l", "simulation.duration=0.5"]);
+    t.keys(&["Enter"]);
+    t.wait_for("the new duration running", |s| s.contains("running from t = 0"));
+    t.keys(&["C-s"]);
+    let s = t.wait_for("the file named", |s| s.contains("-scenario.toml"));
+    t.keys(&["Escape"]);
+    t.wait_for("the panel closed", |s| !s.contains("parameters"));
+    t.keys(&["q"]);
+    t.wait_for("exit", |s| s.contains("EXIT=0"));
+    let saved: Vec<_> = std::fs::read_dir(dir.path())
+        .unwrap()
+        .map(|e| e.unwrap().path())
+        .filter(|p| p.to_string_lossy().ends_with("-scenario.toml"))
+        .collect();
+    assert_eq!(saved.len(), 1, "{saved:?}\n{s}");
+    let text = std::fs::read_to_string(&saved[0]).unwrap();
+    assert!(text.contains("--set payload.mass=0.0625"), "{text}");
+    let out = dir.path().join("run");
+    let run = Command::new(bin)
+        .args([
+            "run",
+            "--config",
+            saved[0].to_str().unwrap(),
+            "--out",
+            out.to_str().unwrap(),
+        ])
+        .output()
+        .unwrap();
+    assert!(run.status.success(), "{}", String::from_utf8_lossy(&run.stderr));
+    let csv = std::fs::read_to_string(out.join("pinned-free.csv")).unwrap();
+    // 0.5 s at 1 ms: 501 samples and the header.
+    assert_eq!(csv.lines().count(), 502);
+}

@@ -381,7 +381,9 @@ impl Clock {
         let now = Instant::now();
         let real = now - self.last;
         self.last = now;
-        if app.view.paused {
+        // Nothing to run (paused, the first build not done, every model
+        // stopped): nothing owed, and no rate to say.
+        if app.view.paused || app.lab.panels.iter().all(|p| p.diverged.is_some()) {
             self.reset();
             app.view.achieved = None;
             return false;
