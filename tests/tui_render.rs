@@ -50,6 +50,12 @@ fn readme_shows_the_current_dashboard() {
     );
 }
 
+/// The layout at 160x48 (a common SSH window): every chart label whole.
+#[test]
+fn snapshot_160x48() {
+    insta::assert_snapshot!(screen(&app(), 160, 48));
+}
+
 #[test]
 fn snapshot_80x24() {
     insta::assert_snapshot!(screen(&app(), 80, 24));
@@ -598,6 +604,16 @@ fn the_parameter_panel_sets_a_key_with_the_configs_checks() {
         "{s}"
     );
     assert!(s.contains("type KEY=VALUE"), "{s}");
+    // The footer gives the panel's keys: letters type into its line.
+    let footer = s.lines().last().unwrap();
+    assert!(
+        footer.contains("^C quit") && !footer.contains("q quit"),
+        "{footer}"
+    );
+    assert!(
+        s.contains(" of "),
+        "a row counter where the list does not fit:\n{s}"
+    );
     type_line(&mut a, "link.1.elements=0");
     let s = screen(&a, 80, 24);
     let (error, text) = a.view.params.as_ref().unwrap().message.clone().unwrap();

@@ -264,16 +264,23 @@ fn render_footer(app: &App, area: Rect, buf: &mut Buffer) {
     let t = app.theme();
     if app.view.params.is_some() {
         // The panel has the keys: letters type into its line.
+        // In order of need; whole entries only, as many as fit.
         let keys = [
             ("Enter", "edit/apply"),
             ("Esc", "cancel/close"),
-            ("Up/Down", "row"),
-            ("Left/Right", "cursor"),
             ("^S", "save as file"),
             ("^C", "quit"),
+            ("Up/Down", "row"),
+            ("Left/Right", "cursor"),
         ];
         let mut spans = vec![Span::raw(" ")];
+        let mut used = 1;
         for (k, what) in keys {
+            let w = k.chars().count() + what.chars().count() + 3;
+            if used + w > usize::from(area.width) + 2 {
+                continue;
+            }
+            used += w;
             spans.push(Span::styled(k, t.fg(t.highlight)));
             spans.push(Span::raw(format!(" {what}  ")));
         }
