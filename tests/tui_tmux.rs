@@ -831,8 +831,14 @@ fn alt_bracket_does_not_freeze_the_dashboard() {
                 .is_some_and(|l| l.contains("payload on") != before)
         });
     }
+    // A resize between Alt-[ and the next key does not extend the wait
+    // (it once restarted it, and the `q` 30 ms after joined the sequence).
     t.keys(&["M-["]);
-    std::thread::sleep(Duration::from_millis(100));
+    assert!(t
+        .cmd(&["resize-window", "-t", "main", "-x", "110", "-y", "36"])
+        .status
+        .success());
+    std::thread::sleep(Duration::from_millis(30));
     t.keys(&["q"]);
     let start = Instant::now();
     t.wait_for("exit after q", |s| s.contains("EXIT=0"));

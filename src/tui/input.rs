@@ -352,6 +352,9 @@ pub fn spawn_reader(send: impl Fn(Input) -> bool + Send + 'static) -> std::io::R
     std::thread::spawn(move || {
         let mut decoder = Decoder::default();
         let mut bytes = [0u8; 1024];
+        // When the last byte came: an incomplete sequence waits
+        // ESCAPE_WAIT from then, however often a resize wakes the wait.
+        let mut last_byte = std::time::Instant::now();
         loop {
             let mut fds = [
                 libc::pollfd {
@@ -366,7 +369,11 @@ pub fn spawn_reader(send: impl Fn(Input) -> bool + Send + 'static) -> std::io::R
                 },
             ];
             let wait = if decoder.pending() {
-                ESCAPE_WAIT.as_millis() as i32
+                // Rounded up: a wake before the deadline only waits again.
+                ESCAPE_WAIT
+                    .saturating_sub(last_byte.elapsed())
+                    .as_micros()
+                    .div_ceil(1000) as i32
             } else {
                 -1
             };
@@ -380,8 +387,10 @@ pub fn spawn_reader(send: impl Fn(Input) -> bool + Send + 'static) -> std::io::R
                 send(Input::Gone(format!("terminal: {e}")));
                 return;
             }
+            // The wait is over (a timeout, or bytes that came after it):
+            // what waits is the keys it is made of, before anything newer.
             let mut events = Vec::new();
-            if n == 0 {
+            if decoder.pending() && last_byte.elapsed() >= ESCAPE_WAIT {
                 events = decoder.flush();
             }
             if fds[1].revents & libc::POLLIN != 0 {
@@ -395,6 +404,7 @@ pub fn spawn_reader(send: impl Fn(Input) -> bool + Send + 'static) -> std::io::R
                 let k = unsafe { libc::read(libc::STDIN_FILENO, bytes.as_mut_ptr().cast(), bytes.len()) };
                 match k {
                     k if k > 0 => {
+                        last_byte = std::time::Instant::now();
                         decoder.feed(&bytes[..k as usize]);
                         events.extend(decoder.events());
                         None

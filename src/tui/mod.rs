@@ -332,6 +332,9 @@ fn on_input(app: &mut App, area: Rect, ev: &Event) -> Option<Effect> {
     }
 }
 
+/// The shortest time between a frame and one drawn at once for a key.
+const KEY_FRAME_GAP: Duration = Duration::from_millis(4);
+
 /// The share of a frame the models may take; the rest is drawing and input.
 const STEP_BUDGET: f64 = 0.5;
 
@@ -463,6 +466,7 @@ fn event_loop(
         };
         let mut effects = Vec::new();
         let mut stop: Option<Result<(), String>> = None;
+        let mut input = false;
         for msg in first.into_iter().chain(std::iter::from_fn(|| rx.try_recv().ok())) {
             match msg {
                 Msg::Input(ev) => {
@@ -472,6 +476,7 @@ fn event_loop(
                     let area = screen_area(term).map_err(io)?;
                     effects.extend(on_input(&mut app, area, &ev));
                     dirty = true;
+                    input = true;
                 }
                 Msg::Built => {}
                 Msg::Signal => stop = Some(Ok(())),
@@ -565,6 +570,14 @@ fn event_loop(
         if app.speed() != speed {
             speed = app.speed();
             clock.reset();
+        }
+        // What a key changed is drawn now, before the models' share of the
+        // frame (at most one frame every KEY_FRAME_GAP: a burst of keys
+        // does not draw a frame each).
+        if input && dirty && last_draw.elapsed() >= KEY_FRAME_GAP {
+            draw(term, &app).map_err(io)?;
+            last_draw = Instant::now();
+            dirty = false;
         }
         let achieved = app.view.achieved;
         dirty |= clock.tick(&mut app, budget) || achieved != app.view.achieved;
