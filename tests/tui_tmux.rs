@@ -72,6 +72,15 @@ impl Tmux {
             .expect("tmux")
     }
 
+    /// Resizes the window (as a person's terminal does, or an SSH client's).
+    fn resize(&self, w: impl std::fmt::Display, h: impl std::fmt::Display) {
+        let (w, h) = (w.to_string(), h.to_string());
+        assert!(self
+            .cmd(&["resize-window", "-t", "main", "-x", &w, "-y", &h])
+            .status
+            .success());
+    }
+
     fn keys(&self, keys: &[&str]) {
         let mut args = vec!["send-keys", "-t", "main"];
         args.extend_from_slice(keys);
@@ -748,10 +757,7 @@ fn a_key_after_a_resize_is_not_held_back() {
         return;
     };
     let bin = env!("CARGO_BIN_EXE_flexarm");
-    assert!(t
-        .cmd(&["resize-window", "-t", "main", "-x", "160", "-y", "48"])
-        .status
-        .success());
+    t.resize(160, 48);
     t.keys(&[&format!("{bin}; echo EXIT=$?"), "Enter"]);
     t.wait_for("dashboard", |s| s.contains("clamped-free") && legend(s, 2) == 2);
     t.keys(&["2"]);
@@ -762,18 +768,7 @@ fn a_key_after_a_resize_is_not_held_back() {
     });
     // Resizes while paused are drawn, with no key after them.
     for (w, h) in [(150, 45), (100, 30), (160, 48)] {
-        assert!(t
-            .cmd(&[
-                "resize-window",
-                "-t",
-                "main",
-                "-x",
-                &w.to_string(),
-                "-y",
-                &h.to_string()
-            ])
-            .status
-            .success());
+        t.resize(w, h);
         t.wait_for(&format!("the frame at {w}x{h}"), |s| {
             s.lines().next().is_some_and(|l| l.contains("paused"))
                 && s.lines().map(|l| l.chars().count()).max() == Some(w)
@@ -787,10 +782,7 @@ fn a_key_after_a_resize_is_not_held_back() {
     let used = cpu_ticks(&pid) - before;
     assert!(used <= 2, "{used} ticks of CPU in 2 s while paused (at most 1 %)");
     // A key right after a resize.
-    assert!(t
-        .cmd(&["resize-window", "-t", "main", "-x", "150", "-y", "45"])
-        .status
-        .success());
+    t.resize(150, 45);
     t.keys(&["q"]);
     let start = Instant::now();
     t.wait_for("exit after q", |s| s.contains("EXIT=0"));
@@ -834,10 +826,7 @@ fn alt_bracket_does_not_freeze_the_dashboard() {
     // A resize between Alt-[ and the next key does not extend the wait
     // (it once restarted it, and the `q` 30 ms after joined the sequence).
     t.keys(&["M-["]);
-    assert!(t
-        .cmd(&["resize-window", "-t", "main", "-x", "110", "-y", "36"])
-        .status
-        .success());
+    t.resize(110, 36);
     std::thread::sleep(Duration::from_millis(30));
     t.keys(&["q"]);
     let start = Instant::now();
@@ -1075,18 +1064,7 @@ fn random_key_resize_and_quit_rounds() {
             s.contains("flexarm ") || s.contains("enlarge")
         });
         t.keys(&[key]);
-        assert!(t
-            .cmd(&[
-                "resize-window",
-                "-t",
-                "main",
-                "-x",
-                &w.to_string(),
-                "-y",
-                &h.to_string()
-            ])
-            .status
-            .success());
+        t.resize(w, h);
         // Esc (or an Alt key) and q sent at once are Alt-q, as in any
         // terminal: the q goes after the escape wait.
         std::thread::sleep(Duration::from_millis(30));

@@ -205,18 +205,17 @@ fn ss3_key(f: u8) -> Option<KeyCode> {
 /// The modifiers of a sequence's modifier parameter (`1 + bits`: 1 Shift,
 /// 2 Alt, 4 Ctrl).
 fn modifiers(param: Option<u16>) -> KeyModifiers {
-    let bits = param.unwrap_or(1).saturating_sub(1);
-    let mut m = KeyModifiers::NONE;
-    if bits & 1 != 0 {
-        m |= KeyModifiers::SHIFT;
-    }
-    if bits & 2 != 0 {
-        m |= KeyModifiers::ALT;
-    }
-    if bits & 4 != 0 {
-        m |= KeyModifiers::CONTROL;
-    }
-    m
+    modifier_bits(param.unwrap_or(1).saturating_sub(1), [1, 2, 4])
+}
+
+/// Shift, Alt and Ctrl from the bits of `bits` that `masks` name, in that
+/// order (keys and mouse reports put them at different bits).
+fn modifier_bits(bits: u16, masks: [u16; 3]) -> KeyModifiers {
+    [KeyModifiers::SHIFT, KeyModifiers::ALT, KeyModifiers::CONTROL]
+        .into_iter()
+        .zip(masks)
+        .filter(|(_, mask)| bits & mask != 0)
+        .fold(KeyModifiers::NONE, |m, (k, _)| m | k)
 }
 
 /// `ESC [` parameters (0x30-0x3f) and intermediates (0x20-0x2f), then one
@@ -289,16 +288,7 @@ fn sgr_mouse(params: &[u8], last: u8) -> Option<Event> {
     let text = std::str::from_utf8(params).ok()?;
     let mut it = text.split(';').map(|p| p.parse::<u16>().ok());
     let (cb, cx, cy) = (it.next()??, it.next()??, it.next()??);
-    let mut modifiers = KeyModifiers::NONE;
-    if cb & 4 != 0 {
-        modifiers |= KeyModifiers::SHIFT;
-    }
-    if cb & 8 != 0 {
-        modifiers |= KeyModifiers::ALT;
-    }
-    if cb & 16 != 0 {
-        modifiers |= KeyModifiers::CONTROL;
-    }
+    let modifiers = modifier_bits(cb, [4, 8, 16]);
     let button = match cb & 3 {
         0 => MouseButton::Left,
         1 => MouseButton::Middle,
@@ -545,6 +535,24 @@ mod tests {
                 ev(MouseEventKind::Down(MouseButton::Left), 33, 17),
                 ev(MouseEventKind::Up(MouseButton::Left), 33, 17),
                 ev(MouseEventKind::Drag(MouseButton::Left), 34, 17),
+            ]
+        );
+    }
+
+    /// Modifiers sit at other bits in mouse reports (4 Shift, 8 Alt, 16 Ctrl)
+    /// than in keys (`1 + bits`: 1 Shift, 2 Alt, 4 Ctrl).
+    #[test]
+    fn modifiers_of_keys_and_mouse() {
+        assert_eq!(
+            keys(b"\x1b[<20;1;1M\x1b[1;4A"),
+            [
+                Event::Mouse(MouseEvent {
+                    kind: MouseEventKind::Down(MouseButton::Left),
+                    column: 0,
+                    row: 0,
+                    modifiers: KeyModifiers::SHIFT | KeyModifiers::CONTROL,
+                }),
+                k(KeyCode::Up, KeyModifiers::SHIFT | KeyModifiers::ALT),
             ]
         );
     }
