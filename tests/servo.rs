@@ -225,3 +225,228 @@ fn sweep_and_check_know_the_servo() {
     ]);
     assert!(stdout(&o).contains("kp = 3 N m/rad, kd = 0.1"), "{}", stdout(&o));
 }
+
+/// The poles a mode list stands for: each underdamped mode's pole from its
+/// damping ratio and damped frequency, each overdamped mode's two real
+/// poles from its time constants (rigid modes left out).
+fn poles_of_modes(modes: &serde_json::Value) -> Vec<nalgebra::Complex<f64>> {
+    let mut out = Vec::new();
+    for m in modes.as_array().unwrap() {
+        if m["rigid"] == true {
+            continue;
+        }
+        if let Some(tau) = m["time_constants_s"].as_array() {
+            assert_eq!(m["damping_ratio"].as_f64(), Some(1.0), "{m}");
+            assert_eq!(m["damped_frequency_hz"].as_f64(), Some(0.0), "{m}");
+            out.extend(
+                tau.iter()
+                    .map(|t| nalgebra::Complex::new(-1.0 / t.as_f64().unwrap(), 0.0)),
+            );
+        } else {
+            let zeta = m["damping_ratio"].as_f64().unwrap();
+            let wd = m["damped_frequency_hz"].as_f64().unwrap() * std::f64::consts::TAU;
+            assert!(zeta < 1.0, "an underdamped mode: {m}");
+            let wn = wd / (1.0 - zeta * zeta).sqrt();
+            out.push(nalgebra::Complex::new(-zeta * wn, wd));
+        }
+    }
+    out
+}
+
+/// `D^-1 A D` with `D` a diagonal of powers of two that makes each row and
+/// column of similar size (Parlett and Reinsch's balancing, as LAPACK's
+/// `dgebal` does before an eigensolve): the same eigenvalues, found by a
+/// dense solver to `eps` of the balanced matrix's norm instead of the
+/// original's (the exported `A` mixes 1 and `omega_max^2 ~ 1e10`).
+fn balanced(mut a: nalgebra::DMatrix<f64>) -> nalgebra::DMatrix<f64> {
+    let n = a.nrows();
+    loop {
+        let mut changed = false;
+        for i in 0..n {
+            let c: f64 = (0..n).filter(|&k| k != i).map(|k| a[(k, i)].abs()).sum();
+            let r: f64 = (0..n).filter(|&k| k != i).map(|k| a[(i, k)].abs()).sum();
+            if c == 0.0 || r == 0.0 {
+                continue;
+            }
+            let mut f = 1.0;
+            let (mut cc, rr) = (c, r);
+            while cc < rr / 2.0 {
+                cc *= 4.0;
+                f *= 2.0;
+            }
+            while cc > rr * 2.0 {
+                cc /= 4.0;
+                f /= 2.0;
+            }
+            if (c * f + r / f) < 0.95 * (c + r) {
+                changed = true;
+                for k in 0..n {
+                    a[(i, k)] /= f;
+                    a[(k, i)] *= f;
+                }
+            }
+        }
+        if !changed {
+            return a;
+        }
+    }
+}
+
+/// `sum a_i b_i` to about an ulp of the result however much the terms
+/// cancel: each product split exactly (`fma`) and summed with its error
+/// (Knuth's two-sum), the errors summed apart.
+fn accurate_dot(terms: impl Iterator<Item = (f64, f64)>) -> f64 {
+    let (mut hi, mut lo) = (0.0f64, 0.0f64);
+    for (a, b) in terms {
+        let p = a * b;
+        let e = a.mul_add(b, -p);
+        let t = hi + p;
+        let z = t - hi;
+        lo += (hi - (t - z)) + (p - z) + e;
+        hi = t;
+    }
+    hi + lo
+}
+
+/// The eigenvalue of `a` nearest `s`, refined to the working precision of
+/// `a` itself: Newton's method on `(A - s I) x = 0`, `x_k = 1`, from
+/// inverse iteration's vector, with each residual `A x - s x` summed
+/// exactly (`accurate_dot`) and the correction solved in f64 (mixed
+/// precision iterative refinement: the correction's own error only slows
+/// the convergence). A dense solver alone is good to `eps |A|`, 1e-9 of a
+/// small pole of the exported `A`; a 30-digit solve of that `A` (mpmath)
+/// agrees with this to 1e-14.
+fn refined_eigenvalue(a: &nalgebra::DMatrix<f64>, s: nalgebra::Complex<f64>) -> nalgebra::Complex<f64> {
+    type C = nalgebra::Complex<f64>;
+    let n = a.nrows();
+    let ac = a.map(|v| C::new(v, 0.0));
+    let shifted = |s: C| &ac - nalgebra::DMatrix::<C>::identity(n, n) * s;
+    let mut x = nalgebra::DVector::from_element(n, C::new(1.0, 0.0));
+    let lu = shifted(s * (1.0 + 1e-13)).lu();
+    for _ in 0..2 {
+        x = lu.solve(&x).unwrap();
+        let norm = x.norm();
+        x /= C::new(norm, 0.0);
+    }
+    let k = x.icamax();
+    x /= x[k];
+    let mut s = s;
+    for _ in 0..6 {
+        let r = nalgebra::DVector::from_fn(n, |i, _| {
+            let row = (0..n).map(|j| a[(i, j)]);
+            let re = accurate_dot(
+                row.clone()
+                    .zip(x.iter())
+                    .map(|(v, xj)| (v, xj.re))
+                    .chain([(-s.re, x[i].re), (s.im, x[i].im)]),
+            );
+            let im = accurate_dot(
+                row.zip(x.iter())
+                    .map(|(v, xj)| (v, xj.im))
+                    .chain([(-s.re, x[i].im), (-s.im, x[i].re)]),
+            );
+            C::new(re, im)
+        });
+        let mut j = shifted(s);
+        j.set_column(k, &(-&x));
+        let d = j.lu().solve(&(-r)).unwrap();
+        let ds = d[k];
+        for i in (0..n).filter(|&i| i != k) {
+            x[i] += d[i];
+        }
+        s += ds;
+        if ds.norm() <= 1e-16 * s.norm() {
+            break;
+        }
+    }
+    s
+}
+
+/// Issue 26, defects 1 and 4: the servo condition's reported modes are
+/// the eigenvalues of the very state matrix `statespace --bc servo`
+/// exports, for rate gains on any joint (the first-order modal estimate
+/// `phi^T C phi / 2 omega` they were reported with is off by 1.4 % on the
+/// third mode of the first case below, 5.295 against 5.370 Hz), and an
+/// overdamped mode is reported by its two real poles.
+///
+/// Reference: the eigenvalues of the exported `A` (102 x 102), by
+/// nalgebra's dense eigensolver on the balanced matrix, each refined on
+/// `A` itself (`refined_eigenvalue`, which a 30-digit solve of the same
+/// `A` confirms). Tolerance 1e-9 of each pole's modulus; measured worst
+/// 2.9e-10 (the fourth case's first pole, 1.1 rad/s). That floor is the
+/// exported matrix's own: its stiffness block is the stored `K`, entries of
+/// size `EI / h^3` with an ulp of error each, which moves a pole of 1 rad/s
+/// by a few 1e-10 of itself, while the modes come from the exact
+/// flexibility (`modal::servo_basis`; on one link they meet the continuum
+/// to 1e-15, `flexarm-core/tests/servo.rs`). Rebuilding `K` from the modes
+/// instead does not help: the product's entries are as large and round
+/// alike (tried: 1.6e-10).
+#[test]
+fn servo_modes_are_the_eigenvalues_of_the_exported_state_matrix() {
+    let cases: [[(f64, f64); 3]; 4] = [
+        [(30.0, 0.5), (7.0, 0.1), (1.0, 0.02)],
+        [(1073.0, 2.0), (1073.0, 0.6), (1073.0, 0.3)],
+        [(5.0, 0.0), (2.0, 0.4), (0.5, 0.0)],
+        [(0.3, 0.0), (40.0, 0.0), (3.0, 0.25)],
+    ];
+    let mut overdamped = 0;
+    for case in cases {
+        let mut args: Vec<String> = Vec::new();
+        for (j, (kp, kd)) in case.iter().enumerate() {
+            args.extend([
+                "--set".into(),
+                format!("joint.{}.servo_kp={kp}", j + 1),
+                "--set".into(),
+                format!("joint.{}.servo_kd={kd}", j + 1),
+            ]);
+        }
+        let run = |cmd: &[&str]| {
+            let mut all: Vec<&str> = cmd.to_vec();
+            all.extend(args.iter().map(String::as_str));
+            let o = flexarm(&all);
+            assert!(o.status.success(), "{}", stderr(&o));
+            serde_json::from_slice::<serde_json::Value>(&o.stdout).unwrap()
+        };
+        let modes = run(&["modes", "--bc", "servo", "--json"]);
+        let ss = run(&["statespace", "--bc", "servo", "--json"]);
+        let n = ss["states"].as_array().unwrap().len();
+        let a: Vec<f64> = ss["a"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .flat_map(|row| row.as_array().unwrap().iter().map(|v| v.as_f64().unwrap()))
+            .collect();
+        let a = nalgebra::DMatrix::from_row_slice(n, n, &a);
+        let mut exact: Vec<nalgebra::Complex<f64>> = balanced(a.clone())
+            .complex_eigenvalues()
+            .iter()
+            .filter(|l| l.im >= 0.0)
+            .map(|l| refined_eigenvalue(&a, *l))
+            .collect();
+        let reported = poles_of_modes(&modes["servo"]["modes"]);
+        overdamped += modes["servo"]["modes"]
+            .as_array()
+            .unwrap()
+            .iter()
+            .filter(|m| m["time_constants_s"].is_array())
+            .count();
+        // One reported pole per eigenvalue: match each and remove it.
+        assert_eq!(reported.len(), exact.len(), "{case:?}");
+        for p in &reported {
+            let (i, d) = exact
+                .iter()
+                .map(|l| (l - p).norm())
+                .enumerate()
+                .min_by(|x, y| x.1.total_cmp(&y.1))
+                .unwrap();
+            assert!(
+                d <= 1e-9 * p.norm(),
+                "{case:?}: {p} is {:e} from {}",
+                d / p.norm(),
+                exact[i]
+            );
+            exact.swap_remove(i);
+        }
+    }
+    assert!(overdamped > 0, "the cases include an overdamped mode");
+}

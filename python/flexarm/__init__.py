@@ -140,10 +140,13 @@ def modes(scenario: Scenario, bc: str = "both") -> Dict[str, List[Dict[str, Any]
     """The modes of the conditions ``bc`` (``"both"``, ``"all"`` or one of
     ``"pinned-free"``, ``"servo"``, ``"clamped-free"``):
     ``{"pinned_free": [...], "clamped_free": [...]}``,
-    each mode a dict of ``frequency_hz`` (undamped), ``damping_ratio``,
-    ``damped_frequency_hz``, ``rigid`` and ``shape`` (``(x, y)`` arrays along
-    the arm, m and normalised, for the first flexible modes of the finite
-    element model; else None)."""
+    each mode a dict of ``frequency_hz`` (undamped), ``damping_ratio`` and
+    ``damped_frequency_hz`` (of the mode's pole, an eigenvalue of the state
+    matrix ``statespace`` gives), ``rigid``, ``retained``,
+    ``time_constants_s`` (an overdamped mode's two real poles as ``-1/s``,
+    slower first, its ``damping_ratio`` then 1; else None) and ``shape``
+    (``(x, y)`` arrays along the arm, m and normalised, for the first
+    flexible modes of the finite element model; else None)."""
     return _flexarm.modes(scenario._inner, bc)
 
 

@@ -207,7 +207,8 @@ fn key(bc: BoundaryCondition) -> String {
 /// Per condition (`pinned_free`, `clamped_free`) the modes: dicts of
 /// `frequency_hz`, `damping_ratio`, `damped_frequency_hz`, `rigid`,
 /// `retained` (kept in the time response, below `[solver]
-/// max_frequency_hz`) and, for
+/// max_frequency_hz`), `time_constants_s` (an overdamped mode's two real
+/// poles as `-1/s`, slower first, with `damping_ratio` 1; else None) and, for
 /// the first flexible ones of a finite element model, `shape` as `(x, y)`
 /// arrays (m, normalised).
 #[pyfunction]
@@ -229,6 +230,7 @@ fn modes<'py>(py: Python<'py>, scenario: &Scenario, bc: &str) -> PyResult<Bound<
             d.set_item("damped_frequency_hz", m.damped_frequency_hz)?;
             d.set_item("rigid", m.rigid)?;
             d.set_item("retained", m.retained)?;
+            d.set_item("time_constants_s", m.time_constants_s.map(|t| (t[0], t[1])))?;
             match (!m.rigid).then(|| shapes.next()).flatten() {
                 Some(shape) => {
                     let x: Vec<f64> = shape.points.iter().map(|p| p.0).collect();

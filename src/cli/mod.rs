@@ -942,6 +942,9 @@ fn print_modes(s: &Scenario, m: &ModeTable) -> Result<(), AppError> {
         let cell = |mode: Option<&Mode>| match mode {
             None => format!("{:>24}", ""),
             Some(m) if m.rigid => format!("{:>12} {:>11}", "rigid", "-"),
+            Some(m) if m.time_constants_s.is_some() => {
+                format!("{:>12.4} {:>11}", m.frequency_hz, "overdamped")
+            }
             Some(m) => format!("{:>12.4} {:>11.5}", m.frequency_hz, m.damping_ratio),
         };
         let longest = m.0.iter().map(|(_, l)| l.modes.len()).max().unwrap_or(0);
@@ -952,6 +955,21 @@ fn print_modes(s: &Scenario, m: &ModeTable) -> Result<(), AppError> {
                 write!(w, "  {}", cell(l.modes.get(i)))?;
             }
             writeln!(w)?;
+        }
+        // An overdamped mode's two real poles, as time constants.
+        for i in 0..rows {
+            for (bc, l) in &m.0 {
+                if let Some([slow, fast]) = l.modes.get(i).and_then(|m| m.time_constants_s) {
+                    writeln!(
+                        w,
+                        "mode {} ({}): overdamped, two real poles, time constants {} and {}",
+                        i + 1,
+                        bc.name(),
+                        seconds_text(slow),
+                        seconds_text(fast)
+                    )?;
+                }
+            }
         }
         let counts: Vec<String> = m.0.iter().map(|(_, l)| l.modes.len().to_string()).collect();
         let retained: Vec<usize> =
@@ -974,6 +992,26 @@ fn print_modes(s: &Scenario, m: &ModeTable) -> Result<(), AppError> {
             )
         }
     })
+}
+
+/// A time constant in the unit that keeps it between 1 and 1000, four
+/// significant digits (`81.27 ms`, `2.190 us`).
+fn seconds_text(t: f64) -> String {
+    let (value, unit) = if !t.is_finite() || t.abs() >= 1.0 {
+        (t, "s")
+    } else if t.abs() >= 1e-3 {
+        (t * 1e3, "ms")
+    } else {
+        (t * 1e6, "us")
+    };
+    let digits = if value.abs() >= 100.0 {
+        1
+    } else if value.abs() >= 10.0 {
+        2
+    } else {
+        3
+    };
+    format!("{value:.digits$} {unit}")
 }
 
 fn describe(s: &Scenario, model: &[String], w: &mut dyn Write) -> std::io::Result<()> {

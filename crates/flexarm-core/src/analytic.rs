@@ -129,25 +129,64 @@ pub fn hub_inertia_roots(mu: f64, count: usize) -> Vec<f64> {
 /// Roots of a pinned beam on a hub with `mu = J / (m L^3)` restrained by a
 /// torsional spring `kappa = k_p L / EI`. With `kappa = 0` the flexible
 /// roots (as [`hub_inertia_roots`]); with `kappa > 0` the servo mode first.
+///
+/// Eliminating `b` and `c` from the determinant above (module docs) with
+/// the Krylov functions `S = (ch + co)/2`, `T = (sh + sn)/2`, `U = (ch -
+/// co)/2`, `V = (sh - sn)/2` and the identities `S^2 - T V = (1 + ch co)/2`,
+/// `U T - S V = (ch sn - co sh)/2` gives the equation in the form
+///
+/// ```text
+/// (kappa - mu l^4) (1 + cosh l cos l) = l (cosh l sin l - cos l sinh l)
+/// ```
+///
+/// whose two sides are the clamped-free (`kappa -> inf`) and the hinged
+/// (`kappa = mu = 0`) frequency functions. Below `l = 1` both are summed
+/// from the power series of `S, T, U, V` (positive terms: a soft spring's
+/// root `l^4 ~ kappa / (mu + 1/3)` to an ulp, where the closed forms
+/// cancel to nothing); above, from the closed forms scaled by `exp(-l)`.
 pub fn hub_spring_roots(mu: f64, kappa: f64, count: usize) -> Vec<f64> {
-    let start = if kappa == 0.0 { 1.0 } else { 1e-4 };
-    roots(
-        |l| {
+    let f = |l: f64| {
+        let (clamped, hinged) = if l < 1.0 {
+            let [s, t, u, v] = krylov(l);
+            (2.0 * (s * s - t * v), 2.0 * (u * t - s * v))
+        } else {
             let e = (-l).exp();
             let (ch, sh) = (0.5 * (1.0 + e * e), 0.5 * (1.0 - e * e));
-            let (co, sn) = (l.cos() * e, l.sin() * e);
-            let g = (mu * l.powi(3) - kappa / l) / 2.0;
-            let r2 = [ch + co, sh, -sn];
-            let r3 = [sh - sn, ch, -co];
-            let minor = |i: usize, j: usize| r2[i] * r3[j] - r2[j] * r3[i];
-            // Divided by 1 + |g| so that a stiff spring does not swamp the
-            // sign test (the roots are unchanged).
-            (minor(1, 2) - g * minor(0, 2) + g * minor(0, 1)) / (1.0 + g.abs())
-        },
-        start,
-        0.005,
-        count,
-    )
+            (e + ch * l.cos(), ch * l.sin() - l.cos() * sh)
+        };
+        let g = kappa - mu * l.powi(4);
+        // Divided by 1 + |g| so that a stiff spring does not swamp the
+        // sign test (the roots are unchanged).
+        (g * clamped - l * hinged) / (1.0 + g.abs())
+    };
+    // The soft spring's root lies near (kappa / (mu + 1/3))^(1/4): start
+    // the scan well below it.
+    if kappa == 0.0 || count == 0 {
+        return roots(f, 1.0, 0.005, count);
+    }
+    let soft = (kappa / (mu + 1.0 / 3.0)).powf(0.25);
+    let mut out = roots(f, (0.25 * soft).min(1e-4), (0.25 * soft).clamp(1e-7, 0.005), 1);
+    // Past the first root, a fixed step.
+    out.extend(roots(f, out[0] * (1.0 + 1e-9), 0.005, count - 1));
+    out
+}
+
+/// The Krylov functions `[S, T, U, V]` of `l` (`(cosh + cos)/2`, `(sinh +
+/// sin)/2`, `(cosh - cos)/2`, `(sinh - sin)/2`) by their power series
+/// `sum l^(4k + i) / (4k + i)!` (`i = 0, 1, 2, 3`): positive terms, so
+/// accurate to an ulp for small `l`.
+fn krylov(l: f64) -> [f64; 4] {
+    let mut out = [0.0; 4];
+    let mut term = 1.0;
+    for n in 0..80 {
+        out[n % 4] += term;
+        term *= l / (n + 1) as f64;
+        // For l < 1, V (~ l^3 / 6) is the smallest: every sum settled.
+        if n >= 3 && term < 1e-19 * out[3] {
+            break;
+        }
+    }
+    out
 }
 
 /// Roots of a cantilever with tip mass ratio `alpha = M/(mL)` and tip

@@ -33,6 +33,7 @@ pub mod engine;
 pub mod error;
 pub mod fem;
 pub mod integrate;
+pub mod jacobi;
 pub mod locus;
 pub mod modal;
 pub mod model;

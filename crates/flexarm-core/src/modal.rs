@@ -67,19 +67,76 @@ pub struct ModalBasis {
 }
 
 /// One mode as reported: undamped natural frequency and the damped
-/// eigenvalue's damping ratio.
+/// eigenvalues (poles) of the state matrix that belong to it.
+///
+/// An underdamped mode owns one complex pair `lambda`; an overdamped one
+/// owns two real poles, reported as real: `damping_ratio` is then 1 (the
+/// `-Re/|lambda|` of each real pole, as the root locus gives it), there is
+/// no damped frequency, and `time_constants_s` holds `-1/s` of both.
 #[derive(Debug, Clone, Copy, PartialEq, serde::Serialize)]
 pub struct Mode {
     /// Undamped natural frequency, Hz (0 for rigid modes).
     pub frequency_hz: f64,
-    /// `-Re(lambda)/|lambda|` of the matching damped eigenvalue (0 for rigid modes).
+    /// `-Re(lambda)/|lambda|` of the mode's pole (0 for rigid modes, 1 for
+    /// an overdamped one).
     pub damping_ratio: f64,
-    /// `Im(lambda)/(2 pi)`, Hz: the frequency a free vibration shows.
+    /// `Im(lambda)/(2 pi)`, Hz: the frequency a free vibration shows (0
+    /// for an overdamped mode).
     pub damped_frequency_hz: f64,
     /// Whether it is a zero-frequency (rigid-body) mode.
     pub rigid: bool,
     /// Whether the time response keeps it (it is below the cutoff).
     pub retained: bool,
+    /// An overdamped mode's two real poles `s` as time constants `-1/s`,
+    /// seconds, slower first; `None` for an underdamped or rigid mode.
+    pub time_constants_s: Option<[f64; 2]>,
+}
+
+impl Mode {
+    /// A rigid (zero-frequency) mode.
+    pub fn rigid_mode() -> Mode {
+        Mode {
+            frequency_hz: 0.0,
+            damping_ratio: 0.0,
+            damped_frequency_hz: 0.0,
+            rigid: true,
+            retained: true,
+            time_constants_s: None,
+        }
+    }
+
+    /// The mode of undamped angular frequency `omega` (rad/s) owning
+    /// `poles`: one complex pole (`Im > 0`) or two real ones. Any other
+    /// set gives the mode without damping.
+    pub fn from_poles(omega: f64, poles: &[Complex<f64>]) -> Mode {
+        let tau = std::f64::consts::TAU;
+        let mut mode = Mode {
+            frequency_hz: omega / tau,
+            damping_ratio: 0.0,
+            damped_frequency_hz: omega / tau,
+            rigid: false,
+            retained: true,
+            time_constants_s: None,
+        };
+        match poles {
+            [l] if l.im > 0.0 => {
+                mode.damping_ratio = -l.re / l.norm();
+                mode.damped_frequency_hz = l.im / tau;
+            }
+            [a, b] if a.im == 0.0 && b.im == 0.0 => {
+                let (slow, fast) = if a.re.abs() <= b.re.abs() {
+                    (a.re, b.re)
+                } else {
+                    (b.re, a.re)
+                };
+                mode.damping_ratio = 1.0;
+                mode.damped_frequency_hz = 0.0;
+                mode.time_constants_s = Some([-1.0 / slow, -1.0 / fast]);
+            }
+            _ => {}
+        }
+        mode
+    }
 }
 
 fn free_block(m: &CscMatrix<f64>, p: usize) -> DMatrix<f64> {
@@ -122,10 +179,13 @@ pub fn generalized_symmetric(
 
 /// Modes of the free partition of `sys`.
 pub fn modal_basis(sys: &SecondOrder) -> Result<ModalBasis, ModelError> {
+    if let Some(basis) = servo_basis(sys, f64::INFINITY)? {
+        return Ok(basis);
+    }
     let p = sys.prescribed;
     let m = free_block(&sys.mass, p);
     let k = free_block(&sys.stiffness, p);
-    let (lambda, shapes) = generalized_symmetric(&m, &k)?;
+    let (lambda, shapes) = dense_modes(sys, &m, &k)?;
     let hub_factor = hub_factor(sys, &shapes);
     Ok(assemble(
         &lambda,
@@ -134,6 +194,171 @@ pub fn modal_basis(sys: &SecondOrder) -> Result<ModalBasis, ModelError> {
         &hub_factor,
         shapes,
     ))
+}
+
+/// Every mode of the free partition by the dense eigensolver, refined by
+/// the model's exact flexibility where it has one ([`refine`]).
+fn dense_modes(
+    sys: &SecondOrder,
+    m: &DMatrix<f64>,
+    k: &DMatrix<f64>,
+) -> Result<(Vec<f64>, DMatrix<f64>), ModelError> {
+    let (lambda, shapes) = generalized_symmetric(m, k)?;
+    Ok(match sys.exact_inverse() {
+        Some(inverse) => refine(m, sys.rigid_modes, inverse.as_ref(), &shapes).unwrap_or((lambda, shapes)),
+        None => (lambda, shapes),
+    })
+}
+
+/// Every mode again from the exact flexibility `F = K^-1` (beam statics,
+/// [`SecondOrder::exact_inverse`]), in the basis of the dense solver's
+/// modes `shapes` (all of them): `Phi^T M F M Phi`, whose eigenvalues are
+/// `1 / lambda`, solved by Jacobi's method ([`crate::jacobi`]).
+///
+/// Why: the dense solver works on the stored `K`, whose entries of size
+/// `EI / h^3` carry an ulp of error each, and finds every eigenvalue to
+/// about `eps lambda_max` absolute: the first mode of a single link at 64
+/// elements came out 4e-8 below the continuum, which no consistent-mass
+/// model can be. In the basis of its own (nearly exact) modes the
+/// flexibility is nearly diagonal, graded from `1 / lambda_1` down to
+/// `1 / lambda_max`, and Jacobi's method finds each of its eigenvalues to
+/// a few ulps of itself: the low modes as exactly as statics allows, the
+/// high ones as exactly as before. The hinged arm's rigid modes are the
+/// exact ones of its flexibility (`F` leaves them out), put first; the
+/// flexible shapes are made `M`-orthogonal to them. `None` (keep the dense
+/// solver's) if the basis is not complete or a step breaks down.
+fn refine(
+    m: &DMatrix<f64>,
+    rigid: usize,
+    inverse: &dyn crate::eigen::Inverse,
+    shapes: &DMatrix<f64>,
+) -> Option<(Vec<f64>, DMatrix<f64>)> {
+    let n = shapes.nrows();
+    if shapes.ncols() != n {
+        return None;
+    }
+    let r = match inverse.rigid_modes() {
+        Some(r) if r.ncols() == rigid => r.clone(),
+        None if rigid == 0 => DMatrix::zeros(n, 0),
+        _ => return None,
+    };
+    let mut phi = shapes.columns(rigid, n - rigid).into_owned();
+    for _ in 0..2 {
+        let c = r.tr_mul(&(m * &phi));
+        phi -= &r * c;
+    }
+    let gram = phi.tr_mul(&(m * &phi));
+    let l = ((&gram + gram.transpose()) * 0.5).cholesky()?.l();
+    phi = l.solve_lower_triangular(&phi.transpose())?.transpose();
+    let mphi = m * &phi;
+    let mut y = mphi.clone();
+    for mut col in y.column_iter_mut() {
+        inverse.solve(col.as_mut_slice());
+    }
+    let f = mphi.tr_mul(&y);
+    let (theta, v) = crate::jacobi::symmetric_eigen(&((&f + f.transpose()) * 0.5))?;
+    if theta.iter().any(|t| t.is_nan() || *t <= 0.0) {
+        return None;
+    }
+    let mut order: Vec<usize> = (0..theta.len()).collect();
+    order.sort_by(|&a, &b| theta[b].total_cmp(&theta[a]));
+    let mut out = DMatrix::zeros(n, n);
+    out.columns_mut(0, rigid).copy_from(&r);
+    for (c, &i) in order.iter().enumerate() {
+        out.set_column(rigid + c, &(&phi * v.column(i)));
+    }
+    let mut lambda = vec![0.0; rigid];
+    lambda.extend(order.iter().map(|&i| 1.0 / theta[i]));
+    Some((lambda, out))
+}
+
+/// The servo condition's modes when every joint has a spring (`kp > 0`):
+/// the Rayleigh-Ritz projection of the servo stiffness onto pinned-free's
+/// basis (its hinges' exact rigid modes, its flexible modes by statics,
+/// and, at a finite cutoff, the static-correction modes of the joint
+/// torques, which are the springs' loads: so every static response stays
+/// exact), solved through its exact inverse (docs/physics.md §10.4).
+///
+/// In that basis (`M = I`) the stiffness is `A = diag(0, Lambda_f) + G P
+/// G^T`, `G` the joint angles of the basis (rigid rows `G_r`, `k x k` and
+/// invertible; flexible rows `G_f`), `P = diag(kp)`. With `z = G^T y`, `y_r
+/// = G_r^-T (z - G_f^T y_f)`, the energy is `z^T P z + y_f^T Lambda_f y_f`,
+/// so `A^-1 = B B^T`, `B = [[G_r^-T P^-1/2, -G_r^-T G_f^T Lambda_f^-1/2],
+/// [0, Lambda_f^-1/2]]`: a sum of positive terms, with no cancellation for
+/// any `kp`. Its eigenvalues `1 / omega^2` by Jacobi's method are accurate
+/// relative to each one: the huge `1 / kp` of a soft servo's joints and the
+/// flexible modes' beside them (the dense solver on the stored `K` left a
+/// soft mode 77 times too high, and a soft servo at 128 elements failed to
+/// factor), and the flexible modes of a stiff one (`B` then nearly drops
+/// rank `k`, and the low modes are the largest eigenvalues).
+///
+/// `None` for another condition, or when a joint has no spring (a hinge:
+/// the stored-`K` solvers are used).
+fn servo_basis(sys: &SecondOrder, max_frequency_hz: f64) -> Result<Option<ModalBasis>, ModelError> {
+    let k = sys.joints();
+    if sys.servo.iter().any(|s| s.kp.is_nan() || s.kp <= 0.0) || sys.prescribed != 0 {
+        return Ok(None);
+    }
+    let Some(hinged) = sys.unsprung() else {
+        return Ok(None);
+    };
+    let pinned = truncated_basis(&hinged, max_frequency_hz)?;
+    if pinned.rigid != k {
+        return Ok(None);
+    }
+    let q = &pinned.shapes;
+    let m = q.ncols();
+    // Joint angles of the basis, m x k.
+    let g = q.tr_mul(&sys.joint_angle.transpose());
+    let gr_inv_t = g
+        .rows(0, k)
+        .transpose()
+        .try_inverse()
+        .ok_or(ModelError::Singular("joint angles of the rigid modes"))?;
+    let mut b = DMatrix::zeros(m, m);
+    for j in 0..k {
+        let scale = 1.0 / sys.servo[j].kp.sqrt();
+        b.view_mut((0, j), (k, 1))
+            .copy_from(&(gr_inv_t.column(j) * scale));
+    }
+    let coupling = -&gr_inv_t * g.rows(k, m - k).transpose();
+    for c in k..m {
+        let w = pinned.omega[c];
+        if w.is_nan() || w <= 0.0 {
+            return Err(ModelError::Singular("flexible modes of the hinged arm"));
+        }
+        b.view_mut((0, c), (k, 1))
+            .copy_from(&(coupling.column(c - k) / w));
+        b[(c, c)] = 1.0 / w;
+    }
+    let f = &b * b.transpose();
+    let (theta, v) = crate::jacobi::symmetric_eigen(&f).ok_or(ModelError::Singular("servo flexibility"))?;
+    let mut order: Vec<usize> = (0..m).collect();
+    order.sort_by(|&a, &b| theta[b].total_cmp(&theta[a]));
+    let mut lambda = Vec::with_capacity(m);
+    let mut shapes = DMatrix::zeros(q.nrows(), m);
+    for (c, &i) in order.iter().enumerate() {
+        if theta[i].is_nan() || theta[i] <= 0.0 {
+            return Err(ModelError::Singular("servo flexibility"));
+        }
+        lambda.push(1.0 / theta[i]);
+        shapes.set_column(c, &(q * v.column(i)));
+    }
+    // With every pinned-free mode in the basis the projection is exact:
+    // every servo mode is a natural mode, kept and reported (a stiff
+    // servo's highest modes above the cutoff too). Else those above the
+    // cutoff stand in for the dropped ones, as static-correction modes.
+    let complete = pinned.retained == m && pinned.discarded.is_empty();
+    let cut = (std::f64::consts::TAU * max_frequency_hz).powi(2);
+    let kept = if complete {
+        m
+    } else {
+        lambda.iter().filter(|l| **l <= cut).count()
+    };
+    let factor = hub_factor(sys, &shapes);
+    let mut basis = assemble(&lambda, 0, sys.structural, &factor, shapes);
+    basis.retained = kept;
+    Ok(Some(basis))
 }
 
 /// `F` with `Phi^T C_hub Phi = F F^T`: `C_hub = sum_j b_j r_j r_j^T` over
@@ -201,6 +426,9 @@ fn correction_loads(sys: &SecondOrder) -> DMatrix<f64> {
 /// shape, stay exact. Every mode is kept when `max_frequency_hz` is above
 /// the highest (and infinity keeps them all).
 pub fn truncated_basis(sys: &SecondOrder, max_frequency_hz: f64) -> Result<ModalBasis, ModelError> {
+    if let Some(basis) = servo_basis(sys, max_frequency_hz)? {
+        return Ok(basis);
+    }
     let p = sys.prescribed;
     let nf = sys.free();
     let cut = (std::f64::consts::TAU * max_frequency_hz).powi(2);
@@ -233,7 +461,7 @@ pub fn truncated_basis(sys: &SecondOrder, max_frequency_hz: f64) -> Result<Modal
         )
     } else {
         let (m, k) = (free_block(&sys.mass, p), free_block(&sys.stiffness, p));
-        let (lambda, shapes) = generalized_symmetric(&m, &k)?;
+        let (lambda, shapes) = dense_modes(sys, &m, &k)?;
         let kept = lambda.iter().filter(|l| **l <= cut).count().max(rigid);
         let phi = shapes.columns(0, kept).into_owned();
         let extra = if kept < nf {
@@ -485,67 +713,183 @@ impl ModalBasis {
     /// overdamped); else by the dense eigensolver.
     pub fn spectrum(&self, with_poles: bool) -> (Vec<Complex<f64>>, Vec<Mode>) {
         let n = self.len();
-        let mut ratios: Vec<(f64, f64)> = (0..n)
-            .map(|i| per_mode_damping(self.omega[i], self.damping[(i, i)]))
-            .collect();
+        // The poles each mode owns (rigid modes: when known).
+        let mut owned: Vec<Vec<Complex<f64>>> = vec![Vec::new(); n];
         let mut poles = Vec::new();
         if self.is_diagonal() {
+            for (i, o) in owned.iter_mut().enumerate() {
+                *o = quadratic_roots(self.omega[i], self.damping[(i, i)]);
+            }
             if with_poles {
-                poles = (0..n)
-                    .flat_map(|i| quadratic_roots(self.omega[i], self.damping[(i, i)]))
-                    .collect();
+                poles = owned.iter().flatten().copied().collect();
             }
         } else if let Some(roots) = self.secular_roots() {
-            for (r, m) in ratios[self.rigid..].iter_mut().zip(&roots) {
-                *r = root_damping(m);
+            for (o, r) in owned[self.rigid..].iter_mut().zip(roots) {
+                *o = r;
             }
             if with_poles {
                 poles = if self.rigid == 0 {
-                    roots.into_iter().flatten().collect()
+                    owned.iter().flatten().copied().collect()
                 } else {
                     self.dense_poles()
                 };
             }
-        } else {
-            let all = self.dense_poles();
-            let mut complex: Vec<Complex<f64>> = all.iter().filter(|l| l.im > 0.0).copied().collect();
-            complex.sort_by(|x, y| x.norm().total_cmp(&y.norm()));
-            if complex.len() == n - self.rigid {
-                for (r, l) in ratios[self.rigid..].iter_mut().zip(&complex) {
-                    *r = (-l.re / l.norm(), l.im);
-                }
-            }
+        } else if let Some(assigned) = self.assigned_poles() {
+            owned = assigned;
             if with_poles {
-                poles = all;
+                poles = owned.iter().flatten().copied().collect();
             }
+        } else if with_poles {
+            poles = self.dense_poles();
         }
         poles.sort_by(|x, y| x.norm().total_cmp(&y.norm()));
         let mut modes: Vec<Mode> = (0..self.retained)
             .map(|i| {
-                let rigid = i < self.rigid;
-                let (zeta, wd) = if rigid { (0.0, 0.0) } else { ratios[i] };
-                Mode {
-                    frequency_hz: self.omega[i] / std::f64::consts::TAU,
-                    damping_ratio: zeta,
-                    damped_frequency_hz: wd / std::f64::consts::TAU,
-                    rigid,
-                    retained: true,
+                if i < self.rigid {
+                    Mode::rigid_mode()
+                } else if owned[i].is_empty() {
+                    // No clean solve: the mode's own quadratic.
+                    Mode::from_poles(
+                        self.omega[i],
+                        &quadratic_roots(self.omega[i], self.damping[(i, i)]),
+                    )
+                } else {
+                    Mode::from_poles(self.omega[i], &owned[i])
                 }
             })
             .collect();
         // Modes above the cutoff: their structural damping alone (the hub
         // friction's coupling is not solved for them).
         modes.extend(self.discarded.iter().map(|&w| {
-            let (zeta, wd) = per_mode_damping(w, structural_damping(self.rule, w));
-            Mode {
-                frequency_hz: w / std::f64::consts::TAU,
-                damping_ratio: zeta,
-                damped_frequency_hz: wd / std::f64::consts::TAU,
-                rigid: false,
-                retained: false,
-            }
+            let mut m = Mode::from_poles(w, &quadratic_roots(w, structural_damping(self.rule, w)));
+            m.retained = false;
+            m
         }));
         (poles, modes)
+    }
+
+    /// Every pole of the state matrix assigned to the mode it belongs to,
+    /// for damping that couples the modes strongly (where the secular
+    /// equation's roots, each followed from its own mode, meet): the dense
+    /// eigenvalues, polished on the characteristic polynomial, each given
+    /// to the mode that carries most of its eigenvector's kinetic energy
+    /// (`|x_i|^2` of the modal displacement `x`, `(s^2 + s D + Omega^2) x =
+    /// 0`), under the rule that each mode owns one complex pair or two real
+    /// poles: the complex poles first, most clearly owned first, then the
+    /// real ones to the modes left. `None` if the eigenvalues do not count
+    /// up to two per mode.
+    fn assigned_poles(&self) -> Option<Vec<Vec<Complex<f64>>>> {
+        let n = self.len();
+        let mut poles = self.dense_poles();
+        let weight: usize = poles.iter().map(|s| if s.im > 0.0 { 2 } else { 1 }).sum();
+        if weight != 2 * n {
+            return None;
+        }
+        if let Some(followed) = self.follow_poles(&poles) {
+            poles = followed.into_iter().map(|(_, s)| s).collect();
+        } else {
+            poles = self.polish(&poles);
+        }
+        let shares: Vec<Vec<f64>> = poles
+            .iter()
+            .map(|s| self.participation(*s))
+            .collect::<Option<_>>()?;
+        let most = |p: usize| shares[p].iter().copied().fold(0.0, f64::max);
+        let mut owned: Vec<Vec<Complex<f64>>> = vec![Vec::new(); n];
+        for complex in [true, false] {
+            let mut order: Vec<usize> = (0..poles.len())
+                .filter(|&p| (poles[p].im > 0.0) == complex)
+                .collect();
+            order.sort_by(|&a, &b| most(b).total_cmp(&most(a)));
+            for p in order {
+                let open = |i: usize| {
+                    if complex {
+                        owned[i].is_empty()
+                    } else {
+                        owned[i].len() < 2 && owned[i].iter().all(|s| s.im == 0.0)
+                    }
+                };
+                let best = (0..n)
+                    .filter(|&i| open(i))
+                    .max_by(|&a, &b| shares[p][a].total_cmp(&shares[p][b]))?;
+                owned[best].push(poles[p]);
+            }
+        }
+        Some(owned)
+    }
+
+    /// Each pole polished by Newton's method on the characteristic
+    /// polynomial (`h'/h`, [`log_derivative`](Self::log_derivative)); a
+    /// pole whose polishing fails or lands on another's keeps its value.
+    fn polish(&self, poles: &[Complex<f64>]) -> Vec<Complex<f64>> {
+        let scale = self.omega.iter().copied().fold(0.0, f64::max).max(1.0);
+        let mut out: Vec<Complex<f64>> = poles
+            .iter()
+            .map(|&start| {
+                if start.norm() <= 1e-9 * scale {
+                    return start;
+                }
+                let about = self.nearest_mode(start);
+                let mut s = start;
+                for _ in 0..30 {
+                    let Some(step) = self.log_derivative(about, s).map(|l| C64::new(1.0, 0.0) / l) else {
+                        return start;
+                    };
+                    if !(step.re.is_finite() && step.im.is_finite()) {
+                        return start;
+                    }
+                    s -= step;
+                    if start.im == 0.0 {
+                        s.im = 0.0;
+                    }
+                    if step.norm() <= 1e-15 * s.norm() {
+                        return if (s.im > 0.0) == (start.im > 0.0) {
+                            s
+                        } else {
+                            start
+                        };
+                    }
+                }
+                start
+            })
+            .collect();
+        for a in 0..out.len() {
+            if (0..out.len()).any(|b| b != a && (out[a] - out[b]).norm() <= 1e-8 * out[a].norm()) {
+                out[a] = poles[a];
+            }
+        }
+        out
+    }
+
+    /// The share of each mode in the kinetic energy of the eigenvector of
+    /// pole `s`: `|x_i|^2 / |x|^2`, `x` by two steps of inverse iteration
+    /// on `s^2 + s D + Omega^2`.
+    fn participation(&self, s: Complex<f64>) -> Option<Vec<f64>> {
+        let n = self.len();
+        let q = |s: C64| {
+            let mut q = self.damping.map(|d| s * d);
+            for i in 0..n {
+                q[(i, i)] += s * s + self.omega[i] * self.omega[i];
+            }
+            q
+        };
+        let mut x = nalgebra::DVector::from_fn(n, |i, _| C64::new(1.0 + 0.37 * (i as f64).sin(), 0.0));
+        // At an exact eigenvalue the factor is singular: nudge it.
+        let lu = q(s).lu();
+        let lu = if lu.is_invertible() {
+            lu
+        } else {
+            q(s * (1.0 + 1e-12) + 1e-300).lu()
+        };
+        for _ in 0..2 {
+            x = lu.solve(&x)?;
+            let norm = x.norm();
+            if !(norm.is_finite() && norm > 0.0) {
+                return None;
+            }
+            x /= C64::new(norm, 0.0);
+        }
+        Some(x.iter().map(nalgebra::Complex::norm_sqr).collect())
     }
 
     /// The mode whose diagonal quadratic `s^2 + D_ii s + omega_i^2` is
@@ -675,22 +1019,17 @@ impl ModalBasis {
         }
         (0..n)
             .map(|i| {
-                let rigid = i < self.rigid;
                 let fits = matches!(per[i].as_slice(), [l] if l.im > 0.0)
                     || matches!(per[i].as_slice(), [a, b] if a.im == 0.0 && b.im == 0.0);
-                let (zeta, wd) = if rigid {
-                    (0.0, 0.0)
+                if i < self.rigid {
+                    Mode::rigid_mode()
                 } else if fits {
-                    root_damping(&per[i])
+                    Mode::from_poles(self.omega[i], &per[i])
                 } else {
-                    per_mode_damping(self.omega[i], self.damping[(i, i)])
-                };
-                Mode {
-                    frequency_hz: self.omega[i] / std::f64::consts::TAU,
-                    damping_ratio: zeta,
-                    damped_frequency_hz: wd / std::f64::consts::TAU,
-                    rigid,
-                    retained: true,
+                    Mode::from_poles(
+                        self.omega[i],
+                        &quadratic_roots(self.omega[i], self.damping[(i, i)]),
+                    )
                 }
             })
             .collect()
@@ -912,32 +1251,4 @@ fn quadratic_roots(omega: f64, d: f64) -> Vec<Complex<f64>> {
         let small = if big == 0.0 { 0.0 } else { omega * omega / big };
         vec![Complex::new(small, 0.0), Complex::new(big, 0.0)]
     }
-}
-
-/// `(zeta, omega_d)` of a mode from its roots: `(-Re/|lambda|, Im)` of a
-/// complex root; of two real roots `r1 r2 = omega^2`, `r1 + r2 = -2 zeta
-/// omega` (zeta >= 1) and no damped frequency.
-fn root_damping(roots: &[Complex<f64>]) -> (f64, f64) {
-    match roots {
-        [l] => (-l.re / l.norm(), l.im),
-        [a, b] => {
-            let w = (a.re * b.re).max(0.0).sqrt();
-            (if w > 0.0 { -(a.re + b.re) / (2.0 * w) } else { 0.0 }, 0.0)
-        }
-        _ => (0.0, 0.0),
-    }
-}
-
-/// `(zeta, omega_d)` of `eta'' + d eta' + omega^2 eta = 0`.
-fn per_mode_damping(omega: f64, d: f64) -> (f64, f64) {
-    if omega <= 0.0 {
-        return (0.0, 0.0);
-    }
-    let zeta = d / (2.0 * omega);
-    let wd = if zeta < 1.0 {
-        omega * (1.0 - zeta * zeta).sqrt()
-    } else {
-        0.0
-    };
-    (zeta, wd)
 }

@@ -62,6 +62,7 @@ impl ModalTerm {
             damping_ratio: self.eta / wn,
             damped_frequency_hz: self.omega / std::f64::consts::TAU,
             rigid: false,
+            time_constants_s: None,
         }
     }
 

@@ -17,7 +17,7 @@
 mod common;
 use common::*;
 use flexarm_core::analytic;
-use flexarm_core::modal::modal_basis;
+use flexarm_core::modal::{default_cutoff_hz, modal_basis, truncated_basis};
 use flexarm_core::model::{second_order, Arm, BoundaryCondition, Damping, Payload, Servo};
 
 fn flexible(arm: &Arm, bc: BoundaryCondition) -> Vec<f64> {
@@ -242,6 +242,79 @@ fn gain_pencil_matches_a_full_build() {
                 (a.damping_ratio - b.damping_ratio).abs() < tol,
                 "kp {kp}: {a:?} vs {b:?}"
             );
+        }
+    }
+}
+
+/// Issue 26, defects 2 and 3: one link (L 0.5 m, EI 1/3 N m^2, m 0.157
+/// kg/m) on a hub of inertia 2.1e-3 kg m^2, and on none, held by a spring
+/// from `kappa = kp L / EI = 1e-9` (all but pinned-free) to `1e8` (all but
+/// clamped-free), at 8 to 200 elements, with the engine's own basis (the
+/// default cutoff of a 1 ms sample interval, 20 kHz: dense at the coarse
+/// meshes, Lanczos and static correction at the fine ones):
+///
+/// - no error anywhere (hub inertia 0, `kappa = 1e-9`, 128 elements failed
+///   to factor `K - sigma M` before);
+/// - every retained frequency is above the continuum's
+///   (`analytic::hub_spring_roots`, accurate to an ulp: checked against a
+///   40-digit solve of the same equation) less 4 ulps, as a
+///   consistent-mass Rayleigh-Ritz model must be (the soft mode came out
+///   10 % low at `kappa = 1e-6`, the first flexible one 1e-5 low at 128
+///   elements, from round-off of the stored `K`);
+/// - the first four are within twice the Hermite element's error
+///   estimate `(beta h)^4 / 1440` (module docs of `analytic`) plus 1e-13,
+///   and where the error is above 1e-11 it falls by 13 to 19 times per
+///   halving of `h` (the `h^4` rate, 16).
+#[test]
+fn servo_converges_from_above_from_soft_to_stiff_at_every_mesh() {
+    let s = strip();
+    let l = 0.5;
+    for j in [2.1e-3, 0.0] {
+        let mu = j / (s.mass_per_length * l * l * l);
+        for kappa in [1e-9, 1e-6, 1e-3, 0.1, 1.0, 10.0, 1e3, 1e5, 1e8] {
+            let kp = kappa * s.flexural_rigidity / l;
+            let roots = analytic::hub_spring_roots(mu, kappa, 60);
+            let exact: Vec<f64> = roots
+                .iter()
+                .map(|r| analytic::omega(*r, s.flexural_rigidity, s.mass_per_length, l))
+                .collect();
+            let mut previous: Option<Vec<f64>> = None;
+            for n in [8usize, 16, 32, 64, 128, 200] {
+                let arm = with_gain(&single_link(l, n, j, Payload::default(), undamped()), kp, 0.0);
+                let sys = second_order(&arm, BoundaryCondition::Servo);
+                let b = truncated_basis(&sys, default_cutoff_hz(1e-3))
+                    .unwrap_or_else(|e| panic!("J {j} kappa {kappa:e} n {n}: {e}"));
+                assert_eq!(b.rigid, 0);
+                assert!(b.retained <= exact.len(), "{}", b.retained);
+                let err: Vec<f64> = (0..b.retained).map(|k| b.omega[k] / exact[k] - 1.0).collect();
+                for (k, e) in err.iter().enumerate() {
+                    assert!(
+                        *e >= -4.0 * f64::EPSILON,
+                        "J {j} kappa {kappa:e} n {n} mode {}: {e:e} below",
+                        k + 1
+                    );
+                }
+                for k in 0..4 {
+                    let bound = 2.0 * (roots[k] / n as f64).powi(4) / 1440.0 + 1e-13;
+                    assert!(
+                        err[k] <= bound,
+                        "J {j} kappa {kappa:e} n {n} mode {}: {:e} above {bound:e}",
+                        k + 1,
+                        err[k]
+                    );
+                    if let Some(p) = &previous {
+                        if err[k] > 1e-11 {
+                            let rate = p[k] / err[k];
+                            assert!(
+                                (13.0..19.0).contains(&rate),
+                                "J {j} kappa {kappa:e} n {n} mode {}: falls {rate}x",
+                                k + 1
+                            );
+                        }
+                    }
+                }
+                previous = (n * 2 <= 200).then(|| err[..4].to_vec());
+            }
         }
     }
 }

@@ -13,7 +13,13 @@ pub(super) fn render_readout(app: &App, panel: &Panel, area: Rect, buf: &mut Buf
         .iter()
         .filter(|m| !m.rigid)
         .take(3)
-        .map(|m| format!("{:.2} Hz ζ{}", m.frequency_hz, ratio_text(m.damping_ratio)))
+        .map(|m| {
+            if m.time_constants_s.is_some() {
+                format!("{:.2} Hz overdamped", m.frequency_hz)
+            } else {
+                format!("{:.2} Hz ζ{}", m.frequency_hz, ratio_text(m.damping_ratio))
+            }
+        })
         .collect();
     let rigid = panel.modes().iter().filter(|m| m.rigid).count();
     let (name, unit, scale) = quantity_label(app);

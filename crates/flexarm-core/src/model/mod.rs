@@ -481,7 +481,11 @@ pub struct SecondOrder {
     /// Structural damping to apply to the flexible modes (None: damping off).
     pub structural: Option<Structural>,
     discretisation: Discretisation,
+    /// The hinged arm's exact flexibility (pinned-free and the servo
+    /// condition, whose springs sit on the same hinges).
     hinged: Option<HingedFlexibility>,
+    /// The servo condition's stiffness without its springs (pinned-free's).
+    unsprung: Option<CscMatrix<f64>>,
 }
 
 /// The exact inverse of the clamped-free stiffness `K_ff` (the free
@@ -699,9 +703,28 @@ impl SecondOrder {
         if let Some(f) = self.flexibility() {
             return Some(Box::new(f));
         }
+        // A servo spring makes the stiffness another than the hinged arm's.
+        if self.servo.iter().any(|s| s.kp != 0.0) {
+            return None;
+        }
         self.hinged
             .clone()
             .map(|h| Box::new(h) as Box<dyn crate::eigen::Inverse>)
+    }
+
+    /// The servo condition without its springs (every `kp` zero; the rate
+    /// gains stay in the damping): pinned-free's stiffness, its hinges'
+    /// rigid modes and its exact flexibility. `None` for another condition.
+    pub fn unsprung(&self) -> Option<SecondOrder> {
+        let stiffness = self.unsprung.clone()?;
+        let mut s = self.clone();
+        s.stiffness = stiffness;
+        s.unsprung = None;
+        for servo in &mut s.servo {
+            servo.kp = 0.0;
+        }
+        s.rigid_modes = s.joints();
+        Some(s)
     }
 
     /// The hub friction and servo rate gain as a damping matrix over the
@@ -774,6 +797,8 @@ fn build(arm: &Arm, bc: BoundaryCondition, free_hub: bool) -> SecondOrder {
     }
 
     let held = bc == BoundaryCondition::ClampedFree && !free_hub;
+    // The servo condition's stiffness before its springs: pinned-free's.
+    let unsprung = (bc == BoundaryCondition::Servo).then(|| CscMatrix::from(&stiffness));
     let mut input = DMatrix::zeros(n, k);
     let (mut reference_inertia, mut reference_friction) = (Vec::new(), Vec::new());
     let mut joint_friction = vec![0.0; k];
@@ -804,7 +829,7 @@ fn build(arm: &Arm, bc: BoundaryCondition, free_hub: bool) -> SecondOrder {
     };
     let stiffness = CscMatrix::from(&stiffness);
     let (node_x, node_field) = d.node_field(arm);
-    let hinged = if bc == BoundaryCondition::PinnedFree && !free_hub {
+    let hinged = if matches!(bc, BoundaryCondition::PinnedFree | BoundaryCondition::Servo) && !free_hub {
         HingedFlexibility::new(arm, &d, &mass)
     } else {
         None
@@ -829,6 +854,7 @@ fn build(arm: &Arm, bc: BoundaryCondition, free_hub: bool) -> SecondOrder {
         structural: arm.damping.enabled.then_some(arm.damping.structural),
         discretisation: d,
         hinged,
+        unsprung,
     }
 }
 

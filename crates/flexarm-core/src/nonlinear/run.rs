@@ -387,39 +387,40 @@ impl NonlinearSim {
             Some(found) => found,
             None => (linear.undamped()?.0, linear.eigenvalues()?),
         };
-        let tau = 2.0 * std::f64::consts::PI;
         Ok(omega
             .iter()
             .enumerate()
             .map(|(i, w)| {
                 if i < rigid {
-                    return Mode {
-                        retained: true,
-                        frequency_hz: 0.0,
-                        damping_ratio: 0.0,
-                        damped_frequency_hz: 0.0,
-                        rigid: true,
-                    };
+                    return Mode::rigid_mode();
                 }
-                let nearest = (0..lambda.len()).min_by(|&a, &b| {
-                    (lambda[a].norm() - w)
-                        .abs()
-                        .total_cmp(&(lambda[b].norm() - w).abs())
-                });
-                let (zeta, fd) = match nearest {
-                    Some(k) => {
-                        let l = lambda.swap_remove(k);
-                        let m = l.norm();
-                        (if m > 0.0 { -l.re / m } else { 0.0 }, l.im / tau)
-                    }
-                    None => (0.0, w / tau),
+                let nearest = |lambda: &[nalgebra::Complex<f64>]| {
+                    (0..lambda.len()).min_by(|&a, &b| {
+                        (lambda[a].norm() - w)
+                            .abs()
+                            .total_cmp(&(lambda[b].norm() - w).abs())
+                    })
                 };
-                Mode {
-                    retained: true,
-                    frequency_hz: w / tau,
-                    damping_ratio: zeta,
-                    damped_frequency_hz: fd,
-                    rigid: false,
+                match nearest(&lambda) {
+                    Some(k) if lambda[k].im > 0.0 => {
+                        let l = lambda.swap_remove(k);
+                        Mode::from_poles(*w, &[l])
+                    }
+                    Some(k) => {
+                        // A real pole: the mode is overdamped, and owns
+                        // the real pole nearest it as well.
+                        let a = lambda.swap_remove(k);
+                        let reals: Vec<nalgebra::Complex<f64>> =
+                            lambda.iter().copied().filter(|l| l.im == 0.0).collect();
+                        match nearest(&reals).map(|r| reals[r]) {
+                            Some(b) => {
+                                lambda.retain(|l| *l != b);
+                                Mode::from_poles(*w, &[a, b])
+                            }
+                            None => Mode::from_poles(*w, &[]),
+                        }
+                    }
+                    None => Mode::from_poles(*w, &[]),
                 }
             })
             .collect())
