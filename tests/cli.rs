@@ -439,6 +439,56 @@ fn large_deflection_swing_runs_split_into_frames() {
         .map(|l| l.split(',').nth(w1).unwrap().parse::<f64>().unwrap().abs())
         .fold(0.0, f64::max);
     assert!((0.100..0.106).contains(&peak), "peak w1 {peak} m");
+    // 16 frames hold the 21 % deflection: no warning, in either place.
+    assert!(!stderr(&o).contains("warning"), "{}", stderr(&o));
+    assert!(v["clamped_free"].get("warnings").is_none());
+    let peak_ratio = v["clamped_free"]["integration"]["peak_deflection_ratio"]
+        .as_f64()
+        .unwrap();
+    assert!(
+        (peak / 0.5 - peak_ratio).abs() < 1e-12,
+        "{peak_ratio} vs {}",
+        peak / 0.5
+    );
+}
+
+/// Issue 26, defect 6: the same swing on the default one frame per link
+/// says plainly, on stderr and in `summary.json`, that the frames are too
+/// few for the deflection reached and which key to set (one frame is 2 %
+/// off the geometrically exact strip there,
+/// `flexarm-core/tests/large_deflection.rs`).
+#[test]
+fn too_few_frames_for_the_deflection_are_said() {
+    let d = tempdir();
+    let out = d.path().join("swing");
+    let o = flexarm(&[
+        "run",
+        "--config",
+        "configs/large-deflection.toml",
+        "--set",
+        "solver.frames_per_link=1",
+        "--set",
+        "simulation.duration=1",
+        "--bc",
+        "clamped-free",
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let e = stderr(&o);
+    assert!(
+        e.contains("warning: clamped-free: the tip deflection reached 20.")
+            && e.contains("solver.frames_per_link = 8"),
+        "{e}"
+    );
+    let v: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(out.join("summary.json")).unwrap()).unwrap();
+    let w = v["clamped_free"]["warnings"][0].as_str().unwrap();
+    assert!(w.contains("solver.frames_per_link = 8"), "{w}");
+    let estimate = v["clamped_free"]["integration"]["frames_error_estimate"]
+        .as_f64()
+        .unwrap();
+    assert!((0.015..0.025).contains(&estimate), "{estimate}");
 }
 
 /// The README's column table is the output schema, generated: a column

@@ -729,6 +729,40 @@ struct BcSummary {
     /// The steps of a model integrated step by step (the nonlinear one).
     #[serde(skip_serializing_if = "Option::is_none")]
     integration: Option<crate::nonlinear::StepCount>,
+    /// What the run found about its own accuracy (also said on stderr).
+    #[serde(skip_serializing_if = "Vec::is_empty")]
+    warnings: Vec<String>,
+}
+
+/// The warnings of a run's integration: frames too few for the
+/// deflection reached (docs/physics.md §8).
+fn integration_warnings(bc: BoundaryCondition, count: Option<&crate::nonlinear::StepCount>) -> Vec<String> {
+    let Some(c) = count else {
+        return Vec::new();
+    };
+    let Some(frames) = c.frames_advice() else {
+        return Vec::new();
+    };
+    let have = if c.frames_per_link == 1 {
+        "one floating frame per link costs".to_string()
+    } else {
+        format!("{} floating frames per link cost", c.frames_per_link)
+    };
+    let advice = if frames > c.frames_per_link {
+        format!(
+            "set solver.frames_per_link = {frames} (at most each link's element count) to hold it within {} %",
+            crate::nonlinear::FRAMES_BUDGET * 100.0
+        )
+    } else {
+        "no frame count holds it within 0.2 %".to_string()
+    };
+    vec![format!(
+        "{}: the tip deflection reached {:.1} % of the link length, where {have} about {:.2} % of the peak \
+         (docs/physics.md §8): {advice}",
+        bc.name(),
+        c.peak_deflection_ratio * 100.0,
+        c.frames_error_estimate * 100.0,
+    )]
 }
 
 /// Runs into `dir`; a folder this run created is removed again when the
@@ -794,10 +828,15 @@ fn run_into_dir(
         for (tmp, target) in c.files {
             batch.stage_written(tmp, &target);
         }
+        let warnings = integration_warnings(c.traces.bc, c.integration.as_ref());
+        for w in &warnings {
+            eprintln!("warning: {w}");
+        }
         let bs = BcSummary {
             modes: c.traces.modes.clone(),
             joints: c.joints,
             integration: c.integration,
+            warnings,
         };
         match c.traces.bc {
             BoundaryCondition::PinnedFree => summary.pinned_free = Some(bs),

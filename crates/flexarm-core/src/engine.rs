@@ -19,7 +19,7 @@ use crate::model::{Arm, BoundaryCondition};
 use crate::nonlinear::{Move, NonlinearSim, Options, State, StepCount};
 use crate::paper_modal::{self, ModalTerm};
 use crate::scenario::{defaults, ModelKind, Scenario};
-use crate::schema::Layout;
+use crate::schema::{Derivative, Layout, Quantity};
 use crate::sim::{Excitation, Response, Simulator, Stepper};
 use crate::statespace::StateSpace;
 
@@ -401,6 +401,11 @@ struct Floating {
     emitted: bool,
     setup: Setup,
     summary: Summary,
+    /// Each link's length, m.
+    lengths: Vec<f64>,
+    /// The largest elastic tip deflection emitted so far, as a fraction of
+    /// its link's length.
+    peak_deflection: f64,
 }
 
 impl Floating {
@@ -413,7 +418,24 @@ impl Floating {
             state,
             emitted: false,
             setup,
+            lengths: arm.links().iter().map(|l| l.length).collect(),
+            peak_deflection: 0.0,
         })
+    }
+
+    /// Takes the last `count` samples of `out` into the peak deflection.
+    fn track_deflection(&mut self, out: &Response, count: usize) {
+        let layout = out.layout();
+        for (j, length) in self.lengths.iter().enumerate() {
+            if let Some(i) = layout.index(j, Quantity::ElasticDeflection, Derivative::Position) {
+                let column = &out.columns[i];
+                let recent = &column[column.len().saturating_sub(count)..];
+                let peak = crate::signal::peak_abs(recent) / length;
+                if peak.is_finite() {
+                    self.peak_deflection = self.peak_deflection.max(peak);
+                }
+            }
+        }
     }
 }
 
@@ -461,13 +483,17 @@ impl Engine for Floating {
     fn next_sample(&self) -> u64 {
         self.state.sample + u64::from(self.emitted)
     }
-    fn advance(&mut self, mut count: usize, out: &mut Response) -> Result<(), ModelError> {
-        if count > 0 && !self.emitted {
+    fn advance(&mut self, count: usize, out: &mut Response) -> Result<(), ModelError> {
+        let before = out.len();
+        let mut steps = count;
+        if steps > 0 && !self.emitted {
             self.sim.record(&self.state, out);
             self.emitted = true;
-            count -= 1;
+            steps -= 1;
         }
-        self.sim.advance(&mut self.state, count, out)
+        let result = self.sim.advance(&mut self.state, steps, out);
+        self.track_deflection(out, out.len() - before);
+        result
     }
     fn shape(&self) -> Shape {
         let (points, joints) = self.sim.model.node_positions(&self.state.q);
@@ -478,7 +504,11 @@ impl Engine for Floating {
             .perturb(&mut self.state, kick_amplitude(&self.setup.excitation))
     }
     fn step_count(&self) -> Option<StepCount> {
-        Some(self.sim.step_count(&self.state))
+        let mut count = self.sim.step_count(&self.state);
+        count.peak_deflection_ratio = self.peak_deflection;
+        count.frames_error_estimate =
+            crate::nonlinear::frames_error(count.frames_per_link, self.peak_deflection);
+        Some(count)
     }
     fn rebuild(&mut self, arm: &Arm) -> Result<(), ModelError> {
         let new = self.setup.sim(arm)?;
@@ -492,6 +522,7 @@ impl Engine for Floating {
     fn restart(&mut self) -> Result<(), ModelError> {
         self.state = self.sim.initial_state()?;
         self.emitted = false;
+        self.peak_deflection = 0.0;
         Ok(())
     }
     fn continue_from(&mut self, old: &dyn Engine) -> Result<(), ModelError> {
@@ -505,6 +536,7 @@ impl Engine for Floating {
         self.sim.settle(&mut state)?;
         self.state = state;
         self.emitted = old.emitted;
+        self.peak_deflection = old.peak_deflection;
         Ok(())
     }
     fn as_any(&self) -> &dyn std::any::Any {

@@ -522,3 +522,40 @@ fn the_frame_count_is_checked() {
         assert!(e.to_string().contains("solver.frames_per_link"), "{bad}: {e}");
     }
 }
+
+/// Issue 26, defect 6: the frames' error estimate the run reports (and
+/// warns by, `nonlinear::frames_error`, `c(frames) d^2` of the peak at a
+/// peak tip deflection `d` of the link length) against the geometrically
+/// exact reference: for spin-ups of 2.6 % to 21 % deflection and 1, 4 and
+/// 8 frames at the default 1 ms step, the measured error less the 16-frame
+/// run's (the step's own, 1.5e-3 of the peak here) is within 0.6 to 1.6
+/// times the estimate wherever the estimate is above 2e-4 (seen: 0.89 to
+/// 1.02; below 2e-4 the difference is the step's and does not scale), and
+/// the estimate flags the issue's case (one frame, 17 %: 1.49 % off an
+/// ANCF beam) and not the configured 16 frames.
+#[test]
+fn the_frames_error_estimate_matches_the_reference() {
+    use flexarm_core::nonlinear::{frames_error, frames_for, FRAMES_BUDGET};
+    for angle in [0.15, 0.3, 0.6, 1.2] {
+        let mv = Cycloid { angle, duration: 0.5 };
+        let (exact, _) = strip_reference(8, 100).spin_up(&mv, REFERENCE_DT, SAMPLES, 4);
+        let tip = peak(&exact) / L;
+        let floor = error(&model(&mv, 16, 16, 1e-3), &exact);
+        for frames in [1usize, 4, 8] {
+            let estimate = frames_error(frames, tip);
+            if estimate < 2e-4 {
+                continue;
+            }
+            let measured = error(&model(&mv, 16, frames, 1e-3), &exact) - floor;
+            let ratio = measured / estimate;
+            assert!(
+                (0.6..1.6).contains(&ratio),
+                "angle {angle} ({tip:.3} L), {frames} frames: {measured:e} measured, {estimate:e} estimated"
+            );
+        }
+    }
+    assert!(frames_error(1, 0.17) > FRAMES_BUDGET);
+    assert!(frames_error(16, 0.17) < FRAMES_BUDGET);
+    assert_eq!(frames_for(0.17), Some(8));
+    assert_eq!(frames_for(0.02), Some(1));
+}

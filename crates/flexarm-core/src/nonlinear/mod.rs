@@ -55,7 +55,7 @@ use crate::fem;
 use crate::modal::generalized_symmetric;
 use crate::model::{Arm, BoundaryCondition, Structural};
 pub use motion::{Command, Move, Profile, Spin};
-pub use run::{Alpha, NonlinearSim, State, StepCount};
+pub use run::{frames_error, frames_for, Alpha, NonlinearSim, State, StepCount, FRAMES_BUDGET};
 
 /// PD servo of a pinned-free joint toward its commanded angle (the
 /// arm's [`crate::model::Servo`]).

@@ -175,6 +175,60 @@ pub struct StepCount {
     pub largest_step_s: f64,
     /// The shortest step taken, s.
     pub smallest_step_s: f64,
+    /// The largest elastic tip deflection of any link so far, as a
+    /// fraction of its length.
+    pub peak_deflection_ratio: f64,
+    /// The frames' own error at that deflection, as a fraction of the
+    /// response's peak ([`frames_error`]).
+    pub frames_error_estimate: f64,
+}
+
+impl StepCount {
+    /// `Some(frames)` when the frames' own error at the deflection reached
+    /// is above [`FRAMES_BUDGET`]: the fewest frames per link that hold it
+    /// there ([`MAX_FRAMES_PER_LINK`](super::MAX_FRAMES_PER_LINK) if none
+    /// does).
+    pub fn frames_advice(&self) -> Option<usize> {
+        (self.frames_error_estimate > FRAMES_BUDGET)
+            .then(|| frames_for(self.peak_deflection_ratio).unwrap_or(super::MAX_FRAMES_PER_LINK))
+    }
+}
+
+/// The budget the floating frames' own error is held to, 0.2 % of the
+/// response's peak.
+pub const FRAMES_BUDGET: f64 = 2e-3;
+
+/// The error of `frames` floating frames per link at a peak elastic tip
+/// deflection of `deflection` (fraction of the link length), as a fraction
+/// of the response's peak: `c(frames) deflection^2`, the foreshortening a
+/// frame leaves out growing as the square of the deflection it carries.
+/// `c` is measured (docs/physics.md §8): a steel strip spun up by 0.15 to
+/// 1.2 rad in 0.5 s (peak deflections 2.6 % to 21 % of its length), 16
+/// elements, against the geometrically exact reference of
+/// `tests/large_deflection.rs`, less the 16-frame error (the step's);
+/// between the frame counts measured (1, 2, 4, 8, 16) it is interpolated
+/// in `log c` over `log frames`.
+pub fn frames_error(frames: usize, deflection: f64) -> f64 {
+    const MEASURED: [(f64, f64); 5] = [(1.0, 0.44), (2.0, 1.9), (4.0, 0.26), (8.0, 0.032), (16.0, 0.0033)];
+    let f = (frames.max(1) as f64).min(16.0);
+    let c = MEASURED
+        .windows(2)
+        .find(|w| f <= w[1].0)
+        .map_or(MEASURED[4].1, |w| {
+            let t = (f.ln() - w[0].0.ln()) / (w[1].0.ln() - w[0].0.ln());
+            (w[0].1.ln() + t * (w[1].1.ln() - w[0].1.ln())).exp()
+        });
+    c * deflection * deflection
+}
+
+/// The fewest frames per link, of the counts measured for
+/// [`frames_error`] (1, 4, 8, 16; two frames are worse than one), whose own
+/// error at `deflection` stays within [`FRAMES_BUDGET`] (`None` if even
+/// the most do not).
+pub fn frames_for(deflection: f64) -> Option<usize> {
+    [1, 4, 8, super::MAX_FRAMES_PER_LINK]
+        .into_iter()
+        .find(|&f| frames_error(f, deflection) <= FRAMES_BUDGET)
 }
 
 /// Commanded `(angle, rate, acceleration)` of every joint at one time.
@@ -925,6 +979,8 @@ impl NonlinearSim {
             newton_iterations: state.iterations,
             largest_step_s: largest,
             smallest_step_s: if state.taken == 0 { largest } else { state.smallest },
+            peak_deflection_ratio: 0.0,
+            frames_error_estimate: 0.0,
         }
     }
 
