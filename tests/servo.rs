@@ -450,3 +450,47 @@ fn servo_modes_are_the_eigenvalues_of_the_exported_state_matrix() {
     }
     assert!(overdamped > 0, "the cases include an overdamped mode");
 }
+
+/// Issue 26, defect 7: at release from the tip-deflection shape every
+/// condition starts from the same strain energy (the shape is the
+/// cantilever chain's static deflection, joint angles zero, so no spring
+/// is stretched and nothing moves): at 200 elements per link the servo
+/// condition's first energy sample equals pinned-free's and clamped-free's
+/// to 1e-10 (it was 8.9e-7 high on the default arm, 2e-8 on the strip,
+/// from the stored `K`'s round-off in its modes; seen now: 4e-14 and
+/// 2.5e-11).
+#[test]
+fn servo_starts_from_the_same_energy_as_the_other_conditions() {
+    for config in [None, Some("configs/single-link.toml")] {
+        let d = tempfile::tempdir().unwrap();
+        let mut args = vec!["run", "--bc", "all", "--out", d.path().to_str().unwrap()];
+        if let Some(c) = config {
+            args.extend(["--config", c]);
+        }
+        let links = if config.is_some() { 1 } else { 3 };
+        let sets: Vec<String> = (1..=links)
+            .map(|l| format!("link.{l}.elements=200"))
+            .chain((1..=links).map(|j| format!("joint.{j}.servo_kp={}", 30.0 / j as f64)))
+            .chain(["simulation.duration=0.002".to_string()])
+            .collect();
+        for s in &sets {
+            args.extend(["--set", s.as_str()]);
+        }
+        let o = flexarm(&args);
+        assert!(o.status.success(), "{}", stderr(&o));
+        let energy = |bc: &str| {
+            let mut r = csv::Reader::from_path(d.path().join(format!("{bc}.csv"))).unwrap();
+            let h: Vec<String> = r.headers().unwrap().iter().map(String::from).collect();
+            let e = h.iter().position(|c| c == "energy").unwrap();
+            r.records().next().unwrap().unwrap()[e].parse::<f64>().unwrap()
+        };
+        let servo = energy("servo");
+        for other in ["pinned-free", "clamped-free"] {
+            let e = energy(other);
+            assert!(
+                ((servo - e) / e).abs() < 1e-10,
+                "{config:?}: servo {servo} vs {other} {e}"
+            );
+        }
+    }
+}

@@ -121,6 +121,16 @@ impl SparsePencil {
         times(&self.k, x)
     }
 
+    /// `M^-1 b` for a block of columns (a sparse Cholesky factor of the
+    /// banded mass: linear in the mesh).
+    pub fn mass_solve(&self, b: &DMatrix<f64>) -> Result<DMatrix<f64>, ModelError> {
+        let factor = CscCholesky::factor(&self.m)
+            .map_err(|_| ModelError::MassNotPositiveDefinite("free partition"))?;
+        let mut x = b.clone();
+        factor.solve_mut(&mut x);
+        Ok(x)
+    }
+
     fn shifted(&self, sigma: f64) -> Result<Shifted, ModelError> {
         let n = self.size();
         let mut coo = CooMatrix::new(n, n);

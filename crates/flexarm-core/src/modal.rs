@@ -416,6 +416,31 @@ fn correction_loads(sys: &SecondOrder) -> DMatrix<f64> {
     DMatrix::from_columns(&cols)
 }
 
+/// The mass coupling of each prescribed (held) joint to the free
+/// coordinates, `M_fp` (columns): the held joint's reaction torque at an
+/// instant is `M_pf q_f''`, and right after a step of the load `q_f'' =
+/// M_ff^-1 (f - K q)` has every mode in it. With the dropped part of
+/// `M_ff^-1 M_fp` in the basis, `M_pf Phi Phi^T (f - K q)` is that torque
+/// exactly: the servo torque at the release of a tip deflection is `-F L`
+/// to round-off (the rigid rotation `x` is what `M_ff^-1 M_fp` is, in
+/// Hermite elements), where the truncated basis left it 6.5e-5 of its
+/// peak off on a strip of 32 elements (docs/physics.md §10.3).
+fn frame_loads(sys: &SecondOrder) -> DMatrix<f64> {
+    let p = sys.prescribed;
+    dense_block(&sys.mass, (p, 0), (sys.free(), p))
+}
+
+/// `a` with the columns of `b` after its own.
+fn append_columns(a: DMatrix<f64>, b: &DMatrix<f64>) -> DMatrix<f64> {
+    if b.ncols() == 0 {
+        return a;
+    }
+    let n = a.ncols();
+    let mut out = a.resize_horizontally(n + b.ncols(), 0.0);
+    out.columns_mut(n, b.ncols()).copy_from(b);
+    out
+}
+
 /// Modes of the free partition of `sys` for a time response that keeps
 /// the natural modes up to `max_frequency_hz` and replaces the others by
 /// their static response to the correction loads (`correction_loads`) (docs/physics.md §10):
@@ -446,7 +471,17 @@ pub fn truncated_basis(sys: &SecondOrder, max_frequency_hz: f64) -> Result<Modal
         let phi = found.shapes.columns(0, kept).into_owned();
         // Lanczos runs only where modes are dropped (the cutoff is finite
         // and below the top of a large model's spectrum).
-        let residual = residual_flexibility(solver.as_ref(), &pencil, &phi, &loads);
+        let mut residual = residual_flexibility(solver.as_ref(), &pencil, &phi, &loads);
+        let frames = frame_loads(sys);
+        if frames.ncols() > 0 {
+            // The dropped part of M^-1 M_fp (see `frame_loads`).
+            let mut y = pencil.mass_solve(&frames)?;
+            for _ in 0..2 {
+                let c = phi.tr_mul(&pencil.mass_times(&y));
+                y -= &phi * c;
+            }
+            residual = append_columns(residual, &y);
+        }
         let extra = correction_modes(
             &|x| pencil.mass_times(x),
             &|x| pencil.stiffness_times(x),
@@ -470,7 +505,10 @@ pub fn truncated_basis(sys: &SecondOrder, max_frequency_hz: f64) -> Result<Modal
             for (r, l) in lambda[kept..].iter().enumerate() {
                 coef.row_mut(r).scale_mut(1.0 / l);
             }
-            correction_modes(&|x| &m * x, &|x| &k * x, &phi, dropped * coef)
+            // With the dropped part of M^-1 M_fp (see `frame_loads`):
+            // sum_dropped phi phi^T M_fp.
+            let x = append_columns(&dropped * coef, &(&dropped * dropped.tr_mul(&frame_loads(sys))));
+            correction_modes(&|x| &m * x, &|x| &k * x, &phi, x)
         } else {
             (Vec::new(), DMatrix::zeros(nf, 0))
         };
@@ -508,6 +546,16 @@ fn correction_modes(
     for _ in 0..2 {
         let c = phi.tr_mul(&m(&x));
         x -= phi * c;
+    }
+    // Each column to unit M-norm first: the static responses (1e-6 m and
+    // less) and the frame vectors `M^-1 M_fp` (of order one) differ by many
+    // decades, and a dependence test against the largest would drop the
+    // small ones.
+    let norms = x.tr_mul(&m(&x)).diagonal();
+    for (mut col, n) in x.column_iter_mut().zip(norms.iter()) {
+        if *n > 0.0 {
+            col /= n.sqrt();
+        }
     }
     let gram = x.tr_mul(&m(&x));
     let gram = (&gram + gram.transpose()) * 0.5;
