@@ -507,7 +507,7 @@ pub fn truncated_basis(sys: &SecondOrder, max_frequency_hz: f64) -> Result<Modal
             }
             // With the dropped part of M^-1 M_fp (see `frame_loads`):
             // sum_dropped phi phi^T M_fp.
-            let x = append_columns(&dropped * coef, &(&dropped * dropped.tr_mul(&frame_loads(sys))));
+            let x = append_columns(dropped * coef, &(dropped * dropped.tr_mul(&frame_loads(sys))));
             correction_modes(&|x| &m * x, &|x| &k * x, &phi, x)
         } else {
             (Vec::new(), DMatrix::zeros(nf, 0))
