@@ -195,3 +195,75 @@ fn boundary_conditions_order_the_first_frequency() {
     // 1.875 and 3.927). Pin that physics down.
     assert!(p > c, "pinned {p} clamped {c}");
 }
+
+/// Issue 26, defect 7 (and the dense path generally): one link (L 0.5 m,
+/// the steel strip, hub inertia 2.1e-3 kg m^2) in both conditions at 8 to
+/// 200 elements, the engine's basis at its default cutoff (dense up to 64
+/// elements, Lanczos above): the first three flexible frequencies lie
+/// above the continuum's (`analytic::hub_inertia_roots`,
+/// `clamped_free_roots`) less 4 ulps and fall at the `h^4` rate (13 to 19
+/// times per halving where the error is above 1e-11). The dense solver on
+/// the stored `K` left the first clamped-free frequency 4e-8 below the
+/// continuum at 64 elements; refined by the exact flexibility it is
+/// 5.1e-10 above.
+#[test]
+fn single_link_converges_from_above_at_every_mesh() {
+    use flexarm_core::modal::{default_cutoff_hz, truncated_basis};
+    let s = strip();
+    let l = 0.5;
+    let j = 2.1e-3;
+    let mu = j / (s.mass_per_length * l * l * l);
+    for (bc, roots) in [
+        (BoundaryCondition::PinnedFree, analytic::hub_inertia_roots(mu, 3)),
+        (BoundaryCondition::ClampedFree, analytic::clamped_free_roots(3)),
+    ] {
+        let mut previous: Option<Vec<f64>> = None;
+        for n in [8usize, 16, 32, 64, 128, 200] {
+            let arm = single_link(l, n, j, Payload::default(), undamped());
+            let b = truncated_basis(&second_order(&arm, bc), default_cutoff_hz(1e-3)).unwrap();
+            let err: Vec<f64> = roots
+                .iter()
+                .enumerate()
+                .map(|(k, r)| b.omega[b.rigid + k] / analytic::omega(*r, s.flexural_rigidity, s.mass_per_length, l) - 1.0)
+                .collect();
+            for (k, e) in err.iter().enumerate() {
+                assert!(*e >= -4.0 * f64::EPSILON, "{bc} n {n} mode {}: {e:e} below the continuum", k + 1);
+                if let Some(p) = &previous {
+                    if *e > 1e-11 {
+                        let rate = p[k] / e;
+                        assert!((13.0..19.0).contains(&rate), "{bc} n {n} mode {}: falls {rate}x", k + 1);
+                    }
+                }
+            }
+            previous = (n * 2 <= 200).then_some(err);
+        }
+    }
+}
+
+/// The three-link arm's first clamped-free frequency converges at the
+/// `h^4` rate from 8 to 64 elements per link: the differences between
+/// successive meshes fall 15 to 17 times per halving (a Richardson check,
+/// independent of any reference). The dense solver's round-off of 2e-9 at
+/// 16 elements per link (twice the discretisation error there, issue 26)
+/// would break it.
+#[test]
+fn three_link_clamped_free_converges_at_the_h4_rate() {
+    use flexarm_core::modal::{default_cutoff_hz, truncated_basis};
+    let f: Vec<f64> = [8usize, 16, 32, 64]
+        .iter()
+        .map(|&n| {
+            let b = truncated_basis(
+                &second_order(&three_link(n, undamped()), BoundaryCondition::ClampedFree),
+                default_cutoff_hz(1e-3),
+            )
+            .unwrap();
+            b.omega[0]
+        })
+        .collect();
+    let d: Vec<f64> = f.windows(2).map(|w| w[0] - w[1]).collect();
+    assert!(d.iter().all(|x| *x > 0.0), "from above: {f:?}");
+    for pair in d.windows(2) {
+        let rate = pair[0] / pair[1];
+        assert!((15.0..17.0).contains(&rate), "{f:?}: {rate}");
+    }
+}
