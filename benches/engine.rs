@@ -101,9 +101,36 @@ fn fine_mesh(c: &mut Criterion) {
     g.finish();
 }
 
+/// The servo condition's modes as `flexarm modes --bc servo` finds them
+/// (a spring and a rate gain on every joint: the basis by pinned-free's
+/// modes and Jacobi's method, the poles of strongly coupled damping
+/// assigned by their eigenvectors), from 8 to 200 elements per link.
+fn servo_modes(c: &mut Criterion) {
+    let mut g = c.benchmark_group("servo_modes");
+    g.sample_size(10);
+    for e in [8usize, 16, 64, 200] {
+        let mut set: Vec<String> = (1..=3).map(|l| format!("link.{l}.elements={e}")).collect();
+        for (j, (kp, kd)) in [(30.0, 0.5), (7.0, 0.1), (1.0, 0.02)].iter().enumerate() {
+            set.push(format!("joint.{}.servo_kp={kp}", j + 1));
+            set.push(format!("joint.{}.servo_kd={kd}", j + 1));
+        }
+        let s = flexarm::config::load(None, &set).unwrap();
+        let cutoff = s.solver.cutoff_hz(s.sample_interval);
+        g.bench_function(format!("{e}"), |b| {
+            b.iter(|| {
+                let basis =
+                    flexarm::modal::truncated_basis(&second_order(&s.arm, BoundaryCondition::Servo), cutoff)
+                        .unwrap();
+                black_box(basis.modes())
+            });
+        });
+    }
+    g.finish();
+}
+
 criterion_group! {
     name = benches;
     config = Criterion::default().sample_size(30).measurement_time(std::time::Duration::from_secs(4));
-    targets = modes, run, sweep_case, locus, fine_mesh
+    targets = modes, run, sweep_case, locus, fine_mesh, servo_modes
 }
 criterion_main!(benches);

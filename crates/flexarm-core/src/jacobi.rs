@@ -28,20 +28,26 @@ const MAX_SWEEPS: usize = 60;
 /// [`MAX_SWEEPS`] sweeps or meets a non-finite entry.
 pub fn symmetric_eigen(a: &DMatrix<f64>) -> Option<(Vec<f64>, DMatrix<f64>)> {
     let n = a.nrows();
-    let mut a = DMatrix::from_fn(n, n, |i, j| if i >= j { a[(i, j)] } else { a[(j, i)] });
+    // Column-major, both triangles kept equal: a rotation of the pair
+    // (p, q) combines columns p and q (contiguous), then mirrors them into
+    // rows p and q.
+    let mut a: Vec<f64> = DMatrix::from_fn(n, n, |i, j| if i >= j { a[(i, j)] } else { a[(j, i)] })
+        .as_slice()
+        .to_vec();
     if a.iter().any(|v| !v.is_finite()) {
         return None;
     }
-    let mut v = DMatrix::<f64>::identity(n, n);
+    let mut v = DMatrix::<f64>::identity(n, n).as_slice().to_vec();
+    let at = |i: usize, j: usize| j * n + i;
     for _ in 0..MAX_SWEEPS {
         let mut rotated = false;
         for q in 1..n {
             for p in 0..q {
-                let apq = a[(p, q)];
+                let apq = a[at(p, q)];
                 if apq == 0.0 {
                     continue;
                 }
-                let (app, aqq) = (a[(p, p)], a[(q, q)]);
+                let (app, aqq) = (a[at(p, p)], a[at(q, q)]);
                 if apq.abs() <= f64::EPSILON * (app * aqq).abs().sqrt() {
                     continue;
                 }
@@ -56,33 +62,39 @@ pub fn symmetric_eigen(a: &DMatrix<f64>) -> Option<(Vec<f64>, DMatrix<f64>)> {
                 };
                 let c = 1.0 / (t * t + 1.0).sqrt();
                 let s = t * c;
-                a[(p, p)] = app - t * apq;
-                a[(q, q)] = aqq + t * apq;
-                a[(p, q)] = 0.0;
-                a[(q, p)] = 0.0;
-                for r in 0..n {
-                    if r != p && r != q {
-                        let (arp, arq) = (a[(r, p)], a[(r, q)]);
-                        let (np, nq) = (c * arp - s * arq, s * arp + c * arq);
-                        a[(r, p)] = np;
-                        a[(p, r)] = np;
-                        a[(r, q)] = nq;
-                        a[(q, r)] = nq;
-                    }
-                    let (vp, vq) = (v[(r, p)], v[(r, q)]);
-                    v[(r, p)] = c * vp - s * vq;
-                    v[(r, q)] = s * vp + c * vq;
+                rotate(&mut a, n, p, q, c, s);
+                a[at(p, p)] = app - t * apq;
+                a[at(q, q)] = aqq + t * apq;
+                a[at(p, q)] = 0.0;
+                a[at(q, p)] = 0.0;
+                for r in (0..n).filter(|&r| r != p && r != q) {
+                    a[at(p, r)] = a[at(r, p)];
+                    a[at(q, r)] = a[at(r, q)];
                 }
+                rotate(&mut v, n, p, q, c, s);
             }
         }
         if !rotated {
-            return Some(((0..n).map(|i| a[(i, i)]).collect(), v));
+            let values = (0..n).map(|i| a[at(i, i)]).collect();
+            return Some((values, DMatrix::from_vec(n, n, v)));
         }
         if a.iter().any(|x| !x.is_finite()) {
             return None;
         }
     }
     None
+}
+
+/// Columns `p < q` of the column-major `n x n` matrix `m` replaced by
+/// `c m_p - s m_q` and `s m_p + c m_q`.
+fn rotate(m: &mut [f64], n: usize, p: usize, q: usize, c: f64, s: f64) {
+    let (left, right) = m.split_at_mut(q * n);
+    let (cp, cq) = (&mut left[p * n..(p + 1) * n], &mut right[..n]);
+    for (x, y) in cp.iter_mut().zip(cq.iter_mut()) {
+        let (a, b) = (*x, *y);
+        *x = c * a - s * b;
+        *y = s * a + c * b;
+    }
 }
 
 #[cfg(test)]

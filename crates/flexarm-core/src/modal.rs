@@ -910,34 +910,51 @@ impl ModalBasis {
     }
 
     /// The share of each mode in the kinetic energy of the eigenvector of
-    /// pole `s`: `|x_i|^2 / |x|^2`, `x` by two steps of inverse iteration
-    /// on `s^2 + s D + Omega^2`.
+    /// pole `s`, `|x_i|^2 / |x|^2`. With `D = D_0 + F F^T` and
+    /// `p_j(s) = s^2 + s d0_j + omega_j^2`, `(P + s F F^T) x = 0` gives
+    /// `x = -s P^-1 F z`,
+    /// `z = F^T x` a null vector of `A(s) = I + s sum_j F_j^T F_j / p_j`
+    /// (`k x k`, the secular equation's matrix): `x_j = -s F_j z / p_j`,
+    /// in `O(n k^2)`. A pole that is one mode's own (`A` regular: the mode
+    /// has no joint motion to couple by) belongs to that mode alone.
     fn participation(&self, s: Complex<f64>) -> Option<Vec<f64>> {
         let n = self.len();
-        let q = |s: C64| {
-            let mut q = self.damping.map(|d| s * d);
-            for i in 0..n {
-                q[(i, i)] += s * s + self.omega[i] * self.omega[i];
-            }
-            q
+        let p: Vec<C64> = (0..n)
+            .map(|j| s * s + s * self.structural[j] + self.omega[j] * self.omega[j])
+            .collect();
+        let own = (0..n).min_by(|&a, &b| {
+            let size =
+                |j: usize| p[j].norm() / (s.norm_sqr() + self.omega[j] * self.omega[j] + f64::MIN_POSITIVE);
+            size(a).total_cmp(&size(b))
+        })?;
+        let alone = |j: usize| {
+            (0..n)
+                .map(|i| if i == j { 1.0 } else { 0.0 })
+                .collect::<Vec<f64>>()
         };
-        let mut x = nalgebra::DVector::from_fn(n, |i, _| C64::new(1.0 + 0.37 * (i as f64).sin(), 0.0));
-        // At an exact eigenvalue the factor is singular: nudge it.
-        let lu = q(s).lu();
-        let lu = if lu.is_invertible() {
-            lu
-        } else {
-            q(s * (1.0 + 1e-12) + 1e-300).lu()
-        };
-        for _ in 0..2 {
-            x = lu.solve(&x)?;
-            let norm = x.norm();
-            if !(norm.is_finite() && norm > 0.0) {
-                return None;
-            }
-            x /= C64::new(norm, 0.0);
+        if p.iter().any(|v| v.norm() == 0.0) {
+            return Some(alone(own));
         }
-        Some(x.iter().map(nalgebra::Complex::norm_sqr).collect())
+        let mut a = Matrix3::<C64>::identity();
+        for (o, pj) in self.outer.iter().zip(&p) {
+            a += o.map(|v| C64::new(v, 0.0)) * (s / pj);
+        }
+        let svd = a.svd(false, true);
+        let v_t = svd.v_t?;
+        let sigma = &svd.singular_values;
+        let smallest = sigma.imin();
+        if sigma[smallest] > 1e-6 * sigma.max().max(1.0) {
+            return Some(alone(own));
+        }
+        let z = v_t.row(smallest).adjoint();
+        let x: Vec<f64> = (0..n)
+            .map(|j| {
+                let fj = self.rows[j].map(|v| C64::new(v, 0.0));
+                (s * fj.dot(&z) / p[j]).norm_sqr()
+            })
+            .collect();
+        let total: f64 = x.iter().sum();
+        (total.is_finite() && total > 0.0).then(|| x.iter().map(|v| v / total).collect())
     }
 
     /// The mode whose diagonal quadratic `s^2 + D_ii s + omega_i^2` is

@@ -224,14 +224,25 @@ fn single_link_converges_from_above_at_every_mesh() {
             let err: Vec<f64> = roots
                 .iter()
                 .enumerate()
-                .map(|(k, r)| b.omega[b.rigid + k] / analytic::omega(*r, s.flexural_rigidity, s.mass_per_length, l) - 1.0)
+                .map(|(k, r)| {
+                    b.omega[b.rigid + k] / analytic::omega(*r, s.flexural_rigidity, s.mass_per_length, l)
+                        - 1.0
+                })
                 .collect();
             for (k, e) in err.iter().enumerate() {
-                assert!(*e >= -4.0 * f64::EPSILON, "{bc} n {n} mode {}: {e:e} below the continuum", k + 1);
+                assert!(
+                    *e >= -4.0 * f64::EPSILON,
+                    "{bc} n {n} mode {}: {e:e} below the continuum",
+                    k + 1
+                );
                 if let Some(p) = &previous {
                     if *e > 1e-11 {
                         let rate = p[k] / e;
-                        assert!((13.0..19.0).contains(&rate), "{bc} n {n} mode {}: falls {rate}x", k + 1);
+                        assert!(
+                            (13.0..19.0).contains(&rate),
+                            "{bc} n {n} mode {}: falls {rate}x",
+                            k + 1
+                        );
                     }
                 }
             }
