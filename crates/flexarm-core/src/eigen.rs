@@ -56,7 +56,7 @@ pub struct SparsePencil {
 }
 
 /// `A X`, column by column, for a sparse `A`.
-fn times(a: &CscMatrix<f64>, x: &DMatrix<f64>) -> DMatrix<f64> {
+pub(crate) fn times(a: &CscMatrix<f64>, x: &DMatrix<f64>) -> DMatrix<f64> {
     let mut y = DMatrix::zeros(a.nrows(), x.ncols());
     for c in 0..x.ncols() {
         multiply(a, x.column(c).as_slice(), y.column_mut(c).as_mut_slice());

@@ -5,7 +5,8 @@
 //! finds every eigenvalue to about `eps |A|` absolute, so the small ones of
 //! a matrix whose eigenvalues span ten decades come out with a relative
 //! error of `eps lambda_max / lambda`. Jacobi's method, rotating away one
-//! off-diagonal entry at a time until each is below `eps sqrt(a_pp a_qq)`,
+//! off-diagonal entry at a time until each is below `1e-14 sqrt(a_pp
+//! a_qq)` (what is left moves an eigenvalue by its square, 1e-28 of it),
 //! is accurate relative to each eigenvalue when the matrix is well
 //! conditioned after scaling by its diagonal, `A = D H D` with `H` well
 //! conditioned (Demmel and Veselic, "Jacobi's method is more accurate than
@@ -48,7 +49,7 @@ pub fn symmetric_eigen(a: &DMatrix<f64>) -> Option<(Vec<f64>, DMatrix<f64>)> {
                     continue;
                 }
                 let (app, aqq) = (a[at(p, p)], a[at(q, q)]);
-                if apq.abs() <= f64::EPSILON * (app * aqq).abs().sqrt() {
+                if apq.abs() <= 1e-14 * (app * aqq).abs().sqrt() {
                     continue;
                 }
                 rotated = true;

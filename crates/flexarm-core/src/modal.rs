@@ -205,7 +205,13 @@ fn dense_modes(
 ) -> Result<(Vec<f64>, DMatrix<f64>), ModelError> {
     let (lambda, shapes) = generalized_symmetric(m, k)?;
     Ok(match sys.exact_inverse() {
-        Some(inverse) => refine(m, sys.rigid_modes, inverse.as_ref(), &shapes).unwrap_or((lambda, shapes)),
+        Some(inverse) => refine(
+            &trailing_block(&sys.mass, sys.prescribed),
+            sys.rigid_modes,
+            inverse.as_ref(),
+            &shapes,
+        )
+        .unwrap_or((lambda, shapes)),
         None => (lambda, shapes),
     })
 }
@@ -228,11 +234,12 @@ fn dense_modes(
 /// flexible shapes are made `M`-orthogonal to them. `None` (keep the dense
 /// solver's) if the basis is not complete or a step breaks down.
 fn refine(
-    m: &DMatrix<f64>,
+    mass: &CscMatrix<f64>,
     rigid: usize,
     inverse: &dyn crate::eigen::Inverse,
     shapes: &DMatrix<f64>,
 ) -> Option<(Vec<f64>, DMatrix<f64>)> {
+    let times = |x: &DMatrix<f64>| crate::eigen::times(mass, x);
     let n = shapes.nrows();
     if shapes.ncols() != n {
         return None;
@@ -243,14 +250,21 @@ fn refine(
         _ => return None,
     };
     let mut phi = shapes.columns(rigid, n - rigid).into_owned();
-    for _ in 0..2 {
-        let c = r.tr_mul(&(m * &phi));
-        phi -= &r * c;
+    let mut mphi = times(&phi);
+    if rigid > 0 {
+        // M-orthogonal to the exact rigid modes (twice, against round-off),
+        // then M-orthonormal again.
+        let mr = times(&r);
+        for _ in 0..2 {
+            let c = mr.tr_mul(&phi);
+            phi -= &r * &c;
+            mphi -= &mr * c;
+        }
+        let gram = phi.tr_mul(&mphi);
+        let l = ((&gram + gram.transpose()) * 0.5).cholesky()?.l();
+        phi = l.solve_lower_triangular(&phi.transpose())?.transpose();
+        mphi = l.solve_lower_triangular(&mphi.transpose())?.transpose();
     }
-    let gram = phi.tr_mul(&(m * &phi));
-    let l = ((&gram + gram.transpose()) * 0.5).cholesky()?.l();
-    phi = l.solve_lower_triangular(&phi.transpose())?.transpose();
-    let mphi = m * &phi;
     let mut y = mphi.clone();
     for mut col in y.column_iter_mut() {
         inverse.solve(col.as_mut_slice());
