@@ -982,9 +982,9 @@ fn print_modes(s: &Scenario, m: &ModeTable) -> Result<(), AppError> {
             None => format!("{:>24}", ""),
             Some(m) if m.rigid => format!("{:>12} {:>11}", "rigid", "-"),
             Some(m) if m.time_constants_s.is_some() => {
-                format!("{:>12.4} {:>11}", m.frequency_hz, "overdamped")
+                format!("{:>12} {:>11}", hz_text(m.frequency_hz), "overdamped")
             }
-            Some(m) => format!("{:>12.4} {:>11.5}", m.frequency_hz, m.damping_ratio),
+            Some(m) => format!("{:>12} {:>11.5}", hz_text(m.frequency_hz), m.damping_ratio),
         };
         let longest = m.0.iter().map(|(_, l)| l.modes.len()).max().unwrap_or(0);
         let rows = 10.min(longest);
@@ -1031,6 +1031,16 @@ fn print_modes(s: &Scenario, m: &ModeTable) -> Result<(), AppError> {
             )
         }
     })
+}
+
+/// A frequency with four decimals, or four significant digits below 0.1
+/// Hz (a soft servo's 1.060e-4 Hz is not `0.0001`).
+fn hz_text(f: f64) -> String {
+    if f == 0.0 || f.abs() >= 0.1 {
+        format!("{f:.4}")
+    } else {
+        format!("{f:.3e}")
+    }
 }
 
 /// A time constant in the unit that keeps it between 1 and 1000, four
