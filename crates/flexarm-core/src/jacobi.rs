@@ -26,7 +26,7 @@ const MAX_SWEEPS: usize = 60;
 /// Eigenvalues (unsorted, in the order of the diagonal they converge
 /// from) and orthonormal eigenvectors (columns) of the symmetric `a` (its
 /// lower triangle is read). `None` if it does not converge in
-/// [`MAX_SWEEPS`] sweeps or meets a non-finite entry.
+/// `MAX_SWEEPS` (60) sweeps or meets a non-finite entry.
 pub fn symmetric_eigen(a: &DMatrix<f64>) -> Option<(Vec<f64>, DMatrix<f64>)> {
     let n = a.nrows();
     // Column-major, both triangles kept equal: a rotation of the pair
