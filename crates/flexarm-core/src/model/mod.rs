@@ -703,7 +703,7 @@ impl SecondOrder {
         if let Some(f) = self.flexibility() {
             return Some(Box::new(f));
         }
-        // A servo spring makes the stiffness another than the hinged arm's.
+        // With a servo spring the stiffness is no longer the hinged arm's.
         if self.servo.iter().any(|s| s.kp != 0.0) {
             return None;
         }
