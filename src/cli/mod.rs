@@ -736,7 +736,10 @@ struct BcSummary {
 
 /// The warnings of a run's integration: frames too few for the
 /// deflection reached (docs/physics.md §8).
-fn integration_warnings(bc: BoundaryCondition, count: Option<&crate::nonlinear::StepCount>) -> Vec<String> {
+pub(crate) fn integration_warnings(
+    bc: BoundaryCondition,
+    count: Option<&crate::nonlinear::StepCount>,
+) -> Vec<String> {
     let Some(c) = count else {
         return Vec::new();
     };

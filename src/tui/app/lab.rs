@@ -30,6 +30,9 @@ pub struct Panel {
     /// The arm as drawn at past frames, `(time, shape)`, oldest first, over
     /// the history's window (for the time cursor).
     pub shapes: std::collections::VecDeque<(f64, Shape)>,
+    /// Whether this run has said that its floating frames are too few for
+    /// the deflection reached (once a run: docs/physics.md §8).
+    pub frames_warned: bool,
 }
 
 impl Panel {
@@ -43,6 +46,7 @@ impl Panel {
             spectrum: Vec::new(),
             peaks: Vec::new(),
             shapes: std::collections::VecDeque::new(),
+            frames_warned: false,
         };
         p.update_shape();
         p
@@ -566,6 +570,7 @@ impl Lab {
             p.history = p.engine.new_response(self.window + self.window / 8);
             p.diverged = None;
             p.shapes.clear();
+            p.frames_warned = false;
             p.update_shape();
         }
         self.show_first_sample();

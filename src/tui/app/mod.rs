@@ -867,6 +867,18 @@ impl App {
             return;
         }
         self.lab.step(count);
+        // A nonlinear run whose deflection leaves what its frames hold says
+        // so once, as `flexarm run` does on stderr.
+        for p in &mut self.lab.panels {
+            if !p.frames_warned {
+                if let Some(w) =
+                    crate::cli::integration_warnings(p.bc(), p.engine.step_count().as_ref()).pop()
+                {
+                    p.frames_warned = true;
+                    self.view.status = format!("warning: {w}");
+                }
+            }
+        }
         if self.lab.refresh_due() {
             self.refresh_derived();
         }

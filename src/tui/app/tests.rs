@@ -471,3 +471,36 @@ fn magnification_steps() {
     assert_eq!(nice_magnification(5.0), 5.0);
     assert_eq!(nice_magnification(1999.0), 1000.0);
 }
+
+/// Issue 26, defect 6, in the dashboard: the large-deflection swing on one
+/// floating frame per link says, once, in the status line, that its frames
+/// are too few for the deflection reached and which key to set (as `flexarm
+/// run` does on stderr); on the configured 16 frames it says nothing.
+#[test]
+fn too_few_frames_are_said_in_the_status_line() {
+    let path = std::path::Path::new("configs/large-deflection.toml");
+    let one = crate::tui::params::Source::file(path, &["solver.frames_per_link=1".to_string()]).unwrap();
+    let mut a = App::with_defaults(one).unwrap();
+    a.view.status.clear();
+    for _ in 0..10 {
+        a.step_samples(100);
+    }
+    assert!(
+        a.view.status.starts_with("warning: ") && a.view.status.contains("solver.frames_per_link = 8"),
+        "{}",
+        a.view.status
+    );
+    // Both conditions pass 16 % in the first second; each says it once:
+    // cleared, the status stays clear.
+    assert!(a.lab.panels.iter().all(|p| p.frames_warned));
+    a.view.status.clear();
+    a.step_samples(500);
+    assert!(a.view.status.is_empty(), "{}", a.view.status);
+    let sixteen = crate::tui::params::Source::file(path, &[]).unwrap();
+    let mut b = App::with_defaults(sixteen).unwrap();
+    b.view.status.clear();
+    for _ in 0..10 {
+        b.step_samples(100);
+    }
+    assert!(!b.view.status.contains("warning"), "{}", b.view.status);
+}
