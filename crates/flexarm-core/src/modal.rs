@@ -270,20 +270,31 @@ fn refine(
         inverse.solve(col.as_mut_slice());
     }
     let f = mphi.tr_mul(&y);
-    let (theta, v) = crate::jacobi::symmetric_eigen(&((&f + f.transpose()) * 0.5))?;
+    let (flexible, shapes) = flexibility_modes(&((&f + f.transpose()) * 0.5), &phi)?;
+    let mut out = DMatrix::zeros(n, n);
+    out.columns_mut(0, rigid).copy_from(&r);
+    out.columns_mut(rigid, n - rigid).copy_from(&shapes);
+    let mut lambda = vec![0.0; rigid];
+    lambda.extend(flexible);
+    Some((lambda, out))
+}
+
+/// The modes of a flexibility `f` given in the `M`-orthonormal `basis`
+/// (`f = basis^T M K^-1 M basis`): its eigenvalues `1 / lambda` by Jacobi's
+/// method, returned as `lambda` ascending with the shapes `basis V`.
+/// `None` if Jacobi's method fails or an eigenvalue is not positive.
+fn flexibility_modes(f: &DMatrix<f64>, basis: &DMatrix<f64>) -> Option<(Vec<f64>, DMatrix<f64>)> {
+    let (theta, v) = crate::jacobi::symmetric_eigen(f)?;
     if theta.iter().any(|t| t.is_nan() || *t <= 0.0) {
         return None;
     }
     let mut order: Vec<usize> = (0..theta.len()).collect();
     order.sort_by(|&a, &b| theta[b].total_cmp(&theta[a]));
-    let mut out = DMatrix::zeros(n, n);
-    out.columns_mut(0, rigid).copy_from(&r);
+    let mut shapes = DMatrix::zeros(basis.nrows(), order.len());
     for (c, &i) in order.iter().enumerate() {
-        out.set_column(rigid + c, &(&phi * v.column(i)));
+        shapes.set_column(c, &(basis * v.column(i)));
     }
-    let mut lambda = vec![0.0; rigid];
-    lambda.extend(order.iter().map(|&i| 1.0 / theta[i]));
-    Some((lambda, out))
+    Some((order.iter().map(|&i| 1.0 / theta[i]).collect(), shapes))
 }
 
 /// The servo condition's modes when every joint has a spring (`kp > 0`):
@@ -345,19 +356,8 @@ fn servo_basis(sys: &SecondOrder, max_frequency_hz: f64) -> Result<Option<ModalB
             .copy_from(&(coupling.column(c - k) / w));
         b[(c, c)] = 1.0 / w;
     }
-    let f = &b * b.transpose();
-    let (theta, v) = crate::jacobi::symmetric_eigen(&f).ok_or(ModelError::Singular("servo flexibility"))?;
-    let mut order: Vec<usize> = (0..m).collect();
-    order.sort_by(|&a, &b| theta[b].total_cmp(&theta[a]));
-    let mut lambda = Vec::with_capacity(m);
-    let mut shapes = DMatrix::zeros(q.nrows(), m);
-    for (c, &i) in order.iter().enumerate() {
-        if theta[i].is_nan() || theta[i] <= 0.0 {
-            return Err(ModelError::Singular("servo flexibility"));
-        }
-        lambda.push(1.0 / theta[i]);
-        shapes.set_column(c, &(q * v.column(i)));
-    }
+    let (lambda, shapes) =
+        flexibility_modes(&(&b * b.transpose()), q).ok_or(ModelError::Singular("servo flexibility"))?;
     // With every pinned-free mode in the basis the projection is exact:
     // every servo mode is a natural mode, kept and reported (a stiff
     // servo's highest modes above the cutoff too). Else those above the
