@@ -439,17 +439,34 @@ fn event_loop(
     fps: u32,
     rx: &mpsc::Receiver<Msg>,
 ) -> Result<(), String> {
+    let mut recorder: Option<record::Recorder> = None;
+    let end = drive(term, &mut app, fps, rx, &mut recorder);
+    // However the dashboard ends (quit, a signal, a hang-up, a terminal
+    // that went away mid-draw), a recording in progress is completed and
+    // kept.
+    let kept = recorder.map_or(Ok(()), |r| finish_recording(r, &app));
+    end.and(kept)
+}
+
+/// The event loop proper; `recorder` outlives it so that any way out of
+/// it leaves the recording to be completed.
+fn drive(
+    term: &mut Terminal<CrosstermBackend<BufWriter<Stdout>>>,
+    app: &mut App,
+    fps: u32,
+    rx: &mpsc::Receiver<Msg>,
+    recorder: &mut Option<record::Recorder>,
+) -> Result<(), String> {
     let frame = Duration::from_secs_f64(1.0 / fps as f64);
     let budget = frame.mul_f64(STEP_BUDGET);
     let mut last_draw = Instant::now().checked_sub(frame).unwrap();
     let mut clock = Clock::new();
     let mut speed = app.speed();
     let mut dirty = true;
-    let mut recorder: Option<record::Recorder> = None;
     let io = |e: std::io::Error| format!("terminal: {e}");
     loop {
         if dirty && last_draw.elapsed() >= frame {
-            draw(term, &app).map_err(io)?;
+            draw(term, app).map_err(io)?;
             last_draw = Instant::now();
             dirty = false;
         }
@@ -474,7 +491,7 @@ fn event_loop(
                         term.autoresize().map_err(io)?;
                     }
                     let area = screen_area(term).map_err(io)?;
-                    effects.extend(on_input(&mut app, area, &ev));
+                    effects.extend(on_input(app, area, &ev));
                     dirty = true;
                     input = true;
                 }
@@ -487,20 +504,12 @@ fn event_loop(
             }
         }
         if let Some(end) = stop {
-            // A signal or a hang-up: the recording is completed and kept.
-            if let Some(r) = recorder.take() {
-                finish_recording(r, &app)?;
-            }
+            // A signal or a hang-up (the caller completes the recording).
             return end;
         }
         for effect in effects {
             match effect {
-                Effect::Quit => {
-                    if let Some(r) = recorder.take() {
-                        finish_recording(r, &app)?;
-                    }
-                    return Ok(());
-                }
+                Effect::Quit => return Ok(()),
                 Effect::Suspend => {
                     suspend(term, app.settings.mouse).map_err(io)?;
                     // The time the process stood still is not simulated.
@@ -512,9 +521,9 @@ fn event_loop(
                             Ok(names) => format!("recorded {}", names.join(", ")),
                             Err(e) => format!("recording failed: {e}"),
                         },
-                        None => match record::Recorder::start(&app, &export_base()) {
+                        None => match record::Recorder::start(app, &export_base()) {
                             Ok(r) => {
-                                recorder = Some(r);
+                                *recorder = Some(r);
                                 "recording every sample (w stops)".to_string()
                             }
                             Err(e) => format!("cannot record: {e}"),
@@ -522,7 +531,7 @@ fn event_loop(
                     };
                 }
                 Effect::SaveScenario => {
-                    let message = save_scenario(&app);
+                    let message = save_scenario(app);
                     if let Some(p) = &mut app.view.params {
                         p.message = Some(message.clone());
                     }
@@ -530,7 +539,7 @@ fn event_loop(
                 }
                 Effect::Export => {
                     let area = screen_area(term).map_err(io)?;
-                    app.view.status = match export_window(&app, area) {
+                    app.view.status = match export_window(app, area) {
                         Ok(names) => format!("exported {}", names.join(", ")),
                         Err(e) => format!("export failed: {e}"),
                     };
@@ -548,9 +557,9 @@ fn event_loop(
                 return Err(app.view.status.clone());
             }
         }
-        if let Some(r) = &mut recorder {
-            let result = if r.matches(&app) {
-                r.append(&app)
+        if let Some(r) = recorder {
+            let result = if r.matches(app) {
+                r.append(app)
             } else {
                 Err("the clock started over".to_string())
             };
@@ -575,12 +584,12 @@ fn event_loop(
         // frame (at most one frame every KEY_FRAME_GAP: a burst of keys
         // does not draw a frame each).
         if input && dirty && last_draw.elapsed() >= KEY_FRAME_GAP {
-            draw(term, &app).map_err(io)?;
+            draw(term, app).map_err(io)?;
             last_draw = Instant::now();
             dirty = false;
         }
         let achieved = app.view.achieved;
-        dirty |= clock.tick(&mut app, budget) || achieved != app.view.achieved;
+        dirty |= clock.tick(app, budget) || achieved != app.view.achieved;
     }
 }
 
