@@ -17,6 +17,7 @@
 //! - `locus_200`: the root locus of the servo condition over the default
 //!   200 gains (every pole of every gain, both limits), kd as a damping
 //!   ratio of 0.7. Target < 100 ms.
+//! - `control/...`: LQR and Kalman designs (see [`control_design`]).
 
 use criterion::{criterion_group, criterion_main, Criterion};
 use flexarm::modal::modal_basis;
@@ -128,9 +129,48 @@ fn servo_modes(c: &mut Criterion) {
     g.finish();
 }
 
+/// `control/lqr/E`, `control/dlqr/E`, `control/lqe/E`: the LQR (continuous,
+/// and discrete at 1 kHz) and the continuous Kalman filter (joint angles
+/// and the tip) on the design model of the default arm at `E` elements
+/// per link, the modes up to 500 Hz (28 states, the same at every mesh),
+/// weights as `flexarm design` defaults. The model is built outside the
+/// timing. Target at 200: an LQR design under 100 ms.
+fn control_design(c: &mut Criterion) {
+    use flexarm::control::{self, DesignModel, Weights};
+    let mut g = c.benchmark_group("control");
+    g.sample_size(20);
+    for e in [8usize, 200] {
+        let set: Vec<String> = (1..=3).map(|l| format!("link.{l}.elements={e}")).collect();
+        let s = flexarm::config::load(None, &set).unwrap();
+        let sim =
+            flexarm::sim::Simulator::new(&s.arm, BoundaryCondition::PinnedFree, s.sample_interval).unwrap();
+        let m = DesignModel::of(&sim).up_to(500.0);
+        let (q, r) = m.weights(&Weights::default());
+        let (a, b) = (&m.ss.a, &m.ss.b);
+        g.bench_function(format!("lqr/{e}"), |bch| {
+            bch.iter(|| black_box(control::lqr(a, b, &q, &r).unwrap()));
+        });
+        let (ad, bd) = control::zoh(a, b, 1e-3);
+        g.bench_function(format!("dlqr/{e}"), |bch| {
+            bch.iter(|| black_box(control::dlqr(&ad, &bd, &q, &r).unwrap()));
+        });
+        let rows: Vec<usize> = ["theta1", "theta2", "theta3", "y3"]
+            .iter()
+            .map(|n| m.ss.outputs.iter().position(|o| o == n).unwrap())
+            .collect();
+        let cm = nalgebra::DMatrix::from_fn(rows.len(), a.ncols(), |i, j| m.ss.c[(rows[i], j)]);
+        let qn = nalgebra::DMatrix::identity(3, 3) * 1e-4;
+        let rn = nalgebra::DMatrix::identity(4, 4) * 1e-6;
+        g.bench_function(format!("lqe/{e}"), |bch| {
+            bch.iter(|| black_box(control::lqe(a, b, &cm, &qn, &rn).unwrap()));
+        });
+    }
+    g.finish();
+}
+
 criterion_group! {
     name = benches;
     config = Criterion::default().sample_size(30).measurement_time(std::time::Duration::from_secs(4));
-    targets = modes, run, sweep_case, locus, fine_mesh, servo_modes
+    targets = modes, run, sweep_case, locus, fine_mesh, servo_modes, control_design
 }
 criterion_main!(benches);

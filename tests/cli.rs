@@ -608,3 +608,101 @@ fn sharded_sweep_merges_to_the_whole_sweep() {
     let not_shard = flexarm(&["sweep", "merge", "--out", &p("x.csv"), &whole]);
     assert_eq!(not_shard.status.code(), Some(2));
 }
+
+/// `flexarm design`: the LQR's JSON is what it says (the gain is
+/// `R⁻¹ Bᵀ X` of its own `b`, `r` and `riccati`, its poles are stable and
+/// one per state), the discrete design's poles inside the unit circle, the
+/// shaper's impulses sum to 1 and cancel each shaped mode, and bad input
+/// exits 2 naming the flag with nothing on stdout.
+#[test]
+fn design_prints_consistent_gains_and_shapers() {
+    let matrix = |v: &serde_json::Value| -> nalgebra::DMatrix<f64> {
+        let rows: Vec<Vec<f64>> = serde_json::from_value(v.clone()).unwrap();
+        nalgebra::DMatrix::from_fn(rows.len(), rows[0].len(), |i, j| rows[i][j])
+    };
+    let o = flexarm(&["design", "lqr", "--bc", "pinned-free", "--json"]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    let (b, r, x, k) = (
+        matrix(&v["b"]),
+        matrix(&v["r"]),
+        matrix(&v["riccati"]),
+        matrix(&v["gain"]),
+    );
+    let want = r.lu().solve(&(b.transpose() * x)).unwrap();
+    assert!((&k - &want).amax() <= 1e-12 * want.amax());
+    let poles = v["poles"].as_array().unwrap();
+    assert_eq!(poles.len(), v["states"].as_array().unwrap().len());
+    assert!(poles.iter().all(|p| p[0].as_f64().unwrap() < 0.0));
+
+    let o = flexarm(&[
+        "design",
+        "lqr",
+        "--bc",
+        "clamped-free",
+        "--rate-hz",
+        "500",
+        "--json",
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    assert_eq!(v["time"], "discrete");
+    assert_eq!(v["rate_hz"], 500.0);
+    assert!(v["poles"].as_array().unwrap().iter().all(|p| p[0]
+        .as_f64()
+        .unwrap()
+        .hypot(p[1].as_f64().unwrap())
+        < 1.0));
+
+    let o = flexarm(&[
+        "design",
+        "shaper",
+        "--bc",
+        "clamped-free",
+        "--kind",
+        "zvd",
+        "--modes",
+        "2",
+        "--json",
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let v: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    let impulses = v["impulses"].as_array().unwrap();
+    assert_eq!(impulses.len(), 9);
+    let sum: f64 = impulses.iter().map(|i| i[1].as_f64().unwrap()).sum();
+    assert!((sum - 1.0).abs() < 1e-14);
+    for m in v["modes"].as_array().unwrap() {
+        let at_design = &m["residual"][2];
+        assert_eq!(at_design[0], 1.0);
+        assert!(at_design[1].as_f64().unwrap() < 1e-12, "{m}");
+    }
+
+    for (args, needle) in [
+        (&["design", "lqr", "--bc", "pinned-free", "--r", "0"][..], "--r"),
+        (
+            &["design", "lqr", "--bc", "pinned-free", "--rate-hz", "300"][..],
+            "whole number",
+        ),
+        (
+            &["design", "kalman", "--bc", "pinned-free", "--sensor", "tip=1"][..],
+            "no output column",
+        ),
+        (
+            &["design", "kalman", "--bc", "pinned-free", "--sensor", "y3=0"][..],
+            "SIGMA",
+        ),
+        (
+            &["design", "shaper", "--bc", "pinned-free", "--modes", "0"][..],
+            "--modes 0",
+        ),
+        (
+            &["design", "lqr", "--bc", "pinned-free", "--set", "model=nonlinear"][..],
+            "linear",
+        ),
+    ] {
+        let o = flexarm(args);
+        assert_eq!(o.status.code(), Some(2), "{args:?}: {}", stderr(&o));
+        assert!(o.stdout.is_empty(), "{args:?}");
+        assert!(stderr(&o).contains(needle), "{args:?}: {}", stderr(&o));
+    }
+}

@@ -18,6 +18,7 @@ use crate::export::{self, Batch, ExportError};
 use crate::modal::Mode;
 use crate::model::BoundaryCondition;
 
+mod design;
 pub mod locus;
 mod pipeline;
 pub mod report;
@@ -167,6 +168,11 @@ and the decay rate of y (1/s) for each condition, then `error` (empty when the c
         /// Overwrite existing files.
         #[arg(long)]
         force: bool,
+    },
+    /// Controller, estimator and input-shaper design on the linear model.
+    Design {
+        #[command(subcommand)]
+        what: design::DesignWhat,
     },
     /// Root locus of the servo condition: the closed-loop poles as the servo gain
     /// goes from pinned-free to clamped-free (linear model).
@@ -577,6 +583,7 @@ and no --plots or other --format"
                 bc.list(),
             )
         }
+        Some(Command::Design { what }) => design::run(what),
         Some(Command::Locus {
             scenario,
             out,

@@ -144,6 +144,14 @@ pub trait Engine: Send + 'static {
     /// The physical state-space model `x = [q; q']`, for the models that
     /// are linear.
     fn state_space(&self) -> Result<StateSpace, ModelError>;
+    /// The model control is designed on ([`crate::control::DesignModel`]):
+    /// the linear finite element model's joint coordinates and retained
+    /// modes. Only the linear model has one.
+    fn design_model(&self) -> Result<crate::control::DesignModel, ModelError> {
+        Err(ModelError::Unsupported(
+            "control is designed on the linear finite element model (model = \"linear\")",
+        ))
+    }
     /// The steps taken and rejected so far, for the models integrated
     /// step by step (`None`: exact propagation, no steps to count).
     fn step_count(&self) -> Option<StepCount> {
@@ -365,6 +373,9 @@ impl Engine for Fem {
     }
     fn state_space(&self) -> Result<StateSpace, ModelError> {
         self.sim.physical_state_space()
+    }
+    fn design_model(&self) -> Result<crate::control::DesignModel, ModelError> {
+        Ok(crate::control::DesignModel::of(&self.sim))
     }
 }
 

@@ -28,6 +28,7 @@
 
 pub mod analysis;
 pub mod analytic;
+pub mod control;
 pub mod eigen;
 pub mod engine;
 pub mod error;
