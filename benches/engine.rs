@@ -18,6 +18,7 @@
 //!   200 gains (every pole of every gain, both limits), kd as a damping
 //!   ratio of 0.7. Target < 100 ms.
 //! - `control/...`: LQR and Kalman designs (see [`control_design`]).
+//! - `closed_loop/...`: 10 s with a controller in the loop (see [`closed_loop`]).
 
 use criterion::{criterion_group, criterion_main, Criterion};
 use flexarm::modal::modal_basis;
@@ -168,9 +169,37 @@ fn control_design(c: &mut Criterion) {
     g.finish();
 }
 
+/// `closed_loop/open` and `closed_loop/lqr`, `closed_loop/pd`: 10 s of
+/// the default arm pinned-free, open and with a controller at 1 kHz in the
+/// loop (sample by sample: the sensors read, the law, the hold), the
+/// engine built outside the timing. Target: the loop at most 2x open.
+fn closed_loop(c: &mut Criterion) {
+    let mut g = c.benchmark_group("closed_loop");
+    g.sample_size(20);
+    for (name, set) in [
+        ("open", vec![]),
+        ("lqr", vec!["control.kind=lqr".to_string()]),
+        (
+            "pd",
+            vec!["control.kind=pd".to_string(), "joint.1.servo_kp=30".to_string()],
+        ),
+    ] {
+        let s = flexarm::config::load(None, &set).unwrap();
+        let samples = s.samples();
+        g.bench_function(name, |b| {
+            b.iter_batched(
+                || flexarm::engine::build(&s, BoundaryCondition::PinnedFree).unwrap(),
+                |mut e| black_box(e.run(samples).unwrap()),
+                criterion::BatchSize::LargeInput,
+            );
+        });
+    }
+    g.finish();
+}
+
 criterion_group! {
     name = benches;
     config = Criterion::default().sample_size(30).measurement_time(std::time::Duration::from_secs(4));
-    targets = modes, run, sweep_case, locus, fine_mesh, servo_modes, control_design
+    targets = modes, run, sweep_case, locus, fine_mesh, servo_modes, control_design, closed_loop
 }
 criterion_main!(benches);

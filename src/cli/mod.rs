@@ -736,6 +736,9 @@ struct BcSummary {
     /// The steps of a model integrated step by step (the nonlinear one).
     #[serde(skip_serializing_if = "Option::is_none")]
     integration: Option<crate::nonlinear::StepCount>,
+    /// The controller in the loop: its stability and its torques.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    control: Option<crate::control::closed::Metrics>,
     /// What the run found about its own accuracy (also said on stderr).
     #[serde(skip_serializing_if = "Vec::is_empty")]
     warnings: Vec<String>,
@@ -838,7 +841,19 @@ fn run_into_dir(
         for (tmp, target) in c.files {
             batch.stage_written(tmp, &target);
         }
-        let warnings = integration_warnings(c.traces.bc, c.integration.as_ref());
+        let mut warnings = integration_warnings(c.traces.bc, c.integration.as_ref());
+        if let Some(m) = &c.control {
+            if m.stability != "stable" {
+                warnings.push(format!(
+                    "{}: the closed loop is {} (spectral radius {:.9} at {} Hz): the run is what the \
+                     controller does, not a regulated arm",
+                    c.traces.bc.name(),
+                    m.stability,
+                    m.spectral_radius,
+                    m.rate_hz
+                ));
+            }
+        }
         for w in &warnings {
             eprintln!("warning: {w}");
         }
@@ -846,6 +861,7 @@ fn run_into_dir(
             modes: c.traces.modes.clone(),
             joints: c.joints,
             integration: c.integration,
+            control: c.control,
             warnings,
         };
         match c.traces.bc {

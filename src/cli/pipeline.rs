@@ -45,6 +45,7 @@ pub(super) struct Streamed {
     pub joints: Vec<JointSummary>,
     pub traces: study::Traces,
     pub integration: Option<crate::nonlinear::StepCount>,
+    pub control: Option<crate::control::closed::Metrics>,
 }
 
 /// Runs every condition of `bcs` over the scenario, writing the files of
@@ -95,6 +96,7 @@ pub(super) fn run(
                 joints: f.joints,
                 traces: f.traces,
                 integration: f.integration,
+                control: f.control,
             }),
             _ => unreachable!("every condition ends written or with an error"),
         })
@@ -141,6 +143,7 @@ struct Finished {
     joints: Vec<JointSummary>,
     traces: study::Traces,
     integration: Option<crate::nonlinear::StepCount>,
+    control: Option<crate::control::closed::Metrics>,
 }
 
 #[derive(Default)]
@@ -367,5 +370,6 @@ fn finish(mut c: Computing) -> Finished {
         joints: c.summary.finish(),
         traces: c.traces,
         integration: c.engine.step_count(),
+        control: c.engine.control_metrics(),
     }
 }

@@ -78,9 +78,44 @@ struct RawScenario {
     excitation: Option<RawExcitation>,
     simulation: Option<RawSimulation>,
     solver: Option<RawSolver>,
+    control: Option<RawControl>,
     #[serde(rename = "move")]
     moves: Option<Vec<RawMove>>,
 }
+
+#[derive(Debug, Default, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawControl {
+    kind: Option<String>,
+    rate_hz: Option<f64>,
+    torque_limit: Option<f64>,
+    slew_limit: Option<f64>,
+    seed: Option<i64>,
+    max_frequency_hz: Option<f64>,
+    q_angle: Option<f64>,
+    q_rate: Option<f64>,
+    q_modes: Option<f64>,
+    r: Option<f64>,
+    torque_noise: Option<f64>,
+    sensor: Option<Vec<RawSensor>>,
+}
+
+#[derive(Debug, Default, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawSensor {
+    kind: Option<String>,
+    joint: Option<i64>,
+    noise: Option<f64>,
+    counts: Option<i64>,
+    resolution: Option<f64>,
+    delay: Option<i64>,
+}
+
+/// Accepted values of `[control] kind`.
+pub const CONTROL_KINDS: [&str; 4] = ["none", "pd", "lqr", "lqg"];
+
+/// Accepted values of `[[control.sensor]] kind`.
+pub const SENSOR_KINDS: [&str; 5] = ["encoder", "rate", "tip", "deflection", "accelerometer"];
 
 #[derive(Debug, Default, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -363,7 +398,16 @@ fn from_raw(raw: RawScenario, file: &str) -> Result<Scenario, ConfigError> {
     let arm = Arm::new(links, joints, payload, damping)
         .map_err(|e| v.invalid("arm", String::new(), &e.to_string()))?;
     let model = model(&v, raw.model.as_deref(), raw.modal, raw.moves, &excitation, &arm)?;
+    let control = control(&v, raw.control, &arm, sample_interval)?;
+    if control.is_some() && model != crate::scenario::ModelKind::Linear {
+        return Err(v.invalid(
+            "control.kind",
+            format!("\"{}\"", control.as_ref().map_or("", |c| c.law.name())),
+            "\"none\" unless model = \"linear\": a controller in the loop runs on the linear model only (for now)",
+        ));
+    }
     Ok(Scenario {
+        control,
         model,
         name: raw
             .name
@@ -375,6 +419,177 @@ fn from_raw(raw: RawScenario, file: &str) -> Result<Scenario, ConfigError> {
         solver,
         source: file.to_string(),
     })
+}
+
+/// `[control]`: a controller in the loop, or none.
+fn control(
+    v: &Validator,
+    raw: Option<RawControl>,
+    arm: &Arm,
+    dt: f64,
+) -> Result<Option<crate::control::closed::Spec>, ConfigError> {
+    use crate::control::closed::{Law, Measured, Sensor, Spec};
+    let Some(c) = raw else {
+        return Ok(None);
+    };
+    let joints = arm.joint_count();
+    let kind = c.kind.unwrap_or_else(|| "none".into());
+    let weights = || -> Result<crate::control::Weights, ConfigError> {
+        let d = crate::control::Weights::default();
+        Ok(crate::control::Weights {
+            angle: v.check(
+                "control.q_angle",
+                c.q_angle.unwrap_or(d.angle),
+                Bound::NonNegative,
+            )?,
+            rate: v.check("control.q_rate", c.q_rate.unwrap_or(d.rate), Bound::NonNegative)?,
+            modes: v.check(
+                "control.q_modes",
+                c.q_modes.unwrap_or(d.modes),
+                Bound::NonNegative,
+            )?,
+            torque: v.check("control.r", c.r.unwrap_or(d.torque), Bound::Positive)?,
+        })
+    };
+    let law = match kind.as_str() {
+        "none" => return Ok(None),
+        "pd" => Law::Pd {
+            kp: arm.joints().iter().map(|j| j.servo.kp).collect(),
+            kd: arm.joints().iter().map(|j| j.servo.kd).collect(),
+        },
+        "lqr" => Law::Lqr { weights: weights()? },
+        "lqg" => Law::Lqg {
+            weights: weights()?,
+            torque_noise: v.check(
+                "control.torque_noise",
+                c.torque_noise.unwrap_or(0.01),
+                Bound::Positive,
+            )?,
+        },
+        other => {
+            return Err(v.invalid(
+                "control.kind",
+                format!("\"{}\"", printable(other)),
+                &format!("one of {}", CONTROL_KINDS.join(", ")),
+            ))
+        }
+    };
+    let rate = v.check("control.rate_hz", c.rate_hz.unwrap_or(1.0 / dt), Bound::Positive)?;
+    let ratio = 1.0 / (rate * dt);
+    if ratio < 0.5 || (ratio - ratio.round()).abs() > 1e-9 * ratio {
+        return Err(v.invalid(
+            "control.rate_hz",
+            fmt_f(rate),
+            &format!(
+                "a rate whose period is a whole number of sample intervals ({} s): {} Hz, {} Hz, {} Hz, ...",
+                fmt_f(dt),
+                fmt_f(1.0 / dt),
+                fmt_f(0.5 / dt),
+                fmt_f(0.25 / dt)
+            ),
+        ));
+    }
+    let limit = |key: &str, x: Option<f64>| -> Result<f64, ConfigError> {
+        match x {
+            None => Ok(f64::INFINITY),
+            Some(x) if x > 0.0 && !x.is_nan() => Ok(x),
+            Some(x) => Err(v.invalid(key, fmt_f(x), "a number > 0 (inf or leaving it out: no limit)")),
+        }
+    };
+    let torque_limit = limit("control.torque_limit", c.torque_limit)?;
+    let slew_limit = limit("control.slew_limit", c.slew_limit)?;
+    let seed = match c.seed {
+        None => 1,
+        Some(s) if s >= 0 => s as u64,
+        Some(s) => return Err(v.invalid("control.seed", s.to_string(), "a whole number >= 0")),
+    };
+    let max_frequency_hz = match c.max_frequency_hz {
+        None => None,
+        Some(f) => Some(v.check("control.max_frequency_hz", f, Bound::Positive)?),
+    };
+    let mut sensors = Vec::new();
+    for (i, s) in c.sensor.unwrap_or_default().into_iter().enumerate() {
+        let key = |k: &str| format!("control.sensor[{}].{k}", i + 1);
+        let measured = match s.kind.as_deref().unwrap_or("encoder") {
+            "encoder" => Measured::Angle,
+            "rate" => Measured::Rate,
+            "tip" => Measured::Tip,
+            "deflection" => Measured::Deflection,
+            "accelerometer" => Measured::Acceleration,
+            other => {
+                return Err(v.invalid(
+                    &key("kind"),
+                    format!("\"{}\"", printable(other)),
+                    &format!("one of {}", SENSOR_KINDS.join(", ")),
+                ))
+            }
+        };
+        let joint = s.joint.unwrap_or(1);
+        if joint < 1 || joint as usize > joints {
+            return Err(v.invalid(
+                &key("joint"),
+                joint.to_string(),
+                &format!("a joint (or the link after it) from 1 to {joints}"),
+            ));
+        }
+        let noise = v.check(&key("noise"), s.noise.unwrap_or(0.0), Bound::NonNegative)?;
+        let resolution = match (s.counts, s.resolution) {
+            (Some(_), Some(_)) => {
+                return Err(v.invalid(
+                    &key("counts"),
+                    "both counts and resolution".into(),
+                    "one of the two (counts per revolution: resolution 2 pi / counts)",
+                ))
+            }
+            (Some(n), None) if n >= 1 && measured == Measured::Angle => std::f64::consts::TAU / n as f64,
+            (Some(n), None) => {
+                return Err(v.invalid(
+                    &key("counts"),
+                    n.to_string(),
+                    "a whole number >= 1, on an encoder (other sensors take resolution)",
+                ))
+            }
+            (None, r) => v.check(&key("resolution"), r.unwrap_or(0.0), Bound::NonNegative)?,
+        };
+        let delay = match s.delay {
+            None => 0,
+            Some(d) if (0..=1000).contains(&d) => d as usize,
+            Some(d) => return Err(v.invalid(&key("delay"), d.to_string(), "0 to 1000 controller ticks")),
+        };
+        sensors.push(Sensor {
+            measured,
+            joint: joint as usize - 1,
+            noise,
+            resolution,
+            delay,
+        });
+    }
+    if matches!(law, Law::Lqg { .. }) {
+        if let Some(i) = sensors.iter().position(|s| s.noise == 0.0 && s.resolution == 0.0) {
+            return Err(v.invalid(
+                &format!("control.sensor[{}].noise", i + 1),
+                "0 (and no resolution)".into(),
+                "a noise > 0 or a resolution (counts) for every sensor of lqg: its filter weighs each \
+                 sensor by its variance, noise^2 + resolution^2/12",
+            ));
+        }
+    }
+    if matches!(law, Law::Lqg { .. }) && sensors.is_empty() {
+        return Err(v.invalid(
+            "control.sensor",
+            "none".into(),
+            "at least one [[control.sensor]] for lqg (its filter estimates the state from them)",
+        ));
+    }
+    Ok(Some(Spec {
+        law,
+        period: ratio.round() as usize,
+        sensors,
+        torque_limit,
+        slew_limit,
+        seed,
+        max_frequency_hz,
+    }))
 }
 
 /// `[solver]`.

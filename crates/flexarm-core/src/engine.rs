@@ -152,6 +152,41 @@ pub trait Engine: Send + 'static {
             "control is designed on the linear finite element model (model = \"linear\")",
         ))
     }
+    /// The model exactly as simulated, every state included
+    /// ([`crate::control::DesignModel::simulated`]): what a loop's
+    /// stability is judged on.
+    fn simulated_model(&self) -> Result<crate::control::DesignModel, ModelError> {
+        self.design_model()
+    }
+    /// The outputs of the next sample (laid out by
+    /// [`layout`](Engine::layout)) with the inputs held now: what a
+    /// sampled sensor reads at that instant, before a controller updates
+    /// the torques (see [`hold_torques`](Engine::hold_torques)).
+    fn peek_outputs(&mut self) -> Result<Vec<f64>, ModelError> {
+        Err(ModelError::Unsupported(
+            "a controller in the loop needs the linear finite element model (model = \"linear\")",
+        ))
+    }
+    /// Adds joint torques (N m, link side) to the excitation's from the next
+    /// sample on, replacing what an earlier call added: a controller's
+    /// output through a zero-order hold.
+    fn hold_torques(&mut self, _torques: &[f64]) -> Result<(), ModelError> {
+        Err(ModelError::Unsupported(
+            "a controller in the loop needs the linear finite element model (model = \"linear\")",
+        ))
+    }
+    /// The state of the next sample in the coordinates of
+    /// [`design_model`](Engine::design_model) (full-state feedback).
+    fn design_state(&self, _model: &crate::control::DesignModel) -> Result<Vec<f64>, ModelError> {
+        Err(ModelError::Unsupported(
+            "state feedback needs the linear finite element model (model = \"linear\")",
+        ))
+    }
+    /// What a controller in the loop measured of itself (`None`: no
+    /// controller).
+    fn control_metrics(&self) -> Option<crate::control::closed::Metrics> {
+        None
+    }
     /// The steps taken and rejected so far, for the models integrated
     /// step by step (`None`: exact propagation, no steps to count).
     fn step_count(&self) -> Option<StepCount> {
@@ -174,6 +209,15 @@ pub trait Engine: Send + 'static {
 /// Builds the engine of `bc` for `scenario`: the one place that dispatches
 /// on the model kind.
 pub fn build(scenario: &Scenario, bc: BoundaryCondition) -> Result<Box<dyn Engine>, ModelError> {
+    let open = build_open(scenario, bc)?;
+    Ok(match &scenario.control {
+        None => open,
+        Some(spec) => Box::new(crate::control::closed::Closed::new(open, spec.clone())?),
+    })
+}
+
+/// The model of `bc` without the scenario's controller.
+fn build_open(scenario: &Scenario, bc: BoundaryCondition) -> Result<Box<dyn Engine>, ModelError> {
     let dt = scenario.sample_interval;
     Ok(match &scenario.model {
         ModelKind::Linear => Box::new(Fem::new(
@@ -376,6 +420,28 @@ impl Engine for Fem {
     }
     fn design_model(&self) -> Result<crate::control::DesignModel, ModelError> {
         Ok(crate::control::DesignModel::of(&self.sim))
+    }
+    fn simulated_model(&self) -> Result<crate::control::DesignModel, ModelError> {
+        Ok(crate::control::DesignModel::simulated(&self.sim))
+    }
+    fn peek_outputs(&mut self) -> Result<Vec<f64>, ModelError> {
+        Ok(self.stepper.peek(&self.sim).as_slice().to_vec())
+    }
+    fn hold_torques(&mut self, torques: &[f64]) -> Result<(), ModelError> {
+        if torques.len() != self.sim.joints() {
+            return Err(ModelError::Unsupported("one torque per joint"));
+        }
+        self.stepper.hold(&self.sim, torques);
+        Ok(())
+    }
+    fn design_state(&self, model: &crate::control::DesignModel) -> Result<Vec<f64>, ModelError> {
+        let z = self.stepper.state(&self.sim);
+        model
+            .index
+            .iter()
+            .map(|&i| z.get(i).copied())
+            .collect::<Option<Vec<f64>>>()
+            .ok_or(ModelError::Unsupported("the design model is of another engine"))
     }
 }
 

@@ -166,6 +166,9 @@ pub enum ModelError {
     /// The model does not offer this (why, in words).
     #[error("{0}")]
     Unsupported(&'static str),
+    /// A controller in the loop cannot be set up (why, in words).
+    #[error("control: {0}")]
+    Control(String),
     /// A signal is too short to analyse (its length).
     #[error("signal too short for analysis: {0} samples")]
     SignalTooShort(usize),

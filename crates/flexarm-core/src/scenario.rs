@@ -114,6 +114,8 @@ pub struct Scenario {
     pub sample_interval: f64,
     /// How the models are solved.
     pub solver: Solver,
+    /// A controller in the loop (`[control]`), if any.
+    pub control: Option<crate::control::closed::Spec>,
     /// Where it came from (a file path, the built-in default, ...), for messages.
     pub source: String,
 }
@@ -177,6 +179,7 @@ impl Scenario {
             duration: defaults::DURATION,
             sample_interval: defaults::SAMPLE_INTERVAL,
             solver: Solver::default(),
+            control: None,
             source: "<built-in default scenario>".into(),
         }
     }

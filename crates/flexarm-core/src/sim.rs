@@ -262,6 +262,15 @@ fn product_transposed(c: &DMatrix<f64>, z: &[f64], m: usize, out: &mut DMatrix<f
         out.rows_mut(0, m).fill(0.0);
         return;
     }
+    if m == 1 {
+        // One sample (a controller in the loop steps sample by sample): a
+        // matrix-vector product, without the packing of a matrix product.
+        let y = c * nalgebra::DVectorView::from_slice(&z[..n], n);
+        for (o, v) in y.iter().enumerate() {
+            out[(0, o)] = *v;
+        }
+        return;
+    }
     let ld = out.nrows();
     // SAFETY: the three operands are read and written within their slices:
     // `a = z^T` (m x n) has entry (i, s) at `i n + s < n m <= z.len()`;
@@ -698,6 +707,9 @@ pub struct Stepper {
     pending: Option<DVector<f64>>,
     next_sample: u64,
     schedule: Vec<(u64, DVector<f64>)>,
+    /// Joint torques added to the schedule's from the sample they were
+    /// set at on ([`Stepper::hold`]: a controller's output).
+    held: Option<DVector<f64>>,
     outputs: DMatrix<f64>,
     scratch: DMatrix<f64>,
 }
@@ -712,6 +724,7 @@ impl Stepper {
             pending: None,
             next_sample: 0,
             schedule,
+            held: None,
             outputs: DMatrix::zeros(0, sim.output.nrows()),
             scratch: DMatrix::zeros(0, 0),
         };
@@ -724,12 +737,40 @@ impl Stepper {
         self.next_sample
     }
 
-    fn input_at(&self, sample: u64) -> Option<&DVector<f64>> {
-        self.schedule
+    fn input_at(&self, sample: u64) -> Option<DVector<f64>> {
+        let scheduled = self
+            .schedule
             .iter()
             .rev()
             .find(|(s, _)| *s <= sample)
-            .map(|(_, u)| u)
+            .map(|(_, u)| u);
+        match (scheduled, &self.held) {
+            (Some(u), Some(h)) => Some(u + h),
+            (None, Some(h)) => Some(h.clone()),
+            (Some(u), None) => Some(u.clone()),
+            (None, None) => None,
+        }
+    }
+
+    /// Adds joint torques `u` to the scheduled ones from the next sample
+    /// on (replacing what an earlier call added): a zero-order hold of a
+    /// controller's output.
+    pub fn hold(&mut self, sim: &Simulator, u: &[f64]) {
+        let z = self.state(sim);
+        self.held = Some(DVector::from_column_slice(u));
+        self.set_state(sim, z);
+    }
+
+    /// The outputs of the next sample, with the inputs it would be
+    /// produced with now (call [`hold`](Self::hold) first to change them).
+    /// The next state is computed once and kept, so that a [`hold`](Self::hold) and the
+    /// [`advance`](Self::advance) after it do not compute it again.
+    pub fn peek(&mut self, sim: &Simulator) -> DVector<f64> {
+        if self.pending.is_none() {
+            self.pending = Some(self.state(sim));
+            self.keep = 0;
+        }
+        &sim.output * self.pending.as_ref().expect("the next state")
     }
 
     fn next_switch(&self) -> u64 {
@@ -744,7 +785,7 @@ impl Stepper {
     pub fn set_state(&mut self, sim: &Simulator, mut z: DVector<f64>) {
         let nx = sim.plant_states();
         if let Some(u) = self.input_at(self.next_sample) {
-            z.rows_mut(nx, u.len()).copy_from(u);
+            z.rows_mut(nx, u.len()).copy_from(&u);
         }
         self.pending = Some(z);
         self.keep = 0;
@@ -849,7 +890,7 @@ impl Stepper {
                 // with the new input held from here on.
                 let mut z = propagator.step(&self.buf.column(keep - 1).into_owned());
                 if let Some(u) = self.input_at(self.next_sample) {
-                    z.rows_mut(nx, u.len()).copy_from(u);
+                    z.rows_mut(nx, u.len()).copy_from(&u);
                 }
                 self.pending = Some(z);
                 self.keep = 0;

@@ -14,6 +14,7 @@
 //! - `dlqe`: the predictor gain `L = A P Cᵀ (C P Cᵀ + Rn)⁻¹`, `P` the dual
 //!   DARE's solution (the a priori error covariance).
 
+pub mod closed;
 pub mod riccati;
 pub mod shaper;
 
@@ -271,6 +272,8 @@ pub struct DesignModel {
     /// Each state's natural frequency, Hz (0 for joint coordinates and
     /// rigid modes).
     pub frequencies_hz: Vec<f64>,
+    /// Each state's index in the simulator's modal state.
+    pub index: Vec<usize>,
 }
 
 /// What a design-model state is.
@@ -282,11 +285,22 @@ pub enum StateKind {
     Rigid,
     /// A flexible mode's scaled displacement or velocity.
     Flexible,
+    /// A static correction's coordinate or rate (in the simulated model
+    /// only, never in a design).
+    Static,
 }
 
 impl DesignModel {
     /// The design model of a linear simulator.
     pub fn of(sim: &Simulator) -> DesignModel {
+        DesignModel::simulated(sim).up_to(f64::INFINITY)
+    }
+
+    /// The model exactly as `sim` simulates it: every state of its modal
+    /// realisation, the static corrections included (marked
+    /// [`StateKind::Static`], frequency infinite). A loop's stability is
+    /// judged on this one.
+    pub fn simulated(sim: &Simulator) -> DesignModel {
         let full = &sim.realisation;
         let p = sim.system.prescribed;
         let nm = sim.basis.len();
@@ -296,14 +310,17 @@ impl DesignModel {
         let mut kinds = vec![StateKind::Joint; 2 * p];
         let mut frequencies_hz = vec![0.0; 2 * p];
         for offset in [2 * p, 2 * p + nm] {
-            for kk in 0..kept {
+            for kk in 0..nm {
                 index.push(offset + kk);
-                frequencies_hz.push(sim.basis.omega[kk] / std::f64::consts::TAU);
-                kinds.push(if kk < rigid {
-                    StateKind::Rigid
+                let (kind, f) = if kk < rigid {
+                    (StateKind::Rigid, 0.0)
+                } else if kk < kept {
+                    (StateKind::Flexible, sim.basis.omega[kk] / std::f64::consts::TAU)
                 } else {
-                    StateKind::Flexible
-                });
+                    (StateKind::Static, f64::INFINITY)
+                };
+                kinds.push(kind);
+                frequencies_hz.push(f);
             }
         }
         let n = index.len();
@@ -323,17 +340,18 @@ impl DesignModel {
             ss,
             kinds,
             frequencies_hz,
+            index,
         }
     }
 
     /// The same model on the modes up to `max_hz` (joint coordinates and
-    /// rigid modes always kept): a sampled controller neither sees nor
+    /// rigid modes always kept, static corrections never): a sampled controller neither sees nor
     /// moves a mode above its Nyquist frequency, and a design that weights
     /// one only spends gain on it.
     #[must_use]
     pub fn up_to(&self, max_hz: f64) -> DesignModel {
         let keep: Vec<usize> = (0..self.kinds.len())
-            .filter(|&i| self.frequencies_hz[i] <= max_hz)
+            .filter(|&i| self.kinds[i] != StateKind::Static && self.frequencies_hz[i] <= max_hz)
             .collect();
         let n = keep.len();
         let ss = &self.ss;
@@ -349,6 +367,7 @@ impl DesignModel {
             },
             kinds: keep.iter().map(|&i| self.kinds[i]).collect(),
             frequencies_hz: keep.iter().map(|&i| self.frequencies_hz[i]).collect(),
+            index: keep.iter().map(|&i| self.index[i]).collect(),
         }
     }
 

@@ -1,0 +1,730 @@
+//! The loop: sampled sensors, a discrete controller at its own rate, a
+//! zero-order hold, and the actuator's limits, around any engine that
+//! takes torques ([`Engine::peek_outputs`], [`Engine::hold_torques`]).
+//!
+//! At each controller tick `k` (every `period` samples, the first at the
+//! first sample), in this order:
+//!
+//! 1. the sensors read the outputs of sample `k` as the model is about to
+//!    produce it (positions and rates of the state at `t_k`; an
+//!    acceleration with the torque held until then), each with its white
+//!    noise (a seeded generator: the same seed, the same run to the bit),
+//!    its quantisation and its delay (in ticks);
+//! 2. the controller turns the readings into joint torques;
+//! 3. the actuator limits them: the slew limit against the torque of the
+//!    previous tick (`|Δu| <= slew · period`), then the torque limit;
+//! 4. the torques are held from sample `k` on until the next tick.
+//!
+//! So a controller at the sample rate acts on each sample with no delay of
+//! its own, as a discrete design on [`super::zoh`] assumes.
+
+use nalgebra::{DMatrix, DVector};
+use rand::SeedableRng;
+use rand_distr::{Distribution, StandardNormal};
+
+use super::{ControlError, DesignModel, Weights};
+use crate::engine::{Engine, Shape, Summary};
+use crate::error::ModelError;
+use crate::model::Arm;
+use crate::schema::{Derivative, Quantity};
+use crate::sim::Response;
+use crate::statespace::StateSpace;
+
+/// What a sensor measures.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Measured {
+    /// A joint angle (an encoder), rad.
+    Angle,
+    /// A joint rate (a tachometer), rad/s.
+    Rate,
+    /// The absolute transverse tip displacement of a link, m.
+    Tip,
+    /// The elastic tip deflection of a link in its root frame (a strain
+    /// gauge's bridge calibrated to it), m.
+    Deflection,
+    /// The absolute transverse tip acceleration of a link, m/s².
+    Acceleration,
+}
+
+impl Measured {
+    /// Its name in scenarios.
+    pub fn name(self) -> &'static str {
+        match self {
+            Measured::Angle => "encoder",
+            Measured::Rate => "rate",
+            Measured::Tip => "tip",
+            Measured::Deflection => "deflection",
+            Measured::Acceleration => "accelerometer",
+        }
+    }
+
+    fn column(self) -> (Quantity, Derivative) {
+        match self {
+            Measured::Angle => (Quantity::JointAngle, Derivative::Position),
+            Measured::Rate => (Quantity::JointAngle, Derivative::Velocity),
+            Measured::Tip => (Quantity::AbsoluteDisplacement, Derivative::Position),
+            Measured::Deflection => (Quantity::ElasticDeflection, Derivative::Position),
+            Measured::Acceleration => (Quantity::AbsoluteDisplacement, Derivative::Acceleration),
+        }
+    }
+
+    /// The output column it reads, by the schema's name (`theta1`, `y3`, ...).
+    pub fn output_name(self, joint: usize) -> String {
+        let (q, d) = self.column();
+        crate::schema::Layout::joints(joint + 1)
+            .index(joint, q, d)
+            .map(|i| crate::schema::Layout::joints(joint + 1).names()[i].clone())
+            .unwrap_or_default()
+    }
+}
+
+/// One sensor.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Sensor {
+    /// What it measures.
+    pub measured: Measured,
+    /// Of which joint (or of the link after it), 0-based.
+    pub joint: usize,
+    /// Standard deviation of its white noise, in its unit.
+    pub noise: f64,
+    /// Its quantum (an encoder's `2π / counts`), 0 for none.
+    pub resolution: f64,
+    /// Its delay, in controller ticks.
+    pub delay: usize,
+}
+
+/// The control law.
+#[derive(Debug, Clone, PartialEq)]
+pub enum Law {
+    /// `u_j = −kp_j θ_j − kd_j θ'_j` from each joint's angle and rate
+    /// sensors (ideal ones where none is given).
+    Pd {
+        /// Angle gains, N m/rad.
+        kp: Vec<f64>,
+        /// Rate gains, N m s/rad.
+        kd: Vec<f64>,
+    },
+    /// LQR state feedback `u = −K x` on the design model's true state,
+    /// designed in discrete time at the controller rate.
+    Lqr {
+        /// Its weights.
+        weights: Weights,
+    },
+    /// LQR on the estimate of a steady-state Kalman filter from the
+    /// sensors (current-estimate form), both designed at the controller rate.
+    Lqg {
+        /// The regulator's weights.
+        weights: Weights,
+        /// The process noise the filter assumes: white torque noise of this
+        /// standard deviation on every joint, N m.
+        torque_noise: f64,
+    },
+}
+
+impl Law {
+    /// Its name in scenarios.
+    pub fn name(&self) -> &'static str {
+        match self {
+            Law::Pd { .. } => "pd",
+            Law::Lqr { .. } => "lqr",
+            Law::Lqg { .. } => "lqg",
+        }
+    }
+}
+
+/// A scenario's `[control]`: the law and what is around it.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Spec {
+    /// The law.
+    pub law: Law,
+    /// Ticks every this many samples (`>= 1`).
+    pub period: usize,
+    /// The sensors, in the order their readings reach the controller.
+    pub sensors: Vec<Sensor>,
+    /// Largest |torque| on each joint, N m (infinite: none).
+    pub torque_limit: f64,
+    /// Largest |d torque / dt| on each joint, N m/s (infinite: none).
+    pub slew_limit: f64,
+    /// Seed of the sensors' noise.
+    pub seed: u64,
+    /// The design model keeps the modes up to this frequency, Hz; `None`:
+    /// the Nyquist frequency of the controller rate.
+    pub max_frequency_hz: Option<f64>,
+}
+
+/// What the loop measured of itself, for the summary.
+#[derive(Debug, Clone, PartialEq, serde::Serialize)]
+pub struct Metrics {
+    /// The law's name.
+    pub controller: &'static str,
+    /// The controller rate, Hz.
+    pub rate_hz: f64,
+    /// The loop on the plant as simulated (every state, discretised at
+    /// the controller period): `stable` (spectral radius below
+    /// `1 − 1e-9`), `marginal` (within 1e-9 of 1: an undamped mode or a
+    /// free joint the law does not hold) or `unstable`.
+    pub stability: &'static str,
+    /// That spectral radius (the largest |z| of the closed loop's poles).
+    pub spectral_radius: f64,
+    /// Per joint: largest |torque|, N m.
+    pub peak_torque: Vec<f64>,
+    /// Per joint: RMS torque, N m.
+    pub rms_torque: Vec<f64>,
+    /// Per joint: time at the torque or slew limit, s.
+    pub time_saturated: Vec<f64>,
+    /// Per joint: `∫ |τ θ'| dt`, the actuator's absolute mechanical work, J.
+    pub control_energy: Vec<f64>,
+}
+
+/// A controller in the loop.
+trait Controller: Send {
+    fn update(&mut self, readings: &[f64], state: Option<&[f64]>) -> Vec<f64>;
+    fn reset(&mut self);
+    fn needs_state(&self) -> bool {
+        false
+    }
+}
+
+struct Pd {
+    kp: Vec<f64>,
+    kd: Vec<f64>,
+    /// Per joint: the readings' index of its angle and of its rate.
+    angle: Vec<usize>,
+    rate: Vec<usize>,
+}
+
+impl Controller for Pd {
+    fn update(&mut self, r: &[f64], _: Option<&[f64]>) -> Vec<f64> {
+        (0..self.kp.len())
+            .map(|j| -self.kp[j] * r[self.angle[j]] - self.kd[j] * r[self.rate[j]])
+            .collect()
+    }
+    fn reset(&mut self) {}
+}
+
+struct StateFeedback {
+    k: DMatrix<f64>,
+}
+
+impl Controller for StateFeedback {
+    fn update(&mut self, _: &[f64], x: Option<&[f64]>) -> Vec<f64> {
+        let x = DVector::from_column_slice(x.expect("state feedback is given the state"));
+        (-(&self.k * x)).as_slice().to_vec()
+    }
+    fn reset(&mut self) {}
+    fn needs_state(&self) -> bool {
+        true
+    }
+}
+
+/// LQG, current-estimate form: with the prediction `x̂⁻`,
+/// `x̂ = x̂⁻ + M (y − C x̂⁻)`, `u = −K x̂`, `x̂⁻ ← Φ x̂ + Γ u`, where
+/// `M = P Cᵀ (C P Cᵀ + Rn)⁻¹` from the filter's a priori covariance `P`.
+struct Lqg {
+    k: DMatrix<f64>,
+    m: DMatrix<f64>,
+    c: DMatrix<f64>,
+    phi: DMatrix<f64>,
+    gamma: DMatrix<f64>,
+    predicted: DVector<f64>,
+}
+
+impl Controller for Lqg {
+    fn update(&mut self, r: &[f64], _: Option<&[f64]>) -> Vec<f64> {
+        let y = DVector::from_column_slice(r);
+        let innovation = y - &self.c * &self.predicted;
+        let estimate = &self.predicted + &self.m * innovation;
+        let u = -(&self.k * &estimate);
+        self.predicted = &self.phi * estimate + &self.gamma * &u;
+        u.as_slice().to_vec()
+    }
+    fn reset(&mut self) {
+        self.predicted.fill(0.0);
+    }
+}
+
+/// An engine with a controller in the loop.
+pub struct Closed {
+    inner: Box<dyn Engine>,
+    spec: Spec,
+    design: DesignModel,
+    controller: Box<dyn Controller>,
+    /// Per sensor: its output column.
+    columns: Vec<usize>,
+    /// Per sensor: its last `delay + 1` readings, newest last.
+    history: Vec<std::collections::VecDeque<f64>>,
+    rng: rand_pcg::Pcg64Mcg,
+    held: Vec<f64>,
+    /// The tick of the torques held (`None`: before the first).
+    last_tick: Option<u64>,
+    stats: Stats,
+    stability: (&'static str, f64),
+    label: &'static str,
+}
+
+#[derive(Debug, Clone, Default)]
+struct Stats {
+    samples: u64,
+    peak: Vec<f64>,
+    square: Vec<f64>,
+    saturated: Vec<u64>,
+    work: Vec<f64>,
+    /// Per joint: whether the torques held now are at a limit.
+    limited: Vec<bool>,
+}
+
+impl Closed {
+    /// Puts `inner` under the control of `spec`.
+    pub fn new(inner: Box<dyn Engine>, spec: Spec) -> Result<Closed, ModelError> {
+        let k = inner.joints();
+        let layout = inner.layout();
+        let dt = inner.dt() * spec.period as f64;
+        let bad = |why: String| ModelError::Control(why);
+        for s in &spec.sensors {
+            if s.joint >= k {
+                return Err(bad(format!(
+                    "a {} sensor on joint {} (the arm has {k} joints)",
+                    s.measured.name(),
+                    s.joint + 1
+                )));
+            }
+        }
+        let columns: Vec<usize> = spec
+            .sensors
+            .iter()
+            .map(|s| {
+                let (q, d) = s.measured.column();
+                layout
+                    .index(s.joint, q, d)
+                    .expect("every joint has these columns")
+            })
+            .collect();
+        let full = inner.design_model()?;
+        let plant = inner.simulated_model()?;
+        let (phi_p, gamma_p) = super::zoh(&plant.ss.a, &plant.ss.b, dt);
+        let np = plant.ss.a.nrows();
+        let nyquist = 0.5 / dt;
+        let design = full.up_to(spec.max_frequency_hz.unwrap_or(nyquist));
+        let (phi, gamma) = super::zoh(&design.ss.a, &design.ss.b, dt);
+        let control_error = |e: ControlError| bad(format!("{} design: {e}", spec.law.name()));
+        let mut sensors = spec.sensors.clone();
+        let mut columns = columns;
+        let (controller, feedback): (Box<dyn Controller>, Feedback) = match &spec.law {
+            Law::Pd { kp, kd } => {
+                if kp.len() != k || kd.len() != k {
+                    return Err(bad(format!("pd: one kp and one kd per joint ({k})")));
+                }
+                // Ideal sensors for what is not measured.
+                let mut find = |m: Measured, j: usize| {
+                    if let Some(i) = sensors.iter().position(|s| s.measured == m && s.joint == j) {
+                        return i;
+                    }
+                    sensors.push(Sensor {
+                        measured: m,
+                        joint: j,
+                        noise: 0.0,
+                        resolution: 0.0,
+                        delay: 0,
+                    });
+                    let (q, d) = m.column();
+                    columns.push(layout.index(j, q, d).expect("a joint column"));
+                    sensors.len() - 1
+                };
+                let angle: Vec<usize> = (0..k).map(|j| find(Measured::Angle, j)).collect();
+                let rate: Vec<usize> = (0..k).map(|j| find(Measured::Rate, j)).collect();
+                // Its gain on the plant's state, for the stability check.
+                let mut g = DMatrix::zeros(k, np);
+                for j in 0..k {
+                    for (name, gain) in [
+                        (format!("theta{}", j + 1), kp[j]),
+                        (format!("theta{}_vel", j + 1), kd[j]),
+                    ] {
+                        if let Some(row) = plant.output(&name) {
+                            let mut r = g.row_mut(j);
+                            r += row * gain;
+                        }
+                    }
+                }
+                (
+                    Box::new(Pd {
+                        kp: kp.clone(),
+                        kd: kd.clone(),
+                        angle,
+                        rate,
+                    }),
+                    Feedback::Static(g),
+                )
+            }
+            Law::Lqr { weights } => {
+                let (q, r) = design.weights(weights);
+                let d = super::dlqr(&phi, &gamma, &q, &r).map_err(control_error)?;
+                // On the plant's state: the design states are a subset.
+                let mut g = DMatrix::zeros(k, np);
+                for (col, &i) in design.index.iter().enumerate() {
+                    let at = plant
+                        .index
+                        .iter()
+                        .position(|&p| p == i)
+                        .expect("a design state is simulated");
+                    g.column_mut(at).copy_from(&d.gain.column(col));
+                }
+                (Box::new(StateFeedback { k: d.gain }), Feedback::Static(g))
+            }
+            Law::Lqg {
+                weights,
+                torque_noise,
+            } => {
+                if sensors.is_empty() {
+                    return Err(bad("lqg needs at least one sensor ([[control.sensor]])".into()));
+                }
+                if let Some(s) = sensors
+                    .iter()
+                    .find(|s| s.measured == Measured::Acceleration || s.delay > 0)
+                {
+                    return Err(bad(format!(
+                        "lqg's filter takes positions and rates without delay; the {} sensor on joint {} is not one",
+                        s.measured.name(),
+                        s.joint + 1
+                    )));
+                }
+                let (q, r) = design.weights(weights);
+                let reg = super::dlqr(&phi, &gamma, &q, &r).map_err(control_error)?;
+                let c = DMatrix::from_fn(sensors.len(), design.ss.a.ncols(), |i, j| {
+                    design.ss.c[(columns[i], j)]
+                });
+                // A sensor's variance: its noise, and its quantisation's
+                // q²/12 (a filter trusting a perfect sensor has no
+                // steady state to speak of).
+                if let Some(i) = sensors.iter().position(|s| s.noise == 0.0 && s.resolution == 0.0) {
+                    return Err(bad(format!(
+                        "lqg: sensor {} ({} on joint {}) has neither noise nor resolution; the filter \
+                         weighs each sensor by its variance, noise² + resolution²/12",
+                        i + 1,
+                        sensors[i].measured.name(),
+                        sensors[i].joint + 1
+                    )));
+                }
+                let rn = DMatrix::from_diagonal(&DVector::from_iterator(
+                    sensors.len(),
+                    sensors
+                        .iter()
+                        .map(|s| s.noise * s.noise + s.resolution * s.resolution / 12.0),
+                ));
+                let qn = DMatrix::identity(k, k) * (torque_noise * torque_noise);
+                let est = super::dlqe(&phi, &gamma, &c, &qn, &rn).map_err(control_error)?;
+                let p = &est.riccati;
+                let s = &c * p * c.transpose() + &rn;
+                let m = (p * c.transpose())
+                    * s.clone()
+                        .try_inverse()
+                        .ok_or_else(|| bad("lqg: the innovation covariance is singular".into()))?;
+                let n = design.ss.a.nrows();
+                (
+                    Box::new(Lqg {
+                        k: reg.gain.clone(),
+                        m: m.clone(),
+                        c: c.clone(),
+                        phi: phi.clone(),
+                        gamma: gamma.clone(),
+                        predicted: DVector::zeros(n),
+                    }),
+                    Feedback::Estimator {
+                        k: reg.gain,
+                        m,
+                        c,
+                        phi: phi.clone(),
+                        gamma: gamma.clone(),
+                        c_plant: DMatrix::from_fn(sensors.len(), np, |i, j| plant.ss.c[(columns[i], j)]),
+                    },
+                )
+            }
+        };
+        let stability = stability(&phi_p, &gamma_p, &feedback);
+        let history = sensors
+            .iter()
+            .map(|s| std::collections::VecDeque::with_capacity(s.delay + 1))
+            .collect();
+        let mut spec = spec;
+        spec.sensors = sensors;
+        let label = match spec.law {
+            Law::Pd { .. } => "finite element model, discrete PD in the loop",
+            Law::Lqr { .. } => "finite element model, LQR in the loop",
+            Law::Lqg { .. } => "finite element model, LQG in the loop",
+        };
+        Ok(Closed {
+            rng: rand_pcg::Pcg64Mcg::seed_from_u64(spec.seed),
+            stats: Stats {
+                peak: vec![0.0; k],
+                square: vec![0.0; k],
+                saturated: vec![0; k],
+                work: vec![0.0; k],
+                limited: vec![false; k],
+                samples: 0,
+            },
+            held: vec![0.0; k],
+            last_tick: None,
+            inner,
+            spec,
+            design,
+            controller,
+            columns,
+            history,
+            stability,
+            label,
+        })
+    }
+
+    /// What the loop measured of itself so far.
+    pub fn metrics(&self) -> Metrics {
+        let dt = self.inner.dt();
+        let n = self.stats.samples.max(1) as f64;
+        Metrics {
+            controller: self.spec.law.name(),
+            rate_hz: 1.0 / (dt * self.spec.period as f64),
+            stability: self.stability.0,
+            spectral_radius: self.stability.1,
+            peak_torque: self.stats.peak.clone(),
+            rms_torque: self.stats.square.iter().map(|s| (s / n).sqrt()).collect(),
+            time_saturated: self.stats.saturated.iter().map(|s| *s as f64 * dt).collect(),
+            control_energy: self.stats.work.clone(),
+        }
+    }
+
+    fn tick(&mut self) -> Result<(), ModelError> {
+        let y = self.inner.peek_outputs()?;
+        let mut readings = Vec::with_capacity(self.columns.len());
+        for (i, s) in self.spec.sensors.iter().enumerate() {
+            let mut v = y[self.columns[i]];
+            if s.noise > 0.0 {
+                let e: f64 = StandardNormal.sample(&mut self.rng);
+                v += s.noise * e;
+            }
+            if s.resolution > 0.0 {
+                v = (v / s.resolution).round() * s.resolution;
+            }
+            let h = &mut self.history[i];
+            h.push_back(v);
+            while h.len() > s.delay + 1 {
+                h.pop_front();
+            }
+            // Before the delay has filled, the first reading.
+            readings.push(*h.front().expect("a reading"));
+        }
+        let state = if self.controller.needs_state() {
+            Some(self.inner.design_state(&self.design)?)
+        } else {
+            None
+        };
+        let wanted = self.controller.update(&readings, state.as_deref());
+        let period = self.inner.dt() * self.spec.period as f64;
+        let step = self.spec.slew_limit * period;
+        for (j, w) in wanted.iter().enumerate() {
+            let mut u = if w.is_finite() { *w } else { 0.0 };
+            let mut limited = false;
+            if self.last_tick.is_some() && (u - self.held[j]).abs() > step {
+                u = self.held[j] + step.copysign(u - self.held[j]);
+                limited = true;
+            }
+            if u.abs() > self.spec.torque_limit {
+                u = self.spec.torque_limit.copysign(u);
+                limited = true;
+            }
+            self.held[j] = u;
+            self.stats.limited[j] = limited;
+        }
+        if let Some(bad) = wanted.iter().position(|w| !w.is_finite()) {
+            return Err(ModelError::NonFinite {
+                what: format!("the controller's torque {}", bad + 1),
+                time: self.inner.next_sample() as f64 * self.inner.dt(),
+            });
+        }
+        self.inner.hold_torques(&self.held)?;
+        self.last_tick = Some(self.inner.next_sample());
+        Ok(())
+    }
+
+    /// Adds the samples `from..` of `out`, produced with the torques held
+    /// now, to the statistics.
+    fn account(&mut self, out: &Response, from: usize) {
+        let dt = self.inner.dt();
+        for (j, &u) in self.held.iter().enumerate() {
+            let rate = out.signal(j, Quantity::JointAngle, Derivative::Velocity);
+            let n = out.len() - from;
+            self.stats.peak[j] = self.stats.peak[j].max(u.abs());
+            self.stats.square[j] += u * u * n as f64;
+            self.stats.work[j] += rate[from..].iter().map(|w| (u * w).abs()).sum::<f64>() * dt;
+            if self.stats.limited[j] {
+                self.stats.saturated[j] += n as u64;
+            }
+        }
+        self.stats.samples += (out.len() - from) as u64;
+    }
+}
+
+/// How the controller acts on the state, for the stability check.
+enum Feedback {
+    /// `u = −G x_plant` (PD from the plant's outputs, LQR on the design
+    /// states within the plant's).
+    Static(DMatrix<f64>),
+    /// LQG: regulator `K` and filter `M` on the design model `(Φ, Γ, C)`,
+    /// the filter reading `C_p x_plant`.
+    Estimator {
+        k: DMatrix<f64>,
+        m: DMatrix<f64>,
+        c: DMatrix<f64>,
+        phi: DMatrix<f64>,
+        gamma: DMatrix<f64>,
+        c_plant: DMatrix<f64>,
+    },
+}
+
+/// The closed loop's stability on the plant as simulated (every state,
+/// static corrections included, discretised at the controller period):
+/// the spectral radius of `Φ_p − Γ_p G`, or with an estimator of the
+/// augmented `[x_p; x̂⁻]` loop, with `x̂ = M C_p x_p + (I − M C) x̂⁻`:
+/// `x_p⁺ = Φ_p x_p − Γ_p K x̂`, `x̂⁻⁺ = (Φ − Γ K) x̂`.
+fn stability(phi_p: &DMatrix<f64>, gamma_p: &DMatrix<f64>, fb: &Feedback) -> (&'static str, f64) {
+    let closed = match fb {
+        Feedback::Static(g) => phi_p - gamma_p * g,
+        Feedback::Estimator {
+            k,
+            m,
+            c,
+            phi,
+            gamma,
+            c_plant,
+        } => {
+            let (np, n) = (phi_p.nrows(), phi.nrows());
+            let eye = DMatrix::<f64>::identity(n, n);
+            let mc = m * c_plant; // n x np
+            let rest = &eye - m * c; // n x n
+            let gk = gamma_p * k; // np x n
+            let cl = phi - gamma * k; // n x n
+            let mut big = DMatrix::zeros(np + n, np + n);
+            big.view_mut((0, 0), (np, np)).copy_from(&(phi_p - &gk * &mc));
+            big.view_mut((0, np), (np, n)).copy_from(&(-(&gk * &rest)));
+            big.view_mut((np, 0), (n, np)).copy_from(&(&cl * &mc));
+            big.view_mut((np, np), (n, n)).copy_from(&(&cl * &rest));
+            big
+        }
+    };
+    let rho = super::riccati::spectral_radius(&closed);
+    let verdict = if rho < 1.0 - 1e-9 {
+        "stable"
+    } else if rho <= 1.0 + 1e-9 {
+        "marginal"
+    } else {
+        "unstable"
+    };
+    (verdict, rho)
+}
+
+impl Engine for Closed {
+    fn summary(&self) -> &Summary {
+        self.inner.summary()
+    }
+    fn label(&self) -> &'static str {
+        self.label
+    }
+    fn describe(&self) -> Vec<String> {
+        let mut lines = self.inner.describe();
+        let m = self.metrics();
+        lines.push(format!(
+            "control: {} at {} Hz on {} design states, {} sensor(s); closed loop {} (spectral radius {:.9})",
+            m.controller,
+            m.rate_hz,
+            self.design.ss.a.nrows(),
+            self.spec.sensors.len(),
+            m.stability,
+            m.spectral_radius
+        ));
+        lines
+    }
+    fn has_arm(&self) -> bool {
+        self.inner.has_arm()
+    }
+    fn si_units(&self) -> bool {
+        self.inner.si_units()
+    }
+    fn next_sample(&self) -> u64 {
+        self.inner.next_sample()
+    }
+    fn advance(&mut self, mut count: usize, out: &mut Response) -> Result<(), ModelError> {
+        let period = self.spec.period as u64;
+        while count > 0 {
+            let k = self.inner.next_sample();
+            if k % period == 0 && self.last_tick != Some(k) {
+                self.tick()?;
+            }
+            let n = ((period - k % period) as usize).min(count);
+            let from = out.len();
+            if let Err(e) = self.inner.advance(n, out) {
+                return Err(match e {
+                    ModelError::NonFinite { .. } if self.stability.0 == "unstable" => ModelError::Control(format!(
+                        "the closed loop is unstable (spectral radius {:.9} at {} Hz), and the run diverged: {e}",
+                        self.stability.1,
+                        1.0 / (self.inner.dt() * self.spec.period as f64)
+                    )),
+                    e => e,
+                });
+            }
+            self.account(out, from);
+            count -= n;
+        }
+        Ok(())
+    }
+    fn shape(&self) -> Shape {
+        self.inner.shape()
+    }
+    fn kick(&mut self) -> Result<(), ModelError> {
+        self.inner.kick()
+    }
+    fn rebuild(&mut self, arm: &Arm) -> Result<(), ModelError> {
+        self.inner.rebuild(arm)?;
+        self.inner.hold_torques(&self.held)
+    }
+    fn restart(&mut self) -> Result<(), ModelError> {
+        self.inner.restart()?;
+        self.controller.reset();
+        for h in &mut self.history {
+            h.clear();
+        }
+        self.held.fill(0.0);
+        self.last_tick = None;
+        self.rng = rand_pcg::Pcg64Mcg::seed_from_u64(self.spec.seed);
+        let k = self.held.len();
+        self.stats = Stats {
+            peak: vec![0.0; k],
+            square: vec![0.0; k],
+            saturated: vec![0; k],
+            work: vec![0.0; k],
+            limited: vec![false; k],
+            samples: 0,
+        };
+        Ok(())
+    }
+    fn continue_from(&mut self, old: &dyn Engine) -> Result<(), ModelError> {
+        let old = old
+            .as_any()
+            .downcast_ref::<Closed>()
+            .ok_or(ModelError::Unsupported(
+                "a running state continues only on the same model kind",
+            ))?;
+        self.inner.continue_from(old.inner.as_ref())?;
+        self.held.clone_from(&old.held);
+        self.last_tick = old.last_tick;
+        self.inner.hold_torques(&self.held)
+    }
+    fn as_any(&self) -> &dyn std::any::Any {
+        self
+    }
+    fn state_space(&self) -> Result<StateSpace, ModelError> {
+        self.inner.state_space()
+    }
+    fn design_model(&self) -> Result<DesignModel, ModelError> {
+        self.inner.design_model()
+    }
+    fn control_metrics(&self) -> Option<Metrics> {
+        Some(self.metrics())
+    }
+}

@@ -1,0 +1,271 @@
+//! A controller in the loop (`[control]`): the discrete PD tends to the
+//! continuous servo condition at first order in the period, the limits
+//! hold, the noise is reproducible from its seed, an unstable loop is run
+//! and said to be unstable, and bad input is refused by key.
+
+mod common;
+use common::{flexarm, stderr};
+use flexarm::engine::{self, Engine};
+use flexarm::model::BoundaryCondition;
+use flexarm::schema::{Derivative, Quantity};
+use flexarm::sim::Response;
+
+fn scenario(set: &[&str]) -> flexarm::scenario::Scenario {
+    let set: Vec<String> = set.iter().map(|s| (*s).to_string()).collect();
+    flexarm::config::load(None, &set).unwrap()
+}
+
+fn run(set: &[&str], bc: BoundaryCondition) -> (Response, Box<dyn Engine>) {
+    let s = scenario(set);
+    let mut e = engine::build(&s, bc).unwrap();
+    let r = e.run(s.samples()).unwrap();
+    (r, e)
+}
+
+fn worst(a: &[f64], b: &[f64]) -> f64 {
+    let peak = b.iter().fold(0.0f64, |m, v| m.max(v.abs()));
+    a.iter().zip(b).map(|(x, y)| (x - y).abs()).fold(0.0, f64::max) / peak
+}
+
+const GAINS: [&str; 6] = [
+    "joint.1.servo_kp=30",
+    "joint.1.servo_kd=0.5",
+    "joint.2.servo_kp=7",
+    "joint.2.servo_kd=0.01",
+    "joint.3.servo_kp=1",
+    "joint.3.servo_kd=0.002",
+];
+
+/// Pinned-free with the discrete PD at the sample rate against the servo
+/// condition (the same PD in continuous time, `tau = -kp theta - kd
+/// theta'` in the equations of motion, docs/physics.md §9): the gap is
+/// the zero-order hold's, `O(h)`, so it halves with the sample interval.
+/// Damping off (the servo condition's modal damping is defined on its own
+/// modes, pinned-free's on pinned-free's: with damping on the two models
+/// differ by that definition, not by the loop) and modes to 300 Hz (with
+/// every mode to 20 kHz, undamped modes far above the controller's Nyquist
+/// frequency make the sampled rate feedback unstable, which is physics of
+/// the sampled loop: the next test).
+#[test]
+fn discrete_pd_tends_to_the_servo_condition_at_first_order() {
+    let gap = |dt: &str| {
+        let mut set = vec![
+            "damping.enabled=false",
+            "solver.max_frequency_hz=300",
+            "simulation.duration=1",
+        ];
+        set.extend(GAINS);
+        let interval = format!("simulation.sample_interval={dt}");
+        set.push(&interval);
+        let (servo, _) = run(&set, BoundaryCondition::Servo);
+        set.push("control.kind=pd");
+        let (pd, e) = run(&set, BoundaryCondition::PinnedFree);
+        assert_eq!(e.control_metrics().unwrap().stability, "stable");
+        let y = |r: &Response, q, j| r.signal(j, q, Derivative::Position).to_vec();
+        [
+            worst(
+                &y(&pd, Quantity::AbsoluteDisplacement, 2),
+                &y(&servo, Quantity::AbsoluteDisplacement, 2),
+            ),
+            worst(
+                &y(&pd, Quantity::JointAngle, 0),
+                &y(&servo, Quantity::JointAngle, 0),
+            ),
+            worst(&y(&pd, Quantity::Torque, 0), &y(&servo, Quantity::Torque, 0)),
+        ]
+    };
+    let (coarse, fine) = (gap("1e-4"), gap("5e-5"));
+    for (c, f) in coarse.iter().zip(fine) {
+        assert!(f < 5e-3, "gap {f} at 50 us");
+        assert!((c / f - 2.0).abs() < 0.15, "ratio {} ({c} / {f})", c / f);
+    }
+}
+
+/// Rate feedback through a hold destabilises the arm's undamped-enough
+/// high modes (the spillover every sampled controller of a flexible
+/// structure meets): joint 2's kd = 0.1 at 1 kHz on the default arm, modes
+/// to 20 kHz. The loop is run as asked, reported unstable with the spectral
+/// radius of the simulated loop (1.3455, the same as python-control's
+/// `eig(Φ − Γ K)` on the exported physical state space), with a warning
+/// in the summary; when it diverges the error says why.
+#[test]
+fn an_unstable_loop_is_run_and_reported() {
+    let d = tempfile::tempdir().unwrap();
+    let out = d.path().join("r");
+    let o = flexarm(&[
+        "run",
+        "--bc",
+        "pinned-free",
+        "--set",
+        "control.kind=pd",
+        "--set",
+        "joint.2.servo_kd=0.1",
+        "--set",
+        "simulation.duration=0.5",
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert!(stderr(&o).contains("closed loop is unstable"), "{}", stderr(&o));
+    let v: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).unwrap()).unwrap();
+    let c = &v["pinned_free"]["control"];
+    assert_eq!(c["stability"], "unstable");
+    let rho = c["spectral_radius"].as_f64().unwrap();
+    assert!((rho - 1.345_488_6).abs() < 1e-6, "{rho}");
+    assert!(v["pinned_free"]["warnings"][0]
+        .as_str()
+        .unwrap()
+        .contains("unstable"));
+
+    let o = flexarm(&[
+        "run",
+        "--bc",
+        "pinned-free",
+        "--set",
+        "control.kind=pd",
+        "--set",
+        "joint.2.servo_kd=0.1",
+        "--out",
+        d.path().join("long").to_str().unwrap(),
+    ]);
+    assert_eq!(o.status.code(), Some(1));
+    assert!(
+        stderr(&o).contains("the closed loop is unstable (spectral radius 1.3454"),
+        "{}",
+        stderr(&o)
+    );
+}
+
+/// The torque limit is never exceeded in the outputs, the slew limit holds
+/// between samples, and the time at a limit is counted.
+#[test]
+fn the_limits_hold() {
+    let mut set = vec![
+        "control.kind=lqr",
+        "control.torque_limit=0.05",
+        "control.slew_limit=20",
+    ];
+    set.push("simulation.duration=2");
+    let (r, e) = run(&set, BoundaryCondition::PinnedFree);
+    let m = e.control_metrics().unwrap();
+    let dt = e.dt();
+    for j in 0..3 {
+        let tau = r.signal(j, Quantity::Torque, Derivative::Position);
+        assert!(
+            tau.iter().all(|t| t.abs() <= 0.05 * (1.0 + 1e-15)),
+            "joint {}",
+            j + 1
+        );
+        assert!(
+            tau.windows(2)
+                .all(|w| (w[1] - w[0]).abs() <= 20.0 * dt * (1.0 + 1e-12)),
+            "joint {}",
+            j + 1
+        );
+        assert!(m.peak_torque[j] <= 0.05);
+    }
+    assert!(m.time_saturated[0] > 0.0, "{m:?}");
+    // Unlimited, the same design asks for more than 0.05 N m.
+    let (free, _) = run(
+        &["control.kind=lqr", "simulation.duration=2"],
+        BoundaryCondition::PinnedFree,
+    );
+    let peak = free
+        .signal(0, Quantity::Torque, Derivative::Position)
+        .iter()
+        .fold(0.0f64, |a, t| a.max(t.abs()));
+    assert!(peak > 0.1, "{peak}");
+}
+
+/// The same seed gives the same run to the bit; another seed another run.
+#[test]
+fn sensor_noise_is_reproducible_from_its_seed() {
+    let sensors = "control.sensor=[{kind=\"encoder\",joint=1,counts=4096,noise=1e-4},\
+                   {kind=\"encoder\",joint=2,counts=4096},{kind=\"encoder\",joint=3,counts=4096},\
+                   {kind=\"deflection\",joint=3,noise=1e-5}]";
+    let base = ["control.kind=lqg", sensors, "simulation.duration=1"];
+    let (a, ea) = run(&base, BoundaryCondition::PinnedFree);
+    let (b, _) = run(&base, BoundaryCondition::PinnedFree);
+    let mut other = base.to_vec();
+    other.push("control.seed=2");
+    let (c, _) = run(&other, BoundaryCondition::PinnedFree);
+    assert_eq!(ea.control_metrics().unwrap().stability, "stable");
+    let y = |r: &Response| {
+        r.signal(2, Quantity::AbsoluteDisplacement, Derivative::Position)
+            .to_vec()
+    };
+    assert_eq!(y(&a), y(&b));
+    assert_ne!(y(&a), y(&c));
+}
+
+/// LQR on the default arm after the tip release: every joint's tip within
+/// 2 % of its peak by 1.5 s (the open arm rings for the whole 10 s), at a
+/// peak torque below 0.31 N m.
+#[test]
+fn lqr_damps_the_tip_release() {
+    let (r, e) = run(&["control.kind=lqr"], BoundaryCondition::PinnedFree);
+    let summary = flexarm::analysis::summarize(&r, e.dt());
+    for j in &summary {
+        let t = j.y_settling_time_s.expect("settles");
+        assert!(t < 1.5, "joint {}: {t}", j.joint);
+    }
+    let m = e.control_metrics().unwrap();
+    assert!(m.peak_torque.iter().all(|t| *t < 0.31), "{m:?}");
+    let (open, eo) = run(&[], BoundaryCondition::PinnedFree);
+    let open = flexarm::analysis::summarize(&open, eo.dt());
+    assert!(open[2].y_settling_time_s.is_none_or(|t| t > 5.0));
+}
+
+#[test]
+fn bad_control_input_is_refused_by_key() {
+    for (set, needle) in [
+        ("control.kind=bang-bang", "control.kind"),
+        ("control.rate_hz=300", "control.rate_hz"),
+        ("control.torque_limit=0", "control.torque_limit"),
+        (
+            "control.sensor=[{kind=\"encoder\",joint=4}]",
+            "control.sensor[1].joint",
+        ),
+        ("control.sensor=[{kind=\"sonar\"}]", "control.sensor[1].kind"),
+        (
+            "control.sensor=[{kind=\"rate\",counts=10}]",
+            "control.sensor[1].counts",
+        ),
+        ("control.r=0", "control.r"),
+        ("control.q_modes=-1", "control.q_modes"),
+        ("model=nonlinear", "control.kind"),
+    ] {
+        let o = flexarm(&[
+            "run",
+            "--out",
+            "-",
+            "--bc",
+            "pinned-free",
+            "--set",
+            "control.kind=lqr",
+            "--set",
+            set,
+        ]);
+        assert_eq!(o.status.code(), Some(2), "{set}: {}", stderr(&o));
+        assert!(o.stdout.is_empty(), "{set}");
+        assert!(stderr(&o).contains(needle), "{set}: {}", stderr(&o));
+    }
+    // LQG without sensors, or with a perfect one.
+    let o = flexarm(&["check", "--set", "control.kind=lqg"]);
+    assert_eq!(o.status.code(), Some(2), "{}", stderr(&o));
+    assert!(stderr(&o).contains("control.sensor"), "{}", stderr(&o));
+    let o = flexarm(&[
+        "run",
+        "--out",
+        "-",
+        "--bc",
+        "pinned-free",
+        "--set",
+        "control.kind=lqg",
+        "--set",
+        "control.sensor=[{kind=\"encoder\",joint=1}]",
+    ]);
+    assert_eq!(o.status.code(), Some(2), "{}", stderr(&o));
+    assert!(stderr(&o).contains("control.sensor[1].noise"), "{}", stderr(&o));
+}
