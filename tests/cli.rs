@@ -706,3 +706,37 @@ fn design_prints_consistent_gains_and_shapers() {
         assert!(stderr(&o).contains(needle), "{args:?}: {}", stderr(&o));
     }
 }
+
+/// `completions` into a pipe closed after a few bytes (`| head -c 10`)
+/// ends quietly, every time; into a full device it says so and fails,
+/// never with a panic (clap_complete panics on a write error, so the
+/// script is generated in memory first). Issue 31, item 14.
+#[test]
+fn completions_survive_a_closed_pipe_and_a_full_disk() {
+    use std::io::Read;
+    for _ in 0..20 {
+        let mut child = std::process::Command::new(env!("CARGO_BIN_EXE_flexarm"))
+            .args(["completions", "bash"])
+            .stdout(std::process::Stdio::piped())
+            .stderr(std::process::Stdio::piped())
+            .spawn()
+            .unwrap();
+        let mut head = [0u8; 10];
+        child.stdout.take().unwrap().read_exact(&mut head).unwrap();
+        let o = child.wait_with_output().unwrap();
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert!(!err.contains("panicked"), "{err}");
+        assert_eq!(o.status.code(), Some(0), "{err}");
+    }
+    if let Ok(full) = std::fs::OpenOptions::new().write(true).open("/dev/full") {
+        let o = std::process::Command::new(env!("CARGO_BIN_EXE_flexarm"))
+            .args(["completions", "zsh"])
+            .stdout(full)
+            .output()
+            .unwrap();
+        let err = String::from_utf8_lossy(&o.stderr);
+        assert!(!err.contains("panicked"), "{err}");
+        assert_eq!(o.status.code(), Some(1), "{err}");
+        assert!(err.contains("stdout"), "{err}");
+    }
+}

@@ -593,6 +593,62 @@ fn w_records_every_sample_to_csv() {
     assert_eq!(names().len(), 4, "{:?}", names());
 }
 
+/// A recording never replaces a file of the same name (another
+/// recording started in the same second, or any file): it takes the next
+/// free name. The names of the next 30 seconds are taken by decoys here,
+/// so the collision is certain. Issue 31, item 5.
+#[test]
+fn a_recording_never_replaces_a_file_of_its_name() {
+    let dir = tempfile::tempdir().unwrap();
+    let now = std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .unwrap()
+        .as_secs();
+    let mut decoys = Vec::new();
+    for s in now..now + 30 {
+        for bc in ["pinned-free", "clamped-free"] {
+            let p = dir
+                .path()
+                .join(format!("flexarm-{}-record-{bc}.csv", flexarm::tui::timestamp(s)));
+            std::fs::write(&p, "decoy\n").unwrap();
+            decoys.push(p);
+        }
+    }
+    let Some(t) = Tmux::start("record-names", dir.path()) else {
+        return;
+    };
+    let bin = env!("CARGO_BIN_EXE_flexarm");
+    t.keys(&[&format!("{bin}; echo EXIT=$?"), "Enter"]);
+    t.wait_for("the dashboard", |s| {
+        s.contains("pinned-free") && header_time(s) > 0.3
+    });
+    for _ in 0..2 {
+        t.keys(&["w"]);
+        t.wait_for("recording", |s| s.contains("recording every sample"));
+        t.keys(&["w"]);
+        t.wait_for("recorded", |s| s.contains("recorded flexarm-"));
+        // The next press must find the status line anew.
+        t.keys(&["v"]);
+        t.wait_for("the quantity changed", |s| !s.contains("recorded flexarm-"));
+    }
+    t.keys(&["q"]);
+    t.wait_for("shell prompt", |s| s.contains("EXIT=0"));
+    for d in &decoys {
+        assert_eq!(
+            std::fs::read_to_string(d).unwrap(),
+            "decoy\n",
+            "{} replaced",
+            d.display()
+        );
+    }
+    let recorded: Vec<String> = std::fs::read_dir(dir.path())
+        .unwrap()
+        .map(|e| e.unwrap().file_name().into_string().unwrap())
+        .filter(|n| std::fs::read_to_string(dir.path().join(n)).unwrap() != "decoy\n")
+        .collect();
+    assert_eq!(recorded.len(), 4, "{recorded:?}");
+}
+
 /// Axis control as a person uses it: `(` halves the time window (the
 /// footer says so), `z` zooms the spectrum on its low half, `L` puts it in
 /// dB, `Z` and `L` give the linear full band back, `Y` locks the y-scale

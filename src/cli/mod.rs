@@ -543,11 +543,14 @@ and no --plots or other --format"
                 })
             }
         }
-        Some(Command::Completions { shell }) => stdout_write(|w| {
+        Some(Command::Completions { shell }) => {
+            // Generated into memory first: clap_complete panics on a write
+            // error (a closed pipe, a full disk) instead of returning it.
             let mut cmd = <Cli as clap::CommandFactory>::command();
-            clap_complete::generate(shell, &mut cmd, "flexarm", w);
-            Ok(())
-        }),
+            let mut text = Vec::new();
+            clap_complete::generate(shell, &mut cmd, "flexarm", &mut text);
+            stdout_write(|w| w.write_all(&text))
+        }
         Some(Command::Man) => stdout_write(|w| {
             let cmd = <Cli as clap::CommandFactory>::command();
             clap_mangen::Man::new(cmd).render(w)

@@ -32,9 +32,22 @@ impl Recorder {
     /// Starts recording every panel of `app` into `BASE-record-<bc>.csv`
     /// in the working directory, from the newest sample on.
     pub fn start(app: &App, base: &str) -> Result<Recorder, String> {
+        // Two recordings started in the same second get `-2`, `-3`, ...
+        // (as exports do), not the same name.
+        let name = |n: usize, bc: BoundaryCondition| {
+            if n == 1 {
+                PathBuf::from(format!("{base}-record-{bc}.csv"))
+            } else {
+                PathBuf::from(format!("{base}-{n}-record-{bc}.csv"))
+            }
+        };
+        let mut n = 1;
+        while app.lab.panels.iter().any(|p| name(n, p.bc()).exists()) {
+            n += 1;
+        }
         let mut tracks = Vec::new();
         for p in &app.lab.panels {
-            let target = PathBuf::from(format!("{base}-record-{}.csv", p.bc()));
+            let target = name(n, p.bc());
             let tmp = Batch::temp_path(&target, ".csv").map_err(|e| e.to_string())?;
             let file = File::create(&tmp).map_err(|e| format!("{}: {e}", target.display()))?;
             let csv = CsvStream::new(BufWriter::new(file), &p.history)
@@ -99,10 +112,25 @@ impl Recorder {
                 .map_err(|e| format!("{}: {e}", t.target.display()))?;
             std::io::Write::flush(&mut w).map_err(|e| format!("{}: {e}", t.target.display()))?;
             drop(w);
-            t.tmp
-                .persist(&t.target)
-                .map_err(|e| format!("{}: {}", t.target.display(), e.error))?;
-            names.push(format!("{} ({} samples)", t.target.display(), t.rows));
+            // Never over a file that appeared since the start (another
+            // dashboard's recording of the same second): the next free
+            // name instead.
+            let mut target = t.target.clone();
+            let mut tmp = t.tmp;
+            let mut n = 2;
+            loop {
+                match tmp.persist_noclobber(&target) {
+                    Ok(()) => break,
+                    Err(e) if e.error.kind() == std::io::ErrorKind::AlreadyExists && n < 1000 => {
+                        tmp = e.path;
+                        let stem = t.target.file_stem().and_then(|s| s.to_str()).unwrap_or("record");
+                        target = t.target.with_file_name(format!("{stem}-{n}.csv"));
+                        n += 1;
+                    }
+                    Err(e) => return Err(format!("{}: {}", target.display(), e.error)),
+                }
+            }
+            names.push(format!("{} ({} samples)", target.display(), t.rows));
         }
         Ok(names)
     }

@@ -121,9 +121,13 @@ pub struct Scenario {
 }
 
 impl Scenario {
-    /// Samples in a run, including `t = 0`.
+    /// Samples in a run, including `t = 0`: every `k dt` up to the
+    /// duration, never past it (a sample interval that does not divide
+    /// the duration ends at the last whole interval; 1e-9 of slack so that
+    /// `0.3 / 0.1` counts three intervals).
     pub fn samples(&self) -> usize {
-        (self.duration / self.sample_interval).round() as usize + 1
+        let intervals = self.duration / self.sample_interval;
+        (intervals * (1.0 + 1e-9)).floor() as usize + 1
     }
 
     /// The same scenario on another arm.
@@ -182,5 +186,23 @@ impl Scenario {
             control: None,
             source: "<built-in default scenario>".into(),
         }
+    }
+}
+
+#[cfg(test)]
+#[test]
+fn a_run_never_passes_its_duration() {
+    let mut s = Scenario::lab();
+    for (duration, dt, want) in [
+        (1.0, 0.6, 2),
+        (10.0, 1e-3, 10_001),
+        (0.3, 0.1, 4),
+        (1.0, 0.3, 4),
+        (2.0, 2.0, 2),
+    ] {
+        s.duration = duration;
+        s.sample_interval = dt;
+        assert_eq!(s.samples(), want, "{duration} / {dt}");
+        assert!((s.samples() - 1) as f64 * dt <= duration * (1.0 + 1e-9));
     }
 }

@@ -262,7 +262,7 @@ pub struct Closed {
     label: &'static str,
 }
 
-#[derive(Debug, Clone, Default)]
+#[derive(Debug, Clone)]
 struct Stats {
     samples: u64,
     peak: Vec<f64>,
@@ -271,6 +271,19 @@ struct Stats {
     work: Vec<f64>,
     /// Per joint: whether the torques held now are at a limit.
     limited: Vec<bool>,
+}
+
+impl Stats {
+    fn new(joints: usize) -> Stats {
+        Stats {
+            samples: 0,
+            peak: vec![0.0; joints],
+            square: vec![0.0; joints],
+            saturated: vec![0; joints],
+            work: vec![0.0; joints],
+            limited: vec![false; joints],
+        }
+    }
 }
 
 impl Closed {
@@ -453,14 +466,7 @@ impl Closed {
         };
         Ok(Closed {
             rng: rand_pcg::Pcg64Mcg::seed_from_u64(spec.seed),
-            stats: Stats {
-                peak: vec![0.0; k],
-                square: vec![0.0; k],
-                saturated: vec![0; k],
-                work: vec![0.0; k],
-                limited: vec![false; k],
-                samples: 0,
-            },
+            stats: Stats::new(k),
             held: vec![0.0; k],
             last_tick: None,
             inner,
@@ -692,15 +698,7 @@ impl Engine for Closed {
         self.held.fill(0.0);
         self.last_tick = None;
         self.rng = rand_pcg::Pcg64Mcg::seed_from_u64(self.spec.seed);
-        let k = self.held.len();
-        self.stats = Stats {
-            peak: vec![0.0; k],
-            square: vec![0.0; k],
-            saturated: vec![0; k],
-            work: vec![0.0; k],
-            limited: vec![false; k],
-            samples: 0,
-        };
+        self.stats = Stats::new(self.held.len());
         Ok(())
     }
     fn continue_from(&mut self, old: &dyn Engine) -> Result<(), ModelError> {

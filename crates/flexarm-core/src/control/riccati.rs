@@ -134,8 +134,7 @@ pub fn dare(
     r: &DMatrix<f64>,
 ) -> Result<DMatrix<f64>, ControlError> {
     check(a, b, q, r)?;
-    let g = b * solve(r, &b.transpose(), "R")?;
-    let mut g = g;
+    let mut g = b * solve(r, &b.transpose(), "R")?;
     symmetrize(&mut g);
     let mut q = q.clone();
     symmetrize(&mut q);
