@@ -67,15 +67,6 @@ impl Measured {
             Measured::Acceleration => (Quantity::AbsoluteDisplacement, Derivative::Acceleration),
         }
     }
-
-    /// The output column it reads, by the schema's name (`theta1`, `y3`, ...).
-    pub fn output_name(self, joint: usize) -> String {
-        let (q, d) = self.column();
-        crate::schema::Layout::joints(joint + 1)
-            .index(joint, q, d)
-            .map(|i| crate::schema::Layout::joints(joint + 1).names()[i].clone())
-            .unwrap_or_default()
-    }
 }
 
 /// One sensor.

@@ -85,6 +85,22 @@ fn check(a: &DMatrix<f64>, b: &DMatrix<f64>, q: &DMatrix<f64>, r: &DMatrix<f64>)
     Ok(())
 }
 
+/// Checks a Riccati problem and forms its `G = B R⁻¹ Bᵀ` and `Q`,
+/// both symmetrised: the start of either equation.
+fn prepared(
+    a: &DMatrix<f64>,
+    b: &DMatrix<f64>,
+    q: &DMatrix<f64>,
+    r: &DMatrix<f64>,
+) -> Result<(DMatrix<f64>, DMatrix<f64>), ControlError> {
+    check(a, b, q, r)?;
+    let mut g = b * solve(r, &b.transpose(), "R")?;
+    symmetrize(&mut g);
+    let mut q = q.clone();
+    symmetrize(&mut q);
+    Ok((g, q))
+}
+
 /// Doubling on the standard form `(a, g, h)` until `h` settles: the
 /// DARE's stabilising solution.
 fn doubling(
@@ -133,11 +149,7 @@ pub fn dare(
     q: &DMatrix<f64>,
     r: &DMatrix<f64>,
 ) -> Result<DMatrix<f64>, ControlError> {
-    check(a, b, q, r)?;
-    let mut g = b * solve(r, &b.transpose(), "R")?;
-    symmetrize(&mut g);
-    let mut q = q.clone();
-    symmetrize(&mut q);
+    let (g, q) = prepared(a, b, q, r)?;
     let x = doubling(a.clone(), g, q)?;
     let k = dlqr_gain(a, b, r, &x)?;
     let closed = a - b * &k;
@@ -162,11 +174,7 @@ pub fn care(
     q: &DMatrix<f64>,
     r: &DMatrix<f64>,
 ) -> Result<DMatrix<f64>, ControlError> {
-    check(a, b, q, r)?;
-    let mut g = b * solve(r, &b.transpose(), "R")?;
-    symmetrize(&mut g);
-    let mut q = q.clone();
-    symmetrize(&mut q);
+    let (g, q) = prepared(a, b, q, r)?;
     let mut x = cayley_doubling(a, &g, &q)?;
     let mut residual = care_defect(a, &g, &q, &x);
     let mut size = care_residual(a, b, &q, r, &x);
@@ -237,8 +245,8 @@ fn cayley_doubling(
 /// circle at both ends of a wide spectrum (a flexible arm's spans 0 to
 /// thousands of rad/s).
 fn cayley_shift(a: &DMatrix<f64>, g: &DMatrix<f64>, q: &DMatrix<f64>) -> f64 {
-    let mut scales: Vec<f64> = a
-        .complex_eigenvalues()
+    let eigenvalues = a.complex_eigenvalues();
+    let mut scales: Vec<f64> = eigenvalues
         .iter()
         .map(|l| l.norm())
         .filter(|v| v.is_finite() && *v > 0.0)
@@ -251,7 +259,7 @@ fn cayley_shift(a: &DMatrix<f64>, g: &DMatrix<f64>, q: &DMatrix<f64>) -> f64 {
     let lo = scales.iter().copied().fold(f64::INFINITY, f64::min);
     let mut gamma = if hi > 0.0 { (hi * lo).sqrt() } else { 1.0 };
     // Not an eigenvalue of A (A − γI must be invertible).
-    if a.complex_eigenvalues()
+    if eigenvalues
         .iter()
         .any(|l| (l.re - gamma).abs() < 1e-8 * gamma && l.im.abs() < 1e-8 * gamma)
     {
