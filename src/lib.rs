@@ -6,8 +6,8 @@
 //! keys into validated core types, and core results into files and screens.
 
 pub use flexarm_core::{
-    analysis, analytic, control, engine, error, fem, integrate, locus, modal, model, nonlinear, paper_modal,
-    scenario, schema, signal, sim, statespace, study,
+    analysis, analytic, control, engine, error, fem, input, integrate, locus, modal, model, nonlinear,
+    paper_modal, scenario, schema, signal, sim, statespace, study,
 };
 
 pub mod cli;

@@ -79,6 +79,7 @@ struct RawScenario {
     simulation: Option<RawSimulation>,
     solver: Option<RawSolver>,
     control: Option<RawControl>,
+    input: Option<Vec<RawInput>>,
     #[serde(rename = "move")]
     moves: Option<Vec<RawMove>>,
 }
@@ -110,6 +111,27 @@ struct RawSensor {
     resolution: Option<f64>,
     delay: Option<i64>,
 }
+
+#[derive(Debug, Default, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawInput {
+    kind: Option<String>,
+    joint: Option<i64>,
+    amplitude: Option<f64>,
+    start: Option<f64>,
+    stop: Option<f64>,
+    frequency_hz: Option<f64>,
+    phase: Option<f64>,
+    f0_hz: Option<f64>,
+    f1_hz: Option<f64>,
+    sweep_time: Option<f64>,
+    bit_time: Option<f64>,
+    order: Option<i64>,
+    file: Option<String>,
+}
+
+/// Accepted values of `[[input]] kind`.
+pub const INPUT_KINDS: [&str; 5] = ["step", "sine", "chirp", "prbs", "csv"];
 
 /// Accepted values of `[control] kind`.
 pub const CONTROL_KINDS: [&str; 4] = ["none", "pd", "lqr", "lqg"];
@@ -379,11 +401,17 @@ pub fn parse(text: &str, source: &str, overrides: &[String]) -> Result<Scenario,
         file: src.clone(),
         message: e.to_string(),
     })?;
-    from_raw(raw, &src)
+    // Files a scenario names (an input's CSV) are found beside it.
+    let path = Path::new(source);
+    let base = match path.parent() {
+        Some(dir) if path.is_file() => dir,
+        _ => Path::new(""),
+    };
+    from_raw(raw, &src, base)
 }
 
 /// Checks every table and builds the core's scenario.
-fn from_raw(raw: RawScenario, file: &str) -> Result<Scenario, ConfigError> {
+fn from_raw(raw: RawScenario, file: &str, base: &Path) -> Result<Scenario, ConfigError> {
     let v = Validator { file };
     let links = links(&v, raw.link)?;
     let raw_joints = raw
@@ -406,8 +434,24 @@ fn from_raw(raw: RawScenario, file: &str) -> Result<Scenario, ConfigError> {
             "\"none\" unless model = \"linear\": a controller in the loop runs on the linear model only (for now)",
         ));
     }
+    let inputs = inputs(
+        &v,
+        raw.input.unwrap_or_default(),
+        &arm,
+        sample_interval,
+        duration,
+        base,
+    )?;
+    if !inputs.is_empty() && model != crate::scenario::ModelKind::Linear {
+        return Err(v.invalid(
+            "input[1].kind",
+            format!("\"{}\"", inputs[0].waveform.name()),
+            "an input only with model = \"linear\": inputs drive the linear model only (for now)",
+        ));
+    }
     Ok(Scenario {
         control,
+        inputs,
         model,
         name: raw
             .name
@@ -419,6 +463,245 @@ fn from_raw(raw: RawScenario, file: &str) -> Result<Scenario, ConfigError> {
         solver,
         source: file.to_string(),
     })
+}
+
+/// `[[input]]`: input torques. A `csv` input reads `file` (beside the
+/// scenario file when relative): a header row, then rows of a time (s)
+/// and one torque per joint (N m), times increasing, up to the run's
+/// duration at least.
+fn inputs(
+    v: &Validator,
+    raw: Vec<RawInput>,
+    arm: &Arm,
+    dt: f64,
+    duration: f64,
+    base: &Path,
+) -> Result<Vec<crate::input::Input>, ConfigError> {
+    use crate::input::{Input, Waveform, PRBS_ORDERS};
+    let joints = arm.links().len();
+    let mut out = Vec::new();
+    for (i, r) in raw.into_iter().enumerate() {
+        let key = |k: &str| format!("input[{}].{k}", i + 1);
+        let kind = r.kind.clone().unwrap_or_default();
+        let start = v.check(&key("start"), r.start.unwrap_or(0.0), Bound::NonNegative)?;
+        let stop = match r.stop {
+            None => f64::INFINITY,
+            Some(s) if s.is_finite() && s >= start => s,
+            Some(s) => {
+                return Err(v.invalid(&key("stop"), fmt_f(s), &format!("a time >= start ({start} s)")))
+            }
+        };
+        let joint = || -> Result<usize, ConfigError> {
+            match r.joint {
+                Some(j) if j >= 1 && j as usize <= joints => Ok(j as usize - 1),
+                Some(j) => Err(v.invalid(
+                    &key("joint"),
+                    j.to_string(),
+                    &format!("a joint number from 1 to {joints}"),
+                )),
+                None => Err(v.invalid(
+                    &key("joint"),
+                    "(missing)".into(),
+                    &format!("a joint number from 1 to {joints}"),
+                )),
+            }
+        };
+        let amplitude = || v.check(&key("amplitude"), r.amplitude.unwrap_or(0.0), bounds::TORQUE);
+        let nyquist = 0.5 / dt;
+        let frequency = |k: &str, f: Option<f64>| -> Result<f64, ConfigError> {
+            let allowed = format!(
+                "a frequency from 0 to below {nyquist} Hz, the Nyquist frequency of simulation.sample_interval (higher would alias)"
+            );
+            match f {
+                Some(f) if f.is_finite() && (0.0..nyquist).contains(&f) => Ok(f),
+                Some(f) => Err(v.invalid(&key(k), fmt_f(f), &allowed)),
+                None => Err(v.invalid(&key(k), "(missing)".into(), &allowed)),
+            }
+        };
+        let unused = |names: &[(&str, bool)]| -> Result<(), ConfigError> {
+            match names.iter().find(|(_, given)| *given) {
+                Some((name, _)) => Err(v.invalid(
+                    &key(name),
+                    "(given)".into(),
+                    &format!("not a key of a {kind} input"),
+                )),
+                None => Ok(()),
+            }
+        };
+        let one = |waveform: Waveform| -> Result<Input, ConfigError> {
+            Ok(Input {
+                joint: joint()?,
+                start,
+                stop,
+                waveform,
+            })
+        };
+        match kind.as_str() {
+            "step" => {
+                unused(&[
+                    ("frequency_hz", r.frequency_hz.is_some()),
+                    ("file", r.file.is_some()),
+                ])?;
+                out.push(one(Waveform::Step {
+                    amplitude: amplitude()?,
+                })?);
+            }
+            "sine" => {
+                unused(&[("f0_hz", r.f0_hz.is_some()), ("file", r.file.is_some())])?;
+                out.push(one(Waveform::Sine {
+                    amplitude: amplitude()?,
+                    frequency_hz: frequency("frequency_hz", r.frequency_hz)?,
+                    phase: v.check(&key("phase"), r.phase.unwrap_or(0.0), Bound::Finite)?,
+                })?);
+            }
+            "chirp" => {
+                unused(&[
+                    ("frequency_hz", r.frequency_hz.is_some()),
+                    ("file", r.file.is_some()),
+                ])?;
+                let rest = (duration - start).max(dt);
+                out.push(one(Waveform::Chirp {
+                    amplitude: amplitude()?,
+                    f0_hz: frequency("f0_hz", r.f0_hz)?,
+                    f1_hz: frequency("f1_hz", r.f1_hz)?,
+                    duration: v.check(&key("sweep_time"), r.sweep_time.unwrap_or(rest), bounds::SPAN)?,
+                })?);
+            }
+            "prbs" => {
+                unused(&[
+                    ("frequency_hz", r.frequency_hz.is_some()),
+                    ("file", r.file.is_some()),
+                ])?;
+                let order = match r.order.unwrap_or(10) {
+                    o if (*PRBS_ORDERS.start() as i64..=*PRBS_ORDERS.end() as i64).contains(&o) => o as u32,
+                    o => {
+                        return Err(v.invalid(
+                            &key("order"),
+                            o.to_string(),
+                            &format!(
+                                "a whole number from {} to {}",
+                                PRBS_ORDERS.start(),
+                                PRBS_ORDERS.end()
+                            ),
+                        ))
+                    }
+                };
+                let bit_time = match r.bit_time {
+                    Some(b) if b.is_finite() && b >= dt * (1.0 - 1e-9) && b <= 1e6 => b,
+                    b => {
+                        return Err(v.invalid(
+                            &key("bit_time"),
+                            b.map_or_else(|| "(missing)".into(), fmt_f),
+                            &format!("a time from the sample interval ({dt} s) to 1e6 s"),
+                        ))
+                    }
+                };
+                out.push(one(Waveform::Prbs {
+                    amplitude: amplitude()?,
+                    bit_time,
+                    order,
+                })?);
+            }
+            "csv" => {
+                unused(&[
+                    ("joint", r.joint.is_some()),
+                    ("amplitude", r.amplitude.is_some()),
+                    ("frequency_hz", r.frequency_hz.is_some()),
+                ])?;
+                let Some(file) = r.file.as_deref() else {
+                    return Err(v.invalid(&key("file"), "(missing)".into(), "the path of a CSV file"));
+                };
+                let path = base.join(file);
+                let (times, columns) = read_input_csv(&path, joints)
+                    .map_err(|why| v.invalid(&key("file"), format!("{file:?}"), &why))?;
+                let last = times[times.len() - 1];
+                if start + last < duration * (1.0 - 1e-9) {
+                    return Err(v.invalid(
+                        &key("file"),
+                        format!("{file:?}"),
+                        &format!(
+                            "a table up to the run's end: it ends at {last} s (from start = {start} s), the run lasts simulation.duration = {duration} s"
+                        ),
+                    ));
+                }
+                let times: std::sync::Arc<[f64]> = times.into();
+                for (j, values) in columns.into_iter().enumerate() {
+                    out.push(Input {
+                        joint: j,
+                        start,
+                        stop,
+                        waveform: Waveform::Table {
+                            times: times.clone(),
+                            values: values.into(),
+                        },
+                    });
+                }
+            }
+            other => {
+                return Err(v.invalid(
+                    &key("kind"),
+                    format!("{other:?}"),
+                    &format!("one of {}", INPUT_KINDS.join(", ")),
+                ))
+            }
+        }
+    }
+    for (i, input) in out.iter().enumerate() {
+        // What the config did not already catch (it names the keys).
+        input
+            .check(i, joints, dt)
+            .map_err(|e| v.invalid("input", String::new(), &e.to_string()))?;
+    }
+    Ok(out)
+}
+
+/// The times and, per joint, the values of an input CSV file (a header
+/// row, then a time and `joints` numbers per row); the error in words,
+/// with the row and column.
+fn read_input_csv(path: &Path, joints: usize) -> Result<(Vec<f64>, Vec<Vec<f64>>), String> {
+    let file =
+        std::fs::File::open(path).map_err(|e| format!("a readable CSV file ({}: {e})", path.display()))?;
+    let mut reader = csv::ReaderBuilder::new().trim(csv::Trim::All).from_reader(file);
+    let header = reader.headers().map_err(|e| format!("a CSV file ({e})"))?.clone();
+    if header.len() != joints + 1 {
+        return Err(format!(
+            "a CSV file of a time column and one torque column per joint ({} columns); its header has {}",
+            joints + 1,
+            header.len()
+        ));
+    }
+    let mut times = Vec::new();
+    let mut columns = vec![Vec::new(); joints];
+    for (r, record) in reader.records().enumerate() {
+        let row = r + 2; // the header is row 1
+        let record = record.map_err(|e| format!("a CSV file (row {row}: {e})"))?;
+        let mut values = record.iter().enumerate().map(|(c, cell)| {
+            cell.parse::<f64>().ok().filter(|x| x.is_finite()).ok_or_else(|| {
+                format!(
+                    "a finite number in every cell (row {row}, column {}: {cell:?})",
+                    c + 1
+                )
+            })
+        });
+        let t = values.next().expect("as many cells as the header")?;
+        if let Some(&last) = times.last() {
+            if t <= last {
+                return Err(format!(
+                    "times that increase (row {row}: {t} s is not after {last} s)"
+                ));
+            }
+        } else if t < 0.0 {
+            return Err(format!("times from 0 on (row {row}: {t} s)"));
+        }
+        times.push(t);
+        for (column, value) in columns.iter_mut().zip(values) {
+            column.push(value?);
+        }
+    }
+    if times.len() < 2 {
+        return Err(format!("at least two rows of data (has {})", times.len()));
+    }
+    Ok((times, columns))
 }
 
 /// `[control]`: a controller in the loop, or none.

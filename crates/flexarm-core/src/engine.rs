@@ -209,7 +209,10 @@ pub trait Engine: Send + 'static {
 /// Builds the engine of `bc` for `scenario`: the one place that dispatches
 /// on the model kind.
 pub fn build(scenario: &Scenario, bc: BoundaryCondition) -> Result<Box<dyn Engine>, ModelError> {
-    let open = build_open(scenario, bc)?;
+    let mut open = build_open(scenario, bc)?;
+    if !scenario.inputs.is_empty() {
+        open = Box::new(crate::input::Driven::new(open, scenario.inputs.clone())?);
+    }
     Ok(match &scenario.control {
         None => open,
         Some(spec) => Box::new(crate::control::closed::Closed::new(open, spec.clone())?),

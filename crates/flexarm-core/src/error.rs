@@ -169,6 +169,9 @@ pub enum ModelError {
     /// A controller in the loop cannot be set up (why, in words).
     #[error("control: {0}")]
     Control(String),
+    /// An input signal cannot be played.
+    #[error(transparent)]
+    Input(#[from] crate::input::InputError),
     /// A signal is too short to analyse (its length).
     #[error("signal too short for analysis: {0} samples")]
     SignalTooShort(usize),

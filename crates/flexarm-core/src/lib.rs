@@ -33,6 +33,7 @@ pub mod eigen;
 pub mod engine;
 pub mod error;
 pub mod fem;
+pub mod input;
 pub mod integrate;
 pub mod jacobi;
 pub mod locus;

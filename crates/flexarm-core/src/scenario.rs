@@ -114,6 +114,9 @@ pub struct Scenario {
     pub sample_interval: f64,
     /// How the models are solved.
     pub solver: Solver,
+    /// Input torques (`[[input]]`), added to the excitation's and a
+    /// controller's.
+    pub inputs: Vec<crate::input::Input>,
     /// A controller in the loop (`[control]`), if any.
     pub control: Option<crate::control::closed::Spec>,
     /// Where it came from (a file path, the built-in default, ...), for messages.
@@ -183,6 +186,7 @@ impl Scenario {
             duration: defaults::DURATION,
             sample_interval: defaults::SAMPLE_INTERVAL,
             solver: Solver::default(),
+            inputs: Vec::new(),
             control: None,
             source: "<built-in default scenario>".into(),
         }

@@ -313,3 +313,113 @@ fn decoupled_kernel_equals_dense_propagation() {
         .unwrap()
         .decoupled());
 }
+
+/// Input signals reach the model through a zero-order hold at the sample
+/// instants, added to each other: the engine driven by a sine on joint 2,
+/// a PRBS on joint 1 and a chirp on joint 3 equals the physical state
+/// space stepped by its own matrix exponential with the same held samples
+/// (computed here from the formulas, not by the input module), to the
+/// 1e-6 of the test above, on both conditions. Every mode is kept (no
+/// static correction, which the physical model does not have).
+#[test]
+fn inputs_are_held_samples_added_to_the_model() {
+    use flexarm_core::input::{prbs, Input, Waveform};
+    use flexarm_core::scenario::Scenario;
+    let mut scenario = Scenario::lab();
+    scenario.arm = three_link(3, Damping::default());
+    scenario.excitation = Excitation::None;
+    scenario.solver.max_frequency_hz = Some(f64::INFINITY);
+    let dt = scenario.sample_interval;
+    let (f, f0, f1, sweep, bit) = (7.0, 1.0, 40.0, 0.25, 0.004);
+    let input = |joint: usize, waveform: Waveform| Input {
+        joint,
+        start: 0.0,
+        stop: f64::INFINITY,
+        waveform,
+    };
+    scenario.inputs = vec![
+        input(
+            1,
+            Waveform::Sine {
+                amplitude: 0.02,
+                frequency_hz: f,
+                phase: 0.3,
+            },
+        ),
+        input(
+            0,
+            Waveform::Prbs {
+                amplitude: 0.05,
+                bit_time: bit,
+                order: 5,
+            },
+        ),
+        Input {
+            start: 0.05,
+            ..input(
+                2,
+                Waveform::Chirp {
+                    amplitude: 0.01,
+                    f0_hz: f0,
+                    f1_hz: f1,
+                    duration: sweep,
+                },
+            )
+        },
+    ];
+    let bits = prbs(5);
+    let samples = 400;
+    let held = |k: usize| -> [f64; 3] {
+        let t = k as f64 * dt;
+        let sine = 0.02 * (std::f64::consts::TAU * f * t + 0.3).sin();
+        let b = bits[(k as f64 * dt / bit + 1e-9).floor() as usize % bits.len()];
+        let tau = t - 0.05;
+        let chirp = if (-1e-12..=sweep + 1e-12).contains(&tau) {
+            0.01 * (std::f64::consts::TAU * (f0 * tau + (f1 - f0) * tau * tau / (2.0 * sweep))).sin()
+        } else {
+            0.0
+        };
+        [if b { 0.05 } else { -0.05 }, sine, chirp]
+    };
+    for bc in BoundaryCondition::BOTH {
+        let mut engine = flexarm_core::engine::build(&scenario, bc).unwrap();
+        let r = engine.run(samples).unwrap();
+        let phys = engine.state_space().unwrap();
+        let n = phys.a.nrows();
+        let prop = flexarm_core::integrate::Propagator::new(&phys.a, &phys.b, dt);
+        let mut z = DVector::zeros(n + 3);
+        let mut moved = 0.0f64;
+        for k in 0..samples {
+            let u = held(k);
+            for j in 0..3 {
+                z[n + j] = u[j];
+            }
+            let y = &phys.c * z.rows(0, n) + &phys.d * z.rows(n, 3);
+            for (i, name) in phys.outputs.iter().enumerate() {
+                let a = r.columns[i][k];
+                let scale = r.columns[i].iter().map(|v| v.abs()).fold(1e-12, f64::max);
+                assert!(
+                    (a - y[i]).abs() < 1e-6 * scale,
+                    "{bc} {name} sample {k}: {a} vs {}",
+                    y[i]
+                );
+            }
+            moved = moved.max(y[0].abs());
+            z = prop.step(&z);
+        }
+        assert!(moved > 1e-6, "{bc}: the inputs moved joint 1 by {moved} rad only");
+        // The torque columns are the inputs on the free joints.
+        if bc == BoundaryCondition::PinnedFree {
+            for k in 0..samples {
+                for j in 0..3 {
+                    let tau = r.signal(j, Quantity::Torque, Derivative::Position)[k];
+                    assert!(
+                        (tau - held(k)[j]).abs() < 1e-15,
+                        "joint {} sample {k}: {tau}",
+                        j + 1
+                    );
+                }
+            }
+        }
+    }
+}

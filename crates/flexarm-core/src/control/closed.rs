@@ -713,6 +713,12 @@ impl Engine for Closed {
     fn design_model(&self) -> Result<DesignModel, ModelError> {
         self.inner.design_model()
     }
+    fn simulated_model(&self) -> Result<DesignModel, ModelError> {
+        self.inner.simulated_model()
+    }
+    fn step_count(&self) -> Option<crate::nonlinear::StepCount> {
+        self.inner.step_count()
+    }
     fn control_metrics(&self) -> Option<Metrics> {
         Some(self.metrics())
     }
