@@ -12,5 +12,6 @@ pub use flexarm_core::{
 
 pub mod cli;
 pub mod config;
+pub mod controller;
 pub mod export;
 pub mod tui;

@@ -846,13 +846,12 @@ fn run_into_dir(
         }
         let mut warnings = integration_warnings(c.traces.bc, c.integration.as_ref());
         if let Some(m) = &c.control {
-            if m.stability != "stable" {
+            if let (Some(rho), true) = (m.spectral_radius, m.stability != "stable") {
                 warnings.push(format!(
-                    "{}: the closed loop is {} (spectral radius {:.9} at {} Hz): the run is what the \
+                    "{}: the closed loop is {} (spectral radius {rho:.9} at {} Hz): the run is what the \
                      controller does, not a regulated arm",
                     c.traces.bc.name(),
                     m.stability,
-                    m.spectral_radius,
                     m.rate_hz
                 ));
             }

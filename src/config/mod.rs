@@ -98,6 +98,8 @@ struct RawControl {
     q_modes: Option<f64>,
     r: Option<f64>,
     torque_noise: Option<f64>,
+    command: Option<Vec<String>>,
+    timeout: Option<f64>,
     sensor: Option<Vec<RawSensor>>,
 }
 
@@ -134,7 +136,7 @@ struct RawInput {
 pub const INPUT_KINDS: [&str; 5] = ["step", "sine", "chirp", "prbs", "csv"];
 
 /// Accepted values of `[control] kind`.
-pub const CONTROL_KINDS: [&str; 4] = ["none", "pd", "lqr", "lqg"];
+pub const CONTROL_KINDS: [&str; 5] = ["none", "pd", "lqr", "lqg", "process"];
 
 /// Accepted values of `[[control.sensor]] kind`.
 pub const SENSOR_KINDS: [&str; 5] = ["encoder", "rate", "tip", "deflection", "accelerometer"];
@@ -426,7 +428,7 @@ fn from_raw(raw: RawScenario, file: &str, base: &Path) -> Result<Scenario, Confi
     let arm = Arm::new(links, joints, payload, damping)
         .map_err(|e| v.invalid("arm", String::new(), &e.to_string()))?;
     let model = model(&v, raw.model.as_deref(), raw.modal, raw.moves, &excitation, &arm)?;
-    let control = control(&v, raw.control, &arm, sample_interval)?;
+    let control = control(&v, raw.control, &arm, sample_interval, base)?;
     if control.is_some() && model != crate::scenario::ModelKind::Linear {
         return Err(v.invalid(
             "control.kind",
@@ -710,6 +712,7 @@ fn control(
     raw: Option<RawControl>,
     arm: &Arm,
     dt: f64,
+    base: &Path,
 ) -> Result<Option<crate::control::closed::Spec>, ConfigError> {
     use crate::control::closed::{Law, Measured, Sensor, Spec};
     let Some(c) = raw else {
@@ -749,6 +752,22 @@ fn control(
                 Bound::Positive,
             )?,
         },
+        "process" => {
+            let argv = c.command.clone().unwrap_or_default();
+            if argv.first().is_none_or(|p| p.trim().is_empty()) {
+                return Err(v.invalid(
+                    "control.command",
+                    format!("{argv:?}"),
+                    "the controller's command line as a list, program first: [\"python3\", \"pd.py\"]",
+                ));
+            }
+            let timeout = v.check("control.timeout", c.timeout.unwrap_or(10.0), bounds::SPAN)?;
+            Law::External(crate::controller::process_law(
+                argv,
+                base.to_path_buf(),
+                std::time::Duration::from_secs_f64(timeout),
+            ))
+        }
         other => {
             return Err(v.invalid(
                 "control.kind",
@@ -757,6 +776,16 @@ fn control(
             ))
         }
     };
+    if kind != "process" {
+        for (key, given) in [
+            ("control.command", c.command.is_some()),
+            ("control.timeout", c.timeout.is_some()),
+        ] {
+            if given {
+                return Err(v.invalid(key, "(given)".into(), "a key of kind = \"process\" only"));
+            }
+        }
+    }
     let rate = v.check("control.rate_hz", c.rate_hz.unwrap_or(1.0 / dt), Bound::Positive)?;
     let ratio = 1.0 / (rate * dt);
     if ratio < 0.5 || (ratio - ratio.round()).abs() > 1e-9 * ratio {

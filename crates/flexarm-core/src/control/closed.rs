@@ -110,6 +110,9 @@ pub enum Law {
         /// standard deviation on every joint, N m.
         torque_noise: f64,
     },
+    /// A user controller of the sensors' readings (ideal angle then rate
+    /// sensors of every joint where none is listed).
+    External(External),
 }
 
 impl Law {
@@ -119,7 +122,63 @@ impl Law {
             Law::Pd { .. } => "pd",
             Law::Lqr { .. } => "lqr",
             Law::Lqg { .. } => "lqg",
+            Law::External(e) => e.kind,
         }
+    }
+}
+
+/// A controller written outside the core: a function of the time and the
+/// readings, called at every tick (the app's subprocess controller, a
+/// Python function).
+pub trait UserController: Send {
+    /// The joint torques (N m, one per joint) at tick time `t` (s) from the
+    /// sensors' `readings` (in [`Interface::readings`] order); an error in
+    /// words stops the run.
+    fn update(&mut self, t: f64, readings: &[f64]) -> Result<Vec<f64>, String>;
+}
+
+/// What a user controller is told when it is made.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Interface {
+    /// Number of joints (torques it returns).
+    pub joints: usize,
+    /// Its rate, Hz.
+    pub rate_hz: f64,
+    /// The output column each reading is of (`theta1`, `theta1_vel`,
+    /// ...), in order.
+    pub readings: Vec<String>,
+}
+
+/// Makes a user controller for one run (again on each restart).
+pub type MakeController = dyn Fn(&Interface) -> Result<Box<dyn UserController>, String> + Send + Sync;
+
+/// A user controller's law: how to make one, and what to call it.
+#[derive(Clone)]
+pub struct External {
+    /// Its kind in scenarios and summaries (`process`, `python`).
+    pub kind: &'static str,
+    /// What it is, for messages (the command line, the function's name).
+    pub describe: String,
+    /// Makes one.
+    pub make: std::sync::Arc<MakeController>,
+}
+
+impl std::fmt::Debug for External {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        f.debug_struct("External")
+            .field("kind", &self.kind)
+            .field("describe", &self.describe)
+            .finish_non_exhaustive()
+    }
+}
+
+/// Two are equal when they make controllers the same way (the same
+/// maker).
+impl PartialEq for External {
+    fn eq(&self, other: &External) -> bool {
+        self.kind == other.kind
+            && self.describe == other.describe
+            && std::sync::Arc::ptr_eq(&self.make, &other.make)
     }
 }
 
@@ -153,10 +212,12 @@ pub struct Metrics {
     /// The loop on the plant as simulated (every state, discretised at
     /// the controller period): `stable` (spectral radius below
     /// `1 − 1e-9`), `marginal` (within 1e-9 of 1: an undamped mode or a
-    /// free joint the law does not hold) or `unstable`.
+    /// free joint the law does not hold), `unstable`, or `unknown` (a
+    /// user controller, which flexarm cannot linearise).
     pub stability: &'static str,
-    /// That spectral radius (the largest |z| of the closed loop's poles).
-    pub spectral_radius: f64,
+    /// That spectral radius (the largest |z| of the closed loop's poles;
+    /// `None` when unknown).
+    pub spectral_radius: Option<f64>,
     /// Per joint: largest |torque|, N m.
     pub peak_torque: Vec<f64>,
     /// Per joint: RMS torque, N m.
@@ -169,10 +230,35 @@ pub struct Metrics {
 
 /// A controller in the loop.
 trait Controller: Send {
-    fn update(&mut self, readings: &[f64], state: Option<&[f64]>) -> Vec<f64>;
-    fn reset(&mut self);
+    fn update(&mut self, t: f64, readings: &[f64], state: Option<&[f64]>) -> Result<Vec<f64>, String>;
+    fn reset(&mut self) -> Result<(), String>;
     fn needs_state(&self) -> bool {
         false
+    }
+}
+
+/// A user controller, made again on each restart.
+struct User {
+    law: External,
+    interface: Interface,
+    controller: Box<dyn UserController>,
+}
+
+impl Controller for User {
+    fn update(&mut self, t: f64, r: &[f64], _: Option<&[f64]>) -> Result<Vec<f64>, String> {
+        let u = self.controller.update(t, r)?;
+        if u.len() != self.interface.joints {
+            return Err(format!(
+                "it returned {} torques at t = {t} s, not one per joint ({})",
+                u.len(),
+                self.interface.joints
+            ));
+        }
+        Ok(u)
+    }
+    fn reset(&mut self) -> Result<(), String> {
+        self.controller = (self.law.make)(&self.interface)?;
+        Ok(())
     }
 }
 
@@ -185,12 +271,14 @@ struct Pd {
 }
 
 impl Controller for Pd {
-    fn update(&mut self, r: &[f64], _: Option<&[f64]>) -> Vec<f64> {
-        (0..self.kp.len())
+    fn update(&mut self, _: f64, r: &[f64], _: Option<&[f64]>) -> Result<Vec<f64>, String> {
+        Ok((0..self.kp.len())
             .map(|j| -self.kp[j] * r[self.angle[j]] - self.kd[j] * r[self.rate[j]])
-            .collect()
+            .collect())
     }
-    fn reset(&mut self) {}
+    fn reset(&mut self) -> Result<(), String> {
+        Ok(())
+    }
 }
 
 struct StateFeedback {
@@ -198,11 +286,13 @@ struct StateFeedback {
 }
 
 impl Controller for StateFeedback {
-    fn update(&mut self, _: &[f64], x: Option<&[f64]>) -> Vec<f64> {
+    fn update(&mut self, _: f64, _: &[f64], x: Option<&[f64]>) -> Result<Vec<f64>, String> {
         let x = DVector::from_column_slice(x.expect("state feedback is given the state"));
-        (-(&self.k * x)).as_slice().to_vec()
+        Ok((-(&self.k * x)).as_slice().to_vec())
     }
-    fn reset(&mut self) {}
+    fn reset(&mut self) -> Result<(), String> {
+        Ok(())
+    }
     fn needs_state(&self) -> bool {
         true
     }
@@ -221,16 +311,17 @@ struct Lqg {
 }
 
 impl Controller for Lqg {
-    fn update(&mut self, r: &[f64], _: Option<&[f64]>) -> Vec<f64> {
+    fn update(&mut self, _: f64, r: &[f64], _: Option<&[f64]>) -> Result<Vec<f64>, String> {
         let y = DVector::from_column_slice(r);
         let innovation = y - &self.c * &self.predicted;
         let estimate = &self.predicted + &self.m * innovation;
         let u = -(&self.k * &estimate);
         self.predicted = &self.phi * estimate + &self.gamma * &u;
-        u.as_slice().to_vec()
+        Ok(u.as_slice().to_vec())
     }
-    fn reset(&mut self) {
+    fn reset(&mut self) -> Result<(), String> {
         self.predicted.fill(0.0);
+        Ok(())
     }
 }
 
@@ -249,7 +340,7 @@ pub struct Closed {
     /// The tick of the torques held (`None`: before the first).
     last_tick: Option<u64>,
     stats: Stats,
-    stability: (&'static str, f64),
+    stability: (&'static str, Option<f64>),
     label: &'static str,
 }
 
@@ -374,6 +465,39 @@ impl Closed {
                 }
                 (Box::new(StateFeedback { k: d.gain }), Feedback::Static(g))
             }
+            Law::External(law) => {
+                if sensors.is_empty() {
+                    for m in [Measured::Angle, Measured::Rate] {
+                        for j in 0..k {
+                            sensors.push(Sensor {
+                                measured: m,
+                                joint: j,
+                                noise: 0.0,
+                                resolution: 0.0,
+                                delay: 0,
+                            });
+                            let (q, d) = m.column();
+                            columns.push(layout.index(j, q, d).expect("a joint column"));
+                        }
+                    }
+                }
+                let names = layout.names();
+                let interface = Interface {
+                    joints: k,
+                    rate_hz: 1.0 / dt,
+                    readings: columns.iter().map(|&c| names[c].clone()).collect(),
+                };
+                let controller = (law.make)(&interface)
+                    .map_err(|why| bad(format!("{} controller {}: {why}", law.kind, law.describe)))?;
+                (
+                    Box::new(User {
+                        law: law.clone(),
+                        interface,
+                        controller,
+                    }),
+                    Feedback::Unknown,
+                )
+            }
             Law::Lqg {
                 weights,
                 torque_noise,
@@ -454,6 +578,7 @@ impl Closed {
             Law::Pd { .. } => "finite element model, discrete PD in the loop",
             Law::Lqr { .. } => "finite element model, LQR in the loop",
             Law::Lqg { .. } => "finite element model, LQG in the loop",
+            Law::External(_) => "finite element model, a user controller in the loop",
         };
         Ok(Closed {
             rng: rand_pcg::Pcg64Mcg::seed_from_u64(spec.seed),
@@ -512,7 +637,16 @@ impl Closed {
         } else {
             None
         };
-        let wanted = self.controller.update(&readings, state.as_deref());
+        let t = self.inner.next_sample() as f64 * self.inner.dt();
+        let wanted = self
+            .controller
+            .update(t, &readings, state.as_deref())
+            .map_err(|why| {
+                ModelError::Control(match &self.spec.law {
+                    Law::External(e) => format!("{} controller {}: {why}", e.kind, e.describe),
+                    law => format!("{}: {why}", law.name()),
+                })
+            })?;
         let period = self.inner.dt() * self.spec.period as f64;
         let step = self.spec.slew_limit * period;
         for (j, w) in wanted.iter().enumerate() {
@@ -560,6 +694,8 @@ impl Closed {
 
 /// How the controller acts on the state, for the stability check.
 enum Feedback {
+    /// A user controller: not known.
+    Unknown,
     /// `u = −G x_plant` (PD from the plant's outputs, LQR on the design
     /// states within the plant's).
     Static(DMatrix<f64>),
@@ -580,8 +716,9 @@ enum Feedback {
 /// the spectral radius of `Φ_p − Γ_p G`, or with an estimator of the
 /// augmented `[x_p; x̂⁻]` loop, with `x̂ = M C_p x_p + (I − M C) x̂⁻`:
 /// `x_p⁺ = Φ_p x_p − Γ_p K x̂`, `x̂⁻⁺ = (Φ − Γ K) x̂`.
-fn stability(phi_p: &DMatrix<f64>, gamma_p: &DMatrix<f64>, fb: &Feedback) -> (&'static str, f64) {
+fn stability(phi_p: &DMatrix<f64>, gamma_p: &DMatrix<f64>, fb: &Feedback) -> (&'static str, Option<f64>) {
     let closed = match fb {
+        Feedback::Unknown => return ("unknown", None),
         Feedback::Static(g) => phi_p - gamma_p * g,
         Feedback::Estimator {
             k,
@@ -613,7 +750,7 @@ fn stability(phi_p: &DMatrix<f64>, gamma_p: &DMatrix<f64>, fb: &Feedback) -> (&'
     } else {
         "unstable"
     };
-    (verdict, rho)
+    (verdict, Some(rho))
 }
 
 impl Engine for Closed {
@@ -626,15 +763,24 @@ impl Engine for Closed {
     fn describe(&self) -> Vec<String> {
         let mut lines = self.inner.describe();
         let m = self.metrics();
-        lines.push(format!(
-            "control: {} at {} Hz on {} design states, {} sensor(s); closed loop {} (spectral radius {:.9})",
-            m.controller,
-            m.rate_hz,
-            self.design.ss.a.nrows(),
-            self.spec.sensors.len(),
-            m.stability,
-            m.spectral_radius
-        ));
+        lines.push(match (&self.spec.law, m.spectral_radius) {
+            (Law::External(e), _) => format!(
+                "control: {} controller {} at {} Hz, {} reading(s); closed loop stability unknown",
+                e.kind,
+                e.describe,
+                m.rate_hz,
+                self.spec.sensors.len()
+            ),
+            (_, rho) => format!(
+                "control: {} at {} Hz on {} design states, {} sensor(s); closed loop {} (spectral radius {:.9})",
+                m.controller,
+                m.rate_hz,
+                self.design.ss.a.nrows(),
+                self.spec.sensors.len(),
+                m.stability,
+                rho.unwrap_or(f64::NAN)
+            ),
+        });
         lines
     }
     fn has_arm(&self) -> bool {
@@ -659,7 +805,7 @@ impl Engine for Closed {
                 return Err(match e {
                     ModelError::NonFinite { .. } if self.stability.0 == "unstable" => ModelError::Control(format!(
                         "the closed loop is unstable (spectral radius {:.9} at {} Hz), and the run diverged: {e}",
-                        self.stability.1,
+                        self.stability.1.unwrap_or(f64::NAN),
                         1.0 / (self.inner.dt() * self.spec.period as f64)
                     )),
                     e => e,
@@ -682,7 +828,7 @@ impl Engine for Closed {
     }
     fn restart(&mut self) -> Result<(), ModelError> {
         self.inner.restart()?;
-        self.controller.reset();
+        self.controller.reset().map_err(ModelError::Control)?;
         for h in &mut self.history {
             h.clear();
         }
