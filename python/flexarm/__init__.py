@@ -150,11 +150,22 @@ def modes(scenario: Scenario, bc: str = "both") -> Dict[str, List[Dict[str, Any]
     return _flexarm.modes(scenario._inner, bc)
 
 
-def run(scenario: Scenario, bc: str = "both") -> Dict[str, Columns]:
+def run(scenario: Scenario, bc: str = "both", controller: Optional[Any] = None) -> Dict[str, Columns]:
     """Runs the scenario: per condition (``pinned_free``, ``clamped_free``)
     its :class:`Columns`. ``bc``: ``"both"``, ``"all"``, ``"pinned-free"``,
-    ``"servo"`` or ``"clamped-free"``. The GIL is released while the model runs."""
-    return {k: Columns(v) for k, v in _flexarm.run(scenario._inner, bc).items()}
+    ``"servo"`` or ``"clamped-free"``. The GIL is released while the model runs.
+
+    ``controller``: a callable ``f(t, readings) -> torques`` run in the loop
+    of the linear model at each tick (``t`` in s, ``readings`` a numpy
+    array of the scenario's ``[[control.sensor]]`` readings, or, where none
+    is listed, every joint's angle then every joint's rate; one torque per
+    joint in N m). The scenario's ``[control]`` table gives its rate,
+    sensors, noise, limits and seed (every sample, ideal sensors and no
+    limits where it has none), and replaces its law. An exception in
+    ``f`` stops the run with a ModelError. Cost: one Python call per tick,
+    about 1 us plus the function's own time (10 s at 1 kHz: 0.11 s with
+    a function that returns a constant, 0.2 s with a PD written in Python)."""
+    return {k: Columns(v) for k, v in _flexarm.run(scenario._inner, bc, controller).items()}
 
 
 def statespace(scenario: Scenario, bc: str) -> StateSpace:

@@ -1,6 +1,6 @@
 """Type stubs of ``flexarm`` (units: SI; frequencies in Hz)."""
 
-from typing import Any, Dict, List, Mapping, NamedTuple, Optional, Sequence, Tuple, Union
+from typing import Any, Callable, Dict, List, Mapping, NamedTuple, Optional, Sequence, Tuple, Union
 
 import numpy as np
 from numpy.typing import NDArray
@@ -53,7 +53,11 @@ class StateSpace(NamedTuple):
 VarySpec = Union[str, Tuple[float, float, int], Sequence[float]]
 
 def modes(scenario: Scenario, bc: str = "both") -> Dict[str, List[Dict[str, Any]]]: ...
-def run(scenario: Scenario, bc: str = "both") -> Dict[str, Columns]: ...
+def run(
+    scenario: Scenario,
+    bc: str = "both",
+    controller: Optional[Callable[[float, Any], Sequence[float]]] = None,
+) -> Dict[str, Columns]: ...
 def statespace(scenario: Scenario, bc: str) -> StateSpace: ...
 def locus(
     scenario: Scenario,

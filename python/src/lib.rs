@@ -246,13 +246,90 @@ fn modes<'py>(py: Python<'py>, scenario: &Scenario, bc: &str) -> PyResult<Bound<
     Ok(out)
 }
 
+/// A Python callable as the controller in the loop: `f(t, readings)` with
+/// the readings as a numpy array, returning one torque per joint.
+struct PyLaw {
+    f: Py<PyAny>,
+}
+
+impl flexarm::control::closed::UserController for PyLaw {
+    fn update(&mut self, t: f64, readings: &[f64]) -> Result<Vec<f64>, String> {
+        Python::attach(|py| {
+            let r = PyArray1::from_slice(py, readings);
+            self.f
+                .call1(py, (t, r))
+                .and_then(|u| u.extract::<Vec<f64>>(py))
+                .map_err(|e| format!("at t = {t} s: {e}"))
+        })
+    }
+}
+
+/// `scenario` with `controller` (a callable) as its control law: the
+/// scenario's `[control]` table (rate, sensors, limits, seed) around it,
+/// or every sample, ideal angle and rate sensors and no limits where it
+/// has none.
+fn with_controller(
+    py: Python<'_>,
+    scenario: &scenario::Scenario,
+    controller: Py<PyAny>,
+) -> PyResult<scenario::Scenario> {
+    use flexarm::control::closed::{External, Law, Spec};
+    let f = controller.bind(py);
+    if !f.is_callable() {
+        return Err(pyo3::exceptions::PyTypeError::new_err(format!(
+            "controller: a callable f(t, readings) -> torques, not {}",
+            f.get_type().name()?
+        )));
+    }
+    let describe = f
+        .getattr("__qualname__")
+        .and_then(|n| n.extract::<String>())
+        .unwrap_or_else(|_| "(a callable)".into());
+    let shared = std::sync::Arc::new(controller);
+    let law = Law::External(External {
+        kind: "python",
+        describe,
+        make: std::sync::Arc::new(move |_: &flexarm::control::closed::Interface| {
+            let f = Python::attach(|py| shared.clone_ref(py));
+            Ok(Box::new(PyLaw { f }) as Box<dyn flexarm::control::closed::UserController>)
+        }),
+    });
+    let mut s = scenario.clone();
+    s.control = Some(match s.control.take() {
+        Some(spec) => Spec { law, ..spec },
+        None => Spec {
+            law,
+            period: 1,
+            sensors: Vec::new(),
+            torque_limit: f64::INFINITY,
+            slew_limit: f64::INFINITY,
+            seed: 0,
+            max_frequency_hz: None,
+        },
+    });
+    Ok(s)
+}
+
 /// Per condition a dict of arrays keyed by the CSV column names (`t`, the
-/// outputs, `energy`). The GIL is released while the model runs.
+/// outputs, `energy`). The GIL is released while the model runs (and
+/// taken at each tick of a Python controller).
 #[pyfunction]
-#[pyo3(signature = (scenario, bc = "both"))]
-fn run<'py>(py: Python<'py>, scenario: &Scenario, bc: &str) -> PyResult<Bound<'py, PyDict>> {
+#[pyo3(signature = (scenario, bc = "both", controller = None))]
+fn run<'py>(
+    py: Python<'py>,
+    scenario: &Scenario,
+    bc: &str,
+    controller: Option<Py<PyAny>>,
+) -> PyResult<Bound<'py, PyDict>> {
     let bcs = conditions(bc)?;
-    let s = &scenario.inner;
+    let controlled;
+    let s = match controller {
+        None => &scenario.inner,
+        Some(f) => {
+            controlled = with_controller(py, &scenario.inner, f)?;
+            &controlled
+        }
+    };
     let solved = py
         .detach(|| flexarm::study::solve(s, &bcs))
         .map_err(|e| model_err(&e))?;

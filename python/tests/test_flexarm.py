@@ -259,3 +259,54 @@ def test_sweep_of_the_nonlinear_model_equals_the_cli(tmp_path):
     )
     assert len(df) == 6 and df["error"].isna().all(), df["error"]
     pd.testing.assert_frame_equal(df, pd.read_csv(out), check_exact=True)
+
+
+PD_GAINS = {
+    "joint.1.servo_kp": 30.0,
+    "joint.1.servo_kd": 0.5,
+    "joint.2.servo_kp": 7.0,
+    "joint.2.servo_kd": 0.01,
+    "joint.3.servo_kp": 1.0,
+    "joint.3.servo_kd": 0.002,
+}
+
+
+def test_a_python_controller_equals_the_built_in_pd():
+    """controller=f in the loop: a PD written in Python, reading every
+    joint's angle then rate, gives the built-in discrete PD's run to the
+    bit (the same IEEE operations on the same readings); the [control]
+    table's torque limit applies to what f returns."""
+    s = flexarm.Scenario.default().with_(**PD_GAINS, **{"simulation.duration": 2.0})
+    kp = [30.0, 7.0, 1.0]
+    kd = [0.5, 0.01, 0.002]
+    ticks = []
+
+    def pd(t, r):
+        ticks.append(t)
+        assert isinstance(r, np.ndarray) and r.shape == (6,)
+        return [-kp[j] * r[j] - kd[j] * r[3 + j] for j in range(3)]
+
+    mine = flexarm.run(s, "pinned-free", controller=pd)["pinned_free"]
+    builtin = flexarm.run(s.with_(**{"control.kind": "pd"}), "pinned-free")["pinned_free"]
+    assert len(ticks) == s.samples and ticks[1] == pytest.approx(0.001)
+    for name in builtin:
+        np.testing.assert_array_equal(mine[name], builtin[name], err_msg=name)
+    limited = flexarm.run(s.with_(**{"control.kind": "pd", "control.torque_limit": 0.05}), "pinned-free", controller=pd)
+    tau = limited["pinned_free"]["torque1"]
+    assert np.abs(tau).max() == pytest.approx(0.05, rel=1e-12)
+
+
+def test_a_failing_python_controller_says_why():
+    s = flexarm.Scenario.default().with_(**{"simulation.duration": 1.0})
+
+    def boom(t, r):
+        if t > 0.5:
+            raise ValueError("out of range")
+        return [0.0, 0.0, 0.0]
+
+    with pytest.raises(flexarm.ModelError, match=r"boom: at t = 0.501 s: ValueError: out of range"):
+        flexarm.run(s, "pinned-free", controller=boom)
+    with pytest.raises(flexarm.ModelError, match="returned 2 torques"):
+        flexarm.run(s, "pinned-free", controller=lambda t, r: [1.0, 2.0])
+    with pytest.raises(TypeError, match="a callable"):
+        flexarm.run(s, "pinned-free", controller=3)
