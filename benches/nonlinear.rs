@@ -51,7 +51,8 @@ fn nonlinear(c: &mut Criterion) {
         b.iter(|| black_box(study::solve(&s, &BoundaryCondition::BOTH).unwrap()));
     });
     // The floating-frame model itself, below the engine interface.
-    let ModelKind::Nonlinear { options, moves } = &s.model else {
+    let moves = &s.moves;
+    let ModelKind::Nonlinear { options } = &s.model else {
         panic!("a nonlinear scenario")
     };
     let sims: Vec<_> = BoundaryCondition::BOTH
@@ -90,7 +91,8 @@ fn nonlinear(c: &mut Criterion) {
     let path = concat!(env!("CARGO_MANIFEST_DIR"), "/configs/large-deflection.toml");
     let text = std::fs::read_to_string(path).unwrap();
     let strip = flexarm::config::parse(&text, path, &[]).unwrap();
-    let ModelKind::Nonlinear { options, moves } = &strip.model else {
+    let moves = &strip.moves;
+    let ModelKind::Nonlinear { options } = &strip.model else {
         panic!("a nonlinear scenario")
     };
     let mut g = c.benchmark_group("large_deflection");

@@ -321,7 +321,7 @@ fn nonlinear_scenario_errors() {
         &["joint[1].servo_kp", ">= 0"],
     );
     rejects(
-        "[[link]]\n[[move]]\njoint = 1\nto = 1\nduration = 1\n",
+        "model = \"modal\"\n[[link]]\n[[move]]\njoint = 1\nto = 1\nduration = 1\n",
         &["move", "nonlinear"],
     );
     rejects(

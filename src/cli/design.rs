@@ -445,6 +445,8 @@ fn shaper(
 ) -> Result<(), AppError> {
     let s = scenario.load()?;
     let engine = crate::engine::build(&s, bc)?;
+    let total = Shaper::for_modes(kind, engine.modes(), count, tolerance)
+        .map_err(|why| AppError::Usage(format!("--modes {count} --tolerance {tolerance}: {why}")))?;
     let flexible: Vec<_> = engine
         .modes()
         .iter()
@@ -452,29 +454,6 @@ fn shaper(
         .take(count)
         .copied()
         .collect();
-    if count == 0 || flexible.len() < count {
-        return Err(AppError::Usage(format!(
-            "--modes {count}: the {bc} condition has {} oscillating modes to shape (at least 1)",
-            flexible.len()
-        )));
-    }
-    if kind == Kind::Ei && !(tolerance > 0.0 && tolerance < 1.0) {
-        return Err(AppError::Usage(format!(
-            "--tolerance {tolerance}: allowed 0 < V < 1"
-        )));
-    }
-    let mut total = Shaper::identity();
-    for m in &flexible {
-        let one = Shaper::design(kind, m.frequency_hz, m.damping_ratio, tolerance).ok_or_else(|| {
-            AppError::Usage(format!(
-                "no {} shaper for a mode at {} Hz with damping ratio {} (allowed 0 <= ζ < 1)",
-                kind.name(),
-                m.frequency_hz,
-                m.damping_ratio
-            ))
-        })?;
-        total = total.convolve(&one);
-    }
     let json = ShaperJson {
         condition: bc.to_string(),
         kind: kind.name(),

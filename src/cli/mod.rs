@@ -742,6 +742,9 @@ struct BcSummary {
     /// The controller in the loop: its stability and its torques.
     #[serde(skip_serializing_if = "Option::is_none")]
     control: Option<crate::control::closed::Metrics>,
+    /// The vibration left after the commanded moves (shaped or not).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    residual: Option<crate::analysis::Residual>,
     /// What the run found about its own accuracy (also said on stderr).
     #[serde(skip_serializing_if = "Vec::is_empty")]
     warnings: Vec<String>,
@@ -864,6 +867,7 @@ fn run_into_dir(
             joints: c.joints,
             integration: c.integration,
             control: c.control,
+            residual: c.residual,
             warnings,
         };
         match c.traces.bc {

@@ -46,6 +46,7 @@ pub(super) struct Streamed {
     pub traces: study::Traces,
     pub integration: Option<crate::nonlinear::StepCount>,
     pub control: Option<crate::control::closed::Metrics>,
+    pub residual: Option<crate::analysis::Residual>,
 }
 
 /// Runs every condition of `bcs` over the scenario, writing the files of
@@ -97,6 +98,7 @@ pub(super) fn run(
                 traces: f.traces,
                 integration: f.integration,
                 control: f.control,
+                residual: f.residual,
             }),
             _ => unreachable!("every condition ends written or with an error"),
         })
@@ -136,6 +138,7 @@ struct Computing {
     engine: Box<dyn Engine>,
     summary: Summarizer,
     traces: study::Traces,
+    residual: Option<crate::analysis::Residual>,
 }
 
 /// What a condition has left once its samples are all computed.
@@ -144,6 +147,7 @@ struct Finished {
     traces: study::Traces,
     integration: Option<crate::nonlinear::StepCount>,
     control: Option<crate::control::closed::Metrics>,
+    residual: Option<crate::analysis::Residual>,
 }
 
 #[derive(Default)]
@@ -210,18 +214,20 @@ impl Pool {
         // Worker `w` owns conditions `w`, `w + workers`, ...
         for i in (w..job.bcs.len()).step_by(self.workers) {
             let built = crate::engine::build(job.s, job.bcs[i])
+                .and_then(|engine| Ok((crate::engine::move_end(job.s, job.bcs[i])?, engine)))
                 .map_err(AppError::from)
-                .and_then(|engine| {
+                .and_then(|(end, engine)| {
                     let like = engine.new_response(0);
                     let f = RunFiles::open(job.dir, engine.bc(), job.formats, &like, self.total)?;
-                    Ok((engine, f))
+                    Ok((end, engine, f))
                 });
-            let (engine, f) = match built {
+            let (end, engine, f) = match built {
                 Ok(b) => b,
                 Err(e) => return self.fail(e),
             };
             files.push((i, f));
             let computing = Computing {
+                residual: end.map(|t| crate::analysis::Residual::new(engine.joints(), t)),
                 summary: Summarizer::new(engine.joints(), self.total, job.s.sample_interval),
                 traces: study::Traces::new(engine.as_ref(), self.total),
                 engine,
@@ -350,6 +356,9 @@ impl Pool {
             .advance(STREAM_CHUNK.min(self.total - done), &mut chunk)?;
         c.summary.push(&chunk);
         c.traces.push(&chunk, done);
+        if let Some(r) = &mut c.residual {
+            r.push(&chunk);
+        }
         let mut state = self.lock();
         let cond = &mut state.conditions[i];
         cond.computed = done + chunk.len();
@@ -371,5 +380,6 @@ fn finish(mut c: Computing) -> Finished {
         traces: c.traces,
         integration: c.engine.step_count(),
         control: c.engine.control_metrics(),
+        residual: c.residual,
     }
 }

@@ -80,6 +80,7 @@ struct RawScenario {
     solver: Option<RawSolver>,
     control: Option<RawControl>,
     input: Option<Vec<RawInput>>,
+    shaper: Option<RawShaper>,
     #[serde(rename = "move")]
     moves: Option<Vec<RawMove>>,
 }
@@ -130,6 +131,74 @@ struct RawInput {
     bit_time: Option<f64>,
     order: Option<i64>,
     file: Option<String>,
+}
+
+#[derive(Debug, Default, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawShaper {
+    kind: Option<String>,
+    modes: Option<i64>,
+    tolerance: Option<f64>,
+}
+
+/// Accepted values of `[shaper] kind`.
+pub const SHAPER_KINDS: [&str; 4] = ["none", "zv", "zvd", "ei"];
+
+/// `[shaper]`: input shaping of the commanded moves.
+fn shaping(
+    v: &Validator,
+    raw: Option<RawShaper>,
+    moves: &[crate::nonlinear::Move],
+    model: &ModelKind,
+) -> Result<Option<crate::scenario::Shaping>, ConfigError> {
+    use crate::control::shaper::{Kind, DEFAULT_EI_TOLERANCE};
+    let Some(r) = raw else {
+        return Ok(None);
+    };
+    let kind = match r.kind.as_deref().unwrap_or("zv") {
+        "none" => return Ok(None),
+        "zv" => Kind::Zv,
+        "zvd" => Kind::Zvd,
+        "ei" => Kind::Ei,
+        other => {
+            return Err(v.invalid(
+                "shaper.kind",
+                format!("\"{}\"", printable(other)),
+                &format!("one of {}", SHAPER_KINDS.join(", ")),
+            ))
+        }
+    };
+    if moves.is_empty() || matches!(model, ModelKind::Modal { .. }) {
+        return Err(v.invalid(
+            "shaper.kind",
+            format!("\"{}\"", kind.name()),
+            "a shaper of commanded moves: the scenario needs [[move]] tables (model = \"linear\", its servo \
+             condition, or \"nonlinear\")",
+        ));
+    }
+    let modes = match r.modes.unwrap_or(1) {
+        m @ 1..=20 => m as usize,
+        m => {
+            return Err(v.invalid(
+                "shaper.modes",
+                m.to_string(),
+                "a whole number of modes from 1 to 20",
+            ))
+        }
+    };
+    let tolerance = r.tolerance.unwrap_or(DEFAULT_EI_TOLERANCE);
+    if !(tolerance > 0.0 && tolerance < 1.0) {
+        return Err(v.invalid(
+            "shaper.tolerance",
+            fmt_f(tolerance),
+            "0 < V < 1 (the EI's residual at its design frequency)",
+        ));
+    }
+    Ok(Some(crate::scenario::Shaping {
+        kind,
+        modes,
+        tolerance,
+    }))
 }
 
 /// Accepted values of `[[input]] kind`.
@@ -427,7 +496,8 @@ fn from_raw(raw: RawScenario, file: &str, base: &Path) -> Result<Scenario, Confi
     let solver = solver(&v, &raw.solver.unwrap_or_default())?;
     let arm = Arm::new(links, joints, payload, damping)
         .map_err(|e| v.invalid("arm", String::new(), &e.to_string()))?;
-    let model = model(&v, raw.model.as_deref(), raw.modal, raw.moves, &excitation, &arm)?;
+    let (model, moves) = model(&v, raw.model.as_deref(), raw.modal, raw.moves, &excitation, &arm)?;
+    let shaping = shaping(&v, raw.shaper, &moves, &model)?;
     let control = control(&v, raw.control, &arm, sample_interval, base)?;
     if control.is_some() && model != crate::scenario::ModelKind::Linear {
         return Err(v.invalid(
@@ -454,6 +524,8 @@ fn from_raw(raw: RawScenario, file: &str, base: &Path) -> Result<Scenario, Confi
     Ok(Scenario {
         control,
         inputs,
+        moves,
+        shaping,
         model,
         name: raw
             .name
@@ -1190,48 +1262,46 @@ fn model(
     moves: Option<Vec<RawMove>>,
     excitation: &Excitation,
     arm: &Arm,
-) -> Result<ModelKind, ConfigError> {
+) -> Result<(ModelKind, Vec<crate::nonlinear::Move>), ConfigError> {
     let kind = kind.unwrap_or("linear");
-    if kind != "nonlinear" {
-        if moves.is_some() {
-            return Err(v.invalid(
-                "move",
-                "[[move]] tables".into(),
-                "only with model = \"nonlinear\"",
-            ));
-        }
-        if matches!(excitation, Excitation::InitialState { .. }) {
-            return Err(v.invalid(
-                "excitation.kind",
-                "\"initial-state\"".into(),
-                "only with model = \"nonlinear\"",
-            ));
-        }
+    if kind == "modal" && moves.is_some() {
+        return Err(v.invalid(
+            "move",
+            "[[move]] tables".into(),
+            "only with model = \"nonlinear\" or \"linear\" (its servo condition)",
+        ));
     }
+    if kind != "nonlinear" && matches!(excitation, Excitation::InitialState { .. }) {
+        return Err(v.invalid(
+            "excitation.kind",
+            "\"initial-state\"".into(),
+            "only with model = \"nonlinear\"",
+        ));
+    }
+    let moves = parse_moves(v, moves.unwrap_or_default(), arm.joint_count())?;
+    crate::nonlinear::Command::for_excitation(arm.joint_count(), excitation, &moves).map_err(
+        |e| match e {
+            ModelError::Move {
+                index,
+                key,
+                value,
+                allowed,
+            } => v.invalid(&format!("move[{index}].{key}"), fmt_f(value), allowed),
+            other => v.invalid("move", String::new(), &other.to_string()),
+        },
+    )?;
     match kind {
-        "nonlinear" => {
-            let moves = parse_moves(v, moves.unwrap_or_default(), arm.joint_count())?;
-            crate::nonlinear::Command::for_excitation(arm.joint_count(), excitation, &moves).map_err(
-                |e| match e {
-                    ModelError::Move {
-                        index,
-                        key,
-                        value,
-                        allowed,
-                    } => v.invalid(&format!("move[{index}].{key}"), fmt_f(value), allowed),
-                    other => v.invalid("move", String::new(), &other.to_string()),
-                },
-            )?;
-            Ok(ModelKind::Nonlinear {
+        "nonlinear" => Ok((
+            ModelKind::Nonlinear {
                 options: crate::nonlinear::Options::default(),
-                moves,
-            })
-        }
+            },
+            moves,
+        )),
         "linear" => {
             if modal.is_some() {
                 return Err(v.invalid("modal", "a [modal] table".into(), "only with model = \"modal\""));
             }
-            Ok(ModelKind::Linear)
+            Ok((ModelKind::Linear, moves))
         }
         "modal" => {
             let m = modal.unwrap_or_default();
@@ -1244,10 +1314,13 @@ fn model(
                     "as many rows as modal.pinned_free",
                 ));
             }
-            Ok(ModelKind::Modal {
-                pinned_free,
-                clamped_free,
-            })
+            Ok((
+                ModelKind::Modal {
+                    pinned_free,
+                    clamped_free,
+                },
+                moves,
+            ))
         }
         other => Err(v.invalid(
             "model",

@@ -73,6 +73,38 @@ pub fn summarize(r: &Response, dt: f64) -> Vec<JointSummary> {
         .collect()
 }
 
+/// The residual vibration after a commanded move (metrics of input
+/// shaping): per joint the largest `|w|`, the elastic tip deflection of
+/// its link, from the end of the (shaped) command on.
+#[derive(Debug, Clone, PartialEq, serde::Serialize)]
+pub struct Residual {
+    /// When the command ends (the last move's end plus the shaper's
+    /// duration), s.
+    pub from_s: f64,
+    /// Per joint: the largest `|w|` from then on, m (0 when the run ends
+    /// before).
+    pub w_m: Vec<f64>,
+}
+
+impl Residual {
+    /// Nothing seen yet, for `joints` joints, from `from_s`.
+    pub fn new(joints: usize, from_s: f64) -> Residual {
+        Residual {
+            from_s,
+            w_m: vec![0.0; joints],
+        }
+    }
+
+    /// Takes in the samples of `r`.
+    pub fn push(&mut self, r: &Response) {
+        let first = r.time.partition_point(|&t| t < self.from_s - 1e-9);
+        for (j, peak) in self.w_m.iter_mut().enumerate() {
+            let w = r.signal(j, Quantity::ElasticDeflection, Derivative::Position);
+            *peak = w[first..].iter().fold(*peak, |m, v| m.max(v.abs()));
+        }
+    }
+}
+
 /// Samples of a signal the [`Summarizer`] holds at once. A run of at most
 /// this many samples is summarised exactly as [`summarize`] does; a longer
 /// one by spectra averaged over consecutive segments of this length

@@ -210,13 +210,88 @@ pub trait Engine: Send + 'static {
 /// on the model kind.
 pub fn build(scenario: &Scenario, bc: BoundaryCondition) -> Result<Box<dyn Engine>, ModelError> {
     let mut open = build_open(scenario, bc)?;
-    if !scenario.inputs.is_empty() {
-        open = Box::new(crate::input::Driven::new(open, scenario.inputs.clone())?);
+    let mut inputs = scenario.inputs.clone();
+    if scenario.model == ModelKind::Linear && !scenario.moves.is_empty() {
+        // The linear model's servos follow the moves through the torque
+        // `kp θc + kd θc'` they add (input::Waveform::Command).
+        let mut command = crate::nonlinear::Command::for_excitation(
+            scenario.arm.joint_count(),
+            &scenario.excitation,
+            &scenario.moves,
+        )?;
+        if let Some(shaper) = shaper(scenario, bc)? {
+            command = command.shaped(&shaper);
+        }
+        let command = std::sync::Arc::new(command);
+        let mut joints: Vec<usize> = scenario.moves.iter().map(|m| m.joint).collect();
+        joints.sort_unstable();
+        joints.dedup();
+        for j in joints {
+            let servo = scenario.arm.joints()[j].servo;
+            inputs.push(crate::input::Input {
+                joint: j,
+                start: 0.0,
+                stop: f64::INFINITY,
+                waveform: crate::input::Waveform::Command {
+                    command: std::sync::Arc::clone(&command),
+                    kp: servo.kp,
+                    kd: servo.kd,
+                },
+            });
+        }
+    }
+    if !inputs.is_empty() {
+        open = Box::new(crate::input::Driven::new(open, inputs)?);
     }
     Ok(match &scenario.control {
         None => open,
         Some(spec) => Box::new(crate::control::closed::Closed::new(open, spec.clone())?),
     })
+}
+
+/// The input shaper of the scenario's moves under `bc`, designed on the
+/// modes of the linear model of that condition (the nonlinear model's
+/// pinned-free joints are servos: its linear model is the servo
+/// condition); `None` without `[shaper]` or without moves.
+pub fn shaper(
+    scenario: &Scenario,
+    bc: BoundaryCondition,
+) -> Result<Option<crate::control::shaper::Shaper>, ModelError> {
+    let Some(shaping) = scenario.shaping else {
+        return Ok(None);
+    };
+    if scenario.moves.is_empty() {
+        return Ok(None);
+    }
+    let linear_bc = match (&scenario.model, bc) {
+        (ModelKind::Nonlinear { .. }, BoundaryCondition::PinnedFree) => BoundaryCondition::Servo,
+        (_, bc) => bc,
+    };
+    let dt = scenario.sample_interval;
+    let linear = Fem::new(
+        &scenario.arm,
+        linear_bc,
+        Excitation::None,
+        dt,
+        scenario.solver.cutoff_hz(dt),
+    )?;
+    crate::control::shaper::Shaper::for_modes(shaping.kind, linear.modes(), shaping.modes, shaping.tolerance)
+        .map(Some)
+        .map_err(|why| ModelError::Control(format!("shaper: {why} ({linear_bc})")))
+}
+
+/// When the scenario's commanded moves end under `bc`, s: the last move's
+/// end, plus the shaper's duration where it has one; `None` without moves.
+pub fn move_end(scenario: &Scenario, bc: BoundaryCondition) -> Result<Option<f64>, ModelError> {
+    let Some(last) = scenario
+        .moves
+        .iter()
+        .map(|m| m.start + m.duration)
+        .reduce(f64::max)
+    else {
+        return Ok(None);
+    };
+    Ok(Some(last + shaper(scenario, bc)?.map_or(0.0, |s| s.duration())))
 }
 
 /// The model of `bc` without the scenario's controller.
@@ -230,16 +305,17 @@ fn build_open(scenario: &Scenario, bc: BoundaryCondition) -> Result<Box<dyn Engi
             dt,
             scenario.solver.cutoff_hz(dt),
         )?),
-        ModelKind::Nonlinear { options, moves } => Box::new(Floating::new(
+        ModelKind::Nonlinear { options } => Box::new(Floating::new(
             &scenario.arm,
             Setup {
                 bc,
                 options: Options {
                     spectral_radius: scenario.solver.spectral_radius(),
                     frames_per_link: scenario.solver.frames_per_link(),
+                    shaper: shaper(scenario, bc)?,
                     ..options.clone()
                 },
-                moves: moves.clone(),
+                moves: scenario.moves.clone(),
                 excitation: scenario.excitation,
                 dt,
             },
@@ -738,7 +814,6 @@ mod tests {
             ModelKind::Linear,
             ModelKind::Nonlinear {
                 options: Options::default(),
-                moves: Vec::new(),
             },
         ] {
             let s = Scenario {

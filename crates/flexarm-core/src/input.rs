@@ -82,6 +82,20 @@ pub enum Waveform {
         /// Order of the shift register, [`PRBS_ORDERS`].
         order: u32,
     },
+    /// A joint servo's commanded angle `θc(t)` (commanded moves, shaped
+    /// or not) as the torque it adds under the servo condition,
+    /// `kp θc + kd θc'`: the servo's `−kp (θ − θc) − kd (θ' − θc')` is
+    /// the condition's own `−kp θ − kd θ'` plus this. Only the servo
+    /// condition has a servo to command.
+    Command {
+        /// The commanded angles of every joint (the input's joint is the
+        /// one played).
+        command: Arc<crate::nonlinear::Command>,
+        /// The servo's angle gain, N m/rad (the joint's `servo_kp`).
+        kp: f64,
+        /// Its rate gain, N m s/rad (`servo_kd`).
+        kd: f64,
+    },
     /// Linear interpolation in a table (times strictly increasing), zero
     /// outside it: a measured or designed input.
     Table {
@@ -100,6 +114,7 @@ impl Waveform {
             Waveform::Sine { .. } => "sine",
             Waveform::Chirp { .. } => "chirp",
             Waveform::Prbs { .. } => "prbs",
+            Waveform::Command { .. } => "command",
             Waveform::Table { .. } => "table",
         }
     }
@@ -209,6 +224,15 @@ impl Input {
                 }
                 *amplitude
             }
+            Waveform::Command { command, kp, kd } => {
+                if command.initial().len() != joints {
+                    return Err(err(format!("a command of {} joints", command.initial().len())));
+                }
+                if !(kp.is_finite() && kd.is_finite()) {
+                    return Err(err("the servo gains must be finite".into()));
+                }
+                0.0
+            }
             Waveform::Table { times, values } => {
                 if times.len() != values.len() || times.len() < 2 {
                     return Err(err(format!(
@@ -280,6 +304,10 @@ impl Input {
                     -amplitude
                 }
             }
+            Waveform::Command { command, kp, kd } => {
+                let (angle, rate, _) = command.eval(self.joint, tau);
+                kp * angle + kd * rate
+            }
             Waveform::Table { times, values } => interpolate(times, values, tau, slack),
         }
     }
@@ -335,6 +363,14 @@ impl Driven {
     pub fn new(inner: Box<dyn Engine>, inputs: Vec<Input>) -> Result<Driven, ModelError> {
         for (i, input) in inputs.iter().enumerate() {
             input.check(i, inner.joints(), inner.dt())?;
+            if matches!(input.waveform, Waveform::Command { .. })
+                && inner.bc() != crate::model::BoundaryCondition::Servo
+            {
+                return Err(ModelError::Unsupported(
+                    "a commanded move in the linear model drives the joints' servos: the servo condition \
+                     (--bc servo); pinned-free has no servo to follow it and clamped-free holds its joints",
+                ));
+            }
         }
         let bits = inputs
             .iter()
@@ -430,6 +466,13 @@ impl Engine for Driven {
     }
     fn rebuild(&mut self, arm: &Arm) -> Result<(), ModelError> {
         self.inner.rebuild(arm)?;
+        // A command follows the servo gains of the new arm.
+        for input in &mut self.inputs {
+            if let Waveform::Command { kp, kd, .. } = &mut input.waveform {
+                let servo = arm.joints()[input.joint].servo;
+                (*kp, *kd) = (servo.kp, servo.kd);
+            }
+        }
         self.held = None;
         self.hold_next()
     }

@@ -2,6 +2,7 @@
 //! how long and how finely it is sampled. The app builds one from a file
 //! and flags; a program using the core alone builds one directly.
 
+use crate::control::shaper::Kind as ShaperKind;
 use crate::model::{Arm, Damping, Joint, Link, Payload, Section, Structural};
 use crate::nonlinear::{Move, Options};
 use crate::paper_modal::ModalTerm;
@@ -51,12 +52,11 @@ pub enum ModelKind {
         /// Table rows of the clamped-free condition.
         clamped_free: Vec<ModalTerm>,
     },
-    /// The large-motion floating-frame model: joint servos and commanded moves.
+    /// The large-motion floating-frame model: joint servos and commanded
+    /// moves ([`Scenario::moves`]).
     Nonlinear {
         /// Servo gains and model switches.
         options: Options,
-        /// Commanded rest-to-rest moves.
-        moves: Vec<Move>,
     },
 }
 
@@ -97,6 +97,19 @@ impl Solver {
     }
 }
 
+/// Input shaping of the commanded moves: a shaper of `kind` for the
+/// lowest `modes` oscillating modes of the condition's linear model
+/// ([`crate::control::shaper::Shaper::for_modes`]).
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Shaping {
+    /// ZV, ZVD or EI.
+    pub kind: ShaperKind,
+    /// How many of the lowest oscillating modes it shapes (convolved).
+    pub modes: usize,
+    /// The EI shaper's tolerated residual `V` at its design frequency.
+    pub tolerance: f64,
+}
+
 /// A validated scenario.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Scenario {
@@ -114,6 +127,13 @@ pub struct Scenario {
     pub sample_interval: f64,
     /// How the models are solved.
     pub solver: Solver,
+    /// Commanded rest-to-rest moves of the joints' servos (`[[move]]`):
+    /// the nonlinear model's pinned-free joints and the linear model's
+    /// servo condition follow them.
+    pub moves: Vec<Move>,
+    /// Input shaping of the moves (`[shaper]`), designed per condition on
+    /// its linear model's modes when the engine is built.
+    pub shaping: Option<Shaping>,
     /// Input torques (`[[input]]`), added to the excitation's and a
     /// controller's.
     pub inputs: Vec<crate::input::Input>,
@@ -186,6 +206,8 @@ impl Scenario {
             duration: defaults::DURATION,
             sample_interval: defaults::SAMPLE_INTERVAL,
             solver: Solver::default(),
+            moves: Vec::new(),
+            shaping: None,
             inputs: Vec::new(),
             control: None,
             source: "<built-in default scenario>".into(),

@@ -100,6 +100,45 @@ impl Shaper {
         })
     }
 
+    /// The shaper of `kind` for the lowest `count` oscillating modes of
+    /// `modes` (each designed on its undamped frequency and damping
+    /// ratio), convolved; `tolerance` is the EI's `V`. The error in words
+    /// (too few oscillating modes, a tolerance or mode it cannot shape).
+    pub fn for_modes(
+        kind: Kind,
+        modes: &[crate::modal::Mode],
+        count: usize,
+        tolerance: f64,
+    ) -> Result<Shaper, String> {
+        let oscillating: Vec<_> = modes
+            .iter()
+            .filter(|m| m.frequency_hz > 0.0 && m.damped_frequency_hz > 0.0)
+            .take(count)
+            .collect();
+        if count == 0 || oscillating.len() < count {
+            return Err(format!(
+                "{count} modes to shape: the model has {} oscillating modes (at least 1)",
+                oscillating.len()
+            ));
+        }
+        if kind == Kind::Ei && !(tolerance > 0.0 && tolerance < 1.0) {
+            return Err(format!("an EI tolerance of {tolerance}: allowed 0 < V < 1"));
+        }
+        let mut total = Shaper::identity();
+        for m in oscillating {
+            let one = Shaper::design(kind, m.frequency_hz, m.damping_ratio, tolerance).ok_or_else(|| {
+                format!(
+                    "no {} shaper for a mode at {} Hz with damping ratio {} (allowed 0 <= ζ < 1)",
+                    kind.name(),
+                    m.frequency_hz,
+                    m.damping_ratio
+                )
+            })?;
+            total = total.convolve(&one);
+        }
+        Ok(total)
+    }
+
     /// The convolution of two shapers: shapes every mode either shapes.
     /// Impulses closer than 1 ns are merged.
     #[must_use]

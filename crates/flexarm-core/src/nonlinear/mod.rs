@@ -578,6 +578,9 @@ pub struct Options {
     /// error of the second-order foreshortening in it, shrink with the
     /// segment), docs/physics-choices.md.
     pub frames_per_link: usize,
+    /// The input shaper the commanded moves are convolved with
+    /// ([`motion::Command::shaped`]), if any.
+    pub shaper: Option<crate::control::shaper::Shaper>,
 }
 
 /// The default [`Options::spectral_radius`].
@@ -591,6 +594,7 @@ impl Default for Options {
             stiffening: true,
             spectral_radius: DEFAULT_SPECTRAL_RADIUS,
             frames_per_link: 1,
+            shaper: None,
         }
     }
 }

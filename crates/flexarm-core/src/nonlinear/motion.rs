@@ -227,6 +227,39 @@ impl Command {
         Command::new(initial, rate, moves)
     }
 
+    /// The command with every move convolved with `shaper` (input
+    /// shaping): each move becomes one copy per impulse, its increment
+    /// scaled by the impulse's amplitude and its start delayed by the
+    /// impulse's time. A command is the sum of its moves' increments, so
+    /// this is the convolution of the command with the impulses; it ends
+    /// later by the shaper's duration.
+    #[must_use]
+    pub fn shaped(&self, shaper: &crate::control::shaper::Shaper) -> Command {
+        let moves = self
+            .moves
+            .iter()
+            .map(|list| {
+                let mut out: Vec<Move> = list
+                    .iter()
+                    .flat_map(|m| {
+                        shaper.impulses.iter().map(move |&(t, a)| Move {
+                            start: m.start + t,
+                            from: 0.0,
+                            to: a * (m.to - m.from),
+                            ..*m
+                        })
+                    })
+                    .collect();
+                out.sort_by(|a, b| a.start.total_cmp(&b.start));
+                out
+            })
+            .collect();
+        Command {
+            moves,
+            ..self.clone()
+        }
+    }
+
     /// Joint angles held where they are, no moves.
     pub fn hold(initial: Vec<f64>) -> Self {
         let k = initial.len();

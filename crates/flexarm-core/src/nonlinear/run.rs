@@ -311,7 +311,10 @@ impl NonlinearSim {
         excitation: Excitation,
         dt: f64,
     ) -> Result<Self, ModelError> {
-        let command = Command::for_excitation(arm.joint_count(), &excitation, moves)?;
+        let mut command = Command::for_excitation(arm.joint_count(), &excitation, moves)?;
+        if let Some(shaper) = &options.shaper {
+            command = command.shaped(shaper);
+        }
         NonlinearSim::with_command(arm, bc, options, command, excitation, dt)
     }
 
