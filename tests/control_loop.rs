@@ -269,3 +269,62 @@ fn bad_control_input_is_refused_by_key() {
     assert_eq!(o.status.code(), Some(2), "{}", stderr(&o));
     assert!(stderr(&o).contains("control.sensor[1].noise"), "{}", stderr(&o));
 }
+
+/// A sweep over the LQR's torque weight: every case stable, and a dearer
+/// torque buys a lower peak torque and a slower settling (the regulator's
+/// trade-off), in the sweep's control columns.
+#[test]
+fn a_sweep_reports_the_control_metrics() {
+    let d = tempfile::tempdir().unwrap();
+    let out = d.path().join("r.csv");
+    let o = flexarm(&[
+        "sweep",
+        "-q",
+        "--bc",
+        "pinned-free",
+        "--set",
+        "control.kind=lqr",
+        "--set",
+        "simulation.duration=4",
+        "--vary",
+        "control.r=0.01:1:3",
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let mut rows = csv::Reader::from_path(&out).unwrap();
+    let header = rows.headers().unwrap().clone();
+    let col = |name: &str| {
+        header
+            .iter()
+            .position(|h| h == name)
+            .unwrap_or_else(|| panic!("{name}"))
+    };
+    let (peak, settle, stab, resid) = (
+        col("pinned_free_peak_torque1_nm"),
+        col("pinned_free_settling_y3_s"),
+        col("pinned_free_stability"),
+        col("pinned_free_residual_w3_m"),
+    );
+    let rows: Vec<csv::StringRecord> = rows.records().map(Result::unwrap).collect();
+    assert_eq!(rows.len(), 3);
+    let num = |r: &csv::StringRecord, i: usize| r[i].parse::<f64>().unwrap();
+    for w in rows.windows(2) {
+        assert!(
+            num(&w[1], peak) < num(&w[0], peak),
+            "peak torque {} then {}",
+            &w[0][peak],
+            &w[1][peak]
+        );
+        assert!(
+            num(&w[1], settle) > num(&w[0], settle),
+            "settling {} then {}",
+            &w[0][settle],
+            &w[1][settle]
+        );
+    }
+    for r in &rows {
+        assert_eq!(&r[stab], "stable");
+        assert_eq!(&r[resid], "", "no moves, no residual");
+    }
+}

@@ -168,5 +168,8 @@ fn the_summary_reports_the_residual_vibration() {
     let close = |a: f64, b: f64| (a - b).abs() <= 1e-14 * b.abs();
     assert!(close(r["from_s"].as_f64().unwrap(), end), "{r}");
     let mut e = engine::build(&s, bc).unwrap();
-    assert!(close(r["w_m"][2].as_f64().unwrap(), residual(&mut e, &s, bc)), "{r}");
+    assert!(
+        close(r["w_m"][2].as_f64().unwrap(), residual(&mut e, &s, bc)),
+        "{r}"
+    );
 }

@@ -125,7 +125,9 @@ flexarm run --config configs/single-link.toml --out r --bc clamped-free --set ex
 flexarm sweep --vary link.3.thickness=0.0008:0.002:10 --vary damping.ratio=0.005:0.05:10 --out grid.csv\n\n\
 Each case: modes of both conditions and a run of simulation.duration (use --set simulation.duration=5).\n\
 Columns: the varied keys, f1..f3 of each condition (Hz, flexible modes), and per joint the peak |y| (m)\n\
-and the decay rate of y (1/s) for each condition, then `error` (empty when the case ran).\n\
+and the decay rate of y (1/s) for each condition; per joint the 2 % settling time of y (s), the peak\n\
+|torque| (N m) and the residual |w| after the commanded moves (m, empty without moves); each condition's\n\
+closed-loop stability (empty without a controller); then `error` (empty when the case ran).\n\
 --bc servo|all adds the servo condition: flexarm sweep --bc all --vary joint.1.servo_kp=0:50:11 --out kp.csv"
     )]
     #[command(subcommand_negates_reqs = true, args_conflicts_with_subcommands = true)]

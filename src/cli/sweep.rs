@@ -107,6 +107,18 @@ pub fn header(vary: &[Vary], joints: usize, bcs: &[BoundaryCondition]) -> Vec<St
             h.push(format!("{bc}_decay_y{j}_per_s"));
         }
     }
+    // The control metrics (empty where the scenario has no controller,
+    // no moves).
+    for j in 1..=joints {
+        for bc in &keys {
+            h.push(format!("{bc}_settling_y{j}_s"));
+            h.push(format!("{bc}_peak_torque{j}_nm"));
+            h.push(format!("{bc}_residual_w{j}_m"));
+        }
+    }
+    for bc in &keys {
+        h.push(format!("{bc}_stability"));
+    }
     h.push("error".into());
     h
 }
@@ -179,6 +191,32 @@ fn case_row(
                 row.push(String::new());
             }
         }
+    }
+    let num = |x: Option<f64>| x.map_or(String::new(), |v| format!("{v:?}"));
+    for j in 0..joints {
+        for sv in &solved {
+            if j < sv.response.joints() {
+                let y = sv
+                    .response
+                    .signal(j, Quantity::AbsoluteDisplacement, Derivative::Position);
+                row.push(num(signal::settling_time(
+                    y,
+                    s.sample_interval,
+                    crate::analysis::SETTLING_BAND,
+                )));
+                row.push(num(Some(signal::peak_abs(sv.response.torque(j)))));
+                row.push(num(sv.residual.as_ref().map(|r| r.w_m[j])));
+            } else {
+                row.extend([String::new(), String::new(), String::new()]);
+            }
+        }
+    }
+    for sv in &solved {
+        row.push(
+            sv.control
+                .as_ref()
+                .map_or(String::new(), |m| m.stability.to_string()),
+        );
     }
     row.push(String::new());
     row

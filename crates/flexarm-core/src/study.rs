@@ -21,6 +21,10 @@ pub struct Solved {
     pub shapes: Vec<ModeShape>,
     /// Whether lengths are in m ([`Engine::si_units`]).
     pub si_units: bool,
+    /// What a controller in the loop measured of itself, if there is one.
+    pub control: Option<crate::control::closed::Metrics>,
+    /// The vibration left after the commanded moves, if there are any.
+    pub residual: Option<crate::analysis::Residual>,
 }
 
 /// Runs `bcs` of `s`, one thread per condition.
@@ -38,11 +42,18 @@ pub fn solve_with(
     let one = |bc| {
         let mut e = engine::build(s, bc)?;
         let response = e.run(s.samples())?;
+        let residual = engine::move_end(s, bc)?.map(|end| {
+            let mut r = crate::analysis::Residual::new(e.joints(), end);
+            r.push(&response);
+            r
+        });
         Ok(Solved {
             bc,
             modes: e.modes().to_vec(),
             shapes: e.mode_shapes().to_vec(),
             si_units: e.si_units(),
+            control: e.control_metrics(),
+            residual,
             response,
         })
     };
