@@ -902,3 +902,22 @@ fn spectrum_labels_do_not_collide() {
         flexarm::tui::ui::place_labels(20, 5, &[(0, 0, 6), (3, 0, 4), (3, 0, 4), (3, 0, 4), (18, 2, 4)]);
     assert_eq!(spots, [Some((0, 0)), Some((3, 1)), None, None, Some((16, 2))]);
 }
+
+/// With a controller in the loop the readout leads with it: kind,
+/// verdict, the selected joint's peak torque and the limit, whole, at
+/// 120x40 and (as much as fits) at 80x24.
+#[test]
+fn the_readout_shows_the_controller() {
+    let source = Source::builtin()
+        .with_all(&["control.kind=lqr".into(), "control.torque_limit=0.2".into()])
+        .unwrap()
+        .0;
+    let mut a = App::with_defaults(source).unwrap();
+    a.step_samples(1500);
+    let wide = screen(&a, 120, 40);
+    assert!(wide.contains("ctl lqr stable"), "{wide}");
+    assert!(wide.contains("limit 0.2 N m"), "{wide}");
+    assert!(wide.contains("τ1 peak 0.200 N m"), "{wide}");
+    let small = screen(&a, 80, 24);
+    assert!(small.contains("ctl lqr stable"), "{small}");
+}

@@ -33,6 +33,9 @@ pub enum Action {
     GainDown,
     /// Root locus in the servo column, in place of its spectrum.
     ToggleLocus,
+    /// The controller in the loop of every column: none, PD, LQR, none
+    /// (`control.kind`, rebuilt from `t = 0`).
+    CycleController,
     /// Start / stop recording every sample of every column to CSV.
     ToggleRecord,
     /// The displacement chart's time window halved / doubled.
@@ -329,6 +332,13 @@ pub fn default_table() -> Vec<Binding> {
             None,
         ),
         b(
+            "controller",
+            Action::CycleController,
+            &["u"],
+            "controller: none/pd/lqr",
+            None,
+        ),
+        b(
             "cursor_left",
             Action::CursorLeft,
             &["left"],
@@ -453,6 +463,7 @@ mod tests {
             ('g', Action::GainUp),
             ('G', Action::GainDown),
             ('l', Action::ToggleLocus),
+            ('u', Action::CycleController),
             ('(', Action::WindowShorter),
             (')', Action::WindowLonger),
             ('z', Action::SpectrumZoomIn),

@@ -726,6 +726,26 @@ impl App {
                     self.lab.model_label()
                 );
             }
+            Action::CycleController => {
+                let current = self
+                    .scenario_source()
+                    .scenario()
+                    .ok()
+                    .and_then(|s| s.control.map(|c| c.law.name()));
+                let next = match current {
+                    None => "pd",
+                    Some("pd") => "lqr",
+                    Some(_) => "none",
+                };
+                let setting = format!("control.kind={next}");
+                match self.edit(std::slice::from_ref(&setting)) {
+                    Ok(_) => {
+                        self.panel_edit = Some(setting);
+                        self.view.status = format!("controller {next}: building");
+                    }
+                    Err(e) => self.view.status = e,
+                }
+            }
             Action::ToggleLocus => {
                 self.view.locus = !self.view.locus;
                 if self.view.locus && !self.lab.target_conditions().contains(&BoundaryCondition::Servo) {

@@ -504,3 +504,41 @@ fn too_few_frames_are_said_in_the_status_line() {
     }
     assert!(!b.view.status.contains("warning"), "{}", b.view.status);
 }
+
+/// `u` cycles the controller of every column through the scenario's own
+/// path (`control.kind`): pd, lqr, none; each runs from t = 0 with the
+/// loop's metrics on the engines, and the panel lists the setting.
+#[test]
+fn u_cycles_the_controller_in_the_loop() {
+    let mut a = app();
+    a.step_samples(300);
+    for want in ["pd", "lqr"] {
+        a.apply(Action::CycleController);
+        a.settle().unwrap();
+        let kind = a.lab.scenario.control.as_ref().map(|c| c.law.name());
+        assert_eq!(kind, Some(want));
+        assert!(a.time() < 1e-9, "from t = 0: {}", a.time());
+        assert!(
+            a.view.status.contains(&format!("control.kind={want}")),
+            "{}",
+            a.view.status
+        );
+        a.step_samples(200);
+        for p in &a.lab.panels {
+            let m = p.engine.control_metrics().expect("a controller in the loop");
+            assert_eq!(m.controller, want);
+            // (The default arm's servo gains, the PD's, are zero: a PD
+            // that holds nothing, judged marginal; the LQR acts.)
+            if want == "lqr" {
+                assert!(m.peak_torque.iter().any(|t| *t > 0.0), "{m:?}");
+                assert_eq!(m.stability, "stable");
+            } else {
+                assert_eq!(m.stability, "marginal");
+            }
+        }
+    }
+    a.apply(Action::CycleController);
+    a.settle().unwrap();
+    assert!(a.lab.scenario.control.is_none());
+    assert!(a.lab.panels.iter().all(|p| p.engine.control_metrics().is_none()));
+}

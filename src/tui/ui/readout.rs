@@ -39,16 +39,26 @@ pub(super) fn render_readout(app: &App, panel: &Panel, area: Rect, buf: &mut Buf
     ]);
     // Whole facts only, in order, as many as fit: a number and its unit
     // are never cut (`3.013 m` for 3.013 mm).
+    // A controller in the loop first: its kind and verdict, the selected
+    // joint's peak torque so far and the limit.
+    let mut control: Vec<(String, String)> = Vec::new();
+    if let Some(m) = panel.engine.control_metrics() {
+        control.push(("ctl ".to_string(), format!("{} {}", m.controller, m.stability)));
+        if let Some(tau) = m.peak_torque.get(j) {
+            control.push((format!("τ{} peak ", j + 1), format!("{tau:.3} N m")));
+        }
+        if let Some(limit) = m.torque_limit {
+            control.push(("limit ".to_string(), format!("{limit} N m")));
+        }
+    }
     let facts = |peak_label: String, energy_label: &str, energy: String| {
-        fit_groups(
-            t,
-            &[
-                ("rigid ".to_string(), rigid.to_string()),
-                (peak_label, format!("{peak:.3} {unit}")),
-                (energy_label.to_string(), energy),
-            ],
-            width,
-        )
+        let mut groups = control.clone();
+        groups.extend([
+            ("rigid ".to_string(), rigid.to_string()),
+            (peak_label, format!("{peak:.3} {unit}")),
+            (energy_label.to_string(), energy),
+        ]);
+        fit_groups(t, &groups, width)
     };
     let long = facts(
         format!("peak {name} j{} ", j + 1),

@@ -218,6 +218,9 @@ pub struct Metrics {
     /// That spectral radius (the largest |z| of the closed loop's poles;
     /// `None` when unknown).
     pub spectral_radius: Option<f64>,
+    /// The torque limit on every joint, N m (`None`: none).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub torque_limit: Option<f64>,
     /// Per joint: largest |torque|, N m.
     pub peak_torque: Vec<f64>,
     /// Per joint: RMS torque, N m.
@@ -605,6 +608,11 @@ impl Closed {
             rate_hz: 1.0 / (dt * self.spec.period as f64),
             stability: self.stability.0,
             spectral_radius: self.stability.1,
+            torque_limit: self
+                .spec
+                .torque_limit
+                .is_finite()
+                .then_some(self.spec.torque_limit),
             peak_torque: self.stats.peak.clone(),
             rms_torque: self.stats.square.iter().map(|s| (s / n).sqrt()).collect(),
             time_saturated: self.stats.saturated.iter().map(|s| *s as f64 * dt).collect(),
