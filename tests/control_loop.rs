@@ -328,3 +328,90 @@ fn a_sweep_reports_the_control_metrics() {
         assert_eq!(&r[resid], "", "no moves, no residual");
     }
 }
+
+/// Strain-rate feedback for active damping: on the single link under the
+/// discrete PD (kp 5, kd 0.05), a root strain-rate gauge fed back with
+/// gain 1 N m s raises the first mode's measured damping ratio (0.039 to
+/// 0.044, the decay of `w1`) at the same peak torque; gain 3 destabilises
+/// a higher mode the 1 kHz loop cannot see (spillover: a curvature weighs
+/// mode i by its wavenumber squared), and the run says so.
+#[test]
+fn strain_rate_feedback_damps_the_first_mode_until_spillover() {
+    let run = |gain: &str| {
+        let mut set = vec![
+            "joint.1.servo_kp=5",
+            "joint.1.servo_kd=0.05",
+            "control.kind=pd",
+            "simulation.duration=5",
+            "control.sensor=[{kind=\"strain_rate\",joint=1}]",
+        ];
+        let g = format!("control.strain_rate_gain={gain}");
+        set.push(&g);
+        let set: Vec<String> = set.iter().map(|s| (*s).to_string()).collect();
+        let s = flexarm::config::load(Some(std::path::Path::new("configs/single-link.toml")), &set).unwrap();
+        let mut e = engine::build(&s, BoundaryCondition::PinnedFree).unwrap();
+        let r = e.run(s.samples()).unwrap();
+        let summary = flexarm::analysis::summarize(&r, s.sample_interval);
+        (
+            summary[0].w_decay.unwrap().damping_ratio,
+            e.control_metrics().unwrap(),
+        )
+    };
+    let (plain, m0) = run("0");
+    let (fed, m1) = run("1");
+    assert_eq!((m0.stability, m1.stability), ("stable", "stable"));
+    assert!(fed > plain * 1.08, "damping ratio {plain} -> {fed}");
+    assert!(m1.peak_torque[0] < 1.1 * m0.peak_torque[0], "{m0:?} {m1:?}");
+    let (_, m3) = run("3");
+    assert_eq!(m3.stability, "unstable", "{m3:?}");
+}
+
+#[test]
+fn strain_gauges_are_checked_by_key() {
+    for (set, needle) in [
+        ("control.strain_rate_gain=1", "control.strain_rate_gain"),
+        (
+            "control.sensor=[{kind=\"strain\",joint=1,position=2}]",
+            "control.sensor[1].position",
+        ),
+        (
+            "control.sensor=[{kind=\"encoder\",joint=1,position=0.1}]",
+            "control.sensor[1].position",
+        ),
+        (
+            "control.sensor=[{kind=\"strain\",joint=1,thickness=0}]",
+            "control.sensor[1].thickness",
+        ),
+    ] {
+        let o = flexarm(&["check", "--set", "control.kind=pd", "--set", set]);
+        assert_eq!(o.status.code(), Some(2), "{set}: {}", stderr(&o));
+        assert!(stderr(&o).contains(needle), "{set}: {}", stderr(&o));
+    }
+    let o = flexarm(&[
+        "check",
+        "--set",
+        "control.kind=lqr",
+        "--set",
+        "control.strain_gain=1",
+    ]);
+    assert_eq!(o.status.code(), Some(2), "{}", stderr(&o));
+    assert!(stderr(&o).contains("control.strain_gain"), "{}", stderr(&o));
+    // A link given by its flexural rigidity has no thickness to assume.
+    let o = flexarm(&[
+        "check",
+        "--set",
+        "link=[{length=0.5,flexural_rigidity=0.33,mass_per_length=0.157}]",
+        "--set",
+        "joint=[{}]",
+        "--set",
+        "control.kind=pd",
+        "--set",
+        "control.sensor=[{kind=\"strain\",joint=1}]",
+    ]);
+    assert_eq!(o.status.code(), Some(2), "{}", stderr(&o));
+    assert!(
+        stderr(&o).contains("control.sensor[1].thickness"),
+        "{}",
+        stderr(&o)
+    );
+}

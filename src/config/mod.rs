@@ -101,6 +101,8 @@ struct RawControl {
     torque_noise: Option<f64>,
     command: Option<Vec<String>>,
     timeout: Option<f64>,
+    strain_gain: Option<f64>,
+    strain_rate_gain: Option<f64>,
     sensor: Option<Vec<RawSensor>>,
 }
 
@@ -113,6 +115,8 @@ struct RawSensor {
     counts: Option<i64>,
     resolution: Option<f64>,
     delay: Option<i64>,
+    position: Option<f64>,
+    thickness: Option<f64>,
 }
 
 #[derive(Debug, Default, Deserialize)]
@@ -208,7 +212,15 @@ pub const INPUT_KINDS: [&str; 5] = ["step", "sine", "chirp", "prbs", "csv"];
 pub const CONTROL_KINDS: [&str; 5] = ["none", "pd", "lqr", "lqg", "process"];
 
 /// Accepted values of `[[control.sensor]] kind`.
-pub const SENSOR_KINDS: [&str; 5] = ["encoder", "rate", "tip", "deflection", "accelerometer"];
+pub const SENSOR_KINDS: [&str; 7] = [
+    "encoder",
+    "rate",
+    "tip",
+    "deflection",
+    "accelerometer",
+    "strain",
+    "strain_rate",
+];
 
 #[derive(Debug, Default, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -484,6 +496,19 @@ pub fn parse(text: &str, source: &str, overrides: &[String]) -> Result<Scenario,
 /// Checks every table and builds the core's scenario.
 fn from_raw(raw: RawScenario, file: &str, base: &Path) -> Result<Scenario, ConfigError> {
     let v = Validator { file };
+    // A strain gauge's default distance from the neutral axis: half the
+    // link's thickness, where the link is given by its dimensions.
+    let thicknesses: Vec<Option<f64>> = match &raw.link {
+        None => vec![Some(defaults::THICKNESS)],
+        Some(ls) => ls
+            .iter()
+            .map(|l| match (l.thickness, l.flexural_rigidity) {
+                (Some(t), _) => Some(t),
+                (None, None) => Some(defaults::THICKNESS),
+                (None, Some(_)) => None,
+            })
+            .collect(),
+    };
     let links = links(&v, raw.link)?;
     let raw_joints = raw
         .joint
@@ -498,7 +523,7 @@ fn from_raw(raw: RawScenario, file: &str, base: &Path) -> Result<Scenario, Confi
         .map_err(|e| v.invalid("arm", String::new(), &e.to_string()))?;
     let (model, moves) = model(&v, raw.model.as_deref(), raw.modal, raw.moves, &excitation, &arm)?;
     let shaping = shaping(&v, raw.shaper, &moves, &model)?;
-    let control = control(&v, raw.control, &arm, sample_interval, base)?;
+    let control = control(&v, raw.control, &arm, &thicknesses, sample_interval, base)?;
     if control.is_some() && model != crate::scenario::ModelKind::Linear {
         return Err(v.invalid(
             "control.kind",
@@ -783,6 +808,7 @@ fn control(
     v: &Validator,
     raw: Option<RawControl>,
     arm: &Arm,
+    thicknesses: &[Option<f64>],
     dt: f64,
     base: &Path,
 ) -> Result<Option<crate::control::closed::Spec>, ConfigError> {
@@ -814,6 +840,12 @@ fn control(
         "pd" => Law::Pd {
             kp: arm.joints().iter().map(|j| j.servo.kp).collect(),
             kd: arm.joints().iter().map(|j| j.servo.kd).collect(),
+            strain_gain: v.check("control.strain_gain", c.strain_gain.unwrap_or(0.0), Bound::Finite)?,
+            strain_rate_gain: v.check(
+                "control.strain_rate_gain",
+                c.strain_rate_gain.unwrap_or(0.0),
+                Bound::Finite,
+            )?,
         },
         "lqr" => Law::Lqr { weights: weights()? },
         "lqg" => Law::Lqg {
@@ -900,6 +932,8 @@ fn control(
             "tip" => Measured::Tip,
             "deflection" => Measured::Deflection,
             "accelerometer" => Measured::Acceleration,
+            "strain" => Measured::Strain,
+            "strain_rate" => Measured::StrainRate,
             other => {
                 return Err(v.invalid(
                     &key("kind"),
@@ -940,13 +974,89 @@ fn control(
             Some(d) if (0..=1000).contains(&d) => d as usize,
             Some(d) => return Err(v.invalid(&key("delay"), d.to_string(), "0 to 1000 controller ticks")),
         };
+        let link = joint as usize - 1;
+        let gauge = matches!(measured, Measured::Strain | Measured::StrainRate);
+        let (position, half_thickness) = if gauge {
+            let length = arm.links()[link].length;
+            let position = match s.position.unwrap_or(0.0) {
+                x if x.is_finite() && (0.0..=length).contains(&x) => x,
+                x => {
+                    return Err(v.invalid(
+                        &key("position"),
+                        fmt_f(x),
+                        &format!("a place along link {joint} from its root, 0 to {length} m"),
+                    ))
+                }
+            };
+            let thickness = match (s.thickness, thicknesses.get(link).copied().flatten()) {
+                (Some(t), _) => v.check(&key("thickness"), t, Bound::Positive)?,
+                (None, Some(t)) => t,
+                (None, None) => {
+                    return Err(v.invalid(
+                        &key("thickness"),
+                        "(missing)".into(),
+                        &format!(
+                            "the thickness at the gauge, m (link {joint} is given by its flexural_rigidity, \
+                             not its dimensions)"
+                        ),
+                    ))
+                }
+            };
+            (position, thickness / 2.0)
+        } else {
+            for (name, given) in [
+                ("position", s.position.is_some()),
+                ("thickness", s.thickness.is_some()),
+            ] {
+                if given {
+                    return Err(v.invalid(&key(name), "(given)".into(), "a key of a strain gauge only"));
+                }
+            }
+            (0.0, 0.0)
+        };
         sensors.push(Sensor {
             measured,
-            joint: joint as usize - 1,
+            joint: link,
             noise,
             resolution,
             delay,
+            position,
+            half_thickness,
         });
+    }
+    if let Law::Pd {
+        strain_gain,
+        strain_rate_gain,
+        ..
+    } = &law
+    {
+        for (key, gain, m) in [
+            ("control.strain_gain", *strain_gain, Measured::Strain),
+            (
+                "control.strain_rate_gain",
+                *strain_rate_gain,
+                Measured::StrainRate,
+            ),
+        ] {
+            if gain != 0.0 && !sensors.iter().any(|s| s.measured == m) {
+                return Err(v.invalid(
+                    key,
+                    fmt_f(gain),
+                    &format!(
+                        "0 unless a [[control.sensor]] of kind \"{}\" is listed (the gain acts on its reading)",
+                        m.name()
+                    ),
+                ));
+            }
+        }
+    } else if let Some(key) = [
+        ("control.strain_gain", c.strain_gain),
+        ("control.strain_rate_gain", c.strain_rate_gain),
+    ]
+    .iter()
+    .find_map(|(k, g)| g.map(|_| *k))
+    {
+        return Err(v.invalid(key, "(given)".into(), "a key of kind = \"pd\" only"));
     }
     if matches!(law, Law::Lqg { .. }) {
         if let Some(i) = sensors.iter().position(|s| s.noise == 0.0 && s.resolution == 0.0) {

@@ -175,6 +175,26 @@ pub trait Engine: Send + 'static {
             "a controller in the loop needs the linear finite element model (model = \"linear\")",
         ))
     }
+    /// A strain gauge's reading and its rate as rows over the simulated
+    /// state ([`Engine::peek_state`]): link `link`, `x` m from its root,
+    /// `half_thickness` m from the neutral axis.
+    fn strain_rows(
+        &self,
+        _link: usize,
+        _x: f64,
+        _half_thickness: f64,
+    ) -> Result<(Vec<f64>, Vec<f64>), ModelError> {
+        Err(ModelError::Unsupported(
+            "a strain gauge needs the linear finite element model (model = \"linear\")",
+        ))
+    }
+    /// The simulated state of the next sample with the inputs held now
+    /// (the linear model's augmented `[x; u]`).
+    fn peek_state(&mut self) -> Result<Vec<f64>, ModelError> {
+        Err(ModelError::Unsupported(
+            "a strain gauge needs the linear finite element model (model = \"linear\")",
+        ))
+    }
     /// The state of the next sample in the coordinates of
     /// [`design_model`](Engine::design_model) (full-state feedback).
     fn design_state(&self, _model: &crate::control::DesignModel) -> Result<Vec<f64>, ModelError> {
@@ -512,6 +532,26 @@ impl Engine for Fem {
         }
         self.stepper.hold(&self.sim, torques);
         Ok(())
+    }
+    fn strain_rows(
+        &self,
+        link: usize,
+        x: f64,
+        half_thickness: f64,
+    ) -> Result<(Vec<f64>, Vec<f64>), ModelError> {
+        let links = self.sim.joints();
+        if link >= links {
+            return Err(ModelError::Control(format!(
+                "a strain gauge on link {} (the arm has {links})",
+                link + 1
+            )));
+        }
+        let (e, r) = self.sim.strain_rows(link, x, half_thickness);
+        Ok((e.as_slice().to_vec(), r.as_slice().to_vec()))
+    }
+    fn peek_state(&mut self) -> Result<Vec<f64>, ModelError> {
+        self.stepper.peek(&self.sim);
+        Ok(self.stepper.state(&self.sim).as_slice().to_vec())
     }
     fn design_state(&self, model: &crate::control::DesignModel) -> Result<Vec<f64>, ModelError> {
         let z = self.stepper.state(&self.sim);

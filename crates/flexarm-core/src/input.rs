@@ -510,6 +510,10 @@ impl Engine for Driven {
         self.hold_next()?;
         self.inner.peek_outputs()
     }
+    fn peek_state(&mut self) -> Result<Vec<f64>, ModelError> {
+        self.hold_next()?;
+        self.inner.peek_state()
+    }
     fn hold_torques(&mut self, torques: &[f64]) -> Result<(), ModelError> {
         if torques.len() != self.extra.len() {
             return Err(ModelError::Unsupported("one torque per joint"));
@@ -522,6 +526,14 @@ impl Engine for Driven {
     }
     fn control_metrics(&self) -> Option<crate::control::closed::Metrics> {
         self.inner.control_metrics()
+    }
+    fn strain_rows(
+        &self,
+        link: usize,
+        x: f64,
+        half_thickness: f64,
+    ) -> Result<(Vec<f64>, Vec<f64>), ModelError> {
+        self.inner.strain_rows(link, x, half_thickness)
     }
     fn step_count(&self) -> Option<crate::nonlinear::StepCount> {
         self.inner.step_count()

@@ -449,6 +449,18 @@ impl Simulator {
         z
     }
 
+    /// The bending strain `ε = (t/2) w''` of link `link` at `x` m from its
+    /// root, on a surface `half_thickness` m from the neutral axis, and its
+    /// rate, as rows over the augmented state `[x; u]` (what a strain
+    /// gauge there reads).
+    pub fn strain_rows(&self, link: usize, x: f64, half_thickness: f64) -> (DVector<f64>, DVector<f64>) {
+        let c = self.system.curvature_row(link, x) * half_thickness;
+        (
+            (c.transpose() * &self.kin_q).transpose(),
+            (c.transpose() * &self.kin_qd).transpose(),
+        )
+    }
+
     /// Physical coordinates and velocities of an augmented state.
     pub fn physical(&self, z: &DVector<f64>) -> (DVector<f64>, DVector<f64>) {
         (&self.kin_q * z, &self.kin_qd * z)

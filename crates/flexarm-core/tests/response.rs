@@ -423,3 +423,68 @@ fn inputs_are_held_samples_added_to_the_model() {
         }
     }
 }
+
+/// A strain gauge reads `(t/2) w''`. Released from the static shape of a
+/// tip force `F` on a cantilever (clamped-free, one link), the curvature
+/// is `F (L - x) / EI = 3 delta (L - x) / L^3` for a tip deflection
+/// `delta`; the cubic Hermite elements hold that cubic field exactly, so
+/// the reading at t = 0 equals it at any place and any mesh to round-off
+/// (1e-9 relative, every mode kept so the released shape is whole). Then
+/// its rate row is the derivative of its row: central differences of the
+/// reading over the free vibration agree with the rate reading to O(dt^2)
+/// (2e-3 of the peak rate at 10 us).
+#[test]
+fn a_strain_gauge_reads_the_beam_s_curvature() {
+    use flexarm_core::scenario::Scenario;
+    let (length, delta, half) = (0.5, 0.01, 0.0005);
+    for elements in [1, 3, 8] {
+        let mut s = Scenario::lab();
+        s.arm = single_link(length, elements, 2.1e-3, Payload::default(), undamped());
+        s.excitation = Excitation::TipDeflection { amplitude: delta };
+        s.solver.max_frequency_hz = Some(f64::INFINITY);
+        let mut e = flexarm_core::engine::build(&s, BoundaryCondition::ClampedFree).unwrap();
+        let z = e.peek_state().unwrap();
+        for x in [0.0, 0.1, 0.25, 0.37, 0.5] {
+            let (row, _) = e.strain_rows(0, x, half).unwrap();
+            let reading: f64 = row.iter().zip(&z).map(|(a, b)| a * b).sum();
+            let exact = half * 3.0 * delta * (length - x) / length.powi(3);
+            let scale = half * 3.0 * delta / length.powi(2);
+            assert!(
+                (reading - exact).abs() < 1e-9 * scale,
+                "{elements} elements, x = {x}: {reading} vs {exact}"
+            );
+        }
+        assert!(
+            e.strain_rows(1, 0.0, half).is_err(),
+            "a link the arm does not have"
+        );
+    }
+    // The rate row against the reading's central differences.
+    let mut s = Scenario::lab();
+    s.arm = single_link(length, 6, 2.1e-3, Payload::default(), undamped());
+    s.excitation = Excitation::TipDeflection { amplitude: delta };
+    s.sample_interval = 1e-5;
+    s.solver.max_frequency_hz = Some(2000.0);
+    let mut e = flexarm_core::engine::build(&s, BoundaryCondition::PinnedFree).unwrap();
+    let (strain, rate) = e.strain_rows(0, 0.1, half).unwrap();
+    let dot = |row: &[f64], z: &[f64]| -> f64 { row.iter().zip(z).map(|(a, b)| a * b).sum() };
+    let mut readings = Vec::new();
+    let mut rates = Vec::new();
+    let mut out = e.new_response(1);
+    for _ in 0..3000 {
+        let z = e.peek_state().unwrap();
+        readings.push(dot(&strain, &z));
+        rates.push(dot(&rate, &z));
+        e.advance(1, &mut out).unwrap();
+    }
+    let peak = rates.iter().fold(0.0f64, |m, r| m.max(r.abs()));
+    assert!(peak > 0.0);
+    for k in (100..2900).step_by(97) {
+        let fd = (readings[k + 1] - readings[k - 1]) / (2.0 * 1e-5);
+        assert!(
+            (fd - rates[k]).abs() < 2e-3 * peak,
+            "sample {k}: {fd} vs {}",
+            rates[k]
+        );
+    }
+}

@@ -44,6 +44,13 @@ pub enum Measured {
     Deflection,
     /// The absolute transverse tip acceleration of a link, m/s².
     Acceleration,
+    /// A strain gauge: the bending strain `(t/2) w''` of a link at
+    /// [`Sensor::position`] on a surface [`Sensor::half_thickness`] from
+    /// the neutral axis (positive in tension where the link bends toward
+    /// positive `w`'s opposite side), dimensionless.
+    Strain,
+    /// The rate of a strain gauge's reading, 1/s.
+    StrainRate,
 }
 
 impl Measured {
@@ -55,11 +62,20 @@ impl Measured {
             Measured::Tip => "tip",
             Measured::Deflection => "deflection",
             Measured::Acceleration => "accelerometer",
+            Measured::Strain => "strain",
+            Measured::StrainRate => "strain_rate",
         }
+    }
+
+    /// Whether it is read from the state (a strain gauge) rather than from
+    /// an output column.
+    fn reads_state(self) -> bool {
+        matches!(self, Measured::Strain | Measured::StrainRate)
     }
 
     fn column(self) -> (Quantity, Derivative) {
         match self {
+            Measured::Strain | Measured::StrainRate => unreachable!("a strain gauge reads the state"),
             Measured::Angle => (Quantity::JointAngle, Derivative::Position),
             Measured::Rate => (Quantity::JointAngle, Derivative::Velocity),
             Measured::Tip => (Quantity::AbsoluteDisplacement, Derivative::Position),
@@ -82,18 +98,56 @@ pub struct Sensor {
     pub resolution: f64,
     /// Its delay, in controller ticks.
     pub delay: usize,
+    /// A strain gauge's place along its link from the root, m (0 for the
+    /// other sensors).
+    pub position: f64,
+    /// A strain gauge's distance from the neutral axis (half the link's
+    /// thickness), m (0 for the other sensors).
+    pub half_thickness: f64,
+}
+
+impl Sensor {
+    /// An ideal sensor (no noise, no quantum, no delay) of `measured` on
+    /// joint `joint`.
+    pub fn ideal(measured: Measured, joint: usize) -> Sensor {
+        Sensor {
+            measured,
+            joint,
+            noise: 0.0,
+            resolution: 0.0,
+            delay: 0,
+            position: 0.0,
+            half_thickness: 0.0,
+        }
+    }
+
+    /// Its name as a reading (`theta1`, `theta1_vel`, `strain2`, ...).
+    fn reading_name(&self, layout_names: &[String], column: Option<usize>) -> String {
+        match (self.measured, column) {
+            (Measured::Strain, _) => format!("strain{}", self.joint + 1),
+            (Measured::StrainRate, _) => format!("strain{}_rate", self.joint + 1),
+            (_, Some(c)) => layout_names[c].clone(),
+            (_, None) => unreachable!("an output sensor has its column"),
+        }
+    }
 }
 
 /// The control law.
 #[derive(Debug, Clone, PartialEq)]
 pub enum Law {
-    /// `u_j = −kp_j θ_j − kd_j θ'_j` from each joint's angle and rate
-    /// sensors (ideal ones where none is given).
+    /// `u_j = −kp_j θ_j − kd_j θ'_j − g ε_j − g_r ε'_j` from each joint's
+    /// angle and rate sensors (ideal ones where none is given) and the
+    /// strain and strain-rate gauges on its link, if listed (active
+    /// damping by strain feedback).
     Pd {
         /// Angle gains, N m/rad.
         kp: Vec<f64>,
         /// Rate gains, N m s/rad.
         kd: Vec<f64>,
+        /// Strain gain `g`, N m per unit strain.
+        strain_gain: f64,
+        /// Strain-rate gain `g_r`, N m s per unit strain.
+        strain_rate_gain: f64,
     },
     /// LQR state feedback `u = −K x` on the design model's true state,
     /// designed in discrete time at the controller rate.
@@ -271,12 +325,17 @@ struct Pd {
     /// Per joint: the readings' index of its angle and of its rate.
     angle: Vec<usize>,
     rate: Vec<usize>,
+    /// Per joint: `(gain, reading)` of the strain terms on its link.
+    strain: Vec<Vec<(f64, usize)>>,
 }
 
 impl Controller for Pd {
     fn update(&mut self, _: f64, r: &[f64], _: Option<&[f64]>) -> Result<Vec<f64>, String> {
         Ok((0..self.kp.len())
-            .map(|j| -self.kp[j] * r[self.angle[j]] - self.kd[j] * r[self.rate[j]])
+            .map(|j| {
+                let pd = -self.kp[j] * r[self.angle[j]] - self.kd[j] * r[self.rate[j]];
+                self.strain[j].iter().fold(pd, |u, &(g, i)| u - g * r[i])
+            })
             .collect())
     }
     fn reset(&mut self) -> Result<(), String> {
@@ -328,14 +387,24 @@ impl Controller for Lqg {
     }
 }
 
+/// Where a sensor's reading comes from.
+#[derive(Debug, Clone)]
+enum Source {
+    /// An output column.
+    Column(usize),
+    /// A row over the simulated state ([`Engine::peek_state`]).
+    Row(Vec<f64>),
+}
+
 /// An engine with a controller in the loop.
 pub struct Closed {
     inner: Box<dyn Engine>,
     spec: Spec,
     design: DesignModel,
     controller: Box<dyn Controller>,
-    /// Per sensor: its output column.
-    columns: Vec<usize>,
+    /// Per sensor: its output column, or its row over the simulated state
+    /// (a strain gauge).
+    sources: Vec<Source>,
     /// Per sensor: its last `delay + 1` readings, newest last.
     history: Vec<std::collections::VecDeque<f64>>,
     rng: rand_pcg::Pcg64Mcg,
@@ -387,16 +456,28 @@ impl Closed {
                 )));
             }
         }
-        let columns: Vec<usize> = spec
+        let source = |s: &Sensor| -> Result<Source, ModelError> {
+            if s.measured.reads_state() {
+                let (strain, rate) = inner.strain_rows(s.joint, s.position, s.half_thickness)?;
+                Ok(Source::Row(if s.measured == Measured::Strain {
+                    strain
+                } else {
+                    rate
+                }))
+            } else {
+                let (q, d) = s.measured.column();
+                Ok(Source::Column(
+                    layout
+                        .index(s.joint, q, d)
+                        .expect("every joint has these columns"),
+                ))
+            }
+        };
+        let columns = spec
             .sensors
             .iter()
-            .map(|s| {
-                let (q, d) = s.measured.column();
-                layout
-                    .index(s.joint, q, d)
-                    .expect("every joint has these columns")
-            })
-            .collect();
+            .map(source)
+            .collect::<Result<Vec<Source>, ModelError>>()?;
         let full = inner.design_model()?;
         let plant = inner.simulated_model()?;
         let (phi_p, gamma_p) = super::zoh(&plant.ss.a, &plant.ss.b, dt);
@@ -408,7 +489,12 @@ impl Closed {
         let mut sensors = spec.sensors.clone();
         let mut columns = columns;
         let (controller, feedback): (Box<dyn Controller>, Feedback) = match &spec.law {
-            Law::Pd { kp, kd } => {
+            Law::Pd {
+                kp,
+                kd,
+                strain_gain,
+                strain_rate_gain,
+            } => {
                 if kp.len() != k || kd.len() != k {
                     return Err(bad(format!("pd: one kp and one kd per joint ({k})")));
                 }
@@ -417,30 +503,40 @@ impl Closed {
                     if let Some(i) = sensors.iter().position(|s| s.measured == m && s.joint == j) {
                         return i;
                     }
-                    sensors.push(Sensor {
-                        measured: m,
-                        joint: j,
-                        noise: 0.0,
-                        resolution: 0.0,
-                        delay: 0,
-                    });
+                    sensors.push(Sensor::ideal(m, j));
                     let (q, d) = m.column();
-                    columns.push(layout.index(j, q, d).expect("a joint column"));
+                    columns.push(Source::Column(layout.index(j, q, d).expect("a joint column")));
                     sensors.len() - 1
                 };
                 let angle: Vec<usize> = (0..k).map(|j| find(Measured::Angle, j)).collect();
                 let rate: Vec<usize> = (0..k).map(|j| find(Measured::Rate, j)).collect();
+                // The strain terms: each listed gauge on a joint's link.
+                let strain: Vec<Vec<(f64, usize)>> = (0..k)
+                    .map(|j| {
+                        sensors
+                            .iter()
+                            .enumerate()
+                            .filter(|(_, s)| s.joint == j)
+                            .filter_map(|(i, s)| match s.measured {
+                                Measured::Strain if *strain_gain != 0.0 => Some((*strain_gain, i)),
+                                Measured::StrainRate if *strain_rate_gain != 0.0 => {
+                                    Some((*strain_rate_gain, i))
+                                }
+                                _ => None,
+                            })
+                            .collect()
+                    })
+                    .collect();
                 // Its gain on the plant's state, for the stability check.
                 let mut g = DMatrix::zeros(k, np);
                 for j in 0..k {
-                    for (name, gain) in [
-                        (format!("theta{}", j + 1), kp[j]),
-                        (format!("theta{}_vel", j + 1), kd[j]),
-                    ] {
-                        if let Some(row) = plant.output(&name) {
-                            let mut r = g.row_mut(j);
-                            r += row * gain;
-                        }
+                    for (i, gain) in [(angle[j], kp[j]), (rate[j], kd[j])]
+                        .into_iter()
+                        .chain(strain[j].iter().map(|&(gain, i)| (i, gain)))
+                    {
+                        let row = on_states(&columns[i], &plant.ss.c, &plant.index);
+                        let mut r = g.row_mut(j);
+                        r += row.transpose() * gain;
                     }
                 }
                 (
@@ -449,6 +545,7 @@ impl Closed {
                         kd: kd.clone(),
                         angle,
                         rate,
+                        strain,
                     }),
                     Feedback::Static(g),
                 )
@@ -472,15 +569,9 @@ impl Closed {
                 if sensors.is_empty() {
                     for m in [Measured::Angle, Measured::Rate] {
                         for j in 0..k {
-                            sensors.push(Sensor {
-                                measured: m,
-                                joint: j,
-                                noise: 0.0,
-                                resolution: 0.0,
-                                delay: 0,
-                            });
+                            sensors.push(Sensor::ideal(m, j));
                             let (q, d) = m.column();
-                            columns.push(layout.index(j, q, d).expect("a joint column"));
+                            columns.push(Source::Column(layout.index(j, q, d).expect("a joint column")));
                         }
                     }
                 }
@@ -488,7 +579,19 @@ impl Closed {
                 let interface = Interface {
                     joints: k,
                     rate_hz: 1.0 / dt,
-                    readings: columns.iter().map(|&c| names[c].clone()).collect(),
+                    readings: sensors
+                        .iter()
+                        .zip(&columns)
+                        .map(|(s, c)| {
+                            s.reading_name(
+                                &names,
+                                match c {
+                                    Source::Column(i) => Some(*i),
+                                    Source::Row(_) => None,
+                                },
+                            )
+                        })
+                        .collect(),
                 };
                 let controller = (law.make)(&interface)
                     .map_err(|why| bad(format!("{} controller {}: {why}", law.kind, law.describe)))?;
@@ -521,7 +624,7 @@ impl Closed {
                 let (q, r) = design.weights(weights);
                 let reg = super::dlqr(&phi, &gamma, &q, &r).map_err(control_error)?;
                 let c = DMatrix::from_fn(sensors.len(), design.ss.a.ncols(), |i, j| {
-                    design.ss.c[(columns[i], j)]
+                    on_states(&columns[i], &design.ss.c, &design.index)[j]
                 });
                 // A sensor's variance: its noise, and its quantisation's
                 // q²/12 (a filter trusting a perfect sensor has no
@@ -565,7 +668,9 @@ impl Closed {
                         c,
                         phi: phi.clone(),
                         gamma: gamma.clone(),
-                        c_plant: DMatrix::from_fn(sensors.len(), np, |i, j| plant.ss.c[(columns[i], j)]),
+                        c_plant: DMatrix::from_fn(sensors.len(), np, |i, j| {
+                            on_states(&columns[i], &plant.ss.c, &plant.index)[j]
+                        }),
                     },
                 )
             }
@@ -592,7 +697,7 @@ impl Closed {
             spec,
             design,
             controller,
-            columns,
+            sources: columns,
             history,
             stability,
             label,
@@ -622,9 +727,17 @@ impl Closed {
 
     fn tick(&mut self) -> Result<(), ModelError> {
         let y = self.inner.peek_outputs()?;
-        let mut readings = Vec::with_capacity(self.columns.len());
+        let z = if self.sources.iter().any(|s| matches!(s, Source::Row(_))) {
+            self.inner.peek_state()?
+        } else {
+            Vec::new()
+        };
+        let mut readings = Vec::with_capacity(self.sources.len());
         for (i, s) in self.spec.sensors.iter().enumerate() {
-            let mut v = y[self.columns[i]];
+            let mut v = match &self.sources[i] {
+                Source::Column(c) => y[*c],
+                Source::Row(row) => row.iter().zip(&z).map(|(a, b)| a * b).sum(),
+            };
             if s.noise > 0.0 {
                 let e: f64 = StandardNormal.sample(&mut self.rng);
                 v += s.noise * e;
@@ -697,6 +810,18 @@ impl Closed {
             }
         }
         self.stats.samples += (out.len() - from) as u64;
+    }
+}
+
+/// A sensor's row over the states of a model (`c`, `index` of
+/// [`DesignModel`]): its output row, or its row over the simulated state
+/// at the model's states (a strain gauge; the held inputs' part, a
+/// position's static correction, left out as the stability check and the
+/// filter treat the other outputs' `D`).
+fn on_states(source: &Source, c: &DMatrix<f64>, index: &[usize]) -> DVector<f64> {
+    match source {
+        Source::Column(i) => c.row(*i).transpose(),
+        Source::Row(row) => DVector::from_iterator(index.len(), index.iter().map(|&i| row[i])),
     }
 }
 
@@ -869,6 +994,14 @@ impl Engine for Closed {
     }
     fn simulated_model(&self) -> Result<DesignModel, ModelError> {
         self.inner.simulated_model()
+    }
+    fn strain_rows(
+        &self,
+        link: usize,
+        x: f64,
+        half_thickness: f64,
+    ) -> Result<(Vec<f64>, Vec<f64>), ModelError> {
+        self.inner.strain_rows(link, x, half_thickness)
     }
     fn step_count(&self) -> Option<crate::nonlinear::StepCount> {
         self.inner.step_count()

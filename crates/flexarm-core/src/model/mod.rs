@@ -767,6 +767,28 @@ impl SecondOrder {
         self.joint_angle.nrows()
     }
 
+    /// The row of the coordinates giving the curvature `w''` of link
+    /// `link` at `x` m from its root (`0 <= x <= L`): the second derivative
+    /// of the Hermite interpolation in the element holding `x` (at a node,
+    /// the element outboard of it; at the tip, the last). A rigid rotation
+    /// adds a field linear in `x`, which has none, so this is the link's
+    /// bending curvature in its own frame, 1/m.
+    pub fn curvature_row(&self, link: usize, x: f64) -> DVector<f64> {
+        let d = &self.discretisation;
+        let h = d.h[link];
+        let elements = d.nodes[link].len() - 1;
+        let e = ((x / h).floor().max(0.0) as usize).min(elements - 1);
+        let s = (x / h - e as f64).clamp(0.0, 1.0);
+        let n = fem::shape_dxx(s, h);
+        let mut row = DVector::zeros(d.size);
+        for (a, dof) in d.element_dofs(link, e).iter().enumerate() {
+            if let Some(i) = dof {
+                row[*i] += n[a];
+            }
+        }
+        row
+    }
+
     /// Coordinates of a nodal field `(y, y')` per link node, joints at zero.
     pub fn coordinates_from_nodal(&self, nodal: &[Vec<(f64, f64)>]) -> DVector<f64> {
         self.discretisation.coordinates_from_nodal(nodal)
