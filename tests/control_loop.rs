@@ -4,7 +4,7 @@
 //! and said to be unstable, and bad input is refused by key.
 
 mod common;
-use common::{flexarm, stderr};
+use common::{flexarm, stderr, GAINS};
 use flexarm::engine::{self, Engine};
 use flexarm::model::BoundaryCondition;
 use flexarm::schema::{Derivative, Quantity};
@@ -26,15 +26,6 @@ fn worst(a: &[f64], b: &[f64]) -> f64 {
     let peak = b.iter().fold(0.0f64, |m, v| m.max(v.abs()));
     a.iter().zip(b).map(|(x, y)| (x - y).abs()).fold(0.0, f64::max) / peak
 }
-
-const GAINS: [&str; 6] = [
-    "joint.1.servo_kp=30",
-    "joint.1.servo_kd=0.5",
-    "joint.2.servo_kp=7",
-    "joint.2.servo_kd=0.01",
-    "joint.3.servo_kp=1",
-    "joint.3.servo_kd=0.002",
-];
 
 /// Pinned-free with the discrete PD at the sample rate against the servo
 /// condition (the same PD in continuous time, `tau = -kp theta - kd

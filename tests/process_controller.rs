@@ -4,7 +4,7 @@
 //! or answers nonsense stops the run with a message that says so.
 
 mod common;
-use common::{flexarm, stderr};
+use common::{flexarm, stderr, GAINS};
 use flexarm::engine;
 use flexarm::model::BoundaryCondition;
 
@@ -47,16 +47,6 @@ fn python3() -> bool {
     }
     ok
 }
-
-/// Gains of a loop that is stable at 1 kHz (tests/control_loop.rs).
-const GAINS: [&str; 6] = [
-    "joint.1.servo_kp=30",
-    "joint.1.servo_kd=0.5",
-    "joint.2.servo_kp=7",
-    "joint.2.servo_kd=0.01",
-    "joint.3.servo_kp=1",
-    "joint.3.servo_kd=0.002",
-];
 
 /// Noisy, quantised sensors, listed angles first then rates: both laws
 /// read the same numbers (the noise is drawn by the loop, before the law).

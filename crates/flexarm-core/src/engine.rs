@@ -226,6 +226,63 @@ pub trait Engine: Send + 'static {
     }
 }
 
+/// The [`Engine`] methods a wrapper of another engine (a field `inner:
+/// Box<dyn Engine>`) passes on unchanged: the wrappers
+/// ([`crate::input::Driven`], [`crate::control::closed::Closed`]) write
+/// only what they change.
+macro_rules! pass_to_inner {
+    () => {
+        fn summary(&self) -> &$crate::engine::Summary {
+            self.inner.summary()
+        }
+        fn has_arm(&self) -> bool {
+            self.inner.has_arm()
+        }
+        fn si_units(&self) -> bool {
+            self.inner.si_units()
+        }
+        fn next_sample(&self) -> u64 {
+            self.inner.next_sample()
+        }
+        fn shape(&self) -> $crate::engine::Shape {
+            self.inner.shape()
+        }
+        fn kick(&mut self) -> Result<(), $crate::error::ModelError> {
+            self.inner.kick()
+        }
+        fn as_any(&self) -> &dyn std::any::Any {
+            self
+        }
+        fn state_space(&self) -> Result<$crate::statespace::StateSpace, $crate::error::ModelError> {
+            self.inner.state_space()
+        }
+        fn design_model(&self) -> Result<$crate::control::DesignModel, $crate::error::ModelError> {
+            self.inner.design_model()
+        }
+        fn simulated_model(&self) -> Result<$crate::control::DesignModel, $crate::error::ModelError> {
+            self.inner.simulated_model()
+        }
+        fn design_state(
+            &self,
+            model: &$crate::control::DesignModel,
+        ) -> Result<Vec<f64>, $crate::error::ModelError> {
+            self.inner.design_state(model)
+        }
+        fn strain_rows(
+            &self,
+            link: usize,
+            x: f64,
+            half_thickness: f64,
+        ) -> Result<(Vec<f64>, Vec<f64>), $crate::error::ModelError> {
+            self.inner.strain_rows(link, x, half_thickness)
+        }
+        fn step_count(&self) -> Option<$crate::nonlinear::StepCount> {
+            self.inner.step_count()
+        }
+    };
+}
+pub(crate) use pass_to_inner;
+
 /// Builds the engine of `bc` for `scenario`: the one place that dispatches
 /// on the model kind.
 pub fn build(scenario: &Scenario, bc: BoundaryCondition) -> Result<Box<dyn Engine>, ModelError> {

@@ -11,11 +11,10 @@
 
 use std::sync::Arc;
 
-use crate::engine::{Engine, Shape, Summary};
+use crate::engine::Engine;
 use crate::error::ModelError;
 use crate::model::Arm;
 use crate::sim::Response;
-use crate::statespace::StateSpace;
 
 /// Orders of the maximum-length sequences [`Waveform::Prbs`] can play.
 pub const PRBS_ORDERS: std::ops::RangeInclusive<u32> = 2..=16;
@@ -412,9 +411,7 @@ impl Driven {
 }
 
 impl Engine for Driven {
-    fn summary(&self) -> &Summary {
-        self.inner.summary()
-    }
+    crate::engine::pass_to_inner!();
     fn label(&self) -> &'static str {
         self.inner.label()
     }
@@ -435,15 +432,6 @@ impl Engine for Driven {
         }
         lines
     }
-    fn has_arm(&self) -> bool {
-        self.inner.has_arm()
-    }
-    fn si_units(&self) -> bool {
-        self.inner.si_units()
-    }
-    fn next_sample(&self) -> u64 {
-        self.inner.next_sample()
-    }
     fn advance(&mut self, mut count: usize, out: &mut Response) -> Result<(), ModelError> {
         while count > 0 {
             self.hold_next()?;
@@ -457,12 +445,6 @@ impl Engine for Driven {
             count -= n;
         }
         Ok(())
-    }
-    fn shape(&self) -> Shape {
-        self.inner.shape()
-    }
-    fn kick(&mut self) -> Result<(), ModelError> {
-        self.inner.kick()
     }
     fn rebuild(&mut self, arm: &Arm) -> Result<(), ModelError> {
         self.inner.rebuild(arm)?;
@@ -494,18 +476,6 @@ impl Engine for Driven {
         self.held = None;
         self.hold_next()
     }
-    fn as_any(&self) -> &dyn std::any::Any {
-        self
-    }
-    fn state_space(&self) -> Result<StateSpace, ModelError> {
-        self.inner.state_space()
-    }
-    fn design_model(&self) -> Result<crate::control::DesignModel, ModelError> {
-        self.inner.design_model()
-    }
-    fn simulated_model(&self) -> Result<crate::control::DesignModel, ModelError> {
-        self.inner.simulated_model()
-    }
     fn peek_outputs(&mut self) -> Result<Vec<f64>, ModelError> {
         self.hold_next()?;
         self.inner.peek_outputs()
@@ -521,22 +491,8 @@ impl Engine for Driven {
         self.extra.copy_from_slice(torques);
         self.hold_next()
     }
-    fn design_state(&self, model: &crate::control::DesignModel) -> Result<Vec<f64>, ModelError> {
-        self.inner.design_state(model)
-    }
     fn control_metrics(&self) -> Option<crate::control::closed::Metrics> {
         self.inner.control_metrics()
-    }
-    fn strain_rows(
-        &self,
-        link: usize,
-        x: f64,
-        half_thickness: f64,
-    ) -> Result<(Vec<f64>, Vec<f64>), ModelError> {
-        self.inner.strain_rows(link, x, half_thickness)
-    }
-    fn step_count(&self) -> Option<crate::nonlinear::StepCount> {
-        self.inner.step_count()
     }
 }
 

@@ -23,12 +23,11 @@ use rand::SeedableRng;
 use rand_distr::{Distribution, StandardNormal};
 
 use super::{ControlError, DesignModel, Weights};
-use crate::engine::{Engine, Shape, Summary};
+use crate::engine::Engine;
 use crate::error::ModelError;
 use crate::model::Arm;
 use crate::schema::{Derivative, Quantity};
 use crate::sim::Response;
-use crate::statespace::StateSpace;
 
 /// What a sensor measures.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]
@@ -887,9 +886,7 @@ fn stability(phi_p: &DMatrix<f64>, gamma_p: &DMatrix<f64>, fb: &Feedback) -> (&'
 }
 
 impl Engine for Closed {
-    fn summary(&self) -> &Summary {
-        self.inner.summary()
-    }
+    crate::engine::pass_to_inner!();
     fn label(&self) -> &'static str {
         self.label
     }
@@ -916,15 +913,6 @@ impl Engine for Closed {
         });
         lines
     }
-    fn has_arm(&self) -> bool {
-        self.inner.has_arm()
-    }
-    fn si_units(&self) -> bool {
-        self.inner.si_units()
-    }
-    fn next_sample(&self) -> u64 {
-        self.inner.next_sample()
-    }
     fn advance(&mut self, mut count: usize, out: &mut Response) -> Result<(), ModelError> {
         let period = self.spec.period as u64;
         while count > 0 {
@@ -948,12 +936,6 @@ impl Engine for Closed {
             count -= n;
         }
         Ok(())
-    }
-    fn shape(&self) -> Shape {
-        self.inner.shape()
-    }
-    fn kick(&mut self) -> Result<(), ModelError> {
-        self.inner.kick()
     }
     fn rebuild(&mut self, arm: &Arm) -> Result<(), ModelError> {
         self.inner.rebuild(arm)?;
@@ -982,29 +964,6 @@ impl Engine for Closed {
         self.held.clone_from(&old.held);
         self.last_tick = old.last_tick;
         self.inner.hold_torques(&self.held)
-    }
-    fn as_any(&self) -> &dyn std::any::Any {
-        self
-    }
-    fn state_space(&self) -> Result<StateSpace, ModelError> {
-        self.inner.state_space()
-    }
-    fn design_model(&self) -> Result<DesignModel, ModelError> {
-        self.inner.design_model()
-    }
-    fn simulated_model(&self) -> Result<DesignModel, ModelError> {
-        self.inner.simulated_model()
-    }
-    fn strain_rows(
-        &self,
-        link: usize,
-        x: f64,
-        half_thickness: f64,
-    ) -> Result<(Vec<f64>, Vec<f64>), ModelError> {
-        self.inner.strain_rows(link, x, half_thickness)
-    }
-    fn step_count(&self) -> Option<crate::nonlinear::StepCount> {
-        self.inner.step_count()
     }
     fn control_metrics(&self) -> Option<Metrics> {
         Some(self.metrics())
