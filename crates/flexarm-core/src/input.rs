@@ -266,8 +266,8 @@ impl Input {
 
     /// Its torque at `t`, N m.
     pub fn at(&self, t: f64, prbs: &[bool]) -> f64 {
-        // 1e-9 of a sample's slack would need dt; times here are k dt
-        // computed by multiplication, compared with a relative slack.
+        // Sample times are `k dt`, products with round-off: a relative
+        // slack of 1e-9 puts an edge that falls on a sample at that sample.
         let slack = 1e-9 * t.abs().max(1.0);
         if t + slack < self.start || t + slack >= self.stop {
             return 0.0;
