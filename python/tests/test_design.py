@@ -25,6 +25,9 @@ else:
     control = pytest.importorskip("control", reason="python-control is not installed (pip install control)")
 
 if not os.path.exists(BIN):
+    # Where the checks are required (.ci/run), a missing binary is a failure, not a skip.
+    if os.environ.get("FLEXARM_REQUIRE_PYTHON") == "1":
+        raise RuntimeError(f"FLEXARM_REQUIRE_PYTHON=1 but the flexarm binary is not at {BIN} (set FLEXARM_BIN)")
     pytest.skip(f"the flexarm binary is not built ({BIN}; cargo build --release)", allow_module_level=True)
 
 SENSORS = ["--sensor", "theta1=1e-3", "--sensor", "theta2=1e-3", "--sensor", "theta3=1e-3", "--sensor", "y3=1e-3"]

@@ -21,6 +21,13 @@ NONLINEAR = ROOT / "configs" / "nonlinear-move.toml"
 
 
 def cli(*args, cwd=None):
+    """Runs the command line; the comparisons with it are skipped, with the
+    reason, where it is not built (a failure where FLEXARM_REQUIRE_PYTHON=1)."""
+    if not os.path.exists(BIN):
+        message = f"the flexarm binary is not at {BIN} (cargo build --release, or set FLEXARM_BIN)"
+        if os.environ.get("FLEXARM_REQUIRE_PYTHON") == "1":
+            pytest.fail(message)
+        pytest.skip(message)
     out = subprocess.run([BIN, *args], capture_output=True, text=True, cwd=cwd)
     assert out.returncode == 0, out.stderr
     return out
