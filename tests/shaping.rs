@@ -9,16 +9,12 @@ use flexarm::engine::{self, Engine};
 use flexarm::model::BoundaryCondition;
 use flexarm::schema::{Derivative, Quantity};
 
-/// Servo gains whose modes are lightly damped (ζ 0.03 to 0.13 for the
-/// first three), where shaping matters; the move: joint 1 by 0.5 rad in
-/// 1 s, cycloidal.
-const SETTINGS: [&str; 12] = [
-    "joint.1.servo_kp=30",
-    "joint.1.servo_kd=0.5",
-    "joint.2.servo_kp=7",
-    "joint.2.servo_kd=0.01",
-    "joint.3.servo_kp=1",
-    "joint.3.servo_kd=0.002",
+mod common;
+
+/// The move: joint 1 by 0.5 rad in 1 s, cycloidal, under the light servo
+/// gains (`common::GAINS`: ζ 0.03 to 0.13 for the first three modes),
+/// where shaping matters.
+const MOVE: [&str; 6] = [
     "excitation.kind=none",
     "simulation.duration=8",
     "move=[{joint=1,from=0.0,to=0.5,start=0.0,duration=1.0,profile=\"cycloidal\"}]",
@@ -27,15 +23,23 @@ const SETTINGS: [&str; 12] = [
     "damping.ratio=0.01",
 ];
 
+/// The gains and the move, as `--set` settings.
+fn settings() -> impl Iterator<Item = &'static str> {
+    common::GAINS.into_iter().chain(MOVE)
+}
+
 fn scenario(extra: &[&str]) -> flexarm::scenario::Scenario {
-    let set: Vec<String> = SETTINGS.iter().chain(extra).map(|s| (*s).to_string()).collect();
+    let set: Vec<String> = settings()
+        .map(str::to_string)
+        .chain(extra.iter().map(|s| (*s).to_string()))
+        .collect();
     flexarm::config::load(None, &set).unwrap()
 }
 
 /// The largest |elastic tip deflection| of the last link once the (shaped)
 /// command has ended, m.
 fn residual(e: &mut Box<dyn Engine>, s: &flexarm::scenario::Scenario, bc: BoundaryCondition) -> f64 {
-    let end = 1.0 + engine::shaper(s, bc).unwrap().map_or(0.0, |sh| sh.duration());
+    let end = engine::move_end(s, bc).unwrap().expect("the scenario has a move");
     let r = e.run(s.samples()).unwrap();
     let w = r.signal(2, Quantity::ElasticDeflection, Derivative::Position);
     r.time
@@ -124,7 +128,7 @@ fn shaping_refuses_what_it_cannot_shape() {
         .unwrap_err()
         .to_string();
     assert!(e.contains("shaper.kind") && e.contains("[[move]]"), "{e}");
-    let mut set: Vec<String> = SETTINGS.iter().map(|s| (*s).to_string()).collect();
+    let mut set: Vec<String> = settings().map(str::to_string).collect();
     set.push("shaper.kind=bang".into());
     let e = flexarm::config::load(None, &set).unwrap_err().to_string();
     assert!(e.contains("shaper.kind") && e.contains("zvd"), "{e}");
@@ -150,14 +154,11 @@ fn the_summary_reports_the_residual_vibration() {
         "--set",
         "shaper.kind=zv",
     ];
-    for s in SETTINGS {
+    for s in settings() {
         args.extend(["--set", s]);
     }
-    let o = std::process::Command::new(env!("CARGO_BIN_EXE_flexarm"))
-        .args(&args)
-        .output()
-        .unwrap();
-    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let o = common::flexarm(&args);
+    assert!(o.status.success(), "{}", common::stderr(&o));
     let summary: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(out.join("summary.json")).unwrap()).unwrap();
     let r = &summary["servo"]["residual"];
