@@ -1,19 +1,19 @@
 //! `flexarm._flexarm`: the native part of the Python package. It binds the
-//! core's model interface (`flexarm::study`, `flexarm::engine`) and the
-//! app's scenario files (`flexarm::config`) and sweep rows
-//! (`flexarm::cli::sweep::Plan`); the Python API (`flexarm/__init__.py`)
-//! wraps it. Long computations run with the GIL released.
+//! core's model interface (`flexarm_core::study`, `flexarm_core::engine`)
+//! and the library layer's scenario files (`flexarm_setup::config`) and
+//! sweep plans (`flexarm_setup::sweep::Plan`); it links no terminal code.
+//! The Python API (`flexarm/__init__.py`) wraps it. Long computations run
+//! with the GIL released.
 
 // PyO3 extracts a function's arguments as owned values (`Vec<String>`,
 // `PathBuf`): taking them by value is the binding's shape, not a copy.
 #![allow(clippy::needless_pass_by_value)]
 
-use flexarm::cli::sweep::Plan;
-use flexarm::config::{self, ConfigError};
-use flexarm::engine;
-use flexarm::error::ModelError;
-use flexarm::model::BoundaryCondition;
-use flexarm::scenario;
+use flexarm_core::error::ModelError;
+use flexarm_core::model::BoundaryCondition;
+use flexarm_core::{control, engine, modal, scenario, study};
+use flexarm_setup::config::{self, ConfigError};
+use flexarm_setup::sweep::{Plan, PlanError};
 use numpy::{PyArray1, PyArray2};
 use pyo3::exceptions::{PyRuntimeError, PyValueError};
 use pyo3::prelude::*;
@@ -49,11 +49,11 @@ fn model_err(e: &ModelError) -> PyErr {
     FlexarmModelError::new_err(e.to_string())
 }
 
-fn app_err(e: &flexarm::cli::AppError) -> PyErr {
+fn plan_err(e: &PlanError) -> PyErr {
     match e {
-        flexarm::cli::AppError::Config(c) => config_err(c),
-        flexarm::cli::AppError::Model(m) => model_err(m),
-        other => PyValueError::new_err(other.to_string()),
+        PlanError::Config(c) => config_err(c),
+        PlanError::Model(m) => model_err(m),
+        PlanError::Usage(u) => PyValueError::new_err(u.clone()),
     }
 }
 
@@ -216,9 +216,7 @@ fn key(bc: BoundaryCondition) -> String {
 fn modes<'py>(py: Python<'py>, scenario: &Scenario, bc: &str) -> PyResult<Bound<'py, PyDict>> {
     let bcs = conditions(bc)?;
     let s = &scenario.inner;
-    let engines = py
-        .detach(|| flexarm::study::engines(s, &bcs))
-        .map_err(|e| model_err(&e))?;
+    let engines = py.detach(|| study::engines(s, &bcs)).map_err(|e| model_err(&e))?;
     let out = PyDict::new(py);
     for e in engines {
         let list = PyList::empty(py);
@@ -252,7 +250,7 @@ struct PyLaw {
     f: Py<PyAny>,
 }
 
-impl flexarm::control::closed::UserController for PyLaw {
+impl control::closed::UserController for PyLaw {
     fn update(&mut self, t: f64, readings: &[f64]) -> Result<Vec<f64>, String> {
         Python::attach(|py| {
             let r = PyArray1::from_slice(py, readings);
@@ -273,7 +271,7 @@ fn with_controller(
     scenario: &scenario::Scenario,
     controller: Py<PyAny>,
 ) -> PyResult<scenario::Scenario> {
-    use flexarm::control::closed::{External, Law, Spec};
+    use control::closed::{External, Law, Spec};
     let f = controller.bind(py);
     if !f.is_callable() {
         return Err(pyo3::exceptions::PyTypeError::new_err(format!(
@@ -289,9 +287,9 @@ fn with_controller(
     let law = Law::External(External {
         kind: "python",
         describe,
-        make: std::sync::Arc::new(move |_: &flexarm::control::closed::Interface| {
+        make: std::sync::Arc::new(move |_: &control::closed::Interface| {
             let f = Python::attach(|py| shared.clone_ref(py));
-            Ok(Box::new(PyLaw { f }) as Box<dyn flexarm::control::closed::UserController>)
+            Ok(Box::new(PyLaw { f }) as Box<dyn control::closed::UserController>)
         }),
     });
     let mut s = scenario.clone();
@@ -330,9 +328,7 @@ fn run<'py>(
             &controlled
         }
     };
-    let solved = py
-        .detach(|| flexarm::study::solve(s, &bcs))
-        .map_err(|e| model_err(&e))?;
+    let solved = py.detach(|| study::solve(s, &bcs)).map_err(|e| model_err(&e))?;
     let out = PyDict::new(py);
     for sv in solved {
         let r = sv.response;
@@ -397,7 +393,7 @@ fn statespace<'py>(py: Python<'py>, scenario: &Scenario, bc: &str) -> PyResult<M
 #[pyfunction]
 fn sweep_plan(scenario: &Scenario, vary: Vec<String>) -> PyResult<(Vec<String>, usize)> {
     let plan =
-        Plan::new(&scenario.text, &scenario.source, &scenario.overrides, &vary).map_err(|e| app_err(&e))?;
+        Plan::new(&scenario.text, &scenario.source, &scenario.overrides, &vary).map_err(|e| plan_err(&e))?;
     Ok((plan.header(), plan.total))
 }
 
@@ -418,7 +414,7 @@ fn sweep_rows(
     stop: usize,
     threads: Option<usize>,
 ) -> PyResult<String> {
-    let plan = Plan::new(&text, &source, &overrides, &vary).map_err(|e| app_err(&e))?;
+    let plan = Plan::new(&text, &source, &overrides, &vary).map_err(|e| plan_err(&e))?;
     let stop = stop.min(plan.total);
     let range = start.min(stop)..stop;
     let rows = match threads {
@@ -431,7 +427,7 @@ fn sweep_rows(
             py.detach(|| pool.install(|| plan.rows(range)))
         }
     };
-    flexarm::cli::sweep::csv_text(&plan.header(), &rows).map_err(|e| PyRuntimeError::new_err(e.to_string()))
+    flexarm_setup::sweep::csv_text(&plan.header(), &rows).map_err(|e| PyRuntimeError::new_err(e.to_string()))
 }
 
 /// The version of the package (and of the `flexarm` binary it matches).
@@ -455,15 +451,15 @@ fn locus<'py>(
     kd_ratio: Option<f64>,
 ) -> PyResult<Bound<'py, PyDict>> {
     let s = &scenario.inner;
-    let rate = flexarm::cli::locus::rate_gain(kd, kd_ratio).map_err(PyValueError::new_err)?;
+    let rate = flexarm_setup::gains::rate_gain(kd, kd_ratio).map_err(PyValueError::new_err)?;
     let l = py
         .detach(|| {
             engine::build(s, BoundaryCondition::Servo)?;
             let gains = match gains {
                 Some(g) => g,
-                None => flexarm::locus::default_gains(&s.arm)?,
+                None => flexarm_core::locus::default_gains(&s.arm)?,
             };
-            flexarm::locus::locus(&s.arm, &gains, rate)
+            flexarm_core::locus::locus(&s.arm, &gains, rate)
         })
         .map_err(|e| model_err(&e))?;
     let out = PyDict::new(py);
@@ -490,7 +486,7 @@ fn locus<'py>(
     }
     out.set_item("re", re)?;
     out.set_item("im", im)?;
-    let by_mode = |f: fn(&flexarm::modal::Mode) -> f64| -> Vec<Vec<f64>> {
+    let by_mode = |f: fn(&modal::Mode) -> f64| -> Vec<Vec<f64>> {
         l.points.iter().map(|p| p.modes.iter().map(f).collect()).collect()
     };
     out.set_item("frequency_hz", grid(by_mode(|m| m.frequency_hz))?)?;

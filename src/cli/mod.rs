@@ -406,6 +406,16 @@ impl From<ModelError> for AppError {
         AppError::Model(e)
     }
 }
+impl From<flexarm_setup::sweep::PlanError> for AppError {
+    fn from(e: flexarm_setup::sweep::PlanError) -> Self {
+        use flexarm_setup::sweep::PlanError;
+        match e {
+            PlanError::Config(c) => AppError::Config(c),
+            PlanError::Usage(u) => AppError::Usage(u),
+            PlanError::Model(m) => AppError::Model(m),
+        }
+    }
+}
 impl From<ExportError> for AppError {
     fn from(e: ExportError) -> Self {
         AppError::Export(e)

@@ -18,7 +18,7 @@ pub use crate::scenario::{defaults, Scenario, Solver, MAX_SAMPLES};
 use crate::sim::Excitation;
 
 /// The built-in default scenario (`configs/default.toml`).
-pub const DEFAULT_SCENARIO: &str = include_str!("../../configs/default.toml");
+pub const DEFAULT_SCENARIO: &str = include_str!("../../../configs/default.toml");
 pub const DEFAULT_SOURCE: &str = "<built-in default scenario>";
 
 #[derive(Debug, Clone, PartialEq)]
@@ -1695,7 +1695,12 @@ mod tests {
     /// core's `TABLE_1` and `TABLE_2`.
     #[test]
     fn paper_tables_config_holds_the_cores_tables() {
-        let s = parse(crate::cli::report::PAPER_TABLES, "configs/paper-tables.toml", &[]).unwrap();
+        let s = parse(
+            include_str!("../../../configs/paper-tables.toml"),
+            "configs/paper-tables.toml",
+            &[],
+        )
+        .unwrap();
         let ModelKind::Modal {
             pinned_free,
             clamped_free,

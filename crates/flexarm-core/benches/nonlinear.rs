@@ -17,16 +17,16 @@
 //!   into F floating frames, both conditions on two threads.
 
 use criterion::{criterion_group, criterion_main, Criterion};
-use flexarm::model::BoundaryCondition;
-use flexarm::nonlinear::NonlinearSim;
-use flexarm::scenario::{ModelKind, Scenario};
-use flexarm::study;
+use flexarm_core::model::BoundaryCondition;
+use flexarm_core::nonlinear::NonlinearSim;
+use flexarm_core::scenario::{ModelKind, Scenario};
+use flexarm_core::study;
 use std::hint::black_box;
 
 fn scenario() -> Scenario {
     let path = concat!(env!("CARGO_MANIFEST_DIR"), "/configs/nonlinear-move.toml");
     let text = std::fs::read_to_string(path).unwrap();
-    let s = flexarm::config::parse(&text, path, &[]).unwrap();
+    let s = flexarm_setup::config::parse(&text, path, &[]).unwrap();
     assert_eq!(s.samples(), 10_001);
     s
 }
@@ -90,7 +90,7 @@ fn nonlinear(c: &mut Criterion) {
     g.finish();
     let path = concat!(env!("CARGO_MANIFEST_DIR"), "/configs/large-deflection.toml");
     let text = std::fs::read_to_string(path).unwrap();
-    let strip = flexarm::config::parse(&text, path, &[]).unwrap();
+    let strip = flexarm_setup::config::parse(&text, path, &[]).unwrap();
     let moves = &strip.moves;
     let ModelKind::Nonlinear { options } = &strip.model else {
         panic!("a nonlinear scenario")
@@ -98,7 +98,7 @@ fn nonlinear(c: &mut Criterion) {
     let mut g = c.benchmark_group("large_deflection");
     g.sample_size(10);
     for frames in [1, 4, 16] {
-        let options = flexarm::nonlinear::Options {
+        let options = flexarm_core::nonlinear::Options {
             frames_per_link: frames,
             ..options.clone()
         };

@@ -21,12 +21,12 @@
 //! - `closed_loop/...`: 10 s with a controller in the loop (see [`closed_loop`]).
 
 use criterion::{criterion_group, criterion_main, Criterion};
-use flexarm::modal::modal_basis;
-use flexarm::model::{second_order, BoundaryCondition};
+use flexarm_core::modal::modal_basis;
+use flexarm_core::model::{second_order, BoundaryCondition};
 use std::hint::black_box;
 
 fn modes(c: &mut Criterion) {
-    let s = flexarm::config::builtin();
+    let s = flexarm_setup::config::builtin();
     c.bench_function("modes", |b| {
         b.iter(|| {
             for bc in BoundaryCondition::BOTH {
@@ -38,16 +38,16 @@ fn modes(c: &mut Criterion) {
 }
 
 fn run(c: &mut Criterion) {
-    let s = flexarm::config::builtin();
+    let s = flexarm_setup::config::builtin();
     assert_eq!(s.samples(), 10_001);
     c.bench_function("run_10s_both", |b| {
-        b.iter(|| black_box(flexarm::study::solve(&s, &BoundaryCondition::BOTH).unwrap()));
+        b.iter(|| black_box(flexarm_core::study::solve(&s, &BoundaryCondition::BOTH).unwrap()));
     });
     let mut g = c.benchmark_group("run_10s_single_thread");
     for bc in BoundaryCondition::BOTH {
         g.bench_function(bc.name(), |b| {
             b.iter(|| {
-                let sim = flexarm::sim::Simulator::new(&s.arm, bc, s.sample_interval).unwrap();
+                let sim = flexarm_core::sim::Simulator::new(&s.arm, bc, s.sample_interval).unwrap();
                 black_box(sim.run(&s.excitation, s.samples()).unwrap())
             });
         });
@@ -58,19 +58,21 @@ fn run(c: &mut Criterion) {
 /// One case of a sweep: both models built and analysed and run for 5 s,
 /// sequentially (a sweep runs cases in parallel, one per core).
 fn sweep_case(c: &mut Criterion) {
-    let s = flexarm::config::load(None, &["simulation.duration=5".to_string()]).unwrap();
+    let s = flexarm_setup::config::load(None, &["simulation.duration=5".to_string()]).unwrap();
     c.bench_function("sweep_case_5s", |b| {
-        b.iter(|| black_box(flexarm::study::solve_with(&s, &BoundaryCondition::BOTH, false).unwrap()));
+        b.iter(|| black_box(flexarm_core::study::solve_with(&s, &BoundaryCondition::BOTH, false).unwrap()));
     });
 }
 
 fn locus(c: &mut Criterion) {
-    let s = flexarm::config::builtin();
-    let gains = flexarm::locus::default_gains(&s.arm).unwrap();
+    let s = flexarm_setup::config::builtin();
+    let gains = flexarm_core::locus::default_gains(&s.arm).unwrap();
     assert_eq!(gains.len(), 200);
     c.bench_function("locus_200", |b| {
         b.iter(|| {
-            black_box(flexarm::locus::locus(&s.arm, &gains, flexarm::locus::RateGain::DEFAULT).unwrap())
+            black_box(
+                flexarm_core::locus::locus(&s.arm, &gains, flexarm_core::locus::RateGain::DEFAULT).unwrap(),
+            )
         });
     });
 }
@@ -80,24 +82,25 @@ fn fine_mesh(c: &mut Criterion) {
     g.sample_size(10);
     for e in [8usize, 32, 64, 128, 200] {
         let set: Vec<String> = (1..=3).map(|l| format!("link.{l}.elements={e}")).collect();
-        let s = flexarm::config::load(None, &set).unwrap();
+        let s = flexarm_setup::config::load(None, &set).unwrap();
         let cutoff = s.solver.cutoff_hz(s.sample_interval);
         // As `flexarm modes` does it: both engines built on their own
         // threads (modes, shapes, damped eigenvalues).
         g.bench_function(format!("modes/{e}"), |b| {
-            b.iter(|| black_box(flexarm::study::engines(&s, &BoundaryCondition::BOTH).unwrap()));
+            b.iter(|| black_box(flexarm_core::study::engines(&s, &BoundaryCondition::BOTH).unwrap()));
         });
         // One thread: the two bases one after the other.
         g.bench_function(format!("modes_one_thread/{e}"), |b| {
             b.iter(|| {
                 for bc in BoundaryCondition::BOTH {
-                    let basis = flexarm::modal::truncated_basis(&second_order(&s.arm, bc), cutoff).unwrap();
+                    let basis =
+                        flexarm_core::modal::truncated_basis(&second_order(&s.arm, bc), cutoff).unwrap();
                     black_box(basis.modes());
                 }
             });
         });
         g.bench_function(format!("run/{e}"), |b| {
-            b.iter(|| black_box(flexarm::study::solve(&s, &BoundaryCondition::BOTH).unwrap()));
+            b.iter(|| black_box(flexarm_core::study::solve(&s, &BoundaryCondition::BOTH).unwrap()));
         });
     }
     g.finish();
@@ -116,13 +119,15 @@ fn servo_modes(c: &mut Criterion) {
             set.push(format!("joint.{}.servo_kp={kp}", j + 1));
             set.push(format!("joint.{}.servo_kd={kd}", j + 1));
         }
-        let s = flexarm::config::load(None, &set).unwrap();
+        let s = flexarm_setup::config::load(None, &set).unwrap();
         let cutoff = s.solver.cutoff_hz(s.sample_interval);
         g.bench_function(format!("{e}"), |b| {
             b.iter(|| {
-                let basis =
-                    flexarm::modal::truncated_basis(&second_order(&s.arm, BoundaryCondition::Servo), cutoff)
-                        .unwrap();
+                let basis = flexarm_core::modal::truncated_basis(
+                    &second_order(&s.arm, BoundaryCondition::Servo),
+                    cutoff,
+                )
+                .unwrap();
                 black_box(basis.modes())
             });
         });
@@ -137,14 +142,14 @@ fn servo_modes(c: &mut Criterion) {
 /// weights as `flexarm design` defaults. The model is built outside the
 /// timing. Target at 200: an LQR design under 100 ms.
 fn control_design(c: &mut Criterion) {
-    use flexarm::control::{self, DesignModel, Weights};
+    use flexarm_core::control::{self, DesignModel, Weights};
     let mut g = c.benchmark_group("control");
     g.sample_size(20);
     for e in [8usize, 200] {
         let set: Vec<String> = (1..=3).map(|l| format!("link.{l}.elements={e}")).collect();
-        let s = flexarm::config::load(None, &set).unwrap();
-        let sim =
-            flexarm::sim::Simulator::new(&s.arm, BoundaryCondition::PinnedFree, s.sample_interval).unwrap();
+        let s = flexarm_setup::config::load(None, &set).unwrap();
+        let sim = flexarm_core::sim::Simulator::new(&s.arm, BoundaryCondition::PinnedFree, s.sample_interval)
+            .unwrap();
         let m = DesignModel::of(&sim).up_to(500.0);
         let (q, r) = m.weights(&Weights::default());
         let (a, b) = (&m.ss.a, &m.ss.b);
@@ -184,11 +189,11 @@ fn closed_loop(c: &mut Criterion) {
             vec!["control.kind=pd".to_string(), "joint.1.servo_kp=30".to_string()],
         ),
     ] {
-        let s = flexarm::config::load(None, &set).unwrap();
+        let s = flexarm_setup::config::load(None, &set).unwrap();
         let samples = s.samples();
         g.bench_function(name, |b| {
             b.iter_batched(
-                || flexarm::engine::build(&s, BoundaryCondition::PinnedFree).unwrap(),
+                || flexarm_core::engine::build(&s, BoundaryCondition::PinnedFree).unwrap(),
                 |mut e| black_box(e.run(samples).unwrap()),
                 criterion::BatchSize::LargeInput,
             );

@@ -1,0 +1,23 @@
+//! flexarm's library layer, between the physics ([`flexarm_core`]) and the
+//! front ends (the `flexarm` binary, the Python extension, the FMU):
+//!
+//! - [`config`]: scenario files (TOML) and `--set KEY=VALUE` overrides into
+//!   a checked [`flexarm_core::scenario::Scenario`], every error naming the
+//!   file, the key and the allowed range;
+//! - [`sweep`]: sweep plans (`--vary`), their rows and shards;
+//! - [`gains`]: the root locus's gain rules;
+//! - [`controller`]: a user controller in another process (the line
+//!   protocol of `[control] kind = "process"`).
+//!
+//! It reads files (a scenario, a CSV input table) and starts a controller
+//! process; it draws nothing and parses no command line.
+
+// The core's modules under their own names, as the app reads them.
+pub(crate) use flexarm_core::{
+    control, engine, error, input, locus, model, nonlinear, paper_modal, scenario, signal, sim, study,
+};
+
+pub mod config;
+pub mod controller;
+pub mod gains;
+pub mod sweep;
