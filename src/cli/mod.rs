@@ -108,6 +108,25 @@ flexarm run --config configs/single-link.toml --out r --bc clamped-free --set ex
         #[arg(long)]
         force: bool,
     },
+    /// A co-simulation unit (FMI 2.0 .fmu) of one condition, for FMPy, OMSimulator, Simulink, Dymola.
+    #[command(after_help = "Examples:\n  flexarm fmu --bc clamped-free --out arm.fmu\n  \
+flexarm fmu --config configs/single-link.toml --bc servo --set joint.1.servo_kp=5 --out servo.fmu\n\n\
+Inputs: input_torque1.. (N m, added to the scenario's own torques); on --bc servo also\n\
+command_angle1.. and command_rate1.. (the servo's setpoint). Outputs: the columns of `flexarm run`.\n\
+Parameters (fixed, set before initialisation): payload.mass, damping.ratio, link.N.length, ...,\n\
+named as --set takes them. The unit samples every simulation.sample_interval; see README, FMU.")]
+    Fmu {
+        #[command(flatten)]
+        scenario: ScenarioArgs,
+        #[arg(long, value_enum)]
+        bc: SingleBc,
+        /// The .fmu file to write.
+        #[arg(long, value_name = "FILE")]
+        out: PathBuf,
+        /// Overwrite an existing file.
+        #[arg(long)]
+        force: bool,
+    },
     /// State-space matrices x' = A x + B u, y = C x + D u in physical coordinates.
     #[command(after_help = "Examples:\n  flexarm statespace --bc pinned-free --json > pinned.json")]
     Statespace {
@@ -455,6 +474,51 @@ pub fn main() -> ExitCode {
     }
 }
 
+/// `flexarm fmu`: the unit of the scenario (overrides applied) on `bc`.
+fn write_fmu(
+    scenario: &ScenarioArgs,
+    bc: BoundaryCondition,
+    out: &Path,
+    force: bool,
+) -> Result<(), AppError> {
+    let (text, source) = crate::config::read_scenario(scenario.config.as_deref())?;
+    let text = if scenario.set.is_empty() {
+        text
+    } else {
+        crate::config::scenario_file(&text, &source, &scenario.set)?
+    };
+    let s = crate::config::parse(&text, &source, &[])?;
+    flexarm_fmu::describe::describe(&s, &text, bc).map_err(|e| AppError::Usage(format!("fmu: {e}")))?;
+    if out.is_dir() {
+        return Err(AppError::Usage(format!(
+            "--out {} is a directory; name the .fmu file",
+            out.display()
+        )));
+    }
+    if out.exists() && !force {
+        return Err(AppError::Usage(format!(
+            "{} exists; use --force to overwrite",
+            out.display()
+        )));
+    }
+    let here: Vec<PathBuf> = std::env::current_exe()
+        .ok()
+        .and_then(|e| e.parent().map(Path::to_path_buf))
+        .into_iter()
+        .collect();
+    let library = flexarm_fmu::archive::locate(&here).map_err(AppError::Io)?;
+    let d = flexarm_fmu::archive::write(&text, &source, bc, &library, out).map_err(AppError::Io)?;
+    say!(
+        "wrote {} (FMI 2.0 co-simulation, {bc}: {} inputs, {} outputs, {} parameters, sampled every {} s)",
+        out.display(),
+        d.of(flexarm_fmu::describe::Causality::Input).count(),
+        d.of(flexarm_fmu::describe::Causality::Output).count(),
+        d.of(flexarm_fmu::describe::Causality::Parameter).count(),
+        d.dt
+    );
+    Ok(())
+}
+
 fn stdout_write(f: impl FnOnce(&mut dyn Write) -> std::io::Result<()>) -> Result<(), AppError> {
     let stdout = std::io::stdout();
     let mut lock = std::io::BufWriter::new(stdout.lock());
@@ -531,6 +595,12 @@ and no --plots or other --format"
             }
             Ok(())
         }
+        Some(Command::Fmu {
+            scenario,
+            bc,
+            out,
+            force,
+        }) => write_fmu(&scenario, bc.into(), &out, force),
         Some(Command::Statespace { scenario, bc, json }) => {
             let s = scenario.load()?;
             let bc: BoundaryCondition = bc.into();

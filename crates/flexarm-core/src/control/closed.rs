@@ -408,6 +408,9 @@ pub struct Closed {
     history: Vec<std::collections::VecDeque<f64>>,
     rng: rand_pcg::Pcg64Mcg,
     held: Vec<f64>,
+    /// Torques added to the law's from outside ([`Engine::hold_torques`]:
+    /// an importer's input, the FMU's), N m per joint.
+    external: Vec<f64>,
     /// The tick of the torques held (`None`: before the first).
     last_tick: Option<u64>,
     stats: Stats,
@@ -691,6 +694,7 @@ impl Closed {
             rng: rand_pcg::Pcg64Mcg::seed_from_u64(spec.seed),
             stats: Stats::new(k),
             held: vec![0.0; k],
+            external: vec![0.0; k],
             last_tick: None,
             inner,
             spec,
@@ -789,9 +793,21 @@ impl Closed {
                 time: self.inner.next_sample() as f64 * self.inner.dt(),
             });
         }
-        self.inner.hold_torques(&self.held)?;
+        self.hold()?;
         self.last_tick = Some(self.inner.next_sample());
         Ok(())
+    }
+
+    /// Holds the law's torques plus the external ones on the plant.
+    fn hold(&mut self) -> Result<(), ModelError> {
+        let sum: Vec<f64> = self.held.iter().zip(&self.external).map(|(a, b)| a + b).collect();
+        self.inner.hold_torques(&sum)
+    }
+
+    /// Whether the law is due to update before sample `next_sample`.
+    fn due(&self) -> bool {
+        let k = self.inner.next_sample();
+        k % self.spec.period as u64 == 0 && self.last_tick != Some(k)
     }
 
     /// Adds the samples `from..` of `out`, produced with the torques held
@@ -917,7 +933,7 @@ impl Engine for Closed {
         let period = self.spec.period as u64;
         while count > 0 {
             let k = self.inner.next_sample();
-            if k % period == 0 && self.last_tick != Some(k) {
+            if self.due() {
                 self.tick()?;
             }
             let n = ((period - k % period) as usize).min(count);
@@ -939,7 +955,7 @@ impl Engine for Closed {
     }
     fn rebuild(&mut self, arm: &Arm) -> Result<(), ModelError> {
         self.inner.rebuild(arm)?;
-        self.inner.hold_torques(&self.held)
+        self.hold()
     }
     fn restart(&mut self) -> Result<(), ModelError> {
         self.inner.restart()?;
@@ -948,6 +964,7 @@ impl Engine for Closed {
             h.clear();
         }
         self.held.fill(0.0);
+        self.external.fill(0.0);
         self.last_tick = None;
         self.rng = rand_pcg::Pcg64Mcg::seed_from_u64(self.spec.seed);
         self.stats = Stats::new(self.held.len());
@@ -962,8 +979,27 @@ impl Engine for Closed {
             ))?;
         self.inner.continue_from(old.inner.as_ref())?;
         self.held.clone_from(&old.held);
+        self.external.clone_from(&old.external);
         self.last_tick = old.last_tick;
-        self.inner.hold_torques(&self.held)
+        self.hold()
+    }
+    /// The outputs of the next sample with the torques held then: the law
+    /// updates first where it is due (once: the advance after it does not
+    /// update again).
+    fn peek_outputs(&mut self) -> Result<Vec<f64>, ModelError> {
+        if self.due() {
+            self.tick()?;
+        }
+        self.inner.peek_outputs()
+    }
+    /// Torques added to the law's from the next sample on (an importer's
+    /// input), replacing what an earlier call added.
+    fn hold_torques(&mut self, torques: &[f64]) -> Result<(), ModelError> {
+        if torques.len() != self.external.len() {
+            return Err(ModelError::Unsupported("one torque per joint"));
+        }
+        self.external.copy_from_slice(torques);
+        self.hold()
     }
     fn control_metrics(&self) -> Option<Metrics> {
         Some(self.metrics())
