@@ -1,5 +1,5 @@
 //! The FMI 2.0 co-simulation C functions. Each one checks its pointers,
-//! runs the [`Instance`](crate::instance::Instance) method inside
+//! runs the [`Instance`] method inside
 //! `catch_unwind` (a panic must not cross into the importer: it would
 //! abort the importing process), and reports a refusal as `fmi2Error`
 //! with a message through the importer's logger.
