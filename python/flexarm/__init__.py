@@ -29,6 +29,7 @@ __all__ = [
     "modes",
     "run",
     "statespace",
+    "fmu",
     "sweep",
     "__version__",
 ]
@@ -171,6 +172,28 @@ def run(scenario: Scenario, bc: str = "both", controller: Optional[Any] = None) 
 def statespace(scenario: Scenario, bc: str) -> StateSpace:
     """The physical state space of one condition of a linear scenario."""
     return StateSpace(*_flexarm.statespace(scenario._inner, bc))
+
+
+def fmu(scenario: Scenario, bc: str, path: "str | Any") -> Dict[str, List[str]]:
+    """Writes the FMI 2.0 co-simulation unit (``.fmu``) of one condition of
+    ``scenario`` to ``path``, as ``flexarm fmu`` does, and returns its
+    variable names (``inputs``, ``outputs``, ``parameters``). The unit
+    carries flexarm's FMU library (``libflexarm_fmu.so`` on Linux), looked
+    for at ``$FLEXARM_FMU_LIBRARY``, beside this package, and beside the
+    ``flexarm`` program (``$FLEXARM_BIN``, or ``flexarm`` on PATH); a source
+    checkout builds it with ``cargo build --release -p flexarm-fmu``."""
+    import os
+    import shutil
+    from pathlib import Path
+
+    dirs = [Path(__file__).resolve().parent]
+    for exe in (os.environ.get("FLEXARM_BIN"), shutil.which("flexarm")):
+        if exe:
+            dirs.append(Path(exe).resolve().parent)
+    # A source checkout: the package's folder is python/flexarm.
+    dirs.append(Path(__file__).resolve().parents[2] / "target" / "release")
+    inputs, outputs, parameters = _flexarm.fmu(scenario._inner, bc, str(path), [str(d) for d in dirs])
+    return {"inputs": inputs, "outputs": outputs, "parameters": parameters}
 
 
 def locus(

@@ -1,5 +1,6 @@
 """Type stubs of ``flexarm`` (units: SI; frequencies in Hz)."""
 
+import os
 from typing import Any, Callable, Dict, List, Mapping, NamedTuple, Optional, Sequence, Tuple, Union
 
 import numpy as np
@@ -59,6 +60,7 @@ def run(
     controller: Optional[Callable[[float, Any], Sequence[float]]] = None,
 ) -> Dict[str, Columns]: ...
 def statespace(scenario: Scenario, bc: str) -> StateSpace: ...
+def fmu(scenario: Scenario, bc: str, path: Union[str, "os.PathLike[str]"]) -> Dict[str, List[str]]: ...
 def locus(
     scenario: Scenario,
     gains: Optional[Sequence[float]] = None,

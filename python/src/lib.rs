@@ -354,6 +354,45 @@ type Matrices<'py> = (
     Vec<String>,
 );
 
+/// Writes the FMI 2.0 co-simulation unit of one condition to `path` (as
+/// `flexarm fmu`), with the unit's shared library found in `dirs` (or at
+/// `$FLEXARM_FMU_LIBRARY`). Returns `(inputs, outputs, parameters)`, the
+/// unit's variable names.
+#[pyfunction]
+fn fmu(
+    py: Python<'_>,
+    scenario: &Scenario,
+    bc: &str,
+    path: std::path::PathBuf,
+    dirs: Vec<std::path::PathBuf>,
+) -> PyResult<(Vec<String>, Vec<String>, Vec<String>)> {
+    use flexarm_fmu::describe::Causality;
+    let bcs = conditions(bc)?;
+    let [bc] = bcs[..] else {
+        return Err(PyValueError::new_err(
+            "fmu takes one condition: \"pinned-free\", \"clamped-free\" or \"servo\"",
+        ));
+    };
+    let text = if scenario.overrides.is_empty() {
+        scenario.text.clone()
+    } else {
+        config::scenario_file(&scenario.text, &scenario.source, &scenario.overrides)
+            .map_err(|e| config_err(&e))?
+    };
+    flexarm_fmu::describe::describe(&scenario.inner, &text, bc).map_err(|e| PyValueError::new_err(e.0))?;
+    let library =
+        flexarm_fmu::archive::locate(&dirs).map_err(pyo3::exceptions::PyFileNotFoundError::new_err)?;
+    let d = py
+        .detach(|| flexarm_fmu::archive::write(&text, &scenario.source, bc, &library, &path))
+        .map_err(pyo3::exceptions::PyOSError::new_err)?;
+    let names = |c: Causality| d.of(c).map(|(_, v)| v.name.clone()).collect();
+    Ok((
+        names(Causality::Input),
+        names(Causality::Output),
+        names(Causality::Parameter),
+    ))
+}
+
 /// The physical state space `x = [q; q']` of one condition:
 /// `(a, b, c, d, states, inputs, outputs)`.
 #[pyfunction]
@@ -503,6 +542,7 @@ fn _flexarm(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(modes, m)?)?;
     m.add_function(wrap_pyfunction!(run, m)?)?;
     m.add_function(wrap_pyfunction!(statespace, m)?)?;
+    m.add_function(wrap_pyfunction!(fmu, m)?)?;
     m.add_function(wrap_pyfunction!(locus, m)?)?;
     m.add_function(wrap_pyfunction!(sweep_plan, m)?)?;
     m.add_function(wrap_pyfunction!(sweep_rows, m)?)?;

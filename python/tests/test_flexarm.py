@@ -317,3 +317,36 @@ def test_a_failing_python_controller_says_why():
         flexarm.run(s, "pinned-free", controller=lambda t, r: [1.0, 2.0])
     with pytest.raises(TypeError, match="a callable"):
         flexarm.run(s, "pinned-free", controller=3)
+
+
+def test_fmu_is_the_command_lines_unit_and_runs_as_run_does(tmp_path):
+    """``flexarm.fmu`` writes the unit ``flexarm fmu`` writes (the same
+    model description), and FMPy's simulation of it gives ``flexarm.run``'s
+    positions and rates to 1e-9 of each column's peak."""
+    require = os.environ.get("FLEXARM_REQUIRE_PYTHON") == "1"
+    fmpy = __import__("fmpy") if require else pytest.importorskip("fmpy", reason="fmpy is not installed")
+    import zipfile
+
+    s = flexarm.Scenario.default().with_(**{"simulation.duration": 0.5, "payload.mass": 0.1})
+    try:
+        names = flexarm.fmu(s, "clamped-free", tmp_path / "py.fmu")
+    except FileNotFoundError as e:
+        if require:
+            raise
+        pytest.skip(f"the FMU library is not built: {e}")
+    assert names["inputs"] == ["input_torque1", "input_torque2", "input_torque3"]
+    assert "payload.mass" in names["parameters"] and "y3" in names["outputs"]
+    cli("fmu", "--bc", "clamped-free", "--set", "simulation.duration=0.5", "--set", "payload.mass=0.1",
+        "--out", str(tmp_path / "cli.fmu"))
+    read = lambda f: zipfile.ZipFile(tmp_path / f).read("modelDescription.xml")
+    assert read("py.fmu") == read("cli.fmu")
+    res = fmpy.simulate_fmu(str(tmp_path / "py.fmu"), stop_time=0.5, step_size=1e-3, output_interval=1e-3,
+                            output=["theta1", "y2", "y3", "y3_vel"])
+    ref = flexarm.run(s, bc="clamped-free")["clamped_free"]
+    assert len(res) == len(ref["t"])
+    for c in ["theta1", "y2", "y3", "y3_vel"]:
+        peak = max(np.max(np.abs(ref[c])), 1e-300)
+        assert np.max(np.abs(np.asarray(res[c], dtype=float) - ref[c])) <= 1e-9 * peak, c
+    with pytest.raises(ValueError, match="linear"):
+        flexarm.fmu(flexarm.Scenario.from_toml(NONLINEAR), "pinned-free", tmp_path / "no.fmu")
+    assert not (tmp_path / "no.fmu").exists()
