@@ -57,6 +57,10 @@ pub struct Instance {
     samples: u64,
     /// The importer's time: where the last step ended.
     clock: f64,
+    /// Per joint, the servo's `(kp, kd)` (for the commanded inputs).
+    servo: Vec<(f64, f64)>,
+    /// Whether the outputs are behind the inputs set since they were read.
+    stale: bool,
 }
 
 impl Instance {
@@ -93,6 +97,8 @@ impl Instance {
             start: 0.0,
             samples: 0,
             clock: 0.0,
+            servo: Vec::new(),
+            stale: false,
         })
     }
 
@@ -167,6 +173,7 @@ impl Instance {
             fault(e.to_string())
         })?;
         self.buffer = Some(engine.new_response(64));
+        self.servo = s.arm.joints().iter().map(|j| (j.servo.kp, j.servo.kd)).collect();
         self.engine = Some(engine);
         self.samples = 0;
         self.clock = self.start;
@@ -181,29 +188,13 @@ impl Instance {
             .engine
             .as_ref()
             .ok_or_else(|| fault("no model before initialization"))?;
-        let arm_servo: Vec<(f64, f64)> = {
-            let d = &self.description;
-            let kp = |j: usize| {
-                d.variables
-                    .iter()
-                    .position(|v| v.name == format!("joint.{}.servo_kp", j + 1))
-                    .map_or(0.0, |i| self.values[i])
-            };
-            let kd = |j: usize| {
-                d.variables
-                    .iter()
-                    .position(|v| v.name == format!("joint.{}.servo_kd", j + 1))
-                    .map_or(0.0, |i| self.values[i])
-            };
-            (0..engine.joints()).map(|j| (kp(j), kd(j))).collect()
-        };
         let mut u = vec![0.0; engine.joints()];
         for (i, v) in self.description.of(Causality::Input) {
             let x = self.values[i];
             match v.drive {
                 Some(Drive::Torque(j)) => u[j] += x,
-                Some(Drive::Angle(j)) => u[j] += arm_servo[j].0 * x,
-                Some(Drive::Rate(j)) => u[j] += arm_servo[j].1 * x,
+                Some(Drive::Angle(j)) => u[j] += self.servo[j].0 * x,
+                Some(Drive::Rate(j)) => u[j] += self.servo[j].1 * x,
                 None => {}
             }
         }
@@ -220,18 +211,21 @@ impl Instance {
     fn refresh(&mut self) -> Result<(), Fault> {
         let engine = self.engine.as_mut().expect("a model in step mode");
         let y = engine.peek_outputs().map_err(|e| fault(e.to_string()))?;
-        let outputs: Vec<usize> = self.description.of(Causality::Output).map(|(i, _)| i).collect();
+        let first = self
+            .description
+            .of(Causality::Output)
+            .next()
+            .map_or(0, |(i, _)| i);
+        let outputs = first..first + y.len();
         if let Some(k) = y.iter().position(|v| !v.is_finite()) {
             return Err(fault(format!(
                 "the model diverged: output {} is {} at t = {} s",
-                self.description.variables[outputs[k]].name,
+                self.description.variables[first + k].name,
                 y[k],
                 self.time()
             )));
         }
-        for (i, v) in outputs.into_iter().zip(y) {
-            self.values[i] = v;
-        }
+        self.values[outputs].copy_from_slice(&y);
         Ok(())
     }
 
@@ -273,16 +267,23 @@ impl Instance {
             }
         }
         if self.phase == Phase::Stepping {
-            // The torque columns follow the inputs at once (they are the
-            // torques held over the next sample).
             self.hold()?;
-            self.refresh()?;
+            // The torque columns follow the inputs at once (they are the
+            // torques held over the next sample): refreshed when read.
+            self.stale = true;
         }
         Ok(())
     }
 
     /// `fmi2GetReal`.
-    pub fn get_real(&self, vrs: &[u32], out: &mut [f64]) -> Result<(), Fault> {
+    pub fn get_real(&mut self, vrs: &[u32], out: &mut [f64]) -> Result<(), Fault> {
+        if self.stale {
+            self.stale = false;
+            if let Err(e) = self.refresh() {
+                self.phase = Phase::Failed;
+                return Err(e);
+            }
+        }
         for (&vr, o) in vrs.iter().zip(out.iter_mut()) {
             *o = self.values[self.variable(vr)?];
         }
@@ -323,10 +324,7 @@ impl Instance {
                 return Err(fault(e.to_string()));
             }
             self.samples = target;
-            if let Err(e) = self.refresh() {
-                self.phase = Phase::Failed;
-                return Err(e);
-            }
+            self.stale = true;
         }
         Ok(())
     }
@@ -347,6 +345,7 @@ impl Instance {
         self.set.fill(false);
         self.engine = None;
         self.buffer = None;
+        self.stale = false;
         self.samples = 0;
         self.start = 0.0;
         self.clock = 0.0;
