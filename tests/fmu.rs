@@ -143,9 +143,8 @@ fn json(text: &str) -> serde_json::Value {
 /// FMPy reads and validates the unit of each linear condition, and its
 /// simulation with a torque input table equals `flexarm run` with the same
 /// table as `[[input]] kind = "csv"`, column by column, to 1e-9 of each
-/// column's peak (measured: a few 1e-16, the outputs being the same
-/// product of the same state summed in another order; see SIMULATE for
-/// which columns are compared how).
+/// column's peak (measured: equal to the bit but for 9e-46 of one
+/// column's peak; see SIMULATE for which columns are compared how).
 #[test]
 fn fmpy_simulates_the_unit_as_flexarm_runs_the_scenario() {
     if !python_with_fmpy() {
@@ -209,6 +208,12 @@ fn fmpy_simulates_the_unit_as_flexarm_runs_the_scenario() {
         assert_eq!(r["rows"], samples + 1, "{bc}: {r}");
         assert_eq!(r["ref_rows"], samples + 1, "{bc}: {r}");
         assert!(r["times"].as_f64().unwrap() < 1e-12, "{bc}: {r}");
+        eprintln!(
+            "{bc}: FMPy against flexarm run, worst of each column's peak: positions and rates {:e}, torques one sample on {:e}, replay {:e}",
+            r["worst"].as_f64().unwrap(),
+            r["shifted"].as_f64().unwrap(),
+            r["replay"].as_f64().unwrap()
+        );
         // Where the torque column is the input (pinned-free); elsewhere it
         // is the servo's torque, of the state too, and only the replay
         // compares it.
@@ -404,6 +409,10 @@ fn fmpy_closes_the_loop_as_the_built_in_pd_does_and_survives_bad_calls() {
         ],
     ));
     let worst = r["worst"].as_f64().unwrap();
+    eprintln!(
+        "PD closed through FMPy against the built-in PD: worst {worst:e} of a column's peak ({})",
+        r["column"]
+    );
     assert!(worst < 1e-9, "{} differs by {worst:e} of its peak", r["column"]);
     let bad = r["bad"].as_object().unwrap();
     for (label, want) in [
