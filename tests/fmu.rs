@@ -154,23 +154,41 @@ fn fmpy_simulates_the_unit_as_flexarm_runs_the_scenario() {
     let (dt, duration) = (1e-3, 1.5);
     let samples = (duration / dt) as usize;
     input_table(d.path(), dt, samples);
-    let mut text = flexarm_setup::config::DEFAULT_SCENARIO.to_string();
-    text.push_str("\n[[input]]\nkind = \"csv\"\nfile = \"in.csv\"\n");
-    std::fs::write(d.path().join("driven.toml"), &text).unwrap();
+    let table = "\n[[input]]\nkind = \"csv\"\nfile = \"in.csv\"\n";
+    let nonlinear = std::fs::read_to_string(concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/configs/nonlinear-move.toml"
+    ))
+    .unwrap();
+    for (name, text) in [
+        ("linear", flexarm_setup::config::DEFAULT_SCENARIO),
+        ("nonlinear", nonlinear.as_str()),
+    ] {
+        std::fs::write(d.path().join(format!("{name}.toml")), text).unwrap();
+        std::fs::write(
+            d.path().join(format!("{name}-driven.toml")),
+            format!("{text}{table}"),
+        )
+        .unwrap();
+    }
     let servo: Vec<String> = GAINS.iter().map(ToString::to_string).collect();
-    for (bc, extra) in [
-        ("pinned-free", vec![]),
-        ("clamped-free", vec![]),
-        ("servo", servo),
+    for (model, bc, extra) in [
+        ("linear", "pinned-free", vec![]),
+        ("linear", "clamped-free", vec![]),
+        ("linear", "servo", servo),
+        // The nonlinear model with its commanded moves, pinned-free (its
+        // clamped-free joints are prescribed: no torque input).
+        ("nonlinear", "pinned-free", vec![]),
     ] {
         let mut set = vec![format!("simulation.duration={duration}")];
         set.extend(extra.iter().cloned());
         let with: Vec<&str> = set.iter().flat_map(|s| ["--set", s.as_str()]).collect();
-        let out = d.path().join(bc);
+        let out = d.path().join(format!("{model}-{bc}"));
+        let driven = format!("{model}-driven.toml");
         let mut args = vec![
             "run",
             "--config",
-            "driven.toml",
+            &driven,
             "--bc",
             bc,
             "--out",
@@ -183,8 +201,17 @@ fn fmpy_simulates_the_unit_as_flexarm_runs_the_scenario() {
             .output()
             .unwrap();
         assert!(o.status.success(), "{}", stderr(&o));
-        let fmu = d.path().join(format!("{bc}.fmu"));
-        let mut args = vec!["fmu", "--bc", bc, "--out", fmu.to_str().unwrap()];
+        let fmu = d.path().join(format!("{model}-{bc}.fmu"));
+        let plain = d.path().join(format!("{model}.toml"));
+        let mut args = vec![
+            "fmu",
+            "--config",
+            plain.to_str().unwrap(),
+            "--bc",
+            bc,
+            "--out",
+            fmu.to_str().unwrap(),
+        ];
         args.extend(&with);
         let o = flexarm(&args);
         assert!(o.status.success(), "{}", stderr(&o));
@@ -203,13 +230,13 @@ fn fmpy_simulates_the_unit_as_flexarm_runs_the_scenario() {
         assert_eq!(
             r["problems"],
             serde_json::json!([]),
-            "{bc}: FMPy's validation: {r}"
+            "{model} {bc}: FMPy's validation: {r}"
         );
-        assert_eq!(r["rows"], samples + 1, "{bc}: {r}");
-        assert_eq!(r["ref_rows"], samples + 1, "{bc}: {r}");
-        assert!(r["times"].as_f64().unwrap() < 1e-12, "{bc}: {r}");
+        assert_eq!(r["rows"], samples + 1, "{model} {bc}: {r}");
+        assert_eq!(r["ref_rows"], samples + 1, "{model} {bc}: {r}");
+        assert!(r["times"].as_f64().unwrap() < 1e-12, "{model} {bc}: {r}");
         eprintln!(
-            "{bc}: FMPy against flexarm run, worst of each column's peak: positions and rates {:e}, torques one sample on {:e}, replay {:e}",
+            "{model} {bc}: FMPy against flexarm run, worst of each column's peak: positions and rates {:e}, torques one sample on {:e}, replay {:e}",
             r["worst"].as_f64().unwrap(),
             r["shifted"].as_f64().unwrap(),
             r["replay"].as_f64().unwrap()
@@ -217,17 +244,25 @@ fn fmpy_simulates_the_unit_as_flexarm_runs_the_scenario() {
         // Where the torque column is the input (pinned-free); elsewhere it
         // is the servo's torque, of the state too, and only the replay
         // compares it.
-        let shifted = if bc == "pinned-free" { "shifted" } else { "worst" };
+        let shifted = if bc == "pinned-free" && model == "linear" {
+            "shifted"
+        } else {
+            "worst"
+        };
         for (k, c) in [
             ("worst", "column"),
             (shifted, "shifted_column"),
             ("replay", "replay_column"),
         ] {
             let e = r[k].as_f64().unwrap();
-            assert!(e < 1e-9, "{bc}: {k}: {} differs by {e:e} of its peak: {r}", r[c]);
+            assert!(
+                e < 1e-9,
+                "{model} {bc}: {k}: {} differs by {e:e} of its peak: {r}",
+                r[c]
+            );
         }
         let inputs = r["inputs"].as_array().unwrap().len();
-        assert_eq!(inputs, if bc == "servo" { 9 } else { 3 }, "{bc}: {r}");
+        assert_eq!(inputs, if bc == "servo" { 9 } else { 3 }, "{model} {bc}: {r}");
     }
 }
 
@@ -301,7 +336,8 @@ fn a_parameter_set_through_fmpy_acts_as_set_does() {
 /// FMPy's low-level interface: a PD law computed in Python at every
 /// communication step, through the unit's torque inputs, equals flexarm's
 /// own discrete PD at the sample rate; then bad calls each return an FMI
-/// error with a message, and the importer goes on.
+/// error with a message, and the importer goes on; after `fmi2Reset` the
+/// same loop gives the same samples.
 const LOOP: &str = r#"
 import sys, json
 import numpy as np
@@ -355,7 +391,21 @@ expect_error("step from the wrong time", lambda: f.doStep(t + 1.0, dt))
 # Still running after all of that.
 f.doStep(t, dt)
 f.terminate()
+# A reset starts the same experiment again (importers that iterate).
+f.reset()
+f.setupExperiment(startTime=0.0)
+f.enterInitializationMode()
+f.exitInitializationMode()
+again = []
+for k in range(50):
+    y = dict(zip(outputs, f.getReal(ov)))
+    u = [-kp[j] * y["theta%d" % (j + 1)] - kd[j] * y["theta%d_vel" % (j + 1)] for j in range(3)]
+    f.setReal(ins, u)
+    again.append(f.getReal(ov))
+    f.doStep(currentCommunicationPoint=k * dt, communicationStepSize=dt)
+f.terminate()
 f.freeInstance()
+reset_same = bool(np.array_equal(np.array(again), np.array(rows[:50])))
 ref = np.genfromtxt(run, delimiter=",", names=True)
 rows = np.array(rows)
 worst, where = 0.0, ""
@@ -364,7 +414,7 @@ for i, c in enumerate(outputs):
     e = np.max(np.abs(rows[:, i] - ref[c][:n])) / peak
     if e > worst:
         worst, where = e, c
-print(json.dumps({"worst": worst, "column": where, "bad": bad}))
+print(json.dumps({"worst": worst, "column": where, "bad": bad, "reset_same": reset_same}))
 "#;
 
 #[test]
@@ -414,6 +464,10 @@ fn fmpy_closes_the_loop_as_the_built_in_pd_does_and_survives_bad_calls() {
         r["column"]
     );
     assert!(worst < 1e-9, "{} differs by {worst:e} of its peak", r["column"]);
+    assert_eq!(
+        r["reset_same"], true,
+        "after fmi2Reset the same loop gives the same samples: {r}"
+    );
     let bad = r["bad"].as_object().unwrap();
     for (label, want) in [
         ("step before initialisation", "fmi2DoStep"),
@@ -434,11 +488,11 @@ fn scenarios_the_unit_cannot_carry_are_refused_by_name() {
     let d = tempfile::tempdir().unwrap();
     let fmu = d.path().join("x.fmu");
     let f = fmu.to_str().unwrap();
-    for (set, want) in [
-        ("model=\"nonlinear\"", "linear finite element model"),
-        ("control.kind=process", "control"),
+    for (bc, set, want) in [
+        ("clamped-free", "model=\"nonlinear\"", "prescribed"),
+        ("pinned-free", "control.kind=process", "control"),
     ] {
-        let o = flexarm(&["fmu", "--bc", "pinned-free", "--set", set, "--out", f]);
+        let o = flexarm(&["fmu", "--bc", bc, "--set", set, "--out", f]);
         assert_eq!(o.status.code(), Some(2), "{set}: {}", stderr(&o));
         assert!(stderr(&o).contains(want), "{set}: {}", stderr(&o));
         assert!(!fmu.exists());

@@ -136,7 +136,7 @@ fn an_input_adds_to_the_controllers_torque() {
 fn bad_inputs_are_refused_by_key() {
     let d = tempfile::tempdir().unwrap();
     let scenario = scenario_file(d.path(), "[[input]]\nkind = \"csv\"\nfile = \"in.csv\"\n");
-    let cases: [(&str, &str, &[&str]); 8] = [
+    let cases: [(&str, &str, &[&str]); 7] = [
         ("t,a,b,c\n0,0,0,0\n", "at least two rows", &[]),
         ("t,a\n0,0\n1,0\n", "its header has 2", &[]),
         ("t,a,b,c\n0,0,0,0\n0.5,0,x,0\n", "row 3, column 3", &[]),
@@ -155,11 +155,6 @@ fn bad_inputs_are_refused_by_key() {
             "t,a,b,c\n0,0,0,0\n10,0,0,0\n",
             "one of step, sine",
             &["input.1.kind=square"],
-        ),
-        (
-            "t,a,b,c\n0,0,0,0\n10,0,0,0\n",
-            "input[1].kind",
-            &["model=nonlinear"],
         ),
     ];
     for (i, (csv, needle, set)) in cases.iter().enumerate() {
@@ -212,4 +207,72 @@ fn bad_inputs_are_refused_by_key() {
         assert_eq!(o.status.code(), Some(2), "{set}: {}", stderr(&o));
         assert!(stderr(&o).contains(needle), "{set}: {}", stderr(&o));
     }
+}
+
+/// The nonlinear model takes inputs too: a torque step `[[input]]` is the
+/// same run as the torque-step excitation (the same torque through the
+/// other door: 1e-12 of the peak, the integrator's steps being the same),
+/// a sine differs from it, and the clamped-free joints, prescribed,
+/// refuse an input by name with nothing written.
+#[test]
+fn the_nonlinear_model_takes_inputs() {
+    let text = std::fs::read_to_string(concat!(
+        env!("CARGO_MANIFEST_DIR"),
+        "/configs/nonlinear-move.toml"
+    ))
+    .unwrap();
+    let base = ["simulation.duration=0.3", "move=[]", "excitation.kind=\"none\""]
+        .map(String::from)
+        .to_vec();
+    let with = |extra: &[&str]| {
+        let mut set = base.clone();
+        set.extend(extra.iter().map(|s| (*s).to_string()));
+        flexarm::config::parse(&text, "configs/nonlinear-move.toml", &set).unwrap()
+    };
+    let bc = BoundaryCondition::PinnedFree;
+    let run = |s: &flexarm::scenario::Scenario| engine::build(s, bc).unwrap().run(s.samples()).unwrap();
+    let by_input = run(&with(&["input=[{kind=\"step\",joint=2,amplitude=0.05}]"]));
+    let by_excitation = run(&with(&[
+        "excitation.kind=\"torque-step\"",
+        "excitation.joint=2",
+        "excitation.torque=0.05",
+    ]));
+    for q in [
+        Quantity::JointAngle,
+        Quantity::AbsoluteDisplacement,
+        Quantity::Torque,
+    ] {
+        for j in 0..3 {
+            let (a, b) = (
+                by_input.signal(j, q, Derivative::Position),
+                by_excitation.signal(j, q, Derivative::Position),
+            );
+            let peak = b.iter().fold(0.0f64, |m, x| m.max(x.abs())).max(1e-300);
+            let worst = a.iter().zip(b).fold(0.0f64, |m, (x, y)| m.max((x - y).abs()));
+            assert!(worst <= 1e-12 * peak, "{q:?} {}: {worst:e} of {peak:e}", j + 1);
+        }
+    }
+    let theta2 = by_input.signal(1, Quantity::JointAngle, Derivative::Position);
+    assert!(theta2.last().unwrap().abs() > 1e-4, "the torque moves joint 2");
+    let sine = run(&with(&[
+        "input=[{kind=\"sine\",joint=2,amplitude=0.05,frequency_hz=3}]",
+    ]));
+    assert!((sine.signal(1, Quantity::JointAngle, Derivative::Position)[200] - theta2[200]).abs() > 1e-6);
+    // Clamped-free: refused by name, nothing written.
+    let d = tempfile::tempdir().unwrap();
+    let out = d.path().join("out");
+    let o = flexarm(&[
+        "run",
+        "--config",
+        concat!(env!("CARGO_MANIFEST_DIR"), "/configs/nonlinear-move.toml"),
+        "--bc",
+        "clamped-free",
+        "--set",
+        "input=[{kind=\"step\",joint=1,amplitude=0.01}]",
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert_eq!(o.status.code(), Some(1), "{}", stderr(&o));
+    assert!(stderr(&o).contains("prescribed"), "{}", stderr(&o));
+    assert!(!out.exists());
 }

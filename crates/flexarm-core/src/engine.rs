@@ -692,6 +692,19 @@ impl Floating {
     }
 }
 
+impl Floating {
+    /// Where the state's sample has been emitted: steps it to the next
+    /// sample (not emitted), with the torques held until now.
+    fn step_to_next(&mut self) -> Result<(), ModelError> {
+        if self.emitted {
+            let mut scratch = self.sim.response(1);
+            self.sim.advance(&mut self.state, 1, &mut scratch)?;
+            self.emitted = false;
+        }
+        Ok(())
+    }
+}
+
 impl Engine for Floating {
     fn summary(&self) -> &Summary {
         &self.summary
@@ -764,7 +777,10 @@ impl Engine for Floating {
         Some(count)
     }
     fn rebuild(&mut self, arm: &Arm) -> Result<(), ModelError> {
-        let new = self.setup.sim(arm)?;
+        let mut new = self.setup.sim(arm)?;
+        if new.model.prescribed() == 0 {
+            new.hold(self.sim.held())?;
+        }
         let mut state = self.state.clone();
         new.settle(&mut state)?;
         self.summary = self.setup.summary(&new)?;
@@ -773,6 +789,9 @@ impl Engine for Floating {
         Ok(())
     }
     fn restart(&mut self) -> Result<(), ModelError> {
+        if self.sim.model.prescribed() == 0 {
+            self.sim.hold(&vec![0.0; self.sim.joints()])?;
+        }
         self.state = self.sim.initial_state()?;
         self.emitted = false;
         self.peak_deflection = 0.0;
@@ -785,6 +804,9 @@ impl Engine for Floating {
                 "a running state continues only on the same mesh",
             ));
         }
+        if self.sim.model.prescribed() == 0 {
+            self.sim.hold(old.sim.held())?;
+        }
         let mut state = old.state.clone();
         self.sim.settle(&mut state)?;
         self.state = state;
@@ -794,6 +816,23 @@ impl Engine for Floating {
     }
     fn as_any(&self) -> &dyn std::any::Any {
         self
+    }
+    /// The outputs of the next sample: the state is stepped to it first
+    /// where its own sample was emitted (with the torques held until now),
+    /// so that torques held after this act from that sample on.
+    fn peek_outputs(&mut self) -> Result<Vec<f64>, ModelError> {
+        self.step_to_next()?;
+        let mut row = self.sim.response(1);
+        self.sim.record(&self.state, &mut row);
+        Ok(row.columns.iter().map(|c| c[0]).collect())
+    }
+    /// Adds joint torques from the next sample on (pinned-free and servo:
+    /// the clamped-free joints are prescribed).
+    fn hold_torques(&mut self, torques: &[f64]) -> Result<(), ModelError> {
+        self.step_to_next()?;
+        self.sim.hold(torques)?;
+        // The accelerations of the sample follow its torques.
+        self.sim.settle(&mut self.state)
     }
     fn state_space(&self) -> Result<StateSpace, ModelError> {
         Err(ModelError::Unsupported(

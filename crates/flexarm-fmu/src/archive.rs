@@ -36,8 +36,10 @@ pub fn library_file() -> String {
 }
 
 /// Where the unit's shared library is: `$FLEXARM_FMU_LIBRARY`, else the
-/// first of `dirs` (and their `deps` folders, where cargo puts a
-/// dependency's library) that holds it.
+/// first of `dirs` that holds it, each dir's `deps` folder first: cargo
+/// builds the library there with the binary that depends on it, while the
+/// copy beside the binary is only as new as the last `cargo build` of the
+/// whole workspace.
 pub fn locate(dirs: &[PathBuf]) -> Result<PathBuf, String> {
     if let Some(p) = std::env::var_os(LIBRARY_ENV) {
         let p = PathBuf::from(p);
@@ -50,7 +52,7 @@ pub fn locate(dirs: &[PathBuf]) -> Result<PathBuf, String> {
     let name = library_file();
     let tried: Vec<PathBuf> = dirs
         .iter()
-        .flat_map(|d| [d.join(&name), d.join("deps").join(&name)])
+        .flat_map(|d| [d.join("deps").join(&name), d.join(&name)])
         .collect();
     tried.iter().find(|p| p.is_file()).cloned().ok_or_else(|| {
         format!(

@@ -168,11 +168,10 @@ fn input(name: String, unit: &'static str, description: String, drive: Drive) ->
 /// The description of the unit of scenario `s` (from `text`) on `bc`, or
 /// why it cannot be one.
 pub fn describe(s: &Scenario, text: &str, bc: BoundaryCondition) -> Result<Description, Refused> {
-    if s.model != ModelKind::Linear {
-        return Err(Refused(format!(
-            "an FMU needs the linear finite element model (model = \"linear\"); this scenario's model is {:?}: the other models take no torque input from an importer yet",
-            s.model
-        )));
+    if matches!(s.model, ModelKind::Modal { .. }) {
+        return Err(Refused(
+            "an FMU needs a finite element model (model = \"linear\" or \"nonlinear\"): the paper's modal tables take no input".into(),
+        ));
     }
     if s.inputs
         .iter()

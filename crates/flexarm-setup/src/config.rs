@@ -539,11 +539,11 @@ fn from_raw(raw: RawScenario, file: &str, base: &Path) -> Result<Scenario, Confi
         duration,
         base,
     )?;
-    if !inputs.is_empty() && model != crate::scenario::ModelKind::Linear {
+    if !inputs.is_empty() && matches!(model, crate::scenario::ModelKind::Modal { .. }) {
         return Err(v.invalid(
             "input[1].kind",
             format!("\"{}\"", inputs[0].waveform.name()),
-            "an input only with model = \"linear\": inputs drive the linear model only (for now)",
+            "an input only with model = \"linear\" or \"nonlinear\": the paper's modal tables take no input",
         ));
     }
     Ok(Scenario {

@@ -252,6 +252,9 @@ pub struct NonlinearSim {
     /// in the initial pose (empty otherwise).
     reference_inertia: Vec<f64>,
     pulse_end: f64,
+    /// Joint torques held from outside (an input, a controller, an FMU's
+    /// importer), N m, link side: added to a pinned-free joint's motor.
+    held: [f64; MAX_LINKS],
 }
 
 /// State at a sample: time index, coordinates, rates and accelerations,
@@ -385,7 +388,29 @@ impl NonlinearSim {
             alpha,
             solvers,
             pulse_end,
+            held: [0.0; MAX_LINKS],
         })
+    }
+
+    /// The torques held on the joints ([`NonlinearSim::hold`]).
+    pub fn held(&self) -> &[f64] {
+        &self.held[..self.joints()]
+    }
+
+    /// Holds `torques` (one per joint, N m) on the joints from now on,
+    /// added to the motors' (the joints must be free: a clamped-free joint
+    /// is prescribed, and a torque on it moves nothing).
+    pub fn hold(&mut self, torques: &[f64]) -> Result<(), ModelError> {
+        if self.model.prescribed() > 0 {
+            return Err(ModelError::Unsupported(
+                "the nonlinear clamped-free joints are prescribed: an applied torque moves nothing (use pinned-free or servo)",
+            ));
+        }
+        if torques.len() != self.joints() {
+            return Err(ModelError::Unsupported("one torque per joint"));
+        }
+        self.held[..torques.len()].copy_from_slice(torques);
+        Ok(())
     }
 
     /// The boundary condition.
@@ -528,7 +553,7 @@ impl NonlinearSim {
     fn applied(&self, j: usize, t: f64, refs: &Refs, q: &[f64], v: &[f64]) -> f64 {
         let s = self.model.servo[j];
         let (th, rate, _) = refs[j];
-        s.kp * (th - q[j]) + s.kd * (rate - v[j]) + self.excitation_torque(j, t)
+        s.kp * (th - q[j]) + s.kd * (rate - v[j]) + self.excitation_torque(j, t) + self.held[j]
     }
 
     /// Commanded motion of every joint at `t`.
