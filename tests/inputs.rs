@@ -276,3 +276,49 @@ fn the_nonlinear_model_takes_inputs() {
     assert!(stderr(&o).contains("prescribed"), "{}", stderr(&o));
     assert!(!out.exists());
 }
+
+/// A user controller runs on the nonlinear model too: a controller in
+/// another process (a shell loop) answering a constant torque on joint 2
+/// gives the run of that torque as an `[[input]]` step (to 1e-12 of the
+/// peak: the same torques held at the same samples). The discrete PD and
+/// the designed laws are refused there by name.
+#[test]
+fn a_user_controller_runs_on_the_nonlinear_model() {
+    let cfg = concat!(env!("CARGO_MANIFEST_DIR"), "/configs/nonlinear-move.toml");
+    let text = std::fs::read_to_string(cfg).unwrap();
+    let base = ["simulation.duration=0.3", "move=[]", "excitation.kind=\"none\""]
+        .map(String::from)
+        .to_vec();
+    let with = |extra: &[&str]| {
+        let mut set = base.clone();
+        set.extend(extra.iter().map(|s| (*s).to_string()));
+        flexarm::config::parse(&text, cfg, &set).unwrap()
+    };
+    let bc = BoundaryCondition::PinnedFree;
+    let run = |s: &flexarm::scenario::Scenario| engine::build(s, bc).unwrap().run(s.samples()).unwrap();
+    let by_input = run(&with(&["input=[{kind=\"step\",joint=2,amplitude=0.05}]"]));
+    let by_controller = run(&with(&[
+        "control.kind=process",
+        "control.command=[\"sh\",\"-c\",\"read header; while read line; do echo 0 0.05 0; done\"]",
+    ]));
+    for q in [
+        Quantity::JointAngle,
+        Quantity::AbsoluteDisplacement,
+        Quantity::Torque,
+    ] {
+        for j in 0..3 {
+            let (a, b) = (
+                by_controller.signal(j, q, Derivative::Position),
+                by_input.signal(j, q, Derivative::Position),
+            );
+            let peak = b.iter().fold(0.0f64, |m, x| m.max(x.abs())).max(1e-300);
+            let worst = a.iter().zip(b).fold(0.0f64, |m, (x, y)| m.max((x - y).abs()));
+            assert!(worst <= 1e-12 * peak, "{q:?} {}: {worst:e} of {peak:e}", j + 1);
+        }
+    }
+    for kind in ["pd", "lqr", "lqg"] {
+        let o = flexarm(&["check", "--config", cfg, "--set", &format!("control.kind={kind}")]);
+        assert_eq!(o.status.code(), Some(2), "{kind}: {}", stderr(&o));
+        assert!(stderr(&o).contains("control.kind"), "{kind}: {}", stderr(&o));
+    }
+}

@@ -829,6 +829,10 @@ impl Engine for Floating {
     /// Adds joint torques from the next sample on (pinned-free and servo:
     /// the clamped-free joints are prescribed).
     fn hold_torques(&mut self, torques: &[f64]) -> Result<(), ModelError> {
+        if self.sim.model.prescribed() == 0 && torques == self.sim.held() {
+            // Nothing changes: the integration goes on undisturbed.
+            return Ok(());
+        }
         self.step_to_next()?;
         self.sim.hold(torques)?;
         // The accelerations of the sample follow its torques.

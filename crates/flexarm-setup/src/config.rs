@@ -524,12 +524,25 @@ fn from_raw(raw: RawScenario, file: &str, base: &Path) -> Result<Scenario, Confi
     let (model, moves) = model(&v, raw.model.as_deref(), raw.modal, raw.moves, &excitation, &arm)?;
     let shaping = shaping(&v, raw.shaper, &moves, &model)?;
     let control = control(&v, raw.control, &arm, &thicknesses, sample_interval, base)?;
-    if control.is_some() && model != crate::scenario::ModelKind::Linear {
-        return Err(v.invalid(
-            "control.kind",
-            format!("\"{}\"", control.as_ref().map_or("", |c| c.law.name())),
-            "\"none\" unless model = \"linear\": a controller in the loop runs on the linear model only (for now)",
-        ));
+    // The nonlinear model runs a user controller (it needs no linear
+    // design model). Not the discrete PD: its joints already run their
+    // servo_kp/servo_kd as a continuous PD, which it would double. The
+    // modal tables run none.
+    if let Some(c) = &control {
+        let ok = match model {
+            crate::scenario::ModelKind::Linear => true,
+            crate::scenario::ModelKind::Nonlinear { .. } => {
+                matches!(c.law, crate::control::closed::Law::External(_))
+            }
+            crate::scenario::ModelKind::Modal { .. } => false,
+        };
+        if !ok {
+            return Err(v.invalid(
+                "control.kind",
+                format!("\"{}\"", c.law.name()),
+                "\"none\" or \"process\" with model = \"nonlinear\" (LQR and LQG are designed on the linear model; its joints already run servo_kp/servo_kd as a continuous PD), \"none\" with the modal tables",
+            ));
+        }
     }
     let inputs = inputs(
         &v,

@@ -399,7 +399,9 @@ enum Source {
 pub struct Closed {
     inner: Box<dyn Engine>,
     spec: Spec,
-    design: DesignModel,
+    /// The design model (`None`: a model without one, the nonlinear
+    /// model, under a law that needs none).
+    design: Option<DesignModel>,
     controller: Box<dyn Controller>,
     /// Per sensor: its output column, or its row over the simulated state
     /// (a strain gauge).
@@ -480,12 +482,24 @@ impl Closed {
             .iter()
             .map(source)
             .collect::<Result<Vec<Source>, ModelError>>()?;
-        let full = inner.design_model()?;
-        let plant = inner.simulated_model()?;
+        // The linear models of the plant, for the designs and the stability
+        // verdict. A model without them (the nonlinear model) runs the laws
+        // that need none (PD, a user controller), its stability unknown.
+        let models = match (inner.design_model(), inner.simulated_model()) {
+            (Ok(full), Ok(plant)) => Some((full, plant)),
+            (Err(e), _) | (_, Err(e)) if matches!(spec.law, Law::Lqr { .. } | Law::Lqg { .. }) => {
+                return Err(e)
+            }
+            _ => None,
+        };
+        let nyquist = 0.5 / dt;
+        let linear = models.is_some();
+        let (plant, design) = match models {
+            Some((full, plant)) => (plant, full.up_to(spec.max_frequency_hz.unwrap_or(nyquist))),
+            None => (DesignModel::empty(k), DesignModel::empty(k)),
+        };
         let (phi_p, gamma_p) = super::zoh(&plant.ss.a, &plant.ss.b, dt);
         let np = plant.ss.a.nrows();
-        let nyquist = 0.5 / dt;
-        let design = full.up_to(spec.max_frequency_hz.unwrap_or(nyquist));
         let (phi, gamma) = super::zoh(&design.ss.a, &design.ss.b, dt);
         let control_error = |e: ControlError| bad(format!("{} design: {e}", spec.law.name()));
         let mut sensors = spec.sensors.clone();
@@ -531,7 +545,7 @@ impl Closed {
                     .collect();
                 // Its gain on the plant's state, for the stability check.
                 let mut g = DMatrix::zeros(k, np);
-                for j in 0..k {
+                for j in (0..k).filter(|_| linear) {
                     for (i, gain) in [(angle[j], kp[j]), (rate[j], kd[j])]
                         .into_iter()
                         .chain(strain[j].iter().map(|&(gain, i)| (i, gain)))
@@ -549,7 +563,11 @@ impl Closed {
                         rate,
                         strain,
                     }),
-                    Feedback::Static(g),
+                    if linear {
+                        Feedback::Static(g)
+                    } else {
+                        Feedback::Unknown
+                    },
                 )
             }
             Law::Lqr { weights } => {
@@ -684,11 +702,13 @@ impl Closed {
             .collect();
         let mut spec = spec;
         spec.sensors = sensors;
-        let label = match spec.law {
-            Law::Pd { .. } => "finite element model, discrete PD in the loop",
-            Law::Lqr { .. } => "finite element model, LQR in the loop",
-            Law::Lqg { .. } => "finite element model, LQG in the loop",
-            Law::External(_) => "finite element model, a user controller in the loop",
+        let label = match (&spec.law, linear) {
+            (Law::Pd { .. }, true) => "finite element model, discrete PD in the loop",
+            (Law::Pd { .. }, false) => "floating-frame model, discrete PD in the loop",
+            (Law::Lqr { .. }, _) => "finite element model, LQR in the loop",
+            (Law::Lqg { .. }, _) => "finite element model, LQG in the loop",
+            (Law::External(_), true) => "finite element model, a user controller in the loop",
+            (Law::External(_), false) => "floating-frame model, a user controller in the loop",
         };
         Ok(Closed {
             rng: rand_pcg::Pcg64Mcg::seed_from_u64(spec.seed),
@@ -698,7 +718,7 @@ impl Closed {
             last_tick: None,
             inner,
             spec,
-            design,
+            design: linear.then_some(design),
             controller,
             sources: columns,
             history,
@@ -757,7 +777,11 @@ impl Closed {
             readings.push(*h.front().expect("a reading"));
         }
         let state = if self.controller.needs_state() {
-            Some(self.inner.design_state(&self.design)?)
+            let design = self
+                .design
+                .as_ref()
+                .expect("a law that needs the state has a design model");
+            Some(self.inner.design_state(design)?)
         } else {
             None
         };
@@ -917,11 +941,17 @@ impl Engine for Closed {
                 m.rate_hz,
                 self.spec.sensors.len()
             ),
+            (_, None) => format!(
+                "control: {} at {} Hz, {} sensor(s); closed loop stability unknown (no linear model of this plant to judge it by)",
+                m.controller,
+                m.rate_hz,
+                self.spec.sensors.len()
+            ),
             (_, rho) => format!(
                 "control: {} at {} Hz on {} design states, {} sensor(s); closed loop {} (spectral radius {:.9})",
                 m.controller,
                 m.rate_hz,
-                self.design.ss.a.nrows(),
+                self.design.as_ref().map_or(0, |d| d.ss.a.nrows()),
                 self.spec.sensors.len(),
                 m.stability,
                 rho.unwrap_or(f64::NAN)

@@ -291,6 +291,25 @@ pub enum StateKind {
 }
 
 impl DesignModel {
+    /// No states, `joints` inputs: the stand-in where a model has no
+    /// linear design model (nothing is designed on it).
+    pub fn empty(joints: usize) -> DesignModel {
+        DesignModel {
+            ss: StateSpace {
+                a: DMatrix::zeros(0, 0),
+                b: DMatrix::zeros(0, joints),
+                c: DMatrix::zeros(0, 0),
+                d: DMatrix::zeros(0, joints),
+                states: Vec::new(),
+                inputs: Vec::new(),
+                outputs: Vec::new(),
+            },
+            kinds: Vec::new(),
+            frequencies_hz: Vec::new(),
+            index: Vec::new(),
+        }
+    }
+
     /// The design model of a linear simulator.
     pub fn of(sim: &Simulator) -> DesignModel {
         DesignModel::simulated(sim).up_to(f64::INFINITY)
