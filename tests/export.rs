@@ -341,6 +341,25 @@ fn sweep_rows_failures_and_header() {
     assert_eq!(o.status.code(), Some(2));
     assert!(stderr(&o).contains("paylod"), "{}", stderr(&o));
     assert!(!d.path().join("x.csv").exists());
+    // A list is those values, in order (issue 29), the bracketed key of
+    // the messages as good as the dotted one.
+    let list = d.path().join("list.csv");
+    let o = flexarm(&[
+        "sweep",
+        "--vary",
+        "link[1].elements=4,16,8",
+        "--set",
+        "simulation.duration=0.2",
+        "--out",
+        list.to_str().unwrap(),
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let mut r = csv::Reader::from_path(&list).unwrap();
+    let values: Vec<String> = r
+        .records()
+        .map(|x| x.unwrap().get(0).unwrap().to_string())
+        .collect();
+    assert_eq!(values, ["4", "16", "8"]);
 }
 
 #[test]

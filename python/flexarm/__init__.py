@@ -113,8 +113,7 @@ class Columns(dict):
 
     def to_pandas(self):
         """A pandas DataFrame with the CSV's columns (needs pandas)."""
-        import pandas
-
+        pandas = _extra("pandas", "pandas", "Columns.to_pandas")
         return pandas.DataFrame(dict(self))
 
 
@@ -132,9 +131,30 @@ class StateSpace(NamedTuple):
 
     def to_control(self):
         """python-control's ``StateSpace`` (needs the ``control`` package)."""
-        import control
-
+        control = _extra("control", "control", "StateSpace.to_control")
         return control.ss(self.a, self.b, self.c, self.d, states=self.states, inputs=self.inputs, outputs=self.outputs)
+
+
+_CONDITIONS = ("both", "all", "pinned-free", "clamped-free", "servo")
+
+
+def _as_scenario(scenario: Any) -> "Scenario":
+    """A Scenario, or a path to a scenario file read as one."""
+    import os
+
+    if isinstance(scenario, Scenario):
+        return scenario
+    if isinstance(scenario, (str, os.PathLike)):
+        return Scenario.from_toml(scenario)
+    raise TypeError(
+        f"expected a flexarm.Scenario or the path of a scenario file, got {type(scenario).__name__}"
+    )
+
+
+def _as_bc(bc: Any) -> str:
+    if not isinstance(bc, str):
+        raise TypeError(f"bc must be one of {', '.join(repr(c) for c in _CONDITIONS)}, got {type(bc).__name__} {bc!r}")
+    return bc
 
 
 def modes(scenario: Scenario, bc: str = "both") -> Dict[str, List[Dict[str, Any]]]:
@@ -148,7 +168,7 @@ def modes(scenario: Scenario, bc: str = "both") -> Dict[str, List[Dict[str, Any]
     slower first, its ``damping_ratio`` then 1; else None) and ``shape``
     (``(x, y)`` arrays along the arm, m and normalised, for the first
     flexible modes of the finite element model; else None)."""
-    return _flexarm.modes(scenario._inner, bc)
+    return _flexarm.modes(_as_scenario(scenario)._inner, _as_bc(bc))
 
 
 def run(scenario: Scenario, bc: str = "both", controller: Optional[Any] = None) -> Dict[str, Columns]:
@@ -156,8 +176,9 @@ def run(scenario: Scenario, bc: str = "both", controller: Optional[Any] = None) 
     its :class:`Columns`. ``bc``: ``"both"``, ``"all"``, ``"pinned-free"``,
     ``"servo"`` or ``"clamped-free"``. The GIL is released while the model runs.
 
-    ``controller``: a callable ``f(t, readings) -> torques`` run in the loop
-    of the linear model at each tick (``t`` in s, ``readings`` a numpy
+    ``scenario`` may be a path to a scenario file. ``controller``: a callable
+    ``f(t, readings) -> torques`` run in the loop (of the linear model, or
+    of the nonlinear model on pinned-free and servo) at each tick (``t`` in s, ``readings`` a numpy
     array of the scenario's ``[[control.sensor]]`` readings, or, where none
     is listed, every joint's angle then every joint's rate; one torque per
     joint in N m). The scenario's ``[control]`` table gives its rate,
@@ -166,12 +187,15 @@ def run(scenario: Scenario, bc: str = "both", controller: Optional[Any] = None) 
     ``f`` stops the run with a ModelError. Cost: one Python call per tick,
     about 1 us plus the function's own time (10 s at 1 kHz: 0.11 s with
     a function that returns a constant, 0.2 s with a PD written in Python)."""
-    return {k: Columns(v) for k, v in _flexarm.run(scenario._inner, bc, controller).items()}
+    if controller is not None and not callable(controller):
+        raise TypeError(f"controller must be a callable f(t, readings) -> torques, got {type(controller).__name__}")
+    runs = _flexarm.run(_as_scenario(scenario)._inner, _as_bc(bc), controller)
+    return {k: Columns(v) for k, v in runs.items()}
 
 
 def statespace(scenario: Scenario, bc: str) -> StateSpace:
     """The physical state space of one condition of a linear scenario."""
-    return StateSpace(*_flexarm.statespace(scenario._inner, bc))
+    return StateSpace(*_flexarm.statespace(_as_scenario(scenario)._inner, _as_bc(bc)))
 
 
 def fmu(scenario: Scenario, bc: str, path: "str | Any") -> Dict[str, List[str]]:
@@ -192,7 +216,8 @@ def fmu(scenario: Scenario, bc: str, path: "str | Any") -> Dict[str, List[str]]:
             dirs.append(Path(exe).resolve().parent)
     # A source checkout: the package's folder is python/flexarm.
     dirs.append(Path(__file__).resolve().parents[2] / "target" / "release")
-    inputs, outputs, parameters = _flexarm.fmu(scenario._inner, bc, str(path), [str(d) for d in dirs])
+    scenario = _as_scenario(scenario)
+    inputs, outputs, parameters = _flexarm.fmu(scenario._inner, _as_bc(bc), str(path), [str(d) for d in dirs])
     return {"inputs": inputs, "outputs": outputs, "parameters": parameters}
 
 
@@ -209,20 +234,62 @@ def locus(
     Returns ``kp``, ``kd``, per gain the poles as lists of ``re``/``im``
     arrays, ``frequency_hz`` and ``damping_ratio`` (gains x modes) and the
     limits ``pinned_free``/``clamped_free`` as ``(re, im)``."""
-    return _flexarm.locus(scenario._inner, None if gains is None else [float(g) for g in gains], kd, kd_ratio)
+    return _flexarm.locus(_as_scenario(scenario)._inner, None if gains is None else [float(g) for g in gains], kd, kd_ratio)
 
 
+# A range (START, STOP, COUNT) as a tuple or "START:STOP:COUNT", or the
+# values themselves as a list or numpy array.
 VarySpec = Union[str, Tuple[float, float, int], Sequence[float]]
 
 
+def _extra(module: str, extra: str, what: str):
+    """Imports an optional dependency, or says which extra installs it."""
+    import importlib
+
+    try:
+        return importlib.import_module(module)
+    except ModuleNotFoundError as e:
+        raise ModuleNotFoundError(
+            f"{what} needs {module}: pip install {module} (or pip install 'flexarm[{extra}]')", name=module
+        ) from e
+
+
+def _number(key: str, x: Any) -> str:
+    """A value as the sweep's text reads it: numpy scalars included, by
+    their float value (numpy 2 writes ``np.float64(0.5)`` as its repr)."""
+    if isinstance(x, (bool, str)) or not isinstance(x, numbers.Real):
+        raise TypeError(f"sweep: {key}: {x!r} is not a number")
+    return repr(float(x))
+
+
 def _vary_args(vary: Mapping[str, VarySpec]) -> List[str]:
+    if not isinstance(vary, Mapping):
+        raise TypeError("sweep: vary must be a mapping of scenario keys to values, e.g. {\"payload.mass\": [0.0, 0.1]}")
     out = []
     for key, spec in vary.items():
         if isinstance(spec, str):
             out.append(f"{key}={spec}")
-        else:
+        elif isinstance(spec, tuple):
+            # A range: (START, STOP, COUNT).
+            if len(spec) != 3:
+                raise TypeError(
+                    f"sweep: {key}: a tuple is a range (START, STOP, COUNT); give the values as a list"
+                )
             start, stop, count = spec
-            out.append(f"{key}={start!r}:{stop!r}:{int(count)}")
+            if isinstance(count, bool) or not isinstance(count, numbers.Integral):
+                raise TypeError(f"sweep: {key}: COUNT {count!r} is not a whole number")
+            out.append(f"{key}={_number(key, start)}:{_number(key, stop)}:{int(count)}")
+        else:
+            # The values themselves: a list, a numpy array, any iterable.
+            try:
+                values = list(spec)
+            except TypeError:
+                raise TypeError(
+                    f"sweep: {key}: {spec!r} is neither a range (START, STOP, COUNT), a \"START:STOP:COUNT\" text, nor a list of values"
+                ) from None
+            if not values:
+                raise ValueError(f"sweep: {key}: no values")
+            out.append(f"{key}=" + ",".join(_number(key, v) for v in values))
     return out
 
 
@@ -240,19 +307,18 @@ def sweep(
     client: Optional[Any] = None,
     tasks: Optional[int] = None,
 ):
-    """The cartesian product of ``vary`` (``{"payload.mass": (0, 0.2, 11)}``
-    or ``{"payload.mass": "0:0.2:11"}``: START, STOP, COUNT) over the
-    scenario: one pandas DataFrame row per case, the columns of ``flexarm
+    """The cartesian product of ``vary`` over the scenario: per key a range,
+    ``(0, 0.2, 11)`` or ``"0:0.2:11"`` (START, STOP, COUNT), or the values
+    themselves, ``[4, 8, 16]`` or a numpy array (numpy scalars accepted): one pandas DataFrame row per case, the columns of ``flexarm
     sweep``'s CSV (read as ``pandas.read_csv`` reads that file).
 
     Without ``client`` the cases run here, on every core. With a Dask
     ``client`` they are split into ``tasks`` slices (default: 4 per worker)
     mapped over the cluster's workers and gathered in order.
     """
-    import pandas
-
+    pandas = _extra("pandas", "pandas", "flexarm.sweep (it returns a DataFrame)")
     args = _vary_args(vary)
-    inner = scenario._inner
+    inner = _as_scenario(scenario)._inner
     header, total = _flexarm.sweep_plan(inner, args)
     base = (inner.text, inner.source, inner.overrides, args)
     if client is None:

@@ -19,13 +19,19 @@ use pyo3::exceptions::{PyRuntimeError, PyValueError};
 use pyo3::prelude::*;
 use pyo3::types::{PyDict, PyList};
 
-pyo3::create_exception!(
-    _flexarm,
-    FlexarmConfigError,
-    PyValueError,
-    "A scenario that is not valid: `args` is `(message, key)`, `key` the scenario key at fault (or None)."
-);
-pyo3::create_exception!(_flexarm, FlexarmModelError, PyRuntimeError, "A model that cannot be built or run (a mass matrix that is not positive definite, a run that diverged, ...).");
+/// The Python exceptions, named as the package exports them
+/// (`flexarm.ConfigError`, `flexarm.ModelError`) so that tracebacks show
+/// those names.
+mod exc {
+    use pyo3::exceptions::{PyRuntimeError, PyValueError};
+    pyo3::create_exception!(
+        flexarm,
+        ConfigError,
+        PyValueError,
+        "A scenario that is not valid: `args` is `(message, key)`, `key` the scenario key at fault (or None)."
+    );
+    pyo3::create_exception!(flexarm, ModelError, PyRuntimeError, "A model that cannot be built or run (a mass matrix that is not positive definite, a run that diverged, ...).");
+}
 
 /// The scenario key a config error names, when it names one.
 fn error_key(e: &ConfigError) -> Option<String> {
@@ -42,11 +48,11 @@ fn error_key(e: &ConfigError) -> Option<String> {
 }
 
 fn config_err(e: &ConfigError) -> PyErr {
-    FlexarmConfigError::new_err((e.to_string(), error_key(e)))
+    exc::ConfigError::new_err((e.to_string(), error_key(e)))
 }
 
 fn model_err(e: &ModelError) -> PyErr {
-    FlexarmModelError::new_err(e.to_string())
+    exc::ModelError::new_err(e.to_string())
 }
 
 fn plan_err(e: &PlanError) -> PyErr {
@@ -547,7 +553,7 @@ fn _flexarm(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(sweep_plan, m)?)?;
     m.add_function(wrap_pyfunction!(sweep_rows, m)?)?;
     m.add_function(wrap_pyfunction!(version, m)?)?;
-    m.add("ConfigError", m.py().get_type::<FlexarmConfigError>())?;
-    m.add("ModelError", m.py().get_type::<FlexarmModelError>())?;
+    m.add("ConfigError", m.py().get_type::<exc::ConfigError>())?;
+    m.add("ModelError", m.py().get_type::<exc::ModelError>())?;
     Ok(())
 }

@@ -347,6 +347,67 @@ def test_fmu_is_the_command_lines_unit_and_runs_as_run_does(tmp_path):
     for c in ["theta1", "y2", "y3", "y3_vel"]:
         peak = max(np.max(np.abs(ref[c])), 1e-300)
         assert np.max(np.abs(np.asarray(res[c], dtype=float) - ref[c])) <= 1e-9 * peak, c
-    with pytest.raises(ValueError, match="linear"):
-        flexarm.fmu(flexarm.Scenario.from_toml(NONLINEAR), "pinned-free", tmp_path / "no.fmu")
+    # The nonlinear clamped-free joints are prescribed: no torque input.
+    with pytest.raises(ValueError, match="prescribed"):
+        flexarm.fmu(flexarm.Scenario.from_toml(NONLINEAR), "clamped-free", tmp_path / "no.fmu")
     assert not (tmp_path / "no.fmu").exists()
+
+
+def test_a_sweep_given_a_list_runs_those_values():
+    """Issue 29, defects 1 and 2: a list is the values themselves (it was
+    read as START, STOP, COUNT: [4, 8, 16] ran 16 cases from 4 to 8), a
+    tuple the range, and numpy scalars and arrays are numbers."""
+    s = flexarm.Scenario.default().with_(**{"simulation.duration": 0.2})
+    df = flexarm.sweep(s, {"link.1.elements": [4, 8, 16]})
+    assert list(df["link.1.elements"]) == [4, 8, 16]
+    df = flexarm.sweep(s, {"payload.mass": np.array([0.05, 0.1])})
+    assert list(df["payload.mass"]) == [0.05, 0.1]
+    df = flexarm.sweep(s, {"payload.mass": (np.float64(0), np.float64(0.2), np.int64(3))})
+    assert list(df["payload.mass"]) == [0.0, 0.1, 0.2]
+    df = flexarm.sweep(s, {"payload.mass": [np.float64(0.05)]})
+    assert list(df["payload.mass"]) == [0.05]
+    with pytest.raises(TypeError, match="range"):
+        flexarm.sweep(s, {"payload.mass": (0, 0.2)})
+    with pytest.raises(TypeError, match="not a number"):
+        flexarm.sweep(s, {"payload.mass": ["heavy"]})
+
+
+def test_wrong_types_say_what_is_expected(tmp_path):
+    """Issue 29, defects 3 and 4: a path where a scenario is expected is
+    read as one; other types get a TypeError naming what is expected; keys
+    in the spelling of the messages (`link[2].length`) are accepted; the
+    errors are flexarm's own classes."""
+    path = tmp_path / "s.toml"
+    path.write_text(open(ROOT / "configs" / "single-link.toml").read())
+    f = lambda m: [x["frequency_hz"] for x in m["clamped_free"]]
+    by_scenario = f(flexarm.modes(flexarm.Scenario.from_toml(path), bc="clamped-free"))
+    assert f(flexarm.modes(str(path), bc="clamped-free")) == by_scenario
+    assert f(flexarm.modes(path, bc="clamped-free")) == by_scenario
+    with pytest.raises(TypeError, match="flexarm.Scenario or the path"):
+        flexarm.run(42)
+    with pytest.raises(TypeError, match="bc must be one of"):
+        flexarm.run(flexarm.Scenario.default(), bc=["pinned-free", "servo"])
+    with pytest.raises(TypeError, match="callable"):
+        flexarm.run(flexarm.Scenario.default(), controller=3)
+    s = flexarm.Scenario.default()
+    assert s.with_(**{"link[2].length": 0.5}).with_(**{"simulation.duration": 0.1}).joints == 3
+    a = f(flexarm.modes(s.with_(**{"link[2].length": 0.5}), "clamped-free"))
+    b = f(flexarm.modes(s.with_(**{"link.2.length": 0.5}), "clamped-free"))
+    assert a == b and a != f(flexarm.modes(s, "clamped-free"))
+    assert flexarm.ConfigError.__module__ == "flexarm" and flexarm.ConfigError.__name__ == "ConfigError"
+    assert flexarm.ModelError.__module__ == "flexarm"
+
+
+def test_a_missing_extra_is_named(monkeypatch):
+    """Issue 29, defect 5: without pandas, sweep and to_pandas say which
+    extra installs it."""
+    import sys
+
+    # None in sys.modules: `import pandas` raises ModuleNotFoundError.
+    monkeypatch.setitem(sys.modules, "pandas", None)
+    s = flexarm.Scenario.default().with_(**{"simulation.duration": 0.1})
+    with pytest.raises(ModuleNotFoundError, match=r"flexarm\[pandas\]"):
+        flexarm.sweep(s, {"payload.mass": [0.1]})
+    cols = flexarm.run(s, bc="clamped-free")["clamped_free"]
+    with pytest.raises(ModuleNotFoundError, match=r"flexarm\[pandas\]"):
+        cols.to_pandas()

@@ -155,8 +155,12 @@ closed-loop stability (empty without a controller); then `error` (empty when the
         action: Option<SweepAction>,
         #[command(flatten)]
         scenario: ScenarioArgs,
-        /// KEY=START:STOP:COUNT, COUNT values evenly spaced from START to STOP (repeatable).
-        #[arg(long, value_name = "KEY=START:STOP:COUNT", required = true)]
+        #[arg(
+            long,
+            value_name = "KEY=VALUES",
+            required = true,
+            help = "KEY=START:STOP:COUNT, COUNT values evenly spaced from START to STOP, or KEY=V1,V2,..., those values (repeatable)"
+        )]
         vary: Vec<String>,
         /// Output CSV file.
         #[arg(long, value_name = "FILE.csv", required = true)]

@@ -1573,6 +1573,31 @@ impl Validator<'_> {
 /// Applies `KEY=VALUE` to the TOML table. `KEY` is a dotted path; array
 /// tables take a 1-based index (`link.2.length`). `VALUE` is a TOML value
 /// (`0.1`, `true`, `"torque-pulse"`); a bare word is taken as a string.
+/// `name[N]` segments of a key path as `name.N` (`input[1].kind` is
+/// `input.1.kind`); anything else unchanged.
+pub fn bracketed_to_dotted(key: &str) -> String {
+    let mut out = String::with_capacity(key.len());
+    let mut rest = key;
+    while let Some(open) = rest.find('[') {
+        let (head, tail) = rest.split_at(open);
+        match tail[1..].find(']') {
+            Some(close) if close > 0 && tail[1..=close].chars().all(|c| c.is_ascii_digit()) => {
+                out.push_str(head);
+                out.push('.');
+                out.push_str(&tail[1..=close]);
+                rest = &tail[close + 2..];
+            }
+            _ => {
+                out.push_str(head);
+                out.push('[');
+                rest = &tail[1..];
+            }
+        }
+    }
+    out.push_str(rest);
+    out
+}
+
 pub fn apply_override(table: &mut toml::Table, arg: &str) -> Result<(), ConfigError> {
     let err = |message: String| ConfigError::Override {
         arg: arg.to_string(),
@@ -1598,6 +1623,8 @@ pub fn apply_override(table: &mut toml::Table, arg: &str) -> Result<(), ConfigEr
             return Err(err(format!("`{value_text}` is not a TOML value ({why})")));
         }
     };
+    // `link[2].length`, as the messages name keys, is `link.2.length`.
+    let key = &bracketed_to_dotted(key);
     let parts: Vec<&str> = key.split('.').collect();
     if parts.iter().any(|p| p.is_empty()) {
         return Err(err(format!("`{key}` is not a dotted key path")));
@@ -1642,6 +1669,18 @@ pub fn apply_override(table: &mut toml::Table, arg: &str) -> Result<(), ConfigEr
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn keys_in_the_spelling_of_the_messages_are_accepted() {
+        assert_eq!(bracketed_to_dotted("link[2].length"), "link.2.length");
+        assert_eq!(bracketed_to_dotted("input[1].kind"), "input.1.kind");
+        assert_eq!(bracketed_to_dotted("payload.mass"), "payload.mass");
+        assert_eq!(bracketed_to_dotted("a[x].b[]"), "a[x].b[]");
+        let dotted = parse(DEFAULT_SCENARIO, "default", &["link.2.length=0.5".into()]).unwrap();
+        let bracketed = parse(DEFAULT_SCENARIO, "default", &["link[2].length=0.5".into()]).unwrap();
+        assert_eq!(dotted.arm, bracketed.arm);
+        assert!(parse(DEFAULT_SCENARIO, "default", &["link[9].length=0.5".into()]).is_err());
+    }
 
     /// The settings of an arm's payload, damping and servo gains give that
     /// arm back, to the bit (the dashboard's keys edit through them).

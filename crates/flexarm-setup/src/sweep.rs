@@ -61,7 +61,8 @@ pub fn csv_io(e: csv::Error) -> std::io::Error {
 /// Most cases one sweep may have.
 pub const MAX_CASES: usize = 1_000_000;
 
-/// One `--vary KEY=START:STOP:COUNT`.
+/// One `--vary`: `KEY=START:STOP:COUNT` (COUNT values from START to STOP)
+/// or `KEY=V1,V2,...` (those values).
 #[derive(Debug, Clone, PartialEq)]
 pub struct Vary {
     pub key: String,
@@ -72,9 +73,31 @@ pub struct Vary {
 
 pub fn parse_vary(arg: &str) -> Result<Vary, String> {
     let bad = |why: &str| {
-        format!("--vary {arg}: {why} (expected KEY=START:STOP:COUNT, e.g. payload.mass=0:0.2:11)")
+        format!(
+            "--vary {arg}: {why} (expected KEY=START:STOP:COUNT, e.g. payload.mass=0:0.2:11, or KEY=V1,V2,..., e.g. link.1.elements=4,8,16)"
+        )
     };
     let (key, range) = arg.split_once('=').ok_or_else(|| bad("no `=`"))?;
+    let key = key.trim().to_string();
+    let integer = key.ends_with("elements") || key.ends_with("joint");
+    if !range.contains(':') {
+        // The values themselves.
+        let items: Vec<&str> = range.split(',').collect();
+        if items.len() > MAX_CASES {
+            return Err(bad(&format!(
+                "more than {MAX_CASES} values, the most cases a sweep may have"
+            )));
+        }
+        let values = items
+            .iter()
+            .map(|v| v.trim().parse::<f64>().ok().filter(|x| x.is_finite()))
+            .collect::<Option<Vec<f64>>>()
+            .ok_or_else(|| bad("every value must be a finite number"))?;
+        if integer && values.iter().any(|v| v.fract() != 0.0) {
+            return Err(bad("this key takes whole numbers"));
+        }
+        return Ok(Vary { key, values, integer });
+    }
     let parts: Vec<&str> = range.split(':').collect();
     if parts.len() != 3 {
         return Err(bad("the range needs three fields"));
@@ -97,8 +120,6 @@ pub fn parse_vary(arg: &str) -> Result<Vary, String> {
         )));
     }
     let count = count as usize;
-    let key = key.trim().to_string();
-    let integer = key.ends_with("elements") || key.ends_with("joint");
     let values = (0..count)
         .map(|i| {
             if count == 1 {
@@ -464,9 +485,31 @@ mod tests {
         assert_eq!(e.values, vec![2.0, 4.0, 6.0, 8.0]);
         assert!(e.integer);
         assert_eq!(parse_vary("x=1:2:1").unwrap().values, vec![1.0]);
-        for bad in ["payload.mass", "a=1:2", "a=1:x:3", "a=1:2:0", "a=nan:1:2"] {
+        for bad in [
+            "payload.mass",
+            "a=1:2",
+            "a=1:x:3",
+            "a=1:2:0",
+            "a=nan:1:2",
+            "a=1,x",
+            "a=",
+            "link.1.elements=4,8.5",
+        ] {
             let m = parse_vary(bad).unwrap_err();
-            assert!(m.contains(bad) && m.contains("KEY=START:STOP:COUNT"), "{m}");
+            assert!(
+                m.contains(bad) && m.contains("KEY=START:STOP:COUNT") && m.contains("KEY=V1,V2"),
+                "{m}"
+            );
         }
+        // A list is those values, in that order (issue 29: [4, 8, 16] was
+        // read as a range of 16 values from 4 to 8).
+        let l = parse_vary("link.1.elements=4,8,16").unwrap();
+        assert_eq!(l.values, vec![4.0, 8.0, 16.0]);
+        assert!(l.integer);
+        assert_eq!(
+            parse_vary("payload.mass=0.05, 0.1 ,2").unwrap().values,
+            vec![0.05, 0.1, 2.0]
+        );
+        assert_eq!(parse_vary("payload.mass=0.3").unwrap().values, vec![0.3]);
     }
 }
