@@ -30,6 +30,8 @@ __all__ = [
     "run",
     "statespace",
     "fmu",
+    "lqr",
+    "shaper",
     "sweep",
     "__version__",
 ]
@@ -219,6 +221,49 @@ def fmu(scenario: Scenario, bc: str, path: "str | Any") -> Dict[str, List[str]]:
     scenario = _as_scenario(scenario)
     inputs, outputs, parameters = _flexarm.fmu(scenario._inner, _as_bc(bc), str(path), [str(d) for d in dirs])
     return {"inputs": inputs, "outputs": outputs, "parameters": parameters}
+
+
+def lqr(
+    scenario: Scenario,
+    bc: str,
+    q_angle: float = 100.0,
+    q_rate: float = 1.0,
+    q_modes: float = 100.0,
+    r: float = 1.0,
+    rate_hz: Optional[float] = None,
+    max_frequency_hz: Optional[float] = None,
+) -> Dict[str, Any]:
+    """The LQR state feedback ``u = -K x`` of ``flexarm design lqr`` on one
+    condition's design model (its joint coordinates and retained modes up
+    to ``max_frequency_hz``, default the Nyquist frequency): continuous, or
+    discrete at ``rate_hz`` (a whole number of sample intervals). Weights:
+    ``Q = q_angle C_theta' C_theta + q_rate (rates) + q_modes`` on the
+    flexible modes' states, ``R = r I``. Returns ``k``, ``a``, ``b``, ``q``,
+    ``r``, ``riccati`` (numpy arrays), ``poles`` (closed loop, complex),
+    ``states``, ``inputs`` and ``rate_hz``: python-control's
+    ``lqr(a, b, q, r)`` (or ``dlqr``) gives the same ``k``."""
+    return _flexarm.lqr(
+        _as_scenario(scenario)._inner,
+        _as_bc(bc),
+        float(q_angle),
+        float(q_rate),
+        float(q_modes),
+        float(r),
+        None if rate_hz is None else float(rate_hz),
+        None if max_frequency_hz is None else float(max_frequency_hz),
+    )
+
+
+def shaper(scenario: Scenario, bc: str, kind: str = "zv", modes: int = 1, tolerance: float = 0.05) -> Dict[str, Any]:
+    """The input shaper of ``flexarm design shaper``: ``kind`` ``"zv"``,
+    ``"zvd"`` or ``"ei"`` (``tolerance``: EI's residual vibration at the
+    design frequency) on the first ``modes`` flexible modes of one
+    condition, convolved. Returns ``impulses`` (an array of ``(time s,
+    amplitude)`` rows, amplitudes summing to 1) and ``duration_s``."""
+    import numpy as np
+
+    impulses, duration = _flexarm.shaper(_as_scenario(scenario)._inner, _as_bc(bc), str(kind), int(modes), float(tolerance))
+    return {"impulses": np.array(impulses, dtype=float).reshape(-1, 2), "duration_s": duration}
 
 
 def locus(

@@ -61,6 +61,17 @@ def run(
 ) -> Dict[str, Columns]: ...
 def statespace(scenario: Scenario, bc: str) -> StateSpace: ...
 def fmu(scenario: Scenario, bc: str, path: Union[str, "os.PathLike[str]"]) -> Dict[str, List[str]]: ...
+def lqr(
+    scenario: Scenario,
+    bc: str,
+    q_angle: float = ...,
+    q_rate: float = ...,
+    q_modes: float = ...,
+    r: float = ...,
+    rate_hz: Optional[float] = ...,
+    max_frequency_hz: Optional[float] = ...,
+) -> Dict[str, Any]: ...
+def shaper(scenario: Scenario, bc: str, kind: str = ..., modes: int = ..., tolerance: float = ...) -> Dict[str, Any]: ...
 def locus(
     scenario: Scenario,
     gains: Optional[Sequence[float]] = None,

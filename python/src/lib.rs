@@ -399,6 +399,159 @@ fn fmu(
     ))
 }
 
+/// `flexarm design lqr` from Python: the LQR gain on the design model of
+/// one condition (continuous, or discrete at `rate_hz`). Returns a dict
+/// of `k`, `a`, `b`, `q`, `r`, `riccati` (numpy arrays), `poles` (complex
+/// array), `states`, `inputs` and `rate_hz`.
+#[pyfunction]
+#[pyo3(signature = (scenario, bc, q_angle, q_rate, q_modes, r, rate_hz=None, max_frequency_hz=None))]
+fn lqr<'py>(
+    py: Python<'py>,
+    scenario: &Scenario,
+    bc: &str,
+    q_angle: f64,
+    q_rate: f64,
+    q_modes: f64,
+    r: f64,
+    rate_hz: Option<f64>,
+    max_frequency_hz: Option<f64>,
+) -> PyResult<Bound<'py, PyDict>> {
+    let bcs = conditions(bc)?;
+    let [bc] = bcs[..] else {
+        return Err(PyValueError::new_err(
+            "lqr takes one condition: \"pinned-free\", \"clamped-free\" or \"servo\"",
+        ));
+    };
+    for (key, v) in [("q_angle", q_angle), ("q_rate", q_rate), ("q_modes", q_modes)] {
+        if !(v.is_finite() && v >= 0.0) {
+            return Err(PyValueError::new_err(format!(
+                "{key} = {v}: a weight is finite and >= 0"
+            )));
+        }
+    }
+    if !(r.is_finite() && r > 0.0) {
+        return Err(PyValueError::new_err(format!(
+            "r = {r}: the torque weight is finite and > 0"
+        )));
+    }
+    let s = &scenario.inner;
+    let dt = s.sample_interval;
+    let period = match rate_hz {
+        None => None,
+        Some(rate) => {
+            let ratio = 1.0 / (rate * dt);
+            if !(rate.is_finite() && rate > 0.0)
+                || ratio < 0.5
+                || (ratio - ratio.round()).abs() > 1e-9 * ratio
+            {
+                return Err(PyValueError::new_err(format!(
+                    "rate_hz = {rate}: the controller's period must be a whole number of sample intervals ({dt} s)"
+                )));
+            }
+            Some(ratio.round() * dt)
+        }
+    };
+    let nyquist = 0.5 / period.unwrap_or(dt);
+    let max_hz = max_frequency_hz.unwrap_or(nyquist);
+    if !(max_hz.is_finite() && max_hz > 0.0) {
+        return Err(PyValueError::new_err(format!(
+            "max_frequency_hz = {max_hz}: finite and > 0"
+        )));
+    }
+    let weights = control::Weights {
+        angle: q_angle,
+        rate: q_rate,
+        modes: q_modes,
+        torque: r,
+    };
+    let (model, (a, b), (q, rr), d) = py
+        .detach(|| -> Result<_, String> {
+            let model = engine::build(s, bc)
+                .and_then(|e| e.design_model())
+                .map_err(|e| e.to_string())?
+                .up_to(max_hz);
+            let (q, rr) = model.weights(&weights);
+            let (a, b) = match period {
+                None => (model.ss.a.clone(), model.ss.b.clone()),
+                Some(p) => control::zoh(&model.ss.a, &model.ss.b, p),
+            };
+            let d = match period {
+                None => control::lqr(&a, &b, &q, &rr),
+                Some(_) => control::dlqr(&a, &b, &q, &rr),
+            }
+            .map_err(|e| format!("lqr ({bc}): {e}"))?;
+            Ok((model, (a, b), (q, rr), d))
+        })
+        .map_err(PyRuntimeError::new_err)?;
+    let array = |m: &nalgebra::DMatrix<f64>| -> PyResult<Bound<'py, PyArray2<f64>>> {
+        if m.ncols() == 0 || m.nrows() == 0 {
+            return Ok(PyArray2::zeros(py, [m.nrows(), m.ncols()], false));
+        }
+        let rows: Vec<Vec<f64>> = (0..m.nrows())
+            .map(|i| m.row(i).iter().copied().collect())
+            .collect();
+        PyArray2::from_vec2(py, &rows).map_err(|e| PyValueError::new_err(e.to_string()))
+    };
+    let out = PyDict::new(py);
+    out.set_item("k", array(&d.gain)?)?;
+    out.set_item("a", array(&a)?)?;
+    out.set_item("b", array(&b)?)?;
+    out.set_item("q", array(&q)?)?;
+    out.set_item("r", array(&rr)?)?;
+    out.set_item("riccati", array(&d.riccati)?)?;
+    let poles: Vec<numpy::Complex64> = d
+        .poles
+        .iter()
+        .map(|&(re, im)| numpy::Complex64::new(re, im))
+        .collect();
+    out.set_item("poles", PyArray1::from_vec(py, poles))?;
+    out.set_item("states", model.ss.states.clone())?;
+    out.set_item("inputs", model.ss.inputs.clone())?;
+    out.set_item("rate_hz", period.map(|p| 1.0 / p))?;
+    Ok(out)
+}
+
+/// `flexarm design shaper` from Python: the impulses `(time s, amplitude)`
+/// of a ZV, ZVD or EI shaper of the first `modes` flexible modes of one
+/// condition (convolved), and its duration.
+#[pyfunction]
+#[pyo3(signature = (scenario, bc, kind, modes, tolerance))]
+fn shaper(
+    py: Python<'_>,
+    scenario: &Scenario,
+    bc: &str,
+    kind: &str,
+    modes: usize,
+    tolerance: f64,
+) -> PyResult<(Vec<(f64, f64)>, f64)> {
+    use control::shaper::{Kind, Shaper};
+    let bcs = conditions(bc)?;
+    let [bc] = bcs[..] else {
+        return Err(PyValueError::new_err(
+            "shaper takes one condition: \"pinned-free\", \"clamped-free\" or \"servo\"",
+        ));
+    };
+    let kind = match kind {
+        "zv" => Kind::Zv,
+        "zvd" => Kind::Zvd,
+        "ei" => Kind::Ei,
+        other => {
+            return Err(PyValueError::new_err(format!(
+                "kind {other:?}: one of \"zv\", \"zvd\", \"ei\""
+            )))
+        }
+    };
+    let s = &scenario.inner;
+    let total = py
+        .detach(|| -> Result<Shaper, String> {
+            let engine = engine::build(s, bc).map_err(|e| e.to_string())?;
+            Shaper::for_modes(kind, engine.modes(), modes, tolerance)
+                .map_err(|why| format!("modes = {modes}, tolerance = {tolerance}: {why}"))
+        })
+        .map_err(PyValueError::new_err)?;
+    Ok((total.impulses.clone(), total.duration()))
+}
+
 /// The physical state space `x = [q; q']` of one condition:
 /// `(a, b, c, d, states, inputs, outputs)`.
 #[pyfunction]
@@ -549,6 +702,8 @@ fn _flexarm(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(run, m)?)?;
     m.add_function(wrap_pyfunction!(statespace, m)?)?;
     m.add_function(wrap_pyfunction!(fmu, m)?)?;
+    m.add_function(wrap_pyfunction!(lqr, m)?)?;
+    m.add_function(wrap_pyfunction!(shaper, m)?)?;
     m.add_function(wrap_pyfunction!(locus, m)?)?;
     m.add_function(wrap_pyfunction!(sweep_plan, m)?)?;
     m.add_function(wrap_pyfunction!(sweep_rows, m)?)?;

@@ -100,3 +100,35 @@ def test_bad_designs_are_refused_by_name():
     assert "whole number of sample intervals" in fails("lqr", "--bc", "pinned-free", "--rate-hz", "300")
     assert "no output column" in fails("kalman", "--bc", "pinned-free", "--sensor", "nope=1")
     assert "--modes 99" in fails("shaper", "--bc", "clamped-free", "--modes", "99")
+
+
+def test_the_built_in_designs_from_python_match_python_control_and_the_command_line():
+    """``flexarm.lqr`` and ``flexarm.shaper`` are ``flexarm design``'s
+    designs (the same numbers as its JSON) and python-control's lqr and
+    dlqr give the same gain on the same matrices (1e-8 of the gain's
+    largest entry: both solve the Riccati equation to round-off; the
+    python-control side's residual is the looser, docs/physics.md §11)."""
+    import flexarm
+
+    s = flexarm.Scenario.default()
+    for rate in (None, 1000.0):
+        d = flexarm.lqr(s, "pinned-free", q_modes=1000.0, rate_hz=rate)
+        ref = (control.lqr if rate is None else control.dlqr)(d["a"], d["b"], d["q"], d["r"])[0]
+        scale = np.max(np.abs(ref))
+        assert np.max(np.abs(d["k"] - ref)) <= 1e-8 * scale
+        args = ["lqr", "--bc", "pinned-free", "--q-modes", "1000"]
+        if rate is not None:
+            args += ["--rate-hz", "1000"]
+        cli_json = design(*args)
+        assert np.array_equal(np.array(cli_json["gain"]), d["k"])
+        assert d["rate_hz"] == rate
+        assert d["states"] == cli_json["states"]
+    z = flexarm.shaper(s, "clamped-free", kind="zvd", modes=2)
+    cli_json = design("shaper", "--bc", "clamped-free", "--kind", "zvd", "--modes", "2")
+    assert np.array_equal(z["impulses"], np.array(cli_json["impulses"]))
+    assert abs(z["impulses"][:, 1].sum() - 1.0) < 1e-12
+    assert z["duration_s"] == cli_json["duration_s"]
+    with pytest.raises(ValueError, match="kind"):
+        flexarm.shaper(s, "clamped-free", kind="square")
+    with pytest.raises(ValueError, match="q_modes"):
+        flexarm.lqr(s, "pinned-free", q_modes=-1)
