@@ -25,30 +25,8 @@ fn read_csv(path: &Path) -> (Vec<String>, Vec<Vec<f64>>) {
     (header, rows)
 }
 
-/// Whether the Python interop checks can run: `python3` with numpy and
-/// pandas. Where they are missing the checks are skipped (a machine with
-/// only the Rust toolchain runs the README's test command), unless
-/// `FLEXARM_REQUIRE_PYTHON=1` (set by `.ci/run`, which installs them) makes
-/// the absence a failure.
 fn python_with_numpy_and_pandas() -> bool {
-    let ok = Command::new("python3")
-        .args(["-c", "import numpy, pandas"])
-        .stdout(Stdio::null())
-        .stderr(Stdio::null())
-        .status()
-        .is_ok_and(|s| s.success());
-    if !ok {
-        assert!(
-            std::env::var("FLEXARM_REQUIRE_PYTHON").as_deref() != Ok("1"),
-            "FLEXARM_REQUIRE_PYTHON=1 but python3 cannot import numpy and pandas"
-        );
-        // Written past the test harness's capture, so that the skip shows.
-        let _ = std::io::Write::write_all(
-            &mut std::io::stderr(),
-            b"skipped: python3 with numpy and pandas is not available (set FLEXARM_REQUIRE_PYTHON=1 to fail instead)\n",
-        );
-    }
-    ok
+    common::python_with("numpy, pandas")
 }
 
 /// numpy.load and pandas.read_csv read the exports as they are, and agree

@@ -5,28 +5,12 @@
 //! which installs it) makes that a failure.
 
 use std::path::Path;
-use std::process::{Command, Stdio};
+use std::process::Command;
 mod common;
 use common::{flexarm, stderr, GAINS};
 
 fn python_with_fmpy() -> bool {
-    let ok = Command::new("python3")
-        .args(["-c", "import fmpy, numpy"])
-        .stdout(Stdio::null())
-        .stderr(Stdio::null())
-        .status()
-        .is_ok_and(|s| s.success());
-    if !ok {
-        assert!(
-            std::env::var("FLEXARM_REQUIRE_PYTHON").as_deref() != Ok("1"),
-            "FLEXARM_REQUIRE_PYTHON=1 but python3 cannot import fmpy and numpy"
-        );
-        let _ = std::io::Write::write_all(
-            &mut std::io::stderr(),
-            b"skipped: python3 with fmpy and numpy is not available (set FLEXARM_REQUIRE_PYTHON=1 to fail instead)\n",
-        );
-    }
-    ok
+    common::python_with("fmpy, numpy")
 }
 
 fn python(dir: &Path, script: &str, args: &[&str]) -> String {

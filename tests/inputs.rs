@@ -209,6 +209,45 @@ fn bad_inputs_are_refused_by_key() {
     }
 }
 
+/// configs/nonlinear-move.toml at rest for 0.3 s (no moves, no
+/// excitation), with `extra` overrides.
+fn nonlinear_at_rest(extra: &[&str]) -> flexarm::scenario::Scenario {
+    let cfg = concat!(env!("CARGO_MANIFEST_DIR"), "/configs/nonlinear-move.toml");
+    let text = std::fs::read_to_string(cfg).unwrap();
+    let mut set: Vec<String> = ["simulation.duration=0.3", "move=[]", "excitation.kind=\"none\""]
+        .map(String::from)
+        .to_vec();
+    set.extend(extra.iter().map(|s| (*s).to_string()));
+    flexarm::config::parse(&text, cfg, &set).unwrap()
+}
+
+fn run_pinned_free(s: &flexarm::scenario::Scenario) -> flexarm::sim::Response {
+    engine::build(s, BoundaryCondition::PinnedFree)
+        .unwrap()
+        .run(s.samples())
+        .unwrap()
+}
+
+/// Every joint's angle, tip displacement and torque of `a` within
+/// `tol` of each column's peak in `b`.
+fn assert_same_runs(a: &flexarm::sim::Response, b: &flexarm::sim::Response, tol: f64) {
+    for q in [
+        Quantity::JointAngle,
+        Quantity::AbsoluteDisplacement,
+        Quantity::Torque,
+    ] {
+        for j in 0..3 {
+            let (x, y) = (
+                a.signal(j, q, Derivative::Position),
+                b.signal(j, q, Derivative::Position),
+            );
+            let peak = y.iter().fold(0.0f64, |m, v| m.max(v.abs())).max(1e-300);
+            let worst = x.iter().zip(y).fold(0.0f64, |m, (u, v)| m.max((u - v).abs()));
+            assert!(worst <= tol * peak, "{q:?} {}: {worst:e} of {peak:e}", j + 1);
+        }
+    }
+}
+
 /// The nonlinear model takes inputs too: a torque step `[[input]]` is the
 /// same run as the torque-step excitation (the same torque through the
 /// other door: 1e-12 of the peak, the integrator's steps being the same),
@@ -216,45 +255,18 @@ fn bad_inputs_are_refused_by_key() {
 /// refuse an input by name with nothing written.
 #[test]
 fn the_nonlinear_model_takes_inputs() {
-    let text = std::fs::read_to_string(concat!(
-        env!("CARGO_MANIFEST_DIR"),
-        "/configs/nonlinear-move.toml"
-    ))
-    .unwrap();
-    let base = ["simulation.duration=0.3", "move=[]", "excitation.kind=\"none\""]
-        .map(String::from)
-        .to_vec();
-    let with = |extra: &[&str]| {
-        let mut set = base.clone();
-        set.extend(extra.iter().map(|s| (*s).to_string()));
-        flexarm::config::parse(&text, "configs/nonlinear-move.toml", &set).unwrap()
-    };
-    let bc = BoundaryCondition::PinnedFree;
-    let run = |s: &flexarm::scenario::Scenario| engine::build(s, bc).unwrap().run(s.samples()).unwrap();
-    let by_input = run(&with(&["input=[{kind=\"step\",joint=2,amplitude=0.05}]"]));
-    let by_excitation = run(&with(&[
+    let by_input = run_pinned_free(&nonlinear_at_rest(&[
+        "input=[{kind=\"step\",joint=2,amplitude=0.05}]",
+    ]));
+    let by_excitation = run_pinned_free(&nonlinear_at_rest(&[
         "excitation.kind=\"torque-step\"",
         "excitation.joint=2",
         "excitation.torque=0.05",
     ]));
-    for q in [
-        Quantity::JointAngle,
-        Quantity::AbsoluteDisplacement,
-        Quantity::Torque,
-    ] {
-        for j in 0..3 {
-            let (a, b) = (
-                by_input.signal(j, q, Derivative::Position),
-                by_excitation.signal(j, q, Derivative::Position),
-            );
-            let peak = b.iter().fold(0.0f64, |m, x| m.max(x.abs())).max(1e-300);
-            let worst = a.iter().zip(b).fold(0.0f64, |m, (x, y)| m.max((x - y).abs()));
-            assert!(worst <= 1e-12 * peak, "{q:?} {}: {worst:e} of {peak:e}", j + 1);
-        }
-    }
+    assert_same_runs(&by_input, &by_excitation, 1e-12);
     let theta2 = by_input.signal(1, Quantity::JointAngle, Derivative::Position);
     assert!(theta2.last().unwrap().abs() > 1e-4, "the torque moves joint 2");
-    let sine = run(&with(&[
+    let sine = run_pinned_free(&nonlinear_at_rest(&[
         "input=[{kind=\"sine\",joint=2,amplitude=0.05,frequency_hz=3}]",
     ]));
     assert!((sine.signal(1, Quantity::JointAngle, Derivative::Position)[200] - theta2[200]).abs() > 1e-6);
@@ -285,37 +297,14 @@ fn the_nonlinear_model_takes_inputs() {
 #[test]
 fn a_user_controller_runs_on_the_nonlinear_model() {
     let cfg = concat!(env!("CARGO_MANIFEST_DIR"), "/configs/nonlinear-move.toml");
-    let text = std::fs::read_to_string(cfg).unwrap();
-    let base = ["simulation.duration=0.3", "move=[]", "excitation.kind=\"none\""]
-        .map(String::from)
-        .to_vec();
-    let with = |extra: &[&str]| {
-        let mut set = base.clone();
-        set.extend(extra.iter().map(|s| (*s).to_string()));
-        flexarm::config::parse(&text, cfg, &set).unwrap()
-    };
-    let bc = BoundaryCondition::PinnedFree;
-    let run = |s: &flexarm::scenario::Scenario| engine::build(s, bc).unwrap().run(s.samples()).unwrap();
-    let by_input = run(&with(&["input=[{kind=\"step\",joint=2,amplitude=0.05}]"]));
-    let by_controller = run(&with(&[
+    let by_input = run_pinned_free(&nonlinear_at_rest(&[
+        "input=[{kind=\"step\",joint=2,amplitude=0.05}]",
+    ]));
+    let by_controller = run_pinned_free(&nonlinear_at_rest(&[
         "control.kind=process",
         "control.command=[\"sh\",\"-c\",\"read header; while read line; do echo 0 0.05 0; done\"]",
     ]));
-    for q in [
-        Quantity::JointAngle,
-        Quantity::AbsoluteDisplacement,
-        Quantity::Torque,
-    ] {
-        for j in 0..3 {
-            let (a, b) = (
-                by_controller.signal(j, q, Derivative::Position),
-                by_input.signal(j, q, Derivative::Position),
-            );
-            let peak = b.iter().fold(0.0f64, |m, x| m.max(x.abs())).max(1e-300);
-            let worst = a.iter().zip(b).fold(0.0f64, |m, (x, y)| m.max((x - y).abs()));
-            assert!(worst <= 1e-12 * peak, "{q:?} {}: {worst:e} of {peak:e}", j + 1);
-        }
-    }
+    assert_same_runs(&by_controller, &by_input, 1e-12);
     for kind in ["pd", "lqr", "lqg"] {
         let o = flexarm(&["check", "--config", cfg, "--set", &format!("control.kind={kind}")]);
         assert_eq!(o.status.code(), Some(2), "{kind}: {}", stderr(&o));

@@ -27,25 +27,8 @@ for line in sys.stdin:
     print(" ".join(repr(x) for x in u), flush=True)
 "##;
 
-/// Whether `python3` runs; where it does not the checks are skipped,
-/// unless `FLEXARM_REQUIRE_PYTHON=1` (`.ci/run`) makes it a failure.
 fn python3() -> bool {
-    let ok = std::process::Command::new("python3")
-        .arg("-c")
-        .arg("pass")
-        .status()
-        .is_ok_and(|s| s.success());
-    if !ok {
-        assert!(
-            std::env::var("FLEXARM_REQUIRE_PYTHON").as_deref() != Ok("1"),
-            "FLEXARM_REQUIRE_PYTHON=1 but python3 does not run"
-        );
-        let _ = std::io::Write::write_all(
-            &mut std::io::stderr(),
-            b"skipped: python3 is not available (set FLEXARM_REQUIRE_PYTHON=1 to fail instead)\n",
-        );
-    }
-    ok
+    common::python_with("")
 }
 
 /// Noisy, quantised sensors, listed angles first then rates: both laws

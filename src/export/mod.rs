@@ -34,17 +34,7 @@ fn err(path: &Path, e: impl std::fmt::Display) -> ExportError {
 pub mod plots;
 pub mod stream;
 
-/// A CSV error as the I/O error it wraps (so that a closed pipe stays a
-/// `BrokenPipe`), or as an `Other` error.
-pub fn csv_io(e: csv::Error) -> std::io::Error {
-    if e.is_io_error() {
-        if let csv::ErrorKind::Io(io) = e.into_kind() {
-            return io;
-        }
-        unreachable!("is_io_error");
-    }
-    std::io::Error::other(e)
-}
+pub use flexarm_setup::sweep::csv_io;
 
 /// A JSON error as the I/O error it wraps, keeping its kind.
 fn json_io(e: serde_json::Error) -> std::io::Error {
