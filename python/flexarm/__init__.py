@@ -31,6 +31,7 @@ __all__ = [
     "statespace",
     "fmu",
     "lqr",
+    "kalman",
     "shaper",
     "sweep",
     "__version__",
@@ -249,6 +250,33 @@ def lqr(
         float(q_rate),
         float(q_modes),
         float(r),
+        None if rate_hz is None else float(rate_hz),
+        None if max_frequency_hz is None else float(max_frequency_hz),
+    )
+
+
+def kalman(
+    scenario: Scenario,
+    bc: str,
+    sensors: Mapping[str, float],
+    torque_noise: float = 0.01,
+    rate_hz: Optional[float] = None,
+    max_frequency_hz: Optional[float] = None,
+) -> Dict[str, Any]:
+    """The steady-state Kalman filter of ``flexarm design kalman``:
+    ``sensors`` maps output columns (``statespace(...).outputs``) to their
+    noise standard deviations, white torque noise of ``torque_noise`` N m
+    on every joint enters through B; continuous, or discrete at ``rate_hz``
+    (the predictor gain). Returns ``l``, ``a``, ``g``, ``c``, ``qn``,
+    ``rn``, ``riccati``, ``poles``, ``states``, ``outputs``, ``rate_hz``:
+    python-control's ``lqe(a, g, c, qn, rn)`` (or ``dlqe``) gives ``l``."""
+    if not isinstance(sensors, Mapping):
+        raise TypeError("kalman: sensors maps output columns to noise standard deviations, e.g. {\"theta1\": 1e-3}")
+    return _flexarm.kalman(
+        _as_scenario(scenario)._inner,
+        _as_bc(bc),
+        [(str(k), float(v)) for k, v in sensors.items()],
+        float(torque_noise),
         None if rate_hz is None else float(rate_hz),
         None if max_frequency_hz is None else float(max_frequency_hz),
     )

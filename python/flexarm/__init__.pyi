@@ -71,6 +71,14 @@ def lqr(
     rate_hz: Optional[float] = ...,
     max_frequency_hz: Optional[float] = ...,
 ) -> Dict[str, Any]: ...
+def kalman(
+    scenario: Scenario,
+    bc: str,
+    sensors: Mapping[str, float],
+    torque_noise: float = ...,
+    rate_hz: Optional[float] = ...,
+    max_frequency_hz: Optional[float] = ...,
+) -> Dict[str, Any]: ...
 def shaper(scenario: Scenario, bc: str, kind: str = ..., modes: int = ..., tolerance: float = ...) -> Dict[str, Any]: ...
 def locus(
     scenario: Scenario,

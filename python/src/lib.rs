@@ -436,21 +436,7 @@ fn lqr<'py>(
     }
     let s = &scenario.inner;
     let dt = s.sample_interval;
-    let period = match rate_hz {
-        None => None,
-        Some(rate) => {
-            let ratio = 1.0 / (rate * dt);
-            if !(rate.is_finite() && rate > 0.0)
-                || ratio < 0.5
-                || (ratio - ratio.round()).abs() > 1e-9 * ratio
-            {
-                return Err(PyValueError::new_err(format!(
-                    "rate_hz = {rate}: the controller's period must be a whole number of sample intervals ({dt} s)"
-                )));
-            }
-            Some(ratio.round() * dt)
-        }
-    };
+    let period = controller_period(dt, rate_hz)?;
     let nyquist = 0.5 / period.unwrap_or(dt);
     let max_hz = max_frequency_hz.unwrap_or(nyquist);
     if !(max_hz.is_finite() && max_hz > 0.0) {
@@ -483,15 +469,7 @@ fn lqr<'py>(
             Ok((model, (a, b), (q, rr), d))
         })
         .map_err(PyRuntimeError::new_err)?;
-    let array = |m: &nalgebra::DMatrix<f64>| -> PyResult<Bound<'py, PyArray2<f64>>> {
-        if m.ncols() == 0 || m.nrows() == 0 {
-            return Ok(PyArray2::zeros(py, [m.nrows(), m.ncols()], false));
-        }
-        let rows: Vec<Vec<f64>> = (0..m.nrows())
-            .map(|i| m.row(i).iter().copied().collect())
-            .collect();
-        PyArray2::from_vec2(py, &rows).map_err(|e| PyValueError::new_err(e.to_string()))
-    };
+    let array = |m: &nalgebra::DMatrix<f64>| matrix(py, m);
     let out = PyDict::new(py);
     out.set_item("k", array(&d.gain)?)?;
     out.set_item("a", array(&a)?)?;
@@ -509,6 +487,137 @@ fn lqr<'py>(
     out.set_item("inputs", model.ss.inputs.clone())?;
     out.set_item("rate_hz", period.map(|p| 1.0 / p))?;
     Ok(out)
+}
+
+/// `flexarm design kalman` from Python: the steady-state Kalman gain from
+/// the measured output columns `sensors` (`(name, sigma)`) and white
+/// torque noise of standard deviation `torque_noise` on every joint
+/// (continuous, or discrete at `rate_hz`: the predictor gain). Returns a
+/// dict of `l`, `a`, `g`, `c`, `qn`, `rn`, `riccati`, `poles`, `states`,
+/// `outputs` and `rate_hz`.
+#[pyfunction]
+#[pyo3(signature = (scenario, bc, sensors, torque_noise, rate_hz=None, max_frequency_hz=None))]
+fn kalman<'py>(
+    py: Python<'py>,
+    scenario: &Scenario,
+    bc: &str,
+    sensors: Vec<(String, f64)>,
+    torque_noise: f64,
+    rate_hz: Option<f64>,
+    max_frequency_hz: Option<f64>,
+) -> PyResult<Bound<'py, PyDict>> {
+    let bcs = conditions(bc)?;
+    let [bc] = bcs[..] else {
+        return Err(PyValueError::new_err(
+            "kalman takes one condition: \"pinned-free\", \"clamped-free\" or \"servo\"",
+        ));
+    };
+    if !(torque_noise.is_finite() && torque_noise > 0.0) {
+        return Err(PyValueError::new_err(format!(
+            "torque_noise = {torque_noise}: a standard deviation is finite and > 0"
+        )));
+    }
+    if sensors.is_empty() {
+        return Err(PyValueError::new_err(
+            "kalman needs at least one sensor (name, sigma)",
+        ));
+    }
+    let s = &scenario.inner;
+    let period = controller_period(s.sample_interval, rate_hz)?;
+    let max_hz = max_frequency_hz.unwrap_or(0.5 / period.unwrap_or(s.sample_interval));
+    if !(max_hz.is_finite() && max_hz > 0.0) {
+        return Err(PyValueError::new_err(format!(
+            "max_frequency_hz = {max_hz}: finite and > 0"
+        )));
+    }
+    let model = py
+        .detach(|| engine::build(s, bc).and_then(|e| e.design_model()))
+        .map_err(|e| model_err(&e))?
+        .up_to(max_hz);
+    let mut picked = Vec::new();
+    for (name, sigma) in &sensors {
+        let Some(i) = model.ss.outputs.iter().position(|o| o == name) else {
+            return Err(PyValueError::new_err(format!(
+                "sensor {name:?}: no output column of that name; the columns are {}",
+                model.ss.outputs.join(", ")
+            )));
+        };
+        if !(sigma.is_finite() && *sigma > 0.0) {
+            return Err(PyValueError::new_err(format!(
+                "sensor {name}: sigma {sigma} is a standard deviation, finite and > 0"
+            )));
+        }
+        if picked.contains(&i) {
+            return Err(PyValueError::new_err(format!("sensor {name} is given twice")));
+        }
+        picked.push(i);
+    }
+    let full_c = &model.ss.c;
+    let c = nalgebra::DMatrix::from_fn(picked.len(), full_c.ncols(), |i, j| full_c[(picked[i], j)]);
+    let rn = nalgebra::DMatrix::from_diagonal(&nalgebra::DVector::from_iterator(
+        sensors.len(),
+        sensors.iter().map(|(_, v)| v * v),
+    ));
+    let m = model.ss.b.ncols();
+    let qn = nalgebra::DMatrix::identity(m, m) * (torque_noise * torque_noise);
+    let (a, g) = match period {
+        None => (model.ss.a.clone(), model.ss.b.clone()),
+        Some(p) => control::zoh(&model.ss.a, &model.ss.b, p),
+    };
+    let d = py
+        .detach(|| match period {
+            None => control::lqe(&a, &g, &c, &qn, &rn),
+            Some(_) => control::dlqe(&a, &g, &c, &qn, &rn),
+        })
+        .map_err(|e| PyRuntimeError::new_err(format!("kalman ({bc}): {e}")))?;
+    let out = PyDict::new(py);
+    out.set_item("l", matrix(py, &d.gain)?)?;
+    out.set_item("a", matrix(py, &a)?)?;
+    out.set_item("g", matrix(py, &g)?)?;
+    out.set_item("c", matrix(py, &c)?)?;
+    out.set_item("qn", matrix(py, &qn)?)?;
+    out.set_item("rn", matrix(py, &rn)?)?;
+    out.set_item("riccati", matrix(py, &d.riccati)?)?;
+    let poles: Vec<numpy::Complex64> = d
+        .poles
+        .iter()
+        .map(|&(re, im)| numpy::Complex64::new(re, im))
+        .collect();
+    out.set_item("poles", PyArray1::from_vec(py, poles))?;
+    out.set_item("states", model.ss.states.clone())?;
+    out.set_item(
+        "outputs",
+        picked
+            .iter()
+            .map(|&i| model.ss.outputs[i].clone())
+            .collect::<Vec<_>>(),
+    )?;
+    out.set_item("rate_hz", period.map(|p| 1.0 / p))?;
+    Ok(out)
+}
+
+/// A matrix as a 2-D numpy array.
+fn matrix<'py>(py: Python<'py>, m: &nalgebra::DMatrix<f64>) -> PyResult<Bound<'py, PyArray2<f64>>> {
+    if m.ncols() == 0 || m.nrows() == 0 {
+        return Ok(PyArray2::zeros(py, [m.nrows(), m.ncols()], false));
+    }
+    let rows: Vec<Vec<f64>> = (0..m.nrows())
+        .map(|i| m.row(i).iter().copied().collect())
+        .collect();
+    PyArray2::from_vec2(py, &rows).map_err(|e| PyValueError::new_err(e.to_string()))
+}
+
+/// The controller's period at `rate_hz` (a whole number of sample
+/// intervals `dt`), `None` for a continuous design.
+fn controller_period(dt: f64, rate_hz: Option<f64>) -> PyResult<Option<f64>> {
+    let Some(rate) = rate_hz else { return Ok(None) };
+    let ratio = 1.0 / (rate * dt);
+    if !(rate.is_finite() && rate > 0.0) || ratio < 0.5 || (ratio - ratio.round()).abs() > 1e-9 * ratio {
+        return Err(PyValueError::new_err(format!(
+            "rate_hz = {rate}: the controller's period must be a whole number of sample intervals ({dt} s)"
+        )));
+    }
+    Ok(Some(ratio.round() * dt))
 }
 
 /// `flexarm design shaper` from Python: the impulses `(time s, amplitude)`
@@ -703,6 +812,7 @@ fn _flexarm(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(statespace, m)?)?;
     m.add_function(wrap_pyfunction!(fmu, m)?)?;
     m.add_function(wrap_pyfunction!(lqr, m)?)?;
+    m.add_function(wrap_pyfunction!(kalman, m)?)?;
     m.add_function(wrap_pyfunction!(shaper, m)?)?;
     m.add_function(wrap_pyfunction!(locus, m)?)?;
     m.add_function(wrap_pyfunction!(sweep_plan, m)?)?;

@@ -103,9 +103,10 @@ def test_bad_designs_are_refused_by_name():
 
 
 def test_the_built_in_designs_from_python_match_python_control_and_the_command_line():
-    """``flexarm.lqr`` and ``flexarm.shaper`` are ``flexarm design``'s
-    designs (the same numbers as its JSON) and python-control's lqr and
-    dlqr give the same gain on the same matrices (1e-8 of the gain's
+    """``flexarm.lqr``, ``flexarm.kalman`` and ``flexarm.shaper`` are
+    ``flexarm design``'s designs (the same numbers as its JSON), and
+    python-control's lqr/dlqr and lqe/dlqe give the same gains on the same
+    matrices (1e-8 of the gain's
     largest entry: both solve the Riccati equation to round-off; the
     python-control side's residual is the looser, docs/physics.md §11)."""
     import flexarm
@@ -123,6 +124,21 @@ def test_the_built_in_designs_from_python_match_python_control_and_the_command_l
         assert np.array_equal(np.array(cli_json["gain"]), d["k"])
         assert d["rate_hz"] == rate
         assert d["states"] == cli_json["states"]
+    for rate in (None, 500.0):
+        measured = {"theta1": 1e-3, "theta2": 1e-3, "theta3": 1e-3, "y3": 1e-3}  # SENSORS: every rigid mode seen
+        k = flexarm.kalman(s, "pinned-free", measured, torque_noise=0.01, rate_hz=rate)
+        # As in test_kalman_equals_python_control: G Qn G' symmetrised, G = I.
+        w = k["g"] @ k["qn"] @ k["g"].T
+        w = (w + w.T) / 2
+        ref = (control.lqe if rate is None else control.dlqe)(k["a"], np.eye(len(k["a"])), k["c"], w, k["rn"])[0]
+        assert np.max(np.abs(k["l"] - ref)) <= 1e-8 * np.max(np.abs(ref))
+        args = ["kalman", "--bc", "pinned-free", *SENSORS, "--torque-noise", "0.01"]
+        if rate is not None:
+            args += ["--rate-hz", "500"]
+        assert np.array_equal(np.array(design(*args)["gain"]), k["l"])
+        assert k["outputs"] == ["theta1", "theta2", "theta3", "y3"]
+    with pytest.raises(ValueError, match="no output column"):
+        flexarm.kalman(s, "pinned-free", {"nope": 1e-3})
     z = flexarm.shaper(s, "clamped-free", kind="zvd", modes=2)
     cli_json = design("shaper", "--bc", "clamped-free", "--kind", "zvd", "--modes", "2")
     assert np.array_equal(z["impulses"], np.array(cli_json["impulses"]))
