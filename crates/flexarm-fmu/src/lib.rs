@@ -14,5 +14,6 @@
 
 pub mod archive;
 pub mod describe;
+#[cfg(feature = "ffi")]
 pub mod fmi2;
 pub mod instance;
