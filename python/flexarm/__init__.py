@@ -33,6 +33,7 @@ __all__ = [
     "lqr",
     "kalman",
     "shaper",
+    "locus",
     "sweep",
     "__version__",
 ]
@@ -102,6 +103,55 @@ class Scenario:
     duration = property(lambda self: self._inner.duration, doc="Simulated time, s.")
     sample_interval = property(lambda self: self._inner.sample_interval, doc="Sample interval, s.")
     samples = property(lambda self: self._inner.samples, doc="Samples of a run, t = 0 included.")
+
+    @staticmethod
+    def example(name: str) -> "Scenario":
+        """A scenario shipped with flexarm: ``"default"``, ``"single-link"``,
+        ``"nonlinear-move"``, ``"large-deflection"``, ``"paper-tables"``."""
+        return Scenario(_flexarm.Scenario.example(name))
+
+    @staticmethod
+    def from_dict(tables: Mapping[str, Any], source: str = "<dict>") -> "Scenario":
+        """A scenario from the file's tables as dicts and lists (as
+        :meth:`to_dict` gives them), checked as a file is."""
+        return Scenario(_flexarm.Scenario.from_dict(tables, source))
+
+    def to_dict(self) -> Dict[str, Any]:
+        """The scenario's tables as dicts and lists: the keys its file sets,
+        overrides applied (a key not set keeps its default)."""
+        return self._inner.to_dict()
+
+    def to_toml(self) -> str:
+        """The scenario as a TOML file, overrides applied: ``flexarm run
+        --config`` reads it back to the same scenario."""
+        return self._inner.to_toml()
+
+    def __getitem__(self, key: str) -> Any:
+        """A key's value as the file sets it, ``s["payload.mass"]`` or
+        ``s["link.2.length"]`` (``link[2].length`` too; array tables are
+        1-based). A key the scenario does not set raises KeyError (its
+        default applies: ``flexarm check`` prints the effective values)."""
+        import re
+
+        node: Any = self.to_dict()
+        path = re.sub(r"\[(\d+)\]", r".\1", key).split(".")
+        for i, part in enumerate(path):
+            if isinstance(node, list) and part.isdigit() and 1 <= int(part) <= len(node):
+                node = node[int(part) - 1]
+            elif isinstance(node, dict) and part in node:
+                node = node[part]
+            else:
+                where = ".".join(path[:i]) or "the scenario"
+                raise KeyError(f"{key}: {where} sets no {part!r} (a key not set keeps its default)")
+        return node
+
+    def __eq__(self, other: object) -> bool:
+        """Equal when their tables are (where they came from aside)."""
+        if not isinstance(other, Scenario):
+            return NotImplemented
+        return self.to_dict() == other.to_dict()
+
+    __hash__ = None  # type: ignore[assignment]
 
     def __repr__(self) -> str:
         return repr(self._inner)

@@ -1,12 +1,17 @@
 """Type stubs of ``flexarm`` (units: SI; frequencies in Hz)."""
 
 import os
-from typing import Any, Callable, Dict, List, Mapping, NamedTuple, Optional, Sequence, Tuple, Union
+from typing import Any, Callable, Dict, List, Literal, Mapping, NamedTuple, Optional, Sequence, Tuple, Union
 
 import numpy as np
 from numpy.typing import NDArray
 
 __version__: str
+
+# The conditions a function takes: one, or "both" (pinned-free and
+# clamped-free) or "all" (with servo) where several are computed.
+Condition = Literal["pinned-free", "clamped-free", "servo"]
+Conditions = Literal["both", "all", "pinned-free", "clamped-free", "servo"]
 
 class ConfigError(ValueError):
     @property
@@ -22,6 +27,14 @@ class Scenario:
     def from_toml(path: Any) -> "Scenario": ...
     @staticmethod
     def from_str(text: str, source: str = "<string>") -> "Scenario": ...
+    @staticmethod
+    def example(name: str) -> "Scenario": ...
+    @staticmethod
+    def from_dict(tables: Mapping[str, Any], source: str = "<dict>") -> "Scenario": ...
+    def to_dict(self) -> Dict[str, Any]: ...
+    def to_toml(self) -> str: ...
+    def __getitem__(self, key: str) -> Any: ...
+    def __eq__(self, other: object) -> bool: ...
     def with_(self, **keys: Any) -> "Scenario": ...
     @property
     def name(self) -> str: ...
@@ -53,17 +66,17 @@ class StateSpace(NamedTuple):
 
 VarySpec = Union[str, Tuple[float, float, int], Sequence[float]]
 
-def modes(scenario: Scenario, bc: str = "both") -> Dict[str, List[Dict[str, Any]]]: ...
+def modes(scenario: Scenario, bc: Conditions = "both") -> Dict[str, List[Dict[str, Any]]]: ...
 def run(
     scenario: Scenario,
-    bc: str = "both",
+    bc: Conditions = "both",
     controller: Optional[Callable[[float, Any], Sequence[float]]] = None,
 ) -> Dict[str, Columns]: ...
-def statespace(scenario: Scenario, bc: str) -> StateSpace: ...
-def fmu(scenario: Scenario, bc: str, path: Union[str, "os.PathLike[str]"]) -> Dict[str, List[str]]: ...
+def statespace(scenario: Scenario, bc: Condition) -> StateSpace: ...
+def fmu(scenario: Scenario, bc: Condition, path: Union[str, "os.PathLike[str]"]) -> Dict[str, List[str]]: ...
 def lqr(
     scenario: Scenario,
-    bc: str,
+    bc: Condition,
     q_angle: float = ...,
     q_rate: float = ...,
     q_modes: float = ...,
@@ -73,13 +86,13 @@ def lqr(
 ) -> Dict[str, Any]: ...
 def kalman(
     scenario: Scenario,
-    bc: str,
+    bc: Condition,
     sensors: Mapping[str, float],
     torque_noise: float = ...,
     rate_hz: Optional[float] = ...,
     max_frequency_hz: Optional[float] = ...,
 ) -> Dict[str, Any]: ...
-def shaper(scenario: Scenario, bc: str, kind: str = ..., modes: int = ..., tolerance: float = ...) -> Dict[str, Any]: ...
+def shaper(scenario: Scenario, bc: Condition, kind: str = ..., modes: int = ..., tolerance: float = ...) -> Dict[str, Any]: ...
 def locus(
     scenario: Scenario,
     gains: Optional[Sequence[float]] = None,

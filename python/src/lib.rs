@@ -105,6 +105,55 @@ impl Scenario {
         )
     }
 
+    /// A scenario shipped with flexarm (configs/NAME.toml): `default`,
+    /// `single-link`, `nonlinear-move`, `large-deflection`, `paper-tables`.
+    #[staticmethod]
+    fn example(name: &str) -> PyResult<Scenario> {
+        let text = match name {
+            "default" => config::DEFAULT_SCENARIO,
+            "single-link" => include_str!("../../configs/single-link.toml"),
+            "nonlinear-move" => include_str!("../../configs/nonlinear-move.toml"),
+            "large-deflection" => include_str!("../../configs/large-deflection.toml"),
+            "paper-tables" => include_str!("../../configs/paper-tables.toml"),
+            other => {
+                return Err(PyValueError::new_err(format!(
+                    "example {other:?}: one of \"default\", \"single-link\", \"nonlinear-move\", \"large-deflection\", \"paper-tables\""
+                )))
+            }
+        };
+        Scenario::parse(text.into(), format!("configs/{name}.toml"), Vec::new())
+    }
+
+    /// The scenario as a TOML file, its overrides applied (what
+    /// `flexarm run --config` reads back to the same scenario).
+    fn to_toml(&self) -> PyResult<String> {
+        config::scenario_file(&self.text, &self.source, &self.overrides).map_err(|e| config_err(&e))
+    }
+
+    /// The scenario's tables as Python dicts and lists (the keys the file
+    /// sets, overrides applied; what is not set keeps its default).
+    fn to_dict<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, PyAny>> {
+        let text = self.to_toml()?;
+        let table: toml::Table = text
+            .parse()
+            .map_err(|e: toml::de::Error| PyValueError::new_err(e.to_string()))?;
+        toml_to_py(py, &toml::Value::Table(table))
+    }
+
+    /// A scenario from dicts and lists of the file's tables (as `to_dict`
+    /// gives them), checked as a file is.
+    #[staticmethod]
+    #[pyo3(signature = (tables, source = "<dict>"))]
+    fn from_dict(tables: &Bound<'_, PyAny>, source: &str) -> PyResult<Scenario> {
+        let toml::Value::Table(table) = py_to_toml(tables, "")? else {
+            return Err(pyo3::exceptions::PyTypeError::new_err(
+                "from_dict takes a dict of the scenario's tables",
+            ));
+        };
+        let text = toml::to_string(&table).map_err(|e| PyValueError::new_err(e.to_string()))?;
+        Scenario::parse(text, source.into(), Vec::new())
+    }
+
     /// Scenario text from a string; `source` names it in messages.
     #[staticmethod]
     #[pyo3(signature = (text, source = "<string>"))]
@@ -187,6 +236,85 @@ type Parts = (String, String, Vec<String>);
 #[pyfunction]
 fn _scenario(text: String, source: String, overrides: Vec<String>) -> PyResult<Scenario> {
     Scenario::parse(text, source, overrides)
+}
+
+/// A TOML value as a Python object (tables as dicts, arrays as lists).
+fn toml_to_py<'py>(py: Python<'py>, v: &toml::Value) -> PyResult<Bound<'py, PyAny>> {
+    use pyo3::IntoPyObjectExt as _;
+    Ok(match v {
+        toml::Value::String(x) => x.into_bound_py_any(py)?,
+        toml::Value::Integer(x) => x.into_bound_py_any(py)?,
+        toml::Value::Float(x) => x.into_bound_py_any(py)?,
+        toml::Value::Boolean(x) => x.into_bound_py_any(py)?,
+        toml::Value::Datetime(x) => x.to_string().into_bound_py_any(py)?,
+        toml::Value::Array(xs) => {
+            let items = xs
+                .iter()
+                .map(|x| toml_to_py(py, x))
+                .collect::<PyResult<Vec<_>>>()?;
+            PyList::new(py, items)?.into_any()
+        }
+        toml::Value::Table(t) => {
+            let d = PyDict::new(py);
+            for (k, x) in t {
+                d.set_item(k, toml_to_py(py, x)?)?;
+            }
+            d.into_any()
+        }
+    })
+}
+
+/// A Python object of a scenario's tables as a TOML value: dicts, lists
+/// and tuples, str, bool, int and float (numpy scalars by their value).
+fn py_to_toml(v: &Bound<'_, PyAny>, at: &str) -> PyResult<toml::Value> {
+    use pyo3::types::{PyBool, PyFloat, PyInt, PyString, PyTuple};
+    let bad = || {
+        pyo3::exceptions::PyTypeError::new_err(format!(
+            "{}: {} is not a TOML value (a dict, list, str, bool, int or float)",
+            if at.is_empty() { "the scenario" } else { at },
+            v.get_type()
+                .name()
+                .map_or_else(|_| "?".to_string(), |n| n.to_string())
+        ))
+    };
+    if v.is_instance_of::<PyBool>() {
+        return Ok(toml::Value::Boolean(v.extract()?));
+    }
+    if v.is_instance_of::<PyString>() {
+        return Ok(toml::Value::String(v.extract()?));
+    }
+    if v.is_instance_of::<PyInt>() {
+        return Ok(toml::Value::Integer(v.extract()?));
+    }
+    if v.is_instance_of::<PyFloat>() {
+        return Ok(toml::Value::Float(v.extract()?));
+    }
+    if let Ok(d) = v.cast::<PyDict>() {
+        let mut t = toml::Table::new();
+        for (k, x) in d.iter() {
+            let k: String = k.extract().map_err(|_| bad())?;
+            let here = if at.is_empty() {
+                k.clone()
+            } else {
+                format!("{at}.{k}")
+            };
+            t.insert(k, py_to_toml(&x, &here)?);
+        }
+        return Ok(toml::Value::Table(t));
+    }
+    if v.is_instance_of::<PyList>() || v.is_instance_of::<PyTuple>() {
+        let items = v
+            .try_iter()?
+            .enumerate()
+            .map(|(i, x)| py_to_toml(&x?, &format!("{at}[{}]", i + 1)))
+            .collect::<PyResult<Vec<_>>>()?;
+        return Ok(toml::Value::Array(items));
+    }
+    // numpy scalars and other numbers: by their float value.
+    if let Ok(x) = v.call_method0("__float__").and_then(|f| f.extract::<f64>()) {
+        return Ok(toml::Value::Float(x));
+    }
+    Err(bad())
 }
 
 /// `"both"`, `"all"` (pinned-free, servo, clamped-free) or one condition

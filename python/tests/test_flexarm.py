@@ -411,3 +411,33 @@ def test_a_missing_extra_is_named(monkeypatch):
     cols = flexarm.run(s, bc="clamped-free")["clamped_free"]
     with pytest.raises(ModuleNotFoundError, match=r"flexarm\[pandas\]"):
         cols.to_pandas()
+
+
+def test_scenarios_can_be_inspected(tmp_path):
+    """Issue 29: a scenario as TOML and as dicts, back again, indexed by
+    its keys, compared, and the shipped examples by name."""
+    s = flexarm.Scenario.default().with_(**{"payload.mass": 0.2, "link.2.elements": 12})
+    # to_toml reads back to the same scenario, the command line's way too.
+    path = tmp_path / "back.toml"
+    path.write_text(s.to_toml())
+    back = flexarm.Scenario.from_toml(path)
+    assert back == s
+    d = s.to_dict()
+    assert d["payload"]["mass"] == 0.2 and d["link"][1]["elements"] == 12
+    assert flexarm.Scenario.from_dict(d) == s
+    f = lambda x: [m["frequency_hz"] for m in flexarm.modes(x, "clamped-free")["clamped_free"]]
+    assert f(flexarm.Scenario.from_dict(d)) == f(s)
+    assert s["payload.mass"] == 0.2
+    assert s["link.2.elements"] == 12 and s["link[2].elements"] == 12
+    with pytest.raises(KeyError, match="sets no"):
+        s["payload.colour"]
+    assert s != flexarm.Scenario.default()
+    with pytest.raises(flexarm.ConfigError):
+        flexarm.Scenario.from_dict({"payload": {"mass": -1.0}})
+    with pytest.raises(TypeError, match="not a TOML value"):
+        flexarm.Scenario.from_dict({"payload": {"mass": object()}})
+    single = flexarm.Scenario.example("single-link")
+    assert single.joints == 1
+    assert single == flexarm.Scenario.from_toml(ROOT / "configs" / "single-link.toml")
+    with pytest.raises(ValueError, match="single-link"):
+        flexarm.Scenario.example("two-link")
