@@ -162,12 +162,89 @@ class Scenario:
 
 class Columns(dict):
     """One condition's run: numpy arrays keyed by the CSV column names, in
-    the CSV's order (``t``, ``theta1``, ..., ``energy``)."""
+    the CSV's order (``t``, ``theta1``, ..., ``energy``), with each
+    column's unit and description from the output schema (``units``,
+    ``descriptions``) and the sample times as ``time``."""
+
+    condition: Optional[str] = None
+
+    @property
+    def time(self):
+        """The sample times, s (the ``t`` column)."""
+        return self["t"]
+
+    @property
+    def units(self) -> Dict[str, str]:
+        """Each column's SI unit (``"rad"``, ``"m/s^2"``, ``"N m"``, ...)."""
+        schema = _schema()
+        return {c: schema[c][0] for c in self if c in schema}
+
+    @property
+    def descriptions(self) -> Dict[str, str]:
+        """What each column is, in words."""
+        schema = _schema()
+        return {c: schema[c][1] for c in self if c in schema}
 
     def to_pandas(self):
         """A pandas DataFrame with the CSV's columns (needs pandas)."""
         pandas = _extra("pandas", "pandas", "Columns.to_pandas")
         return pandas.DataFrame(dict(self))
+
+    def to_xarray(self):
+        """An xarray Dataset over the time coordinate ``t``, each column's
+        ``units`` and ``description`` in its attributes (needs xarray)."""
+        xarray = _extra("xarray", "xarray", "Columns.to_xarray")
+        units, what = self.units, self.descriptions
+        data = {
+            c: ("t", v, {"units": units.get(c, ""), "description": what.get(c, "")})
+            for c, v in self.items()
+            if c != "t"
+        }
+        coords = {"t": ("t", self["t"], {"units": "s", "description": "sample time"})}
+        return xarray.Dataset(data, coords=coords, attrs={"condition": self.condition or ""})
+
+    def _span(self) -> str:
+        t = self.get("t")
+        if t is None or len(t) == 0:
+            return "no samples"
+        return f"{len(t)} samples, t = {t[0]:g} to {t[-1]:g} s"
+
+    def __repr__(self) -> str:
+        names = list(self)
+        shown = ", ".join(names[:6]) + (", ..." if len(names) > 6 else "")
+        return f"Columns({self.condition or 'run'}: {self._span()}; {len(names)} columns: {shown})"
+
+    def _repr_html_(self) -> str:
+        import html
+
+        units, what = self.units, self.descriptions
+        rows = "".join(
+            f"<tr><td><code>{html.escape(c)}</code></td><td>{html.escape(units.get(c, ''))}</td>"
+            f"<td>{float(v.min()):.6g}</td><td>{float(v.max()):.6g}</td><td>{html.escape(what.get(c, ''))}</td></tr>"
+            for c, v in self.items()
+            if len(v)
+        )
+        head = html.escape(f"{self.condition or 'run'}: {self._span()}")
+        return (
+            f"<p><b>{head}</b></p><table><tr><th>column</th><th>unit</th><th>min</th><th>max</th>"
+            f"<th>what</th></tr>{rows}</table>"
+        )
+
+
+_SCHEMA: Optional[Dict[str, Tuple[str, str]]] = None
+
+
+def _schema() -> Dict[str, Tuple[str, str]]:
+    global _SCHEMA
+    if _SCHEMA is None:
+        _SCHEMA = {k: tuple(v) for k, v in _flexarm.columns_schema().items()}
+    return _SCHEMA
+
+
+def _columns(condition: str, arrays: Mapping[str, Any]) -> Columns:
+    c = Columns(arrays)
+    c.condition = condition.replace("_", "-")
+    return c
 
 
 class StateSpace(NamedTuple):
@@ -243,7 +320,7 @@ def run(scenario: Scenario, bc: str = "both", controller: Optional[Any] = None) 
     if controller is not None and not callable(controller):
         raise TypeError(f"controller must be a callable f(t, readings) -> torques, got {type(controller).__name__}")
     runs = _flexarm.run(_as_scenario(scenario)._inner, _as_bc(bc), controller)
-    return {k: Columns(v) for k, v in runs.items()}
+    return {k: _columns(k, v) for k, v in runs.items()}
 
 
 def statespace(scenario: Scenario, bc: str) -> StateSpace:
@@ -255,10 +332,10 @@ def fmu(scenario: Scenario, bc: str, path: "str | Any") -> Dict[str, List[str]]:
     """Writes the FMI 2.0 co-simulation unit (``.fmu``) of one condition of
     ``scenario`` to ``path``, as ``flexarm fmu`` does, and returns its
     variable names (``inputs``, ``outputs``, ``parameters``). The unit
-    carries flexarm's FMU library (``libflexarm_fmu.so`` on Linux), looked
+    carries flexarm's FMU library (``libflexarm_fmi2.so`` on Linux), looked
     for at ``$FLEXARM_FMU_LIBRARY``, beside this package, and beside the
     ``flexarm`` program (``$FLEXARM_BIN``, or ``flexarm`` on PATH); a source
-    checkout builds it with ``cargo build --release -p flexarm-fmu``."""
+    checkout builds it with ``cargo build --release -p flexarm-fmi2``."""
     import os
     import shutil
     from pathlib import Path

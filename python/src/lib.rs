@@ -488,6 +488,25 @@ type Matrices<'py> = (
     Vec<String>,
 );
 
+/// Every output column a run can have (of up to the most joints an arm
+/// has, planar ones included) with its unit and description, from the
+/// output schema: `{name: (unit, description)}`.
+#[pyfunction]
+fn columns_schema(py: Python<'_>) -> PyResult<Bound<'_, PyDict>> {
+    use flexarm_core::schema::{numbered, Layout, ENERGY, TIME};
+    let out = PyDict::new(py);
+    out.set_item(TIME.0, (TIME.1, TIME.2))?;
+    for (j, c) in Layout::planar(flexarm_core::model::arm::MAX_LINKS).columns() {
+        let what = c.description.replace("link i", &format!("link {}", j + 1));
+        out.set_item(
+            numbered(c.name, j + 1),
+            (c.unit, format!("{what} (joint {})", j + 1)),
+        )?;
+    }
+    out.set_item(ENERGY.0, (ENERGY.1, ENERGY.2))?;
+    Ok(out)
+}
+
 /// Writes the FMI 2.0 co-simulation unit of one condition to `path` (as
 /// `flexarm fmu`), with the unit's shared library found in `dirs` (or at
 /// `$FLEXARM_FMU_LIBRARY`). Returns `(inputs, outputs, parameters)`, the
@@ -939,6 +958,7 @@ fn _flexarm(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(run, m)?)?;
     m.add_function(wrap_pyfunction!(statespace, m)?)?;
     m.add_function(wrap_pyfunction!(fmu, m)?)?;
+    m.add_function(wrap_pyfunction!(columns_schema, m)?)?;
     m.add_function(wrap_pyfunction!(lqr, m)?)?;
     m.add_function(wrap_pyfunction!(kalman, m)?)?;
     m.add_function(wrap_pyfunction!(shaper, m)?)?;

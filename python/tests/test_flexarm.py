@@ -441,3 +441,26 @@ def test_scenarios_can_be_inspected(tmp_path):
     assert single == flexarm.Scenario.from_toml(ROOT / "configs" / "single-link.toml")
     with pytest.raises(ValueError, match="single-link"):
         flexarm.Scenario.example("two-link")
+
+
+def test_results_carry_their_units():
+    """Issue 29: a run's columns carry the output schema's units and
+    descriptions, its time, a compact repr, an HTML table for Jupyter and
+    an xarray Dataset with the units in its attributes."""
+    s = flexarm.Scenario.default().with_(**{"simulation.duration": 0.1})
+    cf = flexarm.run(s, bc="clamped-free")["clamped_free"]
+    assert cf.condition == "clamped-free"
+    assert np.array_equal(cf.time, cf["t"])
+    assert cf.units["t"] == "s" and cf.units["theta1"] == "rad" and cf.units["torque3"] == "N m"
+    assert cf.units["energy"] == "J" and set(cf.units) == set(cf)
+    assert "tip" in cf.descriptions["y3"] and "link 3" in cf.descriptions["y3"]
+    r = repr(cf)
+    assert r.startswith("Columns(clamped-free: 101 samples, t = 0 to 0.1 s;") and len(r) < 200, r
+    h = cf._repr_html_()
+    assert "<table>" in h and "<code>theta1</code>" in h and "rad" in h
+    require = os.environ.get("FLEXARM_REQUIRE_PYTHON") == "1"
+    xarray = __import__("xarray") if require else pytest.importorskip("xarray", reason="xarray is not installed")
+    ds = cf.to_xarray()
+    assert isinstance(ds, xarray.Dataset)
+    assert ds["y3"].attrs["units"] == "m" and ds["t"].attrs["units"] == "s"
+    assert np.array_equal(ds["y3"].values, cf["y3"])

@@ -11,7 +11,7 @@ use flexarm_core::model::BoundaryCondition;
 use crate::describe::{self, CONDITION_FILE, MODEL_IDENTIFIER, SCENARIO_FILE};
 
 /// The environment variable that names the unit's shared library, where
-/// it is not beside the program (`libflexarm_fmu.so` and the like).
+/// it is not beside the program (`libflexarm_fmi2.so` and the like).
 pub const LIBRARY_ENV: &str = "FLEXARM_FMU_LIBRARY";
 
 /// FMI 2.0's name of this platform's binaries folder.
@@ -29,7 +29,7 @@ pub fn platform() -> Result<&'static str, String> {
 /// The file name cargo gives the unit's library on this platform.
 pub fn library_file() -> String {
     format!(
-        "{}flexarm_fmu{}",
+        "{}flexarm_fmi2{}",
         std::env::consts::DLL_PREFIX,
         std::env::consts::DLL_SUFFIX
     )
@@ -56,7 +56,7 @@ pub fn locate(dirs: &[PathBuf]) -> Result<PathBuf, String> {
         .collect();
     tried.iter().find(|p| p.is_file()).cloned().ok_or_else(|| {
         format!(
-            "the FMU's library {name} is not beside flexarm (looked in {}); build it with `cargo build --release -p flexarm-fmu`, or name it with {LIBRARY_ENV}",
+            "the FMU's library {name} is not beside flexarm (looked in {}); build it with `cargo build --release -p flexarm-fmi2`, or name it with {LIBRARY_ENV}",
             tried.iter().map(|p| p.display().to_string()).collect::<Vec<_>>().join(", ")
         )
     })

@@ -1,6 +1,6 @@
 //! One instance of the unit, in safe Rust: the FMI 2.0 co-simulation state
 //! machine over the model interface ([`flexarm_core::engine::Engine`]).
-//! The C functions ([`crate::fmi2`]) only translate to and from it.
+//! The C functions (crates/flexarm-fmi2) only translate to and from it.
 //!
 //! Time: the engine samples every `dt` (the scenario's sample interval);
 //! the instance's time is `start + k dt` after `k` samples. A step of any

@@ -4,7 +4,8 @@
 //!
 //! - [`describe`]: the unit's variables and its `modelDescription.xml`;
 //! - [`instance`]: one instance's state machine, in safe Rust;
-//! - [`fmi2`]: the C functions an importer calls;
+//! - the C functions an importer calls are `crates/flexarm-fmi2`'s (the
+//!   shared library inside the archive);
 //! - [`archive`]: the `.fmu` file (a zip) around them.
 //!
 //! FMI 2.0 rather than 3.0: every importer the docs name (FMPy,
@@ -14,6 +15,4 @@
 
 pub mod archive;
 pub mod describe;
-#[cfg(feature = "ffi")]
-pub mod fmi2;
 pub mod instance;

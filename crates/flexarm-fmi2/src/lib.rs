@@ -1,4 +1,4 @@
-//! The FMI 2.0 co-simulation C functions. Each one checks its pointers,
+//! The FMI 2.0 co-simulation C functions of flexarm's FMU library. Each one checks its pointers,
 //! runs the [`Instance`] method inside
 //! `catch_unwind` (a panic must not cross into the importer: it would
 //! abort the importing process), and reports a refusal as `fmi2Error`
@@ -12,8 +12,8 @@ use std::path::PathBuf;
 
 use flexarm_core::model::BoundaryCondition;
 
-use crate::describe::{CONDITION_FILE, SCENARIO_FILE};
-use crate::instance::{Fault, Instance, Phase};
+use flexarm_fmu::describe::{CONDITION_FILE, SCENARIO_FILE};
+use flexarm_fmu::instance::{Fault, Instance, Phase};
 
 pub type fmi2Component = *mut c_void;
 pub type fmi2Status = c_int;
