@@ -25,6 +25,7 @@ __all__ = [
     "ConfigError",
     "ModelError",
     "Columns",
+    "Modes",
     "StateSpace",
     "modes",
     "run",
@@ -287,18 +288,46 @@ def _as_bc(bc: Any) -> str:
     return bc
 
 
-def modes(scenario: Scenario, bc: str = "both") -> Dict[str, List[Dict[str, Any]]]:
+def modes(scenario: Scenario, bc: str = "both") -> Dict[str, "Modes"]:
     """The modes of the conditions ``bc`` (``"both"``, ``"all"`` or one of
     ``"pinned-free"``, ``"servo"``, ``"clamped-free"``):
     ``{"pinned_free": [...], "clamped_free": [...]}``,
-    each mode a dict of ``frequency_hz`` (undamped), ``damping_ratio`` and
-    ``damped_frequency_hz`` (of the mode's pole, an eigenvalue of the state
-    matrix ``statespace`` gives), ``rigid``, ``retained``,
+    each mode a dict of ``frequency_hz`` (the undamped natural frequency
+    ``|s|/2pi`` of the mode's pole ``s``), ``damping_ratio`` (``-Re s/|s|``)
+    and ``damped_frequency_hz`` (``Im s/2pi``, the frequency a free
+    vibration shows; the pole is an eigenvalue of the state matrix
+    ``statespace`` gives), ``rigid``, ``retained``,
     ``time_constants_s`` (an overdamped mode's two real poles as ``-1/s``,
     slower first, its ``damping_ratio`` then 1; else None) and ``shape``
     (``(x, y)`` arrays along the arm, m and normalised, for the first
     flexible modes of the finite element model; else None)."""
-    return _flexarm.modes(_as_scenario(scenario)._inner, _as_bc(bc))
+    return {k: Modes(v) for k, v in _flexarm.modes(_as_scenario(scenario)._inner, _as_bc(bc)).items()}
+
+
+class Modes(list):
+    """One condition's modes (a list of dicts, see :func:`modes`)."""
+
+    def to_pandas(self):
+        """A DataFrame, a row per mode: ``frequency_hz``, ``damping_ratio``,
+        ``damped_frequency_hz``, ``rigid``, ``retained`` and the two time
+        constants of an overdamped mode (NaN for the others); the shapes
+        are left out (needs pandas)."""
+        pandas = _extra("pandas", "pandas", "Modes.to_pandas")
+        rows = []
+        for m in self:
+            tc = m.get("time_constants_s") or [float("nan"), float("nan")]
+            rows.append(
+                {
+                    "frequency_hz": m["frequency_hz"],
+                    "damping_ratio": m["damping_ratio"],
+                    "damped_frequency_hz": m["damped_frequency_hz"],
+                    "rigid": m["rigid"],
+                    "retained": m["retained"],
+                    "time_constant_slow_s": tc[0],
+                    "time_constant_fast_s": tc[1],
+                }
+            )
+        return pandas.DataFrame(rows)
 
 
 def run(scenario: Scenario, bc: str = "both", controller: Optional[Any] = None) -> Dict[str, Columns]:
@@ -510,7 +539,8 @@ def sweep(
     """The cartesian product of ``vary`` over the scenario: per key a range,
     ``(0, 0.2, 11)`` or ``"0:0.2:11"`` (START, STOP, COUNT), or the values
     themselves, ``[4, 8, 16]`` or a numpy array (numpy scalars accepted): one pandas DataFrame row per case, the columns of ``flexarm
-    sweep``'s CSV (read as ``pandas.read_csv`` reads that file).
+    sweep``'s CSV (read as ``pandas.read_csv`` reads that file, but for the
+    ``error`` column: text, empty where the case ran).
 
     Without ``client`` the cases run here, on every core. With a Dask
     ``client`` they are split into ``tasks`` slices (default: 4 per worker)
@@ -531,4 +561,8 @@ def sweep(
         futures = client.map(_rows, [base + b for b in bounds], pure=False)
         texts = client.gather(futures)
     csv = texts[0] + "".join(t.split("\n", 1)[1] for t in texts[1:])
-    return pandas.read_csv(io.StringIO(csv))
+    # The error column as text: empty strings where the case ran (read as
+    # NaN floats otherwise when no case failed).
+    df = pandas.read_csv(io.StringIO(csv))
+    df["error"] = ["" if pandas.isna(e) else str(e) for e in df["error"]]
+    return df

@@ -63,6 +63,9 @@ class Columns(Dict[str, NDArray[np.float64]]):
     def to_xarray(self) -> Any: ...
     def _repr_html_(self) -> str: ...
 
+class Modes(List[Dict[str, Any]]):
+    def to_pandas(self) -> Any: ...
+
 class StateSpace(NamedTuple):
     a: NDArray[np.float64]
     b: NDArray[np.float64]
@@ -75,7 +78,7 @@ class StateSpace(NamedTuple):
 
 VarySpec = Union[str, Tuple[float, float, int], Sequence[float]]
 
-def modes(scenario: Scenario, bc: Conditions = "both") -> Dict[str, List[Dict[str, Any]]]: ...
+def modes(scenario: Scenario, bc: Conditions = "both") -> Dict[str, Modes]: ...
 def run(
     scenario: Scenario,
     bc: Conditions = "both",

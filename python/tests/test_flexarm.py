@@ -214,10 +214,18 @@ VARY_CLI = ["--vary", "payload.mass=0.0:0.2:10", "--vary", "damping.ratio=0.005:
 SHORT = {"simulation.duration": 0.2}
 
 
+def read_sweep(path):
+    """A sweep file as flexarm.sweep returns it: pandas.read_csv, the error
+    column as text."""
+    df = pd.read_csv(path)
+    df["error"] = ["" if pd.isna(e) else str(e) for e in df["error"]]
+    return df
+
+
 def cli_sweep(tmp_path):
     out = tmp_path / "cli-sweep.csv"
     cli("sweep", *VARY_CLI, "--set", "simulation.duration=0.2", "--out", str(out), "-q")
-    return pd.read_csv(out)
+    return read_sweep(out)
 
 
 def test_sweep_here_equals_the_cli(tmp_path):
@@ -264,8 +272,8 @@ def test_sweep_of_the_nonlinear_model_equals_the_cli(tmp_path):
         str(out),
         "-q",
     )
-    assert len(df) == 6 and df["error"].isna().all(), df["error"]
-    pd.testing.assert_frame_equal(df, pd.read_csv(out), check_exact=True)
+    assert len(df) == 6 and (df["error"] == "").all(), df["error"]
+    pd.testing.assert_frame_equal(df, read_sweep(out), check_exact=True)
 
 
 PD_GAINS = {
@@ -464,3 +472,17 @@ def test_results_carry_their_units():
     assert isinstance(ds, xarray.Dataset)
     assert ds["y3"].attrs["units"] == "m" and ds["t"].attrs["units"] == "s"
     assert np.array_equal(ds["y3"].values, cf["y3"])
+
+
+def test_modes_and_sweeps_as_dataframes():
+    """Issue 29: modes as a DataFrame; a sweep's error column is text
+    (empty strings where the cases ran), not NaN floats."""
+    s = flexarm.Scenario.default().with_(**{"simulation.duration": 0.1})
+    m = flexarm.modes(s, "clamped-free")["clamped_free"]
+    df = m.to_pandas()
+    assert list(df["frequency_hz"]) == [x["frequency_hz"] for x in m]
+    assert df["frequency_hz"].iloc[0] > 0 and not df["rigid"].any()
+    sw = flexarm.sweep(s, {"payload.mass": [0.05, 0.1]})
+    assert list(sw["error"]) == ["", ""]
+    bad = flexarm.sweep(s, {"link.3.length": [-0.1, 0.3]})
+    assert "link[3].length" in bad["error"][0] and bad["error"][1] == ""
