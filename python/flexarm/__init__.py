@@ -330,10 +330,34 @@ class Modes(list):
         return pandas.DataFrame(rows)
 
 
-def run(scenario: Scenario, bc: str = "both", controller: Optional[Any] = None) -> Dict[str, Columns]:
+def _input_table(inputs: Any) -> Tuple[List[float], List[List[float]]]:
+    """``(times, columns)`` of a torque table: a DataFrame or a mapping whose
+    first column is the time (s), then one column per joint (N m); or a
+    2-D array of rows ``[t, tau1, ..., tauN]``."""
+    import numpy as np
+
+    if hasattr(inputs, "columns") and hasattr(inputs, "to_numpy"):  # a DataFrame
+        table = inputs.to_numpy(dtype=float)
+    elif isinstance(inputs, Mapping):
+        table = np.column_stack([np.asarray(v, dtype=float) for v in inputs.values()])
+    else:
+        table = np.asarray(inputs, dtype=float)
+    if table.ndim != 2 or table.shape[1] < 2:
+        raise ValueError("inputs: a table of a time column then one torque column per joint")
+    return [float(t) for t in table[:, 0]], [[float(x) for x in table[:, j]] for j in range(1, table.shape[1])]
+
+
+def run(
+    scenario: Scenario, bc: str = "both", controller: Optional[Any] = None, inputs: Optional[Any] = None
+) -> Dict[str, Columns]:
     """Runs the scenario: per condition (``pinned_free``, ``clamped_free``)
     its :class:`Columns`. ``bc``: ``"both"``, ``"all"``, ``"pinned-free"``,
     ``"servo"`` or ``"clamped-free"``. The GIL is released while the model runs.
+
+    ``inputs``: joint torques to add, as a table (a DataFrame or a mapping
+    whose first column is the time in s, then one column per joint in N m,
+    or a 2-D array of such rows), interpolated and held at each sample as
+    ``[[input]] kind = "csv"`` plays a file, up to the run's end.
 
     ``scenario`` may be a path to a scenario file. ``controller``: a callable
     ``f(t, readings) -> torques`` run in the loop (of the linear model, or
@@ -348,7 +372,8 @@ def run(scenario: Scenario, bc: str = "both", controller: Optional[Any] = None) 
     a function that returns a constant, 0.2 s with a PD written in Python)."""
     if controller is not None and not callable(controller):
         raise TypeError(f"controller must be a callable f(t, readings) -> torques, got {type(controller).__name__}")
-    runs = _flexarm.run(_as_scenario(scenario)._inner, _as_bc(bc), controller)
+    table = None if inputs is None else _input_table(inputs)
+    runs = _flexarm.run(_as_scenario(scenario)._inner, _as_bc(bc), controller, table)
     return {k: _columns(k, v) for k, v in runs.items()}
 
 

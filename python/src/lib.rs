@@ -446,19 +446,26 @@ fn with_controller(
 /// outputs, `energy`). The GIL is released while the model runs (and
 /// taken at each tick of a Python controller).
 #[pyfunction]
-#[pyo3(signature = (scenario, bc = "both", controller = None))]
+#[pyo3(signature = (scenario, bc = "both", controller = None, inputs = None))]
 fn run<'py>(
     py: Python<'py>,
     scenario: &Scenario,
     bc: &str,
     controller: Option<Py<PyAny>>,
+    inputs: Option<(Vec<f64>, Vec<Vec<f64>>)>,
 ) -> PyResult<Bound<'py, PyDict>> {
     let bcs = conditions(bc)?;
+    let mut base = std::borrow::Cow::Borrowed(&scenario.inner);
+    if let Some((times, columns)) = inputs {
+        let table = config::table_inputs(&base, times, columns)
+            .map_err(|why| PyValueError::new_err(format!("inputs: {why}")))?;
+        base.to_mut().inputs.extend(table);
+    }
     let controlled;
     let s = match controller {
-        None => &scenario.inner,
+        None => base.as_ref(),
         Some(f) => {
-            controlled = with_controller(py, &scenario.inner, f)?;
+            controlled = with_controller(py, &base, f)?;
             &controlled
         }
     };

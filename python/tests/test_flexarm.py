@@ -486,3 +486,26 @@ def test_modes_and_sweeps_as_dataframes():
     assert list(sw["error"]) == ["", ""]
     bad = flexarm.sweep(s, {"link.3.length": [-0.1, 0.3]})
     assert "link[3].length" in bad["error"][0] and bad["error"][1] == ""
+
+
+def test_run_takes_an_input_table_as_the_cli_takes_a_csv(tmp_path):
+    """Issue 29: ``run(s, inputs=...)`` (a DataFrame, a dict or an array)
+    plays a torque table as ``[[input]] kind = "csv"`` plays the file: the
+    same run, column for column, through the same input layer."""
+    t = np.arange(0, 10 + 1e-9, 1e-3)  # the default scenario's 10 s
+    table = pd.DataFrame({"t": t, "tau1": 0.02 * np.sin(2 * np.pi * 3 * t), "tau2": 0.0 * t, "tau3": 0.001 * t})
+    table.to_csv(tmp_path / "in.csv", index=False, float_format="%.17g")
+    text = open(ROOT / "configs" / "default.toml").read() + '\n[[input]]\nkind = "csv"\nfile = "in.csv"\n'
+    (tmp_path / "driven.toml").write_text(text)
+    s = flexarm.Scenario.default()
+    by_file = flexarm.run(flexarm.Scenario.from_toml(tmp_path / "driven.toml"), "pinned-free")
+    for given in (table, {c: table[c].to_numpy() for c in table}, table.to_numpy()):
+        by_table = flexarm.run(s, "pinned-free", inputs=given)
+        for c in ("theta1", "y3", "torque1"):
+            assert np.array_equal(by_table["pinned_free"][c], by_file["pinned_free"][c]), c
+    plain = flexarm.run(s, "pinned-free")
+    assert not np.array_equal(plain["pinned_free"]["theta1"], by_file["pinned_free"]["theta1"])
+    with pytest.raises(ValueError, match="run's end"):
+        flexarm.run(s, "pinned-free", inputs=table[table["t"] < 0.2])
+    with pytest.raises(ValueError, match="one torque column per joint"):
+        flexarm.run(s, "pinned-free", inputs=table[["t", "tau1"]])

@@ -770,6 +770,86 @@ fn inputs(
 /// The times and, per joint, the values of an input CSV file (a header
 /// row, then a time and `joints` numbers per row); the error in words,
 /// with the row and column.
+/// Joint torques tabulated at `times` (s, from 0 on, increasing), one
+/// column per joint, as inputs of `s`: what `[[input]] kind = "csv"` reads
+/// from a file (interpolated linearly, held at each sample), checked as
+/// that file is, and up to the run's end. For front ends that hold the
+/// table already (the Python package's `run(s, inputs=...)`).
+pub fn table_inputs(
+    s: &Scenario,
+    times: Vec<f64>,
+    columns: Vec<Vec<f64>>,
+) -> Result<Vec<crate::input::Input>, String> {
+    use crate::input::{Input, Waveform};
+    let joints = s.arm.joint_count();
+    if matches!(s.model, ModelKind::Modal { .. }) {
+        return Err("the paper's modal tables take no input".into());
+    }
+    if columns.len() != joints {
+        return Err(format!(
+            "one torque column per joint ({joints}); the table has {}",
+            columns.len()
+        ));
+    }
+    if let Some((j, c)) = columns.iter().enumerate().find(|(_, c)| c.len() != times.len()) {
+        return Err(format!(
+            "column {} has {} values for {} times",
+            j + 1,
+            c.len(),
+            times.len()
+        ));
+    }
+    if times.len() < 2 {
+        return Err(format!("at least two rows of data (has {})", times.len()));
+    }
+    for (k, t) in times.iter().enumerate() {
+        if !t.is_finite() || (k == 0 && *t < 0.0) || (k > 0 && *t <= times[k - 1]) {
+            return Err(format!(
+                "times that are finite, from 0 on and increasing (row {}: {t} s)",
+                k + 1
+            ));
+        }
+    }
+    if let Some((j, k)) = columns
+        .iter()
+        .enumerate()
+        .find_map(|(j, c)| c.iter().position(|x| !x.is_finite()).map(|k| (j, k)))
+    {
+        return Err(format!(
+            "a finite torque in every cell (row {}, column {})",
+            k + 1,
+            j + 1
+        ));
+    }
+    let last = times[times.len() - 1];
+    if last < s.duration * (1.0 - 1e-9) {
+        return Err(format!(
+            "a table up to the run's end: it ends at {last} s, the run lasts simulation.duration = {} s",
+            s.duration
+        ));
+    }
+    let times: std::sync::Arc<[f64]> = times.into();
+    let inputs: Vec<Input> = columns
+        .into_iter()
+        .enumerate()
+        .map(|(joint, values)| Input {
+            joint,
+            start: 0.0,
+            stop: f64::INFINITY,
+            waveform: Waveform::Table {
+                times: times.clone(),
+                values: values.into(),
+            },
+        })
+        .collect();
+    for (i, input) in inputs.iter().enumerate() {
+        input
+            .check(i, joints, s.sample_interval)
+            .map_err(|e| e.to_string())?;
+    }
+    Ok(inputs)
+}
+
 fn read_input_csv(path: &Path, joints: usize) -> Result<(Vec<f64>, Vec<Vec<f64>>), String> {
     let file =
         std::fs::File::open(path).map_err(|e| format!("a readable CSV file ({}: {e})", path.display()))?;
