@@ -334,6 +334,27 @@ fn conditions(bc: &str) -> PyResult<Vec<BoundaryCondition>> {
     }
 }
 
+/// The one condition a function of one condition takes.
+fn one_condition(bc: &str, function: &str) -> PyResult<BoundaryCondition> {
+    match conditions(bc)?[..] {
+        [bc] => Ok(bc),
+        _ => Err(PyValueError::new_err(format!(
+            "{function} takes one condition: \"pinned-free\", \"clamped-free\" or \"servo\""
+        ))),
+    }
+}
+
+/// Poles `(re, im)` as a complex numpy array.
+fn complex_poles<'py>(py: Python<'py>, poles: &[(f64, f64)]) -> Bound<'py, PyArray1<numpy::Complex64>> {
+    PyArray1::from_vec(
+        py,
+        poles
+            .iter()
+            .map(|&(re, im)| numpy::Complex64::new(re, im))
+            .collect(),
+    )
+}
+
 fn key(bc: BoundaryCondition) -> String {
     bc.key()
 }
@@ -527,12 +548,7 @@ fn fmu(
     dirs: Vec<std::path::PathBuf>,
 ) -> PyResult<(Vec<String>, Vec<String>, Vec<String>)> {
     use flexarm_fmu::describe::Causality;
-    let bcs = conditions(bc)?;
-    let [bc] = bcs[..] else {
-        return Err(PyValueError::new_err(
-            "fmu takes one condition: \"pinned-free\", \"clamped-free\" or \"servo\"",
-        ));
-    };
+    let bc = one_condition(bc, "fmu")?;
     let text = if scenario.overrides.is_empty() {
         scenario.text.clone()
     } else {
@@ -570,12 +586,7 @@ fn lqr<'py>(
     rate_hz: Option<f64>,
     max_frequency_hz: Option<f64>,
 ) -> PyResult<Bound<'py, PyDict>> {
-    let bcs = conditions(bc)?;
-    let [bc] = bcs[..] else {
-        return Err(PyValueError::new_err(
-            "lqr takes one condition: \"pinned-free\", \"clamped-free\" or \"servo\"",
-        ));
-    };
+    let bc = one_condition(bc, "lqr")?;
     for (key, v) in [("q_angle", q_angle), ("q_rate", q_rate), ("q_modes", q_modes)] {
         if !(v.is_finite() && v >= 0.0) {
             return Err(PyValueError::new_err(format!(
@@ -631,12 +642,7 @@ fn lqr<'py>(
     out.set_item("q", array(&q)?)?;
     out.set_item("r", array(&rr)?)?;
     out.set_item("riccati", array(&d.riccati)?)?;
-    let poles: Vec<numpy::Complex64> = d
-        .poles
-        .iter()
-        .map(|&(re, im)| numpy::Complex64::new(re, im))
-        .collect();
-    out.set_item("poles", PyArray1::from_vec(py, poles))?;
+    out.set_item("poles", complex_poles(py, &d.poles))?;
     out.set_item("states", model.ss.states.clone())?;
     out.set_item("inputs", model.ss.inputs.clone())?;
     out.set_item("rate_hz", period.map(|p| 1.0 / p))?;
@@ -660,12 +666,7 @@ fn kalman<'py>(
     rate_hz: Option<f64>,
     max_frequency_hz: Option<f64>,
 ) -> PyResult<Bound<'py, PyDict>> {
-    let bcs = conditions(bc)?;
-    let [bc] = bcs[..] else {
-        return Err(PyValueError::new_err(
-            "kalman takes one condition: \"pinned-free\", \"clamped-free\" or \"servo\"",
-        ));
-    };
+    let bc = one_condition(bc, "kalman")?;
     if !(torque_noise.is_finite() && torque_noise > 0.0) {
         return Err(PyValueError::new_err(format!(
             "torque_noise = {torque_noise}: a standard deviation is finite and > 0"
@@ -732,12 +733,7 @@ fn kalman<'py>(
     out.set_item("qn", matrix(py, &qn)?)?;
     out.set_item("rn", matrix(py, &rn)?)?;
     out.set_item("riccati", matrix(py, &d.riccati)?)?;
-    let poles: Vec<numpy::Complex64> = d
-        .poles
-        .iter()
-        .map(|&(re, im)| numpy::Complex64::new(re, im))
-        .collect();
-    out.set_item("poles", PyArray1::from_vec(py, poles))?;
+    out.set_item("poles", complex_poles(py, &d.poles))?;
     out.set_item("states", model.ss.states.clone())?;
     out.set_item(
         "outputs",
@@ -788,12 +784,7 @@ fn shaper(
     tolerance: f64,
 ) -> PyResult<(Vec<(f64, f64)>, f64)> {
     use control::shaper::{Kind, Shaper};
-    let bcs = conditions(bc)?;
-    let [bc] = bcs[..] else {
-        return Err(PyValueError::new_err(
-            "shaper takes one condition: \"pinned-free\", \"clamped-free\" or \"servo\"",
-        ));
-    };
+    let bc = one_condition(bc, "shaper")?;
     let kind = match kind {
         "zv" => Kind::Zv,
         "zvd" => Kind::Zvd,
@@ -819,12 +810,7 @@ fn shaper(
 /// `(a, b, c, d, states, inputs, outputs)`.
 #[pyfunction]
 fn statespace<'py>(py: Python<'py>, scenario: &Scenario, bc: &str) -> PyResult<Matrices<'py>> {
-    let bcs = conditions(bc)?;
-    let [bc] = bcs[..] else {
-        return Err(PyValueError::new_err(
-            "statespace takes one condition: \"pinned-free\", \"clamped-free\" or \"servo\"",
-        ));
-    };
+    let bc = one_condition(bc, "statespace")?;
     let s = &scenario.inner;
     let ss = py
         .detach(|| engine::build(s, bc).and_then(|e| e.state_space()))
