@@ -311,3 +311,91 @@ fn a_user_controller_runs_on_the_nonlinear_model() {
         assert!(stderr(&o).contains("control.kind"), "{kind}: {}", stderr(&o));
     }
 }
+
+/// A commanded angle tabulated in a CSV (`signal = "command"`) drives the
+/// servo condition as a `[[move]]` of the same angles does. The move adds
+/// `kp θc + kd θc'` with the exact rate; the table takes `θc'` as the
+/// slope of the row interval a sample starts, a forward difference whose
+/// error is `h θc''/2` for rows `h` apart. So the runs differ at first
+/// order in `h`: halving the row spacing halves the gap (measured ratio
+/// 2.0; asserted 1.8 to 2.2), and at 1 ms rows it is below 1 % of the
+/// response's peak (measured 0.36 %), on the default arm under the test
+/// servos, joint 1 moved 0.3 rad in 0.5 s.
+#[test]
+fn a_command_table_drives_the_servos_as_a_move_does() {
+    let d = tempfile::tempdir().unwrap();
+    let (to, span, duration) = (0.3, 0.5, 2.0);
+    let cycloid = |t: f64| {
+        if t >= span {
+            to
+        } else {
+            to * (t / span - (std::f64::consts::TAU * t / span).sin() / std::f64::consts::TAU)
+        }
+    };
+    let mut set: Vec<String> = common::GAINS.iter().map(|g| g.to_string()).collect();
+    set.push(format!("simulation.duration={duration}"));
+    let by_move = flexarm::config::load(
+        Some(&scenario_file(
+            d.path(),
+            &format!("[[move]]\njoint = 1\nfrom = 0.0\nto = {to:?}\nstart = 0.0\nduration = {span:?}\n"),
+        )),
+        &set,
+    )
+    .unwrap();
+    let bc = BoundaryCondition::Servo;
+    let reference = engine::build(&by_move, bc).unwrap().run(by_move.samples()).unwrap();
+    let gap = |rows_per_ms: usize| {
+        let mut csv = String::from("t,c1,c2,c3\n");
+        let n = (duration * 1e3) as usize * rows_per_ms;
+        for k in 0..=n {
+            let t = k as f64 * 1e-3 / rows_per_ms as f64;
+            writeln!(csv, "{t:?},{:?},0,0", cycloid(t)).unwrap();
+        }
+        write(d.path(), "command.csv", &csv);
+        let s = flexarm::config::load(
+            Some(&scenario_file(
+                d.path(),
+                "[[input]]\nkind = \"csv\"\nsignal = \"command\"\nfile = \"command.csv\"\n",
+            )),
+            &set,
+        )
+        .unwrap();
+        let r = engine::build(&s, bc).unwrap().run(s.samples()).unwrap();
+        let theta = r.signal(0, Quantity::JointAngle, Derivative::Position);
+        let last = theta[theta.len() - 1];
+        let mut worst: f64 = 0.0;
+        for (x, y) in r.columns.iter().zip(&reference.columns) {
+            let peak = y.iter().fold(1e-300, |m: f64, v| m.max(v.abs()));
+            let g = x.iter().zip(y).map(|(p, q)| (p - q).abs()).fold(0.0, f64::max);
+            worst = worst.max(g / peak);
+        }
+        (worst, last)
+    };
+    let (coarse, last) = gap(1);
+    let (fine, _) = gap(2);
+    eprintln!("command table against the move: {coarse:e} at 1 ms rows, {fine:e} at 0.5 ms; theta1 ends at {last}");
+    assert!(coarse < 1e-2, "{coarse}");
+    assert!((1.8..=2.2).contains(&(coarse / fine)), "{coarse} / {fine}");
+    // (Not yet at rest after 2 s under the soft servos: the move's run is
+    // the reference, not the commanded angle.)
+    assert!(last > 0.5 * to, "the command did not move joint 1: theta1 ends at {last}");
+    // Only the servo condition has servos to command; a generated
+    // waveform is a torque.
+    let s = flexarm::config::load(
+        Some(&scenario_file(
+            d.path(),
+            "[[input]]\nkind = \"csv\"\nsignal = \"command\"\nfile = \"command.csv\"\n",
+        )),
+        &set,
+    )
+    .unwrap();
+    let err = engine::build(&s, BoundaryCondition::PinnedFree).err().unwrap().to_string();
+    assert!(err.contains("--bc servo"), "{err}");
+    for (value, needle) in [("\"command\"", "kind = \"csv\""), ("\"angle\"", "one of torque, command")] {
+        let set = format!("input=[{{kind=\"step\",joint=1,amplitude=1,signal={value}}}]");
+        let o = flexarm(&["check", "--set", &set]);
+        assert_eq!(o.status.code(), Some(2), "{set}: {}", stderr(&o));
+        assert!(stderr(&o).contains("input[1].signal"), "{set}: {}", stderr(&o));
+        assert!(stderr(&o).contains(needle), "{set}: {}", stderr(&o));
+    }
+}

@@ -168,6 +168,12 @@ class Columns(dict):
     ``descriptions``) and the sample times as ``time``."""
 
     condition: Optional[str] = None
+    summary: Dict[str, Any] = {}
+    """The condition's entry of ``summary.json``, as ``flexarm run`` writes it:
+    ``modes``, ``joints`` (per joint its peaks, spectrum peaks, decay and
+    settling), and where they apply ``integration``, ``control`` (the loop's
+    stability, peak and RMS torque, time saturated, control energy),
+    ``residual`` and ``warnings``."""
 
     @property
     def time(self):
@@ -242,9 +248,13 @@ def _schema() -> Dict[str, Tuple[str, str]]:
     return _SCHEMA
 
 
-def _columns(condition: str, arrays: Mapping[str, Any]) -> Columns:
+def _columns(condition: str, run: Tuple[Mapping[str, Any], str]) -> Columns:
+    import json
+
+    arrays, summary = run
     c = Columns(arrays)
     c.condition = condition.replace("_", "-")
+    c.summary = json.loads(summary)
     return c
 
 
@@ -330,10 +340,10 @@ class Modes(list):
         return pandas.DataFrame(rows)
 
 
-def _input_table(inputs: Any) -> Tuple[List[float], List[List[float]]]:
-    """``(times, columns)`` of a torque table: a DataFrame or a mapping whose
-    first column is the time (s), then one column per joint (N m); or a
-    2-D array of rows ``[t, tau1, ..., tauN]``."""
+def _input_table(inputs: Any, name: str = "inputs") -> Tuple[List[float], List[List[float]]]:
+    """``(times, columns)`` of a table: a DataFrame or a mapping whose
+    first column is the time (s), then one column per joint; or a 2-D
+    array of rows ``[t, x1, ..., xN]``."""
     import numpy as np
 
     if hasattr(inputs, "columns") and hasattr(inputs, "to_numpy"):  # a DataFrame
@@ -343,12 +353,16 @@ def _input_table(inputs: Any) -> Tuple[List[float], List[List[float]]]:
     else:
         table = np.asarray(inputs, dtype=float)
     if table.ndim != 2 or table.shape[1] < 2:
-        raise ValueError("inputs: a table of a time column then one torque column per joint")
+        raise ValueError(f"{name}: a table of a time column then one column per joint")
     return [float(t) for t in table[:, 0]], [[float(x) for x in table[:, j]] for j in range(1, table.shape[1])]
 
 
 def run(
-    scenario: Scenario, bc: str = "both", controller: Optional[Any] = None, inputs: Optional[Any] = None
+    scenario: Scenario,
+    bc: str = "both",
+    controller: Optional[Any] = None,
+    inputs: Optional[Any] = None,
+    commands: Optional[Any] = None,
 ) -> Dict[str, Columns]:
     """Runs the scenario: per condition (``pinned_free``, ``clamped_free``)
     its :class:`Columns`. ``bc``: ``"both"``, ``"all"``, ``"pinned-free"``,
@@ -358,6 +372,12 @@ def run(
     whose first column is the time in s, then one column per joint in N m,
     or a 2-D array of such rows), interpolated and held at each sample as
     ``[[input]] kind = "csv"`` plays a file, up to the run's end.
+
+    ``commands``: the joint servos' commanded angles (rad), a table of the
+    same form, as ``[[input]] kind = "csv", signal = "command"`` plays a
+    file: on the servo condition each adds ``kp θc + kd θc'`` (``θc'`` the
+    slope between rows), the torque a servo following ``θc`` adds. Only
+    ``bc="servo"`` has servos to command; the others refuse it.
 
     ``scenario`` may be a path to a scenario file. ``controller``: a callable
     ``f(t, readings) -> torques`` run in the loop (of the linear model, or
@@ -373,7 +393,8 @@ def run(
     if controller is not None and not callable(controller):
         raise TypeError(f"controller must be a callable f(t, readings) -> torques, got {type(controller).__name__}")
     table = None if inputs is None else _input_table(inputs)
-    runs = _flexarm.run(_as_scenario(scenario)._inner, _as_bc(bc), controller, table)
+    command = None if commands is None else _input_table(commands, "commands")
+    runs = _flexarm.run(_as_scenario(scenario)._inner, _as_bc(bc), controller, table, command)
     return {k: _columns(k, v) for k, v in runs.items()}
 
 

@@ -53,6 +53,7 @@ class Scenario:
 
 class Columns(Dict[str, NDArray[np.float64]]):
     condition: Optional[str]
+    summary: Dict[str, Any]
     @property
     def time(self) -> NDArray[np.float64]: ...
     @property
@@ -84,6 +85,7 @@ def run(
     bc: Conditions = "both",
     controller: Optional[Callable[[float, Any], Sequence[float]]] = None,
     inputs: Optional[Any] = None,
+    commands: Optional[Any] = None,
 ) -> Dict[str, Columns]: ...
 def statespace(scenario: Scenario, bc: Condition) -> StateSpace: ...
 def fmu(scenario: Scenario, bc: Condition, path: Union[str, "os.PathLike[str]"]) -> Dict[str, List[str]]: ...

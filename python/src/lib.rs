@@ -14,6 +14,7 @@ use flexarm_core::model::BoundaryCondition;
 use flexarm_core::{control, engine, modal, scenario, study};
 use flexarm_setup::config::{self, ConfigError};
 use flexarm_setup::sweep::{Plan, PlanError};
+use flexarm_setup::summary::BcSummary;
 use numpy::{PyArray1, PyArray2};
 use pyo3::exceptions::{PyRuntimeError, PyValueError};
 use pyo3::prelude::*;
@@ -467,20 +468,26 @@ fn with_controller(
 /// outputs, `energy`). The GIL is released while the model runs (and
 /// taken at each tick of a Python controller).
 #[pyfunction]
-#[pyo3(signature = (scenario, bc = "both", controller = None, inputs = None))]
+#[pyo3(signature = (scenario, bc = "both", controller = None, inputs = None, commands = None))]
 fn run<'py>(
     py: Python<'py>,
     scenario: &Scenario,
     bc: &str,
     controller: Option<Py<PyAny>>,
     inputs: Option<(Vec<f64>, Vec<Vec<f64>>)>,
+    commands: Option<(Vec<f64>, Vec<Vec<f64>>)>,
 ) -> PyResult<Bound<'py, PyDict>> {
     let bcs = conditions(bc)?;
     let mut base = std::borrow::Cow::Borrowed(&scenario.inner);
-    if let Some((times, columns)) = inputs {
-        let table = config::table_inputs(&base, times, columns)
-            .map_err(|why| PyValueError::new_err(format!("inputs: {why}")))?;
-        base.to_mut().inputs.extend(table);
+    for (name, table, signal) in [
+        ("inputs", inputs, config::Signal::Torque),
+        ("commands", commands, config::Signal::Command),
+    ] {
+        if let Some((times, columns)) = table {
+            let table = config::table_inputs(&base, times, columns, signal)
+                .map_err(|why| PyValueError::new_err(format!("{name}: {why}")))?;
+            base.to_mut().inputs.extend(table);
+        }
     }
     let controlled;
     let s = match controller {
@@ -493,6 +500,9 @@ fn run<'py>(
     let solved = py.detach(|| study::solve(s, &bcs)).map_err(|e| model_err(&e))?;
     let out = PyDict::new(py);
     for sv in solved {
+        // The summary as `summary.json` writes it: the library layer's.
+        let summary = serde_json::to_string(&BcSummary::of_solved(s, &sv))
+            .map_err(|e| PyRuntimeError::new_err(format!("summary: {e}")))?;
         let r = sv.response;
         let columns = PyDict::new(py);
         columns.set_item("t", PyArray1::from_vec(py, r.time))?;
@@ -500,7 +510,7 @@ fn run<'py>(
             columns.set_item(name, PyArray1::from_vec(py, c))?;
         }
         columns.set_item("energy", PyArray1::from_vec(py, r.energy))?;
-        out.set_item(key(sv.bc), columns)?;
+        out.set_item(key(sv.bc), (columns, summary))?;
     }
     Ok(out)
 }

@@ -286,6 +286,33 @@ PD_GAINS = {
 }
 
 
+def test_a_run_carries_the_summary_the_cli_writes(tmp_path):
+    """Columns.summary is the condition's entry of summary.json, field for
+    field and number for number (both are built by the library layer from
+    the same run), for the linear model under LQR and the nonlinear model
+    with its warnings."""
+    import json
+
+    cases = {
+        "lqr": (
+            flexarm.Scenario.default().with_(**{"simulation.duration": 1.0, "control.kind": "lqr"}),
+            ["--set", "simulation.duration=1.0", "--set", 'control.kind="lqr"'],
+        ),
+        "nonlinear": scenarios()["nonlinear"],
+    }
+    for name, (s, args) in cases.items():
+        if name == "nonlinear":
+            args = [*args, "--set", f"simulation.duration={s.duration}"]
+        cli("run", *args, "--out", str(tmp_path / name))
+        written = json.loads((tmp_path / name / "summary.json").read_text())
+        for bc, got in flexarm.run(s).items():
+            assert got.summary == written[bc], (name, bc)
+            assert set(got.summary) >= {"modes", "joints"}
+    lqr = flexarm.run(cases["lqr"][0], "pinned-free")["pinned_free"].summary
+    assert lqr["control"]["controller"] == "lqr" and lqr["control"]["stability"] == "stable"
+    assert len(lqr["joints"]) == 3
+
+
 def test_a_python_controller_equals_the_built_in_pd():
     """controller=f in the loop: a PD written in Python, reading every
     joint's angle then rate, gives the built-in discrete PD's run to the
@@ -509,3 +536,25 @@ def test_run_takes_an_input_table_as_the_cli_takes_a_csv(tmp_path):
         flexarm.run(s, "pinned-free", inputs=table[table["t"] < 0.2])
     with pytest.raises(ValueError, match="one torque column per joint"):
         flexarm.run(s, "pinned-free", inputs=table[["t", "tau1"]])
+
+
+def test_run_takes_a_command_table_as_the_cli_takes_a_command_csv(tmp_path):
+    """Issue 29: ``run(s, "servo", commands=...)`` plays the joint servos'
+    commanded angles as ``[[input]] kind = "csv", signal = "command"``
+    plays the file (the same run to the bit); the servo condition follows
+    them, the others refuse them."""
+    s = flexarm.Scenario.default().with_(**PD_GAINS, **{"simulation.duration": 1.0})
+    t = np.arange(0, 1 + 1e-9, 1e-3)
+    table = pd.DataFrame({"t": t, "c1": 0.2 * np.minimum(t / 0.5, 1.0), "c2": 0.0 * t, "c3": 0.0 * t})
+    table.to_csv(tmp_path / "command.csv", index=False, float_format="%.17g")
+    text = s.to_toml() + '\n[[input]]\nkind = "csv"\nsignal = "command"\nfile = "command.csv"\n'
+    (tmp_path / "commanded.toml").write_text(text)
+    by_file = flexarm.run(flexarm.Scenario.from_toml(tmp_path / "commanded.toml"), "servo")["servo"]
+    by_table = flexarm.run(s, "servo", commands=table)["servo"]
+    for c in by_file:
+        assert np.array_equal(by_table[c], by_file[c]), c
+    assert by_table["theta1"][-1] > 0.1, "the servo did not follow the command"
+    with pytest.raises(flexarm.ModelError, match="--bc servo"):
+        flexarm.run(s, "pinned-free", commands=table)
+    with pytest.raises(ValueError, match="one command column per joint"):
+        flexarm.run(s, "servo", commands=table[["t", "c1"]])

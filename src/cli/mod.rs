@@ -11,12 +11,12 @@ use std::process::ExitCode;
 use clap::{Args, Parser, Subcommand, ValueEnum};
 use serde::Serialize;
 
-use crate::analysis::JointSummary;
 use crate::config::{ConfigError, Scenario};
 use crate::error::ModelError;
 use crate::export::{self, Batch, ExportError};
 use crate::modal::Mode;
 use crate::model::BoundaryCondition;
+use flexarm_setup::summary::{BcSummary, RunSummary};
 
 mod design;
 pub mod locus;
@@ -805,71 +805,6 @@ fn linear_state_space(
     })
 }
 
-#[derive(Debug, Serialize)]
-struct RunSummary {
-    scenario: String,
-    duration_s: f64,
-    sample_interval_s: f64,
-    #[serde(skip_serializing_if = "Option::is_none")]
-    pinned_free: Option<BcSummary>,
-    #[serde(skip_serializing_if = "Option::is_none")]
-    clamped_free: Option<BcSummary>,
-    #[serde(skip_serializing_if = "Option::is_none")]
-    servo: Option<BcSummary>,
-}
-
-#[derive(Debug, Serialize)]
-struct BcSummary {
-    modes: Vec<Mode>,
-    joints: Vec<JointSummary>,
-    /// The steps of a model integrated step by step (the nonlinear one).
-    #[serde(skip_serializing_if = "Option::is_none")]
-    integration: Option<crate::nonlinear::StepCount>,
-    /// The controller in the loop: its stability and its torques.
-    #[serde(skip_serializing_if = "Option::is_none")]
-    control: Option<crate::control::closed::Metrics>,
-    /// The vibration left after the commanded moves (shaped or not).
-    #[serde(skip_serializing_if = "Option::is_none")]
-    residual: Option<crate::analysis::Residual>,
-    /// What the run found about its own accuracy (also said on stderr).
-    #[serde(skip_serializing_if = "Vec::is_empty")]
-    warnings: Vec<String>,
-}
-
-/// The warnings of a run's integration: frames too few for the
-/// deflection reached (docs/physics.md §8).
-pub(crate) fn integration_warnings(
-    bc: BoundaryCondition,
-    count: Option<&crate::nonlinear::StepCount>,
-) -> Vec<String> {
-    let Some(c) = count else {
-        return Vec::new();
-    };
-    let Some(frames) = c.frames_advice() else {
-        return Vec::new();
-    };
-    let have = if c.frames_per_link == 1 {
-        "one floating frame per link costs".to_string()
-    } else {
-        format!("{} floating frames per link cost", c.frames_per_link)
-    };
-    let advice = if frames > c.frames_per_link {
-        format!(
-            "set solver.frames_per_link = {frames} (at most each link's element count) to hold it within {} %",
-            crate::nonlinear::FRAMES_BUDGET * 100.0
-        )
-    } else {
-        "no frame count holds it within 0.2 %".to_string()
-    };
-    vec![format!(
-        "{}: the tip deflection reached {:.1} % of the link length, where {have} about {:.2} % of the peak \
-         (docs/physics.md §8): {advice}",
-        bc.name(),
-        c.peak_deflection_ratio * 100.0,
-        c.frames_error_estimate * 100.0,
-    )]
-}
-
 /// Runs into `dir`; a folder this run created is removed again when the
 /// run fails (it is then empty: nothing half-written is left).
 fn run_to_dir(
@@ -917,14 +852,7 @@ fn run_into_dir(
             )));
         }
     }
-    let mut summary = RunSummary {
-        scenario: s.name.clone(),
-        duration_s: s.duration,
-        sample_interval_s: s.sample_interval,
-        pinned_free: None,
-        clamped_free: None,
-        servo: None,
-    };
+    let mut summary = RunSummary::new(s);
     // Every condition at once, each streaming its files as it computes.
     let streamed = pipeline::run(s, bcs, dir, formats)?;
     let mut batch = Batch::new();
@@ -933,34 +861,12 @@ fn run_into_dir(
         for (tmp, target) in c.files {
             batch.stage_written(tmp, &target);
         }
-        let mut warnings = integration_warnings(c.traces.bc, c.integration.as_ref());
-        if let Some(m) = &c.control {
-            if let (Some(rho), true) = (m.spectral_radius, m.stability != "stable") {
-                warnings.push(format!(
-                    "{}: the closed loop is {} (spectral radius {rho:.9} at {} Hz): the run is what the \
-                     controller does, not a regulated arm",
-                    c.traces.bc.name(),
-                    m.stability,
-                    m.rate_hz
-                ));
-            }
-        }
-        for w in &warnings {
+        let bc = c.traces.bc;
+        let bs = BcSummary::new(bc, c.traces.modes.clone(), c.joints, c.integration, c.control, c.residual);
+        for w in &bs.warnings {
             eprintln!("warning: {w}");
         }
-        let bs = BcSummary {
-            modes: c.traces.modes.clone(),
-            joints: c.joints,
-            integration: c.integration,
-            control: c.control,
-            residual: c.residual,
-            warnings,
-        };
-        match c.traces.bc {
-            BoundaryCondition::PinnedFree => summary.pinned_free = Some(bs),
-            BoundaryCondition::ClampedFree => summary.clamped_free = Some(bs),
-            BoundaryCondition::Servo => summary.servo = Some(bs),
-        }
+        summary.set(bc, bs);
         traces.push(c.traces);
     }
     batch.stage(&dir.join("summary.json"), |w| export::write_json(&summary, w))?;

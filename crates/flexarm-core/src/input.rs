@@ -103,6 +103,21 @@ pub enum Waveform {
         /// Values at those times, N m.
         values: Arc<[f64]>,
     },
+    /// A joint servo's commanded angle tabulated in time (linear between
+    /// rows, zero outside the table), as the torque it adds under the
+    /// servo condition, `kp θc + kd θc'` (as [`Waveform::Command`]), with
+    /// `θc'` the slope of the row interval a sample starts (the rate held
+    /// over the sample's interval with the angle).
+    CommandTable {
+        /// Times, s, from the input's start.
+        times: Arc<[f64]>,
+        /// Commanded angles at those times, rad.
+        angles: Arc<[f64]>,
+        /// The servo's angle gain, N m/rad (the joint's `servo_kp`).
+        kp: f64,
+        /// Its rate gain, N m s/rad (`servo_kd`).
+        kd: f64,
+    },
 }
 
 impl Waveform {
@@ -115,6 +130,7 @@ impl Waveform {
             Waveform::Prbs { .. } => "prbs",
             Waveform::Command { .. } => "command",
             Waveform::Table { .. } => "table",
+            Waveform::CommandTable { .. } => "command table",
         }
     }
 }
@@ -233,27 +249,13 @@ impl Input {
                 0.0
             }
             Waveform::Table { times, values } => {
-                if times.len() != values.len() || times.len() < 2 {
-                    return Err(err(format!(
-                        "a table needs two or more rows of a time and a value (has {} times, {} values)",
-                        times.len(),
-                        values.len()
-                    )));
-                }
-                if let Some(i) = times.iter().chain(values.iter()).position(|x| !x.is_finite()) {
-                    return Err(err(format!(
-                        "entry {} of the table is not finite",
-                        i % times.len() + 1
-                    )));
-                }
-                if let Some(i) = times.windows(2).position(|w| w[1] <= w[0]) {
-                    return Err(err(format!(
-                        "its times must increase: row {} at {} s is not after row {} at {} s",
-                        i + 2,
-                        times[i + 1],
-                        i + 1,
-                        times[i]
-                    )));
+                check_table(times, values).map_err(err)?;
+                0.0
+            }
+            Waveform::CommandTable { times, angles, kp, kd } => {
+                check_table(times, angles).map_err(err)?;
+                if !(kp.is_finite() && kd.is_finite()) {
+                    return Err(err("the servo gains must be finite".into()));
                 }
                 0.0
             }
@@ -308,8 +310,48 @@ impl Input {
                 kp * angle + kd * rate
             }
             Waveform::Table { times, values } => interpolate(times, values, tau, slack),
+            Waveform::CommandTable { times, angles, kp, kd } => {
+                kp * interpolate(times, angles, tau, slack) + kd * slope(times, angles, tau, slack)
+            }
         }
     }
+}
+
+/// Whether `times` and `values` make a table: two or more rows, every
+/// entry finite, the times strictly increasing; the fault in words.
+fn check_table(times: &[f64], values: &[f64]) -> Result<(), String> {
+    if times.len() != values.len() || times.len() < 2 {
+        return Err(format!(
+            "a table needs two or more rows of a time and a value (has {} times, {} values)",
+            times.len(),
+            values.len()
+        ));
+    }
+    if let Some(i) = times.iter().chain(values.iter()).position(|x| !x.is_finite()) {
+        return Err(format!("entry {} of the table is not finite", i % times.len() + 1));
+    }
+    if let Some(i) = times.windows(2).position(|w| w[1] <= w[0]) {
+        return Err(format!(
+            "its times must increase: row {} at {} s is not after row {} at {} s",
+            i + 2,
+            times[i + 1],
+            i + 1,
+            times[i]
+        ));
+    }
+    Ok(())
+}
+
+/// The slope of the row interval `[times[i], times[i + 1])` that `t`
+/// starts (a time on a row, within `slack`, takes the interval after it);
+/// zero outside the table.
+fn slope(times: &[f64], values: &[f64], t: f64, slack: f64) -> f64 {
+    let (first, last) = (times[0], times[times.len() - 1]);
+    if t + slack < first || t + slack >= last {
+        return 0.0;
+    }
+    let i = times.partition_point(|&x| x <= t + slack).clamp(1, times.len() - 1);
+    (values[i] - values[i - 1]) / (times[i] - times[i - 1])
 }
 
 /// Linear interpolation, zero outside `[times[0], times[last]]`.
@@ -362,8 +404,10 @@ impl Driven {
     pub fn new(inner: Box<dyn Engine>, inputs: Vec<Input>) -> Result<Driven, ModelError> {
         for (i, input) in inputs.iter().enumerate() {
             input.check(i, inner.joints(), inner.dt())?;
-            if matches!(input.waveform, Waveform::Command { .. })
-                && inner.bc() != crate::model::BoundaryCondition::Servo
+            if matches!(
+                input.waveform,
+                Waveform::Command { .. } | Waveform::CommandTable { .. }
+            ) && inner.bc() != crate::model::BoundaryCondition::Servo
             {
                 return Err(ModelError::Unsupported(
                     "a commanded move in the linear model drives the joints' servos: the servo condition \
@@ -419,8 +463,11 @@ impl Engine for Driven {
         let mut lines = self.inner.describe();
         for i in &self.inputs {
             lines.push(format!(
-                "input: {} torque on joint {} from {} s{}",
-                i.waveform.name(),
+                "input: {} on joint {} from {} s{}",
+                match i.waveform {
+                    Waveform::Command { .. } | Waveform::CommandTable { .. } => i.waveform.name().to_string(),
+                    _ => format!("{} torque", i.waveform.name()),
+                },
                 i.joint + 1,
                 i.start,
                 if i.stop.is_finite() {
@@ -450,7 +497,9 @@ impl Engine for Driven {
         self.inner.rebuild(arm)?;
         // A command follows the servo gains of the new arm.
         for input in &mut self.inputs {
-            if let Waveform::Command { kp, kd, .. } = &mut input.waveform {
+            if let Waveform::Command { kp, kd, .. } | Waveform::CommandTable { kp, kd, .. } =
+                &mut input.waveform
+            {
                 let servo = arm.joints()[input.joint].servo;
                 (*kp, *kd) = (servo.kp, servo.kd);
             }

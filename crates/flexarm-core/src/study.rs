@@ -25,6 +25,8 @@ pub struct Solved {
     pub control: Option<crate::control::closed::Metrics>,
     /// The vibration left after the commanded moves, if there are any.
     pub residual: Option<crate::analysis::Residual>,
+    /// The steps of a model integrated step by step (the nonlinear one).
+    pub integration: Option<crate::nonlinear::StepCount>,
 }
 
 /// Runs `bcs` of `s`, one thread per condition.
@@ -53,6 +55,7 @@ pub fn solve_with(
             shapes: e.mode_shapes().to_vec(),
             si_units: e.si_units(),
             control: e.control_metrics(),
+            integration: e.step_count(),
             residual,
             response,
         })

@@ -175,10 +175,10 @@ pub fn describe(s: &Scenario, text: &str, bc: BoundaryCondition) -> Result<Descr
     }
     if s.inputs
         .iter()
-        .any(|i| matches!(i.waveform, Waveform::Table { .. }))
+        .any(|i| matches!(i.waveform, Waveform::Table { .. } | Waveform::CommandTable { .. }))
     {
         return Err(Refused(
-            "an FMU carries the scenario file alone, and [[input]] kind = \"csv\" reads another file: drive the FMU's input torques from the importer instead".into(),
+            "an FMU carries the scenario file alone, and [[input]] kind = \"csv\" reads another file: drive the FMU's input torques (or, on servo, its command_angle inputs) from the importer instead".into(),
         ));
     }
     if let Some(Law::External(e)) = s.control.as_ref().map(|c| &c.law) {

@@ -135,6 +135,7 @@ struct RawInput {
     bit_time: Option<f64>,
     order: Option<i64>,
     file: Option<String>,
+    signal: Option<String>,
 }
 
 #[derive(Debug, Default, Deserialize)]
@@ -207,6 +208,56 @@ fn shaping(
 
 /// Accepted values of `[[input]] kind`.
 pub const INPUT_KINDS: [&str; 5] = ["step", "sine", "chirp", "prbs", "csv"];
+
+/// What an input table's columns are (`[[input]] signal`, `kind = "csv"`).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub enum Signal {
+    /// Joint torques, N m, added to the joints (the default).
+    #[default]
+    Torque,
+    /// The joint servos' commanded angles, rad: on the servo condition
+    /// the torque `kp θc + kd θc'` they add (docs/physics.md §12).
+    Command,
+}
+
+/// Accepted values of `[[input]] signal`.
+pub const INPUT_SIGNALS: [&str; 2] = ["torque", "command"];
+
+impl Signal {
+    /// Its name in scenarios.
+    pub fn name(self) -> &'static str {
+        match self {
+            Signal::Torque => "torque",
+            Signal::Command => "command",
+        }
+    }
+
+    /// The input playing `values` (at `times`) on `joint` of `arm`.
+    fn waveform(
+        self,
+        arm: &Arm,
+        joint: usize,
+        times: std::sync::Arc<[f64]>,
+        values: Vec<f64>,
+    ) -> crate::input::Waveform {
+        use crate::input::Waveform;
+        match self {
+            Signal::Torque => Waveform::Table {
+                times,
+                values: values.into(),
+            },
+            Signal::Command => {
+                let servo = arm.joints()[joint].servo;
+                Waveform::CommandTable {
+                    times,
+                    angles: values.into(),
+                    kp: servo.kp,
+                    kd: servo.kd,
+                }
+            }
+        }
+    }
+}
 
 /// Accepted values of `[control] kind`.
 pub const CONTROL_KINDS: [&str; 5] = ["none", "pd", "lqr", "lqg", "process"];
@@ -648,6 +699,24 @@ fn inputs(
                 waveform,
             })
         };
+        let signal = match r.signal.as_deref() {
+            None | Some("torque") => Signal::Torque,
+            Some("command") if kind == "csv" => Signal::Command,
+            Some("command") => {
+                return Err(v.invalid(
+                    &key("signal"),
+                    "\"command\"".into(),
+                    "\"torque\" for a generated input: a commanded angle comes from a table (kind = \"csv\") or a [[move]]",
+                ))
+            }
+            Some(other) => {
+                return Err(v.invalid(
+                    &key("signal"),
+                    format!("{other:?}"),
+                    &format!("one of {}", INPUT_SIGNALS.join(", ")),
+                ))
+            }
+        };
         match kind.as_str() {
             "step" => {
                 unused(&[
@@ -724,7 +793,7 @@ fn inputs(
                     return Err(v.invalid(&key("file"), "(missing)".into(), "the path of a CSV file"));
                 };
                 let path = base.join(file);
-                let (times, columns) = read_input_csv(&path, joints)
+                let (times, columns) = read_input_csv(&path, joints, signal)
                     .map_err(|why| v.invalid(&key("file"), format!("{file:?}"), &why))?;
                 let last = times[times.len() - 1];
                 if start + last < duration * (1.0 - 1e-9) {
@@ -742,10 +811,7 @@ fn inputs(
                         joint: j,
                         start,
                         stop,
-                        waveform: Waveform::Table {
-                            times: times.clone(),
-                            values: values.into(),
-                        },
+                        waveform: signal.waveform(arm, j, times.clone(), values),
                     });
                 }
             }
@@ -767,27 +833,27 @@ fn inputs(
     Ok(out)
 }
 
-/// The times and, per joint, the values of an input CSV file (a header
-/// row, then a time and `joints` numbers per row); the error in words,
-/// with the row and column.
-/// Joint torques tabulated at `times` (s, from 0 on, increasing), one
-/// column per joint, as inputs of `s`: what `[[input]] kind = "csv"` reads
-/// from a file (interpolated linearly, held at each sample), checked as
-/// that file is, and up to the run's end. For front ends that hold the
-/// table already (the Python package's `run(s, inputs=...)`).
+/// Joint torques (or, by `signal`, commanded angles) tabulated at
+/// `times` (s, from 0 on, increasing), one column per joint, as inputs of
+/// `s`: what `[[input]] kind = "csv"` reads from a file (interpolated
+/// linearly, held at each sample), checked as that file is, and up to the
+/// run's end. For front ends that hold the table already (the Python
+/// package's `run(s, inputs=...)` and `run(s, commands=...)`).
 pub fn table_inputs(
     s: &Scenario,
     times: Vec<f64>,
     columns: Vec<Vec<f64>>,
+    signal: Signal,
 ) -> Result<Vec<crate::input::Input>, String> {
-    use crate::input::{Input, Waveform};
+    use crate::input::Input;
     let joints = s.arm.joint_count();
     if matches!(s.model, ModelKind::Modal { .. }) {
         return Err("the paper's modal tables take no input".into());
     }
     if columns.len() != joints {
         return Err(format!(
-            "one torque column per joint ({joints}); the table has {}",
+            "one {} column per joint ({joints}); the table has {}",
+            signal.name(),
             columns.len()
         ));
     }
@@ -816,7 +882,8 @@ pub fn table_inputs(
         .find_map(|(j, c)| c.iter().position(|x| !x.is_finite()).map(|k| (j, k)))
     {
         return Err(format!(
-            "a finite torque in every cell (row {}, column {})",
+            "a finite {} in every cell (row {}, column {})",
+            signal.name(),
             k + 1,
             j + 1
         ));
@@ -836,10 +903,7 @@ pub fn table_inputs(
             joint,
             start: 0.0,
             stop: f64::INFINITY,
-            waveform: Waveform::Table {
-                times: times.clone(),
-                values: values.into(),
-            },
+            waveform: signal.waveform(&s.arm, joint, times.clone(), values),
         })
         .collect();
     for (i, input) in inputs.iter().enumerate() {
@@ -850,14 +914,18 @@ pub fn table_inputs(
     Ok(inputs)
 }
 
-fn read_input_csv(path: &Path, joints: usize) -> Result<(Vec<f64>, Vec<Vec<f64>>), String> {
+/// The times and, per joint, the values of an input CSV file (a header
+/// row, then a time and `joints` numbers per row); the error in words,
+/// with the row and column.
+fn read_input_csv(path: &Path, joints: usize, signal: Signal) -> Result<(Vec<f64>, Vec<Vec<f64>>), String> {
     let file =
         std::fs::File::open(path).map_err(|e| format!("a readable CSV file ({}: {e})", path.display()))?;
     let mut reader = csv::ReaderBuilder::new().trim(csv::Trim::All).from_reader(file);
     let header = reader.headers().map_err(|e| format!("a CSV file ({e})"))?.clone();
     if header.len() != joints + 1 {
         return Err(format!(
-            "a CSV file of a time column and one torque column per joint ({} columns); its header has {}",
+            "a CSV file of a time column and one {} column per joint ({} columns); its header has {}",
+            signal.name(),
             joints + 1,
             header.len()
         ));

@@ -7,7 +7,8 @@
 //! - [`sweep`]: sweep plans (`--vary`), their rows and shards;
 //! - [`gains`]: the root locus's gain rules;
 //! - [`controller`]: a user controller in another process (the line
-//!   protocol of `[control] kind = "process"`).
+//!   protocol of `[control] kind = "process"`);
+//! - [`summary`]: a run's summary (`summary.json`) and its warnings.
 //!
 //! It reads files (a scenario, a CSV input table) and starts a controller
 //! process; it draws nothing and parses no command line.
@@ -20,4 +21,5 @@ pub(crate) use flexarm_core::{
 pub mod config;
 pub mod controller;
 pub mod gains;
+pub mod summary;
 pub mod sweep;

@@ -892,7 +892,7 @@ impl App {
         for p in &mut self.lab.panels {
             if !p.frames_warned {
                 if let Some(w) =
-                    crate::cli::integration_warnings(p.bc(), p.engine.step_count().as_ref()).pop()
+                    flexarm_setup::summary::integration_warnings(p.bc(), p.engine.step_count().as_ref()).pop()
                 {
                     p.frames_warned = true;
                     self.view.status = format!("warning: {w}");
