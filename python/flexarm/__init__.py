@@ -302,11 +302,15 @@ def modes(scenario: Scenario, bc: str = "both") -> Dict[str, "Modes"]:
     """The modes of the conditions ``bc`` (``"both"``, ``"all"`` or one of
     ``"pinned-free"``, ``"servo"``, ``"clamped-free"``):
     ``{"pinned_free": [...], "clamped_free": [...]}``,
-    each mode a dict of ``frequency_hz`` (the undamped natural frequency
-    ``|s|/2pi`` of the mode's pole ``s``), ``damping_ratio`` (``-Re s/|s|``)
-    and ``damped_frequency_hz`` (``Im s/2pi``, the frequency a free
-    vibration shows; the pole is an eigenvalue of the state matrix
-    ``statespace`` gives), ``rigid``, ``retained``,
+    each mode a dict of ``frequency_hz`` (the undamped natural frequency,
+    of the stiffness and mass alone), and of the mode's pole ``s`` (an
+    eigenvalue of the state matrix ``statespace`` gives) ``damping_ratio``
+    (``-Re s/|s|``) and ``damped_frequency_hz`` (``Im s/2pi``, the
+    frequency a free vibration shows). So ``s = -zeta wn + i wd`` with
+    ``wd = 2pi damped_frequency_hz`` and ``wn = wd/sqrt(1 - zeta^2) = |s|``;
+    ``|s|`` equals ``2pi frequency_hz`` only where the damping is
+    proportional: the hub friction is not, and moves ``|s|`` of the default
+    arm's pinned-free modes by up to 0.5 %. Also ``rigid``, ``retained``,
     ``time_constants_s`` (an overdamped mode's two real poles as ``-1/s``,
     slower first, its ``damping_ratio`` then 1; else None) and ``shape``
     (``(x, y)`` arrays along the arm, m and normalised, for the first
@@ -399,7 +403,22 @@ def run(
 
 
 def statespace(scenario: Scenario, bc: str) -> StateSpace:
-    """The physical state space of one condition of a linear scenario."""
+    """The physical state space of one condition of a linear scenario:
+    ``x = [q; q']`` over every coordinate of the mesh, the joint torques
+    as inputs, the CSV's joint columns as outputs.
+
+    Its poles (``eig(a)``) are those of :func:`modes` (each mode's complex
+    pair, or its two real poles; a rigid mode's rotation at 0 and its rate
+    decaying by the hub friction, a real pole below 0) and, on
+    clamped-free, two more per joint: the held joints' angle and rate
+    states follow the servo reference model ``R theta'' + b theta' = u``
+    (docs/physics.md §2.2 and the ``sim`` module), so each joint adds a
+    pole at 0 and one at ``-b/R``, with ``b`` the hub friction reflected to
+    the link side (``N^2 motor_damping + shaft_damping``) and ``R`` the
+    joint's reference inertia. They are not vibration modes, so
+    :func:`modes` does not list them; with no hub friction both sit at 0.
+    A mode's pole is ``s = -zeta wn + i wd`` from its ``damping_ratio``
+    and ``damped_frequency_hz`` (see :func:`modes`)."""
     return StateSpace(*_flexarm.statespace(_as_scenario(scenario)._inner, _as_bc(bc)))
 
 

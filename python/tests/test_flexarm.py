@@ -558,3 +558,55 @@ def test_run_takes_a_command_table_as_the_cli_takes_a_command_csv(tmp_path):
         flexarm.run(s, "pinned-free", commands=table)
     with pytest.raises(ValueError, match="one command column per joint"):
         flexarm.run(s, "servo", commands=table[["t", "c1"]])
+
+
+def _extra_poles(s, bc):
+    """The eigenvalues of the exported A that no mode of ``modes`` owns."""
+    ss = flexarm.statespace(s, bc)
+    left = list(np.linalg.eigvals(ss.a))
+    floor = 1e-6
+    for m in flexarm.modes(s, bc)[bc.replace("-", "_")]:
+        if m["time_constants_s"] is not None:
+            poles = [-1 / m["time_constants_s"][0], -1 / m["time_constants_s"][1]]
+        elif m["rigid"]:
+            # Its rotation's pole at 0; its rate's decays by the hub
+            # friction (left over here, counted by the caller).
+            poles = [0.0]
+        else:
+            # The pole from its damped frequency and damping ratio
+            # (frequency_hz is the undamped one: |s| only where the
+            # damping is proportional).
+            z, wd = m["damping_ratio"], 2 * np.pi * m["damped_frequency_hz"]
+            wn = wd / np.sqrt(1 - z * z)
+            poles = [complex(-z * wn, wd), complex(-z * wn, -wd)]
+        for p in poles:
+            i = int(np.argmin([abs(p - e) for e in left]))
+            # 1e-9 of the pole (tests/servo.rs measures 2.9e-10), plus an
+            # absolute 1e-6 for the poles at 0, which numpy's unbalanced
+            # eig puts up to 3.3e-7 away on this A.
+            assert abs(left[i] - p) <= 1e-9 * abs(p) + floor, (bc, p, left[i])
+            left.pop(i)
+    return sorted(left, key=lambda e: e.real)
+
+
+def test_the_state_spaces_extra_poles_are_the_servo_reference():
+    """Issue 29: what the statespace docstring says of its poles. Beyond
+    the modes' own, pinned-free has none; clamped-free has two per joint,
+    the servo reference ``R theta'' + b theta' = u`` of each held joint:
+    one at 0 and one at -b/R, real and negative, which move to 0 with the
+    hub friction."""
+    s = flexarm.Scenario.default()
+    rigid = [m for m in flexarm.modes(s, "pinned-free")["pinned_free"] if m["rigid"]]
+    # Pinned-free: only the rigid modes' rate poles, real and decaying.
+    left = _extra_poles(s, "pinned-free")
+    assert len(rigid) == s.joints and len(left) == len(rigid)
+    assert all(abs(e.imag) < 1e-12 and e.real < -1e-6 for e in left), left
+    extra = _extra_poles(s, "clamped-free")
+    assert len(extra) == 2 * s.joints
+    assert all(abs(e.imag) < 1e-12 for e in extra)
+    floor = 1e-6  # (as in _extra_poles)
+    at_zero = [e for e in extra if abs(e) < floor]
+    decaying = [e.real for e in extra if abs(e) >= floor]
+    assert len(at_zero) == s.joints and len(decaying) == s.joints and max(decaying) < 0
+    frictionless = s.with_(**{f"joint.{j}.{k}": 0.0 for j in (1, 2, 3) for k in ("motor_damping", "shaft_damping")})
+    assert all(abs(e) < floor for e in _extra_poles(frictionless, "clamped-free"))
