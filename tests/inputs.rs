@@ -332,7 +332,7 @@ fn a_command_table_drives_the_servos_as_a_move_does() {
             to * (t / span - (std::f64::consts::TAU * t / span).sin() / std::f64::consts::TAU)
         }
     };
-    let mut set: Vec<String> = common::GAINS.iter().map(|g| g.to_string()).collect();
+    let mut set: Vec<String> = common::GAINS.iter().map(ToString::to_string).collect();
     set.push(format!("simulation.duration={duration}"));
     let by_move = flexarm::config::load(
         Some(&scenario_file(
@@ -343,7 +343,10 @@ fn a_command_table_drives_the_servos_as_a_move_does() {
     )
     .unwrap();
     let bc = BoundaryCondition::Servo;
-    let reference = engine::build(&by_move, bc).unwrap().run(by_move.samples()).unwrap();
+    let reference = engine::build(&by_move, bc)
+        .unwrap()
+        .run(by_move.samples())
+        .unwrap();
     let gap = |rows_per_ms: usize| {
         let mut csv = String::from("t,c1,c2,c3\n");
         let n = (duration * 1e3) as usize * rows_per_ms;
@@ -373,12 +376,17 @@ fn a_command_table_drives_the_servos_as_a_move_does() {
     };
     let (coarse, last) = gap(1);
     let (fine, _) = gap(2);
-    eprintln!("command table against the move: {coarse:e} at 1 ms rows, {fine:e} at 0.5 ms; theta1 ends at {last}");
+    eprintln!(
+        "command table against the move: {coarse:e} at 1 ms rows, {fine:e} at 0.5 ms; theta1 ends at {last}"
+    );
     assert!(coarse < 1e-2, "{coarse}");
     assert!((1.8..=2.2).contains(&(coarse / fine)), "{coarse} / {fine}");
     // (Not yet at rest after 2 s under the soft servos: the move's run is
     // the reference, not the commanded angle.)
-    assert!(last > 0.5 * to, "the command did not move joint 1: theta1 ends at {last}");
+    assert!(
+        last > 0.5 * to,
+        "the command did not move joint 1: theta1 ends at {last}"
+    );
     // Only the servo condition has servos to command; a generated
     // waveform is a torque.
     let s = flexarm::config::load(
@@ -389,9 +397,15 @@ fn a_command_table_drives_the_servos_as_a_move_does() {
         &set,
     )
     .unwrap();
-    let err = engine::build(&s, BoundaryCondition::PinnedFree).err().unwrap().to_string();
+    let err = engine::build(&s, BoundaryCondition::PinnedFree)
+        .err()
+        .unwrap()
+        .to_string();
     assert!(err.contains("--bc servo"), "{err}");
-    for (value, needle) in [("\"command\"", "kind = \"csv\""), ("\"angle\"", "one of torque, command")] {
+    for (value, needle) in [
+        ("\"command\"", "kind = \"csv\""),
+        ("\"angle\"", "one of torque, command"),
+    ] {
         let set = format!("input=[{{kind=\"step\",joint=1,amplitude=1,signal={value}}}]");
         let o = flexarm(&["check", "--set", &set]);
         assert_eq!(o.status.code(), Some(2), "{set}: {}", stderr(&o));

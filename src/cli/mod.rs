@@ -862,7 +862,14 @@ fn run_into_dir(
             batch.stage_written(tmp, &target);
         }
         let bc = c.traces.bc;
-        let bs = BcSummary::new(bc, c.traces.modes.clone(), c.joints, c.integration, c.control, c.residual);
+        let bs = BcSummary::new(
+            bc,
+            c.traces.modes.clone(),
+            c.joints,
+            c.integration,
+            c.control,
+            c.residual,
+        );
         for w in &bs.warnings {
             eprintln!("warning: {w}");
         }

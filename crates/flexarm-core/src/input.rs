@@ -252,7 +252,12 @@ impl Input {
                 check_table(times, values).map_err(err)?;
                 0.0
             }
-            Waveform::CommandTable { times, angles, kp, kd } => {
+            Waveform::CommandTable {
+                times,
+                angles,
+                kp,
+                kd,
+            } => {
                 check_table(times, angles).map_err(err)?;
                 if !(kp.is_finite() && kd.is_finite()) {
                     return Err(err("the servo gains must be finite".into()));
@@ -310,9 +315,12 @@ impl Input {
                 kp * angle + kd * rate
             }
             Waveform::Table { times, values } => interpolate(times, values, tau, slack),
-            Waveform::CommandTable { times, angles, kp, kd } => {
-                kp * interpolate(times, angles, tau, slack) + kd * slope(times, angles, tau, slack)
-            }
+            Waveform::CommandTable {
+                times,
+                angles,
+                kp,
+                kd,
+            } => kp * interpolate(times, angles, tau, slack) + kd * slope(times, angles, tau, slack),
         }
     }
 }
@@ -328,7 +336,10 @@ fn check_table(times: &[f64], values: &[f64]) -> Result<(), String> {
         ));
     }
     if let Some(i) = times.iter().chain(values.iter()).position(|x| !x.is_finite()) {
-        return Err(format!("entry {} of the table is not finite", i % times.len() + 1));
+        return Err(format!(
+            "entry {} of the table is not finite",
+            i % times.len() + 1
+        ));
     }
     if let Some(i) = times.windows(2).position(|w| w[1] <= w[0]) {
         return Err(format!(
@@ -350,7 +361,9 @@ fn slope(times: &[f64], values: &[f64], t: f64, slack: f64) -> f64 {
     if t + slack < first || t + slack >= last {
         return 0.0;
     }
-    let i = times.partition_point(|&x| x <= t + slack).clamp(1, times.len() - 1);
+    let i = times
+        .partition_point(|&x| x <= t + slack)
+        .clamp(1, times.len() - 1);
     (values[i] - values[i - 1]) / (times[i] - times[i - 1])
 }
 

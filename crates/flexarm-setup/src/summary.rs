@@ -112,7 +112,7 @@ impl BcSummary {
             solved.bc,
             solved.modes.clone(),
             summarizer.finish(),
-            solved.integration.clone(),
+            solved.integration,
             solved.control.clone(),
             solved.residual.clone(),
         )
