@@ -9,8 +9,7 @@ use std::fmt::Write as _;
 use flexarm_core::control::closed::Law;
 use flexarm_core::engine;
 use flexarm_core::input::Waveform;
-use flexarm_core::model::arm::{bounds, Bound};
-use flexarm_core::model::{BoundaryCondition, Structural};
+use flexarm_core::model::BoundaryCondition;
 use flexarm_core::scenario::{ModelKind, Scenario};
 
 /// The FMI version of the unit: FMI 2.0 co-simulation, the version every
@@ -127,30 +126,6 @@ pub fn guid(text: &str, bc: BoundaryCondition) -> String {
     )
 }
 
-fn bounded(b: Bound) -> (f64, f64) {
-    match b {
-        Bound::Between { min, max, .. } => (min, max),
-        Bound::Fraction => (0.0, 1.0),
-        Bound::Positive | Bound::NonNegative => (0.0, f64::INFINITY),
-        Bound::Finite => (f64::NEG_INFINITY, f64::INFINITY),
-    }
-}
-
-fn parameter(name: String, unit: &'static str, description: String, start: f64, b: Bound) -> Variable {
-    let (min, max) = bounded(b);
-    Variable {
-        name,
-        causality: Causality::Parameter,
-        unit,
-        description,
-        start,
-        min,
-        max,
-        allowed: b.allowed(),
-        drive: None,
-    }
-}
-
 fn input(name: String, unit: &'static str, description: String, drive: Drive) -> Variable {
     Variable {
         name,
@@ -242,86 +217,20 @@ pub fn describe(s: &Scenario, text: &str, bc: BoundaryCondition) -> Result<Descr
             drive: None,
         });
     }
-    let arm = &s.arm;
-    vars.push(parameter(
-        "payload.mass".into(),
-        "kg",
-        "payload mass at the tip".into(),
-        arm.payload.mass,
-        bounds::NON_NEGATIVE,
-    ));
-    vars.push(parameter(
-        "payload.inertia".into(),
-        "kg.m2",
-        "payload rotary inertia about the tip".into(),
-        arm.payload.inertia,
-        bounds::NON_NEGATIVE,
-    ));
-    if let Structural::ModalRatio(z) = arm.damping.structural {
-        vars.push(parameter(
-            "damping.ratio".into(),
-            "1",
-            "damping ratio of every flexible mode".into(),
-            z,
-            bounds::DAMPING_RATIO,
-        ));
-    }
-    for (i, l) in arm.links().iter().enumerate() {
-        let n = i + 1;
-        vars.push(parameter(
-            format!("link.{n}.length"),
-            "m",
-            format!("length of link {n}"),
-            l.length,
-            bounds::LENGTH,
-        ));
-        vars.push(parameter(
-            format!("link.{n}.flexural_rigidity"),
-            "N.m2",
-            format!("flexural rigidity EI of link {n}"),
-            l.section.flexural_rigidity,
-            bounds::FLEXURAL_RIGIDITY,
-        ));
-        vars.push(parameter(
-            format!("link.{n}.mass_per_length"),
-            "kg/m",
-            format!("mass per length of link {n}"),
-            l.section.mass_per_length,
-            bounds::MASS_PER_LENGTH,
-        ));
-    }
-    for (j, jt) in arm.joints().iter().enumerate() {
-        let n = j + 1;
-        vars.push(parameter(
-            format!("joint.{n}.hub_inertia"),
-            "kg.m2",
-            format!("extra hub inertia at joint {n} (link side)"),
-            jt.hub_inertia,
-            bounds::NON_NEGATIVE,
-        ));
-        vars.push(parameter(
-            format!("joint.{n}.shaft_damping"),
-            "N.m.s/rad",
-            format!("viscous friction at joint {n} (link side)"),
-            jt.shaft_damping,
-            bounds::NON_NEGATIVE,
-        ));
-        if bc == BoundaryCondition::Servo {
-            vars.push(parameter(
-                format!("joint.{n}.servo_kp"),
-                "N.m/rad",
-                format!("servo {n} proportional gain"),
-                jt.servo.kp,
-                bounds::GAIN,
-            ));
-            vars.push(parameter(
-                format!("joint.{n}.servo_kd"),
-                "N.m.s/rad",
-                format!("servo {n} derivative gain"),
-                jt.servo.kd,
-                bounds::GAIN,
-            ));
-        }
+    // The scenario keys an importer may set: the library layer's list.
+    for t in flexarm_setup::tunable::tunables(s, bc) {
+        let (min, max) = t.range();
+        vars.push(Variable {
+            name: t.key,
+            causality: Causality::Parameter,
+            unit: t.unit,
+            description: t.description,
+            start: t.value,
+            min,
+            max,
+            allowed: t.bound.allowed(),
+            drive: None,
+        });
     }
     Ok(Description {
         bc,

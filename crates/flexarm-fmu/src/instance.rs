@@ -247,8 +247,7 @@ impl Instance {
                     )));
                 }
                 Causality::Parameter => {
-                    let ok =
-                        x.is_finite() && x >= v.min && x <= v.max && !(v.name == "damping.ratio" && x >= 1.0);
+                    let ok = x.is_finite() && x >= v.min && x <= v.max;
                     if !ok {
                         return Err(fault(format!("{} = {x}: {}", v.name, v.allowed)));
                     }

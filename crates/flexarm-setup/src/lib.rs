@@ -23,3 +23,4 @@ pub mod controller;
 pub mod gains;
 pub mod summary;
 pub mod sweep;
+pub mod tunable;
