@@ -8,7 +8,9 @@
 //! - [`gains`]: the root locus's gain rules;
 //! - [`controller`]: a user controller in another process (the line
 //!   protocol of `[control] kind = "process"`);
-//! - [`summary`]: a run's summary (`summary.json`) and its warnings.
+//! - [`summary`]: a run's summary (`summary.json`) and its warnings;
+//! - [`tunable`]: the scenario keys an FMU or a fit may set as numbers;
+//! - [`fit`]: estimating them from measured data (`flexarm fit`).
 //!
 //! It reads files (a scenario, a CSV input table) and starts a controller
 //! process; it draws nothing and parses no command line.
@@ -20,6 +22,7 @@ pub(crate) use flexarm_core::{
 
 pub mod config;
 pub mod controller;
+pub mod fit;
 pub mod gains;
 pub mod summary;
 pub mod sweep;
