@@ -19,6 +19,7 @@ use crate::model::BoundaryCondition;
 use flexarm_setup::summary::{BcSummary, RunSummary};
 
 mod design;
+mod fit;
 pub mod locus;
 mod pipeline;
 pub mod report;
@@ -179,6 +180,56 @@ closed-loop stability (empty without a controller); then `error` (empty when the
         /// Which boundary condition(s) each case computes (as `run --bc`).
         #[arg(long, value_enum, default_value_t = BcChoice::Both)]
         bc: BcChoice,
+    },
+    /// Estimate scenario keys from measured data (nonlinear least squares, with intervals).
+    #[command(after_help = "Examples:\n  \
+flexarm fit --data rig.csv --free link.3.flexural_rigidity,damping.ratio,payload.mass --signals y3 --bc clamped-free\n  \
+flexarm fit --data rig.csv --free payload.mass --offset estimate --out fitted.toml\n  \
+flexarm fit --frequencies 1.71,9.52 --free link.3.flexural_rigidity --bc clamped-free\n\n\
+The data: a CSV whose first column is the time (t or time, s), then the measured signals named as\n\
+`flexarm run`'s columns (y3, theta1, w2, ...), and optionally the measured input as input_torque1..N\n\
+(N m) or command_angle1..N (rad, --bc servo), which then drives the simulation. Keys: any tunable\n\
+scenario key (payload.mass, damping.ratio, link.N.flexural_rigidity, joint.N.hub_inertia, ...), kept\n\
+within the bounds the config checks. See README, Calibrating to a real arm.")]
+    Fit {
+        #[command(flatten)]
+        scenario: ScenarioArgs,
+        /// The measured CSV (time column, signals, optional inputs).
+        #[arg(long, value_name = "FILE.csv")]
+        data: Option<PathBuf>,
+        /// The scenario keys to estimate (comma separated).
+        #[arg(long, value_name = "KEY,...", value_delimiter = ',', required = true)]
+        free: Vec<String>,
+        /// The measured columns to fit (default: every column that is a run output).
+        #[arg(long, value_name = "COL,...", value_delimiter = ',')]
+        signals: Vec<String>,
+        /// The condition the rig is in.
+        #[arg(long, value_enum, default_value_t = SingleBc::ClampedFree)]
+        bc: SingleBc,
+        /// Time offset of the measured signals (s; simulated at t - offset), or `estimate`.
+        #[arg(long, value_name = "S|estimate", allow_hyphen_values = true)]
+        offset: Option<String>,
+        /// Fit to measured natural frequencies (Hz, lowest flexible modes first) instead of --data.
+        #[arg(long, value_name = "HZ,...", value_delimiter = ',')]
+        frequencies: Vec<f64>,
+        /// With --frequencies: the measured damping ratios of the same modes.
+        #[arg(long, value_name = "ZETA,...", value_delimiter = ',')]
+        damping_ratios: Vec<f64>,
+        /// Fit to the N lowest spectral peaks of the first --signals column of --data.
+        #[arg(long, value_name = "N")]
+        spectral_peaks: Option<usize>,
+        /// Print the report as JSON.
+        #[arg(long)]
+        json: bool,
+        /// Write the calibrated scenario (TOML, commented with the estimates).
+        #[arg(long, value_name = "FILE.toml")]
+        out: Option<PathBuf>,
+        /// Overwrite an existing --out file.
+        #[arg(long)]
+        force: bool,
+        /// No progress output.
+        #[arg(long, short)]
+        quiet: bool,
     },
     /// Comparison report: the paper's claims against the finite element model.
     #[command(
@@ -673,6 +724,35 @@ and no --plots or other --format"
             )
         }
         Some(Command::Design { what }) => design::run(what),
+        Some(Command::Fit {
+            scenario,
+            data,
+            free,
+            signals,
+            bc,
+            offset,
+            frequencies,
+            damping_ratios,
+            spectral_peaks,
+            json,
+            out,
+            force,
+            quiet,
+        }) => fit::run(&fit::Options {
+            scenario: &scenario,
+            bc: bc.into(),
+            data: data.as_deref(),
+            free: &free,
+            signals: &signals,
+            offset: offset.as_deref(),
+            frequencies: &frequencies,
+            damping_ratios: &damping_ratios,
+            spectral_peaks,
+            json,
+            out: out.as_deref(),
+            force,
+            quiet,
+        }),
         Some(Command::Locus {
             scenario,
             out,

@@ -30,6 +30,7 @@
 //! it is reported as such, kept at its start value, and given no interval
 //! (docs/physics.md §13).
 
+use std::fmt::Write as _;
 use std::path::Path;
 use std::sync::atomic::{AtomicBool, Ordering};
 
@@ -172,14 +173,14 @@ impl Measured {
                 }
             }
         }
-        Measured::new(file, header, times, columns)
+        Measured::new(file, &header, times, columns)
     }
 
     /// Data from a table held already (`header[0]` the time's name), checked
     /// as a file is.
     pub fn new(
         source: String,
-        header: Vec<String>,
+        header: &[String],
         times: Vec<f64>,
         columns: Vec<Vec<f64>>,
     ) -> Result<Measured, FitError> {
@@ -265,6 +266,58 @@ impl Measured {
     }
 }
 
+/// The `count` lowest spectral peaks of the measured `signal` (Hz), for
+/// a frequency-domain fit: the amplitude spectrum's local maxima of at
+/// least 5 % of the largest, their frequencies interpolated between bins
+/// (a Gaussian fit of the three bins about each), lowest first. The data
+/// must be sampled uniformly.
+pub fn spectral_peaks(data: &Measured, signal: &str, count: usize) -> Result<Vec<f64>, FitError> {
+    let err = |column: Option<String>, why: String| FitError::Data {
+        file: data.source.clone(),
+        row: None,
+        column,
+        why,
+    };
+    let Some(x) = data.column(signal) else {
+        return Err(err(
+            Some(signal.to_string()),
+            format!("no such column (the file has {})", data.names.join(", ")),
+        ));
+    };
+    let n = data.times.len();
+    let dt = (data.times[n - 1] - data.times[0]) / (n - 1) as f64;
+    if let Some(i) = data
+        .times
+        .windows(2)
+        .position(|w| ((w[1] - w[0]) - dt).abs() > 1e-6 * dt)
+    {
+        return Err(FitError::Data {
+            file: data.source.clone(),
+            row: Some(i + 3),
+            column: Some("t".into()),
+            why: format!("a spectrum needs uniform samples; this interval differs from the mean {dt} s"),
+        });
+    }
+    let spectrum = flexarm_core::signal::amplitude_spectrum(x, dt)?;
+    let mut peaks: Vec<f64> = spectrum
+        .peaks(usize::MAX, 0.05)
+        .into_iter()
+        .map(|p| p.frequency_hz)
+        .collect();
+    peaks.sort_by(f64::total_cmp);
+    if peaks.len() < count {
+        return Err(err(
+            Some(signal.to_string()),
+            format!(
+                "{count} spectral peaks asked for, the signal shows {}",
+                peaks.len()
+            ),
+        ));
+    }
+    peaks.truncate(count);
+    Ok(peaks)
+}
+
 /// The time offset `δ` between measured and simulated signals.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub enum Offset {
@@ -282,7 +335,8 @@ pub enum Target {
     Time {
         /// The data.
         data: Measured,
-        /// The columns compared (output names of the run).
+        /// The columns compared (output names of the run; none: every
+        /// column of the data that is one and is not zero throughout).
         signals: Vec<String>,
         /// The time offset.
         offset: Offset,
@@ -626,24 +680,28 @@ impl Problem {
             "# Fitted by flexarm fit on {} ({} residuals, {} simulations): estimate, standard error, 95 % interval\n",
             report.bc, report.residuals, report.evaluations
         );
+        // (Writing to a String cannot fail.)
         for e in &report.estimates {
-            match (e.std_error, e.interval_95) {
-                (Some(se), Some((lo, hi))) => head.push_str(&format!(
-                    "#   {} = {:?} {}  (se {:.3e}; 95 % {:?} to {:?}; started at {:?})\n",
-                    e.key, e.value, e.unit, se, lo, hi, e.start
-                )),
-                _ if !e.identifiable => head.push_str(&format!(
-                    "#   {}: not identifiable from the data; left at {:?} {}\n",
+            let _ = match (e.std_error, e.interval_95) {
+                (Some(se), Some((lo, hi))) => writeln!(
+                    head,
+                    "#   {} = {:?} {}  (se {se:.3e}; 95 % {lo:?} to {hi:?}; started at {:?})",
+                    e.key, e.value, e.unit, e.start
+                ),
+                _ if !e.identifiable => writeln!(
+                    head,
+                    "#   {}: not identifiable from the data; left at {:?} {}",
                     e.key, e.start, e.unit
-                )),
-                _ => head.push_str(&format!(
-                    "#   {} = {:?} {}  (no interval: the fit was interrupted)\n",
+                ),
+                _ => writeln!(
+                    head,
+                    "#   {} = {:?} {}  (no interval: the fit was interrupted)",
                     e.key, e.value, e.unit
-                )),
-            }
+                ),
+            };
         }
         for (name, rms) in &report.residual_rms {
-            head.push_str(&format!("#   residual RMS of {name}: {rms:.6e}\n"));
+            let _ = writeln!(head, "#   residual RMS of {name}: {rms:.6e}");
         }
         Ok(head + &body)
     }
@@ -665,15 +723,35 @@ fn prepare_time(
         column,
         why,
     };
-    if signals.is_empty() {
-        return Err(FitError::Usage(
-            "--signals: name the measured columns to fit (output names of the run: y3, theta1, ...)".into(),
-        ));
-    }
     let names = {
         let mut probe = base.clone();
         probe.duration = probe.sample_interval;
         flexarm_core::engine::build(&probe, bc)?.run(1)?.names
+    };
+    // No signals named: every column of the data that is an output and
+    // not zero throughout (a held joint's angle, say).
+    let signals = if signals.is_empty() {
+        let found: Vec<String> = data
+            .names
+            .iter()
+            .zip(&data.columns)
+            .filter(|(n, c)| names.contains(n) && c.iter().any(|x| *x != 0.0))
+            .map(|(n, _)| n.clone())
+            .collect();
+        if found.is_empty() {
+            return Err(err(
+                Some(1),
+                None,
+                format!(
+                    "no column is an output of the run on {bc} (its columns: {}; the outputs: {})",
+                    data.names.join(", "),
+                    names.join(", ")
+                ),
+            ));
+        }
+        found
+    } else {
+        signals
     };
     let mut picked = Vec::new();
     let mut weights = Vec::new();

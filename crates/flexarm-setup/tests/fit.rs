@@ -36,7 +36,7 @@ fn hidden_data(bc: BoundaryCondition, signals: &[&str], duration: f64, every: us
     header.extend(signals.iter().map(ToString::to_string));
     Measured::new(
         "<hidden arm>".into(),
-        header,
+        &header,
         rows.iter().map(|&i| r.time[i]).collect(),
         pick.iter()
             .map(|&c| rows.iter().map(|&i| r.columns[c][i]).collect())
