@@ -35,6 +35,8 @@ __all__ = [
     "kalman",
     "shaper",
     "locus",
+    "fit",
+    "FitResult",
     "sweep",
     "__version__",
 ]
@@ -529,6 +531,147 @@ def locus(
     arrays, ``frequency_hz`` and ``damping_ratio`` (gains x modes) and the
     limits ``pinned_free``/``clamped_free`` as ``(re, im)``."""
     return _flexarm.locus(_as_scenario(scenario)._inner, None if gains is None else [float(g) for g in gains], kd, kd_ratio)
+
+
+class FitResult:
+    """The result of :func:`fit`, with the fields of scipy's
+    ``least_squares`` result where they apply (``x``, ``cost``, ``nfev``,
+    ``nit``, ``success``, ``message``) and the statistics at the optimum.
+
+    ``keys``, ``units``, ``start``, ``x``: per free key (and ``"offset"``,
+    s, last where it was estimated). ``std_errors``, ``intervals``
+    (``(low, high)`` rows, 95 %) and ``correlation``: NaN where a key is not
+    identifiable (``identifiable`` False; its ``x`` is then its start
+    value). ``residual_rms``: per signal, in its unit. ``scenario``: the
+    scenario with the identified estimates in place. ``interrupted``: Ctrl-C
+    ended it (the best estimate so far, without intervals).
+    """
+
+    def __init__(self, report: Dict[str, Any], scenario: "Scenario"):
+        import numpy as np
+
+        est = report["estimates"]
+        nan = float("nan")
+        self.keys: List[str] = [e["key"] for e in est]
+        self.units: List[str] = [e["unit"] for e in est]
+        self.start = np.array([e["start"] for e in est], dtype=float)
+        self.x = np.array([e["value"] for e in est], dtype=float)
+        self.std_errors = np.array([nan if e["std_error"] is None else e["std_error"] for e in est], dtype=float)
+        self.intervals = np.array(
+            [[nan, nan] if e["interval_95"] is None else list(e["interval_95"]) for e in est], dtype=float
+        ).reshape(-1, 2)
+        self.identifiable = np.array([bool(e["identifiable"]) for e in est], dtype=bool)
+        self.correlation = np.array(
+            [[nan if c is None else c for c in row] for row in report["correlation"]], dtype=float
+        ).reshape(len(est), len(est))
+        self.residual_rms: Dict[str, float] = {name: rms for name, rms in report["residual_rms"]}
+        self.residuals: int = report["residuals"]
+        self.cost: float = 0.5 * report["cost"]
+        self.nfev: int = report["evaluations"]
+        self.nit: int = report["iterations"]
+        self.interrupted: bool = report["interrupted"]
+        self.success: bool = not self.interrupted and report["message"].startswith("converged")
+        self.message: str = report["message"]
+        self.warnings: List[str] = list(report["warnings"])
+        self.condition: str = report["bc"]
+        self.scenario = scenario
+
+    def to_pandas(self):
+        """The estimates as a DataFrame, a row per key (needs pandas)."""
+        pandas = _extra("pandas", "pandas", "FitResult.to_pandas")
+        return pandas.DataFrame(
+            {
+                "key": self.keys,
+                "unit": self.units,
+                "start": self.start,
+                "estimate": self.x,
+                "std_error": self.std_errors,
+                "low_95": self.intervals[:, 0],
+                "high_95": self.intervals[:, 1],
+                "identifiable": self.identifiable,
+            }
+        ).set_index("key")
+
+    def __repr__(self) -> str:
+        rows = ", ".join(
+            f"{k}={v:.6g}" + (f"\u00b1{1.96 * e:.2g}" if e == e else " (not identifiable)")
+            for k, v, e in zip(self.keys, self.x, self.std_errors)
+        )
+        return f"FitResult({self.condition}: {rows}; {self.nfev} simulations; {self.message})"
+
+
+def fit(
+    scenario: Scenario,
+    data: Any = None,
+    free: Sequence[str] = (),
+    signals: Optional[Sequence[str]] = None,
+    bc: str = "clamped-free",
+    offset: Union[float, str] = 0.0,
+    frequencies: Optional[Sequence[float]] = None,
+    damping_ratios: Optional[Sequence[float]] = None,
+) -> FitResult:
+    """Estimates the scenario keys ``free`` from measured data, as
+    ``flexarm fit`` does: nonlinear least squares (MINPACK's
+    Levenberg-Marquardt) of the simulated response to the measured one,
+    within the bounds the config checks.
+
+    ``data``: a DataFrame, a mapping of columns, or a path to a CSV file;
+    the first column is the time (``t`` or ``time``, s), then the measured
+    signals named as :func:`run`'s columns (``y3``, ``theta1``, ...) and
+    optionally the measured input as ``input_torque1..N`` (N m) or
+    ``command_angle1..N`` (rad, ``bc="servo"``), which drives the
+    simulation. ``signals``: the columns to fit (default: every column
+    that is a run output). ``offset``: the measured signals' time offset
+    (s; simulated at ``t - offset``), or ``"estimate"``. Or, instead of
+    ``data``, ``frequencies``: the measured natural frequencies (Hz) of the
+    lowest flexible modes, with ``damping_ratios`` if known.
+
+    Returns a :class:`FitResult`. The GIL is released while it runs;
+    Ctrl-C ends it with the best estimate so far (``interrupted``)."""
+    import os
+
+    if isinstance(free, str):
+        free = [k.strip() for k in free.split(",")]
+    keys = [str(k) for k in free]
+    if isinstance(signals, str):
+        signals = [c.strip() for c in signals.split(",")]
+    names = [] if signals is None else [str(c) for c in signals]
+    if offset == "estimate":
+        shift = None
+    elif isinstance(offset, str) or not isinstance(offset, numbers.Real):
+        raise TypeError(f"fit: offset is a time in s or \"estimate\", got {offset!r}")
+    else:
+        shift = float(offset)
+    path = table = None
+    if isinstance(data, (str, os.PathLike)):
+        path = os.fspath(data)
+    elif data is not None:
+        import numpy as np
+
+        if hasattr(data, "columns") and hasattr(data, "to_numpy"):  # a DataFrame
+            header = [str(c) for c in data.columns]
+            values = data.to_numpy(dtype=float)
+            columns = [[float(x) for x in values[:, j]] for j in range(values.shape[1])]
+        elif isinstance(data, Mapping):
+            header = [str(c) for c in data]
+            columns = [[float(x) for x in np.asarray(v, dtype=float)] for v in data.values()]
+        else:
+            raise TypeError("fit: data is a DataFrame, a mapping of columns or a CSV path")
+        table = (header, columns)
+    report, fitted = _flexarm.fit(
+        _as_scenario(scenario)._inner,
+        _as_bc(bc),
+        keys,
+        path,
+        table,
+        names,
+        shift,
+        None if frequencies is None else [float(f) for f in frequencies],
+        None if damping_ratios is None else [float(z) for z in damping_ratios],
+    )
+    import json
+
+    return FitResult(json.loads(report), Scenario(fitted))
 
 
 # A range (START, STOP, COUNT) as a tuple or "START:STOP:COUNT", or the

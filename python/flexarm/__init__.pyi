@@ -265,6 +265,38 @@ def locus(
     kd: Optional[float] = None,
     kd_ratio: Optional[float] = None,
 ) -> Locus: ...
+class FitResult:
+    keys: List[str]
+    units: List[str]
+    start: NDArray[np.float64]
+    x: NDArray[np.float64]
+    std_errors: NDArray[np.float64]
+    intervals: NDArray[np.float64]
+    identifiable: NDArray[np.bool_]
+    correlation: NDArray[np.float64]
+    residual_rms: Dict[str, float]
+    residuals: int
+    cost: float
+    nfev: int
+    nit: int
+    interrupted: bool
+    success: bool
+    message: str
+    warnings: List[str]
+    condition: str
+    scenario: Scenario
+    def to_pandas(self) -> pd.DataFrame: ...
+
+def fit(
+    scenario: Scenario,
+    data: Optional[Union[pd.DataFrame, Mapping[str, ArrayLike], PathLike]] = None,
+    free: Union[str, Sequence[str]] = (),
+    signals: Optional[Union[str, Sequence[str]]] = None,
+    bc: Condition = "clamped-free",
+    offset: Union[float, Literal["estimate"]] = 0.0,
+    frequencies: Optional[Sequence[float]] = None,
+    damping_ratios: Optional[Sequence[float]] = None,
+) -> FitResult: ...
 def sweep(
     scenario: Scenario, vary: Mapping[str, VarySpec], client: Optional[Any] = None, tasks: Optional[int] = None
 ) -> pd.DataFrame: ...

@@ -953,6 +953,83 @@ fn locus<'py>(
     Ok(out)
 }
 
+/// `flexarm fit` from Python: the free keys of condition `bc` estimated
+/// from measured data (a CSV file at `data_path`, or `data` as a header and
+/// columns, the time first) or from measured `frequencies`. Returns the
+/// report as JSON and the fitted scenario. The GIL is released while it
+/// runs; Ctrl-C ends it with the best estimate so far (`interrupted`).
+#[pyfunction]
+#[pyo3(signature = (scenario, bc, free, data_path = None, data = None, signals = Vec::new(), offset = None, frequencies = None, damping_ratios = None))]
+#[allow(clippy::too_many_arguments)]
+fn fit(
+    py: Python<'_>,
+    scenario: &Scenario,
+    bc: &str,
+    free: Vec<String>,
+    data_path: Option<String>,
+    data: Option<(Vec<String>, Vec<Vec<f64>>)>,
+    signals: Vec<String>,
+    offset: Option<f64>,
+    frequencies: Option<Vec<f64>>,
+    damping_ratios: Option<Vec<f64>>,
+) -> PyResult<(String, Scenario)> {
+    use flexarm_setup::fit::{self as f, FitError, Measured, Offset, Problem, Target};
+    let bc = one_condition(bc, "fit")?;
+    let fit_err = |e: FitError| match e {
+        FitError::Config(c) => config_err(&c),
+        FitError::Model(m) => model_err(&m),
+        other => PyValueError::new_err(other.to_string()),
+    };
+    let measured = match (data_path, data) {
+        (Some(path), None) => Some(Measured::read_csv(std::path::Path::new(&path)).map_err(fit_err)?),
+        (None, Some((header, mut columns))) => {
+            if columns.is_empty() {
+                return Err(PyValueError::new_err("data: a time column and at least one signal"));
+            }
+            let times = columns.remove(0);
+            Some(Measured::new("<table>".into(), &header, times, columns).map_err(fit_err)?)
+        }
+        (None, None) => None,
+        (Some(_), Some(_)) => return Err(PyValueError::new_err("data: a path or a table, not both")),
+    };
+    let target = match (measured, frequencies) {
+        (Some(data), None) => Target::Time {
+            data,
+            signals,
+            offset: offset.map_or(Offset::Estimate, Offset::Given),
+        },
+        (None, Some(hz)) => Target::Frequencies {
+            hz,
+            damping: damping_ratios,
+        },
+        _ => {
+            return Err(PyValueError::new_err(
+                "fit: give data (a measured response) or frequencies (measured natural frequencies, Hz), one of them",
+            ))
+        }
+    };
+    let problem = Problem::new(&scenario.text, &scenario.source, &scenario.overrides, bc, &free, target)
+        .map_err(fit_err)?;
+    let stop = std::sync::atomic::AtomicBool::new(false);
+    let report = py
+        .detach(|| {
+            f::fit(&problem, &stop, &mut |_| {
+                // Ctrl-C: Python sees it when it holds the GIL.
+                if Python::attach(|py| py.check_signals()).is_err() {
+                    stop.store(true, std::sync::atomic::Ordering::Relaxed);
+                }
+            })
+        })
+        .map_err(fit_err)?;
+    let fitted = Scenario::parse(
+        scenario.text.clone(),
+        scenario.source.clone(),
+        problem.fitted_overrides(&report),
+    )?;
+    let json = serde_json::to_string(&report).map_err(|e| PyRuntimeError::new_err(format!("fit: {e}")))?;
+    Ok((json, fitted))
+}
+
 #[pymodule]
 fn _flexarm(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<Scenario>()?;
@@ -966,6 +1043,7 @@ fn _flexarm(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_function(wrap_pyfunction!(kalman, m)?)?;
     m.add_function(wrap_pyfunction!(shaper, m)?)?;
     m.add_function(wrap_pyfunction!(locus, m)?)?;
+    m.add_function(wrap_pyfunction!(fit, m)?)?;
     m.add_function(wrap_pyfunction!(sweep_plan, m)?)?;
     m.add_function(wrap_pyfunction!(sweep_rows, m)?)?;
     m.add_function(wrap_pyfunction!(version, m)?)?;

@@ -118,6 +118,10 @@ reveal_type(flexarm.sweep(s, {"payload.mass": [0.0, 0.1]}))
 reveal_type(flexarm.fmu(s, "servo", "arm.fmu"))
 reveal_type(flexarm.ConfigError("x").key)
 reveal_type(flexarm.__version__)
+reveal_type(flexarm.fit(s, "rig.csv", free=["payload.mass"]))
+reveal_type(flexarm.fit(s, "rig.csv", free=["payload.mass"]).x)
+reveal_type(flexarm.fit(s, "rig.csv", free=["payload.mass"]).scenario)
+reveal_type(flexarm.fit(s, "rig.csv", free=["payload.mass"]).to_pandas())
 '''
 
 

@@ -610,3 +610,50 @@ def test_the_state_spaces_extra_poles_are_the_servo_reference():
     assert len(at_zero) == s.joints and len(decaying) == s.joints and max(decaying) < 0
     frictionless = s.with_(**{f"joint.{j}.{k}": 0.0 for j in (1, 2, 3) for k in ("motor_damping", "shaft_damping")})
     assert all(abs(e) < floor for e in _extra_poles(frictionless, "clamped-free"))
+
+
+HIDDEN_ARM = {"link.3.flexural_rigidity": 0.73, "damping.ratio": 0.013, "payload.mass": 0.064}
+
+
+def test_fit_recovers_a_hidden_arm_as_the_cli_does(tmp_path):
+    """Issue 30: flexarm.fit on a DataFrame of a hidden arm's response
+    recovers its three keys (to 1e-6), gives the CLI's estimates (the same
+    code), and carries the fitted scenario; keys the data cannot see are
+    reported as such, and bad data is refused naming the row and column."""
+    s = flexarm.Scenario.default().with_(**{"simulation.duration": 2.0})
+    rig = flexarm.run(s.with_(**HIDDEN_ARM), "clamped-free")["clamped_free"]
+    data = pd.DataFrame({"t": rig["t"], "y3": rig["y3"], "y2": rig["y2"]})
+    r = flexarm.fit(s, data, free=list(HIDDEN_ARM), signals=["y3", "y2"])
+    assert r.keys == list(HIDDEN_ARM) and r.success, r
+    np.testing.assert_allclose(r.x, list(HIDDEN_ARM.values()), rtol=1e-6)
+    assert np.all(r.intervals[:, 0] <= r.x) and np.all(r.x <= r.intervals[:, 1])
+    assert r.correlation.shape == (3, 3) and np.allclose(np.diag(r.correlation), 1.0)
+    assert r.scenario["payload.mass"] == pytest.approx(0.064, rel=1e-6)
+    df = r.to_pandas()
+    assert list(df.index) == list(HIDDEN_ARM) and df.loc["damping.ratio", "identifiable"]
+    # The same fit from the command line, on the same numbers in a file.
+    data.to_csv(tmp_path / "rig.csv", index=False, float_format="%.17g")
+    out = cli(
+        "fit", "--data", str(tmp_path / "rig.csv"), "--free", ",".join(HIDDEN_ARM), "--signals", "y3,y2",
+        "--set", "simulation.duration=2.0", "--json",
+    )
+    import json
+
+    report = json.loads(out.stdout)
+    np.testing.assert_allclose([e["value"] for e in report["estimates"]], r.x, rtol=1e-12)
+    by_path = flexarm.fit(s, tmp_path / "rig.csv", free=",".join(HIDDEN_ARM), signals="y3,y2")
+    np.testing.assert_allclose(by_path.x, r.x, rtol=1e-12)
+    # A key the data cannot see: clamped-free holds the hubs.
+    blind = flexarm.fit(s, data, free=["link.3.flexural_rigidity", "joint.1.hub_inertia"], signals="y3")
+    assert list(blind.identifiable) == [True, False] and np.isnan(blind.std_errors[1])
+    assert blind.x[1] == blind.start[1] and any("joint.1.hub_inertia" in w for w in blind.warnings)
+    # From measured frequencies.
+    hz = [m["frequency_hz"] for m in flexarm.modes(s.with_(**{"link.3.flexural_rigidity": 0.73}), "clamped-free")["clamped_free"] if not m["rigid"]][:2]
+    by_hz = flexarm.fit(s, free=["link.3.flexural_rigidity"], frequencies=hz)
+    assert by_hz.x[0] == pytest.approx(0.73, rel=1e-6)
+    bad = data.copy()
+    bad.loc[5, "t"] = bad.loc[3, "t"]
+    with pytest.raises(ValueError, match='row 7, column "t"'):
+        flexarm.fit(s, bad, free=["payload.mass"])
+    with pytest.raises(ValueError, match="not a key the fit can estimate"):
+        flexarm.fit(s, data, free=["payload.mas"])
