@@ -984,7 +984,9 @@ fn fit(
         (Some(path), None) => Some(Measured::read_csv(std::path::Path::new(&path)).map_err(fit_err)?),
         (None, Some((header, mut columns))) => {
             if columns.is_empty() {
-                return Err(PyValueError::new_err("data: a time column and at least one signal"));
+                return Err(PyValueError::new_err(
+                    "data: a time column and at least one signal",
+                ));
             }
             let times = columns.remove(0);
             Some(Measured::new("<table>".into(), &header, times, columns).map_err(fit_err)?)
@@ -1008,8 +1010,15 @@ fn fit(
             ))
         }
     };
-    let problem = Problem::new(&scenario.text, &scenario.source, &scenario.overrides, bc, &free, target)
-        .map_err(fit_err)?;
+    let problem = Problem::new(
+        &scenario.text,
+        &scenario.source,
+        &scenario.overrides,
+        bc,
+        &free,
+        target,
+    )
+    .map_err(fit_err)?;
     let stop = std::sync::atomic::AtomicBool::new(false);
     let report = py
         .detach(|| {
