@@ -921,3 +921,42 @@ fn the_readout_shows_the_controller() {
     let small = screen(&a, 80, 24);
     assert!(small.contains("ctl lqr stable"), "{small}");
 }
+
+/// Issue 30: a measured trace at 120x40, where each column's chart has its
+/// legend entry beside the joints', and at 80x24 (the legend gives way to
+/// the data there, the joints' as the rig's): the selected joint's readout
+/// leads with the residual, whole (the clamped-free model made the data:
+/// 0.000 mm).
+#[test]
+fn a_measured_trace_fits_80x24() {
+    let d = tempfile::tempdir().unwrap();
+    let s = flexarm::config::load(None, &["simulation.duration=2".into()]).unwrap();
+    let bc = flexarm::model::BoundaryCondition::ClampedFree;
+    let r = flexarm::engine::build(&s, bc).unwrap().run(s.samples()).unwrap();
+    let y3 = r.names.iter().position(|n| n == "y3").unwrap();
+    let rows: Vec<String> = r
+        .time
+        .iter()
+        .zip(&r.columns[y3])
+        .map(|(t, y)| format!("{t:?},{y:?}"))
+        .collect();
+    std::fs::write(d.path().join("rig.csv"), format!("t,y3\n{}\n", rows.join("\n"))).unwrap();
+    let mut a = App::with_defaults(Source::builtin()).unwrap();
+    let (trace, _) = flexarm::tui::measured::Trace::load(&d.path().join("rig.csv"), 3, false).unwrap();
+    a.measured = Some(trace);
+    a.step_samples(1500);
+    a.apply(Action::NextJoint);
+    a.apply(Action::NextJoint);
+    let wide = screen(&a, 120, 40);
+    assert_eq!(wide.matches("│rig 3  │").count(), 2, "{wide}");
+    assert_eq!(wide.matches("rig Δy3").count(), 2, "{wide}");
+    let shown = screen(&a, 80, 24);
+    let readouts: Vec<&str> = shown.lines().filter(|l| l.contains("rig Δy3")).collect();
+    assert_eq!(
+        readouts.len(),
+        1,
+        "one line holds both columns' readouts:\n{shown}"
+    );
+    assert_eq!(readouts[0].matches("rig Δy3").count(), 2, "{shown}");
+    assert!(readouts[0].contains("rig Δy3 0.000 mm"), "{shown}");
+}

@@ -1196,3 +1196,90 @@ fn ctrl_s_saves_the_tuned_scenario_for_a_headless_run() {
     // 0.5 s at 1 ms: 501 samples and the header.
     assert_eq!(csv.lines().count(), 502);
 }
+
+/// The clamped-free response of the default arm over `duration` s as a
+/// rig's CSV: `t`, `y3` and, with `torque`, an `input_torque1` column.
+fn rig_csv(duration: f64) -> Vec<String> {
+    let o = Command::new(env!("CARGO_BIN_EXE_flexarm"))
+        .args([
+            "run",
+            "--bc",
+            "clamped-free",
+            "--out",
+            "-",
+            "--set",
+            &format!("simulation.duration={duration}"),
+        ])
+        .output()
+        .unwrap();
+    assert!(o.status.success());
+    let mut r = csv::Reader::from_reader(o.stdout.as_slice());
+    let y3 = r.headers().unwrap().iter().position(|h| h == "y3").unwrap();
+    let mut lines = vec!["t,y3".to_string()];
+    for rec in r.records() {
+        let rec = rec.unwrap();
+        lines.push(format!("{},{}", &rec[0], &rec[y3]));
+    }
+    lines
+}
+
+/// Issue 30: `--measured` draws the rig's trace in each column's chart
+/// (its legend entry) and the readout gives the residual of the selected
+/// joint: 0.000 mm in the clamped-free column, whose model made the data,
+/// and more in pinned-free. `--follow` keeps the simulations to the newest
+/// row of a file that grows while the dashboard runs: the clock waits at
+/// the data's end, then follows the rows the test appends.
+#[test]
+fn a_measured_trace_is_drawn_and_followed() {
+    let dir = tempfile::tempdir().unwrap();
+    let Some(t) = Tmux::start("measured", dir.path()) else {
+        return;
+    };
+    let bin = env!("CARGO_BIN_EXE_flexarm");
+    let rows = rig_csv(4.0);
+    std::fs::write(dir.path().join("rig.csv"), rows.join("\n") + "\n").unwrap();
+    t.keys(&[&format!("{bin} tui --measured rig.csv; echo EXIT=$?"), "Enter"]);
+    let s = t.wait_for("the rig's legend entries", |s| {
+        s.matches("│rig 3").count() == 2 && header_time(s) > 0.5
+    });
+    assert_eq!(legend(&s, 3), 2, "{s}");
+    // Joint 3 selected: its residual in each column's readout.
+    t.keys(&["Tab", "Tab"]);
+    let s = t.wait_for("the residuals", |s| s.matches("rig Δy3").count() == 2);
+    let readout: Vec<&str> = s.lines().filter(|l| l.contains("rig Δy3")).collect();
+    assert!(readout[0].contains("rig Δy3 0.000 mm"), "{s}");
+    t.keys(&["q"]);
+    t.wait_for("exit", |s| s.contains("EXIT=0"));
+
+    // Following: 0.5 s of data at first, then the rest in pieces.
+    let path = dir.path().join("grow.csv");
+    let first = 1 + 500; // the header and 0 .. 0.499 s
+    std::fs::write(&path, rows[..first].join("\n") + "\n").unwrap();
+    t.keys(&["clear", "Enter"]);
+    t.keys(&[
+        &format!("{bin} tui --measured grow.csv --follow; echo EXIT=$?"),
+        "Enter",
+    ]);
+    let s = t.wait_for("the dashboard following", |s| s.contains("following"));
+    std::thread::sleep(Duration::from_millis(1500));
+    let s2 = t.screen();
+    let held = header_time(&s2);
+    assert!(held <= 0.5 + 1e-9, "ran past the data: t = {held}\n{s}\n{s2}");
+    assert!(held >= 0.4, "did not follow the first rows: t = {held}\n{s2}");
+    let mut file = std::fs::OpenOptions::new().append(true).open(&path).unwrap();
+    for chunk in rows[first..2001].chunks(250) {
+        std::io::Write::write_all(&mut file, (chunk.join("\n") + "\n").as_bytes()).unwrap();
+        std::thread::sleep(Duration::from_millis(200));
+    }
+    let s = t.wait_for("the clock at the new rows' end", |s| header_time(s) >= 1.95);
+    assert!(header_time(&s) <= 2.0 + 1e-9, "{s}");
+    std::thread::sleep(Duration::from_millis(700));
+    assert!(header_time(&t.screen()) <= 2.0 + 1e-9, "ran past the data");
+    // A bad row is said and skipped; following goes on.
+    std::io::Write::write_all(&mut file, b"2.0005,oops\n").unwrap();
+    t.wait_for("the bad row reported", |s| s.contains("oops"));
+    std::io::Write::write_all(&mut file, (rows[2001..2501].join("\n") + "\n").as_bytes()).unwrap();
+    t.wait_for("following after the bad row", |s| header_time(s) >= 2.45);
+    t.keys(&["q"]);
+    t.wait_for("exit", |s| s.contains("EXIT=0"));
+}

@@ -347,6 +347,13 @@ struct TuiArgs {
     /// Print a commented settings-file template and exit.
     #[arg(long)]
     print_settings: bool,
+    /// A rig's CSV to draw over the simulations (as `flexarm fit --data` reads:
+    /// t, signals named as the run's columns, optionally input_torque1..N, which drive the models).
+    #[arg(long, value_name = "FILE.csv")]
+    measured: Option<PathBuf>,
+    /// Follow the --measured file as the rig appends to it (the simulations keep to its newest row).
+    #[arg(long)]
+    follow: bool,
 }
 
 #[derive(Debug, Args, Default)]
@@ -830,6 +837,8 @@ headless commands: `flexarm modes`, `flexarm run --out DIR`, `flexarm statespace
         marker: args.marker.clone(),
         window: args.window,
         mouse: !args.no_mouse,
+        measured: args.measured.clone(),
+        follow: args.follow,
     };
     let (app, fps) = crate::tui::build_app(source, &opts).map_err(AppError::Usage)?;
     crate::tui::run(app, fps).map_err(AppError::Io)

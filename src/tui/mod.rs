@@ -25,6 +25,7 @@ pub mod app;
 pub mod caps;
 pub mod input;
 pub mod keys;
+pub mod measured;
 pub mod params;
 pub mod record;
 pub mod settings;
@@ -58,6 +59,10 @@ pub struct Options {
     pub window: Option<f64>,
     /// Mouse reporting (off: `--no-mouse`).
     pub mouse: bool,
+    /// A measured trace to draw over the simulations (`--measured`).
+    pub measured: Option<std::path::PathBuf>,
+    /// Follow the measured file as it grows (`--follow`).
+    pub follow: bool,
 }
 
 /// A chart marker by name, and whether it asks for ASCII (`ascii`: dots,
@@ -125,9 +130,20 @@ pub fn build_app(source: params::Source, opts: &Options) -> Result<(App, u32), S
         window_s: window,
         mouse: opts.mouse,
     };
+    let joints = source.scenario()?.arm.joint_count();
+    let measured = match &opts.measured {
+        Some(path) => Some(measured::Trace::load(path, joints, opts.follow)?),
+        None if opts.follow => return Err("--follow needs --measured FILE.csv (the file to follow)".into()),
+        None => None,
+    };
     let mut app = App::new(source, settings, theme_index)?;
     if !caps.reason.is_empty() {
         app.view.status = format!("{} (--marker and --theme override)", caps.reason);
+    }
+    if let Some((trace, offset)) = measured {
+        app.follow_from = offset;
+        app.lab.driven = trace.drives();
+        app.measured = Some(trace);
     }
     Ok((app, fps))
 }
@@ -184,6 +200,8 @@ enum Msg {
     Signal,
     /// The terminal is gone, or reading it failed.
     Gone(String),
+    /// Rows of the followed measured file, or its error.
+    Measured(measured::Follow),
 }
 
 /// Runs the dashboard until the user quits. `Err` is a message for stderr.
@@ -232,6 +250,12 @@ pub fn run(app: App, fps: u32) -> Result<(), String> {
             .is_ok()
         })
         .map_err(|e| format!("cannot read the terminal: {e}"))?;
+    }
+    if let Some(trace) = app.measured.as_ref().filter(|m| m.following) {
+        let tx = tx.clone();
+        measured::spawn_follower(trace.path.clone(), app.follow_from, trace.rows + 1, move |f| {
+            tx.send(Msg::Measured(f)).is_ok()
+        });
     }
     app.lab.set_waker(Arc::new(move || {
         let _ = tx.send(Msg::Built);
@@ -496,6 +520,10 @@ fn drive(
                     input = true;
                 }
                 Msg::Built => {}
+                Msg::Measured(f) => {
+                    app.take_measured(f);
+                    dirty = true;
+                }
                 Msg::Signal => stop = Some(Ok(())),
                 Msg::Gone(why) => stop = Some(Err(why)),
             }

@@ -33,6 +33,8 @@ pub struct Panel {
     /// Whether this run has said that its floating frames are too few for
     /// the deflection reached (once a run: docs/physics.md §8).
     pub frames_warned: bool,
+    /// The measured torques held on the engine (`--measured` with inputs).
+    held: Option<Vec<f64>>,
 }
 
 impl Panel {
@@ -47,6 +49,7 @@ impl Panel {
             peaks: Vec::new(),
             shapes: std::collections::VecDeque::new(),
             frames_warned: false,
+            held: None,
         };
         p.update_shape();
         p
@@ -113,6 +116,34 @@ impl Panel {
             let excess = self.history.len() - window;
             self.history.drain_front(excess);
         }
+    }
+
+    /// As [`Panel::step`], with the joint torques `torque(t)` held over
+    /// each sample from `t` (a measured input): the samples go in runs of
+    /// equal torques, each held once.
+    fn step_driven(
+        &mut self,
+        count: usize,
+        window: usize,
+        torque: &dyn Fn(f64) -> Vec<f64>,
+    ) -> Result<(), String> {
+        let dt = self.engine.dt();
+        let mut left = count;
+        while left > 0 && self.diverged.is_none() {
+            let k = self.engine.next_sample();
+            let u = torque(k as f64 * dt);
+            if self.held.as_ref() != Some(&u) {
+                self.engine.hold_torques(&u).map_err(|e| e.to_string())?;
+                self.held = Some(u.clone());
+            }
+            let mut n = 1;
+            while n < left && torque((k + n as u64) as f64 * dt) == u {
+                n += 1;
+            }
+            self.step(n, window);
+            left -= n;
+        }
+        Ok(())
     }
 
     fn update_spectrum(&mut self, joint: usize, quantity: Quantity, dt: f64, f_max: f64) {
@@ -273,6 +304,10 @@ pub struct Lab {
     pub locus_failed: Option<Arm>,
     /// Told when a background job finishes.
     waker: WakerSlot,
+    /// The models are driven by a measured input ([`Lab::step_driven`]):
+    /// no sample is shown before the first driven step, whose torque it
+    /// must carry.
+    pub driven: bool,
 }
 
 impl Lab {
@@ -305,6 +340,7 @@ impl Lab {
             locus_failed: None,
             waker,
             scenario,
+            driven: false,
         }
     }
 
@@ -558,6 +594,9 @@ impl Lab {
 
     /// The sample at `t = 0`, at once.
     fn show_first_sample(&mut self) {
+        if self.driven {
+            return;
+        }
         for p in &mut self.panels {
             p.step(1, self.window);
         }
@@ -571,6 +610,7 @@ impl Lab {
             p.diverged = None;
             p.shapes.clear();
             p.frames_warned = false;
+            p.held = None;
             p.update_shape();
         }
         self.show_first_sample();
@@ -600,6 +640,18 @@ impl Lab {
         for p in &mut self.panels {
             p.step(count.min(MAX_SAMPLES_PER_FRAME), self.window);
         }
+    }
+
+    /// As [`Lab::step`], every condition driven by the joint torques
+    /// `torque(t)` (a measured input).
+    pub fn step_driven(&mut self, count: usize, torque: &dyn Fn(f64) -> Vec<f64>) -> Result<(), String> {
+        let mut result = Ok(());
+        for p in &mut self.panels {
+            if let Err(e) = p.step_driven(count.min(MAX_SAMPLES_PER_FRAME), self.window, torque) {
+                result = Err(format!("{}: {e}", p.bc()));
+            }
+        }
+        result
     }
 
     pub(super) fn refresh_due(&self) -> bool {

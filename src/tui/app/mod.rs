@@ -211,6 +211,10 @@ pub struct App {
     pending_source: Option<super::params::Source>,
     /// The line the parameter panel set, until its build is done.
     panel_edit: Option<String>,
+    /// The measured trace drawn over the simulations (`--measured`).
+    pub measured: Option<super::measured::Trace>,
+    /// Where following the measured file goes on from (its byte offset).
+    pub follow_from: u64,
 }
 
 impl App {
@@ -249,6 +253,8 @@ impl App {
             source,
             pending_source: None,
             panel_edit: None,
+            measured: None,
+            follow_from: 0,
         };
         app.refresh_derived();
         Ok(app)
@@ -807,6 +813,23 @@ impl App {
             .fold(0.0, f64::max)
     }
 
+    /// The largest measured excursion of the chart's quantity in the
+    /// displayed window, over the shown joints (0 without a trace).
+    pub fn measured_peak(&self) -> f64 {
+        let (Some(trace), Some(p)) = (&self.measured, self.lab.panels.first()) else {
+            return 0.0;
+        };
+        let t1 = self.time();
+        let t0 = (t1 - self.view.window_s).max(0.0);
+        let h = &p.history;
+        (0..h.joints())
+            .filter(|j| self.view.visible[*j])
+            .filter_map(|j| h.layout().index(j, self.view.quantity, Derivative::Position))
+            .filter_map(|c| trace.window(&h.names[c], t0, t1))
+            .map(|(_, x)| crate::signal::peak_abs(x))
+            .fold(0.0, f64::max)
+    }
+
     /// Joint `j` (0-based) selected for the phase portrait and the
     /// spectrum, and shown (a click on its label in an arm drawing or in a
     /// legend).
@@ -881,12 +904,52 @@ impl App {
         real_dt * self.speed() / self.dt()
     }
 
-    /// Advances by exactly `count` samples (tests, benchmarks, the clock).
+    /// Rows (or an error) of the followed measured file.
+    pub fn take_measured(&mut self, f: super::measured::Follow) {
+        let Some(trace) = &mut self.measured else { return };
+        let result = match f {
+            super::measured::Follow::Rows(rows) => trace.push(rows),
+            super::measured::Follow::Error(e) => Err(e),
+        };
+        if let Err(e) = result {
+            self.view.status = format!("measured: {e}");
+        }
+    }
+
+    /// How many of `count` samples the simulations may take now: following
+    /// a measured file, never past its newest row (the input and the
+    /// comparison are not there yet).
+    fn samples_allowed(&self, count: usize) -> usize {
+        let Some(trace) = self.measured.as_ref().filter(|m| m.following) else {
+            return count;
+        };
+        let Some(last) = trace.last_time() else { return 0 };
+        let Some(next) = self.lab.panels.first().map(Panel::next_sample) else {
+            return count;
+        };
+        // Samples `next .. =floor(last / dt)` are covered by the data.
+        let covered = ((last / self.dt()) * (1.0 + 1e-12)).floor() as u64 + 1;
+        count.min(covered.saturating_sub(next) as usize)
+    }
+
+    /// Advances by exactly `count` samples (tests, benchmarks, the clock);
+    /// following a measured file, at most to its newest row.
     pub fn step_samples(&mut self, count: usize) {
         if self.view.paused {
             return;
         }
-        self.lab.step(count);
+        let count = self.samples_allowed(count);
+        if count == 0 {
+            return;
+        }
+        match self.measured.as_ref().filter(|m| m.drives()) {
+            Some(trace) => {
+                if let Err(e) = self.lab.step_driven(count, &|t| trace.torques_at(t)) {
+                    self.view.status = format!("measured input: {e}");
+                }
+            }
+            None => self.lab.step(count),
+        }
         // A nonlinear run whose deflection leaves what its frames hold says
         // so once, as `flexarm run` does on stderr.
         for p in &mut self.lab.panels {

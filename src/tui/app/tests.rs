@@ -542,3 +542,71 @@ fn u_cycles_the_controller_in_the_loop() {
     assert!(a.lab.scenario.control.is_none());
     assert!(a.lab.panels.iter().all(|p| p.engine.control_metrics().is_none()));
 }
+
+/// A measured file with `input_torque1..3` drives every column's model as
+/// `[[input]] kind = "csv"` drives `flexarm run`: the same torques, linear
+/// between rows and held over each sample, so the dashboard's histories
+/// equal the headless run to round-off (1e-12 of each output's peak, the
+/// bound of the CSV-input test in tests/inputs.rs). Following, the clock
+/// stops at the newest row and goes on as rows come.
+#[test]
+fn a_measured_input_drives_the_models_as_a_csv_input_does() {
+    use crate::tui::measured::{Follow, Trace};
+    use std::fmt::Write as _;
+    let d = tempfile::tempdir().unwrap();
+    let mut csv = String::from("t,input_torque1,input_torque2,input_torque3\n");
+    for k in 0..=400 {
+        let t = k as f64 * 2.5e-3; // rows every 2.5 ms: between samples too
+                                   // (From 0.01 N m at t = 0: the first sample carries a torque.)
+        let u = 0.01 + 0.02 * (std::f64::consts::TAU * 2.0 * t).sin();
+        let _ = writeln!(csv, "{t:?},{u:?},0,{:?}", -0.5 * u);
+    }
+    std::fs::write(d.path().join("rig.csv"), &csv).unwrap();
+    let mut a = app();
+    a.settle().unwrap();
+    let (trace, _) = Trace::load(&d.path().join("rig.csv"), 3, false).unwrap();
+    assert!(trace.drives());
+    a.lab.driven = true;
+    a.measured = Some(trace);
+    a.lab.restart().unwrap();
+    a.step_samples(1001);
+    // The headless run of the same table.
+    let text = format!(
+        "{}\n[[input]]\nkind = \"csv\"\nfile = \"rig.csv\"\n",
+        crate::config::DEFAULT_SCENARIO
+    );
+    let path = d.path().join("driven.toml");
+    std::fs::write(&path, text).unwrap();
+    let s = crate::config::load(Some(&path), &["simulation.duration=1".into()]).unwrap();
+    for p in &a.lab.panels {
+        let r = crate::engine::build(&s, p.bc())
+            .unwrap()
+            .run(s.samples())
+            .unwrap();
+        let h = &p.history;
+        assert_eq!(h.len(), r.len(), "{}", p.bc());
+        for (c, (x, y)) in h.columns.iter().zip(&r.columns).enumerate() {
+            let peak = y.iter().fold(1e-300, |m: f64, v| m.max(v.abs()));
+            let gap = x.iter().zip(y).map(|(p, q)| (p - q).abs()).fold(0.0, f64::max);
+            assert!(gap <= 1e-12 * peak, "{} {}: {gap} of {peak}", p.bc(), h.names[c]);
+        }
+    }
+    // Following: no further than the rows there are.
+    let mut rows = csv.lines();
+    let header = rows.next().unwrap();
+    std::fs::write(
+        d.path().join("grow.csv"),
+        format!("{header}\n0,0,0,0\n0.1,0,0,0\n"),
+    )
+    .unwrap();
+    let (trace, _) = Trace::load(&d.path().join("grow.csv"), 3, true).unwrap();
+    a.measured = Some(trace);
+    a.lab.restart().unwrap();
+    a.step_samples(5000);
+    assert!((a.time() - 0.1).abs() < 1e-12, "{}", a.time());
+    a.take_measured(Follow::Rows(vec![vec![0.3, 0.0, 0.0, 0.0]]));
+    a.step_samples(5000);
+    assert!((a.time() - 0.3).abs() < 1e-12, "{}", a.time());
+    a.take_measured(Follow::Rows(vec![vec![0.2, 0.0, 0.0, 0.0]]));
+    assert!(a.view.status.contains("not after"), "{}", a.view.status);
+}

@@ -160,8 +160,18 @@ pub(super) fn render_displacement(app: &App, panel: &Panel, area: Rect, buf: &mu
         .filter(|j| app.view.visible[*j])
         .map(|j| (j, visible_series(app, panel, j, buckets)))
         .collect();
+    // The rig's trace of each shown joint (`--measured`), where the file
+    // has the chart's column: its rows in the window, decimated alike.
+    let rig: Vec<(usize, Vec<(f64, f64)>)> = series
+        .iter()
+        .filter_map(|(j, _)| {
+            let (times, values) = measured_window(app, panel, *j, t0, t1)?;
+            Some((*j, decimate(times, values, scale, buckets)))
+        })
+        .collect();
     let own = series
         .iter()
+        .chain(&rig)
         .flat_map(|(_, s)| s.iter().map(|p| p.1.abs()))
         .fold(0.0, f64::max);
     let max = if let Some(locked) = app.view.locked_scale(app.view.quantity) {
@@ -170,7 +180,7 @@ pub(super) fn render_displacement(app: &App, panel: &Panel, area: Rect, buf: &mu
     } else if app.view.shared_scale {
         // Both columns on one scale: the largest visible excursion of the
         // window in either (the same number in every column).
-        app.window_peak() * scale
+        (app.window_peak() * scale).max(app.measured_peak() * scale)
     } else {
         own
     };
@@ -191,6 +201,7 @@ pub(super) fn render_displacement(app: &App, panel: &Panel, area: Rect, buf: &mu
     let name_width = series
         .iter()
         .map(|(j, _)| format!("joint {}{}", j + 1, tag_of(*j)).chars().count())
+        .chain(rig.iter().map(|(j, _)| format!("rig {}", j + 1).chars().count()))
         .max()
         .unwrap_or(0);
     let datasets: Vec<Dataset> = series
@@ -209,6 +220,19 @@ pub(super) fn render_displacement(app: &App, panel: &Panel, area: Rect, buf: &mu
                 .data(s)
         })
         .collect();
+    // The rig's points: dots over the joint's line, in its colour (in
+    // monochrome a dot beside the joints' line, block and bar).
+    let mut datasets = datasets;
+    for (j, s) in &rig {
+        datasets.push(
+            Dataset::default()
+                .name(format!("{:<name_width$}", format!("rig {}", j + 1)))
+                .marker(ratatui::symbols::Marker::Dot)
+                .graph_type(GraphType::Scatter)
+                .style(t.joint(*j).add_modifier(Modifier::BOLD))
+                .data(s),
+        );
+    }
     let x1 = if t1 > t0 { t1 } else { t0 + 1.0 };
     let cursor_line: Vec<(f64, f64)> = app
         .view
@@ -220,7 +244,6 @@ pub(super) fn render_displacement(app: &App, panel: &Panel, area: Rect, buf: &mu
                 .collect()
         })
         .unwrap_or_default();
-    let mut datasets = datasets;
     if !cursor_line.is_empty() {
         datasets.push(
             Dataset::default()
@@ -263,6 +286,21 @@ pub(super) fn render_displacement(app: &App, panel: &Panel, area: Rect, buf: &mu
         .legend_position(Some(LegendPosition::TopLeft))
         .hidden_legend_constraints((Constraint::Ratio(1, 1), Constraint::Ratio(1, 1)))
         .render(area, buf);
+}
+
+/// The measured rows of joint `j`'s chart column (the chart's quantity)
+/// with `t0 <= t <= t1`, if the measured file has that column.
+pub(super) fn measured_window<'a>(
+    app: &'a App,
+    panel: &Panel,
+    j: usize,
+    t0: f64,
+    t1: f64,
+) -> Option<(&'a [f64], &'a [f64])> {
+    let trace = app.measured.as_ref()?;
+    let h = &panel.history;
+    let column = h.layout().index(j, app.view.quantity, Derivative::Position)?;
+    trace.window(&h.names[column], t0, t1)
 }
 
 pub(super) fn render_phase(app: &App, panel: &Panel, area: Rect, buf: &mut Buffer) {

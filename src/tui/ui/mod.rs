@@ -149,10 +149,13 @@ fn render_header(app: &App, area: Rect, buf: &mut Buffer) {
     } else {
         (app.lab.model_label().to_string(), "fixed damping".to_string())
     };
+    let following = app.measured.as_ref().is_some_and(|m| m.following);
     let state = match (app.lab.building(), app.view.paused) {
         (true, _) if app.lab.panels.is_empty() => "building...",
         (true, _) => "rebuilding...",
         (false, true) => "paused",
+        // Kept to the newest row of the followed file.
+        (false, false) if following => "following",
         (false, false) => "running",
     };
     let (q, _, _) = quantity_label(app);

@@ -51,6 +51,24 @@ pub(super) fn render_readout(app: &App, panel: &Panel, area: Rect, buf: &mut Buf
             control.push(("limit ".to_string(), format!("{limit} N m")));
         }
     }
+    // The rig's residual on the selected joint over the window, first:
+    // what a user following a rig watches.
+    if let Some(trace) = &app.measured {
+        let h = &panel.history;
+        if let Some(c) = h.layout().index(j, app.view.quantity, Derivative::Position) {
+            let t1 = app.time();
+            let t0 = (t1 - app.view.window_s).max(0.0);
+            if let Some((rms, _)) = trace.residual_rms(&h.names[c], h, c, t0, t1) {
+                control.insert(
+                    0,
+                    (
+                        format!("rig Δ{} ", h.names[c]),
+                        format!("{:.3} {unit}", rms * scale),
+                    ),
+                );
+            }
+        }
+    }
     let facts = |peak_label: String, energy_label: &str, energy: String| {
         let mut groups = control.clone();
         groups.extend([
