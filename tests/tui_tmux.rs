@@ -1122,8 +1122,12 @@ fn random_key_resize_and_quit_rounds() {
         t.keys(&[key]);
         t.resize(w, h);
         // Esc (or an Alt key) and q sent at once are Alt-q, as in any
-        // terminal: the q goes after the escape wait.
-        std::thread::sleep(Duration::from_millis(30));
+        // terminal: the q goes after the escape wait (25 ms from when the
+        // reader saw the escape, which on a loaded machine, the other
+        // tmux tests running, can be well after tmux sent it: 30 ms was
+        // once too little for M-[).
+        let escape = key == "Escape" || key.starts_with("M-");
+        std::thread::sleep(Duration::from_millis(if escape { 200 } else { 30 }));
         t.keys(&["q"]);
         let sent = Instant::now();
         let done = format!("EXIT{round}=");
