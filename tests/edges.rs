@@ -249,15 +249,118 @@ fn an_interrupted_run_leaves_nothing() {
 /// A pid no process has (above any pid_max).
 const DEAD_PID: u32 = 4_294_967;
 
+/// A lock file's content: `pid host boot pid-namespace`.
+fn lock_of(pid: u32, id: &flexarm::export::Identity) -> String {
+    format!("{pid} {} {} {}\n", id.host, id.boot, id.pid_namespace)
+}
+
+/// Sets `path`'s modification time `ago` in the past.
+fn age(path: &Path, ago: Duration) {
+    let f = std::fs::File::options().append(true).open(path).unwrap();
+    f.set_modified(std::time::SystemTime::now() - ago).unwrap();
+}
+
+/// Issue 31, item 2: a lock or temporary file of another host (a shared
+/// folder on a cluster) or another container cannot be judged by its pid
+/// here. While it is fresh the folder is refused, naming the host, and
+/// nothing of it is deleted; once it has aged out (no heartbeat for 10
+/// minutes) it is taken over and its leftovers removed. A lock of this
+/// host from before its last boot is gone with that boot. An older
+/// flexarm's lock (a bare pid) is judged by its age alone.
+#[test]
+fn another_hosts_lock_is_never_taken_while_it_lives() {
+    let tmp = tempfile::tempdir().unwrap();
+    let dir = tmp.path();
+    let other = flexarm::export::Identity {
+        host: "node17.cluster".into(),
+        boot: "0b5c1f1e-aaaa-4bbb-8ccc-123456789abc".into(),
+        pid_namespace: "pid:[4026531836]".into(),
+    };
+    let lock = dir.join(".flexarm.lock");
+    // pid 1 exists here, but it is the other host's pid 1.
+    std::fs::write(&lock, lock_of(DEAD_PID, &other)).unwrap();
+    let theirs = dir.join(format!(".flexarm-{DEAD_PID}-{}-abcdef.csv", other.tag()));
+    std::fs::write(&theirs, "being written on node17").unwrap();
+    let run = || {
+        flexarm(&[
+            "run",
+            "--out",
+            dir.to_str().unwrap(),
+            "--force",
+            "--set",
+            "simulation.duration=0.1",
+        ])
+    };
+    let o = run();
+    assert_eq!(o.status.code(), Some(2), "{}", stderr(&o));
+    assert!(stderr(&o).contains("on node17.cluster"), "{}", stderr(&o));
+    assert!(theirs.exists() && lock.exists(), "deleted a live remote writer's files");
+    // Aged out: taken over, the leftover removed.
+    age(&lock, Duration::from_secs(3600));
+    age(&theirs, Duration::from_secs(3600));
+    let o = run();
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert!(!theirs.exists() && !lock.exists());
+    // This host before a reboot: gone at once.
+    let before = flexarm::export::Identity {
+        boot: "00000000-0000-4000-8000-000000000000".into(),
+        ..flexarm::export::identity().clone()
+    };
+    std::fs::write(&lock, lock_of(std::process::id(), &before)).unwrap();
+    assert!(run().status.success());
+    // A bare pid (an older flexarm), fresh: refused; aged: taken over.
+    std::fs::write(&lock, std::process::id().to_string()).unwrap();
+    assert_eq!(run().status.code(), Some(2));
+    age(&lock, Duration::from_secs(3600));
+    assert!(run().status.success());
+}
+
+/// Issue 31, item 1: six runs at once into one new folder, 25 rounds:
+/// in every round exactly one writes and the others are refused (status
+/// 2, naming the holder). The lock exists only with its content (written
+/// whole, then linked into place), so a lock being written is never read
+/// as empty and taken over (before: two winners in 10 of 150 rounds).
+#[test]
+fn one_of_six_racing_writers_wins_every_round() {
+    let tmp = tempfile::tempdir().unwrap();
+    for round in 0..25 {
+        let dir = tmp.path().join(format!("new{round}"));
+        let args = ["--set", "simulation.duration=2", "--force"];
+        let children: Vec<Child> = (0..6).map(|_| spawn_run(&dir, &args)).collect();
+        let mut codes: Vec<Option<i32>> = Vec::new();
+        let mut messages = Vec::new();
+        for mut c in children {
+            let status = wait_until(&mut c, Duration::from_secs(60)).unwrap();
+            let mut e = String::new();
+            std::io::Read::read_to_string(c.stderr.as_mut().unwrap(), &mut e).unwrap();
+            codes.push(status.code());
+            messages.push(e);
+        }
+        let winners = codes.iter().filter(|c| **c == Some(0)).count();
+        assert_eq!(winners, 1, "round {round}: {codes:?}\n{messages:#?}");
+        for (c, m) in codes.iter().zip(&messages) {
+            if *c != Some(0) {
+                assert_eq!(*c, Some(2), "round {round}: {m}");
+                assert!(m.contains("another flexarm (pid "), "round {round}: {m}");
+            }
+        }
+        let left: Vec<String> = entries(&dir).into_iter().filter(|n| n.starts_with('.')).collect();
+        assert!(left.is_empty(), "round {round} left {left:?}");
+    }
+}
+
 /// What a run killed outright (SIGKILL) leaves, the next run removes; a
 /// lock of a dead process is taken over.
 #[test]
 fn stale_temporaries_and_locks_are_removed() {
     let tmp = tempfile::tempdir().unwrap();
     let dir = tmp.path();
-    std::fs::write(dir.join(format!(".flexarm-{DEAD_PID}-abcdef.tmp")), "partial").unwrap();
-    std::fs::write(dir.join(format!(".flexarm-{DEAD_PID}-ghijkl.png")), "partial").unwrap();
-    std::fs::write(dir.join(".flexarm.lock"), DEAD_PID.to_string()).unwrap();
+    // Named as this machine's flexarm names them (the pid and the tag of
+    // this host, boot and pid namespace), of a pid no process has.
+    let tag = flexarm::export::identity().tag();
+    std::fs::write(dir.join(format!(".flexarm-{DEAD_PID}-{tag}-abcdef.tmp")), "partial").unwrap();
+    std::fs::write(dir.join(format!(".flexarm-{DEAD_PID}-{tag}-ghijkl.png")), "partial").unwrap();
+    std::fs::write(dir.join(".flexarm.lock"), lock_of(DEAD_PID, flexarm::export::identity())).unwrap();
     std::fs::write(dir.join("mine.txt"), "not flexarm's").unwrap();
     let o = flexarm(&[
         "run",
@@ -282,7 +385,11 @@ fn a_folder_being_written_is_refused() {
     let tmp = tempfile::tempdir().unwrap();
     let dir = tmp.path();
     // A live process holds the lock: this test.
-    std::fs::write(dir.join(".flexarm.lock"), std::process::id().to_string()).unwrap();
+    std::fs::write(
+        dir.join(".flexarm.lock"),
+        lock_of(std::process::id(), flexarm::export::identity()),
+    )
+    .unwrap();
     let o = flexarm(&[
         "run",
         "--out",

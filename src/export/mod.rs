@@ -57,10 +57,88 @@ pub struct Batch {
     staged: Vec<(tempfile::TempPath, PathBuf)>,
 }
 
-/// Temporary files of this process are named `.flexarm-<pid>-XXXXXX<suffix>`:
-/// the pid tells a later run whether their writer is still alive.
+/// Temporary files of this process are named
+/// `.flexarm-<pid>-<machine>-XXXXXX<suffix>`: the pid and the machine tag
+/// ([`Identity::tag`]) tell a later run whether their writer is provably
+/// gone (the same machine, boot and pid namespace, and no such process).
 fn temp_prefix() -> String {
-    format!(".flexarm-{}-", std::process::id())
+    format!(".flexarm-{}-{}-", std::process::id(), identity().tag())
+}
+
+/// Where a process runs: the host, the kernel's boot and the pid
+/// namespace. A pid means a process only within the same three: a lock or
+/// temporary file of another host (a shared file system on a cluster) or
+/// another container can never be judged by its pid here.
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct Identity {
+    pub host: String,
+    pub boot: String,
+    pub pid_namespace: String,
+}
+
+impl Identity {
+    fn here() -> Identity {
+        let read = |p: &str| {
+            std::fs::read_to_string(p)
+                .map(|s| s.trim().to_string())
+                .ok()
+                .filter(|s| !s.is_empty() && !s.contains(char::is_whitespace))
+        };
+        let host = read("/proc/sys/kernel/hostname")
+            .or_else(|| read("/etc/hostname"))
+            .unwrap_or_else(|| "unknown-host".into());
+        let boot = read("/proc/sys/kernel/random/boot_id").unwrap_or_else(|| "unknown-boot".into());
+        let pid_namespace = std::fs::read_link("/proc/self/ns/pid")
+            .ok()
+            .map(|l| l.to_string_lossy().replace(char::is_whitespace, "_"))
+            .unwrap_or_else(|| "unknown-ns".into());
+        Identity {
+            host,
+            boot,
+            pid_namespace,
+        }
+    }
+
+    /// Eight hex digits of a hash of the three (FNV-1a): short enough for
+    /// a file name, and a clash of two machines' tags only makes their
+    /// files be judged by pid, as before the tag.
+    pub fn tag(&self) -> String {
+        let mut h: u32 = 0x811c_9dc5;
+        for b in format!("{}\n{}\n{}", self.host, self.boot, self.pid_namespace).bytes() {
+            h ^= u32::from(b);
+            h = h.wrapping_mul(0x0100_0193);
+        }
+        format!("{h:08x}")
+    }
+
+    /// Whether a process recorded with `other` can be judged by its pid here.
+    fn local(&self, other: &Identity) -> bool {
+        self == other
+    }
+}
+
+/// This process's [`Identity`].
+pub fn identity() -> &'static Identity {
+    static ID: std::sync::OnceLock<Identity> = std::sync::OnceLock::new();
+    ID.get_or_init(Identity::here)
+}
+
+/// A temporary file or lock of a writer that cannot be judged by its pid
+/// (another host, boot or container; or written by an older flexarm) is
+/// taken to be dead once it has not been touched for this long. A live
+/// writer's lock is touched every [`LOCK_HEARTBEAT`].
+pub const STALE_AFTER: std::time::Duration = std::time::Duration::from_secs(600);
+
+/// How often a held lock's modification time is refreshed.
+pub const LOCK_HEARTBEAT: std::time::Duration = std::time::Duration::from_secs(20);
+
+/// Whether `path` was last modified longer than [`STALE_AFTER`] ago.
+fn aged_out(path: &Path) -> bool {
+    std::fs::metadata(path)
+        .and_then(|m| m.modified())
+        .ok()
+        .and_then(|t| t.elapsed().ok())
+        .is_some_and(|age| age > STALE_AFTER)
 }
 
 /// Every temporary file and lock this process has created (those already
@@ -136,35 +214,71 @@ fn alive(pid: u32) -> bool {
     }
 }
 
-/// The pid in a name `.flexarm-<pid>-...` (temporary files) or the content
-/// of a lock.
-fn pid_of_temp(name: &str) -> Option<u32> {
-    name.strip_prefix(".flexarm-")?.split('-').next()?.parse().ok()
+/// The pid and machine tag in a temporary file's name
+/// `.flexarm-<pid>-<tag>-...` (the tag `None` in an older flexarm's
+/// `.flexarm-<pid>-XXXXXX`).
+fn pid_of_temp(name: &str) -> Option<(u32, Option<&str>)> {
+    let mut parts = name.strip_prefix(".flexarm-")?.split('-');
+    let pid = parts.next()?.parse().ok()?;
+    let tag = parts
+        .next()
+        .filter(|t| t.len() == 8 && t.bytes().all(|b| b.is_ascii_hexdigit()));
+    Some((pid, tag))
 }
 
 /// Removes the temporary files left in `dir` by flexarm processes that are
-/// no longer running (killed before they could clean up).
+/// provably gone (killed before they could clean up): of this machine,
+/// boot and pid namespace, with no such process. Others' (another host on
+/// a shared folder, another container) are removed only once they have
+/// aged out ([`STALE_AFTER`] untouched).
 pub fn remove_stale_temporaries(dir: &Path) {
     let Ok(entries) = std::fs::read_dir(dir) else {
         return;
     };
+    let ours = identity().tag();
     for e in entries.flatten() {
         let name = e.file_name();
         let Some(name) = name.to_str() else { continue };
-        if let Some(pid) = pid_of_temp(name) {
-            if pid != std::process::id() && !alive(pid) {
-                let _ = std::fs::remove_file(e.path());
-            }
+        let Some((pid, tag)) = pid_of_temp(name) else {
+            continue;
+        };
+        let dead = match tag {
+            Some(t) if t == ours => pid != std::process::id() && !alive(pid),
+            _ => aged_out(&e.path()),
+        };
+        if dead {
+            let _ = std::fs::remove_file(e.path());
         }
     }
 }
 
 /// The output folder claimed by one flexarm process: `DIR/.flexarm.lock`
-/// holds its pid, made with `create_new` (atomic), removed on drop and on
-/// a signal. A lock whose process is gone is taken over.
+/// holds its pid and [`Identity`] (`pid host boot pid-namespace`). It is
+/// written whole into a temporary file and hard-linked into place, so it
+/// exists only with its content (a lock being written is never read as
+/// empty and taken over) and exactly one of several writers racing for it
+/// gets it. A held lock is touched every [`LOCK_HEARTBEAT`]. A lock is
+/// taken over only when its writer is provably gone: this machine, boot and
+/// pid namespace with no such process, or this host after a reboot; one of
+/// another host or container only once it has aged out ([`STALE_AFTER`]
+/// without a heartbeat). Removed on drop and on a signal.
 #[derive(Debug)]
 pub struct DirLock {
     path: PathBuf,
+    /// Dropped to stop the heartbeat.
+    _heartbeat: std::sync::mpsc::Sender<()>,
+}
+
+/// What a lock file says of its holder.
+fn lock_holder(text: &str) -> Option<(u32, Identity)> {
+    let mut f = text.split_whitespace();
+    let pid = f.next()?.parse().ok()?;
+    let id = Identity {
+        host: f.next()?.to_string(),
+        boot: f.next()?.to_string(),
+        pid_namespace: f.next()?.to_string(),
+    };
+    Some((pid, id))
 }
 
 impl DirLock {
@@ -185,42 +299,89 @@ impl DirLock {
 
     fn claim(dir: &Path, path: &Path) -> Result<DirLock, String> {
         let path = path.to_path_buf();
-        for _ in 0..2 {
+        let me = identity();
+        let content = format!(
+            "{} {} {} {}\n",
+            std::process::id(),
+            me.host,
+            me.boot,
+            me.pid_namespace
+        );
+        let cannot = |e: std::io::Error| format!("{}: cannot lock: {e}", dir.display());
+        for _ in 0..3 {
             let mut live = live();
-            match std::fs::OpenOptions::new()
-                .write(true)
-                .create_new(true)
-                .open(&path)
-            {
-                Ok(mut f) => {
+            // The whole content first, then linked into place: atomic.
+            let tmp = {
+                let mut t = tempfile::Builder::new()
+                    .prefix(&temp_prefix())
+                    .suffix(".lock")
+                    .tempfile_in(parent_dir(&path))
+                    .map_err(cannot)?;
+                t.write_all(content.as_bytes()).map_err(cannot)?;
+                t.into_temp_path()
+            };
+            match std::fs::hard_link(&tmp, &path) {
+                Ok(()) => {
                     live.push(path.clone());
                     drop(live);
-                    let _ = write!(f, "{}", std::process::id());
-                    return Ok(DirLock { path });
+                    drop(tmp);
+                    return Ok(DirLock {
+                        _heartbeat: heartbeat(path.clone()),
+                        path,
+                    });
                 }
                 Err(e) if e.kind() == std::io::ErrorKind::AlreadyExists => {
-                    let holder = std::fs::read_to_string(&path)
-                        .ok()
-                        .and_then(|t| t.trim().parse::<u32>().ok());
-                    match holder {
-                        Some(pid) if alive(pid) => {
-                            return Err(format!(
-                                "{} is being written by another flexarm (pid {pid}); wait for it, or write elsewhere",
-                                dir.display()
-                            ))
-                        }
-                        // Its writer is gone (or it is being written right
-                        // now, within microseconds): take it over once.
-                        _ => {
-                            let _ = std::fs::remove_file(&path);
-                        }
+                    drop(tmp);
+                    drop(live);
+                    let Ok(text) = std::fs::read_to_string(&path) else {
+                        continue; // gone meanwhile: try again
+                    };
+                    let gone = match lock_holder(&text) {
+                        Some((pid, id)) if me.local(&id) => !alive(pid),
+                        // This host, another boot: it died with the boot.
+                        Some((_, id)) if id.host == me.host && id.boot != me.boot => true,
+                        Some(_) | None => aged_out(&path),
+                    };
+                    if !gone {
+                        let who = match lock_holder(&text) {
+                            Some((pid, id)) if me.local(&id) => format!("pid {pid}"),
+                            Some((pid, id)) => format!("pid {pid} on {}", config_printable(&id.host)),
+                            None => "a process that is still writing its lock".into(),
+                        };
+                        return Err(format!(
+                            "{} is being written by another flexarm ({who}); wait for it, or write elsewhere",
+                            dir.display()
+                        ));
+                    }
+                    // Taken over only if it is still the lock judged gone.
+                    if std::fs::read_to_string(&path).ok().as_deref() == Some(text.as_str()) {
+                        let _ = std::fs::remove_file(&path);
                     }
                 }
-                Err(e) => return Err(format!("{}: cannot lock: {e}", dir.display())),
+                Err(e) => return Err(cannot(e)),
             }
         }
         Err(format!("{}: cannot lock (contended)", dir.display()))
     }
+}
+
+/// A host name as it may be shown (no control characters).
+fn config_printable(s: &str) -> String {
+    crate::config::printable(s).into_owned()
+}
+
+/// Touches `path` every [`LOCK_HEARTBEAT`] until the returned sender is
+/// dropped.
+fn heartbeat(path: PathBuf) -> std::sync::mpsc::Sender<()> {
+    let (tx, rx) = std::sync::mpsc::channel::<()>();
+    std::thread::spawn(move || {
+        while let Err(std::sync::mpsc::RecvTimeoutError::Timeout) = rx.recv_timeout(LOCK_HEARTBEAT) {
+            if let Ok(f) = std::fs::File::options().append(true).open(&path) {
+                let _ = f.set_modified(std::time::SystemTime::now());
+            }
+        }
+    });
+    tx
 }
 
 impl Drop for DirLock {
