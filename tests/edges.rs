@@ -294,7 +294,10 @@ fn another_hosts_lock_is_never_taken_while_it_lives() {
     let o = run();
     assert_eq!(o.status.code(), Some(2), "{}", stderr(&o));
     assert!(stderr(&o).contains("on node17.cluster"), "{}", stderr(&o));
-    assert!(theirs.exists() && lock.exists(), "deleted a live remote writer's files");
+    assert!(
+        theirs.exists() && lock.exists(),
+        "deleted a live remote writer's files"
+    );
     // Aged out: taken over, the leftover removed.
     age(&lock, Duration::from_secs(3600));
     age(&theirs, Duration::from_secs(3600));
@@ -358,9 +361,21 @@ fn stale_temporaries_and_locks_are_removed() {
     // Named as this machine's flexarm names them (the pid and the tag of
     // this host, boot and pid namespace), of a pid no process has.
     let tag = flexarm::export::identity().tag();
-    std::fs::write(dir.join(format!(".flexarm-{DEAD_PID}-{tag}-abcdef.tmp")), "partial").unwrap();
-    std::fs::write(dir.join(format!(".flexarm-{DEAD_PID}-{tag}-ghijkl.png")), "partial").unwrap();
-    std::fs::write(dir.join(".flexarm.lock"), lock_of(DEAD_PID, flexarm::export::identity())).unwrap();
+    std::fs::write(
+        dir.join(format!(".flexarm-{DEAD_PID}-{tag}-abcdef.tmp")),
+        "partial",
+    )
+    .unwrap();
+    std::fs::write(
+        dir.join(format!(".flexarm-{DEAD_PID}-{tag}-ghijkl.png")),
+        "partial",
+    )
+    .unwrap();
+    std::fs::write(
+        dir.join(".flexarm.lock"),
+        lock_of(DEAD_PID, flexarm::export::identity()),
+    )
+    .unwrap();
     std::fs::write(dir.join("mine.txt"), "not flexarm's").unwrap();
     let o = flexarm(&[
         "run",
@@ -588,5 +603,103 @@ fn a_long_run_streams_in_bounded_memory() {
     for bc in ["pinned-free", "clamped-free"] {
         let npy = std::fs::metadata(out.join(format!("{bc}.npy"))).unwrap().len();
         assert!(npy >= 1_000_001 * 32 * 8, "{npy} bytes");
+    }
+}
+
+/// Issue 31, item 4: `--out` naming a symlink (one this test makes, never
+/// a system path) writes the file it names and keeps the link; `-` is
+/// standard output; a FIFO is written into and stays one; an FMU through a
+/// link replaces the linked file.
+#[test]
+fn output_through_a_link_or_a_special_file_writes_into_it() {
+    let tmp = tempfile::tempdir().unwrap();
+    let d = tmp.path();
+    let sweep = |extra: &[&str]| {
+        let mut args = vec![
+            "sweep",
+            "--vary",
+            "payload.mass=0,0.1",
+            "--set",
+            "simulation.duration=0.2",
+            "-q",
+        ];
+        args.extend(extra);
+        flexarm(&args)
+    };
+    for i in 1..=2 {
+        let shard = format!("{i}/2");
+        let out = d.join(format!("s{i}.csv"));
+        assert!(sweep(&["--shard", &shard, "--out", out.to_str().unwrap()])
+            .status
+            .success());
+    }
+    let real = d.join("real.csv");
+    std::fs::write(&real, "old").unwrap();
+    let link = d.join("link.csv");
+    std::os::unix::fs::symlink(&real, &link).unwrap();
+    let (s1, s2) = (d.join("s1.csv"), d.join("s2.csv"));
+    let merge = |out: &str| {
+        flexarm(&[
+            "sweep",
+            "merge",
+            s1.to_str().unwrap(),
+            s2.to_str().unwrap(),
+            "--out",
+            out,
+            "--force",
+        ])
+    };
+    let o = merge(link.to_str().unwrap());
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert!(
+        std::fs::symlink_metadata(&link).unwrap().file_type().is_symlink(),
+        "the link was replaced"
+    );
+    let merged = std::fs::read_to_string(&real).unwrap();
+    assert!(
+        merged.starts_with("payload.mass,") && merged.lines().count() == 3,
+        "{merged}"
+    );
+    let o = merge("-");
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert_eq!(String::from_utf8_lossy(&o.stdout), merged);
+    // A FIFO (read by a thread of this test).
+    let fifo = d.join("pipe");
+    assert!(Command::new("mkfifo").arg(&fifo).status().unwrap().success());
+    let reader = {
+        let fifo = fifo.clone();
+        std::thread::spawn(move || std::fs::read_to_string(fifo).unwrap())
+    };
+    let o = merge(fifo.to_str().unwrap());
+    assert!(o.status.success(), "{}", stderr(&o));
+    assert_eq!(reader.join().unwrap(), merged);
+    assert!(std::os::unix::fs::FileTypeExt::is_fifo(
+        &std::fs::metadata(&fifo).unwrap().file_type()
+    ));
+    // An FMU through a link.
+    let unit = d.join("unit.fmu");
+    std::fs::write(&unit, "old").unwrap();
+    let unit_link = d.join("arm.fmu");
+    std::os::unix::fs::symlink(&unit, &unit_link).unwrap();
+    let o = flexarm(&[
+        "fmu",
+        "--bc",
+        "clamped-free",
+        "--out",
+        unit_link.to_str().unwrap(),
+        "--force",
+    ]);
+    if o.status.success() {
+        assert!(std::fs::symlink_metadata(&unit_link)
+            .unwrap()
+            .file_type()
+            .is_symlink());
+        assert!(
+            std::fs::read(&unit).unwrap().starts_with(b"PK"),
+            "the unit is where the link points"
+        );
+    } else {
+        // Without the FMU library built beside the binary: said so.
+        assert!(stderr(&o).contains("libflexarm_fmi2"), "{}", stderr(&o));
     }
 }

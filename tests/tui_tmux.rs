@@ -901,9 +901,10 @@ fn alt_bracket_does_not_freeze_the_dashboard() {
 fn recording_survives(how: &str) {
     let dir = tempfile::tempdir().unwrap();
     // A dead process's leftover: pid 4194304 is above any pid_max Linux allows.
-    let stale = dir
-        .path()
-        .join(format!(".flexarm-4194304-{}-AbCdEf.csv", flexarm::export::identity().tag()));
+    let stale = dir.path().join(format!(
+        ".flexarm-4194304-{}-AbCdEf.csv",
+        flexarm::export::identity().tag()
+    ));
     std::fs::write(&stale, "time\n0\n").unwrap();
     let Some(t) = Tmux::start(&format!("rec-{how}"), dir.path()) else {
         return;

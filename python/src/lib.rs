@@ -1024,7 +1024,8 @@ fn fit(
         .detach(|| {
             f::fit(&problem, &stop, &mut |_| {
                 // Ctrl-C: Python sees it when it holds the GIL.
-                #[allow(clippy::redundant_closure_for_method_calls)] // (the method path is not general enough over the lifetime)
+                #[allow(clippy::redundant_closure_for_method_calls)]
+                // (the method path is not general enough over the lifetime)
                 let interrupted = Python::attach(|py| py.check_signals()).is_err();
                 if interrupted {
                     stop.store(true, std::sync::atomic::Ordering::Relaxed);

@@ -88,10 +88,10 @@ impl Identity {
             .or_else(|| read("/etc/hostname"))
             .unwrap_or_else(|| "unknown-host".into());
         let boot = read("/proc/sys/kernel/random/boot_id").unwrap_or_else(|| "unknown-boot".into());
-        let pid_namespace = std::fs::read_link("/proc/self/ns/pid")
-            .ok()
-            .map(|l| l.to_string_lossy().replace(char::is_whitespace, "_"))
-            .unwrap_or_else(|| "unknown-ns".into());
+        let pid_namespace = std::fs::read_link("/proc/self/ns/pid").ok().map_or_else(
+            || "unknown-ns".into(),
+            |l| l.to_string_lossy().replace(char::is_whitespace, "_"),
+        );
         Identity {
             host,
             boot,
@@ -395,21 +395,26 @@ impl Batch {
         Batch::default()
     }
 
-    /// Writes `path`'s future content into a temporary file beside it.
+    /// Writes `path`'s future content into a temporary file beside it
+    /// (beside what it names, if it is a symlink).
     pub fn stage(
         &mut self,
         path: &Path,
         write: impl FnOnce(&mut dyn Write) -> std::io::Result<()>,
     ) -> Result<(), ExportError> {
-        let dir = parent_dir(path);
-        let tmp = temp_in(dir, ".tmp").map_err(|e| err(path, e))?;
+        let tmp = Batch::temp_path(path, ".tmp")?;
         {
-            let mut w = BufWriter::new(tmp.as_file());
+            let file = std::fs::OpenOptions::new()
+                .write(true)
+                .open(&tmp)
+                .map_err(|e| err(path, e))?;
+            let mut w = BufWriter::new(&file);
             write(&mut w).map_err(|e| err(path, e))?;
             w.flush().map_err(|e| err(path, e))?;
+            drop(w);
+            file.sync_all().map_err(|e| err(path, e))?;
         }
-        tmp.as_file().sync_all().map_err(|e| err(path, e))?;
-        self.staged.push((tmp.into_temp_path(), path.to_path_buf()));
+        self.staged.push((tmp, path.to_path_buf()));
         Ok(())
     }
 
@@ -418,11 +423,17 @@ impl Batch {
         self.staged.push((tmp, path.to_path_buf()));
     }
 
-    /// A fresh temporary path beside `path`, ending in `suffix` (for
-    /// writers that open files by name).
+    /// A fresh temporary path beside `path` (beside what it names, if it
+    /// is a symlink: the rename then replaces the file, never the link),
+    /// ending in `suffix` (for writers that open files by name).
     pub fn temp_path(path: &Path, suffix: &str) -> Result<tempfile::TempPath, ExportError> {
-        let dir = parent_dir(path);
-        Ok(temp_in(dir, suffix).map_err(|e| err(path, e))?.into_temp_path())
+        let dir = match resolve(path)? {
+            Target::File(real) => parent_dir(&real).to_path_buf(),
+            // Copied into at commit: the temporary goes where this process
+            // keeps its temporary files.
+            Target::Special(_) | Target::Stdout => std::env::temp_dir(),
+        };
+        Ok(temp_in(&dir, suffix).map_err(|e| err(path, e))?.into_temp_path())
     }
 
     /// The target paths of the staged files.
@@ -430,18 +441,164 @@ impl Batch {
         self.staged.iter().map(|(_, p)| p.as_path())
     }
 
-    /// Renames every staged file into place. Unstaged (dropped) batches
-    /// leave nothing behind.
+    /// Puts every staged file in place, as a unit: files whose targets
+    /// are regular files (or symlinks to them, replaced where they point)
+    /// are renamed over them, the old ones kept aside until every rename
+    /// has succeeded; if one fails, those already renamed are put back and
+    /// the error says so (or, if putting back fails too, what is where).
+    /// A special file (`/dev/stdout`, a FIFO, a terminal) or `-` (standard
+    /// output) is written into, after the renames. Unstaged (dropped)
+    /// batches leave nothing behind.
     pub fn commit(self) -> Result<Vec<PathBuf>, ExportError> {
         // A signal's clean-up comes before every rename or after all.
-        let _live = live();
-        let mut done = Vec::new();
+        let live_guard = live();
+        let mut renames = Vec::new();
+        let mut copies = Vec::new();
         for (tmp, path) in self.staged {
-            tmp.persist(&path).map_err(|e| err(&path, e.error))?;
-            done.push(path);
+            match resolve(&path)? {
+                Target::File(real) => renames.push((tmp, path, real)),
+                other => copies.push((tmp, path, other)),
+            }
         }
-        Ok(done)
+        // The old files aside (hard links: nothing copied), to put back.
+        let mut backups: Vec<Option<PathBuf>> = Vec::new();
+        for (_, path, real) in &renames {
+            if real.exists() {
+                let b = temp_name_beside(real, ".old");
+                match std::fs::hard_link(real, &b) {
+                    Ok(()) => backups.push(Some(b)),
+                    Err(e) => {
+                        for b in backups.iter().flatten() {
+                            let _ = std::fs::remove_file(b);
+                        }
+                        return Err(err(
+                            path,
+                            format!("nothing written: cannot keep the old file aside ({e})"),
+                        ));
+                    }
+                }
+            } else {
+                backups.push(None);
+            }
+        }
+        let mut done = Vec::new();
+        let mut failure = None;
+        for (i, (tmp, path, real)) in renames.into_iter().enumerate() {
+            #[cfg(test)]
+            if tests::FAIL_RENAME.load(std::sync::atomic::Ordering::SeqCst) == i + 1 {
+                failure = Some((i, path, std::io::Error::other("injected rename failure")));
+                drop(tmp);
+                break;
+            }
+            match tmp.persist(&real) {
+                Ok(()) => done.push((path, real)),
+                Err(e) => {
+                    failure = Some((i, path, e.error));
+                    break;
+                }
+            }
+        }
+        if let Some((_, path, e)) = failure {
+            // Put back what was renamed.
+            let mut unrestored = Vec::new();
+            for (k, (p, real)) in done.iter().enumerate() {
+                let back = match &backups[k] {
+                    Some(b) => std::fs::rename(b, real),
+                    None => std::fs::remove_file(real),
+                };
+                if back.is_err() {
+                    unrestored.push(p.display().to_string());
+                }
+            }
+            for b in backups.iter().skip(done.len()).flatten() {
+                let _ = std::fs::remove_file(b);
+            }
+            let what = if unrestored.is_empty() {
+                "nothing was changed (the files renamed before it were put back)".to_string()
+            } else {
+                format!(
+                    "the new {} could not be put back and are in place; the other files are as before",
+                    unrestored.join(", ")
+                )
+            };
+            return Err(err(&path, format!("{e}: {what}")));
+        }
+        for b in backups.into_iter().flatten() {
+            let _ = std::fs::remove_file(b);
+        }
+        drop(live_guard);
+        let mut out: Vec<PathBuf> = done.into_iter().map(|(p, _)| p).collect();
+        for (tmp, path, target) in copies {
+            let mut from = std::fs::File::open(&tmp).map_err(|e| err(&path, e))?;
+            match target {
+                Target::Stdout => {
+                    let mut o = std::io::stdout().lock();
+                    std::io::copy(&mut from, &mut o).map_err(|e| err(&path, e))?;
+                    o.flush().map_err(|e| err(&path, e))?;
+                }
+                Target::Special(p) => {
+                    let mut o = std::fs::OpenOptions::new()
+                        .write(true)
+                        .open(&p)
+                        .map_err(|e| err(&path, e))?;
+                    std::io::copy(&mut from, &mut o).map_err(|e| err(&path, e))?;
+                    o.flush().map_err(|e| err(&path, e))?;
+                }
+                Target::File(_) => unreachable!("renamed above"),
+            }
+            out.push(path);
+        }
+        Ok(out)
     }
+}
+
+/// Where a write to a path goes.
+#[derive(Debug, Clone, PartialEq)]
+enum Target {
+    /// A regular file (that may not exist yet): renamed over.
+    File(PathBuf),
+    /// A device, FIFO, socket or terminal: written into.
+    Special(PathBuf),
+    /// `-`: standard output.
+    Stdout,
+}
+
+/// `path` with its symlinks followed: what is written where. A symlink to
+/// nothing is an error (where the data would go is not a file).
+fn resolve(path: &Path) -> Result<Target, ExportError> {
+    if path.as_os_str() == "-" {
+        return Ok(Target::Stdout);
+    }
+    let Ok(link) = std::fs::symlink_metadata(path) else {
+        return Ok(Target::File(path.to_path_buf()));
+    };
+    let real = if link.file_type().is_symlink() {
+        std::fs::canonicalize(path).map_err(|e| err(path, format!("a symlink to nothing writable ({e})")))?
+    } else {
+        path.to_path_buf()
+    };
+    let meta = std::fs::metadata(&real).map_err(|e| err(path, e))?;
+    if meta.is_file() {
+        Ok(Target::File(real))
+    } else if meta.is_dir() {
+        Err(err(path, "is a directory; name a file"))
+    } else {
+        Ok(Target::Special(real))
+    }
+}
+
+/// A fresh name beside `path` for a temporary of this process.
+fn temp_name_beside(path: &Path, suffix: &str) -> PathBuf {
+    static N: std::sync::atomic::AtomicU64 = std::sync::atomic::AtomicU64::new(0);
+    let n = N.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+    let name = format!(
+        "{}{:x}{n}{suffix}",
+        temp_prefix(),
+        std::time::SystemTime::now()
+            .duration_since(std::time::UNIX_EPOCH)
+            .map_or(0, |d| d.subsec_nanos())
+    );
+    parent_dir(path).join(name)
 }
 
 /// CSV header of a response: `t`, the outputs, `energy`.
@@ -473,4 +630,93 @@ pub fn prepare_dir(dir: &Path) -> Result<(), ExportError> {
     temp_in(dir, ".probe")
         .map(drop)
         .map_err(|e| err(dir, format!("not writable: {e}")))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// The rename (1-based) that `Batch::commit` fails, for the tests; 0:
+    /// none.
+    pub(super) static FAIL_RENAME: std::sync::atomic::AtomicUsize = std::sync::atomic::AtomicUsize::new(0);
+
+    fn listing(dir: &Path) -> Vec<String> {
+        let mut v: Vec<String> = std::fs::read_dir(dir)
+            .unwrap()
+            .map(|e| e.unwrap().file_name().into_string().unwrap())
+            .collect();
+        v.sort();
+        v
+    }
+
+    /// Issue 31, items 3 and 4. A batch whose second rename fails leaves
+    /// every file as it was (the first one put back) and says so; nothing
+    /// temporary is left. A symlink target is written where it points,
+    /// the link kept; a dangling one is refused before anything is
+    /// written; a FIFO is written into and stays a FIFO.
+    #[test]
+    fn a_batch_is_committed_as_a_unit_and_links_are_written_through() {
+        let d = tempfile::tempdir().unwrap();
+        let (a, b) = (d.path().join("a.csv"), d.path().join("b.json"));
+        std::fs::write(&a, "old a").unwrap();
+        std::fs::write(&b, "old b").unwrap();
+        let mut batch = Batch::new();
+        batch.stage(&a, |w| w.write_all(b"new a")).unwrap();
+        batch.stage(&b, |w| w.write_all(b"new b")).unwrap();
+        FAIL_RENAME.store(2, std::sync::atomic::Ordering::SeqCst);
+        let e = batch.commit().unwrap_err().to_string();
+        FAIL_RENAME.store(0, std::sync::atomic::Ordering::SeqCst);
+        assert!(e.contains("b.json") && e.contains("nothing was changed"), "{e}");
+        assert_eq!(std::fs::read_to_string(&a).unwrap(), "old a");
+        assert_eq!(std::fs::read_to_string(&b).unwrap(), "old b");
+        assert_eq!(listing(d.path()), ["a.csv", "b.json"]);
+        // The same batch without the fault: both new.
+        let mut batch = Batch::new();
+        batch.stage(&a, |w| w.write_all(b"new a")).unwrap();
+        batch.stage(&b, |w| w.write_all(b"new b")).unwrap();
+        batch.commit().unwrap();
+        assert_eq!(std::fs::read_to_string(&b).unwrap(), "new b");
+        assert_eq!(listing(d.path()), ["a.csv", "b.json"]);
+
+        // Through a symlink: the file it names is replaced, not the link.
+        let sub = d.path().join("real");
+        std::fs::create_dir(&sub).unwrap();
+        let real = sub.join("data.csv");
+        std::fs::write(&real, "old").unwrap();
+        let link = d.path().join("link.csv");
+        std::os::unix::fs::symlink(&real, &link).unwrap();
+        let mut batch = Batch::new();
+        batch.stage(&link, |w| w.write_all(b"through")).unwrap();
+        batch.commit().unwrap();
+        assert!(std::fs::symlink_metadata(&link).unwrap().file_type().is_symlink());
+        assert_eq!(std::fs::read_to_string(&real).unwrap(), "through");
+        assert_eq!(listing(&sub), ["data.csv"]);
+        // A symlink to nothing: refused, nothing written.
+        let dangling = d.path().join("dangling.csv");
+        std::os::unix::fs::symlink(d.path().join("nowhere/x.csv"), &dangling).unwrap();
+        let mut batch = Batch::new();
+        let e = batch
+            .stage(&dangling, |w| w.write_all(b"x"))
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("symlink to nothing"), "{e}");
+        // A FIFO: written into, still a FIFO.
+        let fifo = d.path().join("pipe");
+        assert!(std::process::Command::new("mkfifo")
+            .arg(&fifo)
+            .status()
+            .unwrap()
+            .success());
+        let reader = {
+            let fifo = fifo.clone();
+            std::thread::spawn(move || std::fs::read_to_string(fifo).unwrap())
+        };
+        let mut batch = Batch::new();
+        batch.stage(&fifo, |w| w.write_all(b"into the pipe")).unwrap();
+        batch.commit().unwrap();
+        assert_eq!(reader.join().unwrap(), "into the pipe");
+        assert!(std::os::unix::fs::FileTypeExt::is_fifo(
+            &std::fs::metadata(&fifo).unwrap().file_type()
+        ));
+    }
 }

@@ -76,6 +76,23 @@ pub fn write(
     let lib = std::fs::read(library).map_err(|e| format!("{}: {e}", library.display()))?;
     let platform = platform()?;
     let ext = std::env::consts::DLL_SUFFIX;
+    // Through a symlink, the file it names is replaced, never the link; a
+    // unit is a zip archive, so anything but a regular file is refused.
+    let resolved;
+    let out = match std::fs::symlink_metadata(out) {
+        Ok(m) if m.file_type().is_symlink() => {
+            resolved = std::fs::canonicalize(out)
+                .map_err(|e| format!("{}: a symlink to nothing writable ({e})", out.display()))?;
+            resolved.as_path()
+        }
+        _ => out,
+    };
+    if std::fs::metadata(out).is_ok_and(|m| !m.is_file()) {
+        return Err(format!(
+            "{}: not a regular file (an .fmu is written as a file)",
+            out.display()
+        ));
+    }
     let dir = out
         .parent()
         .filter(|p| !p.as_os_str().is_empty())
