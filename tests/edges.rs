@@ -703,3 +703,77 @@ fn output_through_a_link_or_a_special_file_writes_into_it() {
         assert!(stderr(&o).contains("libflexarm_fmi2"), "{}", stderr(&o));
     }
 }
+
+/// Issue 31, items 9 and 13: what a legal-looking input may cost is
+/// bounded before anything is built from it. A 60 000-level `--set` key
+/// (it overflowed the stack) and a 70 kB value are refused by their
+/// sizes; a scenario of 8 million array elements within the 16 MiB limit
+/// (25 s and 1.2 GB before it was refused) and 60 `--vary` of a million
+/// values each (95 s, 470 MB) are refused at once. Item 8: an integer key
+/// other than elements and joint can be swept (its values are written as
+/// integers).
+#[test]
+fn the_cost_of_an_input_is_bounded_before_it_is_paid() {
+    let deep = vec!["a"; 60_000].join(".");
+    let o = flexarm(&["check", "--set", &format!("{deep}=1")]);
+    assert_eq!(o.status.code(), Some(2), "{}", stderr(&o));
+    assert!(stderr(&o).contains("a key of at most 8 parts"), "{}", stderr(&o));
+    let long = format!("payload.mass=\"{}\"", "x".repeat(70_000));
+    let o = flexarm(&["check", "--set", &long]);
+    assert_eq!(o.status.code(), Some(2));
+    assert!(
+        stderr(&o).contains("a value of at most 65536 bytes"),
+        "{}",
+        stderr(&o)
+    );
+    let tmp = tempfile::tempdir().unwrap();
+    let big = tmp.path().join("big.toml");
+    std::fs::write(&big, format!("[x]\nv = [{}]\n", vec!["0"; 8_000_000].join(","))).unwrap();
+    let started = Instant::now();
+    let o = flexarm(&["check", "--config", big.to_str().unwrap()]);
+    assert_eq!(o.status.code(), Some(2));
+    assert!(stderr(&o).contains("at most 100000"), "{}", stderr(&o));
+    assert!(
+        started.elapsed() < Duration::from_secs(5),
+        "{:?}",
+        started.elapsed()
+    );
+    let mut args = vec!["sweep".to_string()];
+    for _ in 0..60 {
+        args.extend(["--vary".into(), "payload.mass=0:1:1000000".into()]);
+    }
+    args.extend(["--out".into(), tmp.path().join("x.csv").display().to_string()]);
+    let args: Vec<&str> = args.iter().map(String::as_str).collect();
+    let started = Instant::now();
+    let o = flexarm(&args);
+    assert_eq!(o.status.code(), Some(2));
+    assert!(stderr(&o).contains("more than 1000000 cases"), "{}", stderr(&o));
+    assert!(
+        started.elapsed() < Duration::from_secs(5),
+        "{:?}",
+        started.elapsed()
+    );
+    // An integer key swept: control.seed of a noisy PD loop.
+    let out = tmp.path().join("seed.csv");
+    let o = flexarm(&[
+        "sweep",
+        "--vary",
+        "control.seed=1:3:3",
+        "--set",
+        "control.kind=pd",
+        "--set",
+        "simulation.duration=0.2",
+        "--out",
+        out.to_str().unwrap(),
+        "-q",
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let text = std::fs::read_to_string(&out).unwrap();
+    assert!(!text.contains("expected i64"), "{text}");
+    assert!(
+        text.lines()
+            .skip(1)
+            .all(|l| l.ends_with(',') || l.ends_with(",\"\"")),
+        "a case failed:\n{text}"
+    );
+}

@@ -657,3 +657,13 @@ def test_fit_recovers_a_hidden_arm_as_the_cli_does(tmp_path):
         flexarm.fit(s, bad, free=["payload.mass"])
     with pytest.raises(ValueError, match="not a key the fit can estimate"):
         flexarm.fit(s, data, free=["payload.mas"])
+
+
+def test_a_deep_or_long_key_is_refused_not_a_crash():
+    """Issue 31, item 9: a 60 000-level dotted key segfaulted the
+    interpreter; it is now a ConfigError, as is a 70 kB value."""
+    s = flexarm.Scenario.default()
+    with pytest.raises(flexarm.ConfigError, match="a key of at most 8 parts"):
+        s.with_(**{".".join(["a"] * 60_000): 1})
+    with pytest.raises(flexarm.ConfigError, match="a value of at most"):
+        s.with_(**{"payload.mass": "x" * 70_000})

@@ -518,6 +518,16 @@ pub fn load(path: Option<&Path>, overrides: &[String]) -> Result<Scenario, Confi
 
 /// Parses scenario text; `source` names it in errors.
 pub fn parse(text: &str, source: &str, overrides: &[String]) -> Result<Scenario, ConfigError> {
+    let values = text.bytes().filter(|b| *b == b',').count();
+    if values > MAX_VALUES {
+        return Err(ConfigError::Syntax {
+            file: source.to_string(),
+            message: format!(
+                "{values} array elements or table entries (commas); a scenario holds at most {MAX_VALUES} \
+                 (put long tables in a CSV input file)"
+            ),
+        });
+    }
     let mut table: toml::Table = text.parse().map_err(|e: toml::de::Error| ConfigError::Syntax {
         file: source.to_string(),
         message: e.to_string(),
@@ -1746,6 +1756,18 @@ pub fn bracketed_to_dotted(key: &str) -> String {
     out
 }
 
+/// The most parts of a `--set` key (`control.sensor.2.noise` has 4).
+pub const MAX_KEY_DEPTH: usize = 8;
+/// The longest `--set` key, characters.
+pub const MAX_KEY_LEN: usize = 256;
+/// The longest `--set` value, bytes (an inline array of inputs fits).
+pub const MAX_VALUE_LEN: usize = 1 << 16;
+/// The most array elements and inline-table entries a scenario may hold
+/// (counted as its commas, before it is parsed): a real scenario has a few
+/// hundred; an 8-million-element array under the size limit took 25 s and
+/// 1.2 GB to parse before it was refused.
+pub const MAX_VALUES: usize = 100_000;
+
 pub fn apply_override(table: &mut toml::Table, arg: &str) -> Result<(), ConfigError> {
     let err = |message: String| ConfigError::Override {
         arg: arg.to_string(),
@@ -1771,6 +1793,21 @@ pub fn apply_override(table: &mut toml::Table, arg: &str) -> Result<(), ConfigEr
             return Err(err(format!("`{value_text}` is not a TOML value ({why})")));
         }
     };
+    // Bounded before anything is built from it: no key of a scenario is
+    // deeper or longer (a 60 000-level key overflowed the stack).
+    if key.len() > MAX_KEY_LEN || key.split(['.', '[']).count() > MAX_KEY_DEPTH {
+        return Err(err(format!(
+            "a key of at most {MAX_KEY_DEPTH} parts and {MAX_KEY_LEN} characters (this one has {} parts, {} characters)",
+            key.split(['.', '[']).count(),
+            key.len()
+        )));
+    }
+    if value_text.len() > MAX_VALUE_LEN {
+        return Err(err(format!(
+            "a value of at most {MAX_VALUE_LEN} bytes (this one has {}); put long tables in the scenario file",
+            value_text.len()
+        )));
+    }
     // `link[2].length`, as the messages name keys, is `link.2.length`.
     let key = &bracketed_to_dotted(key);
     let parts: Vec<&str> = key.split('.').collect();

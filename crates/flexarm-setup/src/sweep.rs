@@ -141,11 +141,26 @@ pub fn parse_vary(arg: &str) -> Result<Vary, String> {
     Ok(Vary { key, values, integer })
 }
 
+/// A swept value as the `--set` text of its case: a whole number as an
+/// integer (so that every integer key can be swept: `solver.frames_per_link`,
+/// `shaper.modes`, `control.seed`, ...; a float key takes an integer as
+/// its value), any other in Rust's shortest round-trip form.
 fn value_text(v: f64, integer: bool) -> String {
-    if integer {
+    if integer || (v.fract() == 0.0 && v.abs() < 9.007_199_254_740_992e15) {
         format!("{}", v as i64)
     } else {
         format!("{v:?}")
+    }
+}
+
+/// How many values `--vary` argument `arg` asks for, read without making
+/// them (`None`: not a count; [`parse_vary`] then says why).
+fn vary_count(arg: &str) -> Option<u128> {
+    let (_, range) = arg.split_once('=')?;
+    if range.contains(':') {
+        range.rsplit(':').next()?.trim().parse().ok()
+    } else {
+        Some(range.bytes().filter(|b| *b == b',').count() as u128 + 1)
     }
 }
 
@@ -336,6 +351,17 @@ impl Plan {
         base_set: &[String],
         vary_args: &[String],
     ) -> Result<Plan, PlanError> {
+        // The number of cases first, before any value is made: sixty
+        // `--vary` of a million values each are refused at once.
+        let asked = vary_args
+            .iter()
+            .filter_map(|a| vary_count(a))
+            .try_fold(1u128, u128::checked_mul);
+        if asked.is_none_or(|n| n > MAX_CASES as u128) {
+            return Err(PlanError::Usage(format!(
+                "the sweep has more than {MAX_CASES} cases"
+            )));
+        }
         let vary: Vec<Vary> = vary_args
             .iter()
             .map(|a| parse_vary(a))
