@@ -607,6 +607,45 @@ fn sharded_sweep_merges_to_the_whole_sweep() {
     assert_eq!(twice.status.code(), Some(2));
     let not_shard = flexarm(&["sweep", "merge", "--out", &p("x.csv"), &whole]);
     assert_eq!(not_shard.status.code(), Some(2));
+
+    // Issue 31, item 6: shards of another sweep with the same keys and
+    // counts (another range, another --set) are refused, naming both;
+    // so are a case beyond the total and a shard cut short inside a
+    // quoted field; nothing is written.
+    let refused = |files: &[&str], needle: &str| {
+        let out = p("refused.csv");
+        let mut args = vec!["sweep", "merge", "--out", out.as_str()];
+        args.extend(files);
+        let o = flexarm(&args);
+        assert_eq!(o.status.code(), Some(2), "{needle}: {}", stderr(&o));
+        assert!(stderr(&o).contains(needle), "{needle}: {}", stderr(&o));
+        assert!(!std::path::Path::new(&out).exists());
+    };
+    for (name, change) in [
+        ("range", ["--vary", "payload.mass=0:0.3:9"]),
+        ("set", ["--set", "link.1.elements=6"]),
+    ] {
+        let other = p(&format!("other-{name}.csv"));
+        let mut args = vec!["sweep", "--shard", "2/4", "--out", other.as_str()];
+        let mut v: Vec<&str> = vary.to_vec();
+        if name == "range" {
+            v[1] = change[1];
+        } else {
+            v.extend(change);
+        }
+        args.extend(v);
+        assert!(flexarm(&args).status.success());
+        refused(&[&shards[0], &other, &shards[2], &shards[3]], "a shard of another sweep");
+    }
+    let text = std::fs::read_to_string(&shards[3]).unwrap();
+    let beyond = p("beyond.csv");
+    let last = text.lines().last().unwrap();
+    let (_, rest) = last.split_once(',').unwrap();
+    std::fs::write(&beyond, format!("{text}45,{rest}\n")).unwrap();
+    refused(&[&shards[0], &shards[1], &shards[2], &beyond], "beyond the sweep's 45 cases");
+    let cut = p("cut.csv");
+    std::fs::write(&cut, format!("{}\"quoted, cut", &text[..text.len() - 1])).unwrap();
+    refused(&[&shards[0], &shards[1], &shards[2], &cut], "truncated");
 }
 
 /// `flexarm design`: the LQR's JSON is what it says (the gain is

@@ -108,7 +108,7 @@ pub fn run(
     let mut batch = Batch::new();
     let mut h = header(vary, joints, &plan.conditions);
     if shard.is_some() {
-        h.insert(0, format!("{CASE_COLUMN}{all}"));
+        h.insert(0, format!("{CASE_COLUMN}{all}/{}", plan.identity()));
     }
     batch.stage(out, |w| write_rows(w, &h, rows.iter().flatten()).map(drop))?;
     batch.commit()?;
@@ -135,70 +135,97 @@ pub fn merge(files: &[PathBuf], out: &Path, force: bool) -> Result<(), AppError>
             out.display()
         )));
     }
-    let mut header: Option<csv::StringRecord> = None;
-    let mut rows: Vec<(usize, csv::StringRecord)> = Vec::new();
+    // Each shard's header says its sweep: `case/TOTAL/ID`.
+    let shard_of = |f: &Path, first: Option<&str>| -> Result<(usize, String), AppError> {
+        let parsed = first
+            .and_then(|c| c.strip_prefix(CASE_COLUMN))
+            .and_then(|rest| rest.split_once('/'))
+            .and_then(|(n, id)| Some((n.parse::<usize>().ok()?, id.to_string())))
+            .filter(|(_, id)| id.len() == 16 && id.bytes().all(|b| b.is_ascii_hexdigit()));
+        parsed.ok_or_else(|| {
+            usage(format!(
+                "{}: not a shard file of this flexarm (its first column is not `{CASE_COLUMN}TOTAL/ID`; write shards \
+                 with --shard I/N)",
+                f.display()
+            ))
+        })
+    };
+    let mut header: Option<(csv::StringRecord, usize, String, &Path)> = None;
+    let mut rows: Vec<(usize, csv::StringRecord, &Path)> = Vec::new();
     for f in files {
         let text = crate::config::read_text(f).map_err(|e| usage(format!("{}: {e}", f.display())))?;
+        // A shard is written whole and ends with a newline: one that does
+        // not was cut short (inside a row, or inside a quoted field).
+        if !text.ends_with('\n') {
+            return Err(usage(format!(
+                "{}: truncated (it does not end with a complete row)",
+                f.display()
+            )));
+        }
         let mut r = csv::Reader::from_reader(text.as_bytes());
         let h = r
             .headers()
             .map_err(|e| usage(format!("{}: {e}", f.display())))?
             .clone();
-        if !h.get(0).is_some_and(|c| {
-            c.strip_prefix(CASE_COLUMN)
-                .is_some_and(|n| n.parse::<usize>().is_ok())
-        }) {
-            return Err(usage(format!(
-                "{}: not a shard file (its first column is not `{CASE_COLUMN}N`; write shards with --shard I/N)",
-                f.display()
-            )));
-        }
+        let (total, id) = shard_of(f, h.get(0))?;
         match &header {
-            None => header = Some(h),
-            Some(first) if *first != h => {
+            None => header = Some((h.clone(), total, id, f.as_path())),
+            Some((_, t0, id0, f0)) if *id0 != id || *t0 != total => {
                 return Err(usage(format!(
-                    "{}: its columns differ from {}'s: shards of different sweeps",
+                    "{}: a shard of another sweep (sweep {id}, {total} cases) than {} (sweep {id0}, {t0} cases): \
+                     its scenario, --set or --vary differ",
                     f.display(),
-                    files[0].display()
+                    f0.display()
+                )))
+            }
+            Some((h0, _, _, f0)) if *h0 != h => {
+                return Err(usage(format!(
+                    "{}: its columns differ from {}'s",
+                    f.display(),
+                    f0.display()
                 )))
             }
             Some(_) => {}
         }
-        for rec in r.records() {
-            let rec = rec.map_err(|e| usage(format!("{}: {e}", f.display())))?;
+        for (i, rec) in r.records().enumerate() {
+            let row = i + 2;
+            let rec = rec.map_err(|e| usage(format!("{}: row {row}: {e}", f.display())))?;
             let case = rec
                 .get(0)
                 .and_then(|c| c.parse::<usize>().ok())
-                .ok_or_else(|| usage(format!("{}: a row without a case number", f.display())))?;
-            rows.push((case, rec));
+                .ok_or_else(|| usage(format!("{}: row {row} has no case number", f.display())))?;
+            if case >= total {
+                return Err(usage(format!(
+                    "{}: row {row} is case {case}, beyond the sweep's {total} cases (0 to {})",
+                    f.display(),
+                    total - 1
+                )));
+            }
+            rows.push((case, rec, f.as_path()));
         }
     }
-    let header = header.ok_or_else(|| usage("sweep merge needs shard files".into()))?;
-    let total: usize = header[0][CASE_COLUMN.len()..].parse().expect("checked above");
-    rows.sort_by_key(|(c, _)| *c);
-    if rows.len() < total {
-        // The first gap says which shard is missing.
-        let missing = (0..total)
-            .find(|k| rows.get(*k).is_none_or(|(c, _)| c != k))
-            .unwrap_or(rows.len());
+    let (header, total, _, _) = header.ok_or_else(|| usage("sweep merge needs shard files".into()))?;
+    rows.sort_by_key(|(c, _, _)| *c);
+    for w in rows.windows(2) {
+        if w[0].0 == w[1].0 {
+            return Err(usage(format!(
+                "case {} is given twice ({} and {}: a shard given twice?)",
+                w[0].0,
+                w[0].2.display(),
+                w[1].2.display()
+            )));
+        }
+    }
+    if let Some(missing) = (0..total).find(|k| rows.get(*k).is_none_or(|(c, _, _)| c != k)) {
         return Err(usage(format!(
             "{} of the sweep's {total} cases are given; case {missing} is missing (a shard not given?)",
             rows.len()
         )));
     }
-    for (k, (c, _)) in rows.iter().enumerate() {
-        if *c != k {
-            return Err(usage(if *c > k {
-                format!("case {k} is missing (a shard not given?)")
-            } else {
-                format!("case {c} is given twice (a shard given twice?)")
-            }));
-        }
-    }
     export::prepare_dir(export::parent_dir(out)).map_err(|e| AppError::Usage(format!("--out {e}")))?;
     let mut batch = Batch::new();
     batch.stage(out, |w| {
-        let body = rows.iter().map(|(_, r)| r.iter().skip(1));
+        let body = rows.iter().map(|(_, r, _)| r.iter().skip(1));
         write_rows(w, header.iter().skip(1), body).map(drop)
     })?;
     batch.commit()?;

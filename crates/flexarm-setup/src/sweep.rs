@@ -320,6 +320,38 @@ pub fn shard_range(total: usize, (i, n): (usize, usize)) -> std::ops::Range<usiz
 /// of the whole sweep), its values each case's index in the whole sweep.
 pub const CASE_COLUMN: &str = "case/";
 
+impl Plan {
+    /// The sweep's identity, 16 hex digits: a hash (FNV-1a, 64 bits) of
+    /// what decides its rows: the scenario's text, the `--set` overrides,
+    /// every varied key with its values, and the conditions (not where the
+    /// scenario file lies: the shards of one sweep may run on many hosts).
+    /// A shard's header carries it (`case/TOTAL/ID`), and `sweep merge`
+    /// joins only shards of one identity.
+    pub fn identity(&self) -> String {
+        let mut h: u64 = 0xcbf2_9ce4_8422_2325;
+        let mut eat = |bytes: &[u8]| {
+            for &b in bytes.iter().chain(&[0u8]) {
+                h ^= u64::from(b);
+                h = h.wrapping_mul(0x0100_0000_01b3);
+            }
+        };
+        eat(self.text.as_bytes());
+        for o in &self.base_set {
+            eat(o.as_bytes());
+        }
+        for v in &self.vary {
+            eat(v.key.as_bytes());
+            for x in &v.values {
+                eat(&x.to_bits().to_le_bytes());
+            }
+        }
+        for bc in &self.conditions {
+            eat(bc.name().as_bytes());
+        }
+        format!("{h:016x}")
+    }
+}
+
 /// A checked sweep: the scenario text, the overrides every case shares,
 /// the varied keys, and the number of cases. The CLI and the Python
 /// package (`flexarm.sweep`, locally or on a Dask cluster) run its cases.
