@@ -635,14 +635,20 @@ fn sharded_sweep_merges_to_the_whole_sweep() {
         }
         args.extend(v);
         assert!(flexarm(&args).status.success());
-        refused(&[&shards[0], &other, &shards[2], &shards[3]], "a shard of another sweep");
+        refused(
+            &[&shards[0], &other, &shards[2], &shards[3]],
+            "a shard of another sweep",
+        );
     }
     let text = std::fs::read_to_string(&shards[3]).unwrap();
     let beyond = p("beyond.csv");
     let last = text.lines().last().unwrap();
     let (_, rest) = last.split_once(',').unwrap();
     std::fs::write(&beyond, format!("{text}45,{rest}\n")).unwrap();
-    refused(&[&shards[0], &shards[1], &shards[2], &beyond], "beyond the sweep's 45 cases");
+    refused(
+        &[&shards[0], &shards[1], &shards[2], &beyond],
+        "beyond the sweep's 45 cases",
+    );
     let cut = p("cut.csv");
     std::fs::write(&cut, format!("{}\"quoted, cut", &text[..text.len() - 1])).unwrap();
     refused(&[&shards[0], &shards[1], &shards[2], &cut], "truncated");

@@ -777,3 +777,71 @@ fn the_cost_of_an_input_is_bounded_before_it_is_paid() {
         "a case failed:\n{text}"
     );
 }
+
+/// Issue 31, items 15 and 16. A file-size limit (`ulimit -f`) is an
+/// error with clean-up (status 1, "File too large", nothing left), not a
+/// kill by SIGXFSZ with the lock and temporaries left. SIGTERM ends a
+/// sweep with its lock removed. `--help` into a full device is a failure
+/// (status 1), not a success with the help lost. More floating frames than
+/// a link's elements is a configuration error (status 2), by key.
+#[test]
+fn limits_signals_and_small_exits_are_handled() {
+    let tmp = tempfile::tempdir().unwrap();
+    let out = tmp.path().join("limited");
+    let o = Command::new("bash")
+        .arg("-c")
+        .arg(format!(
+            "ulimit -f 200; exec {BIN} run --out {} --set simulation.duration=30",
+            out.display()
+        ))
+        .output()
+        .unwrap();
+    assert_eq!(o.status.code(), Some(1), "{}", stderr(&o));
+    assert!(stderr(&o).contains("File too large"), "{}", stderr(&o));
+    assert!(
+        !out.exists() || entries(&out).is_empty(),
+        "left {:?}",
+        entries(&out)
+    );
+    // A sweep ended by SIGTERM: no lock left.
+    let csv = tmp.path().join("sweep.csv");
+    let mut child = Command::new(BIN)
+        .args([
+            "sweep",
+            "--vary",
+            "payload.mass=0:1:400",
+            "-q",
+            "--out",
+            csv.to_str().unwrap(),
+        ])
+        .stderr(Stdio::null())
+        .spawn()
+        .unwrap();
+    let lock = tmp.path().join(".flexarm.lock.sweep.csv");
+    let start = Instant::now();
+    while !lock.exists() {
+        assert!(start.elapsed() < Duration::from_secs(20), "no lock appeared");
+        std::thread::sleep(Duration::from_millis(10));
+    }
+    assert!(Command::new("kill")
+        .args(["-TERM", &child.id().to_string()])
+        .status()
+        .unwrap()
+        .success());
+    let status = wait_until(&mut child, Duration::from_secs(20)).expect("ends after SIGTERM");
+    assert_eq!(status.code(), Some(143));
+    assert!(!lock.exists() && !csv.exists(), "{:?}", entries(tmp.path()));
+    let full = std::fs::File::options().write(true).open("/dev/full").unwrap();
+    let o = Command::new(BIN).arg("--help").stdout(full).output().unwrap();
+    assert_eq!(o.status.code(), Some(1), "{}", stderr(&o));
+    assert!(stderr(&o).contains("cannot write the help"), "{}", stderr(&o));
+    let o = flexarm(&[
+        "check",
+        "--set",
+        "model=\"nonlinear\"",
+        "--set",
+        "solver.frames_per_link=9",
+    ]);
+    assert_eq!(o.status.code(), Some(2), "{}", stderr(&o));
+    assert!(stderr(&o).contains("solver.frames_per_link") && stderr(&o).contains("link 1 has 8"));
+}

@@ -526,12 +526,47 @@ fn unique<T: PartialEq + Copy>(items: &[T]) -> Vec<T> {
 
 /// Entry point of the binary.
 pub fn main() -> ExitCode {
-    let cli = Cli::parse();
+    // A file-size limit (`ulimit -f`) is a write error, not a kill: with
+    // SIGXFSZ caught, the write that passes the limit fails with EFBIG and
+    // the command's own error path removes what it staged and its lock.
+    let _ = signal_hook::flag::register(
+        signal_hook::consts::SIGXFSZ,
+        std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false)),
+    );
+    let cli = match Cli::try_parse() {
+        Ok(cli) => cli,
+        Err(e) => return clap_exit(&e),
+    };
     match run(cli) {
         Ok(()) => ExitCode::SUCCESS,
         Err(e) => {
             say!("flexarm: error: {e}");
             ExitCode::from(e.exit_code())
+        }
+    }
+}
+
+/// clap's own outcome: help and version on stdout, a write that fails
+/// (`--help >/dev/full`) an error with status 1; a usage error on stderr
+/// with its control characters escaped (it echoes the arguments), status
+/// 2.
+fn clap_exit(e: &clap::Error) -> ExitCode {
+    use clap::error::ErrorKind;
+    let text = e.render().to_string();
+    match e.kind() {
+        ErrorKind::DisplayHelp | ErrorKind::DisplayVersion => {
+            let mut out = std::io::stdout().lock();
+            match out.write_all(text.as_bytes()).and_then(|()| out.flush()) {
+                Ok(()) => ExitCode::SUCCESS,
+                Err(err) => {
+                    say!("flexarm: error: cannot write the help to standard output: {err}");
+                    ExitCode::from(1)
+                }
+            }
+        }
+        _ => {
+            let _ = write!(std::io::stderr(), "{}", crate::config::printable(&text));
+            ExitCode::from(2)
         }
     }
 }

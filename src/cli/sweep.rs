@@ -53,6 +53,9 @@ pub fn run(
         )));
     }
 
+    // SIGTERM and SIGHUP end the sweep at once, removing its lock (SIGINT
+    // stops it between cases, below).
+    export::clean_up_on(&[signal_hook::consts::SIGTERM, signal_hook::consts::SIGHUP])?;
     let stop = Arc::new(AtomicBool::new(false));
     signal_hook::flag::register(signal_hook::consts::SIGINT, Arc::clone(&stop))
         .map_err(|e| AppError::Io(format!("signal handler: {e}")))?;

@@ -190,11 +190,15 @@ fn remove_live() -> std::sync::MutexGuard<'static, Vec<PathBuf>> {
 /// handle their signals themselves.
 pub fn clean_up_on_signals() -> Result<(), ExportError> {
     use signal_hook::consts::{SIGHUP, SIGINT, SIGTERM};
-    let mut signals =
-        signal_hook::iterator::Signals::new([SIGINT, SIGTERM, SIGHUP]).map_err(|e| ExportError {
-            path: PathBuf::from("(signals)"),
-            message: e.to_string(),
-        })?;
+    clean_up_on(&[SIGINT, SIGTERM, SIGHUP])
+}
+
+/// As [`clean_up_on_signals`], for the signals `which`.
+pub fn clean_up_on(which: &[i32]) -> Result<(), ExportError> {
+    let mut signals = signal_hook::iterator::Signals::new(which).map_err(|e| ExportError {
+        path: PathBuf::from("(signals)"),
+        message: e.to_string(),
+    })?;
     std::thread::spawn(move || {
         if let Some(sig) = signals.forever().next() {
             let _held = remove_live();

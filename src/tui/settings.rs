@@ -70,7 +70,8 @@ pub const TEMPLATE: &str = r#"# flexarm dashboard settings.
 
 /// Where the settings file is looked for.
 pub fn path() -> Option<PathBuf> {
-    if let Some(p) = std::env::var_os("FLEXARM_SETTINGS") {
+    // An empty FLEXARM_SETTINGS is unset, not a file named "".
+    if let Some(p) = std::env::var_os("FLEXARM_SETTINGS").filter(|p| !p.is_empty()) {
         return Some(PathBuf::from(p));
     }
     directories::ProjectDirs::from("", "", "flexarm").map(|d| d.config_dir().join("settings.toml"))
@@ -79,7 +80,10 @@ pub fn path() -> Option<PathBuf> {
 /// Loads the settings file. A missing file in the default place is the
 /// defaults; a file named by `FLEXARM_SETTINGS` must exist.
 pub fn load() -> Result<Settings, String> {
-    load_from(path(), std::env::var_os("FLEXARM_SETTINGS").is_some())
+    load_from(
+        path(),
+        std::env::var_os("FLEXARM_SETTINGS").is_some_and(|p| !p.is_empty()),
+    )
 }
 
 /// As [`load`] from `path`; `named`: the user named it (it must exist).

@@ -582,6 +582,22 @@ fn from_raw(raw: RawScenario, file: &str, base: &Path) -> Result<Scenario, Confi
     let solver = solver(&v, &raw.solver.unwrap_or_default())?;
     let arm = Arm::new(links, joints, payload, damping)
         .map_err(|e| v.invalid("arm", String::new(), &e.to_string()))?;
+    // More floating frames than a link's elements: a configuration error
+    // (status 2), said here by key, not when the model is built.
+    if let Some(f) = solver.frames_per_link {
+        if let Some((i, l)) = arm.links().iter().enumerate().find(|(_, l)| l.elements < f) {
+            return Err(v.invalid(
+                "solver.frames_per_link",
+                f.to_string(),
+                &format!(
+                    "at most each link's elements: link {} has {} (give it more, link.{}.elements, or fewer frames)",
+                    i + 1,
+                    l.elements,
+                    i + 1
+                ),
+            ));
+        }
+    }
     let (model, moves) = model(&v, raw.model.as_deref(), raw.modal, raw.moves, &excitation, &arm)?;
     let shaping = shaping(&v, raw.shaper, &moves, &model)?;
     let control = control(&v, raw.control, &arm, &thicknesses, sample_interval, base)?;
