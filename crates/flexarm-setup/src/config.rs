@@ -2047,9 +2047,9 @@ mod tests {
 
     /// `[solver] frames_per_link`: absent means 1; 1 to 16 are allowed (and
     /// reach the engine), anything else is refused with the file, the key
-    /// and the range; more frames than a link's elements, or a modal damping
-    /// ratio with more than one frame, are refused by the model with what to
-    /// change.
+    /// and the range; more frames than a link's elements by the config,
+    /// and a modal damping ratio with more than one frame by the model, with
+    /// what to change.
     #[test]
     fn frames_per_link_is_checked() {
         assert_eq!(parse("", "f.toml", &[]).unwrap().solver.frames_per_link(), 1);
@@ -2064,12 +2064,13 @@ mod tests {
             let text = e.to_string();
             assert!(text.contains("solver.frames_per_link"), "{bad}: {text}");
         }
-        // The default arm has 8 elements per link.
-        let s = parse(nonlinear, "f.toml", &["solver.frames_per_link=9".into()]).unwrap();
-        let e = crate::engine::build(&s, crate::model::BoundaryCondition::ClampedFree)
-            .err()
-            .unwrap();
-        assert!(e.to_string().contains("more than the elements of link 1"), "{e}");
+        // The default arm has 8 elements per link: refused by the config,
+        // by key (issue 31, item 16: the model's refusal exited 1).
+        let e = parse(nonlinear, "f.toml", &["solver.frames_per_link=9".into()]).unwrap_err();
+        assert!(
+            e.to_string().contains("solver.frames_per_link") && e.to_string().contains("link 1 has 8"),
+            "{e}"
+        );
         let damped = "model = \"nonlinear\"\n[solver]\nframes_per_link = 2\n";
         let s = parse(damped, "f.toml", &[]).unwrap();
         let e = crate::engine::build(&s, crate::model::BoundaryCondition::ClampedFree)
