@@ -345,6 +345,39 @@ fn one_condition(bc: &str, function: &str) -> PyResult<BoundaryCondition> {
     }
 }
 
+/// Runs `work` on another thread with the GIL released, while this one
+/// (Python's main thread, where signals are seen) looks for Ctrl-C every
+/// 20 ms: then `work`'s stop flag is set, and once it has returned the
+/// KeyboardInterrupt is raised. A `work` that looks at its flag between
+/// chunks ends within one chunk of Ctrl-C.
+fn interruptible<T: Send>(
+    py: Python<'_>,
+    work: impl FnOnce(&std::sync::atomic::AtomicBool) -> T + Send,
+) -> PyResult<T> {
+    let stop = std::sync::atomic::AtomicBool::new(false);
+    let mut interrupt = None;
+    let out = py.detach(|| {
+        std::thread::scope(|scope| {
+            let job = scope.spawn(|| work(&stop));
+            while !job.is_finished() {
+                #[allow(clippy::redundant_closure_for_method_calls)]
+                // (the method path is not general enough over the lifetime)
+                if let Err(e) = Python::attach(|py| py.check_signals()) {
+                    stop.store(true, std::sync::atomic::Ordering::Relaxed);
+                    interrupt = Some(e);
+                }
+                std::thread::sleep(std::time::Duration::from_millis(20));
+            }
+            job.join()
+        })
+    });
+    match (out, interrupt) {
+        (_, Some(e)) => Err(e),
+        (Ok(v), None) => Ok(v),
+        (Err(_), None) => Err(PyRuntimeError::new_err("the computation panicked")),
+    }
+}
+
 /// Poles `(re, im)` as a complex numpy array.
 fn complex_poles<'py>(py: Python<'py>, poles: &[(f64, f64)]) -> Bound<'py, PyArray1<numpy::Complex64>> {
     PyArray1::from_vec(
@@ -497,7 +530,11 @@ fn run<'py>(
             &controlled
         }
     };
-    let solved = py.detach(|| study::solve(s, &bcs)).map_err(|e| model_err(&e))?;
+    // numpy's C API loaded now, not after the run: a Ctrl-C pending then
+    // would make its import fail, a panic instead of a KeyboardInterrupt.
+    drop(PyArray1::<f64>::zeros(py, 0, false));
+    let solved =
+        interruptible(py, |stop| study::solve_until(s, &bcs, true, stop))?.map_err(|e| model_err(&e))?;
     let out = PyDict::new(py);
     for sv in solved {
         // The summary as `summary.json` writes it: the library layer's.
@@ -874,16 +911,13 @@ fn sweep_rows(
     let plan = Plan::new(&text, &source, &overrides, &vary).map_err(|e| plan_err(&e))?;
     let stop = stop.min(plan.total);
     let range = start.min(stop)..stop;
-    let rows = match threads {
-        None => py.detach(|| plan.rows(range)),
-        Some(n) => {
-            let pool = rayon::ThreadPoolBuilder::new()
-                .num_threads(n.max(1))
-                .build()
-                .map_err(|e| PyRuntimeError::new_err(e.to_string()))?;
-            py.detach(|| pool.install(|| plan.rows(range)))
-        }
-    };
+    let pool = rayon::ThreadPoolBuilder::new()
+        .num_threads(threads.unwrap_or(0))
+        .build()
+        .map_err(|e| PyRuntimeError::new_err(e.to_string()))?;
+    // Ctrl-C: the cases running finish, no other starts.
+    let rows = interruptible(py, |stop| pool.install(|| plan.rows_until(range, stop)))?
+        .ok_or_else(|| pyo3::exceptions::PyKeyboardInterrupt::new_err("sweep interrupted"))?;
     flexarm_setup::sweep::csv_text(&plan.header(), &rows).map_err(|e| PyRuntimeError::new_err(e.to_string()))
 }
 

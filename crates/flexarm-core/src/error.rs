@@ -36,6 +36,9 @@ fn times_print_without_float_noise() {
 /// Everything that can go wrong in the core.
 #[derive(Debug, Error, Clone, PartialEq)]
 pub enum ModelError {
+    /// Stopped before the end, as asked (Ctrl-C).
+    #[error("stopped before the end (interrupted)")]
+    Interrupted,
     /// An arm has 1 to 3 links.
     #[error("an arm has 1 to 3 links, got {0}")]
     LinkCount(usize),

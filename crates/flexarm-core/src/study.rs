@@ -41,9 +41,33 @@ pub fn solve_with(
     bcs: &[BoundaryCondition],
     parallel: bool,
 ) -> Result<Vec<Solved>, ModelError> {
+    solve_until(s, bcs, parallel, &std::sync::atomic::AtomicBool::new(false))
+}
+
+/// Samples run between two looks at a stop flag ([`solve_until`]): a
+/// few milliseconds of the default arm, tens at 200 elements per link.
+pub const STOP_CHUNK: usize = 4096;
+
+/// As [`solve_with`], looking at `stop` every [`STOP_CHUNK`] samples: once
+/// it is set, every condition ends with [`ModelError::Interrupted`]. (The
+/// chunks change nothing of the response: an engine continues a run where
+/// it stopped, to the bit.)
+pub fn solve_until(
+    s: &Scenario,
+    bcs: &[BoundaryCondition],
+    parallel: bool,
+    stop: &std::sync::atomic::AtomicBool,
+) -> Result<Vec<Solved>, ModelError> {
     let one = |bc| {
         let mut e = engine::build(s, bc)?;
-        let response = e.run(s.samples())?;
+        let total = s.samples();
+        let mut response = e.new_response(total);
+        while response.len() < total {
+            if stop.load(std::sync::atomic::Ordering::Relaxed) {
+                return Err(ModelError::Interrupted);
+            }
+            e.advance(STOP_CHUNK.min(total - response.len()), &mut response)?;
+        }
         let residual = engine::move_end(s, bc)?.map(|end| {
             let mut r = crate::analysis::Residual::new(e.joints(), end);
             r.push(&response);

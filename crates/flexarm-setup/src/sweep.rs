@@ -467,6 +467,19 @@ impl Plan {
     pub fn rows(&self, range: std::ops::Range<usize>) -> Vec<Vec<String>> {
         range.into_par_iter().map(|i| self.row(i)).collect()
     }
+
+    /// As [`Plan::rows`], looking at `stop` before each case: `None` once
+    /// it is set (the cases running finish; no other starts).
+    pub fn rows_until(
+        &self,
+        range: std::ops::Range<usize>,
+        stop: &std::sync::atomic::AtomicBool,
+    ) -> Option<Vec<Vec<String>>> {
+        range
+            .into_par_iter()
+            .map(|i| (!stop.load(std::sync::atomic::Ordering::Relaxed)).then(|| self.row(i)))
+            .collect()
+    }
 }
 
 /// Writes a sweep's header and rows as CSV: the one writer of the sweep
