@@ -845,3 +845,19 @@ fn limits_signals_and_small_exits_are_handled() {
     assert_eq!(o.status.code(), Some(2), "{}", stderr(&o));
     assert!(stderr(&o).contains("solver.frames_per_link") && stderr(&o).contains("link 1 has 8"));
 }
+
+/// Issue 31, item 8: with no excitation there is no decay to measure; the
+/// report calls the decay claim undetermined, and the claim that contains
+/// it says its decay half is undetermined too (it said "false").
+#[test]
+fn the_report_says_undetermined_alike() {
+    let tmp = tempfile::tempdir().unwrap();
+    let out = tmp.path().join("rep");
+    let o = flexarm(&["report", "--set", "excitation.kind=none", "--out", out.to_str().unwrap()]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let md = std::fs::read_to_string(out.join("report.md")).unwrap();
+    let decay = md.lines().find(|l| l.contains("pinned-free decays more slowly")).unwrap();
+    assert!(decay.contains("undetermined"), "{decay}");
+    let both = md.lines().find(|l| l.contains("with faster decay")).unwrap();
+    assert!(both.contains("faster decay: undetermined"), "{both}");
+}

@@ -250,8 +250,15 @@ pub fn write(s: &Scenario, dir: &Path, force: bool) -> Result<Vec<PathBuf>, AppE
         slower.map_or("**undetermined** (no decay measured)", verdict)
     );
     let stiffer = bc.f1_hz > bp.f1_hz;
-    let faster = slower.unwrap_or(false);
-    let _ = writeln!(w, "| clamped-free is stiffer, with faster decay | yes | stiffer (higher f1): {}; faster decay: {} | {} |", stiffer, faster, verdict(stiffer && faster));
+    // Without a measured decay the decay half is undetermined, as the row
+    // above says; the claim then fails only if its other half does.
+    let faster = slower.map_or_else(|| "undetermined".to_string(), |f| f.to_string());
+    let whole = match (stiffer, slower) {
+        (false, _) => verdict(false),
+        (true, Some(f)) => verdict(f),
+        (true, None) => "**undetermined** (no decay measured)",
+    };
+    let _ = writeln!(w, "| clamped-free is stiffer, with faster decay | yes | stiffer (higher f1): {stiffer}; faster decay: {faster} | {whole} |");
     let _ = writeln!(w, "\nDisplacement is compared as the RMS over the run: both conditions start from the same deflected shape, so their peaks coincide at t = 0.\n");
 
     let mut batch = Batch::new();
