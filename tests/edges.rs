@@ -853,11 +853,61 @@ fn limits_signals_and_small_exits_are_handled() {
 fn the_report_says_undetermined_alike() {
     let tmp = tempfile::tempdir().unwrap();
     let out = tmp.path().join("rep");
-    let o = flexarm(&["report", "--set", "excitation.kind=none", "--out", out.to_str().unwrap()]);
+    let o = flexarm(&[
+        "report",
+        "--set",
+        "excitation.kind=none",
+        "--out",
+        out.to_str().unwrap(),
+    ]);
     assert!(o.status.success(), "{}", stderr(&o));
     let md = std::fs::read_to_string(out.join("report.md")).unwrap();
-    let decay = md.lines().find(|l| l.contains("pinned-free decays more slowly")).unwrap();
+    let decay = md
+        .lines()
+        .find(|l| l.contains("pinned-free decays more slowly"))
+        .unwrap();
     assert!(decay.contains("undetermined"), "{decay}");
     let both = md.lines().find(|l| l.contains("with faster decay")).unwrap();
     assert!(both.contains("faster decay: undetermined"), "{both}");
+}
+
+/// Issue 31, item 16: a named pipe nothing writes to, given as
+/// `--config`, is an error after 5 s (it blocked forever), while a pipe
+/// with a writer reads as a file; a newline in an output path is shown
+/// escaped, so a path cannot forge a line of the log.
+#[test]
+fn a_silent_pipe_and_a_newline_in_a_path() {
+    let tmp = tempfile::tempdir().unwrap();
+    let fifo = tmp.path().join("scenario.toml");
+    assert!(Command::new("mkfifo").arg(&fifo).status().unwrap().success());
+    let (status, _, err) = bounded(
+        &["check", "--config", fifo.to_str().unwrap()],
+        Duration::from_secs(30),
+    );
+    assert_eq!(status.code(), Some(2), "{err}");
+    assert!(err.contains("named pipe that nothing wrote to"), "{err}");
+    // A writer: the pipe reads as the file it carries.
+    let writer = {
+        let fifo = fifo.clone();
+        std::thread::spawn(move || std::fs::write(fifo, "[payload]\nmass = 0.2\n").unwrap())
+    };
+    let (status, out, err) = bounded(
+        &["check", "--config", fifo.to_str().unwrap()],
+        Duration::from_secs(30),
+    );
+    writer.join().unwrap();
+    assert_eq!(status.code(), Some(0), "{err}");
+    assert!(out.contains("mass 0.2 kg"), "{out}");
+    let odd = tmp.path().join("new\nline");
+    let o = flexarm(&[
+        "run",
+        "--out",
+        odd.to_str().unwrap(),
+        "--set",
+        "simulation.duration=0.1",
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let e = stderr(&o);
+    assert!(e.contains("new\\nline/pinned-free.csv"), "{e}");
+    assert!(!e.lines().any(|l| l.starts_with("line/")), "a forged line: {e}");
 }

@@ -146,7 +146,7 @@ pub fn run(o: &Options) -> Result<(), AppError> {
         eprintln!("warning: {warning}");
     }
     if let (Some(out), false) = (o.out, o.quiet) {
-        super::say!("wrote {}", out.display());
+        super::say!("wrote {}", crate::config::shown_path(out));
     }
     if interrupted {
         return Err(AppError::Interrupted);

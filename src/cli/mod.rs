@@ -607,7 +607,7 @@ fn write_fmu(
     let d = flexarm_fmu::archive::write(&text, &source, bc, &library, out).map_err(AppError::Io)?;
     say!(
         "wrote {} (FMI 2.0 co-simulation, {bc}: {} inputs, {} outputs, {} parameters, sampled every {} s)",
-        out.display(),
+        crate::config::shown_path(out),
         d.of(flexarm_fmu::describe::Causality::Input).count(),
         d.of(flexarm_fmu::describe::Causality::Output).count(),
         d.of(flexarm_fmu::describe::Causality::Parameter).count(),
@@ -688,7 +688,7 @@ and no --plots or other --format"
             }
             let files = run_to_dir(&s, &bc.list(), &out, &format, &plots, force)?;
             for f in files {
-                say!("wrote {}", f.display());
+                say!("wrote {}", crate::config::shown_path(&f));
             }
             Ok(())
         }
@@ -809,7 +809,7 @@ and no --plots or other --format"
             let formats: Vec<_> = unique(&plots).into_iter().map(Into::into).collect();
             let files = locus::run(&s, kp.as_deref(), rate, &out, &formats, force)?;
             for f in files {
-                say!("wrote {}", f.display());
+                say!("wrote {}", crate::config::shown_path(&f));
             }
             Ok(())
         }
@@ -820,7 +820,7 @@ and no --plots or other --format"
             linear_state_space(&s, BoundaryCondition::PinnedFree, "report")?;
             let files = report::write(&s, &out, force)?;
             for f in files {
-                say!("wrote {}", f.display());
+                say!("wrote {}", crate::config::shown_path(&f));
             }
             Ok(())
         }

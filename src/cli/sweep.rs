@@ -119,10 +119,13 @@ pub fn run(
         if let Some((i, n)) = shard {
             super::say!(
                 "wrote {} (shard {i}/{n}: {total} of {all} cases, {failed} failed)",
-                out.display()
+                crate::config::shown_path(out)
             );
         } else {
-            super::say!("wrote {} ({total} cases, {failed} failed)", out.display());
+            super::say!(
+                "wrote {} ({total} cases, {failed} failed)",
+                crate::config::shown_path(out)
+            );
         }
     }
     Ok(())
@@ -234,7 +237,11 @@ pub fn merge(files: &[PathBuf], out: &Path, force: bool) -> Result<(), AppError>
     batch.commit()?;
     super::say!(
         "wrote {} ({} cases from {} shards)",
-        out.display(),
+        if out.as_os_str() == "-" {
+            "standard output".to_string()
+        } else {
+            crate::config::shown_path(out)
+        },
         rows.len(),
         files.len()
     );

@@ -389,8 +389,36 @@ pub const MAX_FILE_BYTES: u64 = 16 << 20;
 /// Reads a text file of at most [`MAX_FILE_BYTES`]; the error is the
 /// reason, for the caller to put after the file name.
 pub fn read_text(path: &Path) -> Result<String, String> {
-    use std::io::Read as _;
+    // A named pipe blocks in open() until something writes to it: it is
+    // opened on a thread of its own, and given up (said so) if nothing has
+    // come after FIFO_WAIT. A pipe with a writer (`--config <(...)`) reads
+    // as any file.
+    #[cfg(unix)]
+    if std::fs::metadata(path).is_ok_and(|m| std::os::unix::fs::FileTypeExt::is_fifo(&m.file_type())) {
+        let (tx, rx) = std::sync::mpsc::channel();
+        let p = path.to_path_buf();
+        std::thread::spawn(move || {
+            let _ = tx.send(std::fs::File::open(&p));
+        });
+        let file = match rx.recv_timeout(FIFO_WAIT) {
+            Ok(f) => f.map_err(|e| e.to_string())?,
+            Err(_) => return Err(format!(
+                "a named pipe that nothing wrote to within {} s (give a regular file, or write to the pipe)",
+                FIFO_WAIT.as_secs()
+            )),
+        };
+        return read_bounded(file);
+    }
     let file = std::fs::File::open(path).map_err(|e| e.to_string())?;
+    read_bounded(file)
+}
+
+/// How long a named pipe given as a file may stay without a writer.
+pub const FIFO_WAIT: std::time::Duration = std::time::Duration::from_secs(5);
+
+/// At most [`MAX_FILE_BYTES`] of `file`, as UTF-8 text.
+fn read_bounded(file: std::fs::File) -> Result<String, String> {
+    use std::io::Read as _;
     let mut bytes = Vec::new();
     file.take(MAX_FILE_BYTES + 1)
         .read_to_end(&mut bytes)
@@ -399,6 +427,23 @@ pub fn read_text(path: &Path) -> Result<String, String> {
         return Err(format!("larger than {} MiB", MAX_FILE_BYTES >> 20));
     }
     String::from_utf8(bytes).map_err(|_| "not UTF-8 text".to_string())
+}
+
+/// A path as a message shows it: every control character escaped, the
+/// newline and the tab too (a newline in a file name would otherwise start
+/// a line of its own in a log: `wrote new\nline/...`).
+pub fn shown_path(path: &Path) -> String {
+    path.display()
+        .to_string()
+        .chars()
+        .map(|c| {
+            if c.is_control() {
+                c.escape_default().to_string()
+            } else {
+                c.to_string()
+            }
+        })
+        .collect()
 }
 
 /// `text` with its control characters (escape sequences, bells, ...)
