@@ -183,7 +183,7 @@ fn a_key_the_data_cannot_see_is_reported_not_guessed() {
 
 /// Link 3's flexural rigidity from the first two clamped-free frequencies
 /// of an arm whose link 3 is 4.5 times stiffer, given as numbers:
-/// recovered to 1e-6 (measured 1e-15).
+/// recovered to 1e-6 (measured 1.5e-14).
 #[test]
 fn the_stiffness_from_two_measured_frequencies() {
     let hidden = config::load(None, &["link.3.flexural_rigidity=2.6".into()]).unwrap();
