@@ -911,3 +911,67 @@ fn a_silent_pipe_and_a_newline_in_a_path() {
     assert!(e.contains("new\\nline/pinned-free.csv"), "{e}");
     assert!(!e.lines().any(|l| l.starts_with("line/")), "a forged line: {e}");
 }
+
+/// Issue 31, item 7: links of very different stiffness (EI 1e-6, 1e9,
+/// 1e-6 N m^2, each within its range): the eigenvalues cannot be resolved
+/// (a passive arm came out with a mode of damping ratio -0.24, and
+/// frequencies clipped to 0 before), so the scenario is refused with what
+/// to change, and a sweep's case says so in its error column with its
+/// frequencies left empty: never a clipped, null or unphysical number.
+#[test]
+fn modes_that_cannot_be_resolved_are_refused_not_printed() {
+    let set = [
+        "--set",
+        "link.1.flexural_rigidity=1e-6",
+        "--set",
+        "link.2.flexural_rigidity=1e9",
+        "--set",
+        "link.3.flexural_rigidity=1e-6",
+    ];
+    for args in [
+        vec!["modes"],
+        vec!["modes", "--json"],
+        vec!["modes", "--bc", "all"],
+    ] {
+        let mut a = args.clone();
+        a.extend(set);
+        let o = flexarm(&a);
+        assert_eq!(o.status.code(), Some(1), "{args:?}: {}", stderr(&o));
+        assert!(
+            o.stdout.is_empty(),
+            "{args:?} printed {}",
+            String::from_utf8_lossy(&o.stdout)
+        );
+        let e = stderr(&o);
+        assert!(
+            e.contains("cannot be computed accurately") && e.contains("span 1.0e15"),
+            "{e}"
+        );
+    }
+    let tmp = tempfile::tempdir().unwrap();
+    let out = tmp.path().join("s.csv");
+    let o = flexarm(&[
+        "sweep",
+        "--vary",
+        "link.2.flexural_rigidity=1e-6,1e9",
+        "--set",
+        "link.1.flexural_rigidity=1e-6",
+        "--set",
+        "link.3.flexural_rigidity=1e-6",
+        "--set",
+        "simulation.duration=0.2",
+        "--out",
+        out.to_str().unwrap(),
+        "-q",
+    ]);
+    assert!(o.status.success(), "{}", stderr(&o));
+    let mut r = csv::Reader::from_path(&out).unwrap();
+    let rows: Vec<csv::StringRecord> = r.records().map(Result::unwrap).collect();
+    assert!(rows[0][1].parse::<f64>().unwrap() > 0.0);
+    assert!(
+        rows[1][1].is_empty(),
+        "a frequency for the unresolvable case: {:?}",
+        &rows[1]
+    );
+    assert!(rows[1][rows[1].len() - 1].contains("cannot be computed accurately"));
+}

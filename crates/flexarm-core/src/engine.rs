@@ -445,6 +445,44 @@ struct Fem {
     summary: Summary,
 }
 
+/// The modes of a passive arm (structural damping, hub friction and servo
+/// gains all non-negative) have finite, positive frequencies and damping
+/// ratios of at least 0; a mode that breaks this comes from eigenvalues
+/// the arithmetic could not resolve, and is refused rather than shown.
+/// (Round-off leaves an undamped mode at `-1e-12` or so: the bound is
+/// `-1e-6`.)
+fn check_modes(sim: &Simulator, arm: &Arm) -> Result<(), ModelError> {
+    let bad = sim.modes().into_iter().enumerate().find_map(|(i, m)| {
+        if m.rigid {
+            return None;
+        }
+        if !m.frequency_hz.is_finite() || m.frequency_hz <= 0.0 {
+            Some(format!("mode {} has frequency {} Hz", i + 1, m.frequency_hz))
+        } else if !m.damping_ratio.is_finite() || m.damping_ratio < -1e-6 {
+            Some(format!(
+                "mode {} at {:.4e} Hz has damping ratio {:.4}, negative for a passive arm",
+                i + 1,
+                m.frequency_hz,
+                m.damping_ratio
+            ))
+        } else {
+            None
+        }
+    });
+    let Some(detail) = bad else { return Ok(()) };
+    let ei: Vec<f64> = arm.links().iter().map(|l| l.section.flexural_rigidity).collect();
+    let (min, max) = ei
+        .iter()
+        .fold((f64::INFINITY, 0.0f64), |(lo, hi), &e| (lo.min(e), hi.max(e)));
+    Err(ModelError::IllConditioned {
+        bc: sim.bc(),
+        detail,
+        span: max / min,
+        min,
+        max,
+    })
+}
+
 impl Fem {
     fn new(
         arm: &Arm,
@@ -454,6 +492,7 @@ impl Fem {
         max_frequency_hz: f64,
     ) -> Result<Self, ModelError> {
         let sim = Simulator::with_cutoff(arm, bc, dt, max_frequency_hz)?;
+        check_modes(&sim, arm)?;
         let stepper = sim.start(&excitation)?;
         Ok(Fem {
             summary: Fem::summary_of(&sim),
@@ -547,6 +586,7 @@ impl Engine for Fem {
     }
     fn rebuild(&mut self, arm: &Arm) -> Result<(), ModelError> {
         let new = Simulator::with_cutoff(arm, self.sim.bc(), self.sim.dt(), self.sim.max_frequency_hz())?;
+        check_modes(&new, arm)?;
         self.stepper.rebase(&self.sim, &new);
         self.summary = Fem::summary_of(&new);
         self.sim = new;

@@ -36,6 +36,22 @@ fn times_print_without_float_noise() {
 /// Everything that can go wrong in the core.
 #[derive(Debug, Error, Clone, PartialEq)]
 pub enum ModelError {
+    /// The modes of an arm cannot be computed to any useful accuracy
+    /// (links whose stiffnesses differ by many orders of magnitude): a
+    /// result would be wrong, so there is none.
+    #[error("{bc}: the modes of this arm cannot be computed accurately ({detail}); its links' flexural rigidities span {span:.1e} (from {min:e} to {max:e} N m^2): bring them within about 1e8 of each other")]
+    IllConditioned {
+        /// The condition.
+        bc: crate::model::BoundaryCondition,
+        /// What gave it away.
+        detail: String,
+        /// Largest over smallest flexural rigidity.
+        span: f64,
+        /// Smallest, N m^2.
+        min: f64,
+        /// Largest, N m^2.
+        max: f64,
+    },
     /// Stopped before the end, as asked (Ctrl-C).
     #[error("stopped before the end (interrupted)")]
     Interrupted,

@@ -402,10 +402,12 @@ pub fn read_text(path: &Path) -> Result<String, String> {
         });
         let file = match rx.recv_timeout(FIFO_WAIT) {
             Ok(f) => f.map_err(|e| e.to_string())?,
-            Err(_) => return Err(format!(
+            Err(_) => {
+                return Err(format!(
                 "a named pipe that nothing wrote to within {} s (give a regular file, or write to the pipe)",
                 FIFO_WAIT.as_secs()
-            )),
+            ))
+            }
         };
         return read_bounded(file);
     }
