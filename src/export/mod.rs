@@ -324,7 +324,7 @@ impl DirLock {
                 t.write_all(content.as_bytes()).map_err(cannot)?;
                 t.into_temp_path()
             };
-            match std::fs::hard_link(&tmp, &path) {
+            match place_lock(&tmp, &path, &content) {
                 Ok(()) => {
                     live.push(path.clone());
                     drop(live);
@@ -366,6 +366,26 @@ impl DirLock {
             }
         }
         Err(format!("{}: cannot lock (contended)", dir.display()))
+    }
+}
+
+/// Puts the lock in place with its content: a hard link of the whole
+/// temporary file (atomic). Where the file system has no hard links (FAT,
+/// some network shares) it is created new and written: a reader may then
+/// see it empty for an instant, which is judged by its age (fresh: alive),
+/// never taken over.
+fn place_lock(tmp: &Path, path: &Path, content: &str) -> std::io::Result<()> {
+    match std::fs::hard_link(tmp, path) {
+        Err(e) if e.kind() != std::io::ErrorKind::AlreadyExists => {
+            let mut f = std::fs::OpenOptions::new()
+                .write(true)
+                .create_new(true)
+                .open(path)?;
+            f.write_all(content.as_bytes()).inspect_err(|_| {
+                let _ = std::fs::remove_file(path);
+            })
+        }
+        other => other,
     }
 }
 
