@@ -166,6 +166,7 @@ fn bad_data_is_refused_by_file_row_and_column_with_nothing_written() {
 fn ctrl_c_returns_the_best_estimate_so_far() {
     let d = tempfile::tempdir().unwrap();
     let data = rig(d.path(), 10.0, &[]);
+    let out = d.path().join("fitted.toml");
     let child = std::process::Command::new(env!("CARGO_BIN_EXE_flexarm"))
         .args([
             "fit",
@@ -175,6 +176,8 @@ fn ctrl_c_returns_the_best_estimate_so_far() {
             "link.3.flexural_rigidity,damping.ratio,payload.mass,link.2.flexural_rigidity",
             "--signals",
             "y3",
+            "--out",
+            out.to_str().unwrap(),
             "--set",
             "link.1.elements=40",
             "--set",
@@ -195,6 +198,7 @@ fn ctrl_c_returns_the_best_estimate_so_far() {
     assert_eq!(o.status.code(), Some(130), "{}", stderr(&o));
     let report: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
     assert_eq!(report["interrupted"], true, "{report}");
+    assert!(!out.exists(), "an interrupted fit wrote its scenario");
     assert!(
         report["estimates"][0]["value"].as_f64().unwrap() > 0.0,
         "{report}"

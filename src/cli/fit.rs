@@ -4,7 +4,7 @@
 //!
 //! Progress: a spinner on stderr when it is a terminal. SIGINT ends the fit
 //! with the best estimate so far (reported as interrupted, exit status
-//! 130).
+//! 130; no `--out` file is written then).
 
 use std::io::{IsTerminal, Write};
 use std::path::Path;
@@ -131,7 +131,9 @@ pub fn run(o: &Options) -> Result<(), AppError> {
     }
     let report = report?;
     let interrupted = report.interrupted || stop.load(Ordering::Relaxed);
-    if let Some(out) = o.out {
+    // An interrupted fit reports its best estimate so far, but writes no
+    // calibrated scenario (the exit status, 130, says it is incomplete).
+    if let (Some(out), false) = (o.out, interrupted) {
         let file = problem.fitted_file(&report)?;
         let mut batch = Batch::new();
         batch.stage(out, |w| w.write_all(file.as_bytes()))?;
@@ -145,7 +147,7 @@ pub fn run(o: &Options) -> Result<(), AppError> {
     for warning in &report.warnings {
         eprintln!("warning: {warning}");
     }
-    if let (Some(out), false) = (o.out, o.quiet) {
+    if let (Some(out), false, false) = (o.out, o.quiet, interrupted) {
         super::say!("wrote {}", crate::config::shown_path(out));
     }
     if interrupted {

@@ -106,7 +106,11 @@ impl Trace {
             trace.rows += trace.times.len();
             return Ok((trace, complete as u64));
         }
-        let rows: Vec<Vec<f64>> = lines.map(parse_row).collect::<Result<_, _>>().map_err(&what)?;
+        let rows: Vec<Vec<f64>> = lines
+            .filter(|l| !l.trim().is_empty())
+            .map(parse_row)
+            .collect::<Result<_, _>>()
+            .map_err(&what)?;
         trace.push(rows).map_err(what)?;
         Ok((trace, complete as u64))
     }
