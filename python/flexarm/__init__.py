@@ -395,7 +395,13 @@ def run(
     limits where it has none), and replaces its law. An exception in
     ``f`` stops the run with a ModelError. Cost: one Python call per tick,
     about 1 us plus the function's own time (10 s at 1 kHz: 0.11 s with
-    a function that returns a constant, 0.2 s with a PD written in Python)."""
+    a function that returns a constant, 0.2 s with a PD written in Python).
+
+    Memory: the arrays returned, 8 bytes per sample of each column (about
+    280 MB per condition and million samples of a three-joint arm), asked
+    of the allocator before the run starts: a run that cannot be held
+    raises MemoryError then (``flexarm run`` on the command line streams
+    any run to files instead)."""
     if controller is not None and not callable(controller):
         raise TypeError(f"controller must be a callable f(t, readings) -> torques, got {type(controller).__name__}")
     table = None if inputs is None else _input_table(inputs)

@@ -53,7 +53,12 @@ fn config_err(e: &ConfigError) -> PyErr {
 }
 
 fn model_err(e: &ModelError) -> PyErr {
-    exc::ModelError::new_err(e.to_string())
+    match e {
+        // A run too large to hold is Python's MemoryError, raised before
+        // it starts (the interpreter is not aborted).
+        ModelError::OutOfMemory(_) => pyo3::exceptions::PyMemoryError::new_err(e.to_string()),
+        _ => exc::ModelError::new_err(e.to_string()),
+    }
 }
 
 fn plan_err(e: &PlanError) -> PyErr {
@@ -950,7 +955,13 @@ fn locus<'py>(
                 Some(g) => g,
                 None => flexarm_core::locus::default_gains(&s.arm)?,
             };
-            flexarm_core::locus::locus(&s.arm, &gains, rate)
+            flexarm_core::locus::locus(
+                &s.arm,
+                &gains,
+                rate,
+                s.solver.cutoff_hz(s.sample_interval),
+                &|| {},
+            )
         })
         .map_err(|e| model_err(&e))?;
     let out = PyDict::new(py);

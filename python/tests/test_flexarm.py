@@ -712,3 +712,38 @@ def test_ctrl_c_interrupts_a_run_and_a_sweep(tmp_path, what):
     took = time.monotonic() - sent
     assert "interrupted" in out and child.returncode == 0, out
     assert took < 1.0, f"{what}: {took:.3f} s after Ctrl-C"
+
+
+TOO_LARGE = r'''
+import resource, sys
+import flexarm
+# The longest legal run (2e7 samples of the default arm: 5.6 GB a
+# condition) under a 3 GB address-space limit.
+resource.setrlimit(resource.RLIMIT_AS, (3 << 30, 3 << 30))
+s = flexarm.Scenario.default().with_(**{"simulation.duration": 20000.0})
+try:
+    flexarm.run(s, "pinned-free")
+except MemoryError as e:
+    print("MemoryError:", e, flush=True)
+    # The interpreter goes on: a shorter run fits.
+    r = flexarm.run(s.with_(**{"simulation.duration": 1.0}), "pinned-free")
+    print("then", len(r["pinned_free"]["t"]), flush=True)
+    sys.exit(0)
+sys.exit(1)
+'''
+
+
+def test_a_run_too_large_to_hold_is_a_memory_error(tmp_path):
+    """Issue 31, item 11: a legal run whose arrays do not fit aborted the
+    interpreter ("memory allocation of 160000008 bytes failed"). The whole
+    response is now asked of the allocator before the run starts, and a
+    refusal is Python's MemoryError naming the size; the interpreter goes
+    on. (What a run returns is its arrays: 8 bytes per sample of every
+    column, about 280 MB per condition and 1e6 samples of three joints;
+    nothing else grows with the run.)"""
+    script = tmp_path / "too_large.py"
+    script.write_text(TOO_LARGE)
+    out = subprocess.run([sys.executable, str(script)], capture_output=True, text=True, timeout=120)
+    assert out.returncode == 0, out.stdout + out.stderr
+    assert "MemoryError: the whole run needs 5." in out.stdout, out.stdout
+    assert "then 1001" in out.stdout, out.stdout

@@ -170,7 +170,18 @@ pub fn run(
         )));
     }
     export::clean_up_on_signals()?;
-    let l = locus::locus(&s.arm, &gains, rate)?;
+    let l = {
+        let progress = super::progress::Progress::counted("locus", gains.len() as u64, "gains");
+        locus::locus(
+            &s.arm,
+            &gains,
+            rate,
+            s.solver.cutoff_hz(s.sample_interval),
+            &|| {
+                progress.inc(1);
+            },
+        )?
+    };
     let mut batch = Batch::new();
     let (h, r) = (header(l.inertia.len()), rows(&l));
     batch.stage(out, |w| {

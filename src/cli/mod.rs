@@ -22,6 +22,7 @@ mod design;
 mod fit;
 pub mod locus;
 mod pipeline;
+pub mod progress;
 pub mod report;
 pub mod study;
 pub mod sweep;
@@ -367,8 +368,34 @@ struct ScenarioArgs {
 
 impl ScenarioArgs {
     fn load(&self) -> Result<Scenario, AppError> {
-        Ok(crate::config::load(self.config.as_deref(), &self.set)?)
+        let s = crate::config::load(self.config.as_deref(), &self.set)?;
+        if let Some(line) = dense_cost_note(&s) {
+            say!("{line}");
+        }
+        Ok(s)
     }
+}
+
+/// Seconds the dense solve of every mode took at [`DENSE_MEASURED`]
+/// free coordinates (`flexarm modes` at 3 x 100 elements with
+/// `solver.max_frequency_hz = inf`, 2 cores): the cost grows as the cube.
+const DENSE_SECONDS: f64 = 15.0;
+const DENSE_MEASURED: f64 = 603.0;
+
+/// What a scenario that solves every mode of a fine mesh densely will
+/// cost, said before it starts (`None` for the others).
+fn dense_cost_note(s: &Scenario) -> Option<String> {
+    let n = BoundaryCondition::ALL
+        .iter()
+        .filter_map(|&bc| crate::engine::dense_coordinates(s, bc))
+        .max()?;
+    let seconds = DENSE_SECONDS * (n as f64 / DENSE_MEASURED).powi(3);
+    Some(format!(
+        "note: solver.max_frequency_hz = inf solves every mode of {n} coordinates densely: \
+its cost grows as their cube, about {seconds:.0} s per condition on 2 cores (measured {DENSE_SECONDS} s \
+at {DENSE_MEASURED}), and a time response's memory as their square; the default cutoff finds only \
+the modes the response keeps"
+    ))
 }
 
 #[derive(Debug, Clone, Copy, ValueEnum)]
@@ -617,6 +644,8 @@ fn write_fmu(
 }
 
 fn stdout_write(f: impl FnOnce(&mut dyn Write) -> std::io::Result<()>) -> Result<(), AppError> {
+    // A progress line on the same terminal goes first.
+    progress::clear();
     let stdout = std::io::stdout();
     let mut lock = std::io::BufWriter::new(stdout.lock());
     match f(&mut lock).and_then(|()| lock.flush()) {
@@ -633,7 +662,11 @@ pub fn run(cli: Cli) -> Result<(), AppError> {
         Some(Command::Tui { scenario, tui: args }) => tui(&scenario, &args),
         Some(Command::Modes { scenario, bc, json }) => {
             let s = scenario.load()?;
-            let modes = mode_table(&s, &bc.list())?;
+            export::clean_up_on_signals()?;
+            let modes = {
+                let _progress = progress::Progress::spinner("modes");
+                mode_table(&s, &bc.list())?
+            };
             if json {
                 stdout_write(|w| export::write_json(&modes, w))
             } else {
@@ -661,8 +694,10 @@ and no --plots or other --format"
                     ));
                 }
                 // Streamed: rows go out as they are computed.
+                export::clean_up_on_signals()?;
                 let mut engine = crate::engine::build(&s, bcs[0])?;
                 let total = s.samples();
+                let progress = progress::Progress::counted("run", total as u64, "samples");
                 let mut failure = None;
                 let written = stdout_write(|w| {
                     let mut csv = export::stream::CsvStream::new(w, &engine.new_response(0))?;
@@ -672,6 +707,7 @@ and no --plots or other --format"
                             Ok(chunk) => {
                                 csv.push(&chunk)?;
                                 done += chunk.len();
+                                progress.inc(chunk.len() as u64);
                             }
                             Err(e) => {
                                 failure = Some(e);
@@ -701,7 +737,11 @@ and no --plots or other --format"
         Some(Command::Statespace { scenario, bc, json }) => {
             let s = scenario.load()?;
             let bc: BoundaryCondition = bc.into();
-            let ss = StateSpaceJson::from(linear_state_space(&s, bc, "statespace")?);
+            export::clean_up_on_signals()?;
+            let ss = {
+                let _progress = progress::Progress::spinner("statespace");
+                StateSpaceJson::from(linear_state_space(&s, bc, "statespace")?)
+            };
             if json {
                 stdout_write(|w| export::write_json(&ss, w))
             } else {
@@ -765,7 +805,11 @@ and no --plots or other --format"
                 bc.list(),
             )
         }
-        Some(Command::Design { what }) => design::run(what),
+        Some(Command::Design { what }) => {
+            export::clean_up_on_signals()?;
+            let _progress = progress::Progress::spinner("design");
+            design::run(what)
+        }
         Some(Command::Fit {
             scenario,
             data,
@@ -818,7 +862,10 @@ and no --plots or other --format"
             // The report compares variants of a linear arm: the models whose
             // state space exists.
             linear_state_space(&s, BoundaryCondition::PinnedFree, "report")?;
-            let files = report::write(&s, &out, force)?;
+            let files = {
+                let _progress = progress::Progress::spinner("report");
+                report::write(&s, &out, force)?
+            };
             for f in files {
                 say!("wrote {}", crate::config::shown_path(&f));
             }
@@ -978,7 +1025,10 @@ fn run_into_dir(
     }
     let mut summary = RunSummary::new(s);
     // Every condition at once, each streaming its files as it computes.
-    let streamed = pipeline::run(s, bcs, dir, formats)?;
+    let streamed = {
+        let progress = progress::Progress::counted("run", (s.samples() * bcs.len()) as u64, "samples");
+        pipeline::run(s, bcs, dir, formats, &progress)?
+    };
     let mut batch = Batch::new();
     let mut traces = Vec::new();
     for c in streamed {

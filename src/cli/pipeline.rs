@@ -58,6 +58,7 @@ pub(super) fn run(
     bcs: &[BoundaryCondition],
     dir: &Path,
     formats: &[DataFormat],
+    progress: &super::progress::Progress,
 ) -> Result<Vec<Streamed>, AppError> {
     let cores = std::thread::available_parallelism().map_or(1, usize::from);
     let workers = cores.min(2 * bcs.len()).max(1);
@@ -72,7 +73,13 @@ pub(super) fn run(
         total: s.samples(),
         workers,
     };
-    let job = Job { s, bcs, dir, formats };
+    let job = Job {
+        s,
+        bcs,
+        dir,
+        formats,
+        progress,
+    };
     std::thread::scope(|scope| {
         // This thread is one of the workers: it is on a core already.
         for w in 1..workers {
@@ -111,6 +118,8 @@ struct Job<'a> {
     bcs: &'a [BoundaryCondition],
     dir: &'a Path,
     formats: &'a [DataFormat],
+    /// Counts the samples computed.
+    progress: &'a super::progress::Progress,
 }
 
 struct Pool {
@@ -247,7 +256,11 @@ impl Pool {
                 return;
             };
             let outcome = match task {
-                Task::Compute(i, computing, chunk, done) => self.compute(i, computing, chunk, done),
+                Task::Compute(i, computing, chunk, done) => {
+                    let outcome = self.compute(i, computing, chunk, done);
+                    job.progress.inc(STREAM_CHUNK.min(self.total - done) as u64);
+                    outcome
+                }
                 Task::Summarise(i, computing) => {
                     let finished = finish(computing);
                     self.lock().conditions[i].finished = Some(finished);

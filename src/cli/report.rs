@@ -5,14 +5,12 @@
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
 
-use super::study::{self, Solved};
+use super::study;
 use super::AppError;
 use crate::export::plots::Format;
 use crate::export::{self, Batch};
 use crate::model::{BoundaryCondition, Damping, Payload};
 use crate::scenario::Scenario;
-use crate::signal;
-use crate::sim::{Derivative, Quantity};
 
 /// The paper's Tables 1-2 (configs/paper-tables.toml, embedded).
 pub const PAPER_TABLES: &str = include_str!("../../configs/paper-tables.toml");
@@ -28,12 +26,8 @@ struct Facts {
     decay: Option<f64>,
 }
 
-fn facts(sv: &Solved, dt: f64) -> Facts {
-    let j = sv.response.joints() - 1;
-    let y = sv
-        .response
-        .signal(j, Quantity::AbsoluteDisplacement, Derivative::Position);
-    let rms = (y.iter().map(|v| v * v).sum::<f64>() / y.len().max(1) as f64).sqrt();
+fn facts(sv: &study::Summarised) -> Facts {
+    let last = sv.summary.finish().pop();
     Facts {
         f1_hz: sv
             .modes
@@ -41,8 +35,8 @@ fn facts(sv: &Solved, dt: f64) -> Facts {
             .find(|m| !m.rigid)
             .map_or(f64::NAN, |m| m.frequency_hz),
         rigid: sv.modes.iter().filter(|m| m.rigid).count(),
-        rms_tip: rms,
-        decay: signal::decay(y, dt).map(|d| d.rate_per_s),
+        rms_tip: sv.rms_y.last().copied().unwrap_or(f64::NAN),
+        decay: last.and_then(|j| j.y_decay).map(|d| d.rate_per_s),
     }
 }
 
@@ -79,7 +73,13 @@ fn servo_section(w: &mut String, s: &Scenario) -> Result<Option<crate::export::p
     use crate::locus::{self, RateGain};
     let gains = locus::default_gains(&s.arm)?;
     let rate = RateGain::DEFAULT;
-    let l = locus::locus(&s.arm, &gains, rate)?;
+    let l = locus::locus(
+        &s.arm,
+        &gains,
+        rate,
+        s.solver.cutoff_hz(s.sample_interval),
+        &|| {},
+    )?;
     let _ = writeln!(w, "## Between the two conditions: a servo of finite gain\n");
     let _ = writeln!(w, "The paper's two conditions are the two limits of a real joint, held by a position servo of finite gain: pinned-free is no servo (`kp = 0`), clamped-free an infinitely stiff one (`kp -> inf`). The `servo` condition puts a PD servo on every joint (`kp` N m/rad on the joint angle, `kd` N m s/rad on its rate; here every joint has the same `kp`, and `kd_j = 2 zeta sqrt(kp J_j)` with `zeta = 0.7` on each joint's rigid servo mode, `J_j` the inertia outboard of joint `j`). A spring only adds stiffness, so every natural frequency rises with `kp`, mode `i` going from pinned-free's mode `i` to clamped-free's mode `i` (`flexarm locus` writes the poles of every gain).\n");
     let Some(m) = l.milestones() else {
@@ -142,7 +142,15 @@ pub fn write(s: &Scenario, dir: &Path, force: bool) -> Result<Vec<PathBuf>, AppE
         )));
     }
     let paper = crate::config::parse(PAPER_TABLES, "configs/paper-tables.toml", &[])?;
-    let paper_solved = study::solve(&paper, &BoundaryCondition::BOTH)?;
+    // Each condition streamed: the report holds summaries and the figures'
+    // traces, not the runs (a long run would hold gigabytes).
+    // (Of each, the facts and the traces are kept: not the summaries, which
+    // hold a segment of every signal.)
+    let (paper_facts, paper_traces): (Vec<Facts>, Vec<study::Traces>) =
+        study::Traces::summarise(&paper, &BoundaryCondition::BOTH)?
+            .into_iter()
+            .map(|(sv, t)| (facts(&sv), t))
+            .unzip();
     let variants = [
         ("as configured", true, true),
         ("payload off", false, true),
@@ -153,12 +161,22 @@ pub fn write(s: &Scenario, dir: &Path, force: bool) -> Result<Vec<PathBuf>, AppE
     let mut base_solved = None;
     for (name, p, d) in variants {
         let v = variant(s, p, d)?;
-        let solved = study::solve(&v, &BoundaryCondition::BOTH)?;
-        let f: Vec<Facts> = solved.iter().map(|sv| facts(sv, s.sample_interval)).collect();
+        let f: Vec<Facts> = if base_solved.is_none() {
+            let (f, traces): (Vec<Facts>, Vec<study::Traces>) =
+                study::Traces::summarise(&v, &BoundaryCondition::BOTH)?
+                    .into_iter()
+                    .map(|(sv, t)| (facts(&sv), t))
+                    .unzip();
+            base_solved = Some(traces);
+            f
+        } else {
+            let never = std::sync::atomic::AtomicBool::new(false);
+            crate::study::summarise_all(&v, &BoundaryCondition::BOTH, true, &never)?
+                .iter()
+                .map(facts)
+                .collect()
+        };
         rows.push((name, f[0], f[1]));
-        if base_solved.is_none() {
-            base_solved = Some(solved);
-        }
     }
     let base = base_solved.expect("first variant");
     let (_, bp, bc) = rows[0];
@@ -222,8 +240,7 @@ pub fn write(s: &Scenario, dir: &Path, force: bool) -> Result<Vec<PathBuf>, AppE
         "| claim | paper (tables) | FEM (as configured) | verdict for the FEM model |"
     );
     let _ = writeln!(w, "|---|---|---|---|");
-    let pt = |i: usize| facts(&paper_solved[i], paper.sample_interval);
-    let (pp, pc) = (pt(0), pt(1));
+    let (pp, pc) = (paper_facts[0], paper_facts[1]);
     let larger = bp.rms_tip > bc.rms_tip;
     let _ = writeln!(
         w,
@@ -272,20 +289,14 @@ pub fn write(s: &Scenario, dir: &Path, force: bool) -> Result<Vec<PathBuf>, AppE
 
     let _ = writeln!(w, "## Figures\n");
     let mut figs: Vec<(String, String)> = Vec::new();
-    let traces: Vec<_> = base
-        .iter()
-        .map(|sv| study::Traces::of(sv, s.sample_interval))
-        .collect();
+    let traces = base;
     for (stem, fig) in study::figures(s, &traces) {
         figs.push((format!("{stem}.png"), fig.title.clone()));
         let path = dir.join(format!("{stem}.png"));
         let tmp = crate::export::plots::render_staged(&fig, &path, Format::Png).map_err(AppError::Io)?;
         batch.stage_written(tmp, &path);
     }
-    let traces: Vec<_> = paper_solved
-        .iter()
-        .map(|sv| study::Traces::of(sv, paper.sample_interval))
-        .collect();
+    let traces = paper_traces;
     for (stem, fig) in study::figures(&paper, &traces) {
         let name = format!("paper-{stem}.png");
         figs.push((name.clone(), format!("{} (the paper's tables)", fig.title)));

@@ -5,7 +5,7 @@ use crate::export::plots::{Figure, Series};
 use crate::model::{Arm, BoundaryCondition};
 use crate::scenario::Scenario;
 use crate::sim::{Derivative, Quantity, Response};
-pub use crate::study::{solve, solve_with, Solved};
+pub use crate::study::{solve, solve_with, Solved, Summarised};
 use crate::{signal, study};
 
 /// Points kept per curve of a figure (at most, about).
@@ -79,6 +79,43 @@ impl Traces {
     /// The spectrum of joint 1's `y` over the run.
     pub fn set_spectrum(&mut self, spectrum: Option<signal::Spectrum>) {
         self.spectrum = spectrum;
+    }
+
+    /// The conditions `bcs` of `s` run to the end on their own threads,
+    /// each summarised and traced as its chunks come (memory that does not
+    /// grow with the run: [`study::summarise`]).
+    pub fn summarise(
+        s: &Scenario,
+        bcs: &[BoundaryCondition],
+    ) -> Result<Vec<(study::Summarised, Traces)>, ModelError> {
+        let never = std::sync::atomic::AtomicBool::new(false);
+        let one = |bc: BoundaryCondition| {
+            let total = s.samples();
+            let mut traces: Option<Traces> = None;
+            let sv = study::summarise(s, bc, &never, &mut |chunk, first| {
+                traces
+                    .get_or_insert_with(|| {
+                        Traces::empty(bc, Vec::new(), Vec::new(), false, chunk.joints(), total)
+                    })
+                    .push(chunk, first);
+            })?;
+            let mut t = traces.unwrap_or_else(|| Traces::empty(bc, Vec::new(), Vec::new(), false, 0, total));
+            t.modes.clone_from(&sv.modes);
+            t.shapes.clone_from(&sv.shapes);
+            t.si_units = sv.si_units;
+            t.set_spectrum(sv.summary.y_spectrum(0));
+            Ok((sv, t))
+        };
+        std::thread::scope(|scope| {
+            let one = &one;
+            let jobs: Vec<_> = bcs.iter().map(|&bc| scope.spawn(move || one(bc))).collect();
+            jobs.into_iter()
+                .map(|j| {
+                    j.join()
+                        .unwrap_or(Err(ModelError::Unsupported("a solver thread panicked")))
+                })
+                .collect()
+        })
     }
 
     /// The traces of a whole solved run sampled every `dt` seconds.

@@ -54,7 +54,8 @@ pub fn run(
     }
 
     // SIGTERM and SIGHUP end the sweep at once, removing its lock (SIGINT
-    // stops it between cases, below).
+    // stops every case within a chunk of samples, below, and writes
+    // nothing).
     export::clean_up_on(&[signal_hook::consts::SIGTERM, signal_hook::consts::SIGHUP])?;
     let stop = Arc::new(AtomicBool::new(false));
     signal_hook::flag::register(signal_hook::consts::SIGINT, Arc::clone(&stop))
@@ -81,10 +82,7 @@ pub fn run(
     let rows: Vec<Option<Vec<String>>> = cases
         .into_par_iter()
         .map(|i| {
-            if stop.load(Ordering::Relaxed) {
-                return None;
-            }
-            let mut row = plan.row(i);
+            let mut row = plan.row_until(i, &stop)?;
             if shard.is_some() {
                 row.insert(0, i.to_string());
             }

@@ -201,6 +201,7 @@ pub fn clean_up_on(which: &[i32]) -> Result<(), ExportError> {
     })?;
     std::thread::spawn(move || {
         if let Some(sig) = signals.forever().next() {
+            crate::cli::progress::clear();
             let _held = remove_live();
             std::process::exit(128 + sig);
         }

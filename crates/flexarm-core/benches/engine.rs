@@ -71,7 +71,14 @@ fn locus(c: &mut Criterion) {
     c.bench_function("locus_200", |b| {
         b.iter(|| {
             black_box(
-                flexarm_core::locus::locus(&s.arm, &gains, flexarm_core::locus::RateGain::DEFAULT).unwrap(),
+                flexarm_core::locus::locus(
+                    &s.arm,
+                    &gains,
+                    flexarm_core::locus::RateGain::DEFAULT,
+                    s.solver.cutoff_hz(s.sample_interval),
+                    &|| {},
+                )
+                .unwrap(),
             )
         });
     });

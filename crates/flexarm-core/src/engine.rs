@@ -283,8 +283,26 @@ macro_rules! pass_to_inner {
 }
 pub(crate) use pass_to_inner;
 
+/// The free coordinates of `bc` (of its free joints and elements) when the
+/// model of `scenario` solves every mode of them densely: the linear
+/// model with `solver.max_frequency_hz = inf` on a mesh of more than
+/// [`crate::modal::DENSE_LIMIT`] coordinates (where a finite cutoff would
+/// find only the modes kept). Its cost grows as their cube. `None`
+/// otherwise.
+pub fn dense_coordinates(scenario: &Scenario, bc: BoundaryCondition) -> Option<usize> {
+    if scenario.model != ModelKind::Linear
+        || scenario.solver.cutoff_hz(scenario.sample_interval).is_finite()
+        || (bc == BoundaryCondition::Servo && scenario.arm.joints().iter().any(|j| j.servo.kp <= 0.0))
+    {
+        return None;
+    }
+    let n = crate::model::second_order(&scenario.arm, bc).free();
+    (n > crate::modal::DENSE_LIMIT).then_some(n)
+}
+
 /// Builds the engine of `bc` for `scenario`: the one place that dispatches
-/// on the model kind.
+/// on the model kind (with [`dense_coordinates`], which says what a build
+/// will cost).
 pub fn build(scenario: &Scenario, bc: BoundaryCondition) -> Result<Box<dyn Engine>, ModelError> {
     let mut open = build_open(scenario, bc)?;
     let mut inputs = scenario.inputs.clone();

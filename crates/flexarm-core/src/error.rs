@@ -55,6 +55,15 @@ pub enum ModelError {
     /// Stopped before the end, as asked (Ctrl-C).
     #[error("stopped before the end (interrupted)")]
     Interrupted,
+    /// A whole response held in memory would not fit: the memory it
+    /// needs, bytes (asked of the allocator before the run starts).
+    #[error(
+        "the whole run needs {:.2} GB in memory, more than this process can allocate: \
+a shorter simulation.duration, a longer simulation.sample_interval or fewer conditions, \
+or `flexarm run`, which streams it to files",
+        *.0 as f64 / 1e9
+    )]
+    OutOfMemory(usize),
     /// An arm has 1 to 3 links.
     #[error("an arm has 1 to 3 links, got {0}")]
     LinkCount(usize),

@@ -19,7 +19,7 @@
 use nalgebra::Complex;
 
 use crate::error::ModelError;
-use crate::modal::{modal_basis, GainPencil, Mode};
+use crate::modal::{modal_basis, truncated_basis, GainPencil, Mode, DENSE_LIMIT};
 use crate::model::{second_order, Arm, BoundaryCondition, Servo};
 
 /// How the rate gain `kd` follows the position gain.
@@ -100,12 +100,20 @@ pub fn joint_inertia(arm: &Arm) -> Vec<f64> {
 /// flexible pinned-free frequency: `J_1 omega_p^2` (N m/rad). Far below it
 /// the servo condition is pinned-free; far above, clamped-free.
 pub fn reference_gain(arm: &Arm) -> Result<f64, ModelError> {
-    let pinned = modal_basis(&second_order(arm, BoundaryCondition::PinnedFree))?;
-    let w = pinned
-        .omega
-        .get(pinned.rigid)
-        .copied()
-        .ok_or(ModelError::Unsupported("the arm has no flexible mode"))?;
+    let sys = second_order(arm, BoundaryCondition::PinnedFree);
+    let w = if sys.free() > DENSE_LIMIT {
+        // A fine mesh: its lowest modes alone (the Lanczos solver, a cutoff
+        // below every flexible mode: the first of them is the first one
+        // found beyond it).
+        truncated_basis(&sys, f64::MIN_POSITIVE)?
+            .discarded
+            .first()
+            .copied()
+    } else {
+        let pinned = modal_basis(&sys)?;
+        pinned.omega.get(pinned.rigid).copied()
+    }
+    .ok_or(ModelError::Unsupported("the arm has no flexible mode"))?;
     Ok(joint_inertia(arm)[0] * w * w)
 }
 
@@ -202,34 +210,78 @@ pub fn step_gains(arm: &Arm, omega_1: f64, up: bool) -> Vec<Servo> {
 /// of `arm` with its servos off over `count` gains of [`default_gains`]'
 /// range (the rate gain for a damping ratio of 0.7), and the poles of
 /// `arm` at its own gains (Im >= 0).
-pub fn locus_and_poles(arm: &Arm, count: usize) -> Result<(Locus, Vec<Complex<f64>>), ModelError> {
+pub fn locus_and_poles(
+    arm: &Arm,
+    count: usize,
+    cutoff_hz: f64,
+) -> Result<(Locus, Vec<Complex<f64>>), ModelError> {
     let free = arm.with_servo(|_| Servo::default())?;
     let range = default_gains(&free)?;
     let gains = log_spaced(range[0], range[range.len() - 1], count);
-    let locus = locus(&free, &gains, RateGain::DEFAULT)?;
-    let current = modal_basis(&second_order(arm, BoundaryCondition::Servo))?.poles();
+    let locus = locus(&free, &gains, RateGain::DEFAULT, cutoff_hz, &|| {})?;
+    let sys = second_order(arm, BoundaryCondition::Servo);
+    let current = if reduced(&sys, cutoff_hz) {
+        truncated_basis(&sys, cutoff_hz)?.poles()
+    } else {
+        modal_basis(&sys)?.poles()
+    };
     Ok((locus, current))
 }
 
-/// Poles and modes of `arm` under `bc`.
-fn analyse(arm: &Arm, bc: BoundaryCondition) -> Result<(Vec<Complex<f64>>, Vec<Mode>), ModelError> {
-    let (poles, modes) = modal_basis(&second_order(arm, bc))?.spectrum(true);
-    Ok((poles, modes))
+/// Whether the locus of `sys` is solved on its truncated basis at
+/// `cutoff_hz`: a finite cutoff on a model with more free coordinates than
+/// [`DENSE_LIMIT`] (the same rule as the modes', which solves such a
+/// model's modes up to the cutoff only). Else on every mode.
+fn reduced(sys: &crate::model::SecondOrder, cutoff_hz: f64) -> bool {
+    cutoff_hz.is_finite() && sys.free() > DENSE_LIMIT
+}
+
+/// Poles and modes of `arm` under `bc` (on its truncated basis at
+/// `cutoff_hz` where [`reduced`]).
+fn analyse(
+    arm: &Arm,
+    bc: BoundaryCondition,
+    cutoff_hz: f64,
+) -> Result<(Vec<Complex<f64>>, Vec<Mode>), ModelError> {
+    let sys = second_order(arm, bc);
+    let basis = if reduced(&sys, cutoff_hz) {
+        truncated_basis(&sys, cutoff_hz)?
+    } else {
+        modal_basis(&sys)?
+    };
+    Ok(basis.spectrum(true))
 }
 
 /// The root locus of `arm` over `gains` (each > 0, N m/rad) with the rate
-/// gain `rate`, on every core the machine has.
-pub fn locus(arm: &Arm, gains: &[f64], rate: RateGain) -> Result<Locus, ModelError> {
+/// gain `rate`, on every core the machine has; `done` is called as each
+/// gain is solved (from any thread).
+///
+/// A model with more free coordinates than [`DENSE_LIMIT`] and a finite
+/// `cutoff_hz` (the time response's, [`crate::scenario::Solver::cutoff_hz`])
+/// is solved on its truncated basis, as its time response is run: the
+/// natural modes of the hinged arm up to the cutoff and the static
+/// correction of the joint torques ([`GainPencil::truncated`]); its poles
+/// are that basis' (the retained modes' and the correction modes'). Else
+/// on every mode.
+pub fn locus(
+    arm: &Arm,
+    gains: &[f64],
+    rate: RateGain,
+    cutoff_hz: f64,
+    done: &(dyn Fn() + Sync),
+) -> Result<Locus, ModelError> {
     for (i, kp) in gains.iter().enumerate() {
         crate::model::arm::bounds::GAIN.check("locus gain", i + 1, *kp)?;
     }
     let (RateGain::Fixed(kd) | RateGain::Ratio(kd)) = rate;
     crate::model::arm::bounds::GAIN.check("locus rate gain", 0, kd)?;
     let inertia = joint_inertia(arm);
-    let pencil = GainPencil::new(&second_order(
-        &arm.with_servo(|_| Servo::default())?,
-        BoundaryCondition::Servo,
-    ))?;
+    let hinged = second_order(&arm.with_servo(|_| Servo::default())?, BoundaryCondition::Servo);
+    let pencil = if reduced(&hinged, cutoff_hz) {
+        GainPencil::truncated(&hinged, cutoff_hz)?
+    } else {
+        GainPencil::new(&hinged)?
+    };
     let pencil = &pencil;
     // Each gain's poles are followed from the previous gains' (extrapolated,
     // then the Aberth-Ehrlich iteration of `ModalBasis::follow_poles`) and
@@ -290,6 +342,7 @@ pub fn locus(arm: &Arm, gains: &[f64], rate: RateGain) -> Result<Locus, ModelErr
                 track: order,
                 followed: was_followed,
             });
+            done();
         }
         Ok(out)
     };
@@ -311,8 +364,8 @@ pub fn locus(arm: &Arm, gains: &[f64], rate: RateGain) -> Result<Locus, ModelErr
     .flatten()
     .collect();
     let free = arm.with_servo(|_| Servo::default())?;
-    let (pinned_free, pinned_modes) = analyse(&free, BoundaryCondition::PinnedFree)?;
-    let (clamped_free, clamped_modes) = analyse(&free, BoundaryCondition::ClampedFree)?;
+    let (pinned_free, pinned_modes) = analyse(&free, BoundaryCondition::PinnedFree, cutoff_hz)?;
+    let (clamped_free, clamped_modes) = analyse(&free, BoundaryCondition::ClampedFree, cutoff_hz)?;
     Ok(Locus {
         points,
         pinned_free,
@@ -486,7 +539,7 @@ mod tests {
     fn the_default_range_spans_pinned_to_clamped() {
         let arm = crate::scenario::Scenario::lab().arm;
         let gains = default_gains(&arm).unwrap();
-        let l = locus(&arm, &gains, RateGain::DEFAULT).unwrap();
+        let l = locus(&arm, &gains, RateGain::DEFAULT, f64::INFINITY, &|| {}).unwrap();
         let m = l.milestones().unwrap();
         // Following the poles from gain to gain gives the poles a fresh
         // dense solve gives, at every tenth gain, to the dense solve's own
@@ -525,6 +578,55 @@ mod tests {
             let count: usize = p.poles.iter().map(|s| if s.im > 0.0 { 2 } else { 1 }).sum();
             assert_eq!(count, 2 * n);
         }
+    }
+
+    /// A mesh with more free coordinates than [`DENSE_LIMIT`] is solved on
+    /// the time response's truncated basis at a finite cutoff (3 x 200
+    /// elements: 12 s for 200 gains, against about 1.7 h on every mode).
+    /// Its poles are those of every mode's locus, at 3 x 30 elements (183
+    /// free coordinates, the default cutoff of 20 kHz, 75 poles a gain
+    /// against 187): each pole below 2 kHz is within 1e-5 of a pole of the
+    /// full locus (relative; measured 3.3e-6) where it is lightly damped
+    /// (zeta < 0.3: the flexible modes), and within 3e-4 (measured 8.9e-5)
+    /// where it is heavily damped: the joints' viscous friction and the
+    /// servo's rate gain couple those poles to the modes the basis
+    /// replaces by their static correction, and the projection keeps that
+    /// coupling to second order only. The limits likewise.
+    #[test]
+    fn a_fine_mesh_is_solved_on_the_truncated_basis() {
+        let s = crate::scenario::Scenario::lab();
+        let arm = s.arm.with_elements(30).unwrap();
+        let cutoff = s.solver.cutoff_hz(s.sample_interval);
+        assert!(second_order(&arm, BoundaryCondition::Servo).free() > DENSE_LIMIT);
+        let gains = log_spaced(0.01, 1e4, 12);
+        let reduced = locus(&arm, &gains, RateGain::DEFAULT, cutoff, &|| {}).unwrap();
+        let calls = std::sync::atomic::AtomicUsize::new(0);
+        let full = locus(&arm, &gains, RateGain::DEFAULT, f64::INFINITY, &|| {
+            calls.fetch_add(1, std::sync::atomic::Ordering::Relaxed);
+        })
+        .unwrap();
+        assert_eq!(calls.into_inner(), gains.len(), "one call a gain");
+        let check = |what: String, small: &[Complex<f64>], all: &[Complex<f64>]| {
+            assert!(
+                small.len() < all.len() / 2,
+                "{what}: {} of {}",
+                small.len(),
+                all.len()
+            );
+            for z in small.iter().filter(|z| z.norm() < std::f64::consts::TAU * 2e3) {
+                let near = all.iter().map(|y| (y - z).norm()).fold(f64::INFINITY, f64::min);
+                let tol = if damping_ratio(*z) < 0.3 { 1e-5 } else { 3e-4 };
+                assert!(near <= tol * z.norm(), "{what}: {z} is {near:e} from every pole");
+            }
+        };
+        for (r, f) in reduced.points.iter().zip(&full.points) {
+            check(format!("kp {}", r.kp), &r.poles, &f.poles);
+        }
+        check("pinned-free".into(), &reduced.pinned_free, &full.pinned_free);
+        check("clamped-free".into(), &reduced.clamped_free, &full.clamped_free);
+        let (r, f) = (reduced.milestones().unwrap(), full.milestones().unwrap());
+        assert!((r.pinned_hz / f.pinned_hz - 1.0).abs() < 1e-6, "{r:?} {f:?}");
+        assert!((r.clamped_hz / f.clamped_hz - 1.0).abs() < 1e-6, "{r:?} {f:?}");
     }
 
     #[test]

@@ -695,6 +695,34 @@ impl GainPencil {
         })
     }
 
+    /// As [`GainPencil::new`], on the truncated basis of the servo
+    /// condition's model with no servo gain ([`truncated_basis`] of the
+    /// hinged arm at `max_frequency_hz`: its natural modes up to the cutoff
+    /// and the static-correction modes of the joint torques, which are the
+    /// servo springs' loads). The Rayleigh-Ritz projection of the servo
+    /// stiffness: in that basis (`Q^T M Q = I`, `Q^T K Q = diag(lambda)`)
+    /// the pencil is `diag(lambda) + G P G^T`, `G = Q^T R^T` the joint
+    /// angles of the basis, so every gain's solve is of the basis' size,
+    /// not the mesh's (docs/physics.md §10.6). The time response runs on
+    /// the same basis.
+    pub fn truncated(sys: &SecondOrder, max_frequency_hz: f64) -> Result<GainPencil, ModelError> {
+        let p = sys.prescribed;
+        let basis = truncated_basis(sys, max_frequency_hz)?;
+        let q = &basis.shapes;
+        let rt = sys.joint_angle.columns(p, sys.free()).transpose();
+        let n = q.ncols();
+        let a0 = DMatrix::from_diagonal(&DVector::from_iterator(n, basis.omega.iter().map(|w| w * w)));
+        let friction = (0..sys.joints())
+            .map(|j| sys.joint_friction[j] - sys.servo[j].kd)
+            .collect();
+        Ok(GainPencil {
+            a0,
+            g: q.tr_mul(&rt),
+            friction,
+            structural: sys.structural,
+        })
+    }
+
     /// The modal basis at the servo gains `servo` (one per joint). Its
     /// `shapes` are not computed (a `0 x 0` matrix): it serves the poles
     /// and the modes.

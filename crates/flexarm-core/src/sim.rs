@@ -652,6 +652,23 @@ impl Response {
         self.time.is_empty()
     }
 
+    /// Room for `more` samples beyond those held, asked of the allocator
+    /// (so a response too large to hold is an error, not an abort):
+    /// [`ModelError::OutOfMemory`] with the bytes the whole needs.
+    pub fn try_reserve(&mut self, more: usize) -> Result<(), ModelError> {
+        let columns = self.columns.len() + 2;
+        let bytes = more
+            .saturating_mul(columns)
+            .saturating_mul(std::mem::size_of::<f64>());
+        let fail = |_| ModelError::OutOfMemory(bytes);
+        self.time.try_reserve_exact(more).map_err(fail)?;
+        self.energy.try_reserve_exact(more).map_err(fail)?;
+        for c in &mut self.columns {
+            c.try_reserve_exact(more).map_err(fail)?;
+        }
+        Ok(())
+    }
+
     /// Removes every sample, keeping the memory for the next ones.
     pub fn clear(&mut self) {
         self.time.clear();

@@ -61,7 +61,8 @@ pub fn solve_until(
     let one = |bc| {
         let mut e = engine::build(s, bc)?;
         let total = s.samples();
-        let mut response = e.new_response(total);
+        let mut response = e.new_response(0);
+        response.try_reserve(total)?;
         while response.len() < total {
             if stop.load(std::sync::atomic::Ordering::Relaxed) {
                 return Err(ModelError::Interrupted);
@@ -85,6 +86,94 @@ pub fn solve_until(
         })
     };
     per_condition(bcs, parallel, one)
+}
+
+/// One boundary condition run to its end a chunk at a time, keeping only
+/// what a summary needs: memory that does not grow with the run (the
+/// [`Summarizer`](crate::analysis::Summarizer)'s segment, a chunk), where
+/// [`Solved`] holds every sample. What `flexarm sweep`, `report` and
+/// `run`'s summary.json report.
+#[derive(Debug, Clone)]
+pub struct Summarised {
+    /// The condition.
+    pub bc: BoundaryCondition,
+    /// Its modes.
+    pub modes: Vec<Mode>,
+    /// First flexible mode shapes (empty for a model without them).
+    pub shapes: Vec<ModeShape>,
+    /// Whether lengths are in m ([`Engine::si_units`]).
+    pub si_units: bool,
+    /// The run's summary so far (every sample taken).
+    pub summary: crate::analysis::Summarizer,
+    /// Per joint: the RMS of the absolute tip displacement `y` over the
+    /// run, m.
+    pub rms_y: Vec<f64>,
+    /// See [`Solved::control`].
+    pub control: Option<crate::control::closed::Metrics>,
+    /// See [`Solved::residual`].
+    pub residual: Option<crate::analysis::Residual>,
+    /// See [`Solved::integration`].
+    pub integration: Option<crate::nonlinear::StepCount>,
+}
+
+/// Runs `bc` of `s` to the end, [`STOP_CHUNK`] samples at a time, giving
+/// each chunk (and the samples before it) to `each`; [`ModelError::Interrupted`]
+/// once `stop` is set (looked at between chunks).
+pub fn summarise(
+    s: &Scenario,
+    bc: BoundaryCondition,
+    stop: &std::sync::atomic::AtomicBool,
+    each: &mut dyn FnMut(&Response, usize),
+) -> Result<Summarised, ModelError> {
+    use crate::schema::{Derivative, Quantity};
+    let mut e = engine::build(s, bc)?;
+    let total = s.samples();
+    let joints = e.joints();
+    let mut summary = crate::analysis::Summarizer::new(joints, total, s.sample_interval);
+    let mut residual = engine::move_end(s, bc)?.map(|end| crate::analysis::Residual::new(joints, end));
+    let mut squares = vec![0.0; joints];
+    let mut chunk = e.new_response(STOP_CHUNK.min(total));
+    let mut done = 0;
+    while done < total {
+        if stop.load(std::sync::atomic::Ordering::Relaxed) {
+            return Err(ModelError::Interrupted);
+        }
+        chunk.clear();
+        e.advance(STOP_CHUNK.min(total - done), &mut chunk)?;
+        summary.push(&chunk);
+        if let Some(r) = &mut residual {
+            r.push(&chunk);
+        }
+        for (j, sum) in squares.iter_mut().enumerate() {
+            for v in chunk.signal(j, Quantity::AbsoluteDisplacement, Derivative::Position) {
+                *sum += v * v;
+            }
+        }
+        each(&chunk, done);
+        done += chunk.len();
+    }
+    Ok(Summarised {
+        bc,
+        modes: e.modes().to_vec(),
+        shapes: e.mode_shapes().to_vec(),
+        si_units: e.si_units(),
+        summary,
+        rms_y: squares.iter().map(|q| (q / total.max(1) as f64).sqrt()).collect(),
+        control: e.control_metrics(),
+        residual,
+        integration: e.step_count(),
+    })
+}
+
+/// [`summarise`] of every condition of `bcs` (on their own threads when
+/// `parallel`).
+pub fn summarise_all(
+    s: &Scenario,
+    bcs: &[BoundaryCondition],
+    parallel: bool,
+    stop: &std::sync::atomic::AtomicBool,
+) -> Result<Vec<Summarised>, ModelError> {
+    per_condition(bcs, parallel, |bc| summarise(s, bc, stop, &mut |_, _| {}))
 }
 
 /// The engines of `bcs`, built in parallel.

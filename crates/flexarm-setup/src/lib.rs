@@ -17,7 +17,7 @@
 
 // The core's modules under their own names, as the app reads them.
 pub(crate) use flexarm_core::{
-    control, engine, error, input, locus, model, nonlinear, paper_modal, scenario, signal, sim, study,
+    control, engine, error, input, locus, model, nonlinear, paper_modal, scenario, sim, study,
 };
 
 pub mod config;

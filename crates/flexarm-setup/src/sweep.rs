@@ -9,8 +9,6 @@ use rayon::prelude::*;
 use crate::config::ConfigError;
 use crate::error::ModelError;
 use crate::model::BoundaryCondition;
-use crate::signal;
-use crate::sim::{Derivative, Quantity};
 
 /// Why a plan was refused.
 #[derive(Debug)]
@@ -196,7 +194,9 @@ pub fn header(vary: &[Vary], joints: usize, bcs: &[BoundaryCondition]) -> Vec<St
     h
 }
 
-/// One case: the varied values' overrides applied to the base scenario.
+/// One case: the varied values' overrides applied to the base scenario
+/// (`None`: `stop` was set while it ran).
+#[allow(clippy::too_many_arguments)]
 fn case_row(
     text: &str,
     source: &str,
@@ -205,7 +205,8 @@ fn case_row(
     index: usize,
     joints: usize,
     bcs: &[BoundaryCondition],
-) -> Vec<String> {
+    stop: &std::sync::atomic::AtomicBool,
+) -> Option<Vec<String>> {
     let mut rest = index;
     let mut set = base_set.to_vec();
     let mut row = Vec::new();
@@ -230,12 +231,17 @@ fn case_row(
     };
     let s = match crate::config::parse(text, source, &set) {
         Ok(s) => s,
-        Err(e) => return fail(row, e.to_string()),
+        Err(e) => return Some(fail(row, e.to_string())),
     };
-    let solved = match crate::study::solve_with(&s, bcs, false) {
+    // Streamed: a case holds its summary, not its samples (a long case
+    // would hold gigabytes), and it stops between chunks once `stop` is
+    // set.
+    let solved = match crate::study::summarise_all(&s, bcs, false, stop) {
         Ok(x) => x,
-        Err(e) => return fail(row, e.to_string()),
+        Err(ModelError::Interrupted) => return None,
+        Err(e) => return Some(fail(row, e.to_string())),
     };
+    let num = |x: Option<f64>| x.map_or(String::new(), |v| format!("{v:?}"));
     for sv in &solved {
         let flex: Vec<f64> = sv
             .modes
@@ -245,42 +251,31 @@ fn case_row(
             .take(3)
             .collect();
         for k in 0..3 {
-            row.push(flex.get(k).map_or(String::new(), |f| format!("{f:?}")));
+            row.push(num(flex.get(k).copied()));
         }
     }
+    let summaries: Vec<Vec<flexarm_core::analysis::JointSummary>> =
+        solved.iter().map(|sv| sv.summary.finish()).collect();
     for j in 0..joints {
-        for sv in &solved {
-            if j < sv.response.joints() {
-                let y = sv
-                    .response
-                    .signal(j, Quantity::AbsoluteDisplacement, Derivative::Position);
-                row.push(format!("{:?}", signal::peak_abs(y)));
-                row.push(
-                    signal::decay(y, s.sample_interval)
-                        .map_or(String::new(), |d| format!("{:?}", d.rate_per_s)),
-                );
-            } else {
-                row.push(String::new());
-                row.push(String::new());
+        for js in &summaries {
+            match js.get(j) {
+                Some(y) => {
+                    row.push(num(Some(y.peak_y_m)));
+                    row.push(num(y.y_decay.as_ref().map(|d| d.rate_per_s)));
+                }
+                None => row.extend([String::new(), String::new()]),
             }
         }
     }
-    let num = |x: Option<f64>| x.map_or(String::new(), |v| format!("{v:?}"));
     for j in 0..joints {
-        for sv in &solved {
-            if j < sv.response.joints() {
-                let y = sv
-                    .response
-                    .signal(j, Quantity::AbsoluteDisplacement, Derivative::Position);
-                row.push(num(signal::settling_time(
-                    y,
-                    s.sample_interval,
-                    flexarm_core::analysis::SETTLING_BAND,
-                )));
-                row.push(num(Some(signal::peak_abs(sv.response.torque(j)))));
-                row.push(num(sv.residual.as_ref().map(|r| r.w_m[j])));
-            } else {
-                row.extend([String::new(), String::new(), String::new()]);
+        for (sv, js) in solved.iter().zip(&summaries) {
+            match js.get(j) {
+                Some(y) => {
+                    row.push(num(y.y_settling_time_s));
+                    row.push(num(Some(y.peak_torque_nm)));
+                    row.push(num(sv.residual.as_ref().map(|r| r.w_m[j])));
+                }
+                None => row.extend([String::new(), String::new(), String::new()]),
             }
         }
     }
@@ -292,7 +287,7 @@ fn case_row(
         );
     }
     row.push(String::new());
-    row
+    Some(row)
 }
 
 /// `I/N` of `--shard`: the 1-based slice and the number of slices.
@@ -452,6 +447,17 @@ impl Plan {
     /// varied values, results, and an `error` column (empty unless the case
     /// failed; a failed case does not stop a sweep).
     pub fn row(&self, index: usize) -> Vec<String> {
+        self.row_until(index, &std::sync::atomic::AtomicBool::new(false))
+            .expect("never stopped")
+    }
+
+    /// As [`Plan::row`], looking at `stop` as it runs: `None` once it is
+    /// set (within [`flexarm_core::study::STOP_CHUNK`] samples of a
+    /// condition).
+    pub fn row_until(&self, index: usize, stop: &std::sync::atomic::AtomicBool) -> Option<Vec<String>> {
+        if stop.load(std::sync::atomic::Ordering::Relaxed) {
+            return None;
+        }
         case_row(
             &self.text,
             &self.source,
@@ -460,6 +466,7 @@ impl Plan {
             index,
             self.joints,
             &self.conditions,
+            stop,
         )
     }
 
@@ -468,17 +475,14 @@ impl Plan {
         range.into_par_iter().map(|i| self.row(i)).collect()
     }
 
-    /// As [`Plan::rows`], looking at `stop` before each case: `None` once
-    /// it is set (the cases running finish; no other starts).
+    /// As [`Plan::rows`], looking at `stop` as they run: `None` once it is
+    /// set (every case running stops within a chunk; no other starts).
     pub fn rows_until(
         &self,
         range: std::ops::Range<usize>,
         stop: &std::sync::atomic::AtomicBool,
     ) -> Option<Vec<Vec<String>>> {
-        range
-            .into_par_iter()
-            .map(|i| (!stop.load(std::sync::atomic::Ordering::Relaxed)).then(|| self.row(i)))
-            .collect()
+        range.into_par_iter().map(|i| self.row_until(i, stop)).collect()
     }
 }
 

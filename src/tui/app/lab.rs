@@ -254,10 +254,10 @@ struct LocusJob {
 }
 
 impl LocusJob {
-    fn start(arm: Arm, waker: &WakerSlot) -> LocusJob {
+    fn start(arm: Arm, cutoff_hz: f64, waker: &WakerSlot) -> LocusJob {
         let a = arm.clone();
         let job = spawn_job(waker, move || {
-            let (locus, current) = locus::locus_and_poles(&a, steps::LOCUS_GAINS)?;
+            let (locus, current) = locus::locus_and_poles(&a, steps::LOCUS_GAINS, cutoff_hz)?;
             Ok(LocusView {
                 arm: a,
                 locus,
@@ -387,6 +387,12 @@ impl Lab {
         self.request_with(arm, conditions)
     }
 
+    /// The time response's modal cutoff, Hz (the locus is solved on the
+    /// same modes).
+    fn cutoff_hz(&self) -> f64 {
+        self.scenario.solver.cutoff_hz(self.scenario.sample_interval)
+    }
+
     /// Asks for the servo column's root locus on `arm` (coalesced like the
     /// model builds).
     pub fn request_locus(&mut self, arm: Arm) {
@@ -396,7 +402,7 @@ impl Lab {
         if self.locus_job.is_some() {
             self.locus_queued = Some(arm);
         } else {
-            self.locus_job = Some(LocusJob::start(arm, &self.waker));
+            self.locus_job = Some(LocusJob::start(arm, self.cutoff_hz(), &self.waker));
         }
     }
 
@@ -501,7 +507,7 @@ impl Lab {
             self.locus_failed = Some(arm);
         }
         if let Some(next) = self.locus_queued.take() {
-            self.locus_job = Some(LocusJob::start(next, &self.waker));
+            self.locus_job = Some(LocusJob::start(next, self.cutoff_hz(), &self.waker));
         }
     }
 
