@@ -975,3 +975,36 @@ fn modes_that_cannot_be_resolved_are_refused_not_printed() {
     );
     assert!(rows[1][rows[1].len() - 1].contains("cannot be computed accurately"));
 }
+
+/// Issue 31, item 11: a long `sweep` case and a long `report` held every
+/// sample of their runs (1.3 GB and 1.2 GB at 1e6 samples) and aborted
+/// under an address-space limit. They now keep summaries, not samples:
+/// at 1e6 samples 365 MB and 234 MB, and both finish under an 800 MB
+/// limit (`ulimit -v`, which counts every thread's stack and reservation
+/// too).
+#[test]
+fn a_long_sweep_and_report_fit_in_bounded_memory() {
+    let dir = tempfile::tempdir().unwrap();
+    let bin = env!("CARGO_BIN_EXE_flexarm");
+    for args in [
+        "sweep --vary payload.mass=0.05,0.1 --out sweep.csv --quiet",
+        "report --out report",
+    ] {
+        let out = std::process::Command::new("sh")
+            .arg("-c")
+            .arg(format!(
+                "ulimit -v 800000 && {bin} {args} --set simulation.duration=1000"
+            ))
+            .current_dir(dir.path())
+            .output()
+            .unwrap();
+        assert!(
+            out.status.success(),
+            "{args} under 800 MB: {}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+    }
+    let sweep = std::fs::read_to_string(dir.path().join("sweep.csv")).unwrap();
+    assert_eq!(sweep.lines().count(), 3, "{sweep}");
+    assert!(dir.path().join("report/report.md").exists());
+}

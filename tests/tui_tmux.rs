@@ -1290,3 +1290,57 @@ fn a_measured_trace_is_drawn_and_followed() {
     t.keys(&["q"]);
     t.wait_for("exit", |s| s.contains("EXIT=0"));
 }
+
+/// Issue 31: a command that runs long shows its progress on a terminal
+/// and ends soon after Ctrl-C, writing nothing: `run` of 2e6 samples of
+/// both conditions (a bar with the time left), and `modes` solving every
+/// mode of 3 x 200 elements (about 2 minutes: a note of that cost before
+/// it starts, then a spinner). The time from the key to the shell's exit
+/// status includes this test's polling (every 100 ms): asserted under 2 s;
+/// by hand, 60 ms for `modes`.
+#[test]
+fn long_commands_show_progress_and_stop_on_ctrl_c() {
+    let dir = tempfile::tempdir().unwrap();
+    let Some(t) = Tmux::start("progress", dir.path()) else {
+        return;
+    };
+    let bin = env!("CARGO_BIN_EXE_flexarm");
+    let fine = "--set link.1.elements=200 --set link.2.elements=200 --set link.3.elements=200";
+    let commands = [
+        (
+            format!("{bin} run --out out --set simulation.duration=2000"),
+            "run ",
+        ),
+        (
+            format!("{bin} modes {fine} --set solver.max_frequency_hz=inf"),
+            "modes ",
+        ),
+    ];
+    for (command, shown) in &commands {
+        t.keys(&["clear", "Enter"]);
+        t.wait_for("a clear screen", |s| !exited(s));
+        t.keys(&[&format!("{command}; echo EXIT=$?"), "Enter"]);
+        let s = t.wait_for("its progress", |s| {
+            s.lines()
+                .any(|l| l.starts_with(shown) && l.contains("(Ctrl-C stops)"))
+        });
+        if command.contains("inf") {
+            assert!(
+                s.contains("note: solver.max_frequency_hz = inf solves every mode of 1203"),
+                "{s}"
+            );
+        }
+        let sent = Instant::now();
+        t.keys(&["C-c"]);
+        let s = t.wait_for("exit status", exited);
+        let took = sent.elapsed();
+        assert!(s.contains("EXIT=130"), "{command}: exit 130 after Ctrl-C:\n{s}");
+        assert!(took < Duration::from_secs(2), "{command}: {took:?} after Ctrl-C");
+        eprintln!("{command}: exit status shown {took:?} after Ctrl-C");
+    }
+    // Nothing of the interrupted run is left: no data, lock or temporary file.
+    let left: Vec<_> = std::fs::read_dir(dir.path().join("out"))
+        .map(|d| d.map(|e| e.unwrap().file_name()).collect())
+        .unwrap_or_default();
+    assert!(left.is_empty(), "left behind: {left:?}");
+}

@@ -99,16 +99,13 @@ impl Identity {
         }
     }
 
-    /// Eight hex digits of a hash of the three (FNV-1a): short enough for
-    /// a file name, and a clash of two machines' tags only makes their
-    /// files be judged by pid, as before the tag.
+    /// Eight hex digits of a hash of the three (FNV-1a, its low 32 bits):
+    /// short enough for a file name, and a clash of two machines' tags only
+    /// makes their files be judged by pid, as before the tag.
     pub fn tag(&self) -> String {
-        let mut h: u32 = 0x811c_9dc5;
-        for b in format!("{}\n{}\n{}", self.host, self.boot, self.pid_namespace).bytes() {
-            h ^= u32::from(b);
-            h = h.wrapping_mul(0x0100_0193);
-        }
-        format!("{h:08x}")
+        let text = format!("{}\n{}\n{}", self.host, self.boot, self.pid_namespace);
+        let h = flexarm_setup::hash::fnv1a(flexarm_setup::hash::OFFSET, text.as_bytes());
+        format!("{:08x}", h & 0xffff_ffff)
     }
 
     /// Whether a process recorded with `other` can be judged by its pid here.

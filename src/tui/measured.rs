@@ -166,20 +166,12 @@ impl Trace {
     /// The measured torques at `t` (linear between rows; zero before the
     /// first, the last row's after it); zero on a joint without a column.
     pub fn torques_at(&self, t: f64) -> Vec<f64> {
-        let i = self.times.partition_point(|x| *x <= t);
+        let before = self.times.first().is_none_or(|first| t < *first);
         self.inputs
             .iter()
-            .map(|c| {
-                let Some(c) = *c else { return 0.0 };
-                let x = &self.columns[c];
-                match i {
-                    0 => 0.0,
-                    i if i >= self.times.len() => x[x.len() - 1],
-                    i => {
-                        let (t0, t1) = (self.times[i - 1], self.times[i]);
-                        x[i - 1] + (t - t0) / (t1 - t0) * (x[i] - x[i - 1])
-                    }
-                }
+            .map(|c| match *c {
+                Some(c) if !before => crate::input::linear(&self.times, &self.columns[c], t),
+                _ => 0.0,
             })
             .collect()
     }
@@ -206,16 +198,9 @@ impl Trace {
         let (h0, h1) = (*history.time.first()?, *history.time.last()?);
         let (times, values) = self.window(name, t0.max(h0), t1.min(h1))?;
         let sim = &history.columns[column];
-        let ht = &history.time;
         let mut sum = 0.0;
         for (t, y) in times.iter().zip(values) {
-            let i = ht.partition_point(|x| *x < *t).clamp(1, ht.len().max(2) - 1);
-            let s = if ht.len() < 2 {
-                sim[0]
-            } else {
-                let (a, b) = (ht[i - 1], ht[i]);
-                sim[i - 1] + (t - a) / (b - a) * (sim[i] - sim[i - 1])
-            };
+            let s = crate::input::linear(&history.time, sim, *t);
             sum += (s - y) * (s - y);
         }
         (!times.is_empty()).then(|| ((sum / times.len() as f64).sqrt(), times.len()))

@@ -373,12 +373,26 @@ fn interpolate(times: &[f64], values: &[f64], t: f64, slack: f64) -> f64 {
     if t + slack < first || t - slack > last {
         return 0.0;
     }
-    let t = t.clamp(first, last);
-    // The first time after t (at least index 1).
-    let i = times.partition_point(|&x| x <= t).clamp(1, times.len() - 1);
-    let (t0, t1) = (times[i - 1], times[i]);
-    let s = (t - t0) / (t1 - t0);
-    values[i - 1] + s * (values[i] - values[i - 1])
+    linear(times, values, t)
+}
+
+/// `values` at time `t`, linear between the rows of `times` (ascending,
+/// distinct), held at the first and the last row outside them; 0 for no
+/// rows. The one interpolation of a table in time: the CSV inputs, the
+/// dashboard's measured torques and its residual against the rig.
+pub fn linear(times: &[f64], values: &[f64], t: f64) -> f64 {
+    match times.len() {
+        0 => 0.0,
+        1 => values[0],
+        n => {
+            let t = t.clamp(times[0], times[n - 1]);
+            // The first time after t (at least index 1).
+            let i = times.partition_point(|&x| x <= t).clamp(1, n - 1);
+            let (t0, t1) = (times[i - 1], times[i]);
+            let s = (t - t0) / (t1 - t0);
+            values[i - 1] + s * (values[i] - values[i - 1])
+        }
+    }
 }
 
 /// One period of the maximum-length sequence of `order`

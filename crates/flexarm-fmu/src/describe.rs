@@ -99,13 +99,6 @@ impl Description {
     }
 }
 
-/// 64-bit FNV-1a, for the unit's GUID (identity, not security).
-fn fnv(bytes: &[u8], seed: u64) -> u64 {
-    bytes
-        .iter()
-        .fold(seed, |h, b| (h ^ u64::from(*b)).wrapping_mul(0x100_0000_01b3))
-}
-
 /// The GUID of the unit of `text` on `bc`: the importer's check that the
 /// library and its description belong together.
 pub fn guid(text: &str, bc: BoundaryCondition) -> String {
@@ -114,8 +107,8 @@ pub fn guid(text: &str, bc: BoundaryCondition) -> String {
         env!("CARGO_PKG_VERSION"),
         bc.name()
     );
-    let a = fnv(id.as_bytes(), 0xcbf2_9ce4_8422_2325);
-    let b = fnv(id.as_bytes(), a);
+    let a = flexarm_setup::hash::fnv1a(flexarm_setup::hash::OFFSET, id.as_bytes());
+    let b = flexarm_setup::hash::fnv1a(a, id.as_bytes());
     format!(
         "{{{:08x}-{:04x}-{:04x}-{:04x}-{:012x}}}",
         a >> 32,

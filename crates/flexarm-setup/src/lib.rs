@@ -24,6 +24,7 @@ pub mod config;
 pub mod controller;
 pub mod fit;
 pub mod gains;
+pub mod hash;
 pub mod summary;
 pub mod sweep;
 pub mod tunable;

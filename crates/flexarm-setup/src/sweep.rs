@@ -323,12 +323,9 @@ impl Plan {
     /// A shard's header carries it (`case/TOTAL/ID`), and `sweep merge`
     /// joins only shards of one identity.
     pub fn identity(&self) -> String {
-        let mut h: u64 = 0xcbf2_9ce4_8422_2325;
+        let mut h = crate::hash::OFFSET;
         let mut eat = |bytes: &[u8]| {
-            for &b in bytes.iter().chain(&[0u8]) {
-                h ^= u64::from(b);
-                h = h.wrapping_mul(0x0100_0000_01b3);
-            }
+            h = crate::hash::fnv1a(crate::hash::fnv1a(h, bytes), &[0]);
         };
         eat(self.text.as_bytes());
         for o in &self.base_set {
