@@ -734,7 +734,7 @@ fn design_prints_consistent_gains_and_shapers() {
         ),
         (
             &["design", "kalman", "--bc", "pinned-free", "--sensor", "y3=0"][..],
-            "SIGMA",
+            "--sensor y3: its noise 0 is a standard deviation",
         ),
         (
             &["design", "shaper", "--bc", "pinned-free", "--modes", "0"][..],

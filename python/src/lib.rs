@@ -13,6 +13,7 @@ use flexarm_core::error::ModelError;
 use flexarm_core::model::BoundaryCondition;
 use flexarm_core::{control, engine, modal, scenario, study};
 use flexarm_setup::config::{self, ConfigError};
+use flexarm_setup::design;
 use flexarm_setup::summary::BcSummary;
 use flexarm_setup::sweep::{Plan, PlanError};
 use numpy::{PyArray1, PyArray2};
@@ -58,6 +59,17 @@ fn model_err(e: &ModelError) -> PyErr {
         // it starts (the interpreter is not aborted).
         ModelError::OutOfMemory(_) => pyo3::exceptions::PyMemoryError::new_err(e.to_string()),
         _ => exc::ModelError::new_err(e.to_string()),
+    }
+}
+
+/// A refused design: a bad argument is a ValueError, a condition with no
+/// design model the model's error, an unsolvable Riccati equation a
+/// RuntimeError.
+fn design_err(e: &design::DesignError) -> PyErr {
+    match e {
+        design::DesignError::Argument(m) => PyValueError::new_err(m.clone()),
+        design::DesignError::Model(m) => model_err(m),
+        design::DesignError::Unsolvable(m) => PyRuntimeError::new_err(m.clone()),
     }
 }
 
@@ -639,60 +651,32 @@ fn lqr<'py>(
     max_frequency_hz: Option<f64>,
 ) -> PyResult<Bound<'py, PyDict>> {
     let bc = one_condition(bc, "lqr")?;
-    for (key, v) in [("q_angle", q_angle), ("q_rate", q_rate), ("q_modes", q_modes)] {
-        if !(v.is_finite() && v >= 0.0) {
-            return Err(PyValueError::new_err(format!(
-                "{key} = {v}: a weight is finite and >= 0"
-            )));
-        }
-    }
-    if !(r.is_finite() && r > 0.0) {
-        return Err(PyValueError::new_err(format!(
-            "r = {r}: the torque weight is finite and > 0"
-        )));
-    }
-    let s = &scenario.inner;
-    let dt = s.sample_interval;
-    let period = controller_period(dt, rate_hz)?;
-    let nyquist = 0.5 / period.unwrap_or(dt);
-    let max_hz = max_frequency_hz.unwrap_or(nyquist);
-    if !(max_hz.is_finite() && max_hz > 0.0) {
-        return Err(PyValueError::new_err(format!(
-            "max_frequency_hz = {max_hz}: finite and > 0"
-        )));
-    }
     let weights = control::Weights {
         angle: q_angle,
         rate: q_rate,
         modes: q_modes,
         torque: r,
     };
-    let (model, (a, b), (q, rr), d) = py
-        .detach(|| -> Result<_, String> {
-            let model = engine::build(s, bc)
-                .and_then(|e| e.design_model())
-                .map_err(|e| e.to_string())?
-                .up_to(max_hz);
-            let (q, rr) = model.weights(&weights);
-            let (a, b) = match period {
-                None => (model.ss.a.clone(), model.ss.b.clone()),
-                Some(p) => control::zoh(&model.ss.a, &model.ss.b, p),
-            };
-            let d = match period {
-                None => control::lqr(&a, &b, &q, &rr),
-                Some(_) => control::dlqr(&a, &b, &q, &rr),
-            }
-            .map_err(|e| format!("lqr ({bc}): {e}"))?;
-            Ok((model, (a, b), (q, rr), d))
-        })
-        .map_err(PyRuntimeError::new_err)?;
+    let s = &scenario.inner;
+    let d = py
+        .detach(|| design::lqr(s, bc, &weights, rate_hz, max_frequency_hz, design::keyword))
+        .map_err(|e| design_err(&e))?;
+    let (model, a, b, q, rr, period) = (
+        &d.plant.model,
+        &d.plant.a,
+        &d.plant.b,
+        &d.q,
+        &d.r,
+        d.plant.rate_hz.map(|r| 1.0 / r),
+    );
+    let d = &d.design;
     let array = |m: &nalgebra::DMatrix<f64>| matrix(py, m);
     let out = PyDict::new(py);
     out.set_item("k", array(&d.gain)?)?;
-    out.set_item("a", array(&a)?)?;
-    out.set_item("b", array(&b)?)?;
-    out.set_item("q", array(&q)?)?;
-    out.set_item("r", array(&rr)?)?;
+    out.set_item("a", array(a)?)?;
+    out.set_item("b", array(b)?)?;
+    out.set_item("q", array(q)?)?;
+    out.set_item("r", array(rr)?)?;
     out.set_item("riccati", array(&d.riccati)?)?;
     out.set_item("poles", complex_poles(py, &d.poles))?;
     out.set_item("states", model.ss.states.clone())?;
@@ -719,81 +703,34 @@ fn kalman<'py>(
     max_frequency_hz: Option<f64>,
 ) -> PyResult<Bound<'py, PyDict>> {
     let bc = one_condition(bc, "kalman")?;
-    if !(torque_noise.is_finite() && torque_noise > 0.0) {
-        return Err(PyValueError::new_err(format!(
-            "torque_noise = {torque_noise}: a standard deviation is finite and > 0"
-        )));
-    }
-    if sensors.is_empty() {
-        return Err(PyValueError::new_err(
-            "kalman needs at least one sensor (name, sigma)",
-        ));
-    }
     let s = &scenario.inner;
-    let period = controller_period(s.sample_interval, rate_hz)?;
-    let max_hz = max_frequency_hz.unwrap_or(0.5 / period.unwrap_or(s.sample_interval));
-    if !(max_hz.is_finite() && max_hz > 0.0) {
-        return Err(PyValueError::new_err(format!(
-            "max_frequency_hz = {max_hz}: finite and > 0"
-        )));
-    }
-    let model = py
-        .detach(|| engine::build(s, bc).and_then(|e| e.design_model()))
-        .map_err(|e| model_err(&e))?
-        .up_to(max_hz);
-    let mut picked = Vec::new();
-    for (name, sigma) in &sensors {
-        let Some(i) = model.ss.outputs.iter().position(|o| o == name) else {
-            return Err(PyValueError::new_err(format!(
-                "sensor {name:?}: no output column of that name; the columns are {}",
-                model.ss.outputs.join(", ")
-            )));
-        };
-        if !(sigma.is_finite() && *sigma > 0.0) {
-            return Err(PyValueError::new_err(format!(
-                "sensor {name}: sigma {sigma} is a standard deviation, finite and > 0"
-            )));
-        }
-        if picked.contains(&i) {
-            return Err(PyValueError::new_err(format!("sensor {name} is given twice")));
-        }
-        picked.push(i);
-    }
-    let full_c = &model.ss.c;
-    let c = nalgebra::DMatrix::from_fn(picked.len(), full_c.ncols(), |i, j| full_c[(picked[i], j)]);
-    let rn = nalgebra::DMatrix::from_diagonal(&nalgebra::DVector::from_iterator(
-        sensors.len(),
-        sensors.iter().map(|(_, v)| v * v),
-    ));
-    let m = model.ss.b.ncols();
-    let qn = nalgebra::DMatrix::identity(m, m) * (torque_noise * torque_noise);
-    let (a, g) = match period {
-        None => (model.ss.a.clone(), model.ss.b.clone()),
-        Some(p) => control::zoh(&model.ss.a, &model.ss.b, p),
-    };
-    let d = py
-        .detach(|| match period {
-            None => control::lqe(&a, &g, &c, &qn, &rn),
-            Some(_) => control::dlqe(&a, &g, &c, &qn, &rn),
+    let k = py
+        .detach(|| {
+            design::kalman(
+                s,
+                bc,
+                &sensors,
+                torque_noise,
+                rate_hz,
+                max_frequency_hz,
+                design::keyword,
+            )
         })
-        .map_err(|e| PyRuntimeError::new_err(format!("kalman ({bc}): {e}")))?;
+        .map_err(|e| design_err(&e))?;
+    let (d, a, g, c, qn, rn) = (&k.design, &k.plant.a, &k.plant.b, &k.c, &k.qn, &k.rn);
+    let model = &k.plant.model;
+    let period = k.plant.rate_hz.map(|r| 1.0 / r);
     let out = PyDict::new(py);
     out.set_item("l", matrix(py, &d.gain)?)?;
-    out.set_item("a", matrix(py, &a)?)?;
-    out.set_item("g", matrix(py, &g)?)?;
-    out.set_item("c", matrix(py, &c)?)?;
-    out.set_item("qn", matrix(py, &qn)?)?;
-    out.set_item("rn", matrix(py, &rn)?)?;
+    out.set_item("a", matrix(py, a)?)?;
+    out.set_item("g", matrix(py, g)?)?;
+    out.set_item("c", matrix(py, c)?)?;
+    out.set_item("qn", matrix(py, qn)?)?;
+    out.set_item("rn", matrix(py, rn)?)?;
     out.set_item("riccati", matrix(py, &d.riccati)?)?;
     out.set_item("poles", complex_poles(py, &d.poles))?;
     out.set_item("states", model.ss.states.clone())?;
-    out.set_item(
-        "outputs",
-        picked
-            .iter()
-            .map(|&i| model.ss.outputs[i].clone())
-            .collect::<Vec<_>>(),
-    )?;
+    out.set_item("outputs", k.outputs.clone())?;
     out.set_item("rate_hz", period.map(|p| 1.0 / p))?;
     Ok(out)
 }
@@ -807,19 +744,6 @@ fn matrix<'py>(py: Python<'py>, m: &nalgebra::DMatrix<f64>) -> PyResult<Bound<'p
         .map(|i| m.row(i).iter().copied().collect())
         .collect();
     PyArray2::from_vec2(py, &rows).map_err(|e| PyValueError::new_err(e.to_string()))
-}
-
-/// The controller's period at `rate_hz` (a whole number of sample
-/// intervals `dt`), `None` for a continuous design.
-fn controller_period(dt: f64, rate_hz: Option<f64>) -> PyResult<Option<f64>> {
-    let Some(rate) = rate_hz else { return Ok(None) };
-    let ratio = 1.0 / (rate * dt);
-    if !(rate.is_finite() && rate > 0.0) || ratio < 0.5 || (ratio - ratio.round()).abs() > 1e-9 * ratio {
-        return Err(PyValueError::new_err(format!(
-            "rate_hz = {rate}: the controller's period must be a whole number of sample intervals ({dt} s)"
-        )));
-    }
-    Ok(Some(ratio.round() * dt))
 }
 
 /// `flexarm design shaper` from Python: the impulses `(time s, amplitude)`

@@ -2,14 +2,14 @@
 //! the linear model's retained modes, and input shapers from its modes.
 
 use clap::{Args, Subcommand, ValueEnum};
-use nalgebra::DMatrix;
 use serde::Serialize;
 
 use super::{rows, stdout_write, AppError, ScenarioArgs, SingleBc};
 use crate::control::shaper::{Kind, Shaper, DEFAULT_EI_TOLERANCE};
-use crate::control::{self, ControlError, Design, DesignModel, Weights};
+use crate::control::{Design, Weights};
 use crate::model::BoundaryCondition;
 use crate::scenario::Scenario;
+use flexarm_setup::design;
 
 /// What to design.
 #[derive(Debug, Subcommand)]
@@ -161,61 +161,40 @@ struct GainJson {
 pub(crate) fn run(what: DesignWhat) -> Result<(), AppError> {
     match what {
         DesignWhat::Lqr { common, weights } => {
-            let (s, bc, model) = load(&common)?;
+            let (s, bc) = (common.scenario.load()?, common.bc.into());
             let w = Weights {
                 angle: weights.q_angle,
                 rate: weights.q_rate,
                 modes: weights.q_modes,
                 torque: weights.r,
             };
-            for (key, v) in [
-                ("--q-angle", w.angle),
-                ("--q-rate", w.rate),
-                ("--q-modes", w.modes),
-            ] {
-                if !(v.is_finite() && v >= 0.0) {
-                    return Err(AppError::Usage(format!(
-                        "{key} = {v}: a weight is finite and >= 0"
-                    )));
-                }
-            }
-            if !(w.torque.is_finite() && w.torque > 0.0) {
-                return Err(AppError::Usage(format!(
-                    "--r = {}: the torque weight is finite and > 0",
-                    w.torque
-                )));
-            }
-            let (q, r) = model.weights(&w);
-            let (a, b, rate) = discretised(&s, &model, common.rate_hz)?;
-            let d = match rate {
-                None => control::lqr(&a, &b, &q, &r),
-                Some(_) => control::dlqr(&a, &b, &q, &r),
-            }
-            .map_err(|e| design_error("lqr", bc, &e))?;
+            let d = design::lqr(&s, bc, &w, common.rate_hz, common.max_frequency_hz, design::flag)
+                .map_err(|e| refused(&s, e))?;
+            let ss = &d.plant.model.ss;
             let json = GainJson {
                 condition: bc.to_string(),
-                time: if rate.is_some() { "discrete" } else { "continuous" },
-                rate_hz: rate,
-                states: model.ss.states.clone(),
-                inputs: model.ss.inputs.clone(),
+                time: time(d.plant.rate_hz),
+                rate_hz: d.plant.rate_hz,
+                states: ss.states.clone(),
+                inputs: ss.inputs.clone(),
                 outputs: Vec::new(),
-                a: rows(&a),
-                b: rows(&b),
+                a: rows(&d.plant.a),
+                b: rows(&d.plant.b),
                 c: Vec::new(),
                 g: Vec::new(),
-                q: rows(&q),
-                r: rows(&r),
-                gain: rows(&d.gain),
-                riccati: rows(&d.riccati),
-                poles: poles(&d),
+                q: rows(&d.q),
+                r: rows(&d.r),
+                gain: rows(&d.design.gain),
+                riccati: rows(&d.design.riccati),
+                poles: poles(&d.design),
             };
             print(
                 &json,
                 common.json,
                 "LQR gain K (u = -K x)",
-                &model.ss.inputs,
-                &model.ss.states,
-                &d,
+                &ss.inputs,
+                &ss.states,
+                &d.design,
             )
         }
         DesignWhat::Kalman {
@@ -223,82 +202,54 @@ pub(crate) fn run(what: DesignWhat) -> Result<(), AppError> {
             sensor,
             torque_noise,
         } => {
-            let (s, bc, model) = load(&common)?;
-            if !(torque_noise.is_finite() && torque_noise > 0.0) {
-                return Err(AppError::Usage(format!(
-                    "--torque-noise = {torque_noise}: a standard deviation is finite and > 0"
-                )));
-            }
-            let mut picked = Vec::new();
-            let mut sigmas = Vec::new();
+            let (s, bc) = (common.scenario.load()?, common.bc.into());
+            let mut sensors = Vec::new();
             for spec in &sensor {
                 let (name, sigma) = spec
                     .split_once('=')
                     .ok_or_else(|| AppError::Usage(format!("--sensor {spec}: expected NAME=SIGMA")))?;
-                let Some(i) = model.ss.outputs.iter().position(|o| o == name) else {
-                    return Err(AppError::Usage(format!(
-                        "--sensor {spec}: no output column {name:?}; the columns are {}",
-                        model.ss.outputs.join(", ")
-                    )));
-                };
-                let sigma: f64 = sigma
-                    .parse()
-                    .ok()
-                    .filter(|v: &f64| v.is_finite() && *v > 0.0)
-                    .ok_or_else(|| {
-                        AppError::Usage(format!(
-                            "--sensor {spec}: SIGMA is a standard deviation, finite and > 0"
-                        ))
-                    })?;
-                if picked.contains(&i) {
-                    return Err(AppError::Usage(format!("--sensor {name} is given twice")));
-                }
-                picked.push(i);
-                sigmas.push(sigma);
+                let sigma: f64 = sigma.parse().map_err(|_| {
+                    AppError::Usage(format!(
+                        "--sensor {spec}: SIGMA is a number (a standard deviation)"
+                    ))
+                })?;
+                sensors.push((name.to_string(), sigma));
             }
-            let full_c = &model.ss.c;
-            let c = DMatrix::from_fn(picked.len(), full_c.ncols(), |i, j| full_c[(picked[i], j)]);
-            let rn = DMatrix::from_diagonal(&nalgebra::DVector::from_iterator(
-                sigmas.len(),
-                sigmas.iter().map(|v| v * v),
-            ));
-            let m = model.ss.b.ncols();
-            let (a, g, rate) = discretised(&s, &model, common.rate_hz)?;
-            // Torque noise of standard deviation σ on every joint: in
-            // discrete time a white sequence of variance σ² held over each
-            // period; in continuous time a spectral density of σ².
-            let qn = DMatrix::identity(m, m) * (torque_noise * torque_noise);
-            let d = if rate.is_some() {
-                control::dlqe(&a, &g, &c, &qn, &rn)
-            } else {
-                control::lqe(&a, &g, &c, &qn, &rn)
-            }
-            .map_err(|e| design_error("kalman", bc, &e))?;
-            let outputs: Vec<String> = picked.iter().map(|&i| model.ss.outputs[i].clone()).collect();
+            let d = design::kalman(
+                &s,
+                bc,
+                &sensors,
+                torque_noise,
+                common.rate_hz,
+                common.max_frequency_hz,
+                design::flag,
+            )
+            .map_err(|e| refused(&s, e))?;
+            let ss = &d.plant.model.ss;
             let json = GainJson {
                 condition: bc.to_string(),
-                time: if rate.is_some() { "discrete" } else { "continuous" },
-                rate_hz: rate,
-                states: model.ss.states.clone(),
-                inputs: model.ss.inputs.clone(),
-                outputs: outputs.clone(),
-                a: rows(&a),
-                b: rows(&g),
-                c: rows(&c),
-                g: rows(&g),
-                q: rows(&qn),
-                r: rows(&rn),
-                gain: rows(&d.gain),
-                riccati: rows(&d.riccati),
-                poles: poles(&d),
+                time: time(d.plant.rate_hz),
+                rate_hz: d.plant.rate_hz,
+                states: ss.states.clone(),
+                inputs: ss.inputs.clone(),
+                outputs: d.outputs.clone(),
+                a: rows(&d.plant.a),
+                b: rows(&d.plant.b),
+                c: rows(&d.c),
+                g: rows(&d.plant.b),
+                q: rows(&d.qn),
+                r: rows(&d.rn),
+                gain: rows(&d.design.gain),
+                riccati: rows(&d.design.riccati),
+                poles: poles(&d.design),
             };
             print(
                 &json,
                 common.json,
                 "Kalman gain L",
-                &model.ss.states,
-                &outputs,
-                &d,
+                &ss.states,
+                &d.outputs,
+                &d.design,
             )
         }
         DesignWhat::Shaper {
@@ -312,48 +263,26 @@ pub(crate) fn run(what: DesignWhat) -> Result<(), AppError> {
     }
 }
 
-fn load(common: &Common) -> Result<(Scenario, BoundaryCondition, DesignModel), AppError> {
-    let s = common.scenario.load()?;
-    let bc: BoundaryCondition = common.bc.into();
-    let model = crate::engine::build(&s, bc)?
-        .design_model()
-        .map_err(|e| AppError::Usage(format!("{}: design: {e}", s.source)))?;
-    let nyquist = 0.5 * common.rate_hz.unwrap_or(1.0 / s.sample_interval);
-    let max_hz = common.max_frequency_hz.unwrap_or(nyquist);
-    if !(max_hz.is_finite() && max_hz > 0.0) {
-        return Err(AppError::Usage(format!(
-            "--max-frequency-hz {max_hz}: a frequency, finite and > 0"
-        )));
+/// "continuous" or "discrete".
+fn time(rate_hz: Option<f64>) -> &'static str {
+    if rate_hz.is_some() {
+        "discrete"
+    } else {
+        "continuous"
     }
-    Ok((s, bc, model.up_to(max_hz)))
 }
 
-/// `(A, B, rate)`: the design model's matrices, discretised at the
-/// controller rate when there is one.
-type Discretised = (DMatrix<f64>, DMatrix<f64>, Option<f64>);
-
-/// The design model's `A`, `B`, discretised at `rate_hz` when given.
-fn discretised(s: &Scenario, model: &DesignModel, rate_hz: Option<f64>) -> Result<Discretised, AppError> {
-    let Some(rate) = rate_hz else {
-        return Ok((model.ss.a.clone(), model.ss.b.clone(), None));
-    };
-    let dt = s.sample_interval;
-    let ratio = 1.0 / (rate * dt);
-    if !(rate.is_finite() && rate > 0.0) || ratio < 0.5 || (ratio - ratio.round()).abs() > 1e-9 * ratio {
-        return Err(AppError::Usage(format!(
-            "--rate-hz {rate}: the controller's period must be a whole number of sample intervals \
-             ({dt} s), e.g. {} Hz or {} Hz",
-            1.0 / dt,
-            0.5 / dt
-        )));
+/// A refused design as the command line says it: a bad argument, or a
+/// condition with no design model, is a usage error (status 2).
+fn refused(s: &Scenario, e: design::DesignError) -> AppError {
+    match e {
+        design::DesignError::Argument(m) => AppError::Usage(m),
+        design::DesignError::Model(e @ crate::error::ModelError::Unsupported(_)) => {
+            AppError::Usage(format!("{}: design: {e}", s.source))
+        }
+        design::DesignError::Model(e) => AppError::Model(e),
+        design::DesignError::Unsolvable(m) => AppError::Usage(format!("design {m}")),
     }
-    let period = ratio.round() * dt;
-    let (a, b) = control::zoh(&model.ss.a, &model.ss.b, period);
-    Ok((a, b, Some(1.0 / period)))
-}
-
-fn design_error(what: &str, bc: BoundaryCondition, e: &ControlError) -> AppError {
-    AppError::Usage(format!("design {what} ({bc}): {e}"))
 }
 
 fn poles(d: &Design) -> Vec<[f64; 2]> {

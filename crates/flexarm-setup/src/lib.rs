@@ -22,6 +22,7 @@ pub(crate) use flexarm_core::{
 
 pub mod config;
 pub mod controller;
+pub mod design;
 pub mod fit;
 pub mod gains;
 pub mod hash;
