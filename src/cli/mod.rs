@@ -697,9 +697,11 @@ and no --plots or other --format"
                 export::clean_up_on_signals()?;
                 let mut engine = crate::engine::build(&s, bcs[0])?;
                 let total = s.samples();
-                let progress = progress::Progress::counted("run", total as u64, "samples");
                 let mut failure = None;
                 let written = stdout_write(|w| {
+                    // (No bar where the rows go to the same terminal.)
+                    let progress = (!std::io::IsTerminal::is_terminal(&std::io::stdout()))
+                        .then(|| progress::Progress::counted("run", total as u64, "samples"));
                     let mut csv = export::stream::CsvStream::new(w, &engine.new_response(0))?;
                     let mut done = 0;
                     while done < total {
@@ -707,7 +709,9 @@ and no --plots or other --format"
                             Ok(chunk) => {
                                 csv.push(&chunk)?;
                                 done += chunk.len();
-                                progress.inc(chunk.len() as u64);
+                                if let Some(p) = &progress {
+                                    p.inc(chunk.len() as u64);
+                                }
                             }
                             Err(e) => {
                                 failure = Some(e);

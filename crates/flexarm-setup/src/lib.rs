@@ -10,7 +10,10 @@
 //!   protocol of `[control] kind = "process"`);
 //! - [`summary`]: a run's summary (`summary.json`) and its warnings;
 //! - [`tunable`]: the scenario keys an FMU or a fit may set as numbers;
-//! - [`fit`]: estimating them from measured data (`flexarm fit`).
+//! - [`fit`]: estimating them from measured data (`flexarm fit`);
+//! - [`design`]: the LQR and Kalman gain designs (`flexarm design`,
+//!   Python's `lqr` and `kalman`);
+//! - [`hash`]: FNV-1a, the hash of identities.
 //!
 //! It reads files (a scenario, a CSV input table) and starts a controller
 //! process; it draws nothing and parses no command line.
