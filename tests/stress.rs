@@ -194,12 +194,18 @@ fn eight_writers_fifty_rounds_with_signals() {
             .map(|(t, _)| ms(t.0))
             .collect();
         if dir.join("summary.json").exists() {
-            // One run's files, whole, and a run that finished (this round's
-            // or, if none did, an earlier one's).
+            // One run's files, whole: this round's last to commit when one
+            // finished (a run stopped by a signal just after its commit
+            // counts: its files are whole), else an earlier round's.
             let seconds = one_runs_files(&dir);
+            let this_round: Vec<i64> = turns.iter().map(|t| ms(t.0)).collect();
             assert!(
-                finished.is_empty() || finished.contains(&ms(seconds)),
-                "round {round}: the folder holds the {seconds} s run's files, not one of {finished:?} ms"
+                if finished.is_empty() {
+                    ms(seconds) < this_round[0] || this_round.contains(&ms(seconds))
+                } else {
+                    this_round.contains(&ms(seconds))
+                },
+                "round {round}: the folder holds the {seconds} s run's files; finished: {finished:?} ms"
             );
             // Only what a killed run left (its pid is in the name) besides.
             for n in others(&dir) {
