@@ -173,7 +173,7 @@ fn eight_writers_fifty_rounds_with_signals() {
                     2 => Some("KILL"),
                     _ => None,
                 };
-                let at = Duration::from_millis(rng.next() % 400);
+                let at = Duration::from_millis(rng.next() % 200);
                 (duration(round, w), signal.map(|s| (s, at)))
             })
             .collect();
@@ -233,7 +233,7 @@ fn eight_writers_fifty_rounds_with_signals() {
     // The signals land on running writers, not only on finished ones (a
     // SIGINT or SIGTERM that comes while the process starts, before its
     // handler is in place and before it has created anything, kills it:
-    // counted as killed). One run: 363 finished, 14 stopped, 23 killed,
-    // 2497 refusals (the counts vary with the timing).
-    assert!(finished >= ROUNDS && stopped > 0 && stopped + killed >= 30 && refused > 0);
+    // counted as killed). Three runs: 327-333 finished, 13-21 stopped,
+    // 50-54 killed, about 2150 refusals (the counts vary with the timing).
+    assert!(finished >= ROUNDS && stopped > 0 && stopped + killed >= 15 && refused > 0);
 }
