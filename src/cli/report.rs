@@ -142,10 +142,9 @@ pub fn write(s: &Scenario, dir: &Path, force: bool) -> Result<Vec<PathBuf>, AppE
         )));
     }
     let paper = crate::config::parse(PAPER_TABLES, "configs/paper-tables.toml", &[])?;
-    // Each condition streamed: the report holds summaries and the figures'
-    // traces, not the runs (a long run would hold gigabytes).
-    // (Of each, the facts and the traces are kept: not the summaries, which
-    // hold a segment of every signal.)
+    // Each condition streamed, and of it only the facts and the figures'
+    // traces kept: not the run (a long one would take gigabytes), nor its
+    // summary (a segment of every signal).
     let (paper_facts, paper_traces): (Vec<Facts>, Vec<study::Traces>) =
         study::Traces::summarise(&paper, &BoundaryCondition::BOTH)?
             .into_iter()
@@ -158,16 +157,16 @@ pub fn write(s: &Scenario, dir: &Path, force: bool) -> Result<Vec<PathBuf>, AppE
         ("payload and damping off", false, false),
     ];
     let mut rows = Vec::new();
-    let mut base_solved = None;
+    let mut base_traces = None;
     for (name, p, d) in variants {
         let v = variant(s, p, d)?;
-        let f: Vec<Facts> = if base_solved.is_none() {
+        let f: Vec<Facts> = if base_traces.is_none() {
             let (f, traces): (Vec<Facts>, Vec<study::Traces>) =
                 study::Traces::summarise(&v, &BoundaryCondition::BOTH)?
                     .into_iter()
                     .map(|(sv, t)| (facts(&sv), t))
                     .unzip();
-            base_solved = Some(traces);
+            base_traces = Some(traces);
             f
         } else {
             let never = std::sync::atomic::AtomicBool::new(false);
@@ -178,7 +177,7 @@ pub fn write(s: &Scenario, dir: &Path, force: bool) -> Result<Vec<PathBuf>, AppE
         };
         rows.push((name, f[0], f[1]));
     }
-    let base = base_solved.expect("first variant");
+    let base = base_traces.expect("first variant");
     let (_, bp, bc) = rows[0];
 
     let mut md = String::new();
