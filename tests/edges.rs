@@ -323,12 +323,16 @@ fn another_hosts_lock_is_never_taken_while_it_lives() {
 /// 2, naming the holder). The lock exists only with its content (written
 /// whole, then linked into place), so a lock being written is never read
 /// as empty and taken over (before: two winners in 10 of 150 rounds).
+/// Each run is long enough (20 s simulated, about 0.3 s of work) that all
+/// six overlap even on a loaded machine: with 2 s runs, a child started
+/// late once found the folder free again and won after the first (every
+/// refusal naming the first), which is not two writers at once.
 #[test]
 fn one_of_six_racing_writers_wins_every_round() {
     let tmp = tempfile::tempdir().unwrap();
     for round in 0..25 {
         let dir = tmp.path().join(format!("new{round}"));
-        let args = ["--set", "simulation.duration=2", "--force"];
+        let args = ["--set", "simulation.duration=20", "--force"];
         let children: Vec<Child> = (0..6).map(|_| spawn_run(&dir, &args)).collect();
         let mut codes: Vec<Option<i32>> = Vec::new();
         let mut messages = Vec::new();
