@@ -406,3 +406,69 @@ fn strain_gauges_are_checked_by_key() {
         stderr(&o)
     );
 }
+
+/// The loop the linear engine runs itself (`Engine::advance_ticked`: the
+/// sensors read as rows over its states, outputs made a chunk at a time)
+/// is the loop through the sampling interface (`peek_outputs`,
+/// `hold_torques`, one `advance` per tick), which a model with an input
+/// table still takes (a zero step input puts one in the way): every
+/// column within 1e-12 of its peak and the metrics within 1e-12. The
+/// states and readings are the same sums in the same order; the outputs
+/// are made by a matrix product in another order, so they may differ in
+/// the last places (measured: 1.7e-13 of a joint acceleration's peak, the
+/// rest below 3e-15). Under LQR, LQG with noisy and quantised
+/// sensors, and PD with strain-rate feedback, delay, slew and
+/// torque limits, through a torque pulse's switches, and at a controller
+/// slower than the sampling.
+#[test]
+fn the_engines_own_loop_is_the_loop_through_its_sampling_interface() {
+    let zero_input = "input=[{kind=\"step\",joint=2,amplitude=0,start=0}]";
+    let cases: [&[&str]; 4] = [
+        &["control.kind=lqr", "control.torque_limit=0.2"],
+        &[
+            "control.kind=lqg",
+            "control.sensor=[{kind=\"encoder\",joint=1,counts=4096,noise=1e-4},\
+             {kind=\"encoder\",joint=2,counts=4096},{kind=\"encoder\",joint=3,counts=4096},\
+             {kind=\"deflection\",joint=3,noise=1e-5}]",
+        ],
+        &[
+            "control.kind=pd",
+            "joint.1.servo_kp=30",
+            "control.strain_rate_gain=2",
+            "control.sensor=[{kind=\"strain_rate\",joint=1,position=0.05,thickness=2e-3},\
+             {kind=\"rate\",joint=2,delay=2}]",
+            "control.slew_limit=40",
+            "control.torque_limit=0.3",
+            "excitation.kind=torque-pulse",
+        ],
+        &["control.kind=lqr", "control.rate_hz=250", "excitation.kind=torque-pulse"],
+    ];
+    for set in cases {
+        let mut base = set.to_vec();
+        base.push("simulation.duration=2");
+        let (own, e_own) = run(&base, BoundaryCondition::PinnedFree);
+        let mut through = base.clone();
+        through.push(zero_input);
+        let (sampled, e_sampled) = run(&through, BoundaryCondition::PinnedFree);
+        assert_eq!(own.len(), sampled.len(), "{set:?}");
+        for (name, (a, b)) in own.names.iter().zip(own.columns.iter().zip(&sampled.columns)) {
+            let peak = b.iter().fold(0.0f64, |m, v| m.max(v.abs()));
+            if peak > 0.0 {
+                let w = worst(a, b);
+                assert!(w < 1e-12, "{set:?}: {name} differs by {w:e} of its peak");
+            }
+        }
+        let (m, n) = (e_own.control_metrics().unwrap(), e_sampled.control_metrics().unwrap());
+        assert_eq!(m.stability, n.stability, "{set:?}");
+        for (a, b) in [
+            (&m.peak_torque, &n.peak_torque),
+            (&m.rms_torque, &n.rms_torque),
+            (&m.time_saturated, &n.time_saturated),
+            (&m.control_energy, &n.control_energy),
+        ] {
+            for (x, y) in a.iter().zip(b) {
+                assert!((x - y).abs() <= 1e-12 * y.abs().max(1e-300), "{set:?}: {m:?} against {n:?}");
+            }
+        }
+    }
+}

@@ -195,6 +195,31 @@ pub trait Engine: Send + 'static {
             "a strain gauge needs the linear finite element model (model = \"linear\")",
         ))
     }
+    /// Output column `column` as a row over the simulated state
+    /// ([`Engine::peek_state`]), for the engines that run a sampled loop
+    /// themselves ([`Engine::advance_ticked`]).
+    fn output_row(&self, _column: usize) -> Result<Vec<f64>, ModelError> {
+        Err(ModelError::Unsupported(
+            "output rows are of the linear finite element model (model = \"linear\")",
+        ))
+    }
+    /// As [`advance`](Engine::advance), with `tick(k, z_k)` called before
+    /// each sample `k` with the simulated state it is about to produce
+    /// (the torques held until then in it): where it returns torques, they
+    /// are held from sample `k` on, replacing the last ones held (as
+    /// [`hold_torques`](Engine::hold_torques)). An engine that has
+    /// [`output_row`](Engine::output_row) has this; it is a controller's
+    /// loop without a call through the engine per sample.
+    fn advance_ticked(
+        &mut self,
+        _count: usize,
+        _out: &mut Response,
+        _tick: &mut dyn FnMut(u64, &[f64]) -> Result<Option<Vec<f64>>, ModelError>,
+    ) -> Result<(), ModelError> {
+        Err(ModelError::Unsupported(
+            "a loop run by the engine is of the linear finite element model (model = \"linear\")",
+        ))
+    }
     /// The state of the next sample in the coordinates of
     /// [`design_model`](Engine::design_model) (full-state feedback).
     fn design_state(&self, _model: &crate::control::DesignModel) -> Result<Vec<f64>, ModelError> {
@@ -667,6 +692,19 @@ impl Engine for Fem {
     fn peek_state(&mut self) -> Result<Vec<f64>, ModelError> {
         self.stepper.peek(&self.sim);
         Ok(self.stepper.state(&self.sim).as_slice().to_vec())
+    }
+    fn output_row(&self, column: usize) -> Result<Vec<f64>, ModelError> {
+        self.sim
+            .output_row(column)
+            .ok_or(ModelError::Unsupported("no such output column"))
+    }
+    fn advance_ticked(
+        &mut self,
+        count: usize,
+        out: &mut Response,
+        tick: &mut dyn FnMut(u64, &[f64]) -> Result<Option<Vec<f64>>, ModelError>,
+    ) -> Result<(), ModelError> {
+        self.stepper.advance_ticked(&self.sim, count, out, tick)
     }
     fn design_state(&self, model: &crate::control::DesignModel) -> Result<Vec<f64>, ModelError> {
         let z = self.stepper.state(&self.sim);

@@ -466,6 +466,12 @@ impl Simulator {
         (&self.kin_q * z, &self.kin_qd * z)
     }
 
+    /// Output column `column` (of the response's layout) as a row over
+    /// the augmented state `[x; u]`.
+    pub fn output_row(&self, column: usize) -> Option<Vec<f64>> {
+        (column < self.output.nrows()).then(|| self.output.row(column).iter().copied().collect())
+    }
+
     /// Absolute displacement at every node (m), at positions `system.node_x`.
     pub fn node_displacement(&self, z: &DVector<f64>) -> DVector<f64> {
         let q = &self.kin_q * z;
@@ -781,6 +787,26 @@ impl Stepper {
         }
     }
 
+    /// Writes [`input_at`](Self::input_at)`(sample)` into `u` (left as it
+    /// is where there is none), without allocating.
+    fn write_inputs(&self, sample: u64, u: &mut [f64]) {
+        let scheduled = self
+            .schedule
+            .iter()
+            .rev()
+            .find(|(s, _)| *s <= sample)
+            .map(|(_, u)| u);
+        match (scheduled, &self.held) {
+            (Some(s), Some(h)) => {
+                for ((u, s), h) in u.iter_mut().zip(s.iter()).zip(h.iter()) {
+                    *u = s + h;
+                }
+            }
+            (None, Some(v)) | (Some(v), None) => u[..v.len()].copy_from_slice(v.as_slice()),
+            (None, None) => {}
+        }
+    }
+
     /// Adds joint torques `u` to the scheduled ones from the next sample
     /// on (replacing what an earlier call added): a zero-order hold of a
     /// controller's output.
@@ -890,25 +916,7 @@ impl Stepper {
             let width = self.buf.ncols().min(offset + n);
             propagator.fill(&mut self.buf, known, width);
             let emitted = width - offset;
-            let nz = self.buf.nrows();
-            let zs = &self.buf.as_slice()[offset * nz..(offset + emitted) * nz];
-            product_transposed(&sim.output, zs, emitted, &mut self.outputs);
-            let first_energy = out.energy.len();
-            sim.energy
-                .eval_columns(zs, emitted, &mut self.scratch, &mut out.energy);
-            let ld = self.outputs.nrows();
-            let ys = self.outputs.as_slice().chunks(ld).map(|y| &y[..emitted]);
-            let finite = ys.clone().all(all_finite) && all_finite(&out.energy[first_energy..]);
-            if !finite {
-                out.energy.truncate(first_energy);
-                return Err(self.diverged(sim, offset, emitted, out));
-            }
-            out.time
-                .extend((0..emitted).map(|c| (self.next_sample + c as u64) as f64 * sim.dt()));
-            for (column, y) in out.columns.iter_mut().zip(ys) {
-                column.extend_from_slice(y);
-            }
-            self.next_sample += emitted as u64;
+            self.emit(sim, offset, emitted, out)?;
             count -= emitted;
             let keep = width.min(block);
             let tail = self.buf.columns(width - keep, keep).into_owned();
@@ -924,6 +932,138 @@ impl Stepper {
                 self.pending = Some(z);
                 self.keep = 0;
             }
+        }
+        Ok(())
+    }
+
+    /// Appends the outputs and energies of the states in columns
+    /// `offset..offset + emitted` of the buffer, the next samples, to
+    /// `out`; an error at the first non-finite one, with nothing appended.
+    fn emit(&mut self, sim: &Simulator, offset: usize, emitted: usize, out: &mut Response) -> Result<(), ModelError> {
+        let nz = self.buf.nrows();
+        let zs = &self.buf.as_slice()[offset * nz..(offset + emitted) * nz];
+        product_transposed(&sim.output, zs, emitted, &mut self.outputs);
+        let first_energy = out.energy.len();
+        sim.energy
+            .eval_columns(zs, emitted, &mut self.scratch, &mut out.energy);
+        let ld = self.outputs.nrows();
+        let ys = self.outputs.as_slice().chunks(ld).map(|y| &y[..emitted]);
+        let finite = ys.clone().all(all_finite) && all_finite(&out.energy[first_energy..]);
+        if !finite {
+            out.energy.truncate(first_energy);
+            return Err(self.diverged(sim, offset, emitted, out));
+        }
+        out.time
+            .extend((0..emitted).map(|c| (self.next_sample + c as u64) as f64 * sim.dt()));
+        for (column, y) in out.columns.iter_mut().zip(ys) {
+            column.extend_from_slice(y);
+        }
+        self.next_sample += emitted as u64;
+        Ok(())
+    }
+
+    /// Produces the next `count` samples into `out` as
+    /// [`advance`](Self::advance) does, calling `tick(k, z_k)` before each
+    /// sample `k` with its state `z_k = [x_k; u]` (`u` the inputs held
+    /// until then): where it returns torques, they are held from sample
+    /// `k` on ([`hold`](Self::hold)). A sampled controller's loop, one
+    /// step at a time without allocating: the states are stepped one by
+    /// one ([`Propagator::step_into`]) and their outputs and energies made
+    /// a chunk at a time, as in open loop. An error from `tick` ends the
+    /// run after the samples before `k`, with `z_k` the next state.
+    pub fn advance_ticked(
+        &mut self,
+        sim: &Simulator,
+        mut count: usize,
+        out: &mut Response,
+        tick: &mut dyn FnMut(u64, &[f64]) -> Result<Option<Vec<f64>>, ModelError>,
+    ) -> Result<(), ModelError> {
+        let nx = sim.plant_states();
+        let propagator = sim.propagator();
+        let block = propagator.block();
+        if self.buf.ncols() != block + CHUNK {
+            self.buf = DMatrix::zeros(sim.state_size(), block + CHUNK);
+            self.outputs = DMatrix::zeros(block + CHUNK, sim.output.nrows());
+        }
+        let nz = self.buf.nrows();
+        while count > 0 {
+            // Column 0: the state of the next sample.
+            match self.pending.take() {
+                Some(z) => self.buf.set_column(0, &z),
+                None => {
+                    let last = self.keep - 1;
+                    let (seed, rest) = self.buf.as_mut_slice().split_at_mut(last * nz);
+                    if last == 0 {
+                        let mut next = vec![0.0; nz];
+                        propagator.step_into(&rest[..nz], &mut next);
+                        rest[..nz].copy_from_slice(&next);
+                    } else {
+                        propagator.step_into(&rest[..nz], &mut seed[..nz]);
+                    }
+                }
+            }
+            let width = count.min(self.buf.ncols());
+            // The first input switch from the next sample on (one at the
+            // next sample itself is already in a pending state, and
+            // writing it again changes nothing).
+            let mut switch = self
+                .schedule
+                .iter()
+                .map(|(s, _)| *s)
+                .find(|s| *s >= self.next_sample)
+                .unwrap_or(u64::MAX);
+            let mut emitted = width;
+            let mut failed = None;
+            // Out of `self` while the loop writes it and reads the schedule.
+            let mut buf = std::mem::replace(&mut self.buf, DMatrix::zeros(0, 0));
+            for m in 0..width {
+                let k = self.next_sample + m as u64;
+                let data = buf.as_mut_slice();
+                let (done, rest) = data.split_at_mut(m * nz);
+                let z = &mut rest[..nz];
+                if m > 0 {
+                    propagator.step_into(&done[(m - 1) * nz..], z);
+                }
+                if !all_finite(z) {
+                    // Emitted with it, so that the error names what diverged.
+                    emitted = m + 1;
+                    break;
+                }
+                let mut inputs_changed = false;
+                if k == switch {
+                    inputs_changed = true;
+                    switch = self.next_switch_from(k);
+                }
+                match tick(k, z) {
+                    Ok(Some(u)) => {
+                        self.held = Some(DVector::from_vec(u));
+                        inputs_changed = true;
+                    }
+                    Ok(None) => {}
+                    Err(e) => {
+                        emitted = m;
+                        failed = Some(e);
+                        break;
+                    }
+                }
+                if inputs_changed {
+                    self.write_inputs(k, &mut z[nx..]);
+                }
+            }
+            self.buf = buf;
+            if emitted > 0 {
+                self.emit(sim, 0, emitted, out)?;
+                count -= emitted;
+            }
+            if let Some(e) = failed {
+                // The state of the sample the tick failed at comes next.
+                self.pending = Some(self.buf.column(emitted).into_owned());
+                self.keep = 0;
+                return Err(e);
+            }
+            let last = self.buf.column(emitted - 1).into_owned();
+            self.buf.set_column(0, &last);
+            self.keep = 1;
         }
         Ok(())
     }

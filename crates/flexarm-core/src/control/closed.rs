@@ -398,6 +398,15 @@ enum Source {
 /// An engine with a controller in the loop.
 pub struct Closed {
     inner: Box<dyn Engine>,
+    /// Per sensor: its row over the simulated state when the inner engine
+    /// runs the loop itself ([`Engine::advance_ticked`]; every source an
+    /// output row or a strain row), else `None`.
+    rows: Option<Vec<Vec<f64>>>,
+    lp: Loop,
+}
+
+/// Everything of the loop but the plant: what a tick reads and decides.
+struct Loop {
     spec: Spec,
     /// The design model (`None`: a model without one, the nonlinear
     /// model, under a law that needs none).
@@ -415,6 +424,8 @@ pub struct Closed {
     external: Vec<f64>,
     /// The tick of the torques held (`None`: before the first).
     last_tick: Option<u64>,
+    /// The sample interval, s.
+    dt: f64,
     stats: Stats,
     stability: (&'static str, Option<f64>),
     label: &'static str,
@@ -710,26 +721,126 @@ impl Closed {
             (Law::External(_), true) => "finite element model, a user controller in the loop",
             (Law::External(_), false) => "floating-frame model, a user controller in the loop",
         };
+        // The rows the inner engine's own loop reads the sensors by (an
+        // engine with output rows runs the loop itself).
+        let rows = inner.output_row(0).is_ok().then(|| {
+            columns
+                .iter()
+                .map(|c| match c {
+                    Source::Column(i) => inner.output_row(*i),
+                    Source::Row(r) => Ok(r.clone()),
+                })
+                .collect::<Result<Vec<Vec<f64>>, ModelError>>()
+        });
+        let rows = rows.transpose()?;
+        let dt = inner.dt();
         Ok(Closed {
-            rng: rand_pcg::Pcg64Mcg::seed_from_u64(spec.seed),
-            stats: Stats::new(k),
-            held: vec![0.0; k],
-            external: vec![0.0; k],
-            last_tick: None,
+            rows,
             inner,
-            spec,
-            design: linear.then_some(design),
-            controller,
-            sources: columns,
-            history,
-            stability,
-            label,
+            lp: Loop {
+                rng: rand_pcg::Pcg64Mcg::seed_from_u64(spec.seed),
+                stats: Stats::new(k),
+                held: vec![0.0; k],
+                external: vec![0.0; k],
+                last_tick: None,
+                dt,
+                spec,
+                design: linear.then_some(design),
+                controller,
+                sources: columns,
+                history,
+                stability,
+                label,
+            },
         })
     }
 
     /// What the loop measured of itself so far.
     pub fn metrics(&self) -> Metrics {
-        let dt = self.inner.dt();
+        self.lp.metrics()
+    }
+
+    /// A tick through the engine's sampling interface: the outputs and
+    /// state it is about to produce, the law's torques held.
+    fn tick(&mut self) -> Result<(), ModelError> {
+        let y = self.inner.peek_outputs()?;
+        let z = if self.lp.sources.iter().any(|s| matches!(s, Source::Row(_))) {
+            self.inner.peek_state()?
+        } else {
+            Vec::new()
+        };
+        let state = if self.lp.controller.needs_state() {
+            let design = self
+                .lp
+                .design
+                .as_ref()
+                .expect("a law that needs the state has a design model");
+            Some(self.inner.design_state(design)?)
+        } else {
+            None
+        };
+        let raw: Vec<f64> = self
+            .lp
+            .sources
+            .iter()
+            .map(|s| match s {
+                Source::Column(c) => y[*c],
+                Source::Row(row) => dot(row, &z),
+            })
+            .collect();
+        self.lp.decide(self.inner.next_sample(), |i| raw[i], state.as_deref())?;
+        self.hold()
+    }
+
+    /// Holds the law's torques plus the external ones on the plant.
+    fn hold(&mut self) -> Result<(), ModelError> {
+        self.inner.hold_torques(&self.lp.total())
+    }
+
+    /// The samples as [`Engine::advance`] makes them, the inner engine
+    /// running the loop itself: the same ticks read from its states
+    /// ([`Engine::advance_ticked`]).
+    fn advance_by_rows(&mut self, count: usize, out: &mut Response) -> Result<(), ModelError> {
+        let rows = self.rows.as_ref().expect("rows for the engine's own loop");
+        let lp = &mut self.lp;
+        let (k0, from) = (self.inner.next_sample(), out.len());
+        let before = (lp.held.clone(), lp.stats.limited.clone());
+        let mut changes: Vec<(u64, Vec<f64>, Vec<bool>)> = Vec::new();
+        let index: Option<Vec<usize>> = lp
+            .controller
+            .needs_state()
+            .then(|| lp.design.as_ref().expect("a design model").index.clone());
+        let mut state = Vec::new();
+        let ran = self.inner.advance_ticked(count, out, &mut |k, z| {
+            if !lp.due(k) {
+                return Ok(None);
+            }
+            let x = index.as_ref().map(|index| {
+                state.clear();
+                state.extend(index.iter().map(|&i| z[i]));
+                state.as_slice()
+            });
+            lp.decide(k, |i| dot(&rows[i], z), x)?;
+            changes.push((k, lp.held.clone(), lp.stats.limited.clone()));
+            Ok(Some(lp.total()))
+        });
+        // What was held over each stretch of the samples produced.
+        let mut start = from;
+        let (mut held, mut limited) = before;
+        for (k, h, l) in changes {
+            let at = (from + (k - k0) as usize).min(out.len());
+            lp.account(out, start..at, &held, &limited);
+            (start, held, limited) = (at, h, l);
+        }
+        lp.account(out, start..out.len(), &held, &limited);
+        ran
+    }
+}
+
+impl Loop {
+    /// What the loop measured of itself so far.
+    fn metrics(&self) -> Metrics {
+        let dt = self.dt;
         let n = self.stats.samples.max(1) as f64;
         Metrics {
             controller: self.spec.law.name(),
@@ -748,19 +859,15 @@ impl Closed {
         }
     }
 
-    fn tick(&mut self) -> Result<(), ModelError> {
-        let y = self.inner.peek_outputs()?;
-        let z = if self.sources.iter().any(|s| matches!(s, Source::Row(_))) {
-            self.inner.peek_state()?
-        } else {
-            Vec::new()
-        };
+    /// The tick before sample `k`: each sensor's reading (`read(i)`: the
+    /// value sensor `i` sees, before its noise) noised, quantised and
+    /// delayed, the law's torques from them (and from `state`, the design
+    /// model's state, for state feedback), limited, and kept as the
+    /// torques held from `k` on.
+    fn decide(&mut self, k: u64, read: impl Fn(usize) -> f64, state: Option<&[f64]>) -> Result<(), ModelError> {
         let mut readings = Vec::with_capacity(self.sources.len());
         for (i, s) in self.spec.sensors.iter().enumerate() {
-            let mut v = match &self.sources[i] {
-                Source::Column(c) => y[*c],
-                Source::Row(row) => row.iter().zip(&z).map(|(a, b)| a * b).sum(),
-            };
+            let mut v = read(i);
             if s.noise > 0.0 {
                 let e: f64 = StandardNormal.sample(&mut self.rng);
                 v += s.noise * e;
@@ -776,26 +883,14 @@ impl Closed {
             // Before the delay has filled, the first reading.
             readings.push(*h.front().expect("a reading"));
         }
-        let state = if self.controller.needs_state() {
-            let design = self
-                .design
-                .as_ref()
-                .expect("a law that needs the state has a design model");
-            Some(self.inner.design_state(design)?)
-        } else {
-            None
-        };
-        let t = self.inner.next_sample() as f64 * self.inner.dt();
-        let wanted = self
-            .controller
-            .update(t, &readings, state.as_deref())
-            .map_err(|why| {
-                ModelError::Control(match &self.spec.law {
-                    Law::External(e) => format!("{} controller {}: {why}", e.kind, e.describe),
-                    law => format!("{}: {why}", law.name()),
-                })
-            })?;
-        let period = self.inner.dt() * self.spec.period as f64;
+        let t = k as f64 * self.dt;
+        let wanted = self.controller.update(t, &readings, state).map_err(|why| {
+            ModelError::Control(match &self.spec.law {
+                Law::External(e) => format!("{} controller {}: {why}", e.kind, e.describe),
+                law => format!("{}: {why}", law.name()),
+            })
+        })?;
+        let period = self.dt * self.spec.period as f64;
         let step = self.spec.slew_limit * period;
         for (j, w) in wanted.iter().enumerate() {
             let mut u = if w.is_finite() { *w } else { 0.0 };
@@ -814,42 +909,45 @@ impl Closed {
         if let Some(bad) = wanted.iter().position(|w| !w.is_finite()) {
             return Err(ModelError::NonFinite {
                 what: format!("the controller's torque {}", bad + 1),
-                time: self.inner.next_sample() as f64 * self.inner.dt(),
+                time: t,
             });
         }
-        self.hold()?;
-        self.last_tick = Some(self.inner.next_sample());
+        self.last_tick = Some(k);
         Ok(())
     }
 
-    /// Holds the law's torques plus the external ones on the plant.
-    fn hold(&mut self) -> Result<(), ModelError> {
-        let sum: Vec<f64> = self.held.iter().zip(&self.external).map(|(a, b)| a + b).collect();
-        self.inner.hold_torques(&sum)
+    /// The law's torques plus the external ones.
+    fn total(&self) -> Vec<f64> {
+        self.held.iter().zip(&self.external).map(|(a, b)| a + b).collect()
     }
 
-    /// Whether the law is due to update before sample `next_sample`.
-    fn due(&self) -> bool {
-        let k = self.inner.next_sample();
+    /// Whether the law is due to update before sample `k`.
+    fn due(&self, k: u64) -> bool {
         k % self.spec.period as u64 == 0 && self.last_tick != Some(k)
     }
 
-    /// Adds the samples `from..` of `out`, produced with the torques held
-    /// now, to the statistics.
-    fn account(&mut self, out: &Response, from: usize) {
-        let dt = self.inner.dt();
-        for (j, &u) in self.held.iter().enumerate() {
-            let rate = out.signal(j, Quantity::JointAngle, Derivative::Velocity);
-            let n = out.len() - from;
+    /// Adds the samples `range` of `out`, produced with the law's torques
+    /// `held` (`limited`: at a limit), to the statistics.
+    fn account(&mut self, out: &Response, range: std::ops::Range<usize>, held: &[f64], limited: &[bool]) {
+        let n = range.len();
+        if n == 0 {
+            return;
+        }
+        for (j, &u) in held.iter().enumerate() {
+            let rate = &out.signal(j, Quantity::JointAngle, Derivative::Velocity)[range.clone()];
             self.stats.peak[j] = self.stats.peak[j].max(u.abs());
             self.stats.square[j] += u * u * n as f64;
-            self.stats.work[j] += rate[from..].iter().map(|w| (u * w).abs()).sum::<f64>() * dt;
-            if self.stats.limited[j] {
+            self.stats.work[j] += rate.iter().map(|w| (u * w).abs()).sum::<f64>() * self.dt;
+            if limited[j] {
                 self.stats.saturated[j] += n as u64;
             }
         }
-        self.stats.samples += (out.len() - from) as u64;
+        self.stats.samples += n as u64;
     }
+}
+
+fn dot(a: &[f64], b: &[f64]) -> f64 {
+    a.iter().zip(b).map(|(a, b)| a * b).sum()
 }
 
 /// A sensor's row over the states of a model (`c`, `index` of
@@ -928,31 +1026,31 @@ fn stability(phi_p: &DMatrix<f64>, gamma_p: &DMatrix<f64>, fb: &Feedback) -> (&'
 impl Engine for Closed {
     crate::engine::pass_to_inner!();
     fn label(&self) -> &'static str {
-        self.label
+        self.lp.label
     }
     fn describe(&self) -> Vec<String> {
         let mut lines = self.inner.describe();
         let m = self.metrics();
-        lines.push(match (&self.spec.law, m.spectral_radius) {
+        lines.push(match (&self.lp.spec.law, m.spectral_radius) {
             (Law::External(e), _) => format!(
                 "control: {} controller {} at {} Hz, {} reading(s); closed loop stability unknown",
                 e.kind,
                 e.describe,
                 m.rate_hz,
-                self.spec.sensors.len()
+                self.lp.spec.sensors.len()
             ),
             (_, None) => format!(
                 "control: {} at {} Hz, {} sensor(s); closed loop stability unknown (no linear model of this plant to judge it by)",
                 m.controller,
                 m.rate_hz,
-                self.spec.sensors.len()
+                self.lp.spec.sensors.len()
             ),
             (_, rho) => format!(
                 "control: {} at {} Hz on {} design states, {} sensor(s); closed loop {} (spectral radius {:.9})",
                 m.controller,
                 m.rate_hz,
-                self.design.as_ref().map_or(0, |d| d.ss.a.nrows()),
-                self.spec.sensors.len(),
+                self.lp.design.as_ref().map_or(0, |d| d.ss.a.nrows()),
+                self.lp.spec.sensors.len(),
                 m.stability,
                 rho.unwrap_or(f64::NAN)
             ),
@@ -960,28 +1058,33 @@ impl Engine for Closed {
         lines
     }
     fn advance(&mut self, mut count: usize, out: &mut Response) -> Result<(), ModelError> {
-        let period = self.spec.period as u64;
-        while count > 0 {
-            let k = self.inner.next_sample();
-            if self.due() {
-                self.tick()?;
+        let ran = if self.rows.is_some() {
+            self.advance_by_rows(count, out)
+        } else {
+            let period = self.lp.spec.period as u64;
+            let mut ran = Ok(());
+            while count > 0 && ran.is_ok() {
+                let k = self.inner.next_sample();
+                if self.lp.due(k) {
+                    self.tick()?;
+                }
+                let n = ((period - k % period) as usize).min(count);
+                let from = out.len();
+                ran = self.inner.advance(n, out);
+                let (held, limited) = (self.lp.held.clone(), self.lp.stats.limited.clone());
+                self.lp.account(out, from..out.len(), &held, &limited);
+                count -= n;
             }
-            let n = ((period - k % period) as usize).min(count);
-            let from = out.len();
-            if let Err(e) = self.inner.advance(n, out) {
-                return Err(match e {
-                    ModelError::NonFinite { .. } if self.stability.0 == "unstable" => ModelError::Control(format!(
-                        "the closed loop is unstable (spectral radius {:.9} at {} Hz), and the run diverged: {e}",
-                        self.stability.1.unwrap_or(f64::NAN),
-                        1.0 / (self.inner.dt() * self.spec.period as f64)
-                    )),
-                    e => e,
-                });
-            }
-            self.account(out, from);
-            count -= n;
-        }
-        Ok(())
+            ran
+        };
+        ran.map_err(|e| match e {
+            ModelError::NonFinite { .. } if self.lp.stability.0 == "unstable" => ModelError::Control(format!(
+                "the closed loop is unstable (spectral radius {:.9} at {} Hz), and the run diverged: {e}",
+                self.lp.stability.1.unwrap_or(f64::NAN),
+                1.0 / (self.inner.dt() * self.lp.spec.period as f64)
+            )),
+            e => e,
+        })
     }
     fn rebuild(&mut self, arm: &Arm) -> Result<(), ModelError> {
         self.inner.rebuild(arm)?;
@@ -989,15 +1092,16 @@ impl Engine for Closed {
     }
     fn restart(&mut self) -> Result<(), ModelError> {
         self.inner.restart()?;
-        self.controller.reset().map_err(ModelError::Control)?;
-        for h in &mut self.history {
+        let lp = &mut self.lp;
+        lp.controller.reset().map_err(ModelError::Control)?;
+        for h in &mut lp.history {
             h.clear();
         }
-        self.held.fill(0.0);
-        self.external.fill(0.0);
-        self.last_tick = None;
-        self.rng = rand_pcg::Pcg64Mcg::seed_from_u64(self.spec.seed);
-        self.stats = Stats::new(self.held.len());
+        lp.held.fill(0.0);
+        lp.external.fill(0.0);
+        lp.last_tick = None;
+        lp.rng = rand_pcg::Pcg64Mcg::seed_from_u64(lp.spec.seed);
+        lp.stats = Stats::new(lp.held.len());
         Ok(())
     }
     fn continue_from(&mut self, old: &dyn Engine) -> Result<(), ModelError> {
@@ -1008,16 +1112,16 @@ impl Engine for Closed {
                 "a running state continues only on the same model kind",
             ))?;
         self.inner.continue_from(old.inner.as_ref())?;
-        self.held.clone_from(&old.held);
-        self.external.clone_from(&old.external);
-        self.last_tick = old.last_tick;
+        self.lp.held.clone_from(&old.lp.held);
+        self.lp.external.clone_from(&old.lp.external);
+        self.lp.last_tick = old.lp.last_tick;
         self.hold()
     }
     /// The outputs of the next sample with the torques held then: the law
     /// updates first where it is due (once: the advance after it does not
     /// update again).
     fn peek_outputs(&mut self) -> Result<Vec<f64>, ModelError> {
-        if self.due() {
+        if self.lp.due(self.inner.next_sample()) {
             self.tick()?;
         }
         self.inner.peek_outputs()
@@ -1025,10 +1129,10 @@ impl Engine for Closed {
     /// Torques added to the law's from the next sample on (an importer's
     /// input), replacing what an earlier call added.
     fn hold_torques(&mut self, torques: &[f64]) -> Result<(), ModelError> {
-        if torques.len() != self.external.len() {
+        if torques.len() != self.lp.external.len() {
             return Err(ModelError::Unsupported("one torque per joint"));
         }
-        self.external.copy_from_slice(torques);
+        self.lp.external.copy_from_slice(torques);
         self.hold()
     }
     fn control_metrics(&self) -> Option<Metrics> {

@@ -217,6 +217,51 @@ impl Decoupled {
     }
 }
 
+/// [`dense_step`] compiled for 256-bit vectors (no FMA: Rust does not
+/// contract `a * b + c`, so the same bits as the portable build's).
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+unsafe fn dense_step_avx2(p: &DMatrix<f64>, states: usize, x: &[f64], y: &mut [f64]) {
+    dense_step(p, states, x, y);
+}
+
+/// `y = P x` for a dense augmented propagator `P = [[Phi, Gamma], [0,
+/// I]]`: the plant rows as sums of `P`'s columns taken four at a time
+/// (each pass over `y` adds four columns, so `y` is read and written a
+/// quarter as often as column by column), the held inputs copied. Each
+/// entry is the sum `P_i0 x_0 + P_i1 x_1 + ...` term by term in column
+/// order, as nalgebra's matrix-vector product forms it ([`Propagator::step`]),
+/// so the same bits.
+#[inline(always)]
+fn dense_step(p: &DMatrix<f64>, states: usize, x: &[f64], y: &mut [f64]) {
+    let n = p.nrows();
+    if n == 0 {
+        return;
+    }
+    let data = p.as_slice();
+    let (plant, inputs) = y.split_at_mut(states);
+    let column = |j: usize| &data[j * n..j * n + states];
+    for (yi, &e) in plant.iter_mut().zip(column(0)) {
+        *yi = e * x[0];
+    }
+    let mut j = 1;
+    while j + 4 <= n {
+        let (a, b, c, d) = (x[j], x[j + 1], x[j + 2], x[j + 3]);
+        let (pa, pb, pc, pd) = (column(j), column(j + 1), column(j + 2), column(j + 3));
+        for ((((yi, &ea), &eb), &ec), &ed) in plant.iter_mut().zip(pa).zip(pb).zip(pc).zip(pd) {
+            *yi = (((*yi + ea * a) + eb * b) + ec * c) + ed * d;
+        }
+        j += 4;
+    }
+    for j in j..n {
+        let a = x[j];
+        for (yi, &e) in plant.iter_mut().zip(column(j)) {
+            *yi += e * a;
+        }
+    }
+    inputs.copy_from_slice(&x[states..]);
+}
+
 /// `exp(m t)` of a 2x2 matrix in closed form: with `tau` half the trace
 /// and `delta = ((a - d) / 2)^2 + b c`, `exp(m t) = e^{tau t} (f I + g (m -
 /// tau I))`, `f, g = cos(mu t), sin(mu t) / mu` (`delta = -mu^2 < 0`),
@@ -341,6 +386,28 @@ impl Propagator {
             }
             None => &self.p * z,
         }
+    }
+
+    /// One step in place of the caller's storage: `y = P x` (both of
+    /// [`size`](Self::size)), states below [`FLUSH`] set to zero as
+    /// [`fill`](Self::fill) does. No allocation: the closed loop's step,
+    /// one sample at a time.
+    pub fn step_into(&self, x: &[f64], y: &mut [f64]) {
+        match &self.decoupled {
+            Some(d) => d.step(x, y),
+            None => {
+                #[cfg(target_arch = "x86_64")]
+                if std::is_x86_feature_detected!("avx2") {
+                    // SAFETY: the CPU has the feature `dense_step_avx2` is
+                    // compiled for.
+                    unsafe { dense_step_avx2(&self.p, self.states, x, y) };
+                    flush(y, FLUSH);
+                    return;
+                }
+                dense_step(&self.p, self.states, x, y);
+            }
+        }
+        flush(y, FLUSH);
     }
 
     /// Whether steps use the decoupled-mode kernel.
