@@ -259,6 +259,31 @@ fn bad_control_input_is_refused_by_key() {
     ]);
     assert_eq!(o.status.code(), Some(2), "{}", stderr(&o));
     assert!(stderr(&o).contains("control.sensor[1].noise"), "{}", stderr(&o));
+    // LQG whose sensors miss a mode on the stability boundary: joint 3's
+    // rigid rotation (z = 1), which a strain gauge on its link never sees.
+    // The filter has no stabilising solution; the design says which mode
+    // and what to add, and nothing is written.
+    let d = tempfile::tempdir().unwrap();
+    let out = d.path().join("unseen");
+    let o = flexarm(&[
+        "run",
+        "--out",
+        out.to_str().unwrap(),
+        "--bc",
+        "pinned-free",
+        "--set",
+        "control.kind=lqg",
+        "--set",
+        "control.sensor=[{kind=\"encoder\",joint=1,counts=4096},{kind=\"encoder\",joint=2,counts=4096},\
+         {kind=\"strain\",joint=3,position=0.1,thickness=2e-3,noise=1e-7}]",
+    ]);
+    assert_eq!(o.status.code(), Some(1), "{}", stderr(&o));
+    assert!(
+        stderr(&o).contains("the sensors do not see the mode at z = 1.000000") && stderr(&o).contains("[[control.sensor]]"),
+        "{}",
+        stderr(&o)
+    );
+    assert!(!out.exists());
 }
 
 /// A sweep over the LQR's torque weight: every case stable, and a dearer

@@ -172,15 +172,38 @@ fn bad_problems_are_refused_by_name() {
     assert_eq!(e, ControlError::NotPositiveSemidefinite("Q"));
     let e = control::lqr(&dmatrix![0.0, 1.0; 2.0, 0.0], &b, &m1(1.0), &m1(1.0)).unwrap_err();
     assert!(matches!(e, ControlError::Shape(_)), "{e}");
-    // An unstable mode no input reaches.
+    // An unstable mode no input reaches is named by its eigenvalue (the
+    // PBH test), continuous and discrete.
     let e = control::lqr(&a, &m1(0.0), &m1(1.0), &m1(1.0)).unwrap_err();
     assert!(
-        matches!(e, ControlError::NotStabilisable | ControlError::NotConverged),
+        matches!(e, ControlError::Unreachable(l) if l.re == 1.0 && !l.discrete),
         "{e}"
     );
     let e = control::dlqr(&m1(2.0), &m1(0.0), &m1(1.0), &m1(1.0)).unwrap_err();
     assert!(
-        matches!(e, ControlError::NotStabilisable | ControlError::NotConverged),
+        matches!(e, ControlError::Unreachable(l) if l.re == 2.0 && l.discrete),
+        "{e}"
+    );
+    assert!(e.to_string().contains("the inputs cannot move the mode at z = 2.000000"), "{e}");
+    // A stable mode no input reaches is no obstacle; an integrator (z = 1)
+    // among them is, and is the one named.
+    let a2 = dmatrix![1.0, 0.0; 0.0, 0.5];
+    let e = control::dlqr(&a2, &dmatrix![0.0; 1.0], &DMatrix::identity(2, 2), &m1(1.0)).unwrap_err();
+    assert!(matches!(e, ControlError::Unreachable(l) if l.re == 1.0), "{e}");
+    assert!(control::dlqr(&a2, &dmatrix![1.0; 0.0], &DMatrix::identity(2, 2), &m1(1.0)).is_ok());
+    // The estimator's dual: a sensor that does not see the integrator.
+    let e = control::dlqe(&a2, &DMatrix::identity(2, 2), &dmatrix![0.0, 1.0], &DMatrix::identity(2, 2), &m1(1.0))
+        .unwrap_err();
+    assert!(matches!(e, ControlError::Unobserved(l) if l.re == 1.0), "{e}");
+    assert!(e.to_string().contains("the sensors do not see the mode at z = 1.000000"), "{e}");
+    // A mode on the boundary that the weights leave out: an undamped
+    // oscillator (z on the unit circle) with Q = 0 has no stabilising
+    // solution however well the input reaches it.
+    let (c, s) = (0.3f64.cos(), 0.3f64.sin());
+    let rot = dmatrix![c, s; -s, c];
+    let e = control::dlqr(&rot, &dmatrix![0.0; 1.0], &DMatrix::zeros(2, 2), &m1(1.0)).unwrap_err();
+    assert!(
+        matches!(e, ControlError::Unweighted(l) if (l.re - c).abs() < 1e-12 && (l.im - s).abs() < 1e-12),
         "{e}"
     );
     let e = control::lqr(&a, &b, &m1(f64::NAN), &m1(1.0)).unwrap_err();

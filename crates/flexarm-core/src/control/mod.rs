@@ -50,12 +50,55 @@ pub enum ControlError {
          the sensors do not see every mode), or a mode on the stability boundary has no weight"
     )]
     NotStabilisable,
+    /// A mode on or beyond the stability boundary that the inputs cannot
+    /// move (the PBH test: `[A − λI, B]` loses rank at its eigenvalue).
+    #[error(
+        "the inputs cannot move the mode at {0} (on or beyond the stability boundary), so no gain \
+         stabilises it"
+    )]
+    Unreachable(Eigenvalue),
+    /// A mode on or beyond the stability boundary that the sensors do not
+    /// see (the dual test on `[Aᵀ − λI, Cᵀ]`): an estimator cannot track it.
+    #[error(
+        "the sensors do not see the mode at {0} (on or beyond the stability boundary), so no filter \
+         tracks it: add a sensor of what moves it ([[control.sensor]]; a joint's rigid rotation, at \
+         z = 1, shows only in that joint's angle, never in a strain)"
+    )]
+    Unobserved(Eigenvalue),
+    /// A mode on the stability boundary that the weights (the regulator's
+    /// `Q`, the filter's process noise) leave out, so the Riccati equation
+    /// has no stabilising solution.
+    #[error("the mode at {0} is on the stability boundary and the weights leave it out: weigh it in Q, or let the process noise drive it")]
+    Unweighted(Eigenvalue),
     /// The doubling iteration did not settle.
     #[error("the Riccati iteration did not converge")]
     NotConverged,
     /// The model is not one control can be designed on (why).
     #[error("{0}")]
     Unsupported(&'static str),
+}
+
+/// An eigenvalue of a model, for messages: `z = re ± im i` of a discrete
+/// one, `s = ...` of a continuous one.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Eigenvalue {
+    /// Real part.
+    pub re: f64,
+    /// Imaginary part (at least 0: a pair is named by its upper one).
+    pub im: f64,
+    /// Of a discrete model (`z`), else continuous (`s`).
+    pub discrete: bool,
+}
+
+impl std::fmt::Display for Eigenvalue {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        let name = if self.discrete { "z" } else { "s" };
+        if self.im == 0.0 {
+            write!(f, "{name} = {:.6}", self.re)
+        } else {
+            write!(f, "{name} = {:.6} ± {:.6}i", self.re, self.im)
+        }
+    }
 }
 
 /// A gain and what it came from.
@@ -167,6 +210,15 @@ fn process_noise(
     Ok(w)
 }
 
+/// A Riccati failure of an estimator's dual problem in the estimator's
+/// words: the dual's unreachable mode is one the sensors do not see.
+fn dual(e: ControlError) -> ControlError {
+    match e {
+        ControlError::Unreachable(l) => ControlError::Unobserved(l),
+        e => e,
+    }
+}
+
 /// Continuous Kalman filter (python-control's `lqe`).
 pub fn lqe(
     a: &DMatrix<f64>,
@@ -177,7 +229,7 @@ pub fn lqe(
 ) -> Result<Design, ControlError> {
     let w = process_noise(a, g, c, qn)?;
     positive_definite(rn, "the sensor noise covariance")?;
-    let p = riccati::care(&a.transpose(), &c.transpose(), &w, rn)?;
+    let p = riccati::care(&a.transpose(), &c.transpose(), &w, rn).map_err(dual)?;
     let l = rn
         .clone()
         .lu()
@@ -202,7 +254,7 @@ pub fn dlqe(
 ) -> Result<Design, ControlError> {
     let w = process_noise(a, g, c, qn)?;
     positive_definite(rn, "the sensor noise covariance")?;
-    let p = riccati::dare(&a.transpose(), &c.transpose(), &w, rn)?;
+    let p = riccati::dare(&a.transpose(), &c.transpose(), &w, rn).map_err(dual)?;
     let l = riccati::dlqr_gain(&a.transpose(), &c.transpose(), rn, &p)?.transpose();
     let poles = riccati::eigenvalues(&(a - &l * c));
     Ok(Design {

@@ -38,6 +38,10 @@ use super::ControlError;
 /// 60 steps reach a ratio of `1 − 1e-17` per original step).
 const MAX_STEPS: usize = 60;
 
+/// A doubling step that changes the iterate by less than this part of its
+/// size, and by no less than half the step before, has reached round-off.
+const STAGNANT: f64 = 1e-11;
+
 /// Symmetric part of `m`, in place.
 fn symmetrize(m: &mut DMatrix<f64>) {
     let n = m.nrows();
@@ -110,6 +114,7 @@ fn doubling(
 ) -> Result<DMatrix<f64>, ControlError> {
     let n = a.nrows();
     let eye = DMatrix::<f64>::identity(n, n);
+    let mut last_change = f64::INFINITY;
     for _ in 0..MAX_STEPS {
         let w = &eye + &g * &h;
         let lu = w.lu();
@@ -133,6 +138,15 @@ fn doubling(
         if change <= 1e-15 * size || size == 0.0 {
             return Ok(h);
         }
+        // Converged to the round-off of the products (the iterates of a
+        // large or poorly scaled problem wander at 1e-14 or so of their
+        // size, where the quadratic convergence would have them fall): the
+        // change has stopped falling. Accepted here and checked by the
+        // caller (a stable closed loop, a positive semidefinite solution).
+        if change <= STAGNANT * size && change >= 0.5 * last_change {
+            return Ok(h);
+        }
+        last_change = change;
         // Once A has vanished, nothing changes any more.
         if a.norm() == 0.0 {
             return Ok(h);
@@ -149,15 +163,72 @@ pub fn dare(
     q: &DMatrix<f64>,
     r: &DMatrix<f64>,
 ) -> Result<DMatrix<f64>, ControlError> {
-    let (g, q) = prepared(a, b, q, r)?;
-    let x = doubling(a.clone(), g, q)?;
-    let k = dlqr_gain(a, b, r, &x)?;
-    let closed = a - b * &k;
-    if spectral_radius(&closed) >= 1.0 {
-        return Err(ControlError::NotStabilisable);
+    let (g, qs) = prepared(a, b, q, r)?;
+    let solved = doubling(a.clone(), g, qs).and_then(|x| {
+        let k = dlqr_gain(a, b, r, &x)?;
+        let closed = a - b * &k;
+        // Within 1e-9 of the unit circle is not stabilised (a time
+        // constant of 1e9 samples; the loop's verdict calls it marginal).
+        if spectral_radius(&closed) >= 1.0 - 1e-9 {
+            return Err(ControlError::NotStabilisable);
+        }
+        super::positive_semidefinite(&x, "the Riccati solution").map_err(|_| ControlError::NotStabilisable)?;
+        Ok(x)
+    });
+    solved.map_err(|e| diagnosed(e, a, b, q, true))
+}
+
+/// A failure to converge or to stabilise, explained where the PBH test
+/// finds why: a mode on or beyond the stability boundary (`|λ| >= 1`
+/// discrete, `Re λ >= 0` continuous) that `b` cannot move
+/// ([`ControlError::Unreachable`]) or that `q` does not weigh
+/// ([`ControlError::Unweighted`]). Otherwise the error as it was.
+fn diagnosed(e: ControlError, a: &DMatrix<f64>, b: &DMatrix<f64>, q: &DMatrix<f64>, discrete: bool) -> ControlError {
+    if !matches!(e, ControlError::NotConverged | ControlError::NotStabilisable) {
+        return e;
     }
-    super::positive_semidefinite(&x, "the Riccati solution").map_err(|_| ControlError::NotStabilisable)?;
-    Ok(x)
+    if let Some(l) = lost_mode(a, b, discrete) {
+        return ControlError::Unreachable(l);
+    }
+    if let Some(l) = lost_mode(&a.transpose(), q, discrete) {
+        return ControlError::Unweighted(l);
+    }
+    e
+}
+
+/// The first eigenvalue `λ` of `a` on or beyond the stability boundary
+/// (within 1e-9) at which `[a − λI, b]` loses rank: its smallest singular
+/// value below 1e-9 of the norm of `[a, b]` (the PBH test; a mode moved
+/// that weakly is, for a design, not moved).
+fn lost_mode(a: &DMatrix<f64>, b: &DMatrix<f64>, discrete: bool) -> Option<super::Eigenvalue> {
+    use nalgebra::Complex;
+    let n = a.nrows();
+    let scale = a.norm().max(b.norm());
+    let boundary = |l: &Complex<f64>| {
+        if discrete {
+            l.norm() >= 1.0 - 1e-9
+        } else {
+            l.re >= -1e-9 * scale.max(1.0)
+        }
+    };
+    for l in a.complex_eigenvalues().iter().filter(|l| l.im >= 0.0 && boundary(l)) {
+        let m = DMatrix::from_fn(n, n + b.ncols(), |i, j| {
+            if j < n {
+                Complex::new(a[(i, j)], 0.0) - if i == j { *l } else { Complex::new(0.0, 0.0) }
+            } else {
+                Complex::new(b[(i, j - n)], 0.0)
+            }
+        });
+        let smallest = m.singular_values().min();
+        if smallest <= 1e-9 * scale {
+            return Some(super::Eigenvalue {
+                re: l.re,
+                im: l.im,
+                discrete,
+            });
+        }
+    }
+    None
 }
 
 /// The stabilising solution of the CARE `Aᵀ X + X A − X B R⁻¹ Bᵀ X + Q = 0`.
@@ -174,8 +245,9 @@ pub fn care(
     q: &DMatrix<f64>,
     r: &DMatrix<f64>,
 ) -> Result<DMatrix<f64>, ControlError> {
+    let weights = q;
     let (g, q) = prepared(a, b, q, r)?;
-    let mut x = cayley_doubling(a, &g, &q)?;
+    let mut x = cayley_doubling(a, &g, &q).map_err(|e| diagnosed(e, a, b, weights, false))?;
     let mut residual = care_defect(a, &g, &q, &x);
     let mut size = care_residual(a, b, &q, r, &x);
     for _ in 0..3 {
@@ -203,7 +275,7 @@ pub fn care(
         .iter()
         .all(|l| l.re < 0.0 && l.re.is_finite());
     if !stable {
-        return Err(ControlError::NotStabilisable);
+        return Err(diagnosed(ControlError::NotStabilisable, a, b, &q, false));
     }
     super::positive_semidefinite(&x, "the Riccati solution").map_err(|_| ControlError::NotStabilisable)?;
     Ok(x)
