@@ -279,7 +279,8 @@ fn bad_control_input_is_refused_by_key() {
     ]);
     assert_eq!(o.status.code(), Some(1), "{}", stderr(&o));
     assert!(
-        stderr(&o).contains("the sensors do not see the mode at z = 1.000000") && stderr(&o).contains("[[control.sensor]]"),
+        stderr(&o).contains("the sensors do not see the mode at z = 1.000000")
+            && stderr(&o).contains("[[control.sensor]]"),
         "{}",
         stderr(&o)
     );
@@ -466,7 +467,11 @@ fn the_engines_own_loop_is_the_loop_through_its_sampling_interface() {
             "control.torque_limit=0.3",
             "excitation.kind=torque-pulse",
         ],
-        &["control.kind=lqr", "control.rate_hz=250", "excitation.kind=torque-pulse"],
+        &[
+            "control.kind=lqr",
+            "control.rate_hz=250",
+            "excitation.kind=torque-pulse",
+        ],
     ];
     for set in cases {
         let mut base = set.to_vec();
@@ -483,7 +488,10 @@ fn the_engines_own_loop_is_the_loop_through_its_sampling_interface() {
                 assert!(w < 1e-12, "{set:?}: {name} differs by {w:e} of its peak");
             }
         }
-        let (m, n) = (e_own.control_metrics().unwrap(), e_sampled.control_metrics().unwrap());
+        let (m, n) = (
+            e_own.control_metrics().unwrap(),
+            e_sampled.control_metrics().unwrap(),
+        );
         assert_eq!(m.stability, n.stability, "{set:?}");
         for (a, b) in [
             (&m.peak_torque, &n.peak_torque),
@@ -492,7 +500,10 @@ fn the_engines_own_loop_is_the_loop_through_its_sampling_interface() {
             (&m.control_energy, &n.control_energy),
         ] {
             for (x, y) in a.iter().zip(b) {
-                assert!((x - y).abs() <= 1e-12 * y.abs().max(1e-300), "{set:?}: {m:?} against {n:?}");
+                assert!(
+                    (x - y).abs() <= 1e-12 * y.abs().max(1e-300),
+                    "{set:?}: {m:?} against {n:?}"
+                );
             }
         }
     }

@@ -118,17 +118,6 @@ impl Traces {
         })
     }
 
-    /// The traces of a whole solved run sampled every `dt` seconds.
-    pub fn of(sv: &Solved, dt: f64) -> Traces {
-        let r = &sv.response;
-        let (modes, shapes) = (sv.modes.clone(), sv.shapes.clone());
-        let mut t = Traces::empty(sv.bc, modes, shapes, sv.si_units, r.joints(), r.len());
-        t.push(r, 0);
-        let y1 = r.signal(0, Quantity::AbsoluteDisplacement, Derivative::Position);
-        t.set_spectrum(signal::amplitude_spectrum(y1, dt).ok());
-        t
-    }
-
     fn series(&self, joint: usize, d: Derivative, scale: f64) -> Vec<(f64, f64)> {
         self.t
             .iter()

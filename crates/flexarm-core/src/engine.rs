@@ -214,7 +214,7 @@ pub trait Engine: Send + 'static {
         &mut self,
         _count: usize,
         _out: &mut Response,
-        _tick: &mut dyn FnMut(u64, &[f64]) -> Result<Option<Vec<f64>>, ModelError>,
+        _tick: &mut crate::sim::Tick<'_>,
     ) -> Result<(), ModelError> {
         Err(ModelError::Unsupported(
             "a loop run by the engine is of the linear finite element model (model = \"linear\")",
@@ -702,7 +702,7 @@ impl Engine for Fem {
         &mut self,
         count: usize,
         out: &mut Response,
-        tick: &mut dyn FnMut(u64, &[f64]) -> Result<Option<Vec<f64>>, ModelError>,
+        tick: &mut crate::sim::Tick<'_>,
     ) -> Result<(), ModelError> {
         self.stepper.advance_ticked(&self.sim, count, out, tick)
     }

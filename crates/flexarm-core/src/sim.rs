@@ -727,6 +727,11 @@ impl Response {
     }
 }
 
+/// A sampled loop's tick ([`Stepper::advance_ticked`]): called before
+/// sample `k` with its state, it returns the torques to hold from `k` on
+/// (`None`: keep those held).
+pub type Tick<'a> = dyn FnMut(u64, &[f64]) -> Result<Option<Vec<f64>>, ModelError> + 'a;
+
 /// Columns computed per chunk.
 const CHUNK: usize = 1024;
 
@@ -939,7 +944,13 @@ impl Stepper {
     /// Appends the outputs and energies of the states in columns
     /// `offset..offset + emitted` of the buffer, the next samples, to
     /// `out`; an error at the first non-finite one, with nothing appended.
-    fn emit(&mut self, sim: &Simulator, offset: usize, emitted: usize, out: &mut Response) -> Result<(), ModelError> {
+    fn emit(
+        &mut self,
+        sim: &Simulator,
+        offset: usize,
+        emitted: usize,
+        out: &mut Response,
+    ) -> Result<(), ModelError> {
         let nz = self.buf.nrows();
         let zs = &self.buf.as_slice()[offset * nz..(offset + emitted) * nz];
         product_transposed(&sim.output, zs, emitted, &mut self.outputs);
@@ -976,7 +987,7 @@ impl Stepper {
         sim: &Simulator,
         mut count: usize,
         out: &mut Response,
-        tick: &mut dyn FnMut(u64, &[f64]) -> Result<Option<Vec<f64>>, ModelError>,
+        tick: &mut Tick<'_>,
     ) -> Result<(), ModelError> {
         let nx = sim.plant_states();
         let propagator = sim.propagator();
@@ -988,18 +999,17 @@ impl Stepper {
         let nz = self.buf.nrows();
         while count > 0 {
             // Column 0: the state of the next sample.
-            match self.pending.take() {
-                Some(z) => self.buf.set_column(0, &z),
-                None => {
-                    let last = self.keep - 1;
-                    let (seed, rest) = self.buf.as_mut_slice().split_at_mut(last * nz);
-                    if last == 0 {
-                        let mut next = vec![0.0; nz];
-                        propagator.step_into(&rest[..nz], &mut next);
-                        rest[..nz].copy_from_slice(&next);
-                    } else {
-                        propagator.step_into(&rest[..nz], &mut seed[..nz]);
-                    }
+            if let Some(z) = self.pending.take() {
+                self.buf.set_column(0, &z);
+            } else {
+                let last = self.keep - 1;
+                let (seed, rest) = self.buf.as_mut_slice().split_at_mut(last * nz);
+                if last == 0 {
+                    let mut next = vec![0.0; nz];
+                    propagator.step_into(&rest[..nz], &mut next);
+                    rest[..nz].copy_from_slice(&next);
+                } else {
+                    propagator.step_into(&rest[..nz], &mut seed[..nz]);
                 }
             }
             let width = count.min(self.buf.ncols());

@@ -184,7 +184,11 @@ fn bad_problems_are_refused_by_name() {
         matches!(e, ControlError::Unreachable(l) if l.re == 2.0 && l.discrete),
         "{e}"
     );
-    assert!(e.to_string().contains("the inputs cannot move the mode at z = 2.000000"), "{e}");
+    assert!(
+        e.to_string()
+            .contains("the inputs cannot move the mode at z = 2.000000"),
+        "{e}"
+    );
     // A stable mode no input reaches is no obstacle; an integrator (z = 1)
     // among them is, and is the one named.
     let a2 = dmatrix![1.0, 0.0; 0.0, 0.5];
@@ -192,10 +196,20 @@ fn bad_problems_are_refused_by_name() {
     assert!(matches!(e, ControlError::Unreachable(l) if l.re == 1.0), "{e}");
     assert!(control::dlqr(&a2, &dmatrix![1.0; 0.0], &DMatrix::identity(2, 2), &m1(1.0)).is_ok());
     // The estimator's dual: a sensor that does not see the integrator.
-    let e = control::dlqe(&a2, &DMatrix::identity(2, 2), &dmatrix![0.0, 1.0], &DMatrix::identity(2, 2), &m1(1.0))
-        .unwrap_err();
+    let e = control::dlqe(
+        &a2,
+        &DMatrix::identity(2, 2),
+        &dmatrix![0.0, 1.0],
+        &DMatrix::identity(2, 2),
+        &m1(1.0),
+    )
+    .unwrap_err();
     assert!(matches!(e, ControlError::Unobserved(l) if l.re == 1.0), "{e}");
-    assert!(e.to_string().contains("the sensors do not see the mode at z = 1.000000"), "{e}");
+    assert!(
+        e.to_string()
+            .contains("the sensors do not see the mode at z = 1.000000"),
+        "{e}"
+    );
     // A mode on the boundary that the weights leave out: an undamped
     // oscillator (z on the unit circle) with Q = 0 has no stabilising
     // solution however well the input reaches it.

@@ -788,7 +788,8 @@ impl Closed {
                 Source::Row(row) => dot(row, &z),
             })
             .collect();
-        self.lp.decide(self.inner.next_sample(), |i| raw[i], state.as_deref())?;
+        self.lp
+            .decide(self.inner.next_sample(), |i| raw[i], state.as_deref())?;
         self.hold()
     }
 
@@ -864,7 +865,12 @@ impl Loop {
     /// delayed, the law's torques from them (and from `state`, the design
     /// model's state, for state feedback), limited, and kept as the
     /// torques held from `k` on.
-    fn decide(&mut self, k: u64, read: impl Fn(usize) -> f64, state: Option<&[f64]>) -> Result<(), ModelError> {
+    fn decide(
+        &mut self,
+        k: u64,
+        read: impl Fn(usize) -> f64,
+        state: Option<&[f64]>,
+    ) -> Result<(), ModelError> {
         let mut readings = Vec::with_capacity(self.sources.len());
         for (i, s) in self.spec.sensors.iter().enumerate() {
             let mut v = read(i);
@@ -1078,11 +1084,13 @@ impl Engine for Closed {
             ran
         };
         ran.map_err(|e| match e {
-            ModelError::NonFinite { .. } if self.lp.stability.0 == "unstable" => ModelError::Control(format!(
-                "the closed loop is unstable (spectral radius {:.9} at {} Hz), and the run diverged: {e}",
-                self.lp.stability.1.unwrap_or(f64::NAN),
-                1.0 / (self.inner.dt() * self.lp.spec.period as f64)
-            )),
+            ModelError::NonFinite { .. } if self.lp.stability.0 == "unstable" => {
+                ModelError::Control(format!(
+                    "the closed loop is unstable (spectral radius {:.9} at {} Hz), and the run diverged: {e}",
+                    self.lp.stability.1.unwrap_or(f64::NAN),
+                    1.0 / (self.inner.dt() * self.lp.spec.period as f64)
+                ))
+            }
             e => e,
         })
     }

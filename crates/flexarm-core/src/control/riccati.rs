@@ -172,7 +172,8 @@ pub fn dare(
         if spectral_radius(&closed) >= 1.0 - 1e-9 {
             return Err(ControlError::NotStabilisable);
         }
-        super::positive_semidefinite(&x, "the Riccati solution").map_err(|_| ControlError::NotStabilisable)?;
+        super::positive_semidefinite(&x, "the Riccati solution")
+            .map_err(|_| ControlError::NotStabilisable)?;
         Ok(x)
     });
     solved.map_err(|e| diagnosed(e, a, b, q, true))
@@ -183,7 +184,13 @@ pub fn dare(
 /// discrete, `Re λ >= 0` continuous) that `b` cannot move
 /// ([`ControlError::Unreachable`]) or that `q` does not weigh
 /// ([`ControlError::Unweighted`]). Otherwise the error as it was.
-fn diagnosed(e: ControlError, a: &DMatrix<f64>, b: &DMatrix<f64>, q: &DMatrix<f64>, discrete: bool) -> ControlError {
+fn diagnosed(
+    e: ControlError,
+    a: &DMatrix<f64>,
+    b: &DMatrix<f64>,
+    q: &DMatrix<f64>,
+    discrete: bool,
+) -> ControlError {
     if !matches!(e, ControlError::NotConverged | ControlError::NotStabilisable) {
         return e;
     }
@@ -211,7 +218,11 @@ fn lost_mode(a: &DMatrix<f64>, b: &DMatrix<f64>, discrete: bool) -> Option<super
             l.re >= -1e-9 * scale.max(1.0)
         }
     };
-    for l in a.complex_eigenvalues().iter().filter(|l| l.im >= 0.0 && boundary(l)) {
+    for l in a
+        .complex_eigenvalues()
+        .iter()
+        .filter(|l| l.im >= 0.0 && boundary(l))
+    {
         let m = DMatrix::from_fn(n, n + b.ncols(), |i, j| {
             if j < n {
                 Complex::new(a[(i, j)], 0.0) - if i == j { *l } else { Complex::new(0.0, 0.0) }

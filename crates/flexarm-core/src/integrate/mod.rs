@@ -253,8 +253,7 @@ fn dense_step(p: &DMatrix<f64>, states: usize, x: &[f64], y: &mut [f64]) {
         }
         j += 4;
     }
-    for j in j..n {
-        let a = x[j];
+    for (j, &a) in x.iter().enumerate().take(n).skip(j) {
         for (yi, &e) in plant.iter_mut().zip(column(j)) {
             *yi += e * a;
         }
@@ -393,19 +392,18 @@ impl Propagator {
     /// [`fill`](Self::fill) does. No allocation: the closed loop's step,
     /// one sample at a time.
     pub fn step_into(&self, x: &[f64], y: &mut [f64]) {
-        match &self.decoupled {
-            Some(d) => d.step(x, y),
-            None => {
-                #[cfg(target_arch = "x86_64")]
-                if std::is_x86_feature_detected!("avx2") {
-                    // SAFETY: the CPU has the feature `dense_step_avx2` is
-                    // compiled for.
-                    unsafe { dense_step_avx2(&self.p, self.states, x, y) };
-                    flush(y, FLUSH);
-                    return;
-                }
-                dense_step(&self.p, self.states, x, y);
+        if let Some(d) = &self.decoupled {
+            d.step(x, y);
+        } else {
+            #[cfg(target_arch = "x86_64")]
+            if std::is_x86_feature_detected!("avx2") {
+                // SAFETY: the CPU has the feature `dense_step_avx2` is
+                // compiled for.
+                unsafe { dense_step_avx2(&self.p, self.states, x, y) };
+                flush(y, FLUSH);
+                return;
             }
+            dense_step(&self.p, self.states, x, y);
         }
         flush(y, FLUSH);
     }
