@@ -94,6 +94,54 @@ fn a_python_pd_subprocess_equals_the_built_in_pd() {
     assert_eq!(again.columns, rb.columns);
 }
 
+/// A law of an accelerometer, which reads the torque held until the tick
+/// (docs/physics.md §11.5): through a torque pulse's switches, the loop the
+/// linear engine runs itself (`Engine::advance_ticked`) reads the pulse's
+/// new torque at the sample it starts, as the loop through the sampling
+/// interface does (a zero step input puts that one in the way). The same
+/// readings give the same torques, so every column agrees within 1e-12 of
+/// its peak (the outputs' sums are ordered differently, below 1e-12).
+#[test]
+fn an_accelerometer_reads_the_scheduled_torque_in_the_engines_own_loop() {
+    const LAW: &str = r##"import sys
+for line in sys.stdin:
+    if line.startswith("#"):
+        continue
+    t, a = [float(x) for x in line.split()]
+    print(repr(-0.01 * a), "0 0", flush=True)
+"##;
+    if !python3() {
+        return;
+    }
+    let d = tempfile::tempdir().unwrap();
+    std::fs::write(d.path().join("law.py"), LAW).unwrap();
+    let set: Vec<String> = [
+        "simulation.duration=1",
+        "excitation.kind=torque-pulse",
+        // At joint 3, whose torque the tip of link 3 feels at once (joint
+        // 1's does not move link 3's own coordinates at once).
+        "excitation.joint=3",
+        "control.kind=process",
+        "control.command=[\"python3\",\"law.py\"]",
+        "control.sensor=[{kind=\"accelerometer\",joint=3}]",
+    ]
+    .iter()
+    .map(|s| (*s).to_string())
+    .collect();
+    let mut through = set.clone();
+    through.push("input=[{kind=\"step\",joint=2,amplitude=0,start=0}]".into());
+    let bc = BoundaryCondition::PinnedFree;
+    let (a, b) = (scenario(d.path(), &set), scenario(d.path(), &through));
+    let own = engine::build(&a, bc).unwrap().run(a.samples()).unwrap();
+    let sampled = engine::build(&b, bc).unwrap().run(b.samples()).unwrap();
+    assert_eq!(own.len(), sampled.len());
+    for (i, (x, y)) in own.columns.iter().zip(&sampled.columns).enumerate() {
+        let peak = y.iter().fold(1e-300, |m: f64, v| m.max(v.abs()));
+        let gap = x.iter().zip(y).map(|(p, q)| (p - q).abs()).fold(0.0, f64::max);
+        assert!(gap <= 1e-12 * peak, "{}: {gap:e} of {peak:e}", own.names[i]);
+    }
+}
+
 /// A controller that exits, hangs, or answers nonsense stops the run with
 /// a message saying which and quoting its standard error; from the
 /// command line that is exit status 1 and no output left behind.

@@ -975,9 +975,10 @@ impl Stepper {
 
     /// Produces the next `count` samples into `out` as
     /// [`advance`](Self::advance) does, calling `tick(k, z_k)` before each
-    /// sample `k` with its state `z_k = [x_k; u]` (`u` the inputs held
-    /// until then): where it returns torques, they are held from sample
-    /// `k` on ([`hold`](Self::hold)). A sampled controller's loop, one
+    /// sample `k` with its state `z_k = [x_k; u]` (`u` sample `k`'s
+    /// scheduled inputs plus the torques held until then): where it
+    /// returns torques, they are held from sample `k` on
+    /// ([`hold`](Self::hold)). A sampled controller's loop, one
     /// step at a time without allocating: the states are stepped one by
     /// one ([`Propagator::step_into`]) and their outputs and energies made
     /// a chunk at a time, as in open loop. An error from `tick` ends the
@@ -1014,7 +1015,7 @@ impl Stepper {
             }
             let width = count.min(self.buf.ncols());
             // The first input switch from the next sample on (one at the
-            // next sample itself is already in a pending state, and
+            // next sample itself may already be in a pending state:
             // writing it again changes nothing).
             let mut switch = self
                 .schedule
@@ -1039,15 +1040,16 @@ impl Stepper {
                     emitted = m + 1;
                     break;
                 }
-                let mut inputs_changed = false;
                 if k == switch {
-                    inputs_changed = true;
+                    // The scheduled inputs change here: the controller
+                    // reads the state with them, as in `advance`.
+                    self.write_inputs(k, &mut z[nx..]);
                     switch = self.next_switch_from(k);
                 }
                 match tick(k, z) {
                     Ok(Some(u)) => {
                         self.held = Some(DVector::from_vec(u));
-                        inputs_changed = true;
+                        self.write_inputs(k, &mut z[nx..]);
                     }
                     Ok(None) => {}
                     Err(e) => {
@@ -1055,9 +1057,6 @@ impl Stepper {
                         failed = Some(e);
                         break;
                     }
-                }
-                if inputs_changed {
-                    self.write_inputs(k, &mut z[nx..]);
                 }
             }
             self.buf = buf;
@@ -1072,8 +1071,18 @@ impl Stepper {
                 return Err(e);
             }
             let last = self.buf.column(emitted - 1).into_owned();
-            self.buf.set_column(0, &last);
-            self.keep = 1;
+            if self.next_switch_from(self.next_sample - 1) == self.next_sample {
+                // As in `advance`: the next state, with the inputs that
+                // switch at it, is pending, so that `state` sees them.
+                let mut z = vec![0.0; nz];
+                propagator.step_into(last.as_slice(), &mut z);
+                self.write_inputs(self.next_sample, &mut z[nx..]);
+                self.pending = Some(DVector::from_vec(z));
+                self.keep = 0;
+            } else {
+                self.buf.set_column(0, &last);
+                self.keep = 1;
+            }
         }
         Ok(())
     }
