@@ -190,6 +190,114 @@ fn sensor_noise_is_reproducible_from_its_seed() {
     assert_ne!(y(&a), y(&c));
 }
 
+/// Each listed sensor's reading and clean value are output columns
+/// (docs/physics.md §11.5), sampled at the ticks (here every 4 samples)
+/// and held between them: the clean value is the model's own column at
+/// the tick (to 1e-12 of its peak: a row over the state against the
+/// output product, summed in another order); an ideal sensor reads it
+/// exactly; an encoder reads whole counts within half a count of it; a
+/// delay of 2 ticks reads the count of 2 ticks before; the noise added
+/// is the noise asked for (its sample standard deviation over 1250
+/// ticks within 10 %: the estimate's own spread is 2 %). The summary
+/// names each column with its kind, joint and unit; the ideal sensors the
+/// PD adds have none.
+#[test]
+fn the_sensors_readings_are_output_columns() {
+    let res = std::f64::consts::TAU / 4096.0;
+    let set = [
+        "control.kind=pd",
+        "joint.1.servo_kp=30",
+        "joint.1.servo_kd=0.5",
+        "control.rate_hz=250",
+        "excitation.kind=torque-pulse",
+        "excitation.torque=1",
+        "simulation.duration=5",
+        "control.sensor=[{kind=\"encoder\",joint=1},{kind=\"encoder\",joint=1,counts=4096},\
+         {kind=\"encoder\",joint=1,counts=4096,delay=2},{kind=\"rate\",joint=1,noise=1e-3},\
+         {kind=\"strain\",joint=1,position=0.05,thickness=2e-3}]",
+    ];
+    let (r, e) = run(&set, BoundaryCondition::PinnedFree);
+    let sensors = e.control_metrics().unwrap().sensors;
+    let kinds: Vec<_> = sensors
+        .iter()
+        .map(|c| (c.column.as_str(), c.kind, c.joint, c.unit))
+        .collect();
+    assert_eq!(
+        kinds,
+        [
+            ("sensor1", "encoder", 1, "rad"),
+            ("sensor2", "encoder", 1, "rad"),
+            ("sensor3", "encoder", 1, "rad"),
+            ("sensor4", "rate", 1, "rad/s"),
+            ("sensor5", "strain", 1, "1"),
+        ]
+    );
+    let col = |name: &str| {
+        let i = r
+            .names
+            .iter()
+            .position(|n| n == name)
+            .unwrap_or_else(|| panic!("{name} in {:?}", r.names));
+        assert_eq!(r.columns[i].len(), r.len(), "{name}");
+        r.columns[i].clone()
+    };
+    assert_eq!(
+        r.names.len(),
+        3 * 10 + 2 * 5,
+        "the joints' columns, then two per sensor"
+    );
+    let theta = r.signal(0, Quantity::JointAngle, Derivative::Position).to_vec();
+    let rate = r.signal(0, Quantity::JointAngle, Derivative::Velocity).to_vec();
+    let peak = |x: &[f64]| x.iter().fold(0.0f64, |m, v| m.max(v.abs()));
+    let (p_theta, p_rate) = (peak(&theta), peak(&rate));
+    assert!(
+        p_theta > 10.0 * res,
+        "the pulse moves the joint by counts: {p_theta}"
+    );
+    let ticks: Vec<usize> = (0..r.len()).step_by(4).collect();
+    for (name, truth, p) in [("sensor1", &theta, p_theta), ("sensor4", &rate, p_rate)] {
+        let clean = col(&format!("{name}_clean"));
+        for (k, c) in clean.iter().enumerate() {
+            let tick = k - k % 4;
+            assert!(
+                (c - truth[tick]).abs() <= 1e-12 * p,
+                "{name}_clean at {k}: {c} vs {}",
+                truth[tick]
+            );
+        }
+    }
+    // Ideal: the reading is the clean value.
+    assert_eq!(col("sensor1"), col("sensor1_clean"));
+    // Whole counts, within half a count.
+    let (counts, clean2) = (col("sensor2"), col("sensor2_clean"));
+    for (v, c) in counts.iter().zip(&clean2) {
+        assert_eq!((v / res).round() * res, *v);
+        assert!((v - c).abs() <= 0.5 * res * (1.0 + 1e-9), "{v} vs {c}");
+    }
+    // Two ticks late: the count read two ticks before (the first reading
+    // until the delay has filled).
+    let delayed = col("sensor3");
+    for (m, &k) in ticks.iter().enumerate() {
+        let from = ticks[m.saturating_sub(2)];
+        assert_eq!(delayed[k], counts[from], "tick {m}");
+        if k + 3 < r.len() {
+            assert_eq!(delayed[k + 3], delayed[k], "held");
+        }
+    }
+    // The noise asked for.
+    let (noisy, clean4) = (col("sensor4"), col("sensor4_clean"));
+    let d: Vec<f64> = ticks.iter().map(|&k| noisy[k] - clean4[k]).collect();
+    let mean = d.iter().sum::<f64>() / d.len() as f64;
+    let sd = (d.iter().map(|x| (x - mean).powi(2)).sum::<f64>() / (d.len() - 1) as f64).sqrt();
+    assert!((sd / 1e-3 - 1.0).abs() < 0.1, "noise {sd}");
+    // The strain gauge: a reading, clean (no noise listed), not zero.
+    assert_eq!(col("sensor5"), col("sensor5_clean"));
+    assert!(peak(&col("sensor5")) > 0.0);
+    // Without listed sensors, no sensor columns.
+    let (plain, _) = run(&set[..set.len() - 1], BoundaryCondition::PinnedFree);
+    assert_eq!(plain.names.len(), 30);
+}
+
 /// LQR on the default arm after the tip release: every joint's tip within
 /// 2 % of its peak by 1.5 s (the open arm rings for the whole 10 s), at a
 /// peak torque below 0.31 N m.

@@ -84,6 +84,13 @@ class Integration(TypedDict):
     peak_deflection_ratio: float
     frames_error_estimate: float
 
+class SensorColumns(TypedDict):
+    column: str
+    clean: str
+    kind: Literal["encoder", "rate", "tip", "deflection", "accelerometer", "strain", "strain_rate"]
+    joint: int
+    unit: str
+
 class _ControlBase(TypedDict):
     controller: str
     rate_hz: float
@@ -93,6 +100,7 @@ class _ControlBase(TypedDict):
     rms_torque: List[float]
     time_saturated: List[float]
     control_energy: List[float]
+    sensors: List[SensorColumns]
 
 class ControlMetrics(_ControlBase, total=False):
     torque_limit: float

@@ -155,6 +155,29 @@ pub const PLANAR_COLUMNS: [Column; 2] = [
     ),
 ];
 
+/// With a controller in the loop, after the joint (and planar) columns: per
+/// sensor listed in `[[control.sensor]]` (`{s}` its number from 1), these
+/// two, `(name, unit, description)`, sampled at the controller's ticks and
+/// held between them.
+pub const SENSOR_COLUMNS: [(&str, &str, &str); 2] = [
+    (
+        "sensor{s}",
+        "its kind's: rad (encoder), rad/s (rate), m (tip, deflection), m/s^2 (accelerometer), 1 (strain), 1/s (strain_rate)",
+        "the reading the controller got at the last tick (noise, quantisation and delay included)",
+    ),
+    (
+        "sensor{s}_clean",
+        "the same",
+        "what that sensor measured at that tick, before its noise, quantisation and delay",
+    ),
+];
+
+/// The name of sensor column `pattern` ([`SENSOR_COLUMNS`]) of sensor
+/// `s` (0-based).
+pub fn sensor_column(pattern: &str, s: usize) -> String {
+    pattern.replace("{s}", &(s + 1).to_string())
+}
+
 /// The first column of every table: the sample time.
 pub const TIME: (&str, &str, &str) = ("t", "s", "sample time");
 /// The last column of every table: the total mechanical energy.
@@ -248,6 +271,9 @@ pub fn markdown_table() -> String {
             c.unit,
             c.description,
         );
+    }
+    for (name, unit, what) in SENSOR_COLUMNS {
+        row(&mut out, name, unit, what);
     }
     row(&mut out, ENERGY.0, ENERGY.1, ENERGY.2);
     out

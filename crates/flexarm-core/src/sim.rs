@@ -633,7 +633,19 @@ impl Response {
     /// An empty response with the same outputs.
     #[must_use]
     pub fn empty_like(&self, capacity: usize) -> Self {
-        Response::new(self.bc, self.layout, capacity)
+        let mut r = Response::new(self.bc, self.layout, capacity);
+        for name in &self.names[r.names.len()..] {
+            r.add_column(name.clone(), capacity);
+        }
+        r
+    }
+
+    /// Adds a column after the layout's (and those added before), empty:
+    /// what a wrapper engine writes beside its inner engine's (a
+    /// controller's sensors). The inner engine leaves it alone.
+    pub fn add_column(&mut self, name: String, capacity: usize) {
+        self.names.push(name);
+        self.columns.push(Vec::with_capacity(capacity));
     }
 
     /// The columns it holds.

@@ -558,6 +558,12 @@ impl Lab {
         }
         for (p, new) in self.panels.iter_mut().zip(engines) {
             p.engine = new;
+            let like = p.engine.new_response(0);
+            if like.names != p.history.names {
+                // Other columns (a controller's sensors listed anew): the
+                // history starts again, its columns the new engine's.
+                p.history = p.engine.new_response(self.window + self.window / 8);
+            }
             p.update_shape();
         }
         self.arm = arm;

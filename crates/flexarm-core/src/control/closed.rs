@@ -66,6 +66,18 @@ impl Measured {
         }
     }
 
+    /// Its SI unit.
+    pub fn unit(self) -> &'static str {
+        match self {
+            Measured::Angle => "rad",
+            Measured::Rate => "rad/s",
+            Measured::Tip | Measured::Deflection => "m",
+            Measured::Acceleration => "m/s^2",
+            Measured::Strain => "1",
+            Measured::StrainRate => "1/s",
+        }
+    }
+
     /// Whether it is read from the state (a strain gauge) rather than from
     /// an output column.
     fn reads_state(self) -> bool {
@@ -282,6 +294,39 @@ pub struct Metrics {
     pub time_saturated: Vec<f64>,
     /// Per joint: `∫ |τ θ'| dt`, the actuator's absolute mechanical work, J.
     pub control_energy: Vec<f64>,
+    /// The listed sensors' output columns, in `[[control.sensor]]` order.
+    pub sensors: Vec<SensorColumns>,
+}
+
+/// The output columns of one listed sensor (docs/physics.md §11.5): its
+/// reading as the controller got it and what it measured.
+#[derive(Debug, Clone, PartialEq, serde::Serialize)]
+pub struct SensorColumns {
+    /// `sensor{i}`: the reading the controller got at the last tick (noise,
+    /// quantisation and delay included), held between ticks.
+    pub column: String,
+    /// `sensor{i}_clean`: what the sensor measured at that tick, before
+    /// its noise, quantisation and delay.
+    pub clean: String,
+    /// Its kind (`encoder`, `rate`, ...).
+    pub kind: &'static str,
+    /// Its joint (or the link after it), from 1.
+    pub joint: usize,
+    /// Its unit.
+    pub unit: &'static str,
+}
+
+impl SensorColumns {
+    fn of(i: usize, s: &Sensor) -> SensorColumns {
+        use crate::schema::{sensor_column, SENSOR_COLUMNS};
+        SensorColumns {
+            column: sensor_column(SENSOR_COLUMNS[0].0, i),
+            clean: sensor_column(SENSOR_COLUMNS[1].0, i),
+            kind: s.measured.name(),
+            joint: s.joint + 1,
+            unit: s.measured.unit(),
+        }
+    }
 }
 
 /// A controller in the loop.
@@ -417,6 +462,13 @@ struct Loop {
     sources: Vec<Source>,
     /// Per sensor: its last `delay + 1` readings, newest last.
     history: Vec<std::collections::VecDeque<f64>>,
+    /// How many of the sensors the scenario lists (the rest are the ideal
+    /// ones a law adds): those have output columns.
+    listed: usize,
+    /// Per listed sensor: the reading the law got at the last tick, then
+    /// what it measured then (before noise, quantum and delay).
+    readings: Vec<f64>,
+    clean: Vec<f64>,
     rng: rand_pcg::Pcg64Mcg,
     held: Vec<f64>,
     /// Torques added to the law's from outside ([`Engine::hold_torques`]:
@@ -514,6 +566,7 @@ impl Closed {
         let (phi, gamma) = super::zoh(&design.ss.a, &design.ss.b, dt);
         let control_error = |e: ControlError| bad(format!("{} design: {e}", spec.law.name()));
         let mut sensors = spec.sensors.clone();
+        let listed = sensors.len();
         let mut columns = columns;
         let (controller, feedback): (Box<dyn Controller>, Feedback) = match &spec.law {
             Law::Pd {
@@ -749,6 +802,9 @@ impl Closed {
                 controller,
                 sources: columns,
                 history,
+                listed,
+                readings: vec![0.0; listed],
+                clean: vec![0.0; listed],
                 stability,
                 label,
             },
@@ -806,7 +862,9 @@ impl Closed {
         let lp = &mut self.lp;
         let (k0, from) = (self.inner.next_sample(), out.len());
         let before = (lp.held.clone(), lp.stats.limited.clone());
+        let before_read = (lp.readings.clone(), lp.clean.clone());
         let mut changes: Vec<(u64, Vec<f64>, Vec<bool>)> = Vec::new();
+        let mut reads: Vec<(Vec<f64>, Vec<f64>)> = Vec::new();
         let index: Option<Vec<usize>> = lp
             .controller
             .needs_state()
@@ -823,17 +881,27 @@ impl Closed {
             });
             lp.decide(k, |i| dot(&rows[i], z), x)?;
             changes.push((k, lp.held.clone(), lp.stats.limited.clone()));
+            if lp.listed > 0 {
+                reads.push((lp.readings.clone(), lp.clean.clone()));
+            }
             Ok(Some(lp.total()))
         });
         // What was held over each stretch of the samples produced.
         let mut start = from;
         let (mut held, mut limited) = before;
+        let (mut read, mut clean) = before_read;
+        let mut reads = reads.into_iter();
         for (k, h, l) in changes {
             let at = (from + (k - k0) as usize).min(out.len());
             lp.account(out, start..at, &held, &limited);
+            Loop::fill_with(out, at, &read, &clean);
             (start, held, limited) = (at, h, l);
+            if let Some((r, c)) = reads.next() {
+                (read, clean) = (r, c);
+            }
         }
         lp.account(out, start..out.len(), &held, &limited);
+        Loop::fill_with(out, out.len(), &read, &clean);
         ran
     }
 }
@@ -857,6 +925,11 @@ impl Loop {
             rms_torque: self.stats.square.iter().map(|s| (s / n).sqrt()).collect(),
             time_saturated: self.stats.saturated.iter().map(|s| *s as f64 * dt).collect(),
             control_energy: self.stats.work.clone(),
+            sensors: self.spec.sensors[..self.listed]
+                .iter()
+                .enumerate()
+                .map(|(i, s)| SensorColumns::of(i, s))
+                .collect(),
         }
     }
 
@@ -874,6 +947,9 @@ impl Loop {
         let mut readings = Vec::with_capacity(self.sources.len());
         for (i, s) in self.spec.sensors.iter().enumerate() {
             let mut v = read(i);
+            if i < self.listed {
+                self.clean[i] = v;
+            }
             if s.noise > 0.0 {
                 let e: f64 = StandardNormal.sample(&mut self.rng);
                 v += s.noise * e;
@@ -889,6 +965,7 @@ impl Loop {
             // Before the delay has filled, the first reading.
             readings.push(*h.front().expect("a reading"));
         }
+        self.readings.copy_from_slice(&readings[..self.listed]);
         let t = k as f64 * self.dt;
         let wanted = self.controller.update(t, &readings, state).map_err(|why| {
             ModelError::Control(match &self.spec.law {
@@ -949,6 +1026,22 @@ impl Loop {
             }
         }
         self.stats.samples += n as u64;
+    }
+
+    /// Extends the listed sensors' columns of `out` to `upto` samples with
+    /// the readings and clean values of the last tick (none where `out`
+    /// has no such columns: a response not made by
+    /// [`Engine::new_response`]).
+    fn fill(&self, out: &mut Response, upto: usize) {
+        Loop::fill_with(out, upto, &self.readings, &self.clean);
+    }
+
+    fn fill_with(out: &mut Response, upto: usize, readings: &[f64], clean: &[f64]) {
+        let first = out.layout().len();
+        let values = readings.iter().zip(clean).flat_map(|(r, c)| [*r, *c]);
+        for (column, v) in out.columns[first..].iter_mut().zip(values) {
+            column.resize(upto, v);
+        }
     }
 }
 
@@ -1034,6 +1127,16 @@ impl Engine for Closed {
     fn label(&self) -> &'static str {
         self.lp.label
     }
+    /// The inner engine's columns, then each listed sensor's reading and
+    /// clean value ([`SensorColumns`]).
+    fn new_response(&self, capacity: usize) -> Response {
+        let mut r = self.inner.new_response(capacity);
+        for c in self.metrics().sensors {
+            r.add_column(c.column, capacity);
+            r.add_column(c.clean, capacity);
+        }
+        r
+    }
     fn describe(&self) -> Vec<String> {
         let mut lines = self.inner.describe();
         let m = self.metrics();
@@ -1079,6 +1182,7 @@ impl Engine for Closed {
                 ran = self.inner.advance(n, out);
                 let (held, limited) = (self.lp.held.clone(), self.lp.stats.limited.clone());
                 self.lp.account(out, from..out.len(), &held, &limited);
+                self.lp.fill(out, out.len());
                 count -= n;
             }
             ran
@@ -1108,6 +1212,8 @@ impl Engine for Closed {
         lp.held.fill(0.0);
         lp.external.fill(0.0);
         lp.last_tick = None;
+        lp.readings.fill(0.0);
+        lp.clean.fill(0.0);
         lp.rng = rand_pcg::Pcg64Mcg::seed_from_u64(lp.spec.seed);
         lp.stats = Stats::new(lp.held.len());
         Ok(())
@@ -1123,6 +1229,10 @@ impl Engine for Closed {
         self.lp.held.clone_from(&old.lp.held);
         self.lp.external.clone_from(&old.lp.external);
         self.lp.last_tick = old.lp.last_tick;
+        if self.lp.listed == old.lp.listed {
+            self.lp.readings.clone_from(&old.lp.readings);
+            self.lp.clean.clone_from(&old.lp.clean);
+        }
         self.hold()
     }
     /// The outputs of the next sample with the torques held then: the law
