@@ -298,6 +298,110 @@ fn the_sensors_readings_are_output_columns() {
     assert_eq!(plain.names.len(), 30);
 }
 
+/// A law that always asks for the same torques.
+struct Constant(Vec<f64>);
+
+impl flexarm::control::closed::UserController for Constant {
+    fn update(&mut self, _t: f64, _readings: &[f64]) -> Result<Vec<f64>, String> {
+        Ok(self.0.clone())
+    }
+}
+
+/// A voltage-driven DC motor on every joint (`[control.motor]`, an SRV02's
+/// constants: R 2.6 ohm, k_t = k_e 0.00768, 10 V): a law asking for more
+/// torque than 10 V gives is held at 10 V, and each joint runs up to the
+/// speed at which the motor's torque at that voltage balances its
+/// friction and back-EMF, `theta' = (N k_t V / R) / (N^2 (b_m + k_t k_e /
+/// R) + b_s)` (the joints' relative rates; at a steady speed no
+/// acceleration couples them and the links only bend statically). After
+/// 60 s, 25 of the slowest time constant (measured: 2.4 s), each rate is
+/// within 1e-9 of it; the voltage columns read the limit, the summary the
+/// peak voltage and the time saturated (the whole run).
+#[test]
+fn a_voltage_driven_motor_runs_up_to_its_no_load_speed() {
+    use flexarm::control::closed::{External, Law};
+    let mut s = scenario(&[
+        "control.kind=pd",
+        "control.motor={resistance=2.6,torque_constant=0.00768,voltage_limit=10}",
+        "simulation.duration=60",
+        "excitation.kind=none",
+    ]);
+    let signs = [1.0, -1.0, 1.0];
+    let spec = s.control.as_mut().unwrap();
+    spec.law = Law::External(External {
+        kind: "constant",
+        describe: "constant torques".into(),
+        make: std::sync::Arc::new(move |_| {
+            Ok(Box::new(Constant(signs.iter().map(|s| 100.0 * s).collect())) as Box<_>)
+        }),
+    });
+    let mut e = engine::build(&s, BoundaryCondition::PinnedFree).unwrap();
+    let r = e.run(s.samples()).unwrap();
+    let (n, kt, ohm, volts) = (70.0, 0.00768, 2.6, 10.0);
+    let b = n * n * (1e-6 + kt * kt / ohm) + 4e-3;
+    let speed = n * kt * volts / ohm / b;
+    for (j, sign) in signs.iter().enumerate() {
+        let rate = *r
+            .signal(j, Quantity::JointAngle, Derivative::Velocity)
+            .last()
+            .unwrap();
+        assert!(
+            (rate / (sign * speed) - 1.0).abs() < 1e-9,
+            "joint {}: {rate} rad/s against {speed}",
+            j + 1
+        );
+        let v = &r.columns[r
+            .names
+            .iter()
+            .position(|c| *c == format!("voltage{}", j + 1))
+            .unwrap()];
+        assert!(v.iter().all(|v| *v == sign * volts), "voltage{}", j + 1);
+        let torque = r.torque(j);
+        assert!(torque
+            .iter()
+            .all(|t| (t - sign * n * kt * volts / ohm).abs() < 1e-12));
+    }
+    let m = e.control_metrics().unwrap();
+    assert_eq!(m.peak_voltage.as_deref(), Some(&[volts; 3][..]));
+    assert!(
+        m.time_saturated.iter().all(|t| (t - 60.001).abs() < 1e-9),
+        "{:?}",
+        m.time_saturated
+    );
+}
+
+/// Bad `[control.motor]` tables are refused by key.
+#[test]
+fn a_bad_motor_is_refused_by_key() {
+    for (set, key) in [
+        ("control.motor={torque_constant=0.01}", "control.motor.resistance"),
+        (
+            "control.motor={resistance=0,torque_constant=0.01}",
+            "control.motor.resistance",
+        ),
+        (
+            "control.motor={resistance=2,torque_constant=-1}",
+            "control.motor.torque_constant",
+        ),
+        (
+            "control.motor={resistance=2,torque_constant=0.01,back_emf=-1}",
+            "control.motor.back_emf",
+        ),
+        (
+            "control.motor={resistance=2,torque_constant=0.01,voltage_limit=0}",
+            "control.motor.voltage_limit",
+        ),
+        (
+            "control.motor={resistance=2,torque_constant=0.01,volts=3}",
+            "volts",
+        ),
+    ] {
+        let o = flexarm(&["check", "--set", "control.kind=pd", "--set", set]);
+        assert_eq!(o.status.code(), Some(2), "{set}");
+        assert!(stderr(&o).contains(key), "{set}: {}", stderr(&o));
+    }
+}
+
 /// LQR on the default arm after the tip release: every joint's tip within
 /// 2 % of its peak by 1.5 s (the open arm rings for the whole 10 s), at a
 /// peak torque below 0.31 N m.

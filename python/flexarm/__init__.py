@@ -185,14 +185,25 @@ class Columns(dict):
     @property
     def units(self) -> Dict[str, str]:
         """Each column's SI unit (``"rad"``, ``"m/s^2"``, ``"N m"``, ...)."""
-        schema = _schema()
+        schema = self._schema()
         return {c: schema[c][0] for c in self if c in schema}
 
     @property
     def descriptions(self) -> Dict[str, str]:
         """What each column is, in words."""
-        schema = _schema()
+        schema = self._schema()
         return {c: schema[c][1] for c in self if c in schema}
+
+    def _schema(self) -> Dict[str, Tuple[str, str]]:
+        """The output schema with this run's sensor columns (``sensor1``,
+        ``sensor1_clean``, ...: their unit is their kind's, named in the
+        summary's ``control.sensors``)."""
+        schema = dict(_schema())
+        for s in (self.summary.get("control") or {}).get("sensors", []):
+            what = f"{s['kind']} sensor on joint {s['joint']}"
+            schema[s["column"]] = (s["unit"], f"the {what}: the reading the controller got (noise, quantisation and delay included)")
+            schema[s["clean"]] = (s["unit"], f"the {what}: what it measured at the tick, before its noise, quantisation and delay")
+        return schema
 
     def to_pandas(self):
         """A pandas DataFrame with the CSV's columns (needs pandas)."""

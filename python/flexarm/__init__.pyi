@@ -104,6 +104,7 @@ class _ControlBase(TypedDict):
 
 class ControlMetrics(_ControlBase, total=False):
     torque_limit: float
+    peak_voltage: List[float]
 
 class Residual(TypedDict):
     from_s: float

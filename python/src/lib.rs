@@ -509,6 +509,7 @@ fn with_controller(
             slew_limit: f64::INFINITY,
             seed: 0,
             max_frequency_hz: None,
+            motor: None,
         },
     });
     Ok(s)
@@ -594,6 +595,11 @@ fn columns_schema(py: Python<'_>) -> PyResult<Bound<'_, PyDict>> {
             numbered(c.name, j + 1),
             (c.unit, format!("{what} (joint {})", j + 1)),
         )?;
+    }
+    for j in 0..flexarm_core::model::arm::MAX_LINKS {
+        let (name, unit, what) = flexarm_core::schema::VOLTAGE_COLUMN;
+        let name = flexarm_core::schema::sensor_column(name, j);
+        out.set_item(name, (unit, format!("{what} (joint {})", j + 1)))?;
     }
     out.set_item(ENERGY.0, (ENERGY.1, ENERGY.2))?;
     Ok(out)

@@ -314,6 +314,40 @@ def test_a_run_carries_the_summary_the_cli_writes(tmp_path):
     assert len(lqr["joints"]) == 3
 
 
+def test_sensor_columns_carry_their_units():
+    """A listed sensor's reading and clean value are columns of the run,
+    with the unit of the sensor's kind; equal to the CLI's CSV columns."""
+    s = flexarm.Scenario.default().with_(
+        **{
+            "simulation.duration": 0.2,
+            "control.kind": "pd",
+            "control.sensor": [
+                {"kind": "encoder", "joint": 1, "counts": 4096},
+                {"kind": "strain", "joint": 2, "position": 0.05, "thickness": 2e-3},
+            ],
+        }
+    )
+    got = flexarm.run(s, "pinned-free")["pinned_free"]
+    names = list(got)
+    assert names[-5:] == ["sensor1", "sensor1_clean", "sensor2", "sensor2_clean", "energy"], names
+    motor = flexarm.run(
+        s.with_(**{"control.motor": {"resistance": 2.6, "torque_constant": 0.00768}}), "pinned-free"
+    )["pinned_free"]
+    assert list(motor)[-4:] == ["voltage1", "voltage2", "voltage3", "energy"]
+    assert motor.units["voltage2"] == "V" and len(motor.summary["control"]["peak_voltage"]) == 3
+    assert got.units["sensor1"] == "rad" and got.units["sensor2_clean"] == "1"
+    assert "encoder sensor on joint 1" in got.descriptions["sensor1"]
+    res = 2 * np.pi / 4096
+    assert np.all(np.abs(got["sensor1"] - got["sensor1_clean"]) <= res / 2 * (1 + 1e-9))
+    assert got.summary["control"]["sensors"][1] == {
+        "column": "sensor2",
+        "clean": "sensor2_clean",
+        "kind": "strain",
+        "joint": 2,
+        "unit": "1",
+    }
+
+
 def test_a_python_controller_equals_the_built_in_pd():
     """controller=f in the loop: a PD written in Python, reading every
     joint's angle then rate, gives the built-in discrete PD's run to the

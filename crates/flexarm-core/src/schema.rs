@@ -172,8 +172,17 @@ pub const SENSOR_COLUMNS: [(&str, &str, &str); 2] = [
     ),
 ];
 
-/// The name of sensor column `pattern` ([`SENSOR_COLUMNS`]) of sensor
-/// `s` (0-based).
+/// With a motor (`[control.motor]`), after the sensor columns: per joint
+/// (`{s}` its number), the armature voltage the drive applies, held
+/// between ticks.
+pub const VOLTAGE_COLUMN: (&str, &str, &str) = (
+    "voltage{s}",
+    "V",
+    "the motor's armature voltage ([control.motor]; its torque is the joint's torque column, the back-EMF in the joint's damping)",
+);
+
+/// The name of column `pattern` ([`SENSOR_COLUMNS`], [`VOLTAGE_COLUMN`])
+/// of sensor or joint `s` (0-based).
 pub fn sensor_column(pattern: &str, s: usize) -> String {
     pattern.replace("{s}", &(s + 1).to_string())
 }
@@ -275,6 +284,7 @@ pub fn markdown_table() -> String {
     for (name, unit, what) in SENSOR_COLUMNS {
         row(&mut out, name, unit, what);
     }
+    row(&mut out, VOLTAGE_COLUMN.0, VOLTAGE_COLUMN.1, VOLTAGE_COLUMN.2);
     row(&mut out, ENERGY.0, ENERGY.1, ENERGY.2);
     out
 }

@@ -104,6 +104,74 @@ struct RawControl {
     strain_gain: Option<f64>,
     strain_rate_gain: Option<f64>,
     sensor: Option<Vec<RawSensor>>,
+    motor: Option<RawMotor>,
+}
+
+#[derive(Debug, Default, Deserialize)]
+#[serde(deny_unknown_fields)]
+struct RawMotor {
+    resistance: Option<f64>,
+    torque_constant: Option<f64>,
+    back_emf: Option<f64>,
+    voltage_limit: Option<f64>,
+}
+
+/// `[control.motor]`, checked: armature resistance (ohm), torque constant
+/// (N m/A), back-EMF constant (V s/rad), voltage limit (V).
+#[derive(Debug, Clone, Copy)]
+struct MotorSpec {
+    resistance: f64,
+    torque_constant: f64,
+    back_emf: f64,
+    voltage_limit: f64,
+}
+
+impl MotorSpec {
+    /// The back-EMF's viscous damping on the motor side, `k_t k_e / R`,
+    /// N m s/rad (reflected by `N^2` to the joint, as `motor_damping`).
+    fn damping(&self) -> f64 {
+        self.torque_constant * self.back_emf / self.resistance
+    }
+}
+
+/// `[control.motor]` where a controller is in the loop (`None` without
+/// one, or without the table).
+fn motor(v: &Validator, c: Option<&RawControl>) -> Result<Option<MotorSpec>, ConfigError> {
+    let Some(c) = c else { return Ok(None) };
+    let Some(m) = &c.motor else { return Ok(None) };
+    if c.kind.as_deref().unwrap_or("none") == "none" {
+        return Ok(None);
+    }
+    let required = |key: &str, x: Option<f64>| -> Result<f64, ConfigError> {
+        match x {
+            Some(x) => v.check(key, x, Bound::Positive),
+            None => Err(v.invalid(key, "(missing)".into(), "a number > 0 (the motor needs it)")),
+        }
+    };
+    let resistance = required("control.motor.resistance", m.resistance)?;
+    let torque_constant = required("control.motor.torque_constant", m.torque_constant)?;
+    let back_emf = match m.back_emf {
+        // In SI units the two constants are one.
+        None => torque_constant,
+        Some(x) => v.check("control.motor.back_emf", x, Bound::NonNegative)?,
+    };
+    let voltage_limit = match m.voltage_limit {
+        None => f64::INFINITY,
+        Some(x) if x > 0.0 && !x.is_nan() => x,
+        Some(x) => {
+            return Err(v.invalid(
+                "control.motor.voltage_limit",
+                fmt_f(x),
+                "a number > 0 (inf or leaving it out: no limit)",
+            ))
+        }
+    };
+    Ok(Some(MotorSpec {
+        resistance,
+        torque_constant,
+        back_emf,
+        voltage_limit,
+    }))
 }
 
 #[derive(Debug, Default, Deserialize)]
@@ -621,7 +689,14 @@ fn from_raw(raw: RawScenario, file: &str, base: &Path) -> Result<Scenario, Confi
     let raw_joints = raw
         .joint
         .unwrap_or_else(|| (0..links.len()).map(|_| RawJoint::default()).collect());
-    let joints = joints(&v, &raw_joints, links.len())?;
+    let mut joints = joints(&v, &raw_joints, links.len())?;
+    // A voltage-driven motor's back-EMF is viscous damping of its joint.
+    let motor = motor(&v, raw.control.as_ref())?;
+    if let Some(m) = &motor {
+        for j in &mut joints {
+            j.motor_damping += m.damping();
+        }
+    }
     let payload = payload(&v, &raw.payload.unwrap_or_default())?;
     let damping = damping(&v, &raw.damping.unwrap_or_default())?;
     let excitation = excitation(&v, raw.excitation.unwrap_or_default(), links.len())?;
@@ -647,7 +722,7 @@ fn from_raw(raw: RawScenario, file: &str, base: &Path) -> Result<Scenario, Confi
     }
     let (model, moves) = model(&v, raw.model.as_deref(), raw.modal, raw.moves, &excitation, &arm)?;
     let shaping = shaping(&v, raw.shaper, &moves, &model)?;
-    let control = control(&v, raw.control, &arm, &thicknesses, sample_interval, base)?;
+    let control = control(&v, raw.control, &arm, &thicknesses, sample_interval, base, motor)?;
     // The nonlinear model runs a user controller (it needs no linear
     // design model). Not the discrete PD: its joints already run their
     // servo_kp/servo_kd as a continuous PD, which it would double. The
@@ -1045,8 +1120,9 @@ fn control(
     thicknesses: &[Option<f64>],
     dt: f64,
     base: &Path,
+    motor: Option<MotorSpec>,
 ) -> Result<Option<crate::control::closed::Spec>, ConfigError> {
-    use crate::control::closed::{Law, Measured, Sensor, Spec};
+    use crate::control::closed::{Law, Measured, Motor, Sensor, Spec};
     let Some(c) = raw else {
         return Ok(None);
     };
@@ -1317,6 +1393,14 @@ fn control(
         slew_limit,
         seed,
         max_frequency_hz,
+        motor: motor.map(|m| Motor {
+            gain: arm
+                .joints()
+                .iter()
+                .map(|j| j.gear_ratio * m.torque_constant / m.resistance)
+                .collect(),
+            voltage_limit: m.voltage_limit,
+        }),
     }))
 }
 

@@ -265,6 +265,24 @@ pub struct Spec {
     /// The design model keeps the modes up to this frequency, Hz; `None`:
     /// the Nyquist frequency of the controller rate.
     pub max_frequency_hz: Option<f64>,
+    /// A DC motor on every joint, driven by voltage (`None`: the law's
+    /// torques act directly).
+    pub motor: Option<Motor>,
+}
+
+/// A voltage-driven DC motor on every joint (docs/physics.md §11.5): the
+/// link-side torque is `N k_t (V - k_e N theta') / R`, the drive applying
+/// `V = u / gain` for the law's torque `u`, limited to the voltage limit.
+/// The back-EMF part, `-(N^2 k_t k_e / R) theta'`, is viscous damping of
+/// the joint, in the arm's motor damping (the plant and every design see
+/// it); the loop applies `gain V`.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Motor {
+    /// Per joint: the link-side torque per volt at stall, `N k_t / R`,
+    /// N m/V.
+    pub gain: Vec<f64>,
+    /// Largest |V|, V (infinite: none).
+    pub voltage_limit: f64,
 }
 
 /// What the loop measured of itself, for the summary.
@@ -296,6 +314,10 @@ pub struct Metrics {
     pub control_energy: Vec<f64>,
     /// The listed sensors' output columns, in `[[control.sensor]]` order.
     pub sensors: Vec<SensorColumns>,
+    /// With a motor: per joint, the largest |armature voltage|, V (its
+    /// column `voltage{i}`).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub peak_voltage: Option<Vec<f64>>,
 }
 
 /// The output columns of one listed sensor (docs/physics.md §11.5): its
@@ -894,14 +916,14 @@ impl Closed {
         for (k, h, l) in changes {
             let at = (from + (k - k0) as usize).min(out.len());
             lp.account(out, start..at, &held, &limited);
-            Loop::fill_with(out, at, &read, &clean);
+            lp.fill_with(out, at, &read, &clean, &held);
             (start, held, limited) = (at, h, l);
             if let Some((r, c)) = reads.next() {
                 (read, clean) = (r, c);
             }
         }
         lp.account(out, start..out.len(), &held, &limited);
-        Loop::fill_with(out, out.len(), &read, &clean);
+        lp.fill_with(out, out.len(), &read, &clean, &held);
         ran
     }
 }
@@ -930,6 +952,11 @@ impl Loop {
                 .enumerate()
                 .map(|(i, s)| SensorColumns::of(i, s))
                 .collect(),
+            peak_voltage: self
+                .spec
+                .motor
+                .as_ref()
+                .map(|m| self.stats.peak.iter().zip(&m.gain).map(|(u, g)| u / g).collect()),
         }
     }
 
@@ -986,6 +1013,13 @@ impl Loop {
                 u = self.spec.torque_limit.copysign(u);
                 limited = true;
             }
+            if let Some(m) = &self.spec.motor {
+                // The drive's voltage for it, within the limit.
+                if (u / m.gain[j]).abs() > m.voltage_limit {
+                    u = (m.voltage_limit * m.gain[j]).copysign(u);
+                    limited = true;
+                }
+            }
             self.held[j] = u;
             self.stats.limited[j] = limited;
         }
@@ -1033,13 +1067,20 @@ impl Loop {
     /// has no such columns: a response not made by
     /// [`Engine::new_response`]).
     fn fill(&self, out: &mut Response, upto: usize) {
-        Loop::fill_with(out, upto, &self.readings, &self.clean);
+        self.fill_with(out, upto, &self.readings, &self.clean, &self.held);
     }
 
-    fn fill_with(out: &mut Response, upto: usize, readings: &[f64], clean: &[f64]) {
+    /// [`fill`](Self::fill) with the readings, clean values and law's
+    /// torques (the motor's voltage columns) of a tick.
+    fn fill_with(&self, out: &mut Response, upto: usize, readings: &[f64], clean: &[f64], held: &[f64]) {
         let first = out.layout().len();
         let values = readings.iter().zip(clean).flat_map(|(r, c)| [*r, *c]);
-        for (column, v) in out.columns[first..].iter_mut().zip(values) {
+        let volts = self
+            .spec
+            .motor
+            .iter()
+            .flat_map(|m| held.iter().zip(&m.gain).map(|(u, g)| u / g));
+        for (column, v) in out.columns[first..].iter_mut().zip(values.chain(volts)) {
             column.resize(upto, v);
         }
     }
@@ -1134,6 +1175,14 @@ impl Engine for Closed {
         for c in self.metrics().sensors {
             r.add_column(c.column, capacity);
             r.add_column(c.clean, capacity);
+        }
+        if self.lp.spec.motor.is_some() {
+            for j in 0..self.inner.joints() {
+                r.add_column(
+                    crate::schema::sensor_column(crate::schema::VOLTAGE_COLUMN.0, j),
+                    capacity,
+                );
+            }
         }
         r
     }
