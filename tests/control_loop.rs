@@ -72,6 +72,71 @@ fn discrete_pd_tends_to_the_servo_condition_at_first_order() {
     }
 }
 
+/// The nonlinear model under the discrete PD (`control.kind = "pd"`, in
+/// place of its joints' continuous servos, which are zeroed) against the
+/// same model under those servos: as for the linear model (above), the
+/// gap is the zero-order hold's, so it halves with the sample interval.
+/// The stability of a loop on the nonlinear model is not judged. Rate
+/// feedback at joint 1 only: the nonlinear model keeps every mode of its
+/// mesh (it has no modal cutoff to put them out of the way, as the linear
+/// test does with modes to 300 Hz), and a sampled rate feedback at joint 2
+/// or 3, whose hubs sit on the flexible links' tips, pumps the modes far
+/// above the controller's Nyquist frequency (measured: kd 0.01 at joint 2
+/// bends link 1 beyond the model's range in 0.19 s at 10 kHz, kd 0.002 at
+/// joint 3 link 2 in 0.03 s; the continuous servos hold), the spillover
+/// of the next test. Measured gaps at 100 us: 2.1e-4 (y3), 3.6e-3
+/// (theta1), 5.5e-3 (torque1) of their peaks; ratios 2.01, 2.01, 1.99
+/// from 200 us (2.06, 2.01, 1.98 from 400 to 200 us, 2.06-2.13 from 50 to
+/// 25 us; from 100 to 50 us 2.7, 1.75, 1.8: the two runs' own integration
+/// errors, which change with the sample interval too, show there).
+#[test]
+fn discrete_pd_on_the_nonlinear_model_tends_to_its_servos_at_first_order() {
+    let gap = |dt: &str| {
+        let mut set = vec!["model=nonlinear", "simulation.duration=0.2"];
+        set.extend(GAINS);
+        set.extend(["joint.2.servo_kd=0", "joint.3.servo_kd=0"]);
+        let interval = format!("simulation.sample_interval={dt}");
+        set.push(&interval);
+        let (servo, _) = run(&set, BoundaryCondition::PinnedFree);
+        set.push("control.kind=pd");
+        let (pd, e) = run(&set, BoundaryCondition::PinnedFree);
+        assert_eq!(e.control_metrics().unwrap().stability, "unknown");
+        let y = |r: &Response, q, j| r.signal(j, q, Derivative::Position).to_vec();
+        [
+            worst(
+                &y(&pd, Quantity::AbsoluteDisplacement, 2),
+                &y(&servo, Quantity::AbsoluteDisplacement, 2),
+            ),
+            worst(
+                &y(&pd, Quantity::JointAngle, 0),
+                &y(&servo, Quantity::JointAngle, 0),
+            ),
+            worst(&y(&pd, Quantity::Torque, 0), &y(&servo, Quantity::Torque, 0)),
+        ]
+    };
+    let (coarse, fine) = (gap("2e-4"), gap("1e-4"));
+    for (c, f) in coarse.iter().zip(fine) {
+        assert!(f < 1e-2, "gap {f} at 100 us");
+        assert!((c / f - 2.0).abs() < 0.15, "ratio {} ({c} / {f})", c / f);
+    }
+    // Moves need the servos the PD replaces: refused by key.
+    let o = flexarm(&[
+        "check",
+        "--set",
+        "model=nonlinear",
+        "--set",
+        "control.kind=pd",
+        "--set",
+        "move=[{joint=1,from=0.0,to=0.5,start=0.0,duration=1.0}]",
+    ]);
+    assert_eq!(o.status.code(), Some(2));
+    assert!(
+        stderr(&o).contains("move = 1 move(s) is not allowed"),
+        "{}",
+        stderr(&o)
+    );
+}
+
 /// Rate feedback through a hold destabilises the arm's undamped-enough
 /// high modes (the spillover every sampled controller of a flexible
 /// structure meets): joint 2's kd = 0.1 at 1 kHz on the default arm, modes

@@ -723,23 +723,38 @@ fn from_raw(raw: RawScenario, file: &str, base: &Path) -> Result<Scenario, Confi
     let (model, moves) = model(&v, raw.model.as_deref(), raw.modal, raw.moves, &excitation, &arm)?;
     let shaping = shaping(&v, raw.shaper, &moves, &model)?;
     let control = control(&v, raw.control, &arm, &thicknesses, sample_interval, base, motor)?;
-    // The nonlinear model runs a user controller (it needs no linear
-    // design model). Not the discrete PD: its joints already run their
-    // servo_kp/servo_kd as a continuous PD, which it would double. The
-    // modal tables run none.
+    // The nonlinear model runs a user controller and the discrete PD (they
+    // need no linear design model): the PD in place of the joints'
+    // continuous servos, whose servo_kp/servo_kd it takes (both would
+    // double the law), so the model's servos are zeroed, and no moves (the
+    // servos follow them; the PD holds the joints at 0). LQR and LQG are
+    // designed on the linear model. The modal tables run none.
+    let mut arm = arm;
     if let Some(c) = &control {
-        let ok = match model {
-            crate::scenario::ModelKind::Linear => true,
-            crate::scenario::ModelKind::Nonlinear { .. } => {
-                matches!(c.law, crate::control::closed::Law::External(_))
+        use crate::control::closed::Law;
+        use crate::scenario::ModelKind;
+        let ok = match (&model, &c.law) {
+            (ModelKind::Linear, _) | (ModelKind::Nonlinear { .. }, Law::External(_)) => true,
+            (ModelKind::Nonlinear { .. }, Law::Pd { .. }) => {
+                if !moves.is_empty() {
+                    return Err(v.invalid(
+                        "move",
+                        format!("{} move(s)", moves.len()),
+                        "none with control.kind = \"pd\" on the nonlinear model (its discrete PD holds the joints at 0 in place of the servos that follow moves)",
+                    ));
+                }
+                arm = arm
+                    .with_servo(|_| crate::model::Servo::default())
+                    .map_err(|e| v.invalid("arm", String::new(), &e.to_string()))?;
+                true
             }
-            crate::scenario::ModelKind::Modal { .. } => false,
+            _ => false,
         };
         if !ok {
             return Err(v.invalid(
                 "control.kind",
                 format!("\"{}\"", c.law.name()),
-                "\"none\" or \"process\" with model = \"nonlinear\" (LQR and LQG are designed on the linear model; its joints already run servo_kp/servo_kd as a continuous PD), \"none\" with the modal tables",
+                "\"none\", \"pd\" or \"process\" with model = \"nonlinear\" (LQR and LQG are designed on the linear model), \"none\" with the modal tables",
             ));
         }
     }
