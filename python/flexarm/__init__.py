@@ -64,7 +64,10 @@ def _toml_value(value: Any) -> str:
         return '"' + value.replace("\\", "\\\\").replace('"', '\\"') + '"'
     if isinstance(value, (list, tuple)):
         return "[" + ", ".join(_toml_value(v) for v in value) + "]"
-    raise TypeError(f"{value!r}: a bool, number, string or list of them")
+    if isinstance(value, Mapping):
+        # An inline table, its keys quoted (any string is a key so).
+        return "{" + ", ".join(f"{_toml_value(str(k))} = {_toml_value(v)}" for k, v in value.items()) + "}"
+    raise TypeError(f"{value!r}: a bool, number, string, or a list or dict of them")
 
 
 class Scenario:
@@ -97,7 +100,9 @@ class Scenario:
 
     def with_(self, **keys: Any) -> "Scenario":
         """The same scenario with keys changed, as ``--set KEY=VALUE``:
-        ``s.with_(**{"payload.mass": 0.1, "link.2.elements": 16})``."""
+        ``s.with_(**{"payload.mass": 0.1, "link.2.elements": 16})``; a dict
+        is an inline table, a list of dicts an array of tables
+        (``{"control.sensor": [{"kind": "encoder", "joint": 1}]}``)."""
         return Scenario(self._inner.with_overrides([f"{k}={_toml_value(v)}" for k, v in keys.items()]))
 
     name = property(lambda self: self._inner.name, doc="Its title.")
