@@ -485,6 +485,54 @@ fn lqr_damps_the_tip_release() {
     assert!(open[2].y_settling_time_s.is_none_or(|t| t > 5.0));
 }
 
+/// Issue 27's LQG criterion, on `configs/lqg.toml` (the default arm, its
+/// joints' PD servo gains, LQG from 4096-count encoders on every joint
+/// and strain gauges at the links' roots): after the tip release, the tip
+/// (`y3`) settles within 2 % of its peak in at most a third of the time
+/// the arm takes under the continuous servo (measured: 4.6-4.7 s against
+/// 19.9 s over seeds 1-4; the discrete PD takes 30.8 s), every joint's
+/// peak torque no higher than the servo's (measured: 0.029, 0.019, 0.0097
+/// against 0.307, 0.095, 0.022 N m), and the same seed gives the same run
+/// to the bit.
+#[test]
+fn lqg_settles_the_tip_in_a_third_of_the_servos_time() {
+    let file = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("configs/lqg.toml");
+    let load = |set: &[&str]| {
+        let set: Vec<String> = set.iter().map(|s| (*s).to_string()).collect();
+        flexarm::config::load(Some(&file), &set).unwrap()
+    };
+    let solve = |s: &flexarm::scenario::Scenario, bc| {
+        let mut e = engine::build(s, bc).unwrap();
+        let r = e.run(s.samples()).unwrap();
+        let summary = flexarm::analysis::summarize(&r, e.dt());
+        (r, summary)
+    };
+    let (_, servo) = solve(&load(&["control.kind=none"]), BoundaryCondition::Servo);
+    let limit = servo[2].y_settling_time_s.expect("the servo settles the tip") / 3.0;
+    for seed in 1..=4 {
+        let seed = format!("control.seed={seed}");
+        let (r, lqg) = solve(&load(&[&seed]), BoundaryCondition::PinnedFree);
+        let t = lqg[2].y_settling_time_s.expect("LQG settles the tip");
+        assert!(
+            t <= limit,
+            "{seed}: the tip settles at {t} s, a third of the servo's is {limit} s"
+        );
+        for (a, b) in lqg.iter().zip(&servo) {
+            assert!(
+                a.peak_torque_nm <= b.peak_torque_nm,
+                "{seed}: joint {}'s peak torque {} above the servo's {}",
+                a.joint,
+                a.peak_torque_nm,
+                b.peak_torque_nm
+            );
+        }
+        if seed == "control.seed=1" {
+            let (again, _) = solve(&load(&[&seed]), BoundaryCondition::PinnedFree);
+            assert_eq!(again.columns, r.columns, "the same seed, the same run");
+        }
+    }
+}
+
 #[test]
 fn bad_control_input_is_refused_by_key() {
     for (set, needle) in [
