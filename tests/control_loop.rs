@@ -76,7 +76,7 @@ fn discrete_pd_tends_to_the_servo_condition_at_first_order() {
 /// place of its joints' continuous servos, which are zeroed) against the
 /// same model under those servos: as for the linear model (above), the
 /// gap is the zero-order hold's, so it halves with the sample interval.
-/// The stability of a loop on the nonlinear model is not judged. Rate
+/// (Its stability is judged on the linearisation: stable.) Rate
 /// feedback at joint 1 only: the nonlinear model keeps every mode of its
 /// mesh (it has no modal cutoff to put them out of the way, as the linear
 /// test does with modes to 300 Hz), and a sampled rate feedback at joint 2
@@ -100,7 +100,7 @@ fn discrete_pd_on_the_nonlinear_model_tends_to_its_servos_at_first_order() {
         let (servo, _) = run(&set, BoundaryCondition::PinnedFree);
         set.push("control.kind=pd");
         let (pd, e) = run(&set, BoundaryCondition::PinnedFree);
-        assert_eq!(e.control_metrics().unwrap().stability, "unknown");
+        assert_eq!(e.control_metrics().unwrap().stability, "stable");
         let y = |r: &Response, q, j| r.signal(j, q, Derivative::Position).to_vec();
         [
             worst(
@@ -135,6 +135,90 @@ fn discrete_pd_on_the_nonlinear_model_tends_to_its_servos_at_first_order() {
         "{}",
         stderr(&o)
     );
+}
+
+/// State feedback on the nonlinear model is designed on its linearisation
+/// at the straight pose, the linear pinned-free model, and fed the
+/// nonlinear state mapped to the linear model's coordinates and projected
+/// on its modes (docs/physics.md §11.6). At a small tip release (0.2 mm, a
+/// hundredth of the default) the two models nearly agree: the design state
+/// of the released arm is the linear model's to 1e-10 of its largest entry
+/// (measured 1e-13: both hold the same static deflection, the map adds
+/// only round-off), and under LQR
+/// the tip follows the linear model's loop to 1 % of its peak (measured
+/// 0.17 %; open loop the two models drift 1.3 % apart over the same 3 s),
+/// the joint angles to 5 % (measured 0.8-3.7 %). At the default 20 mm
+/// release LQR settles every tip within 1.5 s, as on the linear model;
+/// LQG from encoders runs and is stable on the linearisation. Prescribed
+/// joints (clamped-free) have no design: refused by name.
+#[test]
+fn state_feedback_on_the_nonlinear_model_is_the_linear_models_at_small_motion() {
+    let small = [
+        "excitation.amplitude=0.0002",
+        "simulation.duration=3",
+        "control.kind=lqr",
+    ];
+    let with = |model: &str| {
+        let mut set = small.to_vec();
+        set.push(model);
+        scenario(&set)
+    };
+    let (lin, nl) = (with("model=linear"), with("model=nonlinear"));
+    let bc = BoundaryCondition::PinnedFree;
+    let (mut el, mut en) = (engine::build(&lin, bc).unwrap(), engine::build(&nl, bc).unwrap());
+    let design = el.design_model().unwrap();
+    let (zl, zn) = (
+        el.design_state(&design).unwrap(),
+        en.design_state(&design).unwrap(),
+    );
+    let top = zl.iter().fold(0.0f64, |m, v| m.max(v.abs()));
+    let gap = zl.iter().zip(&zn).map(|(a, b)| (a - b).abs()).fold(0.0, f64::max);
+    assert!(
+        top > 0.0 && gap <= 1e-10 * top,
+        "design states {gap:e} apart of {top:e}"
+    );
+    let (rl, rn) = (el.run(lin.samples()).unwrap(), en.run(nl.samples()).unwrap());
+    let y = |r: &Response, q, j| r.signal(j, q, Derivative::Position).to_vec();
+    let tip = worst(
+        &y(&rn, Quantity::AbsoluteDisplacement, 2),
+        &y(&rl, Quantity::AbsoluteDisplacement, 2),
+    );
+    assert!(tip < 1e-2, "tip {tip}");
+    for j in 0..3 {
+        let w = worst(&y(&rn, Quantity::JointAngle, j), &y(&rl, Quantity::JointAngle, j));
+        assert!(w < 5e-2, "theta{} {w}", j + 1);
+    }
+    let m = en.control_metrics().unwrap();
+    assert_eq!((m.controller, m.stability), ("lqr", "stable"));
+    assert_eq!(en.label(), "floating-frame model, LQR in the loop");
+    // The default release.
+    let (r, e) = run(
+        &["model=nonlinear", "control.kind=lqr", "simulation.duration=3"],
+        bc,
+    );
+    for j in &flexarm::analysis::summarize(&r, e.dt()) {
+        let t = j.y_settling_time_s.expect("settles");
+        assert!(t < 1.5, "joint {}: {t}", j.joint);
+    }
+    // LQG from encoders.
+    let (_, e) = run(
+        &[
+            "model=nonlinear",
+            "control.kind=lqg",
+            "simulation.duration=1",
+            "control.sensor=[{kind=\"encoder\",joint=1,counts=4096},{kind=\"encoder\",joint=2,counts=4096},\
+             {kind=\"encoder\",joint=3,counts=4096},{kind=\"deflection\",joint=3,noise=1e-5}]",
+        ],
+        bc,
+    );
+    assert_eq!(e.control_metrics().unwrap().stability, "stable");
+    // Prescribed joints: no design.
+    let s = scenario(&["model=nonlinear", "control.kind=lqr"]);
+    let why = engine::build(&s, BoundaryCondition::ClampedFree)
+        .err()
+        .expect("refused")
+        .to_string();
+    assert!(why.contains("prescribed"), "{why}");
 }
 
 /// Rate feedback through a hold destabilises the arm's undamped-enough
@@ -550,7 +634,7 @@ fn bad_control_input_is_refused_by_key() {
         ),
         ("control.r=0", "control.r"),
         ("control.q_modes=-1", "control.q_modes"),
-        ("model=nonlinear", "control.kind"),
+        ("model=modal", "control.kind"),
     ] {
         let o = flexarm(&[
             "run",

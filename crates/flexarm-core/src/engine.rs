@@ -224,7 +224,7 @@ pub trait Engine: Send + 'static {
     /// [`design_model`](Engine::design_model) (full-state feedback).
     fn design_state(&self, _model: &crate::control::DesignModel) -> Result<Vec<f64>, ModelError> {
         Err(ModelError::Unsupported(
-            "state feedback needs the linear finite element model (model = \"linear\")",
+            "state feedback needs a model with a linear design model (model = \"linear\" or \"nonlinear\")",
         ))
     }
     /// What a controller in the loop measured of itself (`None`: no
@@ -755,6 +755,12 @@ struct Floating {
     /// The largest elastic tip deflection emitted so far, as a fraction of
     /// its link's length.
     peak_deflection: f64,
+    /// The arm it models.
+    arm: Arm,
+    /// The linear pinned-free model of the arm (its modes to the default
+    /// cutoff), made when a controller first asks for a design: the model
+    /// state feedback is designed on (docs/physics.md §11.6).
+    linear: std::sync::OnceLock<Result<Simulator, ModelError>>,
 }
 
 impl Floating {
@@ -769,7 +775,28 @@ impl Floating {
             setup,
             lengths: arm.links().iter().map(|l| l.length).collect(),
             peak_deflection: 0.0,
+            arm: arm.clone(),
+            linear: std::sync::OnceLock::new(),
         })
+    }
+
+    /// The linear model state feedback is designed on: pinned-free, the
+    /// nonlinear joints being free (pinned-free, and the servo condition
+    /// with the servos a law replaces); not with prescribed joints.
+    fn linear(&self) -> Result<&Simulator, ModelError> {
+        if self.sim.model.prescribed() > 0 {
+            return Err(ModelError::Unsupported(
+                "a design needs free joints: the nonlinear model's clamped-free joints are prescribed (use --bc pinned-free)",
+            ));
+        }
+        let dt = self.setup.dt;
+        self.linear
+            .get_or_init(|| {
+                let cutoff = crate::modal::default_cutoff_hz(dt);
+                Simulator::with_cutoff(&self.arm, BoundaryCondition::PinnedFree, dt, cutoff)
+            })
+            .as_ref()
+            .map_err(Clone::clone)
     }
 
     /// Takes the last `count` samples of `out` into the peak deflection.
@@ -882,6 +909,8 @@ impl Engine for Floating {
         self.summary = self.setup.summary(&new)?;
         self.sim = new;
         self.state = state;
+        self.arm = arm.clone();
+        self.linear = std::sync::OnceLock::new();
         Ok(())
     }
     fn restart(&mut self) -> Result<(), ModelError> {
@@ -939,6 +968,42 @@ impl Engine for Floating {
             "needs the linear finite element model (model = \"linear\"); the nonlinear model supports \
 modes (linearised about the initial pose), run and the dashboard",
         ))
+    }
+    /// The linear pinned-free model's design model: state feedback on the
+    /// nonlinear model is designed on its linearisation at the straight
+    /// pose.
+    fn design_model(&self) -> Result<crate::control::DesignModel, ModelError> {
+        Ok(crate::control::DesignModel::of(self.linear()?))
+    }
+    /// The same linearisation, every mode to the default cutoff: the
+    /// stability verdict is the linearisation's.
+    fn simulated_model(&self) -> Result<crate::control::DesignModel, ModelError> {
+        Ok(crate::control::DesignModel::simulated(self.linear()?))
+    }
+    /// The design state of the next sample: its coordinates and rates as
+    /// the linear model's physical ones ([`crate::nonlinear::Nonlinear::linear_coordinates`]),
+    /// projected on the linear model's modes.
+    fn design_state(&self, model: &crate::control::DesignModel) -> Result<Vec<f64>, ModelError> {
+        let linear = self.linear()?;
+        let unsupported = ModelError::Unsupported("the design model is of another engine");
+        let m = &self.sim.model;
+        let (Some(q), Some(v)) = (
+            m.linear_coordinates(&self.state.q),
+            m.linear_coordinates(&self.state.v),
+        ) else {
+            return Err(unsupported);
+        };
+        if q.len() != linear.system.size() {
+            return Err(unsupported);
+        }
+        let u = DVector::from_column_slice(self.sim.held());
+        let z = linear.state_from_physical(&DVector::from_vec(q), &DVector::from_vec(v), &u);
+        model
+            .index
+            .iter()
+            .map(|&i| z.get(i).copied())
+            .collect::<Option<Vec<f64>>>()
+            .ok_or(unsupported)
     }
 }
 

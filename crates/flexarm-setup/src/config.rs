@@ -723,24 +723,28 @@ fn from_raw(raw: RawScenario, file: &str, base: &Path) -> Result<Scenario, Confi
     let (model, moves) = model(&v, raw.model.as_deref(), raw.modal, raw.moves, &excitation, &arm)?;
     let shaping = shaping(&v, raw.shaper, &moves, &model)?;
     let control = control(&v, raw.control, &arm, &thicknesses, sample_interval, base, motor)?;
-    // The nonlinear model runs a user controller and the discrete PD (they
-    // need no linear design model): the PD in place of the joints'
-    // continuous servos, whose servo_kp/servo_kd it takes (both would
-    // double the law), so the model's servos are zeroed, and no moves (the
-    // servos follow them; the PD holds the joints at 0). LQR and LQG are
-    // designed on the linear model. The modal tables run none.
+    // The nonlinear model runs every law: a user controller beside its
+    // joints' continuous servos; the discrete PD, LQR and LQG in their
+    // place (the PD takes their servo_kp/servo_kd; LQR and LQG are
+    // designed on the linearisation at the straight pose, whose joints are
+    // free), so the model's servos are zeroed, and no moves (the servos
+    // follow them; the laws hold the joints at 0). The modal tables run
+    // none.
     let mut arm = arm;
     if let Some(c) = &control {
         use crate::control::closed::Law;
         use crate::scenario::ModelKind;
         let ok = match (&model, &c.law) {
             (ModelKind::Linear, _) | (ModelKind::Nonlinear { .. }, Law::External(_)) => true,
-            (ModelKind::Nonlinear { .. }, Law::Pd { .. }) => {
+            (ModelKind::Nonlinear { .. }, _) => {
                 if !moves.is_empty() {
                     return Err(v.invalid(
                         "move",
                         format!("{} move(s)", moves.len()),
-                        "none with control.kind = \"pd\" on the nonlinear model (its discrete PD holds the joints at 0 in place of the servos that follow moves)",
+                        &format!(
+                            "none with control.kind = \"{}\" on the nonlinear model (its law holds the joints at 0 in place of the servos that follow moves)",
+                            c.law.name()
+                        ),
                     ));
                 }
                 arm = arm
@@ -754,7 +758,7 @@ fn from_raw(raw: RawScenario, file: &str, base: &Path) -> Result<Scenario, Confi
             return Err(v.invalid(
                 "control.kind",
                 format!("\"{}\"", c.law.name()),
-                "\"none\", \"pd\" or \"process\" with model = \"nonlinear\" (LQR and LQG are designed on the linear model), \"none\" with the modal tables",
+                "\"none\" with the modal tables",
             ));
         }
     }

@@ -568,14 +568,21 @@ impl Closed {
             .map(source)
             .collect::<Result<Vec<Source>, ModelError>>()?;
         // The linear models of the plant, for the designs and the stability
-        // verdict. A model without them (the nonlinear model) runs the laws
-        // that need none (PD, a user controller), its stability unknown.
-        let models = match (inner.design_model(), inner.simulated_model()) {
-            (Ok(full), Ok(plant)) => Some((full, plant)),
-            (Err(e), _) | (_, Err(e)) if matches!(spec.law, Law::Lqr { .. } | Law::Lqg { .. }) => {
-                return Err(e)
+        // verdict (the nonlinear model's: its linearisation at the straight
+        // pose). A model without them runs the laws that need none (PD, a
+        // user controller), its stability unknown; a user controller on the
+        // nonlinear model is not judged, so its linearisation is not made.
+        let floating = inner.label() == "floating-frame model";
+        let models = if floating && matches!(spec.law, Law::External(_)) {
+            None
+        } else {
+            match (inner.design_model(), inner.simulated_model()) {
+                (Ok(full), Ok(plant)) => Some((full, plant)),
+                (Err(e), _) | (_, Err(e)) if matches!(spec.law, Law::Lqr { .. } | Law::Lqg { .. }) => {
+                    return Err(e)
+                }
+                _ => None,
             }
-            _ => None,
         };
         let nyquist = 0.5 / dt;
         let linear = models.is_some();
@@ -788,13 +795,16 @@ impl Closed {
             .collect();
         let mut spec = spec;
         spec.sensors = sensors;
-        let label = match (&spec.law, linear) {
-            (Law::Pd { .. }, true) => "finite element model, discrete PD in the loop",
-            (Law::Pd { .. }, false) => "floating-frame model, discrete PD in the loop",
-            (Law::Lqr { .. }, _) => "finite element model, LQR in the loop",
-            (Law::Lqg { .. }, _) => "finite element model, LQG in the loop",
-            (Law::External(_), true) => "finite element model, a user controller in the loop",
-            (Law::External(_), false) => "floating-frame model, a user controller in the loop",
+        // The inner model's name, then the law's.
+        let label = match (&spec.law, floating) {
+            (Law::Pd { .. }, false) => "finite element model, discrete PD in the loop",
+            (Law::Pd { .. }, true) => "floating-frame model, discrete PD in the loop",
+            (Law::Lqr { .. }, false) => "finite element model, LQR in the loop",
+            (Law::Lqr { .. }, true) => "floating-frame model, LQR in the loop",
+            (Law::Lqg { .. }, false) => "finite element model, LQG in the loop",
+            (Law::Lqg { .. }, true) => "floating-frame model, LQG in the loop",
+            (Law::External(_), false) => "finite element model, a user controller in the loop",
+            (Law::External(_), true) => "floating-frame model, a user controller in the loop",
         };
         // The rows the inner engine's own loop reads the sensors by (an
         // engine with output rows runs the loop itself).
@@ -1204,13 +1214,18 @@ impl Engine for Closed {
                 self.lp.spec.sensors.len()
             ),
             (_, rho) => format!(
-                "control: {} at {} Hz on {} design states, {} sensor(s); closed loop {} (spectral radius {:.9})",
+                "control: {} at {} Hz on {} design states, {} sensor(s); closed loop {} (spectral radius {:.9}{})",
                 m.controller,
                 m.rate_hz,
                 self.lp.design.as_ref().map_or(0, |d| d.ss.a.nrows()),
                 self.lp.spec.sensors.len(),
                 m.stability,
-                rho.unwrap_or(f64::NAN)
+                rho.unwrap_or(f64::NAN),
+                if self.lp.label.starts_with("floating-frame") {
+                    ", of its linearisation at the straight pose"
+                } else {
+                    ""
+                }
             ),
         });
         lines

@@ -819,6 +819,42 @@ impl Nonlinear {
         slope + self.bodies[b].joint.map_or(0.0, |j| x[j])
     }
 
+    /// Coordinates, rates or accelerations `x` of this model as the linear
+    /// pinned-free model's physical coordinates, linearised about the
+    /// straight pose (docs/physics.md §11.6): `theta_1`, then each link's
+    /// nodes (absolute transverse displacement and slope), the root slope
+    /// of links 2 and 3 before their nodes. Body `b` of frame angle `phi_b`
+    /// and root displacement `R_b` puts its node at `x` on `R_b + phi_b x +
+    /// w_b(x)` with slope `phi_b + w_b'(x)`; `phi_b` is its turn on its
+    /// parent's tip tangent, `R_{b+1} = R_b + phi_b L_b + d_b`. `None` where
+    /// the joints are prescribed (clamped-free).
+    pub fn linear_coordinates(&self, x: &[f64]) -> Option<Vec<f64>> {
+        if self.prescribed() > 0 {
+            return None;
+        }
+        let mut out = Vec::with_capacity(self.size() + self.joints());
+        let (mut phi, mut root) = (0.0, 0.0);
+        for (b, body) in self.bodies.iter().enumerate() {
+            if b > 0 {
+                let last = &self.bodies[b - 1];
+                let (d, _) = last.tip();
+                root += phi * last.length + x[d];
+            }
+            phi = if b > 0 { phi } else { 0.0 } + self.turn(b, x);
+            if body.joint.is_some() {
+                // A link's first body: theta_1, or the link's root slope.
+                out.push(phi);
+            }
+            for node in 0..body.dofs / 2 {
+                let at = (node + 1) as f64 * body.element_length;
+                let (w, slope) = (x[body.offset + 2 * node], x[body.offset + 2 * node + 1]);
+                out.push(root + phi * at + w);
+                out.push(phi + slope);
+            }
+        }
+        Some(out)
+    }
+
     /// The first and the last body of link `i`.
     pub(crate) fn link_bodies(&self, i: usize) -> (usize, usize) {
         let f = self.frames_per_link;
