@@ -221,6 +221,57 @@ fn state_feedback_on_the_nonlinear_model_is_the_linear_models_at_small_motion() 
     assert!(why.contains("prescribed"), "{why}");
 }
 
+/// A delay in the loop is in the stability verdict: the PD of delayed
+/// readings is judged on the stacked states `[x_k; ...; x_k-d]`. On the
+/// single link (kp 5 N m/rad, kd 0.05 N m s/rad at 1 kHz) the loop is
+/// stable with no delay and with 5 ticks (spectral radius 0.99936,
+/// 0.99963), and unstable with 20 (1.00914); the run grows at that rate:
+/// the envelope of `theta1` from 1.5-2 s to 2.5-3 s gives 1.00925 per
+/// tick (within 3e-4: the envelope is a window's largest value, its
+/// phase off by up to a cycle), and a 5-tick delay's run decays.
+#[test]
+fn a_delay_is_judged_and_the_run_grows_as_judged() {
+    let file = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("configs/single-link.toml");
+    let go = |delay: usize| {
+        let sensors = format!(
+            "control.sensor=[{{kind=\"encoder\",joint=1,delay={delay}}},{{kind=\"rate\",joint=1,delay={delay}}}]"
+        );
+        let set: Vec<String> = [
+            "control.kind=pd",
+            "joint.1.servo_kp=5",
+            "joint.1.servo_kd=0.05",
+            "simulation.duration=3",
+            &sensors,
+        ]
+        .iter()
+        .map(ToString::to_string)
+        .collect();
+        let s = flexarm::config::load(Some(&file), &set).unwrap();
+        let mut e = engine::build(&s, BoundaryCondition::PinnedFree).unwrap();
+        let r = e.run(s.samples()).unwrap();
+        let m = e.control_metrics().unwrap();
+        (r, m.stability, m.spectral_radius.unwrap())
+    };
+    let envelope = |r: &Response, from: usize| {
+        r.signal(0, Quantity::JointAngle, Derivative::Position)[from..from + 500]
+            .iter()
+            .fold(0.0f64, |m, v| m.max(v.abs()))
+    };
+    let (_, verdict, rho0) = go(0);
+    assert_eq!(verdict, "stable", "{rho0}");
+    let (r5, verdict, rho5) = go(5);
+    assert_eq!(verdict, "stable", "{rho5}");
+    assert!(rho5 > rho0, "a delay costs margin: {rho5} against {rho0}");
+    assert!(envelope(&r5, 2500) < envelope(&r5, 1000));
+    let (r20, verdict, rho20) = go(20);
+    assert_eq!(verdict, "unstable", "{rho20}");
+    let grown = (envelope(&r20, 2500) / envelope(&r20, 1500)).powf(1e-3);
+    assert!(
+        (grown - rho20).abs() < 3e-4,
+        "the run grows by {grown} a tick, judged {rho20}"
+    );
+}
+
 /// Rate feedback through a hold destabilises the arm's undamped-enough
 /// high modes (the spillover every sampled controller of a flexible
 /// structure meets): joint 2's kd = 0.1 at 1 kHz on the default arm, modes
@@ -363,7 +414,7 @@ fn the_sensors_readings_are_output_columns() {
         "simulation.duration=5",
         "control.sensor=[{kind=\"encoder\",joint=1},{kind=\"encoder\",joint=1,counts=4096},\
          {kind=\"encoder\",joint=1,counts=4096,delay=2},{kind=\"rate\",joint=1,noise=1e-3},\
-         {kind=\"strain\",joint=1,position=0.05,thickness=2e-3}]",
+         {kind=\"strain\",joint=1,position=0.05,thickness=2e-3},{kind=\"encoder\",joint=1,rate_hz=125}]",
     ];
     let (r, e) = run(&set, BoundaryCondition::PinnedFree);
     let sensors = e.control_metrics().unwrap().sensors;
@@ -379,6 +430,7 @@ fn the_sensors_readings_are_output_columns() {
             ("sensor3", "encoder", 1, "rad"),
             ("sensor4", "rate", 1, "rad/s"),
             ("sensor5", "strain", 1, "1"),
+            ("sensor6", "encoder", 1, "rad"),
         ]
     );
     let col = |name: &str| {
@@ -392,7 +444,7 @@ fn the_sensors_readings_are_output_columns() {
     };
     assert_eq!(
         r.names.len(),
-        3 * 10 + 2 * 5,
+        3 * 10 + 2 * 6,
         "the joints' columns, then two per sensor"
     );
     let theta = r.signal(0, Quantity::JointAngle, Derivative::Position).to_vec();
@@ -442,6 +494,12 @@ fn the_sensors_readings_are_output_columns() {
     // The strain gauge: a reading, clean (no noise listed), not zero.
     assert_eq!(col("sensor5"), col("sensor5_clean"));
     assert!(peak(&col("sensor5")) > 0.0);
+    // At 125 Hz, every other tick: the model's angle at every 8th sample,
+    // held for 8.
+    let slow = col("sensor6");
+    for (k, v) in slow.iter().enumerate() {
+        assert!((v - theta[k - k % 8]).abs() <= 1e-12 * p_theta, "sensor6 at {k}");
+    }
     // Without listed sensors, no sensor columns.
     let (plain, _) = run(&set[..set.len() - 1], BoundaryCondition::PinnedFree);
     assert_eq!(plain.names.len(), 30);
@@ -634,6 +692,10 @@ fn bad_control_input_is_refused_by_key() {
         ),
         ("control.r=0", "control.r"),
         ("control.q_modes=-1", "control.q_modes"),
+        (
+            "control.sensor=[{kind=\"encoder\",rate_hz=300}]",
+            "control.sensor[1].rate_hz",
+        ),
         ("model=modal", "control.kind"),
     ] {
         let o = flexarm(&[

@@ -183,6 +183,7 @@ struct RawSensor {
     counts: Option<i64>,
     resolution: Option<f64>,
     delay: Option<i64>,
+    rate_hz: Option<f64>,
     position: Option<f64>,
     thickness: Option<f64>,
 }
@@ -1303,6 +1304,30 @@ fn control(
             Some(d) if (0..=1000).contains(&d) => d as usize,
             Some(d) => return Err(v.invalid(&key("delay"), d.to_string(), "0 to 1000 controller ticks")),
         };
+        // Its own rate: the controller's, or that divided by a whole number.
+        let every = match s.rate_hz {
+            None => 1,
+            Some(f) => {
+                let ticks = if f > 0.0 { rate / f } else { f64::NAN };
+                if !(ticks.is_finite()
+                    && ticks >= 1.0 - 1e-9
+                    && (ticks - ticks.round()).abs() <= 1e-9 * ticks)
+                {
+                    return Err(v.invalid(
+                        &key("rate_hz"),
+                        fmt_f(f),
+                        &format!(
+                            "the controller's rate ({} Hz) divided by a whole number: {} Hz, {} Hz, {} Hz, ...",
+                            fmt_f(rate),
+                            fmt_f(rate),
+                            fmt_f(rate / 2.0),
+                            fmt_f(rate / 3.0)
+                        ),
+                    ));
+                }
+                ticks.round() as usize
+            }
+        };
         let link = joint as usize - 1;
         let gauge = matches!(measured, Measured::Strain | Measured::StrainRate);
         let (position, half_thickness) = if gauge {
@@ -1349,6 +1374,7 @@ fn control(
             noise,
             resolution,
             delay,
+            every,
             position,
             half_thickness,
         });

@@ -107,8 +107,13 @@ pub struct Sensor {
     pub noise: f64,
     /// Its quantum (an encoder's `2π / counts`), 0 for none.
     pub resolution: f64,
-    /// Its delay, in controller ticks.
+    /// Its delay, in its own samples (controller ticks at the
+    /// controller's rate).
     pub delay: usize,
+    /// It samples every this many controller ticks (its rate the
+    /// controller's divided by it; 1: every tick), its reading held
+    /// between.
+    pub every: usize,
     /// A strain gauge's place along its link from the root, m (0 for the
     /// other sensors).
     pub position: f64,
@@ -127,6 +132,7 @@ impl Sensor {
             noise: 0.0,
             resolution: 0.0,
             delay: 0,
+            every: 1,
             position: 0.0,
             half_thickness: 0.0,
         }
@@ -636,15 +642,28 @@ impl Closed {
                             .collect()
                     })
                     .collect();
-                // Its gain on the plant's state, for the stability check.
-                let mut g = DMatrix::zeros(k, np);
-                for j in (0..k).filter(|_| linear) {
-                    for (i, gain) in [(angle[j], kp[j]), (rate[j], kd[j])]
+                // Its gain on the plant's state, for the stability check, by
+                // the delay of the readings it acts on (`g[d]`: on the state
+                // `d` ticks before). A sensor slower than the controller
+                // makes the loop periodic: not judged.
+                let used = |j: usize| {
+                    [(angle[j], kp[j]), (rate[j], kd[j])]
                         .into_iter()
                         .chain(strain[j].iter().map(|&(gain, i)| (i, gain)))
-                    {
+                        .filter(|(_, gain)| *gain != 0.0)
+                        .collect::<Vec<(usize, f64)>>()
+                };
+                let longest = (0..k)
+                    .flat_map(used)
+                    .map(|(i, _)| sensors[i].delay)
+                    .max()
+                    .unwrap_or(0);
+                let slow = (0..k).flat_map(used).any(|(i, _)| sensors[i].every > 1);
+                let mut g = vec![DMatrix::zeros(k, np); longest + 1];
+                for j in (0..k).filter(|_| linear) {
+                    for (i, gain) in used(j) {
                         let row = on_states(&columns[i], &plant.ss.c, &plant.index);
-                        let mut r = g.row_mut(j);
+                        let mut r = g[sensors[i].delay].row_mut(j);
                         r += row.transpose() * gain;
                     }
                 }
@@ -656,8 +675,8 @@ impl Closed {
                         rate,
                         strain,
                     }),
-                    if linear {
-                        Feedback::Static(g)
+                    if linear && !slow {
+                        Feedback::Delayed(g)
                     } else {
                         Feedback::Unknown
                     },
@@ -726,10 +745,10 @@ impl Closed {
                 }
                 if let Some(s) = sensors
                     .iter()
-                    .find(|s| s.measured == Measured::Acceleration || s.delay > 0)
+                    .find(|s| s.measured == Measured::Acceleration || s.delay > 0 || s.every > 1)
                 {
                     return Err(bad(format!(
-                        "lqg's filter takes positions and rates without delay; the {} sensor on joint {} is not one",
+                        "lqg's filter takes positions and rates without delay, at its own rate; the {} sensor on joint {} is not one",
                         s.measured.name(),
                         s.joint + 1
                     )));
@@ -982,22 +1001,27 @@ impl Loop {
         state: Option<&[f64]>,
     ) -> Result<(), ModelError> {
         let mut readings = Vec::with_capacity(self.sources.len());
+        let tick = k / self.spec.period as u64;
         for (i, s) in self.spec.sensors.iter().enumerate() {
-            let mut v = read(i);
-            if i < self.listed {
-                self.clean[i] = v;
-            }
-            if s.noise > 0.0 {
-                let e: f64 = StandardNormal.sample(&mut self.rng);
-                v += s.noise * e;
-            }
-            if s.resolution > 0.0 {
-                v = (v / s.resolution).round() * s.resolution;
-            }
             let h = &mut self.history[i];
-            h.push_back(v);
-            while h.len() > s.delay + 1 {
-                h.pop_front();
+            // A sensor slower than the controller samples at its own ticks
+            // (its first at the first tick) and holds its reading between.
+            if tick % s.every as u64 == 0 || h.is_empty() {
+                let mut v = read(i);
+                if i < self.listed {
+                    self.clean[i] = v;
+                }
+                if s.noise > 0.0 {
+                    let e: f64 = StandardNormal.sample(&mut self.rng);
+                    v += s.noise * e;
+                }
+                if s.resolution > 0.0 {
+                    v = (v / s.resolution).round() * s.resolution;
+                }
+                h.push_back(v);
+                while h.len() > s.delay + 1 {
+                    h.pop_front();
+                }
             }
             // Before the delay has filled, the first reading.
             readings.push(*h.front().expect("a reading"));
@@ -1112,6 +1136,10 @@ fn on_states(source: &Source, c: &DMatrix<f64>, index: &[usize]) -> DVector<f64>
     }
 }
 
+/// The most stacked states the stability check of a delayed PD takes
+/// (a dense eigenvalue problem of that size, about a second).
+const DELAYED_STATES: usize = 2000;
+
 /// How the controller acts on the state, for the stability check.
 enum Feedback {
     /// A user controller: not known.
@@ -1119,6 +1147,9 @@ enum Feedback {
     /// `u = −G x_plant` (PD from the plant's outputs, LQR on the design
     /// states within the plant's).
     Static(DMatrix<f64>),
+    /// `u_k = −Σ_d G_d x_plant,k−d`: PD from readings delayed `d` ticks
+    /// (`G_0` alone: [`Feedback::Static`]).
+    Delayed(Vec<DMatrix<f64>>),
     /// LQG: regulator `K` and filter `M` on the design model `(Φ, Γ, C)`,
     /// the filter reading `C_p x_plant`.
     Estimator {
@@ -1140,6 +1171,27 @@ fn stability(phi_p: &DMatrix<f64>, gamma_p: &DMatrix<f64>, fb: &Feedback) -> (&'
     let closed = match fb {
         Feedback::Unknown => return ("unknown", None),
         Feedback::Static(g) => phi_p - gamma_p * g,
+        Feedback::Delayed(g) if g.len() == 1 => phi_p - gamma_p * &g[0],
+        Feedback::Delayed(g) => {
+            // On the stacked states `[x_k; x_k−1; ...; x_k−D]`: the first
+            // block row steps the plant, the others shift.
+            let (np, d) = (phi_p.nrows(), g.len() - 1);
+            if np * (d + 1) > DELAYED_STATES {
+                // Too long a delay to judge at a dense eigenvalue cost.
+                return ("unknown", None);
+            }
+            let mut big = DMatrix::zeros(np * (d + 1), np * (d + 1));
+            big.view_mut((0, 0), (np, np)).copy_from(phi_p);
+            for (lag, gl) in g.iter().enumerate() {
+                let mut block = big.view_mut((0, lag * np), (np, np));
+                block -= gamma_p * gl;
+            }
+            for b in 1..=d {
+                big.view_mut((b * np, (b - 1) * np), (np, np))
+                    .copy_from(&DMatrix::identity(np, np));
+            }
+            big
+        }
         Feedback::Estimator {
             k,
             m,
@@ -1208,10 +1260,15 @@ impl Engine for Closed {
                 self.lp.spec.sensors.len()
             ),
             (_, None) => format!(
-                "control: {} at {} Hz, {} sensor(s); closed loop stability unknown (no linear model of this plant to judge it by)",
+                "control: {} at {} Hz, {} sensor(s); closed loop stability unknown ({})",
                 m.controller,
                 m.rate_hz,
-                self.lp.spec.sensors.len()
+                self.lp.spec.sensors.len(),
+                if self.lp.design.is_none() {
+                    "no linear model of this plant to judge it by"
+                } else {
+                    "not judged: a sensor slower than the controller, or a delay longer than the check takes"
+                }
             ),
             (_, rho) => format!(
                 "control: {} at {} Hz on {} design states, {} sensor(s); closed loop {} (spectral radius {:.9}{})",
