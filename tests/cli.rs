@@ -741,8 +741,8 @@ fn design_prints_consistent_gains_and_shapers() {
             "--modes 0",
         ),
         (
-            &["design", "lqr", "--bc", "pinned-free", "--set", "model=nonlinear"][..],
-            "linear",
+            &["design", "lqr", "--bc", "clamped-free", "--set", "model=nonlinear"][..],
+            "prescribed",
         ),
     ] {
         let o = flexarm(args);

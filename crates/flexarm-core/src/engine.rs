@@ -780,9 +780,11 @@ impl Floating {
         })
     }
 
-    /// The linear model state feedback is designed on: pinned-free, the
-    /// nonlinear joints being free (pinned-free, and the servo condition
-    /// with the servos a law replaces); not with prescribed joints.
+    /// The linear model state feedback is designed on, the nonlinear
+    /// model's linearisation at the straight pose: its joints are free and
+    /// run the arm's servos, so it is the linear servo condition, which is
+    /// pinned-free where the servos are off (as a law in their place has
+    /// them). Not with prescribed joints (clamped-free).
     fn linear(&self) -> Result<&Simulator, ModelError> {
         if self.sim.model.prescribed() > 0 {
             return Err(ModelError::Unsupported(
@@ -793,7 +795,13 @@ impl Floating {
         self.linear
             .get_or_init(|| {
                 let cutoff = crate::modal::default_cutoff_hz(dt);
-                Simulator::with_cutoff(&self.arm, BoundaryCondition::PinnedFree, dt, cutoff)
+                let servos = self.arm.joints().iter().any(|j| j.servo != crate::model::Servo::default());
+                let bc = if servos {
+                    BoundaryCondition::Servo
+                } else {
+                    BoundaryCondition::PinnedFree
+                };
+                Simulator::with_cutoff(&self.arm, bc, dt, cutoff)
             })
             .as_ref()
             .map_err(Clone::clone)
