@@ -741,7 +741,14 @@ fn design_prints_consistent_gains_and_shapers() {
             "--modes 0",
         ),
         (
-            &["design", "lqr", "--bc", "clamped-free", "--set", "model=nonlinear"][..],
+            &[
+                "design",
+                "lqr",
+                "--bc",
+                "clamped-free",
+                "--set",
+                "model=nonlinear",
+            ][..],
             "prescribed",
         ),
     ] {

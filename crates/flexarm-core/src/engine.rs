@@ -795,7 +795,11 @@ impl Floating {
         self.linear
             .get_or_init(|| {
                 let cutoff = crate::modal::default_cutoff_hz(dt);
-                let servos = self.arm.joints().iter().any(|j| j.servo != crate::model::Servo::default());
+                let servos = self
+                    .arm
+                    .joints()
+                    .iter()
+                    .any(|j| j.servo != crate::model::Servo::default());
                 let bc = if servos {
                     BoundaryCondition::Servo
                 } else {
