@@ -1006,7 +1006,7 @@ impl Loop {
             let h = &mut self.history[i];
             // A sensor slower than the controller samples at its own ticks
             // (its first at the first tick) and holds its reading between.
-            if tick % s.every as u64 == 0 || h.is_empty() {
+            if s.every == 1 || tick % s.every as u64 == 0 || h.is_empty() {
                 let mut v = read(i);
                 if i < self.listed {
                     self.clean[i] = v;
