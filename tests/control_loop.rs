@@ -177,6 +177,22 @@ fn state_feedback_on_the_nonlinear_model_is_the_linear_models_at_small_motion() 
         top > 0.0 && gap <= 1e-10 * top,
         "design states {gap:e} apart of {top:e}"
     );
+    // The same with each link in two floating frames.
+    let mut split = small.to_vec();
+    // (A split model takes no modal damping ratio; the modes, which the
+    // design state is projected on, do not depend on it.)
+    split.extend([
+        "model=nonlinear",
+        "solver.frames_per_link=2",
+        "damping.enabled=false",
+    ]);
+    let es = engine::build(&scenario(&split), bc).unwrap();
+    let zs = es.design_state(&design).unwrap();
+    let gap = zl.iter().zip(&zs).map(|(a, b)| (a - b).abs()).fold(0.0, f64::max);
+    assert!(
+        gap <= 1e-10 * top,
+        "two frames a link: design states {gap:e} apart of {top:e}"
+    );
     let (rl, rn) = (el.run(lin.samples()).unwrap(), en.run(nl.samples()).unwrap());
     let y = |r: &Response, q, j| r.signal(j, q, Derivative::Position).to_vec();
     let tip = worst(

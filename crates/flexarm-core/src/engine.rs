@@ -757,9 +757,10 @@ struct Floating {
     peak_deflection: f64,
     /// The arm it models.
     arm: Arm,
-    /// The linear pinned-free model of the arm (its modes to the default
-    /// cutoff), made when a controller first asks for a design: the model
-    /// state feedback is designed on (docs/physics.md §11.6).
+    /// Its linearisation at the straight pose, the linear model of the arm
+    /// with free joints (its modes to the default cutoff), made when a
+    /// controller first asks for a design: the model state feedback is
+    /// designed on (docs/physics.md §11.6).
     linear: std::sync::OnceLock<Result<Simulator, ModelError>>,
 }
 
@@ -981,9 +982,8 @@ impl Engine for Floating {
 modes (linearised about the initial pose), run and the dashboard",
         ))
     }
-    /// The linear pinned-free model's design model: state feedback on the
-    /// nonlinear model is designed on its linearisation at the straight
-    /// pose.
+    /// Its linearisation's design model: state feedback on the nonlinear
+    /// model is designed at the straight pose.
     fn design_model(&self) -> Result<crate::control::DesignModel, ModelError> {
         Ok(crate::control::DesignModel::of(self.linear()?))
     }

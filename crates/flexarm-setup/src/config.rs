@@ -1302,7 +1302,13 @@ fn control(
         let delay = match s.delay {
             None => 0,
             Some(d) if (0..=1000).contains(&d) => d as usize,
-            Some(d) => return Err(v.invalid(&key("delay"), d.to_string(), "0 to 1000 controller ticks")),
+            Some(d) => {
+                return Err(v.invalid(
+                    &key("delay"),
+                    d.to_string(),
+                    "0 to 1000 of its samples (controller ticks at the controller's rate)",
+                ))
+            }
         };
         // Its own rate: the controller's, or that divided by a whole number.
         let every = match s.rate_hz {
