@@ -48,26 +48,39 @@ fn discrete_pd_tends_to_the_servo_condition_at_first_order() {
         set.extend(GAINS);
         let interval = format!("simulation.sample_interval={dt}");
         set.push(&interval);
-        let (servo, _) = run(&set, BoundaryCondition::Servo);
-        set.push("control.kind=pd");
-        let (pd, e) = run(&set, BoundaryCondition::PinnedFree);
-        assert_eq!(e.control_metrics().unwrap().stability, "stable");
-        let y = |r: &Response, q, j| r.signal(j, q, Derivative::Position).to_vec();
-        [
-            worst(
-                &y(&pd, Quantity::AbsoluteDisplacement, 2),
-                &y(&servo, Quantity::AbsoluteDisplacement, 2),
-            ),
-            worst(
-                &y(&pd, Quantity::JointAngle, 0),
-                &y(&servo, Quantity::JointAngle, 0),
-            ),
-            worst(&y(&pd, Quantity::Torque, 0), &y(&servo, Quantity::Torque, 0)),
-        ]
+        pd_against_servo(set, BoundaryCondition::Servo)
     };
-    let (coarse, fine) = (gap("1e-4"), gap("5e-5"));
+    halves(gap("1e-4"), gap("5e-5"), 5e-3);
+}
+
+/// The discrete PD (`set` plus `control.kind=pd`, pinned-free) against the
+/// continuous servo (`set` on `servo`): the gap of `y3`, `theta1` and
+/// `torque1`, each of its peak; the loop judged stable.
+fn pd_against_servo(mut set: Vec<&str>, servo: BoundaryCondition) -> [f64; 3] {
+    let (servo, _) = run(&set, servo);
+    set.push("control.kind=pd");
+    let (pd, e) = run(&set, BoundaryCondition::PinnedFree);
+    assert_eq!(e.control_metrics().unwrap().stability, "stable");
+    let y = |r: &Response, q, j| r.signal(j, q, Derivative::Position).to_vec();
+    [
+        worst(
+            &y(&pd, Quantity::AbsoluteDisplacement, 2),
+            &y(&servo, Quantity::AbsoluteDisplacement, 2),
+        ),
+        worst(
+            &y(&pd, Quantity::JointAngle, 0),
+            &y(&servo, Quantity::JointAngle, 0),
+        ),
+        worst(&y(&pd, Quantity::Torque, 0), &y(&servo, Quantity::Torque, 0)),
+    ]
+}
+
+/// The gaps at a sample interval (`coarse`) and at half of it (`fine`):
+/// each below `bound` at the finer, and halved (first order, ratio 2 +-
+/// 0.15).
+fn halves(coarse: [f64; 3], fine: [f64; 3], bound: f64) {
     for (c, f) in coarse.iter().zip(fine) {
-        assert!(f < 5e-3, "gap {f} at 50 us");
+        assert!(f < bound, "gap {f} at the finer interval");
         assert!((c / f - 2.0).abs() < 0.15, "ratio {} ({c} / {f})", c / f);
     }
 }
@@ -97,28 +110,9 @@ fn discrete_pd_on_the_nonlinear_model_tends_to_its_servos_at_first_order() {
         set.extend(["joint.2.servo_kd=0", "joint.3.servo_kd=0"]);
         let interval = format!("simulation.sample_interval={dt}");
         set.push(&interval);
-        let (servo, _) = run(&set, BoundaryCondition::PinnedFree);
-        set.push("control.kind=pd");
-        let (pd, e) = run(&set, BoundaryCondition::PinnedFree);
-        assert_eq!(e.control_metrics().unwrap().stability, "stable");
-        let y = |r: &Response, q, j| r.signal(j, q, Derivative::Position).to_vec();
-        [
-            worst(
-                &y(&pd, Quantity::AbsoluteDisplacement, 2),
-                &y(&servo, Quantity::AbsoluteDisplacement, 2),
-            ),
-            worst(
-                &y(&pd, Quantity::JointAngle, 0),
-                &y(&servo, Quantity::JointAngle, 0),
-            ),
-            worst(&y(&pd, Quantity::Torque, 0), &y(&servo, Quantity::Torque, 0)),
-        ]
+        pd_against_servo(set, BoundaryCondition::PinnedFree)
     };
-    let (coarse, fine) = (gap("2e-4"), gap("1e-4"));
-    for (c, f) in coarse.iter().zip(fine) {
-        assert!(f < 1e-2, "gap {f} at 100 us");
-        assert!((c / f - 2.0).abs() < 0.15, "ratio {} ({c} / {f})", c / f);
-    }
+    halves(gap("2e-4"), gap("1e-4"), 1e-2);
     // Moves need the servos the PD replaces: refused by key.
     let o = flexarm(&[
         "check",

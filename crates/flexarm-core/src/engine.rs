@@ -707,14 +707,19 @@ impl Engine for Fem {
         self.stepper.advance_ticked(&self.sim, count, out, tick)
     }
     fn design_state(&self, model: &crate::control::DesignModel) -> Result<Vec<f64>, ModelError> {
-        let z = self.stepper.state(&self.sim);
-        model
-            .index
-            .iter()
-            .map(|&i| z.get(i).copied())
-            .collect::<Option<Vec<f64>>>()
-            .ok_or(ModelError::Unsupported("the design model is of another engine"))
+        design_entries(model, self.stepper.state(&self.sim).as_slice())
     }
+}
+
+/// The design model's states (its `index`) picked from a simulated state
+/// `z` of the linear model it was made of.
+fn design_entries(model: &crate::control::DesignModel, z: &[f64]) -> Result<Vec<f64>, ModelError> {
+    model
+        .index
+        .iter()
+        .map(|&i| z.get(i).copied())
+        .collect::<Option<Vec<f64>>>()
+        .ok_or(ModelError::Unsupported("the design model is of another engine"))
 }
 
 /// What the floating-frame model is built from, besides the arm.
@@ -1010,12 +1015,7 @@ modes (linearised about the initial pose), run and the dashboard",
         }
         let u = DVector::from_column_slice(self.sim.held());
         let z = linear.state_from_physical(&DVector::from_vec(q), &DVector::from_vec(v), &u);
-        model
-            .index
-            .iter()
-            .map(|&i| z.get(i).copied())
-            .collect::<Option<Vec<f64>>>()
-            .ok_or(unsupported)
+        design_entries(model, z.as_slice())
     }
 }
 

@@ -789,14 +789,17 @@ impl Stepper {
         self.next_sample
     }
 
-    fn input_at(&self, sample: u64) -> Option<DVector<f64>> {
-        let scheduled = self
-            .schedule
+    /// The scheduled inputs of `sample` (the last segment begun by then).
+    fn scheduled(&self, sample: u64) -> Option<&DVector<f64>> {
+        self.schedule
             .iter()
             .rev()
             .find(|(s, _)| *s <= sample)
-            .map(|(_, u)| u);
-        match (scheduled, &self.held) {
+            .map(|(_, u)| u)
+    }
+
+    fn input_at(&self, sample: u64) -> Option<DVector<f64>> {
+        match (self.scheduled(sample), &self.held) {
             (Some(u), Some(h)) => Some(u + h),
             (None, Some(h)) => Some(h.clone()),
             (Some(u), None) => Some(u.clone()),
@@ -807,13 +810,7 @@ impl Stepper {
     /// Writes [`input_at`](Self::input_at)`(sample)` into `u` (left as it
     /// is where there is none), without allocating.
     fn write_inputs(&self, sample: u64, u: &mut [f64]) {
-        let scheduled = self
-            .schedule
-            .iter()
-            .rev()
-            .find(|(s, _)| *s <= sample)
-            .map(|(_, u)| u);
-        match (scheduled, &self.held) {
+        match (self.scheduled(sample), &self.held) {
             (Some(s), Some(h)) => {
                 for ((u, s), h) in u.iter_mut().zip(s.iter()).zip(h.iter()) {
                     *u = s + h;

@@ -134,6 +134,20 @@ impl MotorSpec {
     }
 }
 
+/// A limit (torque, slew, voltage): a number > 0, infinite where not given.
+fn limit(v: &Validator, key: &str, x: Option<f64>) -> Result<f64, ConfigError> {
+    match x {
+        None => Ok(f64::INFINITY),
+        Some(x) if x > 0.0 && !x.is_nan() => Ok(x),
+        Some(x) => Err(v.invalid(key, fmt_f(x), "a number > 0 (inf or leaving it out: no limit)")),
+    }
+}
+
+/// Whether `ratio` (of two rates) is a whole number >= 1, to round-off.
+fn whole_ratio(ratio: f64) -> bool {
+    ratio.is_finite() && ratio >= 1.0 - 1e-9 && (ratio - ratio.round()).abs() <= 1e-9 * ratio
+}
+
 /// `[control.motor]` where a controller is in the loop (`None` without
 /// one, or without the table).
 fn motor(v: &Validator, c: Option<&RawControl>) -> Result<Option<MotorSpec>, ConfigError> {
@@ -155,17 +169,7 @@ fn motor(v: &Validator, c: Option<&RawControl>) -> Result<Option<MotorSpec>, Con
         None => torque_constant,
         Some(x) => v.check("control.motor.back_emf", x, Bound::NonNegative)?,
     };
-    let voltage_limit = match m.voltage_limit {
-        None => f64::INFINITY,
-        Some(x) if x > 0.0 && !x.is_nan() => x,
-        Some(x) => {
-            return Err(v.invalid(
-                "control.motor.voltage_limit",
-                fmt_f(x),
-                "a number > 0 (inf or leaving it out: no limit)",
-            ))
-        }
-    };
+    let voltage_limit = limit(v, "control.motor.voltage_limit", m.voltage_limit)?;
     Ok(Some(MotorSpec {
         resistance,
         torque_constant,
@@ -1222,7 +1226,7 @@ fn control(
     }
     let rate = v.check("control.rate_hz", c.rate_hz.unwrap_or(1.0 / dt), Bound::Positive)?;
     let ratio = 1.0 / (rate * dt);
-    if ratio < 0.5 || (ratio - ratio.round()).abs() > 1e-9 * ratio {
+    if !whole_ratio(ratio) {
         return Err(v.invalid(
             "control.rate_hz",
             fmt_f(rate),
@@ -1235,15 +1239,8 @@ fn control(
             ),
         ));
     }
-    let limit = |key: &str, x: Option<f64>| -> Result<f64, ConfigError> {
-        match x {
-            None => Ok(f64::INFINITY),
-            Some(x) if x > 0.0 && !x.is_nan() => Ok(x),
-            Some(x) => Err(v.invalid(key, fmt_f(x), "a number > 0 (inf or leaving it out: no limit)")),
-        }
-    };
-    let torque_limit = limit("control.torque_limit", c.torque_limit)?;
-    let slew_limit = limit("control.slew_limit", c.slew_limit)?;
+    let torque_limit = limit(v, "control.torque_limit", c.torque_limit)?;
+    let slew_limit = limit(v, "control.slew_limit", c.slew_limit)?;
     let seed = match c.seed {
         None => 1,
         Some(s) if s >= 0 => s as u64,
@@ -1315,10 +1312,7 @@ fn control(
             None => 1,
             Some(f) => {
                 let ticks = if f > 0.0 { rate / f } else { f64::NAN };
-                if !(ticks.is_finite()
-                    && ticks >= 1.0 - 1e-9
-                    && (ticks - ticks.round()).abs() <= 1e-9 * ticks)
-                {
+                if !whole_ratio(ticks) {
                     return Err(v.invalid(
                         &key("rate_hz"),
                         fmt_f(f),
